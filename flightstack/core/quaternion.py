@@ -1,0 +1,126 @@
+"""Quaternion and frame helpers: w-x-y-z quaternions rotating body FRD into local NED.
+
+All functions are numba-compiled so the dynamics kernels can call them; they work on float64
+arrays of shape (4,) (quaternions) and (3,) (vectors) and return new arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def quat_multiply(a, b):
+    """Hamilton product a ⊗ b."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+@njit(cache=True)
+def quat_conjugate(q):
+    """Inverse rotation of a unit quaternion."""
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+@njit(cache=True)
+def quat_to_matrix(q):
+    """Rotation matrix R (body -> NED) of a unit quaternion: v_ned = R @ v_frd."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return np.array([
+        [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+    ])
+
+
+@njit(cache=True)
+def quat_rotate(q, v):
+    """R(q) @ v: a body FRD vector expressed in NED."""
+    return quat_to_matrix(q) @ v
+
+
+@njit(cache=True)
+def quat_from_rotvec(r):
+    """Unit quaternion of the rotation vector r (axis * angle, rad): exp map."""
+    angle = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    if angle < 1e-12:
+        q = np.array([1.0, 0.5 * r[0], 0.5 * r[1], 0.5 * r[2]])
+        return q / math.sqrt(q @ q)
+    s = math.sin(0.5 * angle) / angle
+    return np.array([math.cos(0.5 * angle), s * r[0], s * r[1], s * r[2]])
+
+
+@njit(cache=True)
+def quat_to_rotvec(q):
+    """Rotation vector (axis * angle, angle in [0, pi]) of a unit quaternion: log map."""
+    w = q[0]
+    v = q[1:4].copy()
+    if w < 0:
+        w = -w
+        v = -v
+    n = math.sqrt(v @ v)
+    if n < 1e-12:
+        return 2.0 * v
+    return v * (2.0 * math.atan2(n, w) / n)
+
+
+@njit(cache=True)
+def quat_from_euler(roll_rad, pitch_rad, yaw_rad):
+    """Quaternion of the aerospace 3-2-1 Euler angles (yaw, then pitch, then roll)."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+@njit(cache=True)
+def quat_to_euler(q):
+    """(roll, pitch, yaw) in rad of a unit quaternion, 3-2-1 convention."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    sinp = min(1.0, max(-1.0, 2 * (w * y - z * x)))
+    pitch = math.asin(sinp)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+@njit(cache=True)
+def quat_canonical(q):
+    """The same rotation with w >= 0 (the observation's sign convention, DESIGN §4)."""
+    if q[0] < 0:
+        return -q
+    return q.copy()
+
+
+@njit(cache=True)
+def quat_error(q, q_ref):
+    """Body-frame rotation vector from q_ref to q: log(q_ref^-1 ⊗ q) (the 12-D error state)."""
+    return quat_to_rotvec(quat_multiply(quat_conjugate(q_ref), q))
+
+
+@njit(cache=True)
+def quat_retract(q_ref, delta):
+    """q_ref ⊗ exp(delta): apply a body-frame rotation-vector error to q_ref."""
+    return quat_multiply(q_ref, quat_from_rotvec(delta))
+
+
+@njit(cache=True)
+def tilt_angle(q):
+    """Angle between body z (down) and NED z (down), rad: 0 when level."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    cos_tilt = w * w - x * x - y * y + z * z
+    return math.acos(min(1.0, max(-1.0, cos_tilt)))

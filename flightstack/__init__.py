@@ -1,0 +1,1 @@
+"""The SITL vehicle: IRIS+ physics, worlds, sensors, autopilot and MAVLink 2 links."""

@@ -1,0 +1,321 @@
+"""The MAVLink codec: SI values <-> MAVLink 2 wire fields (cm, mm, cdeg, 1e-7 deg, µs, ms).
+
+Every unit and frame conversion between the project's SI quantities and MAVLink fields lives in
+this module, next to its round-trip tests (tests/unit/test_codec.py). Encoders return pymavlink
+message objects (packed by the link that sends them); decoders take received messages and
+return SI values. No sockets here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS  # noqa: E402
+from flightstack.core.quaternion import quat_to_matrix  # noqa: E402
+
+EARTH_RADIUS_M = 6378137.0
+"""WGS-84 equatorial radius, for the flat-earth local NED <-> geodetic conversion."""
+UINT16_MAX = 65535
+"""OBSTACLE_DISTANCE's marker for an unused bin."""
+OBSTACLE_BINS = 72
+"""Length of OBSTACLE_DISTANCE.distances."""
+LASER_INCREMENT_DEG = 180.0 / (N_LASERS - 1)
+"""Angle between adjacent beams of the fan (DESIGN §4)."""
+LASER_ANGLE_OFFSET_DEG = -90.0
+"""Angle of beam 0 from the nose, positive clockwise seen from above."""
+ROTOR_SPEED_OFFSET_RAD_S = 100.0
+"""PX4's mapping w = 100 + 1000 c of a normalized motor command c in [0, 1]."""
+ROTOR_SPEED_SCALE_RAD_S = 1000.0
+"""See ROTOR_SPEED_OFFSET_RAD_S."""
+NAN_COVARIANCE = [math.nan] + [0.0] * 20
+"""A covariance upper triangle marked unknown (NaN in the first element)."""
+
+
+# ---- time ---------------------------------------------------------------------------------
+
+def time_usec(t_s: float) -> int:
+    """Simulated seconds since boot -> MAVLink time_usec."""
+    return int(round(t_s * 1e6))
+
+
+def time_boot_ms(t_s: float) -> int:
+    """Simulated seconds since boot -> MAVLink time_boot_ms."""
+    return int(round(t_s * 1e3))
+
+
+def seconds_from_usec(t_us: int) -> float:
+    """MAVLink time_usec -> seconds."""
+    return t_us * 1e-6
+
+
+# ---- motor commands -----------------------------------------------------------------------
+
+def command_from_rotor_speed(rotor_speed_rad_s) -> np.ndarray:
+    """Rotor speeds (rad/s) -> normalized PX4 motor commands c = (w - 100) / 1000."""
+    return (np.asarray(rotor_speed_rad_s, dtype=np.float64) - ROTOR_SPEED_OFFSET_RAD_S) / (
+        ROTOR_SPEED_SCALE_RAD_S
+    )
+
+
+def rotor_speed_from_command(command) -> np.ndarray:
+    """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c."""
+    c = np.clip(np.asarray(command, dtype=np.float64), 0.0, 1.0)
+    return ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * c
+
+
+def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, target_component=1):
+    """SET_ACTUATOR_CONTROL_TARGET, group 0, controls[0..3] = motors 1..4 (DESIGN §2)."""
+    controls = [0.0] * 8
+    controls[:4] = [float(c) for c in command_from_rotor_speed(rotor_speed_rad_s)]
+    return mavlink.MAVLink_set_actuator_control_target_message(
+        t_us, 0, target_system, target_component, controls
+    )
+
+
+def decode_actuator_controls(msg) -> np.ndarray:
+    """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped)."""
+    return np.asarray(msg.controls[:4], dtype=np.float64)
+
+
+# ---- geodetic -----------------------------------------------------------------------------
+
+def geodetic_from_ned(p_ned_m, home_lat_deg: float, home_lon_deg: float, home_alt_m: float):
+    """Local NED (m) about home -> (lat_deg, lon_deg, alt_amsl_m), flat-earth approximation."""
+    lat = home_lat_deg + math.degrees(p_ned_m[0] / EARTH_RADIUS_M)
+    lon = home_lon_deg + math.degrees(
+        p_ned_m[1] / (EARTH_RADIUS_M * math.cos(math.radians(home_lat_deg)))
+    )
+    return lat, lon, home_alt_m - p_ned_m[2]
+
+
+def ned_from_geodetic(lat_deg, lon_deg, alt_m, home_lat_deg, home_lon_deg, home_alt_m):
+    """Inverse of geodetic_from_ned."""
+    north = math.radians(lat_deg - home_lat_deg) * EARTH_RADIUS_M
+    east = math.radians(lon_deg - home_lon_deg) * EARTH_RADIUS_M * math.cos(
+        math.radians(home_lat_deg)
+    )
+    return np.array([north, east, home_alt_m - alt_m])
+
+
+def degrees_e7(deg: float) -> int:
+    """Degrees -> 1e-7 degrees (lat/lon fields)."""
+    return int(round(deg * 1e7))
+
+
+def heading_cdeg(yaw_rad: float) -> int:
+    """Yaw (rad, NED) -> heading in centidegrees 0..35999."""
+    return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
+
+
+# ---- telemetry encoders -------------------------------------------------------------------
+
+def attitude(t_s, roll_rad, pitch_rad, yaw_rad, w_frd_rad_s):
+    """ATTITUDE: Euler angles and body rates (rad, rad/s)."""
+    return mavlink.MAVLink_attitude_message(
+        time_boot_ms(t_s), roll_rad, pitch_rad, yaw_rad,
+        float(w_frd_rad_s[0]), float(w_frd_rad_s[1]), float(w_frd_rad_s[2]),
+    )
+
+
+def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s):
+    """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z and body rates."""
+    return mavlink.MAVLink_attitude_quaternion_message(
+        time_boot_ms(t_s), float(q_wxyz[0]), float(q_wxyz[1]), float(q_wxyz[2]),
+        float(q_wxyz[3]), float(w_frd_rad_s[0]), float(w_frd_rad_s[1]), float(w_frd_rad_s[2]),
+        [0.0, 0.0, 0.0, 0.0],
+    )
+
+
+def local_position_ned(t_s, p_ned_m, v_ned_m_s):
+    """LOCAL_POSITION_NED: position (m) and velocity (m/s) in world NED."""
+    return mavlink.MAVLink_local_position_ned_message(
+        time_boot_ms(t_s), *(float(v) for v in p_ned_m), *(float(v) for v in v_ned_m_s)
+    )
+
+
+def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, home):
+    """GLOBAL_POSITION_INT: lat/lon 1e-7 deg, alt/relative_alt mm, velocity cm/s, hdg cdeg."""
+    lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
+    return mavlink.MAVLink_global_position_int_message(
+        time_boot_ms(t_s), degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
+        int(round(-p_ned_m[2] * 1000)),
+        *(int(round(v * 100)) for v in v_ned_m_s), heading_cdeg(yaw_rad),
+    )
+
+
+def gps_raw_int(t_s, p_ned_m, v_ned_m_s, home, satellites=10):
+    """GPS_RAW_INT with a 3D fix: lat/lon 1e-7 deg, alt mm, speeds cm/s, cog cdeg."""
+    lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
+    ground_speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
+    cog = heading_cdeg(math.atan2(v_ned_m_s[1], v_ned_m_s[0])) if ground_speed > 0.1 else 0
+    return mavlink.MAVLink_gps_raw_int_message(
+        time_usec(t_s), 3, degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
+        80, 120, int(round(ground_speed * 100)), cog, satellites,
+        int(round(alt * 1000)), 500, 800, 100, 0, 0,
+    )
+
+
+def home_position(home, q_wxyz=(1.0, 0.0, 0.0, 0.0), t_s=0.0):
+    """HOME_POSITION at the local NED origin (the world's origin on the ground)."""
+    lat, lon, alt = home
+    return mavlink.MAVLink_home_position_message(
+        degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)), 0.0, 0.0, 0.0,
+        [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, time_usec(t_s),
+    )
+
+
+def highres_imu(t_s, specific_force_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss, pressure_hpa,
+                pressure_alt_m, temperature_c):
+    """HIGHRES_IMU: accelerometer (specific force, m/s^2), gyro, mag (gauss), baro."""
+    fields_updated = 0x1FFF  # acc, gyro, mag (3 each), abs/diff pressure, pressure alt, temp
+    return mavlink.MAVLink_highres_imu_message(
+        time_usec(t_s), *(float(v) for v in specific_force_frd_m_s2),
+        *(float(v) for v in gyro_frd_rad_s), *(float(v) for v in mag_frd_gauss),
+        float(pressure_hpa), 0.0, float(pressure_alt_m), float(temperature_c),
+        fields_updated, 0,
+    )
+
+
+def distance_sensor(t_s, range_m, min_m, max_m, sensor_id=0, orientation=25, variance_m2=None):
+    """DISTANCE_SENSOR in cm; orientation 25 = PITCH_270 (downward); covariance in cm^2."""
+    covariance = 255 if variance_m2 is None else min(254, int(round(variance_m2 * 1e4)))
+    current = int(round(min(max(range_m, min_m), max_m) * 100))
+    return mavlink.MAVLink_distance_sensor_message(
+        time_boot_ms(t_s), int(round(min_m * 100)), int(round(max_m * 100)), current,
+        mavlink.MAV_DISTANCE_SENSOR_LASER, sensor_id, orientation, covariance,
+        0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 100,
+    )
+
+
+def decode_distance_sensor(msg) -> float:
+    """DISTANCE_SENSOR.current_distance -> m."""
+    return msg.current_distance / 100.0
+
+
+def obstacle_distances_cm(ranges_m) -> list[int]:
+    """The 72 OBSTACLE_DISTANCE bins: ranges in cm, max+1 (501) for no return, UINT16_MAX."""
+    max_cm = int(round(LASER_MAX_RANGE_M * 100))
+    bins = [UINT16_MAX] * OBSTACLE_BINS
+    for j, r in enumerate(ranges_m):
+        bins[j] = max_cm + 1 if not r < LASER_MAX_RANGE_M else int(round(max(r, 0.0) * 100))
+    return bins
+
+
+def obstacle_distance(t_s, ranges_m):
+    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (DESIGN §4)."""
+    return mavlink.MAVLink_obstacle_distance_message(
+        time_usec(t_s), mavlink.MAV_DISTANCE_SENSOR_LASER, obstacle_distances_cm(ranges_m),
+        0, 0, int(round(LASER_MAX_RANGE_M * 100)), LASER_INCREMENT_DEG, LASER_ANGLE_OFFSET_DEG,
+        mavlink.MAV_FRAME_BODY_FRD,
+    )
+
+
+def decode_obstacle_distance(msg) -> np.ndarray:
+    """OBSTACLE_DISTANCE -> the 30 ranges in m, 5.0 (max range) for no return."""
+    cm = np.asarray(msg.distances[:N_LASERS], dtype=np.float64)
+    ranges = cm / 100.0
+    ranges[cm > msg.max_distance] = LASER_MAX_RANGE_M
+    return np.minimum(ranges, LASER_MAX_RANGE_M)
+
+
+def vision_speed_estimate(t_s, v_ned_m_s, variance_m2_s2=None):
+    """VISION_SPEED_ESTIMATE: the velocity sensor, local NED m/s, covariance row-major 3x3."""
+    if variance_m2_s2 is None:
+        covariance = [math.nan] + [0.0] * 8
+    else:
+        covariance = [0.0] * 9
+        covariance[0] = covariance[4] = covariance[8] = float(variance_m2_s2)
+    return mavlink.MAVLink_vision_speed_estimate_message(
+        time_usec(t_s), *(float(v) for v in v_ned_m_s), covariance, 0
+    )
+
+
+def decode_vision_speed(msg) -> np.ndarray:
+    """VISION_SPEED_ESTIMATE -> v_ned_m_s."""
+    return np.array([msg.x, msg.y, msg.z])
+
+
+def decode_attitude_quaternion(msg) -> tuple[np.ndarray, np.ndarray]:
+    """ATTITUDE_QUATERNION -> (q_wxyz, w_frd_rad_s)."""
+    return (np.array([msg.q1, msg.q2, msg.q3, msg.q4]),
+            np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
+
+
+def odometry(t_s, x, pose_variance=None):
+    """ODOMETRY from motion capture: frame LOCAL_NED, child BODY_FRD, estimator MOCAP.
+
+    Velocity is expressed in the child frame (body FRD) as MAVLink specifies; ``x`` is the
+    13-D state, whose velocity is NED.
+    """
+    q = x[6:10]
+    v_frd = quat_to_matrix(np.asarray(q, dtype=np.float64)).T @ np.asarray(x[3:6])
+    if pose_variance is None:
+        pose_cov = NAN_COVARIANCE
+    else:
+        pose_cov = [0.0] * 21
+        for k in (0, 6, 11, 15, 18, 20):
+            pose_cov[k] = float(pose_variance)
+    return mavlink.MAVLink_odometry_message(
+        time_usec(t_s), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+        float(x[0]), float(x[1]), float(x[2]), [float(v) for v in q],
+        float(v_frd[0]), float(v_frd[1]), float(v_frd[2]),
+        float(x[10]), float(x[11]), float(x[12]), pose_cov, NAN_COVARIANCE, 0,
+        mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
+    )
+
+
+def decode_odometry(msg) -> np.ndarray:
+    """ODOMETRY (LOCAL_NED / BODY_FRD) -> the 13-D state with NED velocity."""
+    q = np.array(msg.q, dtype=np.float64)
+    v_body = np.array([msg.vx, msg.vy, msg.vz])
+    v_ned = v_body if msg.child_frame_id != mavlink.MAV_FRAME_BODY_FRD else (
+        quat_to_matrix(q) @ v_body
+    )
+    return np.concatenate([[msg.x, msg.y, msg.z], v_ned, q,
+                           [msg.rollspeed, msg.pitchspeed, msg.yawspeed]])
+
+
+def servo_output_raw(t_s, command):
+    """SERVO_OUTPUT_RAW: motor commands c in [0, 1] as PWM 1000..2000 µs (0 when stopped)."""
+    pwm = [0] * 16
+    for i, c in enumerate(command[:4]):
+        pwm[i] = int(round(1000 + 1000 * min(max(c, 0.0), 1.0)))
+    return mavlink.MAVLink_servo_output_raw_message(time_usec(t_s) & 0xFFFFFFFF, 0, *pwm)
+
+
+def actuator_output_status(t_s, command):
+    """ACTUATOR_OUTPUT_STATUS: the four normalized motor outputs."""
+    values = [0.0] * 32
+    values[:4] = [float(c) for c in command[:4]]
+    return mavlink.MAVLink_actuator_output_status_message(time_usec(t_s), 0b1111, values)
+
+
+def battery_status(voltage_v, current_a, consumed_mah, remaining_pct):
+    """BATTERY_STATUS: cells in mV (first cell = pack voltage), cA, mAh, %."""
+    voltages = [UINT16_MAX] * 10
+    voltages[0] = int(round(voltage_v * 1000))
+    return mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, voltages,
+        int(round(current_a * 100)), int(round(consumed_mah)), -1, int(remaining_pct), 0,
+        mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+    )
+
+
+def sys_status(present, enabled, health, voltage_v, current_a, remaining_pct, errors_comm=0,
+               drop_rate_pct=0.0):
+    """SYS_STATUS: sensor bitmasks, battery mV/cA/%, comm drop rate in 0.01 %."""
+    return mavlink.MAVLink_sys_status_message(
+        present, enabled, health, 0, int(round(voltage_v * 1000)), int(round(current_a * 100)),
+        int(remaining_pct), int(round(drop_rate_pct * 100)), errors_comm, 0, 0, 0, 0, 0, 0, 0,
+    )
+
+
+def system_time(unix_s: float, t_s: float):
+    """SYSTEM_TIME: unix time in µs and time since boot in ms."""
+    return mavlink.MAVLink_system_time_message(int(unix_s * 1e6), time_boot_ms(t_s))

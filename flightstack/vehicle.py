@@ -1,0 +1,178 @@
+"""The simulated airframe: physical state, motors, ground contact and crash detection.
+
+The vehicle integrates the true parameters (``flightstack.core.dynamics``) over one control
+period at a time. It knows nothing of modes or MAVLink: the autopilot gives it rotor targets
+and says whether a ground contact is a landing. DESIGN §2 defines a crash: the body touching an
+obstacle, or the ground outside a landing, or climbing above the obstacles' height; a crashed
+vehicle stops its motors and freezes until it is reset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.core.dynamics import SUBSTEPS, integrate, rotor_targets
+from flightstack.core.geometry import signed_distance_many
+from flightstack.core.layout import CONTROL_PERIOD_S, STATE
+from flightstack.core.params import QuadrotorParams
+from flightstack.core.quaternion import quat_from_euler, quat_to_matrix, tilt_angle
+
+CHECKS_PER_STEP = 4
+"""Collision checks per control period (every 12.5 ms: 6 cm of travel at 5 m/s)."""
+AIRBORNE_CLEARANCE_M = 0.02
+"""The body's lowest corner must be this high for the vehicle to count as airborne."""
+LANDING_MAX_DESCENT_M_S = 1.5
+"""Touching down faster than this is a crash even when landing."""
+LANDING_MAX_TILT_RAD = math.radians(35.0)
+"""Touching down more tilted than this is a crash even when landing."""
+
+
+def body_sample_points_frd(box_m) -> np.ndarray:
+    """Corners and edge midpoints of the collision box's top and bottom faces (16, 3), FRD."""
+    hl, hw, hh = 0.5 * box_m[0], 0.5 * box_m[1], 0.5 * box_m[2]
+    rim = [(hl, hw), (hl, 0.0), (hl, -hw), (0.0, -hw), (-hl, -hw), (-hl, 0.0), (-hl, hw),
+           (0.0, hw)]
+    return np.array([(x, y, z) for z in (-hh, hh) for x, y in rim])
+
+
+@dataclass
+class StepResult:
+    """What happened during one control period."""
+
+    crashed: bool = False
+    """A crash happened during this step."""
+    reason: str = ""
+    """Why, for the CRASH: STATUSTEXT."""
+    touched_ground: bool = False
+    """The body touched the ground during this step."""
+    landed: bool = False
+    """The vehicle is resting on the ground at the end of the step."""
+
+
+class Vehicle:
+    """The airframe's 17-D physical state (13-D state + actual rotor speeds) and its events."""
+
+    def __init__(self, params: QuadrotorParams, world):
+        self.params = params
+        self.packed = params.packed()
+        self.world = world
+        self.s = np.zeros(STATE.vehicle_size)
+        self.s[6] = 1.0
+        self.crashed = False
+        self.crash_reason = ""
+        self.held = False
+        self.airborne = False
+        self._body_points = body_sample_points_frd(params.collision_box_m)
+        self._bottom = self._body_points[self._body_points[:, 2] > 0]
+
+    @property
+    def x(self) -> np.ndarray:
+        """The 13-D state (a copy)."""
+        return self.s[:13].copy()
+
+    def reset(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> None:
+        """Place the vehicle (DESIGN §2 reset): level, rotors at hover, crash cleared.
+
+        In the air it is held in place (the instrumented rig) until ``release``; on the
+        ground it rests on its landing gear.
+        """
+        self.s[:] = 0.0
+        half_height = 0.5 * self.params.collision_box_m[2]
+        p = np.array(p_ned_m, dtype=np.float64)
+        on_ground = p[2] >= -half_height - AIRBORNE_CLEARANCE_M
+        if on_ground:
+            p[2] = -half_height
+        self.s[STATE.p_ned] = p
+        self.s[STATE.v_ned] = np.zeros(3) if on_ground else np.asarray(v_ned_m_s, dtype=float)
+        self.s[STATE.q_wxyz] = quat_from_euler(0.0, 0.0, yaw_rad)
+        self.s[STATE.rotor_speed] = 0.0 if on_ground else self.params.hover_speed_rad_s
+        self.crashed = False
+        self.crash_reason = ""
+        self.held = not on_ground
+        self.airborne = not on_ground
+
+    def release(self) -> None:
+        """Let go of a vehicle held in the air after a reset."""
+        self.held = False
+
+    def targets(self, rotor_speed_rad_s, low_rad_s: float) -> np.ndarray:
+        """Rotor targets after the true vehicle's bias and limits (``low`` 0 when stopped)."""
+        target, _ = rotor_targets(np.asarray(rotor_speed_rad_s, dtype=np.float64), self.packed,
+                                  low_rad_s)
+        return target
+
+    def step(self, target, landing_allowed: bool, dt: float = CONTROL_PERIOD_S) -> StepResult:
+        """Integrate one period under constant rotor targets, checking for collisions."""
+        result = StepResult()
+        if self.crashed or self.held:
+            result.landed = not self.airborne and not self.crashed
+            return result
+        n = SUBSTEPS // CHECKS_PER_STEP
+        h = dt / SUBSTEPS
+        for _ in range(CHECKS_PER_STEP):
+            self.s = integrate(self.s, target, self.packed, h, n, True, True)
+            if not np.all(np.isfinite(self.s)):
+                self._crash(result, "non-finite state")
+                return result
+            reason = self._collision()
+            if reason:
+                self._crash(result, reason)
+                return result
+            self._ground(result, landing_allowed)
+            if result.crashed:
+                return result
+        result.landed = not self.airborne
+        return result
+
+    def _world_points(self, points_frd) -> np.ndarray:
+        """Body points in NED world coordinates."""
+        r = quat_to_matrix(self.s[STATE.q_wxyz])
+        return self.s[STATE.p_ned] + points_frd @ r.T
+
+    def _collision(self) -> str:
+        """Name of the obstacle contact or ceiling violation, or '' when clear."""
+        world = self.world
+        p = self.s[STATE.p_ned]
+        if -p[2] > world.max_obstacle_height_m:
+            return f"climbed above the obstacles ({-p[2]:.2f} m > {world.max_obstacle_height_m} m)"
+        cylinders, walls = world.obstacles_near(p[0], p[1], 1.0)
+        if cylinders.shape[0] == 0 and walls.shape[0] == 0 and not math.isfinite(world.ceiling_m):
+            return ""
+        d = signed_distance_many(self._world_points(self._body_points), cylinders, walls,
+                                 world.ceiling_m, False)
+        if d <= 0.0:
+            return f"hit an obstacle at n={p[0]:.2f} e={p[1]:.2f} alt={-p[2]:.2f} m"
+        return ""
+
+    def _ground(self, result: StepResult, landing_allowed: bool) -> None:
+        """Classify ground contact: resting, a landing, or a crash."""
+        lowest = float(np.max(self._world_points(self._bottom)[:, 2]))
+        if lowest < -AIRBORNE_CLEARANCE_M:
+            self.airborne = True
+            return
+        if lowest <= 0.0:
+            return
+        result.touched_ground = True
+        if not self.airborne:
+            return
+        descent = self.s[5]
+        tilt = tilt_angle(self.s[STATE.q_wxyz])
+        if not landing_allowed:
+            self._crash(result, f"hit the ground at {math.hypot(*self.s[3:6]):.2f} m/s")
+        elif descent > LANDING_MAX_DESCENT_M_S or tilt > LANDING_MAX_TILT_RAD:
+            self._crash(result, f"hard landing ({descent:.2f} m/s, {math.degrees(tilt):.0f} deg)")
+        else:
+            self.airborne = False
+
+    def _crash(self, result: StepResult, reason: str) -> None:
+        """Stop the motors and freeze the vehicle."""
+        self.crashed = True
+        self.crash_reason = reason
+        self.s[STATE.rotor_speed] = 0.0
+        self.s[STATE.v_ned] = 0.0
+        self.s[STATE.w_frd] = 0.0
+        result.crashed = True
+        result.reason = reason

@@ -1,0 +1,43 @@
+"""``mpcgps world NAME|FILE --seed S --out F.json``: write a built-in or checked world file.
+
+The forest is written in its generator form (``"generator": {"name": "forest", "seed": S}``),
+every other world with its obstacles listed; see flightstack/core/world.py for the format.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.core.errors import WorldError
+from flightstack.core.world import WORLD_NAMES, save_world, world_by_name_or_file
+
+
+def _parser() -> argparse.ArgumentParser:
+    """Arguments of ``mpcgps world``."""
+    parser = argparse.ArgumentParser(
+        prog="mpcgps world", description="Write a world file (DESIGN §5).")
+    parser.add_argument("world", metavar="NAME|FILE",
+                        help=f"a built-in world ({', '.join(WORLD_NAMES)}) or a world file")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the forest and winding-hallway generators (default 0)")
+    parser.add_argument("--out", type=Path, required=True, help="world file to write (.json)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the world; print where. Returns 0, or 2 with a message on stderr on bad input."""
+    args = _parser().parse_args(argv)
+    try:
+        world = world_by_name_or_file(args.world, args.seed)
+        path = save_world(world, args.out)
+    except (WorldError, OSError) as error:
+        print(f"mpcgps world: error: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote world {world.name!r} (seed {world.seed}) to {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

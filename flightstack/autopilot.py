@@ -184,6 +184,10 @@ class Autopilot:
         """Ground contact is a landing (not a crash) when disarmed or in LAND."""
         return not self.armed or self.mode == (MAIN_AUTO, SUB_LAND)
 
+    def uses_builtin_controller(self) -> bool:
+        """Armed in a mode the built-in controller flies (not OFFBOARD, not idle on ground)."""
+        return self.armed and self.mode[0] != MAIN_OFFBOARD
+
     def slice_targets(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotor speeds for the next 0.01 s slice and the lower speed limit to apply."""
         if not self.armed:

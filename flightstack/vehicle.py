@@ -104,15 +104,17 @@ class Vehicle:
                                   low_rad_s)
         return target
 
-    def step(self, target, landing_allowed: bool, dt: float = CONTROL_PERIOD_S) -> StepResult:
-        """Integrate one period under constant rotor targets, checking for collisions."""
+    def step(self, target, landing_allowed: bool, dt: float = CONTROL_PERIOD_S,
+             checks: int = CHECKS_PER_STEP) -> StepResult:
+        """Integrate dt at 400 Hz under constant rotor targets, checking contacts ``checks`` times.
+        """
         result = StepResult()
         if self.crashed or self.held:
             result.landed = not self.airborne and not self.crashed
             return result
-        n = SUBSTEPS // CHECKS_PER_STEP
-        h = dt / SUBSTEPS
-        for _ in range(CHECKS_PER_STEP):
+        n = max(1, round(dt / (CONTROL_PERIOD_S / SUBSTEPS) / checks))
+        h = dt / (n * checks)
+        for _ in range(checks):
             self.s = integrate(self.s, target, self.packed, h, n, True, True)
             if not np.all(np.isfinite(self.s)):
                 self._crash(result, "non-finite state")

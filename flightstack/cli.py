@@ -1,0 +1,42 @@
+"""The ``mpcgps`` command: one console script whose subcommands live in their packages.
+
+Each subcommand's module is imported only when it is run, so ``mpcgps deploy`` never imports
+torch or ``training``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+SUBCOMMANDS = {
+    "sitl": ("flightstack.sitlcli", "run the SITL vehicle process"),
+    "world": ("flightstack.worldcli", "write a built-in world to a JSON file"),
+    "demo": ("flightstack.demo", "short end-to-end demo on the default world"),
+}
+"""Subcommand -> (module with main(argv) -> int, one-line help)."""
+
+
+def usage() -> str:
+    """The help text listing the subcommands."""
+    lines = ["usage: mpcgps COMMAND [ARGS...]", "", "commands:"]
+    lines += [f"  {name:<10} {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``mpcgps COMMAND ...`` to the command's module."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"mpcgps: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    return module.main(rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

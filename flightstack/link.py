@@ -1,0 +1,171 @@
+"""One MAVLink 2 link over UDP: socket, packer, per-datagram parser, peers and its .tlog.
+
+As PX4 SITL does, the vehicle binds the link's local port and sends to its remote port, where
+clients listen (``udpin:0.0.0.0:14540``); it also answers every address that sends to the local
+port. Each datagram is parsed on its own, so a truncated or corrupt frame never poisons the
+next one; every reject is counted by kind.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import struct
+import time
+from collections import Counter
+from pathlib import Path
+
+from flightstack.core.codec import mavlink
+
+log = logging.getLogger(__name__)
+
+PEER_TIMEOUT_S = 10.0
+"""Forget a peer that has been silent this long (wall time)."""
+MAX_PEERS = 8
+"""At most this many answering peers besides the remote address."""
+STATUSTEXT_CHUNK = 50
+"""Characters per STATUSTEXT (longer texts are sent as chunks sharing an id)."""
+
+
+class Link:
+    """A bound UDP socket speaking MAVLink 2 as system ``system_id``, component 1."""
+
+    def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int],
+                 system_id: int, tlog_path: Path | None, allowed: frozenset[str] | None = None):
+        self.name = name
+        self.remote = remote
+        self.allowed = allowed
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.peers: dict[tuple[str, int], float] = {}
+        self.rejects: Counter[str] = Counter()
+        self.received = 0
+        self.sent = 0
+        self.withheld = 0
+        self._text_id = 0
+        self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
+        self.tlog_path = tlog_path
+
+    def fileno(self) -> int:
+        """For select()."""
+        return self.sock.fileno()
+
+    @property
+    def local_port(self) -> int:
+        """The bound port."""
+        return self.sock.getsockname()[1]
+
+    def send(self, msg) -> None:
+        """Pack and send to the remote address and every live peer; log to the tlog.
+
+        A link with an allow-list (the API link in ``onboard`` mode) withholds every other
+        message type: the guarantee that no position ever leaves it (DESIGN §1).
+        """
+        if self.allowed is not None and msg.get_type() not in self.allowed:
+            self.withheld += 1
+            return
+        buf = msg.pack(self.mav)
+        for addr in self._targets():
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError as exc:  # e.g. ECONNREFUSED surfaced on UDP; the peer is gone
+                log.debug("%s: send to %s failed: %s", self.name, addr, exc)
+        self.sent += 1
+        self._log(buf)
+
+    def send_text(self, severity: int, text: str) -> None:
+        """STATUSTEXT, chunked as MAVLink 2 specifies when longer than 50 characters."""
+        chunks = [text[i:i + STATUSTEXT_CHUNK] for i in range(0, len(text), STATUSTEXT_CHUNK)]
+        if len(chunks) == 1:
+            self.send(mavlink.MAVLink_statustext_message(severity, text.encode(), 0, 0))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        for seq, chunk in enumerate(chunks):
+            self.send(mavlink.MAVLink_statustext_message(severity, chunk.encode(),
+                                                         self._text_id, seq))
+        if len(chunks[-1]) == STATUSTEXT_CHUNK:
+            self.send(mavlink.MAVLink_statustext_message(severity, b"", self._text_id,
+                                                         len(chunks)))
+
+    def receive(self) -> list:
+        """Drain the socket: the valid messages received, with their sender in ``_sender``."""
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError as exc:
+                log.debug("%s: receive failed: %s", self.name, exc)
+                return out
+            self._log(data)
+            self._note_peer(addr)
+            for msg in self._parse(data):
+                msg._sender = addr
+                out.append(msg)
+
+    def _parse(self, data: bytes) -> list:
+        """Messages of one datagram; rejects are counted, never raised."""
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink raises on some malformed input even when robust
+            self.rejects["malformed"] += 1
+            log.debug("%s: parse error %s", self.name, exc)
+            msgs = []
+        if self.mav.buf_len() > 0:
+            self.rejects["truncated"] += 1
+        self._reset_parser()
+        good = []
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                reason = getattr(msg, "reason", "")
+                self.rejects["bad_crc" if "CRC" in reason else "bad_data"] += 1
+            elif kind.startswith("UNKNOWN"):
+                self.rejects["unknown_id"] += 1
+            else:
+                self.received += 1
+                good.append(msg)
+        return good
+
+    def _reset_parser(self) -> None:
+        """Drop any partial frame so the next datagram parses from scratch."""
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
+    def _note_peer(self, addr) -> None:
+        """Remember who talks to us, so they get answers too."""
+        now = time.monotonic()
+        if addr != self.remote and (addr in self.peers or len(self.peers) < MAX_PEERS):
+            self.peers[addr] = now
+        for peer, seen in list(self.peers.items()):
+            if now - seen > PEER_TIMEOUT_S:
+                del self.peers[peer]
+
+    def _targets(self):
+        """Remote address first, then peers."""
+        yield self.remote
+        yield from self.peers
+
+    def _log(self, buf: bytes) -> None:
+        """Append to the tlog: 8-byte big-endian unix time in µs, then the raw bytes."""
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+
+    def flush(self) -> None:
+        """Push the tlog to disk."""
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    def close(self) -> None:
+        """Close socket and tlog."""
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        self.sock.close()

@@ -1,0 +1,635 @@
+"""The SITL vehicle process: physics, sensors and autopilot behind a GCS and an API link.
+
+Ports follow PX4 SITL (DESIGN §1): instance i binds GCS 18570+i (sending to 14550) and API
+14580+i (sending to 14540+i), system id 1+i, component 1. Time advances one 0.05 s control
+step at a time, either against the wall clock (``speed`` x real time, zero-order hold of the
+last motor command) or in lockstep with the API link's controller (DESIGN §3): the vehicle
+publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with that
+frame's time_usec arrives.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import signal
+import struct
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from flightstack import telemetry
+from flightstack.autopilot import (
+    CONTROL_SLICES,
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    SUB_LAND,
+    SUB_TAKEOFF,
+    Autopilot,
+    custom_mode,
+)
+from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from flightstack.core.geometry import signed_distance
+from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.params import model_error_pair
+from flightstack.core.world import World, world_by_name_or_file
+from flightstack.link import Link
+from flightstack.parameters import ParameterTable, param_specs
+from flightstack.sensors import NoiseStd, Sensors
+from flightstack.vehicle import Vehicle
+
+log = logging.getLogger(__name__)
+
+MAV_CMD_RESET = 31010
+"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+LOCKSTEP_SILENCE_S = 5.0
+"""Wall time without the controller's answer before lockstep is abandoned."""
+WAIT_HEARTBEAT_S = 1.0
+"""While waiting in lockstep, heartbeats still go out at 1 Hz of wall time."""
+TEXT_MIN_INTERVAL_S = 1.0
+"""Rate limit of repeated reject reports (wall time)."""
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home (Zurich): latitude, longitude (deg), altitude AMSL (m)."""
+FTP_NAK = 129
+FTP_ACK = 128
+FTP_ERR_UNKNOWN_COMMAND = 7
+FTP_ERR_FILE_NOT_FOUND = 10
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything `mpcgps sitl` is started with."""
+
+    instance: int = 0
+    """Instance index: shifts every port by it; system id 1 + instance."""
+    world: str = "cylinder"
+    """World name (cylinder, hallway, forest, winding-hallway) or JSON file."""
+    seed: int = 0
+    """World generator seed and sensor noise seed."""
+    api_link: str = "instrumented"
+    """'instrumented' (motion capture on the API link) or 'onboard' (onboard sensors only)."""
+    lockstep: bool = False
+    """Step only when the API link's controller answers each frame."""
+    speed: float = 1.0
+    """Real-time factor when not in lockstep."""
+    model_error: str = "none"
+    """none, mass, rotor-bias or perturbed (paper §V-B)."""
+    bind_host: str = "127.0.0.1"
+    """Address the links bind."""
+    remote_host: str = "127.0.0.1"
+    """Address the links send to."""
+    gcs_local_port: int | None = None
+    """Override of 18570 + instance."""
+    gcs_remote_port: int | None = None
+    """Override of 14550."""
+    api_local_port: int | None = None
+    """Override of 14580 + instance."""
+    api_remote_port: int | None = None
+    """Override of 14540 + instance."""
+    log_dir: Path | None = Path("logs")
+    """Where the .tlog of each link is written; None writes none."""
+    noise_scale: float = 1.0
+    """Initial SIM_NOISE_SCALE (0 = exact sensors)."""
+    home: tuple[float, float, float] = DEFAULT_HOME
+    """Geodetic home of the local NED origin."""
+    max_steps: int | None = None
+    """Stop after this many control steps (None: run until signalled)."""
+
+    def ports(self) -> dict[str, int]:
+        """Local and remote ports of both links."""
+        i = self.instance
+        return {
+            "gcs_local": self.gcs_local_port or 18570 + i,
+            "gcs_remote": self.gcs_remote_port or 14550,
+            "api_local": self.api_local_port or 14580 + i,
+            "api_remote": self.api_remote_port or 14540 + i,
+        }
+
+
+@dataclass
+class RejectLog:
+    """Counts of bad input that is not a link-level parse failure."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    """Rejects by kind."""
+    last_text: dict[str, float] = field(default_factory=dict)
+    """Wall time of the last report of each kind."""
+
+    def add(self, kind: str) -> bool:
+        """Count one; True when a report is due (rate-limited)."""
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = time.monotonic()
+        if now - self.last_text.get(kind, -math.inf) >= TEXT_MIN_INTERVAL_S:
+            self.last_text[kind] = now
+            return True
+        return False
+
+
+class SitlServer:
+    """One simulated vehicle and its two MAVLink links."""
+
+    def __init__(self, config: SitlConfig, world: World | None = None):
+        self.config = config
+        self.system_id = 1 + config.instance
+        self.world = world or world_by_name_or_file(config.world, config.seed)
+        true_params, nominal = model_error_pair(config.model_error)
+        self.vehicle = Vehicle(true_params, self.world)
+        self.params = ParameterTable(param_specs(self.system_id, config.seed))
+        self.params.set("SIM_NOISE_SCALE", config.noise_scale)
+        self.autopilot = Autopilot(nominal, self.params)
+        self.sensors = Sensors(np.random.default_rng(config.seed), self._noise(),
+                               config.home[2])
+        self.rejects = RejectLog()
+        self.t_s = 0.0
+        self.step_index = 0
+        self.frame = None
+        self.targets = np.zeros(4)
+        self.consumed_mah = 0.0
+        self.running = False
+        self.lockstep_active = config.lockstep
+        self.controller_answered = False
+        self._released = False
+        self.links: list[Link] = []
+        self.gcs: Link | None = None
+        self.api: Link | None = None
+        self.schedules: dict[str, telemetry.StreamSchedule] = {}
+
+    # ---- lifetime ----------------------------------------------------------------------------
+
+    def open(self) -> SitlServer:
+        """Bind both links and place the vehicle at the world's start."""
+        cfg = self.config
+        ports = self.ports = cfg.ports()
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+        tlog_dir = cfg.log_dir
+        if tlog_dir is not None:
+            tlog_dir.mkdir(parents=True, exist_ok=True)
+
+        def tlog(name):
+            if tlog_dir is None:
+                return None
+            return tlog_dir / f"sitl{cfg.instance}_{stamp}_{name}.tlog"
+
+        self.gcs = Link("gcs", (cfg.bind_host, ports["gcs_local"]),
+                        (cfg.remote_host, ports["gcs_remote"]), self.system_id, tlog("gcs"))
+        allowed = telemetry.ONBOARD_ALLOWED if cfg.api_link == "onboard" else None
+        self.api = Link("api", (cfg.bind_host, ports["api_local"]),
+                        (cfg.remote_host, ports["api_remote"]), self.system_id, tlog("api"),
+                        allowed)
+        self.links = [self.gcs, self.api]
+        api_rates = (telemetry.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
+                     else telemetry.API_INSTRUMENTED_STREAMS_HZ)
+        self.schedules = {"gcs": telemetry.StreamSchedule(telemetry.GCS_STREAMS_HZ),
+                          "api": telemetry.StreamSchedule(api_rates)}
+        start = self.world.start
+        self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
+        self._sample()
+        log.info("sitl %d: world %s, GCS udp %s:%d -> %d, API udp %s:%d -> %d (%s%s)",
+                 cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
+                 ports["gcs_remote"], cfg.bind_host, ports["api_local"], ports["api_remote"],
+                 cfg.api_link, ", lockstep" if cfg.lockstep else f", {cfg.speed:g}x real time")
+        return self
+
+    def close(self) -> None:
+        """Close links and tlogs."""
+        for link in self.links:
+            link.close()
+        self.links = []
+
+    def __enter__(self) -> SitlServer:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def stop(self, *_args) -> None:
+        """Signal handler: finish the current step and shut down cleanly."""
+        self.running = False
+
+    # ---- main loop ---------------------------------------------------------------------------
+
+    def run(self) -> int:
+        """Serve until stopped (SIGINT/SIGTERM) or max_steps; returns the exit code."""
+        self.running = True
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self.stop)
+        self._publish()
+        next_tick = time.monotonic()
+        last_flush = time.monotonic()
+        while self.running:
+            if self.lockstep_active:
+                if not self._wait_for_controller():
+                    continue
+                next_tick = time.monotonic()
+            else:
+                next_tick += CONTROL_PERIOD_S / self.config.speed
+                if not self._serve_until(next_tick):
+                    continue
+                if time.monotonic() - next_tick > 0.5:
+                    next_tick = time.monotonic()
+            self.tick()
+            if self.config.max_steps is not None and self.step_index >= self.config.max_steps:
+                break
+            if time.monotonic() - last_flush > 1.0:
+                for link in self.links:
+                    link.flush()
+                last_flush = time.monotonic()
+        log.info("sitl %d: stopped at t=%.2f s after %d steps", self.config.instance,
+                 self.t_s, self.step_index)
+        return 0
+
+    def _serve_until(self, deadline: float) -> bool:
+        """Handle input until the wall-clock deadline; False if stopped meanwhile."""
+        while self.running:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return True
+            self._poll(min(remaining, 0.2))
+            if self.lockstep_active:
+                return False
+        return False
+
+    def _wait_for_controller(self) -> bool:
+        """Lockstep: serve input until the command for the current frame arrives."""
+        waited_since = time.monotonic()
+        last_beat = waited_since
+        self._released = False
+        while self.running and not self._released:
+            self._poll(0.2)
+            now = time.monotonic()
+            if self._released:
+                break
+            if now - last_beat >= WAIT_HEARTBEAT_S:
+                last_beat = now
+                snap = self._snapshot()
+                for link in self.links:
+                    link.send(telemetry.heartbeat(snap))
+                if not self.controller_answered:
+                    self._send_frame(snap)
+            if self.controller_answered and now - waited_since > LOCKSTEP_SILENCE_S:
+                self.lockstep_active = False
+                self._say(4, "Lockstep: controller silent for 5 s, running in real time")
+                return False
+        return self._released
+
+    def _poll(self, timeout: float) -> None:
+        """Wait up to timeout for datagrams and handle every message received."""
+        try:
+            ready, _, _ = select.select(self.links, [], [], max(timeout, 0.0))
+        except InterruptedError:
+            return
+        for link in ready:
+            for msg in link.receive():
+                self._handle(link, msg)
+
+    def tick(self) -> None:
+        """One control period: autopilot, physics, sensors, then publish the new frame."""
+        ap = self.autopilot
+        vehicle = self.vehicle
+        ap.check_failsafe(self.t_s, vehicle)
+        was_crashed = vehicle.crashed
+        if ap.uses_builtin_controller():
+            slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
+            for _ in range(CONTROL_SLICES):
+                speeds, low = ap.slice_targets(vehicle.x)
+                self.targets = vehicle.targets(speeds, low)
+                result = vehicle.step(self.targets, ap.landing_allowed(), slice_dt, checks=1)
+                if result.crashed:
+                    break
+        else:
+            speeds, low = ap.slice_targets(vehicle.x)
+            self.targets = vehicle.targets(speeds, low)
+            result = vehicle.step(self.targets, ap.landing_allowed())
+        self.t_s = round(self.t_s + CONTROL_PERIOD_S, 9)
+        self.step_index += 1
+        if result.crashed and not was_crashed:
+            ap.on_crash(f"{result.reason} t={self.t_s:.2f} s")
+        ap.after_step(self.t_s, vehicle.x, result.landed)
+        current = 12.0 * float(np.mean(self.targets)) / 800.0 if ap.armed else 0.4
+        self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
+        self._sample()
+        self._publish()
+
+    def _sample(self) -> None:
+        """Read the sensors for the current state."""
+        self.frame = self.sensors.sample(self.t_s, self.vehicle.s, self.targets,
+                                         self.vehicle.packed, self.world, True)
+
+    # ---- output ------------------------------------------------------------------------------
+
+    def _snapshot(self) -> telemetry.Snapshot:
+        """The vehicle's status for the message builders."""
+        ap = self.autopilot
+        vehicle = self.vehicle
+        if vehicle.crashed:
+            status = mavlink.MAV_STATE_EMERGENCY
+        elif ap.armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        if ap.mode[0] == MAIN_OFFBOARD:
+            extra = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        else:
+            extra = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        if not vehicle.airborne:
+            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif ap.mode == (MAIN_AUTO, SUB_TAKEOFF):
+            landed = mavlink.MAV_LANDED_STATE_TAKEOFF
+        elif ap.mode == (MAIN_AUTO, SUB_LAND):
+            landed = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+        health = telemetry.SENSOR_BITS
+        if vehicle.crashed:
+            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        command = codec.command_from_rotor_speed(self.targets) if ap.armed else np.zeros(4)
+        return telemetry.Snapshot(
+            t_s=self.t_s, x=vehicle.x, frame=self.frame, command=np.clip(command, 0, 1),
+            armed=ap.armed, custom_mode=custom_mode(ap.mode), base_mode_extra=extra,
+            system_status=status, landed_state=landed, health=health,
+            errors_comm=self.reject_total(), consumed_mah=self.consumed_mah,
+            home=self.config.home,
+        )
+
+    def reject_total(self) -> int:
+        """Every rejected input so far: parse failures on both links and refused content."""
+        return sum(sum(link.rejects.values()) for link in self.links) + sum(
+            self.rejects.counts.values())
+
+    def _publish(self) -> None:
+        """Queued texts, due streams on both links, then the API link's frame (DESIGN §3)."""
+        snap = self._snapshot()
+        for severity, text in self.autopilot.events.texts:
+            for link in self.links:
+                link.send_text(severity, text)
+        self.autopilot.events.texts.clear()
+        for link in self.links:
+            for name in self.schedules[link.name].due(self.t_s):
+                link.send(telemetry.build(name, snap))
+        self._send_frame(snap)
+
+    def _send_frame(self, snap: telemetry.Snapshot) -> None:
+        """The per-step sensor frame on the API link, all stamped with the step's time."""
+        names = (telemetry.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
+                 else telemetry.ONBOARD_FRAME)
+        for name in names:
+            self.api.send(telemetry.build(name, snap))
+
+    def _say(self, severity: int, text: str) -> None:
+        """STATUSTEXT on both links now."""
+        log.info("%s", text)
+        for link in self.links:
+            link.send_text(severity, text)
+
+    def _ack(self, link: Link, msg, command: int, result: int, reason: str = "") -> None:
+        """COMMAND_ACK from 1/1 to the sender (MAVSDK requires the source to match)."""
+        if reason:
+            self._say(4 if result != mavlink.MAV_RESULT_ACCEPTED else 6, reason)
+        link.send(mavlink.MAVLink_command_ack_message(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    # ---- input -------------------------------------------------------------------------------
+
+    def _addressed_to_us(self, msg) -> bool:
+        """Commands for system 0 or ours, component 0 or 1."""
+        system = getattr(msg, "target_system", 0)
+        component = getattr(msg, "target_component", 0)
+        return system in (0, self.system_id) and component in (0, 1)
+
+    def _handle(self, link: Link, msg) -> None:
+        """Dispatch one received message."""
+        kind = msg.get_type()
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is None:
+            return
+        if hasattr(msg, "target_system") and not self._addressed_to_us(msg):
+            return
+        try:
+            handler(link, msg)
+        except (ValueError, OverflowError, TypeError) as exc:
+            if self.rejects.add("bad_content"):
+                self._say(4, f"Rejected {kind}: {exc}")
+
+    def _on_set_actuator_control_target(self, link: Link, msg) -> None:
+        """Motor command (DESIGN §2): NaN/inf drops it; values outside [0, 1] clamp."""
+        controls = codec.decode_actuator_controls(msg)
+        if msg.group_mlx != 0:
+            return
+        if not np.all(np.isfinite(controls)):
+            if self.rejects.add("nonfinite_motor_command"):
+                self._say(4, "Rejected non-finite motor command")
+            return
+        if np.any((controls < 0) | (controls > 1)) and self.rejects.add("clamped_motor_command"):
+            self._say(5, "Motor command outside [0, 1] clamped")
+        self.autopilot.motor_command(self.t_s, controls)
+        if link is self.api and self.config.lockstep:
+            if msg.time_usec == codec.time_usec(self.t_s):
+                self.controller_answered = True
+                self._released = True
+                if not self.lockstep_active:
+                    self.lockstep_active = True
+                    self._say(6, "Lockstep: controller answered, back in lockstep")
+
+    def _on_command_long(self, link: Link, msg) -> None:
+        """COMMAND_LONG."""
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7]
+        self._command(link, msg, msg.command, params)
+
+    def _on_command_int(self, link: Link, msg) -> None:
+        """COMMAND_INT (x, y as integers; only the commands that take no position)."""
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                  msg.z]
+        self._command(link, msg, msg.command, params)
+
+    def _command(self, link: Link, msg, command: int, p: list[float]) -> None:
+        """Execute a MAV_CMD and acknowledge it."""
+        accepted, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+        ap, vehicle = self.autopilot, self.vehicle
+        reason = ""
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] not in (0.0, 1.0):
+                self.rejects.add("bad_command")
+                reason = f"Arm command param1 must be 0 or 1, got {p[0]}"
+            else:
+                reason = ap.request_arm(p[0] == 1.0, p[1] == 21196.0, self.t_s, vehicle)
+        elif command == mavlink.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(p[0]) and int(p[0]) & 1 and math.isfinite(p[1])):
+                self.rejects.add("bad_command")
+                reason = "DO_SET_MODE needs a PX4 custom mode"
+            else:
+                sub = int(p[2]) if math.isfinite(p[2]) else 0
+                main = int(p[1])
+                if main == MAIN_AUTO and sub == 0:
+                    sub = 3
+                reason = ap.request_mode((main, sub if main == MAIN_AUTO else 0), self.t_s,
+                                         vehicle)
+        elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            altitude = p[6] - self.config.home[2] if math.isfinite(p[6]) else math.nan
+            reason = ap.request_takeoff(altitude, vehicle)
+        elif command == mavlink.MAV_CMD_NAV_LAND:
+            reason = ap.request_land(vehicle)
+        elif command == MAV_CMD_RESET:
+            reason = self._reset(p)
+        elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            reason = self._set_interval(link, p[0], p[1])
+        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            reason = self._request_message(link, p[0])
+        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            reason = self._request_message(link, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        else:
+            self._ack(link, msg, command, mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        self._ack(link, msg, command, denied if reason else accepted, reason)
+
+    def _reset(self, p: list[float]) -> str:
+        """MAV_CMD_USER_1: place the vehicle for a new episode (simulation only)."""
+        position = p[0:3]
+        if not all(math.isfinite(v) and abs(v) < 1e4 for v in position + [p[3]]):
+            self.rejects.add("bad_command")
+            return "Reset needs finite north, east, down (m) and yaw (deg)"
+        if position[2] > 0:
+            self.rejects.add("bad_command")
+            return f"Reset below the ground (down {position[2]:.2f} m > 0)"
+        velocity = [v if math.isfinite(v) else 0.0 for v in p[4:7]]
+        if any(abs(v) > 20 for v in velocity):
+            self.rejects.add("bad_command")
+            return "Reset velocity beyond 20 m/s"
+        cylinders, walls = self.world.obstacles_near(position[0], position[1], 2.0)
+        clearance = signed_distance(np.array(position), cylinders, walls, self.world.ceiling_m,
+                                    False)
+        if clearance < 0.35:
+            self.rejects.add("bad_command")
+            return f"Reset inside or touching an obstacle (clearance {clearance:.2f} m)"
+        self.vehicle.reset(position, math.radians(p[3]), velocity)
+        self.autopilot.on_reset()
+        self._sample()
+        self._say(6, f"Reset to n={position[0]:.2f} e={position[1]:.2f} d={position[2]:.2f}")
+        return ""
+
+    def _set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default."""
+        name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        if name is None or (link.allowed is not None and name not in link.allowed):
+            return f"Message {message_id:g} cannot be streamed on the {link.name} link"
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return "Interval must be -1, 0 or a positive number of µs"
+        if interval_us == -1:
+            interval = math.inf
+        elif interval_us == 0:
+            interval = None
+        else:
+            interval = max(interval_us * 1e-6, CONTROL_PERIOD_S)
+        self.schedules[link.name].set_interval(name, interval)
+        return ""
+
+    def _request_message(self, link: Link, message_id: float) -> str:
+        """MAV_CMD_REQUEST_MESSAGE: send one message now."""
+        name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        if name is None or (link.allowed is not None and name not in link.allowed):
+            return f"Message {message_id:g} not available on the {link.name} link"
+        link.send(telemetry.build(name, self._snapshot()))
+        return ""
+
+    def _on_set_mode(self, link: Link, msg) -> None:
+        """The legacy SET_MODE message (answered through COMMAND_ACK of DO_SET_MODE)."""
+        self._command(link, msg, mavlink.MAV_CMD_DO_SET_MODE,
+                      [float(msg.base_mode), float((msg.custom_mode >> 16) & 0xFF),
+                       float((msg.custom_mode >> 24) & 0xFF), 0.0, 0.0, 0.0, 0.0])
+
+    def _on_param_request_list(self, link: Link, msg) -> None:
+        """Send every parameter."""
+        if link.allowed is not None:
+            return
+        for i in range(len(self.params)):
+            self._send_param(link, i)
+
+    def _on_param_request_read(self, link: Link, msg) -> None:
+        """One parameter by index, or by name when the index is -1."""
+        if link.allowed is not None:
+            return
+        index = msg.param_index
+        if index < 0:
+            index = self.params.index(_param_name(msg.param_id))
+        if 0 <= index < len(self.params):
+            self._send_param(link, index)
+        elif self.rejects.add("unknown_param"):
+            self._say(4, f"Unknown parameter {_param_name(msg.param_id)!r}")
+
+    def _on_param_set(self, link: Link, msg) -> None:
+        """Set and echo a parameter; a refused value is echoed unchanged with the reason."""
+        if link.allowed is not None:
+            return
+        name = _param_name(msg.param_id)
+        value = self.params.from_wire(name, msg.param_value, msg.param_type)
+        reason = self.params.set(name, value)
+        if reason:
+            self.rejects.add("bad_param")
+            self._say(4, f"Parameter refused: {reason}")
+            if self.params.index(name) < 0:
+                return
+        elif name.startswith("SIM_"):
+            self._apply_sim_params(name)
+        self._send_param(link, self.params.index(name))
+
+    def _send_param(self, link: Link, index: int) -> None:
+        """PARAM_VALUE for one index."""
+        spec = self.params.spec(index)
+        value, kind = self.params.wire_value(spec.name)
+        link.send(mavlink.MAVLink_param_value_message(
+            spec.name.encode(), value, kind, len(self.params), index))
+
+    def _apply_sim_params(self, name: str) -> None:
+        """SIM_* changes take effect at once."""
+        self.sensors.noise = self._noise()
+        if name == "SIM_SEED":
+            self.sensors.rng = np.random.default_rng(int(self.params["SIM_SEED"]))
+
+    def _noise(self) -> NoiseStd:
+        """Sensor noise from the SIM_* parameters."""
+        p = self.params
+        return NoiseStd(p["SIM_LASER_STD"], p["SIM_ACC_STD"], p["SIM_GYRO_STD"],
+                        p["SIM_ATT_STD"], p["SIM_VEL_STD"], p["SIM_RNG_STD"],
+                        p["SIM_MOCAP_STD"]).scaled(p["SIM_NOISE_SCALE"])
+
+    def _on_timesync(self, link: Link, msg) -> None:
+        """Answer TIMESYNC requests (tc1 == 0) with the simulated clock in ns."""
+        if msg.tc1 == 0 and link.allowed is None:
+            link.send(mavlink.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
+
+    def _on_ping(self, link: Link, msg) -> None:
+        """Answer a PING request (target 0/0) to its sender."""
+        if msg.target_system == 0 and link.allowed is None:
+            link.send(mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                   msg.get_srcComponent()))
+
+    def _on_file_transfer_protocol(self, link: Link, msg) -> None:
+        """MAVLink FTP is not offered: NAK (FileNotFound) so clients fall back at once."""
+        if link.allowed is not None:
+            return
+        payload = bytes(msg.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        if opcode in (1, 2):  # TerminateSession, ResetSessions
+            reply_opcode, size, data = FTP_ACK, 0, b""
+        else:
+            error = FTP_ERR_FILE_NOT_FOUND if opcode in (3, 4, 6, 7, 8, 10, 11, 12, 13, 14, 15) \
+                else FTP_ERR_UNKNOWN_COMMAND
+            reply_opcode, size, data = FTP_NAK, 1, bytes([error])
+        reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply_opcode, size, opcode,
+                            0, 0, 0) + data
+        reply += bytes(251 - len(reply))
+        link.send(mavlink.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+
+
+def _param_name(raw) -> str:
+    """PARAM ids arrive as str or bytes, NUL-padded to 16."""
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return raw.split("\x00", 1)[0]

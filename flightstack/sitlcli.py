@@ -1,0 +1,71 @@
+"""``mpcgps sitl`` (also ``python -m flightstack``): parse arguments, run the vehicle."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import MODEL_ERRORS
+from flightstack.server import SitlConfig, SitlServer
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line options (DESIGN §6)."""
+    p = argparse.ArgumentParser(prog="mpcgps sitl", description=__doc__)
+    p.add_argument("--instance", type=int, default=0, help="ports shift by I, sysid 1+I")
+    p.add_argument("--world", default="cylinder", help="cylinder|hallway|forest|"
+                   "winding-hallway or a world JSON file")
+    p.add_argument("--seed", type=int, default=0, help="world and sensor-noise seed")
+    p.add_argument("--api-link", choices=("instrumented", "onboard"), default="instrumented")
+    timing = p.add_mutually_exclusive_group()
+    timing.add_argument("--lockstep", action="store_true", help="step with the API controller")
+    timing.add_argument("--speed", type=float, default=1.0, help="real-time factor")
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
+    p.add_argument("--sensor-noise", type=float, default=1.0,
+                   help="initial SIM_NOISE_SCALE (0 = exact sensors)")
+    p.add_argument("--bind", default="127.0.0.1", help="address the links bind")
+    p.add_argument("--remote-host", default="127.0.0.1", help="address the links send to")
+    p.add_argument("--gcs-port", type=int, help="local GCS port (default 18570+I)")
+    p.add_argument("--gcs-remote-port", type=int, help="remote GCS port (default 14550)")
+    p.add_argument("--api-port", type=int, help="local API port (default 14580+I)")
+    p.add_argument("--api-remote-port", type=int, help="remote API port (default 14540+I)")
+    p.add_argument("--log-dir", type=Path, default=Path("logs"), help="where .tlogs go")
+    p.add_argument("--no-tlog", action="store_true", help="write no .tlog")
+    p.add_argument("--max-steps", type=int, help="stop after N control steps")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SitlConfig:
+    """The SitlConfig of parsed arguments."""
+    if args.speed <= 0:
+        raise ConfigError(f"--speed must be > 0, got {args.speed}")
+    return SitlConfig(
+        instance=args.instance, world=args.world, seed=args.seed, api_link=args.api_link,
+        lockstep=args.lockstep, speed=args.speed, model_error=args.model_error,
+        bind_host=args.bind, remote_host=args.remote_host, gcs_local_port=args.gcs_port,
+        gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,
+        api_remote_port=args.api_remote_port,
+        log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
+        max_steps=args.max_steps,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one vehicle until SIGINT/SIGTERM."""
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    try:
+        config = config_from_args(args)
+        with SitlServer(config) as server:
+            return server.run()
+    except ConfigError as exc:
+        print(f"mpcgps sitl: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"mpcgps sitl: cannot open the links: {exc}", file=sys.stderr)
+        return 2

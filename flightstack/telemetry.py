@@ -1,0 +1,204 @@
+"""Which messages each link streams, at what rate, and how each is built from a snapshot.
+
+Rates are PX4's defaults (mavlink_main.cpp, NORMAL mode for the GCS link, ONBOARD for the API
+link), capped at the 20 Hz control rate at which sensors are sampled (DESIGN §3). The sensor
+*frame* of a step goes out on the API link every step, in a fixed order, and closes the step:
+OBSTACLE_DISTANCE last in ``onboard`` mode, ODOMETRY last in ``instrumented`` mode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from flightstack.core.quaternion import quat_canonical, quat_to_euler
+from flightstack.sensors import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M
+
+GCS_STREAMS_HZ = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 10.0,
+    "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 10.0, "GLOBAL_POSITION_INT": 5.0,
+    "GPS_RAW_INT": 1.0, "HOME_POSITION": 0.5, "HIGHRES_IMU": 2.0, "DISTANCE_SENSOR": 1.0,
+    "OBSTACLE_DISTANCE": 1.0, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5,
+    "SYSTEM_TIME": 1.0,
+}
+"""The GCS link's telemetry set (DESIGN §1)."""
+
+API_INSTRUMENTED_STREAMS_HZ = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 10.0,
+    "LOCAL_POSITION_NED": 10.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 1.0,
+    "HOME_POSITION": 0.5, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5, "SYSTEM_TIME": 1.0,
+}
+"""Periodic messages of the API link in ``instrumented`` mode, besides the frame."""
+
+API_ONBOARD_STREAMS_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}
+"""Periodic messages of the API link in ``onboard`` mode, besides the frame."""
+
+ONBOARD_FRAME = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "VISION_SPEED_ESTIMATE",
+                 "DISTANCE_SENSOR", "OBSTACLE_DISTANCE")
+"""The per-step sensor frame of the API link (onboard sensors only)."""
+INSTRUMENTED_FRAME = ONBOARD_FRAME + ("ODOMETRY",)
+"""The per-step frame with motion capture added."""
+
+ONBOARD_ALLOWED = frozenset(
+    ("HEARTBEAT", "SYS_STATUS", "COMMAND_ACK", "STATUSTEXT") + ONBOARD_FRAME
+)
+"""Every message type the API link may carry in ``onboard`` mode: no position (DESIGN §1)."""
+
+SENSOR_BITS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_GEOFENCE
+    | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
+"""SYS_STATUS present/enabled/health bits: sensors, control loops, GEOFENCE (MAVProxy reads
+its health bit as 'no breach') and PREARM_CHECK (MAVSDK's is_armable)."""
+
+MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in
+               set(GCS_STREAMS_HZ) | set(INSTRUMENTED_FRAME) | {"ODOMETRY", "AUTOPILOT_VERSION"}}
+"""Message name -> id, for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE."""
+MESSAGE_NAMES = {v: k for k, v in MESSAGE_IDS.items()}
+"""Message id -> name."""
+
+BATTERY_CAPACITY_MAH = 5100.0
+"""IRIS+ 3S pack."""
+
+
+@dataclass
+class Snapshot:
+    """What the builders need from the vehicle at one step."""
+
+    t_s: float
+    """Simulated time."""
+    x: np.ndarray
+    """True 13-D state."""
+    frame: object
+    """The step's SensorFrame."""
+    command: np.ndarray
+    """Normalized motor outputs (0 when stopped)."""
+    armed: bool
+    """Armed state."""
+    custom_mode: int
+    """PX4 custom mode."""
+    base_mode_extra: int
+    """base_mode bits beside CUSTOM_MODE_ENABLED and SAFETY_ARMED."""
+    system_status: int
+    """MAV_STATE."""
+    landed_state: int
+    """MAV_LANDED_STATE."""
+    health: int
+    """SYS_STATUS health bits."""
+    errors_comm: int
+    """Rejected input so far (SYS_STATUS.errors_comm)."""
+    consumed_mah: float
+    """Battery use so far."""
+    home: tuple[float, float, float]
+    """Home latitude, longitude (deg) and altitude AMSL (m)."""
+
+
+class StreamSchedule:
+    """Per-link message intervals in simulated time, adjustable by SET_MESSAGE_INTERVAL."""
+
+    def __init__(self, rates_hz: dict[str, float]):
+        self.defaults = {name: 1.0 / hz for name, hz in rates_hz.items()}
+        self.intervals = dict(self.defaults)
+        self.next_due: dict[str, float] = {name: 0.0 for name in rates_hz}
+
+    def set_interval(self, name: str, interval_s: float | None) -> None:
+        """None restores the default; math.inf disables."""
+        if interval_s is None:
+            interval_s = self.defaults.get(name, math.inf)
+        self.intervals[name] = interval_s
+        self.next_due.setdefault(name, 0.0)
+
+    def due(self, t_s: float) -> list[str]:
+        """Names due at t_s; advances their next due time."""
+        out = []
+        for name, interval in self.intervals.items():
+            if interval != math.inf and t_s + 1e-9 >= self.next_due[name]:
+                out.append(name)
+                self.next_due[name] = max(self.next_due[name] + interval, t_s + 0.5 * interval)
+        return out
+
+
+def heartbeat(snap: Snapshot):
+    """HEARTBEAT: QUADROTOR, autopilot PX4, PX4 custom mode, armed bit."""
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | snap.base_mode_extra
+    if snap.armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, snap.custom_mode,
+        snap.system_status, 3,
+    )
+
+
+def _battery(snap: Snapshot) -> tuple[float, float, float]:
+    """(voltage V, current A, remaining %) of a simple 3S discharge model."""
+    remaining = max(0.0, 100.0 * (1.0 - snap.consumed_mah / BATTERY_CAPACITY_MAH))
+    current = 12.0 * float(np.mean(snap.command) / 0.7) if snap.armed else 0.4
+    return 11.1 + 1.5 * remaining / 100.0, current, remaining
+
+
+def build(name: str, snap: Snapshot):
+    """The message ``name`` for this snapshot (any streamed or frame message)."""
+    x, f, t = snap.x, snap.frame, snap.t_s
+    if name == "HEARTBEAT":
+        return heartbeat(snap)
+    if name == "SYS_STATUS":
+        volts, amps, remaining = _battery(snap)
+        return codec.sys_status(SENSOR_BITS, SENSOR_BITS, snap.health, volts, amps, remaining,
+                                min(snap.errors_comm, 65535))
+    if name == "EXTENDED_SYS_STATE":
+        return mavlink.MAVLink_extended_sys_state_message(0, snap.landed_state)
+    if name == "ATTITUDE":
+        roll, pitch, yaw = quat_to_euler(x[6:10])
+        return codec.attitude(t, roll, pitch, yaw, x[10:13])
+    if name == "ATTITUDE_QUATERNION":
+        return codec.attitude_quaternion(t, quat_canonical(f.q_est_wxyz), f.gyro_frd_rad_s)
+    if name == "LOCAL_POSITION_NED":
+        return codec.local_position_ned(t, x[0:3], x[3:6])
+    if name == "GLOBAL_POSITION_INT":
+        return codec.global_position_int(t, x[0:3], x[3:6], quat_to_euler(x[6:10])[2], snap.home)
+    if name == "GPS_RAW_INT":
+        return codec.gps_raw_int(t, x[0:3], x[3:6], snap.home)
+    if name == "HOME_POSITION":
+        return codec.home_position(snap.home, t_s=t)
+    if name == "HIGHRES_IMU":
+        return codec.highres_imu(t, f.specific_force_frd_m_s2, f.gyro_frd_rad_s,
+                                 f.mag_frd_gauss, f.pressure_hpa, f.pressure_alt_m, 25.0)
+    if name == "DISTANCE_SENSOR":
+        return codec.distance_sensor(t, f.range_down_m, RANGEFINDER_MIN_M, RANGEFINDER_MAX_M)
+    if name == "OBSTACLE_DISTANCE":
+        return codec.obstacle_distance(t, f.ranges_m)
+    if name == "VISION_SPEED_ESTIMATE":
+        return codec.vision_speed_estimate(t, f.v_ned_m_s)
+    if name == "ODOMETRY":
+        return codec.odometry(t, f.mocap_state)
+    if name == "SERVO_OUTPUT_RAW":
+        return codec.servo_output_raw(t, snap.command)
+    if name == "BATTERY_STATUS":
+        volts, amps, remaining = _battery(snap)
+        return codec.battery_status(volts, amps, snap.consumed_mah, remaining)
+    if name == "SYSTEM_TIME":
+        return codec.system_time(time.time(), t)
+    if name == "AUTOPILOT_VERSION":
+        capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        return mavlink.MAVLink_autopilot_version_message(
+            capabilities, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+            0, [0] * 18,
+        )
+    raise KeyError(name)

@@ -204,7 +204,9 @@ class Autopilot:
         self.landed = on_ground
         if self.mode == (MAIN_AUTO, SUB_TAKEOFF) and self.armed:
             if abs(x[2] - self.setpoint.p_ned_m[2]) < 0.15:
+                target = self.setpoint
                 self._enter((MAIN_AUTO, SUB_LOITER), x)
+                self.setpoint = target
         if self.mode == (MAIN_AUTO, SUB_LAND) and self.armed and on_ground:
             if self.landed_since_t == math.inf:
                 self.landed_since_t = t_s

@@ -25,6 +25,9 @@ MAX_PEERS = 8
 """At most this many answering peers besides the remote address."""
 STATUSTEXT_CHUNK = 50
 """Characters per STATUSTEXT (longer texts are sent as chunks sharing an id)."""
+DATAGRAM_BYTES = 1400
+"""Queued frames are sent together in datagrams of at most this size, as PX4 batches its
+MAVLink output on UDP; a frame is never split across datagrams."""
 
 
 class Link:
@@ -47,6 +50,8 @@ class Link:
         self.sent = 0
         self.withheld = 0
         self._text_id = 0
+        self._queue: list[bytes] = []
+        self._queued_bytes = 0
         self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
         self.tlog_path = tlog_path
 
@@ -60,22 +65,35 @@ class Link:
         return self.sock.getsockname()[1]
 
     def send(self, msg) -> None:
-        """Pack and send to the remote address and every live peer; log to the tlog.
+        """Pack and queue for the remote address and every live peer; log to the tlog.
 
-        A link with an allow-list (the API link in ``onboard`` mode) withholds every other
-        message type: the guarantee that no position ever leaves it (DESIGN §1).
+        Queued frames leave with the next ``transmit``. A link with an allow-list (the API
+        link in ``onboard`` mode) withholds every other message type: the guarantee that no
+        position ever leaves it (DESIGN §1).
         """
         if self.allowed is not None and msg.get_type() not in self.allowed:
             self.withheld += 1
             return
         buf = msg.pack(self.mav)
-        for addr in self._targets():
-            try:
-                self.sock.sendto(buf, addr)
-            except OSError as exc:  # e.g. ECONNREFUSED surfaced on UDP; the peer is gone
-                log.debug("%s: send to %s failed: %s", self.name, addr, exc)
+        if self._queued_bytes + len(buf) > DATAGRAM_BYTES:
+            self.transmit()
+        self._queue.append(buf)
+        self._queued_bytes += len(buf)
         self.sent += 1
         self._log(buf)
+
+    def transmit(self) -> None:
+        """Send the queued frames as one datagram to each target."""
+        if not self._queue:
+            return
+        datagram = b"".join(self._queue)
+        self._queue.clear()
+        self._queued_bytes = 0
+        for addr in self._targets():
+            try:
+                self.sock.sendto(datagram, addr)
+            except OSError as exc:  # e.g. ECONNREFUSED surfaced on UDP; the peer is gone
+                log.debug("%s: send to %s failed: %s", self.name, addr, exc)
 
     def send_text(self, severity: int, text: str) -> None:
         """STATUSTEXT, chunked as MAVLink 2 specifies when longer than 50 characters."""
@@ -164,7 +182,8 @@ class Link:
             self._tlog.flush()
 
     def close(self) -> None:
-        """Close socket and tlog."""
+        """Send what is queued, close socket and tlog."""
+        self.transmit()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None

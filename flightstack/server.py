@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import select
 import signal
 import struct
@@ -99,6 +100,8 @@ class SitlConfig:
     """Geodetic home of the local NED origin."""
     max_steps: int | None = None
     """Stop after this many control steps (None: run until signalled)."""
+    spin_s: float = 0.002
+    """Lockstep only: poll this long without sleeping before blocking (0 always blocks)."""
 
     def ports(self) -> dict[str, int]:
         """Local and remote ports of both links."""
@@ -271,6 +274,8 @@ class SitlServer:
                     link.send(telemetry.heartbeat(snap))
                 if not self.controller_answered:
                     self._send_frame(snap)
+                for link in self.links:
+                    link.transmit()
             if self.controller_answered and now - waited_since > LOCKSTEP_SILENCE_S:
                 self.lockstep_active = False
                 self._say(4, "Lockstep: controller silent for 5 s, running in real time")
@@ -278,14 +283,29 @@ class SitlServer:
         return self._released
 
     def _poll(self, timeout: float) -> None:
-        """Wait up to timeout for datagrams and handle every message received."""
-        try:
-            ready, _, _ = select.select(self.links, [], [], max(timeout, 0.0))
-        except InterruptedError:
-            return
+        """Wait up to timeout for datagrams and handle every message received.
+
+        In lockstep the vehicle first polls without sleeping for up to ``spin_s`` (yielding the
+        core between polls): a controller that answers within that window finds the vehicle
+        awake, which halves the step's wall time against sleeping in select().
+        """
+        ready: list = []
+        if self.lockstep_active and self.config.spin_s > 0:
+            deadline = time.perf_counter() + min(self.config.spin_s, timeout)
+            while not ready and time.perf_counter() < deadline:
+                ready = select.select(self.links, [], [], 0)[0]
+                if not ready:
+                    os.sched_yield()
+        if not ready:
+            try:
+                ready = select.select(self.links, [], [], max(timeout, 0.0))[0]
+            except InterruptedError:
+                return
         for link in ready:
             for msg in link.receive():
                 self._handle(link, msg)
+        for link in self.links:
+            link.transmit()
 
     def tick(self) -> None:
         """One control period: autopilot, physics, sensors, then publish the new frame."""
@@ -363,16 +383,22 @@ class SitlServer:
             self.rejects.counts.values())
 
     def _publish(self) -> None:
-        """Queued texts, due streams on both links, then the API link's frame (DESIGN §3)."""
+        """Queued texts, then the API link's due streams and frame, then the GCS link.
+
+        The API link goes out first: its frame closes the step (DESIGN §3) and releases the
+        lockstep controller, whose work then overlaps the GCS link's telemetry.
+        """
         snap = self._snapshot()
         for severity, text in self.autopilot.events.texts:
             for link in self.links:
                 link.send_text(severity, text)
         self.autopilot.events.texts.clear()
-        for link in self.links:
+        for link in (self.api, self.gcs):
             for name in self.schedules[link.name].due(self.t_s):
                 link.send(telemetry.build(name, snap))
-        self._send_frame(snap)
+            if link is self.api:
+                self._send_frame(snap)
+            link.transmit()
 
     def _send_frame(self, snap: telemetry.Snapshot) -> None:
         """The per-step sensor frame on the API link, all stamped with the step's time."""

@@ -35,6 +35,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", type=Path, default=Path("logs"), help="where .tlogs go")
     p.add_argument("--no-tlog", action="store_true", help="write no .tlog")
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
+    p.add_argument("--spin-us", type=float, default=2000.0,
+                   help="lockstep: poll this long before sleeping (0 = always sleep)")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -50,7 +52,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,
         api_remote_port=args.api_remote_port,
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
-        max_steps=args.max_steps,
+        max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
     )
 
 

@@ -29,8 +29,8 @@ GCS_STREAMS_HZ = {
 """The GCS link's telemetry set (DESIGN §1)."""
 
 API_INSTRUMENTED_STREAMS_HZ = {
-    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 10.0,
-    "LOCAL_POSITION_NED": 10.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 1.0,
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 5.0,
+    "LOCAL_POSITION_NED": 5.0, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0,
     "HOME_POSITION": 0.5, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5, "SYSTEM_TIME": 1.0,
 }
 """Periodic messages of the API link in ``instrumented`` mode, besides the frame."""

@@ -13,12 +13,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from flightstack.core.dynamics import SUBSTEPS, integrate, rotor_targets
 from flightstack.core.geometry import signed_distance_many
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
 from flightstack.core.params import QuadrotorParams
-from flightstack.core.quaternion import quat_from_euler, quat_to_matrix, tilt_angle
+from flightstack.core.quaternion import quat_from_euler, tilt_angle
 
 CHECKS_PER_STEP = 4
 """Collision checks per control period (every 12.5 ms: 6 cm of travel at 5 m/s)."""
@@ -36,6 +37,37 @@ def body_sample_points_frd(box_m) -> np.ndarray:
     rim = [(hl, hw), (hl, 0.0), (hl, -hw), (0.0, -hw), (-hl, -hw), (-hl, 0.0), (-hl, hw),
            (0.0, hw)]
     return np.array([(x, y, z) for z in (-hh, hh) for x, y in rim])
+
+
+@njit(cache=True)
+def body_clearance(s, points_frd, cylinders, walls, ceiling_m):
+    """(obstacle clearance, lowest point's z) of the body sample points at vehicle state s.
+
+    The clearance is the minimum signed distance of the points to obstacles and ceiling
+    (<= 0: contact); z is NED, so the lowest point's z > 0 means it is below the ground.
+    """
+    w, x, y, z = s[6], s[7], s[8], s[9]
+    r = np.empty((3, 3))
+    r[0, 0] = w * w + x * x - y * y - z * z
+    r[0, 1] = 2 * (x * y - w * z)
+    r[0, 2] = 2 * (x * z + w * y)
+    r[1, 0] = 2 * (x * y + w * z)
+    r[1, 1] = w * w - x * x + y * y - z * z
+    r[1, 2] = 2 * (y * z - w * x)
+    r[2, 0] = 2 * (x * z - w * y)
+    r[2, 1] = 2 * (y * z + w * x)
+    r[2, 2] = w * w - x * x - y * y + z * z
+    world = np.empty_like(points_frd)
+    lowest = -np.inf
+    for k in range(points_frd.shape[0]):
+        for i in range(3):
+            world[k, i] = s[i] + r[i, 0] * points_frd[k, 0] + r[i, 1] * points_frd[k, 1] + (
+                r[i, 2] * points_frd[k, 2])
+        lowest = max(lowest, world[k, 2])
+    clearance = np.inf
+    if cylinders.shape[0] > 0 or walls.shape[0] > 0 or ceiling_m < np.inf:
+        clearance = signed_distance_many(world, cylinders, walls, ceiling_m, False)
+    return clearance, lowest
 
 
 @dataclass
@@ -66,7 +98,7 @@ class Vehicle:
         self.held = False
         self.airborne = False
         self._body_points = body_sample_points_frd(params.collision_box_m)
-        self._bottom = self._body_points[self._body_points[:, 2] > 0]
+        self._max_altitude_m = world.max_obstacle_height_m
 
     @property
     def x(self) -> np.ndarray:
@@ -119,39 +151,29 @@ class Vehicle:
             if not np.all(np.isfinite(self.s)):
                 self._crash(result, "non-finite state")
                 return result
-            reason = self._collision()
-            if reason:
-                self._crash(result, reason)
-                return result
-            self._ground(result, landing_allowed)
+            self._check(result, landing_allowed)
             if result.crashed:
                 return result
         result.landed = not self.airborne
         return result
 
-    def _world_points(self, points_frd) -> np.ndarray:
-        """Body points in NED world coordinates."""
-        r = quat_to_matrix(self.s[STATE.q_wxyz])
-        return self.s[STATE.p_ned] + points_frd @ r.T
-
-    def _collision(self) -> str:
-        """Name of the obstacle contact or ceiling violation, or '' when clear."""
-        world = self.world
+    def _check(self, result: StepResult, landing_allowed: bool) -> None:
+        """Crash on obstacle contact or climbing over the obstacles; classify ground contact."""
         p = self.s[STATE.p_ned]
-        if -p[2] > world.max_obstacle_height_m:
-            return f"climbed above the obstacles ({-p[2]:.2f} m > {world.max_obstacle_height_m} m)"
+        if -p[2] > self._max_altitude_m:
+            self._crash(result, f"climbed above the obstacles ({-p[2]:.2f} m)")
+            return
+        world = self.world
         cylinders, walls = world.obstacles_near(p[0], p[1], 1.0)
-        if cylinders.shape[0] == 0 and walls.shape[0] == 0 and not math.isfinite(world.ceiling_m):
-            return ""
-        d = signed_distance_many(self._world_points(self._body_points), cylinders, walls,
-                                 world.ceiling_m, False)
-        if d <= 0.0:
-            return f"hit an obstacle at n={p[0]:.2f} e={p[1]:.2f} alt={-p[2]:.2f} m"
-        return ""
+        clearance, lowest = body_clearance(self.s, self._body_points, cylinders, walls,
+                                           world.ceiling_m)
+        if clearance <= 0.0:
+            self._crash(result, f"hit an obstacle at n={p[0]:.2f} e={p[1]:.2f} alt={-p[2]:.2f}")
+            return
+        self._ground(result, landing_allowed, lowest)
 
-    def _ground(self, result: StepResult, landing_allowed: bool) -> None:
+    def _ground(self, result: StepResult, landing_allowed: bool, lowest: float) -> None:
         """Classify ground contact: resting, a landing, or a crash."""
-        lowest = float(np.max(self._world_points(self._bottom)[:, 2]))
         if lowest < -AIRBORNE_CLEARANCE_M:
             self.airborne = True
             return

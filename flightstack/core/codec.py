@@ -201,10 +201,12 @@ def decode_distance_sensor(msg) -> float:
 def obstacle_distances_cm(ranges_m) -> list[int]:
     """The 72 OBSTACLE_DISTANCE bins: ranges in cm, max+1 (501) for no return, UINT16_MAX."""
     max_cm = int(round(LASER_MAX_RANGE_M * 100))
-    bins = [UINT16_MAX] * OBSTACLE_BINS
-    for j, r in enumerate(ranges_m):
-        bins[j] = max_cm + 1 if not r < LASER_MAX_RANGE_M else int(round(max(r, 0.0) * 100))
-    return bins
+    r = np.asarray(ranges_m, dtype=np.float64)
+    cm = np.where(r < LASER_MAX_RANGE_M, np.rint(np.maximum(r, 0.0) * 100), max_cm + 1)
+    return cm.astype(np.int64).tolist() + _UNUSED_BINS[len(r):]
+
+
+_UNUSED_BINS = [UINT16_MAX] * OBSTACLE_BINS
 
 
 def obstacle_distance(t_s, ranges_m):

@@ -385,7 +385,8 @@ def test_dropped_vehicle_comes_to_rest_on_the_ground():
     half_height = 0.5 * IRIS.collision_box_m[2]
     assert s[2] == pytest.approx(-half_height, abs=5e-3)
     # Static sag of the four corner springs: m g / (4 k) = 1.23 mm below -h/2.
-    assert s[2] == pytest.approx(-half_height + IRIS.mass_kg * G / (4 * CONTACT_STIFFNESS_N_M), abs=1e-5)
+    sag = IRIS.mass_kg * G / (4 * CONTACT_STIFFNESS_N_M)
+    assert s[2] == pytest.approx(-half_height + sag, abs=1e-5)
     assert tilt_angle(s[STATE.q_wxyz]) < 1e-6
     np.testing.assert_allclose(s[STATE.v_ned], 0.0, atol=1e-4)
     np.testing.assert_allclose(s[STATE.w_frd], 0.0, atol=1e-4)

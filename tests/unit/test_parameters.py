@@ -1,0 +1,115 @@
+"""The PARAM table: PX4 bytewise INT32 on the wire, refusals with reasons (parameters.py)."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from flightstack.parameters import (
+    PARAM_TYPE_INT32,
+    PARAM_TYPE_REAL32,
+    ParameterTable,
+    param_specs,
+)
+
+
+@pytest.fixture
+def table():
+    """System 3, seed 42."""
+    return ParameterTable(param_specs(system_id=3, seed=42))
+
+
+def test_defaults_and_lookup(table):
+    assert table["COM_OF_LOSS_T"] == 1.0
+    assert table["MAV_SYS_ID"] == 3.0
+    assert table["SIM_SEED"] == 42.0
+    assert table.index("COM_OF_LOSS_T") == 0
+    assert table.index("NO_SUCH_PARAM") == -1
+    assert table.spec(table.index("SIM_SEED")).name == "SIM_SEED"
+    assert len(table) == len(param_specs(3, 42))
+    assert all(len(spec.name) <= 16 for spec in table.specs)  # PARAM param_id is char[16]
+    assert len({spec.name for spec in table.specs}) == len(table)
+
+
+def test_int32_bytewise_encoding_px4_style():
+    table = ParameterTable(param_specs(system_id=1, seed=0))
+    value, kind = table.wire_value("MAV_SYS_ID")
+    assert kind == PARAM_TYPE_INT32 == 6
+    # The bytes of int32 1 read as float32: the smallest denormal, 2^-149 = 1.4e-45.
+    assert value == pytest.approx(1.401298464324817e-45, rel=1e-12)
+    assert value == 2.0**-149
+    assert np.float32(value) != 0.0
+    assert struct.pack("<f", value) == struct.pack("<i", 1)
+    assert table.from_wire("MAV_SYS_ID", value, PARAM_TYPE_INT32) == 1.0
+
+
+def test_int32_round_trip_large_value(table):
+    assert table.set("SIM_SEED", 123456789) == ""
+    value, kind = table.wire_value("SIM_SEED")
+    assert kind == PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", value))[0] == 123456789
+    assert table.from_wire("SIM_SEED", value, PARAM_TYPE_INT32) == 123456789.0
+
+
+def test_real32_is_sent_as_is(table):
+    assert table.wire_value("MIS_TAKEOFF_ALT") == (2.5, PARAM_TYPE_REAL32)
+    assert table.from_wire("MIS_TAKEOFF_ALT", 3.0, PARAM_TYPE_REAL32) == 3.0
+    # A REAL32 parameter is never reinterpreted, even if the client says INT32.
+    assert table.from_wire("MIS_TAKEOFF_ALT", 3.0, PARAM_TYPE_INT32) == 3.0
+
+
+def test_set_and_get(table):
+    assert table.set("COM_OF_LOSS_T", 2.5) == ""
+    assert table["COM_OF_LOSS_T"] == 2.5
+    assert table.set("SIM_SEED", 7.0) == ""
+    assert table["SIM_SEED"] == 7.0
+    assert table.set("COM_OF_LOSS_T", 0.0) == ""  # bounds are inclusive
+    assert table.set("COM_OF_LOSS_T", 60.0) == ""
+
+
+def test_range_refusal_names_the_range(table):
+    reason = table.set("MIS_TAKEOFF_ALT", 10.0)
+    assert reason == "MIS_TAKEOFF_ALT must be in [0.5, 3.5], got 10"
+    assert table["MIS_TAKEOFF_ALT"] == 2.5  # unchanged
+    assert "must be in [0, 60]" in table.set("COM_OF_LOSS_T", -0.1)
+
+
+def test_non_finite_refused(table):
+    assert table.set("COM_OF_LOSS_T", math.nan) == "COM_OF_LOSS_T: value is not finite"
+    assert table.set("COM_OF_LOSS_T", math.inf) == "COM_OF_LOSS_T: value is not finite"
+    assert table.set("SIM_SEED", math.nan) == "SIM_SEED: value is not finite"
+    assert table["COM_OF_LOSS_T"] == 1.0
+
+
+def test_read_only_refused(table):
+    assert table.set("MAV_SYS_ID", 5) == "MAV_SYS_ID is read-only"
+    assert table["MAV_SYS_ID"] == 3.0
+
+
+def test_integer_refuses_fraction(table):
+    assert table.set("SIM_SEED", 1.5) == "SIM_SEED takes an integer"
+    assert table["SIM_SEED"] == 42.0
+
+
+def test_unknown_refused(table):
+    assert table.set("NO_SUCH_PARAM", 1.0) == "unknown parameter NO_SUCH_PARAM"
+
+
+def test_int32_denormal_survives_the_mavlink_wire(table):
+    # PARAM_VALUE's param_value is a float32 field: the denormal must not be flushed to 0.
+    value, kind = table.wire_value("MAV_SYS_ID")
+    msg = mavlink.MAVLink_param_value_message(b"MAV_SYS_ID", value, kind, len(table), 6)
+    buf = msg.pack(mavlink.MAVLink(None, srcSystem=3, srcComponent=1))
+    parsed = mavlink.MAVLink(None).parse_buffer(bytearray(buf))[0]
+    assert parsed.param_id == "MAV_SYS_ID"
+    assert parsed.param_type == PARAM_TYPE_INT32
+    assert table.from_wire("MAV_SYS_ID", parsed.param_value, parsed.param_type) == 3.0
+    set_msg = mavlink.MAVLink_param_set_message(
+        3, 1, b"SIM_SEED", struct.unpack("<f", struct.pack("<i", 99))[0], PARAM_TYPE_INT32)
+    buf = set_msg.pack(mavlink.MAVLink(None, srcSystem=255, srcComponent=190))
+    parsed = mavlink.MAVLink(None).parse_buffer(bytearray(buf))[0]
+    assert table.from_wire("SIM_SEED", parsed.param_value, parsed.param_type) == 99.0

@@ -1,0 +1,139 @@
+"""Start the real SITL vehicle process on free loopback ports, and stop it by its pid.
+
+Tests that need the vehicle use ``running_vehicle(...)``: it launches ``python -m flightstack``
+with every port chosen free, waits for its first HEARTBEAT on the GCS link, and on exit sends
+SIGTERM to the pid (SIGKILL if it does not stop within 5 s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nobody holds right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class VehicleProcess:
+    """A running vehicle: its process and the ports its clients listen on."""
+
+    proc: subprocess.Popen
+    """The vehicle process."""
+    gcs_port: int
+    """Where the vehicle sends GCS telemetry (a client binds it: udpin)."""
+    api_port: int
+    """Where the vehicle sends API-link traffic (a client binds it: udpin)."""
+    gcs_local_port: int
+    """The vehicle's own GCS port."""
+    api_local_port: int
+    """The vehicle's own API port."""
+    log_dir: Path
+    """Where its .tlogs go."""
+    system_id: int
+    """Its MAVLink system id."""
+
+    @property
+    def pid(self) -> int:
+        """Process id."""
+        return self.proc.pid
+
+    def gcs(self, **kwargs):
+        """A pymavlink connection listening on the GCS link."""
+        return mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.gcs_port}",
+                                          source_system=255, **kwargs)
+
+    def api(self, **kwargs):
+        """A pymavlink connection listening on the API link (as a companion computer)."""
+        kwargs.setdefault("source_system", 1)
+        kwargs.setdefault("source_component", 195)
+        return mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.api_port}", **kwargs)
+
+    def alive(self) -> bool:
+        """The process is still running."""
+        return self.proc.poll() is None
+
+
+def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
+    """Launch ``python -m flightstack`` with free ports and the given extra arguments."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    ports = [free_udp_port() for _ in range(4)]
+    log_dir = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "flightstack", "--gcs-port", str(ports[0]),
+           "--gcs-remote-port", str(ports[1]), "--api-port", str(ports[2]),
+           "--api-remote-port", str(ports[3]), "--log-dir", str(log_dir), *args]
+    out = open(tmp_path / "vehicle.log", "ab")  # noqa: SIM115 - closed with the process
+    proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    out.close()
+    instance = int(args[args.index("--instance") + 1]) if "--instance" in args else 0
+    return VehicleProcess(proc, ports[1], ports[3], ports[0], ports[2], log_dir, 1 + instance)
+
+
+def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:
+    """SIGTERM the pid, then SIGKILL after timeout_s; returns the exit code."""
+    if vehicle.alive():
+        os.kill(vehicle.pid, signal.SIGTERM)
+        try:
+            return vehicle.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.kill(vehicle.pid, signal.SIGKILL)
+    return vehicle.proc.wait()
+
+
+def wait_heartbeat(conn, timeout_s: float = 30.0):
+    """The first HEARTBEAT from component 1, or an AssertionError after timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if msg is not None and msg.get_srcComponent() == 1:
+            return msg
+    raise AssertionError(f"no HEARTBEAT within {timeout_s} s")
+
+
+@contextlib.contextmanager
+def running_vehicle(tmp_path: Path, *args: str):
+    """Context manager: a started vehicle, stopped by pid on exit."""
+    vehicle = start_vehicle(tmp_path, *args)
+    try:
+        yield vehicle
+    finally:
+        code = stop_vehicle(vehicle)
+        log = (tmp_path / "vehicle.log").read_text(errors="replace")
+        assert code == 0, f"vehicle exited with {code}:\n{log[-3000:]}"
+
+
+def command(conn, system_id: int, cmd: int, *params: float, timeout_s: float = 3.0):
+    """COMMAND_LONG to component 1 and its COMMAND_ACK (None on timeout)."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(system_id, 1, cmd, 0, *p)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+        if ack is not None and ack.command == cmd:
+            return ack
+    return None
+
+
+def recv_until(conn, predicate, timeout_s: float, types=None):
+    """Receive until predicate(msg) holds; returns that message or None on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=types, blocking=True, timeout=0.5)
+        if msg is not None and predicate(msg):
+            return msg
+    return None

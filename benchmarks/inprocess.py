@@ -1,0 +1,280 @@
+"""In-process benchmarks: the vehicle's per-step work and the controllers' model, no MAVLink.
+
+``physics_sensors`` times what ``SitlServer.tick`` spends on simulation for an offboard step
+(one ``Vehicle.step`` over 0.05 s: 400 Hz RK4, 4 collision checks) plus ``Sensors.sample`` (the
+30-beam laser fan, downward rangefinder, IMU, attitude, velocity, motion capture), with the
+vehicle hovering under constant rotor targets, noise on. ``server_tick`` times the whole
+``SitlServer.tick`` (physics, sensors, telemetry build, MAVLink pack, sendto on loopback).
+``model`` times ``model_step`` and ``model_step_jacobians`` at 20 and 4 substeps.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.autopilot import MAIN_OFFBOARD
+from flightstack.core.dynamics import derivative, integrate, model_step, model_step_jacobians
+from flightstack.core.geometry import cast_rays
+from flightstack.core.layout import CONTROL_PERIOD_S, LASER_MAX_RANGE_M
+from flightstack.core.params import QuadrotorParams, iris_plus
+from flightstack.core.quaternion import quat_to_matrix
+from flightstack.core.world import World, make_world
+from flightstack.sensors import RANGEFINDER_MAX_M, NoiseStd, Sensors
+from flightstack.server import SitlConfig, SitlServer
+from flightstack.vehicle import CHECKS_PER_STEP, Vehicle, body_clearance, body_sample_points_frd
+
+from benchmarks.stats import Row
+
+HOVER_ALTITUDE_M = 1.5
+"""Reset altitude of the hovering vehicle (the tasks' altitude)."""
+HOME_ALT_M = 488.0
+"""Home altitude AMSL for the barometer (PX4 SITL's default)."""
+SECTION = "in-process (one core, no MAVLink)"
+
+
+@dataclass(frozen=True)
+class InProcessConfig:
+    """Sizes of the in-process measurements."""
+
+    reps: int = 9
+    """Repetitions of each measurement (the row's samples)."""
+    steps: int = 1000
+    """Control steps per repetition of the physics/sensors loops."""
+    model_calls: int = 1000
+    """Calls per repetition of model_step (model_step_jacobians at 20 substeps: a tenth)."""
+    worlds: tuple[str, ...] = ("cylinder", "forest")
+    """Worlds of the physics/sensors rows (make_world, seed 0)."""
+
+
+def per_call_s(fn: Callable[[], object], calls: int) -> float:
+    """Wall seconds per call of fn over ``calls`` back-to-back calls (time.perf_counter)."""
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls
+
+
+class HoverRig:
+    """A vehicle released at hover altitude above a world's start, with its sensors.
+
+    ``step()`` is one offboard control step as ``SitlServer.tick`` does it (``Vehicle.step``
+    with the default 4 checks, then ``Sensors.sample`` with contact on).
+    """
+
+    def __init__(self, world: World, params: QuadrotorParams, seed: int = 0):
+        self.world = world
+        self.params = params
+        self.vehicle = Vehicle(params, world)
+        self.sensors = Sensors(np.random.default_rng(seed), NoiseStd(), HOME_ALT_M)
+        self.target = self.vehicle.targets(np.full(4, params.hover_speed_rad_s),
+                                           params.min_speed_rad_s)
+        self.t_s = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to hover altitude above the start, released."""
+        start = self.world.start
+        self.vehicle.reset([start.north_m, start.east_m, -HOVER_ALTITUDE_M],
+                           math.radians(start.yaw_deg))
+        self.vehicle.release()
+
+    def physics(self) -> None:
+        """Vehicle.step alone (offboard: one call per control period)."""
+        self.vehicle.step(self.target, False)
+        self.t_s += CONTROL_PERIOD_S
+
+    def sample(self) -> None:
+        """Sensors.sample alone, at the current state."""
+        v = self.vehicle
+        self.sensors.sample(self.t_s, v.s, self.target, v.packed, self.world, True)
+
+    def step(self) -> None:
+        """Physics then sensors: the simulation part of one tick."""
+        self.physics()
+        self.sample()
+
+    def check_flying(self, what: str) -> None:
+        """Raise if the vehicle crashed or drifted: the measurement would not be of flight."""
+        v = self.vehicle
+        if v.crashed or v.held or not v.airborne or abs(v.s[2] + HOVER_ALTITUDE_M) > 0.5:
+            raise RuntimeError(f"{what}: vehicle not hovering (crashed={v.crashed}, "
+                               f"reason={v.crash_reason!r}, z={v.s[2]:.2f} m)")
+
+
+class Kernels:
+    """Only the compiled kernels that Vehicle.step and Sensors.sample call, for the floor.
+
+    Vehicle.step: CHECKS_PER_STEP x (integrate 5 RK4 substeps, body_clearance). Sensors.sample:
+    cast_rays for the fan and the rangefinder, derivative for the IMU. The difference to the
+    full calls is Python/numpy overhead around them.
+    """
+
+    def __init__(self, rig: HoverRig):
+        v = rig.vehicle
+        self.rig = rig
+        self.points = body_sample_points_frd(rig.params.collision_box_m)
+        self.n = round(20 / CHECKS_PER_STEP)
+        self.h = CONTROL_PERIOD_S / (self.n * CHECKS_PER_STEP)
+        self.s = v.s.copy()
+        self.cylinders, self.walls = rig.world.obstacles_near(v.s[0], v.s[1], 1.0)
+        self.c_fan, self.w_fan = rig.world.obstacles_near(v.s[0], v.s[1],
+                                                          LASER_MAX_RANGE_M + 1.0)
+        r = quat_to_matrix(v.s[6:10])
+        self.beams_ned = rig.sensors._beams_frd @ r.T
+        self.down_ned = r[:, 2:3].T.copy()
+        self.ranges = np.empty(len(self.beams_ned))
+        self.down = np.empty(1)
+        self.deriv = np.empty(17)
+
+    def physics(self) -> None:
+        """The numeric part of Vehicle.step."""
+        rig, s = self.rig, self.s
+        for _ in range(CHECKS_PER_STEP):
+            s = integrate(s, rig.target, rig.vehicle.packed, self.h, self.n, True, True)
+            body_clearance(s, self.points, self.cylinders, self.walls, rig.world.ceiling_m)
+
+    def sample(self) -> None:
+        """The numeric part of Sensors.sample."""
+        rig, s = self.rig, self.s
+        cast_rays(s[0:3], self.beams_ned, self.c_fan, self.w_fan, rig.world.ceiling_m, True,
+                  LASER_MAX_RANGE_M, self.ranges)
+        cast_rays(s[0:3], self.down_ned, self.c_fan, self.w_fan, rig.world.ceiling_m, True,
+                  RANGEFINDER_MAX_M, self.down)
+        derivative(s, rig.target, rig.vehicle.packed, True, True, self.deriv)
+
+
+def physics_sensors(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
+    """Rows: steps/s and real-time factor of physics+sensors per world, then each alone."""
+    rows: list[Row] = []
+    for name in config.worlds:
+        rig = HoverRig(make_world(name, 0), params)
+        kernels = Kernels(rig)
+        for _ in range(50):  # compile or load the numba caches, settle the rotors
+            rig.step()
+            kernels.physics()
+            kernels.sample()
+        both, physics, sample, k_physics, k_sample = [], [], [], [], []
+        for _ in range(config.reps):
+            rig.reset()
+            gc.collect()
+            both.append(per_call_s(rig.step, config.steps))
+            rig.check_flying(f"{name} physics+sensors")
+            physics.append(per_call_s(rig.physics, config.steps))
+            rig.check_flying(f"{name} Vehicle.step")
+            sample.append(per_call_s(rig.sample, config.steps))
+            k_physics.append(per_call_s(kernels.physics, config.steps))
+            k_sample.append(per_call_s(kernels.sample, config.steps))
+        n_cyl = len(rig.world.obstacles_near(rig.vehicle.s[0], rig.vehicle.s[1],
+                                             LASER_MAX_RANGE_M + 1.0)[0])
+        where = f"{name}: hovering at {HOVER_ALTITUDE_M} m, {n_cyl} cylinders within laser reach"
+        rows += [
+            Row(f"physics+sensors {name}: steps/s", "steps/s", [1.0 / t for t in both],
+                section=SECTION, note=f"Vehicle.step + Sensors.sample per 0.05 s step; {where}"),
+            Row(f"physics+sensors {name}: real-time factor", "x",
+                [CONTROL_PERIOD_S / t for t in both], target=1000.0, section=SECTION,
+                note="simulated s per wall s, one core"),
+            Row(f"Vehicle.step {name}", "µs/call", [t * 1e6 for t in physics], section=SECTION,
+                note="offboard: one call per 0.05 s, 20 RK4 substeps, 4 collision checks"),
+            Row(f"  numba kernels of Vehicle.step {name}", "µs/call",
+                [t * 1e6 for t in k_physics], section=SECTION,
+                note="4 x (integrate 5 substeps + body_clearance) only: the rest is Python"),
+            Row(f"Sensors.sample {name}", "µs/call", [t * 1e6 for t in sample],
+                section=SECTION, note="30-beam fan, rangefinder, IMU, attitude, velocity, "
+                "mocap, NoiseStd() defaults"),
+            Row(f"  numba kernels of Sensors.sample {name}", "µs/call",
+                [t * 1e6 for t in k_sample], section=SECTION,
+                note="cast_rays (fan) + cast_rays (down) + derivative only"),
+        ]
+    return rows
+
+
+def model(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
+    """Rows: model_step and model_step_jacobians per call at 20 and 4 substeps."""
+    p = params.packed()
+    x = np.zeros(13)
+    x[2] = -HOVER_ALTITUDE_M
+    x[6] = 1.0
+    u = np.full(4, params.hover_speed_rad_s)
+    rows = []
+    cases = [("model_step", model_step, 1), ("model_step_jacobians", model_step_jacobians, 10)]
+    for substeps in (20, 4):
+        for name, fn, divisor in cases:
+            calls = max(10, config.model_calls // (divisor if substeps == 20 else 1))
+
+            def call(fn=fn, substeps=substeps):
+                return fn(x, u, p, CONTROL_PERIOD_S, substeps)
+
+            for _ in range(3):
+                call()
+            samples = []
+            for _ in range(config.reps):
+                gc.collect()
+                samples.append(per_call_s(call, calls) * 1e6)
+            rows.append(Row(f"{name} {substeps} substeps", "µs/call", samples, section=SECTION,
+                            note=f"one 0.05 s step of the MPC's model, hover; {calls} calls/rep"))
+    return rows
+
+
+def _free_port() -> int:
+    """A UDP port on 127.0.0.1 free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def server_tick(config: InProcessConfig) -> list[Row]:
+    """Row: SitlServer.tick in-process, armed in OFFBOARD hovering, instrumented API link.
+
+    The links send to sockets nobody reads (the kernel drops what overflows), so this is the
+    vehicle's own work per lockstep step: autopilot, physics, sensors, telemetry of both links,
+    packing and sendto, without receiving the command or waiting for it.
+    """
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for s in sinks:
+        s.bind(("127.0.0.1", 0))
+    cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=_free_port(),
+                     gcs_remote_port=sinks[0].getsockname()[1], api_local_port=_free_port(),
+                     api_remote_port=sinks[1].getsockname()[1])
+    command = np.full(4, (iris_plus().hover_speed_rad_s - 100.0) / 1000.0)
+    try:
+        with SitlServer(cfg) as server:
+            server.vehicle.reset([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
+            server.autopilot.on_reset()
+            ap = server.autopilot
+            ap.motor_command(server.t_s, command)
+            for reason in (ap.request_mode((MAIN_OFFBOARD, 0), server.t_s, server.vehicle),
+                           ap.request_arm(True, False, server.t_s, server.vehicle)):
+                if reason:
+                    raise RuntimeError(f"in-process server: {reason}")
+
+            def tick():
+                ap.motor_command(server.t_s, command)
+                server.tick()
+
+            for _ in range(50):
+                tick()
+            samples = []
+            for _ in range(config.reps):
+                gc.collect()
+                samples.append(per_call_s(tick, config.steps) * 1e6)
+            if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
+                raise RuntimeError("in-process server: vehicle not hovering")
+    finally:
+        for s in sinks:
+            s.close()
+    return [Row("SitlServer.tick (offboard hover)", "µs/call", samples, section=SECTION,
+                note="whole lockstep step in-process: autopilot, physics, sensors, telemetry "
+                "of both links, pack, sendto; no receive, no wait")]
+
+
+def run(config: InProcessConfig) -> list[Row]:
+    """All in-process rows."""
+    params = iris_plus()
+    return physics_sensors(config, params) + server_tick(config) + model(config, params)

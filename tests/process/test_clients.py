@@ -1,0 +1,394 @@
+"""Real MAVLink clients against the real vehicle process (DESIGN §1: "MAVSDK-Python, MAVProxy
+and pymavlink must connect without configuration").
+
+Each test starts ``python -m flightstack`` on free loopback ports (tests/vehicle_process.py)
+and talks to it with an unmodified client, as a PX4 SITL user would:
+
+- MAVSDK-Python (``mavsdk_grpc`` 4.0.5 with its bundled ``mavsdk_server`` v4.0.5) on the API
+  link: connect, one sample of each telemetry stream, healthy ``health()``, then arm, take off,
+  hold, land and auto-disarm.
+- MAVProxy 1.8.75 headless on the GCS link: detects the vehicle and downloads every parameter
+  quickly (the vehicle NAKs MAVLink FTP, so no ~11 s FTP timeout), without a "fence breach".
+- pymavlink 2.4.50 on the GCS link: PARAM_SET / PARAM_REQUEST_READ round trips for a REAL32
+  and a PX4-bytewise INT32 parameter, and refused out-of-range values.
+
+Every wait is bounded; a timeout fails the test. Helper processes are stopped by their pid.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import queue
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: MAVLink 2 framing
+
+import mavsdk_grpc  # noqa: E402
+from mavsdk_grpc import System  # noqa: E402
+from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from flightstack.parameters import param_specs  # noqa: E402
+from tests.vehicle_process import recv_until, running_vehicle, wait_heartbeat  # noqa: E402
+
+HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
+"""PX4 SITL's default home; the cylinder world starts at the local origin (0, 0)."""
+MAVSDK_SERVER = Path(mavsdk_grpc.__file__).parent / "bin" / "mavsdk_server"
+"""The mavsdk_server v4.0.5 binary shipped with mavsdk-grpc."""
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+"""MAVProxy's console script in this venv."""
+MAV_PARAM_TYPE_REAL32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+MAV_PARAM_TYPE_INT32 = mavutil.mavlink.MAV_PARAM_TYPE_INT32
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody holds right now (for mavsdk_server's gRPC)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
+    """SIGTERM the pid, SIGKILL it after timeout_s; returns the exit code."""
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+    return proc.wait()
+
+
+def vehicle_up(vehicle) -> None:
+    """Wait (30 s: the first start compiles numba kernels) for the vehicle's first HEARTBEAT.
+
+    Listens on the GCS link and releases its port again, so the client under test binds it
+    (or the API port) alone.
+    """
+    conn = vehicle.gcs()
+    try:
+        wait_heartbeat(conn)
+    finally:
+        conn.close()
+
+
+# ---- MAVSDK-Python ---------------------------------------------------------------------------
+
+
+async def first(stream, timeout_s: float, what: str, predicate=lambda sample: True):
+    """The first sample of an MAVSDK telemetry stream satisfying predicate, within timeout_s.
+
+    On timeout the AssertionError shows the last sample seen, so a stream that arrives but
+    never satisfies the predicate is told apart from one that never arrives.
+    """
+    last = []
+
+    async def _scan():
+        async with contextlib.aclosing(stream) as samples:
+            async for sample in samples:
+                last[:] = [sample]
+                if predicate(sample):
+                    return sample
+        raise AssertionError(f"{what}: stream ended")
+
+    try:
+        return await asyncio.wait_for(_scan(), timeout_s)
+    except TimeoutError:
+        raise AssertionError(f"{what}: nothing within {timeout_s} s; last sample "
+                             f"{last[0] if last else None}") from None
+
+
+async def samples_for(stream, duration_s: float) -> list:
+    """Every sample of a telemetry stream during duration_s of wall time."""
+    out = []
+
+    async def _collect():
+        async with contextlib.aclosing(stream) as samples:
+            async for sample in samples:
+                out.append(sample)
+
+    with contextlib.suppress(TimeoutError):
+        await asyncio.wait_for(_collect(), duration_s)
+    return out
+
+
+def quaternion_norm(q) -> float:
+    """Norm of an MAVSDK Quaternion."""
+    return math.sqrt(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2)
+
+
+async def mavsdk_session(grpc_port: int) -> None:
+    """Telemetry checks and one takeoff-hold-land flight through MAVSDK's gRPC API."""
+    drone = System(mavsdk_server_address="localhost", port=grpc_port)
+    # mavsdk_server opens its gRPC service only once it has found the autopilot (compid 1).
+    await asyncio.wait_for(drone.connect(), 20.0)
+    tel, action = drone.telemetry, drone.action
+
+    state = await first(drone.core.connection_state(), 10.0, "connection_state",
+                        lambda s: s.is_connected)
+    assert state.is_connected
+
+    position = await first(tel.position(), 10.0, "position")
+    assert abs(position.latitude_deg - HOME_LAT_DEG) < 1e-5, position
+    assert abs(position.longitude_deg - HOME_LON_DEG) < 1e-5, position
+    assert abs(position.relative_altitude_m) < 0.2, position  # body centre ~5 cm up
+    assert abs(position.absolute_altitude_m - HOME_ALT_M) < 0.2, position
+
+    velocity = await first(tel.velocity_ned(), 10.0, "velocity_ned")
+    assert max(abs(velocity.north_m_s), abs(velocity.east_m_s), abs(velocity.down_m_s)) < 0.1
+
+    attitude = await first(tel.attitude_quaternion(), 10.0, "attitude_quaternion")
+    assert abs(quaternion_norm(attitude) - 1.0) < 1e-3, attitude
+    assert attitude.w > 0.99, attitude  # level on the ground, nose north
+
+    rangefinder = await first(tel.distance_sensor(), 10.0, "distance_sensor")
+    assert 0.05 <= rangefinder.current_distance_m <= 0.12, rangefinder
+    assert rangefinder.minimum_distance_m == 0.05, rangefinder
+    assert rangefinder.maximum_distance_m == 8.0, rangefinder
+    assert rangefinder.orientation.pitch_deg == 270, rangefinder  # PITCH_270: downward
+
+    odometry = await first(tel.odometry(), 10.0, "odometry")
+    body = odometry.position_body
+    assert abs(body.x_m) < 0.05 and abs(body.y_m) < 0.05 and -0.2 < body.z_m <= 0.0, odometry
+    assert abs(quaternion_norm(odometry.q) - 1.0) < 1e-3, odometry
+
+    health_fields = ("is_gyrometer_calibration_ok", "is_accelerometer_calibration_ok",
+                     "is_magnetometer_calibration_ok", "is_local_position_ok",
+                     "is_global_position_ok", "is_home_position_ok", "is_armable")
+    await first(tel.health(), 15.0, "health all True",
+                lambda h: all(getattr(h, name) for name in health_fields))
+
+    await asyncio.wait_for(action.set_takeoff_altitude(3.0), 5.0)
+    assert abs(await asyncio.wait_for(action.get_takeoff_altitude(), 5.0) - 3.0) < 1e-6
+
+    await asyncio.wait_for(action.arm(), 5.0)
+    await first(tel.armed(), 5.0, "armed", lambda armed: armed)
+    await asyncio.wait_for(action.takeoff(), 5.0)
+    await first(tel.in_air(), 10.0, "in_air", lambda in_air: in_air)
+    await first(tel.position(), 20.0, "climb above 2 m", lambda p: p.relative_altitude_m > 2.0)
+    # The vehicle switches itself to AUTO.LOITER (MAVSDK: HOLD) at the takeoff altitude.
+    await first(tel.flight_mode(), 15.0, "takeoff done (HOLD)",
+                lambda mode: mode == FlightMode.HOLD)
+
+    await asyncio.wait_for(action.hold(), 5.0)
+    reference = await first(tel.position(), 5.0, "position at hold")
+    assert abs(reference.relative_altitude_m - 3.0) < 0.3, reference
+    held = await samples_for(tel.position(), 2.0)
+    assert len(held) >= 5, f"only {len(held)} position samples in 2 s"
+    drift_m = max(abs(p.relative_altitude_m - reference.relative_altitude_m) for p in held)
+    assert drift_m < 0.3, f"altitude drifted {drift_m:.2f} m in hold"
+
+    await asyncio.wait_for(action.land(), 5.0)
+    await first(tel.flight_mode(), 5.0, "LAND mode", lambda mode: mode == FlightMode.LAND)
+    await first(tel.in_air(), 30.0, "landed (in_air False)", lambda in_air: not in_air)
+    await first(tel.armed(), 15.0, "auto-disarmed", lambda armed: not armed)
+    landed = await first(tel.position(), 5.0, "position after landing")
+    assert abs(landed.relative_altitude_m) < 0.2, landed
+
+
+def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
+    """MAVSDK-Python on the API link: connected, every stream, healthy, takeoff-hold-land."""
+    with running_vehicle(tmp_path, "--speed", "2", "--api-link", "instrumented") as vehicle:
+        vehicle_up(vehicle)
+        grpc_port = free_tcp_port()
+        server_log = tmp_path / "mavsdk_server.log"
+        with open(server_log, "wb") as out:
+            server = subprocess.Popen(
+                [str(MAVSDK_SERVER), "-p", str(grpc_port), f"udpin://0.0.0.0:{vehicle.api_port}"],
+                stdout=out, stderr=subprocess.STDOUT)
+        try:
+            asyncio.run(asyncio.wait_for(mavsdk_session(grpc_port), 120.0))
+        except BaseException:
+            print(server_log.read_text(errors="replace")[-4000:])
+            raise
+        finally:
+            stop_process(server)
+        assert vehicle.alive()
+
+
+# ---- MAVProxy --------------------------------------------------------------------------------
+
+
+class LineReader:
+    """Lines of a process's stdout with their arrival time, read on a thread (bounded waits)."""
+
+    def __init__(self, stream):
+        self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
+        self.seen: list[str] = []
+        self._thread = threading.Thread(target=self._pump, args=(stream,), daemon=True)
+
+    def start(self) -> LineReader:
+        """Start reading."""
+        self._thread.start()
+        return self
+
+    def _pump(self, stream) -> None:
+        for raw in stream:
+            self.lines.put((time.monotonic(), raw.decode(errors="replace").rstrip()))
+
+    def wait_for(self, pattern: str, deadline: float) -> tuple[float, re.Match]:
+        """(arrival time, match) of the first new line matching pattern before the deadline."""
+        regex = re.compile(pattern)
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AssertionError(f"no line matching {pattern!r}; output:\n"
+                                     + "\n".join(self.seen[-40:]))
+            try:
+                stamp, line = self.lines.get(timeout=min(remaining, 0.5))
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            match = regex.search(line)
+            if match:
+                return stamp, match
+
+    def drain(self, duration_s: float) -> None:
+        """Keep reading for duration_s."""
+        deadline = time.monotonic() + duration_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                self.seen.append(self.lines.get(timeout=remaining)[1])
+            except queue.Empty:
+                break
+
+    def join(self, timeout_s: float) -> None:
+        """Wait for end of output and collect the rest."""
+        self._thread.join(timeout_s)
+        while not self.lines.empty():
+            self.seen.append(self.lines.get_nowait()[1])
+
+
+def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
+    """MAVProxy on the GCS link: detected, online, all parameters fast (FTP NAKed), no breach."""
+    names = [spec.name for spec in param_specs(1, 0)]
+    state_dir = tmp_path / "mavproxy"
+    state_dir.mkdir()
+    env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))  # no ~/.mavinit.scr
+    with running_vehicle(tmp_path, "--speed", "4") as vehicle:
+        vehicle_up(vehicle)
+        proc = subprocess.Popen(
+            [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{vehicle.gcs_port}",
+             "--non-interactive", f"--state-basedir={state_dir}"],
+            cwd=tmp_path, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT)
+        reader = LineReader(proc.stdout).start()
+        try:
+            deadline = time.monotonic() + 40.0  # MAVProxy's own imports take a few seconds
+            detected_t, _ = reader.wait_for(r"Detected vehicle 1:1", deadline)
+            reader.wait_for(r"online system 1\b", deadline)
+            received_t, match = reader.wait_for(r"Received (\d+) parameters", deadline)
+            assert int(match.group(1)) == len(names), match.group(0)
+            took_s = received_t - detected_t
+            assert took_s < 8.0, f"parameters took {took_s:.1f} s (MAVLink FTP timeout?)"
+            _, saved = reader.wait_for(r"Saved (\d+) parameters to (\S+)", deadline)
+            assert int(saved.group(1)) == len(names), saved.group(0)
+            reader.drain(1.5)  # several SYS_STATUS more: the fence module judges each one
+        finally:
+            code = stop_process(proc, 10.0)
+            reader.join(5.0)
+        output = "\n".join(reader.seen)
+        assert code == 1, f"MAVProxy exited {code} (1 by design):\n{output[-3000:]}"
+        assert "fence breach" not in output.lower(), output
+        parm_file = Path(saved.group(2))
+        if not parm_file.is_absolute():
+            parm_file = tmp_path / parm_file
+        saved_names = {line.split()[0] for line in parm_file.read_text().splitlines()
+                       if line.strip() and not line.startswith("#")}
+        assert saved_names == set(names), saved_names ^ set(names)
+        assert vehicle.alive()
+
+
+# ---- pymavlink -------------------------------------------------------------------------------
+
+
+def int32_as_float(value: int) -> float:
+    """PX4 bytewise encoding of an INT32 parameter in param_value (mavlink_peers.md §5)."""
+    return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+def float_as_int32(value: float) -> int:
+    """Inverse of int32_as_float."""
+    return struct.unpack("<i", struct.pack("<f", value))[0]
+
+
+def param_value(conn, name: str, timeout_s: float = 3.0):
+    """The next PARAM_VALUE for name (AssertionError on timeout)."""
+    msg = recv_until(conn, lambda m: m.param_id == name, timeout_s, types="PARAM_VALUE")
+    assert msg is not None, f"no PARAM_VALUE for {name} within {timeout_s} s"
+    return msg
+
+
+def refusal(conn, name: str, timeout_s: float = 3.0):
+    """(STATUSTEXT naming the parameter, PARAM_VALUE echo) after a refused PARAM_SET."""
+    text = echo = None
+    deadline = time.monotonic() + timeout_s
+    while (text is None or echo is None) and time.monotonic() < deadline:
+        msg = conn.recv_match(type=["STATUSTEXT", "PARAM_VALUE"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT" and name in msg.text:
+            text = msg
+        elif msg.get_type() == "PARAM_VALUE" and msg.param_id == name:
+            echo = msg
+    assert text is not None, f"no STATUSTEXT about {name} within {timeout_s} s"
+    assert echo is not None, f"no PARAM_VALUE echo for {name} within {timeout_s} s"
+    return text, echo
+
+
+def test_pymavlink_sets_and_reads_parameters(tmp_path):
+    """PARAM_SET echo and PARAM_REQUEST_READ (by name and by index); out-of-range refused."""
+    specs = param_specs(1, 0)
+    index = {spec.name: i for i, spec in enumerate(specs)}
+    with running_vehicle(tmp_path, "--speed", "4") as vehicle:
+        gcs = vehicle.gcs()
+        try:
+            wait_heartbeat(gcs)
+            gcs.target_system, gcs.target_component = vehicle.system_id, 1
+
+            gcs.param_fetch_one("COM_OF_LOSS_T")
+            msg = param_value(gcs, "COM_OF_LOSS_T")
+            assert msg.param_value == 1.0 and msg.param_type == MAV_PARAM_TYPE_REAL32, msg
+            assert msg.param_count == len(specs) and msg.param_index == index["COM_OF_LOSS_T"]
+
+            gcs.param_set_send("COM_OF_LOSS_T", 2.5, MAV_PARAM_TYPE_REAL32)
+            assert param_value(gcs, "COM_OF_LOSS_T").param_value == 2.5
+            gcs.param_fetch_one("COM_OF_LOSS_T")
+            assert param_value(gcs, "COM_OF_LOSS_T").param_value == 2.5
+
+            gcs.param_set_send("SIM_SEED", int32_as_float(12345), MAV_PARAM_TYPE_INT32)
+            echo = param_value(gcs, "SIM_SEED")
+            assert echo.param_type == MAV_PARAM_TYPE_INT32, echo
+            assert float_as_int32(echo.param_value) == 12345, echo
+            gcs.param_fetch_one(index["SIM_SEED"])  # by index this time
+            assert float_as_int32(param_value(gcs, "SIM_SEED").param_value) == 12345
+
+            refused = [("COM_OF_LOSS_T", 100.0, MAV_PARAM_TYPE_REAL32, 2.5),
+                       ("SIM_SEED", int32_as_float(-1), MAV_PARAM_TYPE_INT32, 12345),
+                       ("MAV_SYS_ID", int32_as_float(7), MAV_PARAM_TYPE_INT32, 1)]
+            for name, wire, kind, unchanged in refused:
+                gcs.param_set_send(name, wire, kind)
+                text, echo = refusal(gcs, name)
+                assert "refused" in text.text, text
+                value = (float_as_int32(echo.param_value) if kind == MAV_PARAM_TYPE_INT32
+                         else echo.param_value)
+                assert value == unchanged, (name, echo)
+                gcs.param_fetch_one(name)
+                echo = param_value(gcs, name)
+                value = (float_as_int32(echo.param_value) if kind == MAV_PARAM_TYPE_INT32
+                         else echo.param_value)
+                assert value == unchanged, (name, echo)
+        finally:
+            gcs.close()
+        assert vehicle.alive()

@@ -1,0 +1,62 @@
+"""The observation builder agrees between the simulator frame and the onboard MAVLink messages."""
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from flightstack import telemetry
+from flightstack.core.layout import OBSERVATION
+from flightstack.core.observation import (
+    build_observation,
+    observation_from_frame,
+    observation_from_messages,
+)
+from flightstack.server import SitlConfig, SitlServer
+from tests.vehicle_process import free_udp_port
+
+
+def _wire(msg):
+    """Pack and parse a message as the deploy process would receive it."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    return mav.parse_buffer(msg.pack(mav))[0]
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 40.0, -70.0])
+def test_frame_and_messages_give_the_same_observation(yaw_deg):
+    ports = [free_udp_port() for _ in range(4)]
+    cfg = SitlConfig(log_dir=None, gcs_local_port=ports[0], gcs_remote_port=ports[1],
+                     api_local_port=ports[2], api_remote_port=ports[3], seed=3)
+    with SitlServer(cfg) as server:
+        server._reset([3.2, 0.4, -1.5, yaw_deg, 1.0, 0.2, 0.0])
+        server.autopilot.armed = True
+        server.vehicle.release()
+        for _ in range(3):
+            server.tick()
+        snap = server._snapshot()
+        from_frame = observation_from_frame(server.frame)
+        msgs = {name: _wire(telemetry.build(name, snap)) for name in
+                ("OBSTACLE_DISTANCE", "VISION_SPEED_ESTIMATE", "ATTITUDE_QUATERNION")}
+    from_wire = observation_from_messages(msgs["OBSTACLE_DISTANCE"],
+                                          msgs["VISION_SPEED_ESTIMATE"],
+                                          msgs["ATTITUDE_QUATERNION"])
+    assert from_frame.shape == from_wire.shape == (40,)
+    # Ranges travel in whole centimetres, the rest as float32.
+    assert np.max(np.abs(from_frame[OBSERVATION.ranges] - from_wire[OBSERVATION.ranges])) <= 0.005
+    assert np.allclose(from_frame[30:], from_wire[30:], atol=1e-6)
+    assert from_wire[OBSERVATION.q_wxyz][0] >= 0
+    hits = from_frame[OBSERVATION.ranges] < 5.0
+    assert hits.any(), "the cylinder ahead must show in the laser fan"
+
+
+def test_builder_canonical_sign_and_clipping():
+    q = np.array([-0.5, 0.5, -0.5, 0.5])
+    o = build_observation(np.r_[np.full(29, 7.0), -1.0], [1, 2, 3], q, [0.1, 0.2, 0.3])
+    assert list(o[OBSERVATION.q_wxyz]) == [0.5, -0.5, 0.5, -0.5]
+    assert o[0] == 5.0 and o[29] == 0.0
+    assert list(o[OBSERVATION.v_ned]) == [1, 2, 3]
+    assert len(OBSERVATION.names) == 40 and OBSERVATION.names[30] == "v_n_m_s"
+    with pytest.raises(ValueError, match="30 ranges"):
+        build_observation(np.ones(29), [0, 0, 0], q, [0, 0, 0])
+    assert math.isclose(float(np.linalg.norm(o[OBSERVATION.q_wxyz])), 1.0)

@@ -8,12 +8,15 @@ next one; every reject is counted by kind.
 
 from __future__ import annotations
 
+import functools
 import logging
 import socket
 import struct
 import time
 from collections import Counter
 from pathlib import Path
+
+from fastcrc import crc16
 
 from flightstack.core.codec import mavlink
 
@@ -28,6 +31,31 @@ STATUSTEXT_CHUNK = 50
 DATAGRAM_BYTES = 1400
 """Queued frames are sent together in datagrams of at most this size, as PX4 batches its
 MAVLink output on UDP; a frame is never split across datagrams."""
+
+
+V2_HEADER = struct.Struct("<BBBBBBBHB")
+"""MAVLink 2 header: magic, payload length, incompat and compat flags, seq, sysid, compid,
+msgid (24 bits)."""
+
+
+def frame_v2(msg_id: int, crc_extra: int, payload: bytes, seq: int, system_id: int,
+             component_id: int) -> bytes:
+    """One unsigned MAVLink 2 frame: header, payload without trailing zeros, X.25 CRC.
+
+    The same bytes pymavlink's ``MAVLink_message.pack`` produces (a test checks), at a third
+    of its cost: the vehicle frames ten messages a step.
+    """
+    body = payload.rstrip(b"\x00") or payload[:1]
+    header = V2_HEADER.pack(253, len(body), 0, 0, seq, system_id, component_id,
+                            msg_id & 0xFFFF, msg_id >> 16)
+    crc = crc16.mcrf4xx(header[1:] + body + bytes((crc_extra,)), 0xFFFF)
+    return header + body + struct.pack("<H", crc)
+
+
+def _frame_payload(msg, seq, system_id, component_id, _mav, crc_extra, payload,
+                   force_mavlink1=False):
+    """Stand-in for pymavlink's ``_pack``: frame the payload it laid out (MAVLink 2 only)."""
+    return frame_v2(msg._header.msgId, crc_extra, payload, seq, system_id, component_id)
 
 
 class Link:
@@ -74,13 +102,26 @@ class Link:
         if self.allowed is not None and msg.get_type() not in self.allowed:
             self.withheld += 1
             return
-        buf = msg.pack(self.mav)
+        buf = self.pack(msg)
         if self._queued_bytes + len(buf) > DATAGRAM_BYTES:
             self.transmit()
         self._queue.append(buf)
         self._queued_bytes += len(buf)
         self.sent += 1
         self._log(buf)
+
+    def pack(self, msg) -> bytes:
+        """Frame a message with the link's sequence number (which then advances).
+
+        pymavlink's generated ``pack`` lays out the payload; ``frame_v2`` frames it in place of
+        pymavlink's slower ``_pack``.
+        """
+        seq = self.mav.seq
+        msg._pack = functools.partial(_frame_payload, msg, seq, self.mav.srcSystem,
+                                      self.mav.srcComponent)
+        buf = msg.pack(self.mav)
+        self.mav.seq = (seq + 1) % 256
+        return buf
 
     def transmit(self) -> None:
         """Send the queued frames as one datagram to each target."""

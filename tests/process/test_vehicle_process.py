@@ -210,7 +210,7 @@ def test_offboard_loss_failsafe_lands_without_crash(tmp_path):
 
 
 def test_bad_input_is_counted_and_the_vehicle_keeps_flying(tmp_path):
-    with running_vehicle(tmp_path, "--speed", "2") as vehicle:
+    with running_vehicle(tmp_path, "--speed", "1") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
         target = ("127.0.0.1", vehicle.gcs_local_port)
@@ -238,7 +238,8 @@ def test_bad_input_is_counted_and_the_vehicle_keeps_flying(tmp_path):
         assert vehicle.alive()
         hb_times = [m._timestamp for m in beats if m.get_type() == "HEARTBEAT"
                     and m.get_srcComponent() == 1]
-        assert len(hb_times) >= 5, "heartbeats stopped (2x speed: 2 per wall second)"
+        gaps = np.diff(hb_times)
+        assert len(hb_times) >= 3 and np.all((gaps > 0.8) & (gaps < 1.2)), hb_times
         status = [m for m in beats if m.get_type() == "SYS_STATUS"]
         assert status and status[-1].errors_comm >= 200
         positions = [m for m in beats if m.get_type() == "LOCAL_POSITION_NED"]
@@ -248,6 +249,32 @@ def test_bad_input_is_counted_and_the_vehicle_keeps_flying(tmp_path):
         assert any("non-finite motor command" in t for t in texts), texts
         ack = command(gcs, vehicle.system_id, 400, 1)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_silent_controller_ends_lockstep_and_triggers_the_failsafe(tmp_path):
+    with running_vehicle(tmp_path, "--lockstep", "--no-tlog", "--sensor-noise", "0") as vehicle:
+        conn = vehicle.api()
+        driver = LockstepDriver(conn, vehicle.system_id)
+        for k in range(12):
+            frame = driver.next_frame()
+            if k == 0:
+                conn.mav.command_long_send(vehicle.system_id, 1, 31010, 0, 0.0, 0.0, -2.0,
+                                           0.0, 0.0, 0.0, 0.0)
+            if k == 2:
+                conn.mav.command_long_send(vehicle.system_id, 1, 176, 0, *OFFBOARD, 0, 0, 0, 0)
+            if k == 3:
+                conn.mav.command_long_send(vehicle.system_id, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            driver.answer(frame, HOVER_COMMAND)
+        silent_since = time.monotonic()
+        text = recv_until(conn, lambda m: "silent" in m.text, 10.0, "STATUSTEXT")
+        assert text is not None and time.monotonic() - silent_since >= 4.5
+        land = recv_until(conn, lambda m: m.get_srcComponent() == 1 and mode_from_custom(
+            m.custom_mode) == (MAIN_AUTO, SUB_LAND), 5.0, "HEARTBEAT")
+        assert land is not None, "offboard-loss failsafe after leaving lockstep"
+        frame = driver.next_frame()
+        driver.answer(frame, HOVER_COMMAND)
+        back = recv_until(conn, lambda m: "back in lockstep" in m.text, 5.0, "STATUSTEXT")
+        assert back is not None
 
 
 def test_several_instances_side_by_side(tmp_path):

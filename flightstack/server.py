@@ -167,6 +167,8 @@ class SitlServer:
     def open(self) -> SitlServer:
         """Bind both links and place the vehicle at the world's start."""
         cfg = self.config
+        self.vehicle.warm_up()
+        self.autopilot.controller.rotor_speeds(self.vehicle.x, self.autopilot.setpoint)
         ports = self.ports = cfg.ports()
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
         tlog_dir = cfg.log_dir

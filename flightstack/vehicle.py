@@ -126,6 +126,15 @@ class Vehicle:
         self.held = not on_ground
         self.airborne = not on_ground
 
+    def warm_up(self) -> None:
+        """Run every numba kernel of a step once on a scratch state (load or compile them now,
+        not during the first step a client is waiting for)."""
+        scratch = self.s.copy()
+        integrate(scratch, np.zeros(4), self.packed, 0.0025, 1, True, True)
+        cylinders, walls = self.world.obstacles_near(scratch[0], scratch[1], 1.0)
+        body_clearance(scratch, self._body_points, cylinders, walls, self.world.ceiling_m)
+        tilt_angle(scratch[STATE.q_wxyz])
+
     def release(self) -> None:
         """Let go of a vehicle held in the air after a reset."""
         self.held = False

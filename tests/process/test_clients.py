@@ -8,7 +8,8 @@ and talks to it with an unmodified client, as a PX4 SITL user would:
   link: connect, one sample of each telemetry stream, healthy ``health()``, then arm, take off,
   hold, land and auto-disarm.
 - MAVProxy 1.8.75 headless on the GCS link: detects the vehicle and downloads every parameter
-  quickly (the vehicle NAKs MAVLink FTP, so no ~11 s FTP timeout), without a "fence breach".
+  quickly (the vehicle NAKs MAVLink FTP, so no ~11 s FTP timeout), saves them with the right
+  values (INT32 decoded PX4-bytewise), and never reports a "fence breach".
 - pymavlink 2.4.50 on the GCS link: PARAM_SET / PARAM_REQUEST_READ round trips for a REAL32
   and a PX4-bytewise INT32 parameter, and refused out-of-range values.
 
@@ -70,15 +71,20 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
     return proc.wait()
 
 
-def vehicle_up(vehicle) -> None:
-    """Wait (30 s: the first start compiles numba kernels) for the vehicle's first HEARTBEAT.
+def vehicle_up(vehicle, timeout_s: float = 60.0) -> None:
+    """Wait until the vehicle is up and its simulated clock runs (t >= 0.5 s).
 
-    Listens on the GCS link and releases its port again, so the client under test binds it
-    (or the API port) alone.
+    The first HEARTBEAT goes out before the first physics step, and numba compiles the step
+    kernels on that step when its cache is stale; waiting for the clock keeps that compile
+    out of the client's timeouts. Listens on the GCS link and releases its port again, so the
+    client under test binds it (or the API port) alone.
     """
     conn = vehicle.gcs()
     try:
-        wait_heartbeat(conn)
+        wait_heartbeat(conn, timeout_s)
+        running = recv_until(conn, lambda m: m.time_boot_ms >= 500, timeout_s,
+                             types="GLOBAL_POSITION_INT")
+        assert running is not None, f"simulated clock not running after {timeout_s} s"
     finally:
         conn.close()
 
@@ -135,33 +141,34 @@ async def mavsdk_session(grpc_port: int) -> None:
     await asyncio.wait_for(drone.connect(), 20.0)
     tel, action = drone.telemetry, drone.action
 
-    state = await first(drone.core.connection_state(), 10.0, "connection_state",
+    state = await first(drone.core.connection_state(), 15.0, "connection_state",
                         lambda s: s.is_connected)
     assert state.is_connected
 
-    position = await first(tel.position(), 10.0, "position")
-    assert abs(position.latitude_deg - HOME_LAT_DEG) < 1e-5, position
-    assert abs(position.longitude_deg - HOME_LON_DEG) < 1e-5, position
-    assert abs(position.relative_altitude_m) < 0.2, position  # body centre ~5 cm up
-    assert abs(position.absolute_altitude_m - HOME_ALT_M) < 0.2, position
+    position = await first(tel.position(), 15.0, "position")
+    assert abs(position.latitude_deg - HOME_LAT_DEG) < 1e-5, str(position)
+    assert abs(position.longitude_deg - HOME_LON_DEG) < 1e-5, str(position)
+    assert abs(position.relative_altitude_m) < 0.2, str(position)  # body centre ~5 cm up
+    assert abs(position.absolute_altitude_m - HOME_ALT_M) < 0.2, str(position)
 
-    velocity = await first(tel.velocity_ned(), 10.0, "velocity_ned")
-    assert max(abs(velocity.north_m_s), abs(velocity.east_m_s), abs(velocity.down_m_s)) < 0.1
+    velocity = await first(tel.velocity_ned(), 15.0, "velocity_ned")
+    speed_m_s = max(abs(velocity.north_m_s), abs(velocity.east_m_s), abs(velocity.down_m_s))
+    assert speed_m_s < 0.1, str(velocity)
 
-    attitude = await first(tel.attitude_quaternion(), 10.0, "attitude_quaternion")
-    assert abs(quaternion_norm(attitude) - 1.0) < 1e-3, attitude
-    assert attitude.w > 0.99, attitude  # level on the ground, nose north
+    attitude = await first(tel.attitude_quaternion(), 15.0, "attitude_quaternion")
+    assert abs(quaternion_norm(attitude) - 1.0) < 1e-3, str(attitude)
+    assert attitude.w > 0.99, str(attitude)  # level on the ground, nose north
 
-    rangefinder = await first(tel.distance_sensor(), 10.0, "distance_sensor")
-    assert 0.05 <= rangefinder.current_distance_m <= 0.12, rangefinder
-    assert rangefinder.minimum_distance_m == 0.05, rangefinder
-    assert rangefinder.maximum_distance_m == 8.0, rangefinder
-    assert rangefinder.orientation.pitch_deg == 270, rangefinder  # PITCH_270: downward
+    rangefinder = await first(tel.distance_sensor(), 15.0, "distance_sensor")
+    assert 0.05 - 1e-6 <= rangefinder.current_distance_m <= 0.12, str(rangefinder)
+    assert abs(rangefinder.minimum_distance_m - 0.05) < 1e-6, str(rangefinder)  # float32
+    assert abs(rangefinder.maximum_distance_m - 8.0) < 1e-6, str(rangefinder)
+    assert rangefinder.orientation.pitch_deg == 270, str(rangefinder)  # PITCH_270: downward
 
-    odometry = await first(tel.odometry(), 10.0, "odometry")
+    odometry = await first(tel.odometry(), 15.0, "odometry")
     body = odometry.position_body
-    assert abs(body.x_m) < 0.05 and abs(body.y_m) < 0.05 and -0.2 < body.z_m <= 0.0, odometry
-    assert abs(quaternion_norm(odometry.q) - 1.0) < 1e-3, odometry
+    assert abs(body.x_m) < 0.05 and abs(body.y_m) < 0.05 and -0.2 < body.z_m <= 0.0, str(odometry)
+    assert abs(quaternion_norm(odometry.q) - 1.0) < 1e-3, str(odometry)
 
     health_fields = ("is_gyrometer_calibration_ok", "is_accelerometer_calibration_ok",
                      "is_magnetometer_calibration_ok", "is_local_position_ok",
@@ -175,6 +182,7 @@ async def mavsdk_session(grpc_port: int) -> None:
     await asyncio.wait_for(action.arm(), 5.0)
     await first(tel.armed(), 5.0, "armed", lambda armed: armed)
     await asyncio.wait_for(action.takeoff(), 5.0)
+    await first(tel.flight_mode(), 5.0, "TAKEOFF mode", lambda mode: mode == FlightMode.TAKEOFF)
     await first(tel.in_air(), 10.0, "in_air", lambda in_air: in_air)
     await first(tel.position(), 20.0, "climb above 2 m", lambda p: p.relative_altitude_m > 2.0)
     # The vehicle switches itself to AUTO.LOITER (MAVSDK: HOLD) at the takeoff altitude.
@@ -183,7 +191,7 @@ async def mavsdk_session(grpc_port: int) -> None:
 
     await asyncio.wait_for(action.hold(), 5.0)
     reference = await first(tel.position(), 5.0, "position at hold")
-    assert abs(reference.relative_altitude_m - 3.0) < 0.3, reference
+    assert abs(reference.relative_altitude_m - 3.0) < 0.3, str(reference)
     held = await samples_for(tel.position(), 2.0)
     assert len(held) >= 5, f"only {len(held)} position samples in 2 s"
     drift_m = max(abs(p.relative_altitude_m - reference.relative_altitude_m) for p in held)
@@ -194,7 +202,7 @@ async def mavsdk_session(grpc_port: int) -> None:
     await first(tel.in_air(), 30.0, "landed (in_air False)", lambda in_air: not in_air)
     await first(tel.armed(), 15.0, "auto-disarmed", lambda armed: not armed)
     landed = await first(tel.position(), 5.0, "position after landing")
-    assert abs(landed.relative_altitude_m) < 0.2, landed
+    assert abs(landed.relative_altitude_m) < 0.2, str(landed)
 
 
 def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
@@ -272,11 +280,12 @@ class LineReader:
 
 def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
     """MAVProxy on the GCS link: detected, online, all parameters fast (FTP NAKed), no breach."""
-    names = [spec.name for spec in param_specs(1, 0)]
     state_dir = tmp_path / "mavproxy"
     state_dir.mkdir()
     env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))  # no ~/.mavinit.scr
-    with running_vehicle(tmp_path, "--speed", "4") as vehicle:
+    seed = 7  # SIM_SEED = 7: a denormal float unless MAVProxy decodes INT32 PX4-bytewise
+    defaults = {spec.name: float(spec.default) for spec in param_specs(1, seed)}
+    with running_vehicle(tmp_path, "--speed", "4", "--seed", str(seed)) as vehicle:
         vehicle_up(vehicle)
         proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{vehicle.gcs_port}",
@@ -289,24 +298,28 @@ def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
             detected_t, _ = reader.wait_for(r"Detected vehicle 1:1", deadline)
             reader.wait_for(r"online system 1\b", deadline)
             received_t, match = reader.wait_for(r"Received (\d+) parameters", deadline)
-            assert int(match.group(1)) == len(names), match.group(0)
+            assert int(match.group(1)) == len(defaults), match.group(0)
             took_s = received_t - detected_t
             assert took_s < 8.0, f"parameters took {took_s:.1f} s (MAVLink FTP timeout?)"
             _, saved = reader.wait_for(r"Saved (\d+) parameters to (\S+)", deadline)
-            assert int(saved.group(1)) == len(names), saved.group(0)
+            assert int(saved.group(1)) == len(defaults), saved.group(0)
             reader.drain(1.5)  # several SYS_STATUS more: the fence module judges each one
         finally:
             code = stop_process(proc, 10.0)
             reader.join(5.0)
         output = "\n".join(reader.seen)
         assert code == 1, f"MAVProxy exited {code} (1 by design):\n{output[-3000:]}"
-        assert "fence breach" not in output.lower(), output
+        breaches = [line for line in reader.seen if "fence breach" in line.lower()]
+        assert not breaches, breaches
         parm_file = Path(saved.group(2))
         if not parm_file.is_absolute():
             parm_file = tmp_path / parm_file
-        saved_names = {line.split()[0] for line in parm_file.read_text().splitlines()
-                       if line.strip() and not line.startswith("#")}
-        assert saved_names == set(names), saved_names ^ set(names)
+        saved_values = {name: float(value) for name, value in
+                        (line.split()[:2] for line in parm_file.read_text().splitlines()
+                         if line.strip() and not line.startswith("#"))}
+        assert set(saved_values) == set(defaults), set(saved_values) ^ set(defaults)
+        for name, value in saved_values.items():
+            assert abs(value - defaults[name]) < 1e-6, (name, value, defaults[name])
         assert vehicle.alive()
 
 
@@ -323,14 +336,14 @@ def float_as_int32(value: float) -> int:
     return struct.unpack("<i", struct.pack("<f", value))[0]
 
 
-def param_value(conn, name: str, timeout_s: float = 3.0):
+def param_value(conn, name: str, timeout_s: float = 5.0):
     """The next PARAM_VALUE for name (AssertionError on timeout)."""
     msg = recv_until(conn, lambda m: m.param_id == name, timeout_s, types="PARAM_VALUE")
     assert msg is not None, f"no PARAM_VALUE for {name} within {timeout_s} s"
     return msg
 
 
-def refusal(conn, name: str, timeout_s: float = 3.0):
+def refusal(conn, name: str, timeout_s: float = 5.0):
     """(STATUSTEXT naming the parameter, PARAM_VALUE echo) after a refused PARAM_SET."""
     text = echo = None
     deadline = time.monotonic() + timeout_s
@@ -359,7 +372,7 @@ def test_pymavlink_sets_and_reads_parameters(tmp_path):
 
             gcs.param_fetch_one("COM_OF_LOSS_T")
             msg = param_value(gcs, "COM_OF_LOSS_T")
-            assert msg.param_value == 1.0 and msg.param_type == MAV_PARAM_TYPE_REAL32, msg
+            assert msg.param_value == 1.0 and msg.param_type == MAV_PARAM_TYPE_REAL32, str(msg)
             assert msg.param_count == len(specs) and msg.param_index == index["COM_OF_LOSS_T"]
 
             gcs.param_set_send("COM_OF_LOSS_T", 2.5, MAV_PARAM_TYPE_REAL32)
@@ -369,8 +382,8 @@ def test_pymavlink_sets_and_reads_parameters(tmp_path):
 
             gcs.param_set_send("SIM_SEED", int32_as_float(12345), MAV_PARAM_TYPE_INT32)
             echo = param_value(gcs, "SIM_SEED")
-            assert echo.param_type == MAV_PARAM_TYPE_INT32, echo
-            assert float_as_int32(echo.param_value) == 12345, echo
+            assert echo.param_type == MAV_PARAM_TYPE_INT32, str(echo)
+            assert float_as_int32(echo.param_value) == 12345, str(echo)
             gcs.param_fetch_one(index["SIM_SEED"])  # by index this time
             assert float_as_int32(param_value(gcs, "SIM_SEED").param_value) == 12345
 
@@ -380,15 +393,12 @@ def test_pymavlink_sets_and_reads_parameters(tmp_path):
             for name, wire, kind, unchanged in refused:
                 gcs.param_set_send(name, wire, kind)
                 text, echo = refusal(gcs, name)
-                assert "refused" in text.text, text
-                value = (float_as_int32(echo.param_value) if kind == MAV_PARAM_TYPE_INT32
-                         else echo.param_value)
-                assert value == unchanged, (name, echo)
+                assert "refused" in text.text, str(text)
                 gcs.param_fetch_one(name)
-                echo = param_value(gcs, name)
-                value = (float_as_int32(echo.param_value) if kind == MAV_PARAM_TYPE_INT32
-                         else echo.param_value)
-                assert value == unchanged, (name, echo)
+                for msg in (echo, param_value(gcs, name)):  # the echo, then a fresh read
+                    value = (float_as_int32(msg.param_value) if kind == MAV_PARAM_TYPE_INT32
+                             else msg.param_value)
+                    assert value == unchanged, (name, str(msg))
         finally:
             gcs.close()
         assert vehicle.alive()

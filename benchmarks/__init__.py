@@ -1,12 +1,15 @@
 """The project's benchmarks: ``python -m benchmarks [--quick] [--json PATH]`` from the repo root.
 
-Two parts (DESIGN §6 ``mpcgps bench``):
-
 - ``benchmarks.inprocess``: the vehicle's per-step work without MAVLink (Vehicle.step,
-  Sensors.sample, SitlServer.tick) and the controllers' model (model_step and its Jacobians);
+  Sensors.sample, SitlServer.tick, the API frame's telemetry), the hover controller's work, and
+  the controllers' model (model_step, model_step_jacobians, dynamics.jacobian);
+- ``benchmarks.pingpong``: a bare UDP round trip between two processes, the floor of a step;
 - ``benchmarks.closed_loop``: the real vehicle process in lockstep over loopback UDP against a
-  minimal hover controller process (``benchmarks.hover_controller``).
+  minimal hover controller process (``benchmarks.hover_controller``), GCS telemetry drained.
 
-Every figure is the median (with p10 and p90) over repeated measurements within one run; the
-table is printed and written as JSON to ``benchmarks/results/`` (gitignored).
+Every figure is the median (with p10 and p90) over repeated measurements within one run, plus
+ratios between figures; the table is printed and written as JSON, with the machine's
+description and load, to ``benchmarks/results/<name>.json`` (gitignored). ``--quick`` takes
+seconds, the full run about a minute. Diagnosis: ``--profile-vehicle FILE`` runs the vehicle
+under cProfile, ``--vehicle-arg=--spin-us=0`` passes options to it.
 """

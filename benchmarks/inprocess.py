@@ -19,8 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from benchmarks.hover_controller import HoverController
+from benchmarks.stats import Row
+from flightstack import telemetry
 from flightstack.autopilot import MAIN_OFFBOARD
-from flightstack.core.dynamics import derivative, integrate, model_step, model_step_jacobians
+from flightstack.core.dynamics import (
+    derivative,
+    integrate,
+    jacobian,
+    model_step,
+    model_step_jacobians,
+)
 from flightstack.core.geometry import cast_rays
 from flightstack.core.layout import CONTROL_PERIOD_S, LASER_MAX_RANGE_M
 from flightstack.core.params import QuadrotorParams, iris_plus
@@ -29,8 +38,6 @@ from flightstack.core.world import World, make_world
 from flightstack.sensors import RANGEFINDER_MAX_M, NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.vehicle import CHECKS_PER_STEP, Vehicle, body_clearance, body_sample_points_frd
-
-from benchmarks.stats import Row
 
 HOVER_ALTITUDE_M = 1.5
 """Reset altitude of the hovering vehicle (the tasks' altitude)."""
@@ -171,26 +178,25 @@ def physics_sensors(config: InProcessConfig, params: QuadrotorParams) -> list[Ro
             sample.append(per_call_s(rig.sample, config.steps))
             k_physics.append(per_call_s(kernels.physics, config.steps))
             k_sample.append(per_call_s(kernels.sample, config.steps))
-        n_cyl = len(rig.world.obstacles_near(rig.vehicle.s[0], rig.vehicle.s[1],
-                                             LASER_MAX_RANGE_M + 1.0)[0])
-        where = f"{name}: hovering at {HOVER_ALTITUDE_M} m, {n_cyl} cylinders within laser reach"
         rows += [
             Row(f"physics+sensors {name}: steps/s", "steps/s", [1.0 / t for t in both],
-                section=SECTION, note=f"Vehicle.step + Sensors.sample per 0.05 s step; {where}"),
+                section=SECTION, note="Vehicle.step + Sensors.sample per 0.05 s step, hovering "
+                f"at {HOVER_ALTITUDE_M} m above the start, hover rotor targets, NoiseStd()"),
             Row(f"physics+sensors {name}: real-time factor", "x",
                 [CONTROL_PERIOD_S / t for t in both], target=1000.0, section=SECTION,
-                note="simulated s per wall s, one core"),
+                note="simulated s per wall s of the same loop, one core"),
             Row(f"Vehicle.step {name}", "µs/call", [t * 1e6 for t in physics], section=SECTION,
-                note="offboard: one call per 0.05 s, 20 RK4 substeps, 4 collision checks"),
+                note="offboard: one call per 0.05 s, 20 RK4 substeps (400 Hz), 4 collision "
+                "checks"),
             Row(f"  numba kernels of Vehicle.step {name}", "µs/call",
                 [t * 1e6 for t in k_physics], section=SECTION,
-                note="4 x (integrate 5 substeps + body_clearance) only: the rest is Python"),
+                note="only its compiled calls: 4 x (integrate 5 substeps + body_clearance)"),
             Row(f"Sensors.sample {name}", "µs/call", [t * 1e6 for t in sample],
                 section=SECTION, note="30-beam fan, rangefinder, IMU, attitude, velocity, "
-                "mocap, NoiseStd() defaults"),
+                "mocap"),
             Row(f"  numba kernels of Sensors.sample {name}", "µs/call",
                 [t * 1e6 for t in k_sample], section=SECTION,
-                note="cast_rays (fan) + cast_rays (down) + derivative only"),
+                note="only its compiled calls: cast_rays (fan), cast_rays (down), derivative"),
         ]
     return rows
 
@@ -202,11 +208,21 @@ def model(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
     x[2] = -HOVER_ALTITUDE_M
     x[6] = 1.0
     u = np.full(4, params.hover_speed_rad_s)
-    rows = []
-    cases = [("model_step", model_step, 1), ("model_step_jacobians", model_step_jacobians, 10)]
+    s = np.zeros(17)
+    s[:13] = x
+    s[13:] = u
+    a = np.empty((17, 17))
+    jacobian(s, u, p, False, a)
+    samples = []
+    for _ in range(config.reps):
+        samples.append(per_call_s(lambda: jacobian(s, u, p, False, a), config.model_calls) * 1e6)
+    rows = [Row("dynamics.jacobian (17x17 A)", "µs/call", samples, section=SECTION,
+                note="the continuous Jacobian; model_step_jacobians calls it 4 times per RK4 "
+                "substep")]
+    cases = [("model_step", model_step, 1), ("model_step_jacobians", model_step_jacobians, 20)]
     for substeps in (20, 4):
         for name, fn, divisor in cases:
-            calls = max(10, config.model_calls // (divisor if substeps == 20 else 1))
+            calls = max(10, config.model_calls * substeps // (20 * divisor))
 
             def call(fn=fn, substeps=substeps):
                 return fn(x, u, p, CONTROL_PERIOD_S, substeps)
@@ -218,7 +234,7 @@ def model(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
                 gc.collect()
                 samples.append(per_call_s(call, calls) * 1e6)
             rows.append(Row(f"{name} {substeps} substeps", "µs/call", samples, section=SECTION,
-                            note=f"one 0.05 s step of the MPC's model, hover; {calls} calls/rep"))
+                            note="one 0.05 s step of the MPC's 13-D model at hover"))
     return rows
 
 
@@ -230,11 +246,12 @@ def _free_port() -> int:
 
 
 def server_tick(config: InProcessConfig) -> list[Row]:
-    """Row: SitlServer.tick in-process, armed in OFFBOARD hovering, instrumented API link.
+    """Rows: SitlServer.tick in-process, armed in OFFBOARD hovering, instrumented API link;
+    and building + framing the step's API frame alone.
 
-    The links send to sockets nobody reads (the kernel drops what overflows), so this is the
-    vehicle's own work per lockstep step: autopilot, physics, sensors, telemetry of both links,
-    packing and sendto, without receiving the command or waiting for it.
+    The links send to sockets nobody reads (the kernel drops what overflows), so the tick is
+    the vehicle's own work per lockstep step: autopilot, physics, sensors, telemetry of both
+    links, packing and sendto, without receiving the command or waiting for it.
     """
     sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
     for s in sinks:
@@ -258,20 +275,53 @@ def server_tick(config: InProcessConfig) -> list[Row]:
                 ap.motor_command(server.t_s, command)
                 server.tick()
 
+            link = server.api
+            pack = getattr(link, "pack", None) or (lambda msg: msg.pack(link.mav))
+            snapshot = server._snapshot()  # read-only: the builders' input for this step
+
+            def frame():
+                for name in telemetry.INSTRUMENTED_FRAME:
+                    pack(telemetry.build(name, snapshot))
+
+            controller = HoverController(sinks[1])
+            controller.vehicle_addr = sinks[1].getsockname()
+            datagram = b"".join(pack(telemetry.build(name, snapshot))
+                                for name in telemetry.INSTRUMENTED_FRAME)
+
+            def control(parse):
+                controller.last_stamp = None
+                controller.answer(controller.scan(datagram, parse))
+
             for _ in range(50):
                 tick()
-            samples = []
+                frame()
+                control("lazy")
+                control("full")
+            ticks, frames = [], []
+            controls = {"lazy": [], "full": []}
             for _ in range(config.reps):
                 gc.collect()
-                samples.append(per_call_s(tick, config.steps) * 1e6)
+                ticks.append(per_call_s(tick, config.steps) * 1e6)
+                frames.append(per_call_s(frame, config.steps) * 1e6)
+                for parse, samples in controls.items():
+                    samples.append(per_call_s(lambda p=parse: control(p), config.steps) * 1e6)
             if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
                 raise RuntimeError("in-process server: vehicle not hovering")
     finally:
         for s in sinks:
             s.close()
-    return [Row("SitlServer.tick (offboard hover)", "µs/call", samples, section=SECTION,
-                note="whole lockstep step in-process: autopilot, physics, sensors, telemetry "
-                "of both links, pack, sendto; no receive, no wait")]
+    return [
+        Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, section=SECTION,
+            note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry of "
+            "both links, pack, sendto to an idle socket; no receive, no wait"),
+        Row("  API frame: telemetry.build + Link.pack", "µs/step", frames, section=SECTION,
+            note=f"the {len(telemetry.INSTRUMENTED_FRAME)} messages of the instrumented frame "
+            "(DESIGN §3), built and framed, not sent"),
+        *(Row(f"hover controller work, hot, {parse} parse", "µs/step", samples,
+              section=SECTION, note="benchmarks.hover_controller on one frame datagram in a "
+              "tight loop: parse, build, pack, sendto (what 'controller busy' is in the loop)")
+          for parse, samples in controls.items()),
+    ]
 
 
 def run(config: InProcessConfig) -> list[Row]:

@@ -85,7 +85,8 @@ def ratio_row(name: str, num: Row, den: Row, note: str = "") -> Row:
         samples = [a / b for a, b in zip(num.samples, den.samples, strict=True) if b]
     else:
         samples = [num.median / den.median]
-    return Row(name, "x", samples, note=note or f"{num.name} / {den.name}", section="ratio")
+    note = note or f"{num.name.strip()} / {den.name.strip()}"
+    return Row(name, "x", samples, note=note, section="ratio")
 
 
 def _number(value: float) -> str:
@@ -102,16 +103,25 @@ def _number(value: float) -> str:
 
 
 def format_table(rows: Sequence[Row]) -> str:
-    """The rows as an aligned text table grouped by section, notes listed below it."""
+    """The rows as an aligned text table grouped by section, each distinct note once below it.
+
+    A row with a note carries its footnote number ``[k]`` after its name.
+    """
     header = ("name", "median", "p10", "p90", "unit", "target", "ok?")
-    lines_by_section: list[tuple[str, list[tuple[str, ...]]]] = []
+    notes: list[str] = []
+    grouped: list[tuple[str, list[tuple[str, ...]]]] = []
     for row in rows:
-        cells = (row.name, _number(row.median), _number(row.p10), _number(row.p90), row.unit,
+        name = row.name
+        if row.note:
+            if row.note not in notes:
+                notes.append(row.note)
+            name = f"{name} [{notes.index(row.note) + 1}]"
+        cells = (name, _number(row.median), _number(row.p10), _number(row.p90), row.unit,
                  row.target_text(), {None: "", True: "ok", False: "MISS"}[row.ok])
-        if not lines_by_section or lines_by_section[-1][0] != row.section:
-            lines_by_section.append((row.section, []))
-        lines_by_section[-1][1].append(cells)
-    all_cells = [header] + [c for _, group in lines_by_section for c in group]
+        if not grouped or grouped[-1][0] != row.section:
+            grouped.append((row.section, []))
+        grouped[-1][1].append(cells)
+    all_cells = [header] + [c for _, group in grouped for c in group]
     widths = [max(len(c[i]) for c in all_cells) for i in range(len(header))]
 
     def fmt(cells: tuple[str, ...]) -> str:
@@ -122,13 +132,10 @@ def format_table(rows: Sequence[Row]) -> str:
 
     rule = "-" * len(fmt(header))
     out = [fmt(header), rule]
-    for section, group in lines_by_section:
+    for section, group in grouped:
         if section:
             out.append(f"[{section}]")
         out.extend(fmt(c) for c in group)
     out.append(rule)
-    notes = [(i + 1, r) for i, r in enumerate(rows) if r.note]
-    if notes:
-        out.append("notes:")
-        out.extend(f"  {r.name}: {r.note}" for _, r in notes)
+    out.extend(f"[{k}] {text}" for k, text in enumerate(notes, start=1))
     return "\n".join(out)

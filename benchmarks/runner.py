@@ -1,0 +1,286 @@
+"""``python -m benchmarks``: options, the run, the table and the JSON file.
+
+``main(argv)`` parses the options into a BenchConfig and calls ``run(config)``, which returns
+the result dictionary it prints and writes (``benchmarks/results/<name>.json`` unless ``--json
+PATH``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import pstats
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+from benchmarks import closed_loop, inprocess
+from benchmarks.hover_controller import parse_phases
+from benchmarks.stats import Row, format_table, ratio_row
+
+log = logging.getLogger(__name__)
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+"""Default folder of the JSON results (gitignored)."""
+PARTS = ("inprocess", "closed-loop")
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Everything one benchmark run is started with."""
+
+    name: str
+    """Run name: the JSON file's stem."""
+    json_path: Path
+    """Where the JSON result goes."""
+    quick: bool = False
+    """Shorter measurements (smoke run)."""
+    parts: tuple[str, ...] = PARTS
+    """Which parts run."""
+    inprocess: inprocess.InProcessConfig = field(default_factory=inprocess.InProcessConfig)
+    """Sizes of the in-process part."""
+    closed_loop: closed_loop.ClosedLoopConfig = field(
+        default_factory=closed_loop.ClosedLoopConfig)
+    """Sizes and phases of the closed-loop part."""
+
+
+def quick_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
+    """The --quick sizes: a few seconds per part."""
+    return (inprocess.InProcessConfig(reps=3, steps=300, model_calls=200),
+            closed_loop.ClosedLoopConfig(warmup=100, steps=500, reps=3,
+                                         phases=("disarmed:lazy", "armed:lazy")))
+
+
+def full_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
+    """The default sizes: about a minute in all."""
+    return (inprocess.InProcessConfig(reps=9, steps=1000, model_calls=1000),
+            closed_loop.ClosedLoopConfig(
+                warmup=100, steps=2000, reps=5,
+                phases=("disarmed:lazy", "armed:lazy", "armed:full")))
+
+
+def machine_info() -> dict:
+    """Platform, CPUs, Python and library versions, load (the machine is shared)."""
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for package in ("numpy", "numba", "pymavlink", "scipy"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = None
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "cpu_model": model,
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+        else None,
+        "python": sys.version,
+        "python_implementation": platform.python_implementation(),
+        "versions": versions,
+        "commit": _commit(),
+    }
+
+
+def _commit() -> str | None:
+    """The checked-out commit read from .git (no git command is run); None if unknown."""
+    git = Path(__file__).resolve().parent.parent / ".git"
+    try:
+        head = (git / "HEAD").read_text().strip()
+        if head.startswith("ref: "):
+            ref = head[5:]
+            ref_file = git / ref
+            if ref_file.is_file():
+                return ref_file.read_text().strip()
+            for line in (git / "packed-refs").read_text().splitlines():
+                if line.endswith(" " + ref):
+                    return line.split()[0]
+            return None
+        return head
+    except OSError:
+        return None
+
+
+def _row(rows: list[Row], name: str) -> Row | None:
+    """The row called name, if present."""
+    return next((r for r in rows if r.name == name), None)
+
+
+def ratio_rows(rows: list[Row]) -> list[Row]:
+    """Ratios between rows of this run (each over repetitions where both have them)."""
+    out = []
+
+    def add(label: str, num: str, den: str, note: str = "") -> None:
+        a, b = _row(rows, num), _row(rows, den)
+        if a is not None and b is not None:
+            out.append(ratio_row(label, a, b, note))
+
+    add("forest / cylinder, physics+sensors time", "physics+sensors cylinder: steps/s",
+        "physics+sensors forest: steps/s", "per-step time, forest over cylinder")
+    for world in ("cylinder", "forest"):
+        add(f"Vehicle.step / its numba kernels, {world}", f"Vehicle.step {world}",
+            f"  numba kernels of Vehicle.step {world}", "above 1: Python/numpy overhead")
+        add(f"Sensors.sample / its numba kernels, {world}", f"Sensors.sample {world}",
+            f"  numba kernels of Sensors.sample {world}")
+    tick = _row(rows, "SitlServer.tick (cylinder, offboard hover)")
+    sim = _row(rows, "physics+sensors cylinder: steps/s")
+    if tick is not None and sim is not None:
+        sim_us = Row("physics+sensors cylinder µs", "µs", [1e6 / v for v in sim.samples])
+        out.append(ratio_row("SitlServer.tick / physics+sensors, cylinder", tick, sim_us,
+                             "the rest of the tick is telemetry, autopilot and links"))
+    for sub in (20, 4):
+        add(f"model_step_jacobians / model_step, {sub} substeps",
+            f"model_step_jacobians {sub} substeps", f"model_step {sub} substeps")
+    add("model_step_jacobians 20 / 4 substeps", "model_step_jacobians 20 substeps",
+        "model_step_jacobians 4 substeps")
+    if tick is not None:
+        period = _row(rows, "lockstep armed, lazy parse, block: step period")
+        if period is not None:
+            out.append(ratio_row("closed-loop step period / in-process tick", period, tick,
+                                 "armed lazy block over SitlServer.tick: above 1 is the cost "
+                                 "of the links, the controller and the wake-ups"))
+    add("armed / disarmed real-time factor", "lockstep armed, lazy parse, block: real-time factor",
+        "lockstep disarmed, lazy parse, block: real-time factor")
+    add("full / lazy parse step period", "lockstep armed, full parse, block: step period",
+        "lockstep armed, lazy parse, block: step period")
+    hot = "hover controller work, hot, lazy parse"
+    add("controller busy in the loop / hot, lazy parse",
+        "lockstep armed, lazy parse, block: controller busy", hot,
+        "the same code per step, blocking in the loop over a tight loop: the wake-up penalty")
+    add("controller busy spinning / hot, lazy parse",
+        "lockstep armed, lazy parse, spin: controller busy", hot)
+    add("spin / block wait step period", "lockstep armed, lazy parse, spin: step period",
+        "lockstep armed, lazy parse, block: step period")
+    return out
+
+
+def run(config: BenchConfig) -> dict:
+    """Run the selected parts; print the table; write and return the result."""
+    t0 = time.monotonic()
+    load_before = os.getloadavg()
+    rows: list[Row] = []
+    raw: dict = {}
+    if "inprocess" in config.parts:
+        log.info("in-process benchmarks ...")
+        rows += inprocess.run(config.inprocess)
+    if "closed-loop" in config.parts:
+        log.info("closed-loop benchmark (vehicle + controller processes) ...")
+        loop_rows, raw = closed_loop.run(config.closed_loop)
+        rows += loop_rows
+    rows += ratio_rows(rows)
+    wall_s = time.monotonic() - t0
+    table = format_table(rows)
+    print(table)
+    misses = [r.name for r in rows if r.ok is False]
+    print(f"{len(rows)} rows in {wall_s:.0f} s; targets missed: {len(misses)}; "
+          f"load average {load_before[0]:.2f} -> {os.getloadavg()[0]:.2f}; "
+          f"JSON: {config.json_path}")
+    result = {
+        "name": config.name,
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "command": " ".join([Path(sys.executable).name, "-m", "benchmarks", *sys.argv[1:]]),
+        "quick": config.quick,
+        "wall_s": wall_s,
+        "machine": machine_info(),
+        "load_average": {"before": load_before, "after": os.getloadavg()},
+        "config": _jsonable(asdict(config)),
+        "rows": [r.to_dict() for r in rows],
+        "targets_missed": misses,
+        "closed_loop_raw": raw,
+        "table": table,
+    }
+    config.json_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = config.json_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2, allow_nan=True))
+    tmp.replace(config.json_path)
+    if config.closed_loop.profile_path is not None and "closed-loop" in config.parts:
+        print(f"\nvehicle profile ({config.closed_loop.profile_path}), top 25 by own time:")
+        pstats.Stats(str(config.closed_loop.profile_path)).sort_stats("tottime").print_stats(25)
+    return result
+
+
+def _jsonable(value):
+    """Paths as strings, tuples as lists, recursively."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line options."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
+    p.add_argument("--json", type=Path, help="write the result here (default "
+                   "benchmarks/results/<name>.json)")
+    p.add_argument("--name", help="run name (default bench[-quick]__<utc>)")
+    p.add_argument("--only", choices=PARTS, action="append",
+                   help="run only this part (repeatable)")
+    p.add_argument("--world", default="cylinder", help="the closed loop's vehicle world")
+    p.add_argument("--phases", help="closed-loop phases STATE:PARSE[:WAIT],... (default "
+                   "disarmed:lazy,armed:lazy,armed:full; e.g. add armed:lazy:spin)")
+    p.add_argument("--vehicle-arg", action="append", default=[], metavar="ARG",
+                   help="extra vehicle argument, repeatable (e.g. --vehicle-arg=--spin-us=0)")
+    p.add_argument("--profile-vehicle", type=Path, metavar="FILE",
+                   help="run the closed loop's vehicle under cProfile (slower; diagnosis)")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> BenchConfig:
+    """The BenchConfig of parsed arguments."""
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    name = args.name or f"bench{'-quick' if args.quick else ''}__{stamp}"
+    in_cfg, loop_cfg = quick_sizes() if args.quick else full_sizes()
+    phases = tuple(args.phases.split(",")) if args.phases else loop_cfg.phases
+    loop_cfg = closed_loop.ClosedLoopConfig(**{**asdict(loop_cfg), "world": args.world,
+                                               "phases": phases,
+                                               "profile_path": args.profile_vehicle,
+                                               "vehicle_args": tuple(args.vehicle_arg)})
+    return BenchConfig(name=name, json_path=args.json or RESULTS_DIR / f"{name}.json",
+                       quick=args.quick, parts=tuple(args.only or PARTS), inprocess=in_cfg,
+                       closed_loop=loop_cfg)
+
+
+def _terminate(signum, _frame) -> None:
+    """SIGTERM: leave through the finally blocks that stop the vehicle and controller."""
+    raise SystemExit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks; 0 when they ran (targets missed or not), 1 when one failed."""
+    p = parser()
+    args = p.parse_args(argv)
+    if args.phases:
+        try:
+            parse_phases(args.phases)
+        except ValueError as exc:
+            p.error(str(exc))
+    signal.signal(signal.SIGTERM, _terminate)  # unwind, so the child processes get stopped
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
+    if not args.verbose:  # the in-process SitlServer's start-up and mode messages
+        logging.getLogger("flightstack").setLevel(logging.WARNING)
+    try:
+        run(config_from_args(args))
+    except RuntimeError as exc:
+        print(f"python -m benchmarks: {exc}", file=sys.stderr)
+        return 1
+    return 0

@@ -14,14 +14,14 @@ SIM_* parameters (all scaled by SIM_NOISE_SCALE; 0 gives exact readings):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from flightstack.core.dynamics import derivative
 from flightstack.core.geometry import cast_rays, laser_directions_body
-from flightstack.core.layout import LASER_MAX_RANGE_M, STATE
+from flightstack.core.layout import LASER_MAX_RANGE_M
 from flightstack.core.params import P_GRAVITY
 from flightstack.core.quaternion import quat_from_rotvec, quat_multiply, quat_to_matrix
 
@@ -90,6 +90,50 @@ def isa_pressure_hpa(altitude_amsl_m: float) -> float:
     return 1013.25 * (1.0 - 2.25577e-5 * altitude_amsl_m) ** 5.25588
 
 
+# Offsets of the standard normals drawn each step: one block of Z_SIZE, the same number of draws
+# whatever the noise settings, so a seed gives one noise sequence.
+Z_RANGES, Z_DOWN, Z_ACCEL, Z_GYRO, Z_ATT, Z_VEL, Z_MOCAP, Z_SIZE = 0, 30, 31, 34, 37, 40, 43, 46
+# Offsets in the kernel's output vector.
+O_RANGES, O_DOWN, O_ACCEL, O_GYRO, O_MAG, O_Q, O_VEL, O_MOCAP, O_SIZE = (
+    0, 30, 31, 34, 37, 40, 44, 47, 60)
+
+
+@njit(cache=True)
+def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, out):
+    """Every reading of one step into ``out`` (offsets O_*), noise = stds x standard normals z.
+
+    stds = (laser, accel, gyro, attitude, velocity, rangefinder, mocap).
+    """
+    r = quat_to_matrix(s[6:10])
+    directions = beams_frd @ r.T
+    ranges = np.empty(beams_frd.shape[0])
+    cast_rays(s[0:3], directions, cylinders, walls, ceiling_m, True, LASER_MAX_RANGE_M, ranges)
+    for j in range(ranges.shape[0]):
+        d = ranges[j]
+        if d < LASER_MAX_RANGE_M:
+            d = min(max(d + stds[0] * z[Z_RANGES + j], 0.0), LASER_MAX_RANGE_M)
+        else:
+            d = LASER_MAX_RANGE_M
+        out[O_RANGES + j] = d
+    down = np.empty(1)
+    cast_rays(s[0:3], r[:, 2:3].T.copy(), cylinders, walls, ceiling_m, True, RANGEFINDER_MAX_M,
+              down)
+    d = down[0] + stds[5] * z[Z_DOWN]
+    out[O_DOWN] = min(max(d, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M) if np.isfinite(d) else (
+        RANGEFINDER_MAX_M)
+    deriv = np.empty(17)
+    derivative(s, target, p, True, contact, deriv)
+    acc = deriv[3:6].copy()
+    acc[2] -= p[P_GRAVITY]
+    out[O_ACCEL:O_ACCEL + 3] = r.T @ acc + stds[1] * z[Z_ACCEL:Z_ACCEL + 3]
+    out[O_GYRO:O_GYRO + 3] = s[10:13] + stds[2] * z[Z_GYRO:Z_GYRO + 3]
+    out[O_MAG:O_MAG + 3] = r.T @ EARTH_FIELD_NED_GAUSS
+    out[O_Q:O_Q + 4] = quat_multiply(s[6:10], quat_from_rotvec(stds[3] * z[Z_ATT:Z_ATT + 3]))
+    out[O_VEL:O_VEL + 3] = s[3:6] + stds[4] * z[Z_VEL:Z_VEL + 3]
+    out[O_MOCAP:O_MOCAP + 13] = s[0:13]
+    out[O_MOCAP:O_MOCAP + 3] += stds[6] * z[Z_MOCAP:Z_MOCAP + 3]
+
+
 class Sensors:
     """Samples a SensorFrame from the vehicle state, the world and seeded noise."""
 
@@ -98,53 +142,38 @@ class Sensors:
         self.noise = noise
         self.home_alt_m = home_alt_m
         self._beams_frd = laser_directions_body()
-        self._ranges = np.empty(len(self._beams_frd))
-        self._down = np.empty(1)
-        self._deriv = np.empty(17)
+        self._out = np.empty(O_SIZE)
+
+    @property
+    def noise(self) -> NoiseStd:
+        """Current noise standard deviations."""
+        return self._noise
+
+    @noise.setter
+    def noise(self, value: NoiseStd) -> None:
+        self._noise = value
+        self._stds = np.array([value.laser_m, value.accel_m_s2, value.gyro_rad_s,
+                               value.attitude_rad, value.velocity_m_s, value.rangefinder_m,
+                               value.mocap_m])
 
     def sample(self, t_s, s, target, params_packed, world, contact) -> SensorFrame:
         """Read every sensor at vehicle state s (17,) under rotor targets ``target``."""
-        n = self.noise
-        rng = self.rng
-        q = s[STATE.q_wxyz]
-        r = quat_to_matrix(q)
         cylinders, walls = world.obstacles_near(s[0], s[1], LASER_MAX_RANGE_M + 1.0)
-        cast_rays(s[0:3], self._beams_frd @ r.T, cylinders, walls, world.ceiling_m, True,
-                  LASER_MAX_RANGE_M, self._ranges)
-        ranges = np.minimum(self._ranges, LASER_MAX_RANGE_M)
-        if n.laser_m > 0:
-            hit = ranges < LASER_MAX_RANGE_M
-            ranges[hit] = np.clip(ranges[hit] + rng.normal(0, n.laser_m, hit.sum()), 0.0,
-                                  LASER_MAX_RANGE_M)
-        cast_rays(s[0:3], r[:, 2:3].T.copy(), cylinders, walls, world.ceiling_m, True,
-                  RANGEFINDER_MAX_M, self._down)
-        range_down = float(self._down[0]) + _noise(rng, n.rangefinder_m, 1)[0]
-        derivative(s, target, params_packed, True, contact, self._deriv)
-        gravity = np.array([0.0, 0.0, params_packed[P_GRAVITY]])
-        specific_force = r.T @ (self._deriv[3:6] - gravity)
-        w = s[STATE.w_frd]
+        z = self.rng.standard_normal(Z_SIZE)
+        out = self._out
+        _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
+               self._stds, contact, out)
         altitude_amsl = self.home_alt_m - s[2]
-        att_err = rng.normal(0, n.attitude_rad, 3) if n.attitude_rad > 0 else np.zeros(3)
-        q_est = quat_multiply(q, quat_from_rotvec(att_err))
-        mocap = s[:13].copy()
-        if n.mocap_m > 0:
-            mocap[0:3] += rng.normal(0, n.mocap_m, 3)
         return SensorFrame(
             t_s=t_s,
-            ranges_m=ranges,
-            specific_force_frd_m_s2=specific_force + _noise(rng, n.accel_m_s2, 3),
-            gyro_frd_rad_s=w + _noise(rng, n.gyro_rad_s, 3),
-            mag_frd_gauss=r.T @ EARTH_FIELD_NED_GAUSS,
+            ranges_m=out[O_RANGES:O_RANGES + 30].copy(),
+            specific_force_frd_m_s2=out[O_ACCEL:O_ACCEL + 3].copy(),
+            gyro_frd_rad_s=out[O_GYRO:O_GYRO + 3].copy(),
+            mag_frd_gauss=out[O_MAG:O_MAG + 3].copy(),
             pressure_hpa=isa_pressure_hpa(altitude_amsl),
             pressure_alt_m=altitude_amsl,
-            q_est_wxyz=q_est,
-            v_ned_m_s=s[STATE.v_ned] + _noise(rng, n.velocity_m_s, 3),
-            range_down_m=min(max(range_down, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M)
-            if math.isfinite(range_down) else RANGEFINDER_MAX_M,
-            mocap_state=mocap,
+            q_est_wxyz=out[O_Q:O_Q + 4].copy(),
+            v_ned_m_s=out[O_VEL:O_VEL + 3].copy(),
+            range_down_m=float(out[O_DOWN]),
+            mocap_state=out[O_MOCAP:O_MOCAP + 13].copy(),
         )
-
-
-def _noise(rng: np.random.Generator, std: float, size: int) -> np.ndarray:
-    """Zero-mean Gaussian noise, or exact zeros when std is 0 (no draw: keeps streams aligned)."""
-    return rng.normal(0.0, std, size) if std > 0 else np.zeros(size)

@@ -70,6 +70,43 @@ def body_clearance(s, points_frd, cylinders, walls, ceiling_m):
     return clearance, lowest
 
 
+CLEAR, HIT_OBSTACLE, TOO_HIGH, HIT_GROUND, HARD_LANDING, NON_FINITE = range(6)
+"""Outcomes of ``advance``."""
+
+
+@njit(cache=True)
+def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m, max_alt_m,
+            airborne, landing_allowed):
+    """Integrate ``checks`` x ``n`` RK4 substeps, checking the body after every ``n``.
+
+    Returns (s_next, outcome, airborne, touched_ground). The first contact ends the step:
+    an obstacle or the ceiling, climbing above ``max_alt_m``, or the ground while airborne
+    (a crash unless ``landing_allowed``; a hard landing when too fast or too tilted).
+    """
+    x = s
+    touched = False
+    for _ in range(checks):
+        x = integrate(x, target, p, h, n, True, True)
+        if not np.all(np.isfinite(x)):
+            return x, NON_FINITE, airborne, touched
+        if -x[2] > max_alt_m:
+            return x, TOO_HIGH, airborne, touched
+        clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
+        if clearance <= 0.0:
+            return x, HIT_OBSTACLE, airborne, touched
+        if lowest < -AIRBORNE_CLEARANCE_M:
+            airborne = True
+        elif lowest > 0.0:
+            touched = True
+            if airborne:
+                if not landing_allowed:
+                    return x, HIT_GROUND, airborne, touched
+                if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
+                    return x, HARD_LANDING, airborne, touched
+                airborne = False
+    return x, CLEAR, airborne, touched
+
+
 @dataclass
 class StepResult:
     """What happened during one control period."""
@@ -127,13 +164,12 @@ class Vehicle:
         self.airborne = not on_ground
 
     def warm_up(self) -> None:
-        """Run every numba kernel of a step once on a scratch state (load or compile them now,
-        not during the first step a client is waiting for)."""
-        scratch = self.s.copy()
-        integrate(scratch, np.zeros(4), self.packed, 0.0025, 1, True, True)
-        cylinders, walls = self.world.obstacles_near(scratch[0], scratch[1], 1.0)
-        body_clearance(scratch, self._body_points, cylinders, walls, self.world.ceiling_m)
-        tilt_angle(scratch[STATE.q_wxyz])
+        """Run the step's numba kernel once on a scratch state (load or compile it now, not
+        during the first step a client is waiting for)."""
+        cylinders, walls = self.world.obstacles_near(self.s[0], self.s[1], 1.0)
+        advance(self.s.copy(), np.zeros(4), self.packed, 0.0025, 1, 1, self._body_points,
+                cylinders, walls, self.world.ceiling_m, self._max_altitude_m, self.airborne,
+                True)
 
     def release(self) -> None:
         """Let go of a vehicle held in the air after a reset."""
@@ -155,50 +191,30 @@ class Vehicle:
             return result
         n = max(1, round(dt / (CONTROL_PERIOD_S / SUBSTEPS) / checks))
         h = dt / (n * checks)
-        for _ in range(checks):
-            self.s = integrate(self.s, target, self.packed, h, n, True, True)
-            if not np.all(np.isfinite(self.s)):
-                self._crash(result, "non-finite state")
-                return result
-            self._check(result, landing_allowed)
-            if result.crashed:
-                return result
-        result.landed = not self.airborne
+        p = self.s
+        reach_m = 1.0 + math.hypot(p[3], p[4]) * dt
+        cylinders, walls = self.world.obstacles_near(p[0], p[1], reach_m)
+        self.s, outcome, self.airborne, result.touched_ground = advance(
+            self.s, target, self.packed, h, n, checks, self._body_points, cylinders, walls,
+            self.world.ceiling_m, self._max_altitude_m, self.airborne, landing_allowed)
+        if outcome != CLEAR:
+            self._crash(result, self._reason(outcome))
+        result.landed = not self.airborne and not self.crashed
         return result
 
-    def _check(self, result: StepResult, landing_allowed: bool) -> None:
-        """Crash on obstacle contact or climbing over the obstacles; classify ground contact."""
-        p = self.s[STATE.p_ned]
-        if -p[2] > self._max_altitude_m:
-            self._crash(result, f"climbed above the obstacles ({-p[2]:.2f} m)")
-            return
-        world = self.world
-        cylinders, walls = world.obstacles_near(p[0], p[1], 1.0)
-        clearance, lowest = body_clearance(self.s, self._body_points, cylinders, walls,
-                                           world.ceiling_m)
-        if clearance <= 0.0:
-            self._crash(result, f"hit an obstacle at n={p[0]:.2f} e={p[1]:.2f} alt={-p[2]:.2f}")
-            return
-        self._ground(result, landing_allowed, lowest)
-
-    def _ground(self, result: StepResult, landing_allowed: bool, lowest: float) -> None:
-        """Classify ground contact: resting, a landing, or a crash."""
-        if lowest < -AIRBORNE_CLEARANCE_M:
-            self.airborne = True
-            return
-        if lowest <= 0.0:
-            return
-        result.touched_ground = True
-        if not self.airborne:
-            return
-        descent = self.s[5]
-        tilt = tilt_angle(self.s[STATE.q_wxyz])
-        if not landing_allowed:
-            self._crash(result, f"hit the ground at {math.hypot(*self.s[3:6]):.2f} m/s")
-        elif descent > LANDING_MAX_DESCENT_M_S or tilt > LANDING_MAX_TILT_RAD:
-            self._crash(result, f"hard landing ({descent:.2f} m/s, {math.degrees(tilt):.0f} deg)")
-        else:
-            self.airborne = False
+    def _reason(self, outcome: int) -> str:
+        """Words for a crash outcome of ``advance``, with where it happened."""
+        x = self.s
+        where = f"n={x[0]:.2f} e={x[1]:.2f} alt={-x[2]:.2f}"
+        speed = math.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2)
+        return {
+            HIT_OBSTACLE: f"hit an obstacle at {where}",
+            TOO_HIGH: f"climbed above the obstacles ({-x[2]:.2f} m)",
+            HIT_GROUND: f"hit the ground at {speed:.2f} m/s at {where}",
+            HARD_LANDING: f"hard landing ({x[5]:.2f} m/s, "
+                          f"{math.degrees(tilt_angle(x[6:10])):.0f} deg)",
+            NON_FINITE: "non-finite state",
+        }[outcome]
 
     def _crash(self, result: StepResult, reason: str) -> None:
         """Stop the motors and freeze the vehicle."""

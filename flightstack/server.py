@@ -10,6 +10,7 @@ frame's time_usec arrives.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import os
@@ -223,6 +224,10 @@ class SitlServer:
         self.running = True
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self.stop)
+        # Each step allocates a few hundred short-lived objects: keep the long-lived ones out of
+        # the collector's way and collect the young generation less often (fewer step stalls).
+        gc.freeze()
+        gc.set_threshold(20_000, 20, 20)
         self._publish()
         next_tick = time.monotonic()
         last_flush = time.monotonic()

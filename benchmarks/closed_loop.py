@@ -191,7 +191,9 @@ def rows_from(result: dict, config: ClosedLoopConfig) -> list[Row]:
 
         rows += [
             Row(f"lockstep {label}: real-time factor", "x", col("real_time_factor"),
-                target=100.0, section=SECTION, note=note),
+                target=100.0 if phase["parse"] == "lazy" else None, section=SECTION,
+                note=note if phase["parse"] == "lazy" else note + " (informational: the "
+                "issue's minimal controller is the lazy one)"),
             Row(f"lockstep {label}: step period", "µs", col("period_us_median"),
                 section=SECTION, note="frame k -> frame k+1 at the controller, median per rep"),
             Row(f"lockstep {label}: round trip median", "µs", col("round_trip_us_median"),

@@ -24,20 +24,16 @@ from benchmarks.stats import Row
 from flightstack import telemetry
 from flightstack.autopilot import MAIN_OFFBOARD
 from flightstack.core.dynamics import (
-    derivative,
-    integrate,
     jacobian,
     model_step,
     model_step_jacobians,
 )
-from flightstack.core.geometry import cast_rays
-from flightstack.core.layout import CONTROL_PERIOD_S, LASER_MAX_RANGE_M
+from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams, iris_plus
-from flightstack.core.quaternion import quat_to_matrix
 from flightstack.core.world import World, make_world
-from flightstack.sensors import RANGEFINDER_MAX_M, NoiseStd, Sensors
+from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
-from flightstack.vehicle import CHECKS_PER_STEP, Vehicle, body_clearance, body_sample_points_frd
+from flightstack.vehicle import Vehicle
 
 HOVER_ALTITUDE_M = 1.5
 """Reset altitude of the hovering vehicle (the tasks' altitude)."""
@@ -115,59 +111,14 @@ class HoverRig:
                                f"reason={v.crash_reason!r}, z={v.s[2]:.2f} m)")
 
 
-class Kernels:
-    """Only the compiled kernels that Vehicle.step and Sensors.sample call, for the floor.
-
-    Vehicle.step: CHECKS_PER_STEP x (integrate 5 RK4 substeps, body_clearance). Sensors.sample:
-    cast_rays for the fan and the rangefinder, derivative for the IMU. The difference to the
-    full calls is Python/numpy overhead around them.
-    """
-
-    def __init__(self, rig: HoverRig):
-        v = rig.vehicle
-        self.rig = rig
-        self.points = body_sample_points_frd(rig.params.collision_box_m)
-        self.n = round(20 / CHECKS_PER_STEP)
-        self.h = CONTROL_PERIOD_S / (self.n * CHECKS_PER_STEP)
-        self.s = v.s.copy()
-        self.cylinders, self.walls = rig.world.obstacles_near(v.s[0], v.s[1], 1.0)
-        self.c_fan, self.w_fan = rig.world.obstacles_near(v.s[0], v.s[1],
-                                                          LASER_MAX_RANGE_M + 1.0)
-        r = quat_to_matrix(v.s[6:10])
-        self.beams_ned = rig.sensors._beams_frd @ r.T
-        self.down_ned = r[:, 2:3].T.copy()
-        self.ranges = np.empty(len(self.beams_ned))
-        self.down = np.empty(1)
-        self.deriv = np.empty(17)
-
-    def physics(self) -> None:
-        """The numeric part of Vehicle.step."""
-        rig, s = self.rig, self.s
-        for _ in range(CHECKS_PER_STEP):
-            s = integrate(s, rig.target, rig.vehicle.packed, self.h, self.n, True, True)
-            body_clearance(s, self.points, self.cylinders, self.walls, rig.world.ceiling_m)
-
-    def sample(self) -> None:
-        """The numeric part of Sensors.sample."""
-        rig, s = self.rig, self.s
-        cast_rays(s[0:3], self.beams_ned, self.c_fan, self.w_fan, rig.world.ceiling_m, True,
-                  LASER_MAX_RANGE_M, self.ranges)
-        cast_rays(s[0:3], self.down_ned, self.c_fan, self.w_fan, rig.world.ceiling_m, True,
-                  RANGEFINDER_MAX_M, self.down)
-        derivative(s, rig.target, rig.vehicle.packed, True, True, self.deriv)
-
-
 def physics_sensors(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
     """Rows: steps/s and real-time factor of physics+sensors per world, then each alone."""
     rows: list[Row] = []
     for name in config.worlds:
         rig = HoverRig(make_world(name, 0), params)
-        kernels = Kernels(rig)
         for _ in range(50):  # compile or load the numba caches, settle the rotors
             rig.step()
-            kernels.physics()
-            kernels.sample()
-        both, physics, sample, k_physics, k_sample = [], [], [], [], []
+        both, physics, sample = [], [], []
         for _ in range(config.reps):
             rig.reset()
             gc.collect()
@@ -176,8 +127,6 @@ def physics_sensors(config: InProcessConfig, params: QuadrotorParams) -> list[Ro
             physics.append(per_call_s(rig.physics, config.steps))
             rig.check_flying(f"{name} Vehicle.step")
             sample.append(per_call_s(rig.sample, config.steps))
-            k_physics.append(per_call_s(kernels.physics, config.steps))
-            k_sample.append(per_call_s(kernels.sample, config.steps))
         rows += [
             Row(f"physics+sensors {name}: steps/s", "steps/s", [1.0 / t for t in both],
                 section=SECTION, note="Vehicle.step + Sensors.sample per 0.05 s step, hovering "
@@ -187,16 +136,10 @@ def physics_sensors(config: InProcessConfig, params: QuadrotorParams) -> list[Ro
                 note="simulated s per wall s of the same loop, one core"),
             Row(f"Vehicle.step {name}", "µs/call", [t * 1e6 for t in physics], section=SECTION,
                 note="offboard: one call per 0.05 s, 20 RK4 substeps (400 Hz), 4 collision "
-                "checks"),
-            Row(f"  numba kernels of Vehicle.step {name}", "µs/call",
-                [t * 1e6 for t in k_physics], section=SECTION,
-                note="only its compiled calls: 4 x (integrate 5 substeps + body_clearance)"),
+                "checks, one compiled kernel"),
             Row(f"Sensors.sample {name}", "µs/call", [t * 1e6 for t in sample],
                 section=SECTION, note="30-beam fan, rangefinder, IMU, attitude, velocity, "
                 "mocap"),
-            Row(f"  numba kernels of Sensors.sample {name}", "µs/call",
-                [t * 1e6 for t in k_sample], section=SECTION,
-                note="only its compiled calls: cast_rays (fan), cast_rays (down), derivative"),
         ]
     return rows
 

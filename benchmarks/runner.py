@@ -131,11 +131,6 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
 
     add("forest / cylinder, physics+sensors time", "physics+sensors cylinder: steps/s",
         "physics+sensors forest: steps/s", "per-step time, forest over cylinder")
-    for world in ("cylinder", "forest"):
-        add(f"Vehicle.step / its numba kernels, {world}", f"Vehicle.step {world}",
-            f"  numba kernels of Vehicle.step {world}", "above 1: Python/numpy overhead")
-        add(f"Sensors.sample / its numba kernels, {world}", f"Sensors.sample {world}",
-            f"  numba kernels of Sensors.sample {world}")
     tick = _row(rows, "SitlServer.tick (cylinder, offboard hover)")
     sim = _row(rows, "physics+sensors cylinder: steps/s")
     if tick is not None and sim is not None:

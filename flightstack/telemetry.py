@@ -114,6 +114,7 @@ class StreamSchedule:
         self.defaults = {name: 1.0 / hz for name, hz in rates_hz.items()}
         self.intervals = dict(self.defaults)
         self.next_due: dict[str, float] = {name: 0.0 for name in rates_hz}
+        self._earliest = 0.0
 
     def set_interval(self, name: str, interval_s: float | None) -> None:
         """None restores the default; math.inf disables."""
@@ -121,14 +122,22 @@ class StreamSchedule:
             interval_s = self.defaults.get(name, math.inf)
         self.intervals[name] = interval_s
         self.next_due.setdefault(name, 0.0)
+        self._earliest = 0.0
 
     def due(self, t_s: float) -> list[str]:
         """Names due at t_s; advances their next due time."""
+        if t_s + 1e-9 < self._earliest:
+            return []
         out = []
+        earliest = math.inf
         for name, interval in self.intervals.items():
-            if interval != math.inf and t_s + 1e-9 >= self.next_due[name]:
+            if interval == math.inf:
+                continue
+            if t_s + 1e-9 >= self.next_due[name]:
                 out.append(name)
                 self.next_due[name] = max(self.next_due[name] + interval, t_s + 0.5 * interval)
+            earliest = min(earliest, self.next_due[name])
+        self._earliest = earliest
         return out
 
 

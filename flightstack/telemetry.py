@@ -135,7 +135,8 @@ class StreamSchedule:
                 continue
             if t_s + 1e-9 >= self.next_due[name]:
                 out.append(name)
-                self.next_due[name] = max(self.next_due[name] + interval, t_s + 0.5 * interval)
+                following = self.next_due[name] + interval
+                self.next_due[name] = following if following > t_s + 1e-9 else t_s + interval
             earliest = min(earliest, self.next_due[name])
         self._earliest = earliest
         return out

@@ -220,7 +220,7 @@ def server_tick(config: InProcessConfig) -> list[Row]:
 
             link = server.api
             pack = getattr(link, "pack", None) or (lambda msg: msg.pack(link.mav))
-            snapshot = server._snapshot()  # read-only: the builders' input for this step
+            snapshot = server.snapshot()
 
             def frame():
                 for name in telemetry.INSTRUMENTED_FRAME:

@@ -107,11 +107,15 @@ class SitlConfig:
     def ports(self) -> dict[str, int]:
         """Local and remote ports of both links."""
         i = self.instance
+
+        def pick(override, default):
+            return default if override is None else override
+
         return {
-            "gcs_local": self.gcs_local_port or 18570 + i,
-            "gcs_remote": self.gcs_remote_port or 14550,
-            "api_local": self.api_local_port or 14580 + i,
-            "api_remote": self.api_remote_port or 14540 + i,
+            "gcs_local": pick(self.gcs_local_port, 18570 + i),
+            "gcs_remote": pick(self.gcs_remote_port, 14550),
+            "api_local": pick(self.api_local_port, 14580 + i),
+            "api_remote": pick(self.api_remote_port, 14540 + i),
         }
 
 
@@ -276,7 +280,7 @@ class SitlServer:
                 break
             if now - last_beat >= WAIT_HEARTBEAT_S:
                 last_beat = now
-                snap = self._snapshot()
+                snap = self.snapshot()
                 for link in self.links:
                     link.send(telemetry.heartbeat(snap))
                 if not self.controller_answered:
@@ -349,7 +353,7 @@ class SitlServer:
 
     # ---- output ------------------------------------------------------------------------------
 
-    def _snapshot(self) -> telemetry.Snapshot:
+    def snapshot(self) -> telemetry.Snapshot:
         """The vehicle's status for the message builders."""
         ap = self.autopilot
         vehicle = self.vehicle
@@ -395,7 +399,7 @@ class SitlServer:
         The API link goes out first: its frame closes the step (DESIGN §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry.
         """
-        snap = self._snapshot()
+        snap = self.snapshot()
         for severity, text in self.autopilot.events.texts:
             for link in self.links:
                 link.send_text(severity, text)
@@ -523,27 +527,29 @@ class SitlServer:
 
     def _reset(self, p: list[float]) -> str:
         """MAV_CMD_USER_1: place the vehicle for a new episode (simulation only)."""
-        position = p[0:3]
-        if not all(math.isfinite(v) and abs(v) < 1e4 for v in position + [p[3]]):
+        try:
+            p_ned_m, yaw_rad, v_ned_m_s = codec.decode_reset_command(p)
+        except ValueError as exc:
             self.rejects.add("bad_command")
-            return "Reset needs finite north, east, down (m) and yaw (deg)"
-        if position[2] > 0:
+            return str(exc)
+        reason = self.reset_episode(p_ned_m, yaw_rad, v_ned_m_s)
+        if reason:
             self.rejects.add("bad_command")
-            return f"Reset below the ground (down {position[2]:.2f} m > 0)"
-        velocity = [v if math.isfinite(v) else 0.0 for v in p[4:7]]
-        if any(abs(v) > 20 for v in velocity):
-            self.rejects.add("bad_command")
-            return "Reset velocity beyond 20 m/s"
-        cylinders, walls = self.world.obstacles_near(position[0], position[1], 2.0)
-        clearance = signed_distance(np.array(position), cylinders, walls, self.world.ceiling_m,
-                                    False)
+        return reason
+
+    def reset_episode(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> str:
+        """Place the vehicle (DESIGN §2 reset); '' on success, else why it is infeasible."""
+        p_ned_m = np.asarray(p_ned_m, dtype=np.float64)
+        if p_ned_m[2] > 0:
+            return f"Reset below the ground (down {p_ned_m[2]:.2f} m > 0)"
+        cylinders, walls = self.world.obstacles_near(p_ned_m[0], p_ned_m[1], 2.0)
+        clearance = signed_distance(p_ned_m, cylinders, walls, self.world.ceiling_m, False)
         if clearance < 0.35:
-            self.rejects.add("bad_command")
             return f"Reset inside or touching an obstacle (clearance {clearance:.2f} m)"
-        self.vehicle.reset(position, math.radians(p[3]), velocity)
+        self.vehicle.reset(p_ned_m, yaw_rad, v_ned_m_s)
         self.autopilot.on_reset()
         self._sample()
-        self._say(6, f"Reset to n={position[0]:.2f} e={position[1]:.2f} d={position[2]:.2f}")
+        self._say(6, f"Reset to n={p_ned_m[0]:.2f} e={p_ned_m[1]:.2f} d={p_ned_m[2]:.2f}")
         return ""
 
     def _set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
@@ -567,7 +573,7 @@ class SitlServer:
         name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
-        link.send(telemetry.build(name, self._snapshot()))
+        link.send(telemetry.build(name, self.snapshot()))
         return ""
 
     def _on_set_mode(self, link: Link, msg) -> None:

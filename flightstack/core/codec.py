@@ -83,6 +83,20 @@ def decode_actuator_controls(msg) -> np.ndarray:
     return np.asarray(msg.controls[:4], dtype=np.float64)
 
 
+def decode_reset_command(params) -> tuple[np.ndarray, float, np.ndarray]:
+    """MAV_CMD_USER_1 params -> (p_ned_m, yaw_rad, v_ned_m_s); ValueError names a bad one.
+
+    param1..3 north, east, down (m), param4 yaw (deg), params 5..7 velocity NED (m/s, NaN = 0).
+    """
+    pose = [float(v) for v in params[0:4]]
+    if not all(math.isfinite(v) and abs(v) < 1e4 for v in pose):
+        raise ValueError("Reset needs finite north, east, down (m) and yaw (deg)")
+    velocity = np.array([v if math.isfinite(v) else 0.0 for v in params[4:7]], dtype=float)
+    if np.any(np.abs(velocity) > 20.0):
+        raise ValueError("Reset velocity beyond 20 m/s")
+    return np.array(pose[0:3]), math.radians(pose[3]), velocity
+
+
 # ---- geodetic -----------------------------------------------------------------------------
 
 def geodetic_from_ned(p_ned_m, home_lat_deg: float, home_lon_deg: float, home_alt_m: float):

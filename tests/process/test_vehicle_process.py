@@ -6,6 +6,8 @@ import math
 import os
 import socket
 import struct
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -350,3 +352,13 @@ def test_sigterm_stops_cleanly(tmp_path):
 
 def test_environment_has_mavlink2():
     assert os.environ.get("MAVLINK20") == "1"
+
+
+def test_a_missing_or_corrupt_world_file_is_a_clear_error(tmp_path):
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text('{"format": "mpcgps-world/1", "cylinders": [{"north_m": 1}]')
+    for world in (str(tmp_path / "missing.json"), str(corrupt)):
+        done = subprocess.run([sys.executable, "-m", "flightstack", "--world", world,
+                               "--no-tlog"], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2
+        assert "mpcgps sitl:" in done.stderr and world.rsplit("/", 1)[1] in done.stderr

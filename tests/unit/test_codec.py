@@ -318,3 +318,14 @@ def test_home_position_and_system_time():
     st = wire(codec.system_time(1_700_000_000.5, 12.0))
     assert st.time_unix_usec == 1_700_000_000_500_000
     assert st.time_boot_ms == 12000
+
+
+def test_reset_command_decodes_degrees_and_unset_velocity():
+    p, yaw, v = codec.decode_reset_command([1.0, -2.0, -1.5, 90.0, float("nan"), 2.0,
+                                            float("nan")])
+    assert list(p) == [1.0, -2.0, -1.5] and abs(yaw - math.pi / 2) < 1e-12
+    assert list(v) == [0.0, 2.0, 0.0]
+    with pytest.raises(ValueError, match="finite"):
+        codec.decode_reset_command([float("nan"), 0, 0, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match="20 m/s"):
+        codec.decode_reset_command([0, 0, -1, 0, 50.0, 0, 0])

@@ -29,12 +29,12 @@ def test_frame_and_messages_give_the_same_observation(yaw_deg):
     cfg = SitlConfig(log_dir=None, gcs_local_port=ports[0], gcs_remote_port=ports[1],
                      api_local_port=ports[2], api_remote_port=ports[3], seed=3)
     with SitlServer(cfg) as server:
-        server._reset([3.2, 0.4, -1.5, yaw_deg, 1.0, 0.2, 0.0])
+        assert server.reset_episode([3.2, 0.4, -1.5], math.radians(yaw_deg), [1.0, 0.2, 0.0]) == ""
         server.autopilot.armed = True
         server.vehicle.release()
         for _ in range(3):
             server.tick()
-        snap = server._snapshot()
+        snap = server.snapshot()
         from_frame = observation_from_frame(server.frame)
         msgs = {name: _wire(telemetry.build(name, snap)) for name in
                 ("OBSTACLE_DISTANCE", "VISION_SPEED_ESTIMATE", "ATTITUDE_QUATERNION")}

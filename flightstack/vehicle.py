@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from flightstack.core.dynamics import SUBSTEPS, integrate, rotor_targets
+from flightstack.core.dynamics import SUBSTEPS, integrate, rotation_into, rotor_targets
 from flightstack.core.geometry import signed_distance_many
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
 from flightstack.core.params import QuadrotorParams
@@ -46,17 +46,8 @@ def body_clearance(s, points_frd, cylinders, walls, ceiling_m):
     The clearance is the minimum signed distance of the points to obstacles and ceiling
     (<= 0: contact); z is NED, so the lowest point's z > 0 means it is below the ground.
     """
-    w, x, y, z = s[6], s[7], s[8], s[9]
     r = np.empty((3, 3))
-    r[0, 0] = w * w + x * x - y * y - z * z
-    r[0, 1] = 2 * (x * y - w * z)
-    r[0, 2] = 2 * (x * z + w * y)
-    r[1, 0] = 2 * (x * y + w * z)
-    r[1, 1] = w * w - x * x + y * y - z * z
-    r[1, 2] = 2 * (y * z - w * x)
-    r[2, 0] = 2 * (x * z - w * y)
-    r[2, 1] = 2 * (y * z + w * x)
-    r[2, 2] = w * w - x * x - y * y + z * z
+    rotation_into(s[6:10], r)
     world = np.empty_like(points_frd)
     lowest = -np.inf
     for k in range(points_frd.shape[0]):

@@ -104,7 +104,7 @@ def _contact_wrench(s, r, p, wrench):
 
 
 @njit(cache=True)
-def _rotation_into(q, r):
+def rotation_into(q, r):
     """Write R(q) (body -> NED, polynomial form) into the 3x3 array r."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     r[0, 0] = w * w + x * x - y * y - z * z
@@ -121,7 +121,7 @@ def _rotation_into(q, r):
 @njit(cache=True)
 def _derivative_into(s, target, p, lag, contact, r, wrench, out):
     """ds/dt with caller-provided scratch (r 3x3, wrench 6): the allocation-free kernel."""
-    _rotation_into(s[6:10], r)
+    rotation_into(s[6:10], r)
     vbx = r[0, 0] * s[3] + r[1, 0] * s[4] + r[2, 0] * s[5]
     vby = r[0, 1] * s[3] + r[1, 1] * s[4] + r[2, 1] * s[5]
     wx, wy, wz = s[10], s[11], s[12]

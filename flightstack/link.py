@@ -83,10 +83,6 @@ class Link:
         self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
         self.tlog_path = tlog_path
 
-    def fileno(self) -> int:
-        """For select()."""
-        return self.sock.fileno()
-
     @property
     def local_port(self) -> int:
         """The bound port."""

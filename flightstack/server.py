@@ -163,6 +163,8 @@ class SitlServer:
         self.controller_answered = False
         self._released = False
         self.links: list[Link] = []
+        self._sockets: list = []
+        self._link_of: dict = {}
         self.gcs: Link | None = None
         self.api: Link | None = None
         self.schedules: dict[str, telemetry.StreamSchedule] = {}
@@ -192,6 +194,8 @@ class SitlServer:
                         (cfg.remote_host, ports["api_remote"]), self.system_id, tlog("api"),
                         allowed)
         self.links = [self.gcs, self.api]
+        self._sockets = [link.sock for link in self.links]
+        self._link_of = {link.sock: link for link in self.links}
         api_rates = (telemetry.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else telemetry.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": telemetry.StreamSchedule(telemetry.GCS_STREAMS_HZ),
@@ -304,15 +308,16 @@ class SitlServer:
         if self.lockstep_active and self.config.spin_s > 0:
             deadline = time.perf_counter() + min(self.config.spin_s, timeout)
             while not ready and time.perf_counter() < deadline:
-                ready = select.select(self.links, [], [], 0)[0]
+                ready = select.select(self._sockets, [], [], 0)[0]
                 if not ready:
                     os.sched_yield()
         if not ready:
             try:
-                ready = select.select(self.links, [], [], max(timeout, 0.0))[0]
+                ready = select.select(self._sockets, [], [], max(timeout, 0.0))[0]
             except InterruptedError:
                 return
-        for link in ready:
+        for sock in ready:
+            link = self._link_of[sock]
             for msg in link.receive():
                 self._handle(link, msg)
         for link in self.links:

@@ -16,9 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from fastcrc import crc16
-
-from flightstack.core.codec import mavlink
+from flightstack.core.codec import Encoded, frame_v2, mavlink
 
 log = logging.getLogger(__name__)
 
@@ -31,25 +29,6 @@ STATUSTEXT_CHUNK = 50
 DATAGRAM_BYTES = 1400
 """Queued frames are sent together in datagrams of at most this size, as PX4 batches its
 MAVLink output on UDP; a frame is never split across datagrams."""
-
-
-V2_HEADER = struct.Struct("<BBBBBBBHB")
-"""MAVLink 2 header: magic, payload length, incompat and compat flags, seq, sysid, compid,
-msgid (24 bits)."""
-
-
-def frame_v2(msg_id: int, crc_extra: int, payload: bytes, seq: int, system_id: int,
-             component_id: int) -> bytes:
-    """One unsigned MAVLink 2 frame: header, payload without trailing zeros, X.25 CRC.
-
-    The same bytes pymavlink's ``MAVLink_message.pack`` produces (a test checks), at a third
-    of its cost: the vehicle frames ten messages a step.
-    """
-    body = payload.rstrip(b"\x00") or payload[:1]
-    header = V2_HEADER.pack(253, len(body), 0, 0, seq, system_id, component_id,
-                            msg_id & 0xFFFF, msg_id >> 16)
-    crc = crc16.mcrf4xx(header[1:] + body + bytes((crc_extra,)), 0xFFFF)
-    return header + body + struct.pack("<H", crc)
 
 
 def _frame_payload(msg, seq, system_id, component_id, _mav, crc_extra, payload,
@@ -109,10 +88,14 @@ class Link:
     def pack(self, msg) -> bytes:
         """Frame a message with the link's sequence number (which then advances).
 
-        pymavlink's generated ``pack`` lays out the payload; ``frame_v2`` frames it in place of
-        pymavlink's slower ``_pack``.
+        An ``Encoded`` message is framed as it is; for a pymavlink message its generated
+        ``pack`` lays out the payload and ``frame_v2`` frames it in place of pymavlink's slower
+        ``_pack``.
         """
         seq = self.mav.seq
+        if isinstance(msg, Encoded):
+            self.mav.seq = (seq + 1) % 256
+            return msg.frame(seq, self.mav.srcSystem, self.mav.srcComponent)
         msg._pack = functools.partial(_frame_payload, msg, seq, self.mav.srcSystem,
                                       self.mav.srcComponent)
         buf = msg.pack(self.mav)

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+from typing import NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
+from fastcrc import crc16  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS  # noqa: E402
@@ -35,6 +38,58 @@ ROTOR_SPEED_SCALE_RAD_S = 1000.0
 """See ROTOR_SPEED_OFFSET_RAD_S."""
 NAN_COVARIANCE = [math.nan] + [0.0] * 20
 """A covariance upper triangle marked unknown (NaN in the first element)."""
+
+
+# ---- framing ------------------------------------------------------------------------------
+
+V2_HEADER = struct.Struct("<BBBBBBBHB")
+"""MAVLink 2 header: magic, payload length, incompat and compat flags, seq, sysid, compid,
+msgid (24 bits)."""
+
+
+def frame_v2(msg_id: int, crc_extra: int, payload: bytes, seq: int, system_id: int,
+             component_id: int) -> bytes:
+    """One unsigned MAVLink 2 frame: header, payload without trailing zeros, X.25 CRC.
+
+    The same bytes pymavlink's ``MAVLink_message.pack`` produces (a test checks), at a third
+    of its cost: the vehicle frames ten messages a step.
+    """
+    body = payload.rstrip(b"\x00") or payload[:1]
+    header = V2_HEADER.pack(253, len(body), 0, 0, seq, system_id, component_id,
+                            msg_id & 0xFFFF, msg_id >> 16)
+    crc = crc16.mcrf4xx(header[1:] + body + bytes((crc_extra,)), 0xFFFF)
+    return header + body + struct.pack("<H", crc)
+
+
+class Encoded(NamedTuple):
+    """A message laid out directly as its MAVLink payload: the per-step frame's fast path.
+
+    It packs like a pymavlink message (``pack(mav)``) and names its type (``get_type()``),
+    so links and tests treat both alike.
+    """
+
+    msg_class: type
+    """The pymavlink message class (id, crc_extra, wire layout)."""
+    payload: bytes
+    """The payload in wire order, before MAVLink 2 truncation."""
+
+    def get_type(self) -> str:
+        """Message name, e.g. 'ODOMETRY'."""
+        return self.msg_class.msgname
+
+    def frame(self, seq: int, system_id: int, component_id: int) -> bytes:
+        """The MAVLink 2 frame."""
+        return frame_v2(self.msg_class.id, self.msg_class.crc_extra, self.payload, seq,
+                        system_id, component_id)
+
+    def pack(self, mav) -> bytes:
+        """As pymavlink's ``pack``: frame with the MAVLink object's seq and ids."""
+        return self.frame(mav.seq, mav.srcSystem, mav.srcComponent)
+
+
+def _encoded(msg_class, *values) -> Encoded:
+    """Lay out ``values`` (wire order, arrays flattened) with the class's struct."""
+    return Encoded(msg_class, msg_class.unpacker.pack(*values))
 
 
 # ---- time ---------------------------------------------------------------------------------
@@ -137,13 +192,12 @@ def attitude(t_s, roll_rad, pitch_rad, yaw_rad, w_frd_rad_s):
     )
 
 
-def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s):
+def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s) -> Encoded:
     """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z and body rates."""
-    return mavlink.MAVLink_attitude_quaternion_message(
-        time_boot_ms(t_s), float(q_wxyz[0]), float(q_wxyz[1]), float(q_wxyz[2]),
-        float(q_wxyz[3]), float(w_frd_rad_s[0]), float(w_frd_rad_s[1]), float(w_frd_rad_s[2]),
-        [0.0, 0.0, 0.0, 0.0],
-    )
+    q = [float(v) for v in q_wxyz]
+    w = [float(v) for v in w_frd_rad_s]
+    return _encoded(mavlink.MAVLink_attitude_quaternion_message, time_boot_ms(t_s), *q, *w,
+                    0.0, 0.0, 0.0, 0.0)
 
 
 def local_position_ned(t_s, p_ned_m, v_ned_m_s):
@@ -185,25 +239,26 @@ def home_position(home, q_wxyz=(1.0, 0.0, 0.0, 0.0), t_s=0.0):
 
 
 def highres_imu(t_s, specific_force_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss, pressure_hpa,
-                pressure_alt_m, temperature_c):
+                pressure_alt_m, temperature_c) -> Encoded:
     """HIGHRES_IMU: accelerometer (specific force, m/s^2), gyro, mag (gauss), baro."""
     fields_updated = 0x1FFF  # acc, gyro, mag (3 each), abs/diff pressure, pressure alt, temp
-    return mavlink.MAVLink_highres_imu_message(
-        time_usec(t_s), *(float(v) for v in specific_force_frd_m_s2),
-        *(float(v) for v in gyro_frd_rad_s), *(float(v) for v in mag_frd_gauss),
-        float(pressure_hpa), 0.0, float(pressure_alt_m), float(temperature_c),
-        fields_updated, 0,
+    return _encoded(
+        mavlink.MAVLink_highres_imu_message, time_usec(t_s),
+        *(float(v) for v in specific_force_frd_m_s2), *(float(v) for v in gyro_frd_rad_s),
+        *(float(v) for v in mag_frd_gauss), float(pressure_hpa), 0.0, float(pressure_alt_m),
+        float(temperature_c), fields_updated, 0,
     )
 
 
-def distance_sensor(t_s, range_m, min_m, max_m, sensor_id=0, orientation=25, variance_m2=None):
+def distance_sensor(t_s, range_m, min_m, max_m, sensor_id=0, orientation=25,
+                    variance_m2=None) -> Encoded:
     """DISTANCE_SENSOR in cm; orientation 25 = PITCH_270 (downward); covariance in cm^2."""
     covariance = 255 if variance_m2 is None else min(254, int(round(variance_m2 * 1e4)))
     current = int(round(min(max(range_m, min_m), max_m) * 100))
-    return mavlink.MAVLink_distance_sensor_message(
-        time_boot_ms(t_s), int(round(min_m * 100)), int(round(max_m * 100)), current,
-        mavlink.MAV_DISTANCE_SENSOR_LASER, sensor_id, orientation, covariance,
-        0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 100,
+    return _encoded(
+        mavlink.MAVLink_distance_sensor_message, time_boot_ms(t_s), int(round(min_m * 100)),
+        int(round(max_m * 100)), current, mavlink.MAV_DISTANCE_SENSOR_LASER, sensor_id,
+        orientation, covariance, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 100,
     )
 
 
@@ -223,11 +278,12 @@ def obstacle_distances_cm(ranges_m) -> list[int]:
 _UNUSED_BINS = [UINT16_MAX] * OBSTACLE_BINS
 
 
-def obstacle_distance(t_s, ranges_m):
+def obstacle_distance(t_s, ranges_m) -> Encoded:
     """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (DESIGN §4)."""
-    return mavlink.MAVLink_obstacle_distance_message(
-        time_usec(t_s), mavlink.MAV_DISTANCE_SENSOR_LASER, obstacle_distances_cm(ranges_m),
-        0, 0, int(round(LASER_MAX_RANGE_M * 100)), LASER_INCREMENT_DEG, LASER_ANGLE_OFFSET_DEG,
+    return _encoded(
+        mavlink.MAVLink_obstacle_distance_message, time_usec(t_s),
+        *obstacle_distances_cm(ranges_m), 0, int(round(LASER_MAX_RANGE_M * 100)),
+        mavlink.MAV_DISTANCE_SENSOR_LASER, 0, LASER_INCREMENT_DEG, LASER_ANGLE_OFFSET_DEG,
         mavlink.MAV_FRAME_BODY_FRD,
     )
 
@@ -240,16 +296,15 @@ def decode_obstacle_distance(msg) -> np.ndarray:
     return np.minimum(ranges, LASER_MAX_RANGE_M)
 
 
-def vision_speed_estimate(t_s, v_ned_m_s, variance_m2_s2=None):
+def vision_speed_estimate(t_s, v_ned_m_s, variance_m2_s2=None) -> Encoded:
     """VISION_SPEED_ESTIMATE: the velocity sensor, local NED m/s, covariance row-major 3x3."""
     if variance_m2_s2 is None:
         covariance = [math.nan] + [0.0] * 8
     else:
         covariance = [0.0] * 9
         covariance[0] = covariance[4] = covariance[8] = float(variance_m2_s2)
-    return mavlink.MAVLink_vision_speed_estimate_message(
-        time_usec(t_s), *(float(v) for v in v_ned_m_s), covariance, 0
-    )
+    return _encoded(mavlink.MAVLink_vision_speed_estimate_message, time_usec(t_s),
+                    *(float(v) for v in v_ned_m_s), *covariance, 0)
 
 
 def decode_vision_speed(msg) -> np.ndarray:
@@ -263,25 +318,25 @@ def decode_attitude_quaternion(msg) -> tuple[np.ndarray, np.ndarray]:
             np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
 
 
-def odometry(t_s, x, pose_variance=None):
+def odometry(t_s, x, pose_variance=None) -> Encoded:
     """ODOMETRY from motion capture: frame LOCAL_NED, child BODY_FRD, estimator MOCAP.
 
     Velocity is expressed in the child frame (body FRD) as MAVLink specifies; ``x`` is the
     13-D state, whose velocity is NED.
     """
-    q = x[6:10]
-    v_frd = quat_to_matrix(np.asarray(q, dtype=np.float64)).T @ np.asarray(x[3:6])
+    x = np.asarray(x, dtype=np.float64)
+    v_frd = quat_to_matrix(x[6:10]).T @ x[3:6]
     if pose_variance is None:
         pose_cov = NAN_COVARIANCE
     else:
         pose_cov = [0.0] * 21
         for k in (0, 6, 11, 15, 18, 20):
             pose_cov[k] = float(pose_variance)
-    return mavlink.MAVLink_odometry_message(
-        time_usec(t_s), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        float(x[0]), float(x[1]), float(x[2]), [float(v) for v in q],
-        float(v_frd[0]), float(v_frd[1]), float(v_frd[2]),
-        float(x[10]), float(x[11]), float(x[12]), pose_cov, NAN_COVARIANCE, 0,
+    values = x.tolist()
+    return _encoded(
+        mavlink.MAVLink_odometry_message, time_usec(t_s), *values[0:3], *values[6:10],
+        *v_frd.tolist(), *values[10:13], *pose_cov, *NAN_COVARIANCE,
+        mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
         mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
     )
 

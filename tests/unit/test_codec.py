@@ -329,3 +329,24 @@ def test_reset_command_decodes_degrees_and_unset_velocity():
         codec.decode_reset_command([float("nan"), 0, 0, 0, 0, 0, 0])
     with pytest.raises(ValueError, match="20 m/s"):
         codec.decode_reset_command([0, 0, -1, 0, 50.0, 0, 0])
+
+
+@pytest.mark.parametrize("encoded", [
+    codec.odometry(4.0, np.r_[1.0, -2.0, -1.5, 0.5, 0.25, -0.1, 0.9, 0.1, -0.2, 0.3, 0.1, 0.2,
+                               0.3] / np.r_[np.ones(6), np.full(4, 1.0), np.ones(3)]),
+    codec.obstacle_distance(2.5, np.linspace(0.2, 6.0, 30)),
+    codec.highres_imu(0.5, [0.1, -0.2, -9.8], [0.01, 0.02, 0.03], [0.2, 0.0, 0.4], 950.0,
+                      490.0, 25.0),
+    codec.attitude_quaternion(0.75, [0.9, 0.1, -0.2, 0.3], [0.1, 0.2, 0.3]),
+    codec.vision_speed_estimate(3.0, [1.0, 0.0, -0.5]),
+    codec.distance_sensor(1.5, 1.234, 0.05, 8.0),
+])
+def test_fast_encoders_lay_out_what_pymavlink_would(encoded):
+    """Decode the fast frame, rebuild the message with pymavlink, compare the bytes."""
+    sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    fast = encoded.pack(sender)
+    parsed = mavlink.MAVLink(None).parse_buffer(bytearray(fast))[0]
+    fields = [getattr(parsed, name) for name in parsed.fieldnames]
+    rebuilt = type(parsed)(*fields)
+    assert rebuilt.pack(sender) == fast
+    assert parsed.get_type() == encoded.get_type()

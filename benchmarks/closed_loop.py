@@ -50,8 +50,11 @@ class ClosedLoopConfig:
     """Steps per repetition."""
     reps: int = 5
     """Repetitions per phase."""
-    phases: tuple[str, ...] = ("disarmed:lazy", "armed:lazy", "armed:full")
-    """STATE:PARSE[:WAIT] of each phase (see hover_controller); reps go round-robin."""
+    phases: tuple[str, ...] = ("disarmed:lazy:spin", "armed:lazy:spin", "armed:lazy:block",
+                               "armed:full:block")
+    """STATE:PARSE[:WAIT] of each phase (see hover_controller); reps go round-robin. The
+    headline (the issue's minimal controller) is lazy parse, busy-polling like the vehicle:
+    on this VM a process that sleeps in recvfrom pays a wake-up of ~100 µs every step."""
     world: str = "cylinder"
     """The vehicle's world."""
     timeout_s: float = 150.0
@@ -186,14 +189,16 @@ def rows_from(result: dict, config: ClosedLoopConfig) -> list[Row]:
                 f"{WAIT_TEXT[phase['wait']]}; {config.reps} x {config.steps} steps, each after "
                 f"a reset and {config.warmup} warm-up steps, round-robin over the phases")
 
+        headline = phase["parse"] == "lazy" and phase["wait"] == "spin"
+
         def col(key, reps=reps):
             return [r[key] for r in reps]
 
         rows += [
             Row(f"lockstep {label}: real-time factor", "x", col("real_time_factor"),
-                target=100.0 if phase["parse"] == "lazy" else None, section=SECTION,
-                note=note if phase["parse"] == "lazy" else note + " (informational: the "
-                "issue's minimal controller is the lazy one)"),
+                target=100.0 if headline else None, section=SECTION,
+                note=note if headline else note + " (informational: the headline minimal "
+                "controller parses lazily and busy-polls)"),
             Row(f"lockstep {label}: step period", "µs", col("period_us_median"),
                 section=SECTION, note="frame k -> frame k+1 at the controller, median per rep"),
             Row(f"lockstep {label}: round trip median", "µs", col("round_trip_us_median"),

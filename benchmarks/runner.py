@@ -55,15 +55,13 @@ def quick_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConf
     """The --quick sizes: a few seconds per part."""
     return (inprocess.InProcessConfig(reps=3, steps=300, model_calls=200),
             closed_loop.ClosedLoopConfig(warmup=100, steps=500, reps=3,
-                                         phases=("disarmed:lazy", "armed:lazy")))
+                                         phases=("disarmed:lazy:spin", "armed:lazy:spin")))
 
 
 def full_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
     """The default sizes: about a minute in all."""
     return (inprocess.InProcessConfig(reps=9, steps=1000, model_calls=1000),
-            closed_loop.ClosedLoopConfig(
-                warmup=100, steps=2000, reps=5,
-                phases=("disarmed:lazy", "armed:lazy", "armed:full")))
+            closed_loop.ClosedLoopConfig(warmup=100, steps=2000, reps=5))
 
 
 def machine_info() -> dict:
@@ -148,8 +146,8 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
             out.append(ratio_row("closed-loop step period / in-process tick", period, tick,
                                  "armed lazy block over SitlServer.tick: above 1 is the cost "
                                  "of the links, the controller and the wake-ups"))
-    add("armed / disarmed real-time factor", "lockstep armed, lazy parse, block: real-time factor",
-        "lockstep disarmed, lazy parse, block: real-time factor")
+    add("armed / disarmed real-time factor", "lockstep armed, lazy parse, spin: real-time factor",
+        "lockstep disarmed, lazy parse, spin: real-time factor")
     add("full / lazy parse step period", "lockstep armed, full parse, block: step period",
         "lockstep armed, lazy parse, block: step period")
     hot = "hover controller work, hot, lazy parse"

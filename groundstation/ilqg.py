@@ -1,0 +1,239 @@
+"""Iterative LQG / DDP on the nominal model: one solver for offline and receding-horizon use.
+
+Paper §IV-A; reference §2 and §5. Each iteration linearizes the model along the nominal
+trajectory in the 12-D error state, expands the cost to second order, runs the LQR backward
+pass with Levenberg–Marquardt regularization of Q_uu (Tassa's schedule, reference §5.2) and a
+backtracking line search on the forward pass u = û + α k + K (x ⊖ x̂). It returns the
+time-varying linear-Gaussian controller (K_t, k_t, Q_uu,t) with the nominal trajectory; the
+controller's covariance is Q_uu⁻¹ (reference §2.4, ν = 1).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from groundstation.model import Model, rollout_feedback, state_difference, tangent_out
+
+log = logging.getLogger(__name__)
+
+LINE_SEARCH_ALPHAS = 10.0 ** np.linspace(0.0, -3.0, 11)
+"""Step sizes tried in order (Tassa's iLQG.m default)."""
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Iteration limits and regularization (reference §5.2 defaults unless noted)."""
+
+    max_iterations: int = 100
+    """Iterations at most (offline); MPC uses a few per control step."""
+    tol_cost: float = 1e-7
+    """Stop when the relative cost decrease falls below this."""
+    tol_grad: float = 1e-4
+    """Stop when the feedforward terms are this small relative to the controls."""
+    mu_init: float = 1.0
+    """Initial Levenberg–Marquardt regularization of Q_uu."""
+    mu_min: float = 1e-6
+    """Below this the regularization is 0."""
+    mu_max: float = 1e10
+    """Give up above this."""
+    mu_factor: float = 1.6
+    """Growth factor of the regularization."""
+
+
+@dataclass
+class Solution:
+    """A nominal trajectory with its time-varying linear-Gaussian controller."""
+
+    xs: np.ndarray
+    """Nominal states (T+1, 13)."""
+    us: np.ndarray
+    """Nominal controls (T, 4)."""
+    gains: np.ndarray
+    """Feedback K_t (T, 4, 12) on the error state x ⊖ x̂_t."""
+    feedforward: np.ndarray
+    """Last backward pass's k_t (T, 4) (zero at convergence)."""
+    quu: np.ndarray
+    """Q_uu,t (T, 4, 4): the controller's precision."""
+    cost: float
+    """Total cost of the nominal trajectory."""
+    iterations: int = 0
+    """Iterations run."""
+    converged: bool = False
+    """A tolerance was met."""
+    mu: float = 0.0
+    """Regularization at the end (warm start of the next solve)."""
+    history: list[float] = field(default_factory=list)
+    """Cost after each accepted iteration."""
+
+    def absolute_controller(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K (4,13), k (4,), Q_uu (4,4)) with mean u = K x + k near x̂_t (DESIGN §5 form)."""
+        k13 = self.gains[t] @ tangent_out(self.xs[t])
+        k_abs = self.us[t] - k13 @ self.xs[t]
+        return k13, k_abs, self.quu[t]
+
+    def control(self, t: int, x: np.ndarray) -> np.ndarray:
+        """The controller's mean action at state x: û_t + K_t (x ⊖ x̂_t)."""
+        return self.us[t] + self.gains[t] @ state_difference(x, self.xs[t])
+
+
+@njit(cache=True)
+def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
+    """LQR backward pass in the error state; (K, k, Quu, dV, ok).
+
+    Q_uu is regularized by mu I (reference §5.2, type 1); ok is False when Q_uu + mu I is not
+    positive definite at some step (the caller raises mu and repeats).
+    """
+    steps = f.shape[0]
+    gains = np.zeros((steps, 4, 12))
+    ff = np.zeros((steps, 4))
+    quu_out = np.zeros((steps, 4, 4))
+    dv = np.zeros(2)
+    vx = lx[steps].copy()
+    vxx = lxx[steps].copy()
+    eye = np.eye(4)
+    for t in range(steps - 1, -1, -1):
+        ft = f[t]
+        gt = g[t]
+        qx = lx[t] + ft.T @ vx
+        qu = lu[t] + gt.T @ vx
+        vxx_f = vxx @ ft
+        qxx = lxx[t] + ft.T @ vxx_f
+        qux = lux[t] + gt.T @ vxx_f
+        quu = luu[t] + gt.T @ vxx @ gt
+        quu = 0.5 * (quu + quu.T)
+        reg = quu + mu * eye
+        # Cholesky by hand (4x4): a Q_uu that is not positive definite must return, not raise.
+        chol = np.zeros((4, 4))
+        for i in range(4):
+            for j in range(i + 1):
+                s = reg[i, j]
+                for m in range(j):
+                    s -= chol[i, m] * chol[j, m]
+                if i == j:
+                    if s <= 0.0:
+                        return gains, ff, quu_out, dv, False
+                    chol[i, i] = math.sqrt(s)
+                else:
+                    chol[i, j] = s / chol[j, j]
+        rhs = np.empty((4, 13))
+        rhs[:, :12] = qux
+        rhs[:, 12] = qu
+        sol = _chol_solve(chol, rhs)
+        k_t = -sol[:, 12]
+        big_k = -sol[:, :12]
+        gains[t] = big_k
+        ff[t] = k_t
+        quu_out[t] = reg
+        dv[0] += k_t @ qu
+        dv[1] += 0.5 * k_t @ quu @ k_t
+        vx = qx + big_k.T @ quu @ k_t + big_k.T @ qu + qux.T @ k_t
+        vxx = qxx + big_k.T @ quu @ big_k + big_k.T @ qux + qux.T @ big_k
+        vxx = 0.5 * (vxx + vxx.T)
+    return gains, ff, quu_out, dv, True
+
+
+@njit(cache=True)
+def _chol_solve(chol, rhs):
+    """Solve (L L^T) X = rhs for lower-triangular L (4x4)."""
+    n = chol.shape[0]
+    y = np.empty_like(rhs)
+    for c in range(rhs.shape[1]):
+        for i in range(n):
+            s = rhs[i, c]
+            for m in range(i):
+                s -= chol[i, m] * y[m, c]
+            y[i, c] = s / chol[i, i]
+        for i in range(n - 1, -1, -1):
+            s = y[i, c]
+            for m in range(i + 1, n):
+                s -= chol[m, i] * y[m, c]
+            y[i, c] = s / chol[i, i]
+    return y
+
+
+class ILQG:
+    """iLQG on a Model and a cost with value(xs, us) and expand(xs, us)."""
+
+    def __init__(self, model: Model, settings: SolverSettings | None = None):
+        self.model = model
+        self.settings = settings or SolverSettings()
+        self._packed = model.packed
+        self._h = model.dt / model.substeps
+
+    def total_cost(self, cost, xs, us) -> float:
+        """Sum of per-step costs (inf for a non-finite trajectory)."""
+        if not np.all(np.isfinite(xs)):
+            return math.inf
+        return float(np.sum(cost.value(xs, us)))
+
+    def solve(self, cost, x0, us_init, max_iterations: int | None = None, mu: float | None = None,
+              xs_init=None) -> Solution:
+        """Optimize the controls from x0, starting at us_init (T, 4).
+
+        ``xs_init`` (T+1, 13), when given with feedback gains, is not needed: the initial
+        trajectory is the open-loop rollout of us_init.
+        """
+        st = self.settings
+        iterations = st.max_iterations if max_iterations is None else max_iterations
+        model = self.model
+        us = np.clip(np.asarray(us_init, dtype=np.float64), model.u_low, model.u_high)
+        xs = model.rollout(x0, us, self._packed)
+        j = self.total_cost(cost, xs, us)
+        mu_value = st.mu_init if mu is None else mu
+        d_mu = 1.0
+        steps = us.shape[0]
+        gains = np.zeros((steps, 4, 12))
+        ff = np.zeros((steps, 4))
+        quu = np.tile(np.eye(4), (steps, 1, 1))
+        history = [j]
+        converged = False
+        done = 0
+        while done < iterations:
+            done += 1
+            f, g = model.linearize(xs, us, self._packed)
+            e = cost.expand(xs, us)
+            while True:
+                gains, ff, quu, dv, ok = backward_pass(f, g, e.lx, e.lu, e.lxx, e.luu, e.lux,
+                                                       mu_value)
+                if ok:
+                    break
+                d_mu = max(d_mu * st.mu_factor, st.mu_factor)
+                mu_value = max(mu_value * d_mu, st.mu_min)
+                if mu_value > st.mu_max:
+                    raise FloatingPointError("iLQG: Q_uu not positive definite at any "
+                                             "regularization (mu > 1e10)")
+            grad = float(np.mean(np.max(np.abs(ff) / (np.abs(us) + 1.0), axis=1)))
+            if grad < st.tol_grad and mu_value < 1e-5:
+                converged = True
+                break
+            accepted = False
+            for alpha in LINE_SEARCH_ALPHAS:
+                xs_new, us_new = rollout_feedback(np.asarray(x0, float), xs, us, ff, gains,
+                                                  alpha, self._packed, self._h, model.substeps,
+                                                  model.u_low, model.u_high)
+                j_new = self.total_cost(cost, xs_new, us_new)
+                expected = -(alpha * dv[0] + alpha * alpha * dv[1])
+                if expected > 0 and (j - j_new) / expected > 0.0:
+                    accepted = True
+                    break
+            if accepted:
+                d_mu = min(d_mu / st.mu_factor, 1.0 / st.mu_factor)
+                mu_value = mu_value * d_mu if mu_value * d_mu > st.mu_min else 0.0
+                improvement = (j - j_new) / max(abs(j), 1e-12)
+                xs, us, j = xs_new, us_new, j_new
+                history.append(j)
+                if improvement < st.tol_cost:
+                    converged = True
+                    break
+            else:
+                d_mu = max(d_mu * st.mu_factor, st.mu_factor)
+                mu_value = max(mu_value * d_mu, st.mu_min)
+                if mu_value > st.mu_max:
+                    break
+        return Solution(xs=xs, us=us, gains=gains, feedforward=ff, quu=quu, cost=j,
+                        iterations=done, converged=converged, mu=mu_value, history=history)

@@ -1,0 +1,52 @@
+"""Forward propagation of state means and covariances under a linear-Gaussian controller.
+
+Reference §2.6, the recurrence of the paper's §IV-B: with the error-state linearization
+(F_t, G_t) about the nominal x̂_t and the controller u = û_t + K_t (x ⊖ x̂_t) + noise of
+covariance S_t = Q_uu,t⁻¹,
+
+    dmu_{t+1}    = (F_t + G_t K_t) dmu_t
+    Sigma_{t+1}  = (F_t + G_t K_t) Sigma_t (F_t + G_t K_t)^T + G_t S_t G_t^T + W,
+
+and mu_t = x̂_t ⊕ dmu_t. W is the process noise (never zero, so Sigma stays full rank).
+The MPC starts from the measured state (dmu_t = x_t ⊖ x̂_t, Sigma_t = 0); the surrogate cost of
+C starts from the condition's initial distribution.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from groundstation.model import state_retract
+
+DEFAULT_PROCESS_NOISE = np.array([1e-4, 1e-4, 1e-4, 4e-3, 4e-3, 4e-3,
+                                  1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2])
+"""Diagonal of W per 0.05 s step in the error state (m², (m/s)², rad², (rad/s)²): about the
+one-step prediction error of the nominal model under the paper's model errors."""
+
+
+@njit(cache=True)
+def propagate(xs_nominal, f, g, gains, quu, w_diag, t0, d0, sigma0, horizon):
+    """Means (horizon+1, 13) and covariances (horizon+1, 12, 12) from step t0.
+
+    Index 0 is step t0 itself (x̂_t0 ⊕ d0, sigma0); the horizon is clipped at the end of the
+    nominal (reference §9e).
+    """
+    steps = min(horizon, f.shape[0] - t0)
+    mus = np.empty((steps + 1, 13))
+    sigmas = np.empty((steps + 1, 12, 12))
+    d = d0.copy()
+    sigma = sigma0.copy()
+    mus[0] = state_retract(xs_nominal[t0], d)
+    sigmas[0] = sigma
+    w = np.diag(w_diag)
+    for i in range(steps):
+        t = t0 + i
+        a = f[t] + g[t] @ gains[t]
+        s_u = np.linalg.inv(quu[t])
+        d = a @ d
+        sigma = a @ sigma @ a.T + g[t] @ s_u @ g[t].T + w
+        sigma = 0.5 * (sigma + sigma.T)
+        mus[i + 1] = state_retract(xs_nominal[t + 1], d)
+        sigmas[i + 1] = sigma
+    return mus, sigmas

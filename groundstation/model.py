@@ -1,0 +1,169 @@
+"""The controllers' model of the vehicle in the 12-D error state (reference §9b).
+
+Simulation keeps the 13-D state x = (p, v, q, w); linearization, covariances and costs use the
+error state dx = (dp, dv, dtheta, dw) about a reference x_ref, with q = q_ref ⊗ exp(dtheta) (a
+body-frame rotation vector on the tangent space of q). The discrete model is
+``flightstack.core.dynamics`` with the *nominal* parameters (the vehicle flies the true ones).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from flightstack.core.dynamics import integrate, model_step_jacobians, rotor_targets
+from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.params import P_W_MIN, QuadrotorParams
+from flightstack.core.quaternion import quat_error, quat_retract
+
+ERROR_SIZE = 12
+"""Length of the error state."""
+STATE_SIZE = 13
+"""Length of the state."""
+CONTROL_SIZE = 4
+"""Length of the control."""
+
+
+@njit(cache=True)
+def state_difference(x, x_ref):
+    """dx = x ⊖ x_ref (12,): differences, attitude as quat_error(q, q_ref)."""
+    d = np.empty(12)
+    d[0:6] = x[0:6] - x_ref[0:6]
+    d[6:9] = quat_error(x[6:10], x_ref[6:10])
+    d[9:12] = x[10:13] - x_ref[10:13]
+    return d
+
+
+@njit(cache=True)
+def state_retract(x_ref, d):
+    """x = x_ref ⊕ dx: the inverse of state_difference."""
+    x = np.empty(13)
+    x[0:6] = x_ref[0:6] + d[0:6]
+    x[6:10] = quat_retract(x_ref[6:10], d[6:9])
+    x[10:13] = x_ref[10:13] + d[9:12]
+    return x
+
+
+@njit(cache=True)
+def tangent_in(x):
+    """E (13x12) = d(x ⊕ dx)/d(dx) at dx = 0; quaternion block 1/2 q ⊗ [0; I]."""
+    e = np.zeros((13, 12))
+    for i in range(6):
+        e[i, i] = 1.0
+    for i in range(3):
+        e[10 + i, 9 + i] = 1.0
+    w, a, b, c = x[6], x[7], x[8], x[9]
+    e[6, 6:9] = np.array([-a, -b, -c]) * 0.5
+    e[7, 6:9] = np.array([w, -c, b]) * 0.5
+    e[8, 6:9] = np.array([c, w, -a]) * 0.5
+    e[9, 6:9] = np.array([-b, a, w]) * 0.5
+    return e
+
+
+@njit(cache=True)
+def tangent_out(x):
+    """E+ (12x13) = d(x' ⊖ x)/dx' at x' = x; quaternion block 2 [q^-1 ⊗ dq]_vec."""
+    e = np.zeros((12, 13))
+    for i in range(6):
+        e[i, i] = 1.0
+    for i in range(3):
+        e[9 + i, 10 + i] = 1.0
+    w, a, b, c = x[6], x[7], x[8], x[9]
+    e[6, 6:10] = np.array([-a, w, c, -b]) * 2.0
+    e[7, 6:10] = np.array([-b, -c, w, a]) * 2.0
+    e[8, 6:10] = np.array([-c, b, -a, w]) * 2.0
+    return e
+
+
+@njit(cache=True)
+def _step(x, u, p, h, n):
+    """One model step (rotors at the clipped command for the period, no contact)."""
+    target, _ = rotor_targets(u, p, p[P_W_MIN])
+    s = np.empty(17)
+    s[:13] = x
+    s[13:] = target
+    return integrate(s, target, p, h, n, False, False)[:13]
+
+
+@njit(cache=True)
+def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_high):
+    """Forward pass: u_t = clip(u_ref_t + alpha k_t + K_t (x_t ⊖ x_ref_t)); returns X, U."""
+    steps = u_ref.shape[0]
+    xs = np.empty((steps + 1, 13))
+    us = np.empty((steps, 4))
+    xs[0] = x0
+    for t in range(steps):
+        d = state_difference(xs[t], x_ref[t])
+        u = u_ref[t] + alpha * k_ff[t] + gains[t] @ d
+        for i in range(4):
+            u[i] = min(max(u[i], u_low), u_high)
+        us[t] = u
+        xs[t + 1] = _step(xs[t], u, p, h, n)
+    return xs, us
+
+
+@njit(cache=True)
+def rollout_open_loop(x0, controls, p, h, n):
+    """X (T+1, 13) from x0 under the controls (T, 4)."""
+    steps = controls.shape[0]
+    xs = np.empty((steps + 1, 13))
+    xs[0] = x0
+    for t in range(steps):
+        xs[t + 1] = _step(xs[t], controls[t], p, h, n)
+    return xs
+
+
+@dataclass(frozen=True)
+class Model:
+    """The nominal discrete model the ground station plans with."""
+
+    params: QuadrotorParams
+    """Nominal parameters (flightstack.core.params.nominal_model)."""
+    substeps: int = 2
+    """RK4 substeps per 0.05 s period (no motor lag: 2 are accurate, DESIGN leaves this open)."""
+    dt: float = CONTROL_PERIOD_S
+    """Control period."""
+
+    @property
+    def packed(self) -> np.ndarray:
+        """Parameter vector of the kernels."""
+        return self.params.packed()
+
+    @property
+    def u_low(self) -> float:
+        """Lowest rotor speed command."""
+        return self.params.min_speed_rad_s
+
+    @property
+    def u_high(self) -> float:
+        """Highest rotor speed command."""
+        return self.params.max_speed_rad_s
+
+    @property
+    def hover(self) -> np.ndarray:
+        """Rotor speeds that hold the nominal weight."""
+        return np.full(CONTROL_SIZE, self.params.hover_speed_rad_s)
+
+    def rollout(self, x0, controls, packed=None) -> np.ndarray:
+        """States (T+1, 13) under open-loop controls (T, 4)."""
+        p = self.packed if packed is None else packed
+        return rollout_open_loop(np.asarray(x0, float), np.asarray(controls, float), p,
+                                 self.dt / self.substeps, self.substeps)
+
+    def linearize(self, xs, us, packed=None) -> tuple[np.ndarray, np.ndarray]:
+        """Error-state Jacobians along a trajectory: F (T, 12, 12), G (T, 12, 4).
+
+        F_t = E+(x_{t+1}) dF/dx E(x_t) with the exact RK4 Jacobians of the model step.
+        """
+        p = self.packed if packed is None else packed
+        steps = us.shape[0]
+        f = np.empty((steps, ERROR_SIZE, ERROR_SIZE))
+        g = np.empty((steps, ERROR_SIZE, CONTROL_SIZE))
+        for t in range(steps):
+            x_next, fx, fu = model_step_jacobians(xs[t], us[t], p, self.dt, self.substeps)
+            out = tangent_out(x_next)
+            f[t] = out @ fx @ tangent_in(xs[t])
+            g[t] = out @ fu
+        return f, g

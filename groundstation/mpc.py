@@ -1,0 +1,94 @@
+"""Receding-horizon MPC: iLQG over H steps from the measured state, warm-started (paper §IV-B).
+
+At control step t the MPC solves the window [t, t + H'] (H' = min(H, T - t), reference §9e)
+from the motion-capture state x_t, starting from the previous solution shifted by one step, a
+few iterations per step (reference §9b: 2, stopping early on convergence). It returns the
+linear-Gaussian controller of the window's first step; the episode samples the action from it.
+
+Two costs (``mpcgps fly --cost``):
+- ``task``: the paper's ℓ over the window (the paper's MPC baseline);
+- ``tracking``: offline iLQG on ℓ over the whole episode first; then at each step the offline
+  controller's state distribution is propagated from x_t over the window (marginals.py) and
+  the MPC minimizes −log p(x_t' | x_t) (eq. (5) with ν = 0; C adds the policy terms).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from groundstation.ilqg import ILQG, Solution, SolverSettings
+from groundstation.marginals import DEFAULT_PROCESS_NOISE, propagate
+from groundstation.model import Model, state_difference
+
+log = logging.getLogger(__name__)
+
+DEFAULT_HORIZON = 20
+"""Steps of the MPC window (1 s; reference §9b)."""
+DEFAULT_ITERATIONS = 2
+"""iLQG iterations per control step."""
+
+
+class RecedingHorizon:
+    """iLQG over a moving window; ``window_cost(t, steps, x)`` builds the window's cost."""
+
+    def __init__(self, model: Model, window_cost: Callable, episode_steps: int,
+                 horizon: int = DEFAULT_HORIZON, iterations: int = DEFAULT_ITERATIONS,
+                 settings: SolverSettings | None = None):
+        self.model = model
+        self.window_cost = window_cost
+        self.episode_steps = episode_steps
+        self.horizon = horizon
+        self.iterations = iterations
+        self.solver = ILQG(model, settings)
+        self._us: np.ndarray | None = None
+        self._mu: float | None = None
+        self.last: Solution | None = None
+
+    def start(self) -> None:
+        """Forget the warm start (a new episode)."""
+        self._us = None
+        self._mu = None
+
+    def solve(self, t: int, x: np.ndarray) -> Solution:
+        """Optimize the window from step t at state x."""
+        steps = max(1, min(self.horizon, self.episode_steps - t))
+        if self._us is None:
+            us = np.tile(self.model.hover, (steps, 1))
+        else:
+            shifted = np.vstack([self._us[1:], self._us[-1:]])
+            us = shifted[:steps] if shifted.shape[0] >= steps else np.vstack(
+                [shifted, np.tile(shifted[-1], (steps - shifted.shape[0], 1))])
+        cost = self.window_cost(t, steps, x)
+        solution = self.solver.solve(cost, x, us, max_iterations=self.iterations, mu=self._mu)
+        self._us = solution.us
+        self._mu = solution.mu
+        self.last = solution
+        return solution
+
+
+class TrackingWindows:
+    """Window costs −log p(x_t' | x_t) from an offline solution (the surrogate's tracking part).
+
+    ``tracking_cost(mus, sigmas)`` makes the cost term (groundstation.cost.TrackingCost).
+    """
+
+    def __init__(self, model: Model, offline: Solution, tracking_cost: Callable,
+                 process_noise=DEFAULT_PROCESS_NOISE):
+        self.offline = offline
+        self.tracking_cost = tracking_cost
+        self.process_noise = np.asarray(process_noise, dtype=np.float64)
+        self._f, self._g = model.linearize(offline.xs, offline.us)
+
+    def marginals(self, t: int, steps: int, x: np.ndarray):
+        """Means and covariances over [t, t + steps] from the measured state x at t."""
+        d0 = state_difference(x, self.offline.xs[t])
+        return propagate(self.offline.xs, self._f, self._g, self.offline.gains,
+                         self.offline.quu, self.process_noise, t, d0, np.zeros((12, 12)),
+                         steps)
+
+    def __call__(self, t: int, steps: int, x: np.ndarray):
+        mus, sigmas = self.marginals(t, steps, x)
+        return self.tracking_cost(mus, sigmas)

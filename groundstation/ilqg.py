@@ -172,17 +172,18 @@ class ILQG:
         return float(np.sum(cost.value(xs, us)))
 
     def solve(self, cost, x0, us_init, max_iterations: int | None = None, mu: float | None = None,
-              xs_init=None) -> Solution:
+              bias=None) -> Solution:
         """Optimize the controls from x0, starting at us_init (T, 4).
 
-        ``xs_init`` (T+1, 13), when given with feedback gains, is not needed: the initial
-        trajectory is the open-loop rollout of us_init.
+        ``bias`` (12,) is added to every model step in the error state (the MPC's estimate of
+        the model error; None for the plain model).
         """
         st = self.settings
         iterations = st.max_iterations if max_iterations is None else max_iterations
         model = self.model
         us = np.clip(np.asarray(us_init, dtype=np.float64), model.u_low, model.u_high)
-        xs = model.rollout(x0, us, self._packed)
+        bias = np.zeros(12) if bias is None else np.asarray(bias, dtype=np.float64)
+        xs = model.rollout(x0, us, self._packed, bias)
         j = self.total_cost(cost, xs, us)
         mu_value = st.mu_init if mu is None else mu
         d_mu = 1.0
@@ -215,7 +216,7 @@ class ILQG:
             for alpha in LINE_SEARCH_ALPHAS:
                 xs_new, us_new = rollout_feedback(np.asarray(x0, float), xs, us, ff, gains,
                                                   alpha, self._packed, self._h, model.substeps,
-                                                  model.u_low, model.u_high)
+                                                  model.u_low, model.u_high, bias)
                 j_new = self.total_cost(cost, xs_new, us_new)
                 expected = -(alpha * dv[0] + alpha * alpha * dv[1])
                 if expected > 0 and (j - j_new) / expected > 0.0:

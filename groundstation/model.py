@@ -88,8 +88,11 @@ def _step(x, u, p, h, n):
 
 
 @njit(cache=True)
-def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_high):
-    """Forward pass: u_t = clip(u_ref_t + alpha k_t + K_t (x_t ⊖ x_ref_t)); returns X, U."""
+def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_high, bias):
+    """Forward pass: u_t = clip(u_ref_t + alpha k_t + K_t (x_t ⊖ x_ref_t)); returns X, U.
+
+    Every step adds ``bias`` (12,) in the error state: the MPC's estimate of the model error.
+    """
     steps = u_ref.shape[0]
     xs = np.empty((steps + 1, 13))
     us = np.empty((steps, 4))
@@ -100,18 +103,18 @@ def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_hig
         for i in range(4):
             u[i] = min(max(u[i], u_low), u_high)
         us[t] = u
-        xs[t + 1] = _step(xs[t], u, p, h, n)
+        xs[t + 1] = state_retract(_step(xs[t], u, p, h, n), bias)
     return xs, us
 
 
 @njit(cache=True)
-def rollout_open_loop(x0, controls, p, h, n):
-    """X (T+1, 13) from x0 under the controls (T, 4)."""
+def rollout_open_loop(x0, controls, p, h, n, bias):
+    """X (T+1, 13) from x0 under the controls (T, 4), adding ``bias`` (12,) every step."""
     steps = controls.shape[0]
     xs = np.empty((steps + 1, 13))
     xs[0] = x0
     for t in range(steps):
-        xs[t + 1] = _step(xs[t], controls[t], p, h, n)
+        xs[t + 1] = state_retract(_step(xs[t], controls[t], p, h, n), bias)
     return xs
 
 
@@ -146,16 +149,24 @@ class Model:
         """Rotor speeds that hold the nominal weight."""
         return np.full(CONTROL_SIZE, self.params.hover_speed_rad_s)
 
-    def rollout(self, x0, controls, packed=None) -> np.ndarray:
-        """States (T+1, 13) under open-loop controls (T, 4)."""
+    def rollout(self, x0, controls, packed=None, bias=None) -> np.ndarray:
+        """States (T+1, 13) under open-loop controls (T, 4), plus a per-step bias (12,)."""
         p = self.packed if packed is None else packed
+        b = np.zeros(ERROR_SIZE) if bias is None else np.asarray(bias, dtype=np.float64)
         return rollout_open_loop(np.asarray(x0, float), np.asarray(controls, float), p,
-                                 self.dt / self.substeps, self.substeps)
+                                 self.dt / self.substeps, self.substeps, b)
+
+    def predict(self, x, u, packed=None) -> np.ndarray:
+        """One step of the nominal model (no bias)."""
+        p = self.packed if packed is None else packed
+        return _step(np.asarray(x, float), np.asarray(u, float), p, self.dt / self.substeps,
+                     self.substeps)
 
     def linearize(self, xs, us, packed=None) -> tuple[np.ndarray, np.ndarray]:
         """Error-state Jacobians along a trajectory: F (T, 12, 12), G (T, 12, 4).
 
-        F_t = E+(x_{t+1}) dF/dx E(x_t) with the exact RK4 Jacobians of the model step.
+        F_t = E+(x_{t+1}) dF/dx E(x_t) with the exact RK4 Jacobians of the model step (a
+        constant bias does not change them).
         """
         p = self.packed if packed is None else packed
         steps = us.shape[0]

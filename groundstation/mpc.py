@@ -36,21 +36,34 @@ class RecedingHorizon:
 
     def __init__(self, model: Model, window_cost: Callable, episode_steps: int,
                  horizon: int = DEFAULT_HORIZON, iterations: int = DEFAULT_ITERATIONS,
-                 settings: SolverSettings | None = None):
+                 settings: SolverSettings | None = None, bias_gain: float = 0.3):
         self.model = model
         self.window_cost = window_cost
         self.episode_steps = episode_steps
         self.horizon = horizon
         self.iterations = iterations
+        self.bias_gain = bias_gain
         self.solver = ILQG(model, settings)
         self._us: np.ndarray | None = None
         self._mu: float | None = None
         self.last: Solution | None = None
+        self.bias = np.zeros(12)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
 
     def start(self) -> None:
-        """Forget the warm start (a new episode)."""
+        """Forget the warm start and the model-error estimate (a new episode)."""
         self._us = None
         self._mu = None
+        self.bias = np.zeros(12)
+        self._previous = None
+
+    def _update_bias(self, x: np.ndarray) -> None:
+        """Low-pass the one-step prediction error x_t ⊖ f(x_{t-1}, u_{t-1}) (offset-free MPC)."""
+        if self._previous is None:
+            return
+        x_prev, u_prev = self._previous
+        error = state_difference(x, self.model.predict(x_prev, u_prev))
+        self.bias = (1.0 - self.bias_gain) * self.bias + self.bias_gain * error
 
     def solve(self, t: int, x: np.ndarray) -> Solution:
         """Optimize the window from step t at state x."""
@@ -61,8 +74,11 @@ class RecedingHorizon:
             shifted = np.vstack([self._us[1:], self._us[-1:]])
             us = shifted[:steps] if shifted.shape[0] >= steps else np.vstack(
                 [shifted, np.tile(shifted[-1], (steps - shifted.shape[0], 1))])
+        self._update_bias(x)
         cost = self.window_cost(t, steps, x)
-        solution = self.solver.solve(cost, x, us, max_iterations=self.iterations, mu=self._mu)
+        solution = self.solver.solve(cost, x, us, max_iterations=self.iterations, mu=self._mu,
+                                     bias=self.bias)
+        self._previous = (x.copy(), solution.us[0].copy())
         self._us = solution.us
         self._mu = solution.mu
         self.last = solution

@@ -31,8 +31,9 @@ class SolverSettings:
 
     max_iterations: int = 100
     """Iterations at most (offline); MPC uses a few per control step."""
-    tol_cost: float = 1e-7
-    """Stop when the relative cost decrease falls below this."""
+    tol_cost: float = 1e-4
+    """Stop when an accepted step lowers the cost by less than this fraction (Tassa's tolFun
+    1e-7 is absolute, for costs of order 1; the task cost is of order 1e4)."""
     tol_grad: float = 1e-4
     """Stop when the feedforward terms are this small relative to the controls."""
     mu_init: float = 1.0

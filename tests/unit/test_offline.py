@@ -1,0 +1,42 @@
+"""Offline iLQG on the paper's task cost: around the cylinder and down the hallway."""
+
+import numpy as np
+import pytest
+
+from flightstack.core.geometry import signed_distance
+from flightstack.core.params import iris_plus
+from flightstack.core.quaternion import quat_to_euler
+from flightstack.core.world import make_world
+from groundstation.conditions import condition
+from groundstation.cost import TaskCost, TaskTargets
+from groundstation.ilqg import ILQG
+from groundstation.model import Model
+from groundstation.warmstart import stabilized_hover_controls
+
+
+@pytest.mark.parametrize("world_name,index", [("cylinder", 7), ("cylinder", 10), ("hallway", 0)])
+def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index):
+    params = iris_plus()
+    model = Model(params)
+    world = make_world(world_name)
+    targets = TaskTargets.from_world(world)
+    start = condition(world_name, index)
+    x0 = start.initial_state()
+    us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m, 150)
+    solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0)
+    assert solution.converged
+    cylinders, walls = world.obstacles_near(5.0, 0.0, 40.0)
+    clearance = min(signed_distance(x[0:3], cylinders, walls, world.ceiling_m, False)
+                    for x in solution.xs)
+    assert clearance >= targets.d_safe_m - 0.05
+    assert solution.xs[-1][0] > 9.0, "flies on along the task velocity"
+    assert max(abs(quat_to_euler(x[6:10])[2]) for x in solution.xs) < 0.3, "no yaw spin"
+    assert np.all(np.isfinite(solution.gains)) and solution.cost < 2e4
+
+
+def test_warm_start_holds_velocity_and_altitude():
+    model = Model(iris_plus())
+    x0 = condition("cylinder", 0).initial_state()
+    us = stabilized_hover_controls(model, x0, (1.5, 0.0, 0.0), 1.5, 150)
+    xs = model.rollout(x0, us)
+    assert np.all(np.abs(xs[:, 2] + 1.5) < 0.1) and np.all(np.abs(xs[-20:, 3] - 1.5) < 0.1)

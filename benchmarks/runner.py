@@ -21,7 +21,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from benchmarks import closed_loop, inprocess
+from benchmarks import closed_loop, inprocess, mpc
 from benchmarks.hover_controller import parse_phases
 from benchmarks.stats import Row, format_table, ratio_row
 
@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 """Default folder of the JSON results (gitignored)."""
-PARTS = ("inprocess", "closed-loop")
+PARTS = ("inprocess", "closed-loop", "mpc")
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,8 @@ class BenchConfig:
     closed_loop: closed_loop.ClosedLoopConfig = field(
         default_factory=closed_loop.ClosedLoopConfig)
     """Sizes and phases of the closed-loop part."""
+    mpc: mpc.MpcConfig = field(default_factory=mpc.MpcConfig)
+    """Sizes of the ground-station solver part."""
 
 
 def quick_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
@@ -174,6 +176,9 @@ def run(config: BenchConfig) -> dict:
         log.info("closed-loop benchmark (vehicle + controller processes) ...")
         loop_rows, raw = closed_loop.run(config.closed_loop)
         rows += loop_rows
+    if "mpc" in config.parts:
+        log.info("ground-station solver benchmark (MPC in the loop, offline iLQG) ...")
+        rows += mpc.run(config.mpc)
     rows += ratio_rows(rows)
     wall_s = time.monotonic() - t0
     table = format_table(rows)
@@ -247,9 +252,10 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
                                                "phases": phases,
                                                "profile_path": args.profile_vehicle,
                                                "vehicle_args": tuple(args.vehicle_arg)})
+    mpc_cfg = mpc.MpcConfig(conditions=(7,), steps=60) if args.quick else mpc.MpcConfig()
     return BenchConfig(name=name, json_path=args.json or RESULTS_DIR / f"{name}.json",
                        quick=args.quick, parts=tuple(args.only or PARTS), inprocess=in_cfg,
-                       closed_loop=loop_cfg)
+                       closed_loop=loop_cfg, mpc=mpc_cfg)
 
 
 def _terminate(signum, _frame) -> None:

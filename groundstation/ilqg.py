@@ -83,6 +83,48 @@ class Solution:
 
 
 @njit(cache=True)
+def _mm(a, b):
+    """a @ b by loops: faster than BLAS for these 4..12-wide blocks."""
+    n, k = a.shape
+    m = b.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            aip = a[i, p]
+            if aip != 0.0:
+                for j in range(m):
+                    out[i, j] += aip * b[p, j]
+    return out
+
+
+@njit(cache=True)
+def _mtm(a, b):
+    """a^T @ b by loops."""
+    k, n = a.shape
+    m = b.shape[1]
+    out = np.zeros((n, m))
+    for p in range(k):
+        for i in range(n):
+            api = a[p, i]
+            if api != 0.0:
+                for j in range(m):
+                    out[i, j] += api * b[p, j]
+    return out
+
+
+@njit(cache=True)
+def _mtv(a, v):
+    """a^T @ v by loops."""
+    k, n = a.shape
+    out = np.zeros(n)
+    for p in range(k):
+        vp = v[p]
+        for i in range(n):
+            out[i] += a[p, i] * vp
+    return out
+
+
+@njit(cache=True)
 def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
     """LQR backward pass in the error state; (K, k, Quu, dV, ok).
 
@@ -96,18 +138,19 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
     dv = np.zeros(2)
     vx = lx[steps].copy()
     vxx = lxx[steps].copy()
-    eye = np.eye(4)
     for t in range(steps - 1, -1, -1):
         ft = f[t]
         gt = g[t]
-        qx = lx[t] + ft.T @ vx
-        qu = lu[t] + gt.T @ vx
-        vxx_f = vxx @ ft
-        qxx = lxx[t] + ft.T @ vxx_f
-        qux = lux[t] + gt.T @ vxx_f
-        quu = luu[t] + gt.T @ vxx @ gt
+        qx = lx[t] + _mtv(ft, vx)
+        qu = lu[t] + _mtv(gt, vx)
+        vxx_f = _mm(vxx, ft)
+        qxx = lxx[t] + _mtm(ft, vxx_f)
+        qux = lux[t] + _mtm(gt, vxx_f)
+        quu = luu[t] + _mtm(gt, _mm(vxx, gt))
         quu = 0.5 * (quu + quu.T)
-        reg = quu + mu * eye
+        reg = quu.copy()
+        for i in range(4):
+            reg[i, i] += mu
         # Cholesky by hand (4x4): a Q_uu that is not positive definite must return, not raise.
         chol = np.zeros((4, 4))
         for i in range(4):
@@ -130,10 +173,12 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
         gains[t] = big_k
         ff[t] = k_t
         quu_out[t] = reg
+        quu_k = quu @ k_t
         dv[0] += k_t @ qu
-        dv[1] += 0.5 * k_t @ quu @ k_t
-        vx = qx + big_k.T @ quu @ k_t + big_k.T @ qu + qux.T @ k_t
-        vxx = qxx + big_k.T @ quu @ big_k + big_k.T @ qux + qux.T @ big_k
+        dv[1] += 0.5 * k_t @ quu_k
+        vx = qx + _mtv(big_k, quu_k) + _mtv(big_k, qu) + _mtv(qux, k_t)
+        kt_quu = _mtm(big_k, quu)
+        vxx = qxx + _mm(kt_quu, big_k) + _mtm(big_k, qux) + _mtm(qux, big_k)
         vxx = 0.5 * (vxx + vxx.T)
     return gains, ff, quu_out, dv, True
 

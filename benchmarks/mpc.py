@@ -1,0 +1,107 @@
+"""The ground station's solver: MPC step latency in the loop, and offline iLQG per condition.
+
+``mpc_latency`` flies the paper's cylinder conditions in process — the true airframe
+(flightstack.vehicle, motor lag, contact checks) under the receding-horizon MPC on the nominal
+model — and times every receding-horizon solve (H = 20, warm-started, 2 iterations) as it is
+flown, for the task cost and for the tracking cost (offline iLQG first). ``offline`` times
+offline iLQG on the task cost for T = 150 from the stabilized-hover warm start.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from benchmarks.stats import Row, percentile
+from flightstack.core.params import iris_plus
+from flightstack.core.world import make_world
+from flightstack.vehicle import Vehicle
+from groundstation.conditions import conditions
+from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.ilqg import ILQG
+from groundstation.model import Model
+from groundstation.mpc import RecedingHorizon, TrackingWindows
+from groundstation.warmstart import stabilized_hover_controls
+
+SECTION = "ground station (in process)"
+EPISODE_STEPS = 150
+"""T of the paper."""
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Sizes of the solver benchmarks."""
+
+    conditions: tuple[int, ...] = (2, 7, 10, 15)
+    """Cylinder conditions flown (each a repetition)."""
+    steps: int = EPISODE_STEPS
+    """Control steps flown per condition."""
+
+
+def _offline(model, cost, x0, targets):
+    """Offline iLQG from the warm start; (solution, seconds)."""
+    us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m,
+                                    EPISODE_STEPS)
+    t0 = time.perf_counter()
+    solution = ILQG(model).solve(cost, x0, us0)
+    return solution, time.perf_counter() - t0
+
+
+def _fly(model, mpc, world, x0, steps):
+    """Fly the true airframe under the MPC; per-solve latencies (s) and whether it crashed."""
+    params = model.params
+    vehicle = Vehicle(params, world)
+    vehicle.reset(x0[0:3], 0.0, x0[3:6])
+    vehicle.release()
+    mpc.start()
+    latencies = []
+    for t in range(steps):
+        x = vehicle.x
+        t0 = time.perf_counter()
+        solution = mpc.solve(t, x)
+        latencies.append(time.perf_counter() - t0)
+        result = vehicle.step(vehicle.targets(solution.us[0], params.min_speed_rad_s), False)
+        if result.crashed:
+            return latencies, True
+    return latencies, False
+
+
+def run(config: MpcConfig) -> list[Row]:
+    """Rows: offline iLQG time; MPC solve median and p99 per cost; crashes seen."""
+    params = iris_plus()
+    model = Model(params)
+    world = make_world("cylinder")
+    task = TaskCost.for_world(world, params)
+    targets = TaskTargets.from_world(world)
+    starts = [conditions("cylinder")[i].initial_state() for i in config.conditions]
+    offline_s, medians, p99s, crashes = [], {"task": [], "tracking": []}, {
+        "task": [], "tracking": []}, {"task": 0, "tracking": 0}
+    _offline(model, task, starts[0], targets)  # load the numba caches
+    for x0 in starts:
+        offline, seconds = _offline(model, task, x0, targets)
+        offline_s.append(seconds)
+        windows = {
+            "task": lambda t, steps, x: task,
+            "tracking": TrackingWindows(model, offline, TrackingCost),
+        }
+        for name, window in windows.items():
+            mpc = RecedingHorizon(model, window, config.steps)
+            latencies, crashed = _fly(model, mpc, world, x0, config.steps)
+            medians[name].append(float(np.median(latencies)) * 1e3)
+            p99s[name].append(percentile(latencies, 99) * 1e3)
+            crashes[name] += int(crashed)
+    note = (f"cylinder conditions {list(config.conditions)}, true airframe in process, no "
+            "model error, one repetition per condition")
+    rows = [Row("offline iLQG, T = 150 (task cost)", "s", offline_s, target=1.0,
+                higher_is_better=False, section=SECTION, note=note)]
+    for name in ("task", "tracking"):
+        rows += [
+            Row(f"MPC solve, {name} cost, H = 20: median", "ms", medians[name], target=1.0,
+                higher_is_better=False, section=SECTION,
+                note=f"{note}; crashes: {crashes[name]} of {len(starts)}"),
+            Row(f"MPC solve, {name} cost, H = 20: p99", "ms", p99s[name], target=3.0,
+                higher_is_better=False, section=SECTION, note=note),
+        ]
+    return rows

@@ -1,0 +1,520 @@
+"""The ground station's MAVLink 2 control link to one SITL vehicle (its API link, DESIGN §1).
+
+``with VehicleClient.connect(api_port, system_id) as vehicle:`` binds ``udpin:127.0.0.1:
+api_port`` (the port the vehicle sends its API link to), waits for a HEARTBEAT from component 1
+of ``system_id`` and answers to the address it came from. In ``instrumented`` lockstep
+(DESIGN §3) the vehicle publishes one frame per control step — HIGHRES_IMU,
+ATTITUDE_QUATERNION, VISION_SPEED_ESTIMATE, DISTANCE_SENSOR, OBSTACLE_DISTANCE, then ODOMETRY,
+which closes it — and waits for the SET_ACTUATOR_CONTROL_TARGET stamped with that frame's
+``time_usec``. ``next_frame`` returns the frame as arrays: x (13,) from ODOMETRY and o (40,)
+from the frame's onboard messages, with the STATUSTEXTs and HEARTBEAT seen since the previous
+frame.
+
+Parsing is lazy: each datagram is walked frame by frame through the MAVLink 2 headers and only
+the message ids this client uses are decoded (CRC checked); every other frame is skipped by its
+length. The four messages of every frame are decoded by ``FastDecoder`` from pymavlink's own
+message definitions (its struct, field order and CRC extra) into named tuples — the same field
+values as pymavlink's ``decode`` at a fraction of its cost; the rare HEARTBEAT, STATUSTEXT and
+COMMAND_ACK go through pymavlink itself. A vehicle that sends nothing for ``LOST_AFTER_S`` raises
+``VehicleLost``. Optionally every frame received (well-formed by its header) and every frame sent is
+appended to a ``.tlog``, one record per frame: 8-byte big-endian unix time in µs, then the raw
+frame, the layout pymavlink's tlog readers expect.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import struct
+import time
+from collections import deque, namedtuple
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fastcrc import crc16
+
+from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from flightstack.core.layout import OBSERVATION
+from flightstack.core.observation import observation_from_messages
+
+log = logging.getLogger(__name__)
+
+LOST_AFTER_S = 3.0
+"""No datagram at all for this long (wall time) means the vehicle is gone. A vehicle waiting
+in lockstep still sends a HEARTBEAT every second of wall time, so silence is never normal."""
+FRAME_TIMEOUT_S = 5.0
+"""Default wait for the next frame (lockstep answers within milliseconds)."""
+COMMAND_TIMEOUT_S = 3.0
+"""Default wait for a COMMAND_ACK (in lockstep the vehicle answers between frames)."""
+VEHICLE_COMPONENT = 1
+"""The autopilot's component id (DESIGN §1)."""
+V2_MAGIC = 0xFD
+V2_OVERHEAD = 12
+"""MAVLink 2 header (10) and checksum (2) bytes around the payload."""
+SIGNATURE_LEN = 13
+"""Trailing signature of a signed frame (incompat flag bit 0)."""
+STATUSTEXT_CHUNK = 50
+"""A STATUSTEXT chunk shorter than this ends a chunked text (MAVLink 2 ``id``/``chunk_seq``)."""
+TLOG_STAMP = struct.Struct(">Q")
+"""The tlog record prefix: unix time in µs, big-endian."""
+
+_ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+_ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
+_ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
+_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+_ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+_ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_HEARTBEAT,
+                         _ID_TEXT, _ID_ACK))
+"""The only message ids this client decodes; all others are skipped by their header."""
+_ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE)
+
+
+class FastDecoder:
+    """Decode one message type from pymavlink's definition: CRC, zero-padding, unpack, fields.
+
+    Returns a named tuple with the message's field names (arrays as tuples), so the codec's
+    decoders read it as they read a pymavlink message. A test checks it against pymavlink.
+    """
+
+    def __init__(self, msg_class):
+        self.msg_class = msg_class
+        """The pymavlink message class."""
+        self._unpack = msg_class.unpacker.unpack
+        self._size = msg_class.unpacker.size
+        self._crc_extra = bytes((msg_class.crc_extra,))
+        self._view = namedtuple(f"{msg_class.msgname.title()}View", msg_class.fieldnames)
+        spans = []
+        for order in msg_class.orders:  # message order -> (start, length) in the wire tuple
+            spans.append((sum(msg_class.lengths[:order]), msg_class.lengths[order]))
+        self._spans = tuple(spans)
+
+    def decode(self, frame: bytes):
+        """The message of one unsigned or signed MAVLink 2 frame; ValueError on a bad CRC."""
+        signed = SIGNATURE_LEN if frame[2] & 1 else 0
+        crc_at = len(frame) - 2 - signed
+        crc = crc16.mcrf4xx(frame[1:crc_at] + self._crc_extra, 0xFFFF)
+        if crc != frame[crc_at] | frame[crc_at + 1] << 8:
+            raise ValueError(f"bad CRC in {self.msg_class.msgname}")
+        payload = frame[10:crc_at]
+        if len(payload) < self._size:
+            payload += bytes(self._size - len(payload))
+        values = self._unpack(payload[:self._size])
+        return self._view(*[values[a] if n == 1 else values[a:a + n] for a, n in self._spans])
+
+
+_FAST = {msg_id: FastDecoder(mavlink.mavlink_map[msg_id])
+         for msg_id in (_ID_ODOMETRY, *_ONBOARD_IDS)}
+"""The per-step messages, decoded without pymavlink's generic (slow) decode."""
+_COMMAND_CLASS = mavlink.MAVLink_set_actuator_control_target_message
+
+
+def rotor_speed_frame(time_usec: int, rotor_speed_rad_s, target_system: int, seq: int,
+                      source_system: int, source_component: int) -> bytes:
+    """The MAVLink 2 frame of SET_ACTUATOR_CONTROL_TARGET, group 0, motors 1..4 (DESIGN §2).
+
+    The same bytes as packing ``codec.actuator_control_target`` with pymavlink (a test
+    checks), laid out directly: the unit conversion is the codec's, the framing
+    ``codec.frame_v2``.
+    """
+    controls = codec.command_from_rotor_speed(rotor_speed_rad_s).tolist()
+    payload = _COMMAND_CLASS.unpacker.pack(int(time_usec), *controls, 0.0, 0.0, 0.0, 0.0, 0,
+                                           target_system, VEHICLE_COMPONENT)
+    return codec.frame_v2(_COMMAND_CLASS.id, _COMMAND_CLASS.crc_extra, payload, seq,
+                          source_system, source_component)
+
+
+class VehicleError(RuntimeError):
+    """The vehicle did not answer as the control link needs."""
+
+
+class VehicleLost(VehicleError):
+    """The vehicle stopped sending (process gone, link down)."""
+
+
+class VehicleTimeout(VehicleError, TimeoutError):
+    """The vehicle is alive but what we waited for (heartbeat, frame, ack) did not come."""
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One lockstep control step as the vehicle reported it."""
+
+    time_usec: int
+    """The step's stamp (simulated µs since boot); answer it with this value."""
+    x: np.ndarray
+    """(13,) true state from ODOMETRY (motion capture): p_ned_m, v_ned_m_s, q_wxyz,
+    w_frd_rad_s."""
+    o: np.ndarray
+    """(40,) policy observation from the same step's OBSTACLE_DISTANCE, VISION_SPEED_ESTIMATE
+    and ATTITUDE_QUATERNION (DESIGN §4); all NaN if one of them was missing or stale."""
+    texts: tuple[str, ...]
+    """STATUSTEXTs received since the previous frame (chunked texts reassembled)."""
+    armed: bool
+    """Armed, from the latest HEARTBEAT."""
+    custom_mode: int
+    """PX4 custom mode (main << 16 | sub << 24), from the latest HEARTBEAT."""
+    system_status: int
+    """MAV_STATE from the latest HEARTBEAT (EMERGENCY after a crash)."""
+    heartbeats: int
+    """HEARTBEATs received since the previous frame (0: the heartbeat fields are older)."""
+
+    @property
+    def t_s(self) -> float:
+        """The stamp in simulated seconds."""
+        return codec.seconds_from_usec(self.time_usec)
+
+    @property
+    def crash_text(self) -> str:
+        """The vehicle's ``CRASH: ...`` report in this frame, '' if none."""
+        return next((text for text in self.texts if text.startswith("CRASH:")), "")
+
+
+@dataclass
+class LinkStats:
+    """Counters of the control link (receive side unless noted)."""
+
+    datagrams: int = 0
+    """UDP datagrams received."""
+    decoded: int = 0
+    """Messages decoded (the DECODED_IDS of our vehicle)."""
+    skipped_messages: int = 0
+    """Frames walked over by their header without decoding."""
+    malformed: int = 0
+    """Bytes that were not a MAVLink 2 frame, truncated frames, bad CRCs."""
+    foreign: int = 0
+    """Decodable messages from another system or component, ignored."""
+    frames: int = 0
+    """Frames completed (an ODOMETRY closed them)."""
+    duplicate_frames: int = 0
+    """Frames repeated with the stamp of the previous one (the vehicle's 1 Hz re-send while
+    nobody has answered yet), dropped."""
+    skipped_frames: int = 0
+    """Completed frames superseded by a newer one before ``next_frame`` was called (never in
+    lockstep; a real-time vehicle runs ahead of a slow client)."""
+    incomplete_frames: int = 0
+    """Frames whose onboard messages were missing or stale (their o is NaN)."""
+    sent: int = 0
+    """Frames sent (motor and other commands)."""
+
+
+@dataclass
+class _Pending:
+    """What has arrived since the last completed frame."""
+
+    onboard: dict = field(default_factory=dict)
+    """Latest onboard message per id."""
+    texts: list[str] = field(default_factory=list)
+    """Complete STATUSTEXTs."""
+    heartbeats: int = 0
+    """HEARTBEATs."""
+
+
+class VehicleClient:
+    """The control link to one vehicle. Create it with ``VehicleClient.connect``."""
+
+    def __init__(self, sock: socket.socket, system_id: int, source_system: int,
+                 source_component: int, tlog=None):
+        self.system_id = system_id
+        """The vehicle's MAVLink system id."""
+        self.stats = LinkStats()
+        """Link counters."""
+        self.recent_texts: deque[str] = deque(maxlen=50)
+        """The vehicle's latest STATUSTEXTs, oldest first (why a command was denied)."""
+        self.vehicle_address: tuple[str, int] | None = None
+        """Where the vehicle's API link sends from; commands go there."""
+        self.armed = False
+        """Armed, from the latest HEARTBEAT."""
+        self.custom_mode = 0
+        """PX4 custom mode from the latest HEARTBEAT."""
+        self.system_status = 0
+        """MAV_STATE from the latest HEARTBEAT."""
+        self._sock = sock
+        self._tlog = tlog
+        self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._source_system = source_system
+        self._last_rx = time.monotonic()
+        self._pending = _Pending()
+        self._frames: deque[Frame] = deque()
+        self._last_stamp: int | None = None
+        self._acks: dict[int, int] = {}
+        self._chunks: dict[int, list[str]] = {}
+        self._heartbeat_seen = False
+
+    # ---- lifetime ----------------------------------------------------------------------------
+
+    @classmethod
+    def connect(cls, api_port: int, system_id: int = 1, timeout_s: float = 30.0, *,
+                host: str = "127.0.0.1", tlog_path: str | Path | None = None,
+                source_system: int = 255, source_component: int = 190) -> VehicleClient:
+        """Bind ``udpin:host:api_port`` and wait for the vehicle's HEARTBEAT (component 1).
+
+        ``tlog_path``: append everything sent and received there. The source ids default to
+        a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). Raises VehicleTimeout when no
+        heartbeat of ``system_id`` arrives within ``timeout_s``.
+        """
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tlog = None
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.bind((host, api_port))
+            if tlog_path is not None:
+                Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
+                tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close()
+            client = cls(sock, system_id, source_system, source_component, tlog)
+            client._wait_heartbeat(timeout_s, api_port)
+        except BaseException:
+            if tlog is not None:
+                tlog.close()
+            sock.close()
+            raise
+        return client
+
+    def close(self) -> None:
+        """Close the socket and the tlog (idempotent)."""
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        self._sock.close()
+
+    def __enter__(self) -> VehicleClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _wait_heartbeat(self, timeout_s: float, port: int) -> None:
+        """Receive until the first HEARTBEAT of our vehicle (no loss check: it may be booting)."""
+        deadline = time.monotonic() + timeout_s
+        while not self._heartbeat_seen:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise VehicleTimeout(f"no HEARTBEAT from system {self.system_id} component "
+                                     f"{VEHICLE_COMPONENT} on udp port {port} within "
+                                     f"{timeout_s:g} s")
+            self._receive_one(remaining)
+        log.info("connected to vehicle %d at %s:%d", self.system_id, *self.vehicle_address)
+
+    # ---- receiving ---------------------------------------------------------------------------
+
+    def next_frame(self, timeout_s: float = FRAME_TIMEOUT_S) -> Frame:
+        """The next control step's frame (the newest one, if several completed meanwhile).
+
+        Raises VehicleLost if the vehicle sends nothing for LOST_AFTER_S, VehicleTimeout if
+        datagrams arrive but no frame completes within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        while not self._frames:
+            self._receive_until(deadline, "frame")
+        frame = self._frames.pop()
+        if self._frames:  # superseded frames: keep their texts and heartbeat counts
+            older = list(self._frames)
+            self._frames.clear()
+            self.stats.skipped_frames += len(older)
+            texts = tuple(t for f in older for t in f.texts) + frame.texts
+            beats = sum(f.heartbeats for f in older) + frame.heartbeats
+            frame = Frame(frame.time_usec, frame.x, frame.o, texts, frame.armed,
+                          frame.custom_mode, frame.system_status, beats)
+        return frame
+
+    def _receive_until(self, deadline: float, what: str) -> None:
+        """Process at least one datagram before the deadline, or raise."""
+        now = time.monotonic()
+        if now >= deadline:  # checked first: a steady stream of other messages must not hide it
+            raise VehicleTimeout(f"vehicle {self.system_id}: no {what} before the timeout "
+                                 f"(datagrams still arriving)")
+        silent_until = self._last_rx + LOST_AFTER_S
+        wait = min(deadline, silent_until) - now
+        if self._receive_one(max(wait, 0.0)):
+            return
+        now = time.monotonic()
+        if now >= self._last_rx + LOST_AFTER_S:
+            raise VehicleLost(f"vehicle {self.system_id} lost: no datagram for "
+                              f"{now - self._last_rx:.1f} s (waiting for a {what})")
+        if now >= deadline:
+            raise VehicleTimeout(f"vehicle {self.system_id}: no {what} before the timeout "
+                                 f"(datagrams still arriving)")
+
+    def _receive_one(self, wait_s: float) -> bool:
+        """Wait up to wait_s for one datagram and process it; False if none came."""
+        try:
+            self._sock.settimeout(wait_s if wait_s > 0 else 0.0)
+            data, addr = self._sock.recvfrom(65535)
+        except (TimeoutError, BlockingIOError, InterruptedError):
+            return False
+        except OSError as exc:  # e.g. ICMP port unreachable surfaced by the kernel
+            log.debug("receive failed: %s", exc)
+            return False
+        self._last_rx = time.monotonic()
+        self.stats.datagrams += 1
+        self._walk(data, addr)
+        return True
+
+    def _walk(self, data: bytes, addr) -> None:
+        """Go through the MAVLink 2 frames of one datagram; decode only DECODED_IDS."""
+        stats = self.stats
+        i, n = 0, len(data)
+        while i < n:
+            if data[i] != V2_MAGIC:
+                stats.malformed += 1
+                i = data.find(b"\xfd", i + 1)
+                if i < 0:
+                    return
+                continue
+            if i + V2_OVERHEAD > n:
+                stats.malformed += 1
+                return
+            end = i + V2_OVERHEAD + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & 1 else 0)
+            if end > n:
+                stats.malformed += 1
+                return
+            if self._tlog is not None:
+                self._log(data[i:end])
+            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            if msg_id not in DECODED_IDS:
+                stats.skipped_messages += 1
+                i = end
+                continue
+            if data[i + 5] != self.system_id or data[i + 6] != VEHICLE_COMPONENT:
+                stats.foreign += 1
+                i = end
+                continue
+            fast = _FAST.get(msg_id)
+            try:
+                if fast is not None:
+                    msg = fast.decode(data[i:end])
+                else:
+                    msg = self._mav.decode(bytearray(data[i:end]))
+            except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
+                stats.malformed += 1
+                next_magic = data.find(b"\xfd", i + 1)
+                if next_magic < 0:
+                    return
+                i = next_magic
+                continue
+            stats.decoded += 1
+            self._handle(msg_id, msg, addr)
+            i = end
+
+    def _handle(self, msg_id: int, msg, addr) -> None:
+        """Keep what a decoded message says."""
+        if msg_id == _ID_ODOMETRY:
+            self._close_frame(msg)
+        elif msg_id in _ONBOARD_IDS:
+            self._pending.onboard[msg_id] = msg
+        elif msg_id == _ID_HEARTBEAT:
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.custom_mode = msg.custom_mode
+            self.system_status = msg.system_status
+            self._pending.heartbeats += 1
+            if not self._heartbeat_seen:
+                self._heartbeat_seen = True
+                self.vehicle_address = addr
+        elif msg_id == _ID_TEXT:
+            self._text(msg)
+        elif msg_id == _ID_ACK:
+            if msg.target_system in (0, self._source_system):
+                self._acks[msg.command] = msg.result
+
+    def _text(self, msg) -> None:
+        """STATUSTEXT: whole (id 0) or one chunk of a longer text (MAVLink 2 chunking)."""
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
+        text = text.split("\x00", 1)[0]
+        if msg.id == 0:
+            self._add_text(text)
+            return
+        parts = self._chunks.setdefault(msg.id, [])
+        parts.append(text)
+        if len(text) < STATUSTEXT_CHUNK:
+            self._add_text("".join(self._chunks.pop(msg.id)))
+
+    def _add_text(self, text: str) -> None:
+        """A complete STATUSTEXT."""
+        log.info("vehicle %d: %s", self.system_id, text)
+        self.recent_texts.append(text)
+        self._pending.texts.append(text)
+
+    def _close_frame(self, odometry) -> None:
+        """ODOMETRY closes the step: build the frame from it and the step's onboard messages."""
+        stamp = odometry.time_usec
+        if stamp == self._last_stamp:
+            self.stats.duplicate_frames += 1
+            return
+        pending = self._pending
+        self._pending = _Pending()
+        self._last_stamp = stamp
+        onboard = pending.onboard
+        obstacle, speed, att = (onboard.get(i) for i in _ONBOARD_IDS)
+        fresh = (obstacle is not None and speed is not None and att is not None
+                 and obstacle.time_usec == stamp and speed.usec == stamp
+                 and abs(att.time_boot_ms * 1000 - stamp) < 1000)
+        if fresh:
+            o = observation_from_messages(obstacle, speed, att)
+        else:
+            self.stats.incomplete_frames += 1
+            if self.stats.incomplete_frames == 1:
+                log.warning("vehicle %d: frame at %d µs lacks its onboard messages (is the API "
+                            "link instrumented?); o is NaN", self.system_id, stamp)
+            o = np.full(OBSERVATION.size, math.nan)
+        self.stats.frames += 1
+        self._frames.append(Frame(stamp, codec.decode_odometry(odometry), o,
+                                  tuple(pending.texts), self.armed, self.custom_mode,
+                                  self.system_status, pending.heartbeats))
+
+    # ---- sending -----------------------------------------------------------------------------
+
+    def send_rotor_speeds(self, time_usec: int, rotor_speed_rad_s) -> None:
+        """SET_ACTUATOR_CONTROL_TARGET for the frame stamped ``time_usec`` (motors 1..4, rad/s).
+
+        Refuses (ValueError) a non-finite speed: a NaN must never reach the vehicle.
+        """
+        speeds = np.asarray(rotor_speed_rad_s, dtype=np.float64)
+        if speeds.shape != (4,) or not np.all(np.isfinite(speeds)):
+            raise ValueError(f"rotor speeds must be 4 finite values, got {speeds!r}")
+        mav = self._mav
+        seq = mav.seq
+        mav.seq = (seq + 1) % 256
+        self._send_bytes(rotor_speed_frame(time_usec, speeds, self.system_id, seq,
+                                           mav.srcSystem, mav.srcComponent))
+
+    def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:
+        """COMMAND_LONG to (system_id, 1); returns the COMMAND_ACK's MAV_RESULT.
+
+        Frames that arrive while waiting are kept for ``next_frame`` (in lockstep the vehicle
+        answers commands between frames without advancing). Raises VehicleTimeout without an
+        ack, VehicleLost when the vehicle goes silent.
+        """
+        if len(params) > 7:
+            raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self._acks.pop(cmd, None)
+        self._send(mavlink.MAVLink_command_long_message(self.system_id, VEHICLE_COMPONENT, cmd,
+                                                        0, *p))
+        deadline = time.monotonic() + timeout_s
+        while True:
+            result = self._acks.get(cmd)
+            if result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
+                return result
+            self._receive_until(deadline, f"COMMAND_ACK of command {cmd}")
+
+    def _send(self, msg) -> None:
+        """Pack a pymavlink message, send it to the vehicle, log."""
+        self._send_bytes(msg.pack(self._mav))
+
+    def _send_bytes(self, buf: bytes) -> None:
+        """Send one frame to the vehicle, log."""
+        try:
+            self._sock.sendto(buf, self.vehicle_address)
+        except OSError as exc:  # the loss check reports a vanished vehicle
+            log.debug("send failed: %s", exc)
+        self.stats.sent += 1
+        if self._tlog is not None:
+            self._log(buf)
+
+    def _log(self, frame: bytes) -> None:
+        """One tlog record: 8-byte big-endian unix time in µs, then the frame's bytes."""
+        self._tlog.write(TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)

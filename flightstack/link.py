@@ -16,7 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core.codec import Encoded, frame_v2, mavlink
+from flightstack.core.codec import Encoded, frame_v2, mavlink, split_frames
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +140,8 @@ class Link:
             except OSError as exc:
                 log.debug("%s: receive failed: %s", self.name, exc)
                 return out
-            self._log(data)
+            for frame in split_frames(data):
+                self._log(frame)
             self._note_peer(addr)
             for msg in self._parse(data):
                 msg._sender = addr
@@ -192,7 +193,10 @@ class Link:
         yield from self.peers
 
     def _log(self, buf: bytes) -> None:
-        """Append to the tlog: 8-byte big-endian unix time in µs, then the raw bytes."""
+        """Append one frame to the tlog: 8-byte big-endian unix time in µs, then its bytes.
+
+        One record per frame, as pymavlink's tlog reader expects.
+        """
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
 

@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from flightstack.controller import CascadedController, Gains, Setpoint
+from flightstack.core import codec
 from flightstack.core.codec import ROTOR_SPEED_OFFSET_RAD_S, ROTOR_SPEED_SCALE_RAD_S, mavlink
 from flightstack.core.layout import CONTROL, STATE
 from flightstack.core.params import QuadrotorParams, iris_plus
@@ -75,8 +76,7 @@ class StartState:
 
         The inverse of ``codec.decode_reset_command``.
         """
-        n, e, d = (float(v) for v in self.p_ned_m)
-        return (n, e, d, math.degrees(self.yaw_rad), *(float(v) for v in self.v_ned_m_s))
+        return codec.reset_command(self.p_ned_m, self.yaw_rad, self.v_ned_m_s)
 
 
 @dataclass(frozen=True, eq=False)

@@ -350,3 +350,18 @@ def test_fast_encoders_lay_out_what_pymavlink_would(encoded):
     rebuilt = type(parsed)(*fields)
     assert rebuilt.pack(sender) == fast
     assert parsed.get_type() == encoded.get_type()
+
+
+def test_reset_command_round_trip():
+    params = codec.reset_command([1.0, -2.0, -1.5], math.radians(30.0), [0.5, 0.0, -0.1])
+    p, yaw, v = codec.decode_reset_command(params)
+    assert list(p) == [1.0, -2.0, -1.5] and math.isclose(params[3], 30.0)
+    assert math.isclose(yaw, math.radians(30.0)) and list(v) == [0.5, 0.0, -0.1]
+
+
+def test_split_frames_walks_a_datagram_and_drops_a_torn_tail():
+    sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = [codec.odometry(0.0, np.r_[np.zeros(6), 1.0, np.zeros(6)]).pack(sender),
+              mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(sender)]
+    assert codec.split_frames(b"".join(frames)) == frames
+    assert codec.split_frames(b"".join(frames) + frames[0][:5]) == frames

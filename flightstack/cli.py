@@ -12,6 +12,7 @@ import sys
 SUBCOMMANDS = {
     "sitl": ("flightstack.sitlcli", "run the SITL vehicle process"),
     "world": ("flightstack.worldcli", "write a built-in world to a JSON file"),
+    "fly": ("groundstation.flycli", "one instrumented MPC flight over MAVLink"),
     "demo": ("flightstack.demo", "short end-to-end demo on the default world"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""

@@ -19,9 +19,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flightstack.core.quaternion import quat_from_euler
+from groundstation.episode import LinearGaussian
 from groundstation.ilqg import ILQG, Solution, SolverSettings
 from groundstation.marginals import DEFAULT_PROCESS_NOISE, propagate
 from groundstation.model import Model, state_difference
+from groundstation.warmstart import stabilized_hover_controls
 
 log = logging.getLogger(__name__)
 
@@ -108,3 +111,61 @@ class TrackingWindows:
     def __call__(self, t: int, steps: int, x: np.ndarray):
         mus, sigmas = self.marginals(t, steps, x)
         return self.tracking_cost(mus, sigmas)
+
+
+class MpcController:
+    """The MPC as an episode controller (groundstation.episode.Controller).
+
+    ``cost`` 'task' plans on the task cost ℓ; 'tracking' first solves offline iLQG on ℓ from
+    the episode's start (stabilized-hover warm start) and then plans on −log p(x_t' | x_t).
+    """
+
+    def __init__(self, model: Model, task_cost, targets, cost: str, episode_steps: int,
+                 horizon: int = DEFAULT_HORIZON, iterations: int = DEFAULT_ITERATIONS,
+                 tracking_cost: Callable | None = None):
+        if cost not in ("task", "tracking"):
+            raise ValueError(f"cost must be 'task' or 'tracking', got {cost!r}")
+        self.model = model
+        self.task_cost = task_cost
+        self.targets = targets
+        self.cost = cost
+        self.episode_steps = episode_steps
+        self.horizon = horizon
+        self.iterations = iterations
+        self.tracking_cost = tracking_cost
+        self.offline: Solution | None = None
+        self.mpc: RecedingHorizon | None = None
+
+    def start(self, start) -> None:
+        """Plan the episode's offline trajectory (tracking) and reset the warm start."""
+        x0 = start_state_vector(start)
+        if self.cost == "tracking":
+            us0 = stabilized_hover_controls(self.model, x0, self.targets.velocity_ned_m_s,
+                                            self.targets.altitude_m, self.episode_steps)
+            self.offline = ILQG(self.model).solve(self.task_cost, x0, us0)
+            log.info("offline iLQG: cost %.0f after %d iterations (converged %s)",
+                     self.offline.cost, self.offline.iterations, self.offline.converged)
+            window = TrackingWindows(self.model, self.offline, self.tracking_cost)
+        else:
+            task = self.task_cost
+
+            def window(t, steps, x):
+                return task
+        self.mpc = RecedingHorizon(self.model, window, self.episode_steps, self.horizon,
+                                   self.iterations)
+        self.mpc.start()
+
+    def policy(self, t_index: int, x: np.ndarray):
+        """The window's first-step controller u ~ N(K x + k, Q_uu⁻¹) at the measured x."""
+        solution = self.mpc.solve(t_index, np.asarray(x, dtype=np.float64))
+        gain, offset, quu = solution.absolute_controller(0)
+        return LinearGaussian(gain, offset, quu)
+
+
+def start_state_vector(start) -> np.ndarray:
+    """x0 (13,) of an episode StartState: level at its heading, with its velocity."""
+    x = np.zeros(13)
+    x[0:3] = start.p_ned_m
+    x[3:6] = start.v_ned_m_s
+    x[6:10] = quat_from_euler(0.0, 0.0, start.yaw_rad)
+    return x

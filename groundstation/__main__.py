@@ -1,0 +1,7 @@
+"""``python -m groundstation``: one MPC flight (same as ``mpcgps fly``)."""
+
+import sys
+
+from groundstation.flycli import main
+
+sys.exit(main())

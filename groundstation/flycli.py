@@ -1,0 +1,188 @@
+"""``mpcgps fly`` (also ``python -m groundstation``): one instrumented MPC flight over MAVLink.
+
+Connects to a vehicle's API link in ``instrumented`` mode (instance I: udpin on 14540+I, as
+MAVSDK does), or with ``--spawn`` starts its own vehicle process on free ports and stops it by
+pid afterwards. The flight: reset to the condition's start, OFFBOARD, arm, T control steps of
+MPC from the motion-capture ODOMETRY, actions sampled from the MPC's linear-Gaussian
+controller, then land. Writes the rollout ``.npz`` and the ground station's ``.tlog``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import MODEL_ERRORS, nominal_model
+from flightstack.core.world import world_by_name_or_file
+from groundstation.client import VehicleClient, VehicleError
+from groundstation.conditions import CONDITION_WORLDS, condition
+from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.episode import StartState, fly_episode
+from groundstation.model import Model
+from groundstation.mpc import DEFAULT_HORIZON, DEFAULT_ITERATIONS, MpcController
+from groundstation.rollout import RolloutMeta
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """Everything one `mpcgps fly` is started with."""
+
+    world: str = "cylinder"
+    """World name or file (the vehicle must fly the same)."""
+    condition: int = 0
+    """Training condition (cylinder 0..17, hallway 0..5); other worlds use their start."""
+    cost: str = "tracking"
+    """'task' (the paper's MPC baseline) or 'tracking' (offline iLQG, then MPC on eq. (5))."""
+    model_error: str = "none"
+    """Which nominal model to plan with (the vehicle flies the true one)."""
+    steps: int = 150
+    """Control steps T."""
+    horizon: int = DEFAULT_HORIZON
+    """MPC window H."""
+    iterations: int = DEFAULT_ITERATIONS
+    """iLQG iterations per control step."""
+    noise_scale: float = 1.0
+    """Scale of the sampled action noise (0: the mean)."""
+    seed: int = 0
+    """Action-noise seed."""
+    instance: int = 0
+    """Vehicle instance (API port 14540 + instance, system id 1 + instance)."""
+    api_port: int | None = None
+    """Override of the API port the ground station binds."""
+    spawn: bool = False
+    """Start a vehicle process of our own."""
+    realtime: bool = False
+    """With --spawn: run that vehicle against the wall clock instead of lockstep."""
+    out: Path = Path("runs/fly")
+    """Where the rollout and tlogs go."""
+
+
+def start_of(cfg: FlyConfig, world) -> StartState:
+    """The condition's start (built-in training worlds) or the world file's start."""
+    if cfg.world in CONDITION_WORLDS:
+        c = condition(cfg.world, cfg.condition)
+        return StartState(tuple(c.p_ned_m), c.yaw_rad, tuple(c.v_ned_m_s))
+    s = world.start
+    targets = TaskTargets.from_world(world)
+    return StartState((s.north_m, s.east_m, s.down_m), math.radians(s.yaw_deg),
+                      tuple(targets.velocity_ned_m_s))
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def spawn_vehicle(cfg: FlyConfig) -> tuple[subprocess.Popen, int]:
+    """A vehicle process on free ports; (process, the API port to bind)."""
+    api_remote = _free_port()
+    cmd = [sys.executable, "-m", "flightstack", "--world", cfg.world, "--model-error",
+           cfg.model_error, "--gcs-port", str(_free_port()), "--gcs-remote-port",
+           str(_free_port()), "--api-port", str(_free_port()), "--api-remote-port",
+           str(api_remote), "--log-dir", str(cfg.out / "tlogs")]
+    if not cfg.realtime:
+        cmd.append("--lockstep")
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    with open(cfg.out / "vehicle.log", "ab") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    return proc, api_remote
+
+
+def run(cfg: FlyConfig) -> int:
+    """Fly one episode; 0 when flown without a crash, 1 after a crash or an incomplete flight."""
+    world = world_by_name_or_file(cfg.world, 0)
+    start = start_of(cfg, world)
+    params = nominal_model(cfg.model_error)
+    model = Model(params)
+    controller = MpcController(model, TaskCost.for_world(world, params),
+                               TaskTargets.from_world(world), cfg.cost, cfg.steps,
+                               cfg.horizon, cfg.iterations, TrackingCost)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{cfg.model_error}__s{cfg.seed}"
+    vehicle_proc = None
+    api_port = cfg.api_port or 14540 + cfg.instance
+    if cfg.spawn:
+        vehicle_proc, api_port = spawn_vehicle(cfg)
+    wall0 = time.monotonic()
+    try:
+        with VehicleClient.connect(api_port, 1 + cfg.instance if not cfg.spawn else 1,
+                                   timeout_s=60, tlog_path=cfg.out / f"{stem}.tlog") as link:
+            rollout = fly_episode(link, controller, start, cfg.steps,
+                                  np.random.default_rng(cfg.seed), cfg.noise_scale,
+                                  RolloutMeta(condition=cfg.condition, model_error=cfg.model_error,
+                                              world=world.name, cost=cfg.cost),
+                                  params=params)
+    finally:
+        if vehicle_proc is not None:
+            vehicle_proc.send_signal(signal.SIGTERM)
+            try:
+                vehicle_proc.wait(10)
+            except subprocess.TimeoutExpired:
+                vehicle_proc.kill()
+    path = rollout.save(cfg.out / f"{stem}.npz")
+    wall = time.monotonic() - wall0
+    sim = rollout.steps * model.dt
+    final = rollout.x[-1] if rollout.steps else np.full(13, np.nan)
+    print(f"{stem}: {rollout.steps} steps ({sim:.2f} s simulated) in {wall:.1f} s wall; "
+          f"crashed={rollout.crashed} complete={rollout.complete}; final n={final[0]:.2f} "
+          f"e={final[1]:.2f} alt={-final[2]:.2f} m")
+    if rollout.crash_text:
+        print(f"  {rollout.crash_text}")
+    print(f"rollout: {path}\ntlog:    {cfg.out / (stem + '.tlog')}")
+    return 0 if rollout.complete and not rollout.crashed else 1
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line options (DESIGN §6)."""
+    p = argparse.ArgumentParser(prog="mpcgps fly", description=__doc__.split("\n")[0])
+    p.add_argument("--world", default="cylinder")
+    p.add_argument("--condition", type=int, default=0)
+    p.add_argument("--cost", choices=("task", "tracking"), default="tracking")
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
+    p.add_argument("--steps", type=int, default=150)
+    p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON)
+    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS)
+    p.add_argument("--noise-scale", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--instance", type=int, default=0)
+    p.add_argument("--api-port", type=int, help="port to bind (default 14540 + instance)")
+    p.add_argument("--spawn", action="store_true", help="start a vehicle process of our own")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --spawn: the vehicle runs against the wall clock, not lockstep")
+    p.add_argument("--out", type=Path, default=Path("runs/fly"))
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse, fly, report."""
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    cfg = FlyConfig(world=args.world, condition=args.condition, cost=args.cost,
+                    model_error=args.model_error, steps=args.steps, horizon=args.horizon,
+                    iterations=args.iterations, noise_scale=args.noise_scale, seed=args.seed,
+                    instance=args.instance, api_port=args.api_port, spawn=args.spawn,
+                    realtime=args.realtime, out=args.out)
+    try:
+        return run(cfg)
+    except (ConfigError, ValueError) as exc:
+        print(f"mpcgps fly: {exc}", file=sys.stderr)
+        return 2
+    except VehicleError as exc:
+        print(f"mpcgps fly: {exc}", file=sys.stderr)
+        return 1

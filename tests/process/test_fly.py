@@ -1,0 +1,27 @@
+"""`mpcgps fly --spawn`: an MPC flight over MAVLink in lockstep against a real vehicle process."""
+
+import numpy as np
+import pytest
+
+from flightstack.cli import main
+from groundstation.rollout import Rollout
+
+
+@pytest.mark.parametrize("cost", ["task", "tracking"])
+def test_fly_spawns_a_vehicle_and_flies_the_mpc(tmp_path, cost, capsys):
+    code = main(["fly", "--spawn", "--cost", cost, "--condition", "9", "--steps", "60",
+                 "--out", str(tmp_path), "--seed", "1"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rollout = Rollout.load(next(tmp_path.glob("*.npz")))
+    assert rollout.steps == 60 and rollout.complete and not rollout.crashed
+    assert rollout.K.shape == (60, 4, 13) and np.all(np.isfinite(rollout.K))
+    assert not rollout.fallback.any(), "the MPC answered every step"
+    assert rollout.x[-1][0] > rollout.x[0][0] + 3.0, "flew forward along the task velocity"
+    assert np.all(np.linalg.eigvalsh(rollout.Quu) > 0)
+    assert any(tmp_path.glob("*.tlog")) and any((tmp_path / "tlogs").glob("*.tlog"))
+
+
+def test_an_infeasible_condition_is_a_clear_error(tmp_path, capsys):
+    assert main(["fly", "--condition", "99", "--out", str(tmp_path)]) == 2
+    assert "cylinder" in capsys.readouterr().err

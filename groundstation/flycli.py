@@ -87,17 +87,18 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def spawn_vehicle(cfg: FlyConfig) -> tuple[subprocess.Popen, int]:
-    """A vehicle process on free ports; (process, the API port to bind)."""
+def spawn_vehicle_process(world: str, model_error: str, tlog_dir: Path, log_path: Path,
+                          lockstep: bool = True) -> tuple[subprocess.Popen, int]:
+    """A vehicle process on free ports; (process, the API port the ground station binds)."""
     api_remote = _free_port()
-    cmd = [sys.executable, "-m", "flightstack", "--world", cfg.world, "--model-error",
-           cfg.model_error, "--gcs-port", str(_free_port()), "--gcs-remote-port",
-           str(_free_port()), "--api-port", str(_free_port()), "--api-remote-port",
-           str(api_remote), "--log-dir", str(cfg.out / "tlogs")]
-    if not cfg.realtime:
+    cmd = [sys.executable, "-m", "flightstack", "--world", world, "--model-error", model_error,
+           "--gcs-port", str(_free_port()), "--gcs-remote-port", str(_free_port()),
+           "--api-port", str(_free_port()), "--api-remote-port", str(api_remote),
+           "--log-dir", str(tlog_dir)]
+    if lockstep:
         cmd.append("--lockstep")
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    with open(cfg.out / "vehicle.log", "ab") as out:
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "ab") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     return proc, api_remote
 
@@ -116,7 +117,9 @@ def run(cfg: FlyConfig) -> int:
     vehicle_proc = None
     api_port = cfg.api_port or 14540 + cfg.instance
     if cfg.spawn:
-        vehicle_proc, api_port = spawn_vehicle(cfg)
+        vehicle_proc, api_port = spawn_vehicle_process(cfg.world, cfg.model_error,
+                                                       cfg.out / "tlogs",
+                                                       cfg.out / "vehicle.log", not cfg.realtime)
     wall0 = time.monotonic()
     try:
         with VehicleClient.connect(api_port, 1 + cfg.instance if not cfg.spawn else 1,

@@ -17,8 +17,11 @@ spring-damper with viscous friction at the four bottom corners of the collision 
 
 The integrator is classical RK4 with the quaternion renormalized after every substep; the
 default of 20 substeps per 0.05 s control period is 400 Hz. ``model_step_jacobians`` gives the
-exact derivative of that discrete map (RK4 and normalization chained analytically), which the
-MPC of groundstation/ linearizes around. All kernels are numba-compiled and allocation-light.
+exact derivative of that discrete map (RK4 and normalization chained analytically, forward mode
+on 13 x 17 blocks: in the model the rotor speeds are constant), which the MPC of groundstation/
+linearizes around; ``model_trajectory_jacobians`` and ``model_rollout`` do a whole horizon in
+one compiled call. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
+per call and run on flat buffers (see the notes above ``_workspace``).
 """
 
 from __future__ import annotations
@@ -61,25 +64,28 @@ FRICTION_COEFFICIENT = 0.6
 
 
 @njit(cache=True)
-def _contact_wrench(s, r, p, wrench):
+def _contact_wrench(v, so, r, p, wrench):
     """Add the ground reaction (plane z = 0) at the box's four bottom corners to ``wrench``.
 
-    ``wrench`` holds (force_frd[3], torque_frd[3]); r is R(q) body -> NED.
+    The state is s = v[so:so + 17]; ``wrench`` holds (force_frd[3], torque_frd[3]); r is R(q)
+    body -> NED.
     """
+    s2, s3, s4, s5 = v[so + 2], v[so + 3], v[so + 4], v[so + 5]
+    s10, s11, s12 = v[so + 10], v[so + 11], v[so + 12]
     half_h = 0.5 * p[P_BOX + 2]
     for corner in range(4):
         cx = (0.5 if corner < 2 else -0.5) * p[P_BOX]
         cy = (0.5 if corner % 2 == 0 else -0.5) * p[P_BOX + 1]
-        depth = s[2] + r[2, 0] * cx + r[2, 1] * cy + r[2, 2] * half_h
+        depth = s2 + r[2, 0] * cx + r[2, 1] * cy + r[2, 2] * half_h
         if depth <= 0.0:
             continue
         # Corner velocity in NED: v + R (w x c).
-        ox = s[11] * half_h - s[12] * cy
-        oy = s[12] * cx - s[10] * half_h
-        oz = s[10] * cy - s[11] * cx
-        vn = s[3] + r[0, 0] * ox + r[0, 1] * oy + r[0, 2] * oz
-        ve = s[4] + r[1, 0] * ox + r[1, 1] * oy + r[1, 2] * oz
-        vd = s[5] + r[2, 0] * ox + r[2, 1] * oy + r[2, 2] * oz
+        ox = s11 * half_h - s12 * cy
+        oy = s12 * cx - s10 * half_h
+        oz = s10 * cy - s11 * cx
+        vn = s3 + r[0, 0] * ox + r[0, 1] * oy + r[0, 2] * oz
+        ve = s4 + r[1, 0] * ox + r[1, 1] * oy + r[1, 2] * oz
+        vd = s5 + r[2, 0] * ox + r[2, 1] * oy + r[2, 2] * oz
         normal = CONTACT_STIFFNESS_N_M * depth + CONTACT_DAMPING_N_S_M * vd
         if normal <= 0.0:
             continue
@@ -103,10 +109,10 @@ def _contact_wrench(s, r, p, wrench):
         wrench[5] += cx * by - cy * bx
 
 
-@njit(cache=True)
-def rotation_into(q, r):
-    """Write R(q) (body -> NED, polynomial form) into the 3x3 array r."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
+@njit(cache=True, inline="always")
+def _rotation_at(v, o, r):
+    """R(q) for q = v[o:o + 4] into r; inlined (an array call costs more than the body)."""
+    w, x, y, z = v[o], v[o + 1], v[o + 2], v[o + 3]
     r[0, 0] = w * w + x * x - y * y - z * z
     r[0, 1] = 2 * (x * y - w * z)
     r[0, 2] = 2 * (x * z + w * y)
@@ -119,21 +125,34 @@ def rotation_into(q, r):
 
 
 @njit(cache=True)
-def _derivative_into(s, target, p, lag, contact, r, wrench, out):
-    """ds/dt with caller-provided scratch (r 3x3, wrench 6): the allocation-free kernel."""
-    rotation_into(s[6:10], r)
-    vbx = r[0, 0] * s[3] + r[1, 0] * s[4] + r[2, 0] * s[5]
-    vby = r[0, 1] * s[3] + r[1, 1] * s[4] + r[2, 1] * s[5]
-    wx, wy, wz = s[10], s[11], s[12]
+def rotation_into(q, r):
+    """Write R(q) (body -> NED, polynomial form) into the 3x3 array r."""
+    _rotation_at(q, 0, r)
+
+
+@njit(cache=True, inline="always")
+def _derivative_at(v, so, target, p, lag, contact, r, wrench, out, oo):
+    """ds/dt of s = v[so:so + 17] into out[oo:oo + 17], scratch r (3x3) and wrench (6).
+
+    The allocation-free kernel of ``derivative``. Offsets into flat buffers and inlining keep
+    the Jacobian sweep free of array views and calls, whose reference counting costs about as
+    much as this arithmetic.
+    """
+    _rotation_at(v, so + 6, r)
+    vn, ve, vd = v[so + 3], v[so + 4], v[so + 5]
+    vbx = r[0, 0] * vn + r[1, 0] * ve + r[2, 0] * vd
+    vby = r[0, 1] * vn + r[1, 1] * ve + r[2, 1] * vd
+    wx, wy, wz = v[so + 10], v[so + 11], v[so + 12]
     kf, km, lam, mu = p[P_KF], p[P_KM], p[P_LAMBDA], p[P_MU]
     for k in range(6):
         wrench[k] = 0.0
     for i in range(4):
         rx, ry, rz = p[P_ROTOR_POS + 3 * i], p[P_ROTOR_POS + 3 * i + 1], p[P_ROTOR_POS + 3 * i + 2]
-        speed = abs(s[13 + i])
+        wi = v[so + 13 + i]
+        speed = abs(wi)
         vx = vbx + wy * rz - wz * ry
         vy = vby + wz * rx - wx * rz
-        thrust = kf * s[13 + i] * s[13 + i]
+        thrust = kf * wi * wi
         fx = -lam * speed * vx
         fy = -lam * speed * vy
         fz = -thrust
@@ -144,30 +163,37 @@ def _derivative_into(s, target, p, lag, contact, r, wrench, out):
         wrench[4] += rz * fx - rx * fz - mu * speed * vy
         wrench[5] += rx * fy - ry * fx + p[P_SPIN + i] * km * thrust
     if contact:
-        _contact_wrench(s, r, p, wrench)
+        _contact_wrench(v, so, r, p, wrench)
     m = p[P_MASS]
-    out[0] = s[3]
-    out[1] = s[4]
-    out[2] = s[5]
-    out[3] = (r[0, 0] * wrench[0] + r[0, 1] * wrench[1] + r[0, 2] * wrench[2]) / m
-    out[4] = (r[1, 0] * wrench[0] + r[1, 1] * wrench[1] + r[1, 2] * wrench[2]) / m
-    out[5] = (r[2, 0] * wrench[0] + r[2, 1] * wrench[1] + r[2, 2] * wrench[2]) / m + p[P_GRAVITY]
-    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
-    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    out[oo] = vn
+    out[oo + 1] = ve
+    out[oo + 2] = vd
+    out[oo + 3] = (r[0, 0] * wrench[0] + r[0, 1] * wrench[1] + r[0, 2] * wrench[2]) / m
+    out[oo + 4] = (r[1, 0] * wrench[0] + r[1, 1] * wrench[1] + r[1, 2] * wrench[2]) / m
+    out[oo + 5] = ((r[2, 0] * wrench[0] + r[2, 1] * wrench[1] + r[2, 2] * wrench[2]) / m
+                   + p[P_GRAVITY])
+    qw, qx, qy, qz = v[so + 6], v[so + 7], v[so + 8], v[so + 9]
+    out[oo + 6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[oo + 7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[oo + 8] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    out[oo + 9] = 0.5 * (qw * wz + qx * wy - qy * wx)
     jx, jy, jz = p[P_INERTIA], p[P_INERTIA + 1], p[P_INERTIA + 2]
-    out[10] = (wrench[3] - (jz - jy) * wy * wz) / jx
-    out[11] = (wrench[4] - (jx - jz) * wz * wx) / jy
-    out[12] = (wrench[5] - (jy - jx) * wx * wy) / jz
+    out[oo + 10] = (wrench[3] - (jz - jy) * wy * wz) / jx
+    out[oo + 11] = (wrench[4] - (jx - jz) * wz * wx) / jy
+    out[oo + 12] = (wrench[5] - (jy - jx) * wx * wy) / jz
     for i in range(4):
         if lag:
-            err = target[i] - s[13 + i]
+            err = target[i] - v[so + 13 + i]
             tau = p[P_TAU_UP] if err > 0 else p[P_TAU_DOWN]
-            out[13 + i] = err / tau
+            out[oo + 13 + i] = err / tau
         else:
-            out[13 + i] = 0.0
+            out[oo + 13 + i] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _derivative_into(s, target, p, lag, contact, r, wrench, out):
+    """ds/dt of s (17,) into out (17,), caller-provided scratch: _derivative_at at offset 0."""
+    _derivative_at(s, 0, target, p, lag, contact, r, wrench, out, 0)
 
 
 @njit(cache=True)
@@ -179,11 +205,9 @@ def derivative(s, target, p, lag, contact, out):
     _derivative_into(s, target, p, lag, contact, np.empty((3, 3)), np.empty(6), out)
 
 
-@njit(cache=True)
-def rotor_targets(u, p, low):
-    """Commanded speeds after the per-rotor bias and the limits [low, w_max]; and d/du."""
-    target = np.empty(4)
-    slope = np.empty(4)
+@njit(cache=True, inline="always")
+def _rotor_targets_into(u, p, low, target, slope):
+    """rotor_targets into caller-provided target (4,) and slope (4,)."""
     for i in range(4):
         raw = p[P_SCALE + i] * u[i]
         if raw < low:
@@ -192,28 +216,28 @@ def rotor_targets(u, p, low):
             target[i], slope[i] = p[P_W_MAX], 0.0
         else:
             target[i], slope[i] = raw, p[P_SCALE + i]
+
+
+@njit(cache=True)
+def rotor_targets(u, p, low):
+    """Commanded speeds after the per-rotor bias and the limits [low, w_max]; and d/du."""
+    target = np.empty(4)
+    slope = np.empty(4)
+    _rotor_targets_into(u, p, low, target, slope)
     return target, slope
 
 
-@njit(cache=True)
-def _normalize_quaternion(s):
-    """Scale s[6:10] to unit norm in place."""
-    n = math.sqrt(s[6] ** 2 + s[7] ** 2 + s[8] ** 2 + s[9] ** 2)
+@njit(cache=True, inline="always")
+def _normalize_quaternion_at(v, so):
+    """Scale the quaternion v[so + 6:so + 10] to unit norm in place."""
+    n = math.sqrt(v[so + 6] ** 2 + v[so + 7] ** 2 + v[so + 8] ** 2 + v[so + 9] ** 2)
     for k in range(6, 10):
-        s[k] /= n
+        v[so + k] /= n
 
 
 @njit(cache=True)
-def integrate(s, target, p, h, n, lag, contact):
-    """n RK4 substeps of length h from s; returns the new 17-D state."""
-    x = s.copy()
-    stage = np.empty(17)
-    k1 = np.empty(17)
-    k2 = np.empty(17)
-    k3 = np.empty(17)
-    k4 = np.empty(17)
-    r = np.empty((3, 3))
-    wrench = np.empty(6)
+def _integrate_into(x, target, p, h, n, lag, contact, stage, k1, k2, k3, k4, r, wrench):
+    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch."""
     for _ in range(n):
         _derivative_into(x, target, p, lag, contact, r, wrench, k1)
         for k in range(17):
@@ -227,38 +251,140 @@ def integrate(s, target, p, h, n, lag, contact):
         _derivative_into(stage, target, p, lag, contact, r, wrench, k4)
         for k in range(17):
             x[k] += (h / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-        _normalize_quaternion(x)
+        _normalize_quaternion_at(x, 0)
+
+
+@njit(cache=True)
+def integrate(s, target, p, h, n, lag, contact):
+    """n RK4 substeps of length h from s; returns the new 17-D state."""
+    x = s.copy()
+    _integrate_into(x, target, p, h, n, lag, contact, np.empty(17), np.empty(17), np.empty(17),
+                    np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
     return x
 
 
-@njit(cache=True)
-def _skew(a):
-    """[a]x, the cross-product matrix: [a]x b = a x b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+# ---- Jacobians ----------------------------------------------------------------------------
+#
+# Notation: R = R(q) with columns c0, c1, c2; v_b = R^T v; per rotor i, a_i = lambda_1 |W_i|,
+# b_i = mu_1 |W_i| and v_perp,i = (v_bx + w_y r_z - w_z r_y, v_by + w_z r_x - w_x r_z, 0).
+# The body force F and torque tau are linear in v_b and w at fixed W, so their partials are
+# sums over the rotors of |W_i| times the hub-position moments (S_0, S_x, ..., S_yz below).
 
 
-@njit(cache=True)
-def _d_rotate(q, a):
-    """d(R(q) a)/dq at fixed a, 3x4 (polynomial R)."""
-    w = q[0]
-    e = q[1:4]
-    out = np.empty((3, 4))
-    out[:, 0] = 2 * w * a + 2 * np.cross(e, a)
-    sym = np.outer(e, a) + (e @ a) * np.eye(3)
-    out[:, 1:4] = -2 * np.outer(a, e) + 2 * sym - 2 * w * _skew(a)
-    return out
+@njit(cache=True, inline="always")
+def _flight_jacobian_at(v, so, p, a):
+    """Rows 0..12 of A = d(ds/dt)/ds at s = v[so:so + 17] without contact into a (17 x 17).
 
-
-@njit(cache=True)
-def _d_rotate_transpose(q, v):
-    """d(R(q)^T v)/dq at fixed v, 3x4."""
-    w = q[0]
-    e = q[1:4]
-    out = np.empty((3, 4))
-    out[:, 0] = 2 * w * v - 2 * np.cross(e, v)
-    sym = np.outer(e, v) + (e @ v) * np.eye(3)
-    out[:, 1:4] = -2 * np.outer(v, e) + 2 * sym + 2 * w * _skew(v)
-    return out
+    Writes only the structurally nonzero entries (v columns of rows 0..2; v, q, w, rotor
+    columns of the v and w rows; q, w columns of the q rows), scalar code, no allocation: the
+    caller zeroes ``a`` once. The rotor-speed rows (motor lag) are left to the caller.
+    """
+    qw, qx, qy, qz = v[so + 6], v[so + 7], v[so + 8], v[so + 9]
+    vn, ve, vd = v[so + 3], v[so + 4], v[so + 5]
+    wx, wy, wz = v[so + 10], v[so + 11], v[so + 12]
+    # R(q) as in rotation_into: columns c0 = R e_x, c1 = R e_y.
+    r00 = qw * qw + qx * qx - qy * qy - qz * qz
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = qw * qw - qx * qx + qy * qy - qz * qz
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = qw * qw - qx * qx - qy * qy + qz * qz
+    c0 = (r00, r10, r20)
+    c1 = (r01, r11, r21)
+    vbx = r00 * vn + r10 * ve + r20 * vd
+    vby = r01 * vn + r11 * ve + r21 * vd
+    # d v_bx / dq and d v_by / dq (R^T v with R polynomial in q), columns (w, x, y, z).
+    tq = (2 * (qw * vn + qz * ve - qy * vd), 2 * (qx * vn + qy * ve + qz * vd),
+          2 * (-qy * vn + qx * ve - qw * vd), 2 * (-qz * vn + qw * ve + qx * vd))
+    uq = (2 * (-qz * vn + qw * ve + qx * vd), 2 * (qy * vn - qx * ve + qw * vd),
+          2 * (qx * vn + qy * ve + qz * vd), 2 * (-qw * vn - qz * ve + qy * vd))
+    kf, km, lam, mu = p[P_KF], p[P_KM], p[P_LAMBDA], p[P_MU]
+    m = p[P_MASS]
+    jx, jy, jz = p[P_INERTIA], p[P_INERTIA + 1], p[P_INERTIA + 2]
+    inv_j = (1.0 / jx, 1.0 / jy, 1.0 / jz)
+    s0 = sx = sy = sz = sxx = syy = szz = sxz = syz = 0.0
+    fbx = fby = fbz = 0.0
+    for i in range(4):
+        rx, ry, rz = p[P_ROTOR_POS + 3 * i], p[P_ROTOR_POS + 3 * i + 1], p[P_ROTOR_POS + 3 * i + 2]
+        wi = v[so + 13 + i]
+        aw = abs(wi)
+        sgn = 1.0 if wi >= 0 else -1.0
+        vpx = vbx + wy * rz - wz * ry
+        vpy = vby + wz * rx - wx * rz
+        s0 += aw
+        sx += aw * rx
+        sy += aw * ry
+        sz += aw * rz
+        sxx += aw * rx * rx
+        syy += aw * ry * ry
+        szz += aw * rz * rz
+        sxz += aw * rx * rz
+        syz += aw * ry * rz
+        fbx -= lam * aw * vpx
+        fby -= lam * aw * vpy
+        fbz -= kf * wi * wi
+        # d(F, tau)/dW_i: thrust 2 k_f W_i, drag and rolling moment sign(W_i) v_perp.
+        dfx = -lam * sgn * vpx
+        dfy = -lam * sgn * vpy
+        dfz = -2.0 * kf * wi
+        dtx = ry * dfz - rz * dfy - mu * sgn * vpx
+        dty = rz * dfx - rx * dfz - mu * sgn * vpy
+        dtz = rx * dfy - ry * dfx + p[P_SPIN + i] * km * 2.0 * kf * wi
+        col = 13 + i
+        a[3, col] = (r00 * dfx + r01 * dfy + r02 * dfz) / m
+        a[4, col] = (r10 * dfx + r11 * dfy + r12 * dfz) / m
+        a[5, col] = (r20 * dfx + r21 * dfy + r22 * dfz) / m
+        a[10, col] = dtx * inv_j[0]
+        a[11, col] = dty * inv_j[1]
+        a[12, col] = dtz * inv_j[2]
+    drag = lam * s0
+    # dF/dw rows x, y (row z is 0); dtau/dv_bx and dtau/dv_by (dv_bz does not enter).
+    fw0 = (0.0, -lam * sz, lam * sy)
+    fw1 = (lam * sz, 0.0, -lam * sx)
+    tv0 = (-mu * s0, -lam * sz, lam * sy)
+    tv1 = (lam * sz, -mu * s0, -lam * sx)
+    # d(R F)/dq at fixed F, columns (w, x, y, z).
+    dq0 = (2 * (qw * fbx - qz * fby + qy * fbz), 2 * (qx * fbx + qy * fby + qz * fbz),
+           2 * (-qy * fbx + qx * fby + qw * fbz), 2 * (-qz * fbx - qw * fby + qx * fbz))
+    dq1 = (2 * (qz * fbx + qw * fby - qx * fbz), 2 * (qy * fbx - qx * fby - qw * fbz),
+           2 * (qx * fbx + qy * fby + qz * fbz), 2 * (qw * fbx - qz * fby + qy * fbz))
+    dq2 = (2 * (-qy * fbx + qx * fby + qw * fbz), 2 * (qz * fbx + qw * fby - qx * fbz),
+           2 * (-qw * fbx + qz * fby - qy * fbz), 2 * (qx * fbx + qy * fby + qz * fbz))
+    for j in range(3):
+        a[j, 3 + j] = 1.0
+        # dv/dt = R F / m + g e_z with dF/dv_b = -lambda_1 S_0 diag(1, 1, 0).
+        for k in range(3):
+            a[3 + j, 3 + k] = -drag * (c0[j] * c0[k] + c1[j] * c1[k]) / m
+            a[3 + j, 10 + k] = (c0[j] * fw0[k] + c1[j] * fw1[k]) / m
+            a[10 + j, 3 + k] = (tv0[j] * c0[k] + tv1[j] * c1[k]) * inv_j[j]
+        for k in range(4):
+            a[10 + j, 6 + k] = (tv0[j] * tq[k] + tv1[j] * uq[k]) * inv_j[j]
+    for k in range(4):
+        a[3, 6 + k] = (dq0[k] - drag * (c0[0] * tq[k] + c1[0] * uq[k])) / m
+        a[4, 6 + k] = (dq1[k] - drag * (c0[1] * tq[k] + c1[1] * uq[k])) / m
+        a[5, 6 + k] = (dq2[k] - drag * (c0[2] * tq[k] + c1[2] * uq[k])) / m
+    # dq/dt = 1/2 q ⊗ (0, w): columns q (w, x, y, z) then w.
+    a[6, 6], a[6, 7], a[6, 8], a[6, 9] = 0.0, -0.5 * wx, -0.5 * wy, -0.5 * wz
+    a[7, 6], a[7, 7], a[7, 8], a[7, 9] = 0.5 * wx, 0.0, 0.5 * wz, -0.5 * wy
+    a[8, 6], a[8, 7], a[8, 8], a[8, 9] = 0.5 * wy, -0.5 * wz, 0.0, 0.5 * wx
+    a[9, 6], a[9, 7], a[9, 8], a[9, 9] = 0.5 * wz, 0.5 * wy, -0.5 * wx, 0.0
+    a[6, 10], a[6, 11], a[6, 12] = -0.5 * qx, -0.5 * qy, -0.5 * qz
+    a[7, 10], a[7, 11], a[7, 12] = 0.5 * qw, -0.5 * qz, 0.5 * qy
+    a[8, 10], a[8, 11], a[8, 12] = 0.5 * qz, 0.5 * qw, -0.5 * qx
+    a[9, 10], a[9, 11], a[9, 12] = -0.5 * qy, 0.5 * qx, 0.5 * qw
+    # J dw/dt = tau - w x J w: rotor drag and rolling moment, minus the gyroscopic term.
+    a[10, 10] = -lam * szz * inv_j[0]
+    a[10, 11] = (-mu * sz - (jz - jy) * wz) * inv_j[0]
+    a[10, 12] = (lam * sxz + mu * sy - (jz - jy) * wy) * inv_j[0]
+    a[11, 10] = (mu * sz - (jx - jz) * wz) * inv_j[1]
+    a[11, 11] = -lam * szz * inv_j[1]
+    a[11, 12] = (lam * syz - mu * sx - (jx - jz) * wx) * inv_j[1]
+    a[12, 10] = (lam * sxz - (jy - jx) * wy) * inv_j[2]
+    a[12, 11] = (lam * syz - (jy - jx) * wx) * inv_j[2]
+    a[12, 12] = -lam * (sxx + syy) * inv_j[2]
 
 
 @njit(cache=True)
@@ -267,68 +393,15 @@ def jacobian(s, target, p, lag, a_out):
 
     The derivative with respect to the target speeds is diag(1/tau) in rows 13..16 when
     ``lag`` holds, and zero otherwise (the model then depends on u through s[13:17]).
+    Scalar code into a_out (every entry written), no allocation.
     """
-    a_out[:, :] = 0.0
-    q = s[6:10]
-    w = s[10:13]
-    speeds = s[13:17]
-    r = np.empty((3, 3))
-    wrench = np.empty(6)
-    scratch = np.empty(17)
-    _derivative_into(s, target, p, lag, False, r, wrench, scratch)
-    force = wrench[0:3].copy()
-    v_b = r.T @ s[3:6]
-    kf, km, lam, mu = p[P_KF], p[P_KM], p[P_LAMBDA], p[P_MU]
-    m = p[P_MASS]
-    proj = np.diag(np.array([1.0, 1.0, 0.0]))
-    f_vb = np.zeros((3, 3))
-    f_w = np.zeros((3, 3))
-    f_u = np.zeros((3, 4))
-    t_vb = np.zeros((3, 3))
-    t_w = np.zeros((3, 3))
-    t_u = np.zeros((3, 4))
-    for i in range(4):
-        ri = p[P_ROTOR_POS + 3 * i:P_ROTOR_POS + 3 * i + 3].copy()
-        wi = speeds[i]
-        aw = abs(wi)
-        sgn = 1.0 if wi >= 0 else -1.0
-        sk = _skew(ri)
-        vperp = proj @ (v_b + np.cross(w, ri))
-        # F_i = (0, 0, -k_f W^2) - lam |W| vperp;  vperp = P (v_b - [r]x w).
-        f_vb += -lam * aw * proj
-        f_w += lam * aw * (proj @ sk)
-        dfi = -lam * sgn * vperp
-        dfi[2] += -2.0 * kf * wi
-        f_u[:, i] = dfi
-        t_vb += sk @ (-lam * aw * proj) - mu * aw * proj
-        t_w += sk @ (lam * aw * (proj @ sk)) + mu * aw * (proj @ sk)
-        dti = np.cross(ri, dfi) - mu * sgn * vperp
-        dti[2] += p[P_SPIN + i] * km * 2.0 * kf * wi
-        t_u[:, i] = dti
-    d_vb_dq = _d_rotate_transpose(q, s[3:6])
-    jdiag = p[P_INERTIA:P_INERTIA + 3]
-    jmat = np.diag(jdiag)
-    jinv = np.diag(1.0 / jdiag)
-    for k in range(3):
-        a_out[k, 3 + k] = 1.0
-    a_out[3:6, 3:6] = r @ f_vb @ r.T / m
-    a_out[3:6, 6:10] = (_d_rotate(q, force) + r @ f_vb @ d_vb_dq) / m
-    a_out[3:6, 10:13] = r @ f_w / m
-    a_out[3:6, 13:17] = r @ f_u / m
-    # dq/dt = 1/2 q ⊗ (0, w)
-    a_out[6, 7:10] = -0.5 * w
-    a_out[7:10, 6] = 0.5 * w
-    a_out[7:10, 7:10] = -0.5 * _skew(w)
-    a_out[6, 10:13] = -0.5 * q[1:4]
-    a_out[7:10, 10:13] = 0.5 * (q[0] * np.eye(3) + _skew(q[1:4]))
-    gyro = _skew(w) @ jmat - _skew(jmat @ w)
-    a_out[10:13, 3:6] = jinv @ t_vb @ r.T
-    a_out[10:13, 6:10] = jinv @ t_vb @ d_vb_dq
-    a_out[10:13, 10:13] = jinv @ (t_w - gyro)
-    a_out[10:13, 13:17] = jinv @ t_u
+    for i in range(17):
+        for k in range(17):
+            a_out[i, k] = 0.0
+    _flight_jacobian_at(s, 0, p, a_out)
     if lag:
         for i in range(4):
-            tau = p[P_TAU_UP] if target[i] - speeds[i] > 0 else p[P_TAU_DOWN]
+            tau = p[P_TAU_UP] if target[i] - s[13 + i] > 0 else p[P_TAU_DOWN]
             a_out[13 + i, 13 + i] = -1.0 / tau
 
 
@@ -343,15 +416,197 @@ def _target_gain(s, target, p, lag):
     return g
 
 
+# ---- exact Jacobians of the RK4 map ---------------------------------------------------------
+#
+# Forward mode through each substep: with Phi = d x_n / d(s_0, target) and Y_j the sensitivity
+# of stage state j (Y_1 = Phi, Y_2 = Phi + h/2 D_1, Y_3 = Phi + h/2 D_2, Y_4 = Phi + h D_3),
+# the stage derivative's sensitivity is D_j = A_j Y_j (+ the lag rows' target gain), and
+# Phi <- N (Phi + h/6 (D_1 + 2 D_2 + 2 D_3 + D_4)) with N = (I - u u^T) / |q| on the
+# quaternion rows (u = q / |q| before the renormalization).
+#
+# Carried blocks. The initial position never enters ds/dt, so its three columns stay the
+# identity's and are not stored: column j of a stored block is column 3 + j of the Jacobian.
+# With motor lag, Phi has the 17 vehicle-state rows and 18 (+2 zero padding) columns: 14 states
+# (v, q, w, rotor speeds) and the 4 targets. In the model form (lag off) the rotor speeds are
+# constant, so their rows of every Y are [0 I] and are not carried: Phi has the 13 state rows
+# and 14 (+2) columns (v, q, w, rotor speeds), and D_j takes A_j's rotor-speed columns
+# directly. The products use A's sparsity (no position columns; the q rows see only q and w).
+#
+# Memory: everything but A lives in one flat buffer at the offsets below, addressed by index.
+# Array views, rebinding array variables and passing arrays to calls all cost reference
+# counting in numba, which at these sizes outweighed the arithmetic several times over.
+
+_MODEL_WIDTH = 16
+"""Stored columns of the model-form blocks: 14 (v, q, w, rotor speeds) and 2 zero padding."""
+_LAG_WIDTH = 20
+"""Stored columns with motor lag: 14 states, 4 targets, 2 zero padding."""
+
+
+@njit(cache=True, inline="always")
+def _block_layout(lag):
+    """(rows, width, block) of the carried blocks: 17 x 20 with motor lag, 13 x 16 without."""
+    rows = 17 if lag else 13
+    width = _LAG_WIDTH if lag else _MODEL_WIDTH
+    return rows, width, rows * width
+
+
+@njit(cache=True, inline="always")
+def _offsets(lag):
+    """Offsets in the flat buffer: the blocks Phi, acc, Y_a, Y_b, D, then x, stage, k_1..k_4
+    (17 each), the lag rates (4); and the buffer's length."""
+    _, _, block = _block_layout(lag)
+    o_x = 5 * block
+    return (0, block, 2 * block, 3 * block, 4 * block, o_x, o_x + 17, o_x + 34, o_x + 102,
+            o_x + 106)
+
+
 @njit(cache=True)
-def _normalize_jacobian(x):
-    """d normalize(x)/dx for the quaternion block; identity elsewhere (17x17)."""
-    jac = np.eye(17)
-    q = x[6:10]
-    n = math.sqrt(q @ q)
-    u = q / n
-    jac[6:10, 6:10] = (np.eye(4) - np.outer(u, u)) / n
-    return jac
+def _workspace(lag):
+    """(w, a, r, wrench, s, target, slope), all views into one new buffer: the flat buffer, A
+    (17x17, zeroed here: its structural zeros are never written), the derivative's scratch
+    (3x3, 6), and a step's input state (17) and rotor targets and their slopes (4, 4)."""
+    size = _offsets(lag)[-1]
+    buf = np.empty(size + 289 + 9 + 6 + 17 + 8)
+    o = size
+    buf[o:o + 289] = 0.0
+    return (buf[0:size], buf[o:o + 289].reshape((17, 17)),
+            buf[o + 289:o + 298].reshape((3, 3)), buf[o + 298:o + 304], buf[o + 304:o + 321],
+            buf[o + 321:o + 325], buf[o + 325:o + 329])
+
+
+@njit(cache=True, inline="always")
+def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
+    """D = A Y of one RK4 stage (Y at w[o_y:], D at w[o_d:]), plus held rotor columns or gain.
+
+    ``first``: Y is the identity (first stage of the first substep), so D is A's stored
+    columns. Otherwise A's sparsity sets the sums: position rows copy Y's velocity rows, the
+    v and w rows sum over v, q, w (and the carried rotor rows with lag), the quaternion rows
+    over q and w only, the lag rows are diagonal. Rows sharing a sum are accumulated in one
+    pass, which keeps several independent chains in flight per loaded row of Y.
+    """
+    rows, width, _ = _block_layout(lag)
+    if first:
+        for i in range(rows):
+            o = o_d + i * width
+            for c in range(14):
+                w[o + c] = a[i, 3 + c]
+            for c in range(14, width):
+                w[o + c] = 0.0
+            if i >= 13:
+                w[o + 1 + i] = w[o_rate + i - 13]
+        return
+    for i in range(3):
+        o = o_d + i * width
+        src = o_y + (3 + i) * width
+        for c in range(width):
+            w[o + c] = w[src + c]
+    for e in range(o_d + 3 * width, o_d + 13 * width):
+        w[e] = 0.0
+    o3, o4, o5 = o_d + 3 * width, o_d + 4 * width, o_d + 5 * width
+    o10, o11, o12 = o_d + 10 * width, o_d + 11 * width, o_d + 12 * width
+    for k in range(3, 17 if lag else 13):
+        a3, a4, a5, a10, a11, a12 = a[3, k], a[4, k], a[5, k], a[10, k], a[11, k], a[12, k]
+        src = o_y + k * width
+        for c in range(width):
+            y_kc = w[src + c]
+            w[o3 + c] += a3 * y_kc
+            w[o4 + c] += a4 * y_kc
+            w[o5 + c] += a5 * y_kc
+            w[o10 + c] += a10 * y_kc
+            w[o11 + c] += a11 * y_kc
+            w[o12 + c] += a12 * y_kc
+    o6, o7, o8, o9 = o_d + 6 * width, o_d + 7 * width, o_d + 8 * width, o_d + 9 * width
+    for k in range(6, 13):
+        a6, a7, a8, a9 = a[6, k], a[7, k], a[8, k], a[9, k]
+        src = o_y + k * width
+        for c in range(width):
+            y_kc = w[src + c]
+            w[o6 + c] += a6 * y_kc
+            w[o7 + c] += a7 * y_kc
+            w[o8 + c] += a8 * y_kc
+            w[o9 + c] += a9 * y_kc
+    if lag:
+        for i in range(13, 17):
+            o = o_d + i * width
+            diag = a[i, i]
+            src = o_y + i * width
+            for c in range(width):
+                w[o + c] = diag * w[src + c]
+            w[o + 1 + i] += w[o_rate + i - 13]
+    else:
+        for i in range(3, 13):
+            if i < 6 or i >= 10:
+                for m in range(4):
+                    w[o_d + i * width + 10 + m] += a[i, 13 + m]
+
+
+@njit(cache=True)
+def _rk4_jacobian_into(s, target, p, h, n, lag, w, a, r, wrench):
+    """n RK4 substeps from s without contact, and their exact Jacobian, into the workspace.
+
+    (w, a, r, wrench) come from _workspace(lag). Afterwards x = w[o_x:o_x + 17] and the block
+    Phi at w[0:] holds columns 3.. of d x / d(s, target) (17 rows) with ``lag``, of
+    d x[:13] / d(s[:13], s[13:]) (13 rows) without (layout above). The state arithmetic is
+    integrate's, so x equals its result exactly.
+    """
+    rows, width, block = _block_layout(lag)
+    o_phi, o_acc, o_ya, o_yb, o_d, o_x, o_stage, o_k, o_rate, _ = _offsets(lag)
+    for k in range(17):
+        w[o_x + k] = s[k]
+    for e in range(block):
+        w[o_phi + e] = 0.0
+    for i in range(3, rows):
+        w[o_phi + i * width + i - 3] = 1.0
+    for step in range(n):
+        for j in range(4):
+            # Stage states x, x + h/2 k_1, x + h/2 k_2, x + h k_3 (integrate's arithmetic);
+            # Y_j at Phi, Y_a, Y_b, Y_a; the next stage's Y goes to Y_a, Y_b, Y_a.
+            o_z = o_x if j == 0 else o_stage
+            if j > 0:
+                step_h = h if j == 3 else 0.5 * h
+                o_prev = o_k + 17 * (j - 1)
+                for k in range(17):
+                    w[o_stage + k] = w[o_x + k] + step_h * w[o_prev + k]
+            _derivative_at(w, o_z, target, p, lag, False, r, wrench, w, o_k + 17 * j)
+            _flight_jacobian_at(w, o_z, p, a)
+            if lag:
+                for i in range(4):
+                    tau = p[P_TAU_UP] if target[i] - w[o_z + 13 + i] > 0 else p[P_TAU_DOWN]
+                    w[o_rate + i] = 1.0 / tau
+                    a[13 + i, 13 + i] = -1.0 / tau
+            o_y = o_phi if j == 0 else (o_yb if j == 2 else o_ya)
+            _stage_product(a, w, lag, step == 0 and j == 0, o_y, o_d, o_rate)
+            # acc = Phi + h/6 sum_j weight_j D_j; the next stage's Y = Phi + ahead D_j.
+            weight = h / 3.0 if j == 1 or j == 2 else h / 6.0
+            if j == 0:
+                for e in range(block):
+                    w[o_acc + e] = w[o_phi + e] + weight * w[o_d + e]
+            else:
+                for e in range(block):
+                    w[o_acc + e] += weight * w[o_d + e]
+            if j < 3:
+                ahead = h if j == 2 else 0.5 * h
+                o_next = o_yb if j == 1 else o_ya
+                for e in range(block):
+                    w[o_next + e] = w[o_phi + e] + ahead * w[o_d + e]
+        for k in range(17):
+            w[o_x + k] += (h / 6.0) * (w[o_k + k] + 2.0 * w[o_k + 17 + k]
+                                       + 2.0 * w[o_k + 34 + k] + w[o_k + 51 + k])
+        # Renormalization: acc's quaternion rows times N = (I - u u^T) / |q|.
+        q0, q1, q2, q3 = w[o_x + 6], w[o_x + 7], w[o_x + 8], w[o_x + 9]
+        norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        u0, u1, u2, u3 = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+        r6, r7, r8, r9 = (o_acc + 6 * width, o_acc + 7 * width, o_acc + 8 * width,
+                          o_acc + 9 * width)
+        for c in range(width):
+            dot = u0 * w[r6 + c] + u1 * w[r7 + c] + u2 * w[r8 + c] + u3 * w[r9 + c]
+            w[r6 + c] = (w[r6 + c] - u0 * dot) / norm
+            w[r7 + c] = (w[r7 + c] - u1 * dot) / norm
+            w[r8 + c] = (w[r8 + c] - u2 * dot) / norm
+            w[r9 + c] = (w[r9 + c] - u3 * dot) / norm
+        _normalize_quaternion_at(w, o_x)
+        for e in range(block):
+            w[o_phi + e] = w[o_acc + e]
 
 
 @njit(cache=True)
@@ -359,45 +614,28 @@ def integrate_with_jacobian(s, target, p, h, n, lag):
     """n RK4 substeps without contact, and the exact Jacobians of the result.
 
     Returns (s_next, Phi, Gamma): Phi = d s_next / d s (17x17), Gamma = d s_next / d target
-    (17x4). Each RK4 stage is differentiated with the analytic A of ``jacobian``.
+    (17x4). Each RK4 stage is differentiated with the analytic A of ``jacobian``; without
+    ``lag`` the rotor rows are held ([0 I] in Phi, Gamma = 0) and only 13 rows are carried.
     """
-    x = s.copy()
-    phi = np.eye(17)
+    w, a, r, wrench, _, _, _ = _workspace(lag)
+    _rk4_jacobian_into(s, target, p, h, n, lag, w, a, r, wrench)
+    rows, width, _ = _block_layout(lag)
+    o_x = _offsets(lag)[5]
+    phi = np.zeros((17, 17))
     gam = np.zeros((17, 4))
-    k1 = np.empty(17)
-    k2 = np.empty(17)
-    k3 = np.empty(17)
-    k4 = np.empty(17)
-    a = np.empty((17, 17))
-    for _ in range(n):
-        # Stage derivatives and their sensitivities to (x, target) as 17x21 blocks.
-        derivative(x, target, p, lag, False, k1)
-        jacobian(x, target, p, lag, a)
-        d1x = a.copy()
-        d1u = _target_gain(x, target, p, lag)
-        x2 = x + 0.5 * h * k1
-        derivative(x2, target, p, lag, False, k2)
-        jacobian(x2, target, p, lag, a)
-        d2x = a @ (np.eye(17) + 0.5 * h * d1x)
-        d2u = a @ (0.5 * h * d1u) + _target_gain(x2, target, p, lag)
-        x3 = x + 0.5 * h * k2
-        derivative(x3, target, p, lag, False, k3)
-        jacobian(x3, target, p, lag, a)
-        d3x = a @ (np.eye(17) + 0.5 * h * d2x)
-        d3u = a @ (0.5 * h * d2u) + _target_gain(x3, target, p, lag)
-        x4 = x + h * k3
-        derivative(x4, target, p, lag, False, k4)
-        jacobian(x4, target, p, lag, a)
-        d4x = a @ (np.eye(17) + h * d3x)
-        d4u = a @ (h * d3u) + _target_gain(x4, target, p, lag)
-        step_x = np.eye(17) + (h / 6.0) * (d1x + 2.0 * d2x + 2.0 * d3x + d4x)
-        step_u = (h / 6.0) * (d1u + 2.0 * d2u + 2.0 * d3u + d4u)
-        x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        norm_jac = _normalize_jacobian(x)
-        _normalize_quaternion(x)
-        phi = norm_jac @ (step_x @ phi)
-        gam = norm_jac @ (step_x @ gam + step_u)
-    return x, phi, gam
+    for i in range(3):
+        phi[i, i] = 1.0
+    for i in range(rows):
+        for c in range(14):
+            phi[i, 3 + c] = w[i * width + c]
+    if lag:
+        for i in range(17):
+            for m in range(4):
+                gam[i, m] = w[i * width + 14 + m]
+    else:
+        for i in range(4):
+            phi[13 + i, 13 + i] = 1.0
+    return w[o_x:o_x + 17].copy(), phi, gam
 
 
 def vehicle_step(s, target, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS, contact=True):
@@ -420,24 +658,100 @@ def model_step(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
 
 
 @njit(cache=True)
+def _trajectory_jacobians_into(x, u, p, h, n, x_next, fx, fu):
+    """Kernel of the model Jacobians: rows t of x (T, 13), u (T, 4) into x_next, fx, fu."""
+    w, a, r, wrench, s, target, slope = _workspace(False)
+    o_x = _offsets(False)[5]
+    for t in range(x.shape[0]):
+        _rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
+        for k in range(13):
+            s[k] = x[t, k]
+        for i in range(4):
+            s[13 + i] = target[i]
+        _rk4_jacobian_into(s, target, p, h, n, False, w, a, r, wrench)
+        # F_x: the position columns are the identity's; F_u: the rotor-speed block of Phi
+        # times the clipping slope.
+        for i in range(13):
+            x_next[t, i] = w[o_x + i]
+            for c in range(3):
+                fx[t, i, c] = 1.0 if i == c else 0.0
+            for c in range(3, 13):
+                fx[t, i, c] = w[i * _MODEL_WIDTH + c - 3]
+            for m in range(4):
+                fu[t, i, m] = w[i * _MODEL_WIDTH + 10 + m] * slope[m]
+
+
+@njit(cache=True)
 def _model_step_jacobians(x, u, p, h, n):
-    """Kernel of model_step_jacobians."""
-    target, slope = rotor_targets(u, p, p[P_W_MIN])
-    s = np.empty(17)
-    s[:13] = x
-    s[13:] = target
-    s_next, phi, _ = integrate_with_jacobian(s, target, p, h, n, False)
-    fx = phi[:13, :13].copy()
-    fu = phi[:13, 13:17] * slope.reshape(1, 4)
-    return s_next[:13].copy(), fx, fu
+    """Kernel of model_step_jacobians: (x_next, F_x, F_u) packed in one array (13 + 169 + 52).
+
+    One returned array: boxing each array for Python costs as much as a substep here.
+    """
+    out = np.empty(234)
+    _trajectory_jacobians_into(x.reshape((1, 13)), u.reshape((1, 4)), p, h, n,
+                               out[0:13].reshape((1, 13)), out[13:182].reshape((1, 13, 13)),
+                               out[182:234].reshape((1, 13, 4)))
+    return out
 
 
 def model_step_jacobians(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
-    """model_step and its exact Jacobians: (x_next (13,), F_x (13, 13), F_u (13, 4))."""
-    return _model_step_jacobians(
-        np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64), p,
-        dt / substeps, substeps,
-    )
+    """model_step and its exact Jacobians: (x_next (13,), F_x (13, 13), F_u (13, 4)).
+
+    The three are views into one new array.
+    """
+    out = _model_step_jacobians(np.ascontiguousarray(x, dtype=np.float64),
+                                np.ascontiguousarray(u, dtype=np.float64), p,
+                                dt / substeps, substeps)
+    return out[0:13], out[13:182].reshape(13, 13), out[182:234].reshape(13, 4)
+
+
+@njit(cache=True)
+def model_trajectory_jacobians(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
+    """model_step_jacobians at every (x_t, u_t) of a trajectory, in one compiled loop.
+
+    What: (x_next (T, 13), F_x (T, 13, 13), F_u (T, 13, 4)) for states x (T, 13) and commands
+    u (T, 4), float64; row t equals model_step_jacobians(x[t], u[t], p, dt, substeps) exactly.
+    Why: the receding-horizon iLQG linearizes its whole horizon every solve; one call with one
+    workspace avoids T Python calls and T workspace allocations. Single-threaded (no prange):
+    parallelism is the caller's choice. Callable from other numba kernels.
+    """
+    steps = x.shape[0]
+    x_next = np.empty((steps, 13))
+    fx = np.empty((steps, 13, 13))
+    fu = np.empty((steps, 13, 4))
+    _trajectory_jacobians_into(x, u, p, dt / substeps, substeps, x_next, fx, fu)
+    return x_next, fx, fu
+
+
+@njit(cache=True)
+def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
+    """States X (T+1, 13) of the model from x0 (13,) under the commands u (T, 4), float64.
+
+    X[0] = x0 and X[t+1] = model_step(X[t], u[t], p, dt, substeps) exactly; one compiled loop
+    on preallocated scratch, for the planner's line search and open-loop rollouts.
+    """
+    steps = u.shape[0]
+    h = dt / substeps
+    xs = np.empty((steps + 1, 13))
+    s = np.empty(17)
+    target = np.empty(4)
+    slope = np.empty(4)
+    stage, k1, k2, k3, k4 = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
+    r = np.empty((3, 3))
+    wrench = np.empty(6)
+    for k in range(13):
+        xs[0, k] = x0[k]
+    for t in range(steps):
+        _rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
+        for k in range(13):
+            s[k] = xs[t, k]
+        for i in range(4):
+            s[13 + i] = target[i]
+        _integrate_into(s, target, p, h, substeps, False, False, stage, k1, k2, k3, k4, r,
+                        wrench)
+        for k in range(13):
+            xs[t + 1, k] = s[k]
+    return xs
 
 
 def continuous_jacobians(s, u, p, lag=True):

@@ -19,8 +19,12 @@ from flightstack.core.dynamics import (
     continuous_jacobians,
     derivative,
     integrate,
+    integrate_with_jacobian,
+    jacobian,
+    model_rollout,
     model_step,
     model_step_jacobians,
+    model_trajectory_jacobians,
     rotor_targets,
     vehicle_step,
 )
@@ -358,6 +362,103 @@ def test_model_step_jacobians_match_finite_differences(seed):
     fu_fd = central_difference(lambda v: model_step(x, v, P), u, np.full(4, 1e-3))
     assert_jacobian_close(fu, fu_fd, rel=1e-6)
     assert fx.shape == (13, 13) and fu.shape == (13, 4)
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_model_step_jacobians_few_substeps_match_finite_differences(substeps):
+    # The planner's setting (2 substeps; 1 is the cheapest): the first-substep shortcut and the
+    # chaining across substeps are both exercised, with h up to the whole period.
+    rng = np.random.default_rng(20 + substeps)
+    x = random_vehicle_state(rng)[:13]
+    u = rng.uniform(500, 1000, 4)
+    x_next, fx, fu = model_step_jacobians(x, u, P, substeps=substeps)
+
+    def step(z, v):
+        return model_step(z, v, P, substeps=substeps)
+
+    np.testing.assert_array_equal(x_next, step(x, u))
+    assert_jacobian_close(fx, central_difference(lambda z: step(z, u), x, np.full(13, 1e-6)),
+                          rel=1e-6)
+    assert_jacobian_close(fu, central_difference(lambda v: step(x, v), u, np.full(4, 1e-3)),
+                          rel=1e-6)
+
+
+def test_integrate_with_jacobian_with_motor_lag_matches_finite_differences():
+    # The 17 x 21 path (motor lag carried): Phi = d s_next / d s and Gamma = d s_next / d target,
+    # targets on both sides of the speeds so both time constants appear, away from the switch.
+    s = random_vehicle_state(np.random.default_rng(4))
+    target = s[STATE.rotor_speed] + np.array([150.0, -120.0, 90.0, -60.0])
+    s_next, phi, gam = integrate_with_jacobian(s, target, P, H, 4, True)
+    np.testing.assert_array_equal(s_next, integrate(s, target, P, H, 4, True, False))
+
+    def run(z, w):
+        return integrate(z, w, P, H, 4, True, False)
+
+    eps = 1e-6 * np.maximum(1.0, np.abs(s))
+    assert_jacobian_close(phi, central_difference(lambda z: run(z, target), s, eps), rel=1e-6)
+    assert_jacobian_close(gam, central_difference(lambda w: run(s, w), target, np.full(4, 1e-3)),
+                          rel=1e-6)
+    assert np.max(np.abs(gam[13:17])) > 0.1  # the lag rows respond to the targets
+
+
+def test_integrate_with_jacobian_without_lag_holds_rotor_rows():
+    s = random_vehicle_state(np.random.default_rng(5))
+    _, phi, gam = integrate_with_jacobian(s, s[STATE.rotor_speed], P, H, 3, False)
+    np.testing.assert_array_equal(phi[13:17], np.eye(17)[13:17])
+    np.testing.assert_array_equal(gam, 0.0)
+
+
+def test_jacobian_overwrites_every_entry():
+    # jacobian writes into a caller's array: stale contents must not leak through.
+    s = random_vehicle_state(np.random.default_rng(6))
+    target = s[STATE.rotor_speed] + 50.0
+    a_nan = np.full((17, 17), np.nan)
+    a_zero = np.zeros((17, 17))
+    jacobian(s, target, P, True, a_nan)
+    jacobian(s, target, P, True, a_zero)
+    np.testing.assert_array_equal(a_nan, a_zero)
+
+
+def trajectory(rng, steps):
+    """States and commands of a random open-loop run of the model (some commands clipped)."""
+    x0 = random_vehicle_state(rng)[:13]
+    u = rng.uniform(50.0, 1200.0, (steps, 4))
+    return x0, u
+
+
+@pytest.mark.parametrize("substeps", [1, 2, SUBSTEPS])
+def test_model_rollout_equals_model_step_loop(substeps):
+    x0, u = trajectory(np.random.default_rng(30), 12)
+    xs = model_rollout(x0, u, P, CONTROL_PERIOD_S, substeps)
+    assert xs.shape == (13, 13)
+    np.testing.assert_array_equal(xs[0], x0)
+    x = x0
+    for t in range(12):
+        x = model_step(x, u[t], P, substeps=substeps)
+        np.testing.assert_array_equal(xs[t + 1], x)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, SUBSTEPS])
+def test_model_trajectory_jacobians_equal_per_step(substeps):
+    x0, u = trajectory(np.random.default_rng(31), 9)
+    xs = model_rollout(x0, u, P, CONTROL_PERIOD_S, substeps)[:-1]
+    x_next, fx, fu = model_trajectory_jacobians(xs, u, P, CONTROL_PERIOD_S, substeps)
+    assert x_next.shape == (9, 13) and fx.shape == (9, 13, 13) and fu.shape == (9, 13, 4)
+    for t in range(9):
+        ref = model_step_jacobians(xs[t], u[t], P, substeps=substeps)
+        np.testing.assert_array_equal(x_next[t], ref[0])
+        np.testing.assert_array_equal(fx[t], ref[1])
+        np.testing.assert_array_equal(fu[t], ref[2])
+    # The rollout's own next states: the batch kernel linearizes along that same trajectory.
+    np.testing.assert_array_equal(x_next[:-1], xs[1:])
+
+
+def test_model_kernels_default_to_the_control_period():
+    x0, u = trajectory(np.random.default_rng(32), 3)
+    np.testing.assert_array_equal(model_rollout(x0, u, P),
+                                  model_rollout(x0, u, P, CONTROL_PERIOD_S, SUBSTEPS))
+    x_next, _, _ = model_trajectory_jacobians(np.tile(x0, (3, 1)), u, P)
+    np.testing.assert_array_equal(x_next[0], model_step(x0, u[0], P))
 
 
 def test_model_step_jacobians_clipped_rotor_has_zero_column():

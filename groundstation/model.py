@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from flightstack.core.dynamics import integrate, model_step_jacobians, rotor_targets
+from flightstack.core.dynamics import integrate, model_trajectory_jacobians, rotor_targets
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import P_W_MIN, QuadrotorParams
 from flightstack.core.quaternion import quat_error, quat_retract
@@ -169,12 +169,20 @@ class Model:
         constant bias does not change them).
         """
         p = self.packed if packed is None else packed
-        steps = us.shape[0]
-        f = np.empty((steps, ERROR_SIZE, ERROR_SIZE))
-        g = np.empty((steps, ERROR_SIZE, CONTROL_SIZE))
-        for t in range(steps):
-            x_next, fx, fu = model_step_jacobians(xs[t], us[t], p, self.dt, self.substeps)
-            out = tangent_out(x_next)
-            f[t] = out @ fx @ tangent_in(xs[t])
-            g[t] = out @ fu
-        return f, g
+        xs = np.ascontiguousarray(xs, dtype=np.float64)
+        us = np.ascontiguousarray(us, dtype=np.float64)
+        return _error_state_jacobians(xs[:us.shape[0]].copy(), us, p, self.dt, self.substeps)
+
+
+@njit(cache=True)
+def _error_state_jacobians(xs, us, p, dt, substeps):
+    """Kernel of Model.linearize: the 13-D Jacobians mapped through the tangent maps."""
+    x_next, fx, fu = model_trajectory_jacobians(xs, us, p, dt, substeps)
+    steps = xs.shape[0]
+    f = np.empty((steps, ERROR_SIZE, ERROR_SIZE))
+    g = np.empty((steps, ERROR_SIZE, CONTROL_SIZE))
+    for t in range(steps):
+        out = tangent_out(x_next[t])
+        f[t] = out @ fx[t] @ tangent_in(xs[t])
+        g[t] = out @ fu[t]
+    return f, g

@@ -153,6 +153,9 @@ class MpcController:
                 return task
         self.mpc = RecedingHorizon(self.model, window, self.episode_steps, self.horizon,
                                    self.iterations)
+        # One solve now loads (or, on a fresh machine, compiles) every kernel, so the first
+        # control step does not stall a lockstep vehicle.
+        self.mpc.solve(0, x0)
         self.mpc.start()
 
     def policy(self, t_index: int, x: np.ndarray):

@@ -22,10 +22,8 @@ The kernels are numba-compiled; per call they allocate only their outputs.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 from typing import Protocol
 
@@ -35,7 +33,7 @@ from numba import njit
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance_gradient
 from flightstack.core.layout import CONTROL, STATE
-from flightstack.core.params import QuadrotorParams
+from flightstack.core.params import QuadrotorParams, read_iris_toml
 from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.world import World
 
@@ -167,16 +165,8 @@ class CostWeights:
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> CostWeights:
         """Read the [cost] table of an iris_plus.toml; None reads the packaged copy."""
-        if path is None:
-            text = resources.files("flightstack.core").joinpath("data/iris_plus.toml").read_text()
-            source = "iris_plus.toml"
-        else:
-            text = Path(path).read_text()
-            source = str(path)
-        try:
-            table = tomllib.loads(text).get("cost")
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+        data, source = read_iris_toml(path)
+        table = data.get("cost")
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: missing table [cost]")
         names = [f.name for f in fields(cls)]

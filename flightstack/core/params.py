@@ -69,16 +69,7 @@ class QuadrotorParams:
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> QuadrotorParams:
         """Read ``[body]`` and ``[rotors]`` of an iris_plus.toml; None reads the packaged copy."""
-        if path is None:
-            text = resources.files("flightstack.core").joinpath("data/iris_plus.toml").read_text()
-            source = "iris_plus.toml"
-        else:
-            text = Path(path).read_text()
-            source = str(path)
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+        data, source = read_iris_toml(path)
         return cls.from_dict(data, source)
 
     @classmethod
@@ -177,6 +168,20 @@ P_SPIN = 25
 P_SCALE = 29
 P_BOX = 33
 P_SIZE = 36
+
+
+def read_iris_toml(path: str | Path | None = None) -> tuple[dict, str]:
+    """(parsed tables, source name) of an iris_plus.toml; None reads the packaged copy."""
+    if path is None:
+        text = resources.files("flightstack.core").joinpath("data/iris_plus.toml").read_text()
+        source = "iris_plus.toml"
+    else:
+        text = Path(path).read_text()
+        source = str(path)
+    try:
+        return tomllib.loads(text), source
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
 
 
 def _table(data: dict, name: str, source: str, keys: set[str]) -> dict:

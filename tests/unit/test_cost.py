@@ -17,7 +17,7 @@ import pytest
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
-from flightstack.core.quaternion import quat_error, quat_from_euler, quat_retract
+from flightstack.core.quaternion import quat_from_euler, quat_retract
 from flightstack.core.world import Start, Task, World, make_world
 from groundstation.cost import (
     VARIANCE_FLOOR,
@@ -28,6 +28,7 @@ from groundstation.cost import (
     TaskTargets,
     TrackingCost,
 )
+from groundstation.model import state_difference, state_retract
 
 PARAMS = iris_plus()
 U_HOVER = math.sqrt(PARAMS.mass_kg * PARAMS.gravity_m_s2 / (4.0 * PARAMS.thrust_coefficient))
@@ -36,21 +37,13 @@ HALLWAY = make_world("hallway")
 
 
 def retract(x, d):
-    """x ⊕ d for one 13-D state and a 12-D error."""
-    y = x.copy()
-    y[0:6] = x[0:6] + d[0:6]
-    y[6:10] = quat_retract(x[6:10], d[6:9])
-    y[10:13] = x[10:13] + d[9:12]
-    return y
+    """x ⊕ d for one 13-D state and a 12-D error (the model's error-state convention)."""
+    return state_retract(x, d)
 
 
 def error(x, ref):
     """x ⊖ ref (12,)."""
-    d = np.empty(12)
-    d[0:6] = x[0:6] - ref[0:6]
-    d[6:9] = quat_error(x[6:10], ref[6:10])
-    d[9:12] = x[10:13] - ref[10:13]
-    return d
+    return state_difference(x, ref)
 
 
 def random_trajectory(steps, seed=0, near_cylinder=False, attitude_scale=0.4):

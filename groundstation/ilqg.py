@@ -218,11 +218,13 @@ class ILQG:
         return float(np.sum(cost.value(xs, us)))
 
     def solve(self, cost, x0, us_init, max_iterations: int | None = None, mu: float | None = None,
-              bias=None) -> Solution:
+              bias=None, final_pass: bool = False) -> Solution:
         """Optimize the controls from x0, starting at us_init (T, 4).
 
         ``bias`` (12,) is added to every model step in the error state (the MPC's estimate of
-        the model error; None for the plain model).
+        the model error; None for the plain model). ``final_pass`` re-runs the backward pass
+        at the returned trajectory, so that its controller (K, Q_uu) belongs to it rather
+        than to the trajectory before the last step (offline use: the controller is reused).
         """
         st = self.settings
         iterations = st.max_iterations if max_iterations is None else max_iterations
@@ -282,5 +284,14 @@ class ILQG:
                 mu_value = max(mu_value * d_mu, st.mu_min)
                 if mu_value > st.mu_max:
                     break
+        if final_pass:
+            f, g = model.linearize(xs, us, self._packed)
+            e = cost.expand(xs, us)
+            reg = max(mu_value, st.mu_min)
+            while True:
+                gains, ff, quu, _, ok = backward_pass(f, g, e.lx, e.lu, e.lxx, e.luu, e.lux, reg)
+                if ok or reg > st.mu_max:
+                    break
+                reg *= 10.0
         return Solution(xs=xs, us=us, gains=gains, feedforward=ff, quu=quu, cost=j,
                         iterations=done, converged=converged, mu=mu_value, history=history)

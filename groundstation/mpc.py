@@ -142,7 +142,7 @@ class MpcController:
         if self.cost == "tracking":
             us0 = stabilized_hover_controls(self.model, x0, self.targets.velocity_ned_m_s,
                                             self.targets.altitude_m, self.episode_steps)
-            self.offline = ILQG(self.model).solve(self.task_cost, x0, us0)
+            self.offline = ILQG(self.model).solve(self.task_cost, x0, us0, final_pass=True)
             log.info("offline iLQG: cost %.0f after %d iterations (converged %s)",
                      self.offline.cost, self.offline.iterations, self.offline.converged)
             window = TrackingWindows(self.model, self.offline, self.tracking_cost)

@@ -35,11 +35,16 @@ DEFAULT_ITERATIONS = 2
 
 
 class RecedingHorizon:
-    """iLQG over a moving window; ``window_cost(t, steps, x)`` builds the window's cost."""
+    """iLQG over a moving window; ``window_cost(t, steps, x)`` builds the window's cost.
+
+    ``bias_gain`` low-passes the model-error estimate; 0.6 measured best of 0.1–1.0 (tracking
+    cost, 18 cylinder flights in process per model error: 0, 0, 1, 0 crashes at 0.6 against
+    0, 0, 1, 2 at 0.3).
+    """
 
     def __init__(self, model: Model, window_cost: Callable, episode_steps: int,
                  horizon: int = DEFAULT_HORIZON, iterations: int = DEFAULT_ITERATIONS,
-                 settings: SolverSettings | None = None, bias_gain: float = 0.3):
+                 settings: SolverSettings | None = None, bias_gain: float = 0.6):
         self.model = model
         self.window_cost = window_cost
         self.episode_steps = episode_steps

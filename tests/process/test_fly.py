@@ -1,5 +1,7 @@
 """`mpcgps fly --spawn`: an MPC flight over MAVLink in lockstep against a real vehicle process."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -25,3 +27,14 @@ def test_fly_spawns_a_vehicle_and_flies_the_mpc(tmp_path, cost, capsys):
 def test_an_infeasible_condition_is_a_clear_error(tmp_path, capsys):
     assert main(["fly", "--condition", "99", "--out", str(tmp_path)]) == 2
     assert "cylinder" in capsys.readouterr().err
+
+
+def test_fly_against_the_wall_clock(tmp_path, capsys):
+    started = time.monotonic()
+    code = main(["fly", "--spawn", "--realtime", "--cost", "task", "--condition", "4",
+                 "--steps", "40", "--out", str(tmp_path)])
+    assert code == 0, capsys.readouterr().out
+    rollout = Rollout.load(next(tmp_path.glob("*.npz")))
+    assert rollout.steps == 40 and rollout.complete and not rollout.crashed
+    assert np.allclose(np.diff(rollout.t), 0.05, atol=1e-6), "a frame every control period"
+    assert time.monotonic() - started > 40 * 0.05, "it flew against the wall clock"

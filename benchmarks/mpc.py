@@ -9,8 +9,12 @@ offline iLQG on the task cost for T = 150 from the stabilized-hover warm start.
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -18,11 +22,14 @@ from benchmarks.stats import Row, percentile
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world
 from flightstack.vehicle import Vehicle
+from groundstation.client import VehicleClient
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.episode import StartState, fly_episode
+from groundstation.flycli import spawn_vehicle_process
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
-from groundstation.mpc import RecedingHorizon, TrackingWindows
+from groundstation.mpc import MpcController, RecedingHorizon, TrackingWindows
 from groundstation.warmstart import stabilized_hover_controls
 
 SECTION = "ground station (in process)"
@@ -68,6 +75,35 @@ def _fly(model, mpc, world, x0, steps):
     return latencies, False
 
 
+def episode_over_mavlink(model, world, cost_name, condition_index, steps, out_dir):
+    """Wall seconds per simulated second of one lockstep episode over MAVLink.
+
+    Timed around fly_episode: reset, arming and the landing afterwards are included.
+    """
+    params = model.params
+    start_c = conditions("cylinder")[condition_index]
+    start = StartState(tuple(start_c.p_ned_m), start_c.yaw_rad, tuple(start_c.v_ned_m_s))
+    controller = MpcController(model, TaskCost.for_world(world, params),
+                               TaskTargets.from_world(world), cost_name, steps,
+                               tracking_cost=TrackingCost)
+    proc, api_port = spawn_vehicle_process("cylinder", "none", out_dir / "tlogs",
+                                           out_dir / "vehicle.log", lockstep=True)
+    try:
+        with VehicleClient.connect(api_port, 1, timeout_s=60) as link:
+            controller.start(start)  # plan (and load kernels) outside the timing
+            t0 = time.perf_counter()
+            rollout = fly_episode(link, controller, start, steps, np.random.default_rng(0),
+                                  1.0, params=params)
+            wall_s = time.perf_counter() - t0
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return wall_s / (rollout.steps * model.dt)
+
+
 def run(config: MpcConfig) -> list[Row]:
     """Rows: offline iLQG time; MPC solve median and p99 per cost; crashes seen."""
     params = iris_plus()
@@ -92,6 +128,12 @@ def run(config: MpcConfig) -> list[Row]:
             medians[name].append(float(np.median(latencies)) * 1e3)
             p99s[name].append(percentile(latencies, 99) * 1e3)
             crashes[name] += int(crashed)
+    per_sim_s = {"task": [], "tracking": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in per_sim_s:
+            for index in config.conditions[:2]:
+                per_sim_s[name].append(episode_over_mavlink(model, world, name, index,
+                                                            config.steps, Path(tmp)))
     note = (f"cylinder conditions {list(config.conditions)}, true airframe in process, no "
             "model error, one repetition per condition")
     rows = [Row("offline iLQG, T = 150 (task cost)", "s", offline_s, target=1.0,
@@ -104,4 +146,9 @@ def run(config: MpcConfig) -> list[Row]:
             Row(f"MPC solve, {name} cost, H = 20: p99", "ms", p99s[name], target=3.0,
                 higher_is_better=False, section=SECTION, note=note),
         ]
+    for name, values in per_sim_s.items():
+        rows.append(Row(f"episode over MAVLink in lockstep, {name} cost", "s/sim s", values,
+                        section=SECTION, note="wall time of fly_episode (reset, arming, the "
+                        "flight and the landing) per simulated second of flight; vehicle "
+                        "process + ground station"))
     return rows

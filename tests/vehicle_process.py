@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
+import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +30,10 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+"""MAVProxy's console script in this venv."""
 
 
 @dataclass
@@ -86,13 +93,68 @@ def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
 
 def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:
     """SIGTERM the pid, then SIGKILL after timeout_s; returns the exit code."""
-    if vehicle.alive():
-        os.kill(vehicle.pid, signal.SIGTERM)
+    return stop_process(vehicle.proc, timeout_s)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
+    """SIGTERM the pid, SIGKILL it after timeout_s; returns the exit code."""
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
         try:
-            return vehicle.proc.wait(timeout_s)
+            return proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
-            os.kill(vehicle.pid, signal.SIGKILL)
-    return vehicle.proc.wait()
+            os.kill(proc.pid, signal.SIGKILL)
+    return proc.wait()
+
+
+class LineReader:
+    """Lines of a process's stdout with their arrival time, read on a thread (bounded waits)."""
+
+    def __init__(self, stream):
+        self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
+        self.seen: list[str] = []
+        self._thread = threading.Thread(target=self._pump, args=(stream,), daemon=True)
+
+    def start(self) -> LineReader:
+        """Start reading."""
+        self._thread.start()
+        return self
+
+    def _pump(self, stream) -> None:
+        for raw in stream:
+            self.lines.put((time.monotonic(), raw.decode(errors="replace").rstrip()))
+
+    def wait_for(self, pattern: str, deadline: float) -> tuple[float, re.Match]:
+        """(arrival time, match) of the first new line matching pattern before the deadline."""
+        regex = re.compile(pattern)
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise AssertionError(f"no line matching {pattern!r}; output:\n"
+                                     + "\n".join(self.seen[-40:]))
+            try:
+                stamp, line = self.lines.get(timeout=min(remaining, 0.5))
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            match = regex.search(line)
+            if match:
+                return stamp, match
+
+    def drain(self, duration_s: float) -> None:
+        """Keep reading for duration_s."""
+        deadline = time.monotonic() + duration_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                self.seen.append(self.lines.get(timeout=remaining)[1])
+            except queue.Empty:
+                break
+
+    def join(self, timeout_s: float) -> None:
+        """Wait for end of output and collect the rest."""
+        self._thread.join(timeout_s)
+        while not self.lines.empty():
+            self.seen.append(self.lines.get_nowait()[1])
 
 
 def wait_heartbeat(conn, timeout_s: float = 30.0):

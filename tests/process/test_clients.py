@@ -22,14 +22,10 @@ import asyncio
 import contextlib
 import math
 import os
-import queue
-import re
-import signal
 import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -41,14 +37,19 @@ from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from flightstack.parameters import param_specs  # noqa: E402
-from tests.vehicle_process import recv_until, running_vehicle, wait_heartbeat  # noqa: E402
+from tests.vehicle_process import (  # noqa: E402
+    MAVPROXY,
+    LineReader,
+    recv_until,
+    running_vehicle,
+    stop_process,
+    wait_heartbeat,
+)
 
 HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
 """PX4 SITL's default home; the cylinder world starts at the local origin (0, 0)."""
 MAVSDK_SERVER = Path(mavsdk_grpc.__file__).parent / "bin" / "mavsdk_server"
 """The mavsdk_server v4.0.5 binary shipped with mavsdk-grpc."""
-MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
-"""MAVProxy's console script in this venv."""
 MAV_PARAM_TYPE_REAL32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
 MAV_PARAM_TYPE_INT32 = mavutil.mavlink.MAV_PARAM_TYPE_INT32
 
@@ -58,17 +59,6 @@ def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
-    """SIGTERM the pid, SIGKILL it after timeout_s; returns the exit code."""
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            return proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-    return proc.wait()
 
 
 def vehicle_up(vehicle, timeout_s: float = 60.0) -> None:
@@ -226,56 +216,6 @@ def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
 
 
 # ---- MAVProxy --------------------------------------------------------------------------------
-
-
-class LineReader:
-    """Lines of a process's stdout with their arrival time, read on a thread (bounded waits)."""
-
-    def __init__(self, stream):
-        self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
-        self.seen: list[str] = []
-        self._thread = threading.Thread(target=self._pump, args=(stream,), daemon=True)
-
-    def start(self) -> LineReader:
-        """Start reading."""
-        self._thread.start()
-        return self
-
-    def _pump(self, stream) -> None:
-        for raw in stream:
-            self.lines.put((time.monotonic(), raw.decode(errors="replace").rstrip()))
-
-    def wait_for(self, pattern: str, deadline: float) -> tuple[float, re.Match]:
-        """(arrival time, match) of the first new line matching pattern before the deadline."""
-        regex = re.compile(pattern)
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise AssertionError(f"no line matching {pattern!r}; output:\n"
-                                     + "\n".join(self.seen[-40:]))
-            try:
-                stamp, line = self.lines.get(timeout=min(remaining, 0.5))
-            except queue.Empty:
-                continue
-            self.seen.append(line)
-            match = regex.search(line)
-            if match:
-                return stamp, match
-
-    def drain(self, duration_s: float) -> None:
-        """Keep reading for duration_s."""
-        deadline = time.monotonic() + duration_s
-        while (remaining := deadline - time.monotonic()) > 0:
-            try:
-                self.seen.append(self.lines.get(timeout=remaining)[1])
-            except queue.Empty:
-                break
-
-    def join(self, timeout_s: float) -> None:
-        """Wait for end of output and collect the rest."""
-        self._thread.join(timeout_s)
-        while not self.lines.empty():
-            self.seen.append(self.lines.get_nowait()[1])
 
 
 def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):

@@ -17,8 +17,13 @@ from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
 from groundstation.model import Model
 from groundstation.mpc import MpcController
-from tests.process.test_clients import MAVPROXY, LineReader, stop_process
-from tests.vehicle_process import free_udp_port, running_vehicle
+from tests.vehicle_process import (
+    MAVPROXY,
+    LineReader,
+    free_udp_port,
+    running_vehicle,
+    stop_process,
+)
 
 
 def watch(port: int, seen: dict, stop: threading.Event) -> None:

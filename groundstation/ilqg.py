@@ -287,11 +287,14 @@ class ILQG:
         if final_pass:
             f, g = model.linearize(xs, us, self._packed)
             e = cost.expand(xs, us)
-            reg = max(mu_value, st.mu_min)
+            # The least regularization that keeps Q_uu positive definite, not the search's
+            # last μ: a large μ left by failed line searches would make K_t weak and Q_uu
+            # huge, and the propagated covariances (TrackingWindows) far too wide.
+            reg = 0.0
             while True:
                 gains, ff, quu, _, ok = backward_pass(f, g, e.lx, e.lu, e.lxx, e.luu, e.lux, reg)
                 if ok or reg > st.mu_max:
                     break
-                reg *= 10.0
+                reg = max(10.0 * reg, st.mu_min)
         return Solution(xs=xs, us=us, gains=gains, feedforward=ff, quu=quu, cost=j,
                         iterations=done, converged=converged, mu=mu_value, history=history)

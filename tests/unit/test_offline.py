@@ -40,3 +40,22 @@ def test_warm_start_holds_velocity_and_altitude():
     us = stabilized_hover_controls(model, x0, (1.5, 0.0, 0.0), 1.5, 150)
     xs = model.rollout(x0, us)
     assert np.all(np.abs(xs[:, 2] + 1.5) < 0.1) and np.all(np.abs(xs[-20:, 3] - 1.5) < 0.1)
+
+
+@pytest.mark.parametrize("index", [4, 5, 6])
+def test_offline_controller_is_not_left_regularized(index):
+    """The final pass uses the least regularization that works, not the line search's last μ.
+
+    Cylinder[5] and [6] used to end with μ ≈ 6e4: Q_uu that large made K_t ten times weaker, the
+    propagated covariances twice as wide, and the tracking MPC lost the vehicle under rotor-bias.
+    Q_uu of the task cost is about the control weight (≈ 1 per rad/s²) plus the feedback terms.
+    """
+    params = iris_plus()
+    model = Model(params)
+    world = make_world("cylinder")
+    targets = TaskTargets.from_world(world)
+    x0 = condition("cylinder", index).initial_state()
+    us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m, 150)
+    solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0, final_pass=True)
+    assert np.max(np.linalg.eigvalsh(solution.quu)) < 10.0
+    assert np.max(np.abs(solution.gains[:20])) > 50.0

@@ -1,0 +1,258 @@
+"""The training configuration: TOML into frozen dataclasses (STYLE principle 4).
+
+A config file has top-level keys for the experiment (task, model error, variant, N, M, T, K,
+workers) and one table per part: ``[mpc]``, ``[policy]``, ``[duals]``, ``[prior]``,
+``[start]``. Every key is optional (the defaults are the paper's settings, reference
+gps_algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
+ConfigError naming the file and the field. ``to_toml`` writes a complete, reloadable copy
+(the run folder's ``config.toml``, DESIGN §5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import MODEL_ERRORS
+from groundstation.conditions import CONDITION_WORLDS, conditions
+
+VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
+"""The paper's Table 1 variants (reference §9g)."""
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """The rollouts' receding-horizon controller (reference §9b, §9f)."""
+
+    horizon: int = 20
+    """MPC window, control steps (1 s)."""
+    iterations: int = 2
+    """iLQG iterations per control step."""
+    noise_scale: float = 1.0
+    """Scale of the sampled action noise: u ~ N(K̃x + k̃, noise_scale² Q̃uu⁻¹) (§9f)."""
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """The network and its supervised step (paper §V-C, reference §4)."""
+
+    hidden: tuple[int, ...] = (40, 40)
+    """Hidden layer widths (ReLU)."""
+    batches: int = 20000
+    """Adam minibatches per GPS iteration."""
+    batch_size: int = 50
+    """Samples per minibatch."""
+    learning_rate: float = 1e-3
+    """Adam step size."""
+    weight_decay: float = 5e-3
+    """Coefficient of Σ½‖θ‖² in the loss (reference §4.2)."""
+
+
+@dataclass(frozen=True)
+class DualSettings:
+    """λ and ν of the BADMM-style updates (reference §1.3, §1.4, §9d)."""
+
+    initial_nu: float = 0.01
+    """ν_t at the first iteration (gps `init_pol_wt`)."""
+    dual_rate: float = 0.1
+    """α of λ_t ← λ_t + α ν_t P_t mean_j(μ_π − μ_p)."""
+    nu_lower_sigmas: float = 1.0
+    """Mode 3: ν_t halves where KL_t < mean − this·std over t."""
+    nu_upper_sigmas: float = 0.5
+    """Mode 3: ν_t doubles where KL_t ≥ mean + this·std over t."""
+    nu_decrease: float = 0.5
+    """Mode 3 factor for a small KL."""
+    nu_increase: float = 2.0
+    """Mode 3 factor for a large KL."""
+
+
+@dataclass(frozen=True)
+class PriorSettings:
+    """The GMM prior of the linearized policy π̂ (reference §3.2)."""
+
+    min_samples_per_cluster: int = 20
+    """Points per GMM cluster at least."""
+    max_clusters: int = 50
+    """Clusters at most."""
+    max_samples: int = 20
+    """Trajectories kept in the GMM's pool."""
+    strength: float = 1.0
+    """Prior strength m."""
+
+
+@dataclass(frozen=True)
+class StartSettings:
+    """The initial-state distribution p_i(x_1) around each condition's start (Algorithm 2)."""
+
+    position_std_m: float = 0.1
+    """Standard deviation of each start position component."""
+    velocity_std_m_s: float = 0.1
+    """Standard deviation of each start velocity component."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One guided-policy-search run (Algorithm 2)."""
+
+    task: str = "cylinder"
+    """Training world with its conditions: 'cylinder' or 'hallway'."""
+    model_error: str = "none"
+    """What the controllers' model gets wrong: none, mass, rotor-bias, perturbed (§9g)."""
+    variant: str = "mpc-surrogate"
+    """Rollout controller: offline, mpc-true-cost or mpc-surrogate (§9g)."""
+    seed: int = 0
+    """Seeds start states, action noise, SGD and the GMM."""
+    iterations: int = 5
+    """K, GPS iterations."""
+    conditions: int = 0
+    """N, training conditions (evenly spaced over the task's set); 0 = all of them."""
+    samples: int = 4
+    """M, rollouts per condition and iteration."""
+    steps: int = 150
+    """T, control steps per rollout (0.05 s each)."""
+    workers: int = 0
+    """W, vehicle instances flying in parallel; 0 = the machine's core count."""
+    first_instance: int = 0
+    """PX4 instance number of the first vehicle (ports 14540 + i, ...; DESIGN §1)."""
+    evaluate_steps: int = 150
+    """Steps of the in-process policy flights after each iteration."""
+    mpc: MpcSettings = field(default_factory=MpcSettings)
+    """[mpc]"""
+    policy: PolicySettings = field(default_factory=PolicySettings)
+    """[policy]"""
+    duals: DualSettings = field(default_factory=DualSettings)
+    """[duals]"""
+    prior: PriorSettings = field(default_factory=PriorSettings)
+    """[prior]"""
+    start: StartSettings = field(default_factory=StartSettings)
+    """[start]"""
+
+    def condition_indices(self) -> tuple[int, ...]:
+        """The conditions trained on: all, or N evenly spaced ones."""
+        total = len(conditions(self.task))
+        count = self.conditions or total
+        if count >= total:
+            return tuple(range(total))
+        return tuple(sorted({round(i * (total - 1) / max(count - 1, 1)) for i in range(count)}))
+
+
+_CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS}
+_POSITIVE = {"iterations", "samples", "steps", "evaluate_steps", "horizon", "iterations",
+             "batches", "batch_size", "learning_rate", "initial_nu", "nu_decrease",
+             "nu_increase", "min_samples_per_cluster", "max_clusters", "max_samples",
+             "strength"}
+_NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
+                 "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
+                 "position_std_m", "velocity_std_m_s"}
+
+
+def _check_value(name: str, value, where: str) -> None:
+    """Range and choice checks of one field (ConfigError naming it)."""
+    if name in _CHOICES and value not in _CHOICES[name]:
+        raise ConfigError(f"{where}: must be one of {', '.join(_CHOICES[name])}, got {value!r}")
+    numbers = value if isinstance(value, tuple) else (value,)
+    for number in numbers:
+        if isinstance(number, int | float) and not isinstance(number, bool):
+            if not math.isfinite(number):
+                raise ConfigError(f"{where}: must be finite, got {number!r}")
+            if name in _POSITIVE and number <= 0 or name == "hidden" and number <= 0:
+                raise ConfigError(f"{where}: must be > 0, got {number!r}")
+            if name in _NON_NEGATIVE and number < 0:
+                raise ConfigError(f"{where}: must be >= 0, got {number!r}")
+
+
+def _convert(kind, value, where: str):
+    """value as the field type ``kind`` (int, float, str, tuple[int, ...]) or ConfigError."""
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, list) or not value:
+            raise ConfigError(f"{where}: expected a non-empty array, got {value!r}")
+        return tuple(_convert(int, v, f"{where}[{i}]") for i, v in enumerate(value))
+    raise TypeError(f"unsupported field type {kind!r}")
+
+
+def _build(cls, data: dict, source: str, table: str):
+    """An instance of the dataclass cls from a TOML table; nested tables for dataclass fields."""
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    prefix = f"[{table}] " if table else ""
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{source}: unknown key '{unknown[0]}'"
+                          + (f" in [{table}]" if table else ""))
+    values = {}
+    for name, value in data.items():
+        kind = hints[name]
+        where = f"{source}: {prefix}{name}"
+        if dataclasses.is_dataclass(kind):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{source}: [{name}] must be a table")
+            values[name] = _build(kind, value, source, name)
+            continue
+        if isinstance(kind, types.UnionType):
+            raise TypeError(f"unsupported field type {kind!r}")
+        values[name] = _convert(kind, value, where)
+        _check_value(name, values[name], where)
+    return cls(**values)
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    """Read a training config file; ConfigError naming the file and field on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config: {exc.strerror}") from exc
+    return config_from_toml(text, str(path))
+
+
+def config_from_toml(text: str, source: str = "<config>") -> TrainConfig:
+    """A TrainConfig from TOML text (load_config without the file)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+    config = _build(TrainConfig, data, source, "")
+    if config.mpc.horizon > config.steps:
+        raise ConfigError(f"{source}: [mpc] horizon ({config.mpc.horizon}) exceeds steps "
+                          f"({config.steps})")
+    return config
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def to_toml(config: TrainConfig) -> str:
+    """The complete config as TOML text; config_from_toml(to_toml(c)) == c."""
+    top, tables = [], []
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            lines = [f"[{f.name}]"] + [f"{g.name} = {_toml_value(getattr(value, g.name))}"
+                                       for g in dataclasses.fields(value)]
+            tables.append("\n".join(lines))
+        else:
+            top.append(f"{f.name} = {_toml_value(value)}")
+    return "\n".join(top) + "\n\n" + "\n\n".join(tables) + "\n"

@@ -13,6 +13,8 @@ SUBCOMMANDS = {
     "sitl": ("flightstack.sitlcli", "run the SITL vehicle process"),
     "world": ("flightstack.worldcli", "write a built-in world to a JSON file"),
     "fly": ("groundstation.flycli", "one instrumented MPC flight over MAVLink"),
+    "train": ("training.traincli", "guided policy search: train the policy (CONFIG.toml)"),
+    "export": ("training.exportcli", "export a run's policy to ONNX"),
     "demo": ("flightstack.demo", "short end-to-end demo on the default world"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""

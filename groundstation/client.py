@@ -281,6 +281,19 @@ class VehicleClient:
             self._tlog = None
         self._sock.close()
 
+    def log_to(self, tlog_path: str | Path | None) -> None:
+        """Close the current tlog and append from now on to ``tlog_path`` (None: no log).
+
+        One connection flies many episodes (training); each episode's traffic gets its own
+        ``.tlog`` beside its rollout (DESIGN §5) without reconnecting.
+        """
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        if tlog_path is not None:
+            Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
+            self._tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close() or log_to()
+
     def __enter__(self) -> VehicleClient:
         return self
 
@@ -320,6 +333,15 @@ class VehicleClient:
             frame = Frame(frame.time_usec, frame.x, frame.o, texts, frame.armed,
                           frame.custom_mode, frame.system_status, beats)
         return frame
+
+    def drain(self) -> None:
+        """Process every datagram already queued, without waiting.
+
+        After an idle spell (a worker between GPS iterations) the socket holds seconds of old
+        telemetry; the next ``next_frame`` then returns the newest frame, not the oldest.
+        """
+        while self._receive_one(0.0):
+            pass
 
     def _receive_until(self, deadline: float, what: str) -> None:
         """Process at least one datagram before the deadline, or raise."""

@@ -1,0 +1,7 @@
+"""``python -m training``: the same as ``mpcgps train``."""
+
+import sys
+
+from training.traincli import main
+
+sys.exit(main())

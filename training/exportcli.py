@@ -1,0 +1,60 @@
+"""``mpcgps export RUN``: the run's newest policy as ``RUN/policy.onnx`` (DESIGN §5).
+
+The network of the last complete iteration's checkpoint, normalization and clamping inside
+the graph, metadata filled (task, model error, variant, iterations, seed, commit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from flightstack.core.errors import ConfigError
+from training.export import export_policy
+from training.gps import Trainer
+from training.runfolder import RunFolder
+
+
+def source_commit() -> str:
+    """The git commit of this source tree ('unknown' outside a git checkout)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=10, check=True)
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def export_run(run_path: Path, out: Path | None = None) -> Path:
+    """Export the newest checkpoint's policy; ConfigError if the run has none."""
+    run = RunFolder.open(run_path)
+    k = run.last_complete_iteration()
+    if k == 0:
+        raise ConfigError(f"{run_path}: no complete iteration to export")
+    trainer = Trainer(run.config, run, workers=1)
+    state = trainer.load(k)
+    c = run.config
+    meta = {"task": c.task, "model_error": c.model_error, "variant": c.variant,
+            "iterations": k, "seed": c.seed, "commit": source_commit()}
+    return export_policy(state.network, out or run.path / "policy.onnx", meta)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse, export, print the file's path; 2 for a bad run folder."""
+    p = argparse.ArgumentParser(prog="mpcgps export", description=__doc__.split("\n")[0])
+    p.add_argument("run", type=Path, help="run folder")
+    p.add_argument("--out", type=Path, default=None, help="default RUN/policy.onnx")
+    args = p.parse_args(argv)
+    try:
+        path = export_run(args.run, args.out)
+    except ConfigError as exc:
+        print(f"mpcgps export: {exc}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,394 @@
+"""MPC-guided policy search, the paper's Algorithm 2 with eq. (1)–(5).
+
+For k = 1..K, per training condition i (reference §1.5, §9c–9d; one pass per iteration):
+
+1. **Offline iLQG** on eq. (3): ℓ − uᵀλ_i − ν_i log π̂_i (the task cost alone while no policy
+   exists), from the condition's start, warm-started from the previous iteration's controls.
+2. **Rollouts**: M episodes per condition from x_1 ~ p_i(x_1) on the SITL vehicles over
+   MAVLink in lockstep, flown by the variant's controller (training/controllers.py).
+3. **Policy step**, eq. (2): weighted least squares of the network on the targets
+   μ* = μ_p − (ν P)⁻¹ λ from the rollouts' onboard observations (training/policy.py).
+4. **Linearization**: π̂_i refitted by linear regression with the GMM prior (reference §3).
+5. **Duals**: λ_i and ν_i (training/duals.py).
+
+After each iteration the policy also flies every condition in process from its onboard
+observations alone (training/evaluate.py); the iteration's checkpoint is written last.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import model_error_pair
+from flightstack.core.world import make_world
+from groundstation.conditions import condition
+from groundstation.cost import TaskCost, TaskTargets
+from groundstation.episode import StartState
+from groundstation.ilqg import ILQG
+from groundstation.model import Model
+from groundstation.rollout import Rollout
+from groundstation.warmstart import stabilized_hover_controls
+from training import policy as policy_lib
+from training.config import TrainConfig
+from training.controllers import ConditionPlan, with_policy
+from training.duals import Duals, policy_target, update_duals
+from training.evaluate import PolicyFlight, fly_batch
+from training.linearization import PolicyLinearization, PolicyPrior
+from training.progress import Progress
+from training.runfolder import (
+    RunFolder,
+    atomic_write,
+    load_checkpoint,
+    require,
+    save_checkpoint,
+)
+from training.surrogate import PolicyTerm, policy_features
+from training.workers import RolloutResult, RolloutTask, WorkerPool
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ConditionState:
+    """What GPS carries from one iteration to the next for one condition."""
+
+    duals: Duals
+    linearization: PolicyLinearization | None = None
+    """π̂_i; None until the first policy exists."""
+    offline_us: np.ndarray | None = None
+    """The last offline solution's controls (T, 4), the next solve's warm start."""
+    pool_y: np.ndarray | None = None
+    """The GMM prior's pool: features (n, T, 12) of the newest complete rollouts."""
+    pool_u: np.ndarray | None = None
+    """... and the policy's mean actions there (n, T, 4)."""
+
+
+@dataclass
+class TrainState:
+    """Everything a checkpoint holds."""
+
+    iteration: int
+    """GPS iterations complete."""
+    conditions: list[ConditionState]
+    network: policy_lib.PolicyNetwork | None = None
+    sigma_pi: np.ndarray | None = None
+    """Σ_π (4, 4)."""
+    metrics: list[dict] = field(default_factory=list)
+
+
+@dataclass
+class IterationData:
+    """One iteration's rollouts, stacked per condition (M, T, ...) with a validity mask."""
+
+    rollouts: list[list[Rollout]]
+    valid: list[np.ndarray]
+    """(M, T) bool per condition: step t was flown."""
+
+
+class Trainer:
+    """Runs Algorithm 2 in a run folder (module docstring)."""
+
+    def __init__(self, config: TrainConfig, run: RunFolder, workers: int | None = None):
+        self.config = config
+        self.run = run
+        self.workers = workers or config.workers or os.cpu_count() or 1
+        self.indices = config.condition_indices()
+        self.conditions = [condition(config.task, i) for i in self.indices]
+        self.world = make_world(config.task)
+        self.true_params, self.params = model_error_pair(config.model_error)
+        """What the vehicle flies, and what the controllers' model assumes."""
+        self.model = Model(self.params)
+        self.task_cost = TaskCost.for_world(self.world, self.params)
+        self.targets = TaskTargets.from_world(self.world)
+        self.timings: dict[str, float] = {}
+
+    # ---- state -------------------------------------------------------------------------------
+
+    def initial_state(self) -> TrainState:
+        steps = self.config.steps
+        return TrainState(0, [ConditionState(Duals.initial(steps, self.config.duals))
+                              for _ in self.indices])
+
+    def train(self, state: TrainState | None = None) -> TrainState:
+        """Iterate from ``state`` (a fresh run if None) to K; checkpoint after each."""
+        state = state or self.initial_state()
+        with WorkerPool(self.config, self.run.path / "logs", self.workers) as pool:
+            for k in range(state.iteration + 1, self.config.iterations + 1):
+                self.run.clear_iteration(k)
+                state = self.iteration(k, state, pool)
+                self.save(state)
+                log.info("iteration %d: %s", k, state.metrics[-1])
+        return state
+
+    # ---- one iteration -----------------------------------------------------------------------
+
+    def iteration(self, k: int, state: TrainState, pool: WorkerPool) -> TrainState:
+        """Steps 1–5 of the module docstring, each timed."""
+        self.timings = {}
+        wall0 = time.monotonic()
+        plans = self._timed("offline", self.offline_phase, k, state)
+        data = self._timed("rollouts", self.rollout_phase, k, plans, pool)
+        network, sigma_pi, loss = self._timed("sgd", self.policy_phase, k, state, data)
+        mu_pi = self._policy_means(network, data)
+        conditions = self._timed("fit", self.fit_phase, k, state, data, mu_pi, sigma_pi)
+        conditions, kl = self._timed("duals", self.dual_phase, conditions, data, mu_pi,
+                                     sigma_pi)
+        flights = self._timed("evaluate", self.evaluate_policy, network)
+        metrics = self._metrics(k, plans, data, kl, conditions, flights, loss,
+                                time.monotonic() - wall0)
+        for ci, plan in enumerate(plans):
+            conditions[ci].offline_us = plan.offline.us
+        return TrainState(k, conditions, network, sigma_pi, state.metrics + [metrics])
+
+    def _timed(self, phase: str, fn, *args):
+        t0 = time.monotonic()
+        result = fn(*args)
+        self.timings[phase] = time.monotonic() - t0
+        return result
+
+    def offline_phase(self, k: int, state: TrainState) -> list[ConditionPlan]:
+        """Offline iLQG on eq. (3) per condition; each plan pickled for the workers."""
+        plans = []
+        with Progress(len(self.conditions), f"offline {k}") as bar:
+            for ci, cond in enumerate(self.conditions):
+                cs = state.conditions[ci]
+                policy = None
+                if cs.linearization is not None:
+                    lin = cs.linearization
+                    policy = PolicyTerm.from_policy(lin.K, lin.k, lin.S, cs.duals.nu,
+                                                    cs.duals.lam)
+                x0 = cond.initial_state()
+                us0 = cs.offline_us if cs.offline_us is not None else stabilized_hover_controls(
+                    self.model, x0, self.targets.velocity_ned_m_s, self.targets.altitude_m,
+                    self.config.steps)
+                solution = ILQG(self.model).solve(with_policy(self.task_cost, policy), x0, us0,
+                                                  final_pass=True)
+                plan = ConditionPlan(cond.index, solution, policy)
+                atomic_write(self.run.plan_path(k, cond.index),
+                             lambda f, plan=plan: pickle.dump(plan, f))
+                plans.append(plan)
+                bar.update(1, cost=solution.cost)
+        return plans
+
+    def start_states(self, k: int, cond) -> list[tuple[StartState, int]]:
+        """M draws x_1 ~ p_i(x_1) around the condition's start, with their noise seeds."""
+        starts = []
+        s = self.config.start
+        for j in range(self.config.samples):
+            rng = np.random.default_rng([self.config.seed, k, cond.index, j])
+            p = np.asarray(cond.p_ned_m) + rng.normal(0.0, s.position_std_m, 3)
+            v = np.asarray(cond.v_ned_m_s) + rng.normal(0.0, s.velocity_std_m_s, 3)
+            starts.append((StartState(tuple(p), cond.yaw_rad, tuple(v)),
+                           int(rng.integers(2 ** 31))))
+        return starts
+
+    def rollout_phase(self, k: int, plans: list[ConditionPlan], pool: WorkerPool) -> IterationData:
+        """N × M rollouts on the worker pool; the rollouts loaded back, per condition."""
+        tasks = []
+        for cond in self.conditions:
+            for j, (start, seed) in enumerate(self.start_states(k, cond)):
+                tasks.append(RolloutTask(k, cond.index, j, start, seed,
+                                         str(self.run.plan_path(k, cond.index)),
+                                         str(self.run.rollout_path(k, cond.index, j))))
+        crashes = 0
+        with Progress(len(tasks), f"rollouts {k}") as bar:
+            def progress(result: RolloutResult) -> None:
+                nonlocal crashes
+                crashes += result.crashed
+                bar.update(1, crashes=crashes)
+            results = pool.run(tasks, progress)
+        failed = [r for r in results if not r.ok]
+        if failed:
+            raise RuntimeError(f"iteration {k}: {len(failed)} rollouts could not be flown; "
+                               f"first: {failed[0].task.out_path}: {failed[0].error}")
+        return self._load(tasks)
+
+    def _load(self, tasks: list[RolloutTask]) -> IterationData:
+        steps = self.config.steps
+        by_condition = {i: [] for i in self.indices}
+        for task in tasks:
+            by_condition[task.condition].append(Rollout.load(task.out_path))
+        rollouts = [by_condition[i] for i in self.indices]
+        valid = []
+        for group in rollouts:
+            mask = np.zeros((len(group), steps), bool)
+            for j, r in enumerate(group):
+                mask[j, :r.steps] = True
+            valid.append(mask)
+        return IterationData(rollouts, valid)
+
+    def policy_phase(self, k: int, state: TrainState, data: IterationData):
+        """Eq. (2): the network on every flown step's (o, μ*, Q̃uu, ν); Σ_π in closed form."""
+        o, target, precision, nu = [], [], [], []
+        for ci, group in enumerate(data.rollouts):
+            duals = state.conditions[ci].duals
+            for r in group:
+                n = r.steps
+                mu_p = np.einsum("tij,tj->ti", r.K, r.x) + r.k
+                o.append(r.o)
+                precision.append(r.Quu)
+                nu.append(duals.nu[:n])
+                target.append(policy_target(mu_p, r.Quu, duals.nu[:n], duals.lam[:n]))
+        o, target = np.concatenate(o), np.concatenate(target)
+        precision, nu = np.concatenate(precision), np.concatenate(nu)
+        network = state.network
+        if network is None:
+            network = policy_lib.PolicyNetwork(self.config.policy.hidden,
+                                               seed=self.config.seed)
+            network.fit_normalization(o, target)
+        settings = self.config.policy
+        with Progress(settings.batches, f"sgd {k}") as bar:
+            def progress(done: int, total: int, loss: float) -> None:
+                bar.update(done - bar.done, loss=loss)
+            loss = policy_lib.train_policy(
+                network, o, target, precision, policy_lib.normalized_weights(nu),
+                batches=settings.batches, batch_size=settings.batch_size,
+                lr=settings.learning_rate, weight_decay=settings.weight_decay,
+                seed=self.config.seed * 1000 + k, progress=progress)
+        return network, policy_lib.policy_covariance(precision, nu), loss
+
+    def _policy_means(self, network, data: IterationData) -> list[np.ndarray]:
+        """μ_π(o) (M, T, 4) per condition, zero where not flown."""
+        result = []
+        for group in data.rollouts:
+            mu = np.zeros((len(group), self.config.steps, 4))
+            for j, r in enumerate(group):
+                mu[j, :r.steps] = policy_lib.predict(network, r.o)
+            result.append(mu)
+        return result
+
+    def fit_phase(self, k: int, state: TrainState, data: IterationData,
+                  mu_pi: list[np.ndarray], sigma_pi: np.ndarray) -> list[ConditionState]:
+        """π̂_i by linear regression with the GMM prior on each condition's complete rollouts.
+
+        Crashed (short) rollouts stay out of the fit; a condition with fewer than two complete
+        ones keeps its previous π̂.
+        """
+        settings = self.config.prior
+        result = []
+        for ci, group in enumerate(data.rollouts):
+            cs = state.conditions[ci]
+            full = data.valid[ci].all(axis=1)
+            if full.sum() < 2:
+                log.warning("condition %d: %d complete rollouts; keeping the previous π̂",
+                            self.indices[ci], int(full.sum()))
+                result.append(ConditionState(cs.duals, cs.linearization, cs.offline_us,
+                                             cs.pool_y, cs.pool_u))
+                continue
+            y = np.stack([policy_features(r.x) for r, f in zip(group, full, strict=True) if f])
+            u = mu_pi[ci][full]
+            pool_y = y if cs.pool_y is None else np.concatenate([cs.pool_y, y])
+            pool_u = u if cs.pool_u is None else np.concatenate([cs.pool_u, u])
+            pool_y, pool_u = pool_y[-settings.max_samples:], pool_u[-settings.max_samples:]
+            prior = PolicyPrior(settings,
+                                np.random.default_rng([self.config.seed, k, self.indices[ci]]))
+            prior.update(pool_y, pool_u, mode="replace")
+            result.append(ConditionState(cs.duals, prior.fit(y, u, sigma_pi), cs.offline_us,
+                                         pool_y, pool_u))
+        return result
+
+    def dual_phase(self, conditions: list[ConditionState], data: IterationData,
+                   mu_pi: list[np.ndarray], sigma_pi: np.ndarray):
+        """λ_i and ν_i per condition; the mean KL(p‖π) of each condition."""
+        kls = []
+        for ci, group in enumerate(data.rollouts):
+            steps = self.config.steps
+            mu_p = np.zeros((len(group), steps, 4))
+            quu = np.tile(np.eye(4), (len(group), steps, 1, 1))
+            for j, r in enumerate(group):
+                mu_p[j, :r.steps] = np.einsum("tij,tj->ti", r.K, r.x) + r.k
+                quu[j, :r.steps] = r.Quu
+            cs = conditions[ci]
+            duals, kl = update_duals(cs.duals, mu_pi[ci], mu_p, quu, data.valid[ci], sigma_pi,
+                                     self.config.duals)
+            conditions[ci] = ConditionState(duals, cs.linearization, cs.offline_us, cs.pool_y,
+                                            cs.pool_u)
+            kls.append(kl)
+        return conditions, np.array(kls)
+
+    def evaluate_policy(self, network) -> list[PolicyFlight]:
+        """The policy from every training condition's start, in process, onboard inputs only."""
+        return fly_batch(policy_lib.numpy_policy(network), self.world, self.conditions,
+                         self.config.evaluate_steps, self.true_params)
+
+
+    def _metrics(self, k, plans, data, kl, conditions, flights, loss, wall_s) -> dict:
+        costs, crashes, rollouts = [], 0, 0
+        for group in data.rollouts:
+            for r in group:
+                rollouts += 1
+                crashes += r.crashed
+                if r.steps > 1:
+                    costs.append(float(np.mean(self.task_cost.value(r.x, r.u[:-1]))))
+        nu = np.concatenate([c.duals.nu for c in conditions])
+        lam = np.concatenate([c.duals.lam for c in conditions])
+        return {"iteration": k, "rollouts": rollouts, "crashes": int(crashes),
+                "task_cost_mean": float(np.mean(costs)) if costs else None,
+                "offline_cost_mean": float(np.mean([p.offline.cost for p in plans])),
+                "kl_mean": float(np.mean(kl)), "nu_mean": float(np.mean(nu)),
+                "nu_min": float(np.min(nu)), "nu_max": float(np.max(nu)),
+                "lambda_norm_mean": float(np.mean(np.linalg.norm(lam, axis=1))),
+                "policy_loss": float(loss),
+                "policy_crashes": int(sum(f.crashed for f in flights)),
+                "policy_flights": len(flights),
+                "wall_s": {**{p: round(t, 3) for p, t in self.timings.items()},
+                           "total": round(wall_s, 3)}}
+
+    # ---- checkpoints -------------------------------------------------------------------------
+
+    def save(self, state: TrainState) -> Path:
+        """The iteration's checkpoint, then metrics.jsonl (both atomic)."""
+        arrays = {f"net/{name}": value for name, value in
+                  policy_lib.network_arrays(state.network).items()}
+        arrays["sigma_pi"] = state.sigma_pi
+        for ci, cs in enumerate(state.conditions):
+            arrays[f"c{ci}/lam"] = cs.duals.lam
+            arrays[f"c{ci}/nu"] = cs.duals.nu
+            arrays[f"c{ci}/offline_us"] = cs.offline_us
+            if cs.linearization is not None:
+                arrays[f"c{ci}/lin_K"] = cs.linearization.K
+                arrays[f"c{ci}/lin_k"] = cs.linearization.k
+                arrays[f"c{ci}/lin_S"] = cs.linearization.S
+                arrays[f"c{ci}/pool_y"] = cs.pool_y
+                arrays[f"c{ci}/pool_u"] = cs.pool_u
+        meta = {"iteration": state.iteration, "conditions": list(self.indices),
+                "hidden": list(self.config.policy.hidden), "metrics": state.metrics}
+        path = save_checkpoint(self.run.checkpoint_path(state.iteration), arrays, meta)
+        self.run.write_metrics(state.metrics)
+        return path
+
+    def load(self, k: int) -> TrainState:
+        """The state after iteration k; ConfigError naming the file and field if corrupt."""
+        path = self.run.checkpoint_path(k)
+        arrays, meta = load_checkpoint(path)
+        if meta.get("iteration") != k or meta.get("conditions") != list(self.indices):
+            raise ConfigError(f"{path}: field 'meta' does not belong to iteration {k} of this "
+                              f"run's conditions")
+        if not isinstance(meta.get("metrics"), list) or len(meta["metrics"]) != k:
+            raise ConfigError(f"{path}: field 'meta.metrics' must list {k} iterations")
+        T = self.config.steps
+        conditions = []
+        for ci in range(len(self.indices)):
+            duals = Duals(require(arrays, path, f"c{ci}/lam", (T, 4)),
+                          require(arrays, path, f"c{ci}/nu", (T,)))
+            cs = ConditionState(duals, None, require(arrays, path, f"c{ci}/offline_us", (T, 4)))
+            if f"c{ci}/lin_K" in arrays:
+                cs.linearization = PolicyLinearization(
+                    K=require(arrays, path, f"c{ci}/lin_K", (T, 4, 12)),
+                    k=require(arrays, path, f"c{ci}/lin_k", (T, 4)),
+                    S=require(arrays, path, f"c{ci}/lin_S", (T, 4, 4)))
+                cs.pool_y = require(arrays, path, f"c{ci}/pool_y", (None, T, 12))
+                cs.pool_u = require(arrays, path, f"c{ci}/pool_u", (None, T, 4))
+            conditions.append(cs)
+        net = {name[4:]: value for name, value in arrays.items() if name.startswith("net/")}
+        network = policy_lib.network_from_arrays(net, tuple(meta["hidden"]), str(path))
+        return TrainState(k, conditions, network, require(arrays, path, "sigma_pi", (4, 4)),
+                          meta["metrics"])

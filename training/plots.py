@@ -1,0 +1,144 @@
+"""Training plots as PNG files: progress per iteration and top-down views of flights.
+
+Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no display, no global
+backend switch), so plotting works headless and from any thread. Files are written through a
+temporary name and renamed, so a run folder never holds a half-written PNG.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from numbers import Real
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Polygon
+
+from flightstack.core.world import World
+
+MARGIN_M = 2.0
+"""Space shown around the flight paths in a top-down view."""
+EMPTY_VIEW_M = 5.0
+"""Half-size of the view around the world's start when there are no paths."""
+DPI = 120
+"""Resolution of the PNG files."""
+
+
+def plot_progress(metrics: Sequence[dict], path: str | Path) -> Path:
+    """Mean task cost (top) and crashes (bottom) per iteration; returns the PNG's path.
+
+    Each row of ``metrics`` (metrics.jsonl) may lack any key: a row without ``iteration`` is
+    placed at its index, and a value that is missing, None or not finite is left out of its
+    panel. A panel without values says so.
+    """
+    iterations = [row.get("iteration", i) for i, row in enumerate(metrics)]
+    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
+    cost_ax, crash_ax = fig.subplots(2, 1, sharex=True)
+    x, y = _series(iterations, metrics, "task_cost_mean")
+    cost_ax.plot(x, y, marker="o")
+    _label(cost_ax, "mean task cost", bool(x))
+    x, y = _series(iterations, metrics, "crashes")
+    crash_ax.bar(x, y, color="tab:red")
+    _label(crash_ax, "crashes", bool(x))
+    crash_ax.set_xlabel("iteration")
+    fig.suptitle("training progress")
+    return _save(fig, path)
+
+
+def _label(ax, what: str, has_data: bool) -> None:
+    """Axis label and grid of a progress panel; a note in place of an empty one."""
+    ax.set_ylabel(what)
+    ax.grid(alpha=0.3)
+    if not has_data:
+        ax.text(0.5, 0.5, f"no {what} yet", transform=ax.transAxes, ha="center")
+
+
+def _series(iterations: list, metrics: Sequence[dict], key: str) -> tuple[list, list]:
+    """(iterations, values) of the rows whose ``key`` holds a finite number."""
+    points = [(i, float(row[key])) for i, row in zip(iterations, metrics, strict=True)
+              if isinstance(row.get(key), Real) and math.isfinite(row[key])]
+    return [p[0] for p in points], [p[1] for p in points]
+
+
+def plot_top_down(world: World, paths: Sequence[np.ndarray], path: str | Path,
+                  title: str = "", crashed: Sequence[bool] | None = None) -> Path:
+    """Flight paths seen from above (east right, north up) among the obstacles near them.
+
+    ``paths`` are (n, 3) local NED positions (``PolicyFlight.positions``); each starts with a
+    dot, and a crashed one (``crashed[i]``) ends with an x. Cylinders are drawn as circles,
+    walls as their footprint (segment and thickness, as ``World.walls`` stores them).
+    Returns the PNG's path.
+    """
+    paths = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in paths]
+    crashed = [False] * len(paths) if crashed is None else list(crashed)
+    if len(crashed) != len(paths):
+        raise ValueError(f"{len(crashed)} crash flags for {len(paths)} paths")
+    north_lim, east_lim = _view(world, paths)
+    fig = Figure(figsize=(7.0, 7.0), layout="constrained")
+    ax = fig.subplots()
+    _draw_obstacles(ax, world, north_lim, east_lim)
+    for i, (p, hit) in enumerate(zip(paths, crashed, strict=True)):
+        line, = ax.plot(p[:, 1], p[:, 0], linewidth=1.2)
+        ax.plot(p[0, 1], p[0, 0], "o", color=line.get_color(), markersize=3,
+                label="start" if i == 0 else None)
+        if hit:
+            ax.plot(p[-1, 1], p[-1, 0], "x", color="red", markersize=9, markeredgewidth=2,
+                    label="crash" if not any(crashed[:i]) else None)
+    ax.set_xlim(*east_lim)
+    ax.set_ylim(*north_lim)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    if paths:
+        ax.legend(loc="upper right")
+    ax.set_title(title or f"{world.name}: {len(paths)} flights, {sum(crashed)} crashed")
+    return _save(fig, path)
+
+
+def _view(world: World, paths: list[np.ndarray]) -> tuple[tuple, tuple]:
+    """(north limits, east limits) of the paths plus MARGIN_M, or around the world's start."""
+    if not paths:
+        n, e = world.start.north_m, world.start.east_m
+        return (n - EMPTY_VIEW_M, n + EMPTY_VIEW_M), (e - EMPTY_VIEW_M, e + EMPTY_VIEW_M)
+    points = np.concatenate(paths)
+    low = points[:, :2].min(axis=0) - MARGIN_M
+    high = points[:, :2].max(axis=0) + MARGIN_M
+    return (low[0], high[0]), (low[1], high[1])
+
+
+def _draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> None:
+    """Cylinders and walls of ``world.obstacles_near`` the view's centre, covering the view."""
+    centre_n, centre_e = 0.5 * sum(north_lim), 0.5 * sum(east_lim)
+    radius_m = 0.5 * math.hypot(north_lim[1] - north_lim[0], east_lim[1] - east_lim[0])
+    cylinders, walls = world.obstacles_near(centre_n, centre_e, radius_m)
+    for north_m, east_m, r_m, _height_m in cylinders:
+        ax.add_patch(Circle((east_m, north_m), r_m, facecolor="0.6", edgecolor="0.2"))
+    for from_n, from_e, to_n, to_e, _height_m, thickness_m in walls:
+        ax.add_patch(Polygon(_wall_footprint_en(from_n, from_e, to_n, to_e, thickness_m),
+                             closed=True, facecolor="0.4", edgecolor="0.2", linewidth=1.5))
+
+
+def _wall_footprint_en(from_n: float, from_e: float, to_n: float, to_e: float,
+                       thickness_m: float) -> np.ndarray:
+    """The wall's rectangle (4, 2) in (east, north): the segment widened by the thickness."""
+    start = np.array([from_e, from_n])
+    end = np.array([to_e, to_n])
+    along = (end - start) / max(float(np.linalg.norm(end - start)), 1e-9)
+    side = 0.5 * thickness_m * np.array([-along[1], along[0]])
+    return np.array([start + side, end + side, end - side, start - side])
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    """Render to PNG at ``path`` (parents created), via a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    FigureCanvasAgg(fig)
+    fig.savefig(tmp, format="png", dpi=DPI)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,307 @@
+"""Rollouts at scale on one machine: W vehicle instances, one ground-station worker each.
+
+The trainer owns a ``WorkerPool``. Each worker is a process that starts its own SITL vehicle
+(PX4 instance ``first_instance + w``: API port 14540 + i, system id 1 + i; DESIGN §1) in
+lockstep and instrumented mode, connects to it once, and then flies ``RolloutTask``s from a
+shared queue: it loads the task's ConditionPlan (a pickle in the run folder, cached), flies
+the episode with the variant's controller (training/controllers.py), writes the rollout
+``.npz`` with the flight's ``.tlog`` beside it, and reports a ``RolloutResult``.
+
+Faults: a flight that ends incomplete (the vehicle vanished or left OFFBOARD) is flown again
+on a freshly started vehicle, up to ATTEMPTS times; a worker process that dies is replaced
+and its task queued again. Vehicles are started with PR_SET_PDEATHSIG, and workers watch their
+parent, so nothing outlives a trainer killed with SIGKILL.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import multiprocessing as mp
+import os
+import pickle
+import queue
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flightstack.core.params import nominal_model
+from flightstack.core.world import make_world
+from groundstation.client import VehicleClient, VehicleError
+from groundstation.cost import TaskCost
+from groundstation.episode import StartState, fly_episode
+from groundstation.model import Model
+from groundstation.rollout import RolloutMeta
+from training.config import TrainConfig
+from training.controllers import make_controller
+
+log = logging.getLogger(__name__)
+
+ATTEMPTS = 3
+"""Flights of one task at most (the first and two retries on fresh vehicles)."""
+CONNECT_TIMEOUT_S = 60.0
+"""A fresh vehicle must send its first HEARTBEAT within this (numba loads its cache)."""
+STOP_TIMEOUT_S = 10.0
+"""SIGTERM, then SIGKILL after this."""
+CONTROLLER_CACHE = 64
+"""Controllers a worker keeps (one per condition and iteration it has flown)."""
+PR_SET_PDEATHSIG = 1
+"""Linux prctl option: the signal a process gets when its parent dies."""
+
+
+@dataclass(frozen=True)
+class RolloutTask:
+    """One episode to fly."""
+
+    iteration: int
+    condition: int
+    sample: int
+    start: StartState
+    """x_1 ~ p_i(x_1), drawn by the trainer."""
+    seed: int
+    """Seeds the action noise of this flight."""
+    plan_path: str
+    """Pickled ConditionPlan of the condition and iteration."""
+    out_path: str
+    """Where the rollout .npz goes; the .tlog gets the same stem."""
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """What became of a task."""
+
+    task: RolloutTask
+    ok: bool
+    """A rollout was written (crashed or not)."""
+    crashed: bool
+    steps: int
+    attempts: int
+    """Flights it took (1 unless a vehicle was lost)."""
+    error: str = ""
+    wall_s: float = 0.0
+
+
+def die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when its parent exits (no-op elsewhere)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def api_port(instance: int) -> int:
+    """Where the vehicle of PX4 instance i sends its API link (14540 + i)."""
+    return 14540 + instance
+
+
+class VehicleInstance:
+    """One SITL vehicle process in lockstep, started and stopped by pid."""
+
+    def __init__(self, instance: int, config: TrainConfig, log_path: Path):
+        self.instance = instance
+        self.config = config
+        self.log_path = log_path
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> VehicleClient:
+        """Start the process and connect its API link (VehicleTimeout if it never answers)."""
+        cmd = [sys.executable, "-m", "flightstack", "--instance", str(self.instance),
+               "--world", self.config.task, "--model-error", self.config.model_error,
+               "--api-link", "instrumented", "--lockstep", "--no-tlog"]
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.log_path, "ab") as out:
+            self.proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                         preexec_fn=die_with_parent)
+        return VehicleClient.connect(api_port(self.instance), 1 + self.instance,
+                                     timeout_s=CONNECT_TIMEOUT_S)
+
+    def alive(self) -> bool:
+        """The process runs."""
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self) -> None:
+        """SIGTERM, wait, SIGKILL if needed (idempotent)."""
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+
+
+class Flyer:
+    """A worker's state: its vehicle, link, model and controllers."""
+
+    def __init__(self, instance: int, config: TrainConfig, log_dir: Path):
+        self.config = config
+        self.params = nominal_model(config.model_error)
+        self.model = Model(self.params)
+        self.task_cost = TaskCost.for_world(make_world(config.task), self.params)
+        self.vehicle = VehicleInstance(instance, config, log_dir / f"vehicle_{instance}.log")
+        self.link: VehicleClient | None = None
+        self._controllers: dict[str, object] = {}
+
+    def close(self) -> None:
+        """Close the link and stop the vehicle."""
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+        self.vehicle.stop()
+
+    def _restart(self) -> None:
+        self.close()
+        self.link = self.vehicle.start()
+
+    def controller(self, plan_path: str):
+        """The controller of a plan file, built once (the MPC keeps its compiled kernels)."""
+        if plan_path not in self._controllers:
+            if len(self._controllers) >= CONTROLLER_CACHE:
+                self._controllers.clear()
+            with open(plan_path, "rb") as f:
+                plan = pickle.load(f)
+            self._controllers[plan_path] = make_controller(
+                self.config.variant, plan, self.model, self.task_cost, self.config.mpc,
+                self.config.steps)
+        return self._controllers[plan_path]
+
+    def fly(self, task: RolloutTask) -> RolloutResult:
+        """Fly a task, retrying on a fresh vehicle after an incomplete flight."""
+        wall0 = time.monotonic()
+        meta = RolloutMeta(condition=task.condition, sample=task.sample,
+                           iteration=task.iteration, model_error=self.config.model_error,
+                           world=self.config.task, cost=self.config.variant)
+        out = Path(task.out_path)
+        rollout, error = None, ""
+        for attempt in range(1, ATTEMPTS + 1):
+            try:
+                if self.link is None or not self.vehicle.alive():
+                    self._restart()
+                self.link.drain()
+                self.link.log_to(out.with_suffix(".tlog"))
+                rollout = fly_episode(self.link, self.controller(task.plan_path), task.start,
+                                      self.config.steps, np.random.default_rng(task.seed),
+                                      self.config.mpc.noise_scale, meta, params=self.params)
+                self.link.log_to(None)
+            except (VehicleError, OSError) as exc:
+                error = f"{type(exc).__name__}: {exc}"
+                rollout = None
+            if rollout is not None and rollout.complete:
+                break
+            log.warning("rollout %s attempt %d incomplete (%s); restarting vehicle %d",
+                        out.name, attempt, error or "vehicle lost", self.vehicle.instance)
+            self.close()
+        if rollout is None or not rollout.complete:
+            return RolloutResult(task, False, False, 0 if rollout is None else rollout.steps,
+                                 attempt, error or "incomplete after every attempt",
+                                 time.monotonic() - wall0)
+        rollout.save(out)
+        return RolloutResult(task, True, bool(rollout.crashed), rollout.steps, attempt, "",
+                             time.monotonic() - wall0)
+
+
+def worker_main(instance: int, config: TrainConfig, log_dir: str, tasks, results) -> None:
+    """A worker process: fly tasks until a None arrives or the parent dies."""
+    die_with_parent()
+    parent = os.getppid()
+    logging.basicConfig(level=logging.WARNING, filename=str(Path(log_dir) / f"worker_{instance}"
+                                                          ".log"),
+                        format="%(asctime)s %(name)s: %(message)s")
+    flyer = Flyer(instance, config, Path(log_dir))
+    try:
+        while os.getppid() == parent:
+            try:
+                task = tasks.get(timeout=1.0)
+            except queue.Empty:
+                continue
+            if task is None:
+                break
+            results.put(("start", instance, task))
+            try:
+                result = flyer.fly(task)
+            except Exception as exc:  # a bad plan or file: report it, keep serving
+                log.exception("rollout %s failed", task.out_path)
+                result = RolloutResult(task, False, False, 0, 1, f"{type(exc).__name__}: {exc}")
+            results.put(("done", instance, result))
+    finally:
+        flyer.close()
+
+
+class WorkerPool:
+    """W worker processes sharing one task queue (module docstring)."""
+
+    def __init__(self, config: TrainConfig, log_dir: Path, workers: int):
+        self.config = config
+        self.log_dir = log_dir
+        self.instances = [config.first_instance + w for w in range(workers)]
+        self._ctx = mp.get_context("spawn")
+        self._tasks = self._ctx.Queue()
+        self._results = self._ctx.Queue()
+        self._procs: dict[int, mp.Process] = {}
+
+    def __enter__(self) -> WorkerPool:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for instance in self.instances:
+            self._spawn(instance)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _spawn(self, instance: int) -> None:
+        proc = self._ctx.Process(target=worker_main, name=f"rollout-worker-{instance}",
+                                 args=(instance, self.config, str(self.log_dir), self._tasks,
+                                       self._results), daemon=True)
+        proc.start()
+        self._procs[instance] = proc
+
+    def run(self, tasks: list[RolloutTask],
+            progress: Callable[[RolloutResult], None] | None = None) -> list[RolloutResult]:
+        """Fly every task; results in the tasks' order. Dead workers are replaced."""
+        for task in tasks:
+            self._tasks.put(task)
+        flying: dict[int, RolloutTask] = {}
+        done: dict[str, RolloutResult] = {}
+        while len(done) < len(tasks):
+            try:
+                kind, instance, item = self._results.get(timeout=1.0)
+            except queue.Empty:
+                self._replace_dead(flying)
+                continue
+            if kind == "start":
+                flying[instance] = item
+            else:
+                flying.pop(instance, None)
+                done[item.task.out_path] = item
+                if progress is not None:
+                    progress(item)
+        return [done[t.out_path] for t in tasks]
+
+    def _replace_dead(self, flying: dict[int, RolloutTask]) -> None:
+        for instance, proc in list(self._procs.items()):
+            if proc.is_alive():
+                continue
+            log.error("rollout worker %d died (exit code %s); starting a new one", instance,
+                      proc.exitcode)
+            if instance in flying:
+                self._tasks.put(flying.pop(instance))
+            self._spawn(instance)
+
+    def close(self) -> None:
+        """Stop every worker (each stops its vehicle)."""
+        for _ in self._procs:
+            self._tasks.put(None)
+        deadline = time.monotonic() + 2 * STOP_TIMEOUT_S
+        for proc in self._procs.values():
+            proc.join(max(deadline - time.monotonic(), 0.1))
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(STOP_TIMEOUT_S)
+        self._procs.clear()

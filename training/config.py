@@ -21,6 +21,7 @@ from pathlib import Path
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS
 from groundstation.conditions import CONDITION_WORLDS, conditions
+from training.linearization import PriorSettings
 
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
 """The paper's Table 1 variants (reference §9g)."""
@@ -70,20 +71,6 @@ class DualSettings:
     """Mode 3 factor for a small KL."""
     nu_increase: float = 2.0
     """Mode 3 factor for a large KL."""
-
-
-@dataclass(frozen=True)
-class PriorSettings:
-    """The GMM prior of the linearized policy π̂ (reference §3.2)."""
-
-    min_samples_per_cluster: int = 20
-    """Points per GMM cluster at least."""
-    max_clusters: int = 50
-    """Clusters at most."""
-    max_samples: int = 20
-    """Trajectories kept in the GMM's pool."""
-    strength: float = 1.0
-    """Prior strength m."""
 
 
 @dataclass(frozen=True)
@@ -143,7 +130,7 @@ class TrainConfig:
 
 
 _CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS}
-_POSITIVE = {"iterations", "samples", "steps", "evaluate_steps", "horizon", "iterations",
+_POSITIVE = {"iterations", "samples", "steps", "evaluate_steps", "horizon",
              "batches", "batch_size", "learning_rate", "initial_nu", "nu_decrease",
              "nu_increase", "min_samples_per_cluster", "max_clusters", "max_samples",
              "strength"}

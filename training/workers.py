@@ -213,7 +213,7 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, tasks, results
     parent = os.getppid()
     logging.basicConfig(level=logging.WARNING, filename=str(Path(log_dir) / f"worker_{instance}"
                                                           ".log"),
-                        format="%(asctime)s %(name)s: %(message)s")
+                        format="%(asctime)s %(name)s: %(message)s", force=True)
     flyer = Flyer(instance, config, Path(log_dir))
     try:
         while os.getppid() == parent:

@@ -1,0 +1,63 @@
+"""The training config (training/config.py): presets, round trip, errors naming the field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from flightstack.core.errors import ConfigError
+from training.config import TrainConfig, config_from_toml, load_config, to_toml
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def test_presets_have_the_papers_settings():
+    cylinder = load_config(CONFIGS / "cylinder.toml")
+    hallway = load_config(CONFIGS / "hallway.toml")
+    assert (len(cylinder.condition_indices()), cylinder.samples, cylinder.steps,
+            cylinder.iterations) == (18, 4, 150, 5)
+    assert (len(hallway.condition_indices()), hallway.samples, hallway.steps,
+            hallway.iterations) == (6, 4, 150, 5)
+    assert cylinder.policy.hidden == (40, 40)
+    assert (cylinder.policy.batches, cylinder.policy.batch_size) == (20000, 50)
+    assert cylinder.variant == "mpc-surrogate"
+    smoke = load_config(CONFIGS / "smoke.toml")
+    assert smoke.condition_indices() == (0, 8, 17)
+
+
+def test_to_toml_round_trips():
+    config = load_config(CONFIGS / "smoke.toml")
+    assert config_from_toml(to_toml(config)) == config
+    assert config_from_toml(to_toml(TrainConfig())) == TrainConfig()
+
+
+@pytest.mark.parametrize("text, message", [
+    ("iterationz = 3", "unknown key 'iterationz'"),
+    ("[policy]\nbatchez = 3", "unknown key 'batchez' in \\[policy\\]"),
+    ("[gmm]\nx = 1", "unknown key 'gmm'"),
+    ("variant = 'mpc'", "variant: must be one of offline, mpc-true-cost, mpc-surrogate"),
+    ("model_error = 'wind'", "model_error: must be one of"),
+    ("samples = 0", "samples: must be > 0"),
+    ("samples = 2.5", "samples: expected an integer"),
+    ("[policy]\nlearning_rate = -1.0", "\\[policy\\] learning_rate: must be > 0"),
+    ("[policy]\nhidden = []", "hidden: expected a non-empty array"),
+    ("[mpc]\nnoise_scale = nan", "noise_scale: must be finite"),
+    ("steps = 10\n[mpc]\nhorizon = 20", "horizon \\(20\\) exceeds steps \\(10\\)"),
+    ("policy = 3", "\\[policy\\] must be a table"),
+    ("task = ", "not valid TOML"),
+])
+def test_errors_name_the_file_and_field(text, message):
+    with pytest.raises(ConfigError, match=message):
+        config_from_toml(text, "my.toml")
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(ConfigError, match="nope.toml: cannot read"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_fewer_conditions_are_spread_over_the_set():
+    assert config_from_toml("conditions = 2").condition_indices() == (0, 17)
+    assert config_from_toml("task = 'hallway'\nconditions = 0").condition_indices() == tuple(
+        range(6))

@@ -569,6 +569,83 @@ def _tracking_kernel(X, mu, precision, offset, derivatives):
     return costs, lx, lxx
 
 
+@njit(cache=True)
+def _cholesky(a, lower):
+    """Lower Cholesky factor of a symmetric a into ``lower``; False if a is not PD."""
+    n = a.shape[0]
+    for j in range(n):
+        d = a[j, j]
+        for k in range(j):
+            d -= lower[j, k] * lower[j, k]
+        if not d > 0.0:
+            return False
+        lower[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= lower[i, k] * lower[j, k]
+            lower[i, j] = s / lower[j, j]
+        for i in range(j):
+            lower[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _floored_precision(sigma, floor):
+    """(Σ_t⁻¹, ½ log det 2πΣ_t) of symmetrized Σ_t with eigenvalues floored at ``floor``.
+
+    Σ − floor·I positive definite means no eigenvalue is floored: then the inverse comes from
+    a Cholesky factor (≈ 2 µs for 12 × 12). Otherwise an eigendecomposition floors it. Either
+    way the result is that of the floored eigendecomposition (TrackingCost's docstring); the
+    propagated covariances of the MPC take the fast path at every step but the first.
+    """
+    n, d = sigma.shape[0], sigma.shape[1]
+    precision = np.empty((n, d, d))
+    log_normalizer = np.empty(n)
+    sym = np.empty((d, d))
+    shifted = np.empty((d, d))
+    lower = np.zeros((d, d))
+    inv_lower = np.zeros((d, d))
+    log_2pi = math.log(2.0 * math.pi)
+    for t in range(n):
+        for i in range(d):
+            for j in range(d):
+                sym[i, j] = 0.5 * (sigma[t, i, j] + sigma[t, j, i])
+                shifted[i, j] = sym[i, j] - (floor if i == j else 0.0)
+        if _cholesky(shifted, lower) and _cholesky(sym, lower):
+            logdet = 0.0
+            for i in range(d):
+                logdet += 2.0 * math.log(lower[i, i])
+                inv_lower[i, i] = 1.0 / lower[i, i]
+                for j in range(i):
+                    s = 0.0
+                    for k in range(j, i):
+                        s -= lower[i, k] * inv_lower[k, j]
+                    inv_lower[i, j] = s / lower[i, i]
+            for i in range(d):
+                for j in range(i, d):
+                    s = 0.0
+                    for k in range(j, d):
+                        s += inv_lower[k, i] * inv_lower[k, j]
+                    precision[t, i, j] = s
+                    precision[t, j, i] = s
+        else:
+            values, vectors = np.linalg.eigh(sym)
+            logdet = 0.0
+            for k in range(d):
+                values[k] = max(values[k], floor)
+                logdet += math.log(values[k])
+            for i in range(d):
+                for j in range(i, d):
+                    s = 0.0
+                    for k in range(d):
+                        s += vectors[i, k] * vectors[j, k] / values[k]
+                    precision[t, i, j] = s
+                    precision[t, j, i] = s
+        log_normalizer[t] = 0.5 * (d * log_2pi + logdet)
+    return precision, log_normalizer
+
+
 class TrackingCost:
     """The tracking part of the MPC's surrogate cost, paper eq. (5) (reference §6.2):
 
@@ -603,14 +680,13 @@ class TrackingCost:
             raise ValueError("TrackingCost: mu and sigma must be finite")
         if not (math.isfinite(variance_floor) and variance_floor > 0.0):
             raise ValueError(f"TrackingCost: variance_floor must be > 0, got {variance_floor!r}")
-        eigenvalues, vectors = np.linalg.eigh(0.5 * (sigma + np.swapaxes(sigma, 1, 2)))
-        eigenvalues = np.maximum(eigenvalues, variance_floor)
-        precision = (vectors / eigenvalues[:, None, :]) @ np.swapaxes(vectors, 1, 2)
+        precision, log_normalizer = _floored_precision(np.ascontiguousarray(sigma),
+                                                       float(variance_floor))
         self.mu = mu
         """Means μ_t (T+1, 13)."""
-        self.precision = np.ascontiguousarray(0.5 * (precision + np.swapaxes(precision, 1, 2)))
+        self.precision = precision
         """Σ_t⁻¹ (T+1, 12, 12) after the eigenvalue floor."""
-        self.log_normalizer = 0.5 * np.sum(np.log(2.0 * math.pi * eigenvalues), axis=1)
+        self.log_normalizer = log_normalizer
         """½ log det(2π Σ_t) (T+1,) after the eigenvalue floor."""
 
     def _check(self, X: np.ndarray, U: np.ndarray) -> None:

@@ -238,7 +238,8 @@ class ILQG:
         steps = us.shape[0]
         gains = np.zeros((steps, 4, 12))
         ff = np.zeros((steps, 4))
-        quu = np.tile(np.eye(4), (steps, 1, 1))
+        quu = np.zeros((steps, 4, 4))
+        quu[:, range(4), range(4)] = 1.0
         history = [j]
         converged = False
         done = 0

@@ -1,0 +1,114 @@
+"""``mpcgps train`` end to end on real vehicle processes (python -m training).
+
+The smoke config trains and exports; a trainer killed with SIGKILL takes its workers and
+vehicles with it, and ``--resume`` finishes the run with every iteration's rollouts and
+metrics exactly once.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from flightstack.core.policyfile import check_policy_model
+from tests.process.training_harness import free_instances, small_config, vehicle_pids
+
+
+def train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "training", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def only_run(runs: Path) -> Path:
+    (run,) = list(runs.iterdir())
+    return run
+
+
+def test_smoke_config_trains_and_exports(tmp_path):
+    first = free_instances(2)
+    config = small_config(tmp_path, first)
+    result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = only_run(tmp_path / "runs")
+    metrics = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["iteration"] for m in metrics] == [1, 2]
+    for m in metrics:
+        assert m["rollouts"] == 6 and m["crashes"] == 0
+        assert set(m["wall_s"]) >= {"offline", "rollouts", "sgd", "fit", "duals", "total"}
+    for k in (1, 2):
+        rollouts = sorted((run / f"iter_{k:02d}" / "rollouts").glob("*.npz"))
+        assert len(rollouts) == 6
+        assert all(r.with_suffix(".tlog").stat().st_size > 0 for r in rollouts)
+    meta = check_policy_model(run / "policy.onnx")
+    assert meta["task"] == "cylinder" and meta["iterations"] == 2
+    session = ort.InferenceSession(str(run / "policy.onnx"))
+    o = np.zeros((3, 40), np.float32)
+    o[:, :30] = 5.0
+    o[:, 30] = 1.5
+    o[:, 33] = 1.0
+    u = session.run(None, {"observation": o})[0]
+    assert u.shape == (3, 4) and np.all((u >= 100) & (u <= 1100))
+    assert np.all(np.abs(u - 794) < 100)  # near hover for a level flight in free space
+    for png in ("progress.png", "rollouts.png", "policy_flights.png"):
+        assert (run / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "training crashes: 0 in 12 rollouts" in result.stdout
+    assert all(not vehicle_pids(i) for i in (first, first + 1))
+
+
+def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
+    first = free_instances(2)
+    config = small_config(tmp_path, first, iterations=3, conditions=2, steps=40,
+                          evaluate_steps=40)
+    proc = subprocess.Popen([sys.executable, "-m", "training", str(config), "--runs",
+                             str(tmp_path / "runs"), "--workers", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline:
+            runs = list((tmp_path / "runs").glob("*"))
+            if runs and list((runs[0] / "iter_02" / "rollouts").glob("*.npz")):
+                break
+            assert proc.poll() is None, "the trainer exited before iteration 2"
+            time.sleep(0.05)
+        else:
+            raise AssertionError("iteration 2 never started")
+        run = runs[0]
+        first_checkpoint = (run / "iter_01" / "checkpoint.npz").read_bytes()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 20
+    while any(vehicle_pids(i) for i in (first, first + 1)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(vehicle_pids(i) for i in (first, first + 1)), "vehicles outlived the trainer"
+    assert not (run / "iter_02" / "checkpoint.npz").exists()
+
+    result = train("--resume", str(run), "--workers", "2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "resuming" in result.stderr and "after iteration 1" in result.stderr
+    metrics = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["iteration"] for m in metrics] == [1, 2, 3]
+    assert (run / "iter_01" / "checkpoint.npz").read_bytes() == first_checkpoint
+    for k in (1, 2, 3):
+        names = sorted(p.name for p in (run / f"iter_{k:02d}" / "rollouts").glob("*.npz"))
+        assert names == ["c00_s0.npz", "c00_s1.npz", "c17_s0.npz", "c17_s1.npz"]
+        assert not list((run / f"iter_{k:02d}").rglob("*.tmp"))
+    check_policy_model(run / "policy.onnx")
+
+
+def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("samplez = 3\n")
+    result = train(str(bad), "--runs", str(tmp_path / "runs"))
+    assert result.returncode == 2 and "bad.toml: unknown key 'samplez'" in result.stderr
+    result = train("--resume", str(tmp_path))
+    assert result.returncode == 2 and "not a run folder" in result.stderr

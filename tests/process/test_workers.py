@@ -1,0 +1,70 @@
+"""Rollout workers on real vehicles (training/workers.py): a vehicle killed mid-flight.
+
+The worker notices the lost vehicle, starts a fresh one on the same PX4 instance and flies
+the episode again; every task still yields a complete rollout and its tlog.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import threading
+import time
+
+from flightstack.core.params import iris_plus
+from flightstack.core.world import make_world
+from groundstation.conditions import condition
+from groundstation.cost import TaskCost, TaskTargets
+from groundstation.episode import StartState
+from groundstation.ilqg import ILQG
+from groundstation.model import Model
+from groundstation.warmstart import stabilized_hover_controls
+from tests.process.training_harness import free_instances, vehicle_pids
+from training.config import config_from_toml
+from training.controllers import ConditionPlan
+from training.workers import RolloutTask, WorkerPool
+
+STEPS = 150
+
+
+def plan_file(tmp_path, index):
+    """An offline plan of a cylinder condition, pickled as the trainer does."""
+    params = iris_plus()
+    model, world = Model(params), make_world("cylinder")
+    targets = TaskTargets.from_world(world)
+    x0 = condition("cylinder", index).initial_state()
+    us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m,
+                                    STEPS)
+    solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0, final_pass=True)
+    path = tmp_path / f"c{index}.pkl"
+    path.write_bytes(pickle.dumps(ConditionPlan(index, solution, None)))
+    return path
+
+
+def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tmp_path):
+    instance = free_instances(1)
+    config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {instance}\n")
+    plan = plan_file(tmp_path, 4)
+    c = condition("cylinder", 4)
+    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, str(plan),
+                         str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
+    killed = []
+
+    def kill_during_the_second_flight(result):
+        if result.task.sample == 0:
+            def kill():
+                time.sleep(0.1)
+                for pid in vehicle_pids(instance):
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+            threading.Thread(target=kill, daemon=True).start()
+
+    with WorkerPool(config, tmp_path / "logs", 1) as pool:
+        results = pool.run(tasks, kill_during_the_second_flight)
+    assert killed, "no vehicle process was found to kill"
+    assert [r.ok for r in results] == [True, True, True]
+    assert [r.steps for r in results] == [STEPS] * 3
+    assert results[0].attempts == 1 and sum(r.attempts for r in results) == 4
+    assert all((tmp_path / f"c4_s{j}.tlog").stat().st_size > 0 for j in range(3))
+    assert not vehicle_pids(instance)

@@ -1,0 +1,168 @@
+"""policy.onnx: onnxruntime computes what torch does, the file passes the contract, and every
+broken file is refused with a message naming the fault; the contract imports without torch."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import onnxruntime
+import pytest
+
+from flightstack.core.layout import CONTROL_PERIOD_S, OBSERVATION
+from flightstack.core.policyfile import (
+    KEY_CONTROL_PERIOD,
+    KEY_OBSERVATION,
+    KEY_TRAINING,
+    PolicyFileError,
+    check_policy_model,
+)
+from training import policy as pl
+from training.export import export_policy
+
+TRAINING = {"task": "cylinder", "model_error": "mass", "variant": "mpc-surrogate",
+            "iterations": 5, "seed": 3, "commit": "0123abc"}
+
+
+@pytest.fixture(scope="module")
+def network():
+    """A small trained network with a nonlinear fit (so every layer matters)."""
+    rng = np.random.default_rng(0)
+    o = rng.normal(0, 1, (500, OBSERVATION.size)) * rng.uniform(0.1, 3, OBSERVATION.size)
+    u = 790 + 50 * np.tanh(o[:, :4] + o[:, 30:34])
+    net = pl.PolicyNetwork((40, 40), seed=1)
+    net.fit_normalization(o, u)
+    pl.train_policy(net, o, u, np.tile(1e-3 * np.eye(4), (500, 1, 1)), np.ones(500),
+                    batches=300, seed=2)
+    return net
+
+
+@pytest.fixture(scope="module")
+def exported(network, tmp_path_factory):
+    return export_policy(network, tmp_path_factory.mktemp("export") / "policy.onnx", TRAINING)
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+def test_onnxruntime_matches_torch(network, exported, batch):
+    rng = np.random.default_rng(batch)
+    o = (network.observation_mean.numpy()
+         + rng.normal(0, 2, (batch, OBSERVATION.size)) / network.observation_scale.numpy())
+    o = o.astype(np.float32)
+    session = onnxruntime.InferenceSession(str(exported), providers=["CPUExecutionProvider"])
+    out = session.run(["rotor_speed_rad_s"], {"observation": o})[0]
+    assert out.dtype == np.float32 and out.shape == (batch, 4)
+    assert np.max(np.abs(out - pl.predict(network, o))) <= 1e-5
+    assert np.ptp(out) > 1.0  # the observations do change the output
+
+
+def test_clamp_and_normalization_are_in_the_graph(network, exported):
+    session = onnxruntime.InferenceSession(str(exported), providers=["CPUExecutionProvider"])
+    far = np.tile(network.observation_mean.numpy(), (2, 1)).astype(np.float32)
+    far[0, :30], far[1, :30] = 1e4, -1e4
+    out = session.run(None, {"observation": far})[0]
+    assert out.min() == 100.0 and out.max() == 1100.0
+    assert np.array_equal(out, pl.predict(network, far))
+
+
+def test_exported_file_passes_the_contract(exported):
+    assert check_policy_model(exported) == TRAINING
+    model = onnx.load(exported)
+    props = {p.key: p.value for p in model.metadata_props}
+    assert props[KEY_OBSERVATION].split(",") == list(OBSERVATION.names)
+    assert float(props[KEY_CONTROL_PERIOD]) == CONTROL_PERIOD_S
+    assert json.loads(props[KEY_TRAINING]) == TRAINING
+    assert [o.version for o in model.opset_import if o.domain in ("", "ai.onnx")] == [17]
+    assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param
+
+
+def edited(path, edit):
+    """The model at path after edit(model) (in place)."""
+    model = onnx.load(path)
+    edit(model)
+    return model
+
+
+def set_prop(key, value):
+    def edit(model):
+        for p in model.metadata_props:
+            if p.key == key:
+                p.value = value
+    return edit
+
+
+def drop_prop(key):
+    def edit(model):
+        keep = [p for p in model.metadata_props if p.key != key]
+        del model.metadata_props[:]
+        model.metadata_props.extend(keep)
+    return edit
+
+
+def rename_input(model):
+    for node in model.graph.node:
+        node.input[:] = ["obs" if i == "observation" else i for i in node.input]
+    model.graph.input[0].name = "obs"
+
+
+def fixed_batch(model):
+    for value in (model.graph.input[0], model.graph.output[0]):
+        value.type.tensor_type.shape.dim[0].dim_value = 1
+
+
+def old_opset(model):
+    model.opset_import[0].version = 16
+
+
+RENAMED = ",".join(("range_0_m", "range_2_m", "range_1_m") + OBSERVATION.names[3:])
+TRAINING_NO_SEED = json.dumps({k: v for k, v in TRAINING.items() if k != "seed"})
+
+
+@pytest.mark.parametrize("edit, message", [
+    (drop_prop(KEY_TRAINING), r"metadata keys \['mpcgps.training'\] missing"),
+    (drop_prop(KEY_OBSERVATION), r"metadata keys \['mpcgps.observation'\] missing"),
+    (set_prop(KEY_OBSERVATION, RENAMED),
+     r"'mpcgps.observation' .* first difference at 1: 'range_2_m' != 'range_1_m'"),
+    (set_prop(KEY_OBSERVATION, ",".join(OBSERVATION.names[:39])),
+     r"'mpcgps.observation' lists 39 names, expected 40"),
+    (set_prop(KEY_CONTROL_PERIOD, "0.1"), r"'mpcgps.control_period_s' is '0.1'"),
+    (set_prop(KEY_TRAINING, "{not json"), r"'mpcgps.training' is not valid JSON"),
+    (set_prop(KEY_TRAINING, TRAINING_NO_SEED), r"'mpcgps.training' is missing keys \['seed'\]"),
+    (rename_input, r"graph inputs are \['obs'\], expected \['observation'\]"),
+    (fixed_batch, r"'observation' has shape \[1, 40\], expected \[N, 40\] with a dynamic"),
+    (old_opset, r"opset 16, need >= 17"),
+])
+def test_broken_models_are_refused(exported, tmp_path, edit, message):
+    model = edited(exported, edit)
+    with pytest.raises(PolicyFileError, match=message):
+        check_policy_model(model)
+    onnx.save(model, tmp_path / "broken.onnx")
+    with pytest.raises(PolicyFileError, match=f"broken.onnx: {message}"):
+        check_policy_model(tmp_path / "broken.onnx")
+
+
+def test_truncated_and_missing_files_are_refused(exported, tmp_path):
+    data = exported.read_bytes()
+    truncated = tmp_path / "truncated.onnx"
+    truncated.write_bytes(data[:len(data) // 2])
+    with pytest.raises(PolicyFileError, match="truncated.onnx: not an ONNX file or corrupt"):
+        check_policy_model(truncated)
+    with pytest.raises(PolicyFileError, match="nowhere.onnx: no such policy file"):
+        check_policy_model(tmp_path / "nowhere.onnx")
+
+
+def test_a_failed_export_leaves_the_old_file(network, exported, tmp_path):
+    target = tmp_path / "policy.onnx"
+    target.write_bytes(exported.read_bytes())
+    with pytest.raises(PolicyFileError, match="missing keys \\['commit'\\]"):
+        export_policy(network, target, {k: v for k, v in TRAINING.items() if k != "commit"})
+    assert target.read_bytes() == exported.read_bytes()
+    with pytest.raises(RuntimeError, match="no fitted normalization"):
+        export_policy(pl.PolicyNetwork(), target, TRAINING)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy.onnx"]
+
+
+def test_the_contract_imports_without_torch():
+    code = ("import flightstack.core.policyfile, sys; "
+            "assert 'torch' not in sys.modules and 'training' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -66,14 +66,15 @@ def kl_controller_to_policy(mu_p: np.ndarray, quu: np.ndarray, mu_pi: np.ndarray
                             sigma_pi: np.ndarray) -> np.ndarray:
     """KL(p(u|x) ‖ π(u|o)) per sample (M, T) (reference §1.4).
 
-    p = N(μ_p, Q̃uu⁻¹), π = N(μ_π, Σ_π) with one Σ_π (4, 4):
-    ½[tr(Σ_π⁻¹ Σ_p) + dᵀ Σ_π⁻¹ d − 4 + log|Σ_π| − log|Σ_p|], d = μ_π − μ_p.
+    p = N(μ_p, Q̃uu⁻¹), π = N(μ_π, Σ_π) with Σ_π (4, 4), or (T, 4, 4) for the linearized
+    policy π̂ (its S̄_t): ½[tr(Σ_π⁻¹ Σ_p) + dᵀ Σ_π⁻¹ d − 4 + log|Σ_π| − log|Σ_p|], d = μ_π − μ_p.
     """
+    sigma_pi = np.broadcast_to(sigma_pi, quu.shape)
     p_pi = np.linalg.inv(sigma_pi)
     sigma_p = np.linalg.inv(quu)
     d = mu_pi - mu_p
-    trace = np.einsum("ij,mtji->mt", p_pi, sigma_p)
-    mahalanobis = np.einsum("mti,ij,mtj->mt", d, p_pi, d)
+    trace = np.einsum("mtij,mtji->mt", p_pi, sigma_p)
+    mahalanobis = np.einsum("mti,mtij,mtj->mt", d, p_pi, d)
     logdet_pi = np.linalg.slogdet(sigma_pi)[1]
     logdet_p = -np.linalg.slogdet(quu)[1]
     return 0.5 * (trace + mahalanobis - mu_p.shape[-1] + logdet_pi - logdet_p)

@@ -39,7 +39,7 @@ from groundstation.warmstart import stabilized_hover_controls
 from training import policy as policy_lib
 from training.config import TrainConfig
 from training.controllers import ConditionPlan, with_policy
-from training.duals import Duals, policy_target, update_duals
+from training.duals import Duals, kl_controller_to_policy, policy_target, update_duals
 from training.evaluate import PolicyFlight, fly_batch
 from training.linearization import PolicyLinearization, PolicyPrior
 from training.progress import Progress
@@ -139,11 +139,13 @@ class Trainer:
         network, sigma_pi, loss = self._timed("sgd", self.policy_phase, k, state, data)
         mu_pi = self._policy_means(network, data)
         conditions = self._timed("fit", self.fit_phase, k, state, data, mu_pi, sigma_pi)
+        kl_linearized = self._linearized_kl(conditions, data)
         conditions, kl = self._timed("duals", self.dual_phase, conditions, data, mu_pi,
                                      sigma_pi)
         flights = self._timed("evaluate", self.evaluate_policy, network)
         metrics = self._metrics(k, plans, data, kl, conditions, flights, loss,
                                 time.monotonic() - wall0)
+        metrics["kl_linearized_mean"] = kl_linearized
         for ci, plan in enumerate(plans):
             conditions[ci].offline_us = plan.offline.us
         return TrainState(k, conditions, network, sigma_pi, state.metrics + [metrics])
@@ -295,17 +297,41 @@ class Trainer:
                                          pool_y, pool_u))
         return result
 
+    def _controller_means(self, group: list[Rollout]) -> tuple[np.ndarray, np.ndarray]:
+        """μ_p = K x + k (M, T, 4) and Q̃uu (M, T, 4, 4) of the rollouts, identity where not
+        flown (masked out by the callers)."""
+        steps = self.config.steps
+        mu_p = np.zeros((len(group), steps, 4))
+        quu = np.tile(np.eye(4), (len(group), steps, 1, 1))
+        for j, r in enumerate(group):
+            mu_p[j, :r.steps] = np.einsum("tij,tj->ti", r.K, r.x) + r.k
+            quu[j, :r.steps] = r.Quu
+        return mu_p, quu
+
+    def _linearized_kl(self, conditions: list[ConditionState], data: IterationData) -> float:
+        """Mean KL(p ‖ π̂) over the flown steps: the controllers against the refitted
+        linearized policy N(K̄ y(x) + k̄, S̄) at the rollouts' states."""
+        total, count = 0.0, 0
+        for ci, group in enumerate(data.rollouts):
+            lin = conditions[ci].linearization
+            if lin is None:
+                continue
+            mu_p, quu = self._controller_means(group)
+            y = np.zeros((len(group), self.config.steps, 12))
+            for j, r in enumerate(group):
+                y[j, :r.steps] = policy_features(r.x)
+            mu_lin = np.einsum("tij,mtj->mti", lin.K, y) + lin.k
+            kl = kl_controller_to_policy(mu_p, quu, mu_lin, np.asarray(lin.S))
+            total += float(kl[data.valid[ci]].sum())
+            count += int(data.valid[ci].sum())
+        return total / max(count, 1)
+
     def dual_phase(self, conditions: list[ConditionState], data: IterationData,
                    mu_pi: list[np.ndarray], sigma_pi: np.ndarray):
         """λ_i and ν_i per condition; the mean KL(p‖π) of each condition."""
         kls = []
         for ci, group in enumerate(data.rollouts):
-            steps = self.config.steps
-            mu_p = np.zeros((len(group), steps, 4))
-            quu = np.tile(np.eye(4), (len(group), steps, 1, 1))
-            for j, r in enumerate(group):
-                mu_p[j, :r.steps] = np.einsum("tij,tj->ti", r.K, r.x) + r.k
-                quu[j, :r.steps] = r.Quu
+            mu_p, quu = self._controller_means(group)
             cs = conditions[ci]
             duals, kl = update_duals(cs.duals, mu_pi[ci], mu_p, quu, data.valid[ci], sigma_pi,
                                      self.config.duals)

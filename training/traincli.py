@@ -27,6 +27,7 @@ log = logging.getLogger(__name__)
 
 COLUMNS = (("iteration", "k", "{}"), ("crashes", "crashes", "{}"),
            ("task_cost_mean", "cost/step", "{:.1f}"), ("kl_mean", "KL(p||pi)", "{:.3g}"),
+           ("kl_linearized_mean", "KL(p||pi_hat)", "{:.3g}"),
            ("nu_mean", "nu mean", "{:.3g}"), ("policy_crashes", "policy crashes", "{}"),
            ("policy_loss", "loss", "{:.3g}"))
 """Summary table: metric key, header, format."""

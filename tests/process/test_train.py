@@ -8,6 +8,7 @@ metrics exactly once.
 from __future__ import annotations
 
 import json
+import pickle
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 
 from flightstack.core.policyfile import check_policy_model
 from tests.process.training_harness import free_instances, small_config, vehicle_pids
@@ -112,3 +114,22 @@ def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
     assert result.returncode == 2 and "bad.toml: unknown key 'samplez'" in result.stderr
     result = train("--resume", str(tmp_path))
     assert result.returncode == 2 and "not a run folder" in result.stderr
+
+
+@pytest.mark.parametrize("variant", ["offline", "mpc-true-cost"])
+def test_the_other_variants_train_with_the_policy_terms(tmp_path, variant):
+    """Table 1's other rollout controllers: iteration 2 plans and flies with −ν log π̂ − uᵀλ."""
+    first = free_instances(2)
+    config = small_config(tmp_path, first, variant=variant, conditions=2, steps=40,
+                          evaluate_steps=40)
+    result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = only_run(tmp_path / "runs")
+    assert run.name.startswith(f"cylinder__none__{variant}__0__")
+    metrics = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["rollouts"] for m in metrics] == [4, 4]
+    assert metrics[1]["kl_linearized_mean"] > 0.0
+    with open(run / "iter_02" / "plans" / "c00.pkl", "rb") as f:
+        plan = pickle.load(f)
+    assert plan.policy is not None and np.all(plan.policy.nu > 0)
+    check_policy_model(run / "policy.onnx")

@@ -16,11 +16,11 @@ import sys
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
+from flightstack.plots import plot_progress, plot_top_down
 from groundstation.rollout import Rollout
 from training.config import load_config
 from training.exportcli import export_run
 from training.gps import Trainer, TrainState
-from training.plots import plot_progress, plot_top_down
 from training.runfolder import RunFolder
 
 log = logging.getLogger(__name__)

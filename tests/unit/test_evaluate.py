@@ -13,6 +13,7 @@ from onnx import TensorProto, helper
 from flightstack.core.layout import LASER_MAX_RANGE_M, OBSERVATION
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world
+from flightstack.plots import plot_progress, plot_top_down
 from flightstack.sensors import NoiseStd
 from groundstation.conditions import conditions
 from groundstation.episode import StartState
@@ -23,7 +24,6 @@ from training.evaluate import (
     onnx_policy,
     sent_rotor_speeds,
 )
-from training.plots import plot_progress, plot_top_down
 
 PARAMS = iris_plus()
 HOVER_RAD_S = PARAMS.hover_speed_rad_s

@@ -1,4 +1,4 @@
-"""Training plots as PNG files: progress per iteration and top-down views of flights.
+"""Plots as PNG files: training progress per iteration and top-down views of flights.
 
 Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no display, no global
 backend switch), so plotting works headless and from any thread. Files are written through a

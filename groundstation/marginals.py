@@ -28,27 +28,62 @@ flights in process under none, mass, rotor-bias, perturbed; with these 0, 0, 1, 
 
 
 @njit(cache=True)
-def propagate(xs_nominal, f, g, gains, quu, w_diag, t0, d0, sigma0, horizon):
+def closed_loop(f, g, gains, quu, w_diag):
+    """Per-step A_t = F_t + G_t K_t and N_t = G_t Q_uu,t⁻¹ G_tᵀ + W (T, 12, 12) each.
+
+    They depend on the offline controller only, so the MPC computes them once per episode
+    and each control step's propagation is two 12 × 12 products per step.
+    """
+    steps = f.shape[0]
+    a = np.empty((steps, 12, 12))
+    n = np.empty((steps, 12, 12))
+    w = np.diag(w_diag)
+    for t in range(steps):
+        a[t] = f[t] + g[t] @ gains[t]
+        noise = g[t] @ np.linalg.inv(quu[t]) @ g[t].T + w
+        n[t] = 0.5 * (noise + noise.T)
+    return a, n
+
+
+@njit(cache=True)
+def propagate(xs_nominal, a, n, t0, d0, sigma0, horizon):
     """Means (horizon+1, 13) and covariances (horizon+1, 12, 12) from step t0.
 
-    Index 0 is step t0 itself (x̂_t0 ⊕ d0, sigma0); the horizon is clipped at the end of the
-    nominal (reference §9e).
+    a, n from ``closed_loop``. Index 0 is step t0 itself (x̂_t0 ⊕ d0, sigma0); the horizon is
+    clipped at the end of the nominal (reference §9e).
     """
-    steps = min(horizon, f.shape[0] - t0)
+    steps = min(horizon, a.shape[0] - t0)
     mus = np.empty((steps + 1, 13))
     sigmas = np.empty((steps + 1, 12, 12))
     d = d0.copy()
+    d_next = np.empty(12)
     sigma = sigma0.copy()
+    sa = np.empty((12, 12))  # Σ Aᵀ
     mus[0] = state_retract(xs_nominal[t0], d)
     sigmas[0] = sigma
-    w = np.diag(w_diag)
     for i in range(steps):
-        t = t0 + i
-        a = f[t] + g[t] @ gains[t]
-        s_u = np.linalg.inv(quu[t])
-        d = a @ d
-        sigma = a @ sigma @ a.T + g[t] @ s_u @ g[t].T + w
-        sigma = 0.5 * (sigma + sigma.T)
-        mus[i + 1] = state_retract(xs_nominal[t + 1], d)
+        at = a[t0 + i]
+        nt = n[t0 + i]
+        for r in range(12):
+            s = 0.0
+            for k in range(12):
+                s += at[r, k] * d[k]
+            d_next[r] = s
+            for c in range(12):
+                s = 0.0
+                for k in range(12):
+                    s += sigma[r, k] * at[c, k]
+                sa[r, c] = s
+        for r in range(12):
+            d[r] = d_next[r]
+            for c in range(r, 12):
+                s = nt[r, c]
+                for k in range(12):
+                    s += at[r, k] * sa[k, c]
+                sigma[r, c] = s
+        for r in range(12):
+            for c in range(r):
+                sigma[r, c] = sigma[c, r]
+        mus[i + 1] = state_retract(xs_nominal[t0 + i + 1], d)
         sigmas[i + 1] = sigma
     return mus, sigmas

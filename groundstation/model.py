@@ -181,8 +181,45 @@ def _error_state_jacobians(xs, us, p, dt, substeps):
     steps = xs.shape[0]
     f = np.empty((steps, ERROR_SIZE, ERROR_SIZE))
     g = np.empty((steps, ERROR_SIZE, CONTROL_SIZE))
+    m = np.empty((STATE_SIZE, ERROR_SIZE))
     for t in range(steps):
-        out = tangent_out(x_next[t])
-        f[t] = out @ fx[t] @ tangent_in(xs[t])
-        g[t] = out @ fu[t]
+        _tangent_sandwich(fx[t], fu[t], tangent_in(xs[t]), tangent_out(x_next[t]), m, f[t],
+                          g[t])
     return f, g
+
+
+@njit(cache=True)
+def _tangent_sandwich(fx, fu, e_in, e_out, m, f, g):
+    """f = E+ fx E and g = E+ fu, using that E and E+ are the identity outside the attitude.
+
+    State index of error index i: i for i < 6, i + 1 for i >= 9; the attitude rows 6..8 of E+
+    mix state rows 6..9, the attitude columns 6..8 of E mix state columns 6..9. Loops over the
+    non-zero blocks only: ~20x fewer operations than the dense products (and no BLAS calls).
+    """
+    for a in range(STATE_SIZE):  # m = fx E (13 x 12)
+        for j in range(ERROR_SIZE):
+            if j < 6 or j >= 9:
+                m[a, j] = fx[a, j if j < 6 else j + 1]
+            else:
+                s = 0.0
+                for k in range(4):
+                    s += fx[a, 6 + k] * e_in[6 + k, j]
+                m[a, j] = s
+    for i in range(ERROR_SIZE):  # f = E+ m, g = E+ fu
+        if i < 6 or i >= 9:
+            row = i if i < 6 else i + 1
+            for j in range(ERROR_SIZE):
+                f[i, j] = m[row, j]
+            for j in range(CONTROL_SIZE):
+                g[i, j] = fu[row, j]
+        else:
+            for j in range(ERROR_SIZE):
+                s = 0.0
+                for k in range(4):
+                    s += e_out[i, 6 + k] * m[6 + k, j]
+                f[i, j] = s
+            for j in range(CONTROL_SIZE):
+                s = 0.0
+                for k in range(4):
+                    s += e_out[i, 6 + k] * fu[6 + k, j]
+                g[i, j] = s

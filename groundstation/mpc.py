@@ -22,7 +22,7 @@ import numpy as np
 from flightstack.core.quaternion import quat_from_euler
 from groundstation.episode import LinearGaussian
 from groundstation.ilqg import ILQG, Solution, SolverSettings
-from groundstation.marginals import DEFAULT_PROCESS_NOISE, propagate
+from groundstation.marginals import DEFAULT_PROCESS_NOISE, closed_loop, propagate
 from groundstation.model import Model, state_difference
 from groundstation.warmstart import stabilized_hover_controls
 
@@ -104,14 +104,13 @@ class TrackingWindows:
         self.offline = offline
         self.tracking_cost = tracking_cost
         self.process_noise = np.asarray(process_noise, dtype=np.float64)
-        self._f, self._g = model.linearize(offline.xs, offline.us)
+        f, g = model.linearize(offline.xs, offline.us)
+        self._a, self._n = closed_loop(f, g, offline.gains, offline.quu, self.process_noise)
 
     def marginals(self, t: int, steps: int, x: np.ndarray):
         """Means and covariances over [t, t + steps] from the measured state x at t."""
         d0 = state_difference(x, self.offline.xs[t])
-        return propagate(self.offline.xs, self._f, self._g, self.offline.gains,
-                         self.offline.quu, self.process_noise, t, d0, np.zeros((12, 12)),
-                         steps)
+        return propagate(self.offline.xs, self._a, self._n, t, d0, np.zeros((12, 12)), steps)
 
     def __call__(self, t: int, steps: int, x: np.ndarray):
         mus, sigmas = self.marginals(t, steps, x)

@@ -1,0 +1,301 @@
+"""``mpcgps evaluate``: the paper's test protocol (§V-D) for a deployed policy, over MAVLink.
+
+``mpcgps evaluate --policy F --world forest|winding-hallway|FILE --flights 20
+[--max-duration 120] [--model-error E] [--sensor-noise S] [--seed S] [--out DIR]``
+
+Each flight: a fresh world (seed ``seed + i`` for a generated world, or the given file), a
+vehicle process in ``onboard`` mode and lockstep, the world's start placed in the air at the
+task's altitude and velocity by the evaluator (MAV_CMD_USER_1 on the GCS link, simulation
+only), then the onboard deploy process with ``--takeover``, flying until a crash or
+``--max-duration`` of simulated time. The flight's duration is taken from the vehicle's
+``CRASH: … t=…`` report (simulated time since boot) minus the takeover stamp; a flight that
+does not crash counts the full duration (censored, as in the paper's protocol).
+
+Output in DIR: a table per flight with the mean ± std, ``evaluation.json``, the vehicles'
+``.tlog``s, each flight's deploy timing JSON, and a top-down PNG per world.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import re
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from flightstack.core import codec  # noqa: E402
+from flightstack.core.errors import ConfigError  # noqa: E402
+from flightstack.core.params import MODEL_ERRORS  # noqa: E402
+from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
+from flightstack.plots import plot_top_down  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+GENERATED_WORLDS = ("forest", "winding-hallway")
+"""Worlds drawn afresh for every flight (seed + i)."""
+START_ALTITUDE_M = 1.5
+"""Height of the start above the ground: the training conditions' (groundstation.conditions)."""
+MAV_CMD_RESET = 31010
+"""MAV_CMD_USER_1: the simulator's episode reset (DESIGN §2)."""
+ACK_TIMEOUT_S = 10.0
+"""A fresh vehicle must acknowledge the reset within this."""
+WALL_PER_SIM_S = 2.0
+"""Wall-clock allowance per simulated second before a flight is abandoned (lockstep runs
+~50x faster than real time; this only catches a hung process)."""
+_CRASH_T = re.compile(r"t=([0-9.]+) s")
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """One evaluation: a policy, a world, how many flights."""
+
+    policy: Path
+    world: str
+    flights: int = 20
+    max_duration_s: float = 120.0
+    model_error: str = "none"
+    sensor_noise: float = 1.0
+    seed: int = 0
+    out: Path = Path("runs/evaluation")
+    instance: int = 0
+    """PX4 instance of the vehicle (API port 14540 + instance)."""
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """One test flight."""
+
+    index: int
+    world: str
+    seed: int
+    crashed: bool
+    duration_s: float
+    """Takeover to crash (simulated), or max_duration_s without a crash."""
+    crash_text: str
+    end_reason: str
+    distance_m: float
+    """Horizontal path length flown."""
+    tlog: str
+    timing_json: str
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
+    """The world of flight index and its seed (seed + index for a generated world)."""
+    seed = config.seed + index if config.world in GENERATED_WORLDS else config.seed
+    return world_by_name_or_file(config.world, seed), seed
+
+
+def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
+                  tlog_dir: Path) -> subprocess.Popen:
+    """The vehicle in onboard mode and lockstep; its GCS link sends to gcs_port."""
+    cmd = [sys.executable, "-m", "flightstack", "--instance", str(config.instance),
+           "--world", config.world, "--seed", str(seed), "--api-link", "onboard", "--lockstep",
+           "--model-error", config.model_error, "--sensor-noise", str(config.sensor_noise),
+           "--gcs-remote-port", str(gcs_port), "--log-dir", str(tlog_dir)]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def place_at_start(gcs, world: World, system_id: int) -> None:
+    """Reset the vehicle at the world's start, in the air, at the task's velocity."""
+    start, task = world.start, world.task
+    params = codec.reset_command((start.north_m, start.east_m, -START_ALTITUDE_M),
+                                 math.radians(start.yaw_deg), task.velocity_ned_m_s)
+    deadline = time.monotonic() + ACK_TIMEOUT_S
+    while time.monotonic() < deadline:
+        gcs.mav.command_long_send(system_id, 1, MAV_CMD_RESET, 0, *params)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+        if ack is not None and ack.command == MAV_CMD_RESET:
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise ConfigError(f"the vehicle refused the start of world {world.name}: "
+                                  f"MAV_RESULT {ack.result}")
+            return
+    raise TimeoutError("the vehicle did not acknowledge the reset")
+
+
+def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.CompletedProcess:
+    """The onboard deploy process, taking over, until a crash or the maximum duration."""
+    cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy), "--instance",
+           str(config.instance), "--takeover", "--lockstep", "--max-duration",
+           str(config.max_duration_s), "--timing-json", str(timing_json)]
+    return subprocess.run(cmd, capture_output=True, text=True,
+                          timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM the vehicle by pid, SIGKILL after 10 s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def flight_path(tlog: Path) -> list[tuple[float, float, float]]:
+    """(north, east, down) of every LOCAL_POSITION_NED in a GCS-link tlog."""
+    reader = mavutil.mavlink_connection(str(tlog))
+    points = []
+    while (msg := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        points.append((msg.x, msg.y, msg.z))
+    return points
+
+
+def duration_of(report: dict, max_duration_s: float) -> tuple[bool, float, str, str]:
+    """(crashed, duration s, crash text, end reason) from the deploy process's JSON report."""
+    flight = report["flight"]
+    crash_text = flight.get("crash_text") or ""
+    crashed = bool(crash_text)
+    if crashed:
+        match = _CRASH_T.search(crash_text)
+        crash_s = float(match.group(1)) if match else float(flight["crash_s"])
+        duration = crash_s - float(flight["takeover_s"])
+    else:
+        duration = min(float(flight["duration_s"]), max_duration_s)
+    return crashed, duration, crash_text, str(flight.get("end_reason", ""))
+
+
+def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
+    """One test flight (module docstring) and its path."""
+    world, seed = flight_world(config, index)
+    stem = f"flight_{index:02d}_{world.name}_s{seed}"
+    tlog_dir = config.out / "tlogs" / stem
+    gcs_port = _free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
+    vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
+    timing_json = config.out / f"{stem}_deploy.json"
+    try:
+        if gcs.wait_heartbeat(timeout=60) is None:
+            raise TimeoutError(f"no heartbeat from the vehicle of flight {index}")
+        place_at_start(gcs, world, 1 + config.instance)
+        result = run_deploy(config, timing_json)
+        if result.returncode != 0:
+            raise RuntimeError(f"flight {index}: deploy exited {result.returncode}: "
+                               f"{result.stderr.strip().splitlines()[-1:]}")
+    finally:
+        gcs.close()
+        stop(vehicle)
+    report = json.loads(timing_json.read_text())
+    crashed, duration, crash_text, reason = duration_of(report, config.max_duration_s)
+    tlog = next(iter(sorted(tlog_dir.glob("*_gcs.tlog"))), None)
+    path = flight_path(tlog) if tlog is not None else []
+    distance = sum(math.dist(a[:2], b[:2]) for a, b in zip(path, path[1:], strict=False))
+    return FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
+                        distance, str(tlog), str(timing_json)), path
+
+
+def table(results: list[FlightResult]) -> str:
+    """Per-flight rows and the mean ± std of the duration."""
+    lines = [f"{'flight':>6} {'world':<18} {'seed':>5} {'duration s':>11} {'distance m':>11}  "
+             f"outcome"]
+    for r in results:
+        outcome = (r.crash_text.removeprefix("CRASH: ") if r.crashed
+                   else f"no crash ({r.end_reason})")
+        lines.append(f"{r.index:>6} {r.world:<18} {r.seed:>5} {r.duration_s:>11.1f} "
+                     f"{r.distance_m:>11.1f}  {outcome}")
+    durations = [r.duration_s for r in results]
+    spread = statistics.stdev(durations) if len(durations) > 1 else 0.0
+    lines.append(f"mean ± std duration: {statistics.mean(durations):.1f} ± {spread:.1f} s over "
+                 f"{len(results)} flights ({sum(r.crashed for r in results)} crashed)")
+    return "\n".join(lines)
+
+
+def run(config: EvaluationConfig) -> dict:
+    """Fly every flight; print the table; write the JSON and the PNGs."""
+    if not config.policy.is_file():
+        raise ConfigError(f"{config.policy}: no such policy file")
+    config.out.mkdir(parents=True, exist_ok=True)
+    results, paths = [], []
+    for index in range(config.flights):
+        result, path = fly(config, index)
+        results.append(result)
+        paths.append(path)
+        log.info("flight %d: %.1f s, %s", index, result.duration_s,
+                 result.crash_text or "no crash")
+        print(f"flight {index + 1}/{config.flights}: {result.duration_s:.1f} s "
+              f"{'crash' if result.crashed else 'no crash'}", file=sys.stderr)
+    pngs = _plots(config, results, paths)
+    durations = [r.duration_s for r in results]
+    summary = {"config": {k: str(v) for k, v in asdict(config).items()},
+               "flights": [asdict(r) for r in results],
+               "duration_mean_s": statistics.mean(durations),
+               "duration_std_s": statistics.stdev(durations) if len(durations) > 1 else 0.0,
+               "crashes": sum(r.crashed for r in results), "plots": pngs}
+    (config.out / "evaluation.json").write_text(json.dumps(summary, indent=2))
+    print(table(results))
+    print(f"JSON: {config.out / 'evaluation.json'}\nplots: {', '.join(pngs)}\n"
+          f"tlogs: {config.out / 'tlogs'}")
+    return summary
+
+
+def _plots(config: EvaluationConfig, results: list[FlightResult], paths: list) -> list[str]:
+    """One PNG per world: a file world gets every flight, a generated one its own flight."""
+    if config.world not in GENERATED_WORLDS:
+        world, _ = flight_world(config, 0)
+        out = config.out / f"{world.name}.png"
+        plot_top_down(world, [np.asarray(p) for p in paths], out,
+                      f"{config.policy.name} in {world.name}", [r.crashed for r in results])
+        return [str(out)]
+    pngs = []
+    for r, p in zip(results, paths, strict=True):
+        world, _ = flight_world(config, r.index)
+        out = config.out / f"flight_{r.index:02d}_{world.name}_s{r.seed}.png"
+        plot_top_down(world, [np.asarray(p)], out,
+                      f"{world.name} seed {r.seed}: {r.duration_s:.1f} s", [r.crashed])
+        pngs.append(str(out))
+    return pngs
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse into an EvaluationConfig and run; 2 for a bad policy or world."""
+    p = argparse.ArgumentParser(prog="mpcgps evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("--policy", type=Path, required=True)
+    p.add_argument("--world", required=True, help="forest | winding-hallway | FILE.json")
+    p.add_argument("--flights", type=int, default=20)
+    p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
+    p.add_argument("--sensor-noise", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--instance", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("runs/evaluation"))
+    p.add_argument("-v", "--verbose", action="store_true")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s: %(message)s")
+    if args.flights < 1 or not args.max_duration > 0:
+        p.error("--flights must be >= 1 and --max-duration > 0")
+    config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
+                              args.model_error, args.sensor_noise, args.seed, args.out,
+                              args.instance)
+    try:
+        world_by_name_or_file(config.world, config.seed)
+        run(config)
+    except ConfigError as exc:
+        print(f"mpcgps evaluate: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -21,7 +21,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from benchmarks import closed_loop, inprocess, mpc
+from benchmarks import closed_loop, deploy, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.stats import Row, format_table, ratio_row
 
@@ -29,7 +29,9 @@ log = logging.getLogger(__name__)
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 """Default folder of the JSON results (gitignored)."""
-PARTS = ("inprocess", "closed-loop", "mpc")
+PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training")
+DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
+"""What runs without --only: the paper-size training run (about 8 minutes) runs on request."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,11 @@ class BenchConfig:
     """Sizes and phases of the closed-loop part."""
     mpc: mpc.MpcConfig = field(default_factory=mpc.MpcConfig)
     """Sizes of the ground-station solver part."""
+    deploy: deploy.DeployBenchConfig = field(default_factory=deploy.DeployBenchConfig)
+    """Sizes of the deploy part (policy inference, MPC step, deploy loop)."""
+    training: training.TrainingBenchConfig = field(
+        default_factory=training.TrainingBenchConfig)
+    """The training run (configs/cylinder.toml; smoke.toml with --quick)."""
 
 
 def quick_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
@@ -77,7 +84,7 @@ def machine_info() -> dict:
     except OSError:
         pass
     versions = {}
-    for package in ("numpy", "numba", "pymavlink", "scipy"):
+    for package in ("numpy", "numba", "pymavlink", "scipy", "onnxruntime", "torch"):
         try:
             versions[package] = metadata.version(package)
         except metadata.PackageNotFoundError:
@@ -179,6 +186,12 @@ def run(config: BenchConfig) -> dict:
     if "mpc" in config.parts:
         log.info("ground-station solver benchmark (MPC in the loop, offline iLQG) ...")
         rows += mpc.run(config.mpc)
+    if "deploy" in config.parts:
+        log.info("deploy benchmark (policy inference, MPC step, deploy loop) ...")
+        rows += deploy.run(config.deploy)
+    if "training" in config.parts:
+        log.info("training benchmark (one mpcgps train run, by phase) ...")
+        rows += training.run(config.training)
     rows += ratio_rows(rows)
     wall_s = time.monotonic() - t0
     table = format_table(rows)
@@ -253,9 +266,14 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
                                                "profile_path": args.profile_vehicle,
                                                "vehicle_args": tuple(args.vehicle_arg)})
     mpc_cfg = mpc.MpcConfig(conditions=(7,), steps=60) if args.quick else mpc.MpcConfig()
+    deploy_cfg = (deploy.DeployBenchConfig(reps=4, calls_per_rep=5000, mpc=mpc_cfg)
+                  if args.quick else deploy.DeployBenchConfig())
+    train_cfg = (training.TrainingBenchConfig(config=training.CONFIGS / "smoke.toml")
+                 if args.quick else training.TrainingBenchConfig())
     return BenchConfig(name=name, json_path=args.json or RESULTS_DIR / f"{name}.json",
-                       quick=args.quick, parts=tuple(args.only or PARTS), inprocess=in_cfg,
-                       closed_loop=loop_cfg, mpc=mpc_cfg)
+                       quick=args.quick, parts=tuple(args.only or DEFAULT_PARTS),
+                       inprocess=in_cfg, closed_loop=loop_cfg, mpc=mpc_cfg, deploy=deploy_cfg,
+                       training=train_cfg)
 
 
 def _terminate(signum, _frame) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,13 +46,14 @@ def run(config: TrainingBenchConfig) -> list[Row]:
     with tempfile.TemporaryDirectory(prefix="mpcgps-bench-train-") as tmp:
         run_folder = RunFolder.create(train_config, Path(tmp))
         trainer = Trainer(train_config, run_folder, config.workers or None)
+        t0 = time.monotonic()
         state = trainer.train()
+        total = time.monotonic() - t0
     metrics = state.metrics
     name = config.config.stem
     note = (f"{name}: N = {len(train_config.condition_indices())}, M = {train_config.samples}, "
             f"T = {train_config.steps}, K = {train_config.iterations}, "
-            f"W = {trainer.workers} vehicles; one run")
-    total = sum(m["wall_s"]["total"] for m in metrics)
+            f"W = {trainer.workers} vehicles; one run (the total includes starting them)")
     rows = [Row(f"{name} run, total wall time", "s", [total], TARGET_S, False, note, SECTION)]
     for phase in PHASES:
         rows.append(Row(f"  phase: {phase}", "s", [sum(m["wall_s"][phase] for m in metrics)],

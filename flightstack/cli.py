@@ -16,6 +16,7 @@ SUBCOMMANDS = {
     "train": ("training.traincli", "guided policy search: train the policy (CONFIG.toml)"),
     "export": ("training.exportcli", "export a run's policy to ONNX"),
     "demo": ("flightstack.demo", "short end-to-end demo on the default world"),
+    "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""
 

@@ -1,0 +1,34 @@
+"""``mpcgps bench [PART ...] [OPTIONS]``: ``python -m benchmarks`` with the parts named first.
+
+``mpcgps bench deploy --quick`` is ``python -m benchmarks --only deploy --quick``; ``mpcgps bench``
+alone runs every part (benchmarks.runner.PARTS). The options are the runner's.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from benchmarks import runner
+
+
+def split_parts(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(leading part names, the rest): the arguments before the first option are parts."""
+    n = next((i for i, arg in enumerate(argv) if arg.startswith("-")), len(argv))
+    return argv[:n], argv[n:]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Map the parts to ``--only`` and run the benchmarks; 2 for an unknown part."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parts, rest = split_parts(argv)
+    if any(arg in ("-h", "--help") for arg in rest):
+        print(f"usage: mpcgps bench [PART ...] [OPTIONS]\n\nPART: {' | '.join(runner.PARTS)} "
+              "(default: all)\n")
+        print(runner.parser().format_help())
+        return 0
+    unknown = [p for p in parts if p not in runner.PARTS]
+    if unknown:
+        print(f"mpcgps bench: unknown part {unknown[0]!r}; choose from "
+              f"{', '.join(runner.PARTS)}", file=sys.stderr)
+        return 2
+    return runner.main([arg for part in parts for arg in ("--only", part)] + rest)

@@ -1,0 +1,773 @@
+"""Deploy benchmark (``mpcgps bench deploy``): what the policy costs against the MPC it replaces.
+
+In one run, on one machine:
+
+- the MPC step latency as flown (``benchmarks.mpc``'s in-the-loop measurement: the true airframe
+  in process under the receding-horizon MPC, H = 20), for the tracking and the task cost;
+- the latency of one policy evaluation, batch 1 (observation float32 [1, 40] in, rotor speeds
+  [1, 4] out, numpy arrays at both ends), for the policy file as exported
+  (flightstack/core/policyfile.py): onnxruntime by each of its calling methods (one thread,
+  sequential execution, every graph optimization), torch eager, and a numpy reference of the
+  same network (its weights read from the ONNX initializers), the floor of Python overhead;
+- the deploy process's message-in -> command-out latency, read from the timing JSON of a short
+  lockstep flight (``mpcgps deploy --timing-json``), when ``deploy/cli.py`` exists;
+- the ratio MPC / policy, median over median.
+
+Every latency is sampled one call at a time with ``time.perf_counter_ns`` (a monotonic clock):
+``sample_latency_ns`` returns one int64 nanosecond count per call, ``summarize_ns`` their median
+and p99 in µs. Each method runs ``reps`` repetitions, the methods taking turns, so a busy
+neighbour on the shared machine hits them alike; a row's median (p10, p90) is over the
+repetitions' medians (or p99s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import json
+import logging
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from benchmarks import mpc
+from benchmarks.stats import Row, ratio_row
+from flightstack.core.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+"""The repository (cwd of the child processes, home of tests/data and deploy/)."""
+POLICY_CANDIDATES = (REPO_ROOT / "tests" / "data" / "policy_cylinder.onnx",
+                     Path("/work/cyl_run_1/policy.onnx"))
+"""Default policy files, first existing wins: the test fixture, else a trained cylinder run."""
+DEPLOY_CLI = REPO_ROOT / "deploy" / "cli.py"
+"""The deploy process's entry point; without it the deploy-loop row is not measured."""
+CLOCK = "perf_counter"
+"""The clock every sample is read from (``time.perf_counter_ns``); it must be monotonic."""
+NS_PER_US = 1000.0
+"""Nanoseconds per microsecond."""
+PARITY_TOLERANCE_RAD_S = 1e-3
+"""Largest |method − onnxruntime run| accepted, rad/s: the export's parity tolerance
+(training/export.py); a rebuilt network outside it is not the same network."""
+POLICY_TARGET_US = 10.0
+"""Policy inference median target, µs (issue D, item 3)."""
+DEPLOY_LOOP_TARGET_US = 300.0
+"""Deploy loop message-in -> command-out median target, µs."""
+RATIO_TARGET = 100.0
+"""MPC step / policy inference target, median over median."""
+MAV_CMD_RESET = 31010
+"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+SECTION_POLICY = "deploy: policy inference, batch 1, one thread"
+SECTION_MPC = "deploy: MPC step in the loop (benchmarks.mpc)"
+SECTION_LOOP = "deploy: deploy loop"
+
+
+def default_policy_path() -> Path:
+    """The first of POLICY_CANDIDATES that exists (the first one if none does)."""
+    return next((p for p in POLICY_CANDIDATES if p.is_file()), POLICY_CANDIDATES[0])
+
+
+@dataclass(frozen=True)
+class DeployBenchConfig:
+    """Sizes of the deploy benchmark."""
+
+    policy_path: Path = field(default_factory=default_policy_path)
+    """The policy file timed (policy contract, flightstack/core/policyfile.py)."""
+    reps: int = 10
+    """Repetitions per inference method, the methods taking turns."""
+    calls_per_rep: int = 5000
+    """Calls timed per repetition (reps × calls_per_rep in all)."""
+    warmup_calls: int = 2000
+    """Untimed calls of each method before its first repetition."""
+    rep_warmup_calls: int = 100
+    """Untimed calls before every repetition (caches after the other methods ran)."""
+    mpc: mpc.MpcConfig = field(default_factory=mpc.MpcConfig)
+    """Conditions and steps of the MPC in-the-loop measurement (as benchmarks.mpc)."""
+    deploy_flight: bool = True
+    """Fly the deploy process (when deploy/cli.py exists) for the message-in -> command-out row."""
+    deploy_condition: int = 7
+    """Cylinder condition the deploy flight is reset to (groundstation/conditions.py)."""
+    deploy_max_duration_s: float = 5.0
+    """The deploy process's --max-duration."""
+    deploy_timeout_s: float = 120.0
+    """Wall-time limit of the deploy flight, s (vehicle start-up and deploy start-up included)."""
+
+    def __post_init__(self) -> None:
+        for name in ("reps", "calls_per_rep"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"DeployBenchConfig.{name} must be >= 1, got "
+                                  f"{getattr(self, name)}")
+        for name in ("warmup_calls", "rep_warmup_calls"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"DeployBenchConfig.{name} must be >= 0, got "
+                                  f"{getattr(self, name)}")
+        if not self.deploy_max_duration_s > 0 or not self.deploy_timeout_s > 0:
+            raise ConfigError("DeployBenchConfig: deploy_max_duration_s and deploy_timeout_s "
+                              "must be > 0")
+
+
+# ---- the timing machinery -------------------------------------------------------------------
+
+def sample_latency_ns(call: Callable[[], object], calls: int, warmup: int = 0,
+                      clock: Callable[[], int] = time.perf_counter_ns) -> np.ndarray:
+    """Wall time of each of ``calls`` calls of ``call()``, int64 ns, shape (calls,).
+
+    ``warmup`` untimed calls come first. Each sample is two clock reads around one call, so it
+    includes one clock read (about 0.1-0.2 µs here; the "timer" row shows it). ValueError if a
+    sample is negative: the clock is not monotonic.
+    """
+    if calls < 1 or warmup < 0:
+        raise ValueError(f"sample_latency_ns: calls must be >= 1 and warmup >= 0, got {calls}, "
+                         f"{warmup}")
+    for _ in range(warmup):
+        call()
+    samples = np.empty(calls, dtype=np.int64)
+    for i in range(calls):
+        t0 = clock()
+        call()
+        samples[i] = clock() - t0
+    if (samples < 0).any():
+        raise ValueError(f"sample_latency_ns: {int((samples < 0).sum())} negative samples; the "
+                         "clock is not monotonic")
+    return samples
+
+
+class LatencySummary(NamedTuple):
+    """Median and p99 of one batch of samples."""
+
+    median_us: float
+    """Median, µs."""
+    p99_us: float
+    """99th percentile (linear interpolation, as benchmarks.stats.percentile), µs."""
+    calls: int
+    """Number of samples."""
+
+
+def ns_to_us(ns):
+    """Nanoseconds to microseconds (float, or float64 array)."""
+    return np.asarray(ns, dtype=np.float64) / NS_PER_US
+
+
+def summarize_ns(samples_ns: Sequence[int] | np.ndarray) -> LatencySummary:
+    """Median and p99 (µs) of nanosecond samples; ValueError if there are none."""
+    us = ns_to_us(samples_ns)
+    if us.size == 0:
+        raise ValueError("summarize_ns: no samples")
+    return LatencySummary(float(np.median(us)), float(np.percentile(us, 99)), int(us.size))
+
+
+def latency_rows(name: str, summaries: Sequence[LatencySummary], section: str, note: str,
+                 target_us: float | None = None) -> list[Row]:
+    """A median row and a p99 row (µs), one sample per repetition; the target on the median."""
+    return [
+        Row(f"{name}: median", "µs", [s.median_us for s in summaries], target=target_us,
+            higher_is_better=False, section=section, note=note),
+        Row(f"{name}: p99", "µs", [s.p99_us for s in summaries], section=section, note=note),
+    ]
+
+
+def interleaved_summaries(calls: dict[str, Callable[[], object]], reps: int, calls_per_rep: int,
+                          warmup: int, rep_warmup: int) -> dict[str, list[LatencySummary]]:
+    """Per method, one LatencySummary per repetition; the methods take turns every repetition.
+
+    Each method is warmed up with ``warmup`` calls before the first repetition, and with
+    ``rep_warmup`` calls before each; a young-generation collection precedes every repetition.
+    """
+    for call in calls.values():
+        for _ in range(warmup):
+            call()
+    out: dict[str, list[LatencySummary]] = {name: [] for name in calls}
+    for _ in range(reps):
+        for name, call in calls.items():
+            gc.collect(0)
+            out[name].append(summarize_ns(sample_latency_ns(call, calls_per_rep, rep_warmup)))
+    return out
+
+
+def not_measured_row(what: str, reason: str, section: str, note: str = "") -> Row:
+    """A row without samples (median nan, no target) whose name says why it was not measured."""
+    return Row(f"{what}: not measured: {reason}", "µs", [], section=section, note=note)
+
+
+def median_ratio_row(name: str, num: Row, den: Row, target: float | None = None,
+                     note: str = "") -> Row:
+    """ratio_row of the two rows' medians (one sample each), with an optional >= target."""
+    row = ratio_row(name, Row(num.name, num.unit, [num.median]),
+                    Row(den.name, den.unit, [den.median]), note)
+    return replace(row, target=target) if target is not None else row
+
+
+def ms_row_as_us(row: Row) -> Row:
+    """The same row with its samples in µs (for ratios against the policy rows)."""
+    if row.unit != "ms":
+        raise ValueError(f"ms_row_as_us: row '{row.name}' is in {row.unit}")
+    return Row(row.name, "µs", [v * NS_PER_US for v in row.samples], section=row.section)
+
+
+# ---- the network, read from the policy file -------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class PolicyArrays:
+    """The exported forward's arrays (training/policy.py ``PolicyNetwork.forward``):
+
+    u = clip(action_mean + action_scale ⊙ net((o − observation_mean) ⊙ observation_scale),
+    rotor_min, rotor_max), net = Linear, (ReLU, Linear)...; float32.
+    """
+
+    observation_mean: np.ndarray
+    """(40,) observation units."""
+    observation_scale: np.ndarray
+    """(40,) 1 / observation units."""
+    weights: tuple[np.ndarray, ...]
+    """Per layer (out, in), as torch.nn.Linear.weight."""
+    biases: tuple[np.ndarray, ...]
+    """Per layer (out,)."""
+    action_scale_rad_s: np.ndarray
+    """(4,) rad/s."""
+    action_mean_rad_s: np.ndarray
+    """(4,) rad/s."""
+    rotor_min_rad_s: float
+    """Clip floor, rad/s."""
+    rotor_max_rad_s: float
+    """Clip ceiling, rad/s."""
+
+
+def policy_arrays(path: str | os.PathLike) -> PolicyArrays:
+    """The arrays of a policy file whose graph is the exported forward, node by node:
+
+    Sub, Mul, then layers (Gemm, or MatMul + Add) separated by Relu, then Mul, Add, Clip
+    (Constant nodes feed the Clip bounds). ValueError naming the first node that differs.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(str(path)).graph
+    consts = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    nodes = []
+    for node in graph.node:
+        if node.op_type == "Constant":
+            consts[node.output[0]] = numpy_helper.to_array(node.attribute[0].t)
+        else:
+            nodes.append(node)
+    pos = 0
+
+    def take(op: str):
+        nonlocal pos
+        if pos >= len(nodes) or nodes[pos].op_type != op:
+            found = nodes[pos].op_type if pos < len(nodes) else "<end>"
+            raise ValueError(f"{path}: node {pos} is {found}, expected {op} (the exported "
+                             "policy forward: Sub Mul (Gemm|MatMul Add) [Relu ...] Mul Add Clip)")
+        pos += 1
+        return nodes[pos - 1]
+
+    def const_of(node) -> np.ndarray:
+        values = [consts[i] for i in node.input if i in consts]
+        if len(values) != 1:
+            raise ValueError(f"{path}: {node.op_type} node '{node.name}' needs one constant "
+                             f"operand, has {len(values)}")
+        return values[0].astype(np.float32)
+
+    mean = const_of(take("Sub"))
+    scale = const_of(take("Mul"))
+    weights, biases = [], []
+    while True:
+        if pos < len(nodes) and nodes[pos].op_type == "Gemm":
+            node = take("Gemm")
+            attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
+            if attrs.get("alpha", 1.0) != 1.0 or attrs.get("beta", 1.0) != 1.0 or attrs.get(
+                    "transA", 0):
+                raise ValueError(f"{path}: Gemm '{node.name}' has attributes {attrs}")
+            w = consts[node.input[1]]
+            b = consts[node.input[2]] if len(node.input) > 2 else np.zeros(
+                w.shape[0 if attrs.get("transB", 0) else 1], np.float32)
+            weights.append(w if attrs.get("transB", 0) else w.T)
+            biases.append(b)
+        else:
+            weights.append(const_of(take("MatMul")).T)
+            biases.append(const_of(take("Add")))
+        if pos < len(nodes) and nodes[pos].op_type == "Relu":
+            take("Relu")
+            continue
+        break
+    action_scale = const_of(take("Mul"))
+    action_mean = const_of(take("Add"))
+    clip = take("Clip")
+    lo, hi = (float(consts[i]) for i in clip.input[1:3])
+    if pos != len(nodes):
+        raise ValueError(f"{path}: {len(nodes) - pos} nodes after the Clip")
+    return PolicyArrays(mean, scale, tuple(np.ascontiguousarray(w, np.float32) for w in weights),
+                        tuple(b.astype(np.float32) for b in biases), action_scale, action_mean,
+                        lo, hi)
+
+
+def numpy_policy(p: PolicyArrays) -> Callable[[np.ndarray], np.ndarray]:
+    """The forward in numpy, float32, straight-line (o (1, 40) -> u (1, 4) rad/s)."""
+    mean, scale = p.observation_mean, p.observation_scale
+    layers = [(np.ascontiguousarray(w.T), b) for w, b in zip(p.weights, p.biases, strict=True)]
+    hidden, (w_out, b_out) = layers[:-1], layers[-1]
+    a_mean, a_scale = p.action_mean_rad_s, p.action_scale_rad_s
+    lo, hi = np.float32(p.rotor_min_rad_s), np.float32(p.rotor_max_rad_s)
+
+    def forward(o: np.ndarray) -> np.ndarray:
+        h = (o - mean) * scale
+        for w, b in hidden:
+            h = np.maximum(h @ w + b, 0.0)
+        return np.minimum(np.maximum(a_mean + a_scale * (h @ w_out + b_out), lo), hi)
+
+    return forward
+
+
+def torch_policy(p: PolicyArrays):
+    """The forward as torch eager (nn.Sequential of nn.Linear and nn.ReLU, as PolicyNetwork)."""
+    import torch
+
+    layers = []
+    for w, b in zip(p.weights, p.biases, strict=True):
+        linear = torch.nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            linear.weight.copy_(torch.from_numpy(w.copy()))
+            linear.bias.copy_(torch.from_numpy(b.copy()))
+        layers += [linear, torch.nn.ReLU()]
+    body = torch.nn.Sequential(*layers[:-1]).eval()
+    mean, scale, a_mean, a_scale = (torch.from_numpy(a.copy()) for a in (
+        p.observation_mean, p.observation_scale, p.action_mean_rad_s, p.action_scale_rad_s))
+    lo, hi = p.rotor_min_rad_s, p.rotor_max_rad_s
+
+    def forward(o):
+        return torch.clamp(a_mean + a_scale * body((o - mean) * scale), lo, hi)
+
+    return forward
+
+
+# ---- onnxruntime calling methods ------------------------------------------------------------
+
+def ort_session(path: str | os.PathLike):
+    """An InferenceSession on the CPU: one intra- and inter-op thread, sequential, ENABLE_ALL."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.log_severity_level = 3
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def ort_methods(session, observation: np.ndarray) -> dict[str, Callable[[], np.ndarray]]:
+    """onnxruntime's calling methods, each a call: copy of ``observation`` in, rotor speeds out.
+
+    - ``run``: ``session.run([output], {input: observation})``, a new array out;
+    - ``run_with_iobinding``: input and output OrtValues over preallocated arrays, bound once;
+      the observation is copied into the input array, the output array is written in place;
+    - ``run_with_ort_values``: the input OrtValue over a preallocated array, OrtValues out
+      (``.numpy()`` of the output);
+    - ``run_with_ortvaluevector``: preallocated feed and fetch OrtValueVectors, written in place.
+    """
+    import onnxruntime as ort
+    from onnxruntime.capi import _pybind_state as C
+
+    in_name = session.get_inputs()[0].name
+    out_name = session.get_outputs()[0].name
+    width = session.get_outputs()[0].shape[1]
+    x_buf = np.zeros_like(observation, dtype=np.float32)
+    y_buf = np.zeros((observation.shape[0], width), dtype=np.float32)
+    x_val = ort.OrtValue.ortvalue_from_numpy(x_buf)
+    y_val = ort.OrtValue.ortvalue_from_numpy(y_buf)
+    binding = session.io_binding()
+    binding.bind_ortvalue_input(in_name, x_val)
+    binding.bind_ortvalue_output(out_name, y_val)
+    feeds, fetches = C.OrtValueVector(), C.OrtValueVector()
+    feeds.push_back(x_val._ortvalue)
+    fetches.push_back(y_val._ortvalue)
+    devices = [C.OrtDevice(C.OrtDevice.cpu(), C.OrtDevice.default_memory(), 0)]
+    run_options = ort.RunOptions()
+    in_names, out_names = [in_name], [out_name]
+
+    def run() -> np.ndarray:
+        return session.run(out_names, {in_name: observation})[0]
+
+    def iobinding() -> np.ndarray:
+        np.copyto(x_buf, observation)
+        session.run_with_iobinding(binding)
+        return y_buf
+
+    def ort_values() -> np.ndarray:
+        np.copyto(x_buf, observation)
+        return session.run_with_ort_values(out_names, {in_name: x_val})[0].numpy()
+
+    def ortvaluevector() -> np.ndarray:
+        np.copyto(x_buf, observation)
+        session.run_with_ortvaluevector(run_options, in_names, feeds, out_names, fetches, devices)
+        return y_buf
+
+    return {"run": run, "run_with_iobinding": iobinding, "run_with_ort_values": ort_values,
+            "run_with_ortvaluevector": ortvaluevector}
+
+
+# ---- the parts ------------------------------------------------------------------------------
+
+def parity_batch(p: PolicyArrays, n: int = 64, seed: int = 0) -> np.ndarray:
+    """(n, 40) float32 observations, uniform within the training mean ± 3 std per component."""
+    rng = np.random.default_rng(seed)
+    std = 1.0 / p.observation_scale
+    return (p.observation_mean + std * rng.uniform(-3.0, 3.0, (n, std.size))).astype(np.float32)
+
+
+def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
+    """The inference rows and the fastest onnxruntime method's median row."""
+    path = Path(config.policy_path)
+    if not path.is_file():
+        raise RuntimeError(f"deploy benchmark: no policy file (tried "
+                           f"{', '.join(str(p) for p in POLICY_CANDIDATES)})")
+    from flightstack.core.policyfile import check_policy_model
+
+    check_policy_model(path)
+    arrays = policy_arrays(path)
+    observation = arrays.observation_mean.reshape(1, -1).astype(np.float32)
+    session = ort_session(path)
+    ort_calls = ort_methods(session, observation)
+    reference = ort_calls["run"]().copy()
+    calls: dict[str, Callable[[], object]] = {f"onnxruntime {k}": v for k, v in ort_calls.items()}
+    forward_np = numpy_policy(arrays)
+    calls["numpy reference"] = lambda: forward_np(observation)
+    torch_threads = None
+    try:
+        import torch
+    except ImportError:
+        torch = None
+    if torch is not None:
+        torch_threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        forward_t = torch_policy(arrays)
+        calls["torch eager"] = lambda: forward_t(torch.from_numpy(observation)).numpy()
+    calls["timer (empty call)"] = lambda: None
+    try:
+        context = torch.inference_mode() if torch is not None else contextlib.nullcontext()
+        with context:
+            # Every method at the timed observation, and the rebuilt networks on a batch.
+            worst = max(float(np.max(np.abs(np.asarray(call()) - reference)))
+                        for name, call in calls.items() if not name.startswith("timer"))
+            batch = parity_batch(arrays)
+            expected = session.run(None, {session.get_inputs()[0].name: batch})[0]
+            rebuilt = [forward_np(batch)]
+            if torch is not None:
+                rebuilt.append(forward_t(torch.from_numpy(batch)).numpy())
+            worst = max(worst, *(float(np.max(np.abs(u - expected))) for u in rebuilt))
+            if worst > PARITY_TOLERANCE_RAD_S:
+                raise RuntimeError(f"deploy benchmark: a method disagrees with onnxruntime run "
+                                   f"by {worst:.3g} rad/s (> {PARITY_TOLERANCE_RAD_S})")
+            log.info("policy inference: %d methods × %d × %d calls ...", len(calls),
+                     config.reps, config.calls_per_rep)
+            summaries = interleaved_summaries(calls, config.reps, config.calls_per_rep,
+                                              config.warmup_calls, config.rep_warmup_calls)
+    finally:
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+    note = (f"{path.name} ({path}): {config.reps} reps × {config.calls_per_rep} calls after "
+            f"{config.warmup_calls} warm-up, methods in turn; time.perf_counter_ns around each "
+            "call; float32 [1, 40] numpy in, [1, 4] out (torch: from_numpy and .numpy() "
+            f"included); outputs agree with onnxruntime run within {worst:.1e} rad/s at the "
+            f"timed observation (the training mean) and {len(batch)} more")
+    ort_names = [n for n in calls if n.startswith("onnxruntime")]
+    fastest = min(ort_names, key=lambda n: float(np.median([s.median_us
+                                                            for s in summaries[n]])))
+    rows: list[Row] = []
+    fastest_row = None
+    for name in calls:
+        target = POLICY_TARGET_US if name.startswith("onnxruntime") else None
+        label = f"{name} (fastest)" if name == fastest else name
+        if name == "torch eager":
+            label += f" (torch {torch.__version__}, 1 thread, inference_mode)"
+        pair = latency_rows(label, summaries[name], SECTION_POLICY, note, target)
+        rows += pair
+        if name == fastest:
+            fastest_row = pair[0]
+    if torch is None:
+        rows.append(not_measured_row("torch eager", "torch not installed", SECTION_POLICY))
+    return rows, fastest_row
+
+
+def mpc_rows(config: mpc.MpcConfig) -> dict[str, list[Row]]:
+    """Per cost ('tracking', 'task'): MPC step median and p99 rows (ms), as benchmarks.mpc.
+
+    Flies each condition with benchmarks.mpc's ``_offline`` and ``_fly`` (the tracking cost
+    tracks that condition's offline iLQG solution), one repetition per condition.
+    """
+    from flightstack.core.params import iris_plus
+    from flightstack.core.world import make_world
+    from groundstation.conditions import conditions
+    from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+    from groundstation.model import Model
+    from groundstation.mpc import RecedingHorizon, TrackingWindows
+
+    params = iris_plus()
+    model = Model(params)
+    world = make_world("cylinder")
+    task = TaskCost.for_world(world, params)
+    targets = TaskTargets.from_world(world)
+    starts = [conditions("cylinder")[i].initial_state() for i in config.conditions]
+    mpc._offline(model, task, starts[0], targets)  # load the numba caches
+    medians = {"tracking": [], "task": []}
+    p99s = {"tracking": [], "task": []}
+    crashes = {"tracking": 0, "task": 0}
+    for x0 in starts:
+        offline, _ = mpc._offline(model, task, x0, targets)
+        windows = {"tracking": TrackingWindows(model, offline, TrackingCost),
+                   "task": lambda t, steps, x: task}
+        for name, window in windows.items():
+            latencies_s, crashed = mpc._fly(model, RecedingHorizon(model, window, config.steps),
+                                            world, x0, config.steps)
+            summary = summarize_ns(np.asarray(latencies_s) * 1e9)
+            medians[name].append(summary.median_us / NS_PER_US)
+            p99s[name].append(summary.p99_us / NS_PER_US)
+            crashes[name] += int(crashed)
+    note = (f"benchmarks.mpc in the loop: cylinder conditions {list(config.conditions)}, "
+            f"{config.steps} steps each, true airframe in process, one repetition per condition")
+    return {name: [
+        Row(f"MPC step, {name} cost, H = 20: median", "ms", medians[name], target=1.0,
+            higher_is_better=False, section=SECTION_MPC,
+            note=f"{note}; crashes: {crashes[name]} of {len(starts)}"),
+        Row(f"MPC step, {name} cost, H = 20: p99", "ms", p99s[name], target=3.0,
+            higher_is_better=False, section=SECTION_MPC, note=note),
+    ] for name in ("tracking", "task")}
+
+
+# ---- the deploy loop ------------------------------------------------------------------------
+
+_UNIT_US = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
+"""Key suffix -> factor to µs."""
+_KEY = "message_in_to_command_out"
+
+
+def _norm(key: str) -> str:
+    """'message-in → command-out µs' -> 'message_in_to_command_out_us'."""
+    key = key.lower().replace("→", " to ").replace("->", " to ").replace("µ", "u")
+    return re.sub(r"[^a-z0-9]+", "_", key).strip("_")
+
+
+def _unit_of(key: str) -> float | None:
+    """Factor to µs from a normalized key's unit suffix (_ns, _us, _ms, _s), else None."""
+    suffix = key.rsplit("_", 1)[-1]
+    return _UNIT_US.get(suffix)
+
+
+def loop_latency_from_timing(timing: dict) -> LatencySummary:
+    """Message-in -> command-out median and p99 (µs) from the deploy process's timing JSON.
+
+    The first entry, at any depth, whose key normalizes to ``message_in_to_command_out[_UNIT]``
+    is read: a list of samples (the unit from the key: ``_ns``, ``_us``, ``_ms``, ``_s``), or an
+    object holding ``median`` and ``p99`` (the unit from the outer key, or from each inner key,
+    e.g. ``median_us``), and ``count`` if present. ValueError if there is no such entry or its
+    unit is not stated.
+    """
+    found = _find(timing)
+    if found is None:
+        raise ValueError(f"no '{_KEY}' entry (top-level keys: {sorted(timing)})")
+    key, value = found
+    unit = _unit_of(key)
+    if isinstance(value, list):
+        if unit is None:
+            raise ValueError(f"'{key}': samples without a unit suffix")
+        ns = np.asarray(value, dtype=np.float64) * unit * NS_PER_US
+        return summarize_ns(ns)
+    if isinstance(value, dict):
+        figures = {}
+        for inner, v in value.items():
+            name = _norm(inner)
+            for stat in ("median", "p99"):
+                if name == stat or name.startswith(stat + "_"):
+                    factor = unit if name == stat else _unit_of(name)
+                    if factor is None:
+                        raise ValueError(f"'{key}.{inner}': no unit")
+                    figures[stat] = float(v) * factor
+        if set(figures) != {"median", "p99"}:
+            raise ValueError(f"'{key}' lacks median or p99 (keys: {sorted(value)})")
+        count = value.get("count", value.get("n", 0))
+        return LatencySummary(figures["median"], figures["p99"], int(count))
+    raise ValueError(f"'{key}' is a {type(value).__name__}, expected a list or an object")
+
+
+def _find(tree) -> tuple[str, object] | None:
+    """(normalized key, value) of the first message-in -> command-out entry, depth first."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            name = _norm(str(key))
+            if name == _KEY or (name.startswith(_KEY + "_") and _unit_of(name) is not None):
+                return name, value
+        for value in tree.values():
+            found = _find(value)
+            if found is not None:
+                return found
+    return None
+
+
+def _free_instance() -> int:
+    """A vehicle instance whose default API ports (14540+I, 14580+I) are free right now."""
+    for instance in range(100 + os.getpid() % 400, 1000):
+        socks = []
+        try:
+            for port in (14540 + instance, 14580 + instance):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return instance
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("deploy benchmark: no free vehicle instance")
+
+
+def _free_port() -> int:
+    """A UDP port on 127.0.0.1 that nobody holds right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> int | None:
+    """SIGTERM by pid, SIGKILL after timeout_s; the exit code (None if never started)."""
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+    return proc.wait()
+
+
+def _tail(path: Path, chars: int = 1500) -> str:
+    """The end of a log file ('' if missing)."""
+    try:
+        return path.read_text(errors="replace")[-chars:]
+    except OSError:
+        return ""
+
+
+def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
+    """One lockstep flight of the deploy process; its timing JSON.
+
+    The vehicle (``python -m flightstack --api-link onboard --lockstep --world cylinder``) runs
+    as a free instance I (default API ports) with free GCS ports; on the GCS link it is reset
+    into the air at the configured condition (MAV_CMD_USER_1, acknowledged); then ``deploy.cli``
+    runs with ``--policy F --instance I --takeover --max-duration D --timing-json PATH``. Both
+    processes are stopped by pid. RuntimeError naming the step that failed.
+    """
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    from flightstack.core import codec
+    from groundstation.conditions import conditions
+
+    instance = _free_instance()
+    gcs_remote = _free_port()
+    timing_path = workdir / "timing.json"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    vehicle_cmd = [sys.executable, "-m", "flightstack", "--instance", str(instance),
+                   "--api-link", "onboard", "--lockstep", "--world", "cylinder",
+                   "--gcs-port", str(_free_port()), "--gcs-remote-port", str(gcs_remote),
+                   "--no-tlog", "--log-dir", str(workdir / "tlogs")]
+    deploy_cmd = [sys.executable, "-c",
+                  "import sys; from deploy.cli import main; sys.exit(main(sys.argv[1:]))",
+                  "--policy", str(config.policy_path), "--instance", str(instance),
+                  "--takeover", "--max-duration", f"{config.deploy_max_duration_s:g}",
+                  "--timing-json", str(timing_path)]
+    deadline = time.monotonic() + config.deploy_timeout_s
+    vehicle = deployer = gcs = None
+    vehicle_log, deploy_log = workdir / "vehicle.log", workdir / "deploy.log"
+    try:
+        with open(vehicle_log, "ab") as out:
+            vehicle = subprocess.Popen(vehicle_cmd, stdout=out, stderr=subprocess.STDOUT,
+                                       cwd=REPO_ROOT, env=env)
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_remote}", source_system=255)
+        if gcs.wait_heartbeat(timeout=max(1.0, deadline - time.monotonic())) is None:
+            raise RuntimeError(f"no vehicle HEARTBEAT on the GCS link; vehicle log:\n"
+                               f"{_tail(vehicle_log)}")
+        condition = conditions("cylinder")[config.deploy_condition]
+        params = codec.reset_command(condition.p_ned_m, condition.yaw_rad, condition.v_ned_m_s)
+        gcs.mav.command_long_send(1 + instance, 1, MAV_CMD_RESET, 0, *params)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True,
+                             timeout=min(10.0, max(1.0, deadline - time.monotonic())),
+                             condition=f"COMMAND_ACK.command=={MAV_CMD_RESET}")
+        if ack is None or ack.result != 0:
+            raise RuntimeError(f"reset not accepted ({ack})")
+        with open(deploy_log, "ab") as out:
+            deployer = subprocess.Popen(deploy_cmd, stdout=out, stderr=subprocess.STDOUT,
+                                        cwd=REPO_ROOT, env=env)
+        try:
+            code = deployer.wait(max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired as exc:
+            raise RuntimeError(f"deploy still running after {config.deploy_timeout_s:g} s; log:"
+                               f"\n{_tail(deploy_log)}") from exc
+        if code != 0:
+            raise RuntimeError(f"deploy exited with {code}; log:\n{_tail(deploy_log)}")
+        try:
+            return json.loads(timing_path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RuntimeError(f"no readable timing JSON at {timing_path} ({exc})") from exc
+    finally:
+        _stop(deployer)
+        _stop(vehicle)
+        if gcs is not None:
+            gcs.close()
+
+
+def deploy_loop_rows(config: DeployBenchConfig) -> list[Row]:
+    """Message-in -> command-out median and p99 rows, or one row saying why not measured."""
+    what = "deploy loop, message-in → command-out"
+    if not DEPLOY_CLI.is_file():
+        return [not_measured_row(what, "deploy/ missing", SECTION_LOOP,
+                                 f"{DEPLOY_CLI} does not exist yet")]
+    if not config.deploy_flight:
+        return [not_measured_row(what, "deploy flight disabled", SECTION_LOOP)]
+    with tempfile.TemporaryDirectory(prefix="mpcgps-bench-deploy-") as tmp:
+        try:
+            timing = fly_deploy(config, Path(tmp))
+            summary = loop_latency_from_timing(timing)
+        except (RuntimeError, ValueError) as exc:
+            log.warning("deploy flight: %s", exc)
+            first = str(exc).splitlines()[0]
+            return [not_measured_row(what, first[:80], SECTION_LOOP, str(exc)[:400])]
+    note = (f"deploy process's timing JSON, lockstep flight of {config.deploy_max_duration_s:g} "
+            f"s from cylinder condition {config.deploy_condition} "
+            f"({summary.calls or 'unknown number of'} steps)")
+    return latency_rows(what, [summary], SECTION_LOOP, note, DEPLOY_LOOP_TARGET_US)
+
+
+def run(config: DeployBenchConfig) -> list[Row]:
+    """Rows: policy inference per method, MPC step per cost, the deploy loop, the ratios."""
+    rows, fastest = policy_rows(config)
+    log.info("MPC in the loop (benchmarks.mpc) ...")
+    mpc_by_cost = mpc_rows(config.mpc)
+    for pair in mpc_by_cost.values():
+        rows += pair
+    log.info("deploy loop ...")
+    loop = deploy_loop_rows(config)
+    rows += loop
+    policy_name = fastest.name.removesuffix(": median")
+    for cost, target in (("tracking", RATIO_TARGET), ("task", None)):
+        rows.append(median_ratio_row(
+            f"MPC step ({cost} cost) / policy inference", ms_row_as_us(mpc_by_cost[cost][0]),
+            fastest, target, f"median over median: MPC step, {cost} cost / {policy_name}"))
+    if not math.isnan(loop[0].median):
+        rows.append(median_ratio_row("deploy loop / policy inference", loop[0], fastest,
+                                     note=f"median over median: deploy loop / {policy_name}"))
+    return rows

@@ -108,7 +108,10 @@ def _view(world: World, paths: list[np.ndarray]) -> tuple[tuple, tuple]:
     points = np.concatenate(paths)
     low = points[:, :2].min(axis=0) - MARGIN_M
     high = points[:, :2].max(axis=0) + MARGIN_M
-    return (low[0], high[0]), (low[1], high[1])
+    # At least a third as wide as long, so that a long straight flight shows its surroundings.
+    half = max(high[1] - low[1], (high[0] - low[0]) / 3.0) / 2.0
+    middle = (low[1] + high[1]) / 2.0
+    return (low[0], high[0]), (middle - half, middle + half)
 
 
 def _draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> None:

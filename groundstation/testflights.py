@@ -38,11 +38,12 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core import codec  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.plots import plot_top_down  # noqa: E402
+from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
+from groundstation.episode import StartState  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +75,10 @@ class EvaluationConfig:
     out: Path = Path("runs/evaluation")
     instance: int = 0
     """PX4 instance of the vehicle (API port 14540 + instance)."""
+    starts: str = ""
+    """A training world ('cylinder', 'hallway'): fly from its conditions' starts, flight i
+    from condition i (to compare with the in-process flights of training); '' = the world's
+    start."""
 
 
 @dataclass(frozen=True)
@@ -116,18 +121,27 @@ def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
-def place_at_start(gcs, world: World, system_id: int) -> None:
-    """Reset the vehicle at the world's start, in the air, at the task's velocity."""
-    start, task = world.start, world.task
-    params = codec.reset_command((start.north_m, start.east_m, -START_ALTITUDE_M),
-                                 math.radians(start.yaw_deg), task.velocity_ned_m_s)
+def flight_start(config: EvaluationConfig, world: World, index: int) -> StartState:
+    """Where flight index starts: training condition index (``--starts``), else the world's
+    start at the training altitude and the task's velocity."""
+    if config.starts:
+        c = conditions(config.starts)[index]
+        return StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s)
+    start = world.start
+    return StartState((start.north_m, start.east_m, -START_ALTITUDE_M),
+                      math.radians(start.yaw_deg), tuple(world.task.velocity_ned_m_s))
+
+
+def place_at_start(gcs, start: StartState, system_id: int) -> None:
+    """Reset the vehicle at start, in the air (held until armed), at its velocity."""
+    params = start.reset_params()
     deadline = time.monotonic() + ACK_TIMEOUT_S
     while time.monotonic() < deadline:
         gcs.mav.command_long_send(system_id, 1, MAV_CMD_RESET, 0, *params)
         ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
         if ack is not None and ack.command == MAV_CMD_RESET:
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise ConfigError(f"the vehicle refused the start of world {world.name}: "
+                raise ConfigError(f"the vehicle refused the start {start}: "
                                   f"MAV_RESULT {ack.result}")
             return
     raise TimeoutError("the vehicle did not acknowledge the reset")
@@ -163,17 +177,20 @@ def flight_path(tlog: Path) -> list[tuple[float, float, float]]:
 
 
 def duration_of(report: dict, max_duration_s: float) -> tuple[bool, float, str, str]:
-    """(crashed, duration s, crash text, end reason) from the deploy process's JSON report."""
-    flight = report["flight"]
-    crash_text = flight.get("crash_text") or ""
-    crashed = bool(crash_text)
-    if crashed:
-        match = _CRASH_T.search(crash_text)
-        crash_s = float(match.group(1)) if match else float(flight["crash_s"])
-        duration = crash_s - float(flight["takeover_s"])
-    else:
-        duration = min(float(flight["duration_s"]), max_duration_s)
-    return crashed, duration, crash_text, str(flight.get("end_reason", ""))
+    """(crashed, duration s, crash text, end reason) from the deploy process's JSON report.
+
+    The duration runs from the takeover stamp to the crash stamp, read from the vehicle's
+    ``CRASH: … t=… s`` text (simulated time since boot) when present.
+    """
+    crash = report.get("crash")
+    reason = str(report.get("end_reason", ""))
+    if not crash:
+        return False, min(float(report["flight_duration_s"]), max_duration_s), "", reason
+    text = str(crash["text"])
+    match = _CRASH_T.search(text)
+    crash_s = float(match.group(1)) if match else crash["time_usec"] * 1e-6
+    takeover_s = report["takeover"]["time_usec"] * 1e-6
+    return True, crash_s - takeover_s, text, reason
 
 
 def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
@@ -188,9 +205,10 @@ def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
     try:
         if gcs.wait_heartbeat(timeout=60) is None:
             raise TimeoutError(f"no heartbeat from the vehicle of flight {index}")
-        place_at_start(gcs, world, 1 + config.instance)
+        place_at_start(gcs, flight_start(config, world, index), 1 + config.instance)
         result = run_deploy(config, timing_json)
-        if result.returncode != 0:
+        if result.returncode not in (0, 1) or not timing_json.is_file():
+            # 0: flew the full duration, 1: the flight ended in a crash (deploy's exit codes)
             raise RuntimeError(f"flight {index}: deploy exited {result.returncode}: "
                                f"{result.stderr.strip().splitlines()[-1:]}")
     finally:
@@ -279,15 +297,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instance", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/evaluation"))
+    p.add_argument("--starts", choices=CONDITION_WORLDS, default="",
+                   help="fly from this training world's conditions (flight i: condition i)")
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s: %(message)s")
     if args.flights < 1 or not args.max_duration > 0:
         p.error("--flights must be >= 1 and --max-duration > 0")
+    if args.starts and args.flights > len(conditions(args.starts)):
+        p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
                               args.model_error, args.sensor_noise, args.seed, args.out,
-                              args.instance)
+                              args.instance, args.starts)
     try:
         world_by_name_or_file(config.world, config.seed)
         run(config)

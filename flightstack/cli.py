@@ -15,7 +15,9 @@ SUBCOMMANDS = {
     "fly": ("groundstation.flycli", "one instrumented MPC flight over MAVLink"),
     "train": ("training.traincli", "guided policy search: train the policy (CONFIG.toml)"),
     "export": ("training.exportcli", "export a run's policy to ONNX"),
-    "demo": ("flightstack.demo", "short end-to-end demo on the default world"),
+    "deploy": ("deploy.cli", "fly an ONNX policy onboard from sensor messages only"),
+    "evaluate": ("groundstation.testflights", "the paper's test flights of a deployed policy"),
+    "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""

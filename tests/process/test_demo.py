@@ -1,17 +1,27 @@
-"""`mpcgps demo` end to end: the real vehicle takes off, holds and lands."""
+"""`mpcgps demo` end to end: train a small policy, export it, deploy it in forest worlds."""
 
 import json
 
+import pytest
+
 from flightstack.cli import main
+from flightstack.core.policyfile import check_policy_model
+from tests.process.training_harness import free_instances
 
 
-def test_demo_takes_off_holds_and_lands(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--speed", "6", "--hold", "3"]) == 0
-    figures = json.loads((tmp_path / "demo.json").read_text())
-    assert abs(figures["hold_altitude_mean_m"] - 2.5) < 0.2
-    assert figures["final_altitude_m"] < 0.1
-    assert len(list((tmp_path / "tlogs").glob("*.tlog"))) == 2
-    assert "tlog:" in capsys.readouterr().out
+@pytest.mark.slow
+def test_demo_trains_exports_and_deploys(tmp_path, capsys):
+    first = free_instances(3)
+    assert main(["demo", "--out", str(tmp_path), "--flights", "2", "--max-duration", "10",
+                 "--instance", str(first), "--workers", "2"]) == 0
+    (run,) = list(tmp_path.iterdir())
+    check_policy_model(run / "policy.onnx")
+    evaluation = json.loads((run / "forest" / "evaluation.json").read_text())
+    assert len(evaluation["flights"]) == 2
+    assert all(f["duration_s"] > 0 for f in evaluation["flights"])
+    assert len(list((run / "forest").glob("*.png"))) == 2
+    out = capsys.readouterr().out
+    assert "mean ± std duration" in out and "run folder" in out
 
 
 def test_unknown_command_is_an_error(capsys):

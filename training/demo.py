@@ -1,0 +1,70 @@
+"""``mpcgps demo``: the whole pipeline in a few minutes on the embedded default world.
+
+1. **Train** a small policy by MPC-guided policy search on ``cylinder`` (6 of the 18
+   conditions, 2 rollouts each, 3 iterations, 4,000 SGD batches: the paper's method at a
+   reduced N, M, K), with SITL vehicles over MAVLink in lockstep;
+2. **export** it to ``policy.onnx``;
+3. **deploy** it onboard (``mpcgps deploy``, sensor messages only) in ``forest`` worlds it has
+   never seen, the paper's test protocol (``mpcgps evaluate``) with short flights;
+4. print the flight table and where the run folder, plots and tlogs are.
+
+``--out DIR`` (default ``runs/demo``), ``--flights`` (3), ``--max-duration`` (30 s simulated),
+``--instance`` (first PX4 instance used; the vehicles take the next few).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+from flightstack.core.errors import ConfigError
+from groundstation.testflights import EvaluationConfig
+from groundstation.testflights import run as evaluate
+from training.config import MpcSettings, PolicySettings, TrainConfig
+from training.gps import Trainer
+from training.runfolder import RunFolder
+from training.traincli import report
+
+DEMO_CONFIG = TrainConfig(task="cylinder", conditions=6, samples=2, steps=150, iterations=3,
+                          mpc=MpcSettings(), policy=PolicySettings(batches=4000))
+"""The reduced paper setting the demo trains with."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train, export, deploy in forest; print the tables; 0 when every stage ran."""
+    p = argparse.ArgumentParser(prog="mpcgps demo", description=__doc__.split("\n")[0])
+    p.add_argument("--out", type=Path, default=Path("runs/demo"))
+    p.add_argument("--flights", type=int, default=3)
+    p.add_argument("--max-duration", type=float, default=30.0, help="simulated s per flight")
+    p.add_argument("--instance", type=int, default=0, help="first PX4 instance")
+    p.add_argument("--workers", type=int, default=None)
+    args = p.parse_args(argv)
+    t0 = time.monotonic()
+    config = dataclasses.replace(DEMO_CONFIG, first_instance=args.instance)
+    print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
+          f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
+    run = RunFolder.create(config, args.out)
+    trainer = Trainer(config, run, args.workers)
+    state = trainer.train()
+    report(trainer, state)  # the table, the plots and policy.onnx
+    policy = run.path / "policy.onnx"
+    print(f"[2/3] exported {policy}", file=sys.stderr)
+    print(f"[3/3] deploying onboard in {args.flights} forest worlds", file=sys.stderr)
+    evaluation = EvaluationConfig(policy, "forest", args.flights, args.max_duration,
+                                  out=run.path / "forest", instance=args.instance)
+    try:
+        evaluate(evaluation)
+    except ConfigError as exc:
+        print(f"mpcgps demo: {exc}", file=sys.stderr)
+        return 2
+    print(f"run folder: {run.path}: training plots progress.png, rollouts.png, "
+          f"policy_flights.png; flights forest/*.png, forest/tlogs/; "
+          f"{time.monotonic() - t0:.0f} s in all")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""``mpcgps deploy`` (also ``python -m deploy``): fly an ONNX policy onboard, from sensors only.
+
+Binds the vehicle's API link (udp 14540+I, as a companion computer), checks the policy file,
+and flies it every control step until a crash, ``--max-duration`` seconds of simulated time
+since the takeover, or SIGINT/SIGTERM; then prints the timing and flight summary (and writes it
+as JSON with ``--timing-json``). Exit codes: 0 stopped as asked (duration, signal), 1 the flight
+failed (crash, takeover refused, no vehicle), 2 a usage error or an unusable policy file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from deploy.runner import DeployConfig, run
+from flightstack.core.errors import ConfigError
+from flightstack.core.policyfile import PolicyFileError
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line options (DESIGN §6)."""
+    p = argparse.ArgumentParser(prog="mpcgps deploy", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", type=Path, required=True, help="policy.onnx (DESIGN §5)")
+    p.add_argument("--instance", type=int, default=0, help="vehicle instance I: udp 14540+I, "
+                   "system id 1+I")
+    p.add_argument("--takeover", action="store_true", help="select OFFBOARD and arm after "
+                   "streaming commands for 1 s (default: wait for an operator)")
+    timing = p.add_mutually_exclusive_group()
+    timing.add_argument("--lockstep", action="store_true",
+                        help="the vehicle runs --lockstep: answer every frame")
+    timing.add_argument("--realtime", action="store_true",
+                        help="the vehicle runs in real time (default)")
+    p.add_argument("--max-duration", type=float, metavar="S",
+                   help="stop after S seconds of simulated time since the takeover")
+    p.add_argument("--timing-json", type=Path, metavar="PATH",
+                   help="write the timing and flight summary here as JSON")
+    p.add_argument("--api-port", type=int, metavar="P", help="udp port to bind, where the "
+                   "vehicle sends its API link (default 14540+I)")
+    p.add_argument("--bind", default="127.0.0.1", help="address to bind")
+    p.add_argument("--system-id", type=int, help="the vehicle's system id (default 1+I)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="wait this long for the vehicle's HEARTBEAT")
+    p.add_argument("--onnxruntime", action="store_true", help="run the network with "
+                   "onnxruntime even where the compiled kernel supports the graph")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> DeployConfig:
+    """The DeployConfig of parsed arguments (ConfigError for a bad value)."""
+    return DeployConfig(
+        policy=args.policy, instance=args.instance, takeover=args.takeover,
+        lockstep=args.lockstep, max_duration_s=args.max_duration, timing_json=args.timing_json,
+        api_port=args.api_port, bind_host=args.bind, system_id=args.system_id,
+        connect_timeout_s=args.connect_timeout, force_onnxruntime=args.onnxruntime,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the options and run; errors a user can fix are one line on stderr, exit 2."""
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    try:
+        return run(config_from_args(args))
+    except (ConfigError, PolicyFileError) as exc:
+        print(f"mpcgps deploy: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"mpcgps deploy: cannot open the link: {exc}", file=sys.stderr)
+        return 2

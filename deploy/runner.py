@@ -1,0 +1,559 @@
+"""The deploy loop: fly an ONNX policy from the onboard sensor messages, with a watchdog.
+
+Every control step: the link closes the step's sensor frame (OBSTACLE_DISTANCE, with the latest
+VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION), the watchdog checks its stamps, the shared
+builder makes the observation (``flightstack.core.observation``, DESIGN §4), the policy gives
+four rotor speeds, and SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
+
+Commands stream from the first frame on, as PX4 needs a command stream before OFFBOARD. With
+``takeover`` the process itself selects OFFBOARD and arms after STREAM_BEFORE_TAKEOVER_S of
+simulated time of streaming; otherwise it waits for an operator to do so, which it sees in the
+vehicle's HEARTBEAT (sent at 1 Hz, so the flight's start is known to within a second). The
+flight ends when the vehicle leaves armed OFFBOARD, crashes (STATUSTEXT ``CRASH:``), restarts,
+or the watchdog lands it; the process stops at a crash, at ``max_duration_s`` of simulated time
+since the latest takeover, or on SIGINT/SIGTERM, and then hands a vehicle still flying on its
+commands over to the built-in LAND.
+
+Watchdog (``deploy.watchdog``): sensor messages more than three control periods older than their
+frame, stamped after it, or (real time) a frame older than three periods by the wall clock or
+none at all for that long, and a non-finite network output, each trip it: the step's command is
+not sent and, if the vehicle is flying on this process's commands, it is put into LAND
+(MAV_CMD_NAV_LAND). Every trip is logged and recorded. In lockstep every frame must still be
+answered or the vehicle's clock stops: a trip answers it with the last policy command sent,
+whose values the vehicle ignores as it is not (or, after an accepted LAND, no longer) in
+OFFBOARD. If LAND is refused or unacknowledged, or no policy command was ever sent, the frame is
+left unanswered: the vehicle then falls back to real time and its own offboard-loss failsafe
+(DESIGN §2-3), and with no command stream it cannot be switched into OFFBOARD.
+
+An operator who engages OFFBOARD during a run of trips is seen in the next HEARTBEAT (within a
+second); until then the vehicle holds the last policy command, as PX4 holds the last setpoint,
+and the next trip lands it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import json
+import logging
+import math
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from deploy import watchdog
+from deploy.link import OnboardLink, SensorFrame, VehicleTimeout
+from deploy.policy import OnnxPolicy
+from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
+from flightstack.core.codec import mavlink
+from flightstack.core.errors import ConfigError
+from flightstack.core.observation import observation_from_messages
+
+log = logging.getLogger(__name__)
+
+SUMMARY_FORMAT = "mpcgps-deploy/1"
+"""The ``format`` of the JSON summary."""
+PX4_MAIN_OFFBOARD = 6
+"""PX4 custom main mode OFFBOARD (DESIGN §1)."""
+STREAM_BEFORE_TAKEOVER_S = 1.0
+"""Simulated time of streamed commands before ``takeover`` selects OFFBOARD (PX4's rule)."""
+EVENTS_KEPT = 200
+"""Watchdog events kept for the summary (all are logged and counted)."""
+LOCKSTEP_WAIT_S = 0.1
+"""Lockstep: longest wait for a frame before the stop flag is looked at again."""
+REALTIME_WAIT_S = watchdog.PERIOD_US * 1e-6
+"""Real time: longest wait for a frame before the watchdog looks at the wall clock again."""
+EXIT_CODES = {"max-duration": 0, "signal": 0, "crash": 1, "takeover-refused": 1,
+              "no-vehicle": 1}
+"""Exit code of each end reason (2 is kept for usage and policy-file errors)."""
+
+
+@dataclass(frozen=True)
+class DeployConfig:
+    """Everything `mpcgps deploy` is started with."""
+
+    policy: Path
+    """The policy.onnx to fly (DESIGN §5)."""
+    instance: int = 0
+    """Vehicle instance I: API link on udp 14540+I, system id 1+I (DESIGN §1)."""
+    takeover: bool = False
+    """Select OFFBOARD and arm after streaming commands for STREAM_BEFORE_TAKEOVER_S; without
+    it, an operator does."""
+    lockstep: bool = False
+    """The vehicle runs in lockstep (answer every frame, no wall-clock staleness); else real
+    time."""
+    max_duration_s: float | None = None
+    """Stop after this much simulated time since the takeover (None: run until signalled)."""
+    timing_json: Path | None = None
+    """Where the JSON summary (timing and flight) is written on exit (None: printed only)."""
+    api_port: int | None = None
+    """Local udp port to bind, where the vehicle sends its API link (default 14540+I)."""
+    bind_host: str = "127.0.0.1"
+    """Address to bind."""
+    system_id: int | None = None
+    """The vehicle's system id (default 1+I)."""
+    connect_timeout_s: float = 30.0
+    """Wait this long for the vehicle's first HEARTBEAT."""
+    force_onnxruntime: bool = False
+    """Run the network with onnxruntime even where the compiled kernel supports it."""
+
+    def __post_init__(self):
+        if not 0 <= self.instance <= 254:
+            raise ConfigError(f"--instance must be in 0..254 (system id 1+I), got "
+                              f"{self.instance}")
+        if self.max_duration_s is not None and not (
+                math.isfinite(self.max_duration_s) and self.max_duration_s > 0):
+            raise ConfigError(f"--max-duration must be > 0 s, got {self.max_duration_s}")
+        if self.api_port is not None and not 0 < self.api_port < 65536:
+            raise ConfigError(f"--api-port must be in 1..65535, got {self.api_port}")
+        if self.system_id is not None and not 0 < self.system_id < 256:
+            raise ConfigError(f"--system-id must be in 1..255, got {self.system_id}")
+        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0):
+            raise ConfigError(f"--connect-timeout must be > 0 s, got {self.connect_timeout_s}")
+
+    @property
+    def port(self) -> int:
+        """The udp port bound: api_port or 14540 + instance."""
+        return 14540 + self.instance if self.api_port is None else self.api_port
+
+    @property
+    def vehicle_system_id(self) -> int:
+        """system_id or 1 + instance."""
+        return 1 + self.instance if self.system_id is None else self.system_id
+
+
+@dataclass
+class Flight:
+    """One stretch of the vehicle flying, armed in OFFBOARD, on this process's commands."""
+
+    by: str
+    """'deploy' (``takeover``) or 'operator' (seen in the HEARTBEAT)."""
+    takeover_time_usec: int
+    """Stamp of the first frame answered in armed OFFBOARD, simulated µs."""
+    end_time_usec: int | None = None
+    """Stamp of the frame at which it ended."""
+    end: str | None = None
+    """'max-duration', 'signal', 'crash', 'watchdog-land', 'left-offboard',
+    'vehicle-restarted'."""
+    steps: int = 0
+    """Policy commands sent during it."""
+
+    def as_dict(self) -> dict:
+        """JSON form, with the duration in simulated seconds."""
+        end = self.end_time_usec
+        duration = None if end is None else (end - self.takeover_time_usec) / 1e6
+        return {"by": self.by, "takeover_time_usec": self.takeover_time_usec,
+                "end_time_usec": end, "duration_s": duration, "end": self.end,
+                "steps": self.steps}
+
+
+@dataclass
+class Counts:
+    """Per-step counters of the loop."""
+
+    frames: int = 0
+    """Sensor frames handled."""
+    commands: int = 0
+    """Policy commands sent (one per frame that passed the watchdog)."""
+    clock_answers: int = 0
+    """Lockstep frames answered after a watchdog trip or the hand-over to LAND, with values
+    the vehicle ignores."""
+    old_frames: int = 0
+    """Frames not newer than the previous one (repeated or out of order), ignored."""
+    watchdog_events: int = 0
+    """Watchdog trips."""
+
+
+@dataclass
+class StopFlag:
+    """Set by SIGINT/SIGTERM: the loop finishes the step and stops."""
+
+    signal_name: str | None = None
+    """The signal received, None while running."""
+
+    def __call__(self) -> bool:
+        return self.signal_name is not None
+
+
+@contextlib.contextmanager
+def stop_on_signals(flag: StopFlag):
+    """SIGINT and SIGTERM set ``flag`` while inside; the previous handlers come back after."""
+    def handler(signum, _frame):
+        flag.signal_name = signal.Signals(signum).name
+        log.info("deploy: %s, stopping", flag.signal_name)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextlib.contextmanager
+def quiet_collector():
+    """Keep the garbage collector out of the control loop's way while inside.
+
+    Everything allocated so far is frozen out of the collector's sight and the young
+    generation is collected ten times less often, so a collection rarely lands in a step;
+    the previous settings come back after.
+    """
+    thresholds = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(7000, 20, 20)
+    try:
+        yield
+    finally:
+        gc.set_threshold(*thresholds)
+        gc.unfreeze()
+
+
+def offboard(custom_mode: int) -> bool:
+    """PX4 custom mode is OFFBOARD."""
+    return (custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+
+
+class Deployment:
+    """The control loop's state for one connected vehicle. ``fly()`` runs it."""
+
+    def __init__(self, config: DeployConfig, policy: OnnxPolicy, link: OnboardLink,
+                 stop: StopFlag):
+        self.config = config
+        self.policy = policy
+        self.link = link
+        self.stop = stop
+        self.counts = Counts()
+        """Loop counters."""
+        self.inference = LatencyRecorder("inference")
+        """Policy call: observation in, rotor speeds out."""
+        self.latency = LatencyRecorder("latency")
+        """Receipt of the datagram closing the frame to the return of the command's sendto."""
+        self.flights: list[Flight] = []
+        """Every flight, oldest first."""
+        self.events: list[dict] = []
+        """The first EVENTS_KEPT watchdog events."""
+        self.crash: dict | None = None
+        """{'text', 'time_usec'} of the crash report that ended the run."""
+        self.end_reason: str | None = None
+        """Why the loop stopped (a key of EXIT_CODES)."""
+        self.hold_rad_s: np.ndarray | None = None
+        """The last policy command sent (None before the first): the values of a lockstep
+        clock answer."""
+        self._flight: Flight | None = None
+        self._starting: str | None = None
+        self._takeover_usec: int | None = None
+        self._takeover_pending = config.takeover
+        self._stream_start_usec: int | None = None
+        self._seen_beats = 0
+        self._last_stamp: int | None = None
+        self._last_frame_ns: int | None = None
+        self._unanswered_usec: int | None = None
+        self._in_outage = False
+        self._max_duration_us = (None if config.max_duration_s is None
+                                 else round(config.max_duration_s * 1e6))
+
+    # ---- the loop ----------------------------------------------------------------------------
+
+    def fly(self) -> int:
+        """Run until a crash, max_duration_s, a refused takeover or a signal; the exit code."""
+        realtime = not self.config.lockstep
+        wait_s = REALTIME_WAIT_S if realtime else LOCKSTEP_WAIT_S
+        with quiet_collector():
+            while self.end_reason is None:
+                if self.stop():
+                    self.end_reason = "signal"
+                    break
+                frame = self.link.next_frame(wait_s)
+                if frame is None:
+                    if realtime:
+                        self._check_outage()
+                    continue
+                self._step(frame)
+        self._hand_over()
+        return EXIT_CODES[self.end_reason]
+
+    def _step(self, frame: SensorFrame) -> None:
+        """One frame: bookkeeping, watchdog, observation, policy, command."""
+        if frame.new_boot:
+            self._restarted(frame.time_usec)
+        stamp = frame.time_usec
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self.counts.old_frames += 1
+            return
+        self._last_stamp = stamp
+        self._last_frame_ns = frame.received_ns
+        self._in_outage = False
+        self.counts.frames += 1
+        if self._crashed(frame):
+            return
+        self._follow_vehicle(stamp)
+        if self._duration_over(stamp):
+            return
+        trip = watchdog.check_frame(stamp, {"VISION_SPEED_ESTIMATE": frame.speed_usec,
+                                            "ATTITUDE_QUATERNION": frame.attitude_usec})
+        if trip is None and not self.config.lockstep:
+            trip = watchdog.check_wall_age(frame.received_ns, CLOCK())
+        if trip is not None:
+            self._trip(trip, stamp)
+            return
+        o = observation_from_messages(frame.obstacle, frame.speed, frame.attitude)
+        start_ns = CLOCK()
+        u = self.policy(o)
+        end_ns = CLOCK()
+        trip = watchdog.check_output(u)
+        if trip is not None:
+            self._trip(trip, stamp)
+            return
+        sent_ns = self.link.send_rotor_speeds(stamp, u)
+        self.inference.add(start_ns, end_ns)
+        self.latency.add(frame.received_ns, sent_ns)
+        self.counts.commands += 1
+        self.hold_rad_s = u
+        if self._flight is not None:
+            self._flight.steps += 1
+        if self._takeover_pending:
+            self._take_over_when_streamed(stamp)
+
+    # ---- flight bookkeeping ------------------------------------------------------------------
+
+    def _start_flight(self, by: str, stamp: int) -> None:
+        """The vehicle flies on our commands from this frame on."""
+        self._flight = Flight(by, stamp)
+        self.flights.append(self._flight)
+        self._takeover_usec = stamp
+        log.info("deploy: flying the policy from t=%.2f s (takeover by %s)", stamp * 1e-6, by)
+
+    def _end_flight(self, end: str, stamp: int | None) -> None:
+        """The current flight (if any) ends."""
+        flight = self._flight
+        self._flight = None
+        self._starting = None
+        if flight is not None:
+            flight.end, flight.end_time_usec = end, stamp
+            log.info("deploy: flight ended (%s) after %.2f s", end,
+                     ((stamp or flight.takeover_time_usec) - flight.takeover_time_usec) * 1e-6)
+
+    def _crashed(self, frame: SensorFrame) -> bool:
+        """A CRASH report (or EMERGENCY while flying) ends the run; True if so."""
+        text = next((t for t in frame.texts if t.startswith("CRASH:")), "")
+        if not text and self._flight is not None and (
+                self.link.state.system_status == mavlink.MAV_STATE_EMERGENCY):
+            text = "CRASH: (system_status EMERGENCY, no text received)"
+        if not text:
+            return False
+        self.crash = {"text": text, "time_usec": frame.time_usec}
+        log.error("deploy: %s (t=%.2f s)", text, frame.time_usec * 1e-6)
+        self._end_flight("crash", frame.time_usec)
+        self.end_reason = "crash"
+        return True
+
+    def _follow_vehicle(self, stamp: int) -> None:
+        """Start or end the flight from our takeover or the vehicle's latest HEARTBEAT."""
+        if self._starting is not None:
+            self._start_flight(self._starting, stamp)
+            self._starting = None
+        state = self.link.state
+        if state.heartbeats != self._seen_beats:
+            self._seen_beats = state.heartbeats
+            flying = state.armed and offboard(state.custom_mode)
+            if flying and self._flight is None:
+                self._start_flight("operator", stamp)
+            elif not flying and self._flight is not None:
+                log.warning("deploy: the vehicle left armed OFFBOARD (armed %s, mode %#x)",
+                            state.armed, state.custom_mode)
+                self._end_flight("left-offboard", stamp)
+
+    def _duration_over(self, stamp: int) -> bool:
+        """max_duration_s of simulated time since the latest takeover is over; True if so."""
+        if self._max_duration_us is None or self._takeover_usec is None:
+            return False
+        if stamp - self._takeover_usec < self._max_duration_us:
+            return False
+        self._unanswered_usec = stamp
+        self.end_reason = "max-duration"
+        return True
+
+    def _restarted(self, stamp: int) -> None:
+        """The vehicle rebooted: its flight is over, and an operator must start the next."""
+        self._end_flight("vehicle-restarted", self._last_stamp)
+        self._last_stamp = None
+        self._stream_start_usec = None
+        self._takeover_pending = False
+        log.warning("deploy: the vehicle restarted (t=%.2f s); waiting for an operator to "
+                    "select OFFBOARD and arm", stamp * 1e-6)
+
+    # ---- takeover and hand-over --------------------------------------------------------------
+
+    def _take_over_when_streamed(self, stamp: int) -> None:
+        """``takeover``: after STREAM_BEFORE_TAKEOVER_S of streaming, OFFBOARD and arm."""
+        if self._stream_start_usec is None:
+            self._stream_start_usec = stamp
+        if (stamp - self._stream_start_usec) * 1e-6 < STREAM_BEFORE_TAKEOVER_S:
+            return
+        self._takeover_pending = False
+        for what, cmd, params in (
+                ("OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
+                 (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)),
+                ("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
+            result = self.link.command(cmd, *params)
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                reason = self.link.recent_texts[-1] if self.link.recent_texts else "no reason"
+                log.error("deploy: the vehicle refused %s (MAV_RESULT %s): %s", what, result,
+                          reason)
+                self.end_reason = "takeover-refused"
+                return
+        self._starting = "deploy"
+        self._seen_beats = self.link.state.heartbeats  # heartbeats so far predate the takeover
+
+    def _hand_over(self) -> None:
+        """On stopping: a vehicle flying on our commands is handed over to the built-in LAND.
+
+        In lockstep the frame the run stopped at is then answered (values ignored in LAND),
+        so the landing starts at once rather than after the vehicle's 5 s of waiting.
+        """
+        if self._flight is None and self._starting is None:
+            return
+        self._end_flight(self.end_reason, self._last_stamp)
+        result = self.link.command(mavlink.MAV_CMD_NAV_LAND)
+        log.info("deploy: handing the vehicle over to LAND (MAV_RESULT %s)", result)
+        if result == mavlink.MAV_RESULT_ACCEPTED and self._unanswered_usec is not None:
+            self._clock_answer(self._unanswered_usec)
+
+    # ---- watchdog ----------------------------------------------------------------------------
+
+    def _check_outage(self) -> None:
+        """Real time: no frame for more than the stale limit trips the watchdog (once)."""
+        if self._last_frame_ns is None or self._in_outage:
+            return
+        silent_ns = CLOCK() - self._last_frame_ns
+        if silent_ns > watchdog.STALE_NS:
+            self._in_outage = True
+            self._trip(watchdog.Trip("no-frame", f"no sensor frame for {silent_ns / 1e6:.0f} "
+                                     "ms"), None)
+
+    def _trip(self, trip: watchdog.Trip, stamp: int | None) -> None:
+        """No command for this step; LAND if we are flying the vehicle; answer the clock."""
+        action = "skip"
+        self._stream_start_usec = None  # the takeover needs an unbroken stream
+        if self._flight is not None or self._starting is not None:
+            result = self.link.command(mavlink.MAV_CMD_NAV_LAND)
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                action = "land"
+                self._end_flight("watchdog-land", stamp)
+            else:
+                action = "land-not-accepted"
+        if stamp is not None and action != "land-not-accepted":
+            self._clock_answer(stamp)
+        self.counts.watchdog_events += 1
+        if len(self.events) < EVENTS_KEPT:
+            self.events.append({"time_usec": stamp, "kind": trip.kind, "detail": trip.detail,
+                                "action": action})
+        log.warning("watchdog: %s at t=%s: %s; %s", trip.kind,
+                    "?" if stamp is None else f"{stamp * 1e-6:.2f} s", trip.detail, action)
+
+    def _clock_answer(self, stamp: int) -> None:
+        """Lockstep: answer a frame only to move the vehicle's clock (values ignored); not
+        before a policy command was ever sent, nor in real time."""
+        if self.config.lockstep and self.hold_rad_s is not None:
+            self.link.send_rotor_speeds(stamp, self.hold_rad_s)
+            self.counts.clock_answers += 1
+
+    # ---- summary -----------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """The JSON summary: end, flights, watchdog, link counters, timing."""
+        self.link.settle()
+        first = self.flights[0] if self.flights else None
+        flown_s = sum(f.as_dict()["duration_s"] or 0.0 for f in self.flights)
+        stats = self.link.stats
+        return {
+            "format": SUMMARY_FORMAT,
+            "policy": str(self.policy.path),
+            "policy_backend": self.policy.backend,
+            "training": self.policy.training,
+            "vehicle": {"system_id": self.link.system_id, "api_port": self.config.port,
+                        "lockstep": self.config.lockstep},
+            "end_reason": self.end_reason,
+            "takeover": None if first is None else {
+                "by": first.by, "time_usec": first.takeover_time_usec},
+            "crash": self.crash,
+            "flight_duration_s": round(flown_s, 6),
+            "flights": [f.as_dict() for f in self.flights],
+            "steps": vars(self.counts).copy(),
+            "watchdog_events": self.events,
+            "link": {"received": dict(sorted(stats.received.items())),
+                     "dropped": dict(sorted(stats.dropped.items())),
+                     "datagrams": stats.datagrams, "frames": stats.frames,
+                     "skipped_frames": stats.skipped_frames, "sent": stats.sent,
+                     "events": [vars(e) for e in self.link.events]},
+            "timing": {"clock": CLOCK_NAME, "inference_us": self.inference.summary_us(),
+                       "message_in_to_command_out_us": self.latency.summary_us()},
+        }
+
+
+def run(config: DeployConfig) -> int:
+    """Load the policy (PolicyFileError), connect, fly, print and write the summary.
+
+    Returns the exit code of the end reason (EXIT_CODES). OSError if the port cannot be bound.
+    """
+    policy = OnnxPolicy.load(config.policy, compiled=not config.force_onnxruntime)
+    stop = StopFlag()
+    with stop_on_signals(stop):
+        try:
+            link = OnboardLink.connect(config.port, config.vehicle_system_id,
+                                       host=config.bind_host,
+                                       timeout_s=config.connect_timeout_s, should_stop=stop)
+        except VehicleTimeout as exc:
+            log.error("deploy: %s", exc)
+            return EXIT_CODES["no-vehicle"]
+        with link:
+            deployment = Deployment(config, policy, link, stop)
+            code = deployment.fly() if link.vehicle_address is not None else 0
+            if deployment.end_reason is None:
+                deployment.end_reason = "signal"
+    summary = deployment.summary()
+    print(format_summary(summary), flush=True)
+    if config.timing_json is not None:
+        write_json(config.timing_json, summary)
+    return code
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as JSON atomically (a temporary file renamed into place)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def format_summary(summary: dict) -> str:
+    """The summary as a few lines of text for the terminal."""
+    takeover = summary["takeover"]
+    crash = summary["crash"]
+    steps = summary["steps"]
+    lines = [
+        f"deploy: {summary['end_reason']}; flew {summary['flight_duration_s']:.2f} s "
+        + ("(no takeover)" if takeover is None else
+           f"from t={takeover['time_usec'] * 1e-6:.2f} s (takeover by {takeover['by']})")
+        + ("" if crash is None else f"; {crash['text']} at t={crash['time_usec'] * 1e-6:.2f} s"),
+        f"  steps: {steps['frames']} frames, {steps['commands']} commands, "
+        f"{steps['clock_answers']} clock answers, {steps['watchdog_events']} watchdog events",
+    ]
+    for label, name in ((f"inference ({summary['policy_backend']})", "inference_us"),
+                        ("message in -> command out", "message_in_to_command_out_us")):
+        t = summary["timing"][name]
+        if t["count"]:
+            lines.append(f"  {label:<26} n={t['count']:<6} median {t['median_us']:8.1f} µs"
+                         f"  p99 {t['p99_us']:8.1f} µs  max {t['max_us']:8.1f} µs")
+        else:
+            lines.append(f"  {label:<26} n=0")
+    link = summary["link"]
+    lines.append("  received: " + (", ".join(f"{k} {v}" for k, v in link["received"].items())
+                                   or "nothing"))
+    lines.append("  dropped: " + (", ".join(f"{k} {v}" for k, v in link["dropped"].items())
+                                  or "nothing"))
+    return "\n".join(lines)

@@ -1,0 +1,471 @@
+"""``mpcgps deploy`` against the real vehicle process on free loopback ports (DESIGN §1-5).
+
+The vehicle runs with ``--api-link onboard``; the deploy process flies the cylinder run's
+policy (tests/data/policy_cylinder.onnx) from those messages only. Every process is stopped by
+its pid.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from deploy.link import ONBOARD_MESSAGES
+from flightstack.core.codec import mavlink
+from flightstack.core.policyfile import (
+    INPUT_NAME,
+    KEY_OBSERVATION,
+    OUTPUT_NAME,
+    check_policy_model,
+    policy_metadata,
+)
+from flightstack.telemetry import ONBOARD_ALLOWED
+from tests.vehicle_process import (
+    LineReader,
+    VehicleProcess,
+    command,
+    free_udp_port,
+    running_vehicle,
+    start_vehicle,
+    stop_process,
+    stop_vehicle,
+    wait_heartbeat,
+)
+
+pytestmark = pytest.mark.timeout(60)
+
+POLICY = Path(__file__).resolve().parent.parent / "data" / "policy_cylinder.onnx"
+"""The cylinder run's exported policy (a 40-40 MLP, 16 kB)."""
+RESET = 31010
+"""MAV_CMD_USER_1: the simulation's reset (DESIGN §2)."""
+IN_THE_AIR = (0.0, 0.5, -1.5, 0.0, 1.5, 0.0, 0.0)
+"""Reset params: north 0, east 0.5, 1.5 m up, nose north, 1.5 m/s north (a training start)."""
+CYLINDER_CLEARANCE_EAST_M = 0.5 + 0.235
+"""Cylinder radius plus the body's half width: flying straight at a smaller east hits it."""
+OFFBOARD = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+TRAINING = {"task": "cylinder", "model_error": "none", "variant": "test", "iterations": 1,
+            "seed": 0, "commit": "0" * 40}
+
+
+def deploy_cmd(vehicle: VehicleProcess, *args: str, policy: Path = POLICY) -> list[str]:
+    """``python -m deploy`` with a policy (the trained one by default), bound to the vehicle's
+    API port."""
+    return [sys.executable, "-m", "deploy", "--policy", str(policy), "--api-port",
+            str(vehicle.api_port), *args]
+
+
+def start_deploy(cmd: list[str]) -> tuple[subprocess.Popen, LineReader]:
+    """Start a deploy process; its merged stdout and stderr read line by line."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    return proc, LineReader(proc.stdout).start()
+
+
+def finish(proc: subprocess.Popen, reader: LineReader, timeout_s: float = 10.0) -> int:
+    """SIGTERM the deploy process (if still running); its exit code, output collected."""
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
+    try:
+        code = proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        code = stop_process(proc)
+    reader.join(5.0)
+    return code
+
+
+def restart_on_same_ports(old: VehicleProcess, tmp_path: Path, *args: str) -> VehicleProcess:
+    """A new vehicle process with the ports of ``old`` (which must have stopped)."""
+    cmd = [sys.executable, "-m", "flightstack", "--gcs-port", str(old.gcs_local_port),
+           "--gcs-remote-port", str(old.gcs_port), "--api-port", str(old.api_local_port),
+           "--api-remote-port", str(old.api_port), "--log-dir", str(old.log_dir), *args]
+    with open(tmp_path / "vehicle2.log", "ab") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    return VehicleProcess(proc, old.gcs_port, old.api_port, old.gcs_local_port,
+                          old.api_local_port, old.log_dir, old.system_id)
+
+
+def reset_in_the_air(gcs, vehicle: VehicleProcess) -> None:
+    """The vehicle placed 1.5 m up at cruise speed, held until armed."""
+    ack = command(gcs, vehicle.system_id, RESET, *IN_THE_AIR, timeout_s=10.0)
+    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def operator_command(gcs, vehicle: VehicleProcess, cmd: int, *params: float) -> None:
+    """A command an operator sends, retried as an operator would while the vehicle denies it
+    for want of a command stream (the reset just before clears the vehicle's record of it,
+    and the deploy process's next answer may not have been handled yet)."""
+    for _ in range(5):
+        time.sleep(0.2)
+        ack = command(gcs, vehicle.system_id, cmd, *params, timeout_s=10.0)
+        assert ack is not None, f"no COMMAND_ACK of {cmd}"
+        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            return
+    raise AssertionError(f"command {cmd} denied: {ack}")
+
+
+def collect(conn, types: tuple[str, ...], max_s: float, quiet_s: float = 0.5) -> list:
+    """The messages of ``types`` a pymavlink connection receives until quiet_s without any or
+    max_s in all (what was queued comes first)."""
+    out = []
+    deadline = time.monotonic() + max_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(blocking=True, timeout=quiet_s)
+        if msg is None:
+            break
+        if msg.get_type() in types:
+            out.append(msg)
+    return out
+
+
+def check_timing(timing: dict, commands: int) -> None:
+    """The JSON timing block: one sample per command, ordered statistics in µs."""
+    assert timing["clock"] == "time.perf_counter_ns"
+    for name in ("inference_us", "message_in_to_command_out_us"):
+        t = timing[name]
+        assert t["count"] == commands, (name, t)
+        assert 0 < t["median_us"] <= t["p99_us"] <= t["max_us"] < 50_000, (name, t)
+    assert (timing["inference_us"]["median_us"]
+            < timing["message_in_to_command_out_us"]["median_us"])
+
+
+def test_deploy_imports_neither_torch_nor_training():
+    code = ("import sys, deploy.cli, deploy.runner, deploy.link, deploy.policy; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('torch', 'training')]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_onboard_set_is_the_vehicles():
+    assert ONBOARD_MESSAGES == ONBOARD_ALLOWED
+
+
+def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--world",
+                         "cylinder", "--no-tlog") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        run = subprocess.run(deploy_cmd(vehicle, "--takeover", "--lockstep", "--max-duration",
+                                        "7.5", "--timing-json", str(out)),
+                             capture_output=True, text=True, timeout=45)
+        assert run.returncode == 0, run.stdout + run.stderr
+        telemetry = collect(gcs, ("LOCAL_POSITION_NED", "STATUSTEXT"), max_s=4.0)
+    summary = json.loads(out.read_text())
+    assert summary["end_reason"] == "max-duration" and summary["crash"] is None
+    assert summary["takeover"]["by"] == "deploy"
+    assert summary["flight_duration_s"] == 7.5
+    flight, = summary["flights"]
+    assert flight["end"] == "max-duration" and flight["steps"] == 150  # 7.5 s / 0.05 s
+    steps = summary["steps"]
+    # one command per step: every frame was answered once, by the policy or (the last one,
+    # after the hand-over to LAND) with values the vehicle ignores
+    assert steps["commands"] + steps["clock_answers"] == steps["frames"]
+    assert steps["clock_answers"] == 1 and steps["watchdog_events"] == 0
+    assert steps["commands"] >= 150 + 20  # 1 s of streaming before the takeover
+    check_timing(summary["timing"], steps["commands"])
+    received = summary["link"]["received"]
+    assert set(received) <= ONBOARD_MESSAGES, set(received) - ONBOARD_MESSAGES
+    assert received["OBSTACLE_DISTANCE"] == steps["frames"]
+    assert summary["link"]["dropped"] == {}
+    assert "deploy: max-duration; flew 7.50 s" in run.stdout
+    assert "message in -> command out" in run.stdout and "Traceback" not in run.stderr
+    assert summary["policy_backend"] == "numba"  # the exported MLP: the compiled kernel
+    # the flight, as the GCS link saw it: around the cylinder (north 5, east 0), at altitude
+    texts = [m.text for m in telemetry if m.get_type() == "STATUSTEXT"]
+    assert not any(t.startswith("CRASH") for t in texts), texts
+    flown = np.array([(m.x, m.y, m.z) for m in telemetry if m.get_type() ==
+                      "LOCAL_POSITION_NED" and m.time_boot_ms * 1000 >=
+                      summary["takeover"]["time_usec"]])
+    passing = flown[np.abs(flown[:, 0] - 5.0) < 0.3]
+    assert len(passing) and np.all(np.abs(passing[:, 1]) > CYLINDER_CLEARANCE_EAST_M), passing
+    assert flown[:, 0].max() > 9.0
+    assert np.all((flown[:, 2] > -2.5) & (flown[:, 2] < -0.8))
+
+
+def test_a_frozen_vehicle_trips_the_watchdog_and_is_found_again(tmp_path):
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--no-tlog") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        proc, reader = start_deploy(deploy_cmd(vehicle, "--takeover", "--realtime",
+                                               "--onnxruntime", "--timing-json", str(out)))
+        try:
+            reader.wait_for(r"flying the policy", time.monotonic() + 20)
+            time.sleep(1.0)
+            os.kill(vehicle.pid, signal.SIGSTOP)  # a real freeze of the real process
+            reader.wait_for(r"watchdog: no-frame .* no sensor frame for", time.monotonic() + 3)
+            reader.wait_for(r"link lost: no message from vehicle 1", time.monotonic() + 6)
+            os.kill(vehicle.pid, signal.SIGCONT)
+            reader.wait_for(r"link back: vehicle 1 heard again", time.monotonic() + 5)
+            reader.wait_for(r"left armed OFFBOARD", time.monotonic() + 5)  # the LAND it got
+            assert proc.poll() is None
+        finally:
+            os.kill(vehicle.pid, signal.SIGCONT)
+            code = finish(proc, reader)
+        texts = [m.text for m in collect(gcs, ("STATUSTEXT",), max_s=2.0)]
+    assert code == 0, "\n".join(reader.seen[-30:])
+    summary = json.loads(out.read_text())
+    assert summary["end_reason"] == "signal" and summary["crash"] is None
+    assert summary["policy_backend"] == "onnxruntime"  # as asked
+    assert [e["kind"] for e in summary["link"]["events"]] == ["lost", "back"]
+    event, = [e for e in summary["watchdog_events"] if e["kind"] == "no-frame"]
+    assert event["action"] == "land-not-accepted"  # the vehicle was frozen: no ack
+    flight, = summary["flights"]
+    assert flight["end"] == "left-offboard" and flight["steps"] >= 15  # 1 s before the freeze
+    assert "Mode AUTO.LAND" in texts and not any(t.startswith("CRASH") for t in texts), texts
+    check_timing(summary["timing"], summary["steps"]["commands"])
+
+
+def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
+    out = tmp_path / "deploy.json"
+    args = ("--api-link", "onboard", "--lockstep", "--no-tlog")
+    first = start_vehicle(tmp_path, *args)
+    second = None
+    proc = reader = None
+    try:
+        proc, reader = start_deploy(deploy_cmd(first, "--lockstep", "--max-duration", "2",
+                                               "--timing-json", str(out)))
+        reader.wait_for(r"connected to vehicle 1", time.monotonic() + 20)
+        time.sleep(0.3)
+        assert stop_vehicle(first) == 0
+        reader.wait_for(r"link lost", time.monotonic() + 6)
+        second = restart_on_same_ports(first, tmp_path, *args)
+        reader.wait_for(r"link back", time.monotonic() + 15)
+        reader.wait_for(r"link new-boot: stamps went back", time.monotonic() + 2)
+        reader.wait_for(r"vehicle restarted .* waiting for an operator", time.monotonic() + 2)
+        # the operator: reset in the air, OFFBOARD (the deploy process streams), arm. The GCS
+        # link is opened only now: in lockstep at full speed it carries ~2000 messages a second.
+        gcs = second.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, second)
+        for cmd, params in ((mavlink.MAV_CMD_DO_SET_MODE, OFFBOARD),
+                            (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))):
+            operator_command(gcs, second, cmd, *params)
+        proc.wait(20)
+    finally:
+        code = None if proc is None else finish(proc, reader)
+        for vehicle in (first, second):
+            if vehicle is not None:
+                stop_vehicle(vehicle)
+    assert code == 0, "\n".join(reader.seen[-30:])
+    summary = json.loads(out.read_text())
+    assert [e["kind"] for e in summary["link"]["events"]] == ["lost", "back", "new-boot"]
+    assert summary["end_reason"] == "max-duration" and summary["crash"] is None
+    flight, = summary["flights"]
+    assert flight["by"] == "operator" and flight["end"] == "max-duration"
+    assert flight["duration_s"] == 2.0 and flight["steps"] == 40
+    steps = summary["steps"]
+    assert steps["commands"] + steps["clock_answers"] == steps["frames"]
+    check_timing(summary["timing"], steps["commands"])
+
+
+def packed(msg, system=1, component=1) -> bytes:
+    """A message packed as MAVLink 2 by pymavlink."""
+    return msg.pack(mavlink.MAVLink(None, srcSystem=system, srcComponent=component))
+
+
+def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
+        proc, reader = start_deploy(deploy_cmd(vehicle, "--lockstep", "--timing-json",
+                                               str(out)))
+        try:
+            reader.wait_for(r"connected to vehicle 1", time.monotonic() + 20)
+            attitude = mavlink.MAVLink_attitude_quaternion_message(
+                1000, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4)
+            speed = mavlink.MAVLink_vision_speed_estimate_message(
+                1000, 1.5, math.inf, 0.0, [math.nan] + [0.0] * 8, 0)
+            fan = mavlink.MAVLink_obstacle_distance_message(
+                1000, 0, [300] * 30 + [65535] * 42, 0, 20, 500, math.nan, -90.0, 12)
+            wide_fan = mavlink.MAVLink_obstacle_distance_message(
+                1000, 0, [300] * 72, 0, 20, 500, 2.5, -90.0, 12)
+            good = packed(mavlink.MAVLink_attitude_quaternion_message(
+                1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4))
+            bad_crc = bytearray(good)
+            bad_crc[-1] ^= 0x5A
+            unknown = bytearray(good)
+            unknown[7:10] = (60000).to_bytes(3, "little")
+            injected = [
+                b"not mavlink at all",                                       # malformed
+                good[:15],                                                    # malformed
+                bytes(bad_crc),                                               # bad_crc
+                bytes(unknown),                                               # unknown_id
+                packed(attitude), packed(speed), packed(fan),           # nonfinite
+                packed(wide_fan),                                           # bad_layout
+                packed(mavlink.MAVLink_local_position_ned_message(          # not_onboard
+                    1000, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0)),
+                packed(mavlink.MAVLink_attitude_quaternion_message(         # foreign
+                    1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4), system=42),
+            ]
+            assert all(b"\xfd" not in d[1:] for d in injected[2:])  # one frame each
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                for _ in range(3):
+                    for datagram in injected:
+                        sock.sendto(datagram, ("127.0.0.1", vehicle.api_port))
+                    time.sleep(0.1)
+            reader.wait_for(r"dropped nonfinite:ATTITUDE_QUATERNION", time.monotonic() + 5)
+            time.sleep(0.5)
+            assert proc.poll() is None, "\n".join(reader.seen[-30:])
+        finally:
+            code = finish(proc, reader)
+    assert code == 0, "\n".join(reader.seen[-30:])
+    summary = json.loads(out.read_text())
+    assert summary["link"]["dropped"] == {
+        "malformed": 6, "bad_crc": 3, "unknown_id": 3,
+        "nonfinite:ATTITUDE_QUATERNION": 3, "nonfinite:VISION_SPEED_ESTIMATE": 3,
+        "nonfinite:OBSTACLE_DISTANCE": 3, "bad_layout:OBSTACLE_DISTANCE": 3,
+        "not_onboard:LOCAL_POSITION_NED": 3, "foreign:ATTITUDE_QUATERNION": 3,
+    }
+    assert summary["link"]["received"]["LOCAL_POSITION_NED"] == 3
+    steps = summary["steps"]
+    assert steps["watchdog_events"] == 0 and steps["commands"] == steps["frames"] > 100
+    assert summary["end_reason"] == "signal"
+
+
+def policy_model(path: Path, metadata: dict[str, str], rotor_speed_rad_s: float = 600.0) -> Path:
+    """A tiny policy built with onnx.helper: u = ``rotor_speed_rad_s`` on every rotor, whatever
+    o, through the contract's input and output."""
+    bias = np.full((1, 4), rotor_speed_rad_s, dtype=np.float32)
+    nodes = [
+        helper.make_node("MatMul", [INPUT_NAME, "w"], ["wx"]),
+        helper.make_node("Add", ["wx", "b"], [OUTPUT_NAME]),
+    ]
+    graph = helper.make_graph(
+        nodes, "policy",
+        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", 40])],
+        [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 4])],
+        [helper.make_tensor("w", TensorProto.FLOAT, (40, 4), np.zeros(160, np.float32)),
+         helper.make_tensor("b", TensorProto.FLOAT, (1, 4), bias.ravel())])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, metadata)
+    onnx.save(model, path)
+    return path
+
+
+def test_a_good_model_built_with_helper_passes_the_contract(tmp_path):
+    assert check_policy_model(policy_model(tmp_path / "ok.onnx", policy_metadata(TRAINING)))
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", r"missing\.onnx: no such policy file"),
+    ("not-onnx", r"not-onnx\.onnx: not an ONNX file or corrupt"),
+    ("wrong-metadata", r"wrong-metadata\.onnx: 'mpcgps\.observation' lists 40 names, "
+                       r"expected 40; first difference at 30: 'v_e_m_s' != 'v_n_m_s'"),
+])
+def test_an_unusable_policy_file_is_one_clear_line_and_exit_2(tmp_path, case, message):
+    path = tmp_path / f"{case}.onnx"
+    if case == "not-onnx":
+        path.write_text("this is a text file, not a protobuf\n" * 20)
+    elif case == "wrong-metadata":
+        metadata = policy_metadata(TRAINING)
+        names = metadata[KEY_OBSERVATION].split(",")
+        names[30], names[31] = names[31], names[30]
+        metadata[KEY_OBSERVATION] = ",".join(names)
+        policy_model(path, metadata)
+    port = str(free_udp_port())
+    for cmd in ([sys.executable, "-m", "deploy"],
+                [sys.executable, "-m", "flightstack.cli", "deploy"]):  # the mpcgps entry
+        run = subprocess.run([*cmd, "--policy", str(path), "--api-port", port,
+                              "--connect-timeout", "1"],
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == 2, run.stderr
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("mpcgps deploy: "), run.stderr
+        assert re.search(message, lines[0]), lines[0]
+
+
+def nan_near_obstacles(path: Path) -> Path:
+    """The test policy, but its output NaN once any laser range is below NAN_BELOW_M: it flies
+    normally until the vehicle nears the cylinder. Built with onnx.helper on the real graph."""
+    model = onnx.load(POLICY)
+    graph = model.graph
+    last = next(n for n in graph.node if OUTPUT_NAME in n.output)
+    last.output[:] = ["u_policy"]
+    constants = {"starts": [0], "ends": [30], "axes": [1], "limit": [NAN_BELOW_M],
+                 "zero": [0.0]}
+    for name, value in constants.items():
+        kind = TensorProto.INT64 if isinstance(value[0], int) else TensorProto.FLOAT
+        graph.initializer.append(helper.make_tensor(name, kind, (1,), value))
+    graph.node.extend([
+        helper.make_node("Slice", [INPUT_NAME, "starts", "ends", "axes"], ["ranges"]),
+        helper.make_node("ReduceMin", ["ranges"], ["nearest"], axes=[1], keepdims=1),
+        helper.make_node("Sub", ["nearest", "limit"], ["margin"]),
+        helper.make_node("Sqrt", ["margin"], ["root"]),  # NaN below the limit
+        helper.make_node("Mul", ["root", "zero"], ["poison"]),
+        helper.make_node("Add", ["u_policy", "poison"], [OUTPUT_NAME]),
+    ])
+    onnx.save(model, path)
+    check_policy_model(path)
+    return path
+
+
+NAN_BELOW_M = 3.5
+"""Range below which nan_near_obstacles' policy outputs NaN (the start sees 4.5 m)."""
+
+
+def test_a_nonfinite_network_output_lands_the_vehicle_and_is_never_sent(tmp_path):
+    policy = nan_near_obstacles(tmp_path / "nan_near.onnx")
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        run = subprocess.run(deploy_cmd(vehicle, "--lockstep", "--takeover", "--max-duration",
+                                        "7.5", "--timing-json", str(out), policy=policy),
+                             capture_output=True, text=True, timeout=45)
+        assert run.returncode == 0, run.stdout + run.stderr
+        texts = [m.text for m in collect(gcs, ("STATUSTEXT",), max_s=4.0)]
+    summary = json.loads(out.read_text())
+    assert summary["policy_backend"] == "onnxruntime"  # extra nodes: not the compiled MLP
+    first = summary["watchdog_events"][0]
+    assert first["kind"] == "nonfinite-output" and first["action"] == "land", first
+    assert all(e["kind"] == "nonfinite-output" and e["action"] == "skip"
+               for e in summary["watchdog_events"][1:])
+    flight, = summary["flights"]
+    assert flight["end"] == "watchdog-land" and first["time_usec"] == flight["end_time_usec"]
+    assert flight["steps"] >= 5 and flight["duration_s"] < 3.0  # flew, then neared it
+    steps = summary["steps"]
+    # every frame answered (a trip with values ignored in LAND) but the one the run stopped
+    # at: the vehicle was no longer flying on our commands, so there was nothing to hand over
+    assert steps["commands"] + steps["clock_answers"] == steps["frames"] - 1
+    assert steps["clock_answers"] == steps["watchdog_events"] == len(summary["watchdog_events"])
+    assert "Mode AUTO.LAND" in texts, texts
+    assert not any("non-finite" in t or t.startswith("CRASH") for t in texts), texts
+    assert "watchdog: nonfinite-output" in run.stderr
+
+
+def test_a_crash_ends_the_run_with_its_report_and_exit_1(tmp_path):
+    idle = policy_model(tmp_path / "idle.onnx", policy_metadata(TRAINING), 100.0)  # c = 0
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        run = subprocess.run(deploy_cmd(vehicle, "--lockstep", "--takeover", "--max-duration",
+                                        "10", "--timing-json", str(out), policy=idle),
+                             capture_output=True, text=True, timeout=45)
+    assert run.returncode == 1, run.stdout + run.stderr
+    summary = json.loads(out.read_text())
+    assert summary["end_reason"] == "crash"
+    crash = summary["crash"]
+    assert crash["text"].startswith("CRASH:") and "t=" in crash["text"]
+    takeover = summary["takeover"]["time_usec"]
+    assert takeover < crash["time_usec"] < takeover + 2_000_000  # a 1.5 m fall, motors idle
+    flight, = summary["flights"]
+    assert flight["end"] == "crash" and flight["end_time_usec"] == crash["time_usec"]
+    assert "handing the vehicle over" not in run.stderr  # a crashed vehicle is disarmed

@@ -1,0 +1,41 @@
+"""`mpcgps evaluate` over MAVLink against the in-process flights of training.
+
+The trained cylinder policy, deployed onboard (sensor messages only) from three training
+starts, has the same crash/no-crash outcome as training.evaluate's in-process flights from the
+same starts; and a short forest evaluation writes its table, JSON, plots and tlogs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from groundstation.testflights import EvaluationConfig, run
+from tests.process.training_harness import free_instances
+from training.evaluate import evaluate_conditions, onnx_policy
+
+POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
+
+
+def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
+    starts = 3
+    summary = run(EvaluationConfig(POLICY, "cylinder", starts, 7.5, out=tmp_path,
+                                   instance=free_instances(1), starts="cylinder"))
+    over_mavlink = [f["crashed"] for f in summary["flights"]]
+    in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), "cylinder",
+                                                         steps=150)[:starts]]
+    assert over_mavlink == in_process
+    assert all(abs(f["duration_s"] - 7.5) < 0.06 or f["crashed"] for f in summary["flights"])
+
+
+def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
+    summary = run(EvaluationConfig(POLICY, "forest", 2, 8.0, out=tmp_path,
+                                   instance=free_instances(1), seed=5))
+    assert [f["seed"] for f in summary["flights"]] == [5, 6]
+    saved = json.loads((tmp_path / "evaluation.json").read_text())
+    assert saved["duration_mean_s"] == summary["duration_mean_s"]
+    assert len(list(tmp_path.glob("flight_*_forest_s*.png"))) == 2
+    assert len(list((tmp_path / "tlogs").rglob("*.tlog"))) >= 2
+    for f in summary["flights"]:
+        assert 0.0 < f["duration_s"] <= 8.0 and f["distance_m"] > 5.0
+    assert "mean ± std duration" in capsys.readouterr().out

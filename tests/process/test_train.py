@@ -116,6 +116,7 @@ def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
     assert result.returncode == 2 and "not a run folder" in result.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["offline", "mpc-true-cost"])
 def test_the_other_variants_train_with_the_policy_terms(tmp_path, variant):
     """Table 1's other rollout controllers: iteration 2 plans and flies with −ν log π̂ − uᵀλ."""

@@ -96,6 +96,16 @@ def restart_on_same_ports(old: VehicleProcess, tmp_path: Path, *args: str) -> Ve
                           old.api_local_port, old.log_dir, old.system_id)
 
 
+def wait_until_up(vehicle: VehicleProcess) -> None:
+    """Wait for the vehicle's first HEARTBEAT on the GCS link, then close that connection (in
+    lockstep at full speed the GCS link carries ~2000 messages a second, unread)."""
+    gcs = vehicle.gcs()
+    try:
+        wait_heartbeat(gcs)
+    finally:
+        gcs.close()
+
+
 def reset_in_the_air(gcs, vehicle: VehicleProcess) -> None:
     """The vehicle placed 1.5 m up at cruise speed, held until armed."""
     ack = command(gcs, vehicle.system_id, RESET, *IN_THE_AIR, timeout_s=10.0)
@@ -237,6 +247,7 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
     second = None
     proc = reader = None
     try:
+        wait_until_up(first)
         proc, reader = start_deploy(deploy_cmd(first, "--lockstep", "--max-duration", "2",
                                                "--timing-json", str(out)))
         reader.wait_for(r"connected to vehicle 1", time.monotonic() + 20)
@@ -247,8 +258,7 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
         reader.wait_for(r"link back", time.monotonic() + 15)
         reader.wait_for(r"link new-boot: stamps went back", time.monotonic() + 2)
         reader.wait_for(r"vehicle restarted .* waiting for an operator", time.monotonic() + 2)
-        # the operator: reset in the air, OFFBOARD (the deploy process streams), arm. The GCS
-        # link is opened only now: in lockstep at full speed it carries ~2000 messages a second.
+        # the operator: reset in the air, OFFBOARD (the deploy process streams), arm
         gcs = second.gcs()
         wait_heartbeat(gcs)
         reset_in_the_air(gcs, second)
@@ -281,6 +291,7 @@ def packed(msg, system=1, component=1) -> bytes:
 def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
     out = tmp_path / "deploy.json"
     with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
+        wait_until_up(vehicle)
         proc, reader = start_deploy(deploy_cmd(vehicle, "--lockstep", "--timing-json",
                                                str(out)))
         try:

@@ -428,7 +428,7 @@ def parity_batch(p: PolicyArrays, n: int = 64, seed: int = 0) -> np.ndarray:
 
 
 def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
-    """The inference rows and the fastest onnxruntime method's median row."""
+    """The inference rows and the deploy process's own policy call's median row."""
     path = Path(config.policy_path)
     if not path.is_file():
         raise RuntimeError(f"deploy benchmark: no policy file (tried "
@@ -442,6 +442,11 @@ def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
     ort_calls = ort_methods(session, observation)
     reference = ort_calls["run"]().copy()
     calls: dict[str, Callable[[], object]] = {f"onnxruntime {k}": v for k, v in ort_calls.items()}
+    from deploy.policy import OnnxPolicy
+
+    onboard = OnnxPolicy.load(path)
+    deployed = f"deploy policy ({onboard.backend} backend, as mpcgps deploy flies it)"
+    calls[deployed] = lambda: onboard(observation[0])
     forward_np = numpy_policy(arrays)
     calls["numpy reference"] = lambda: forward_np(observation)
     torch_threads = None
@@ -488,13 +493,14 @@ def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
     rows: list[Row] = []
     fastest_row = None
     for name in calls:
-        target = POLICY_TARGET_US if name.startswith("onnxruntime") else None
-        label = f"{name} (fastest)" if name == fastest else name
+        # The target is the onboard inference: what the deploy process calls each step.
+        target = POLICY_TARGET_US if name == deployed else None
+        label = f"{name} (fastest onnxruntime call)" if name == fastest else name
         if name == "torch eager":
             label += f" (torch {torch.__version__}, 1 thread, inference_mode)"
         pair = latency_rows(label, summaries[name], SECTION_POLICY, note, target)
         rows += pair
-        if name == fastest:
+        if name == deployed:
             fastest_row = pair[0]
     if torch is None:
         rows.append(not_measured_row("torch eager", "torch not installed", SECTION_POLICY))
@@ -616,8 +622,11 @@ def _find(tree) -> tuple[str, object] | None:
 
 
 def _free_instance() -> int:
-    """A vehicle instance whose default API ports (14540+I, 14580+I) are free right now."""
-    for instance in range(100 + os.getpid() % 400, 1000):
+    """A vehicle instance whose default API ports (14540+I, 14580+I) are free right now.
+
+    Instances stay at most 254: the system id 1 + I is one byte.
+    """
+    for instance in list(range(100 + os.getpid() % 150, 255)) + list(range(100, 255)):
         socks = []
         try:
             for port in (14540 + instance, 14580 + instance):
@@ -688,7 +697,8 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
     deploy_cmd = [sys.executable, "-c",
                   "import sys; from deploy.cli import main; sys.exit(main(sys.argv[1:]))",
                   "--policy", str(config.policy_path), "--instance", str(instance),
-                  "--takeover", "--max-duration", f"{config.deploy_max_duration_s:g}",
+                  "--takeover", "--lockstep", "--max-duration",
+                  f"{config.deploy_max_duration_s:g}",
                   "--timing-json", str(timing_path)]
     deadline = time.monotonic() + config.deploy_timeout_s
     vehicle = deployer = gcs = None

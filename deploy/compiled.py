@@ -12,7 +12,6 @@ numbers to float32 rounding.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,13 +106,10 @@ class CompiledPolicy:
     def __call__(self, o: np.ndarray) -> np.ndarray:
         """Rotor speeds (4,) float32 for one observation o (40,) (a new array).
 
-        A non-finite observation gives NaN speeds, as the ONNX graph would: the fast kernel
-        assumes finite numbers, so the check is made here, outside it.
+        A non-finite observation gives NaN speeds, as the ONNX graph would.
         """
-        x = np.asarray(o, dtype=np.float32)
-        if not _finite(x):
-            return np.full(CONTROL.size, np.nan, dtype=np.float32)
-        _forward(x, self._flat, self._dims, self._scratch, self._out)
+        _forward(np.asarray(o, dtype=np.float32), self._flat, self._dims, self._scratch,
+                 self._out)
         return self._out.copy()
 
     def verify(self, session, rng: np.random.Generator, samples: int = 256) -> float:
@@ -137,9 +133,11 @@ class CompiledPolicy:
 
 @njit(cache=True)
 def _finite(x):
-    """Every entry of x is finite (compiled without fastmath, which would drop the test)."""
-    for v in x:
-        if not math.isfinite(v):
+    """Every entry of the float32 array x is finite, read from the exponent bits: integer
+    arithmetic, so it holds inside a fastmath kernel too (which may fold float tests away)."""
+    bits = x.view(np.int32)
+    for v in bits:
+        if v & 0x7F800000 == 0x7F800000:
             return False
     return True
 
@@ -150,8 +148,12 @@ def _forward(o, flat, dims, scratch, out):
     CompiledPolicy.__post_init__ lays them out. Relu keeps a NaN (as onnxruntime does).
 
     fastmath lets the dot products vectorize (it reorders their sums; ``verify`` bounds the
-    effect) and assumes finite numbers: ``CompiledPolicy.__call__`` checks the input first."""
+    effect) and assumes finite numbers, so the input is checked first by ``_finite``."""
     n_in = dims[0]
+    if not _finite(o):
+        for i in range(out.shape[0]):
+            out[i] = np.nan
+        return
     width = scratch.shape[0] // 2
     x = scratch[:width]
     y = scratch[width:]

@@ -40,6 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from operator import itemgetter
 
+from flightstack.core import codec
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
 from groundstation.client import FastDecoder, rotor_speed_frame
@@ -65,8 +66,6 @@ VEHICLE_COMPONENT = 1
 """The autopilot's component id (DESIGN §1)."""
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 """The component id this process sends as."""
-STATUSTEXT_CHUNK = 50
-"""A STATUSTEXT chunk shorter than this ends a chunked text (MAVLink 2 ``id``/``chunk_seq``)."""
 V2_MAGIC = 0xFD
 V2_OVERHEAD = 12
 """MAVLink 2 header (10) and checksum (2) bytes around the payload."""
@@ -251,7 +250,7 @@ class OnboardLink:
         self._speed = None
         self._attitude = None
         self._texts: list[str] = []
-        self._chunks: dict[int, list[str]] = {}
+        self._texts_in = codec.StatusTextAssembler()
         self._acks: dict[int, int] = {}
         self._last_stamp: int | None = None
         self._new_boot = False
@@ -474,15 +473,10 @@ class OnboardLink:
             self.vehicle_address = self._rx_addr
 
     def _text(self, msg) -> None:
-        """STATUSTEXT: whole (id 0) or one chunk of a longer text (MAVLink 2 chunking)."""
-        text = msg.text.decode(errors="replace").split("\x00", 1)[0]
-        if msg.id == 0:
+        """STATUSTEXT: whole, or the last chunk of a longer text (codec.StatusTextAssembler)."""
+        text = self._texts_in.add(msg.id, msg.text)
+        if text is not None:
             self._add_text(text)
-            return
-        parts = self._chunks.setdefault(msg.id, [])
-        parts.append(text)
-        if len(text) < STATUSTEXT_CHUNK:
-            self._add_text("".join(self._chunks.pop(msg.id)))
 
     def _add_text(self, text: str) -> None:
         """A complete STATUSTEXT."""

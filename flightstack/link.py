@@ -16,7 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core.codec import Encoded, frame_v2, mavlink, split_frames
+from flightstack.core.codec import STATUSTEXT_CHUNK, Encoded, frame_v2, mavlink, split_frames
 
 log = logging.getLogger(__name__)
 
@@ -24,8 +24,6 @@ PEER_TIMEOUT_S = 10.0
 """Forget a peer that has been silent this long (wall time)."""
 MAX_PEERS = 8
 """At most this many answering peers besides the remote address."""
-STATUSTEXT_CHUNK = 50
-"""Characters per STATUSTEXT (longer texts are sent as chunks sharing an id)."""
 DATAGRAM_BYTES = 1400
 """Queued frames are sent together in datagrams of at most this size, as PX4 batches its
 MAVLink output on UDP; a frame is never split across datagrams."""

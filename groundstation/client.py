@@ -56,8 +56,6 @@ V2_OVERHEAD = 12
 """MAVLink 2 header (10) and checksum (2) bytes around the payload."""
 SIGNATURE_LEN = 13
 """Trailing signature of a signed frame (incompat flag bit 0)."""
-STATUSTEXT_CHUNK = 50
-"""A STATUSTEXT chunk shorter than this ends a chunked text (MAVLink 2 ``id``/``chunk_seq``)."""
 TLOG_STAMP = struct.Struct(">Q")
 """The tlog record prefix: unix time in µs, big-endian."""
 
@@ -242,7 +240,7 @@ class VehicleClient:
         self._frames: deque[Frame] = deque()
         self._last_stamp: int | None = None
         self._acks: dict[int, int] = {}
-        self._chunks: dict[int, list[str]] = {}
+        self._texts_in = codec.StatusTextAssembler()
         self._heartbeat_seen = False
 
     # ---- lifetime ----------------------------------------------------------------------------
@@ -443,16 +441,10 @@ class VehicleClient:
                 self._acks[msg.command] = msg.result
 
     def _text(self, msg) -> None:
-        """STATUSTEXT: whole (id 0) or one chunk of a longer text (MAVLink 2 chunking)."""
-        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
-        text = text.split("\x00", 1)[0]
-        if msg.id == 0:
+        """STATUSTEXT: whole, or the last chunk of a longer text (codec.StatusTextAssembler)."""
+        text = self._texts_in.add(msg.id, msg.text)
+        if text is not None:
             self._add_text(text)
-            return
-        parts = self._chunks.setdefault(msg.id, [])
-        parts.append(text)
-        if len(text) < STATUSTEXT_CHUNK:
-            self._add_text("".join(self._chunks.pop(msg.id)))
 
     def _add_text(self, text: str) -> None:
         """A complete STATUSTEXT."""

@@ -416,3 +416,27 @@ def sys_status(present, enabled, health, voltage_v, current_a, remaining_pct, er
 def system_time(unix_s: float, t_s: float):
     """SYSTEM_TIME: unix time in µs and time since boot in ms."""
     return mavlink.MAVLink_system_time_message(int(unix_s * 1e6), time_boot_ms(t_s))
+
+
+STATUSTEXT_CHUNK = 50
+"""Characters of one STATUSTEXT; a longer text comes as chunks sharing a non-zero id."""
+
+
+class StatusTextAssembler:
+    """Whole texts from STATUSTEXT messages: id 0 is a text by itself; chunks of a longer text
+    share an id, and the first one shorter than STATUSTEXT_CHUNK ends it (MAVLink 2)."""
+
+    def __init__(self):
+        self._chunks: dict[int, list[str]] = {}
+
+    def add(self, text_id: int, raw) -> str | None:
+        """The complete text once its last chunk arrives, else None; raw is bytes or str."""
+        text = raw.decode(errors="replace") if isinstance(raw, bytes | bytearray) else raw
+        text = text.split("\x00", 1)[0]
+        if text_id == 0:
+            return text
+        parts = self._chunks.setdefault(text_id, [])
+        parts.append(text)
+        if len(text) < STATUSTEXT_CHUNK:
+            return "".join(self._chunks.pop(text_id))
+        return None

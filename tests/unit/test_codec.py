@@ -365,3 +365,14 @@ def test_split_frames_walks_a_datagram_and_drops_a_torn_tail():
               mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(sender)]
     assert codec.split_frames(b"".join(frames)) == frames
     assert codec.split_frames(b"".join(frames) + frames[0][:5]) == frames
+
+
+def test_statustext_chunks_are_assembled_into_one_text():
+    from flightstack.core.codec import STATUSTEXT_CHUNK, StatusTextAssembler
+
+    texts = StatusTextAssembler()
+    assert texts.add(0, b"CRASH: short\x00\x00") == "CRASH: short"
+    long_text = "x" * STATUSTEXT_CHUNK + "tail"
+    assert texts.add(7, long_text[:STATUSTEXT_CHUNK].encode()) is None
+    assert texts.add(7, long_text[STATUSTEXT_CHUNK:]) == long_text
+    assert texts.add(7, "next") == "next"  # the id is free again

@@ -24,6 +24,23 @@ FORMAT = "mpcgps-rollout/1"
 """Stored under the key ``format``; a file with another value is refused."""
 
 
+def atomic_write(path: Path, write) -> Path:
+    """Call write(file) on a temporary file beside path, fsync, then rename it to path: a
+    reader (or a process killed meanwhile) sees the old file or the new one, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 @dataclass(frozen=True)
 class RolloutMeta:
     """What a rollout was flown for: the labels stored with its arrays."""
@@ -115,22 +132,10 @@ class Rollout:
 
     def save(self, path: str | Path) -> Path:
         """Write the ``.npz`` atomically: temporary file in the same folder, then os.replace."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {f.name: getattr(self, f.name) for f in fields(self)}
         arrays = {name: np.asarray(value) for name, value in arrays.items()}
         arrays["format"] = np.asarray(FORMAT)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return atomic_write(Path(path), lambda f: np.savez(f, **arrays))
 
     @classmethod
     def load(cls, path: str | Path) -> Rollout:

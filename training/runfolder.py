@@ -18,39 +18,21 @@ folder and then renamed, so a SIGKILL leaves either the old file or the new one.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
-import tempfile
 import zipfile
-from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from flightstack.core.errors import ConfigError
+from groundstation.rollout import atomic_write
 from training.config import TrainConfig, load_config, to_toml
 
 CHECKPOINT_FORMAT = "mpcgps-checkpoint/1"
 """Stored under the key ``format`` of every checkpoint."""
 _ITERATION_DIR = re.compile(r"^iter_(\d+)$")
-
-
-def atomic_write(path: Path, write: Callable) -> Path:
-    """Call write(file) on a temporary file beside path, fsync, then rename it to path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def run_name(config: TrainConfig, utc: datetime | None = None) -> str:

@@ -52,7 +52,6 @@ class RecedingHorizon:
         self.iterations = iterations
         self.bias_gain = bias_gain
         self.solver = ILQG(model, settings)
-        self._packed = model.packed
         self._us: np.ndarray | None = None
         self._mu: float | None = None
         self.last: Solution | None = None
@@ -71,7 +70,7 @@ class RecedingHorizon:
         if self._previous is None:
             return
         x_prev, u_prev = self._previous
-        error = state_difference(x, self.model.predict(x_prev, u_prev, self._packed))
+        error = state_difference(x, self.model.predict(x_prev, u_prev))
         self.bias = (1.0 - self.bias_gain) * self.bias + self.bias_gain * error
 
     def solve(self, t: int, x: np.ndarray) -> Solution:

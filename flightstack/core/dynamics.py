@@ -20,8 +20,7 @@ default of 20 substeps per 0.05 s control period is 400 Hz. ``model_step_jacobia
 exact derivative of that discrete map (RK4 and normalization chained analytically, forward mode
 on 13 x 17 blocks: in the model the rotor speeds are constant), which the MPC of groundstation/
 linearizes around; ``model_trajectory_jacobians`` and ``model_rollout`` do a whole horizon in
-one compiled call, and ``model_step_into`` is the allocation-free model step for the planner's
-own rollouts. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
+one compiled call. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
 per call and run on flat buffers (see the notes above ``_workspace``).
 """
 
@@ -236,13 +235,9 @@ def _normalize_quaternion_at(v, so):
         v[so + k] /= n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _integrate_into(x, target, p, h, n, lag, contact, stage, k1, k2, k3, k4, r, wrench):
-    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch.
-
-    Inlined: where the caller passes ``lag`` and ``contact`` as constants (the model's
-    kernels) the compiler drops their branches, which makes a substep ~2x faster.
-    """
+    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch."""
     for _ in range(n):
         _derivative_into(x, target, p, lag, contact, r, wrench, k1)
         for k in range(17):
@@ -545,15 +540,14 @@ def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
                     w[o_d + i * width + 10 + m] += a[i, 13 + m]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4_jacobian_into(s, target, p, h, n, lag, w, a, r, wrench):
     """n RK4 substeps from s without contact, and their exact Jacobian, into the workspace.
 
     (w, a, r, wrench) come from _workspace(lag). Afterwards x = w[o_x:o_x + 17] and the block
     Phi at w[0:] holds columns 3.. of d x / d(s, target) (17 rows) with ``lag``, of
     d x[:13] / d(s[:13], s[13:]) (13 rows) without (layout above). The state arithmetic is
-    integrate's, so x equals its result exactly. Inlined: a constant ``lag`` fixes the block
-    width, so every loop over a block's columns has a constant trip count (~14% faster).
+    integrate's, so x equals its result exactly.
     """
     rows, width, block = _block_layout(lag)
     o_phi, o_acc, o_ya, o_yb, o_d, o_x, o_stage, o_k, o_rate, _ = _offsets(lag)
@@ -730,32 +724,6 @@ def model_trajectory_jacobians(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
 
 
 @njit(cache=True)
-def model_workspace():
-    """Scratch of model_step_into: (s (17), target (4), slope (4), stage (17), k_1..k_4 (17
-    each), R (3x3), wrench (6)); one per rollout, not per step."""
-    return (np.empty(17), np.empty(4), np.empty(4), np.empty(17), np.empty(17), np.empty(17),
-            np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
-
-
-@njit(cache=True, inline="always")
-def model_step_into(x, u, p, h, n, work, out):
-    """model_step of x (13,) under u (4,) into out (13,), n substeps of length h.
-
-    Allocation-free on the scratch ``work`` of model_workspace(); the arithmetic is
-    model_step's, so out equals its result exactly. Inlined, with motor lag and contact off.
-    """
-    s, target, slope, stage, k1, k2, k3, k4, r, wrench = work
-    _rotor_targets_into(u, p, p[P_W_MIN], target, slope)
-    for k in range(13):
-        s[k] = x[k]
-    for i in range(4):
-        s[13 + i] = target[i]
-    _integrate_into(s, target, p, h, n, False, False, stage, k1, k2, k3, k4, r, wrench)
-    for k in range(13):
-        out[k] = s[k]
-
-
-@njit(cache=True)
 def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
     """States X (T+1, 13) of the model from x0 (13,) under the commands u (T, 4), float64.
 
@@ -765,11 +733,24 @@ def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
     steps = u.shape[0]
     h = dt / substeps
     xs = np.empty((steps + 1, 13))
-    work = model_workspace()
+    s = np.empty(17)
+    target = np.empty(4)
+    slope = np.empty(4)
+    stage, k1, k2, k3, k4 = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
+    r = np.empty((3, 3))
+    wrench = np.empty(6)
     for k in range(13):
         xs[0, k] = x0[k]
     for t in range(steps):
-        model_step_into(xs[t], u[t], p, h, substeps, work, xs[t + 1])
+        _rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
+        for k in range(13):
+            s[k] = xs[t, k]
+        for i in range(4):
+            s[13 + i] = target[i]
+        _integrate_into(s, target, p, h, substeps, False, False, stage, k1, k2, k3, k4, r,
+                        wrench)
+        for k in range(13):
+            xs[t + 1, k] = s[k]
     return xs
 
 

@@ -529,22 +529,27 @@ class OnboardLink:
                 timeout_s: float = COMMAND_TIMEOUT_S) -> int | None:
         """COMMAND_LONG to (system_id, 1); the COMMAND_ACK's MAV_RESULT, None on timeout.
 
-        Frames that arrive meanwhile are kept for ``next_frame``.
+        Sent again every ``codec.COMMAND_RESEND_S`` without an ack (the command protocol's
+        retransmission: a LAND must not be lost with one datagram). Frames that arrive
+        meanwhile are kept for ``next_frame``.
         """
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
         self.settle()
         self._acks.pop(cmd, None)
-        self._send(mavlink.MAVLink_command_long_message(
-            self.system_id, VEHICLE_COMPONENT, cmd, 0, *p).pack(self._mav))
         deadline = time.monotonic() + timeout_s
+        attempt, resend_at = 0, 0.0
         while True:
             result = self._acks.get(cmd)
             if result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
                 return result
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            now = time.monotonic()
+            if now >= deadline:
                 return None
-            self._receive_one(min(remaining, 0.1))
+            if now >= resend_at:
+                self._send(codec.command_long(self.system_id, cmd, params,
+                                              attempt).pack(self._mav))
+                attempt += 1
+                resend_at = now + codec.COMMAND_RESEND_S
+            self._receive_one(min(deadline, resend_at) - now)
 
     def _send(self, buf: bytes) -> None:
         """Send one frame to the vehicle (a send error is left to the loss check)."""

@@ -341,14 +341,14 @@ class VehicleClient:
         while self._receive_one(0.0):
             pass
 
-    def _receive_until(self, deadline: float, what: str) -> None:
-        """Process at least one datagram before the deadline, or raise."""
+    def _receive_until(self, deadline: float, what: str, wake_at: float = math.inf) -> None:
+        """Process a datagram before the deadline, or raise; returns without one at wake_at."""
         now = time.monotonic()
         if now >= deadline:  # checked first: a steady stream of other messages must not hide it
             raise VehicleTimeout(f"vehicle {self.system_id}: no {what} before the timeout "
                                  f"(datagrams still arriving)")
         silent_until = self._last_rx + LOST_AFTER_S
-        wait = min(deadline, silent_until) - now
+        wait = min(deadline, silent_until, wake_at) - now
         if self._receive_one(max(wait, 0.0)):
             return
         now = time.monotonic()
@@ -498,22 +498,25 @@ class VehicleClient:
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:
         """COMMAND_LONG to (system_id, 1); returns the COMMAND_ACK's MAV_RESULT.
 
-        Frames that arrive while waiting are kept for ``next_frame`` (in lockstep the vehicle
-        answers commands between frames without advancing). Raises VehicleTimeout without an
-        ack, VehicleLost when the vehicle goes silent.
+        Sent again every ``codec.COMMAND_RESEND_S`` without an ack, as the command protocol
+        asks. Frames that arrive while waiting are kept for ``next_frame`` (in lockstep the
+        vehicle answers commands between frames without advancing). Raises VehicleTimeout
+        without an ack, VehicleLost when the vehicle goes silent.
         """
         if len(params) > 7:
             raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
         self._acks.pop(cmd, None)
-        self._send(mavlink.MAVLink_command_long_message(self.system_id, VEHICLE_COMPONENT, cmd,
-                                                        0, *p))
         deadline = time.monotonic() + timeout_s
+        attempt, resend_at = 0, 0.0
         while True:
             result = self._acks.get(cmd)
             if result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
                 return result
-            self._receive_until(deadline, f"COMMAND_ACK of command {cmd}")
+            if time.monotonic() >= resend_at:
+                self._send(codec.command_long(self.system_id, cmd, params, attempt))
+                attempt += 1
+                resend_at = time.monotonic() + codec.COMMAND_RESEND_S
+            self._receive_until(deadline, f"COMMAND_ACK of command {cmd}", wake_at=resend_at)
 
     def _send(self, msg) -> None:
         """Pack a pymavlink message, send it to the vehicle, log."""

@@ -24,6 +24,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
+from flightstack.core import codec  # noqa: E402
+
 
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that nobody holds right now."""
@@ -180,14 +182,19 @@ def running_vehicle(tmp_path: Path, *args: str):
 
 
 def command(conn, system_id: int, cmd: int, *params: float, timeout_s: float = 3.0):
-    """COMMAND_LONG to component 1 and its COMMAND_ACK (None on timeout)."""
-    p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(system_id, 1, cmd, 0, *p)
+    """COMMAND_LONG to component 1 and its COMMAND_ACK (None on timeout), sent again every
+    codec.COMMAND_RESEND_S as a real GCS does (the GCS link's telemetry can fill this
+    connection's receive buffer on a busy machine and drop the ack)."""
     deadline = time.monotonic() + timeout_s
+    attempt = 0
     while time.monotonic() < deadline:
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-        if ack is not None and ack.command == cmd:
-            return ack
+        conn.mav.send(codec.command_long(system_id, cmd, params, attempt))
+        attempt += 1
+        resend_at = min(deadline, time.monotonic() + codec.COMMAND_RESEND_S)
+        while (left := resend_at - time.monotonic()) > 0:
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=left)
+            if ack is not None and ack.command == cmd:
+                return ack
     return None
 
 

@@ -38,6 +38,10 @@ ROTOR_SPEED_SCALE_RAD_S = 1000.0
 """See ROTOR_SPEED_OFFSET_RAD_S."""
 NAN_COVARIANCE = [math.nan] + [0.0] * 20
 """A covariance upper triangle marked unknown (NaN in the first element)."""
+COMMAND_RESEND_S = 0.5
+"""Wait for a COMMAND_ACK before a command goes out again (the MAVLink command protocol's
+retransmission; 0.5 s is MAVSDK's default). A datagram lost to a full receive buffer must not
+lose the command."""
 
 
 # ---- framing ------------------------------------------------------------------------------
@@ -131,6 +135,13 @@ def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, ta
     return mavlink.MAVLink_set_actuator_control_target_message(
         t_us, 0, target_system, target_component, controls
     )
+
+
+def command_long(target_system: int, cmd: int, params, attempt: int):
+    """COMMAND_LONG to component 1; ``attempt`` 0 is the first send, each retransmission
+    counts up in ``confirmation`` (uint8, so it stops at 255) as the command protocol asks."""
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    return mavlink.MAVLink_command_long_message(target_system, 1, cmd, min(attempt, 255), *p)
 
 
 def decode_actuator_controls(msg) -> np.ndarray:

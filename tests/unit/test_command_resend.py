@@ -1,0 +1,113 @@
+"""Commands survive a lost datagram: both clients retransmit a COMMAND_LONG without an ack.
+
+The peer here is a lossy link rather than the vehicle process: it discards the first
+COMMAND_LONG it receives, which the real vehicle (on loopback) never does, and acks the
+next. The MAVLink command protocol asks the sender to resend with ``confirmation`` counting up.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from deploy.link import OnboardLink
+from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from groundstation.client import VehicleClient
+
+LAND = mavlink.MAV_CMD_NAV_LAND
+
+
+class LossyVehicle:
+    """A socket speaking for vehicle 1/1: heartbeats to a client port, the first command
+    dropped, later ones acked (accepted). Keeps every COMMAND_LONG it received."""
+
+    def __init__(self, client_port: int, drop: int = 1):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.client = ("127.0.0.1", client_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.drop = drop
+        self.received: list = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+
+    def __enter__(self) -> LossyVehicle:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+    def _send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.client)
+
+    def _serve(self) -> None:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        last_beat = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() - last_beat > 0.1:
+                last_beat = time.monotonic()
+                self._send(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                    mavlink.MAV_STATE_STANDBY, 3))
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                continue
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() != "COMMAND_LONG":
+                    continue
+                self.received.append(msg)
+                if len(self.received) > self.drop:
+                    self._send(mavlink.MAVLink_command_ack_message(
+                        msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+                        msg.get_srcComponent()))
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def connected(kind: str, port: int):
+    """The ground-station client or the onboard link, connected to the peer on ``port``."""
+    if kind == "groundstation":
+        return VehicleClient.connect(port, 1, timeout_s=5.0)
+    return OnboardLink.connect(port, 1, timeout_s=5.0)
+
+
+@pytest.mark.parametrize("kind", ["groundstation", "deploy"])
+def test_a_command_whose_datagram_is_lost_is_sent_again_and_acked(kind):
+    port = free_port()
+    with LossyVehicle(port) as peer, connected(kind, port) as client:
+        t0 = time.monotonic()
+        assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
+        waited = time.monotonic() - t0
+    assert [m.confirmation for m in peer.received] == [0, 1]
+    assert all(m.command == LAND and m.target_system == 1 for m in peer.received)
+    assert waited >= codec.COMMAND_RESEND_S * 0.9
+
+
+@pytest.mark.parametrize("kind", ["groundstation", "deploy"])
+def test_an_acked_command_is_sent_once(kind):
+    port = free_port()
+    with LossyVehicle(port, drop=0) as peer, connected(kind, port) as client:
+        assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
+        time.sleep(codec.COMMAND_RESEND_S * 1.5)
+    assert [m.confirmation for m in peer.received] == [0]
+
+
+def test_the_deploy_link_gives_up_at_its_timeout_having_resent_at_the_protocol_rate():
+    port = free_port()
+    with LossyVehicle(port, drop=100) as peer, connected("deploy", port) as client:
+        assert client.command(LAND, timeout_s=1.6) is None
+    assert [m.confirmation for m in peer.received] == [0, 1, 2, 3]

@@ -261,7 +261,7 @@ def _horizontal_disc(X):
     return 0.5 * (n_lo + n_hi), 0.5 * (e_lo + e_hi), 0.5 * math.hypot(n_hi - n_lo, e_hi - e_lo)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders, walls,
                  ceiling_m, derivatives):
     """Task cost of each step, and its expansion if derivatives (module docstring).
@@ -351,6 +351,15 @@ def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylin
     return costs, lx, lu, lxx, luu, lux
 
 
+@njit(cache=True)
+def _task_values(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders, walls,
+                 ceiling_m):
+    """_task_kernel's costs alone: one array back to Python instead of six (each returned
+    array costs ~1 µs to box, as much as the kernel's arithmetic for a 20-step window)."""
+    return _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders,
+                        walls, ceiling_m, False)[0]
+
+
 class TaskCost:
     """The paper's task cost ℓ(x, u) (§V-A), per step:
 
@@ -408,23 +417,23 @@ class TaskCost:
         """The task cost of world.task with the nominal model's hover speed sqrt(mg/(4k_f))."""
         return cls(TaskTargets.from_world(world), world, params.hover_speed_rad_s, weights)
 
-    def _run(self, X: np.ndarray, U: np.ndarray, derivatives: bool):
+    def _arguments(self, X: np.ndarray, U: np.ndarray) -> tuple:
+        """The kernels' arguments after X and U: targets, weights and the nearby obstacles."""
         if X.shape[0] != U.shape[0] + 1:
             raise ValueError(f"X must have T+1 rows for U's T: got {X.shape} and {U.shape}")
         north_m, east_m, radius_m = _horizontal_disc(X)
         cylinders, walls = self.world.obstacles_near(north_m, east_m,
                                                      radius_m + self.targets.d_safe_m)
-        return _task_kernel(X, U, self._v, self._z, self._q, self._w, self.u_hover_rad_s,
-                            self._weights, self.targets.d_safe_m, cylinders, walls,
-                            float(self.world.ceiling_m), derivatives)
+        return (self._v, self._z, self._q, self._w, self.u_hover_rad_s, self._weights,
+                self.targets.d_safe_m, cylinders, walls, float(self.world.ceiling_m))
 
     def value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Per-step cost (T+1,)."""
-        return self._run(X, U, False)[0]
+        return _task_values(X, U, *self._arguments(X, U))
 
     def expand(self, X: np.ndarray, U: np.ndarray) -> QuadraticExpansion:
         """Expansion in the error state (class docstring for the hinge's curvature)."""
-        return QuadraticExpansion(*self._run(X, U, True))
+        return QuadraticExpansion(*_task_kernel(X, U, *self._arguments(X, U), True))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,15 +8,15 @@ body-frame rotation vector on the tangent space of q). The discrete model is
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from flightstack.core.dynamics import integrate, model_trajectory_jacobians, rotor_targets
+from flightstack.core.dynamics import model_step_into, model_trajectory_jacobians, model_workspace
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.core.params import P_W_MIN, QuadrotorParams
-from flightstack.core.quaternion import quat_error, quat_retract
+from flightstack.core.params import QuadrotorParams
 
 ERROR_SIZE = 12
 """Length of the error state."""
@@ -30,20 +30,72 @@ CONTROL_SIZE = 4
 def state_difference(x, x_ref):
     """dx = x ⊖ x_ref (12,): differences, attitude as quat_error(q, q_ref)."""
     d = np.empty(12)
-    d[0:6] = x[0:6] - x_ref[0:6]
-    d[6:9] = quat_error(x[6:10], x_ref[6:10])
-    d[9:12] = x[10:13] - x_ref[10:13]
+    _difference_into(x, x_ref, d, np.empty(3))
     return d
+
+
+@njit(cache=True, inline="always")
+def _difference_into(x, x_ref, d, v):
+    """d = x ⊖ x_ref without allocation: quat_error(q, q_ref) in scalar form, v (3,) scratch.
+
+    The arithmetic is quat_multiply's, quat_conjugate's and quat_to_rotvec's, down to the norm
+    sqrt(v @ v) of the vector part, so the result is identical; the array form allocates five
+    temporaries per call (rollout_feedback makes one call per step).
+    """
+    for i in range(6):
+        d[i] = x[i] - x_ref[i]
+    aw, ax, ay, az = x_ref[6], -x_ref[7], -x_ref[8], -x_ref[9]
+    bw, bx, by, bz = x[6], x[7], x[8], x[9]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    v[0] = aw * bx + ax * bw + ay * bz - az * by
+    v[1] = aw * by - ax * bz + ay * bw + az * bx
+    v[2] = aw * bz + ax * by - ay * bx + az * bw
+    if w < 0:
+        w = -w
+        for i in range(3):
+            v[i] = -v[i]
+    n = math.sqrt(v @ v)
+    scale = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n
+    for i in range(3):
+        d[6 + i] = v[i] * scale
+    for i in range(3):
+        d[9 + i] = x[10 + i] - x_ref[10 + i]
 
 
 @njit(cache=True)
 def state_retract(x_ref, d):
     """x = x_ref ⊕ dx: the inverse of state_difference."""
     x = np.empty(13)
-    x[0:6] = x_ref[0:6] + d[0:6]
-    x[6:10] = quat_retract(x_ref[6:10], d[6:9])
-    x[10:13] = x_ref[10:13] + d[9:12]
+    _retract_into(x_ref, d, x)
     return x
+
+
+@njit(cache=True, inline="always")
+def _retract_into(x_ref, d, out):
+    """out = x_ref ⊕ dx without allocation: quat_retract(q_ref, dθ) in scalar form.
+
+    The arithmetic is quat_from_rotvec's and quat_multiply's, so the result is identical
+    (their small-angle normalization divides by a norm that rounds to exactly 1). The array
+    form's temporaries cost more per step than the model step itself (rollout_feedback).
+    """
+    for i in range(6):
+        out[i] = x_ref[i] + d[i]
+    r0, r1, r2 = d[6], d[7], d[8]
+    angle = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    if angle < 1e-12:
+        ew, ex, ey, ez = 1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2
+        norm = math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
+        ew, ex, ey, ez = ew / norm, ex / norm, ey / norm, ez / norm
+    else:
+        s = math.sin(0.5 * angle) / angle
+        ew, ex, ey, ez = math.cos(0.5 * angle), s * r0, s * r1, s * r2
+    qw, qx, qy, qz = x_ref[6], x_ref[7], x_ref[8], x_ref[9]
+    out[6] = qw * ew - qx * ex - qy * ey - qz * ez
+    out[7] = qw * ex + qx * ew + qy * ez - qz * ey
+    out[8] = qw * ey - qx * ez + qy * ew + qz * ex
+    out[9] = qw * ez + qx * ey - qy * ex + qz * ew
+    for i in range(3):
+        out[10 + i] = x_ref[10 + i] + d[9 + i]
 
 
 @njit(cache=True)
@@ -54,11 +106,7 @@ def tangent_in(x):
         e[i, i] = 1.0
     for i in range(3):
         e[10 + i, 9 + i] = 1.0
-    w, a, b, c = x[6], x[7], x[8], x[9]
-    e[6, 6:9] = np.array([-a, -b, -c]) * 0.5
-    e[7, 6:9] = np.array([w, -c, b]) * 0.5
-    e[8, 6:9] = np.array([c, w, -a]) * 0.5
-    e[9, 6:9] = np.array([-b, a, w]) * 0.5
+    _attitude_in(x, e[6:10, 6:9])
     return e
 
 
@@ -70,21 +118,35 @@ def tangent_out(x):
         e[i, i] = 1.0
     for i in range(3):
         e[9 + i, 10 + i] = 1.0
-    w, a, b, c = x[6], x[7], x[8], x[9]
-    e[6, 6:10] = np.array([-a, w, c, -b]) * 2.0
-    e[7, 6:10] = np.array([-b, -c, w, a]) * 2.0
-    e[8, 6:10] = np.array([-c, b, -a, w]) * 2.0
+    _attitude_out(x, e[6:9, 6:10])
     return e
+
+
+@njit(cache=True, inline="always")
+def _attitude_in(x, block):
+    """The attitude block of tangent_in(x) (rows 6..9, columns 6..8) into block (4x3)."""
+    w, a, b, c = x[6], x[7], x[8], x[9]
+    block[0, 0], block[0, 1], block[0, 2] = -a * 0.5, -b * 0.5, -c * 0.5
+    block[1, 0], block[1, 1], block[1, 2] = w * 0.5, -c * 0.5, b * 0.5
+    block[2, 0], block[2, 1], block[2, 2] = c * 0.5, w * 0.5, -a * 0.5
+    block[3, 0], block[3, 1], block[3, 2] = -b * 0.5, a * 0.5, w * 0.5
+
+
+@njit(cache=True, inline="always")
+def _attitude_out(x, block):
+    """The attitude block of tangent_out(x) (rows 6..8, columns 6..9) into block (3x4)."""
+    w, a, b, c = x[6], x[7], x[8], x[9]
+    block[0, 0], block[0, 1], block[0, 2], block[0, 3] = -a * 2.0, w * 2.0, c * 2.0, -b * 2.0
+    block[1, 0], block[1, 1], block[1, 2], block[1, 3] = -b * 2.0, -c * 2.0, w * 2.0, a * 2.0
+    block[2, 0], block[2, 1], block[2, 2], block[2, 3] = -c * 2.0, b * 2.0, -a * 2.0, w * 2.0
 
 
 @njit(cache=True)
 def _step(x, u, p, h, n):
     """One model step (rotors at the clipped command for the period, no contact)."""
-    target, _ = rotor_targets(u, p, p[P_W_MIN])
-    s = np.empty(17)
-    s[:13] = x
-    s[13:] = target
-    return integrate(s, target, p, h, n, False, False)[:13]
+    out = np.empty(13)
+    model_step_into(x, u, p, h, n, model_workspace(), out)
+    return out
 
 
 @njit(cache=True)
@@ -96,14 +158,20 @@ def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_hig
     steps = u_ref.shape[0]
     xs = np.empty((steps + 1, 13))
     us = np.empty((steps, 4))
+    work = model_workspace()
+    x_model = np.empty(13)
+    d = np.empty(12)
+    v = np.empty(3)
+    feedback = np.empty(4)
     xs[0] = x0
     for t in range(steps):
-        d = state_difference(xs[t], x_ref[t])
-        u = u_ref[t] + alpha * k_ff[t] + gains[t] @ d
+        _difference_into(xs[t], x_ref[t], d, v)
+        np.dot(gains[t], d, feedback)
         for i in range(4):
-            u[i] = min(max(u[i], u_low), u_high)
-        us[t] = u
-        xs[t + 1] = state_retract(_step(xs[t], u, p, h, n), bias)
+            u = u_ref[t, i] + alpha * k_ff[t, i] + feedback[i]
+            us[t, i] = min(max(u, u_low), u_high)
+        model_step_into(xs[t], us[t], p, h, n, work, x_model)
+        _retract_into(x_model, bias, xs[t + 1])
     return xs, us
 
 
@@ -112,9 +180,12 @@ def rollout_open_loop(x0, controls, p, h, n, bias):
     """X (T+1, 13) from x0 under the controls (T, 4), adding ``bias`` (12,) every step."""
     steps = controls.shape[0]
     xs = np.empty((steps + 1, 13))
+    work = model_workspace()
+    x_model = np.empty(13)
     xs[0] = x0
     for t in range(steps):
-        xs[t + 1] = state_retract(_step(xs[t], controls[t], p, h, n), bias)
+        model_step_into(xs[t], controls[t], p, h, n, work, x_model)
+        _retract_into(x_model, bias, xs[t + 1])
     return xs
 
 
@@ -182,19 +253,24 @@ def _error_state_jacobians(xs, us, p, dt, substeps):
     f = np.empty((steps, ERROR_SIZE, ERROR_SIZE))
     g = np.empty((steps, ERROR_SIZE, CONTROL_SIZE))
     m = np.empty((STATE_SIZE, ERROR_SIZE))
+    e_in = np.empty((4, 3))
+    e_out = np.empty((3, 4))
     for t in range(steps):
-        _tangent_sandwich(fx[t], fu[t], tangent_in(xs[t]), tangent_out(x_next[t]), m, f[t],
-                          g[t])
+        _attitude_in(xs[t], e_in)
+        _attitude_out(x_next[t], e_out)
+        _tangent_sandwich(fx[t], fu[t], e_in, e_out, m, f[t], g[t])
     return f, g
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tangent_sandwich(fx, fu, e_in, e_out, m, f, g):
     """f = E+ fx E and g = E+ fu, using that E and E+ are the identity outside the attitude.
 
     State index of error index i: i for i < 6, i + 1 for i >= 9; the attitude rows 6..8 of E+
-    mix state rows 6..9, the attitude columns 6..8 of E mix state columns 6..9. Loops over the
-    non-zero blocks only: ~20x fewer operations than the dense products (and no BLAS calls).
+    mix state rows 6..9, the attitude columns 6..8 of E mix state columns 6..9: e_in (4x3) and
+    e_out (3x4) are these blocks (_attitude_in, _attitude_out; building the full maps takes 16
+    temporary arrays per step). Loops over the non-zero blocks only: ~20x fewer operations
+    than the dense products (and no BLAS calls).
     """
     for a in range(STATE_SIZE):  # m = fx E (13 x 12)
         for j in range(ERROR_SIZE):
@@ -203,7 +279,7 @@ def _tangent_sandwich(fx, fu, e_in, e_out, m, f, g):
             else:
                 s = 0.0
                 for k in range(4):
-                    s += fx[a, 6 + k] * e_in[6 + k, j]
+                    s += fx[a, 6 + k] * e_in[k, j - 6]
                 m[a, j] = s
     for i in range(ERROR_SIZE):  # f = E+ m, g = E+ fu
         if i < 6 or i >= 9:
@@ -216,10 +292,10 @@ def _tangent_sandwich(fx, fu, e_in, e_out, m, f, g):
             for j in range(ERROR_SIZE):
                 s = 0.0
                 for k in range(4):
-                    s += e_out[i, 6 + k] * m[6 + k, j]
+                    s += e_out[i - 6, k] * m[6 + k, j]
                 f[i, j] = s
             for j in range(CONTROL_SIZE):
                 s = 0.0
                 for k in range(4):
-                    s += e_out[i, 6 + k] * fu[6 + k, j]
+                    s += e_out[i - 6, k] * fu[6 + k, j]
                 g[i, j] = s

@@ -52,6 +52,7 @@ class RecedingHorizon:
         self.iterations = iterations
         self.bias_gain = bias_gain
         self.solver = ILQG(model, settings)
+        self._packed = model.packed
         self._us: np.ndarray | None = None
         self._mu: float | None = None
         self.last: Solution | None = None
@@ -70,7 +71,7 @@ class RecedingHorizon:
         if self._previous is None:
             return
         x_prev, u_prev = self._previous
-        error = state_difference(x, self.model.predict(x_prev, u_prev))
+        error = state_difference(x, self.model.predict(x_prev, u_prev, self._packed))
         self.bias = (1.0 - self.bias_gain) * self.bias + self.bias_gain * error
 
     def solve(self, t: int, x: np.ndarray) -> Solution:
@@ -157,9 +158,11 @@ class MpcController:
                 return task
         self.mpc = RecedingHorizon(self.model, window, self.episode_steps, self.horizon,
                                    self.iterations)
-        # One solve now loads (or, on a fresh machine, compiles) every kernel, so the first
-        # control step does not stall a lockstep vehicle.
+        # Two solves now load (or, on a fresh machine, compile) every kernel a control step
+        # runs, the second one's model-error estimate included, so no step mid-flight stalls
+        # a lockstep vehicle (which gives up on a controller silent for 5 s).
         self.mpc.solve(0, x0)
+        self.mpc.solve(1, x0)
         self.mpc.start()
 
     def policy(self, t_index: int, x: np.ndarray):

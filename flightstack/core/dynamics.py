@@ -20,7 +20,8 @@ default of 20 substeps per 0.05 s control period is 400 Hz. ``model_step_jacobia
 exact derivative of that discrete map (RK4 and normalization chained analytically, forward mode
 on 13 x 17 blocks: in the model the rotor speeds are constant), which the MPC of groundstation/
 linearizes around; ``model_trajectory_jacobians`` and ``model_rollout`` do a whole horizon in
-one compiled call. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
+one compiled call, and ``model_step_into`` is the allocation-free model step for the planner's
+own rollouts. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
 per call and run on flat buffers (see the notes above ``_workspace``).
 """
 
@@ -235,9 +236,13 @@ def _normalize_quaternion_at(v, so):
         v[so + k] /= n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _integrate_into(x, target, p, h, n, lag, contact, stage, k1, k2, k3, k4, r, wrench):
-    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch."""
+    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch.
+
+    Inlined: where the caller passes ``lag`` and ``contact`` as constants (the model's
+    kernels) the compiler drops their branches, which makes a substep ~2x faster.
+    """
     for _ in range(n):
         _derivative_into(x, target, p, lag, contact, r, wrench, k1)
         for k in range(17):
@@ -481,8 +486,10 @@ def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
     ``first``: Y is the identity (first stage of the first substep), so D is A's stored
     columns. Otherwise A's sparsity sets the sums: position rows copy Y's velocity rows, the
     v and w rows sum over v, q, w (and the carried rotor rows with lag), the quaternion rows
-    over q and w only, the lag rows are diagonal. Rows sharing a sum are accumulated in one
-    pass, which keeps several independent chains in flight per loaded row of Y.
+    over q and w only, the lag rows are diagonal. Every row that a row of Y enters is
+    accumulated in one pass over that row (ten for Y's q and w rows): passes that long the
+    compiler vectorizes, ~2x faster than separate passes for the quaternion rows. Each entry
+    still sums over k in ascending order.
     """
     rows, width, _ = _block_layout(lag)
     if first:
@@ -503,28 +510,34 @@ def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
     for e in range(o_d + 3 * width, o_d + 13 * width):
         w[e] = 0.0
     o3, o4, o5 = o_d + 3 * width, o_d + 4 * width, o_d + 5 * width
+    o6, o7, o8, o9 = o_d + 6 * width, o_d + 7 * width, o_d + 8 * width, o_d + 9 * width
     o10, o11, o12 = o_d + 10 * width, o_d + 11 * width, o_d + 12 * width
     for k in range(3, 17 if lag else 13):
         a3, a4, a5, a10, a11, a12 = a[3, k], a[4, k], a[5, k], a[10, k], a[11, k], a[12, k]
         src = o_y + k * width
-        for c in range(width):
-            y_kc = w[src + c]
-            w[o3 + c] += a3 * y_kc
-            w[o4 + c] += a4 * y_kc
-            w[o5 + c] += a5 * y_kc
-            w[o10 + c] += a10 * y_kc
-            w[o11 + c] += a11 * y_kc
-            w[o12 + c] += a12 * y_kc
-    o6, o7, o8, o9 = o_d + 6 * width, o_d + 7 * width, o_d + 8 * width, o_d + 9 * width
-    for k in range(6, 13):
-        a6, a7, a8, a9 = a[6, k], a[7, k], a[8, k], a[9, k]
-        src = o_y + k * width
-        for c in range(width):
-            y_kc = w[src + c]
-            w[o6 + c] += a6 * y_kc
-            w[o7 + c] += a7 * y_kc
-            w[o8 + c] += a8 * y_kc
-            w[o9 + c] += a9 * y_kc
+        if 6 <= k < 13:  # a q or w column: the quaternion rows take part
+            a6, a7, a8, a9 = a[6, k], a[7, k], a[8, k], a[9, k]
+            for c in range(width):
+                y_kc = w[src + c]
+                w[o3 + c] += a3 * y_kc
+                w[o4 + c] += a4 * y_kc
+                w[o5 + c] += a5 * y_kc
+                w[o6 + c] += a6 * y_kc
+                w[o7 + c] += a7 * y_kc
+                w[o8 + c] += a8 * y_kc
+                w[o9 + c] += a9 * y_kc
+                w[o10 + c] += a10 * y_kc
+                w[o11 + c] += a11 * y_kc
+                w[o12 + c] += a12 * y_kc
+        else:
+            for c in range(width):
+                y_kc = w[src + c]
+                w[o3 + c] += a3 * y_kc
+                w[o4 + c] += a4 * y_kc
+                w[o5 + c] += a5 * y_kc
+                w[o10 + c] += a10 * y_kc
+                w[o11 + c] += a11 * y_kc
+                w[o12 + c] += a12 * y_kc
     if lag:
         for i in range(13, 17):
             o = o_d + i * width
@@ -540,14 +553,15 @@ def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
                     w[o_d + i * width + 10 + m] += a[i, 13 + m]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rk4_jacobian_into(s, target, p, h, n, lag, w, a, r, wrench):
     """n RK4 substeps from s without contact, and their exact Jacobian, into the workspace.
 
     (w, a, r, wrench) come from _workspace(lag). Afterwards x = w[o_x:o_x + 17] and the block
     Phi at w[0:] holds columns 3.. of d x / d(s, target) (17 rows) with ``lag``, of
     d x[:13] / d(s[:13], s[13:]) (13 rows) without (layout above). The state arithmetic is
-    integrate's, so x equals its result exactly.
+    integrate's, so x equals its result exactly. Inlined: a constant ``lag`` fixes the block
+    width, so every loop over a block's columns has a constant trip count (~14% faster).
     """
     rows, width, block = _block_layout(lag)
     o_phi, o_acc, o_ya, o_yb, o_d, o_x, o_stage, o_k, o_rate, _ = _offsets(lag)
@@ -724,6 +738,32 @@ def model_trajectory_jacobians(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
 
 
 @njit(cache=True)
+def model_workspace():
+    """Scratch of model_step_into: (s (17), target (4), slope (4), stage (17), k_1..k_4 (17
+    each), R (3x3), wrench (6)); one per rollout, not per step."""
+    return (np.empty(17), np.empty(4), np.empty(4), np.empty(17), np.empty(17), np.empty(17),
+            np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
+
+
+@njit(cache=True, inline="always")
+def model_step_into(x, u, p, h, n, work, out):
+    """model_step of x (13,) under u (4,) into out (13,), n substeps of length h.
+
+    Allocation-free on the scratch ``work`` of model_workspace(); the arithmetic is
+    model_step's, so out equals its result exactly. Inlined, with motor lag and contact off.
+    """
+    s, target, slope, stage, k1, k2, k3, k4, r, wrench = work
+    _rotor_targets_into(u, p, p[P_W_MIN], target, slope)
+    for k in range(13):
+        s[k] = x[k]
+    for i in range(4):
+        s[13 + i] = target[i]
+    _integrate_into(s, target, p, h, n, False, False, stage, k1, k2, k3, k4, r, wrench)
+    for k in range(13):
+        out[k] = s[k]
+
+
+@njit(cache=True)
 def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
     """States X (T+1, 13) of the model from x0 (13,) under the commands u (T, 4), float64.
 
@@ -733,24 +773,11 @@ def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
     steps = u.shape[0]
     h = dt / substeps
     xs = np.empty((steps + 1, 13))
-    s = np.empty(17)
-    target = np.empty(4)
-    slope = np.empty(4)
-    stage, k1, k2, k3, k4 = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
-    r = np.empty((3, 3))
-    wrench = np.empty(6)
+    work = model_workspace()
     for k in range(13):
         xs[0, k] = x0[k]
     for t in range(steps):
-        _rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
-        for k in range(13):
-            s[k] = xs[t, k]
-        for i in range(4):
-            s[13 + i] = target[i]
-        _integrate_into(s, target, p, h, substeps, False, False, stage, k1, k2, k3, k4, r,
-                        wrench)
-        for k in range(13):
-            xs[t + 1, k] = s[k]
+        model_step_into(xs[t], u[t], p, h, substeps, work, xs[t + 1])
     return xs
 
 

@@ -20,6 +20,7 @@ from numba import njit
 from onnx import numpy_helper
 
 from flightstack.core.layout import CONTROL, OBSERVATION
+from flightstack.core.policyfile import without_subnormals
 
 TOLERANCE_RAD_S = 1e-3
 """Largest difference from onnxruntime accepted by ``verify`` (float32 at ~1000 rad/s is
@@ -46,8 +47,11 @@ class CompiledPolicy:
 
     @classmethod
     def from_onnx(cls, model: onnx.ModelProto) -> CompiledPolicy:
-        """Read the exported graph's parameters; UnsupportedGraph for any other graph."""
-        init = {t.name: numpy_helper.to_array(t).astype(np.float32)
+        """Read the exported graph's parameters; UnsupportedGraph for any other graph.
+
+        Subnormal parameters become zero (policyfile.without_subnormals: files exported
+        before the export flushed them fly at the same speed)."""
+        init = {t.name: without_subnormals(numpy_helper.to_array(t))
                 for t in model.graph.initializer}
         nodes = list(model.graph.node)
         consts = {}

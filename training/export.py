@@ -21,6 +21,7 @@ import numpy as np
 import onnx
 import onnxruntime
 import torch
+from onnx import numpy_helper
 
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.policyfile import (
@@ -29,6 +30,7 @@ from flightstack.core.policyfile import (
     OUTPUT_NAME,
     check_policy_model,
     policy_metadata,
+    without_subnormals,
 )
 from training.policy import PolicyNetwork, predict
 from training.runfolder import atomic_write
@@ -67,7 +69,9 @@ def export_policy(network: PolicyNetwork, path: str | Path, training_meta: dict)
 
 
 def onnx_model(network: PolicyNetwork) -> onnx.ModelProto:
-    """The network's forward as an ONNX graph, opset MIN_OPSET, batch dimension dynamic."""
+    """The network's forward as an ONNX graph, opset MIN_OPSET, batch dimension dynamic; its
+    subnormal parameters zero (policyfile.without_subnormals: they slow every runtime on x86
+    and change nothing)."""
     buffer = io.BytesIO()
     example = network.observation_mean.detach().reshape(1, -1).clone()
     with warnings.catch_warnings():
@@ -78,6 +82,10 @@ def onnx_model(network: PolicyNetwork) -> onnx.ModelProto:
                           dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}})
     model = onnx.load_from_string(buffer.getvalue())
     model.producer_name = "mpcgps"
+    for tensor in model.graph.initializer:
+        if tensor.data_type == onnx.TensorProto.FLOAT:
+            tensor.CopyFrom(numpy_helper.from_array(without_subnormals(
+                numpy_helper.to_array(tensor)), tensor.name))
     return model
 
 

@@ -17,6 +17,7 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
 import onnx
 from google.protobuf.message import DecodeError
 
@@ -41,6 +42,19 @@ TRAINING_FIELDS: dict[str, type] = {
     "commit": str,
 }
 """The training record's keys and their JSON types, all required, no others allowed."""
+
+
+def without_subnormals(a: np.ndarray) -> np.ndarray:
+    """float32 ``a`` with its subnormal entries (0 < |a| < 1.18e-38) set to zero (a copy).
+
+    Training leaves some weights that small (weight decay drives unused ones toward zero), and
+    on x86 every multiplication by one takes a microcode assist of ~100 cycles: the cylinder
+    policy's 177 subnormals of 3,534 parameters took the onboard kernel from 1.7 to 3.0 µs.
+    What they add to a rotor speed is below 1e-36 rad/s.
+    """
+    a = np.array(a, dtype=np.float32)
+    a[np.abs(a) < np.finfo(np.float32).tiny] = 0.0
+    return a
 
 
 class PolicyFileError(ValueError):

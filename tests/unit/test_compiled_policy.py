@@ -50,3 +50,20 @@ def test_other_graphs_are_refused():
                               "g", [x], [y])
     with pytest.raises(UnsupportedGraph, match="not the exported MLP"):
         CompiledPolicy.from_onnx(helper.make_model(graph))
+
+
+def subnormal_count(a: np.ndarray) -> int:
+    a = np.asarray(a, dtype=np.float32)
+    return int(np.sum((a != 0) & (np.abs(a) < np.finfo(np.float32).tiny)))
+
+
+def test_subnormal_parameters_fly_as_zero():
+    """The cylinder policy (exported before the export flushed them) holds subnormal weights;
+    the kernel's parameters hold none, and its outputs still match onnxruntime's."""
+    model = onnx.load(DATA / "policy_cylinder.onnx")
+    in_file = sum(subnormal_count(onnx.numpy_helper.to_array(t)) for t in model.graph.initializer)
+    assert in_file > 0
+    policy = CompiledPolicy.from_onnx(model)
+    assert subnormal_count(policy._flat) == 0
+    assert sum(subnormal_count(w) for w in policy.weights) == 0
+    assert policy.verify(session(DATA / "policy_cylinder.onnx"), np.random.default_rng(2)) <= 1e-3

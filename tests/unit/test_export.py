@@ -17,6 +17,7 @@ from flightstack.core.policyfile import (
     KEY_TRAINING,
     PolicyFileError,
     check_policy_model,
+    without_subnormals,
 )
 from training import policy as pl
 from training.export import export_policy
@@ -166,3 +167,36 @@ def test_the_contract_imports_without_torch():
     code = ("import flightstack.core.policyfile, sys; "
             "assert 'torch' not in sys.modules and 'training' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_without_subnormals_zeroes_those_alone():
+    tiny = np.finfo(np.float32).tiny
+    a = np.array([0.0, -0.0, tiny, -tiny, tiny / 4, -tiny / 1000, 1e-30, -0.5, 1100.0],
+                 dtype=np.float32)
+    out = without_subnormals(a)
+    assert out.dtype == np.float32 and out is not a
+    assert out.tolist() == [0.0, 0.0, tiny, -tiny, 0.0, 0.0, a[6], -0.5, 1100.0]
+    assert a[4] != 0  # the input is left as it was
+
+
+def test_the_export_writes_no_subnormal_parameter(network, tmp_path):
+    """A weight driven into the subnormal range (as weight decay does) is exported as zero,
+    and the file still agrees with torch."""
+    import torch
+
+    first = next(m for m in network.body if isinstance(m, torch.nn.Linear))
+    with torch.no_grad():
+        saved = first.weight[0, :3].clone()
+        first.weight[0, :3] = torch.tensor([1e-39, -3e-42, 2e-38])
+    try:
+        path = export_policy(network, tmp_path / "policy.onnx", TRAINING)
+    finally:
+        with torch.no_grad():
+            first.weight[0, :3] = saved
+    tiny = np.finfo(np.float32).tiny
+    for tensor in onnx.load(path).graph.initializer:
+        a = onnx.numpy_helper.to_array(tensor)
+        assert not np.any((a != 0) & (np.abs(a) < tiny)), tensor.name
+    weights = {t.name: onnx.numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
+    row = next(w for name, w in weights.items() if name.endswith("weight"))[0, :3]
+    assert row.tolist() == [0.0, 0.0, np.float32(2e-38)]

@@ -82,6 +82,18 @@ class Solution:
         return self.us[t] + self.gains[t] @ state_difference(x, self.xs[t])
 
 
+@njit(cache=True, inline="always")
+def _add_four_rows(out, r, c0, c1, c2, c3, b, k):
+    """out[r + i, :] += c_i b[k, :] for i = 0..3, in one pass over row k of b (backward_pass:
+    a pass that long the compiler vectorizes)."""
+    for j in range(b.shape[1]):
+        y = b[k, j]
+        out[r, j] += c0 * y
+        out[r + 1, j] += c1 * y
+        out[r + 2, j] += c2 * y
+        out[r + 3, j] += c3 * y
+
+
 @njit(cache=True)
 def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
     """LQR backward pass in the error state; (K, k, Quu, dV, ok).
@@ -128,13 +140,8 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
                 for j in range(nz):
                     vfg[i, j] = 0.0
             for k in range(nx):
-                v0, v1, v2, v3 = vxx[r, k], vxx[r + 1, k], vxx[r + 2, k], vxx[r + 3, k]
-                for j in range(nz):
-                    y = fg[k, j]
-                    vfg[r, j] += v0 * y
-                    vfg[r + 1, j] += v1 * y
-                    vfg[r + 2, j] += v2 * y
-                    vfg[r + 3, j] += v3 * y
+                _add_four_rows(vfg, r, vxx[r, k], vxx[r + 1, k], vxx[r + 2, k],
+                               vxx[r + 3, k], fg, k)
         for i in range(nx):
             for j in range(nx):
                 q[i, j] = lxx[t, i, j]
@@ -145,13 +152,8 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
                 q[nx + i, nx + j] = luu[t, i, j]
         for r in range(0, nz, 4):  # Qxx, Qxu rows (r < 12), Qux, Quu rows (r = 12)
             for k in range(nx):
-                b0, b1, b2, b3 = fg[k, r], fg[k, r + 1], fg[k, r + 2], fg[k, r + 3]
-                for j in range(nz):
-                    y = vfg[k, j]
-                    q[r, j] += b0 * y
-                    q[r + 1, j] += b1 * y
-                    q[r + 2, j] += b2 * y
-                    q[r + 3, j] += b3 * y
+                _add_four_rows(q, r, fg[k, r], fg[k, r + 1], fg[k, r + 2], fg[k, r + 3], vfg,
+                               k)
         for i in range(nx):  # Fᵀ Vxx F is symmetric: mirror the upper triangle
             for j in range(i):
                 qxx[i, j] = qxx[j, i]

@@ -34,7 +34,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance_gradient
 from flightstack.core.layout import CONTROL, STATE
 from flightstack.core.params import QuadrotorParams, read_iris_toml
-from flightstack.core.quaternion import quat_from_euler
+from flightstack.core.quaternion import quat_from_euler, rotvec_right_jacobian_inverse_into
 from flightstack.core.world import World
 
 ERROR_SIZE = STATE.error_size
@@ -490,24 +490,8 @@ def _tracking_kernel(X, mu, precision, offset, derivatives):
                     jac[i, j] = 0.0
             for i in range(12):
                 jac[i, i] = 1.0
-            # inverse right Jacobian of SO(3): log(exp(phi) exp(eps)) = phi + Jr^-1(phi) eps
-            th = math.sqrt(delta[6] ** 2 + delta[7] ** 2 + delta[8] ** 2)
-            if th < 1e-4:
-                c2 = 1.0 / 12.0 + th * th / 720.0
-            else:
-                c2 = 1.0 / (th * th) - 1.0 / (2.0 * th * math.tan(0.5 * th))
-            px, py, pz = delta[6], delta[7], delta[8]
-            # I + 1/2 [phi]x + c2 [phi]x^2, [phi]x^2 = phi phi^T - th^2 I
-            diag = 1.0 - c2 * th * th
-            jac[6, 6] = diag + c2 * px * px
-            jac[7, 7] = diag + c2 * py * py
-            jac[8, 8] = diag + c2 * pz * pz
-            jac[6, 7] = -0.5 * pz + c2 * px * py
-            jac[7, 6] = 0.5 * pz + c2 * px * py
-            jac[6, 8] = 0.5 * py + c2 * px * pz
-            jac[8, 6] = -0.5 * py + c2 * px * pz
-            jac[7, 8] = -0.5 * px + c2 * py * pz
-            jac[8, 7] = 0.5 * px + c2 * py * pz
+            # attitude rows: log(exp(phi) exp(eps)) = phi + Jr^-1(phi) eps
+            rotvec_right_jacobian_inverse_into(delta[6], delta[7], delta[8], jac[6:9, 6:9])
         clipped = False
         for i in range(12):
             if delta[i] > DELTA_LIMIT or delta[i] < -DELTA_LIMIT:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from flightstack.core.quaternion import rotvec_right_jacobian_inverse_into
 from groundstation.cost import QuadraticExpansion
 
 FEATURE_SIZE = 12
@@ -41,21 +42,8 @@ def _log_and_jacobian(q):
     vn = math.sqrt(x * x + y * y + z * z)
     scale = 2.0 if vn < 1e-12 else 2.0 * math.atan2(vn, w) / vn
     phi = np.array([x * scale, y * scale, z * scale])
-    th = math.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
-    c2 = 1.0 / 12.0 + th * th / 720.0 if th < 1e-4 else \
-        1.0 / (th * th) - 1.0 / (2.0 * th * math.tan(0.5 * th))
-    px, py, pz = phi[0], phi[1], phi[2]
     jac = np.empty((3, 3))
-    diag = 1.0 - c2 * th * th
-    jac[0, 0] = diag + c2 * px * px
-    jac[1, 1] = diag + c2 * py * py
-    jac[2, 2] = diag + c2 * pz * pz
-    jac[0, 1] = -0.5 * pz + c2 * px * py
-    jac[1, 0] = 0.5 * pz + c2 * px * py
-    jac[0, 2] = 0.5 * py + c2 * px * pz
-    jac[2, 0] = -0.5 * py + c2 * px * pz
-    jac[1, 2] = -0.5 * px + c2 * py * pz
-    jac[2, 1] = 0.5 * px + c2 * py * pz
+    rotvec_right_jacobian_inverse_into(phi[0], phi[1], phi[2], jac)
     return phi, jac
 
 

@@ -1,7 +1,8 @@
 """Quaternion and frame helpers: w-x-y-z quaternions rotating body FRD into local NED.
 
 All functions are numba-compiled so the dynamics kernels can call them; they work on float64
-arrays of shape (4,) (quaternions) and (3,) (vectors) and return new arrays.
+arrays of shape (4,) (quaternions) and (3,) (vectors) and return new arrays, except the
+``_into`` ones, which fill the caller's.
 """
 
 from __future__ import annotations
@@ -147,3 +148,30 @@ def quat_from_matrix(r):
         q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
                       (r[1, 2] + r[2, 1]) / s, 0.25 * s])
     return q if q[0] >= 0 else -q
+
+
+@njit(cache=True)
+def rotvec_right_jacobian_inverse_into(px, py, pz, out):
+    """J_r⁻¹(φ) of SO(3) at the rotation vector φ = (px, py, pz), into out (3x3).
+
+    log(exp(φ) exp(ε)) = φ + J_r⁻¹(φ) ε + O(ε²): the derivative of an attitude error
+    log(q_ref⁻¹ ⊗ q) along q ⊗ exp(ε) (the tracking cost and the policy's state features).
+    J_r⁻¹ = I + ½[φ]× + c₂[φ]×² with [φ]×² = φφᵀ − θ²I, θ = |φ| and
+    c₂ = 1/θ² − 1/(2θ tan(θ/2)); below θ = 1e-4 its series 1/12 + θ²/720 (the closed form
+    cancels there).
+    """
+    th = math.sqrt(px ** 2 + py ** 2 + pz ** 2)
+    if th < 1e-4:
+        c2 = 1.0 / 12.0 + th * th / 720.0
+    else:
+        c2 = 1.0 / (th * th) - 1.0 / (2.0 * th * math.tan(0.5 * th))
+    diag = 1.0 - c2 * th * th
+    out[0, 0] = diag + c2 * px * px
+    out[1, 1] = diag + c2 * py * py
+    out[2, 2] = diag + c2 * pz * pz
+    out[0, 1] = -0.5 * pz + c2 * px * py
+    out[1, 0] = 0.5 * pz + c2 * px * py
+    out[0, 2] = 0.5 * py + c2 * px * pz
+    out[2, 0] = -0.5 * py + c2 * px * pz
+    out[1, 2] = -0.5 * px + c2 * py * pz
+    out[2, 1] = 0.5 * px + c2 * py * pz

@@ -20,6 +20,7 @@ from flightstack.core.quaternion import (
     quat_to_euler,
     quat_to_matrix,
     quat_to_rotvec,
+    rotvec_right_jacobian_inverse_into,
     tilt_angle,
 )
 
@@ -156,3 +157,25 @@ def test_quat_from_matrix_round_trip_every_branch():
         out = quat_from_matrix(quat_to_matrix(q))
         assert out[0] >= 0
         np.testing.assert_allclose(out, quat_canonical(q), atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 3e-5, 0.3, 2.0, 3.1])
+def test_right_jacobian_inverse_is_the_log_maps_derivative(angle):
+    """log(exp(φ) exp(ε)) − φ ≈ J_r⁻¹(φ) ε, by central differences, on both sides of the
+    series switch at θ = 1e-4 and close to π."""
+    axis = np.array([0.3, -0.8, 0.52])
+    phi = angle * axis / np.linalg.norm(axis)
+    jac = np.empty((3, 3))
+    rotvec_right_jacobian_inverse_into(phi[0], phi[1], phi[2], jac)
+    h = 1e-6
+    numeric = np.empty((3, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        plus = quat_to_rotvec(quat_multiply(quat_from_rotvec(phi), quat_from_rotvec(e)))
+        minus = quat_to_rotvec(quat_multiply(quat_from_rotvec(phi),
+                                                 quat_from_rotvec(-e)))
+        numeric[:, k] = (plus - minus) / (2 * h)
+    assert np.allclose(jac, numeric, atol=1e-6)
+    if angle == 0.0:
+        assert np.array_equal(jac, np.eye(3))

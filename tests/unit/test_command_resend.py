@@ -107,7 +107,13 @@ def test_an_acked_command_is_sent_once(kind):
 
 
 def test_the_deploy_link_gives_up_at_its_timeout_having_resent_at_the_protocol_rate():
+    """Sends at 0, 0.5 and 1.0 s, then None at 1.25 s (a quarter period of slack each way)."""
     port = free_port()
     with LossyVehicle(port, drop=100) as peer, connected("deploy", port) as client:
-        assert client.command(LAND, timeout_s=1.6) is None
-    assert [m.confirmation for m in peer.received] == [0, 1, 2, 3]
+        t0 = time.monotonic()
+        assert client.command(LAND, timeout_s=2.5 * codec.COMMAND_RESEND_S) is None
+        assert time.monotonic() - t0 >= 2.5 * codec.COMMAND_RESEND_S
+        deadline = time.monotonic() + 2.0
+        while len(peer.received) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert [m.confirmation for m in peer.received] == [0, 1, 2]

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import select
-import signal
 import socket
 import subprocess
 import sys
@@ -25,6 +24,7 @@ from pathlib import Path
 from benchmarks import pingpong
 from benchmarks.stats import Row
 from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.processes import free_udp_port, stop_process
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 """Working directory of the child processes (``benchmarks`` is importable from it)."""
@@ -105,26 +105,6 @@ class GcsDrain:
             self.bytes += n
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that nobody holds right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def stop_process(proc: subprocess.Popen | None) -> int | None:
-    """SIGTERM by pid, SIGKILL after STOP_TIMEOUT_S; the exit code (None if never started)."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            return proc.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-    return proc.wait()
-
-
 def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
     """One line of the child's unbuffered stdout within timeout_s, '' on timeout or end."""
     ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
@@ -166,8 +146,8 @@ def run_processes(config: ClosedLoopConfig) -> dict:
             wall_s = time.monotonic() - t0
             result = json.loads(line) if line.startswith("{") else {"error": f"no result: {line!r}"}
         finally:
-            vehicle_code = stop_process(vehicle)
-            controller_code = stop_process(controller)
+            vehicle_code = stop_process(vehicle, STOP_TIMEOUT_S)
+            controller_code = stop_process(controller, STOP_TIMEOUT_S)
             if controller is not None:
                 controller.stdout.close()
             log_text = vehicle_log.read_text(errors="replace") if vehicle_log.exists() else ""

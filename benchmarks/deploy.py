@@ -29,7 +29,6 @@ import logging
 import math
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -45,6 +44,7 @@ import numpy as np
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
 from flightstack.core.errors import ConfigError
+from flightstack.processes import free_udp_port, stop_process
 
 log = logging.getLogger(__name__)
 
@@ -642,26 +642,6 @@ def _free_instance() -> int:
     raise RuntimeError("deploy benchmark: no free vehicle instance")
 
 
-def _free_port() -> int:
-    """A UDP port on 127.0.0.1 that nobody holds right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> int | None:
-    """SIGTERM by pid, SIGKILL after timeout_s; the exit code (None if never started)."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            return proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-    return proc.wait()
-
-
 def _tail(path: Path, chars: int = 1500) -> str:
     """The end of a log file ('' if missing)."""
     try:
@@ -686,13 +666,13 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
     from groundstation.conditions import conditions
 
     instance = _free_instance()
-    gcs_remote = _free_port()
+    gcs_remote = free_udp_port()
     timing_path = workdir / "timing.json"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
     vehicle_cmd = [sys.executable, "-m", "flightstack", "--instance", str(instance),
                    "--api-link", "onboard", "--lockstep", "--world", "cylinder",
-                   "--gcs-port", str(_free_port()), "--gcs-remote-port", str(gcs_remote),
+                   "--gcs-port", str(free_udp_port()), "--gcs-remote-port", str(gcs_remote),
                    "--no-tlog", "--log-dir", str(workdir / "tlogs")]
     deploy_cmd = [sys.executable, "-c",
                   "import sys; from deploy.cli import main; sys.exit(main(sys.argv[1:]))",
@@ -734,8 +714,8 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
         except (OSError, json.JSONDecodeError) as exc:
             raise RuntimeError(f"no readable timing JSON at {timing_path} ({exc})") from exc
     finally:
-        _stop(deployer)
-        _stop(vehicle)
+        stop_process(deployer)
+        stop_process(vehicle)
         if gcs is not None:
             gcs.close()
 

@@ -13,7 +13,6 @@ import argparse
 import logging
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ import numpy as np
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS, nominal_model
 from flightstack.core.world import world_by_name_or_file
+from flightstack.processes import free_udp_port
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.conditions import CONDITION_WORLDS, condition
 from groundstation.cost import TaskCost, TaskTargets, TrackingCost
@@ -81,19 +81,13 @@ def start_of(cfg: FlyConfig, world) -> StartState:
                       tuple(targets.velocity_ned_m_s))
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def spawn_vehicle_process(world: str, model_error: str, tlog_dir: Path, log_path: Path,
                           lockstep: bool = True) -> tuple[subprocess.Popen, int]:
     """A vehicle process on free ports; (process, the API port the ground station binds)."""
-    api_remote = _free_port()
+    api_remote = free_udp_port()
     cmd = [sys.executable, "-m", "flightstack", "--world", world, "--model-error", model_error,
-           "--gcs-port", str(_free_port()), "--gcs-remote-port", str(_free_port()),
-           "--api-port", str(_free_port()), "--api-remote-port", str(api_remote),
+           "--gcs-port", str(free_udp_port()), "--gcs-remote-port", str(free_udp_port()),
+           "--api-port", str(free_udp_port()), "--api-remote-port", str(api_remote),
            "--log-dir", str(tlog_dir)]
     if lockstep:
         cmd.append("--lockstep")

@@ -23,8 +23,6 @@ import logging
 import math
 import os
 import re
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -42,6 +40,7 @@ from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.plots import plot_top_down  # noqa: E402
+from flightstack.processes import free_udp_port, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
 
@@ -99,12 +98,6 @@ class FlightResult:
     timing_json: str
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
     """The world of flight index and its seed (seed + index for a generated world)."""
     seed = config.seed + index if config.world in GENERATED_WORLDS else config.seed
@@ -156,17 +149,6 @@ def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.Comple
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 
 
-def stop(proc: subprocess.Popen) -> None:
-    """SIGTERM the vehicle by pid, SIGKILL after 10 s."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def flight_path(tlog: Path) -> list[tuple[float, float, float]]:
     """(north, east, down) of every LOCAL_POSITION_NED in a GCS-link tlog."""
     reader = mavutil.mavlink_connection(str(tlog))
@@ -198,7 +180,7 @@ def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
     world, seed = flight_world(config, index)
     stem = f"flight_{index:02d}_{world.name}_s{seed}"
     tlog_dir = config.out / "tlogs" / stem
-    gcs_port = _free_udp_port()
+    gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
     vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
     timing_json = config.out / f"{stem}_deploy.json"
@@ -213,7 +195,7 @@ def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
                                f"{result.stderr.strip().splitlines()[-1:]}")
     finally:
         gcs.close()
-        stop(vehicle)
+        stop_process(vehicle, 10.0)
     report = json.loads(timing_json.read_text())
     crashed, duration, crash_text, reason = duration_of(report, config.max_duration_s)
     tlog = next(iter(sorted(tlog_dir.glob("*_gcs.tlog"))), None)

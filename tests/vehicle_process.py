@@ -11,8 +11,6 @@ import contextlib
 import os
 import queue
 import re
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,14 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from flightstack.core import codec  # noqa: E402
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that nobody holds right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
+from flightstack.processes import free_udp_port, stop_process  # noqa: E402, F401 (re-exported)
 
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 """MAVProxy's console script in this venv."""
@@ -96,17 +87,6 @@ def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
 def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:
     """SIGTERM the pid, then SIGKILL after timeout_s; returns the exit code."""
     return stop_process(vehicle.proc, timeout_s)
-
-
-def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
-    """SIGTERM the pid, SIGKILL it after timeout_s; returns the exit code."""
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            return proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-    return proc.wait()
 
 
 class LineReader:

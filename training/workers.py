@@ -33,6 +33,7 @@ import numpy as np
 
 from flightstack.core.params import nominal_model
 from flightstack.core.world import make_world
+from flightstack.processes import stop_process
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
 from groundstation.episode import StartState, fly_episode
@@ -125,15 +126,7 @@ class VehicleInstance:
 
     def stop(self) -> None:
         """SIGTERM, wait, SIGKILL if needed (idempotent)."""
-        if self.proc is None:
-            return
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, STOP_TIMEOUT_S)
         self.proc = None
 
 

@@ -16,6 +16,7 @@ import pytest
 from deploy.link import OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
+from flightstack.processes import free_udp_port
 from groundstation.client import VehicleClient
 
 LAND = mavlink.MAV_CMD_NAV_LAND
@@ -72,12 +73,6 @@ class LossyVehicle:
                         msg.get_srcComponent()))
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def connected(kind: str, port: int):
     """The ground-station client or the onboard link, connected to the peer on ``port``."""
     if kind == "groundstation":
@@ -87,7 +82,7 @@ def connected(kind: str, port: int):
 
 @pytest.mark.parametrize("kind", ["groundstation", "deploy"])
 def test_a_command_whose_datagram_is_lost_is_sent_again_and_acked(kind):
-    port = free_port()
+    port = free_udp_port()
     with LossyVehicle(port) as peer, connected(kind, port) as client:
         t0 = time.monotonic()
         assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
@@ -99,7 +94,7 @@ def test_a_command_whose_datagram_is_lost_is_sent_again_and_acked(kind):
 
 @pytest.mark.parametrize("kind", ["groundstation", "deploy"])
 def test_an_acked_command_is_sent_once(kind):
-    port = free_port()
+    port = free_udp_port()
     with LossyVehicle(port, drop=0) as peer, connected(kind, port) as client:
         assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
         time.sleep(codec.COMMAND_RESEND_S * 1.5)
@@ -108,7 +103,7 @@ def test_an_acked_command_is_sent_once(kind):
 
 def test_the_deploy_link_gives_up_at_its_timeout_having_resent_at_the_protocol_rate():
     """Sends at 0, 0.5 and 1.0 s, then None at 1.25 s (a quarter period of slack each way)."""
-    port = free_port()
+    port = free_udp_port()
     with LossyVehicle(port, drop=100) as peer, connected("deploy", port) as client:
         t0 = time.monotonic()
         assert client.command(LAND, timeout_s=2.5 * codec.COMMAND_RESEND_S) is None

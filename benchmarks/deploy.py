@@ -10,7 +10,7 @@ In one run, on one machine:
   sequential execution, every graph optimization), torch eager, and a numpy reference of the
   same network (its weights read from the ONNX initializers), the floor of Python overhead;
 - the deploy process's message-in -> command-out latency, read from the timing JSON of a short
-  lockstep flight (``mpcgps deploy --timing-json``), when ``deploy/cli.py`` exists;
+  lockstep flight (``mpcgps deploy --timing-json``);
 - the ratio MPC / policy, median over median.
 
 Every latency is sampled one call at a time with ``time.perf_counter_ns`` (a monotonic clock):
@@ -37,7 +37,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -46,15 +46,15 @@ from benchmarks.stats import Row, ratio_row
 from flightstack.core.errors import ConfigError
 from flightstack.processes import free_udp_port, stop_process
 
+if TYPE_CHECKING:
+    from deploy.compiled import CompiledPolicy
+
 log = logging.getLogger(__name__)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 """The repository (cwd of the child processes, home of tests/data and deploy/)."""
-POLICY_CANDIDATES = (REPO_ROOT / "tests" / "data" / "policy_cylinder.onnx",
-                     Path("/work/cyl_run_1/policy.onnx"))
-"""Default policy files, first existing wins: the test fixture, else a trained cylinder run."""
-DEPLOY_CLI = REPO_ROOT / "deploy" / "cli.py"
-"""The deploy process's entry point; without it the deploy-loop row is not measured."""
+DEFAULT_POLICY = REPO_ROOT / "tests" / "data" / "policy_cylinder.onnx"
+"""The policy timed by default: the cylinder run's exported policy, kept with the tests."""
 CLOCK = "perf_counter"
 """The clock every sample is read from (``time.perf_counter_ns``); it must be monotonic."""
 NS_PER_US = 1000.0
@@ -75,16 +75,11 @@ SECTION_MPC = "deploy: MPC step in the loop (benchmarks.mpc)"
 SECTION_LOOP = "deploy: deploy loop"
 
 
-def default_policy_path() -> Path:
-    """The first of POLICY_CANDIDATES that exists (the first one if none does)."""
-    return next((p for p in POLICY_CANDIDATES if p.is_file()), POLICY_CANDIDATES[0])
-
-
 @dataclass(frozen=True)
 class DeployBenchConfig:
     """Sizes of the deploy benchmark."""
 
-    policy_path: Path = field(default_factory=default_policy_path)
+    policy_path: Path = DEFAULT_POLICY
     """The policy file timed (policy contract, flightstack/core/policyfile.py)."""
     reps: int = 10
     """Repetitions per inference method, the methods taking turns."""
@@ -97,7 +92,7 @@ class DeployBenchConfig:
     mpc: mpc.MpcConfig = field(default_factory=mpc.MpcConfig)
     """Conditions and steps of the MPC in-the-loop measurement (as benchmarks.mpc)."""
     deploy_flight: bool = True
-    """Fly the deploy process (when deploy/cli.py exists) for the message-in -> command-out row."""
+    """Fly the deploy process for the message-in -> command-out row."""
     deploy_condition: int = 7
     """Cylinder condition the deploy flight is reset to (groundstation/conditions.py)."""
     deploy_max_duration_s: float = 5.0
@@ -217,109 +212,16 @@ def ms_row_as_us(row: Row) -> Row:
     return Row(row.name, "µs", [v * NS_PER_US for v in row.samples], section=row.section)
 
 
-# ---- the network, read from the policy file -------------------------------------------------
+# ---- the network, as the deploy kernel reads it from the policy file --------------------------
 
-@dataclass(frozen=True, eq=False)
-class PolicyArrays:
-    """The exported forward's arrays (training/policy.py ``PolicyNetwork.forward``):
-
-    u = clip(action_mean + action_scale ⊙ net((o − observation_mean) ⊙ observation_scale),
-    rotor_min, rotor_max), net = Linear, (ReLU, Linear)...; float32.
-    """
-
-    observation_mean: np.ndarray
-    """(40,) observation units."""
-    observation_scale: np.ndarray
-    """(40,) 1 / observation units."""
-    weights: tuple[np.ndarray, ...]
-    """Per layer (out, in), as torch.nn.Linear.weight."""
-    biases: tuple[np.ndarray, ...]
-    """Per layer (out,)."""
-    action_scale_rad_s: np.ndarray
-    """(4,) rad/s."""
-    action_mean_rad_s: np.ndarray
-    """(4,) rad/s."""
-    rotor_min_rad_s: float
-    """Clip floor, rad/s."""
-    rotor_max_rad_s: float
-    """Clip ceiling, rad/s."""
-
-
-def policy_arrays(path: str | os.PathLike) -> PolicyArrays:
-    """The arrays of a policy file whose graph is the exported forward, node by node:
-
-    Sub, Mul, then layers (Gemm, or MatMul + Add) separated by Relu, then Mul, Add, Clip
-    (Constant nodes feed the Clip bounds). ValueError naming the first node that differs.
-    """
-    import onnx
-    from onnx import numpy_helper
-
-    graph = onnx.load(str(path)).graph
-    consts = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
-    nodes = []
-    for node in graph.node:
-        if node.op_type == "Constant":
-            consts[node.output[0]] = numpy_helper.to_array(node.attribute[0].t)
-        else:
-            nodes.append(node)
-    pos = 0
-
-    def take(op: str):
-        nonlocal pos
-        if pos >= len(nodes) or nodes[pos].op_type != op:
-            found = nodes[pos].op_type if pos < len(nodes) else "<end>"
-            raise ValueError(f"{path}: node {pos} is {found}, expected {op} (the exported "
-                             "policy forward: Sub Mul (Gemm|MatMul Add) [Relu ...] Mul Add Clip)")
-        pos += 1
-        return nodes[pos - 1]
-
-    def const_of(node) -> np.ndarray:
-        values = [consts[i] for i in node.input if i in consts]
-        if len(values) != 1:
-            raise ValueError(f"{path}: {node.op_type} node '{node.name}' needs one constant "
-                             f"operand, has {len(values)}")
-        return values[0].astype(np.float32)
-
-    mean = const_of(take("Sub"))
-    scale = const_of(take("Mul"))
-    weights, biases = [], []
-    while True:
-        if pos < len(nodes) and nodes[pos].op_type == "Gemm":
-            node = take("Gemm")
-            attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
-            if attrs.get("alpha", 1.0) != 1.0 or attrs.get("beta", 1.0) != 1.0 or attrs.get(
-                    "transA", 0):
-                raise ValueError(f"{path}: Gemm '{node.name}' has attributes {attrs}")
-            w = consts[node.input[1]]
-            b = consts[node.input[2]] if len(node.input) > 2 else np.zeros(
-                w.shape[0 if attrs.get("transB", 0) else 1], np.float32)
-            weights.append(w if attrs.get("transB", 0) else w.T)
-            biases.append(b)
-        else:
-            weights.append(const_of(take("MatMul")).T)
-            biases.append(const_of(take("Add")))
-        if pos < len(nodes) and nodes[pos].op_type == "Relu":
-            take("Relu")
-            continue
-        break
-    action_scale = const_of(take("Mul"))
-    action_mean = const_of(take("Add"))
-    clip = take("Clip")
-    lo, hi = (float(consts[i]) for i in clip.input[1:3])
-    if pos != len(nodes):
-        raise ValueError(f"{path}: {len(nodes) - pos} nodes after the Clip")
-    return PolicyArrays(mean, scale, tuple(np.ascontiguousarray(w, np.float32) for w in weights),
-                        tuple(b.astype(np.float32) for b in biases), action_scale, action_mean,
-                        lo, hi)
-
-
-def numpy_policy(p: PolicyArrays) -> Callable[[np.ndarray], np.ndarray]:
-    """The forward in numpy, float32, straight-line (o (1, 40) -> u (1, 4) rad/s)."""
-    mean, scale = p.observation_mean, p.observation_scale
+def numpy_policy(p: CompiledPolicy) -> Callable[[np.ndarray], np.ndarray]:
+    """The forward in numpy, float32, straight-line (o (1, 40) -> u (1, 4) rad/s), on the
+    parameters deploy.compiled read from the file."""
+    mean, scale = p.mean, p.scale
     layers = [(np.ascontiguousarray(w.T), b) for w, b in zip(p.weights, p.biases, strict=True)]
     hidden, (w_out, b_out) = layers[:-1], layers[-1]
-    a_mean, a_scale = p.action_mean_rad_s, p.action_scale_rad_s
-    lo, hi = np.float32(p.rotor_min_rad_s), np.float32(p.rotor_max_rad_s)
+    a_mean, a_scale = p.action_mean, p.action_scale
+    lo, hi = np.float32(p.low), np.float32(p.high)
 
     def forward(o: np.ndarray) -> np.ndarray:
         h = (o - mean) * scale
@@ -330,7 +232,7 @@ def numpy_policy(p: PolicyArrays) -> Callable[[np.ndarray], np.ndarray]:
     return forward
 
 
-def torch_policy(p: PolicyArrays):
+def torch_policy(p: CompiledPolicy):
     """The forward as torch eager (nn.Sequential of nn.Linear and nn.ReLU, as PolicyNetwork)."""
     import torch
 
@@ -343,8 +245,8 @@ def torch_policy(p: PolicyArrays):
         layers += [linear, torch.nn.ReLU()]
     body = torch.nn.Sequential(*layers[:-1]).eval()
     mean, scale, a_mean, a_scale = (torch.from_numpy(a.copy()) for a in (
-        p.observation_mean, p.observation_scale, p.action_mean_rad_s, p.action_scale_rad_s))
-    lo, hi = p.rotor_min_rad_s, p.rotor_max_rad_s
+        p.mean, p.scale, p.action_mean, p.action_scale))
+    lo, hi = p.low, p.high
 
     def forward(o):
         return torch.clamp(a_mean + a_scale * body((o - mean) * scale), lo, hi)
@@ -355,14 +257,12 @@ def torch_policy(p: PolicyArrays):
 # ---- onnxruntime calling methods ------------------------------------------------------------
 
 def ort_session(path: str | os.PathLike):
-    """An InferenceSession on the CPU: one intra- and inter-op thread, sequential, ENABLE_ALL."""
+    """An InferenceSession on the CPU with the deploy process's options (deploy.policy)."""
     import onnxruntime as ort
 
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    from deploy.policy import session_options
+
+    options = session_options()
     options.log_severity_level = 3
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
@@ -420,24 +320,24 @@ def ort_methods(session, observation: np.ndarray) -> dict[str, Callable[[], np.n
 
 # ---- the parts ------------------------------------------------------------------------------
 
-def parity_batch(p: PolicyArrays, n: int = 64, seed: int = 0) -> np.ndarray:
+def parity_batch(p: CompiledPolicy, n: int = 64, seed: int = 0) -> np.ndarray:
     """(n, 40) float32 observations, uniform within the training mean ± 3 std per component."""
     rng = np.random.default_rng(seed)
-    std = 1.0 / p.observation_scale
-    return (p.observation_mean + std * rng.uniform(-3.0, 3.0, (n, std.size))).astype(np.float32)
+    std = 1.0 / p.scale
+    return (p.mean + std * rng.uniform(-3.0, 3.0, (n, std.size))).astype(np.float32)
 
 
 def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
     """The inference rows and the deploy process's own policy call's median row."""
     path = Path(config.policy_path)
-    if not path.is_file():
-        raise RuntimeError(f"deploy benchmark: no policy file (tried "
-                           f"{', '.join(str(p) for p in POLICY_CANDIDATES)})")
+    import onnx
+
+    from deploy.compiled import CompiledPolicy
     from flightstack.core.policyfile import check_policy_model
 
     check_policy_model(path)
-    arrays = policy_arrays(path)
-    observation = arrays.observation_mean.reshape(1, -1).astype(np.float32)
+    arrays = CompiledPolicy.from_onnx(onnx.load(str(path)))
+    observation = arrays.mean.reshape(1, -1).astype(np.float32)
     session = ort_session(path)
     ort_calls = ort_methods(session, observation)
     reference = ort_calls["run"]().copy()
@@ -723,9 +623,6 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
 def deploy_loop_rows(config: DeployBenchConfig) -> list[Row]:
     """Message-in -> command-out median and p99 rows, or one row saying why not measured."""
     what = "deploy loop, message-in → command-out"
-    if not DEPLOY_CLI.is_file():
-        return [not_measured_row(what, "deploy/ missing", SECTION_LOOP,
-                                 f"{DEPLOY_CLI} does not exist yet")]
     if not config.deploy_flight:
         return [not_measured_row(what, "deploy flight disabled", SECTION_LOOP)]
     with tempfile.TemporaryDirectory(prefix="mpcgps-bench-deploy-") as tmp:

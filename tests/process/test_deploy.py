@@ -125,6 +125,26 @@ def operator_command(gcs, vehicle: VehicleProcess, cmd: int, *params: float) -> 
     raise AssertionError(f"command {cmd} denied: {ack}")
 
 
+def takeover_flight(tmp_path: Path, max_duration_s: float, policy: Path = POLICY,
+                    vehicle_args: tuple[str, ...] = (), watch: tuple[str, ...] = ()):
+    """A lockstep vehicle placed in the air, then ``deploy --takeover --lockstep`` until the
+    max-duration or a crash: the deploy run, its JSON summary, and the GCS-link messages of
+    the ``watch`` types received during and just after it."""
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog",
+                         *vehicle_args) as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        run = subprocess.run(deploy_cmd(vehicle, "--takeover", "--lockstep", "--max-duration",
+                                        f"{max_duration_s:g}", "--timing-json", str(out),
+                                        policy=policy),
+                             capture_output=True, text=True, timeout=45)
+        watched = collect(gcs, watch, max_s=4.0) if watch else []
+    summary = json.loads(out.read_text()) if out.exists() else None
+    return run, summary, watched
+
+
 def collect(conn, types: tuple[str, ...], max_s: float, quiet_s: float = 0.5) -> list:
     """The messages of ``types`` a pymavlink connection receives until quiet_s without any or
     max_s in all (what was queued comes first)."""
@@ -162,18 +182,9 @@ def test_onboard_set_is_the_vehicles():
 
 
 def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):
-    out = tmp_path / "deploy.json"
-    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--world",
-                         "cylinder", "--no-tlog") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        reset_in_the_air(gcs, vehicle)
-        run = subprocess.run(deploy_cmd(vehicle, "--takeover", "--lockstep", "--max-duration",
-                                        "7.5", "--timing-json", str(out)),
-                             capture_output=True, text=True, timeout=45)
-        assert run.returncode == 0, run.stdout + run.stderr
-        telemetry = collect(gcs, ("LOCAL_POSITION_NED", "STATUSTEXT"), max_s=4.0)
-    summary = json.loads(out.read_text())
+    run, summary, telemetry = takeover_flight(tmp_path, 7.5, vehicle_args=("--world", "cylinder"),
+                                              watch=("LOCAL_POSITION_NED", "STATUSTEXT"))
+    assert run.returncode == 0, run.stdout + run.stderr
     assert summary["end_reason"] == "max-duration" and summary["crash"] is None
     assert summary["takeover"]["by"] == "deploy"
     assert summary["flight_duration_s"] == 7.5
@@ -431,17 +442,9 @@ NAN_BELOW_M = 3.5
 
 def test_a_nonfinite_network_output_lands_the_vehicle_and_is_never_sent(tmp_path):
     policy = nan_near_obstacles(tmp_path / "nan_near.onnx")
-    out = tmp_path / "deploy.json"
-    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        reset_in_the_air(gcs, vehicle)
-        run = subprocess.run(deploy_cmd(vehicle, "--lockstep", "--takeover", "--max-duration",
-                                        "7.5", "--timing-json", str(out), policy=policy),
-                             capture_output=True, text=True, timeout=45)
-        assert run.returncode == 0, run.stdout + run.stderr
-        texts = [m.text for m in collect(gcs, ("STATUSTEXT",), max_s=4.0)]
-    summary = json.loads(out.read_text())
+    run, summary, watched = takeover_flight(tmp_path, 7.5, policy, watch=("STATUSTEXT",))
+    assert run.returncode == 0, run.stdout + run.stderr
+    texts = [m.text for m in watched]
     assert summary["policy_backend"] == "onnxruntime"  # extra nodes: not the compiled MLP
     first = summary["watchdog_events"][0]
     assert first["kind"] == "nonfinite-output" and first["action"] == "land", first
@@ -462,16 +465,8 @@ def test_a_nonfinite_network_output_lands_the_vehicle_and_is_never_sent(tmp_path
 
 def test_a_crash_ends_the_run_with_its_report_and_exit_1(tmp_path):
     idle = policy_model(tmp_path / "idle.onnx", policy_metadata(TRAINING), 100.0)  # c = 0
-    out = tmp_path / "deploy.json"
-    with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        reset_in_the_air(gcs, vehicle)
-        run = subprocess.run(deploy_cmd(vehicle, "--lockstep", "--takeover", "--max-duration",
-                                        "10", "--timing-json", str(out), policy=idle),
-                             capture_output=True, text=True, timeout=45)
+    run, summary, _ = takeover_flight(tmp_path, 10.0, idle)
     assert run.returncode == 1, run.stdout + run.stderr
-    summary = json.loads(out.read_text())
     assert summary["end_reason"] == "crash"
     crash = summary["crash"]
     assert crash["text"].startswith("CRASH:") and "t=" in crash["text"]

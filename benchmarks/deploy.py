@@ -408,46 +408,16 @@ def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
 
 
 def mpc_rows(config: mpc.MpcConfig) -> dict[str, list[Row]]:
-    """Per cost ('tracking', 'task'): MPC step median and p99 rows (ms), as benchmarks.mpc.
-
-    Flies each condition with benchmarks.mpc's ``_offline`` and ``_fly`` (the tracking cost
-    tracks that condition's offline iLQG solution), one repetition per condition.
-    """
-    from flightstack.core.params import iris_plus
-    from flightstack.core.world import make_world
-    from groundstation.conditions import conditions
-    from groundstation.cost import TaskCost, TaskTargets, TrackingCost
-    from groundstation.model import Model
-    from groundstation.mpc import RecedingHorizon, TrackingWindows
-
-    params = iris_plus()
-    model = Model(params)
-    world = make_world("cylinder")
-    task = TaskCost.for_world(world, params)
-    targets = TaskTargets.from_world(world)
-    starts = [conditions("cylinder")[i].initial_state() for i in config.conditions]
-    mpc._offline(model, task, starts[0], targets)  # load the numba caches
-    medians = {"tracking": [], "task": []}
-    p99s = {"tracking": [], "task": []}
-    crashes = {"tracking": 0, "task": 0}
-    for x0 in starts:
-        offline, _ = mpc._offline(model, task, x0, targets)
-        windows = {"tracking": TrackingWindows(model, offline, TrackingCost),
-                   "task": lambda t, steps, x: task}
-        for name, window in windows.items():
-            latencies_s, crashed = mpc._fly(model, RecedingHorizon(model, window, config.steps),
-                                            world, x0, config.steps)
-            summary = summarize_ns(np.asarray(latencies_s) * 1e9)
-            medians[name].append(summary.median_us / NS_PER_US)
-            p99s[name].append(summary.p99_us / NS_PER_US)
-            crashes[name] += int(crashed)
+    """Per cost ('tracking', 'task'): MPC step median and p99 rows (ms), measured as
+    benchmarks.mpc does (``in_the_loop``: one repetition per condition)."""
+    measured = mpc.in_the_loop(config)
     note = (f"benchmarks.mpc in the loop: cylinder conditions {list(config.conditions)}, "
             f"{config.steps} steps each, true airframe in process, one repetition per condition")
     return {name: [
-        Row(f"MPC step, {name} cost, H = 20: median", "ms", medians[name], target=1.0,
-            higher_is_better=False, section=SECTION_MPC,
-            note=f"{note}; crashes: {crashes[name]} of {len(starts)}"),
-        Row(f"MPC step, {name} cost, H = 20: p99", "ms", p99s[name], target=3.0,
+        Row(f"MPC step, {name} cost, H = 20: median", "ms", measured.median_ms[name],
+            target=1.0, higher_is_better=False, section=SECTION_MPC,
+            note=f"{note}; crashes: {measured.crashes[name]} of {len(config.conditions)}"),
+        Row(f"MPC step, {name} cost, H = 20: p99", "ms", measured.p99_ms[name], target=3.0,
             higher_is_better=False, section=SECTION_MPC, note=note),
     ] for name in ("tracking", "task")}
 

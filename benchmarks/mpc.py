@@ -9,8 +9,6 @@ offline iLQG on the task cost for T = 150 from the stabilized-hover warm start.
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import tempfile
 import time
 from dataclasses import dataclass
@@ -21,6 +19,7 @@ import numpy as np
 from benchmarks.stats import Row, percentile
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world
+from flightstack.processes import stop_process
 from flightstack.vehicle import Vehicle
 from groundstation.client import VehicleClient
 from groundstation.conditions import conditions
@@ -96,28 +95,39 @@ def episode_over_mavlink(model, world, cost_name, condition_index, steps, out_di
                                   1.0, params=params)
             wall_s = time.perf_counter() - t0
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 10.0)
     return wall_s / (rollout.steps * model.dt)
 
 
-def run(config: MpcConfig) -> list[Row]:
-    """Rows: offline iLQG time; MPC solve median and p99 per cost; crashes seen."""
+@dataclass(frozen=True)
+class InTheLoop:
+    """The in-the-loop measurement over MpcConfig.conditions, one repetition per condition."""
+
+    offline_s: list[float]
+    """Offline iLQG seconds per condition."""
+    median_ms: dict[str, list[float]]
+    """Per cost ('task', 'tracking'): each condition's median solve, ms."""
+    p99_ms: dict[str, list[float]]
+    """Per cost: each condition's p99 solve, ms."""
+    crashes: dict[str, int]
+    """Per cost: conditions whose flight crashed."""
+
+
+def in_the_loop(config: MpcConfig) -> InTheLoop:
+    """Fly every condition under both costs (the tracking cost on that condition's offline
+    solution) and time each solve; also used by the deploy benchmark's ratio."""
     params = iris_plus()
     model = Model(params)
     world = make_world("cylinder")
     task = TaskCost.for_world(world, params)
     targets = TaskTargets.from_world(world)
     starts = [conditions("cylinder")[i].initial_state() for i in config.conditions]
-    offline_s, medians, p99s, crashes = [], {"task": [], "tracking": []}, {
-        "task": [], "tracking": []}, {"task": 0, "tracking": 0}
+    result = InTheLoop([], {"task": [], "tracking": []}, {"task": [], "tracking": []},
+                       {"task": 0, "tracking": 0})
     _offline(model, task, starts[0], targets)  # load the numba caches
     for x0 in starts:
         offline, seconds = _offline(model, task, x0, targets)
-        offline_s.append(seconds)
+        result.offline_s.append(seconds)
         windows = {
             "task": lambda t, steps, x: task,
             "tracking": TrackingWindows(model, offline, TrackingCost),
@@ -125,9 +135,18 @@ def run(config: MpcConfig) -> list[Row]:
         for name, window in windows.items():
             mpc = RecedingHorizon(model, window, config.steps)
             latencies, crashed = _fly(model, mpc, world, x0, config.steps)
-            medians[name].append(float(np.median(latencies)) * 1e3)
-            p99s[name].append(percentile(latencies, 99) * 1e3)
-            crashes[name] += int(crashed)
+            result.median_ms[name].append(float(np.median(latencies)) * 1e3)
+            result.p99_ms[name].append(percentile(latencies, 99) * 1e3)
+            result.crashes[name] += int(crashed)
+    return result
+
+
+def run(config: MpcConfig) -> list[Row]:
+    """Rows: offline iLQG time; MPC solve median and p99 per cost; crashes seen; an episode
+    over MAVLink per cost from each of the first two conditions."""
+    measured = in_the_loop(config)
+    model = Model(iris_plus())
+    world = make_world("cylinder")
     per_sim_s = {"task": [], "tracking": []}
     with tempfile.TemporaryDirectory() as tmp:
         for name in per_sim_s:
@@ -136,15 +155,15 @@ def run(config: MpcConfig) -> list[Row]:
                                                             config.steps, Path(tmp)))
     note = (f"cylinder conditions {list(config.conditions)}, true airframe in process, no "
             "model error, one repetition per condition")
-    rows = [Row("offline iLQG, T = 150 (task cost)", "s", offline_s, target=1.0,
+    rows = [Row("offline iLQG, T = 150 (task cost)", "s", measured.offline_s, target=1.0,
                 higher_is_better=False, section=SECTION, note=note)]
     for name in ("task", "tracking"):
         rows += [
-            Row(f"MPC solve, {name} cost, H = 20: median", "ms", medians[name], target=1.0,
-                higher_is_better=False, section=SECTION,
-                note=f"{note}; crashes: {crashes[name]} of {len(starts)}"),
-            Row(f"MPC solve, {name} cost, H = 20: p99", "ms", p99s[name], target=3.0,
-                higher_is_better=False, section=SECTION, note=note),
+            Row(f"MPC solve, {name} cost, H = 20: median", "ms", measured.median_ms[name],
+                target=1.0, higher_is_better=False, section=SECTION,
+                note=f"{note}; crashes: {measured.crashes[name]} of {len(config.conditions)}"),
+            Row(f"MPC solve, {name} cost, H = 20: p99", "ms", measured.p99_ms[name],
+                target=3.0, higher_is_better=False, section=SECTION, note=note),
         ]
     for name, values in per_sim_s.items():
         rows.append(Row(f"episode over MAVLink in lockstep, {name} cost", "s/sim s", values,

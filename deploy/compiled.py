@@ -50,7 +50,19 @@ class CompiledPolicy:
         """Read the exported graph's parameters; UnsupportedGraph for any other graph.
 
         Subnormal parameters become zero (policyfile.without_subnormals: files exported
-        before the export flushed them fly at the same speed)."""
+        before the export flushed them fly at the same speed). A graph of the right node
+        types whose operands are not the export's (a Gemm without a bias, a Clip without
+        bounds) is unsupported too, never an error: onnxruntime then runs it."""
+        try:
+            return cls._read(model)
+        except UnsupportedGraph:
+            raise
+        except (IndexError, KeyError, StopIteration, TypeError, ValueError) as exc:
+            raise UnsupportedGraph(f"operands unlike the export's: {exc!r}") from exc
+
+    @classmethod
+    def _read(cls, model: onnx.ModelProto) -> CompiledPolicy:
+        """from_onnx's work, which may fail on any graph that is not the export's."""
         init = {t.name: without_subnormals(numpy_helper.to_array(t))
                 for t in model.graph.initializer}
         nodes = list(model.graph.node)

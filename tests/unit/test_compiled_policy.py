@@ -67,3 +67,41 @@ def test_subnormal_parameters_fly_as_zero():
     assert subnormal_count(policy._flat) == 0
     assert sum(subnormal_count(w) for w in policy.weights) == 0
     assert policy.verify(session(DATA / "policy_cylinder.onnx"), np.random.default_rng(2)) <= 1e-3
+
+
+def test_a_gemm_without_bias_is_left_to_onnxruntime(tmp_path):
+    """The export's node types with other operands (no Gemm bias): no compiled kernel, and
+    the deploy policy runs the file with onnxruntime instead of failing."""
+    from deploy.policy import OnnxPolicy
+    from flightstack.core.policyfile import policy_metadata
+
+    rng = np.random.default_rng(0)
+    f = TensorProto.FLOAT
+    init = [helper.make_tensor(name, f, a.shape, a.ravel()) for name, a in (
+        ("mean", np.zeros(40, np.float32)), ("scale", np.ones(40, np.float32)),
+        ("w", rng.normal(0, 0.1, (4, 40)).astype(np.float32)),
+        ("a_scale", np.full(4, 10.0, np.float32)), ("a_mean", np.full(4, 800.0, np.float32)),
+        ("lo", np.array(100.0, np.float32)), ("hi", np.array(1100.0, np.float32)))]
+    nodes = [helper.make_node("Sub", ["observation", "mean"], ["z0"]),
+             helper.make_node("Mul", ["z0", "scale"], ["z1"]),
+             helper.make_node("Gemm", ["z1", "w"], ["h"], transB=1),
+             helper.make_node("Mul", ["h", "a_scale"], ["h1"]),
+             helper.make_node("Add", ["h1", "a_mean"], ["h2"]),
+             helper.make_node("Clip", ["h2", "lo", "hi"], ["rotor_speed_rad_s"])]
+    graph = helper.make_graph(nodes, "no_bias", [
+        helper.make_tensor_value_info("observation", f, [None, 40])], [
+        helper.make_tensor_value_info("rotor_speed_rad_s", f, [None, 4])], init)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    for key, value in policy_metadata({"task": "cylinder", "model_error": "none",
+                                       "variant": "test", "iterations": 1, "seed": 0,
+                                       "commit": "0" * 40}).items():
+        model.metadata_props.add(key=key, value=value)
+    path = tmp_path / "no_bias.onnx"
+    onnx.save(model, path)
+    with pytest.raises(UnsupportedGraph, match="operands"):
+        CompiledPolicy.from_onnx(model)
+    policy = OnnxPolicy.load(path)
+    assert policy.backend == "onnxruntime"
+    o = rng.uniform(0, 5, 40).astype(np.float32)
+    w = onnx.numpy_helper.to_array(init[2])
+    assert np.allclose(policy(o), np.clip(800.0 + 10.0 * (w @ o), 100.0, 1100.0), atol=1e-2)

@@ -160,12 +160,15 @@ def collect(conn, types: tuple[str, ...], max_s: float, quiet_s: float = 0.5) ->
 
 
 def check_timing(timing: dict, commands: int) -> None:
-    """The JSON timing block: one sample per command, ordered statistics in µs."""
+    """The JSON timing block: one sample per command, ordered statistics in µs, medians in
+    the range of the benchmarks' figures (about 3 and 100 µs) with room for a busy CI machine
+    (a 10 ms stall per step, or a network call 100x slower, fails)."""
     assert timing["clock"] == "time.perf_counter_ns"
-    for name in ("inference_us", "message_in_to_command_out_us"):
+    for name, median_limit_us in (("inference_us", 300), ("message_in_to_command_out_us", 3000)):
         t = timing[name]
         assert t["count"] == commands, (name, t)
         assert 0 < t["median_us"] <= t["p99_us"] <= t["max_us"] < 50_000, (name, t)
+        assert t["median_us"] < median_limit_us, (name, t)
     assert (timing["inference_us"]["median_us"]
             < timing["message_in_to_command_out_us"]["median_us"])
 
@@ -332,6 +335,12 @@ def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
                     1000, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0)),
                 packed(mavlink.MAVLink_attitude_quaternion_message(         # foreign
                     1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4), system=42),
+                # the messages the link checks after the frame (settle): nonfinite, foreign
+                packed(mavlink.MAVLink_highres_imu_message(
+                    1000, 0.0, 0.0, -9.8, math.nan, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.0, 0.0,
+                    0.0, 20.0, 0, 0)),
+                packed(mavlink.MAVLink_distance_sensor_message(
+                    1000, 10, 1000, 150, 0, 0, 25, 0), system=42),
             ]
             assert all(b"\xfd" not in d[1:] for d in injected[2:])  # one frame each
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
@@ -351,6 +360,7 @@ def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
         "nonfinite:ATTITUDE_QUATERNION": 3, "nonfinite:VISION_SPEED_ESTIMATE": 3,
         "nonfinite:OBSTACLE_DISTANCE": 3, "bad_layout:OBSTACLE_DISTANCE": 3,
         "not_onboard:LOCAL_POSITION_NED": 3, "foreign:ATTITUDE_QUATERNION": 3,
+        "nonfinite:HIGHRES_IMU": 3, "foreign:DISTANCE_SENSOR": 3,
     }
     assert summary["link"]["received"]["LOCAL_POSITION_NED"] == 3
     steps = summary["steps"]

@@ -44,6 +44,7 @@ import numpy as np
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
 from flightstack.core.errors import ConfigError
+from flightstack.operator import command
 from flightstack.processes import free_udp_port, stop_process
 
 if TYPE_CHECKING:
@@ -563,10 +564,8 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
                                f"{_tail(vehicle_log)}")
         condition = conditions("cylinder")[config.deploy_condition]
         params = codec.reset_command(condition.p_ned_m, condition.yaw_rad, condition.v_ned_m_s)
-        gcs.mav.command_long_send(1 + instance, 1, MAV_CMD_RESET, 0, *params)
-        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True,
-                             timeout=min(10.0, max(1.0, deadline - time.monotonic())),
-                             condition=f"COMMAND_ACK.command=={MAV_CMD_RESET}")
+        ack = command(gcs, 1 + instance, MAV_CMD_RESET, *params,
+                      timeout_s=min(10.0, max(1.0, deadline - time.monotonic())))
         if ack is None or ack.result != 0:
             raise RuntimeError(f"reset not accepted ({ack})")
         with open(deploy_log, "ab") as out:

@@ -36,6 +36,7 @@ from flightstack.autopilot import (
 )
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
+from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import model_error_pair
@@ -148,7 +149,9 @@ class SitlServer:
         true_params, nominal = model_error_pair(config.model_error)
         self.vehicle = Vehicle(true_params, self.world)
         self.params = ParameterTable(param_specs(self.system_id, config.seed))
-        self.params.set("SIM_NOISE_SCALE", config.noise_scale)
+        refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
+        if refused:
+            raise ConfigError(f"--sensor-noise: {refused}")
         self.autopilot = Autopilot(nominal, self.params)
         self.sensors = Sensors(np.random.default_rng(config.seed), self._noise(),
                                config.home[2])

@@ -26,7 +26,6 @@ import re
 import statistics
 import subprocess
 import sys
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -38,7 +37,10 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
+from flightstack.core.policyfile import PolicyFileError, check_policy_model  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
+from flightstack.operator import command  # noqa: E402
+from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
 from flightstack.plots import plot_top_down  # noqa: E402
 from flightstack.processes import free_udp_port, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
@@ -127,17 +129,12 @@ def flight_start(config: EvaluationConfig, world: World, index: int) -> StartSta
 
 def place_at_start(gcs, start: StartState, system_id: int) -> None:
     """Reset the vehicle at start, in the air (held until armed), at its velocity."""
-    params = start.reset_params()
-    deadline = time.monotonic() + ACK_TIMEOUT_S
-    while time.monotonic() < deadline:
-        gcs.mav.command_long_send(system_id, 1, MAV_CMD_RESET, 0, *params)
-        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
-        if ack is not None and ack.command == MAV_CMD_RESET:
-            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise ConfigError(f"the vehicle refused the start {start}: "
-                                  f"MAV_RESULT {ack.result}")
-            return
-    raise TimeoutError("the vehicle did not acknowledge the reset")
+    ack = command(gcs, system_id, MAV_CMD_RESET, *start.reset_params(),
+                  timeout_s=ACK_TIMEOUT_S)
+    if ack is None:
+        raise TimeoutError("the vehicle did not acknowledge the reset")
+    if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+        raise ConfigError(f"the vehicle refused the start {start}: MAV_RESULT {ack.result}")
 
 
 def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.CompletedProcess:
@@ -223,8 +220,10 @@ def table(results: list[FlightResult]) -> str:
 
 def run(config: EvaluationConfig) -> dict:
     """Fly every flight; print the table; write the JSON and the PNGs."""
-    if not config.policy.is_file():
-        raise ConfigError(f"{config.policy}: no such policy file")
+    try:
+        check_policy_model(config.policy)  # what deploy would refuse, refused before flying
+    except PolicyFileError as exc:
+        raise ConfigError(str(exc)) from exc
     config.out.mkdir(parents=True, exist_ok=True)
     results, paths = [], []
     for index in range(config.flights):
@@ -287,6 +286,11 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(name)s: %(message)s")
     if args.flights < 1 or not args.max_duration > 0:
         p.error("--flights must be >= 1 and --max-duration > 0")
+    if not 0 <= args.instance <= 254:
+        p.error(f"--instance must be in 0..254 (system id 1+I), got {args.instance}")
+    refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", args.sensor_noise)
+    if refused:
+        p.error(f"--sensor-noise: {refused}")
     if args.starts and args.flights > len(conditions(args.starts)):
         p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,

@@ -22,7 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from flightstack.core import codec  # noqa: E402
+from flightstack.operator import command  # noqa: E402, F401 (re-exported)
 from flightstack.processes import free_udp_port, stop_process  # noqa: E402, F401 (re-exported)
 
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
@@ -159,23 +159,6 @@ def running_vehicle(tmp_path: Path, *args: str):
         code = stop_vehicle(vehicle)
         log = (tmp_path / "vehicle.log").read_text(errors="replace")
         assert code == 0, f"vehicle exited with {code}:\n{log[-3000:]}"
-
-
-def command(conn, system_id: int, cmd: int, *params: float, timeout_s: float = 3.0):
-    """COMMAND_LONG to component 1 and its COMMAND_ACK (None on timeout), sent again every
-    codec.COMMAND_RESEND_S as a real GCS does (the GCS link's telemetry can fill this
-    connection's receive buffer on a busy machine and drop the ack)."""
-    deadline = time.monotonic() + timeout_s
-    attempt = 0
-    while time.monotonic() < deadline:
-        conn.mav.send(codec.command_long(system_id, cmd, params, attempt))
-        attempt += 1
-        resend_at = min(deadline, time.monotonic() + codec.COMMAND_RESEND_S)
-        while (left := resend_at - time.monotonic()) > 0:
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=left)
-            if ack is not None and ack.command == cmd:
-                return ack
-    return None
 
 
 def recv_until(conn, predicate, timeout_s: float, types=None):

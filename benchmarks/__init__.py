@@ -5,11 +5,17 @@
   the controllers' model (model_step, model_step_jacobians, dynamics.jacobian);
 - ``benchmarks.pingpong``: a bare UDP round trip between two processes, the floor of a step;
 - ``benchmarks.closed_loop``: the real vehicle process in lockstep over loopback UDP against a
-  minimal hover controller process (``benchmarks.hover_controller``), GCS telemetry drained.
+  minimal hover controller process (``benchmarks.hover_controller``), GCS telemetry drained;
+- ``benchmarks.mpc``: the MPC solve in the loop and offline iLQG; ``benchmarks.deploy``: the
+  onboard policy call, onnxruntime, torch and numpy, the deploy loop, the MPC / policy ratio;
+  ``benchmarks.training``: the paper-size training run by phase (only with ``--only``).
 
 Every figure is the median (with p10 and p90) over repeated measurements within one run, plus
 ratios between figures; the table is printed and written as JSON, with the machine's
 description and load, to ``benchmarks/results/<name>.json`` (gitignored). ``--quick`` takes
-seconds, the full run about a minute. Diagnosis: ``--profile-vehicle FILE`` runs the vehicle
-under cProfile, ``--vehicle-arg=--spin-us=0`` passes options to it.
+seconds, the full run about a minute (without the training part). Diagnosis:
+``--profile-vehicle FILE`` runs the vehicle under cProfile, ``--vehicle-arg=--spin-us=0``
+passes options to it.
 """
+
+import training as _one_blas_thread  # noqa: E402, F401 - before numpy, as mpcgps train runs

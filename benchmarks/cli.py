@@ -1,7 +1,8 @@
 """``mpcgps bench [PART ...] [OPTIONS]``: ``python -m benchmarks`` with the parts named first.
 
 ``mpcgps bench deploy --quick`` is ``python -m benchmarks --only deploy --quick``; ``mpcgps bench``
-alone runs every part (benchmarks.runner.PARTS). The options are the runner's.
+alone runs the default parts (benchmarks.runner.DEFAULT_PARTS: all but training). The options
+are the runner's.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parts, rest = split_parts(argv)
     if any(arg in ("-h", "--help") for arg in rest):
         print(f"usage: mpcgps bench [PART ...] [OPTIONS]\n\nPART: {' | '.join(runner.PARTS)} "
-              "(default: all)\n")
+              f"(default: {' '.join(runner.DEFAULT_PARTS)})\n")
         print(runner.parser().format_help())
         return 0
     unknown = [p for p in parts if p not in runner.PARTS]

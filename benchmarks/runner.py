@@ -31,7 +31,8 @@ RESULTS_DIR = Path(__file__).resolve().parent / "results"
 """Default folder of the JSON results (gitignored)."""
 PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training")
 DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
-"""What runs without --only: the paper-size training run (about 8 minutes) runs on request."""
+"""What runs without --only: the paper-size training run (about 3 minutes, needs the train
+extra) runs on request."""
 
 
 @dataclass(frozen=True)

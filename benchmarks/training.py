@@ -16,9 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.stats import Row
-from training.config import load_config
-from training.gps import Trainer
-from training.runfolder import RunFolder
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SECTION = "guided policy search (mpcgps train)"
@@ -41,6 +38,10 @@ class TrainingBenchConfig:
 
 def run(config: TrainingBenchConfig) -> list[Row]:
     """Train once; rows of wall time per phase and in total, and the crash count."""
+    from training.config import load_config  # here: the other parts run without torch
+    from training.gps import Trainer
+    from training.runfolder import RunFolder
+
     train_config = load_config(config.config)
     train_config = dataclasses.replace(train_config, first_instance=config.first_instance)
     with tempfile.TemporaryDirectory(prefix="mpcgps-bench-train-") as tmp:

@@ -179,3 +179,14 @@ def test_right_jacobian_inverse_is_the_log_maps_derivative(angle):
     assert np.allclose(jac, numeric, atol=1e-6)
     if angle == 0.0:
         assert np.array_equal(jac, np.eye(3))
+
+
+def test_right_jacobian_inverse_uses_the_series_below_its_switch():
+    """Below θ = 1e-4 the [φ]×² term (about 1e-10 there, under any finite-difference
+    tolerance) must carry c₂ ≈ 1/12: J_r⁻¹ − I − ½[φ]× = c₂ [φ]×²."""
+    phi = 3e-5 * np.array([0.3, -0.8, 0.52]) / np.linalg.norm([0.3, -0.8, 0.52])
+    jac = np.empty((3, 3))
+    rotvec_right_jacobian_inverse_into(phi[0], phi[1], phi[2], jac)
+    skew = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
+    second = jac - np.eye(3) - 0.5 * skew
+    assert np.allclose(second, skew @ skew / 12.0, rtol=1e-5, atol=1e-22)

@@ -349,8 +349,11 @@ class ILQG:
             reg = 0.0
             while True:
                 gains, ff, quu, _, ok = backward_pass(f, g, e.lx, e.lu, e.lxx, e.luu, e.lux, reg)
-                if ok or reg > st.mu_max:
+                if ok:
                     break
+                if reg > st.mu_max:
+                    raise FloatingPointError("iLQG final pass: Q_uu not positive definite at "
+                                             "any regularization (mu > 1e10)")
                 reg = max(10.0 * reg, st.mu_min)
         return Solution(xs=xs, us=us, gains=gains, feedforward=ff, quu=quu, cost=j,
                         iterations=done, converged=converged, mu=mu_value, history=history)

@@ -19,10 +19,10 @@ The integrator is classical RK4 with the quaternion renormalized after every sub
 default of 20 substeps per 0.05 s control period is 400 Hz. ``model_step_jacobians`` gives the
 exact derivative of that discrete map (RK4 and normalization chained analytically, forward mode
 on 13 x 17 blocks: in the model the rotor speeds are constant), which the MPC of groundstation/
-linearizes around; ``model_trajectory_jacobians`` and ``model_rollout`` do a whole horizon in
-one compiled call, and ``model_step_into`` is the allocation-free model step for the planner's
-own rollouts. All kernels are numba-compiled; the Jacobian kernels allocate one workspace
-per call and run on flat buffers (see the notes above ``_workspace``).
+linearizes around; ``model_trajectory_jacobians`` does a whole horizon in one compiled call,
+and ``model_step_into`` is the allocation-free model step of the planner's rollouts
+(groundstation/model.py). All kernels are numba-compiled; the Jacobian kernels allocate one
+workspace per call and run on flat buffers (see the notes above ``_workspace``).
 """
 
 from __future__ import annotations
@@ -761,24 +761,6 @@ def model_step_into(x, u, p, h, n, work, out):
     _integrate_into(s, target, p, h, n, False, False, stage, k1, k2, k3, k4, r, wrench)
     for k in range(13):
         out[k] = s[k]
-
-
-@njit(cache=True)
-def model_rollout(x0, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
-    """States X (T+1, 13) of the model from x0 (13,) under the commands u (T, 4), float64.
-
-    X[0] = x0 and X[t+1] = model_step(X[t], u[t], p, dt, substeps) exactly; one compiled loop
-    on preallocated scratch, for the planner's line search and open-loop rollouts.
-    """
-    steps = u.shape[0]
-    h = dt / substeps
-    xs = np.empty((steps + 1, 13))
-    work = model_workspace()
-    for k in range(13):
-        xs[0, k] = x0[k]
-    for t in range(steps):
-        model_step_into(xs[t], u[t], p, h, substeps, work, xs[t + 1])
-    return xs
 
 
 def continuous_jacobians(s, u, p, lag=True):

@@ -21,7 +21,6 @@ from flightstack.core.dynamics import (
     integrate,
     integrate_with_jacobian,
     jacobian,
-    model_rollout,
     model_step,
     model_step_jacobians,
     model_trajectory_jacobians,
@@ -426,22 +425,28 @@ def trajectory(rng, steps):
     return x0, u
 
 
+def step_loop(x0, u, substeps):
+    """X (T+1, 13) by model_step, one step at a time (the reference)."""
+    xs = [x0]
+    for t in range(u.shape[0]):
+        xs.append(model_step(xs[-1], u[t], P, substeps=substeps))
+    return np.array(xs)
+
+
 @pytest.mark.parametrize("substeps", [1, 2, SUBSTEPS])
-def test_model_rollout_equals_model_step_loop(substeps):
+def test_the_planners_allocation_free_step_equals_model_step(substeps):
+    """model_step_into, as the planner's open-loop rollout runs it (no bias), to the bit."""
+    from groundstation.model import rollout_open_loop
+
     x0, u = trajectory(np.random.default_rng(30), 12)
-    xs = model_rollout(x0, u, P, CONTROL_PERIOD_S, substeps)
-    assert xs.shape == (13, 13)
-    np.testing.assert_array_equal(xs[0], x0)
-    x = x0
-    for t in range(12):
-        x = model_step(x, u[t], P, substeps=substeps)
-        np.testing.assert_array_equal(xs[t + 1], x)
+    xs = rollout_open_loop(x0, u, P, CONTROL_PERIOD_S / substeps, substeps, np.zeros(12))
+    np.testing.assert_array_equal(xs, step_loop(x0, u, substeps))
 
 
 @pytest.mark.parametrize("substeps", [1, 2, SUBSTEPS])
 def test_model_trajectory_jacobians_equal_per_step(substeps):
     x0, u = trajectory(np.random.default_rng(31), 9)
-    xs = model_rollout(x0, u, P, CONTROL_PERIOD_S, substeps)[:-1]
+    xs = step_loop(x0, u, substeps)[:-1]
     x_next, fx, fu = model_trajectory_jacobians(xs, u, P, CONTROL_PERIOD_S, substeps)
     assert x_next.shape == (9, 13) and fx.shape == (9, 13, 13) and fu.shape == (9, 13, 4)
     for t in range(9):
@@ -455,8 +460,6 @@ def test_model_trajectory_jacobians_equal_per_step(substeps):
 
 def test_model_kernels_default_to_the_control_period():
     x0, u = trajectory(np.random.default_rng(32), 3)
-    np.testing.assert_array_equal(model_rollout(x0, u, P),
-                                  model_rollout(x0, u, P, CONTROL_PERIOD_S, SUBSTEPS))
     x_next, _, _ = model_trajectory_jacobians(np.tile(x0, (3, 1)), u, P)
     np.testing.assert_array_equal(x_next[0], model_step(x0, u[0], P))
 

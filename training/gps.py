@@ -400,6 +400,9 @@ class Trainer:
                               f"run's conditions")
         if not isinstance(meta.get("metrics"), list) or len(meta["metrics"]) != k:
             raise ConfigError(f"{path}: field 'meta.metrics' must list {k} iterations")
+        if meta.get("hidden") != list(self.config.policy.hidden):
+            raise ConfigError(f"{path}: field 'meta.hidden' must be this run's layers "
+                              f"{list(self.config.policy.hidden)}, got {meta.get('hidden')!r}")
         T = self.config.steps
         conditions = []
         for ci in range(len(self.indices)):
@@ -412,7 +415,7 @@ class Trainer:
                     k=require(arrays, path, f"c{ci}/lin_k", (T, 4)),
                     S=require(arrays, path, f"c{ci}/lin_S", (T, 4, 4)))
                 cs.pool_y = require(arrays, path, f"c{ci}/pool_y", (None, T, 12))
-                cs.pool_u = require(arrays, path, f"c{ci}/pool_u", (None, T, 4))
+                cs.pool_u = require(arrays, path, f"c{ci}/pool_u", (len(cs.pool_y), T, 4))
             conditions.append(cs)
         net = {name[4:]: value for name, value in arrays.items() if name.startswith("net/")}
         network = policy_lib.network_from_arrays(net, tuple(meta["hidden"]), str(path))

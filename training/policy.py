@@ -153,8 +153,8 @@ def normalized_weights(nu) -> np.ndarray:
     which is why gps brings the median to one. ValueError for negative or all-zero ν.
     """
     w = np.asarray(nu, dtype=np.float64)
-    if np.any(w < 0) or not np.any(w > 0):
-        raise ValueError("normalized_weights: ν must be >= 0 and not all zero")
+    if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
+        raise ValueError("normalized_weights: ν must be finite, >= 0 and not all zero")
     w = w * (w.size / w.sum())
     m = np.median(w[w > _ROBUST_FLOOR])
     return np.minimum(w, 2.0 * m) / m
@@ -300,6 +300,8 @@ def _packed_samples(network: PolicyNetwork, o, target, precision, weight) -> tor
     if precision.shape != (len(o), 4, 4) or weight.shape != (len(o),) or len(target) != len(o):
         raise ValueError(f"train_policy: o {tuple(o.shape)}, target {tuple(target.shape)}, "
                          f"precision {tuple(precision.shape)}, weight {tuple(weight.shape)}")
+    if not bool(torch.isfinite(precision).all()) or not bool(torch.isfinite(weight).all()):
+        raise ValueError("train_policy: precision and weight must be finite")
     if torch.any(weight < 0):
         raise ValueError("train_policy: weights must be >= 0")
     _check_spd(precision.numpy(), "train_policy")
@@ -438,11 +440,19 @@ def network_from_arrays(arrays: Mapping[str, np.ndarray], hidden: Sequence[int],
 # ---- helpers ---------------------------------------------------------------------------------
 
 def _rows(values, width: int, name: str, dtype: torch.dtype) -> torch.Tensor:
-    """values as a (S, width) tensor of dtype; ValueError for another shape."""
+    """values as a (S, width) tensor of dtype; ValueError for another shape or a non-finite
+    entry (one NaN would make the whole network NaN, found only later)."""
     tensor = torch.as_tensor(np.asarray(values)).to(dtype)
     if tensor.ndim != 2 or tensor.shape[1] != width:
         raise ValueError(f"{name} has shape {tuple(tensor.shape)}, expected (S, {width})")
+    if not bool(torch.isfinite(tensor).all()):
+        raise ValueError(f"{name} has non-finite entries (row {_first_bad_row(tensor)})")
     return tensor
+
+
+def _first_bad_row(tensor: torch.Tensor) -> int:
+    """Index of the first row of a 2-D tensor with a non-finite entry."""
+    return int(torch.nonzero(~torch.isfinite(tensor).all(dim=1))[0, 0])
 
 
 def _check_spd(precision: np.ndarray, where: str) -> None:

@@ -275,3 +275,28 @@ def test_training_is_seeded_and_checkpoints_round_trip():
         pl.network_from_arrays({**a, "body.0.weight": np.zeros((40, 39))}, (40, 40), "ckpt.npz")
     with pytest.raises(RuntimeError, match="fit_normalization first"):
         pl.train_policy(pl.PolicyNetwork(), o, u, precision, np.ones(300), batches=1)
+
+
+def test_non_finite_training_data_is_refused_naming_it():
+    """One NaN would turn every weight NaN; it is an error at the policy step, naming the
+    array and the sample."""
+    rng = np.random.default_rng(0)
+    o = rng.normal(size=(20, OBSERVATION.size))
+    u = 790.0 + rng.normal(size=(20, 4))
+    o[7, 3] = np.nan
+    net = pl.PolicyNetwork((8,), seed=0)
+    with pytest.raises(ValueError, match=r"o has non-finite entries \(row 7\)"):
+        net.fit_normalization(o, u)
+    o[7, 3] = 0.0
+    net.fit_normalization(o, u)
+    precision = np.tile(np.eye(4), (20, 1, 1))
+    weight = np.ones(20)
+    weight[4] = np.nan
+    with pytest.raises(ValueError, match="precision and weight must be finite"):
+        pl.train_policy(net, o, u, precision, weight, batches=1)
+    target = u.copy()
+    target[2, 1] = np.inf
+    with pytest.raises(ValueError, match=r"target has non-finite entries \(row 2\)"):
+        pl.train_policy(net, o, target, precision, np.ones(20), batches=1)
+    with pytest.raises(ValueError, match="finite"):
+        pl.normalized_weights([0.01, np.nan, 0.02])

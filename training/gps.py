@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.layout import OBSERVATION
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import make_world
 from groundstation.conditions import condition
@@ -67,8 +68,9 @@ class ConditionState:
     """The last offline solution's controls (T, 4), the next solve's warm start."""
     pool_y: np.ndarray | None = None
     """The GMM prior's pool: features (n, T, 12) of the newest complete rollouts."""
-    pool_u: np.ndarray | None = None
-    """... and the policy's mean actions there (n, T, 4)."""
+    pool_o: np.ndarray | None = None
+    """... and their observations (n, T, 40): the prior's actions are the current policy's
+    μ_π(o) there, recomputed every iteration (reference §3.1; gps PolicyPriorGMM.update)."""
 
 
 @dataclass
@@ -138,7 +140,8 @@ class Trainer:
         data = self._timed("rollouts", self.rollout_phase, k, plans, pool)
         network, sigma_pi, loss = self._timed("sgd", self.policy_phase, k, state, data)
         mu_pi = self._policy_means(network, data)
-        conditions = self._timed("fit", self.fit_phase, k, state, data, mu_pi, sigma_pi)
+        conditions = self._timed("fit", self.fit_phase, k, state, data, network, mu_pi,
+                                 sigma_pi)
         kl_linearized = self._linearized_kl(conditions, data)
         conditions, kl = self._timed("duals", self.dual_phase, conditions, data, mu_pi,
                                      sigma_pi)
@@ -267,12 +270,14 @@ class Trainer:
             result.append(mu)
         return result
 
-    def fit_phase(self, k: int, state: TrainState, data: IterationData,
+    def fit_phase(self, k: int, state: TrainState, data: IterationData, network,
                   mu_pi: list[np.ndarray], sigma_pi: np.ndarray) -> list[ConditionState]:
         """π̂_i by linear regression with the GMM prior on each condition's complete rollouts.
 
-        Crashed (short) rollouts stay out of the fit; a condition with fewer than two complete
-        ones keeps its previous π̂.
+        The prior is fitted on the pool of the newest complete rollouts, [y; μ_π(o)] with
+        μ_π the network just trained (not the one each rollout was flown with). Crashed
+        (short) rollouts stay out of the fit; a condition with fewer than two complete ones
+        keeps its previous π̂.
         """
         settings = self.config.prior
         result = []
@@ -283,18 +288,21 @@ class Trainer:
                 log.warning("condition %d: %d complete rollouts; keeping the previous π̂",
                             self.indices[ci], int(full.sum()))
                 result.append(ConditionState(cs.duals, cs.linearization, cs.offline_us,
-                                             cs.pool_y, cs.pool_u))
+                                             cs.pool_y, cs.pool_o))
                 continue
-            y = np.stack([policy_features(r.x) for r, f in zip(group, full, strict=True) if f])
+            complete = [r for r, f in zip(group, full, strict=True) if f]
+            y = np.stack([policy_features(r.x) for r in complete])
+            o = np.stack([r.o for r in complete])
             u = mu_pi[ci][full]
             pool_y = y if cs.pool_y is None else np.concatenate([cs.pool_y, y])
-            pool_u = u if cs.pool_u is None else np.concatenate([cs.pool_u, u])
-            pool_y, pool_u = pool_y[-settings.max_samples:], pool_u[-settings.max_samples:]
+            pool_o = o if cs.pool_o is None else np.concatenate([cs.pool_o, o])
+            pool_y, pool_o = pool_y[-settings.max_samples:], pool_o[-settings.max_samples:]
+            pool_u = policy_lib.predict(network, pool_o.reshape(-1, pool_o.shape[-1]))
             prior = PolicyPrior(settings,
                                 np.random.default_rng([self.config.seed, k, self.indices[ci]]))
-            prior.update(pool_y, pool_u, mode="replace")
+            prior.update(pool_y, pool_u.reshape(*pool_o.shape[:2], -1), mode="replace")
             result.append(ConditionState(cs.duals, prior.fit(y, u, sigma_pi), cs.offline_us,
-                                         pool_y, pool_u))
+                                         pool_y, pool_o))
         return result
 
     def _controller_means(self, group: list[Rollout]) -> tuple[np.ndarray, np.ndarray]:
@@ -336,7 +344,7 @@ class Trainer:
             duals, kl = update_duals(cs.duals, mu_pi[ci], mu_p, quu, data.valid[ci], sigma_pi,
                                      self.config.duals)
             conditions[ci] = ConditionState(duals, cs.linearization, cs.offline_us, cs.pool_y,
-                                            cs.pool_u)
+                                            cs.pool_o)
             kls.append(kl)
         return conditions, np.array(kls)
 
@@ -384,7 +392,7 @@ class Trainer:
                 arrays[f"c{ci}/lin_k"] = cs.linearization.k
                 arrays[f"c{ci}/lin_S"] = cs.linearization.S
                 arrays[f"c{ci}/pool_y"] = cs.pool_y
-                arrays[f"c{ci}/pool_u"] = cs.pool_u
+                arrays[f"c{ci}/pool_o"] = cs.pool_o
         meta = {"iteration": state.iteration, "conditions": list(self.indices),
                 "hidden": list(self.config.policy.hidden), "metrics": state.metrics}
         path = save_checkpoint(self.run.checkpoint_path(state.iteration), arrays, meta)
@@ -415,7 +423,8 @@ class Trainer:
                     k=require(arrays, path, f"c{ci}/lin_k", (T, 4)),
                     S=require(arrays, path, f"c{ci}/lin_S", (T, 4, 4)))
                 cs.pool_y = require(arrays, path, f"c{ci}/pool_y", (None, T, 12))
-                cs.pool_u = require(arrays, path, f"c{ci}/pool_u", (len(cs.pool_y), T, 4))
+                cs.pool_o = require(arrays, path, f"c{ci}/pool_o",
+                                    (len(cs.pool_y), T, OBSERVATION.size))
             conditions.append(cs)
         net = {name[4:]: value for name, value in arrays.items() if name.startswith("net/")}
         network = policy_lib.network_from_arrays(net, tuple(meta["hidden"]), str(path))

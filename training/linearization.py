@@ -510,11 +510,13 @@ class PriorSettings:
 
 
 class PolicyPrior:
-    """The GMM over [y; μ_π] kept across GPS iterations, and the fit of π̂ it regularizes.
+    """The GMM over [y; μ_π], and the fit of π̂ it regularizes.
 
     gps keeps one such prior per condition (pol_info.policy_prior), so ``max_samples`` counts
-    that condition's trajectories; one prior shared by all conditions keeps only the newest
-    ``max_samples`` trajectories of all of them.
+    that condition's trajectories. The trainer (training/gps.py) keeps each condition's pool
+    of observations itself, in the checkpoint, and builds the prior afresh every iteration
+    with ``update(..., mode="replace")`` on the current policy's μ_π there: what resume needs
+    to be exact. ``mode="add"`` and the warm start serve a caller that keeps the prior.
     """
 
     def __init__(self, settings: PriorSettings, rng: np.random.Generator) -> None:

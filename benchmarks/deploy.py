@@ -28,7 +28,6 @@ import json
 import logging
 import math
 import os
-import re
 import socket
 import subprocess
 import sys
@@ -56,8 +55,6 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 """The repository (cwd of the child processes, home of tests/data and deploy/)."""
 DEFAULT_POLICY = REPO_ROOT / "tests" / "data" / "policy_cylinder.onnx"
 """The policy timed by default: the cylinder run's exported policy, kept with the tests."""
-CLOCK = "perf_counter"
-"""The clock every sample is read from (``time.perf_counter_ns``); it must be monotonic."""
 NS_PER_US = 1000.0
 """Nanoseconds per microsecond."""
 PARITY_TOLERANCE_RAD_S = 1e-3
@@ -147,7 +144,8 @@ class LatencySummary(NamedTuple):
     median_us: float
     """Median, µs."""
     p99_us: float
-    """99th percentile (linear interpolation, as benchmarks.stats.percentile), µs."""
+    """99th percentile, µs: linear interpolation (benchmarks.stats.percentile) for samples
+    taken here, the nearest rank for the deploy process's own figure (deploy/timing.py)."""
     calls: int
     """Number of samples."""
 
@@ -392,7 +390,7 @@ def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
     fastest = min(ort_names, key=lambda n: float(np.median([s.median_us
                                                             for s in summaries[n]])))
     rows: list[Row] = []
-    fastest_row = None
+    deployed_row = None
     for name in calls:
         # The target is the onboard inference: what the deploy process calls each step.
         target = POLICY_TARGET_US if name == deployed else None
@@ -402,10 +400,10 @@ def policy_rows(config: DeployBenchConfig) -> tuple[list[Row], Row]:
         pair = latency_rows(label, summaries[name], SECTION_POLICY, note, target)
         rows += pair
         if name == deployed:
-            fastest_row = pair[0]
+            deployed_row = pair[0]
     if torch is None:
         rows.append(not_measured_row("torch eager", "torch not installed", SECTION_POLICY))
-    return rows, fastest_row
+    return rows, deployed_row
 
 
 def mpc_rows(config: mpc.MpcConfig) -> dict[str, list[Row]]:
@@ -425,71 +423,17 @@ def mpc_rows(config: mpc.MpcConfig) -> dict[str, list[Row]]:
 
 # ---- the deploy loop ------------------------------------------------------------------------
 
-_UNIT_US = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
-"""Key suffix -> factor to µs."""
-_KEY = "message_in_to_command_out"
-
-
-def _norm(key: str) -> str:
-    """'message-in → command-out µs' -> 'message_in_to_command_out_us'."""
-    key = key.lower().replace("→", " to ").replace("->", " to ").replace("µ", "u")
-    return re.sub(r"[^a-z0-9]+", "_", key).strip("_")
-
-
-def _unit_of(key: str) -> float | None:
-    """Factor to µs from a normalized key's unit suffix (_ns, _us, _ms, _s), else None."""
-    suffix = key.rsplit("_", 1)[-1]
-    return _UNIT_US.get(suffix)
-
-
-def loop_latency_from_timing(timing: dict) -> LatencySummary:
-    """Message-in -> command-out median and p99 (µs) from the deploy process's timing JSON.
-
-    The first entry, at any depth, whose key normalizes to ``message_in_to_command_out[_UNIT]``
-    is read: a list of samples (the unit from the key: ``_ns``, ``_us``, ``_ms``, ``_s``), or an
-    object holding ``median`` and ``p99`` (the unit from the outer key, or from each inner key,
-    e.g. ``median_us``), and ``count`` if present. ValueError if there is no such entry or its
-    unit is not stated.
-    """
-    found = _find(timing)
-    if found is None:
-        raise ValueError(f"no '{_KEY}' entry (top-level keys: {sorted(timing)})")
-    key, value = found
-    unit = _unit_of(key)
-    if isinstance(value, list):
-        if unit is None:
-            raise ValueError(f"'{key}': samples without a unit suffix")
-        ns = np.asarray(value, dtype=np.float64) * unit * NS_PER_US
-        return summarize_ns(ns)
-    if isinstance(value, dict):
-        figures = {}
-        for inner, v in value.items():
-            name = _norm(inner)
-            for stat in ("median", "p99"):
-                if name == stat or name.startswith(stat + "_"):
-                    factor = unit if name == stat else _unit_of(name)
-                    if factor is None:
-                        raise ValueError(f"'{key}.{inner}': no unit")
-                    figures[stat] = float(v) * factor
-        if set(figures) != {"median", "p99"}:
-            raise ValueError(f"'{key}' lacks median or p99 (keys: {sorted(value)})")
-        count = value.get("count", value.get("n", 0))
-        return LatencySummary(figures["median"], figures["p99"], int(count))
-    raise ValueError(f"'{key}' is a {type(value).__name__}, expected a list or an object")
-
-
-def _find(tree) -> tuple[str, object] | None:
-    """(normalized key, value) of the first message-in -> command-out entry, depth first."""
-    if isinstance(tree, dict):
-        for key, value in tree.items():
-            name = _norm(str(key))
-            if name == _KEY or (name.startswith(_KEY + "_") and _unit_of(name) is not None):
-                return name, value
-        for value in tree.values():
-            found = _find(value)
-            if found is not None:
-                return found
-    return None
+def loop_latency_from_timing(summary: dict) -> LatencySummary:
+    """Message-in -> command-out median and p99 (µs) from the deploy process's JSON summary
+    (deploy/runner.py: ``timing.message_in_to_command_out_us`` with count, median_us, p99_us;
+    its p99 is the nearest rank, deploy/timing.py). ValueError naming what is missing."""
+    try:
+        figures = summary["timing"]["message_in_to_command_out_us"]
+        return LatencySummary(float(figures["median_us"]), float(figures["p99_us"]),
+                              int(figures["count"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"deploy summary without timing.message_in_to_command_out_us "
+                         f"{{count, median_us, p99_us}}: {exc!r}") from exc
 
 
 def _free_instance() -> int:
@@ -610,7 +554,7 @@ def deploy_loop_rows(config: DeployBenchConfig) -> list[Row]:
 
 def run(config: DeployBenchConfig) -> list[Row]:
     """Rows: policy inference per method, MPC step per cost, the deploy loop, the ratios."""
-    rows, fastest = policy_rows(config)
+    rows, deployed = policy_rows(config)
     log.info("MPC in the loop (benchmarks.mpc) ...")
     mpc_by_cost = mpc_rows(config.mpc)
     for pair in mpc_by_cost.values():
@@ -618,12 +562,12 @@ def run(config: DeployBenchConfig) -> list[Row]:
     log.info("deploy loop ...")
     loop = deploy_loop_rows(config)
     rows += loop
-    policy_name = fastest.name.removesuffix(": median")
+    policy_name = deployed.name.removesuffix(": median")
     for cost, target in (("tracking", RATIO_TARGET), ("task", None)):
         rows.append(median_ratio_row(
             f"MPC step ({cost} cost) / policy inference", ms_row_as_us(mpc_by_cost[cost][0]),
-            fastest, target, f"median over median: MPC step, {cost} cost / {policy_name}"))
+            deployed, target, f"median over median: MPC step, {cost} cost / {policy_name}"))
     if not math.isnan(loop[0].median):
-        rows.append(median_ratio_row("deploy loop / policy inference", loop[0], fastest,
+        rows.append(median_ratio_row("deploy loop / policy inference", loop[0], deployed,
                                      note=f"median over median: deploy loop / {policy_name}"))
     return rows

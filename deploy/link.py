@@ -43,15 +43,14 @@ from operator import itemgetter
 from flightstack.core import codec
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.telemetry import ONBOARD_ALLOWED
 from groundstation.client import FastDecoder, rotor_speed_frame
 
 log = logging.getLogger(__name__)
 
-ONBOARD_MESSAGES = frozenset((
-    "HEARTBEAT", "SYS_STATUS", "HIGHRES_IMU", "ATTITUDE_QUATERNION", "VISION_SPEED_ESTIMATE",
-    "OBSTACLE_DISTANCE", "DISTANCE_SENSOR", "COMMAND_ACK", "STATUSTEXT",
-))
-"""Every message type the onboard link uses (DESIGN §1); any other is dropped."""
+ONBOARD_MESSAGES = ONBOARD_ALLOWED
+"""Every message type the onboard link uses: the vehicle's onboard allow-list (DESIGN §1);
+any other is dropped."""
 LOST_AFTER_S = 3.0
 """No message from the vehicle for this long (wall time) means it is lost. A vehicle waiting
 in lockstep still sends a HEARTBEAT every second, so this silence is never normal."""

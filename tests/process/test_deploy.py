@@ -32,7 +32,6 @@ from flightstack.core.policyfile import (
     check_policy_model,
     policy_metadata,
 )
-from flightstack.telemetry import ONBOARD_ALLOWED
 from tests.vehicle_process import (
     LineReader,
     VehicleProcess,
@@ -178,10 +177,6 @@ def test_deploy_imports_neither_torch_nor_training():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('torch', 'training')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
-
-
-def test_onboard_set_is_the_vehicles():
-    assert ONBOARD_MESSAGES == ONBOARD_ALLOWED
 
 
 def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):

@@ -47,8 +47,7 @@ def test_sampler_refuses_empty_counts():
 
 
 def test_default_clock_is_the_monotonic_nanosecond_perf_counter():
-    assert deploy.CLOCK == "perf_counter"
-    info = time.get_clock_info(deploy.CLOCK)
+    info = time.get_clock_info("perf_counter")
     assert info.monotonic and not info.adjustable
     defaults = deploy.sample_latency_ns.__defaults__
     assert defaults[-1] is time.perf_counter_ns
@@ -133,29 +132,20 @@ def test_not_measured_row_has_no_figure_and_no_verdict():
     assert math.isnan(row.median) and row.ok is None and row.samples == []
 
 
-@pytest.mark.parametrize("timing, median_us, p99_us", [
-    ({"message_in_to_command_out_ns": [1000, 2000, 3000]}, 2.0, 2.98),
-    ({"loop": {"message-in → command-out µs": {"median": 150.0, "p99": 400.0, "count": 99}}},
-     150.0, 400.0),
-    ({"message_in_to_command_out": {"median_ns": 150_000, "p99_ms": 0.4}}, 150.0, 400.0),
-    # deploy/timing.py's summarize_us shape
-    ({"message_in_to_command_out": {"count": 100, "median_us": 150.0, "p99_us": 400.0,
-                                    "max_us": 900.0}}, 150.0, 400.0),
-])
-def test_deploy_timing_json_units(timing, median_us, p99_us):
-    summary = deploy.loop_latency_from_timing(timing)
-    assert summary.median_us == pytest.approx(median_us)
-    assert summary.p99_us == pytest.approx(p99_us)
+def test_the_deploy_loop_figure_is_read_from_the_deploy_summary():
+    summary = {"timing": {"clock": "time.perf_counter_ns", "message_in_to_command_out_us": {
+        "count": 121, "median_us": 150.0, "p99_us": 400.0, "max_us": 900.0}}}
+    assert deploy.loop_latency_from_timing(summary) == (150.0, 400.0, 121)
 
 
-@pytest.mark.parametrize("timing", [
+@pytest.mark.parametrize("summary", [
     {"other": 1},
-    {"message_in_to_command_out": [1, 2, 3]},  # samples without a unit
-    {"message_in_to_command_out_us": {"median": 1.0}},  # no p99
+    {"timing": {"inference_us": {"count": 1, "median_us": 1.0, "p99_us": 1.0}}},
+    {"timing": {"message_in_to_command_out_us": {"count": 3, "median_us": 1.0}}},  # no p99
 ])
-def test_deploy_timing_json_without_a_stated_figure_is_refused(timing):
-    with pytest.raises(ValueError):
-        deploy.loop_latency_from_timing(timing)
+def test_a_deploy_summary_without_the_figure_is_refused(summary):
+    with pytest.raises(ValueError, match="message_in_to_command_out_us"):
+        deploy.loop_latency_from_timing(summary)
 
 
 def test_config_counts_are_validated():

@@ -100,3 +100,23 @@ def test_masked_steps_are_left_out():
     expected = 0.1 * 0.01 * np.einsum("mtij,j->ti", quu[:, :3], np.ones(4)) / 2
     assert np.allclose(duals.lam[:3], expected)
     assert kl.shape == (T,)
+
+
+def test_kl_with_a_covariance_per_step_uses_each_steps_own():
+    """π̂'s S̄_t differ per step: each step's KL is the closed form with that step's Σ (a
+    formula that took one Σ for every step gives other values at steps 1 and 2)."""
+    rng = np.random.default_rng(5)
+    steps = 3
+    mu_p, mu_pi = rng.normal(size=(2, steps, 4)), rng.normal(size=(2, steps, 4))
+    a = rng.normal(size=(2, steps, 4, 4))
+    quu = a @ a.transpose(0, 1, 3, 2) + 4 * np.eye(4)
+    b = rng.normal(size=(steps, 4, 4))
+    sigma_t = b @ b.transpose(0, 2, 1) + np.eye(4) * np.array([0.5, 2.0, 8.0])[:, None, None]
+    kl = kl_controller_to_policy(mu_p, quu, mu_pi, sigma_t)
+    for m in range(2):
+        for t in range(steps):
+            sigma_p, inv_pi = np.linalg.inv(quu[m, t]), np.linalg.inv(sigma_t[t])
+            d = mu_pi[m, t] - mu_p[m, t]
+            closed = 0.5 * (np.trace(inv_pi @ sigma_p) + d @ inv_pi @ d - 4
+                            + np.log(np.linalg.det(sigma_t[t]) / np.linalg.det(sigma_p)))
+            assert kl[m, t] == pytest.approx(closed, rel=1e-10)

@@ -8,7 +8,6 @@ temporary name and renamed, so a run folder never holds a half-written PNG.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from numbers import Real
 from pathlib import Path
@@ -19,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from flightstack.core.world import World
+from flightstack.files import atomic_write
 
 MARGIN_M = 2.0
 """Space shown around the flight paths in a top-down view."""
@@ -137,11 +137,6 @@ def _wall_footprint_en(from_n: float, from_e: float, to_n: float, to_e: float,
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
-    """Render to PNG at ``path`` (parents created), via a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
+    """Render to PNG at ``path`` (parents created), written whole or not at all."""
     FigureCanvasAgg(fig)
-    fig.savefig(tmp, format="png", dpi=DPI)
-    os.replace(tmp, path)
-    return path
+    return atomic_write(Path(path), lambda f: fig.savefig(f, format="png", dpi=DPI))

@@ -10,8 +10,6 @@ after the last recorded step is the first one that reported the crash.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -19,26 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.layout import CONTROL, OBSERVATION, STATE
+from flightstack.files import atomic_write
 
 FORMAT = "mpcgps-rollout/1"
 """Stored under the key ``format``; a file with another value is refused."""
-
-
-def atomic_write(path: Path, write) -> Path:
-    """Call write(file) on a temporary file beside path, fsync, then rename it to path: a
-    reader (or a process killed meanwhile) sees the old file or the new one, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 @dataclass(frozen=True)

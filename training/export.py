@@ -32,8 +32,8 @@ from flightstack.core.policyfile import (
     policy_metadata,
     without_subnormals,
 )
+from flightstack.files import atomic_write
 from training.policy import PolicyNetwork, predict
-from training.runfolder import atomic_write
 
 log = logging.getLogger(__name__)
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from groundstation.rollout import atomic_write
+from flightstack.files import atomic_write
 from training.config import TrainConfig, load_config, to_toml
 
 CHECKPOINT_FORMAT = "mpcgps-checkpoint/1"

@@ -36,6 +36,7 @@ from flightstack.core.layout import CONTROL, STATE
 from flightstack.core.params import QuadrotorParams, read_iris_toml
 from flightstack.core.quaternion import quat_from_euler, rotvec_right_jacobian_inverse_into
 from flightstack.core.world import World
+from groundstation.smallmat import cholesky_into
 
 ERROR_SIZE = STATE.error_size
 """Length of the error state δx (12)."""
@@ -563,27 +564,6 @@ def _tracking_kernel(X, mu, precision, offset, derivatives):
 
 
 @njit(cache=True)
-def _cholesky(a, lower):
-    """Lower Cholesky factor of a symmetric a into ``lower``; False if a is not PD."""
-    n = a.shape[0]
-    for j in range(n):
-        d = a[j, j]
-        for k in range(j):
-            d -= lower[j, k] * lower[j, k]
-        if not d > 0.0:
-            return False
-        lower[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for k in range(j):
-                s -= lower[i, k] * lower[j, k]
-            lower[i, j] = s / lower[j, j]
-        for i in range(j):
-            lower[i, j] = 0.0
-    return True
-
-
-@njit(cache=True)
 def _floored_precision(sigma, floor):
     """(Σ_t⁻¹, ½ log det 2πΣ_t) of symmetrized Σ_t with eigenvalues floored at ``floor``.
 
@@ -605,7 +585,7 @@ def _floored_precision(sigma, floor):
             for j in range(d):
                 sym[i, j] = 0.5 * (sigma[t, i, j] + sigma[t, j, i])
                 shifted[i, j] = sym[i, j] - (floor if i == j else 0.0)
-        if _cholesky(shifted, lower) and _cholesky(sym, lower):
+        if cholesky_into(shifted, lower) and cholesky_into(sym, lower):
             logdet = 0.0
             for i in range(d):
                 logdet += 2.0 * math.log(lower[i, i])

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from groundstation.model import Model, rollout_feedback, state_difference, tangent_out
+from groundstation.smallmat import cholesky_into, cholesky_solve_into
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +126,11 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
     qux = q[nx:, :nx]
     quu = q[nx:, nx:]
     chol = np.zeros((nu, nu))
+    quu_reg = np.empty((nu, nu))  # Q_uu + mu I
     rhs = np.empty((nu, nx + 1))
+    sol = np.empty((nu, nx + 1))
+    quu_k = np.empty(nu)
+    quu_big_k = np.empty((nu, nx))
     for t in range(steps - 1, -1, -1):
         ft = f[t]
         gt = g[t]
@@ -170,34 +175,26 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
             for k in range(nx):
                 s += gt[k, i] * vx[k]
             qu[i] = s
-        # Cholesky of Q_uu + mu I by hand: a matrix that is not PD must return, not raise.
         for i in range(nu):
-            for j in range(i + 1):
-                s = quu[i, j] + (mu if i == j else 0.0)
-                for m in range(j):
-                    s -= chol[i, m] * chol[j, m]
-                if i == j:
-                    if s <= 0.0:
-                        return gains, ff, quu_out, dv, False
-                    chol[i, i] = math.sqrt(s)
-                else:
-                    chol[i, j] = s / chol[j, j]
+            for j in range(nu):
+                quu_reg[i, j] = quu[i, j] + (mu if i == j else 0.0)
+        if not cholesky_into(quu_reg, chol):  # not PD: the caller raises mu
+            return gains, ff, quu_out, dv, False
         for i in range(nu):
             for j in range(nx):
                 rhs[i, j] = qux[i, j]
             rhs[i, nx] = qu[i]
-        sol = _chol_solve(chol, rhs)
+        cholesky_solve_into(chol, rhs, sol)
         for i in range(nu):
             ff[t, i] = -sol[i, nx]
             for j in range(nx):
                 gains[t, i, j] = -sol[i, j]
             for j in range(nu):
-                quu_out[t, i, j] = quu[i, j] + (mu if i == j else 0.0)
+                quu_out[t, i, j] = quu_reg[i, j]
         big_k = gains[t]
         k_t = ff[t]
         # dV and the value: Vx = Qx + Kᵀ Quu k + Kᵀ Qu + Quxᵀ k,
         # Vxx = Qxx + Kᵀ Quu K + Kᵀ Qux + Quxᵀ K (upper triangles, mirrored).
-        quu_k = np.empty(nu)
         for i in range(nu):
             s = 0.0
             for j in range(nu):
@@ -205,7 +202,6 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
             quu_k[i] = s
             dv[0] += k_t[i] * qu[i]
             dv[1] += 0.5 * k_t[i] * s
-        quu_big_k = np.empty((nu, nx))
         for i in range(nu):
             for j in range(nx):
                 s = 0.0
@@ -227,25 +223,6 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
             for j in range(i):
                 vxx[i, j] = vxx[j, i]
     return gains, ff, quu_out, dv, True
-
-
-@njit(cache=True)
-def _chol_solve(chol, rhs):
-    """Solve (L L^T) X = rhs for lower-triangular L (4x4)."""
-    n = chol.shape[0]
-    y = np.empty_like(rhs)
-    for c in range(rhs.shape[1]):
-        for i in range(n):
-            s = rhs[i, c]
-            for m in range(i):
-                s -= chol[i, m] * y[m, c]
-            y[i, c] = s / chol[i, i]
-        for i in range(n - 1, -1, -1):
-            s = y[i, c]
-            for m in range(i + 1, n):
-                s -= chol[m, i] * y[m, c]
-            y[i, c] = s / chol[i, i]
-    return y
 
 
 @njit(cache=True)

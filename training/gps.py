@@ -40,7 +40,7 @@ from groundstation.warmstart import stabilized_hover_controls
 from training import policy as policy_lib
 from training.config import TrainConfig
 from training.controllers import ConditionPlan, with_policy
-from training.duals import Duals, kl_controller_to_policy, policy_target, update_duals
+from training.duals import Duals, kl_controller_to_policy, update_duals
 from training.evaluate import PolicyFlight, fly_batch
 from training.linearization import PolicyLinearization, PolicyPrior
 from training.progress import Progress
@@ -232,29 +232,30 @@ class Trainer:
 
     def policy_phase(self, k: int, state: TrainState, data: IterationData):
         """Eq. (2): the network on every flown step's (o, μ*, Q̃uu, ν); Σ_π in closed form."""
-        o, target, precision, nu = [], [], [], []
+        o, mu_p, precision, nu, lam = [], [], [], [], []
         for ci, group in enumerate(data.rollouts):
             duals = state.conditions[ci].duals
             for r in group:
                 n = r.steps
-                mu_p = np.einsum("tij,tj->ti", r.K, r.x) + r.k
                 o.append(r.o)
+                mu_p.append(np.einsum("tij,tj->ti", r.K, r.x) + r.k)
                 precision.append(r.Quu)
                 nu.append(duals.nu[:n])
-                target.append(policy_target(mu_p, r.Quu, duals.nu[:n], duals.lam[:n]))
-        o, target = np.concatenate(o), np.concatenate(target)
-        precision, nu = np.concatenate(precision), np.concatenate(nu)
+                lam.append(duals.lam[:n])
+        o, precision, nu = np.concatenate(o), np.concatenate(precision), np.concatenate(nu)
+        samples = policy_lib.policy_targets(np.concatenate(mu_p), precision, nu,
+                                            np.concatenate(lam))
         network = state.network
         if network is None:
             network = policy_lib.PolicyNetwork(self.config.policy.hidden,
                                                seed=self.config.seed)
-            network.fit_normalization(o, target)
+            network.fit_normalization(o, samples.target)
         settings = self.config.policy
         with Progress(settings.batches, f"sgd {k}") as bar:
             def progress(done: int, total: int, loss: float) -> None:
                 bar.update(done - bar.done, loss=loss)
             loss = policy_lib.train_policy(
-                network, o, target, precision, policy_lib.normalized_weights(nu),
+                network, o, samples.target, samples.precision, samples.weight,
                 batches=settings.batches, batch_size=settings.batch_size,
                 lr=settings.learning_rate, weight_decay=settings.weight_decay,
                 seed=self.config.seed * 1000 + k, progress=progress)

@@ -192,50 +192,6 @@ def policy_covariance(precision, nu, diagonal: bool = False) -> np.ndarray:
     return 0.5 * (sigma + sigma.T)
 
 
-# ---- KL (reference §9a) ------------------------------------------------------------------------
-
-def kl_policy_to_controller(mu_pi, sigma_pi, mu_p, precision) -> np.ndarray:
-    """Exact KL(π ‖ p̃) (S,) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹).
-
-    ½[tr(PΣ_π) + dᵀPd − dU − log|P| − log|Σ_π|], d = μ_π − μ_p. mu_pi, mu_p (S, 4);
-    sigma_pi (4, 4) or (S, 4, 4); precision (S, 4, 4).
-    """
-    mu_pi, mu_p, sigma_pi, precision = _kl_arrays(mu_pi, mu_p, sigma_pi, precision)
-    d = mu_pi - mu_p
-    return 0.5 * (np.einsum("sij,sji->s", precision, sigma_pi)
-                  + np.einsum("si,sij,sj->s", d, precision, d) - CONTROL.size
-                  - _logdet(precision, "precision") - _logdet(sigma_pi, "sigma_pi"))
-
-
-def kl_expansion(mu_pi, sigma_pi, mu_p, precision) -> np.ndarray:
-    """Reference §9a's expansion (S,): ½(μ_π − g̃)ᵀQ̃(μ_π − g̃) + ½tr(Q̃Σ_π) − ½log|Σ_π|.
-
-    It equals kl_policy_to_controller up to −½(dU + log|Q̃|), which does not depend on the
-    policy; the first term is what weighted_loss sums. Arguments as there (g̃ = mu_p).
-    """
-    mu_pi, mu_p, sigma_pi, precision = _kl_arrays(mu_pi, mu_p, sigma_pi, precision)
-    d = mu_pi - mu_p
-    return 0.5 * (np.einsum("si,sij,sj->s", d, precision, d)
-                  + np.einsum("sij,sji->s", precision, sigma_pi)
-                  - _logdet(sigma_pi, "sigma_pi"))
-
-
-def _kl_arrays(mu_pi, mu_p, sigma_pi, precision):
-    """float64 arrays with sigma_pi broadcast to precision's (S, 4, 4)."""
-    precision = np.asarray(precision, dtype=np.float64)
-    sigma_pi = np.broadcast_to(np.asarray(sigma_pi, dtype=np.float64), precision.shape)
-    return (np.asarray(mu_pi, dtype=np.float64), np.asarray(mu_p, dtype=np.float64),
-            sigma_pi, precision)
-
-
-def _logdet(matrices: np.ndarray, name: str) -> np.ndarray:
-    """log|A| of SPD matrices (..., n, n); ValueError if one is not positive definite."""
-    sign, logdet = np.linalg.slogdet(matrices)
-    if np.any(sign <= 0):
-        raise ValueError(f"{name}: not positive definite")
-    return logdet
-
-
 # ---- training (reference §4.2, §4.4) ---------------------------------------------------------
 
 def train_policy(network: PolicyNetwork, o, target, precision, weight, batches: int = 20000,

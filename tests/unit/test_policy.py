@@ -48,6 +48,14 @@ def fitted_network(o, u, seed=0):
 
 # ---- the loss is the KL (reference §9a) ------------------------------------------------------
 
+def kl_policy_to_controller(mu_pi, sigma_pi, mu_p, precision) -> float:
+    """Exact KL(π ‖ p̃) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹) (reference §9a), one sample:
+    ½[tr(PΣ_π) + dᵀPd − dU − log|P| − log|Σ_π|], d = μ_π − μ_p."""
+    d = mu_pi - mu_p
+    return 0.5 * (np.trace(precision @ sigma_pi) + d @ precision @ d - len(d)
+                  - np.linalg.slogdet(precision)[1] - np.linalg.slogdet(sigma_pi)[1])
+
+
 def test_weighted_loss_is_the_kl_up_to_a_constant():
     rng = np.random.default_rng(0)
     quu, g, sigma = spd(rng, scale=1e-3), 800 + rng.normal(0, 20, 4), spd(rng, scale=30.0)
@@ -57,10 +65,7 @@ def test_weighted_loss_is_the_kl_up_to_a_constant():
         loss = pl.weighted_loss(torch.tensor(mu_pi[None]), torch.tensor(g[None]),
                                 torch.tensor(quu[None]), torch.ones(1)).item()
         expansion = loss + 0.5 * np.trace(quu @ sigma) - 0.5 * np.linalg.slogdet(sigma)[1]
-        kl = pl.kl_policy_to_controller(mu_pi[None], sigma, g[None], quu[None])[0]
-        assert pl.kl_expansion(mu_pi[None], sigma, g[None], quu[None])[0] == pytest.approx(
-            expansion, rel=1e-12)
-        gaps.append(kl - expansion)
+        gaps.append(kl_policy_to_controller(mu_pi, sigma, g, quu) - expansion)
     assert np.ptp(gaps) < 1e-9
     assert gaps[0] == pytest.approx(-0.5 * (4 + np.linalg.slogdet(quu)[1]), rel=1e-9)
 
@@ -72,7 +77,7 @@ def test_exact_kl_matches_monte_carlo():
     x = rng.multivariate_normal(mu_pi, sigma, 200_000)
     log_ratio = (multivariate_normal(mu_pi, sigma).logpdf(x)
                  - multivariate_normal(mu_p, np.linalg.inv(precision)).logpdf(x))
-    kl = pl.kl_policy_to_controller(mu_pi[None], sigma, mu_p[None], precision[None])[0]
+    kl = kl_policy_to_controller(mu_pi, sigma, mu_p, precision)
     assert kl == pytest.approx(log_ratio.mean(), abs=4 * log_ratio.std() / np.sqrt(len(x)))
 
 
@@ -86,8 +91,7 @@ def test_targets_absorb_the_dual_term():
     gaps = []
     for _ in range(10):
         mu_pi = 800 + rng.normal(0, 50, 4)
-        objective = nu * pl.kl_policy_to_controller(mu_pi[None], sigma, mu_p[None],
-                                                    quu[None])[0] + lam @ mu_pi
+        objective = nu * kl_policy_to_controller(mu_pi, sigma, mu_p, quu) + lam @ mu_pi
         loss = pl.weighted_loss(torch.tensor(mu_pi[None]), torch.tensor(data.target),
                                 torch.tensor(data.precision), torch.ones(1)).item()
         gaps.append(objective - nu * loss)

@@ -53,7 +53,10 @@ def test_onnxruntime_matches_torch(network, exported, batch):
     session = onnxruntime.InferenceSession(str(exported), providers=["CPUExecutionProvider"])
     out = session.run(["rotor_speed_rad_s"], {"observation": o})[0]
     assert out.dtype == np.float32 and out.shape == (batch, 4)
-    assert np.max(np.abs(out - pl.predict(network, o))) <= 1e-5
+    # Equal to a few float32 steps at the output's size: the two libraries order their sums
+    # differently, and one step of float32 at 700 rad/s is 6.1e-5 rad/s.
+    reference = pl.predict(network, o).astype(np.float32)
+    assert np.all(np.abs(out - reference) <= 4 * np.spacing(np.abs(reference)))
     assert np.ptp(out) > 1.0  # the observations do change the output
 
 

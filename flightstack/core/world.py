@@ -37,6 +37,7 @@ from typing import NoReturn
 import numpy as np
 
 from flightstack.core.errors import WorldError
+from flightstack.core.forest import tile_trees, tiles_touching
 from flightstack.core.geometry import signed_distance
 
 WORLD_FORMAT = "mpcgps-world/1"
@@ -76,16 +77,8 @@ mirrored, so the hallway always makes headway north and never folds back onto it
 WINDING_LENGTH_M = 650.0
 """Centreline length of the winding hallway: 120 s at 5 m/s (600 m) plus a margin."""
 
-FOREST_TILE_M = 10.0
-"""Side of the square forest tiles, each generated from (seed, tile_i, tile_j) alone."""
-FOREST_CELL_M = 5.0
-"""Side of a jittered-grid cell holding one tree: one cylinder per 25 m^2, 5 m mean spacing."""
-FOREST_JITTER_M = 1.25
-"""Largest offset of a tree from its cell centre along north and along east. At 1.25 m two
-neighbouring trees keep >= 2.5 m between centres, i.e. >= 1.5 m between surfaces."""
 FOREST_CLEAR_RADIUS_M = 3.0
 """Radius of the disc around the start that no tree surface enters."""
-_FOREST_STREAM = 0x466F72  # "For": keeps forest tile streams apart from other seeded streams
 _FOREST_MAX_TILES = 65536
 """Tiles kept in memory (about 10 MB); past this the tile cache starts over."""
 _NEAR_MARGIN_M = 2.0
@@ -203,21 +196,15 @@ class World:
 
     def _forest_around(self, north_m: float, east_m: float, radius_m: float) -> np.ndarray:
         """Forest cylinders of every tile that a disc of radius_m (plus a tree radius) touches."""
-        reach_m = radius_m + OBSTACLE_RADIUS_M
-        rows = range(math.floor((north_m - reach_m) / FOREST_TILE_M),
-                     math.floor((north_m + reach_m) / FOREST_TILE_M) + 1)
-        cols = range(math.floor((east_m - reach_m) / FOREST_TILE_M),
-                     math.floor((east_m + reach_m) / FOREST_TILE_M) + 1)
         tiles = self._memo.tiles
         if len(tiles) > _FOREST_MAX_TILES:
             tiles.clear()
         parts = []
-        for i in rows:
-            for j in cols:
-                if (i, j) not in tiles:
-                    tiles[(i, j)] = forest_tile(self.forest_seed, i, j,
-                                                (self.start.north_m, self.start.east_m))
-                parts.append(tiles[(i, j)])
+        for key in tiles_touching(north_m, east_m, radius_m + OBSTACLE_RADIUS_M):
+            if key not in tiles:
+                tiles[key] = forest_tile(self.forest_seed, *key,
+                                         (self.start.north_m, self.start.east_m))
+            parts.append(tiles[key])
         return np.concatenate(parts)
 
 
@@ -254,33 +241,20 @@ def _wall_gaps_m(walls: np.ndarray, north_m: float, east_m: float) -> np.ndarray
     return np.maximum(centre_m - 0.5 * walls[:, 5], 0.0)
 
 
-def _zigzag(i: int) -> int:
-    """Map a tile index to a distinct non-negative integer (0, -1, 1, -2 -> 0, 1, 2, 3)."""
-    return 2 * i if i >= 0 else -2 * i - 1
-
-
 def forest_tile(seed: int, tile_i: int, tile_j: int,
                 clear_ne_m: tuple[float, float]) -> np.ndarray:
-    """Cylinders (n, 4) of forest tile (tile_i, tile_j): north in [i, i+1) * FOREST_TILE_M.
+    """Cylinders (n, 4) of forest tile (tile_i, tile_j): north in [i, i+1) * forest.TILE_M.
 
-    A jittered grid: one tree per FOREST_CELL_M square, offset uniformly by up to
-    FOREST_JITTER_M along each axis, drawn from a generator seeded by (seed, i, j) only, so the
-    forest is the same whatever order its tiles are visited in. Trees whose surface would
-    enter the FOREST_CLEAR_RADIUS_M disc around clear_ne_m (the start) are left out.
+    The trees of ``flightstack.core.forest`` (a Poisson-disc pattern, the same whatever order
+    its tiles are visited in), less those whose surface would enter the
+    FOREST_CLEAR_RADIUS_M disc around clear_ne_m (the start).
     """
-    rng = np.random.default_rng([_FOREST_STREAM, seed, _zigzag(tile_i), _zigzag(tile_j)])
-    per_side = round(FOREST_TILE_M / FOREST_CELL_M)
-    cell_n, cell_e = np.meshgrid(np.arange(per_side), np.arange(per_side), indexing="ij")
-    north_m = tile_i * FOREST_TILE_M + (cell_n.ravel() + 0.5) * FOREST_CELL_M
-    east_m = tile_j * FOREST_TILE_M + (cell_e.ravel() + 0.5) * FOREST_CELL_M
-    jitter_m = rng.uniform(-FOREST_JITTER_M, FOREST_JITTER_M, size=(2, per_side * per_side))
-    north_m = north_m + jitter_m[0]
-    east_m = east_m + jitter_m[1]
-    clear = (np.hypot(north_m - clear_ne_m[0], east_m - clear_ne_m[1])
+    centres = tile_trees(seed, tile_i, tile_j)
+    clear = (np.hypot(centres[:, 0] - clear_ne_m[0], centres[:, 1] - clear_ne_m[1])
              >= FOREST_CLEAR_RADIUS_M + OBSTACLE_RADIUS_M)
     count = int(np.count_nonzero(clear))
-    return np.column_stack([north_m[clear], east_m[clear],
-                            np.full(count, OBSTACLE_RADIUS_M), np.full(count, OBSTACLE_HEIGHT_M)])
+    return np.column_stack([centres[clear], np.full(count, OBSTACLE_RADIUS_M),
+                            np.full(count, OBSTACLE_HEIGHT_M)])
 
 
 def winding_centreline_ne_m(seed: int, length_m: float = WINDING_LENGTH_M) -> np.ndarray:

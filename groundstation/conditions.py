@@ -73,6 +73,10 @@ class Condition:
     """Start heading, clockwise from north seen from above."""
     v_ned_m_s: tuple[float, float, float]
     """Start velocity, local NED."""
+    task_velocity_ned_m_s: tuple[float, float, float]
+    """The task cost's target velocity v* from this start (the world's task velocity)."""
+    task_altitude_m: float
+    """The task cost's target altitude from this start (the world's task altitude)."""
 
     @property
     def name(self) -> str:
@@ -111,7 +115,7 @@ def _lateral_starts(world: World, name: str, count: int, spread_m: float,
     result = []
     for i, east_m in enumerate(np.linspace(-spread_m, spread_m, count)):
         c = Condition(name, i, (float(north_m), float(east_centre_m + east_m), -START_ALTITUDE_M),
-                      yaw_rad, v_ned)
+                      yaw_rad, v_ned, v_ned, float(world.task.altitude_m))
         check_clearance(c, world)
         result.append(c)
     return tuple(result)

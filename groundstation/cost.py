@@ -236,17 +236,21 @@ class TaskTargets:
 
     @classmethod
     def from_world(cls, world: World) -> TaskTargets:
-        """The targets of world.task: v*, altitude and d_safe as given, ω* = 0, q* level
-        with the heading of v*'s horizontal part (the start's yaw if v* is vertical or zero).
-        """
-        v_n, v_e, _ = world.task.velocity_ned_m_s
-        if math.hypot(v_n, v_e) > 1e-9:
-            yaw_rad = math.atan2(v_e, v_n)
-        else:
-            yaw_rad = math.radians(world.start.yaw_deg)
+        """The targets of world.task (``along`` its velocity, altitude and d_safe; the start's
+        yaw if v* is vertical or zero)."""
+        return cls.along(world.task.velocity_ned_m_s, world.task.altitude_m,
+                         world.task.d_safe_m, math.radians(world.start.yaw_deg))
+
+    @classmethod
+    def along(cls, velocity_ned_m_s, altitude_m: float, d_safe_m: float,
+              still_yaw_rad: float = 0.0) -> TaskTargets:
+        """v*, altitude and d_safe as given, ω* = 0, q* level with the heading of v*'s
+        horizontal part (still_yaw_rad if v* is vertical or zero)."""
+        v_n, v_e, _ = velocity_ned_m_s
+        yaw_rad = math.atan2(v_e, v_n) if math.hypot(v_n, v_e) > 1e-9 else still_yaw_rad
         q = quat_from_euler(0.0, 0.0, yaw_rad)
-        return cls(tuple(world.task.velocity_ned_m_s), world.task.altitude_m,
-                   tuple(float(v) for v in q), (0.0, 0.0, 0.0), world.task.d_safe_m)
+        return cls(tuple(velocity_ned_m_s), altitude_m, tuple(float(v) for v in q),
+                   (0.0, 0.0, 0.0), d_safe_m)
 
 
 @njit(cache=True)

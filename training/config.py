@@ -81,6 +81,14 @@ class StartSettings:
     """Standard deviation of each start position component."""
     velocity_std_m_s: float = 0.1
     """Standard deviation of each start velocity component."""
+    speeds_m_s: tuple[float, ...] = ()
+    """Start speeds spread over the conditions (training/starts.py); () = the paper's."""
+    altitudes_m: tuple[float, ...] = ()
+    """Start (and target) altitudes spread over the conditions; () = the paper's 1.5 m."""
+    vertical_speeds_m_s: tuple[float, ...] = ()
+    """Start vertical velocities (NED, down positive) spread over the conditions; () = 0."""
+    headings_deg: tuple[float, ...] = ()
+    """Headings the conditions' tasks are turned by (training/starts.py); () = 0."""
 
 
 @dataclass(frozen=True)
@@ -130,25 +138,28 @@ class TrainConfig:
 
 
 _CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS}
-_POSITIVE = {"iterations", "samples", "steps", "evaluate_steps", "horizon",
+_POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluate_steps",
+             "horizon",
              "batches", "batch_size", "learning_rate", "initial_nu", "nu_decrease",
              "nu_increase", "min_samples_per_cluster", "max_clusters", "max_samples",
              "strength"}
 _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
                  "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
-                 "position_std_m", "velocity_std_m_s"}
+                 "position_std_m", "velocity_std_m_s", "speeds_m_s"}
 
 
 def _check_value(name: str, value, where: str) -> None:
     """Range and choice checks of one field (ConfigError naming it)."""
     if name in _CHOICES and value not in _CHOICES[name]:
         raise ConfigError(f"{where}: must be one of {', '.join(_CHOICES[name])}, got {value!r}")
+    if name == "hidden" and value == ():
+        raise ConfigError(f"{where}: expected a non-empty array, got []")
     numbers = value if isinstance(value, tuple) else (value,)
     for number in numbers:
         if isinstance(number, int | float) and not isinstance(number, bool):
             if not math.isfinite(number):
                 raise ConfigError(f"{where}: must be finite, got {number!r}")
-            if name in _POSITIVE and number <= 0 or name == "hidden" and number <= 0:
+            if name in _POSITIVE and number <= 0:
                 raise ConfigError(f"{where}: must be > 0, got {number!r}")
             if name in _NON_NEGATIVE and number < 0:
                 raise ConfigError(f"{where}: must be >= 0, got {number!r}")
@@ -169,9 +180,10 @@ def _convert(kind, value, where: str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
     if typing.get_origin(kind) is tuple:
-        if not isinstance(value, list) or not value:
-            raise ConfigError(f"{where}: expected a non-empty array, got {value!r}")
-        return tuple(_convert(int, v, f"{where}[{i}]") for i, v in enumerate(value))
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected an array, got {value!r}")
+        item = typing.get_args(kind)[0]
+        return tuple(_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value))
     raise TypeError(f"unsupported field type {kind!r}")
 
 

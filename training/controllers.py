@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.cost import CostSum, TrackingCost
+from groundstation.cost import CostSum, TaskTargets, TrackingCost
 from groundstation.episode import LinearGaussian, StartState
 from groundstation.ilqg import Solution
 from groundstation.model import Model
@@ -35,6 +35,8 @@ class ConditionPlan:
     """Offline iLQG on eq. (3) from the condition's mean start state."""
     policy: PolicyTerm | None
     """−ν log π̂ − uᵀλ over the episode; None before the first policy (ν = 0, §9c)."""
+    targets: TaskTargets
+    """The condition's task targets (the task cost of ``mpc-true-cost``)."""
 
 
 def with_policy(cost, policy: PolicyTerm | None):

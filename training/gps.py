@@ -29,8 +29,7 @@ import numpy as np
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.params import model_error_pair
-from flightstack.core.world import make_world
-from groundstation.conditions import condition
+from flightstack.core.world import save_world
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
 from groundstation.ilqg import ILQG
@@ -51,6 +50,7 @@ from training.runfolder import (
     require,
     save_checkpoint,
 )
+from training.starts import training_set
 from training.surrogate import PolicyTerm, policy_features
 from training.workers import RolloutResult, RolloutTask, WorkerPool
 
@@ -103,13 +103,19 @@ class Trainer:
         self.run = run
         self.workers = workers or config.workers or os.cpu_count() or 1
         self.indices = config.condition_indices()
-        self.conditions = [condition(config.task, i) for i in self.indices]
-        self.world = make_world(config.task)
+        s = config.start
+        self.world, self.conditions = training_set(
+            config.task, self.indices, s.speeds_m_s, s.altitudes_m, s.vertical_speeds_m_s,
+            s.headings_deg)
+        """The training world (the task's, or its turned copies) and its conditions."""
         self.true_params, self.params = model_error_pair(config.model_error)
         """What the vehicle flies, and what the controllers' model assumes."""
         self.model = Model(self.params)
-        self.task_cost = TaskCost.for_world(self.world, self.params)
-        self.targets = TaskTargets.from_world(self.world)
+        self.targets = [TaskTargets.along(c.task_velocity_ned_m_s, c.task_altitude_m,
+                                          self.world.task.d_safe_m) for c in self.conditions]
+        """Each condition's task targets."""
+        self.task_costs = [TaskCost(t, self.world, self.params.hover_speed_rad_s)
+                           for t in self.targets]
         self.timings: dict[str, float] = {}
 
     # ---- state -------------------------------------------------------------------------------
@@ -122,7 +128,8 @@ class Trainer:
     def train(self, state: TrainState | None = None) -> TrainState:
         """Iterate from ``state`` (a fresh run if None) to K; checkpoint after each."""
         state = state or self.initial_state()
-        with WorkerPool(self.config, self.run.path / "logs", self.workers) as pool:
+        world_path = save_world(self.world, self.run.path / "world.json")
+        with WorkerPool(self.config, self.run.path / "logs", self.workers, world_path) as pool:
             for k in range(state.iteration + 1, self.config.iterations + 1):
                 self.run.clear_iteration(k)
                 state = self.iteration(k, state, pool)
@@ -171,12 +178,13 @@ class Trainer:
                     policy = PolicyTerm.from_policy(lin.K, lin.k, lin.S, cs.duals.nu,
                                                     cs.duals.lam)
                 x0 = cond.initial_state()
+                targets = self.targets[ci]
                 us0 = cs.offline_us if cs.offline_us is not None else stabilized_hover_controls(
-                    self.model, x0, self.targets.velocity_ned_m_s, self.targets.altitude_m,
+                    self.model, x0, targets.velocity_ned_m_s, targets.altitude_m,
                     self.config.steps)
-                solution = ILQG(self.model).solve(with_policy(self.task_cost, policy), x0, us0,
-                                                  final_pass=True)
-                plan = ConditionPlan(cond.index, solution, policy)
+                solution = ILQG(self.model).solve(with_policy(self.task_costs[ci], policy), x0,
+                                                  us0, final_pass=True)
+                plan = ConditionPlan(cond.index, solution, policy, targets)
                 atomic_write(self.run.plan_path(k, cond.index),
                              lambda f, plan=plan: pickle.dump(plan, f))
                 plans.append(plan)
@@ -357,12 +365,12 @@ class Trainer:
 
     def _metrics(self, k, plans, data, kl, conditions, flights, loss, wall_s) -> dict:
         costs, crashes, rollouts = [], 0, 0
-        for group in data.rollouts:
+        for task_cost, group in zip(self.task_costs, data.rollouts, strict=True):
             for r in group:
                 rollouts += 1
                 crashes += r.crashed
                 if r.steps > 1:
-                    costs.append(float(np.mean(self.task_cost.value(r.x, r.u[:-1]))))
+                    costs.append(float(np.mean(task_cost.value(r.x, r.u[:-1]))))
         nu = np.concatenate([c.duals.nu for c in conditions])
         lam = np.concatenate([c.duals.lam for c in conditions])
         return {"iteration": k, "rollouts": rollouts, "crashes": int(crashes),

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.params import nominal_model
-from flightstack.core.world import make_world
+from flightstack.core.world import load_world
 from flightstack.processes import stop_process
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
@@ -102,16 +102,17 @@ def api_port(instance: int) -> int:
 class VehicleInstance:
     """One SITL vehicle process in lockstep, started and stopped by pid."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_path: Path):
+    def __init__(self, instance: int, config: TrainConfig, log_path: Path, world_path: Path):
         self.instance = instance
         self.config = config
         self.log_path = log_path
+        self.world_path = world_path
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> VehicleClient:
         """Start the process and connect its API link (VehicleTimeout if it never answers)."""
         cmd = [sys.executable, "-m", "flightstack", "--instance", str(self.instance),
-               "--world", self.config.task, "--model-error", self.config.model_error,
+               "--world", str(self.world_path), "--model-error", self.config.model_error,
                "--api-link", "instrumented", "--lockstep", "--no-tlog"]
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.log_path, "ab") as out:
@@ -133,12 +134,13 @@ class VehicleInstance:
 class Flyer:
     """A worker's state: its vehicle, link, model and controllers."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_dir: Path):
+    def __init__(self, instance: int, config: TrainConfig, log_dir: Path, world_path: Path):
         self.config = config
         self.params = nominal_model(config.model_error)
         self.model = Model(self.params)
-        self.task_cost = TaskCost.for_world(make_world(config.task), self.params)
-        self.vehicle = VehicleInstance(instance, config, log_dir / f"vehicle_{instance}.log")
+        self.world = load_world(world_path)
+        self.vehicle = VehicleInstance(instance, config, log_dir / f"vehicle_{instance}.log",
+                                       world_path)
         self.link: VehicleClient | None = None
         self._controllers: dict[str, object] = {}
 
@@ -160,8 +162,9 @@ class Flyer:
                 self._controllers.clear()
             with open(plan_path, "rb") as f:
                 plan = pickle.load(f)
+            task_cost = TaskCost(plan.targets, self.world, self.params.hover_speed_rad_s)
             self._controllers[plan_path] = make_controller(
-                self.config.variant, plan, self.model, self.task_cost, self.config.mpc,
+                self.config.variant, plan, self.model, task_cost, self.config.mpc,
                 self.config.steps)
         return self._controllers[plan_path]
 
@@ -200,14 +203,16 @@ class Flyer:
                              time.monotonic() - wall0)
 
 
-def worker_main(instance: int, config: TrainConfig, log_dir: str, tasks, results) -> None:
-    """A worker process: fly tasks until a None arrives or the parent dies."""
+def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: str, tasks,
+                results) -> None:
+    """A worker process: fly tasks in the world file world_path until a None arrives or the
+    parent dies."""
     die_with_parent()
     parent = os.getppid()
     logging.basicConfig(level=logging.WARNING, filename=str(Path(log_dir) / f"worker_{instance}"
                                                           ".log"),
                         format="%(asctime)s %(name)s: %(message)s", force=True)
-    flyer = Flyer(instance, config, Path(log_dir))
+    flyer = Flyer(instance, config, Path(log_dir), Path(world_path))
     try:
         while os.getppid() == parent:
             try:
@@ -230,9 +235,11 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, tasks, results
 class WorkerPool:
     """W worker processes sharing one task queue (module docstring)."""
 
-    def __init__(self, config: TrainConfig, log_dir: Path, workers: int):
+    def __init__(self, config: TrainConfig, log_dir: Path, workers: int, world_path: Path):
         self.config = config
         self.log_dir = log_dir
+        self.world_path = world_path
+        """The world file every vehicle flies (the trainer's training world)."""
         self.instances = [config.first_instance + w for w in range(workers)]
         self._ctx = mp.get_context("spawn")
         self._tasks = self._ctx.Queue()
@@ -250,8 +257,9 @@ class WorkerPool:
 
     def _spawn(self, instance: int) -> None:
         proc = self._ctx.Process(target=worker_main, name=f"rollout-worker-{instance}",
-                                 args=(instance, self.config, str(self.log_dir), self._tasks,
-                                       self._results), daemon=True)
+                                 args=(instance, self.config, str(self.log_dir),
+                                       str(self.world_path), self._tasks, self._results),
+                                 daemon=True)
         proc.start()
         self._procs[instance] = proc
 

@@ -13,7 +13,7 @@ import threading
 import time
 
 from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world
+from flightstack.core.world import make_world, save_world
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
@@ -38,7 +38,7 @@ def plan_file(tmp_path, index):
                                     STEPS)
     solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0, final_pass=True)
     path = tmp_path / f"c{index}.pkl"
-    path.write_bytes(pickle.dumps(ConditionPlan(index, solution, None)))
+    path.write_bytes(pickle.dumps(ConditionPlan(index, solution, None, targets)))
     return path
 
 
@@ -60,7 +60,8 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
                     killed.append(pid)
             threading.Thread(target=kill, daemon=True).start()
 
-    with WorkerPool(config, tmp_path / "logs", 1) as pool:
+    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+    with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
         results = pool.run(tasks, kill_during_the_second_flight)
     assert killed, "no vehicle process was found to kill"
     assert [r.ok for r in results] == [True, True, True]

@@ -87,13 +87,14 @@ def test_every_start_has_clearance(name):
 
 def test_an_infeasible_start_is_a_config_error_naming_it():
     world = make_world("cylinder")
-    inside = Condition("cylinder", 99, (5.0, 0.3, -1.5), 0.0, (1.5, 0.0, 0.0))
+    north = (1.5, 0.0, 0.0)
+    inside = Condition("cylinder", 99, (5.0, 0.3, -1.5), 0.0, north, north, 1.5)
     with pytest.raises(ConfigError, match=r"cylinder\[99\].*clearance -0.200 m < 0.5"):
         check_clearance(inside, world)
-    close = Condition("cylinder", 7, (5.0, 0.8, -1.5), 0.0, (1.5, 0.0, 0.0))  # 0.3 m away
+    close = Condition("cylinder", 7, (5.0, 0.8, -1.5), 0.0, north, north, 1.5)  # 0.3 m away
     with pytest.raises(ConfigError, match=r"cylinder\[7\]"):
         check_clearance(close, world)
-    low = Condition("hallway", 3, (0.0, 0.0, -0.2), 0.0, (1.5, 0.0, 0.0))  # 0.2 m up
+    low = Condition("hallway", 3, (0.0, 0.0, -0.2), 0.0, north, north, 1.5)  # 0.2 m up
     with pytest.raises(ConfigError, match=r"hallway\[3\]"):
         check_clearance(low, make_world("hallway"))
 

@@ -1,0 +1,75 @@
+"""The training set: the paper's conditions by default, varied starts and turned tasks."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.geometry import signed_distance
+from flightstack.core.world import make_world
+from groundstation.conditions import conditions
+from training.config import config_from_toml
+from training.starts import SITE_SPACING_M, assigned, training_set
+
+
+def test_default_lists_give_the_papers_conditions_in_the_task_world():
+    for task in ("cylinder", "hallway"):
+        world, chosen = training_set(task, range(len(conditions(task))))
+        assert world.name == task and chosen == list(conditions(task))
+        for c in chosen:
+            assert c.task_velocity_ned_m_s == (1.5, 0.0, 0.0) and c.task_altitude_m == 1.5
+
+
+def test_assigned_uses_every_value_equally_often_in_a_fixed_order():
+    a = assigned([0.0, 1.0, 2.0], 18, 0)
+    assert sorted(a.tolist()) == [0.0] * 6 + [1.0] * 6 + [2.0] * 6
+    np.testing.assert_array_equal(a, assigned([0.0, 1.0, 2.0], 18, 0))
+    assert not np.array_equal(a, assigned([0.0, 1.0, 2.0], 18, 1))  # decorrelated lists
+    assert not np.array_equal(a, np.resize([0.0, 1.0, 2.0], 18))  # not in index order
+
+
+def clearance(world, p):
+    cylinders, walls = world.obstacles_near(p[0], p[1], 20.0)
+    return signed_distance(np.asarray(p, float), cylinders, walls, world.ceiling_m, False)
+
+
+@pytest.mark.parametrize("task", ["cylinder", "hallway"])
+def test_turned_tasks_keep_each_starts_geometry_and_aim_along_the_heading(task):
+    paper = conditions(task)
+    world, varied = training_set(task, range(len(paper)), speeds_m_s=[0.0, 2.0],
+                                 altitudes_m=[1.0, 2.0], vertical_speeds_m_s=[-0.5, 0.5],
+                                 headings_deg=[-30.0, 0.0, 25.0])
+    sites = {round(c.p_ned_m[1] / SITE_SPACING_M) for c in varied}
+    assert sites == {0, 1, 2}  # one copy of the task world per heading
+    for p, c in zip(paper, varied, strict=True):
+        heading = c.yaw_rad - p.yaw_rad
+        assert round(math.degrees(heading)) in (-30, 0, 25)
+        along = np.array([math.cos(c.yaw_rad), math.sin(c.yaw_rad)])
+        speed = float(np.hypot(*c.v_ned_m_s[:2]))
+        assert speed in (pytest.approx(0.0), pytest.approx(2.0))
+        np.testing.assert_allclose(np.array(c.v_ned_m_s[:2]), speed * along, atol=1e-12)
+        assert c.v_ned_m_s[2] in (-0.5, 0.5)
+        np.testing.assert_allclose(c.task_velocity_ned_m_s, (*(1.5 * along), 0.0), atol=1e-12)
+        assert c.task_altitude_m == -c.p_ned_m[2] and c.task_altitude_m in (1.0, 2.0)
+        # The obstacles seen from the start are the paper start's, turned: same clearances at
+        # the start and 4 m ahead along the task direction.
+        for ahead_m in (0.0, 4.0):
+            here = (*(np.array(c.p_ned_m[:2]) + ahead_m * along), -1.5)
+            there = (p.p_ned_m[0] + ahead_m, p.p_ned_m[1], -1.5)
+            assert clearance(world, here) == pytest.approx(clearance(make_world(task), there))
+
+
+def test_a_varied_start_too_close_to_the_ground_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"cylinder\[\d+\].*clearance"):
+        training_set("cylinder", range(18), altitudes_m=[0.3])
+
+
+def test_the_start_lists_are_read_from_the_config():
+    config = config_from_toml("[start]\nspeeds_m_s = [0, 1.5]\nheadings_deg = [-20, 20]\n")
+    assert config.start.speeds_m_s == (0.0, 1.5) and config.start.headings_deg == (-20.0, 20.0)
+    assert config_from_toml("").start.altitudes_m == ()
+    with pytest.raises(ConfigError, match="speeds_m_s: must be >= 0"):
+        config_from_toml("[start]\nspeeds_m_s = [-1.0]\n")
+    with pytest.raises(ConfigError, match="altitudes_m: must be > 0"):
+        config_from_toml("[start]\naltitudes_m = [0.0]\n")

@@ -1,4 +1,5 @@
-"""Plots as PNG files: training progress per iteration and top-down views of flights.
+"""Plots as PNG files: training progress per iteration, top-down views of flights, and one
+test flight's path, altitude and speed.
 
 Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no display, no global
 backend switch), so plotting works headless and from any thread. Files are written through a
@@ -97,6 +98,56 @@ def plot_top_down(world: World, paths: Sequence[np.ndarray], path: str | Path,
     if paths:
         ax.legend(loc="upper right")
     ax.set_title(title or f"{world.name}: {len(paths)} flights, {sum(crashed)} crashed")
+    return _save(fig, path)
+
+
+def plot_flight(world: World, t_s: np.ndarray, p_ned_m: np.ndarray, v_ned_m_s: np.ndarray,
+                path: str | Path, title: str, crashed: bool) -> Path:
+    """One test flight: top-down path (left), altitude and speeds against time (right).
+
+    t_s (n,) is time since takeover, p_ned_m and v_ned_m_s (n, 3) local NED (the GCS link's
+    LOCAL_POSITION_NED). The title should say how the flight ended; the legends say what
+    each line is. A flight that sinks shows it in the altitude panel at once, one that meets
+    a tree or a wall ends with the red x beside it. Returns the PNG's path.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    p = np.asarray(p_ned_m, dtype=np.float64).reshape(-1, 3)
+    v = np.asarray(v_ned_m_s, dtype=np.float64).reshape(-1, 3)
+    fig = Figure(figsize=(12.0, 7.0), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.3))
+    top = fig.add_subplot(grid[:, 0])
+    height_ax = fig.add_subplot(grid[0, 1])
+    speed_ax = fig.add_subplot(grid[1, 1], sharex=height_ax)
+    north_lim, east_lim = _view(world, [p] if len(p) else [])
+    _draw_obstacles(top, world, north_lim, east_lim)
+    if len(p):
+        top.plot(p[:, 1], p[:, 0], color="tab:blue", linewidth=1.2, label="path")
+        top.plot(p[0, 1], p[0, 0], "o", color="tab:blue", markersize=4, label="takeover")
+        if crashed:
+            top.plot(p[-1, 1], p[-1, 0], "x", color="red", markersize=10, markeredgewidth=2,
+                     label="crash")
+        top.legend(loc="upper right")
+    top.set_xlim(*east_lim)
+    top.set_ylim(*north_lim)
+    top.set_aspect("equal")
+    top.set_xlabel("east (m)")
+    top.set_ylabel("north (m)")
+    top.grid(alpha=0.3)
+    height_ax.plot(t_s, -p[:, 2], color="tab:green", label="altitude above ground")
+    height_ax.axhline(0.0, color="0.3", linewidth=1.0, label="ground")
+    height_ax.set_ylabel("altitude (m)")
+    height_ax.set_ylim(bottom=min(-0.1, float(np.min(-p[:, 2], initial=0.0))))
+    height_ax.legend(loc="best")
+    height_ax.grid(alpha=0.3)
+    speed_ax.plot(t_s, np.hypot(v[:, 0], v[:, 1]), color="tab:blue",
+                  label="horizontal speed")
+    speed_ax.plot(t_s, v[:, 2], color="tab:orange", label="vertical velocity (down +)")
+    speed_ax.axhline(0.0, color="0.3", linewidth=1.0)
+    speed_ax.set_xlabel("time since takeover (s)")
+    speed_ax.set_ylabel("m/s")
+    speed_ax.legend(loc="best")
+    speed_ax.grid(alpha=0.3)
+    fig.suptitle(title)
     return _save(fig, path)
 
 

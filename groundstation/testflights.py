@@ -11,8 +11,10 @@ only), then the onboard deploy process with ``--takeover``, flying until a crash
 ``CRASH: … t=…`` report (simulated time since boot) minus the takeover stamp; a flight that
 does not crash counts the full duration (censored, as in the paper's protocol).
 
-Output in DIR: a table per flight with the mean ± std, ``evaluation.json``, the vehicles'
-``.tlog``s, each flight's deploy timing JSON, and a top-down PNG per world.
+Output in DIR: a table per flight with the mean ± std, ``evaluation.json`` (per flight also
+how it ended — ground, tree, wall —, its path length, mean sink rate and altitude range,
+from the GCS link's telemetry: groundstation/track.py), the vehicles' ``.tlog``s, each
+flight's deploy timing JSON, and a PNG per flight of its path, altitude and speed.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import logging
 import math
 import os
 import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -31,7 +34,6 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
@@ -41,10 +43,11 @@ from flightstack.core.policyfile import PolicyFileError, check_policy_model  # n
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.operator import command  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
-from flightstack.plots import plot_top_down  # noqa: E402
+from flightstack.plots import plot_flight, plot_top_down  # noqa: E402
 from flightstack.processes import free_udp_port, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
+from groundstation.track import CAUSES, Track, crash_cause, read_track  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +63,7 @@ WALL_PER_SIM_S = 2.0
 """Wall-clock allowance per simulated second before a flight is abandoned (lockstep runs
 ~50x faster than real time; this only catches a hung process)."""
 _CRASH_T = re.compile(r"t=([0-9.]+) s")
+_CRASH_AT = re.compile(r"n=(?P<n>-?[0-9.]+) e=(?P<e>-?[0-9.]+) alt=(?P<alt>-?[0-9.]+)")
 
 
 @dataclass(frozen=True)
@@ -94,8 +98,15 @@ class FlightResult:
     """Takeover to crash (simulated), or max_duration_s without a crash."""
     crash_text: str
     end_reason: str
-    distance_m: float
+    cause: str
+    """How it ended: one of groundstation.track.CAUSES."""
+    path_length_m: float
     """Horizontal path length flown."""
+    sink_rate_m_s: float
+    """Mean descent rate from takeover to the end (negative: it climbed)."""
+    altitude_min_m: float
+    altitude_max_m: float
+    """Altitude range over the flight."""
     tlog: str
     timing_json: str
 
@@ -146,15 +157,6 @@ def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.Comple
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 
 
-def flight_path(tlog: Path) -> list[tuple[float, float, float]]:
-    """(north, east, down) of every LOCAL_POSITION_NED in a GCS-link tlog."""
-    reader = mavutil.mavlink_connection(str(tlog))
-    points = []
-    while (msg := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
-        points.append((msg.x, msg.y, msg.z))
-    return points
-
-
 def duration_of(report: dict, max_duration_s: float) -> tuple[bool, float, str, str]:
     """(crashed, duration s, crash text, end reason) from the deploy process's JSON report.
 
@@ -172,11 +174,13 @@ def duration_of(report: dict, max_duration_s: float) -> tuple[bool, float, str, 
     return True, crash_s - takeover_s, text, reason
 
 
-def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
-    """One test flight (module docstring) and its path."""
+def fly(config: EvaluationConfig, index: int,
+        start: StartState | None = None) -> tuple[FlightResult, Track]:
+    """One test flight (module docstring) and its track; start overrides flight_start."""
     world, seed = flight_world(config, index)
     stem = f"flight_{index:02d}_{world.name}_s{seed}"
     tlog_dir = config.out / "tlogs" / stem
+    shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
     gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
     vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
@@ -184,7 +188,7 @@ def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
     try:
         if gcs.wait_heartbeat(timeout=60) is None:
             raise TimeoutError(f"no heartbeat from the vehicle of flight {index}")
-        place_at_start(gcs, flight_start(config, world, index), 1 + config.instance)
+        place_at_start(gcs, start or flight_start(config, world, index), 1 + config.instance)
         result = run_deploy(config, timing_json)
         if result.returncode not in (0, 1) or not timing_json.is_file():
             # 0: flew the full duration, 1: the flight ended in a crash (deploy's exit codes)
@@ -196,25 +200,32 @@ def fly(config: EvaluationConfig, index: int) -> tuple[FlightResult, list]:
     report = json.loads(timing_json.read_text())
     crashed, duration, crash_text, reason = duration_of(report, config.max_duration_s)
     tlog = next(iter(sorted(tlog_dir.glob("*_gcs.tlog"))), None)
-    path = flight_path(tlog) if tlog is not None else []
-    distance = sum(math.dist(a[:2], b[:2]) for a, b in zip(path, path[1:], strict=False))
+    track = read_track(tlog, int(report["takeover"]["time_usec"]))
+    end = _CRASH_AT.search(crash_text)
+    where = ((float(end["n"]), float(end["e"]), -float(end["alt"])) if end
+             else track.p_ned_m[-1] if len(track.t_s) else (0.0, 0.0, 0.0))
+    low, high = track.altitude_range_m
     return FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
-                        distance, str(tlog), str(timing_json)), path
+                        crash_cause(crash_text, world, where), track.path_length_m,
+                        track.sink_rate_m_s, low, high, str(tlog), str(timing_json)), track
 
 
 def table(results: list[FlightResult]) -> str:
     """Per-flight rows and the mean ± std of the duration."""
-    lines = [f"{'flight':>6} {'world':<18} {'seed':>5} {'duration s':>11} {'distance m':>11}  "
-             f"outcome"]
+    lines = [f"{'flight':>6} {'world':<18} {'seed':>5} {'duration s':>11} {'path m':>7} "
+             f"{'sink m/s':>9} {'altitude m':>11}  outcome"]
     for r in results:
-        outcome = (r.crash_text.removeprefix("CRASH: ") if r.crashed
+        outcome = (f"{r.cause}: {r.crash_text.removeprefix('CRASH: ')}" if r.crashed
                    else f"no crash ({r.end_reason})")
         lines.append(f"{r.index:>6} {r.world:<18} {r.seed:>5} {r.duration_s:>11.1f} "
-                     f"{r.distance_m:>11.1f}  {outcome}")
+                     f"{r.path_length_m:>7.1f} {r.sink_rate_m_s:>9.3f} "
+                     f"{r.altitude_min_m:>5.2f}-{r.altitude_max_m:<5.2f}  {outcome}")
     durations = [r.duration_s for r in results]
     spread = statistics.stdev(durations) if len(durations) > 1 else 0.0
+    causes = ", ".join(f"{sum(r.cause == c for r in results)} {c}" for c in CAUSES
+                       if any(r.cause == c for r in results))
     lines.append(f"mean ± std duration: {statistics.mean(durations):.1f} ± {spread:.1f} s over "
-                 f"{len(results)} flights ({sum(r.crashed for r in results)} crashed)")
+                 f"{len(results)} flights ({causes})")
     return "\n".join(lines)
 
 
@@ -225,22 +236,24 @@ def run(config: EvaluationConfig) -> dict:
     except PolicyFileError as exc:
         raise ConfigError(str(exc)) from exc
     config.out.mkdir(parents=True, exist_ok=True)
-    results, paths = [], []
+    results, tracks = [], []
     for index in range(config.flights):
-        result, path = fly(config, index)
+        result, track = fly(config, index)
         results.append(result)
-        paths.append(path)
+        tracks.append(track)
         log.info("flight %d: %.1f s, %s", index, result.duration_s,
                  result.crash_text or "no crash")
         print(f"flight {index + 1}/{config.flights}: {result.duration_s:.1f} s "
               f"{'crash' if result.crashed else 'no crash'}", file=sys.stderr)
-    pngs = _plots(config, results, paths)
+    pngs = _plots(config, results, tracks)
     durations = [r.duration_s for r in results]
     summary = {"config": {k: str(v) for k, v in asdict(config).items()},
                "flights": [asdict(r) for r in results],
                "duration_mean_s": statistics.mean(durations),
                "duration_std_s": statistics.stdev(durations) if len(durations) > 1 else 0.0,
-               "crashes": sum(r.crashed for r in results), "plots": pngs}
+               "crashes": sum(r.crashed for r in results),
+               "causes": {c: sum(r.cause == c for r in results) for c in CAUSES},
+               "plots": pngs}
     (config.out / "evaluation.json").write_text(json.dumps(summary, indent=2))
     print(table(results))
     print(f"JSON: {config.out / 'evaluation.json'}\nplots: {', '.join(pngs)}\n"
@@ -248,20 +261,24 @@ def run(config: EvaluationConfig) -> dict:
     return summary
 
 
-def _plots(config: EvaluationConfig, results: list[FlightResult], paths: list) -> list[str]:
-    """One PNG per world: a file world gets every flight, a generated one its own flight."""
+def _plots(config: EvaluationConfig, results: list[FlightResult],
+           tracks: list[Track]) -> list[str]:
+    """One PNG per flight (path, altitude and speed; plots.plot_flight) and, for a world
+    file, one top-down PNG of every flight together."""
+    pngs = []
+    for r, track in zip(results, tracks, strict=True):
+        world, _ = flight_world(config, r.index)
+        out = config.out / f"flight_{r.index:02d}_{world.name}_s{r.seed}.png"
+        ending = f"crashed: {r.cause}" if r.crashed else "no crash"
+        title = (f"{config.policy.name} in {world.name} seed {r.seed}: {r.duration_s:.1f} s, "
+                 f"{ending}; sink {r.sink_rate_m_s:+.3f} m/s")
+        plot_flight(world, track.t_s, track.p_ned_m, track.v_ned_m_s, out, title, r.crashed)
+        pngs.append(str(out))
     if config.world not in GENERATED_WORLDS:
         world, _ = flight_world(config, 0)
         out = config.out / f"{world.name}.png"
-        plot_top_down(world, [np.asarray(p) for p in paths], out,
+        plot_top_down(world, [t.p_ned_m for t in tracks], out,
                       f"{config.policy.name} in {world.name}", [r.crashed for r in results])
-        return [str(out)]
-    pngs = []
-    for r, p in zip(results, paths, strict=True):
-        world, _ = flight_world(config, r.index)
-        out = config.out / f"flight_{r.index:02d}_{world.name}_s{r.seed}.png"
-        plot_top_down(world, [np.asarray(p)], out,
-                      f"{world.name} seed {r.seed}: {r.duration_s:.1f} s", [r.crashed])
         pngs.append(str(out))
     return pngs
 

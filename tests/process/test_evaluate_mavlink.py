@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 from groundstation.testflights import EvaluationConfig, run
+from groundstation.track import CAUSES
 from tests.process.training_harness import free_instances
 from training.evaluate import evaluate_conditions, onnx_policy
 
@@ -37,5 +38,13 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     assert len(list(tmp_path.glob("flight_*_forest_s*.png"))) == 2
     assert len(list((tmp_path / "tlogs").rglob("*.tlog"))) >= 2
     for f in summary["flights"]:
-        assert 0.0 < f["duration_s"] <= 8.0 and f["distance_m"] > 5.0
+        assert 0.0 < f["duration_s"] <= 8.0 and f["path_length_m"] > 5.0
+        assert f["cause"] == ("none" if not f["crashed"] else f["cause"]) in CAUSES
+        assert f["altitude_min_m"] <= 1.5 + 0.05 and f["altitude_max_m"] >= 1.5 - 0.05
+        assert abs(f["sink_rate_m_s"]) < 1.5 / 8.0 + 0.2  # at most the whole height in 8 s
+    assert sum(saved["causes"].values()) == 2
     assert "mean ± std duration" in capsys.readouterr().out
+    # A second run into the same folder reads its own tlogs, not the first run's.
+    again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
+                                 instance=free_instances(1), seed=5))
+    assert again["flights"][0]["path_length_m"] < summary["flights"][0]["path_length_m"]

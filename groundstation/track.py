@@ -1,0 +1,94 @@
+"""What a test flight did, from the vehicle's GCS-link telemetry: path, height, speed, cause.
+
+A deployed policy never sees position; the evaluator reads it afterwards from the GCS link's
+``.tlog`` (LOCAL_POSITION_NED at its stream rate), as a person with QGroundControl would. From
+that track come the figures that tell a sinking policy from one that meets a tree: the mean
+sink rate, the altitude range and the path length, and the crash's cause.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from flightstack.core.geometry import signed_distance
+from flightstack.core.world import World
+
+CAUSES = ("none", "ground", "tree", "wall", "above the obstacles", "other")
+"""How a flight ended: no crash, or what it crashed into."""
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """Time (n,) s since takeover, positions (n, 3) and velocities (n, 3), local NED."""
+
+    t_s: np.ndarray
+    p_ned_m: np.ndarray
+    v_ned_m_s: np.ndarray
+
+    @property
+    def altitude_m(self) -> np.ndarray:
+        """Height above the ground (n,)."""
+        return -self.p_ned_m[:, 2]
+
+    @property
+    def horizontal_speed_m_s(self) -> np.ndarray:
+        """Speed over the ground (n,)."""
+        return np.hypot(self.v_ned_m_s[:, 0], self.v_ned_m_s[:, 1])
+
+    @property
+    def path_length_m(self) -> float:
+        """Horizontal length of the path flown."""
+        steps = np.diff(self.p_ned_m[:, :2], axis=0)
+        return float(np.sum(np.hypot(steps[:, 0], steps[:, 1])))
+
+    @property
+    def sink_rate_m_s(self) -> float:
+        """Mean descent rate: altitude lost per second over the flight (negative: climbed)."""
+        if len(self.t_s) < 2 or self.t_s[-1] <= self.t_s[0]:
+            return 0.0
+        return float((self.altitude_m[0] - self.altitude_m[-1]) / (self.t_s[-1] - self.t_s[0]))
+
+    @property
+    def altitude_range_m(self) -> tuple[float, float]:
+        """(lowest, highest) altitude; NaNs for an empty track."""
+        if len(self.t_s) == 0:
+            return math.nan, math.nan
+        return float(self.altitude_m.min()), float(self.altitude_m.max())
+
+
+def read_track(tlog: Path | None, takeover_usec: int) -> Track:
+    """The LOCAL_POSITION_NED messages of a GCS-link tlog from the takeover on (empty if none)."""
+    rows = []
+    if tlog is not None:
+        reader = mavutil.mavlink_connection(str(tlog))
+        while (msg := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
+            t_s = (msg.time_boot_ms * 1000 - takeover_usec) * 1e-6
+            if t_s >= 0.0:
+                rows.append((t_s, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+    a = np.array(rows, dtype=np.float64).reshape(-1, 7)
+    return Track(a[:, 0], a[:, 1:4], a[:, 4:7])
+
+
+def crash_cause(crash_text: str, world: World, p_ned_m) -> str:
+    """One of CAUSES from the vehicle's ``CRASH: …`` text ('' = no crash) and where it ended.
+
+    An obstacle hit is a tree or a wall by which is nearer to the final position.
+    """
+    if not crash_text:
+        return "none"
+    if "ground" in crash_text or "hard landing" in crash_text:
+        return "ground"
+    if "above the obstacles" in crash_text:
+        return "above the obstacles"
+    if "obstacle" not in crash_text:
+        return "other"
+    p = np.asarray(p_ned_m, dtype=np.float64)
+    cylinders, walls = world.obstacles_near(p[0], p[1], 3.0)
+    to_tree = signed_distance(p, cylinders, np.empty((0, 6)), np.inf, False)
+    to_wall = signed_distance(p, np.empty((0, 4)), walls, np.inf, False)
+    return "tree" if to_tree <= to_wall else "wall"

@@ -17,6 +17,8 @@ SUBCOMMANDS = {
     "export": ("training.exportcli", "export a run's policy to ONNX"),
     "deploy": ("deploy.cli", "fly an ONNX policy onboard from sensor messages only"),
     "evaluate": ("groundstation.testflights", "the paper's test flights of a deployed policy"),
+    "robustness": ("groundstation.robustness", "a deployed policy's takeovers from a grid of "
+                   "start states"),
     "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }
@@ -26,7 +28,7 @@ SUBCOMMANDS = {
 def usage() -> str:
     """The help text listing the subcommands."""
     lines = ["usage: mpcgps COMMAND [ARGS...]", "", "commands:"]
-    lines += [f"  {name:<10} {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
+    lines += [f"  {name:<11} {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
     return "\n".join(lines)
 
 

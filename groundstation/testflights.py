@@ -229,13 +229,26 @@ def table(results: list[FlightResult]) -> str:
     return "\n".join(lines)
 
 
-def run(config: EvaluationConfig) -> dict:
-    """Fly every flight; print the table; write the JSON and the PNGs."""
+def check_evaluation(config: EvaluationConfig) -> None:
+    """ConfigError for what would fail only after vehicles start: a policy deploy refuses, an
+    unknown world, a sensor-noise scale the vehicle refuses, an instance out of range; then
+    the output folder is made."""
     try:
         check_policy_model(config.policy)  # what deploy would refuse, refused before flying
     except PolicyFileError as exc:
         raise ConfigError(str(exc)) from exc
+    world_by_name_or_file(config.world, config.seed)
+    refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", config.sensor_noise)
+    if refused:
+        raise ConfigError(f"--sensor-noise: {refused}")
+    if not 0 <= config.instance <= 254:
+        raise ConfigError(f"--instance must be in 0..254 (system id 1+I), got {config.instance}")
     config.out.mkdir(parents=True, exist_ok=True)
+
+
+def run(config: EvaluationConfig) -> dict:
+    """Fly every flight; print the table; write the JSON and the PNGs."""
+    check_evaluation(config)
     results, tracks = [], []
     for index in range(config.flights):
         result, track = fly(config, index)
@@ -303,18 +316,12 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(name)s: %(message)s")
     if args.flights < 1 or not args.max_duration > 0:
         p.error("--flights must be >= 1 and --max-duration > 0")
-    if not 0 <= args.instance <= 254:
-        p.error(f"--instance must be in 0..254 (system id 1+I), got {args.instance}")
-    refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", args.sensor_noise)
-    if refused:
-        p.error(f"--sensor-noise: {refused}")
     if args.starts and args.flights > len(conditions(args.starts)):
         p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
                               args.model_error, args.sensor_noise, args.seed, args.out,
                               args.instance, args.starts)
     try:
-        world_by_name_or_file(config.world, config.seed)
         run(config)
     except ConfigError as exc:
         print(f"mpcgps evaluate: {exc}", file=sys.stderr)

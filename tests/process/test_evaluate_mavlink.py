@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from groundstation.robustness import grid
+from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
 from groundstation.track import CAUSES
 from tests.process.training_harness import free_instances
@@ -48,3 +50,18 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
                                  instance=free_instances(1), seed=5))
     assert again["flights"][0]["path_length_m"] < summary["flights"][0]["path_length_m"]
+
+
+def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsys):
+    starts = grid([0.0, 2.0], [1.5], [20.0], [0.0])
+    config = EvaluationConfig(POLICY, "forest", len(starts), 3.0, out=tmp_path,
+                              instance=free_instances(1), seed=3)
+    summary = robustness(config, starts)
+    flights = summary["flights"]
+    assert [f["speed_m_s"] for f in flights] == [0.0, 2.0]
+    assert [f["seed"] for f in flights] == [3, 4]
+    # Each flight took over at its own grid start: the faster one covers more ground.
+    assert flights[1]["path_length_m"] > flights[0]["path_length_m"] + 1.0
+    assert summary["all"]["flights"] == 2 and set(summary["axes"]) == {"speed_m_s"}
+    assert json.loads((tmp_path / "robustness.json").read_text())["all"] == summary["all"]
+    assert "all starts" in capsys.readouterr().out

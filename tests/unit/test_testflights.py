@@ -3,10 +3,13 @@ from a deploy report, and the bad input refused before any process starts."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from flightstack.core.errors import ConfigError
 from flightstack.server import SitlConfig, SitlServer
+from groundstation.robustness import main as robustness_main
 from groundstation.testflights import duration_of, main
 
 TAKEOVER_USEC = 3_150_000
@@ -47,10 +50,23 @@ def test_a_corrupt_policy_is_refused_with_exit_2_before_flying(tmp_path, capsys)
 
 @pytest.mark.parametrize("args", [["--sensor-noise", "20"], ["--sensor-noise", "nan"],
                                   ["--instance", "300"]])
-def test_out_of_range_arguments_exit_2(tmp_path, args):
-    with pytest.raises(SystemExit) as exit_:
-        main(["--policy", str(tmp_path / "p.onnx"), "--world", "forest", *args])
-    assert exit_.value.code == 2
+def test_out_of_range_arguments_exit_2_naming_the_flag(tmp_path, args, capsys):
+    policy = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
+    assert main(["--policy", str(policy), "--world", "forest", "--out", str(tmp_path),
+                 *args]) == 2
+    assert args[0] in capsys.readouterr().err
+    assert not (tmp_path / "tlogs").exists()
+
+
+def test_robustness_refuses_a_bad_policy_and_bad_axes_with_exit_2(tmp_path, capsys):
+    bad = tmp_path / "policy.onnx"
+    bad.write_bytes(b"not onnx")
+    assert robustness_main(["--policy", str(bad), "--out", str(tmp_path)]) == 2
+    assert "policy.onnx" in capsys.readouterr().err
+    for axis in (["--speeds", "1,x"], ["--altitudes", "0"], ["--headings", "nan"]):
+        with pytest.raises(SystemExit) as exit_:
+            robustness_main(["--policy", str(bad), *axis])
+        assert exit_.value.code == 2
 
 
 def test_the_vehicle_refuses_a_sensor_noise_out_of_its_parameters_range():

@@ -156,6 +156,11 @@ class CostWeights:
     """Weight of |u − u_hover|², per (rad/s)²."""
     w_obstacle: float = 1.0e4
     """Slope of the hinge max(d_safe − signed_distance(p), 0), per m."""
+    w_vertical_velocity: float = 1.0e3
+    """Weight of the vertical part (v_d − v*_d)², per (m/s)²; the paper has one velocity
+    weight (w_velocity) for all three. A policy whose observation holds no altitude keeps its
+    height only through its answer to vertical velocity: this weight sets how stiff the
+    controllers it imitates make that answer (docs/results.md, issue E)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -165,15 +170,21 @@ class CostWeights:
 
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> CostWeights:
-        """Read the [cost] table of an iris_plus.toml; None reads the packaged copy."""
+        """Read the [cost] table of an iris_plus.toml; None reads the packaged copy.
+
+        Every paper weight is required; w_vertical_velocity is optional (the paper's value:
+        w_velocity)."""
         data, source = read_iris_toml(path)
         table = data.get("cost")
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: missing table [cost]")
+        table = dict(table)
         names = [f.name for f in fields(cls)]
         for key in table:
             if key not in names:
                 raise ConfigError(f"{source}: unknown key '{key}' in [cost]")
+        if "w_vertical_velocity" not in table and "w_velocity" in table:
+            table["w_vertical_velocity"] = table["w_velocity"]
         for name in names:
             if name not in table:
                 raise ConfigError(f"{source}: missing key '{name}' in [cost]")
@@ -183,7 +194,8 @@ class CostWeights:
             raise ConfigError(f"{source}: {exc}") from exc
 
     def packed(self) -> np.ndarray:
-        """(w_velocity, w_height, w_attitude, w_body_rate, w_control, w_obstacle) as (6,)."""
+        """(w_velocity, w_height, w_attitude, w_body_rate, w_control, w_obstacle,
+        w_vertical_velocity) as (7,)."""
         return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
 
 
@@ -278,7 +290,7 @@ def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylin
     """
     steps = U.shape[0]
     n = steps + 1
-    w_v, w_z, w_q, w_w, w_u, w_o = w[0], w[1], w[2], w[3], w[4], w[5]
+    w_v, w_z, w_q, w_w, w_u, w_o, w_vd = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
     costs = np.zeros(n)
     m = n if derivatives else 0
     k = steps if derivatives else 0
@@ -295,10 +307,11 @@ def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylin
         # velocity
         for i in range(3):
             e = x[3 + i] - v_star[i]
-            cost += w_v * e * e
+            w_i = w_vd if i == 2 else w_v
+            cost += w_i * e * e
             if derivatives:
-                lx[t, 3 + i] = 2.0 * w_v * e
-                lxx[t, 3 + i, 3 + i] = 2.0 * w_v
+                lx[t, 3 + i] = 2.0 * w_i * e
+                lxx[t, 3 + i, 3 + i] = 2.0 * w_i
         # height (NED z)
         e = x[2] - z_star
         cost += w_z * e * e

@@ -2,7 +2,7 @@
 
 A config file has top-level keys for the experiment (task, model error, variant, N, M, T, K,
 workers) and one table per part: ``[mpc]``, ``[policy]``, ``[duals]``, ``[prior]``,
-``[start]``. Every key is optional (the defaults are the paper's settings, reference
+``[start]``, ``[cost]``. Every key is optional (the defaults are the paper's settings, reference
 gps_algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
 ConfigError naming the file and the field. ``to_toml`` writes a complete, reloadable copy
 (the run folder's ``config.toml``, DESIGN §5).
@@ -21,6 +21,7 @@ from pathlib import Path
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS
 from groundstation.conditions import CONDITION_WORLDS, conditions
+from groundstation.cost import CostWeights
 from training.linearization import PriorSettings
 
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
@@ -127,6 +128,8 @@ class TrainConfig:
     """[prior]"""
     start: StartSettings = field(default_factory=StartSettings)
     """[start]"""
+    cost: CostWeights = field(default_factory=CostWeights)
+    """[cost]: the task cost's weights (paper §V-A; groundstation.cost.CostWeights)."""
 
     def condition_indices(self) -> tuple[int, ...]:
         """The conditions trained on: all, or N evenly spaced ones."""

@@ -114,7 +114,7 @@ class Trainer:
         self.targets = [TaskTargets.along(c.task_velocity_ned_m_s, c.task_altitude_m,
                                           self.world.task.d_safe_m) for c in self.conditions]
         """Each condition's task targets."""
-        self.task_costs = [TaskCost(t, self.world, self.params.hover_speed_rad_s)
+        self.task_costs = [TaskCost(t, self.world, self.params.hover_speed_rad_s, config.cost)
                            for t in self.targets]
         self.timings: dict[str, float] = {}
 

@@ -162,7 +162,8 @@ class Flyer:
                 self._controllers.clear()
             with open(plan_path, "rb") as f:
                 plan = pickle.load(f)
-            task_cost = TaskCost(plan.targets, self.world, self.params.hover_speed_rad_s)
+            task_cost = TaskCost(plan.targets, self.world, self.params.hover_speed_rad_s,
+                                 self.config.cost)
             self._controllers[plan_path] = make_controller(
                 self.config.variant, plan, self.model, task_cost, self.config.mpc,
                 self.config.steps)

@@ -61,3 +61,11 @@ def test_fewer_conditions_are_spread_over_the_set():
     assert config_from_toml("conditions = 2").condition_indices() == (0, 17)
     assert config_from_toml("task = 'hallway'\nconditions = 0").condition_indices() == tuple(
         range(6))
+
+
+def test_the_cost_table_sets_the_task_costs_weights():
+    config = config_from_toml("[cost]\nw_vertical_velocity = 2e4\n")
+    assert config.cost.w_vertical_velocity == 2e4 and config.cost.w_velocity == 1e3
+    assert config_from_toml(to_toml(config)) == config
+    with pytest.raises(ConfigError, match="w_control"):
+        config_from_toml("[cost]\nw_control = -1.0\n")

@@ -110,6 +110,10 @@ def fd_control_gradient(term, X, U, t, h=1e-4):
 
 
 def task_cost(world=CYLINDER, **weights):
+    """The task cost with some weights replaced; w_velocity sets the vertical one too unless
+    w_vertical_velocity is given (the paper's single velocity weight)."""
+    if "w_velocity" in weights:
+        weights.setdefault("w_vertical_velocity", weights["w_velocity"])
     return TaskCost.for_world(world, PARAMS, replace(CostWeights(), **weights))
 
 
@@ -122,9 +126,19 @@ def state(p=(0.0, 0.0, -1.5), v=(1.5, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), w=(0.0,
 
 def test_weights_are_the_papers_and_match_the_toml():
     expected = CostWeights(w_velocity=1e3, w_height=500.0, w_attitude=1e4, w_body_rate=250.0,
-                           w_control=0.5, w_obstacle=1e4)
+                           w_control=0.5, w_obstacle=1e4, w_vertical_velocity=1e3)
     assert CostWeights() == expected
-    assert CostWeights.from_toml() == expected
+    assert CostWeights.from_toml() == expected  # the toml has no w_vertical_velocity
+
+
+def test_the_vertical_velocity_weight_weighs_only_the_vertical_error():
+    cost = task_cost(w_height=0.0, w_attitude=0.0, w_body_rate=0.0, w_control=0.0,
+                     w_obstacle=0.0, w_vertical_velocity=5e4)
+    X = np.array([state(v=(1.5 + 0.1, 0.0, 0.0)), state(v=(1.5, 0.0, 0.1))])
+    U = np.full((1, 4), PARAMS.hover_speed_rad_s)
+    assert cost.value(X, U) == pytest.approx([1e3 * 0.01, 5e4 * 0.01])
+    e = cost.expand(X, U)
+    assert e.lxx[0, 3, 3] == pytest.approx(2e3) and e.lxx[1, 5, 5] == pytest.approx(1e5)
 
 
 def test_weights_reject_unknown_missing_and_negative(tmp_path):

@@ -9,13 +9,9 @@ autopilot PX4).
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 
-PARAM_TYPE_INT32 = 6
-"""MAV_PARAM_TYPE_INT32."""
-PARAM_TYPE_REAL32 = 9
-"""MAV_PARAM_TYPE_REAL32."""
+from flightstack.core import codec
 
 
 @dataclass(frozen=True)
@@ -108,14 +104,11 @@ class ParameterTable:
     def wire_value(self, name: str) -> tuple[float, int]:
         """(param_value, param_type) as sent in PARAM_VALUE (INT32 bytewise, PX4 style)."""
         spec = self.specs[self._index[name]]
-        if spec.integer:
-            as_float = struct.unpack("<f", struct.pack("<i", int(self.values[name])))[0]
-            return as_float, PARAM_TYPE_INT32
-        return self.values[name], PARAM_TYPE_REAL32
+        return codec.param_to_wire(self.values[name], spec.integer)
 
     def from_wire(self, name: str, param_value: float, param_type: int) -> float:
         """Decode a PARAM_SET value: INT32 bytewise when the parameter is an integer."""
         i = self.index(name)
-        if i >= 0 and self.specs[i].integer and param_type in (1, 2, 3, 4, 5, 6):
-            return float(struct.unpack("<i", struct.pack("<f", param_value))[0])
+        if i >= 0 and self.specs[i].integer:
+            return codec.param_from_wire(param_value, param_type)
         return float(param_value)

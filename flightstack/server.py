@@ -556,6 +556,9 @@ class SitlServer:
             return f"Reset inside or touching an obstacle (clearance {clearance:.2f} m)"
         self.vehicle.reset(p_ned_m, yaw_rad, v_ned_m_s)
         self.autopilot.on_reset()
+        # The episode's sensor noise depends on SIM_SEED alone, not on what came before it
+        # (a vehicle that flew other episodes, or waited a while, draws the same sequence).
+        self.sensors.rng = np.random.default_rng(int(self.params["SIM_SEED"]))
         self._sample()
         self._say(6, f"Reset to n={p_ned_m[0]:.2f} e={p_ned_m[1]:.2f} d={p_ned_m[2]:.2f}")
         return ""

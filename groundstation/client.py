@@ -66,8 +66,9 @@ _ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 _ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+_ID_PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
 DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_HEARTBEAT,
-                         _ID_TEXT, _ID_ACK))
+                         _ID_TEXT, _ID_ACK, _ID_PARAM_VALUE))
 """The only message ids this client decodes; all others are skipped by their header."""
 _ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE)
 
@@ -240,6 +241,8 @@ class VehicleClient:
         self._frames: deque[Frame] = deque()
         self._last_stamp: int | None = None
         self._acks: dict[int, int] = {}
+        self._param_values: dict[str, float] = {}
+        """The last PARAM_VALUE of each parameter name, decoded (INT32 PX4-bytewise)."""
         self._texts_in = codec.StatusTextAssembler()
         self._heartbeat_seen = False
 
@@ -439,6 +442,10 @@ class VehicleClient:
         elif msg_id == _ID_ACK:
             if msg.target_system in (0, self._source_system):
                 self._acks[msg.command] = msg.result
+        elif msg_id == _ID_PARAM_VALUE:
+            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) \
+                else bytes(msg.param_id).rstrip(b"\x00").decode(errors="replace")
+            self._param_values[name] = codec.param_from_wire(msg.param_value, msg.param_type)
 
     def _text(self, msg) -> None:
         """STATUSTEXT: whole, or the last chunk of a longer text (codec.StatusTextAssembler)."""
@@ -517,6 +524,27 @@ class VehicleClient:
                 attempt += 1
                 resend_at = time.monotonic() + codec.COMMAND_RESEND_S
             self._receive_until(deadline, f"COMMAND_ACK of command {cmd}", wake_at=resend_at)
+
+    def set_parameter(self, name: str, value: float, integer: bool,
+                      timeout_s: float = COMMAND_TIMEOUT_S) -> None:
+        """PARAM_SET, sent again every ``codec.COMMAND_RESEND_S`` until the vehicle's
+        PARAM_VALUE echo shows the value (PX4's parameter protocol; an integer goes INT32
+        bytewise). Raises VehicleError if the echo shows another value (refused), and
+        VehicleTimeout / VehicleLost as ``command`` does."""
+        self._param_values.pop(name, None)
+        deadline = time.monotonic() + timeout_s
+        resend_at = 0.0
+        while True:
+            echoed = self._param_values.get(name)
+            if echoed is not None:
+                if echoed != value:
+                    raise VehicleError(f"vehicle {self.system_id} refused {name} = {value:g} "
+                                       f"(it holds {echoed:g})")
+                return
+            if time.monotonic() >= resend_at:
+                self._send(codec.param_set(self.system_id, name, value, integer))
+                resend_at = time.monotonic() + codec.COMMAND_RESEND_S
+            self._receive_until(deadline, f"PARAM_VALUE of {name}", wake_at=resend_at)
 
     def _send(self, msg) -> None:
         """Pack a pymavlink message, send it to the vehicle, log."""

@@ -191,8 +191,9 @@ class Trainer:
                 bar.update(1, cost=solution.cost)
         return plans
 
-    def start_states(self, k: int, cond) -> list[tuple[StartState, int]]:
-        """M draws x_1 ~ p_i(x_1) around the condition's start, with their noise seeds."""
+    def start_states(self, k: int, cond) -> list[tuple[StartState, int, int]]:
+        """M draws x_1 ~ p_i(x_1) around the condition's start, with the seeds of their action
+        noise and of their sensor noise."""
         starts = []
         s = self.config.start
         for j in range(self.config.samples):
@@ -200,15 +201,15 @@ class Trainer:
             p = np.asarray(cond.p_ned_m) + rng.normal(0.0, s.position_std_m, 3)
             v = np.asarray(cond.v_ned_m_s) + rng.normal(0.0, s.velocity_std_m_s, 3)
             starts.append((StartState(tuple(p), cond.yaw_rad, tuple(v)),
-                           int(rng.integers(2 ** 31))))
+                           int(rng.integers(2 ** 31)), int(rng.integers(2 ** 31))))
         return starts
 
     def rollout_phase(self, k: int, plans: list[ConditionPlan], pool: WorkerPool) -> IterationData:
         """N × M rollouts on the worker pool; the rollouts loaded back, per condition."""
         tasks = []
         for cond in self.conditions:
-            for j, (start, seed) in enumerate(self.start_states(k, cond)):
-                tasks.append(RolloutTask(k, cond.index, j, start, seed,
+            for j, (start, seed, sensor_seed) in enumerate(self.start_states(k, cond)):
+                tasks.append(RolloutTask(k, cond.index, j, start, seed, sensor_seed,
                                          str(self.run.plan_path(k, cond.index)),
                                          str(self.run.rollout_path(k, cond.index, j))))
         crashes = 0

@@ -67,6 +67,8 @@ class RolloutTask:
     """x_1 ~ p_i(x_1), drawn by the trainer."""
     seed: int
     """Seeds the action noise of this flight."""
+    sensor_seed: int
+    """The vehicle's SIM_SEED for this flight: its sensor noise (0 .. 2**31 - 1)."""
     plan_path: str
     """Pickled ConditionPlan of the condition and iteration."""
     out_path: str
@@ -182,6 +184,7 @@ class Flyer:
                 if self.link is None or not self.vehicle.alive():
                     self._restart()
                 self.link.drain()
+                self.link.set_parameter("SIM_SEED", task.sensor_seed, integer=True)
                 self.link.log_to(out.with_suffix(".tlog"))
                 rollout = fly_episode(self.link, self.controller(task.plan_path), task.start,
                                       self.config.steps, np.random.default_rng(task.seed),

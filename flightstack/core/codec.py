@@ -144,6 +144,35 @@ def command_long(target_system: int, cmd: int, params, attempt: int):
     return mavlink.MAVLink_command_long_message(target_system, 1, cmd, min(attempt, 255), *p)
 
 
+PARAM_TYPE_INT32 = 6
+"""MAV_PARAM_TYPE_INT32."""
+PARAM_TYPE_REAL32 = 9
+"""MAV_PARAM_TYPE_REAL32."""
+_INTEGER_PARAM_TYPES = (1, 2, 3, 4, 5, 6)
+"""MAV_PARAM_TYPE_UINT8 .. INT32: their param_value carries the integer's bytes (PX4)."""
+
+
+def param_to_wire(value: float, integer: bool) -> tuple[float, int]:
+    """(param_value, param_type) of a parameter: an integer INT32 bytewise, PX4 style."""
+    if integer:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0], PARAM_TYPE_INT32
+    return float(value), PARAM_TYPE_REAL32
+
+
+def param_from_wire(param_value: float, param_type: int) -> float:
+    """A parameter's value from PARAM_VALUE / PARAM_SET: integer types bytewise."""
+    if param_type in _INTEGER_PARAM_TYPES:
+        return float(struct.unpack("<i", struct.pack("<f", param_value))[0])
+    return float(param_value)
+
+
+def param_set(target_system: int, name: str, value: float, integer: bool):
+    """PARAM_SET of one parameter to component 1 (param_to_wire's encoding)."""
+    param_value, param_type = param_to_wire(value, integer)
+    return mavlink.MAVLink_param_set_message(target_system, 1, name.encode(), param_value,
+                                             param_type)
+
+
 def decode_actuator_controls(msg) -> np.ndarray:
     """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped)."""
     return np.asarray(msg.controls[:4], dtype=np.float64)

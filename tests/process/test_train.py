@@ -64,6 +64,25 @@ def test_smoke_config_trains_and_exports(tmp_path):
     assert all(not vehicle_pids(i) for i in (first, first + 1))
 
 
+def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
+    # Each episode's sensor noise is seeded by the trainer (SIM_SEED before the reset), so
+    # which worker flies it, and what that vehicle flew before, does not matter.
+    first = free_instances(2)
+    config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
+                          evaluate_steps=30)
+    files = []
+    for name in ("a", "b"):
+        result = train(str(config), "--runs", str(tmp_path / name), "--workers", "2")
+        assert result.returncode == 0, result.stderr[-3000:]
+        files.append((only_run(tmp_path / name) / "policy.onnx").read_bytes())
+    assert files[0] == files[1]
+    other = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
+                         evaluate_steps=30, seed=1)
+    result = train(str(other), "--runs", str(tmp_path / "c"), "--workers", "2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (only_run(tmp_path / "c") / "policy.onnx").read_bytes() != files[0]
+
+
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     first = free_instances(2)
     config = small_config(tmp_path, first, iterations=3, conditions=2, steps=40,

@@ -47,8 +47,8 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {instance}\n")
     plan = plan_file(tmp_path, 4)
     c = condition("cylinder", 4)
-    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, str(plan),
-                         str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
+    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
+                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
     killed = []
 
     def kill_during_the_second_flight(result):

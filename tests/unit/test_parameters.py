@@ -9,12 +9,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.parameters import (
-    PARAM_TYPE_INT32,
-    PARAM_TYPE_REAL32,
-    ParameterTable,
-    param_specs,
-)
+from flightstack.core.codec import PARAM_TYPE_INT32, PARAM_TYPE_REAL32
+from flightstack.parameters import ParameterTable, param_specs
 
 
 @pytest.fixture

@@ -54,6 +54,10 @@ class PolicySettings:
     """Adam step size."""
     weight_decay: float = 5e-3
     """Coefficient of Σ½‖θ‖² in the loss (reference §4.2)."""
+    input_std_floor: tuple[float, ...] = ()
+    """Least standard deviation each input is scaled by, per sensor: (ranges m, velocity
+    m/s, attitude, body rates rad/s) (training.policy.observation_std_floor); () = 1e-3 for
+    every input, the GPS code's."""
 
 
 @dataclass(frozen=True)
@@ -148,7 +152,7 @@ _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluat
              "strength"}
 _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
                  "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
-                 "position_std_m", "velocity_std_m_s", "speeds_m_s"}
+                 "position_std_m", "velocity_std_m_s", "speeds_m_s", "input_std_floor"}
 
 
 def _check_value(name: str, value, where: str) -> None:
@@ -232,6 +236,9 @@ def config_from_toml(text: str, source: str = "<config>") -> TrainConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
     config = _build(TrainConfig, data, source, "")
+    if len(config.policy.input_std_floor) not in (0, 4):
+        raise ConfigError(f"{source}: [policy] input_std_floor must be [] or 4 numbers (ranges, "
+                          f"velocity, attitude, body rates), got {config.policy.input_std_floor}")
     if config.mpc.horizon > config.steps:
         raise ConfigError(f"{source}: [mpc] horizon ({config.mpc.horizon}) exceeds steps "
                           f"({config.steps})")

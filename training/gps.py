@@ -258,7 +258,10 @@ class Trainer:
         if network is None:
             network = policy_lib.PolicyNetwork(self.config.policy.hidden,
                                                seed=self.config.seed)
-            network.fit_normalization(o, samples.target)
+            floor = self.config.policy.input_std_floor
+            network.fit_normalization(o, samples.target,
+                                      policy_lib.observation_std_floor(*floor) if floor
+                                      else policy_lib.OBSERVATION_STD_FLOOR)
         settings = self.config.policy
         with Progress(settings.batches, f"sgd {k}") as bar:
             def progress(done: int, total: int, loss: float) -> None:

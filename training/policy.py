@@ -34,6 +34,23 @@ ROTOR_MAX_RAD_S = ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
 """Highest rotor speed a motor command maps to (c = 1); the output clamp's ceiling."""
 OBSERVATION_STD_FLOOR = 1e-3
 """Input scale is 1/max(std, this), in each observation's unit (reference §4.4, gps)."""
+def observation_std_floor(ranges_m: float, velocity_m_s: float, attitude: float,
+                          body_rate_rad_s: float) -> np.ndarray:
+    """The per-input floor (40,) of fit_normalization from one value per sensor.
+
+    Standardizing by the data's own spread turns an input the data barely vary (the yaw of
+    runs that all fly north: std 0.004 in q_z; a laser beam that rarely sees the obstacle)
+    into a huge one as soon as a test flight leaves that narrow band, and the network then
+    extrapolates far. A floor in physical units bounds that gain.
+    """
+    floor = np.empty(OBSERVATION.size)
+    floor[OBSERVATION.ranges] = ranges_m
+    floor[OBSERVATION.v_ned] = velocity_m_s
+    floor[OBSERVATION.q_wxyz] = attitude
+    floor[OBSERVATION.w_frd] = body_rate_rad_s
+    return floor
+
+
 ACTION_STD_FLOOR_RAD_S = 1.0
 """Output scale is max(std of the targets, this): 0.1 % of the rotor-speed range."""
 OUTPUT_INIT_STD = 0.01
@@ -81,18 +98,21 @@ class PolicyNetwork(nn.Module):
                 layer.weight.normal_(0.0, std, generator=generator)
                 layer.bias.zero_()
 
-    def fit_normalization(self, o, u_target) -> None:
+    def fit_normalization(self, o, u_target, std_floor=OBSERVATION_STD_FLOOR) -> None:
         """Standardize inputs and scale outputs to this data (reference §4.4); once only.
 
-        o (S, 40); u_target (S, 4) rad/s. Refitting later would silently change what the
-        trained weights mean, so a second call raises RuntimeError.
+        o (S, 40); u_target (S, 4) rad/s; std_floor, a number or (40,): the least standard
+        deviation an input is scaled by (observation_std_floor). Refitting later would
+        silently change what the trained weights mean, so a second call raises RuntimeError.
         """
         if bool(self.fitted):
             raise RuntimeError("PolicyNetwork.fit_normalization: already fitted")
         o = _rows(o, OBSERVATION.size, "o", torch.float64)
         u = _rows(u_target, CONTROL.size, "u_target", torch.float64)
+        floor = torch.as_tensor(np.broadcast_to(std_floor, (OBSERVATION.size,)).copy(),
+                                dtype=torch.float64)
         self.observation_mean.copy_(o.mean(0))
-        self.observation_scale.copy_(1.0 / o.std(0, correction=0).clamp(min=OBSERVATION_STD_FLOOR))
+        self.observation_scale.copy_(1.0 / torch.maximum(o.std(0, correction=0), floor))
         self.action_mean.copy_(u.mean(0))
         self.action_scale.copy_(u.std(0, correction=0).clamp(min=ACTION_STD_FLOOR_RAD_S))
         self.fitted.fill_(True)

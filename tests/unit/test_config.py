@@ -69,3 +69,10 @@ def test_the_cost_table_sets_the_task_costs_weights():
     assert config_from_toml(to_toml(config)) == config
     with pytest.raises(ConfigError, match="w_control"):
         config_from_toml("[cost]\nw_control = -1.0\n")
+
+
+def test_the_input_std_floor_takes_one_number_per_sensor():
+    config = config_from_toml("[policy]\ninput_std_floor = [1.0, 0.5, 0.05, 0.5]\n")
+    assert config.policy.input_std_floor == (1.0, 0.5, 0.05, 0.5)
+    with pytest.raises(ConfigError, match="input_std_floor must be"):
+        config_from_toml("[policy]\ninput_std_floor = [1.0]\n")

@@ -304,3 +304,20 @@ def test_non_finite_training_data_is_refused_naming_it():
         pl.train_policy(net, o, target, precision, np.ones(20), batches=1)
     with pytest.raises(ValueError, match="finite"):
         pl.normalized_weights([0.01, np.nan, 0.02])
+
+
+def test_the_input_std_floor_bounds_the_scale_of_inputs_the_data_barely_vary():
+    rng = np.random.default_rng(4)
+    o = rng.normal(0.0, 1.0, (200, OBSERVATION.size))
+    o[:, OBSERVATION.q_wxyz] *= 1e-3  # e.g. every run flew north: q barely varies
+    u = smooth_targets(o)
+    plain = fitted_network(o, u)
+    floored = pl.PolicyNetwork((40, 40), seed=0)
+    floored.fit_normalization(o, u, pl.observation_std_floor(1.0, 0.5, 0.05, 0.5))
+    q = OBSERVATION.q_wxyz
+    assert np.all(plain.observation_scale.numpy()[q] > 100.0)  # 1/std: about 1000
+    np.testing.assert_allclose(floored.observation_scale.numpy()[q], 1 / 0.05)
+    std = o.std(axis=0)
+    ranges = OBSERVATION.ranges
+    np.testing.assert_allclose(floored.observation_scale.numpy()[ranges],
+                               1 / np.maximum(std[ranges], 1.0))

@@ -19,7 +19,7 @@ import onnx
 from numba import njit
 from onnx import numpy_helper
 
-from flightstack.core.layout import CONTROL, OBSERVATION
+from flightstack.core.layout import CONTROL, OBSERVATION, OBSERVATIONS
 from flightstack.core.policyfile import without_subnormals
 
 TOLERANCE_RAD_S = 1e-3
@@ -98,8 +98,9 @@ class CompiledPolicy:
         action_mean = next(v for v in (operand(out_add, 0), operand(out_add, 1)) if v is not None)
         low, high = (float(np.asarray(operand(clip, i))) for i in (1, 2))
         sizes = [w.shape for w in weights]
-        if (mean is None or scale is None or mean.shape != (OBSERVATION.size,)
-                or sizes[0][1] != OBSERVATION.size or sizes[-1][0] != CONTROL.size
+        if (mean is None or scale is None or mean.ndim != 1
+                or mean.shape[0] not in [layout.size for layout in OBSERVATIONS.values()]
+                or sizes[0][1] != mean.shape[0] or sizes[-1][0] != CONTROL.size
                 or any(a[0] != b[1] for a, b in zip(sizes, sizes[1:], strict=False))):
             raise UnsupportedGraph(f"unexpected shapes: layers {sizes}")
         return cls(mean.astype(np.float32), scale.astype(np.float32), tuple(weights),
@@ -120,7 +121,7 @@ class CompiledPolicy:
         object.__setattr__(self, "_scratch", np.empty(2 * max(dims), dtype=np.float32))
 
     def __call__(self, o: np.ndarray) -> np.ndarray:
-        """Rotor speeds (4,) float32 for one observation o (40,) (a new array).
+        """Rotor speeds (4,) float32 for one observation o (40,) or (41,) (a new array).
 
         A non-finite observation gives NaN speeds, as the ONNX graph would.
         """
@@ -130,9 +131,11 @@ class CompiledPolicy:
 
     def verify(self, session, rng: np.random.Generator, samples: int = 256) -> float:
         """Largest |compiled − onnxruntime| over observations like the sensors give (ranges
-        in [0, 5] m, speeds within ±3 m/s, unit quaternions, rates within ±2 rad/s);
-        UnsupportedGraph if above TOLERANCE_RAD_S."""
-        o = np.empty((samples, OBSERVATION.size), dtype=np.float32)
+        in [0, 5] m, speeds within ±3 m/s, unit quaternions, rates within ±2 rad/s, a
+        downward range in [0, 5] m if the layout has one); UnsupportedGraph if above
+        TOLERANCE_RAD_S."""
+        o = np.empty((samples, self.mean.shape[0]), dtype=np.float32)
+        o[:, OBSERVATION.size:] = rng.uniform(0.0, 5.0, (samples, o.shape[1] - OBSERVATION.size))
         o[:, OBSERVATION.ranges] = rng.uniform(0.0, 5.0, (samples, 30))
         o[:, OBSERVATION.v_ned] = rng.uniform(-3.0, 3.0, (samples, 3))
         q = rng.normal(size=(samples, 4)) * [1.0, 0.2, 0.2, 0.2] + [3.0, 0.0, 0.0, 0.0]

@@ -29,6 +29,7 @@ boot (a restarted vehicle on the same ports: its clock starts again at 0).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import select
@@ -76,6 +77,7 @@ LAYOUT_TOLERANCE_DEG = 1e-3
 _ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
 _ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
 _ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+_ID_DISTANCE = mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 _ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
@@ -158,6 +160,9 @@ class SensorFrame:
     """The latest VISION_SPEED_ESTIMATE (None if none yet), maybe of an older step."""
     attitude: object | None
     """The latest ATTITUDE_QUATERNION (None if none yet), maybe of an older step."""
+    distance: object | None
+    """The latest DISTANCE_SENSOR when the link keeps it (OnboardLink's keep_distance_sensor; None
+    otherwise or if none yet), maybe of an older step."""
     received_ns: int
     """perf_counter_ns() when the datagram carrying the OBSTACLE_DISTANCE was received."""
     texts: tuple[str, ...]
@@ -174,6 +179,11 @@ class SensorFrame:
     def attitude_usec(self) -> int | None:
         """The ATTITUDE_QUATERNION's stamp converted to µs (it is sent in ms)."""
         return None if self.attitude is None else self.attitude.time_boot_ms * 1000
+
+    @property
+    def distance_usec(self) -> int | None:
+        """The DISTANCE_SENSOR's stamp converted to µs (it is sent in ms)."""
+        return None if self.distance is None else self.distance.time_boot_ms * 1000
 
 
 @dataclass
@@ -224,7 +234,10 @@ class LinkEvent:
 class OnboardLink:
     """The onboard MAVLink link to one vehicle. Create it with ``OnboardLink.connect``."""
 
-    def __init__(self, sock: socket.socket, system_id: int):
+    def __init__(self, sock: socket.socket, system_id: int, keep_distance_sensor: bool = False):
+        """keep_distance_sensor: decode DISTANCE_SENSOR as it arrives and hand it on in each
+        SensorFrame (for a policy that reads the downward range), instead of only checking
+        it after the step."""
         self.system_id = system_id
         """The vehicle's MAVLink system id (also this process's)."""
         self.stats = LinkStats()
@@ -248,6 +261,9 @@ class OnboardLink:
         self._frames: deque[SensorFrame] = deque()
         self._speed = None
         self._attitude = None
+        self._distance = None
+        self._check_later = _CHECK_LATER - {_ID_DISTANCE} if keep_distance_sensor \
+            else _CHECK_LATER
         self._texts: list[str] = []
         self._texts_in = codec.StatusTextAssembler()
         self._acks: dict[int, int] = {}
@@ -262,9 +278,10 @@ class OnboardLink:
 
     @classmethod
     def connect(cls, api_port: int, system_id: int, *, host: str = "127.0.0.1",
-                timeout_s: float = 30.0,
-                should_stop: Callable[[], bool] = lambda: False) -> OnboardLink:
-        """Bind ``host:api_port`` and wait for the vehicle's HEARTBEAT (component 1).
+                timeout_s: float = 30.0, should_stop: Callable[[], bool] = lambda: False,
+                keep_distance_sensor: bool = False) -> OnboardLink:
+        """Bind ``host:api_port`` and wait for the vehicle's HEARTBEAT (component 1);
+        keep_distance_sensor as in the constructor.
 
         Raises VehicleTimeout without one within ``timeout_s``, OSError if the port cannot be
         bound; returns early (without a vehicle address) when ``should_stop()`` turns true.
@@ -274,7 +291,7 @@ class OnboardLink:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.bind((host, api_port))
             sock.setblocking(False)
-            link = cls(sock, system_id)
+            link = cls(sock, system_id, keep_distance_sensor)
             deadline = time.monotonic() + timeout_s
             while link.state.heartbeats == 0 and not should_stop():
                 remaining = deadline - time.monotonic()
@@ -334,8 +351,7 @@ class OnboardLink:
         self.stats.skipped_frames += len(older)
         texts = tuple(t for f in older for t in f.texts) + newest.texts
         new_boot = newest.new_boot or any(f.new_boot for f in older)
-        return SensorFrame(newest.time_usec, newest.obstacle, newest.speed, newest.attitude,
-                           newest.received_ns, texts, new_boot)
+        return dataclasses.replace(newest, texts=texts, new_boot=new_boot)
 
     def _check_lost(self) -> None:
         """Mark the vehicle lost after LOST_AFTER_S without a message from it."""
@@ -385,7 +401,7 @@ class OnboardLink:
                 self._drop("malformed")
                 return
             msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-            if msg_id in _CHECK_LATER:
+            if msg_id in self._check_later:
                 self._later.append((msg_id, data[i:end], self._rx_addr))
                 i = end
                 continue
@@ -444,6 +460,8 @@ class OnboardLink:
             self._attitude = msg
         elif msg_id == _ID_SPEED:
             self._speed = msg
+        elif msg_id == _ID_DISTANCE:
+            self._distance = msg
         elif msg_id == _ID_HEARTBEAT:
             self._heartbeat(msg)
         elif msg_id == _ID_TEXT:
@@ -494,7 +512,8 @@ class OnboardLink:
                         f"{self.system_id} restarted", logging.WARNING)
         self._last_stamp = stamp
         self.stats.frames += 1
-        self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude,
+        distance = self._distance if _ID_DISTANCE not in self._check_later else None
+        self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude, distance,
                                         self._rx_ns, tuple(self._texts), new_boot))
         self._texts.clear()
 

@@ -3,17 +3,17 @@
 ``OnnxPolicy.load(path)`` refuses a file that breaks the policy-file contract (DESIGN §5,
 ``flightstack.core.policyfile``: PolicyFileError naming the file and the fault) and opens one
 onnxruntime CPU session with one intra-op and one inter-op thread, sequential execution, all
-graph optimizations. Calling the policy on one observation o (40,) returns the commanded rotor
-speeds (4,) rad/s, by one of two backends:
+graph optimizations. Calling the policy on one observation o (``layout.size``: 40, or 41 with
+the downward range) returns the commanded rotor speeds (4,) rad/s, by one of two backends:
 
 - ``numba``: when the graph is the exported MLP, ``deploy.compiled`` runs its arithmetic in one
   compiled kernel, after checking it against this session on a few hundred observations
   (``CompiledPolicy.verify``; any difference above 1e-3 rad/s and the session is used).
 - ``onnxruntime``: otherwise (or when asked). The observation is copied into a preallocated
-  float32 (1, 40) buffer that an IOBinding binds as the input OrtValue, the output is bound to a
-  preallocated (1, 4) OrtValue, and ``run_with_iobinding`` runs the graph without building a
-  feed, validating names or allocating outputs: of onnxruntime's public ways to run one
-  observation, the fastest measured (``mpcgps bench deploy`` compares them).
+  float32 (1, layout.size) buffer that an IOBinding binds as the input OrtValue, the output
+  is bound to a preallocated (1, 4) OrtValue, and ``run_with_iobinding`` runs the graph
+  without building a feed, validating names or allocating outputs: of onnxruntime's public
+  ways to run one observation, the fastest measured (``mpcgps bench deploy`` compares them).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ import onnx
 import onnxruntime
 
 from deploy.compiled import CompiledPolicy, UnsupportedGraph
-from flightstack.core.layout import CONTROL, OBSERVATION
-from flightstack.core.policyfile import INPUT_NAME, OUTPUT_NAME, check_policy_model
+from flightstack.core.layout import CONTROL, ObservationLayout
+from flightstack.core.policyfile import INPUT_NAME, OUTPUT_NAME, check_policy
 
 log = logging.getLogger(__name__)
 
@@ -56,17 +56,19 @@ class OnnxPolicy:
     Create it with ``OnnxPolicy.load``.
     """
 
-    def __init__(self, path: Path, training: dict, session: onnxruntime.InferenceSession,
-                 compiled: CompiledPolicy | None):
+    def __init__(self, path: Path, training: dict, layout: ObservationLayout,
+                 session: onnxruntime.InferenceSession, compiled: CompiledPolicy | None):
         self.path = path
         """The policy file."""
         self.training = training
         """The file's training record (task, model error, variant, iterations, seed, commit)."""
+        self.layout = layout
+        """The observation the policy reads (from the file's metadata)."""
         self.session = session
         """The onnxruntime session."""
         self.backend = "onnxruntime" if compiled is None else "numba"
         """What computes the network: 'numba' (deploy.compiled) or 'onnxruntime'."""
-        self._input = np.zeros((1, OBSERVATION.size), dtype=np.float32)
+        self._input = np.zeros((1, layout.size), dtype=np.float32)
         self._output = np.zeros((1, CONTROL.size), dtype=np.float32)
         self._binding = session.io_binding()
         self._binding.bind_ortvalue_input(
@@ -81,17 +83,17 @@ class OnnxPolicy:
         """Check the file against the contract (PolicyFileError), open its session, use the
         compiled kernel if ``compiled`` and it supports and matches the graph, and run the
         policy once, so the first control step does not pay for lazy set-up."""
-        training = check_policy_model(path)
+        training, layout = check_policy(path)
         session = onnxruntime.InferenceSession(str(path), session_options(),
                                                providers=["CPUExecutionProvider"])
         kernel = _verified_kernel(path, session) if compiled else None
-        policy = cls(Path(path), training, session, kernel)
-        policy(np.zeros(OBSERVATION.size))
+        policy = cls(Path(path), training, layout, session, kernel)
+        policy(np.zeros(layout.size))
         log.info("policy %s: %s", path, policy.backend)
         return policy
 
     def __call__(self, o: np.ndarray) -> np.ndarray:
-        """Rotor speeds (4,) float32, rad/s, motors 1..4, for one observation o (40,).
+        """Rotor speeds (4,) float32, rad/s, motors 1..4, for one observation o (layout.size,).
 
         The values may be non-finite if the network is; the caller checks.
         """

@@ -1,7 +1,8 @@
 """The deploy loop: fly an ONNX policy from the onboard sensor messages, with a watchdog.
 
 Every control step: the link closes the step's sensor frame (OBSTACLE_DISTANCE, with the latest
-VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION), the watchdog checks its stamps, the shared
+VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION, and DISTANCE_SENSOR for a policy whose file asks
+for the downward range), the watchdog checks its stamps, the shared
 builder makes the observation (``flightstack.core.observation``, DESIGN §4), the policy gives
 four rotor speeds, and SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
 
@@ -225,6 +226,9 @@ class Deployment:
         self.policy = policy
         self.link = link
         self.stop = stop
+        self._reads_range = policy.layout.range_down is not None
+        """The paper+range layout: DISTANCE_SENSOR is one of the observation's sources (the
+        link must keep it: ``run`` connects it so)."""
         self.counts = Counts()
         """Loop counters."""
         self.inference = LatencyRecorder("inference")
@@ -292,14 +296,18 @@ class Deployment:
         self._follow_vehicle(stamp)
         if self._duration_over(stamp):
             return
-        trip = watchdog.check_frame(stamp, {"VISION_SPEED_ESTIMATE": frame.speed_usec,
-                                            "ATTITUDE_QUATERNION": frame.attitude_usec})
+        sources = {"VISION_SPEED_ESTIMATE": frame.speed_usec,
+                   "ATTITUDE_QUATERNION": frame.attitude_usec}
+        if self._reads_range:
+            sources["DISTANCE_SENSOR"] = frame.distance_usec
+        trip = watchdog.check_frame(stamp, sources)
         if trip is None and not self.config.lockstep:
             trip = watchdog.check_wall_age(frame.received_ns, CLOCK())
         if trip is not None:
             self._trip(trip, stamp)
             return
-        o = observation_from_messages(frame.obstacle, frame.speed, frame.attitude)
+        o = observation_from_messages(frame.obstacle, frame.speed, frame.attitude,
+                                      frame.distance if self._reads_range else None)
         start_ns = CLOCK()
         u = self.policy(o)
         end_ns = CLOCK()
@@ -505,7 +513,8 @@ def run(config: DeployConfig) -> int:
         try:
             link = OnboardLink.connect(config.port, config.vehicle_system_id,
                                        host=config.bind_host,
-                                       timeout_s=config.connect_timeout_s, should_stop=stop)
+                                       timeout_s=config.connect_timeout_s, should_stop=stop,
+                                       keep_distance_sensor=policy.layout.range_down is not None)
         except VehicleTimeout as exc:
             log.error("deploy: %s", exc)
             return EXIT_CODES["no-vehicle"]

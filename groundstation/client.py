@@ -37,7 +37,7 @@ from fastcrc import crc16
 
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
-from flightstack.core.layout import OBSERVATION
+from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.observation import observation_from_messages
 
 log = logging.getLogger(__name__)
@@ -63,14 +63,15 @@ _ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
 _ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
 _ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+_ID_DISTANCE = mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR
 _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 _ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
 _ID_PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
-DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_HEARTBEAT,
-                         _ID_TEXT, _ID_ACK, _ID_PARAM_VALUE))
+DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE,
+                         _ID_HEARTBEAT, _ID_TEXT, _ID_ACK, _ID_PARAM_VALUE))
 """The only message ids this client decodes; all others are skipped by their header."""
-_ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE)
+_ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE)
 
 
 class FastDecoder:
@@ -149,8 +150,9 @@ class Frame:
     """(13,) true state from ODOMETRY (motion capture): p_ned_m, v_ned_m_s, q_wxyz,
     w_frd_rad_s."""
     o: np.ndarray
-    """(40,) policy observation from the same step's OBSTACLE_DISTANCE, VISION_SPEED_ESTIMATE
-    and ATTITUDE_QUATERNION (DESIGN §4); all NaN if one of them was missing or stale."""
+    """(41,) observation from the same step's OBSTACLE_DISTANCE, VISION_SPEED_ESTIMATE,
+    ATTITUDE_QUATERNION and DISTANCE_SENSOR (OBSERVATION_WITH_RANGE: the paper's 40-D
+    observation first, DESIGN §4); all NaN if one of them was missing or stale."""
     texts: tuple[str, ...]
     """STATUSTEXTs received since the previous frame (chunked texts reassembled)."""
     armed: bool
@@ -469,18 +471,19 @@ class VehicleClient:
         self._pending = _Pending()
         self._last_stamp = stamp
         onboard = pending.onboard
-        obstacle, speed, att = (onboard.get(i) for i in _ONBOARD_IDS)
+        obstacle, speed, att, distance = (onboard.get(i) for i in _ONBOARD_IDS)
         fresh = (obstacle is not None and speed is not None and att is not None
-                 and obstacle.time_usec == stamp and speed.usec == stamp
-                 and abs(att.time_boot_ms * 1000 - stamp) < 1000)
+                 and distance is not None and obstacle.time_usec == stamp
+                 and speed.usec == stamp and abs(att.time_boot_ms * 1000 - stamp) < 1000
+                 and abs(distance.time_boot_ms * 1000 - stamp) < 1000)
         if fresh:
-            o = observation_from_messages(obstacle, speed, att)
+            o = observation_from_messages(obstacle, speed, att, distance)
         else:
             self.stats.incomplete_frames += 1
             if self.stats.incomplete_frames == 1:
                 log.warning("vehicle %d: frame at %d µs lacks its onboard messages (is the API "
                             "link instrumented?); o is NaN", self.system_id, stamp)
-            o = np.full(OBSERVATION.size, math.nan)
+            o = np.full(OBSERVATION_WITH_RANGE.size, math.nan)
         self.stats.frames += 1
         self._frames.append(Frame(stamp, codec.decode_odometry(odometry), o,
                                   tuple(pending.texts), self.armed, self.custom_mode,

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core.layout import CONTROL, OBSERVATION, STATE
+from flightstack.core.layout import CONTROL, STATE
+from flightstack.core.layout import OBSERVATION_WITH_RANGE as RECORDED
 from flightstack.files import atomic_write
 
 FORMAT = "mpcgps-rollout/1"
@@ -50,7 +51,8 @@ class Rollout:
     x: np.ndarray
     """(T, 13) state from ODOMETRY (motion capture): p_ned_m, v_ned_m_s, q_wxyz, w_frd_rad_s."""
     o: np.ndarray
-    """(T, 40) policy observation from the same frame's onboard messages (DESIGN §4)."""
+    """(T, 41) observation from the same frame's onboard messages: the paper's 40-D policy
+    observation (DESIGN §4), then the downward range (layout.OBSERVATION_WITH_RANGE)."""
     u: np.ndarray
     """(T, 4) rotor speeds sent, rad/s, motors 1..4; always finite, within [100, 1100]."""
     K: np.ndarray
@@ -103,7 +105,7 @@ class Rollout:
                 return np.zeros((0, *shape), dtype=dtype)
             return np.asarray(np.stack(values), dtype=dtype)
 
-        return cls(t=stack(t, ()), x=stack(x, (STATE.size,)), o=stack(o, (OBSERVATION.size,)),
+        return cls(t=stack(t, ()), x=stack(x, (STATE.size,)), o=stack(o, (RECORDED.size,)),
                    u=stack(u, (CONTROL.size,)), K=stack(K, (CONTROL.size, STATE.size)),
                    k=stack(k, (CONTROL.size,)), Quu=stack(Quu, (CONTROL.size, CONTROL.size)),
                    fallback=stack(fallback, (), bool), condition=meta.condition,
@@ -179,7 +181,7 @@ def check_shapes(rollout: Rollout) -> None:
         raise ValueError(f"field 't' must have shape (T,), got {t.shape}")
     n = t.shape[0]
     expected = {
-        "t": (n,), "x": (n, STATE.size), "o": (n, OBSERVATION.size), "u": (n, CONTROL.size),
+        "t": (n,), "x": (n, STATE.size), "o": (n, RECORDED.size), "u": (n, CONTROL.size),
         "K": (n, CONTROL.size, STATE.size), "k": (n, CONTROL.size),
         "Quu": (n, CONTROL.size, CONTROL.size), "fallback": (n,),
     }

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.layout import OBSERVATIONS
 from flightstack.core.params import MODEL_ERRORS
 from groundstation.conditions import CONDITION_WORLDS, conditions
 from groundstation.cost import CostWeights
@@ -122,6 +123,9 @@ class TrainConfig:
     """PX4 instance number of the first vehicle (ports 14540 + i, ...; DESIGN §1)."""
     evaluate_steps: int = 150
     """Steps of the in-process policy flights after each iteration."""
+    observation: str = "paper"
+    """What the policy reads: 'paper' (40-D, §V-A; every paper figure) or 'paper+range'
+    (41-D, with the downward rangefinder; flightstack.core.layout.OBSERVATIONS)."""
     mpc: MpcSettings = field(default_factory=MpcSettings)
     """[mpc]"""
     policy: PolicySettings = field(default_factory=PolicySettings)
@@ -144,7 +148,8 @@ class TrainConfig:
         return tuple(sorted({round(i * (total - 1) / max(count - 1, 1)) for i in range(count)}))
 
 
-_CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS}
+_CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS,
+            "observation": tuple(OBSERVATIONS)}
 _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluate_steps",
              "horizon",
              "batches", "batch_size", "learning_rate", "initial_nu", "nu_decrease",

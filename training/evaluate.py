@@ -4,7 +4,8 @@ The policy sees what the deployed network sees (DESIGN §4): the 40-D observatio
 ``observation_from_frame`` from the simulated sensor frame, never the state. Each control
 step of 0.05 s is the offboard step of ``SitlServer.tick`` without the links:
 
-1. the policy maps the batch of observations (N, 40) float32 to rotor speeds (N, 4) rad/s;
+1. the policy maps the batch of observations (N, 40) float32 (41 in the ``paper+range``
+   layout) to rotor speeds (N, 4) rad/s;
 2. a row with any non-finite speed is replaced by the hover speed and counted (the vehicle
    drops a non-finite motor command, so the onboard side must send something finite), then
    every speed is clamped to the motor command's range [100, 1100] rad/s;
@@ -37,7 +38,13 @@ import numpy as np
 
 from flightstack.core import codec
 from flightstack.core.geometry import signed_distance
-from flightstack.core.layout import CONTROL, CONTROL_PERIOD_S, OBSERVATION, STATE
+from flightstack.core.layout import (
+    CONTROL,
+    CONTROL_PERIOD_S,
+    OBSERVATION,
+    STATE,
+    ObservationLayout,
+)
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import QuadrotorParams, model_error_pair
 from flightstack.core.world import World, make_world
@@ -50,7 +57,7 @@ from groundstation.episode import ROTOR_MAX_RAD_S, ROTOR_MIN_RAD_S
 log = logging.getLogger(__name__)
 
 PolicyFn = Callable[[np.ndarray], np.ndarray]
-"""A policy: observations (N, 40) float32 -> rotor speeds (N, 4) rad/s, motor order."""
+"""A policy: observations (N, layout.size) float32 -> rotor speeds (N, 4) rad/s, motor order."""
 SeedLike = int | Sequence[int]
 """A sensor-noise seed: anything ``np.random.default_rng`` takes as entropy."""
 
@@ -83,7 +90,7 @@ class PolicyFlight:
     states: np.ndarray
     """True 13-D states (steps + 1, 13), for costs and plots only: the policy never sees them."""
     observations: np.ndarray
-    """What the policy received (steps, 40) float32."""
+    """What the policy received (steps, layout.size) float32."""
     actions: np.ndarray
     """Rotor speeds the vehicle was commanded (steps, 4) rad/s, after fallback and clamping."""
     crashed: bool
@@ -163,6 +170,8 @@ class _Flight:
     world: World
     low_rad_s: float
     """Lower rotor limit of the targets (the nominal model's, as the autopilot's)."""
+    layout: ObservationLayout
+    """The observation the policy reads."""
     frame: SensorFrame | None = None
     """The latest sensor frame (the next observation's source)."""
     t_s: float = 0.0
@@ -186,8 +195,8 @@ class _Flight:
 
     @property
     def observation(self) -> np.ndarray:
-        """o (40,) of the latest frame."""
-        return observation_from_frame(self.frame)
+        """o (layout.size,) of the latest frame."""
+        return observation_from_frame(self.frame, self.layout)
 
     def step(self, observation: np.ndarray, u_rad_s: np.ndarray, nonfinite: bool) -> None:
         """One offboard control period under rotor speeds u (SitlServer.tick's offboard branch)."""
@@ -213,7 +222,7 @@ class _Flight:
         return PolicyFlight(
             states=np.array(self.states),
             observations=np.array(self.observations, dtype=np.float32).reshape(
-                steps, OBSERVATION.size),
+                steps, self.layout.size),
             actions=np.array(self.actions).reshape(steps, CONTROL.size),
             crashed=self.vehicle.crashed, crash_reason=self.vehicle.crash_reason, steps=steps,
             nonfinite_actions=self.nonfinite)
@@ -222,9 +231,11 @@ class _Flight:
 def fly_batch(policy: PolicyFn, world: World, starts: Sequence[StartLike], steps: int,
               params: QuadrotorParams, noise: NoiseStd = DEFAULT_NOISE,
               seeds: Sequence[SeedLike] | None = None,
-              nominal: QuadrotorParams | None = None) -> list[PolicyFlight]:
+              nominal: QuadrotorParams | None = None,
+              layout: ObservationLayout = OBSERVATION) -> list[PolicyFlight]:
     """Fly every start in lockstep for up to ``steps`` control steps, one policy call a step.
 
+    The policy reads observations of ``layout`` (the paper's by default).
     ``params`` is the true vehicle; ``nominal`` (default ``params``) is what the onboard side
     knows: its hover speed replaces non-finite outputs and its minimum speed is the motors'
     lower limit. Flight i draws its sensor noise from ``np.random.default_rng(seeds[i])``
@@ -240,7 +251,7 @@ def fly_batch(policy: PolicyFn, world: World, starts: Sequence[StartLike], steps
     nominal = params if nominal is None else nominal
     flights = [_Flight(Vehicle(params, world),
                        Sensors(np.random.default_rng(seed), noise, DEFAULT_HOME[2]), world,
-                       nominal.min_speed_rad_s) for seed in seeds]
+                       nominal.min_speed_rad_s, layout) for seed in seeds]
     for flight, start in zip(flights, starts, strict=True):
         flight.start(start)
     for _ in range(steps):
@@ -263,9 +274,10 @@ def fly_batch(policy: PolicyFn, world: World, starts: Sequence[StartLike], steps
 
 def fly_policy(policy: PolicyFn, world: World, start: StartLike, steps: int,
                params: QuadrotorParams, noise: NoiseStd = DEFAULT_NOISE, seed: SeedLike = 0,
-               nominal: QuadrotorParams | None = None) -> PolicyFlight:
+               nominal: QuadrotorParams | None = None,
+               layout: ObservationLayout = OBSERVATION) -> PolicyFlight:
     """One closed-loop flight from ``start`` (``fly_batch`` of one, sensor seed ``seed``)."""
-    return fly_batch(policy, world, [start], steps, params, noise, [seed], nominal)[0]
+    return fly_batch(policy, world, [start], steps, params, noise, [seed], nominal, layout)[0]
 
 
 def evaluate_conditions(policy: PolicyFn, world_name: str, steps: int = 150,

@@ -23,7 +23,6 @@ import onnxruntime
 import torch
 from onnx import numpy_helper
 
-from flightstack.core.layout import OBSERVATION
 from flightstack.core.policyfile import (
     INPUT_NAME,
     MIN_OPSET,
@@ -54,7 +53,7 @@ def export_policy(network: PolicyNetwork, path: str | Path, training_meta: dict)
     """
     if not bool(network.fitted):
         raise RuntimeError("export_policy: the network has no fitted normalization")
-    metadata = policy_metadata(training_meta)
+    metadata = policy_metadata(training_meta, network.layout)
     path = Path(path)
     model = onnx_model(network)
     for key, value in metadata.items():
@@ -94,7 +93,7 @@ def _check_parity(network: PolicyNetwork, data: bytes) -> None:
     generator = np.random.default_rng(0)
     mean = network.observation_mean.numpy()
     std = 1.0 / network.observation_scale.numpy()
-    o = (mean + std * generator.uniform(-3.0, 3.0, (PARITY_SAMPLES, OBSERVATION.size)))
+    o = (mean + std * generator.uniform(-3.0, 3.0, (PARITY_SAMPLES, network.layout.size)))
     o = o.astype(np.float32)
     session = onnxruntime.InferenceSession(data, providers=["CPUExecutionProvider"])
     exported = session.run([OUTPUT_NAME], {INPUT_NAME: o})[0]

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from flightstack.core.layout import OBSERVATION
+from flightstack.core.layout import OBSERVATIONS
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import save_world
 from groundstation.cost import TaskCost, TaskTargets
@@ -69,7 +69,7 @@ class ConditionState:
     pool_y: np.ndarray | None = None
     """The GMM prior's pool: features (n, T, 12) of the newest complete rollouts."""
     pool_o: np.ndarray | None = None
-    """... and their observations (n, T, 40): the prior's actions are the current policy's
+    """... and their observations (n, T, layout.size): the prior's actions are the policy's
     μ_π(o) there, recomputed every iteration (reference §3.1; gps PolicyPriorGMM.update)."""
 
 
@@ -108,6 +108,8 @@ class Trainer:
             config.task, self.indices, s.speeds_m_s, s.altitudes_m, s.vertical_speeds_m_s,
             s.headings_deg)
         """The training world (the task's, or its turned copies) and its conditions."""
+        self.layout = OBSERVATIONS[config.observation]
+        """What the policy reads: the first layout.size entries of a rollout's o."""
         self.true_params, self.params = model_error_pair(config.model_error)
         """What the vehicle flies, and what the controllers' model assumes."""
         self.model = Model(self.params)
@@ -246,7 +248,7 @@ class Trainer:
             duals = state.conditions[ci].duals
             for r in group:
                 n = r.steps
-                o.append(r.o)
+                o.append(r.o[:, :self.layout.size])
                 mu_p.append(np.einsum("tij,tj->ti", r.K, r.x) + r.k)
                 precision.append(r.Quu)
                 nu.append(duals.nu[:n])
@@ -257,11 +259,11 @@ class Trainer:
         network = state.network
         if network is None:
             network = policy_lib.PolicyNetwork(self.config.policy.hidden,
-                                               seed=self.config.seed)
+                                               seed=self.config.seed, layout=self.layout)
             floor = self.config.policy.input_std_floor
             network.fit_normalization(o, samples.target,
-                                      policy_lib.observation_std_floor(*floor) if floor
-                                      else policy_lib.OBSERVATION_STD_FLOOR)
+                                      policy_lib.observation_std_floor(*floor, self.layout)
+                                      if floor else policy_lib.OBSERVATION_STD_FLOOR)
         settings = self.config.policy
         with Progress(settings.batches, f"sgd {k}") as bar:
             def progress(done: int, total: int, loss: float) -> None:
@@ -279,7 +281,7 @@ class Trainer:
         for group in data.rollouts:
             mu = np.zeros((len(group), self.config.steps, 4))
             for j, r in enumerate(group):
-                mu[j, :r.steps] = policy_lib.predict(network, r.o)
+                mu[j, :r.steps] = policy_lib.predict(network, r.o[:, :self.layout.size])
             result.append(mu)
         return result
 
@@ -305,7 +307,7 @@ class Trainer:
                 continue
             complete = [r for r, f in zip(group, full, strict=True) if f]
             y = np.stack([policy_features(r.x) for r in complete])
-            o = np.stack([r.o for r in complete])
+            o = np.stack([r.o[:, :self.layout.size] for r in complete])
             u = mu_pi[ci][full]
             pool_y = y if cs.pool_y is None else np.concatenate([cs.pool_y, y])
             pool_o = o if cs.pool_o is None else np.concatenate([cs.pool_o, o])
@@ -364,7 +366,7 @@ class Trainer:
     def evaluate_policy(self, network) -> list[PolicyFlight]:
         """The policy from every training condition's start, in process, onboard inputs only."""
         return fly_batch(policy_lib.numpy_policy(network), self.world, self.conditions,
-                         self.config.evaluate_steps, self.true_params)
+                         self.config.evaluate_steps, self.true_params, layout=self.layout)
 
 
     def _metrics(self, k, plans, data, kl, conditions, flights, loss, wall_s) -> dict:
@@ -437,9 +439,10 @@ class Trainer:
                     S=require(arrays, path, f"c{ci}/lin_S", (T, 4, 4)))
                 cs.pool_y = require(arrays, path, f"c{ci}/pool_y", (None, T, 12))
                 cs.pool_o = require(arrays, path, f"c{ci}/pool_o",
-                                    (len(cs.pool_y), T, OBSERVATION.size))
+                                    (len(cs.pool_y), T, self.layout.size))
             conditions.append(cs)
         net = {name[4:]: value for name, value in arrays.items() if name.startswith("net/")}
-        network = policy_lib.network_from_arrays(net, tuple(meta["hidden"]), str(path))
+        network = policy_lib.network_from_arrays(net, tuple(meta["hidden"]), str(path),
+                                                 self.layout)
         return TrainState(k, conditions, network, require(arrays, path, "sigma_pi", (4, 4)),
                           meta["metrics"])

@@ -25,7 +25,7 @@ from torch import nn
 
 from flightstack.core.codec import ROTOR_SPEED_OFFSET_RAD_S, ROTOR_SPEED_SCALE_RAD_S
 from flightstack.core.errors import ConfigError
-from flightstack.core.layout import CONTROL, OBSERVATION
+from flightstack.core.layout import CONTROL, OBSERVATION, ObservationLayout
 from training.duals import policy_target
 
 ROTOR_MIN_RAD_S = ROTOR_SPEED_OFFSET_RAD_S
@@ -35,16 +35,17 @@ ROTOR_MAX_RAD_S = ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
 OBSERVATION_STD_FLOOR = 1e-3
 """Input scale is 1/max(std, this), in each observation's unit (reference §4.4, gps)."""
 def observation_std_floor(ranges_m: float, velocity_m_s: float, attitude: float,
-                          body_rate_rad_s: float) -> np.ndarray:
-    """The per-input floor (40,) of fit_normalization from one value per sensor.
+                          body_rate_rad_s: float,
+                          layout: ObservationLayout = OBSERVATION) -> np.ndarray:
+    """The per-input floor (layout.size,) of fit_normalization from one value per sensor (the
+    downward range, if any, gets the laser ranges' floor).
 
     Standardizing by the data's own spread turns an input the data barely vary (the yaw of
     runs that all fly north: std 0.004 in q_z; a laser beam that rarely sees the obstacle)
     into a huge one as soon as a test flight leaves that narrow band, and the network then
     extrapolates far. A floor in physical units bounds that gain.
     """
-    floor = np.empty(OBSERVATION.size)
-    floor[OBSERVATION.ranges] = ranges_m
+    floor = np.full(layout.size, ranges_m)
     floor[OBSERVATION.v_ned] = velocity_m_s
     floor[OBSERVATION.q_wxyz] = attitude
     floor[OBSERVATION.w_frd] = body_rate_rad_s
@@ -71,17 +72,20 @@ class PolicyNetwork(nn.Module):
     ``fit_normalization`` from the first iteration's data; until then the network is unfitted.
     """
 
-    def __init__(self, hidden: Sequence[int] = (40, 40), seed: int = 0):
-        """Layers OBSERVATION.size -> hidden... -> CONTROL.size, initialized from ``seed``."""
+    def __init__(self, hidden: Sequence[int] = (40, 40), seed: int = 0,
+                 layout: ObservationLayout = OBSERVATION):
+        """Layers layout.size -> hidden... -> CONTROL.size, initialized from ``seed``."""
         super().__init__()
         self.hidden = tuple(int(h) for h in hidden)
-        sizes = (OBSERVATION.size, *self.hidden, CONTROL.size)
+        self.layout = layout
+        """The observation the network reads (layout.OBSERVATIONS)."""
+        sizes = (layout.size, *self.hidden, CONTROL.size)
         layers: list[nn.Module] = []
         for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
             layers += [nn.Linear(n_in, n_out), nn.ReLU()]
         self.body = nn.Sequential(*layers[:-1])
-        self.register_buffer("observation_mean", torch.zeros(OBSERVATION.size))
-        self.register_buffer("observation_scale", torch.ones(OBSERVATION.size))
+        self.register_buffer("observation_mean", torch.zeros(layout.size))
+        self.register_buffer("observation_scale", torch.ones(layout.size))
         self.register_buffer("action_mean", torch.zeros(CONTROL.size))
         self.register_buffer("action_scale", torch.ones(CONTROL.size))
         self.register_buffer("fitted", torch.tensor(False))
@@ -101,15 +105,16 @@ class PolicyNetwork(nn.Module):
     def fit_normalization(self, o, u_target, std_floor=OBSERVATION_STD_FLOOR) -> None:
         """Standardize inputs and scale outputs to this data (reference §4.4); once only.
 
-        o (S, 40); u_target (S, 4) rad/s; std_floor, a number or (40,): the least standard
-        deviation an input is scaled by (observation_std_floor). Refitting later would
-        silently change what the trained weights mean, so a second call raises RuntimeError.
+        o (S, layout.size); u_target (S, 4) rad/s; std_floor, a number or (layout.size,):
+        the least standard deviation an input is scaled by (observation_std_floor).
+        Refitting later would silently change what the trained weights mean, so a second
+        call raises RuntimeError.
         """
         if bool(self.fitted):
             raise RuntimeError("PolicyNetwork.fit_normalization: already fitted")
-        o = _rows(o, OBSERVATION.size, "o", torch.float64)
+        o = _rows(o, self.layout.size, "o", torch.float64)
         u = _rows(u_target, CONTROL.size, "u_target", torch.float64)
-        floor = torch.as_tensor(np.broadcast_to(std_floor, (OBSERVATION.size,)).copy(),
+        floor = torch.as_tensor(np.broadcast_to(std_floor, (self.layout.size,)).copy(),
                                 dtype=torch.float64)
         self.observation_mean.copy_(o.mean(0))
         self.observation_scale.copy_(1.0 / torch.maximum(o.std(0, correction=0), floor))
@@ -247,29 +252,34 @@ def train_policy(network: PolicyNetwork, o, target, precision, weight, batches: 
 def dataset_loss(network: PolicyNetwork, o, target, precision, weight) -> float:
     """weighted_loss of the unclamped mean over all samples, in float64."""
     with torch.inference_mode():
-        mu = network.unclamped(_rows(o, OBSERVATION.size, "o", torch.float32)).double()
+        mu = network.unclamped(_rows(o, network.layout.size, "o", torch.float32)).double()
         return float(weighted_loss(mu, _rows(target, CONTROL.size, "target", torch.float64),
                                    torch.as_tensor(np.asarray(precision, dtype=np.float64)),
                                    torch.as_tensor(np.asarray(weight, dtype=np.float64))))
 
 
-_Z = slice(0, OBSERVATION.size)
-"""Packed-sample columns of the normalized observation z."""
-_C = slice(OBSERVATION.size, OBSERVATION.size + CONTROL.size)
+
+
+_TAIL = CONTROL.size * (1 + CONTROL.size)
+"""Packed-sample columns after z: c (4) and M (16)."""
+_Z = slice(0, -_TAIL)
+"""Packed-sample columns of the normalized observation z (as long as the layout)."""
+_C = slice(-_TAIL, -_TAIL + CONTROL.size)
 """Packed-sample columns of c = R(μ* − u_mean)."""
-_M = slice(OBSERVATION.size + CONTROL.size, OBSERVATION.size + CONTROL.size * (1 + CONTROL.size))
+_M = slice(-_TAIL + CONTROL.size, None)
 """Packed-sample columns of M = R diag(u_scale), row-major (4, 4)."""
 
 
 def _packed_samples(network: PolicyNetwork, o, target, precision, weight) -> torch.Tensor:
-    """Rows [z | c | M] (S, 40 + 4 + 16) float32 such that the sample's loss term is ½‖c − M n‖².
+    """Rows [z | c | M] (S, layout.size + 4 + 16) float32 such that the sample's loss term is
+    ½‖c − M n‖² (_Z, _C and _M name the three parts).
 
     With P = L Lᵀ (Cholesky) and R = √w Lᵀ, w dᵀPd = ‖R d‖²; with μ = u_mean + u_scale ⊙ n
     (n the body's output on the normalized input z), R(μ* − μ) = c − M n. The normalization
     is fixed during training, so it is applied once here instead of every batch, and one
     gather fetches a whole minibatch.
     """
-    o = _rows(o, OBSERVATION.size, "o", torch.float64)
+    o = _rows(o, network.layout.size, "o", torch.float64)
     target = _rows(target, CONTROL.size, "target", torch.float64)
     precision = torch.as_tensor(np.asarray(precision, dtype=np.float64))
     weight = torch.as_tensor(np.asarray(weight, dtype=np.float64))
@@ -344,7 +354,7 @@ def _layer_views(flat: torch.Tensor, layers: list[nn.Linear]) -> list[tuple[torc
 def _loss_and_gradients(sample: torch.Tensor, weights, grads) -> torch.Tensor:
     """½‖c − M n‖² averaged over the batch; its gradients written into ``grads``.
 
-    sample: packed rows (B, 60); weights/grads: (W, b) per layer, input to output. The
+    sample: packed rows (B, layout.size + 20); weights/grads: (W, b) per layer, input to output. The
     backward pass is written out (δ = ∂loss/∂(layer output): δ_out = −Mᵀr / B, then
     ∂W = δᵀa, ∂b = Σδ, δ ← (δ W) ⊙ [a > 0] per ReLU layer) rather than left to autograd:
     for a 40-40-40-4 network on 50 samples autograd's bookkeeping costs more than the
@@ -372,13 +382,14 @@ def _loss_and_gradients(sample: torch.Tensor, weights, grads) -> torch.Tensor:
 # ---- inference and checkpoints ---------------------------------------------------------------
 
 def predict(network: PolicyNetwork, o) -> np.ndarray:
-    """μ_θ(o) (S, 4) float32 rad/s, clamped, as the exported graph computes it; o (S, 40)."""
+    """μ_θ(o) (S, 4) float32 rad/s, clamped, as the exported graph computes it;
+    o (S, network.layout.size)."""
     with torch.inference_mode():
-        return network(_rows(o, OBSERVATION.size, "o", torch.float32)).numpy()
+        return network(_rows(o, network.layout.size, "o", torch.float32)).numpy()
 
 
 def numpy_policy(network: PolicyNetwork) -> Callable[[np.ndarray], np.ndarray]:
-    """The network as a policy function: observations (N, 40) -> rotor speeds (N, 4)."""
+    """The network as a policy function: observations (N, layout.size) -> rotor speeds (N, 4)."""
     return functools.partial(predict, network)
 
 
@@ -389,13 +400,14 @@ def network_arrays(network: PolicyNetwork) -> dict[str, np.ndarray]:
 
 
 def network_from_arrays(arrays: Mapping[str, np.ndarray], hidden: Sequence[int],
-                        source: str = "<arrays>") -> PolicyNetwork:
+                        source: str = "<arrays>",
+                        layout: ObservationLayout = OBSERVATION) -> PolicyNetwork:
     """The network saved by network_arrays; ConfigError naming ``source`` and the field.
 
-    ``hidden`` is the architecture (the widths of the hidden layers); every array must be
-    present with the shape it implies, and no other.
+    ``hidden`` and ``layout`` are the architecture (the widths of the hidden layers, the
+    observation); every array must be present with the shape they imply, and no other.
     """
-    network = PolicyNetwork(hidden)
+    network = PolicyNetwork(hidden, layout=layout)
     expected = network.state_dict()
     missing = sorted(set(expected) - set(arrays))
     unknown = sorted(set(arrays) - set(expected))

@@ -1,6 +1,7 @@
 """The policy file contract: what ``policy.onnx`` must contain to fly (DESIGN §5).
 
-One input ``observation`` float32 [N, 40] (DESIGN §4, in the order of OBSERVATION.names), one
+One input ``observation`` float32 [N, 40] (DESIGN §4, in the order of OBSERVATION.names; [N, 41]
+for the ``paper+range`` layout, layout.OBSERVATION_WITH_RANGE), one
 output ``rotor_speed_rad_s`` float32 [N, 4] (motors 1..4), the batch N dynamic, default-domain
 opset >= 17, and four metadata_props: the observation and action names, the control period
 and a JSON record of the training run. The deploy process refuses any file that does not
@@ -21,7 +22,14 @@ import numpy as np
 import onnx
 from google.protobuf.message import DecodeError
 
-from flightstack.core.layout import CONTROL, CONTROL_PERIOD_S, OBSERVATION
+from flightstack.core.layout import (
+    CONTROL,
+    CONTROL_PERIOD_S,
+    OBSERVATION,
+    OBSERVATION_WITH_RANGE,
+    OBSERVATIONS,
+    ObservationLayout,
+)
 
 INPUT_NAME = "observation"
 """The graph's only input: observations (N, 40) float32."""
@@ -30,7 +38,7 @@ OUTPUT_NAME = "rotor_speed_rad_s"
 MIN_OPSET = 17
 """Lowest default-domain opset accepted (DESIGN §5)."""
 KEY_OBSERVATION = "mpcgps.observation"
-"""Metadata key: OBSERVATION.names, comma-separated."""
+"""Metadata key: the observation layout's names, comma-separated (they say which layout)."""
 KEY_ACTION = "mpcgps.action"
 """Metadata key: CONTROL.names, comma-separated."""
 KEY_CONTROL_PERIOD = "mpcgps.control_period_s"
@@ -61,15 +69,17 @@ class PolicyFileError(ValueError):
     """A policy file or model breaks the contract; the message names the file and the fault."""
 
 
-def policy_metadata(training: dict) -> dict[str, str]:
-    """The four metadata_props of a policy trained as described by ``training``.
+def policy_metadata(training: dict,
+                    layout: ObservationLayout = OBSERVATION) -> dict[str, str]:
+    """The four metadata_props of a policy trained as described by ``training`` on
+    observations of ``layout``.
 
     ``training`` must hold exactly TRAINING_FIELDS with their types (PolicyFileError
     otherwise), so a file written from it passes check_policy_model.
     """
     check_training_record(training, "training metadata")
     return {
-        KEY_OBSERVATION: ",".join(OBSERVATION.names),
+        KEY_OBSERVATION: ",".join(layout.names),
         KEY_ACTION: ",".join(CONTROL.names),
         KEY_CONTROL_PERIOD: repr(CONTROL_PERIOD_S),
         KEY_TRAINING: json.dumps(training, sort_keys=True),
@@ -102,16 +112,40 @@ def check_policy_model(model: str | os.PathLike | onnx.ModelProto) -> dict:
 
     Raises PolicyFileError naming the file and the first fault: missing file, not ONNX or
     corrupt, opset < 17, wrong input/output names, types or shapes, a metadata key missing
-    or different from this build's layout, a malformed training record.
+    or different from this build's layouts (an observation asking for a sensor the onboard
+    link does not carry is named), a malformed training record.
     """
+    return check_policy(model)[0]
+
+
+def check_policy(model: str | os.PathLike | onnx.ModelProto) -> tuple[dict, ObservationLayout]:
+    """check_policy_model's record and the observation layout the policy reads."""
     proto, source = _load(model)
     _check_opset(proto, source)
+    props = _metadata(proto, source)
+    layout = _observation_layout(props[KEY_OBSERVATION], source)
     graph = proto.graph
-    _check_tensor(_only(graph.input, "input", INPUT_NAME, source, graph), OBSERVATION.size,
-                  source)
+    _check_tensor(_only(graph.input, "input", INPUT_NAME, source, graph), layout.size, source)
     _check_tensor(_only(graph.output, "output", OUTPUT_NAME, source, graph), CONTROL.size,
                   source)
-    return _check_metadata(proto, source)
+    return _check_metadata(props, source), layout
+
+
+def _observation_layout(value: str, source: str) -> ObservationLayout:
+    """The layout whose names the metadata lists; PolicyFileError naming an input no onboard
+    message carries, or the first difference from the nearest layout."""
+    names = tuple(value.split(","))
+    for layout in OBSERVATIONS.values():
+        if names == layout.names:
+            return layout
+    known = {n for layout in OBSERVATIONS.values() for n in layout.names}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        carried = ", ".join(OBSERVATION_WITH_RANGE.sources)
+        raise PolicyFileError(f"{source}: the policy's observation asks for {unknown[0]!r}, "
+                              f"which the onboard link does not carry (it carries {carried})")
+    nearest = min(OBSERVATIONS.values(), key=lambda layout: abs(len(layout.names) - len(names)))
+    raise PolicyFileError(_difference(names, nearest.names, KEY_OBSERVATION, source))
 
 
 def _load(model: str | os.PathLike | onnx.ModelProto) -> tuple[onnx.ModelProto, str]:
@@ -167,8 +201,8 @@ def _check_tensor(value: onnx.ValueInfoProto, width: int, source: str) -> None:
                               f"[N, {width}] with a dynamic batch N")
 
 
-def _check_metadata(proto: onnx.ModelProto, source: str) -> dict:
-    """Every metadata key present and equal to this build's; the parsed training record."""
+def _metadata(proto: onnx.ModelProto, source: str) -> dict[str, str]:
+    """The metadata_props by key: each once, the four keys all present."""
     props: dict[str, str] = {}
     for p in proto.metadata_props:
         if p.key in props:
@@ -178,7 +212,11 @@ def _check_metadata(proto: onnx.ModelProto, source: str) -> dict:
                if k not in props]
     if missing:
         raise PolicyFileError(f"{source}: metadata keys {missing} missing")
-    _check_names(props[KEY_OBSERVATION], OBSERVATION.names, KEY_OBSERVATION, source)
+    return props
+
+
+def _check_metadata(props: dict[str, str], source: str) -> dict:
+    """The action names and control period equal to this build's; the training record."""
     _check_names(props[KEY_ACTION], CONTROL.names, KEY_ACTION, source)
     _check_period(props[KEY_CONTROL_PERIOD], source)
     try:
@@ -191,14 +229,18 @@ def _check_metadata(proto: onnx.ModelProto, source: str) -> dict:
 def _check_names(value: str, expected: tuple[str, ...], key: str, source: str) -> None:
     """A comma-separated name list equal to ``expected``; the message shows the first change."""
     names = tuple(value.split(","))
-    if names == expected:
-        return
+    if names != expected:
+        raise PolicyFileError(_difference(names, expected, key, source))
+
+
+def _difference(names: tuple[str, ...], expected: tuple[str, ...], key: str, source: str) -> str:
+    """The message for a name list that differs from ``expected``: its first change."""
     first = next((i for i, (a, b) in enumerate(zip(names, expected, strict=False)) if a != b),
                  min(len(names), len(expected)))
     got = names[first] if first < len(names) else "<end>"
     want = expected[first] if first < len(expected) else "<end>"
-    raise PolicyFileError(f"{source}: '{key}' lists {len(names)} names, expected "
-                          f"{len(expected)}; first difference at {first}: {got!r} != {want!r}")
+    return (f"{source}: '{key}' lists {len(names)} names, expected {len(expected)}; first "
+            f"difference at {first}: {got!r} != {want!r}")
 
 
 def _check_period(value: str, source: str) -> None:

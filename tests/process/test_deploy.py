@@ -25,6 +25,7 @@ from onnx import TensorProto, helper
 
 from deploy.link import ONBOARD_MESSAGES
 from flightstack.core.codec import mavlink
+from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (
     INPUT_NAME,
     KEY_OBSERVATION,
@@ -105,9 +106,9 @@ def wait_until_up(vehicle: VehicleProcess) -> None:
         gcs.close()
 
 
-def reset_in_the_air(gcs, vehicle: VehicleProcess) -> None:
-    """The vehicle placed 1.5 m up at cruise speed, held until armed."""
-    ack = command(gcs, vehicle.system_id, RESET, *IN_THE_AIR, timeout_s=10.0)
+def reset_in_the_air(gcs, vehicle: VehicleProcess, reset=IN_THE_AIR) -> None:
+    """The vehicle placed at ``reset`` (default 1.5 m up at cruise speed), held until armed."""
+    ack = command(gcs, vehicle.system_id, RESET, *reset, timeout_s=10.0)
     assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
 
 
@@ -125,16 +126,17 @@ def operator_command(gcs, vehicle: VehicleProcess, cmd: int, *params: float) -> 
 
 
 def takeover_flight(tmp_path: Path, max_duration_s: float, policy: Path = POLICY,
-                    vehicle_args: tuple[str, ...] = (), watch: tuple[str, ...] = ()):
-    """A lockstep vehicle placed in the air, then ``deploy --takeover --lockstep`` until the
-    max-duration or a crash: the deploy run, its JSON summary, and the GCS-link messages of
-    the ``watch`` types received during and just after it."""
+                    vehicle_args: tuple[str, ...] = (), watch: tuple[str, ...] = (),
+                    reset=IN_THE_AIR):
+    """A lockstep vehicle placed in the air (``reset``'s params), then ``deploy --takeover
+    --lockstep`` until the max-duration or a crash: the deploy run, its JSON summary, and the
+    GCS-link messages of the ``watch`` types received during and just after it."""
     out = tmp_path / "deploy.json"
     with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog",
                          *vehicle_args) as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
-        reset_in_the_air(gcs, vehicle)
+        reset_in_the_air(gcs, vehicle, reset)
         run = subprocess.run(deploy_cmd(vehicle, "--takeover", "--lockstep", "--max-duration",
                                         f"{max_duration_s:g}", "--timing-json", str(out),
                                         policy=policy),
@@ -363,19 +365,21 @@ def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
     assert summary["end_reason"] == "signal"
 
 
-def policy_model(path: Path, metadata: dict[str, str], rotor_speed_rad_s: float = 600.0) -> Path:
-    """A tiny policy built with onnx.helper: u = ``rotor_speed_rad_s`` on every rotor, whatever
-    o, through the contract's input and output."""
+def policy_model(path: Path, metadata: dict[str, str], rotor_speed_rad_s: float = 600.0,
+                 width: int = 40, weights: np.ndarray | None = None) -> Path:
+    """A tiny policy built with onnx.helper: u = o W + ``rotor_speed_rad_s`` on every rotor
+    (W = 0 unless given, (width, 4)), through the contract's input and output."""
     bias = np.full((1, 4), rotor_speed_rad_s, dtype=np.float32)
+    w = np.zeros((width, 4), np.float32) if weights is None else weights.astype(np.float32)
     nodes = [
         helper.make_node("MatMul", [INPUT_NAME, "w"], ["wx"]),
         helper.make_node("Add", ["wx", "b"], [OUTPUT_NAME]),
     ]
     graph = helper.make_graph(
         nodes, "policy",
-        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", 40])],
+        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", width])],
         [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 4])],
-        [helper.make_tensor("w", TensorProto.FLOAT, (40, 4), np.zeros(160, np.float32)),
+        [helper.make_tensor("w", TensorProto.FLOAT, (width, 4), w.ravel()),
          helper.make_tensor("b", TensorProto.FLOAT, (1, 4), bias.ravel())])
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
@@ -388,8 +392,30 @@ def test_a_good_model_built_with_helper_passes_the_contract(tmp_path):
     assert check_policy_model(policy_model(tmp_path / "ok.onnx", policy_metadata(TRAINING)))
 
 
+def test_a_policy_that_reads_the_downward_range_holds_its_height_over_mavlink(tmp_path):
+    # u = 794 - 100 (range - 1.5) rad/s on every rotor: a spring on the height that only a
+    # policy fed DISTANCE_SENSOR can be (794 rad/s flat climbs: hover is 793.5). Started at
+    # rest: equal rotors have no attitude control, and rotor drag would pitch a moving one.
+    weights = np.zeros((OBSERVATION_WITH_RANGE.size, 4))
+    weights[OBSERVATION_WITH_RANGE.range_down] = -100.0
+    policy = policy_model(tmp_path / "range.onnx",
+                          policy_metadata(TRAINING, OBSERVATION_WITH_RANGE), 794.0 + 150.0,
+                          OBSERVATION_WITH_RANGE.size, weights)
+    run, summary, positions = takeover_flight(tmp_path, 12.0, policy,
+                                              watch=("LOCAL_POSITION_NED",),
+                                              reset=(0.0, 0.5, -1.5, 0.0, 0.0, 0.0, 0.0))
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert summary["end_reason"] == "max-duration" and summary["crash"] is None
+    assert summary["steps"]["watchdog_events"] == 0
+    assert summary["link"]["received"]["DISTANCE_SENSOR"] >= summary["steps"]["commands"] > 200
+    altitudes = [-m.z for m in positions]
+    assert altitudes and all(0.8 < a < 2.2 for a in altitudes), altitudes[-5:]
+
+
 @pytest.mark.parametrize("case, message", [
     ("missing", r"missing\.onnx: no such policy file"),
+    ("unknown-sensor", r"unknown-sensor\.onnx: the policy's observation asks for "
+                       r"'range_up_m', which the onboard link does not carry"),
     ("not-onnx", r"not-onnx\.onnx: not an ONNX file or corrupt"),
     ("wrong-metadata", r"wrong-metadata\.onnx: 'mpcgps\.observation' lists 40 names, "
                        r"expected 40; first difference at 30: 'v_e_m_s' != 'v_n_m_s'"),
@@ -398,6 +424,11 @@ def test_an_unusable_policy_file_is_one_clear_line_and_exit_2(tmp_path, case, me
     path = tmp_path / f"{case}.onnx"
     if case == "not-onnx":
         path.write_text("this is a text file, not a protobuf\n" * 20)
+    elif case == "unknown-sensor":
+        metadata = policy_metadata(TRAINING, OBSERVATION_WITH_RANGE)
+        metadata[KEY_OBSERVATION] = metadata[KEY_OBSERVATION].replace("range_down_m",
+                                                                      "range_up_m")
+        policy_model(path, metadata, width=41)
     elif case == "wrong-metadata":
         metadata = policy_metadata(TRAINING)
         names = metadata[KEY_OBSERVATION].split(",")

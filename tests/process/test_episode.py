@@ -125,7 +125,7 @@ def test_hold_episode_stays_put_records_everything_and_lands(tmp_path):
     assert rollout.steps == 60 and rollout.complete and not rollout.crashed
     assert rollout.crash_text == ""
     shapes = {n: getattr(rollout, n).shape for n in ("t", "x", "o", "u", "K", "k", "Quu")}
-    assert shapes == {"t": (60,), "x": (60, 13), "o": (60, 40), "u": (60, 4),
+    assert shapes == {"t": (60,), "x": (60, 13), "o": (60, 41), "u": (60, 4),
                       "K": (60, 4, 13), "k": (60, 4), "Quu": (60, 4, 4)}
     assert np.allclose(np.diff(rollout.t), 0.05), "one frame per control step"
     drift = np.linalg.norm(rollout.x[:, :3] - CYLINDER_START.p_ned_m, axis=1)

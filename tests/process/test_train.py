@@ -19,7 +19,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from flightstack.core.policyfile import check_policy_model
+from flightstack.core.policyfile import check_policy, check_policy_model
 from tests.process.training_harness import free_instances, small_config, vehicle_pids
 
 
@@ -81,6 +81,20 @@ def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
     result = train(str(other), "--runs", str(tmp_path / "c"), "--workers", "2")
     assert result.returncode == 0, result.stderr[-3000:]
     assert (only_run(tmp_path / "c") / "policy.onnx").read_bytes() != files[0]
+
+
+def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path):
+    first = free_instances(2)
+    config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
+                          evaluate_steps=30, observation="paper+range")
+    result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = only_run(tmp_path / "runs")
+    _, layout = check_policy(run / "policy.onnx")
+    assert layout.name == "paper+range" and layout.size == 41
+    arrays = np.load(run / "iter_02" / "checkpoint.npz")
+    assert arrays["net/body.0.weight"].shape[1] == 41
+    assert arrays["c0/pool_o"].shape[-1] == 41
 
 
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):

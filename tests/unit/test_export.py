@@ -10,12 +10,13 @@ import onnx
 import onnxruntime
 import pytest
 
-from flightstack.core.layout import CONTROL_PERIOD_S, OBSERVATION
+from flightstack.core.layout import CONTROL_PERIOD_S, OBSERVATION, OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (
     KEY_CONTROL_PERIOD,
     KEY_OBSERVATION,
     KEY_TRAINING,
     PolicyFileError,
+    check_policy,
     check_policy_model,
     without_subnormals,
 )
@@ -203,3 +204,31 @@ def test_the_export_writes_no_subnormal_parameter(network, tmp_path):
     weights = {t.name: onnx.numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
     row = next(w for name, w in weights.items() if name.endswith("weight"))[0, :3]
     assert row.tolist() == [0.0, 0.0, np.float32(2e-38)]
+
+
+def test_a_network_of_the_range_layout_exports_a_file_that_says_so(tmp_path):
+    rng = np.random.default_rng(5)
+    o = rng.normal(0, 1, (300, OBSERVATION_WITH_RANGE.size))
+    u = 790 + 30 * np.tanh(o[:, 40:41] + o[:, :4])
+    net = pl.PolicyNetwork((16,), seed=1, layout=OBSERVATION_WITH_RANGE)
+    net.fit_normalization(o, u)
+    path = export_policy(net, tmp_path / "range.onnx", TRAINING)
+    training, layout = check_policy(path)
+    assert layout is OBSERVATION_WITH_RANGE and training == TRAINING
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert session.get_inputs()[0].shape[1] == 41
+    probe = o[:5].astype(np.float32)
+    moved = probe.copy()
+    moved[:, 40] += 1.0
+    assert not np.allclose(session.run(None, {"observation": probe})[0],
+                           session.run(None, {"observation": moved})[0])  # reads the range
+    assert check_policy(export_policy(network_of_paper_layout(), tmp_path / "p.onnx",
+                                      TRAINING))[1] is OBSERVATION
+
+
+def network_of_paper_layout():
+    rng = np.random.default_rng(6)
+    o = rng.normal(0, 1, (100, OBSERVATION.size))
+    net = pl.PolicyNetwork((8,), seed=2)
+    net.fit_normalization(o, 790 + o[:, :4])
+    return net

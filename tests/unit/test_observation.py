@@ -7,7 +7,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack import telemetry
-from flightstack.core.layout import OBSERVATION
+from flightstack.core.layout import OBSERVATION, OBSERVATION_WITH_RANGE
 from flightstack.core.observation import (
     build_observation,
     observation_from_frame,
@@ -36,12 +36,18 @@ def test_frame_and_messages_give_the_same_observation(yaw_deg):
             server.tick()
         snap = server.snapshot()
         from_frame = observation_from_frame(server.frame)
-        msgs = {name: _wire(telemetry.build(name, snap)) for name in
-                ("OBSTACLE_DISTANCE", "VISION_SPEED_ESTIMATE", "ATTITUDE_QUATERNION")}
+        with_range = observation_from_frame(server.frame, OBSERVATION_WITH_RANGE)
+        msgs = {name: _wire(telemetry.build(name, snap)) for name in OBSERVATION_WITH_RANGE.sources}
     from_wire = observation_from_messages(msgs["OBSTACLE_DISTANCE"],
                                           msgs["VISION_SPEED_ESTIMATE"],
                                           msgs["ATTITUDE_QUATERNION"])
+    with_range_wire = observation_from_messages(*(msgs[n] for n in OBSERVATION_WITH_RANGE.sources))
     assert from_frame.shape == from_wire.shape == (40,)
+    # The longer layout is the paper's and then the downward range, in whole centimetres.
+    assert with_range.shape == with_range_wire.shape == (41,)
+    np.testing.assert_array_equal(with_range[:40], from_frame)
+    np.testing.assert_array_equal(with_range_wire[:40], from_wire)
+    assert with_range[40] == with_range_wire[40] == pytest.approx(1.5, abs=0.1)
     # Ranges travel in whole centimetres, the rest as float32.
     assert np.max(np.abs(from_frame[OBSERVATION.ranges] - from_wire[OBSERVATION.ranges])) <= 0.005
     assert np.allclose(from_frame[30:], from_wire[30:], atol=1e-6)

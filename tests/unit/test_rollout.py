@@ -17,7 +17,7 @@ def make_rollout(steps: int = 7, seed: int = 0, **flags) -> Rollout:
                        cost="surrogate")
     return Rollout.from_steps(
         t=list(0.05 * np.arange(steps) + 12.0), x=list(rng.normal(size=(steps, 13))),
-        o=list(rng.uniform(0, 5, size=(steps, 40))),
+        o=list(rng.uniform(0, 5, size=(steps, 41))),
         u=list(rng.uniform(100, 1100, size=(steps, 4))),
         K=list(rng.normal(size=(steps, 4, 13))), k=list(rng.normal(size=(steps, 4))),
         Quu=[np.eye(4) * (i + 1) for i in range(steps)],

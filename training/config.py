@@ -95,6 +95,8 @@ class StartSettings:
     """Start vertical velocities (NED, down positive) spread over the conditions; () = 0."""
     headings_deg: tuple[float, ...] = ()
     """Headings the conditions' tasks are turned by (training/starts.py); () = 0."""
+    along_offsets_m: tuple[float, ...] = ()
+    """Start offsets along the task direction spread over the conditions; () = 0."""
 
 
 @dataclass(frozen=True)

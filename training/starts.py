@@ -9,6 +9,9 @@ condition i keeps its paper start's lateral offset and gets, from each list, one
 
 - ``speeds_m_s``: start speed along its heading (the task speed stays the world's, 1.5 m/s:
   the plan accelerates or brakes to it);
+- ``along_offsets_m``: the start moved this far along the task direction (negative: back), so
+  the obstacle first shows at other distances, up to beyond the 5 m laser range (paper §V-C:
+  the cylinder starts vary in x as well as y);
 - ``altitudes_m``: start altitude, which is also the condition's altitude target, because the
   paper's observation holds no altitude: a target the policy cannot see would teach it to
   climb or sink from identical observations;
@@ -74,10 +77,14 @@ def _union(name: str, parts: Sequence[World]) -> World:
 
 
 def _turned_condition(c: Condition, heading_rad: float, east_offset_m: float, speed_m_s: float,
-                      altitude_m: float, vertical_m_s: float, task_speed_m_s: float) -> Condition:
-    """Condition c turned by heading_rad about the origin and moved east, at the given start
-    speed, altitude and vertical velocity; its task velocity turned with it."""
-    ne = _turn_ne(np.array([c.p_ned_m[:2]]), heading_rad)[0] + [0.0, east_offset_m]
+                      altitude_m: float, vertical_m_s: float, along_m: float,
+                      task_speed_m_s: float) -> Condition:
+    """Condition c moved along_m along its task direction, turned by heading_rad about the
+    origin and moved east, at the given start speed, altitude and vertical velocity; its
+    task velocity turned with it."""
+    forward = np.array([math.cos(c.yaw_rad), math.sin(c.yaw_rad)])
+    ne = _turn_ne(np.array([np.asarray(c.p_ned_m[:2]) + along_m * forward]),
+                  heading_rad)[0] + [0.0, east_offset_m]
     yaw_rad = c.yaw_rad + heading_rad
     along = (math.cos(yaw_rad), math.sin(yaw_rad))
     return replace(c, p_ned_m=(float(ne[0]), float(ne[1]), -altitude_m), yaw_rad=yaw_rad,
@@ -89,7 +96,8 @@ def _turned_condition(c: Condition, heading_rad: float, east_offset_m: float, sp
 
 def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] = (),
                  altitudes_m: Sequence[float] = (), vertical_speeds_m_s: Sequence[float] = (),
-                 headings_deg: Sequence[float] = ()) -> tuple[World, list[Condition]]:
+                 headings_deg: Sequence[float] = (),
+                 along_offsets_m: Sequence[float] = ()) -> tuple[World, list[Condition]]:
     """The training world and the conditions indices of task (module docstring).
 
     Empty lists keep the paper's value. ConfigError naming a condition whose varied start
@@ -97,7 +105,7 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     """
     paper = [conditions(task)[i] for i in indices]
     world = make_world(task)
-    if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg):
+    if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg or along_offsets_m):
         return world, paper
     count = len(paper)
     task_speed = float(np.hypot(*world.task.velocity_ned_m_s[:2]))
@@ -105,15 +113,17 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     altitudes = assigned(altitudes_m or [-paper[0].p_ned_m[2]], count, 1)
     verticals = assigned(vertical_speeds_m_s or [0.0], count, 2)
     headings = assigned(headings_deg or [0.0], count, 3)
+    alongs = assigned(along_offsets_m or [0.0], count, 4)
     sites = sorted(set(headings.tolist()))
     site_of = {h: k for k, h in enumerate(sites)}
     union = _union(world.name, [turned_world(world, math.radians(h), SITE_SPACING_M * k)
                                 for k, h in enumerate(sites)])
     varied = []
-    for c, speed, altitude, vertical, heading in zip(paper, speeds, altitudes, verticals,
-                                                     headings, strict=True):
+    for c, speed, altitude, vertical, heading, along in zip(
+            paper, speeds, altitudes, verticals, headings, alongs, strict=True):
         turned = _turned_condition(c, math.radians(heading), SITE_SPACING_M * site_of[heading],
-                                   float(speed), float(altitude), float(vertical), task_speed)
+                                   float(speed), float(altitude), float(vertical), float(along),
+                                   task_speed)
         check_clearance(turned, union)
         varied.append(turned)
     return union, varied

@@ -60,6 +60,16 @@ def test_turned_tasks_keep_each_starts_geometry_and_aim_along_the_heading(task):
             assert clearance(world, here) == pytest.approx(clearance(make_world(task), there))
 
 
+def test_along_offsets_move_each_start_along_its_task_direction():
+    paper = conditions("cylinder")
+    _, moved = training_set("cylinder", range(18), along_offsets_m=[-3.0, 0.0],
+                            headings_deg=[0.0])
+    offsets = sorted(round(c.p_ned_m[0] - p.p_ned_m[0], 9) for p, c in zip(paper, moved,
+                                                                            strict=True))
+    assert offsets == [-3.0] * 9 + [0.0] * 9
+    assert all(c.p_ned_m[1:] == p.p_ned_m[1:] for p, c in zip(paper, moved, strict=True))
+
+
 def test_a_varied_start_too_close_to_the_ground_is_a_config_error():
     with pytest.raises(ConfigError, match=r"cylinder\[\d+\].*clearance"):
         training_set("cylinder", range(18), altitudes_m=[0.3])

@@ -55,6 +55,9 @@ class PolicySettings:
     """Adam step size."""
     weight_decay: float = 5e-3
     """Coefficient of Σ½‖θ‖² in the loss (reference §4.2)."""
+    targets_at_observed_velocity: bool = False
+    """Evaluate the controllers' means at the velocity the policy observed instead of the
+    motion capture's (training.gps.Trainer._target_states); False = the paper's targets."""
     input_std_floor: tuple[float, ...] = ()
     """Least standard deviation each input is scaled by, per sensor: (ranges m, velocity
     m/s, attitude, body rates rad/s) (training.policy.observation_std_floor); () = 1e-3 for
@@ -189,6 +192,10 @@ def _convert(kind, value, where: str):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
     if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
@@ -253,6 +260,8 @@ def config_from_toml(text: str, source: str = "<config>") -> TrainConfig:
 
 
 def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, tuple):

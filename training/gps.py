@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from flightstack.core.layout import OBSERVATIONS
+from flightstack.core.layout import OBSERVATION, OBSERVATIONS, STATE
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import save_world
 from groundstation.cost import TaskCost, TaskTargets
@@ -249,7 +249,7 @@ class Trainer:
             for r in group:
                 n = r.steps
                 o.append(r.o[:, :self.layout.size])
-                mu_p.append(np.einsum("tij,tj->ti", r.K, r.x) + r.k)
+                mu_p.append(np.einsum("tij,tj->ti", r.K, self._target_states(r)) + r.k)
                 precision.append(r.Quu)
                 nu.append(duals.nu[:n])
                 lam.append(duals.lam[:n])
@@ -274,6 +274,24 @@ class Trainer:
                 lr=settings.learning_rate, weight_decay=settings.weight_decay,
                 seed=self.config.seed * 1000 + k, progress=progress)
         return network, policy_lib.policy_covariance(precision, nu), loss
+
+    def _target_states(self, r: Rollout) -> np.ndarray:
+        """The states (T, 13) the policy step evaluates the controllers at: the rollout's, or
+        with the velocity the policy observed in place of the true one
+        ([policy] targets_at_observed_velocity).
+
+        Why: the policy sees the velocity sensor (noise 0.05 m/s) and the controllers the
+        motion capture. Regressed on a noisy input, the network learns E[μ_p(x) | o], whose
+        slope in v_z is the controllers' times var(v_z) / (var(v_z) + var(noise)), about a
+        fifth in the paper-size runs: too weak a vertical loop for a policy with no altitude
+        in its observation. With the controller evaluated where the policy believes the
+        vehicle is, the input and the target carry the same noise.
+        """
+        if not self.config.policy.targets_at_observed_velocity:
+            return r.x
+        x = r.x.copy()
+        x[:, STATE.v_ned] = r.o[:, OBSERVATION.v_ned]
+        return x
 
     def _policy_means(self, network, data: IterationData) -> list[np.ndarray]:
         """μ_π(o) (M, T, 4) per condition, zero where not flown."""

@@ -76,3 +76,11 @@ def test_the_input_std_floor_takes_one_number_per_sensor():
     assert config.policy.input_std_floor == (1.0, 0.5, 0.05, 0.5)
     with pytest.raises(ConfigError, match="input_std_floor must be"):
         config_from_toml("[policy]\ninput_std_floor = [1.0]\n")
+
+
+def test_a_boolean_key_takes_true_or_false_and_round_trips():
+    config = config_from_toml("[policy]\ntargets_at_observed_velocity = true\n")
+    assert config.policy.targets_at_observed_velocity is True
+    assert config_from_toml(to_toml(config)) == config
+    with pytest.raises(ConfigError, match="expected true or false"):
+        config_from_toml("[policy]\ntargets_at_observed_velocity = 1\n")

@@ -83,3 +83,4 @@ def test_the_start_lists_are_read_from_the_config():
         config_from_toml("[start]\nspeeds_m_s = [-1.0]\n")
     with pytest.raises(ConfigError, match="altitudes_m: must be > 0"):
         config_from_toml("[start]\naltitudes_m = [0.0]\n")
+

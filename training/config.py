@@ -100,6 +100,8 @@ class StartSettings:
     """Headings the conditions' tasks are turned by (training/starts.py); () = 0."""
     along_offsets_m: tuple[float, ...] = ()
     """Start offsets along the task direction spread over the conditions; () = 0."""
+    yaw_offsets_deg: tuple[float, ...] = ()
+    """Start headings off the task direction spread over the conditions; () = 0."""
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,10 @@ condition i keeps its paper start's lateral offset and gets, from each list, one
   paper's observation holds no altitude: a target the policy cannot see would teach it to
   climb or sink from identical observations;
 - ``vertical_speeds_m_s``: start vertical velocity (down positive, NED), braked to 0;
+- ``yaw_offsets_deg``: the start's heading (and the direction of its velocity) this far from
+  the task direction, which stays as it was: the plan turns back onto the task, so the data
+  hold obstacles and walls seen at an angle ahead (a turn of the winding hallway, a takeover
+  off the course);
 - ``headings_deg``: the whole task turned by this angle about the vertical — start, velocity,
   attitude target and obstacles. Each distinct heading gets its own copy of the task world,
   turned about its origin and set SITE_SPACING_M further east, so the training world is the
@@ -78,26 +82,27 @@ def _union(name: str, parts: Sequence[World]) -> World:
 
 def _turned_condition(c: Condition, heading_rad: float, east_offset_m: float, speed_m_s: float,
                       altitude_m: float, vertical_m_s: float, along_m: float,
-                      task_speed_m_s: float) -> Condition:
+                      yaw_offset_rad: float, task_speed_m_s: float) -> Condition:
     """Condition c moved along_m along its task direction, turned by heading_rad about the
-    origin and moved east, at the given start speed, altitude and vertical velocity; its
-    task velocity turned with it."""
+    origin and moved east, at the given start speed, altitude and vertical velocity, facing
+    yaw_offset_rad off its task direction (which turns with the heading only)."""
     forward = np.array([math.cos(c.yaw_rad), math.sin(c.yaw_rad)])
     ne = _turn_ne(np.array([np.asarray(c.p_ned_m[:2]) + along_m * forward]),
                   heading_rad)[0] + [0.0, east_offset_m]
-    yaw_rad = c.yaw_rad + heading_rad
-    along = (math.cos(yaw_rad), math.sin(yaw_rad))
+    task_yaw = c.yaw_rad + heading_rad
+    yaw_rad = task_yaw + yaw_offset_rad
+    facing = (math.cos(yaw_rad), math.sin(yaw_rad))
     return replace(c, p_ned_m=(float(ne[0]), float(ne[1]), -altitude_m), yaw_rad=yaw_rad,
-                   v_ned_m_s=(speed_m_s * along[0], speed_m_s * along[1], vertical_m_s),
-                   task_velocity_ned_m_s=(task_speed_m_s * along[0],
-                                          task_speed_m_s * along[1], 0.0),
+                   v_ned_m_s=(speed_m_s * facing[0], speed_m_s * facing[1], vertical_m_s),
+                   task_velocity_ned_m_s=(task_speed_m_s * math.cos(task_yaw),
+                                          task_speed_m_s * math.sin(task_yaw), 0.0),
                    task_altitude_m=altitude_m)
 
 
 def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] = (),
                  altitudes_m: Sequence[float] = (), vertical_speeds_m_s: Sequence[float] = (),
-                 headings_deg: Sequence[float] = (),
-                 along_offsets_m: Sequence[float] = ()) -> tuple[World, list[Condition]]:
+                 headings_deg: Sequence[float] = (), along_offsets_m: Sequence[float] = (),
+                 yaw_offsets_deg: Sequence[float] = ()) -> tuple[World, list[Condition]]:
     """The training world and the conditions indices of task (module docstring).
 
     Empty lists keep the paper's value. ConfigError naming a condition whose varied start
@@ -105,7 +110,8 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     """
     paper = [conditions(task)[i] for i in indices]
     world = make_world(task)
-    if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg or along_offsets_m):
+    if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg or along_offsets_m
+            or yaw_offsets_deg):
         return world, paper
     count = len(paper)
     task_speed = float(np.hypot(*world.task.velocity_ned_m_s[:2]))
@@ -114,16 +120,17 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     verticals = assigned(vertical_speeds_m_s or [0.0], count, 2)
     headings = assigned(headings_deg or [0.0], count, 3)
     alongs = assigned(along_offsets_m or [0.0], count, 4)
+    yaw_offsets = assigned(yaw_offsets_deg or [0.0], count, 5)
     sites = sorted(set(headings.tolist()))
     site_of = {h: k for k, h in enumerate(sites)}
     union = _union(world.name, [turned_world(world, math.radians(h), SITE_SPACING_M * k)
                                 for k, h in enumerate(sites)])
     varied = []
-    for c, speed, altitude, vertical, heading, along in zip(
-            paper, speeds, altitudes, verticals, headings, alongs, strict=True):
+    for c, speed, altitude, vertical, heading, along, yaw_offset in zip(
+            paper, speeds, altitudes, verticals, headings, alongs, yaw_offsets, strict=True):
         turned = _turned_condition(c, math.radians(heading), SITE_SPACING_M * site_of[heading],
                                    float(speed), float(altitude), float(vertical), float(along),
-                                   task_speed)
+                                   math.radians(yaw_offset), task_speed)
         check_clearance(turned, union)
         varied.append(turned)
     return union, varied

@@ -70,6 +70,15 @@ def test_along_offsets_move_each_start_along_its_task_direction():
     assert all(c.p_ned_m[1:] == p.p_ned_m[1:] for p, c in zip(paper, moved, strict=True))
 
 
+def test_yaw_offsets_turn_the_start_but_not_the_task():
+    _, varied = training_set("hallway", range(6), speeds_m_s=[2.0], yaw_offsets_deg=[-30.0, 30.0])
+    for c in varied:
+        assert round(math.degrees(c.yaw_rad)) in (-30, 30)
+        np.testing.assert_allclose(c.v_ned_m_s[:2], 2.0 * np.array([math.cos(c.yaw_rad),
+                                                                     math.sin(c.yaw_rad)]))
+        assert c.task_velocity_ned_m_s == pytest.approx((1.5, 0.0, 0.0))  # along the hallway
+
+
 def test_a_varied_start_too_close_to_the_ground_is_a_config_error():
     with pytest.raises(ConfigError, match=r"cylinder\[\d+\].*clearance"):
         training_set("cylinder", range(18), altitudes_m=[0.3])

@@ -57,7 +57,7 @@ def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
         ParamSpec("SIM_VEL_STD", 0.05, 0.0, 2.0, description="velocity sensor noise, m/s"),
         ParamSpec("SIM_RNG_STD", 0.01, 0.0, 1.0, description="rangefinder noise, m"),
         ParamSpec("SIM_MOCAP_STD", 0.0, 0.0, 0.5, description="motion-capture noise, m"),
-        ParamSpec("SIM_SEED", seed, 0, 2**31 - 1, integer=True,
+        ParamSpec("SIM_SEED", seed, 0, codec.PARAM_INT32_MAX, integer=True,
                   description="sensor noise seed; setting it restarts the noise stream"),
     )
 

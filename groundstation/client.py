@@ -532,22 +532,24 @@ class VehicleClient:
                       timeout_s: float = COMMAND_TIMEOUT_S) -> None:
         """PARAM_SET, sent again every ``codec.COMMAND_RESEND_S`` until the vehicle's
         PARAM_VALUE echo shows the value (PX4's parameter protocol; an integer goes INT32
-        bytewise). Raises VehicleError if the echo shows another value (refused), and
-        VehicleTimeout / VehicleLost as ``command`` does."""
+        bytewise). An echo of another value may be a late answer to an earlier set, so it
+        only counts as a refusal if no echo of the value comes before the timeout: then
+        VehicleError naming the value the vehicle holds. VehicleLost as ``command``."""
         self._param_values.pop(name, None)
         deadline = time.monotonic() + timeout_s
         resend_at = 0.0
-        while True:
-            echoed = self._param_values.get(name)
-            if echoed is not None:
-                if echoed != value:
-                    raise VehicleError(f"vehicle {self.system_id} refused {name} = {value:g} "
-                                       f"(it holds {echoed:g})")
-                return
+        while self._param_values.get(name) != value:
             if time.monotonic() >= resend_at:
                 self._send(codec.param_set(self.system_id, name, value, integer))
                 resend_at = time.monotonic() + codec.COMMAND_RESEND_S
-            self._receive_until(deadline, f"PARAM_VALUE of {name}", wake_at=resend_at)
+            try:
+                self._receive_until(deadline, f"PARAM_VALUE of {name}", wake_at=resend_at)
+            except VehicleTimeout:
+                held = self._param_values.get(name)
+                if held is None:
+                    raise
+                raise VehicleError(f"vehicle {self.system_id} refused {name} = {value:g} (it "
+                                   f"holds {held:g})") from None
 
     def _send(self, msg) -> None:
         """Pack a pymavlink message, send it to the vehicle, log."""

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core import codec
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATION, OBSERVATIONS, STATE
 from flightstack.core.params import model_error_pair
@@ -203,7 +204,8 @@ class Trainer:
             p = np.asarray(cond.p_ned_m) + rng.normal(0.0, s.position_std_m, 3)
             v = np.asarray(cond.v_ned_m_s) + rng.normal(0.0, s.velocity_std_m_s, 3)
             starts.append((StartState(tuple(p), cond.yaw_rad, tuple(v)),
-                           int(rng.integers(2 ** 31)), int(rng.integers(2 ** 31))))
+                           int(rng.integers(2 ** 31)),
+                           int(rng.integers(2 ** 31)) % (codec.PARAM_INT32_MAX + 1)))
         return starts
 
     def rollout_phase(self, k: int, plans: list[ConditionPlan], pool: WorkerPool) -> IterationData:

@@ -68,7 +68,7 @@ class RolloutTask:
     seed: int
     """Seeds the action noise of this flight."""
     sensor_seed: int
-    """The vehicle's SIM_SEED for this flight: its sensor noise (0 .. 2**31 - 1)."""
+    """The vehicle's SIM_SEED for this flight: its sensor noise (0 .. codec.PARAM_INT32_MAX)."""
     plan_path: str
     """Pickled ConditionPlan of the condition and iteration."""
     out_path: str

@@ -148,6 +148,10 @@ PARAM_TYPE_INT32 = 6
 """MAV_PARAM_TYPE_INT32."""
 PARAM_TYPE_REAL32 = 9
 """MAV_PARAM_TYPE_REAL32."""
+PARAM_INT32_MAX = 0x7F7FFFFF
+"""Largest non-negative INT32 parameter value whose bytes are not a float NaN: above it the
+bytes in param_value are a signalling NaN, which a float64 round trip (pymavlink's packing,
+any Python peer) quiets, so the value changes on the way (2141720000 arrives as 2145914304)."""
 _INTEGER_PARAM_TYPES = (1, 2, 3, 4, 5, 6)
 """MAV_PARAM_TYPE_UINT8 .. INT32: their param_value carries the integer's bytes (PX4)."""
 

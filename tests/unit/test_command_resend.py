@@ -17,7 +17,7 @@ from deploy.link import OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.processes import free_udp_port
-from groundstation.client import VehicleClient
+from groundstation.client import VehicleClient, VehicleError
 
 LAND = mavlink.MAV_CMD_NAV_LAND
 
@@ -112,3 +112,54 @@ def test_the_deploy_link_gives_up_at_its_timeout_having_resent_at_the_protocol_r
         while len(peer.received) < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
     assert [m.confirmation for m in peer.received] == [0, 1, 2]
+
+
+class StaleEchoVehicle(LossyVehicle):
+    """Answers every PARAM_SET of SIM_SEED with a PARAM_VALUE of ``stale`` first (a late echo
+    of an earlier set) and, unless ``refuse``, then with the value set."""
+
+    def __init__(self, client_port: int, stale: int, refuse: bool = False):
+        super().__init__(client_port, drop=0)
+        self.stale, self.refuse = stale, refuse
+
+    def _serve(self) -> None:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        last_beat = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() - last_beat > 0.1:
+                last_beat = time.monotonic()
+                self._send(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                    mavlink.MAV_STATE_STANDBY, 3))
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                continue
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() != "PARAM_SET":
+                    continue
+                self.received.append(msg)
+                asked = codec.param_from_wire(msg.param_value, msg.param_type)
+                for value in (self.stale,) if self.refuse else (self.stale, asked):
+                    wire, kind = codec.param_to_wire(value, True)
+                    self._send(mavlink.MAVLink_param_value_message(b"SIM_SEED", wire, kind,
+                                                                   20, 19))
+
+
+def test_a_late_echo_of_an_earlier_value_does_not_fail_a_parameter_set():
+    port = free_udp_port()
+    with StaleEchoVehicle(port, stale=1_900_000_000) as peer:
+        with VehicleClient.connect(port, 1, timeout_s=5.0) as client:
+            client.set_parameter("SIM_SEED", 1_800_000_000, integer=True, timeout_s=3.0)
+    assert codec.param_from_wire(peer.received[0].param_value,
+                                 peer.received[0].param_type) == 1_800_000_000
+
+
+def test_a_refused_parameter_set_names_the_value_the_vehicle_holds():
+    port = free_udp_port()
+    with StaleEchoVehicle(port, stale=7, refuse=True) as peer:
+        with VehicleClient.connect(port, 1, timeout_s=5.0) as client:
+            with pytest.raises(VehicleError, match="refused SIM_SEED = 12 .it holds 7."):
+                client.set_parameter("SIM_SEED", 12, integer=True, timeout_s=1.2)
+    assert len(peer.received) >= 2  # resent while waiting

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.core.codec import PARAM_TYPE_INT32, PARAM_TYPE_REAL32
+from flightstack.core.codec import PARAM_INT32_MAX, PARAM_TYPE_INT32, PARAM_TYPE_REAL32
 from flightstack.parameters import ParameterTable, param_specs
 
 
@@ -109,3 +109,11 @@ def test_int32_denormal_survives_the_mavlink_wire(table):
     buf = set_msg.pack(mavlink.MAVLink(None, srcSystem=255, srcComponent=190))
     parsed = mavlink.MAVLink(None).parse_buffer(bytearray(buf))[0]
     assert table.from_wire("SIM_SEED", parsed.param_value, parsed.param_type) == 99.0
+
+
+def test_sim_seed_stops_where_int32_bytes_would_be_a_float_nan():
+    table = ParameterTable(param_specs(1, 0))
+    assert table.set("SIM_SEED", PARAM_INT32_MAX) == ""
+    value, kind = table.wire_value("SIM_SEED")
+    assert table.from_wire("SIM_SEED", float(np.float32(value)), kind) == PARAM_INT32_MAX
+    assert "must be in" in table.set("SIM_SEED", PARAM_INT32_MAX + 1)

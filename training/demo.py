@@ -2,7 +2,8 @@
 
 1. **Train** a small policy by MPC-guided policy search on ``cylinder`` (6 of the 18
    conditions, 2 rollouts each, 3 iterations, 4,000 SGD batches: the paper's method at a
-   reduced N, M, K), with SITL vehicles over MAVLink in lockstep;
+   reduced N, M, K, with configs/cylinder-robust.toml's start design, vertical cost and
+   policy step), with SITL vehicles over MAVLink in lockstep;
 2. **export** it to ``policy.onnx``;
 3. **deploy** it onboard (``mpcgps deploy``, sensor messages only) in ``forest`` worlds it has
    never seen, the paper's test protocol (``mpcgps evaluate``) with short flights;
@@ -21,16 +22,22 @@ import time
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
+from groundstation.cost import CostWeights
 from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
-from training.config import MpcSettings, PolicySettings, TrainConfig
+from training.config import MpcSettings, PolicySettings, StartSettings, TrainConfig
 from training.gps import Trainer
 from training.runfolder import RunFolder
 from training.traincli import report
 
-DEMO_CONFIG = TrainConfig(task="cylinder", conditions=6, samples=2, steps=150, iterations=3,
-                          mpc=MpcSettings(), policy=PolicySettings(batches=4000))
-"""The reduced paper setting the demo trains with."""
+DEMO_CONFIG = TrainConfig(
+    task="cylinder", conditions=6, samples=2, steps=150, iterations=3, mpc=MpcSettings(),
+    policy=PolicySettings(batches=4000, input_std_floor=(1.0, 0.5, 0.05, 0.5),
+                          targets_at_observed_velocity=True),
+    start=StartSettings(vertical_speeds_m_s=(-0.6, -0.3, 0.0, 0.3, 0.6),
+                        speeds_m_s=(0.0, 0.75, 1.5, 2.25, 3.0)),
+    cost=CostWeights(w_vertical_velocity=1e5))
+"""configs/cylinder-robust.toml at a reduced N, M, K: what the demo trains with."""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,13 +64,17 @@ class LossyVehicle:
             except TimeoutError:
                 continue
             for msg in parser.parse_buffer(data) or []:
-                if msg.get_type() != "COMMAND_LONG":
-                    continue
-                self.received.append(msg)
-                if len(self.received) > self.drop:
-                    self._send(mavlink.MAVLink_command_ack_message(
-                        msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
-                        msg.get_srcComponent()))
+                self._answer(msg)
+
+    def _answer(self, msg) -> None:
+        """A COMMAND_LONG: kept, and acked unless it is one of the first ``drop``."""
+        if msg.get_type() != "COMMAND_LONG":
+            return
+        self.received.append(msg)
+        if len(self.received) > self.drop:
+            self._send(mavlink.MAVLink_command_ack_message(
+                msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+                msg.get_srcComponent()))
 
 
 def connected(kind: str, port: int):
@@ -122,29 +126,14 @@ class StaleEchoVehicle(LossyVehicle):
         super().__init__(client_port, drop=0)
         self.stale, self.refuse = stale, refuse
 
-    def _serve(self) -> None:
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
-        last_beat = 0.0
-        while not self._stop.is_set():
-            if time.monotonic() - last_beat > 0.1:
-                last_beat = time.monotonic()
-                self._send(mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
-                    mavlink.MAV_STATE_STANDBY, 3))
-            try:
-                data = self.sock.recv(65535)
-            except TimeoutError:
-                continue
-            for msg in parser.parse_buffer(data) or []:
-                if msg.get_type() != "PARAM_SET":
-                    continue
-                self.received.append(msg)
-                asked = codec.param_from_wire(msg.param_value, msg.param_type)
-                for value in (self.stale,) if self.refuse else (self.stale, asked):
-                    wire, kind = codec.param_to_wire(value, True)
-                    self._send(mavlink.MAVLink_param_value_message(b"SIM_SEED", wire, kind,
-                                                                   20, 19))
+    def _answer(self, msg) -> None:
+        if msg.get_type() != "PARAM_SET":
+            return
+        self.received.append(msg)
+        asked = codec.param_from_wire(msg.param_value, msg.param_type)
+        for value in (self.stale,) if self.refuse else (self.stale, asked):
+            wire, kind = codec.param_to_wire(value, True)
+            self._send(mavlink.MAVLink_param_value_message(b"SIM_SEED", wire, kind, 20, 19))
 
 
 def test_a_late_echo_of_an_earlier_value_does_not_fail_a_parameter_set():

@@ -58,6 +58,9 @@ class PolicySettings:
     targets_at_observed_velocity: bool = False
     """Evaluate the controllers' means at the velocity the policy observed instead of the
     motion capture's (training.gps.Trainer._target_states); False = the paper's targets."""
+    yaw_copies: int = 0
+    """Copies of every sample, each turned to a random heading, added to the policy step
+    (training.augment); 0 = the paper's data only."""
     input_std_floor: tuple[float, ...] = ()
     """Least standard deviation each input is scaled by, per sensor: (ranges m, velocity
     m/s, attitude, body rates rad/s) (training.policy.observation_std_floor); () = 1e-3 for
@@ -164,7 +167,8 @@ _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluat
              "strength"}
 _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
                  "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
-                 "position_std_m", "velocity_std_m_s", "speeds_m_s", "input_std_floor"}
+                 "position_std_m", "velocity_std_m_s", "speeds_m_s", "input_std_floor",
+                 "yaw_copies"}
 
 
 def _check_value(name: str, value, where: str) -> None:

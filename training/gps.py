@@ -38,6 +38,7 @@ from groundstation.model import Model
 from groundstation.rollout import Rollout
 from groundstation.warmstart import stabilized_hover_controls
 from training import policy as policy_lib
+from training.augment import with_turned_copies
 from training.config import TrainConfig
 from training.controllers import ConditionPlan, with_policy
 from training.duals import Duals, kl_controller_to_policy, update_duals
@@ -54,6 +55,8 @@ from training.runfolder import (
 from training.starts import training_set
 from training.surrogate import PolicyTerm, policy_features
 from training.workers import RolloutResult, RolloutTask, WorkerPool
+
+_YAW_COPY_STREAM = 0x596177  # "Yaw": the turned copies' headings
 
 log = logging.getLogger(__name__)
 
@@ -244,7 +247,8 @@ class Trainer:
         return IterationData(rollouts, valid)
 
     def policy_phase(self, k: int, state: TrainState, data: IterationData):
-        """Eq. (2): the network on every flown step's (o, μ*, Q̃uu, ν); Σ_π in closed form."""
+        """Eq. (2): the network on every flown step's (o, μ*, Q̃uu, ν), with [policy] yaw_copies
+        turned copies of each (training.augment); Σ_π in closed form."""
         o, mu_p, precision, nu, lam = [], [], [], [], []
         for ci, group in enumerate(data.rollouts):
             duals = state.conditions[ci].duals
@@ -258,12 +262,16 @@ class Trainer:
         o, precision, nu = np.concatenate(o), np.concatenate(precision), np.concatenate(nu)
         samples = policy_lib.policy_targets(np.concatenate(mu_p), precision, nu,
                                             np.concatenate(lam))
+        o, rows = with_turned_copies(o, self.config.policy.yaw_copies,
+                                     [_YAW_COPY_STREAM, self.config.seed, k])
+        target, sample_precision, weight = (samples.target[rows], samples.precision[rows],
+                                            samples.weight[rows])
         network = state.network
         if network is None:
             network = policy_lib.PolicyNetwork(self.config.policy.hidden,
                                                seed=self.config.seed, layout=self.layout)
             floor = self.config.policy.input_std_floor
-            network.fit_normalization(o, samples.target,
+            network.fit_normalization(o, target,
                                       policy_lib.observation_std_floor(*floor, self.layout)
                                       if floor else policy_lib.OBSERVATION_STD_FLOOR)
         settings = self.config.policy
@@ -271,7 +279,7 @@ class Trainer:
             def progress(done: int, total: int, loss: float) -> None:
                 bar.update(done - bar.done, loss=loss)
             loss = policy_lib.train_policy(
-                network, o, samples.target, samples.precision, samples.weight,
+                network, o, target, sample_precision, weight,
                 batches=settings.batches, batch_size=settings.batch_size,
                 lr=settings.learning_rate, weight_decay=settings.weight_decay,
                 seed=self.config.seed * 1000 + k, progress=progress)

@@ -6,10 +6,15 @@ Used by the ground station's launchers, the benchmarks and the tests alike.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
+import sys
+
+PR_SET_PDEATHSIG = 1
+"""Linux prctl option: the signal a process gets when its parent dies."""
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -17,6 +22,13 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when the thread that started it exits (no-op
+    elsewhere): a ``preexec_fn``, so that nothing outlives a launcher killed with SIGKILL."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def stop_process(proc: subprocess.Popen | None, timeout_s: float = 5.0) -> int | None:

@@ -1,14 +1,15 @@
 """``mpcgps robustness``: a deployed policy's takeovers from a grid of start states, over MAVLink.
 
 ``mpcgps robustness --policy F --world forest [--speeds 0,1,1.5,2,2.5] [--altitudes 1,1.5,2]
-[--headings -20,0,20] [--vertical-speeds 0] [--max-duration 120] [--seed S] [--out DIR]``
+[--headings -20,0,20] [--vertical-speeds 0] [--max-duration 120] [--seed S] [--out DIR]
+[--jobs J] [--resume]``
 
 What a user runs before trusting a policy: the evaluator's test flight (groundstation.
 testflights: a fresh world per flight, the vehicle in onboard mode, ``deploy --takeover``)
 from every combination of takeover speed, altitude, heading relative to the task direction
 and vertical velocity (down positive, NED). It prints, per value of each axis and over all
 starts, the share of starts that survive the first 10 s and 60 s and the mean duration, and
-writes ``robustness.json`` with every flight.
+writes ``robustness.json`` with every flight. ``--jobs`` and ``--resume`` are evaluate's.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from groundstation.testflights import (
     FlightResult,
     check_evaluation,
     flight_world,
-    fly,
+    fly_all,
 )
 
 SURVIVAL_S = (10.0, 60.0)
@@ -105,13 +106,13 @@ def table(summary: dict) -> str:
 def run(config: EvaluationConfig, starts: list[GridStart]) -> dict:
     """Fly every start (flight i in the world of seed + i); print and write the summary."""
     check_evaluation(config)
-    results: list[FlightResult] = []
-    for index, start in enumerate(starts):
-        world, _ = flight_world(config, index)
-        result, _ = fly(config, index, start.start_state(world))
-        results.append(result)
-        print(f"start {index + 1}/{len(starts)} {start}: {result.duration_s:.1f} s, "
-              f"{result.cause}", file=sys.stderr)
+
+    def progress(index: int, result: FlightResult, recorded: bool) -> None:
+        print(f"start {index + 1}/{len(starts)} {starts[index]}: {result.duration_s:.1f} s, "
+              f"{result.cause}{' (recorded)' if recorded else ''}", file=sys.stderr)
+
+    states = [s.start_state(flight_world(config, i)[0]) for i, s in enumerate(starts)]
+    results = [r for r, _ in fly_all(config, states, progress)]
     summary = summarize(starts, [r.duration_s for r in results])
     summary["config"] = {k: str(v) for k, v in asdict(config).items()}
     summary["flights"] = [{**asdict(s), **asdict(r)}
@@ -149,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instance", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/robustness"))
+    p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the flights already recorded in --out for this sweep")
     args = p.parse_args(argv)
     if not args.max_duration > 0 or any(a <= 0 for a in args.altitudes) \
             or any(s < 0 for s in args.speeds):
@@ -156,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     starts = grid(args.speeds, args.altitudes, args.headings, args.vertical_speeds)
     config = EvaluationConfig(args.policy, args.world, len(starts), args.max_duration,
                               sensor_noise=args.sensor_noise, seed=args.seed, out=args.out,
-                              instance=args.instance)
+                              instance=args.instance, jobs=args.jobs, resume=args.resume)
     try:
         run(config, starts)
     except ConfigError as exc:

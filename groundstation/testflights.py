@@ -1,7 +1,8 @@
 """``mpcgps evaluate``: the paper's test protocol (§V-D) for a deployed policy, over MAVLink.
 
 ``mpcgps evaluate --policy F --world forest|winding-hallway|FILE --flights 20
-[--max-duration 120] [--model-error E] [--sensor-noise S] [--seed S] [--out DIR]``
+[--max-duration 120] [--model-error E] [--sensor-noise S] [--seed S] [--out DIR] [--jobs J]
+[--resume]``
 
 Each flight: a fresh world (seed ``seed + i`` for a generated world, or the given file), a
 vehicle process in ``onboard`` mode and lockstep, the world's start placed in the air at the
@@ -9,7 +10,14 @@ task's altitude and velocity by the evaluator (MAV_CMD_USER_1 on the GCS link, s
 only), then the onboard deploy process with ``--takeover``, flying until a crash or
 ``--max-duration`` of simulated time. The flight's duration is taken from the vehicle's
 ``CRASH: … t=…`` report (simulated time since boot) minus the takeover stamp; a flight that
-does not crash counts the full duration (censored, as in the paper's protocol).
+does not crash counts the full duration (censored, as in the paper's protocol). ``--jobs J``
+flies J flights at once, on PX4 instances ``instance`` .. ``instance + J - 1``; the flights
+and their figures are the same as one at a time (each has its own world, vehicle and seed).
+
+Each finished flight is recorded at once in ``DIR/flight_NN.json``; ``--resume`` reads back
+the flights recorded there for the same policy file, world, seed, start, model error, noise
+and duration, and flies only the others (an evaluation killed halfway loses at most the
+flights in the air).
 
 Output in DIR: a table per flight with the mean ± std, ``evaluation.json`` (per flight also
 how it ended — ground, tree, wall —, its path length, mean sink rate and altitude range,
@@ -20,6 +28,7 @@ flight's deploy timing JSON, and a PNG per flight of its path, altitude and spee
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
@@ -29,8 +38,10 @@ import shutil
 import statistics
 import subprocess
 import sys
-from dataclasses import asdict, dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from queue import SimpleQueue
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -41,10 +52,11 @@ from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.policyfile import PolicyFileError, check_policy_model  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
+from flightstack.files import atomic_write  # noqa: E402
 from flightstack.operator import command  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
 from flightstack.plots import plot_flight, plot_top_down  # noqa: E402
-from flightstack.processes import free_udp_port, stop_process  # noqa: E402
+from flightstack.processes import die_with_parent, free_udp_port, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
 from groundstation.track import CAUSES, Track, crash_cause, read_track  # noqa: E402
@@ -84,6 +96,10 @@ class EvaluationConfig:
     """A training world ('cylinder', 'hallway'): fly from its conditions' starts, flight i
     from condition i (to compare with the in-process flights of training); '' = the world's
     start."""
+    jobs: int = 1
+    """Flights in the air at once, on instances instance .. instance + jobs - 1."""
+    resume: bool = False
+    """Read back the flights already recorded in out for this evaluation (module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -124,7 +140,8 @@ def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
            "--world", config.world, "--seed", str(seed), "--api-link", "onboard", "--lockstep",
            "--model-error", config.model_error, "--sensor-noise", str(config.sensor_noise),
            "--gcs-remote-port", str(gcs_port), "--log-dir", str(tlog_dir)]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=die_with_parent)
 
 
 def flight_start(config: EvaluationConfig, world: World, index: int) -> StartState:
@@ -153,7 +170,7 @@ def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.Comple
     cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy), "--instance",
            str(config.instance), "--takeover", "--lockstep", "--max-duration",
            str(config.max_duration_s), "--timing-json", str(timing_json)]
-    return subprocess.run(cmd, capture_output=True, text=True,
+    return subprocess.run(cmd, capture_output=True, text=True, preexec_fn=die_with_parent,
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 
 
@@ -205,9 +222,69 @@ def fly(config: EvaluationConfig, index: int,
     where = ((float(end["n"]), float(end["e"]), -float(end["alt"])) if end
              else track.p_ned_m[-1] if len(track.t_s) else (0.0, 0.0, 0.0))
     low, high = track.altitude_range_m
-    return FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
-                        crash_cause(crash_text, world, where), track.path_length_m,
-                        track.sink_rate_m_s, low, high, str(tlog), str(timing_json)), track
+    result = FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
+                          crash_cause(crash_text, world, where), track.path_length_m,
+                          track.sink_rate_m_s, low, high, str(tlog), str(timing_json))
+    record = {"key": flight_key(config, index, start), "result": asdict(result),
+              "takeover_usec": int(report["takeover"]["time_usec"])}
+    atomic_write(record_path(config, index),
+                 lambda f: f.write(json.dumps(record, indent=2).encode()))
+    return result, track
+
+
+def record_path(config: EvaluationConfig, index: int) -> Path:
+    """Where flight index's record goes."""
+    return config.out / f"flight_{index:02d}.json"
+
+
+def flight_key(config: EvaluationConfig, index: int, start: StartState | None) -> dict:
+    """What makes a recorded flight this evaluation's flight index: the policy file's bytes,
+    the world and its seed, the start, the vehicle's model error and noise, the duration."""
+    world, seed = flight_world(config, index)
+    start = start or flight_start(config, world, index)
+    return {"policy_sha256": hashlib.sha256(config.policy.read_bytes()).hexdigest(),
+            "world": config.world, "seed": seed, "start": list(start.reset_params()),
+            "model_error": config.model_error, "sensor_noise": config.sensor_noise,
+            "max_duration_s": config.max_duration_s}
+
+
+def recorded_flight(config: EvaluationConfig, index: int,
+                    start: StartState | None) -> tuple[FlightResult, Track] | None:
+    """Flight index as recorded in out, if its record is this evaluation's and whole."""
+    try:
+        record = json.loads(record_path(config, index).read_text())
+        if record["key"] != flight_key(config, index, start):
+            return None
+        result = FlightResult(**record["result"])
+        tlog = Path(result.tlog)
+        return result, read_track(tlog if tlog.is_file() else None, record["takeover_usec"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def fly_all(config: EvaluationConfig, starts: list[StartState | None],
+            progress) -> list[tuple[FlightResult, Track]]:
+    """Flight i from starts[i] (None: flight_start), config.jobs at a time, each on an
+    instance of its own; recorded flights read back when config.resume. progress(index,
+    result, recorded) is called as each flight is done."""
+    instances: SimpleQueue[int] = SimpleQueue()
+    for k in range(config.jobs):
+        instances.put(config.instance + k)
+
+    def one(index: int) -> tuple[FlightResult, Track]:
+        done = recorded_flight(config, index, starts[index]) if config.resume else None
+        recorded = done is not None
+        if done is None:
+            instance = instances.get()
+            try:
+                done = fly(replace(config, instance=instance), index, starts[index])
+            finally:
+                instances.put(instance)
+        progress(index, done[0], recorded)
+        return done
+
+    with ThreadPoolExecutor(max_workers=config.jobs) as pool:
+        return list(pool.map(one, range(len(starts))))
 
 
 def table(results: list[FlightResult]) -> str:
@@ -241,23 +318,27 @@ def check_evaluation(config: EvaluationConfig) -> None:
     refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", config.sensor_noise)
     if refused:
         raise ConfigError(f"--sensor-noise: {refused}")
-    if not 0 <= config.instance <= 254:
-        raise ConfigError(f"--instance must be in 0..254 (system id 1+I), got {config.instance}")
+    if config.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {config.jobs}")
+    if not 0 <= config.instance <= 255 - config.jobs:
+        raise ConfigError(f"--instance must be in 0..{255 - config.jobs} (system ids 1+I .. "
+                          f"I+J), got {config.instance}")
     config.out.mkdir(parents=True, exist_ok=True)
 
 
 def run(config: EvaluationConfig) -> dict:
     """Fly every flight; print the table; write the JSON and the PNGs."""
     check_evaluation(config)
-    results, tracks = [], []
-    for index in range(config.flights):
-        result, track = fly(config, index)
-        results.append(result)
-        tracks.append(track)
+
+    def progress(index: int, result: FlightResult, recorded: bool) -> None:
         log.info("flight %d: %.1f s, %s", index, result.duration_s,
                  result.crash_text or "no crash")
         print(f"flight {index + 1}/{config.flights}: {result.duration_s:.1f} s "
-              f"{'crash' if result.crashed else 'no crash'}", file=sys.stderr)
+              f"{'crash' if result.crashed else 'no crash'}{' (recorded)' if recorded else ''}",
+              file=sys.stderr)
+
+    flown = fly_all(config, [None] * config.flights, progress)
+    results, tracks = [r for r, _ in flown], [t for _, t in flown]
     pngs = _plots(config, results, tracks)
     durations = [r.duration_s for r in results]
     summary = {"config": {k: str(v) for k, v in asdict(config).items()},
@@ -310,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/evaluation"))
     p.add_argument("--starts", choices=CONDITION_WORLDS, default="",
                    help="fly from this training world's conditions (flight i: condition i)")
+    p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the flights already recorded in --out for this evaluation")
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -320,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
                               args.model_error, args.sensor_noise, args.seed, args.out,
-                              args.instance, args.starts)
+                              args.instance, args.starts, args.jobs, args.resume)
     try:
         run(config)
     except ConfigError as exc:

@@ -15,13 +15,11 @@ parent, so nothing outlives a trainer killed with SIGKILL.
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import multiprocessing as mp
 import os
 import pickle
 import queue
-import signal
 import subprocess
 import sys
 import time
@@ -33,7 +31,7 @@ import numpy as np
 
 from flightstack.core.params import nominal_model
 from flightstack.core.world import load_world
-from flightstack.processes import stop_process
+from flightstack.processes import die_with_parent, stop_process
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
 from groundstation.episode import StartState, fly_episode
@@ -52,8 +50,6 @@ STOP_TIMEOUT_S = 10.0
 """SIGTERM, then SIGKILL after this."""
 CONTROLLER_CACHE = 64
 """Controllers a worker keeps (one per condition and iteration it has flown)."""
-PR_SET_PDEATHSIG = 1
-"""Linux prctl option: the signal a process gets when its parent dies."""
 
 
 @dataclass(frozen=True)
@@ -88,12 +84,6 @@ class RolloutResult:
     """Flights it took (1 unless a vehicle was lost)."""
     error: str = ""
     wall_s: float = 0.0
-
-
-def die_with_parent() -> None:
-    """Ask Linux to SIGTERM this process when its parent exits (no-op elsewhere)."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def api_port(instance: int) -> int:

@@ -8,6 +8,7 @@ same starts; and a short forest evaluation writes its table, JSON, plots and tlo
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from groundstation.robustness import grid
@@ -65,3 +66,28 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
     assert summary["all"]["flights"] == 2 and set(summary["axes"]) == {"speed_m_s"}
     assert json.loads((tmp_path / "robustness.json").read_text())["all"] == summary["all"]
     assert "all starts" in capsys.readouterr().out
+
+
+def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_path):
+    one = run(EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "one",
+                               instance=free_instances(1), seed=11))
+    config = EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "two",
+                              instance=free_instances(2), seed=11, jobs=2)
+    two = run(config)
+    keys = ("seed", "crashed", "cause")
+    assert [[f[k] for k in keys] for f in one["flights"]] == \
+           [[f[k] for k in keys] for f in two["flights"]]
+    for a, b in zip(one["flights"], two["flights"], strict=True):
+        assert abs(a["duration_s"] - b["duration_s"]) < 0.06
+        assert abs(a["path_length_m"] - b["path_length_m"]) < 0.5
+    # Resume: flight 1's record removed, flight 2's made another evaluation's.
+    (tmp_path / "two" / "flight_01.json").unlink()
+    other = json.loads((tmp_path / "two" / "flight_02.json").read_text())
+    other["key"]["seed"] = 99
+    (tmp_path / "two" / "flight_02.json").write_text(json.dumps(other))
+    kept = (tmp_path / "two" / "flight_00.json").stat().st_mtime_ns
+    again = run(replace(config, resume=True))
+    assert (tmp_path / "two" / "flight_00.json").stat().st_mtime_ns == kept
+    assert [f["seed"] for f in again["flights"]] == [11, 12, 13]
+    assert all((tmp_path / "two" / f"flight_{i:02d}.json").is_file() for i in range(3))
+    assert again["flights"][0] == two["flights"][0]

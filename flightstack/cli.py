@@ -19,6 +19,8 @@ SUBCOMMANDS = {
     "evaluate": ("groundstation.testflights", "the paper's test flights of a deployed policy"),
     "robustness": ("groundstation.robustness", "a deployed policy's takeovers from a grid of "
                    "start states"),
+    "table": ("training.table.cli", "the paper's Table 1: every cell trained and flown, "
+              "resumable (local or Ray)"),
     "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -22,6 +23,34 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def instance_ports(instance: int) -> tuple[int, ...]:
+    """The loopback UDP ports a vehicle of PX4 instance i uses (DESIGN §1): its API peer's
+    14540 + i, its own API 14580 + i and GCS 18570 + i."""
+    return 14540 + instance, 14580 + instance, 18570 + instance
+
+
+def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    """Nobody holds this UDP port on host right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance_block(count: int, low: int = 100, high: int = 250) -> int:
+    """The first of count consecutive PX4 instances in low..high whose ports are all free,
+    tried at random starts (so that two launchers rarely pick the same block); RuntimeError
+    if none is found."""
+    rng = random.Random()
+    for _ in range(200):
+        first = rng.randrange(low, high - count + 1)
+        if all(udp_port_free(p) for i in range(first, first + count) for p in instance_ports(i)):
+            return first
+    raise RuntimeError(f"no {count} consecutive PX4 instances in {low}..{high} have free ports")
 
 
 def die_with_parent() -> None:

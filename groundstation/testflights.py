@@ -124,7 +124,9 @@ class FlightResult:
     altitude_max_m: float
     """Altitude range over the flight."""
     tlog: str
+    """The flight's GCS-link .tlog, relative to the evaluation's folder ('' if none)."""
     timing_json: str
+    """The deploy process's timing report, relative to the evaluation's folder."""
 
 
 def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
@@ -224,7 +226,9 @@ def fly(config: EvaluationConfig, index: int,
     low, high = track.altitude_range_m
     result = FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
                           crash_cause(crash_text, world, where), track.path_length_m,
-                          track.sink_rate_m_s, low, high, str(tlog), str(timing_json))
+                          track.sink_rate_m_s, low, high,
+                          str(tlog.relative_to(config.out)) if tlog else "",
+                          str(timing_json.relative_to(config.out)))
     record = {"key": flight_key(config, index, start), "result": asdict(result),
               "takeover_usec": int(report["takeover"]["time_usec"])}
     atomic_write(record_path(config, index),
@@ -256,8 +260,9 @@ def recorded_flight(config: EvaluationConfig, index: int,
         if record["key"] != flight_key(config, index, start):
             return None
         result = FlightResult(**record["result"])
-        tlog = Path(result.tlog)
-        return result, read_track(tlog if tlog.is_file() else None, record["takeover_usec"])
+        tlog = config.out / result.tlog
+        return result, read_track(tlog if result.tlog and tlog.is_file() else None,
+                                  record["takeover_usec"])
     except (OSError, ValueError, KeyError, TypeError):
         return None
 

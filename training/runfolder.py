@@ -21,6 +21,7 @@ import json
 import re
 import shutil
 import zipfile
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -58,6 +59,21 @@ class RunFolder:
             path = root / f"{run_name(config)}_{suffix}"
             suffix += 1
         path.mkdir(parents=True)
+        atomic_write(path / "config.toml", lambda f: f.write(to_toml(config).encode()))
+        return cls(path, config)
+
+    @classmethod
+    def at(cls, path: Path, config: TrainConfig) -> RunFolder:
+        """The run of config at a fixed path: opened if it is there (ConfigError if it holds
+        another config; where its vehicles ran, first_instance and workers, may differ), else
+        created empty with its config.toml."""
+        if (path / "config.toml").is_file():
+            held = replace(cls.open(path).config, first_instance=config.first_instance,
+                           workers=config.workers)
+            if to_toml(held) != to_toml(config):
+                raise ConfigError(f"{path}: holds a run of another config")
+            return cls(path, config)
+        path.mkdir(parents=True, exist_ok=True)
         atomic_write(path / "config.toml", lambda f: f.write(to_toml(config).encode()))
         return cls(path, config)
 

@@ -6,12 +6,12 @@ import pytest
 
 from flightstack.cli import main
 from flightstack.core.policyfile import check_policy_model
-from tests.process.training_harness import free_instances
+from flightstack.processes import free_instance_block
 
 
 @pytest.mark.slow
 def test_demo_trains_exports_and_deploys(tmp_path, capsys):
-    first = free_instances(3)
+    first = free_instance_block(3)
     assert main(["demo", "--out", str(tmp_path), "--flights", "2", "--max-duration", "10",
                  "--instance", str(first), "--workers", "2"]) == 0
     (run,) = list(tmp_path.iterdir())

@@ -11,11 +11,11 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from flightstack.processes import free_instance_block
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
 from groundstation.track import CAUSES
-from tests.process.training_harness import free_instances
 from training.evaluate import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -24,7 +24,7 @@ POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
     starts = 3
     summary = run(EvaluationConfig(POLICY, "cylinder", starts, 7.5, out=tmp_path,
-                                   instance=free_instances(1), starts="cylinder"))
+                                   instance=free_instance_block(1), starts="cylinder"))
     over_mavlink = [f["crashed"] for f in summary["flights"]]
     in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), "cylinder",
                                                          steps=150)[:starts]]
@@ -34,7 +34,7 @@ def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
 
 def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     summary = run(EvaluationConfig(POLICY, "forest", 2, 8.0, out=tmp_path,
-                                   instance=free_instances(1), seed=5))
+                                   instance=free_instance_block(1), seed=5))
     assert [f["seed"] for f in summary["flights"]] == [5, 6]
     saved = json.loads((tmp_path / "evaluation.json").read_text())
     assert saved["duration_mean_s"] == summary["duration_mean_s"]
@@ -49,14 +49,14 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     assert "mean ± std duration" in capsys.readouterr().out
     # A second run into the same folder reads its own tlogs, not the first run's.
     again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
-                                 instance=free_instances(1), seed=5))
+                                 instance=free_instance_block(1), seed=5))
     assert again["flights"][0]["path_length_m"] < summary["flights"][0]["path_length_m"]
 
 
 def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsys):
     starts = grid([0.0, 2.0], [1.5], [20.0], [0.0])
     config = EvaluationConfig(POLICY, "forest", len(starts), 3.0, out=tmp_path,
-                              instance=free_instances(1), seed=3)
+                              instance=free_instance_block(1), seed=3)
     summary = robustness(config, starts)
     flights = summary["flights"]
     assert [f["speed_m_s"] for f in flights] == [0.0, 2.0]
@@ -70,9 +70,9 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
 
 def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_path):
     one = run(EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "one",
-                               instance=free_instances(1), seed=11))
+                               instance=free_instance_block(1), seed=11))
     config = EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "two",
-                              instance=free_instances(2), seed=11, jobs=2)
+                              instance=free_instance_block(2), seed=11, jobs=2)
     two = run(config)
     keys = ("seed", "crashed", "cause")
     assert [[f[k] for k in keys] for f in one["flights"]] == \

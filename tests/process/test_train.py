@@ -20,7 +20,8 @@ import onnxruntime as ort
 import pytest
 
 from flightstack.core.policyfile import check_policy, check_policy_model
-from tests.process.training_harness import free_instances, small_config, vehicle_pids
+from flightstack.processes import free_instance_block
+from tests.process.training_harness import small_config, vehicle_pids
 
 
 def train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -34,7 +35,7 @@ def only_run(runs: Path) -> Path:
 
 
 def test_smoke_config_trains_and_exports(tmp_path):
-    first = free_instances(2)
+    first = free_instance_block(2)
     config = small_config(tmp_path, first)
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -67,7 +68,7 @@ def test_smoke_config_trains_and_exports(tmp_path):
 def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
     # Each episode's sensor noise is seeded by the trainer (SIM_SEED before the reset), so
     # which worker flies it, and what that vehicle flew before, does not matter.
-    first = free_instances(2)
+    first = free_instance_block(2)
     config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
                           evaluate_steps=30)
     files = []
@@ -84,7 +85,7 @@ def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
 
 
 def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path):
-    first = free_instances(2)
+    first = free_instance_block(2)
     config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
                           evaluate_steps=30, observation="paper+range")
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
@@ -98,7 +99,7 @@ def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path
 
 
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
-    first = free_instances(2)
+    first = free_instance_block(2)
     config = small_config(tmp_path, first, iterations=3, conditions=2, steps=40,
                           evaluate_steps=40)
     proc = subprocess.Popen([sys.executable, "-m", "training", str(config), "--runs",
@@ -153,7 +154,7 @@ def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
 @pytest.mark.parametrize("variant", ["offline", "mpc-true-cost"])
 def test_the_other_variants_train_with_the_policy_terms(tmp_path, variant):
     """Table 1's other rollout controllers: iteration 2 plans and flies with −ν log π̂ − uᵀλ."""
-    first = free_instances(2)
+    first = free_instance_block(2)
     config = small_config(tmp_path, first, variant=variant, conditions=2, steps=40,
                           evaluate_steps=40)
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")

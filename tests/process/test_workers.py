@@ -14,13 +14,14 @@ import time
 
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world, save_world
+from flightstack.processes import free_instance_block
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.warmstart import stabilized_hover_controls
-from tests.process.training_harness import free_instances, vehicle_pids
+from tests.process.training_harness import vehicle_pids
 from training.config import config_from_toml
 from training.controllers import ConditionPlan
 from training.workers import RolloutTask, WorkerPool
@@ -43,7 +44,7 @@ def plan_file(tmp_path, index):
 
 
 def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tmp_path):
-    instance = free_instances(1)
+    instance = free_instance_block(1)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {instance}\n")
     plan = plan_file(tmp_path, 4)
     c = condition("cylinder", 4)

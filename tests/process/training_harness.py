@@ -1,36 +1,11 @@
-"""Shared pieces of the training process tests: free PX4 instances, small configs, pgrep."""
+"""Shared pieces of the training process tests: small configs, pgrep."""
 
 from __future__ import annotations
 
-import random
-import socket
 import subprocess
 from pathlib import Path
 
-from training.workers import api_port
-
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instances(count: int) -> int:
-    """First of ``count`` consecutive PX4 instances (100..250) whose three ports are free."""
-    rng = random.Random()
-    for _ in range(200):
-        first = rng.randrange(100, 250 - count)
-        ports = [p for i in range(first, first + count)
-                 for p in (api_port(i), 14580 + i, 18570 + i)]
-        if all(_udp_free(p) for p in ports):
-            return first
-    raise RuntimeError("no free block of PX4 instances")
 
 
 def vehicle_pids(instance: int) -> list[int]:

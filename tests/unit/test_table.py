@@ -1,0 +1,102 @@
+"""Table 1's grid, the cells' keys, the report's arithmetic, the Ray backend's packing."""
+
+import csv
+import io
+import json
+from dataclasses import replace
+
+from flightstack.core.params import MODEL_ERRORS
+from training.config import VARIANTS, config_from_toml
+from training.table import report
+from training.table.backends import pack, unpack
+from training.table.cell import SMOKE, TableSettings, cell_config, cell_key, finished
+from training.table.grid import PAPER, Cell, cells
+
+CYLINDER = config_from_toml('task = "cylinder"\n')
+HALLWAY = config_from_toml('task = "hallway"\n')
+SETTINGS = TableSettings({"cylinder": CYLINDER, "hallway": HALLWAY})
+
+
+def test_the_grid_is_the_papers_24_cells_in_its_order():
+    grid = cells()
+    assert len(grid) == 24 == len(PAPER) and len(set(grid)) == 24
+    assert [c.variant for c in grid[:3]] == list(VARIANTS)
+    assert [c.model_error for c in grid[:12:3]] == list(MODEL_ERRORS)
+    assert {c.task for c in grid[:12]} == {"cylinder"}
+    assert PAPER[("cylinder", "none", "mpc-surrogate")].duration_mean_s == 53.4
+    assert PAPER[("hallway", "perturbed", "offline")].crashes is None  # N/A in the paper
+    two = cells(("hallway",), ("mass",), ("offline", "mpc-surrogate"), seeds=2)
+    assert [c.name for c in two] == ["hallway__mass__offline__s0", "hallway__mass__offline__s1",
+                                     "hallway__mass__mpc-surrogate__s0",
+                                     "hallway__mass__mpc-surrogate__s1"]
+
+
+def test_a_cell_trains_its_tasks_config_with_its_error_variant_and_seed():
+    cell = Cell("hallway", "rotor-bias", "offline", 2)
+    config = cell_config(cell, SETTINGS, 40)
+    assert (config.task, config.model_error, config.variant, config.seed) == \
+           ("hallway", "rotor-bias", "offline", 2)
+    assert config.first_instance == 40 and config.steps == HALLWAY.steps
+    smoke = cell_config(cell, replace(SETTINGS, smoke=True), 40)
+    assert {k: getattr(smoke, k) for k in SMOKE} == SMOKE
+    # Where the vehicles run does not change a cell; what it trains or flies does.
+    assert cell_key(cell, SETTINGS) == cell_key(cell, replace(SETTINGS, workers=3, jobs=2))
+    assert cell_key(cell, SETTINGS) != cell_key(cell, replace(SETTINGS, flights=5))
+    assert cell_key(cell, SETTINGS) != cell_key(replace(cell, seed=1), SETTINGS)
+
+
+def fake(crashes, mean, std, ground=0):
+    return {"training_crashes": crashes, "training_rollouts": 360, "duration_mean_s": mean,
+            "duration_std_s": std, "causes": {"ground": ground},
+            "wall_s": {"training": 1.0, "test_flights": 2.0, "training_phases": {}}}
+
+
+def test_seeds_pool_into_a_mean_with_their_spread_and_failures_are_marked(tmp_path):
+    results = {Cell("cylinder", "none", "mpc-surrogate", 0): fake(0, 80.0, 30.0),
+               Cell("cylinder", "none", "mpc-surrogate", 1): fake(1, 100.0, 10.0, ground=2),
+               Cell("cylinder", "none", "offline", 0): {"error": "RuntimeError: boom"}}
+    groups = report.groups(results)
+    full = groups[("cylinder", "none", "mpc-surrogate")]
+    assert full["duration_mean_s"] == 90.0 and abs(full["duration_spread_s"] - 14.142) < 1e-3
+    assert full["crashes"] == [0, 1] and full["ground"] == [0, 2]
+    assert groups[("cylinder", "none", "offline")] is None
+    one = report.pooled([fake(0, 50.0, 7.0)])
+    assert one["duration_spread_s"] == 7.0  # one seed: the flights' spread, as the paper
+    md = report.markdown(results, "header")
+    assert "| test flight s, ours | failed | 90.0 ± 14.1 (80.0 / 100.0) |" in md
+    assert "| training crashes, paper | 1 | 0 |" in md and "hallway" not in md
+    rows = list(csv.DictReader(io.StringIO(report.csv_text(results))))
+    assert [r["seed"] for r in rows] == ["0", "0", "1"]
+    assert rows[0]["error"] == "RuntimeError: boom" and rows[1]["paper_duration_mean_s"] == "53.4"
+    paths = report.write(results, tmp_path, "header", {"backend": "local"})
+    saved = json.loads(paths["json"].read_text())
+    assert saved["backend"] == "local" and len(saved["cells"]) == 3
+    assert paths["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_cell_json_counts_only_for_the_same_key(tmp_path):
+    cell = Cell("cylinder", "mass", "mpc-true-cost", 0)
+    (tmp_path / "cell.json").write_text(json.dumps({"key": cell_key(cell, SETTINGS), "x": 1}))
+    assert finished(cell, SETTINGS, tmp_path)["x"] == 1
+    assert finished(cell, replace(SETTINGS, max_duration_s=60.0), tmp_path) is None
+    (tmp_path / "cell.json").write_text("{not json")
+    assert finished(cell, SETTINGS, tmp_path) is None
+
+
+def test_packing_a_cell_leaves_the_training_rollouts_tlogs_behind(tmp_path):
+    folder = tmp_path / "cell"
+    (folder / "run" / "iter_01" / "rollouts").mkdir(parents=True)
+    (folder / "run" / "iter_01" / "rollouts" / "c00_s0.npz").write_bytes(b"npz")
+    (folder / "run" / "iter_01" / "rollouts" / "c00_s0.tlog").write_bytes(b"x" * 1000)
+    (folder / "evaluation" / "tlogs").mkdir(parents=True)
+    (folder / "evaluation" / "tlogs" / "f_gcs.tlog").write_bytes(b"gcs")
+    (folder / "cell.json").write_text("{}")
+    back = tmp_path / "back"
+    unpack(pack(folder), back)
+    assert (back / "run" / "iter_01" / "rollouts" / "c00_s0.npz").read_bytes() == b"npz"
+    assert not (back / "run" / "iter_01" / "rollouts" / "c00_s0.tlog").exists()
+    assert (back / "evaluation" / "tlogs" / "f_gcs.tlog").read_bytes() == b"gcs"
+    assert (back / "cell.json").read_text() == "{}"
+    assert pack(tmp_path / "absent") == b""
+    unpack(b"", tmp_path / "empty")
+    assert (tmp_path / "empty").is_dir()

@@ -1,0 +1,124 @@
+"""``mpcgps table``: run the paper's Table 1 and write it beside the paper's figures.
+
+``mpcgps table [--out runs/table] [--tasks T,..] [--model-errors E,..] [--variants V,..]
+[--seeds N] [--flights 20] [--max-duration 120] [--smoke] [--backend local|ray]
+[--address ADDR] [--cpus-per-cell C] [--jobs J] [--cylinder-config F] [--hallway-config F]``
+
+Runs every selected cell (training/table/grid.py) that ``OUT`` does not already hold,
+resuming any the last run left half done (training/table/cell.py), then writes
+``OUT/table.md``, ``table.csv``, ``table.json`` and ``table.png`` and prints the Markdown.
+Rerun the same command after a kill, or with more seeds, and only the missing work is done.
+``--smoke`` trains every cell at a few seconds' size and flies 2 flights of 4 s: the whole grid
+in minutes, for tests and a first look. Exit status 0 when every cell finished, 1 when some
+failed (the table marks them), 2 for bad arguments or configs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import MODEL_ERRORS
+from training.config import VARIANTS, load_config
+from training.exportcli import source_commit
+from training.table import report
+from training.table.backends import BACKENDS, run_cells
+from training.table.cell import TableSettings
+from training.table.grid import TASKS, cells
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+"""The repository's configs: the tasks' default training configs are <task>-robust.toml."""
+SMOKE_FLIGHTS = 2
+SMOKE_MAX_DURATION_S = 4.0
+
+
+def _choices(allowed: tuple[str, ...]):
+    def parse(text: str) -> tuple[str, ...]:
+        chosen = tuple(v.strip() for v in text.split(",") if v.strip())
+        bad = [v for v in chosen if v not in allowed]
+        if bad or not chosen:
+            raise argparse.ArgumentTypeError(f"choose from {', '.join(allowed)}, got {text!r}")
+        return chosen
+    return parse
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mpcgps table", description=__doc__.split("\n")[0])
+    p.add_argument("--out", type=Path, default=None,
+                   help="the table's folder (default runs/table, runs/table-smoke)")
+    p.add_argument("--tasks", type=_choices(TASKS), default=TASKS)
+    p.add_argument("--model-errors", type=_choices(MODEL_ERRORS), default=MODEL_ERRORS)
+    p.add_argument("--variants", type=_choices(VARIANTS), default=VARIANTS)
+    p.add_argument("--seeds", type=int, default=1, help="training seeds per cell: 0 .. N-1")
+    p.add_argument("--flights", type=int, default=None, help="test flights per cell (20)")
+    p.add_argument("--max-duration", type=float, default=None,
+                   help="simulated seconds per test flight (120)")
+    p.add_argument("--test-seed", type=int, default=1000, help="world seed of flight 0")
+    p.add_argument("--smoke", action="store_true", help="the whole grid in minutes")
+    p.add_argument("--backend", choices=BACKENDS, default="local")
+    p.add_argument("--address", default=None, help="Ray cluster (default: start a local one)")
+    p.add_argument("--cpus-per-cell", type=int, default=None,
+                   help="vehicle workers of a cell's training (default: this machine's cores)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="test flights at once (default: --cpus-per-cell)")
+    for task in TASKS:
+        p.add_argument(f"--{task}-config", type=Path, default=CONFIGS / f"{task}-robust.toml",
+                       help=f"training config of the {task} cells")
+    return p
+
+
+def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
+    """TableSettings of the arguments; ConfigError for a missing or bad config."""
+    configs = {}
+    for task in args.tasks:
+        path = getattr(args, f"{task}_config")
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such config (give --{task}-config)")
+        configs[task] = load_config(path)
+    flights = args.flights or (SMOKE_FLIGHTS if args.smoke else 20)
+    duration = args.max_duration or (SMOKE_MAX_DURATION_S if args.smoke else 120.0)
+    return TableSettings(configs, args.smoke, flights, duration, 1.0, args.test_seed,
+                         workers=cpus, jobs=args.jobs or cpus, commit=source_commit())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse, run the cells, write and print the table."""
+    p = parser()
+    args = p.parse_args(argv)
+    if args.seeds < 1 or (args.flights is not None and args.flights < 1) \
+            or (args.max_duration is not None and not args.max_duration > 0) \
+            or (args.cpus_per_cell is not None and args.cpus_per_cell < 1) \
+            or (args.jobs is not None and args.jobs < 1):
+        p.error("--seeds, --flights, --cpus-per-cell, --jobs must be >= 1, --max-duration > 0")
+    cpus = args.cpus_per_cell or os.cpu_count() or 1
+    out = args.out or Path("runs/table-smoke" if args.smoke else "runs/table")
+    t0 = time.monotonic()
+    try:
+        settings = settings_from(args, cpus)
+        chosen = cells(args.tasks, args.model_errors, args.variants, args.seeds)
+        print(f"mpcgps table: {len(chosen)} cells in {out} ({args.backend} backend, "
+              f"{cpus} CPUs per cell)", file=sys.stderr)
+        results = run_cells(args.backend, chosen, settings, out, cpus, args.address)
+    except ConfigError as exc:
+        print(f"mpcgps table: {exc}", file=sys.stderr)
+        return 2
+    header = (f"`mpcgps {' '.join(['table', *(argv if argv is not None else sys.argv[1:])])}`"
+              f" — {len(chosen)} cells, {settings.flights} test flights of at most "
+              f"{settings.max_duration_s:g} s each, commit {settings.commit[:12]}.")
+    meta = {"argv": list(argv if argv is not None else sys.argv[1:]),
+            "backend": args.backend, "cpus_per_cell": cpus, "seeds": args.seeds,
+            "flights": settings.flights, "max_duration_s": settings.max_duration_s,
+            "test_seed": settings.test_seed, "smoke": args.smoke, "commit": settings.commit,
+            "wall_s_this_run": round(time.monotonic() - t0, 1)}
+    paths = report.write(results, out, header, meta)
+    print(paths["md"].read_text())
+    print("files: " + ", ".join(str(p) for p in paths.values()), file=sys.stderr)
+    return 1 if any("error" in r for r in results.values()) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

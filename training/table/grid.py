@@ -1,0 +1,93 @@
+"""The cells of Table 1 and the paper's figures for each.
+
+The paper (Table 1) trains each of three variants under each of four model errors in two
+tasks, and reports per cell the training crashes and the mean ± std duration of 20 test
+flights of the final policy. A cell here also names its training seed: one training run is
+not a measurement of a method, so ``--seeds N`` trains every cell N times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flightstack.core.params import MODEL_ERRORS
+from training.config import VARIANTS
+
+TASKS = ("cylinder", "hallway")
+"""Training tasks, in the paper's order."""
+TEST_WORLD = {"cylinder": "forest", "hallway": "winding-hallway"}
+"""Where each task's policy is flown after training (paper §V-D)."""
+TASK_TITLE = {"cylinder": "train: single cylinder; test: infinite forest",
+              "hallway": "train: straight hallway; test: winding hallway"}
+MODEL_ERROR_TITLE = {"none": "no model error", "mass": "0.05 kg mass error",
+                     "rotor-bias": "8 % rotor bias", "perturbed": "perturbed model parameters"}
+VARIANT_TITLE = {"offline": "(baseline) offline c(x,u)", "mpc-true-cost": "(baseline) MPC c(x,u)",
+                 "mpc-surrogate": "full: MPC c~(x,u)"}
+
+
+@dataclass(frozen=True)
+class PaperCell:
+    """The paper's figures for a cell; None where it reports N/A (too many crashes)."""
+
+    crashes: int | None
+    duration_mean_s: float | None
+    duration_std_s: float | None
+
+
+def _row(*cells: tuple) -> list[PaperCell]:
+    return [PaperCell(*c) for c in cells]
+
+
+_NA = (None, None, None)
+PAPER: dict[tuple[str, str, str], PaperCell] = {
+    (task, error, variant): cell
+    for task, rows in {
+        "cylinder": {
+            "none": _row((1, 56.9, 27.3), (0, 35.8, 22.5), (0, 53.4, 22.5)),
+            "mass": _row((1, 11.3, 5.2), (0, 6.9, 2.6), (0, 34.4, 8.4)),
+            "rotor-bias": _row((46, 60.0, 15.8), (0, 56.1, 30.8), (0, 95.7, 9.8)),
+            "perturbed": _row(_NA, (4, 20.8, 9.8), (0, 60.5, 27.0)),
+        },
+        "hallway": {
+            "none": _row((0, 46.2, 28.4), (0, 35.2, 13.3), (0, 35.2, 20.0)),
+            "mass": _row((0, 21.7, 5.8), (0, 15.7, 1.3), (0, 31.8, 15.7)),
+            "rotor-bias": _row((76, 26.0, 21.1), (0, 51.1, 28.6), (0, 28.5, 16.2)),
+            "perturbed": _row(_NA, (0, 9.9, 4.2), (0, 55.2, 17.5)),
+        },
+    }.items()
+    for error, cells in rows.items()
+    for variant, cell in zip(VARIANTS, cells, strict=True)
+}
+"""(task, model error, variant) -> the paper's Table 1 entry."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One training run of the table and its test flights."""
+
+    task: str
+    model_error: str
+    variant: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        """Its folder name: <task>__<model-error>__<variant>__s<seed>."""
+        return f"{self.task}__{self.model_error}__{self.variant}__s{self.seed}"
+
+    @property
+    def paper(self) -> PaperCell:
+        return PAPER[(self.task, self.model_error, self.variant)]
+
+    @property
+    def order(self) -> tuple[int, int, int, int]:
+        """Its place in the paper's table: task, model error, variant, then seed."""
+        return (TASKS.index(self.task), MODEL_ERRORS.index(self.model_error),
+                VARIANTS.index(self.variant), self.seed)
+
+
+def cells(tasks=TASKS, model_errors=MODEL_ERRORS, variants=VARIANTS,
+          seeds: int = 1) -> list[Cell]:
+    """The selected cells in the paper's order (task, model error, variant), seeds innermost."""
+    return [Cell(t, e, v, s) for t in TASKS if t in tasks for e in MODEL_ERRORS
+            if e in model_errors for v in VARIANTS if v in variants for s in range(seeds)]

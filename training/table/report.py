@@ -1,0 +1,193 @@
+"""Table 1 written out: Markdown in the paper's layout, CSV and JSON per cell, a bar chart.
+
+Per (task, model error, variant) the seeds' figures are pooled: training crashes as the
+seeds' counts; the test-flight duration as the mean over seeds of each seed's 20-flight
+mean, ± the standard deviation of those means across seeds (with one seed, ± the flights'
+standard deviation, as the paper reports it).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import statistics
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from flightstack.core.params import MODEL_ERRORS  # noqa: E402
+from flightstack.files import atomic_write  # noqa: E402
+from training.config import VARIANTS  # noqa: E402
+from training.table.grid import (  # noqa: E402
+    MODEL_ERROR_TITLE,
+    PAPER,
+    TASK_TITLE,
+    TASKS,
+    TEST_WORLD,
+    VARIANT_TITLE,
+    Cell,
+)
+
+
+def in_paper_order(results: dict[Cell, dict]) -> list[tuple[Cell, dict]]:
+    """(cell, result) pairs in the paper's order."""
+    return sorted(results.items(), key=lambda item: item[0].order)
+
+
+def pooled(results: list[dict]) -> dict | None:
+    """The seeds of one (task, model error, variant) together; None if none finished."""
+    ok = [r for r in results if "error" not in r]
+    if not ok:
+        return None
+    means = [r["duration_mean_s"] for r in ok]
+    spread = (statistics.stdev(means) if len(ok) > 1 else ok[0]["duration_std_s"])
+    return {"seeds": len(ok), "failed": len(results) - len(ok),
+            "crashes": [r["training_crashes"] for r in ok],
+            "rollouts": [r["training_rollouts"] for r in ok],
+            "duration_mean_s": statistics.mean(means), "duration_spread_s": spread,
+            "seed_means_s": means,
+            "ground": [r["causes"].get("ground", 0) for r in ok]}
+
+
+def groups(results: dict[Cell, dict]) -> dict[tuple[str, str, str], dict | None]:
+    """(task, model error, variant) -> pooled figures, for every group with a cell."""
+    by_group: dict[tuple[str, str, str], list[dict]] = {}
+    for cell, result in in_paper_order(results):
+        by_group.setdefault((cell.task, cell.model_error, cell.variant), []).append(result)
+    return {key: pooled(rs) for key, rs in by_group.items()}
+
+
+def _ours_crashes(g: dict | None) -> str:
+    return "failed" if g is None else " / ".join(str(c) for c in g["crashes"])
+
+
+def _ours_duration(g: dict | None) -> str:
+    if g is None:
+        return "failed"
+    text = f"{g['duration_mean_s']:.1f} ± {g['duration_spread_s']:.1f}"
+    if g["seeds"] > 1:
+        text += " (" + " / ".join(f"{m:.1f}" for m in g["seed_means_s"]) + ")"
+    return text
+
+
+def _paper_crashes(key) -> str:
+    c = PAPER[key].crashes
+    return "N/A" if c is None else str(c)
+
+
+def _paper_duration(key) -> str:
+    p = PAPER[key]
+    if p.duration_mean_s is None:
+        return "N/A"
+    return f"{p.duration_mean_s:.1f} ± {p.duration_std_s:.1f}"
+
+
+def markdown(results: dict[Cell, dict], header: str) -> str:
+    """Both halves of Table 1 (the tasks run), our row under the paper's in each."""
+    g = groups(results)
+    lines = ["# Table 1, reproduced", "", header, ""]
+    for task in TASKS:
+        columns = [(e, v) for e in MODEL_ERRORS for v in VARIANTS if (task, e, v) in g]
+        if not columns:
+            continue
+        lines += [f"## {TASK_TITLE[task]} ({task} → {TEST_WORLD[task]})", ""]
+        lines.append("| | " + " | ".join(f"{MODEL_ERROR_TITLE[e]}: {VARIANT_TITLE[v]}"
+                                            for e, v in columns) + " |")
+        lines.append("|---" * (len(columns) + 1) + "|")
+        rows = (("training crashes, paper", lambda k: _paper_crashes(k)),
+                ("training crashes, ours", lambda k: _ours_crashes(g[k])),
+                ("test flight s, paper", lambda k: _paper_duration(k)),
+                ("test flight s, ours", lambda k: _ours_duration(g[k])))
+        for label, cell_text in rows:
+            lines.append(f"| {label} | " + " | ".join(cell_text((task, e, v))
+                                                     for e, v in columns) + " |")
+        lines.append("")
+    lines.append("Ours: crashes per training seed; duration the mean over seeds of each seed's "
+                 "test-flight mean ± the spread across seeds (one seed: ± the flights' std); "
+                 "per-seed means in brackets.")
+    return "\n".join(lines) + "\n"
+
+
+CSV_FIELDS = ("task", "model_error", "variant", "seed", "training_crashes", "training_rollouts",
+              "duration_mean_s", "duration_std_s", "ground", "paper_crashes",
+              "paper_duration_mean_s", "paper_duration_std_s", "training_wall_s",
+              "test_flights_wall_s", "folder", "error")
+
+
+def csv_text(results: dict[Cell, dict]) -> str:
+    """One row per cell (seed), the paper's figures beside ours."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, CSV_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for cell, r in in_paper_order(results):
+        paper = cell.paper
+        row = {"task": cell.task, "model_error": cell.model_error, "variant": cell.variant,
+               "seed": cell.seed, "paper_crashes": paper.crashes,
+               "paper_duration_mean_s": paper.duration_mean_s,
+               "paper_duration_std_s": paper.duration_std_s,
+               "folder": f"cells/{cell.name}", "error": r.get("error", "")}
+        if "error" not in r:
+            row.update({"training_crashes": r["training_crashes"],
+                        "training_rollouts": r["training_rollouts"],
+                        "duration_mean_s": round(r["duration_mean_s"], 3),
+                        "duration_std_s": round(r["duration_std_s"], 3),
+                        "ground": r["causes"].get("ground", 0),
+                        "training_wall_s": r["wall_s"]["training"],
+                        "test_flights_wall_s": r["wall_s"]["test_flights"]})
+        writer.writerow(row)
+    return buffer.getvalue()
+
+
+def plot(results: dict[Cell, dict], path: Path) -> Path:
+    """Grouped bars per task: ours (mean over seeds, spread as error bar) per model error and
+    variant, the paper's figure as a black tick on each bar."""
+    g = groups(results)
+    tasks = [t for t in TASKS if any(k[0] == t for k in g)]
+    fig, axes = plt.subplots(len(tasks), 1, figsize=(10, 3.6 * len(tasks)), squeeze=False)
+    width = 0.8 / len(VARIANTS)
+    for ax, task in zip(axes[:, 0], tasks, strict=True):
+        for j, variant in enumerate(VARIANTS):
+            xs, ys, errs, paper_x, paper_y = [], [], [], [], []
+            for i, error in enumerate(MODEL_ERRORS):
+                key = (task, error, variant)
+                if key not in g:
+                    continue
+                x = i + (j - (len(VARIANTS) - 1) / 2) * width
+                if g[key] is not None:
+                    xs.append(x)
+                    ys.append(g[key]["duration_mean_s"])
+                    errs.append(g[key]["duration_spread_s"])
+                if PAPER[key].duration_mean_s is not None:
+                    paper_x.append(x)
+                    paper_y.append(PAPER[key].duration_mean_s)
+            ax.bar(xs, ys, width * 0.9, yerr=errs, capsize=3, label=VARIANT_TITLE[variant])
+            ax.scatter(paper_x, paper_y, marker="_", s=300, color="black", zorder=3,
+                       label="paper" if j == 0 else None)
+        ax.set_xticks(range(len(MODEL_ERRORS)), [MODEL_ERROR_TITLE[e] for e in MODEL_ERRORS])
+        ax.set_ylabel("mean test flight (s)")
+        ax.set_title(f"{TASK_TITLE[task]}: bars ours (± spread), black ticks the paper's")
+        ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+    return path
+
+
+def write(results: dict[Cell, dict], out: Path, header: str, meta: dict) -> dict[str, Path]:
+    """table.md, table.csv, table.json and table.png in out."""
+    md = markdown(results, header)
+    cells = [{**cell.__dict__, "name": cell.name, "folder": f"cells/{cell.name}",
+              "paper": cell.paper.__dict__, "result": r}
+             for cell, r in in_paper_order(results)]
+    paths = {"md": out / "table.md", "csv": out / "table.csv", "json": out / "table.json",
+             "png": out / "table.png"}
+    atomic_write(paths["md"], lambda f: f.write(md.encode()))
+    atomic_write(paths["csv"], lambda f: f.write(csv_text(results).encode()))
+    payload = {**meta, "cells": cells}
+    atomic_write(paths["json"], lambda f: f.write(json.dumps(payload, indent=2).encode()))
+    plot(results, paths["png"])
+    return paths

@@ -1,0 +1,133 @@
+"""``mpcgps table`` end to end: the smoke grid of two cells, locally and on a Ray cluster.
+
+Every cell is a real training run (vehicle processes over MAVLink) and real test flights
+(vehicle + deploy processes). The Ray cluster is a head and one worker node on this machine,
+one CPU each, started and stopped by the test. The table does not depend on where it ran or
+on being killed halfway: a driver killed with SIGKILL at a random moment leaves no process
+behind, and the same command then completes the grid with the uninterrupted run's figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+GRID = ["--smoke", "--tasks", "cylinder", "--model-errors", "none",
+        "--variants", "offline,mpc-surrogate", "--cpus-per-cell", "1"]
+"""Two smoke cells: a baseline and the full method."""
+FIGURES = ("task", "model_error", "variant", "seed", "training_crashes", "training_rollouts",
+           "duration_mean_s", "duration_std_s", "ground")
+"""What must not depend on the backend or on a kill: everything but wall times."""
+
+
+def table_command(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "flightstack.cli", "table", *GRID, "--out", str(out), *extra]
+
+
+def table(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(table_command(out, *extra), capture_output=True, text=True,
+                          timeout=600)
+
+
+def figures(out: Path) -> list[dict]:
+    with open(out / "table.csv") as f:
+        return [{k: row[k] for k in FIGURES} for row in csv.DictReader(f)]
+
+
+def leftovers(out: Path) -> list[str]:
+    """Processes whose command line names the table's folder (vehicles, deploys, workers)."""
+    found = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True)
+    return [line for line in found.stdout.splitlines() if "pgrep" not in line]
+
+
+def kill_at_random_then_resume(out: Path, extra: tuple[str, ...], within_s: float) -> str:
+    """Start the table, SIGKILL it at a random moment, check nothing survives it, rerun."""
+    driver = subprocess.Popen(table_command(out, *extra), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    time.sleep(random.uniform(0.2, 1.0) * within_s)
+    driver.send_signal(signal.SIGKILL)
+    driver.wait()
+    deadline = time.monotonic() + 15.0
+    while leftovers(out) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert leftovers(out) == []
+    result = table(out, *extra)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stderr
+
+
+@pytest.fixture(scope="module")
+def local_table(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("local") / "table"
+    result = table(out)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def test_the_smoke_grid_trains_flies_and_writes_the_table(local_table):
+    rows = figures(local_table)
+    assert [(r["variant"], r["seed"]) for r in rows] == [("offline", "0"), ("mpc-surrogate", "0")]
+    for row in rows:
+        assert int(row["training_rollouts"]) == 4  # smoke: 2 iterations x 2 conditions x 1
+        assert 0.0 < float(row["duration_mean_s"]) <= 4.0
+    md = (local_table / "table.md").read_text()
+    assert "| test flight s, paper | 56.9 ± 27.3 | 53.4 ± 22.5 |" in md
+    saved = json.loads((local_table / "table.json").read_text())
+    for cell in saved["cells"]:
+        folder = local_table / cell["folder"]
+        assert (folder / "run" / "policy.onnx").is_file()
+        assert len(list((folder / "evaluation").glob("flight_??.json"))) == 2
+        assert cell["result"]["commands"][0].startswith("mpcgps train --resume cells/")
+    # Rerun: nothing is recomputed.
+    stamps = {p: p.stat().st_mtime_ns for p in local_table.glob("cells/*/cell.json")}
+    again = table(local_table)
+    assert again.returncode == 0 and "(done before)" in again.stderr
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+def test_a_table_killed_at_a_random_moment_completes_with_the_same_figures(local_table,
+                                                                           tmp_path):
+    out = tmp_path / "table"
+    kill_at_random_then_resume(out, (), within_s=40.0)
+    assert figures(out) == figures(local_table)
+    for metrics in out.glob("cells/*/run/metrics.jsonl"):
+        assert [json.loads(line)["iteration"] for line in metrics.read_text().splitlines()] \
+               == [1, 2]
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    cluster_utils = pytest.importorskip("ray.cluster_utils")
+    cluster = cluster_utils.Cluster(initialize_head=True,
+                                    head_node_args={"num_cpus": 1, "include_dashboard": False})
+    cluster.add_node(num_cpus=1)
+    try:
+        yield cluster.address
+    finally:
+        cluster.shutdown()
+
+
+def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_path):
+    out = tmp_path / "table"
+    result = table(out, "--backend", "ray", "--address", ray_cluster)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert figures(out) == figures(local_table)
+    for folder in out.glob("cells/*"):  # came back to the driver, rollout tlogs left behind
+        assert (folder / "run" / "policy.onnx").is_file() and (folder / "cell.json").is_file()
+        assert not list(folder.glob("run/iter_*/rollouts/*.tlog"))
+
+
+def test_a_ray_driver_killed_midway_completes_the_grid_on_rerun(local_table, ray_cluster,
+                                                                tmp_path):
+    out = tmp_path / "table"
+    kill_at_random_then_resume(out, ("--backend", "ray", "--address", ray_cluster),
+                               within_s=30.0)
+    assert figures(out) == figures(local_table)

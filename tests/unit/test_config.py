@@ -84,3 +84,12 @@ def test_a_boolean_key_takes_true_or_false_and_round_trips():
     assert config_from_toml(to_toml(config)) == config
     with pytest.raises(ConfigError, match="expected true or false"):
         config_from_toml("[policy]\ntargets_at_observed_velocity = 1\n")
+
+
+def test_yaw_copies_is_a_count():
+    assert config_from_toml("[policy]\nyaw_copies = 16\n").policy.yaw_copies == 16
+    assert config_from_toml("").policy.yaw_copies == 0
+    with pytest.raises(ConfigError, match="yaw_copies"):
+        config_from_toml("[policy]\nyaw_copies = -1\n")
+    with pytest.raises(ConfigError, match="yaw_copies"):
+        config_from_toml("[policy]\nyaw_copies = 1.5\n")

@@ -56,7 +56,7 @@ from flightstack.files import atomic_write  # noqa: E402
 from flightstack.operator import command  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
 from flightstack.plots import plot_flight, plot_top_down  # noqa: E402
-from flightstack.processes import die_with_parent, free_udp_port, stop_process  # noqa: E402
+from flightstack.processes import die_with_parent, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
 from groundstation.track import CAUSES, Track, crash_cause, read_track  # noqa: E402
@@ -200,8 +200,10 @@ def fly(config: EvaluationConfig, index: int,
     stem = f"flight_{index:02d}_{world.name}_s{seed}"
     tlog_dir = config.out / "tlogs" / stem
     shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
-    gcs_port = free_udp_port()
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
+    # The evaluator's GCS socket is bound first, on a port the OS picks, and the vehicle is
+    # told that port: a number handed on before binding could be taken by a parallel flight.
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    gcs_port = gcs.port.getsockname()[1]
     vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
     timing_json = config.out / f"{stem}_deploy.json"
     try:

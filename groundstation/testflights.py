@@ -168,10 +168,15 @@ def place_at_start(gcs, start: StartState, system_id: int) -> None:
 
 
 def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.CompletedProcess:
-    """The onboard deploy process, taking over, until a crash or the maximum duration."""
+    """The onboard deploy process, taking over, until a crash or the maximum duration.
+
+    It runs the network with onnxruntime: the compiled kernel's one-time set-up (numba's
+    target, about a second a process) would cost more per test flight than its microseconds
+    a step save.
+    """
     cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy), "--instance",
            str(config.instance), "--takeover", "--lockstep", "--max-duration",
-           str(config.max_duration_s), "--timing-json", str(timing_json)]
+           str(config.max_duration_s), "--timing-json", str(timing_json), "--onnxruntime"]
     return subprocess.run(cmd, capture_output=True, text=True, preexec_fn=die_with_parent,
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 

@@ -147,7 +147,7 @@ def run_cell(cell: Cell, settings: TableSettings, folder: Path, instance: int) -
     config = cell_config(cell, settings, instance)
     evaluation = evaluation_config(cell, settings, folder, instance)
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "cell.log", "a") as log, contextlib.redirect_stdout(log), \
+    with open(folder / "cell.log", "a", buffering=1) as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         t0 = time.monotonic()
         metrics = train(config, RunFolder.at(folder / "run", config))

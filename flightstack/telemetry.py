@@ -147,68 +147,80 @@ def heartbeat(snap: Snapshot):
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | snap.base_mode_extra
     if snap.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, snap.custom_mode,
-        snap.system_status, 3,
-    )
+    return codec.heartbeat(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+                           snap.custom_mode, snap.system_status)
 
 
 def _battery(snap: Snapshot) -> tuple[float, float, float]:
     """(voltage V, current A, remaining %) of a simple 3S discharge model."""
     remaining = max(0.0, 100.0 * (1.0 - snap.consumed_mah / BATTERY_CAPACITY_MAH))
-    current = 12.0 * float(np.mean(snap.command) / 0.7) if snap.armed else 0.4
+    current = 12.0 * (sum(snap.command.tolist()) / len(snap.command) / 0.7) if snap.armed \
+        else 0.4
     return 11.1 + 1.5 * remaining / 100.0, current, remaining
 
 
+def _sys_status(snap: Snapshot):
+    volts, amps, remaining = _battery(snap)
+    return codec.sys_status(SENSOR_BITS, SENSOR_BITS, snap.health, volts, amps, remaining,
+                            min(snap.errors_comm, 65535))
+
+
+def _attitude(snap: Snapshot):
+    roll, pitch, yaw = quat_to_euler(snap.x[6:10])
+    return codec.attitude(snap.t_s, roll, pitch, yaw, snap.x[10:13])
+
+
+def _highres_imu(snap: Snapshot):
+    f = snap.frame
+    return codec.highres_imu(snap.t_s, f.specific_force_frd_m_s2, f.gyro_frd_rad_s,
+                             f.mag_frd_gauss, f.pressure_hpa, f.pressure_alt_m, 25.0)
+
+
+def _battery_status(snap: Snapshot):
+    volts, amps, remaining = _battery(snap)
+    return codec.battery_status(volts, amps, snap.consumed_mah, remaining)
+
+
+def _autopilot_version(snap: Snapshot):
+    capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    return mavlink.MAVLink_autopilot_version_message(
+        capabilities, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+        0, [0] * 18,
+    )
+
+
+BUILDERS = {
+    "HEARTBEAT": heartbeat,
+    "SYS_STATUS": _sys_status,
+    "EXTENDED_SYS_STATE": lambda snap: codec.extended_sys_state(snap.landed_state),
+    "ATTITUDE": _attitude,
+    "ATTITUDE_QUATERNION": lambda snap: codec.attitude_quaternion(
+        snap.t_s, quat_canonical(snap.frame.q_est_wxyz), snap.frame.gyro_frd_rad_s),
+    "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(snap.t_s, snap.x[0:3],
+                                                                snap.x[3:6]),
+    "GLOBAL_POSITION_INT": lambda snap: codec.global_position_int(
+        snap.t_s, snap.x[0:3], snap.x[3:6], quat_to_euler(snap.x[6:10])[2], snap.home),
+    "GPS_RAW_INT": lambda snap: codec.gps_raw_int(snap.t_s, snap.x[0:3], snap.x[3:6],
+                                                  snap.home),
+    "HOME_POSITION": lambda snap: codec.home_position(snap.home, t_s=snap.t_s),
+    "HIGHRES_IMU": _highres_imu,
+    "DISTANCE_SENSOR": lambda snap: codec.distance_sensor(
+        snap.t_s, snap.frame.range_down_m, RANGEFINDER_MIN_M, RANGEFINDER_MAX_M),
+    "OBSTACLE_DISTANCE": lambda snap: codec.obstacle_distance(snap.t_s, snap.frame.ranges_m),
+    "VISION_SPEED_ESTIMATE": lambda snap: codec.vision_speed_estimate(snap.t_s,
+                                                                      snap.frame.v_ned_m_s),
+    "ODOMETRY": lambda snap: codec.odometry(snap.t_s, snap.frame.mocap_state),
+    "SERVO_OUTPUT_RAW": lambda snap: codec.servo_output_raw(snap.t_s, snap.command),
+    "BATTERY_STATUS": _battery_status,
+    "SYSTEM_TIME": lambda snap: codec.system_time(time.time(), snap.t_s),
+    "AUTOPILOT_VERSION": _autopilot_version,
+}
+"""Message name -> its builder from a snapshot (every streamed, frame or requested message)."""
+
+
 def build(name: str, snap: Snapshot):
-    """The message ``name`` for this snapshot (any streamed or frame message)."""
-    x, f, t = snap.x, snap.frame, snap.t_s
-    if name == "HEARTBEAT":
-        return heartbeat(snap)
-    if name == "SYS_STATUS":
-        volts, amps, remaining = _battery(snap)
-        return codec.sys_status(SENSOR_BITS, SENSOR_BITS, snap.health, volts, amps, remaining,
-                                min(snap.errors_comm, 65535))
-    if name == "EXTENDED_SYS_STATE":
-        return mavlink.MAVLink_extended_sys_state_message(0, snap.landed_state)
-    if name == "ATTITUDE":
-        roll, pitch, yaw = quat_to_euler(x[6:10])
-        return codec.attitude(t, roll, pitch, yaw, x[10:13])
-    if name == "ATTITUDE_QUATERNION":
-        return codec.attitude_quaternion(t, quat_canonical(f.q_est_wxyz), f.gyro_frd_rad_s)
-    if name == "LOCAL_POSITION_NED":
-        return codec.local_position_ned(t, x[0:3], x[3:6])
-    if name == "GLOBAL_POSITION_INT":
-        return codec.global_position_int(t, x[0:3], x[3:6], quat_to_euler(x[6:10])[2], snap.home)
-    if name == "GPS_RAW_INT":
-        return codec.gps_raw_int(t, x[0:3], x[3:6], snap.home)
-    if name == "HOME_POSITION":
-        return codec.home_position(snap.home, t_s=t)
-    if name == "HIGHRES_IMU":
-        return codec.highres_imu(t, f.specific_force_frd_m_s2, f.gyro_frd_rad_s,
-                                 f.mag_frd_gauss, f.pressure_hpa, f.pressure_alt_m, 25.0)
-    if name == "DISTANCE_SENSOR":
-        return codec.distance_sensor(t, f.range_down_m, RANGEFINDER_MIN_M, RANGEFINDER_MAX_M)
-    if name == "OBSTACLE_DISTANCE":
-        return codec.obstacle_distance(t, f.ranges_m)
-    if name == "VISION_SPEED_ESTIMATE":
-        return codec.vision_speed_estimate(t, f.v_ned_m_s)
-    if name == "ODOMETRY":
-        return codec.odometry(t, f.mocap_state)
-    if name == "SERVO_OUTPUT_RAW":
-        return codec.servo_output_raw(t, snap.command)
-    if name == "BATTERY_STATUS":
-        volts, amps, remaining = _battery(snap)
-        return codec.battery_status(volts, amps, snap.consumed_mah, remaining)
-    if name == "SYSTEM_TIME":
-        return codec.system_time(time.time(), t)
-    if name == "AUTOPILOT_VERSION":
-        capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
-        return mavlink.MAVLink_autopilot_version_message(
-            capabilities, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-            0, [0] * 18,
-        )
-    raise KeyError(name)
+    """The message ``name`` for this snapshot (KeyError for a message no builder makes)."""
+    return BUILDERS[name](snap)

@@ -8,6 +8,7 @@ return SI values. No sockets here.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -94,6 +95,21 @@ class Encoded(NamedTuple):
 def _encoded(msg_class, *values) -> Encoded:
     """Lay out ``values`` (wire order, arrays flattened) with the class's struct."""
     return Encoded(msg_class, msg_class.unpacker.pack(*values))
+
+
+@functools.cache
+def _wire_order(msg_class) -> tuple[int, ...]:
+    """Where each wire-order field sits among the constructor's arguments (a message class
+    without array fields: MAVLink 2 sorts the wire by field size)."""
+    if any(msg_class.array_lengths):
+        raise TypeError(f"{msg_class.msgname} has array fields")
+    return tuple(msg_class.fieldnames.index(name) for name in msg_class.ordered_fieldnames)
+
+
+def _encoded_fields(msg_class, *values) -> Encoded:
+    """Lay out ``values`` given in the constructor's (the XML's) field order."""
+    return Encoded(msg_class, msg_class.unpacker.pack(*[values[i]
+                                                        for i in _wire_order(msg_class)]))
 
 
 # ---- time ---------------------------------------------------------------------------------
@@ -254,12 +270,11 @@ def heading_cdeg(yaw_rad: float) -> int:
 
 # ---- telemetry encoders -------------------------------------------------------------------
 
-def attitude(t_s, roll_rad, pitch_rad, yaw_rad, w_frd_rad_s):
+def attitude(t_s, roll_rad, pitch_rad, yaw_rad, w_frd_rad_s) -> Encoded:
     """ATTITUDE: Euler angles and body rates (rad, rad/s)."""
-    return mavlink.MAVLink_attitude_message(
-        time_boot_ms(t_s), roll_rad, pitch_rad, yaw_rad,
-        float(w_frd_rad_s[0]), float(w_frd_rad_s[1]), float(w_frd_rad_s[2]),
-    )
+    return _encoded(mavlink.MAVLink_attitude_message, time_boot_ms(t_s), roll_rad, pitch_rad,
+                    yaw_rad, float(w_frd_rad_s[0]), float(w_frd_rad_s[1]),
+                    float(w_frd_rad_s[2]))
 
 
 def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s) -> Encoded:
@@ -270,29 +285,29 @@ def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s) -> Encoded:
                     0.0, 0.0, 0.0, 0.0)
 
 
-def local_position_ned(t_s, p_ned_m, v_ned_m_s):
+def local_position_ned(t_s, p_ned_m, v_ned_m_s) -> Encoded:
     """LOCAL_POSITION_NED: position (m) and velocity (m/s) in world NED."""
-    return mavlink.MAVLink_local_position_ned_message(
-        time_boot_ms(t_s), *(float(v) for v in p_ned_m), *(float(v) for v in v_ned_m_s)
-    )
+    return _encoded(mavlink.MAVLink_local_position_ned_message, time_boot_ms(t_s),
+                    *(float(v) for v in p_ned_m), *(float(v) for v in v_ned_m_s))
 
 
-def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, home):
+def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, home) -> Encoded:
     """GLOBAL_POSITION_INT: lat/lon 1e-7 deg, alt/relative_alt mm, velocity cm/s, hdg cdeg."""
     lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
-    return mavlink.MAVLink_global_position_int_message(
-        time_boot_ms(t_s), degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
-        int(round(-p_ned_m[2] * 1000)),
+    return _encoded(
+        mavlink.MAVLink_global_position_int_message, time_boot_ms(t_s), degrees_e7(lat),
+        degrees_e7(lon), int(round(alt * 1000)), int(round(-p_ned_m[2] * 1000)),
         *(int(round(v * 100)) for v in v_ned_m_s), heading_cdeg(yaw_rad),
     )
 
 
-def gps_raw_int(t_s, p_ned_m, v_ned_m_s, home, satellites=10):
+def gps_raw_int(t_s, p_ned_m, v_ned_m_s, home, satellites=10) -> Encoded:
     """GPS_RAW_INT with a 3D fix: lat/lon 1e-7 deg, alt mm, speeds cm/s, cog cdeg."""
     lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
     ground_speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
     cog = heading_cdeg(math.atan2(v_ned_m_s[1], v_ned_m_s[0])) if ground_speed > 0.1 else 0
-    return mavlink.MAVLink_gps_raw_int_message(
+    return _encoded_fields(
+        mavlink.MAVLink_gps_raw_int_message,
         time_usec(t_s), 3, degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
         80, 120, int(round(ground_speed * 100)), cog, satellites,
         int(round(alt * 1000)), 500, 800, 100, 0, 0,
@@ -314,9 +329,10 @@ def highres_imu(t_s, specific_force_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss, pre
     fields_updated = 0x1FFF  # acc, gyro, mag (3 each), abs/diff pressure, pressure alt, temp
     return _encoded(
         mavlink.MAVLink_highres_imu_message, time_usec(t_s),
-        *(float(v) for v in specific_force_frd_m_s2), *(float(v) for v in gyro_frd_rad_s),
-        *(float(v) for v in mag_frd_gauss), float(pressure_hpa), 0.0, float(pressure_alt_m),
-        float(temperature_c), fields_updated, 0,
+        *np.asarray(specific_force_frd_m_s2, dtype=np.float64).tolist(),
+        *np.asarray(gyro_frd_rad_s, dtype=np.float64).tolist(),
+        *np.asarray(mag_frd_gauss, dtype=np.float64).tolist(), float(pressure_hpa), 0.0,
+        float(pressure_alt_m), float(temperature_c), fields_updated, 0,
     )
 
 
@@ -337,25 +353,32 @@ def decode_distance_sensor(msg) -> float:
     return msg.current_distance / 100.0
 
 
-def obstacle_distances_cm(ranges_m) -> list[int]:
-    """The 72 OBSTACLE_DISTANCE bins: ranges in cm, max+1 (501) for no return, UINT16_MAX."""
-    max_cm = int(round(LASER_MAX_RANGE_M * 100))
+def obstacle_distances_cm(ranges_m) -> np.ndarray:
+    """The beams' OBSTACLE_DISTANCE bins, uint16 little-endian: ranges in cm, max+1 (501) for
+    no return (NaN included)."""
     r = np.asarray(ranges_m, dtype=np.float64)
-    cm = np.where(r < LASER_MAX_RANGE_M, np.rint(np.maximum(r, 0.0) * 100), max_cm + 1)
-    return cm.astype(np.int64).tolist() + _UNUSED_BINS[len(r):]
+    max_cm = int(round(LASER_MAX_RANGE_M * 100))
+    return np.where(r < LASER_MAX_RANGE_M, np.rint(np.maximum(r, 0.0) * 100),
+                    max_cm + 1).astype("<u2")
 
 
-_UNUSED_BINS = [UINT16_MAX] * OBSTACLE_BINS
+_OBSTACLE_TIME = struct.Struct("<Q")
+_UNUSED_BIN = struct.pack("<H", UINT16_MAX)
+_OBSTACLE_TAIL = struct.pack("<HHBBffB", 0, int(round(LASER_MAX_RANGE_M * 100)),
+                             mavlink.MAV_DISTANCE_SENSOR_LASER, 0, LASER_INCREMENT_DEG,
+                             LASER_ANGLE_OFFSET_DEG, mavlink.MAV_FRAME_BODY_FRD)
+"""OBSTACLE_DISTANCE's fixed fields past the 72 bins, in wire order."""
 
 
 def obstacle_distance(t_s, ranges_m) -> Encoded:
-    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (DESIGN §4)."""
-    return _encoded(
-        mavlink.MAVLink_obstacle_distance_message, time_usec(t_s),
-        *obstacle_distances_cm(ranges_m), 0, int(round(LASER_MAX_RANGE_M * 100)),
-        mavlink.MAV_DISTANCE_SENSOR_LASER, 0, LASER_INCREMENT_DEG, LASER_ANGLE_OFFSET_DEG,
-        mavlink.MAV_FRAME_BODY_FRD,
-    )
+    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (DESIGN §4).
+
+    Laid out as its struct (``<Q72HHHBBffB``) would, the beams as one uint16 array: the
+    vehicle sends one every step, and 80 values through struct.pack cost more."""
+    beams = obstacle_distances_cm(ranges_m)
+    payload = (_OBSTACLE_TIME.pack(time_usec(t_s)) + beams.tobytes()
+               + _UNUSED_BIN * (OBSTACLE_BINS - len(beams)) + _OBSTACLE_TAIL)
+    return Encoded(mavlink.MAVLink_obstacle_distance_message, payload)
 
 
 def decode_obstacle_distance(msg) -> np.ndarray:
@@ -396,19 +419,27 @@ def odometry(t_s, x, pose_variance=None) -> Encoded:
     """
     x = np.asarray(x, dtype=np.float64)
     v_frd = quat_to_matrix(x[6:10]).T @ x[3:6]
-    if pose_variance is None:
-        pose_cov = NAN_COVARIANCE
-    else:
-        pose_cov = [0.0] * 21
-        for k in (0, 6, 11, 15, 18, 20):
-            pose_cov[k] = float(pose_variance)
     values = x.tolist()
-    return _encoded(
-        mavlink.MAVLink_odometry_message, time_usec(t_s), *values[0:3], *values[6:10],
-        *v_frd.tolist(), *values[10:13], *pose_cov, *NAN_COVARIANCE,
-        mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
-        mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100,
-    )
+    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[0:3], *values[6:10], *v_frd.tolist(),
+                               *values[10:13])
+    if pose_variance is None:
+        return Encoded(mavlink.MAVLink_odometry_message, head + _ODOMETRY_UNKNOWN_TAIL)
+    pose_cov = [0.0] * 21
+    for k in (0, 6, 11, 15, 18, 20):
+        pose_cov[k] = float(pose_variance)
+    return Encoded(mavlink.MAVLink_odometry_message,
+                   head + _ODOMETRY_COVARIANCES.pack(*pose_cov, *NAN_COVARIANCE) + _ODOMETRY_IDS)
+
+
+_ODOMETRY_HEAD = struct.Struct("<Q13f")
+"""ODOMETRY's wire layout up to the covariances: time, position, q, velocity, rates."""
+_ODOMETRY_COVARIANCES = struct.Struct("<42f")
+_ODOMETRY_IDS = struct.pack("<BBBBb", mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                            0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+"""Frame, child frame, reset counter, estimator and quality: the same in every message."""
+_ODOMETRY_UNKNOWN_TAIL = _ODOMETRY_COVARIANCES.pack(*NAN_COVARIANCE, *NAN_COVARIANCE) + \
+    _ODOMETRY_IDS
+"""Both covariances unknown, then the ids: the tail of every motion-capture message."""
 
 
 def decode_odometry(msg) -> np.ndarray:
@@ -422,12 +453,13 @@ def decode_odometry(msg) -> np.ndarray:
                            [msg.rollspeed, msg.pitchspeed, msg.yawspeed]])
 
 
-def servo_output_raw(t_s, command):
+def servo_output_raw(t_s, command) -> Encoded:
     """SERVO_OUTPUT_RAW: motor commands c in [0, 1] as PWM 1000..2000 µs (0 when stopped)."""
     pwm = [0] * 16
     for i, c in enumerate(command[:4]):
         pwm[i] = int(round(1000 + 1000 * min(max(c, 0.0), 1.0)))
-    return mavlink.MAVLink_servo_output_raw_message(time_usec(t_s) & 0xFFFFFFFF, 0, *pwm)
+    return _encoded_fields(mavlink.MAVLink_servo_output_raw_message,
+                           time_usec(t_s) & 0xFFFFFFFF, 0, *pwm)
 
 
 def actuator_output_status(t_s, command):
@@ -449,12 +481,25 @@ def battery_status(voltage_v, current_a, consumed_mah, remaining_pct):
 
 
 def sys_status(present, enabled, health, voltage_v, current_a, remaining_pct, errors_comm=0,
-               drop_rate_pct=0.0):
+               drop_rate_pct=0.0) -> Encoded:
     """SYS_STATUS: sensor bitmasks, battery mV/cA/%, comm drop rate in 0.01 %."""
-    return mavlink.MAVLink_sys_status_message(
+    return _encoded_fields(
+        mavlink.MAVLink_sys_status_message,
         present, enabled, health, 0, int(round(voltage_v * 1000)), int(round(current_a * 100)),
         int(remaining_pct), int(round(drop_rate_pct * 100)), errors_comm, 0, 0, 0, 0, 0, 0, 0,
     )
+
+
+def heartbeat(vehicle_type: int, autopilot: int, base_mode: int, custom_mode: int,
+              system_status: int) -> Encoded:
+    """HEARTBEAT of a MAVLink 2 vehicle."""
+    return _encoded_fields(mavlink.MAVLink_heartbeat_message, vehicle_type, autopilot,
+                           base_mode, custom_mode, system_status, 3)
+
+
+def extended_sys_state(landed_state: int) -> Encoded:
+    """EXTENDED_SYS_STATE of a multicopter (no VTOL state)."""
+    return _encoded(mavlink.MAVLink_extended_sys_state_message, 0, landed_state)
 
 
 def system_time(unix_s: float, t_s: float):

@@ -115,10 +115,10 @@ def test_obstacle_distance_round_trip():
     np.testing.assert_allclose(decoded, expected, atol=1e-12)
 
 
-def test_obstacle_distances_nan_is_no_return():
-    bins = codec.obstacle_distances_cm([math.nan, 3.0])
-    assert bins[:2] == [501, 300]
-    assert bins[2:] == [65535] * 70
+def test_obstacle_distances_nan_is_no_return_and_unused_bins_are_max():
+    assert codec.obstacle_distances_cm([math.nan, 3.0, -1.0, 7.0]).tolist() == [501, 300, 0, 501]
+    msg = wire(codec.obstacle_distance(1.0, [math.nan, 3.0]))
+    assert list(msg.distances[:2]) == [501, 300] and list(msg.distances[2:]) == [65535] * 70
 
 
 def test_distance_sensor_round_trip():
@@ -334,12 +334,21 @@ def test_reset_command_decodes_degrees_and_unset_velocity():
 @pytest.mark.parametrize("encoded", [
     codec.odometry(4.0, np.r_[1.0, -2.0, -1.5, 0.5, 0.25, -0.1, 0.9, 0.1, -0.2, 0.3, 0.1, 0.2,
                                0.3] / np.r_[np.ones(6), np.full(4, 1.0), np.ones(3)]),
+    codec.odometry(4.0, np.r_[1.0, -2.0, -1.5, 0.5, 0.25, -0.1, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2,
+                               0.3], pose_variance=0.01),
     codec.obstacle_distance(2.5, np.linspace(0.2, 6.0, 30)),
     codec.highres_imu(0.5, [0.1, -0.2, -9.8], [0.01, 0.02, 0.03], [0.2, 0.0, 0.4], 950.0,
                       490.0, 25.0),
     codec.attitude_quaternion(0.75, [0.9, 0.1, -0.2, 0.3], [0.1, 0.2, 0.3]),
     codec.vision_speed_estimate(3.0, [1.0, 0.0, -0.5]),
     codec.distance_sensor(1.5, 1.234, 0.05, 8.0),
+    codec.attitude(0.5, 0.1, -0.2, 3.0, np.array([0.3, -0.4, 1.1])),
+    codec.local_position_ned(1.0, np.array([10.5, -3.25, -1.5]), np.array([1.5, 0.0, -0.25])),
+    codec.global_position_int(2.0, np.array([3.0, -4.0, -1.5]), np.array([1.0, -0.5, 0.1]),
+                              0.3, HOME),
+    codec.gps_raw_int(2.0, np.array([3.0, -4.0, -1.5]), np.array([1.0, -0.5, 0.1]), HOME),
+    codec.servo_output_raw(0.5, np.array([0.1, 0.5, 0.55, 1.2])),
+    codec.sys_status(0x3F, 0x3E, 0x3C, 12.15, 10.5, 80, errors_comm=3, drop_rate_pct=1.5),
 ])
 def test_fast_encoders_lay_out_what_pymavlink_would(encoded):
     """Decode the fast frame, rebuild the message with pymavlink, compare the bytes."""

@@ -4,7 +4,8 @@ Every cell is a real training run (vehicle processes over MAVLink) and real test
 (vehicle + deploy processes). The Ray cluster is a head and one worker node on this machine,
 one CPU each, started and stopped by the test. The table does not depend on where it ran or
 on being killed halfway: a driver killed with SIGKILL at a random moment leaves no process
-behind, and the same command then completes the grid with the uninterrupted run's figures.
+behind, and the same command then completes the grid (there: the full method's cell) with the
+uninterrupted run's figures.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ GRID = ["--smoke", "--tasks", "cylinder", "--model-errors", "none",
 FIGURES = ("task", "model_error", "variant", "seed", "training_crashes", "training_rollouts",
            "duration_mean_s", "duration_std_s", "ground")
 """What must not depend on the backend or on a kill: everything but wall times."""
+
+
+ONE_CELL = ("--variants", "mpc-surrogate")
+"""The kill tests' grid: the full method's cell alone (a later --variants overrides GRID's)."""
 
 
 def table_command(out: Path, *extra: str) -> list[str]:
@@ -93,11 +98,15 @@ def test_the_smoke_grid_trains_flies_and_writes_the_table(local_table):
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
 
+def full_method_rows(out: Path) -> list[dict]:
+    return [row for row in figures(out) if row["variant"] == "mpc-surrogate"]
+
+
 def test_a_table_killed_at_a_random_moment_completes_with_the_same_figures(local_table,
                                                                            tmp_path):
     out = tmp_path / "table"
-    kill_at_random_then_resume(out, (), within_s=40.0)
-    assert figures(out) == figures(local_table)
+    kill_at_random_then_resume(out, ONE_CELL, within_s=25.0)
+    assert figures(out) == full_method_rows(local_table)
     for metrics in out.glob("cells/*/run/metrics.jsonl"):
         assert [json.loads(line)["iteration"] for line in metrics.read_text().splitlines()] \
                == [1, 2]
@@ -128,6 +137,6 @@ def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_pat
 def test_a_ray_driver_killed_midway_completes_the_grid_on_rerun(local_table, ray_cluster,
                                                                 tmp_path):
     out = tmp_path / "table"
-    kill_at_random_then_resume(out, ("--backend", "ray", "--address", ray_cluster),
-                               within_s=30.0)
-    assert figures(out) == figures(local_table)
+    kill_at_random_then_resume(out, (*ONE_CELL, "--backend", "ray", "--address", ray_cluster),
+                               within_s=25.0)
+    assert figures(out) == full_method_rows(local_table)

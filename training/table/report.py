@@ -18,6 +18,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.files import atomic_write  # noqa: E402
@@ -31,6 +33,10 @@ from training.table.grid import (  # noqa: E402
     VARIANT_TITLE,
     Cell,
 )
+
+VARIANT_COLOR = {"offline": "tab:blue", "mpc-true-cost": "tab:orange",
+                 "mpc-surrogate": "tab:green"}
+"""One colour per variant in every panel."""
 
 
 def in_paper_order(results: dict[Cell, dict]) -> list[tuple[Cell, dict]]:
@@ -164,13 +170,15 @@ def plot(results: dict[Cell, dict], path: Path) -> Path:
                 if PAPER[key].duration_mean_s is not None:
                     paper_x.append(x)
                     paper_y.append(PAPER[key].duration_mean_s)
-            ax.bar(xs, ys, width * 0.9, yerr=errs, capsize=3, label=VARIANT_TITLE[variant])
-            ax.scatter(paper_x, paper_y, marker="_", s=300, color="black", zorder=3,
-                       label="paper" if j == 0 else None)
+            ax.bar(xs, ys, width * 0.9, yerr=errs, capsize=3, color=VARIANT_COLOR[variant])
+            ax.scatter(paper_x, paper_y, marker="_", s=300, color="black", zorder=3)
         ax.set_xticks(range(len(MODEL_ERRORS)), [MODEL_ERROR_TITLE[e] for e in MODEL_ERRORS])
         ax.set_ylabel("mean test flight (s)")
         ax.set_title(f"{TASK_TITLE[task]}: bars ours (± spread), black ticks the paper's")
-        ax.legend(fontsize=8, loc="upper right")
+        handles = [Patch(color=VARIANT_COLOR[v], label=VARIANT_TITLE[v]) for v in VARIANTS]
+        handles.append(Line2D([], [], color="black", marker="_", markersize=14,
+                              linestyle="none", label="paper"))
+        ax.legend(handles=handles, fontsize=8, loc="upper right")
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)

@@ -115,9 +115,10 @@ def test_a_table_killed_at_a_random_moment_completes_with_the_same_figures(local
 @pytest.fixture(scope="module")
 def ray_cluster():
     cluster_utils = pytest.importorskip("ray.cluster_utils")
-    cluster = cluster_utils.Cluster(initialize_head=True,
-                                    head_node_args={"num_cpus": 1, "include_dashboard": False})
-    cluster.add_node(num_cpus=1)
+    store = 200 * 1024 * 1024  # bytes per node: a smoke cell's folder is a few MB
+    cluster = cluster_utils.Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "include_dashboard": False, "object_store_memory": store})
+    cluster.add_node(num_cpus=1, object_store_memory=store)
     try:
         yield cluster.address
     finally:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import shutil
+import subprocess
 import sys
 import tarfile
 import tempfile
@@ -97,7 +98,7 @@ def run_local(cells: list[Cell], settings: TableSettings, out: Path, say: Say,
             tally.start(cell)
             try:
                 done = run_cell(cell, settings, folder, instance)
-            except (ConfigError, RuntimeError, OSError, TimeoutError) as exc:
+            except (ConfigError, RuntimeError, OSError, subprocess.SubprocessError) as exc:
                 done = {"error": f"{type(exc).__name__}: {exc}"}
             tally.finish(cell, done)
         else:

@@ -67,7 +67,7 @@ DEPLOY_LOOP_TARGET_US = 300.0
 RATIO_TARGET = 100.0
 """MPC step / policy inference target, median over median."""
 MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 SECTION_POLICY = "deploy: policy inference, batch 1, one thread"
 SECTION_MPC = "deploy: MPC step in the loop (benchmarks.mpc)"
 SECTION_LOOP = "deploy: deploy loop"

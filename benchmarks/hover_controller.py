@@ -2,7 +2,7 @@
 
 Run by ``benchmarks.closed_loop`` (``python -m benchmarks.hover_controller``). It binds the
 vehicle's API remote port on 127.0.0.1 (a free port, printed as ``READY <port>``), and for
-every frame the vehicle publishes (DESIGN §3; in instrumented mode ODOMETRY closes it) sends
+every frame the vehicle publishes (docs/design.md §3; in instrumented mode ODOMETRY closes it) sends
 SET_ACTUATOR_CONTROL_TARGET, group 0, controls[0..3] = (w_hover - 100) / 1000, time_usec = the
 frame's stamp, back to the vehicle. It measures, per step, with time.perf_counter_ns:
 
@@ -38,7 +38,7 @@ from flightstack.core.codec import mavlink
 from flightstack.core.params import iris_plus
 
 MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 HOVER_DOWN_M = -1.5
 """Reset position down (m) for the armed phase."""
 FIRST_FRAME_TIMEOUT_S = 30.0

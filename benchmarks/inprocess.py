@@ -253,7 +253,7 @@ def server_tick(config: InProcessConfig) -> list[Row]:
             "both links, pack, sendto to an idle socket; no receive, no wait"),
         Row("  API frame: telemetry.build + Link.pack", "µs/step", frames, section=SECTION,
             note=f"the {len(telemetry.INSTRUMENTED_FRAME)} messages of the instrumented frame "
-            "(DESIGN §3), built and framed, not sent"),
+            "(docs/design.md §3), built and framed, not sent"),
         *(Row(f"hover controller work, hot, {parse} parse", "µs/step", samples,
               section=SECTION, note="benchmarks.hover_controller on one frame datagram in a "
               "tight loop: parse, build, pack, sendto (what 'controller busy' is in the loop)")

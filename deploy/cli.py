@@ -20,10 +20,10 @@ from flightstack.core.policyfile import PolicyFileError
 
 
 def parser() -> argparse.ArgumentParser:
-    """Command-line options (DESIGN §6)."""
+    """Command-line options (docs/design.md §6)."""
     p = argparse.ArgumentParser(prog="mpcgps deploy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", type=Path, required=True, help="policy.onnx (DESIGN §5)")
+    p.add_argument("--policy", type=Path, required=True, help="policy.onnx (docs/design.md §5)")
     p.add_argument("--instance", type=int, default=0, help="vehicle instance I: udp 14540+I, "
                    "system id 1+I")
     p.add_argument("--takeover", action="store_true", help="select OFFBOARD and arm after "

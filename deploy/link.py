@@ -5,7 +5,7 @@ the vehicle sends its API link, 14540+I) and waits for a HEARTBEAT of component 
 ``system_id``; commands then go to the address that heartbeat came from. The process sends as
 the vehicle's own companion computer: system ``system_id``, MAV_COMP_ID_ONBOARD_COMPUTER.
 
-Only what onboard sensors produce is accepted (DESIGN §1, ``onboard`` mode): HEARTBEAT,
+Only what onboard sensors produce is accepted (docs/design.md §1, ``onboard`` mode): HEARTBEAT,
 SYS_STATUS, HIGHRES_IMU, ATTITUDE_QUATERNION, VISION_SPEED_ESTIMATE, OBSTACLE_DISTANCE,
 DISTANCE_SENSOR, COMMAND_ACK, STATUSTEXT. Each datagram is walked frame by frame; every
 message with a good CRC is counted by type in ``stats.received``, and everything that cannot be
@@ -14,7 +14,7 @@ reason): bytes that are no MAVLink 2 frame or a torn frame (``malformed``), a ba
 (``bad_crc``), an id outside the dialect (``unknown_id``), a well-formed message of another
 type (``not_onboard:TYPE``), another system or component (``foreign:TYPE``), a NaN or infinite
 measurement (``nonfinite:TYPE``; covariances are exempt, NaN there is MAVLink's "unknown"), a
-laser fan with another layout than DESIGN §4 (``bad_layout:OBSTACLE_DISTANCE``).
+laser fan with another layout than docs/design.md §4 (``bad_layout:OBSTACLE_DISTANCE``).
 
 HIGHRES_IMU, DISTANCE_SENSOR and SYS_STATUS, which the policy does not use, are checked and
 counted only after the step's command is out (``settle``, called before the link waits or
@@ -50,7 +50,7 @@ from groundstation.client import FastDecoder, rotor_speed_frame
 log = logging.getLogger(__name__)
 
 ONBOARD_MESSAGES = ONBOARD_ALLOWED
-"""Every message type the onboard link uses: the vehicle's onboard allow-list (DESIGN §1);
+"""Every message type the onboard link uses: the vehicle's onboard allow-list (docs/design.md §1);
 any other is dropped."""
 LOST_AFTER_S = 3.0
 """No message from the vehicle for this long (wall time) means it is lost. A vehicle waiting
@@ -63,7 +63,7 @@ COMMAND_TIMEOUT_S = 1.0
 DROP_LOG_INTERVAL_S = 1.0
 """At most one log line per drop reason in this much wall time."""
 VEHICLE_COMPONENT = 1
-"""The autopilot's component id (DESIGN §1)."""
+"""The autopilot's component id (docs/design.md §1)."""
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 """The component id this process sends as."""
 V2_MAGIC = 0xFD
@@ -72,7 +72,7 @@ V2_OVERHEAD = 12
 SIGNATURE_LEN = 13
 """Trailing signature of a signed frame (incompat flag bit 0)."""
 LAYOUT_TOLERANCE_DEG = 1e-3
-"""How far OBSTACLE_DISTANCE's angle_offset and increment_f may be from DESIGN §4's fan."""
+"""How far OBSTACLE_DISTANCE's angle_offset and increment_f may be from docs/design.md §4's fan."""
 
 _ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
 _ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
@@ -137,7 +137,8 @@ def _decoder(msg_id: int) -> FastDecoder | None:
 
 
 def fan_layout_ok(obstacle) -> bool:
-    """OBSTACLE_DISTANCE lays out the fan as DESIGN §4: BODY_FRD, -90 deg, 180/29 deg apart."""
+    """OBSTACLE_DISTANCE lays out the fan as docs/design.md §4: BODY_FRD, -90 deg, 180/29 deg
+    apart."""
     return (obstacle.frame == mavlink.MAV_FRAME_BODY_FRD
             and abs(obstacle.angle_offset - LASER_ANGLE_OFFSET_DEG) < LAYOUT_TOLERANCE_DEG
             and abs(obstacle.increment_f - LASER_INCREMENT_DEG) < LAYOUT_TOLERANCE_DEG)

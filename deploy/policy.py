@@ -1,6 +1,6 @@
 """The onboard policy: ``policy.onnx`` checked against its contract, then run on one observation.
 
-``OnnxPolicy.load(path)`` refuses a file that breaks the policy-file contract (DESIGN §5,
+``OnnxPolicy.load(path)`` refuses a file that breaks the policy-file contract (docs/design.md §5,
 ``flightstack.core.policyfile``: PolicyFileError naming the file and the fault) and opens one
 onnxruntime CPU session with one intra-op and one inter-op thread, sequential execution, all
 graph optimizations. Calling the policy on one observation o (``layout.size``: 40, or 41 with

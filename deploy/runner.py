@@ -3,8 +3,8 @@
 Every control step: the link closes the step's sensor frame (OBSTACLE_DISTANCE, with the latest
 VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION, and DISTANCE_SENSOR for a policy whose file asks
 for the downward range), the watchdog checks its stamps, the shared
-builder makes the observation (``flightstack.core.observation``, DESIGN §4), the policy gives
-four rotor speeds, and SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
+builder makes the observation (``flightstack.core.observation``, docs/design.md §4), the policy
+gives four rotor speeds, and SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
 
 Commands stream from the first frame on, as PX4 needs a command stream before OFFBOARD. With
 ``takeover`` the process itself selects OFFBOARD and arms after STREAM_BEFORE_TAKEOVER_S of
@@ -24,7 +24,7 @@ answered or the vehicle's clock stops: a trip answers it with the last policy co
 whose values the vehicle ignores as it is not (or, after an accepted LAND, no longer) in
 OFFBOARD. If LAND is refused or unacknowledged, or no policy command was ever sent, the frame is
 left unanswered: the vehicle then falls back to real time and its own offboard-loss failsafe
-(DESIGN §2-3), and with no command stream it cannot be switched into OFFBOARD.
+(docs/design.md §2-3), and with no command stream it cannot be switched into OFFBOARD.
 
 An operator who engages OFFBOARD during a run of trips is seen in the next HEARTBEAT (within a
 second); until then the vehicle holds the last policy command, as PX4 holds the last setpoint,
@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 SUMMARY_FORMAT = "mpcgps-deploy/1"
 """The ``format`` of the JSON summary."""
 PX4_MAIN_OFFBOARD = 6
-"""PX4 custom main mode OFFBOARD (DESIGN §1)."""
+"""PX4 custom main mode OFFBOARD (docs/design.md §1)."""
 STREAM_BEFORE_TAKEOVER_S = 1.0
 """Simulated time of streamed commands before ``takeover`` selects OFFBOARD (PX4's rule)."""
 EVENTS_KEPT = 200
@@ -77,9 +77,9 @@ class DeployConfig:
     """Everything `mpcgps deploy` is started with."""
 
     policy: Path
-    """The policy.onnx to fly (DESIGN §5)."""
+    """The policy.onnx to fly (docs/design.md §5)."""
     instance: int = 0
-    """Vehicle instance I: API link on udp 14540+I, system id 1+I (DESIGN §1)."""
+    """Vehicle instance I: API link on udp 14540+I, system id 1+I (docs/design.md §1)."""
     takeover: bool = False
     """Select OFFBOARD and arm after streaming commands for STREAM_BEFORE_TAKEOVER_S; without
     it, an operator does."""

@@ -1,4 +1,4 @@
-"""Flight modes, arming, offboard motor commands and the offboard-loss failsafe (DESIGN §2).
+"""Flight modes, arming, offboard motor commands and the offboard-loss failsafe (docs/design.md §2).
 
 PX4's custom-mode encoding is used on the wire: custom_mode = main << 16 | sub << 24, with
 OFFBOARD = main 6 and AUTO (main 4) sub-modes TAKEOFF 2, LOITER 3, LAND 6. The autopilot turns
@@ -159,7 +159,7 @@ class Autopilot:
             self.events.say(6, f"Disarmed ({why})")
 
     def on_crash(self, reason: str) -> None:
-        """The vehicle crashed: disarm and report (DESIGN §2)."""
+        """The vehicle crashed: disarm and report (docs/design.md §2)."""
         self.armed = False
         self.events.say(0, f"CRASH: {reason}")
 
@@ -173,7 +173,7 @@ class Autopilot:
         self.landed_since_t = math.inf
 
     def check_failsafe(self, t_s: float, vehicle) -> None:
-        """Offboard loss: no valid command for COM_OF_LOSS_T -> LAND (DESIGN §2)."""
+        """Offboard loss: no valid command for COM_OF_LOSS_T -> LAND (docs/design.md §2)."""
         if self.mode[0] != MAIN_OFFBOARD:
             return
         if t_s - self.last_command_t > self.params["COM_OF_LOSS_T"]:

@@ -70,7 +70,7 @@ class Link:
 
         Queued frames leave with the next ``transmit``. A link with an allow-list (the API
         link in ``onboard`` mode) withholds every other message type: the guarantee that no
-        position ever leaves it (DESIGN §1).
+        position ever leaves it (docs/design.md §1).
         """
         if self.allowed is not None and msg.get_type() not in self.allowed:
             self.withheld += 1

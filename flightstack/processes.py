@@ -26,7 +26,7 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 
 def instance_ports(instance: int) -> tuple[int, ...]:
-    """The loopback UDP ports a vehicle of PX4 instance i uses (DESIGN §1): its API peer's
+    """The loopback UDP ports a vehicle of PX4 instance i uses (docs/design.md §1): its API peer's
     14540 + i, its own API 14580 + i and GCS 18570 + i."""
     return 14540 + instance, 14580 + instance, 18570 + instance
 

@@ -1,4 +1,4 @@
-"""Onboard sensors and motion capture, sampled once per control step (DESIGN §3-4).
+"""Onboard sensors and motion capture, sampled once per control step (docs/design.md §3-4).
 
 Each sensor adds seeded Gaussian noise whose standard deviation comes from the vehicle's
 SIM_* parameters (all scaled by SIM_NOISE_SCALE; 0 gives exact readings):

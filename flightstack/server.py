@@ -1,9 +1,9 @@
 """The SITL vehicle process: physics, sensors and autopilot behind a GCS and an API link.
 
-Ports follow PX4 SITL (DESIGN §1): instance i binds GCS 18570+i (sending to 14550) and API
+Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550) and API
 14580+i (sending to 14540+i), system id 1+i, component 1. Time advances one 0.05 s control
 step at a time, either against the wall clock (``speed`` x real time, zero-order hold of the
-last motor command) or in lockstep with the API link's controller (DESIGN §3): the vehicle
+last motor command) or in lockstep with the API link's controller (docs/design.md §3): the vehicle
 publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with that
 frame's time_usec arrives.
 """
@@ -49,7 +49,7 @@ from flightstack.vehicle import Vehicle
 log = logging.getLogger(__name__)
 
 MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 LOCKSTEP_SILENCE_S = 5.0
 """Wall time without the controller's answer before lockstep is abandoned."""
 WAIT_HEARTBEAT_S = 1.0
@@ -404,7 +404,7 @@ class SitlServer:
     def _publish(self) -> None:
         """Queued texts, then the API link's due streams and frame, then the GCS link.
 
-        The API link goes out first: its frame closes the step (DESIGN §3) and releases the
+        The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry.
         """
         snap = self.snapshot()
@@ -462,7 +462,7 @@ class SitlServer:
                 self._say(4, f"Rejected {kind}: {exc}")
 
     def _on_set_actuator_control_target(self, link: Link, msg) -> None:
-        """Motor command (DESIGN §2): NaN/inf drops it; values outside [0, 1] clamp."""
+        """Motor command (docs/design.md §2): NaN/inf drops it; values outside [0, 1] clamp."""
         controls = codec.decode_actuator_controls(msg)
         if msg.group_mlx != 0:
             return
@@ -546,7 +546,7 @@ class SitlServer:
         return reason
 
     def reset_episode(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> str:
-        """Place the vehicle (DESIGN §2 reset); '' on success, else why it is infeasible."""
+        """Place the vehicle (docs/design.md §2 reset); '' on success, else why it is infeasible."""
         p_ned_m = np.asarray(p_ned_m, dtype=np.float64)
         if p_ned_m[2] > 0:
             return f"Reset below the ground (down {p_ned_m[2]:.2f} m > 0)"

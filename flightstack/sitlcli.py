@@ -13,7 +13,7 @@ from flightstack.server import SitlConfig, SitlServer
 
 
 def parser() -> argparse.ArgumentParser:
-    """Command-line options (DESIGN §6)."""
+    """Command-line options (docs/design.md §6)."""
     p = argparse.ArgumentParser(prog="mpcgps sitl", description=__doc__)
     p.add_argument("--instance", type=int, default=0, help="ports shift by I, sysid 1+I")
     p.add_argument("--world", default="cylinder", help="cylinder|hallway|forest|"

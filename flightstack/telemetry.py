@@ -1,7 +1,7 @@
 """Which messages each link streams, at what rate, and how each is built from a snapshot.
 
 Rates are PX4's defaults (mavlink_main.cpp, NORMAL mode for the GCS link, ONBOARD for the API
-link), capped at the 20 Hz control rate at which sensors are sampled (DESIGN §3). The sensor
+link), capped at the 20 Hz control rate at which sensors are sampled (docs/design.md §3). The sensor
 *frame* of a step goes out on the API link every step, in a fixed order, and closes the step:
 OBSTACLE_DISTANCE last in ``onboard`` mode, ODOMETRY last in ``instrumented`` mode.
 """
@@ -26,7 +26,7 @@ GCS_STREAMS_HZ = {
     "OBSTACLE_DISTANCE": 1.0, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5,
     "SYSTEM_TIME": 1.0,
 }
-"""The GCS link's telemetry set (DESIGN §1)."""
+"""The GCS link's telemetry set (docs/design.md §1)."""
 
 API_INSTRUMENTED_STREAMS_HZ = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 5.0,
@@ -47,7 +47,8 @@ INSTRUMENTED_FRAME = ONBOARD_FRAME + ("ODOMETRY",)
 ONBOARD_ALLOWED = frozenset(
     ("HEARTBEAT", "SYS_STATUS", "COMMAND_ACK", "STATUSTEXT") + ONBOARD_FRAME
 )
-"""Every message type the API link may carry in ``onboard`` mode: no position (DESIGN §1)."""
+"""Every message type the API link may carry in ``onboard`` mode: no position (docs/design.md
+§1)."""
 
 SENSOR_BITS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL

@@ -2,8 +2,8 @@
 
 The vehicle integrates the true parameters (``flightstack.core.dynamics``) over one control
 period at a time. It knows nothing of modes or MAVLink: the autopilot gives it rotor targets
-and says whether a ground contact is a landing. DESIGN §2 defines a crash: the body touching an
-obstacle, or the ground outside a landing, or climbing above the obstacles' height; a crashed
+and says whether a ground contact is a landing. docs/design.md §2 defines a crash: the body touching
+an obstacle, or the ground outside a landing, or climbing above the obstacles' height; a crashed
 vehicle stops its motors and freezes until it is reset.
 """
 
@@ -134,7 +134,7 @@ class Vehicle:
         return self.s[:13].copy()
 
     def reset(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> None:
-        """Place the vehicle (DESIGN §2 reset): level, rotors at hover, crash cleared.
+        """Place the vehicle (docs/design.md §2 reset): level, rotors at hover, crash cleared.
 
         In the air it is held in place (the instrumented rig) until ``release``; on the
         ground it rests on its landing gear.

@@ -17,7 +17,7 @@ from flightstack.core.world import WORLD_NAMES, save_world, world_by_name_or_fil
 def _parser() -> argparse.ArgumentParser:
     """Arguments of ``mpcgps world``."""
     parser = argparse.ArgumentParser(
-        prog="mpcgps world", description="Write a world file (DESIGN §5).")
+        prog="mpcgps world", description="Write a world file (docs/design.md §5).")
     parser.add_argument("world", metavar="NAME|FILE",
                         help=f"a built-in world ({', '.join(WORLD_NAMES)}) or a world file")
     parser.add_argument("--seed", type=int, default=0,

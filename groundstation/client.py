@@ -1,9 +1,9 @@
-"""The ground station's MAVLink 2 control link to one SITL vehicle (its API link, DESIGN §1).
+"""The ground station's MAVLink 2 control link to one SITL vehicle (docs/design.md §1: API link).
 
 ``with VehicleClient.connect(api_port, system_id) as vehicle:`` binds ``udpin:127.0.0.1:
 api_port`` (the port the vehicle sends its API link to), waits for a HEARTBEAT from component 1
 of ``system_id`` and answers to the address it came from. In ``instrumented`` lockstep
-(DESIGN §3) the vehicle publishes one frame per control step — HIGHRES_IMU,
+(docs/design.md §3) the vehicle publishes one frame per control step — HIGHRES_IMU,
 ATTITUDE_QUATERNION, VISION_SPEED_ESTIMATE, DISTANCE_SENSOR, OBSTACLE_DISTANCE, then ODOMETRY,
 which closes it — and waits for the SET_ACTUATOR_CONTROL_TARGET stamped with that frame's
 ``time_usec``. ``next_frame`` returns the frame as arrays: x (13,) from ODOMETRY and o (40,)
@@ -50,7 +50,7 @@ FRAME_TIMEOUT_S = 5.0
 COMMAND_TIMEOUT_S = 3.0
 """Default wait for a COMMAND_ACK (in lockstep the vehicle answers between frames)."""
 VEHICLE_COMPONENT = 1
-"""The autopilot's component id (DESIGN §1)."""
+"""The autopilot's component id (docs/design.md §1)."""
 V2_MAGIC = 0xFD
 V2_OVERHEAD = 12
 """MAVLink 2 header (10) and checksum (2) bytes around the payload."""
@@ -115,7 +115,7 @@ _COMMAND_CLASS = mavlink.MAVLink_set_actuator_control_target_message
 
 def rotor_speed_frame(time_usec: int, rotor_speed_rad_s, target_system: int, seq: int,
                       source_system: int, source_component: int) -> bytes:
-    """The MAVLink 2 frame of SET_ACTUATOR_CONTROL_TARGET, group 0, motors 1..4 (DESIGN §2).
+    """The MAVLink 2 frame of SET_ACTUATOR_CONTROL_TARGET, group 0, motors 1..4 (docs/design.md §2).
 
     The same bytes as packing ``codec.actuator_control_target`` with pymavlink (a test
     checks), laid out directly: the unit conversion is the codec's, the framing
@@ -152,7 +152,7 @@ class Frame:
     o: np.ndarray
     """(41,) observation from the same step's OBSTACLE_DISTANCE, VISION_SPEED_ESTIMATE,
     ATTITUDE_QUATERNION and DISTANCE_SENSOR (OBSERVATION_WITH_RANGE: the paper's 40-D
-    observation first, DESIGN §4); all NaN if one of them was missing or stale."""
+    observation first, docs/design.md §4); all NaN if one of them was missing or stale."""
     texts: tuple[str, ...]
     """STATUSTEXTs received since the previous frame (chunked texts reassembled)."""
     armed: bool
@@ -288,7 +288,7 @@ class VehicleClient:
         """Close the current tlog and append from now on to ``tlog_path`` (None: no log).
 
         One connection flies many episodes (training); each episode's traffic gets its own
-        ``.tlog`` beside its rollout (DESIGN §5) without reconnecting.
+        ``.tlog`` beside its rollout (docs/design.md §5) without reconnecting.
         """
         if self._tlog is not None:
             self._tlog.close()

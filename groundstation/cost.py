@@ -1,13 +1,13 @@
 """Cost terms of the offline iLQG and the MPC, with their second-order expansions.
 
 Paper §V-A (task cost) and eq. (5) (the MPC's surrogate cost); reference
-gps_algorithm.md §5.3 and §6.2. Shapes: a trajectory has states X (T+1, 13) and controls
+docs/algorithm.md §5.3 and §6.2. Shapes: a trajectory has states X (T+1, 13) and controls
 U (T, 4); index T is the final state, which has no control.
 
 The term interface (all that iLQG, the MPC and CostSum rely on) is two methods:
 
 - ``value(X, U) -> (T+1,)``: the cost of each step; entry T depends on X[T] only.
-- ``expand(X, U) -> QuadraticExpansion``: l, lx, lu, lxx, luu, lux (STYLE principle 8).
+- ``expand(X, U) -> QuadraticExpansion``: l, lx, lu, lxx, luu, lux (docs/style.md principle 8).
 
 Derivatives are taken in the 12-D error state δx = (δp, δv, δθ, δw) at each X_t itself, with
 the attitude perturbed on the body side, q = q_t ⊗ exp(δθ) (``quat_retract``). So lx is
@@ -57,7 +57,7 @@ precision capped by VARIANCE_FLOOR the cost stays below 12 · ½ · 1e6 · 1e12.
 
 @dataclass(frozen=True)
 class QuadraticExpansion:
-    """Second-order expansion of a trajectory cost in the error state (STYLE principle 8).
+    """Second-order expansion of a trajectory cost in the error state (docs/style.md principle 8).
 
     Per step t the cost is approximated by l_t + lx_tᵀδx + lu_tᵀδu + ½δxᵀlxx_tδx
     + ½δuᵀluu_tδu + δuᵀlux_tδx. Arrays are not copied or checked here (the MPC builds
@@ -637,7 +637,7 @@ def _floored_precision(sigma, floor):
 
 
 class TrackingCost:
-    """The tracking part of the MPC's surrogate cost, paper eq. (5) (reference §6.2):
+    """The tracking part of the MPC's surrogate cost, paper eq. (5) (docs/algorithm.md §6.2):
 
     ℓ̃_t(x) = −log N(x_t; μ_t, Σ_t) = ½ δᵀ Σ_t⁻¹ δ + ½ log det(2π Σ_t),  δ = x_t ⊖ μ_t,
 

@@ -1,7 +1,7 @@
 """One instrumented flight in lockstep: reset, hand over to a controller, record, land.
 
 ``fly_episode`` drives a vehicle whose API link is ``instrumented`` and in ``--lockstep``
-(DESIGN §2-3):
+(docs/design.md §2-3):
 
 1. reset the vehicle to the start (MAV_CMD_USER_1: it is then held in the air, disarmed);
 2. answer a few frames with the hover command so that the offboard stream is present
@@ -39,9 +39,9 @@ from groundstation.rollout import Rollout, RolloutMeta
 log = logging.getLogger(__name__)
 
 MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 PX4_MAIN_OFFBOARD = 6
-"""PX4 custom main mode OFFBOARD (DESIGN §1)."""
+"""PX4 custom main mode OFFBOARD (docs/design.md §1)."""
 PREFLIGHT_FRAMES = 3
 """Frames answered with the hover command between the reset and OFFBOARD."""
 LAND_MAX_STEPS = 400
@@ -82,7 +82,7 @@ class StartState:
 @dataclass(frozen=True, eq=False)
 class LinearGaussian:
     """A controller at one step: u ~ N(K x + k, Quu⁻¹), absolute form (u, x not deviations),
-    like the GPS code's LinearGaussianPolicy with covariance Quu⁻¹ (reference §2.4)."""
+    like the GPS code's LinearGaussianPolicy with covariance Quu⁻¹ (docs/algorithm.md §2.4)."""
 
     K: np.ndarray
     """(4, 13) feedback gain on the state x."""

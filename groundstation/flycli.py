@@ -144,7 +144,7 @@ def run(cfg: FlyConfig) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    """Command-line options (DESIGN §6)."""
+    """Command-line options (docs/design.md §6)."""
     p = argparse.ArgumentParser(prog="mpcgps fly", description=__doc__.split("\n")[0])
     p.add_argument("--world", default="cylinder")
     p.add_argument("--condition", type=int, default=0)

@@ -1,11 +1,11 @@
 """Iterative LQG / DDP on the nominal model: one solver for offline and receding-horizon use.
 
-Paper §IV-A; reference §2 and §5. Each iteration linearizes the model along the nominal
+Paper §IV-A; docs/algorithm.md §2 and §5. Each iteration linearizes the model along the nominal
 trajectory in the 12-D error state, expands the cost to second order, runs the LQR backward
-pass with Levenberg–Marquardt regularization of Q_uu (Tassa's schedule, reference §5.2) and a
-backtracking line search on the forward pass u = û + α k + K (x ⊖ x̂). It returns the
+pass with Levenberg–Marquardt regularization of Q_uu (Tassa's schedule, docs/algorithm.md §5.2) and
+a backtracking line search on the forward pass u = û + α k + K (x ⊖ x̂). It returns the
 time-varying linear-Gaussian controller (K_t, k_t, Q_uu,t) with the nominal trajectory; the
-controller's covariance is Q_uu⁻¹ (reference §2.4, ν = 1).
+controller's covariance is Q_uu⁻¹ (docs/algorithm.md §2.4, ν = 1).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ LINE_SEARCH_ALPHAS = 10.0 ** np.linspace(0.0, -3.0, 11)
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """Iteration limits and regularization (reference §5.2 defaults unless noted)."""
+    """Iteration limits and regularization (docs/algorithm.md §5.2 defaults unless noted)."""
 
     max_iterations: int = 100
     """Iterations at most (offline); MPC uses a few per control step."""
@@ -73,7 +73,7 @@ class Solution:
     """Cost after each accepted iteration."""
 
     def absolute_controller(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(K (4,13), k (4,), Q_uu (4,4)) with mean u = K x + k near x̂_t (DESIGN §5 form)."""
+        """(K (4,13), k (4,), Q_uu (4,4)) with mean u = K x + k near x̂_t (docs/design.md §5)."""
         k13 = self.gains[t] @ tangent_out(self.xs[t])
         k_abs = self.us[t] - k13 @ self.xs[t]
         return k13, k_abs, self.quu[t]
@@ -99,8 +99,8 @@ def _add_four_rows(out, r, c0, c1, c2, c3, b, k):
 def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
     """LQR backward pass in the error state; (K, k, Quu, dV, ok).
 
-    Q_uu is regularized by mu I (reference §5.2, type 1); ok is False when Q_uu + mu I is not
-    positive definite at some step (the caller raises mu and repeats). Every product is a
+    Q_uu is regularized by mu I (docs/algorithm.md §5.2, type 1); ok is False when Q_uu + mu I is
+    not positive definite at some step (the caller raises mu and repeats). Every product is a
     loop over preallocated buffers: for these 12- and 4-wide blocks that is ~4x faster than
     temporaries and BLAS calls (measured at H = 20). The second-order terms are one 16x16
     block Q = l + [F G]ᵀ Vxx [F G] = [Qxx Qxu; Qux Quu] (Qxu is not needed), four rows per

@@ -50,7 +50,7 @@ def propagate(xs_nominal, a, n, t0, d0, sigma0, horizon):
     """Means (horizon+1, 13) and covariances (horizon+1, 12, 12) from step t0.
 
     a, n from ``closed_loop``. Index 0 is step t0 itself (x̂_t0 ⊕ d0, sigma0); the horizon is
-    clipped at the end of the nominal (reference §9e).
+    clipped at the end of the nominal (docs/algorithm.md §9e).
     """
     steps = min(horizon, a.shape[0] - t0)
     mus = np.empty((steps + 1, 13))

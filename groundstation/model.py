@@ -1,4 +1,4 @@
-"""The controllers' model of the vehicle in the 12-D error state (reference §9b).
+"""The controllers' model of the vehicle in the 12-D error state (docs/algorithm.md §9b).
 
 Simulation keeps the 13-D state x = (p, v, q, w); linearization, covariances and costs use the
 error state dx = (dp, dv, dtheta, dw) about a reference x_ref, with q = q_ref ⊗ exp(dtheta) (a
@@ -196,7 +196,7 @@ class Model:
     params: QuadrotorParams
     """Nominal parameters (flightstack.core.params.nominal_model)."""
     substeps: int = 2
-    """RK4 substeps per 0.05 s period (no motor lag: 2 are accurate, DESIGN leaves this open)."""
+    """RK4 substeps per 0.05 s period (no motor lag, so 2 are accurate)."""
     dt: float = CONTROL_PERIOD_S
     """Control period."""
 

@@ -1,8 +1,8 @@
 """Receding-horizon MPC: iLQG over H steps from the measured state, warm-started (paper §IV-B).
 
-At control step t the MPC solves the window [t, t + H'] (H' = min(H, T - t), reference §9e)
+At control step t the MPC solves the window [t, t + H'] (H' = min(H, T - t), docs/algorithm.md §9e)
 from the motion-capture state x_t, starting from the previous solution shifted by one step, a
-few iterations per step (reference §9b: 2, stopping early on convergence). It returns the
+few iterations per step (docs/algorithm.md §9b: 2, stopping early on convergence). It returns the
 linear-Gaussian controller of the window's first step; the episode samples the action from it.
 
 Two costs (``mpcgps fly --cost``):
@@ -29,7 +29,7 @@ from groundstation.warmstart import stabilized_hover_controls
 log = logging.getLogger(__name__)
 
 DEFAULT_HORIZON = 20
-"""Steps of the MPC window (1 s; reference §9b)."""
+"""Steps of the MPC window (1 s; docs/algorithm.md §9b)."""
 DEFAULT_ITERATIONS = 2
 """iLQG iterations per control step."""
 

@@ -1,11 +1,12 @@
 """One recorded flight: states, observations, controls and the controller that chose them.
 
-DESIGN §5 fixes the file: an ``.npz`` written atomically (a temporary file in the same folder,
-then ``os.replace``), so a reader never sees half a rollout. Arrays are indexed by control step
-t = 0..T-1: at step t the ground station saw the frame stamped ``t[t]`` with state ``x[t]`` and
-observation ``o[t]``, and answered it with ``u[t]`` drawn from N(K[t] x[t] + k[t], Quu[t]^-1)
-(scaled by the episode's noise scale). A step that ended in a crash is not recorded: the frame
-after the last recorded step is the first one that reported the crash.
+docs/design.md §5 fixes the file: an ``.npz`` written atomically (a temporary file in the same
+folder, then ``os.replace``), so a reader never sees half a rollout. Arrays are indexed by
+control step t = 0..T-1: at step t the ground station saw the frame stamped ``t[t]`` with state
+``x[t]`` and observation ``o[t]``, and answered it with ``u[t]`` drawn from
+N(K[t] x[t] + k[t], Quu[t]^-1) (scaled by the episode's noise scale). A step that ended in a
+crash is not recorded: the frame after the last recorded step is the first one that reported
+the crash.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ class Rollout:
     """(T, 13) state from ODOMETRY (motion capture): p_ned_m, v_ned_m_s, q_wxyz, w_frd_rad_s."""
     o: np.ndarray
     """(T, 41) observation from the same frame's onboard messages: the paper's 40-D policy
-    observation (DESIGN §4), then the downward range (layout.OBSERVATION_WITH_RANGE)."""
+    observation (docs/design.md §4), then the downward range (layout.OBSERVATION_WITH_RANGE)."""
     u: np.ndarray
     """(T, 4) rotor speeds sent, rad/s, motors 1..4; always finite, within [100, 1100]."""
     K: np.ndarray

@@ -68,7 +68,7 @@ GENERATED_WORLDS = ("forest", "winding-hallway")
 START_ALTITUDE_M = 1.5
 """Height of the start above the ground: the training conditions' (groundstation.conditions)."""
 MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulator's episode reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulator's episode reset (docs/design.md §2)."""
 ACK_TIMEOUT_S = 10.0
 """A fresh vehicle must acknowledge the reset within this."""
 WALL_PER_SIM_S = 2.0

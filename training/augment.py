@@ -2,7 +2,7 @@
 
 Turn the world, the vehicle and its task by ψ about the vertical (down) axis and nothing the
 vehicle feels changes: gravity is vertical, there is no wind, and the lasers, the gyro and the
-downward range are body-fixed. Only two entries of the observation (DESIGN §4) turn: the
+downward range are body-fixed. Only two entries of the observation (docs/design.md §4) turn: the
 velocity's north and east, and the attitude, q' = q_z(ψ) ⊗ q (q maps body FRD to NED). The
 controller's answer, rotor speeds, and its precision are the same, so (o', μ*, P, w) is as
 valid a sample of eq. (2) as (o, μ*, P, w).

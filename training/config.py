@@ -1,11 +1,11 @@
-"""The training configuration: TOML into frozen dataclasses (STYLE principle 4).
+"""The training configuration: TOML into frozen dataclasses (docs/style.md principle 4).
 
 A config file has top-level keys for the experiment (task, model error, variant, N, M, T, K,
 workers) and one table per part: ``[mpc]``, ``[policy]``, ``[duals]``, ``[prior]``,
 ``[start]``, ``[cost]``. Every key is optional (the defaults are the paper's settings, reference
-gps_algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
+docs/algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
 ConfigError naming the file and the field. ``to_toml`` writes a complete, reloadable copy
-(the run folder's ``config.toml``, DESIGN §5).
+(the run folder's ``config.toml``, docs/design.md §5).
 """
 
 from __future__ import annotations
@@ -26,12 +26,12 @@ from groundstation.cost import CostWeights
 from training.linearization import PriorSettings
 
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
-"""The paper's Table 1 variants (reference §9g)."""
+"""The paper's Table 1 variants (docs/algorithm.md §9g)."""
 
 
 @dataclass(frozen=True)
 class MpcSettings:
-    """The rollouts' receding-horizon controller (reference §9b, §9f)."""
+    """The rollouts' receding-horizon controller (docs/algorithm.md §9b, §9f)."""
 
     horizon: int = 20
     """MPC window, control steps (1 s)."""
@@ -43,7 +43,7 @@ class MpcSettings:
 
 @dataclass(frozen=True)
 class PolicySettings:
-    """The network and its supervised step (paper §V-C, reference §4)."""
+    """The network and its supervised step (paper §V-C, docs/algorithm.md §4)."""
 
     hidden: tuple[int, ...] = (40, 40)
     """Hidden layer widths (ReLU)."""
@@ -54,7 +54,7 @@ class PolicySettings:
     learning_rate: float = 1e-3
     """Adam step size."""
     weight_decay: float = 5e-3
-    """Coefficient of Σ½‖θ‖² in the loss (reference §4.2)."""
+    """Coefficient of Σ½‖θ‖² in the loss (docs/algorithm.md §4.2)."""
     targets_at_observed_velocity: bool = False
     """Evaluate the controllers' means at the velocity the policy observed instead of the
     motion capture's (training.gps.Trainer._target_states); False = the paper's targets."""
@@ -69,7 +69,7 @@ class PolicySettings:
 
 @dataclass(frozen=True)
 class DualSettings:
-    """λ and ν of the BADMM-style updates (reference §1.3, §1.4, §9d)."""
+    """λ and ν of the BADMM-style updates (docs/algorithm.md §1.3, §1.4, §9d)."""
 
     initial_nu: float = 0.01
     """ν_t at the first iteration (gps `init_pol_wt`)."""
@@ -130,7 +130,7 @@ class TrainConfig:
     workers: int = 0
     """W, vehicle instances flying in parallel; 0 = the machine's core count."""
     first_instance: int = 0
-    """PX4 instance number of the first vehicle (ports 14540 + i, ...; DESIGN §1)."""
+    """PX4 instance number of the first vehicle (ports 14540 + i, ...; docs/design.md §1)."""
     evaluate_steps: int = 150
     """Steps of the in-process policy flights after each iteration."""
     observation: str = "paper"

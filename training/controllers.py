@@ -1,4 +1,4 @@
-"""The rollout controllers of the three variants (paper Table 1, reference §9g).
+"""The rollout controllers of the three variants (paper Table 1, docs/algorithm.md §9g).
 
 Each iteration gives every condition a ``ConditionPlan``: the offline iLQG solution of eq. (3)
 (task cost ℓ plus the policy terms once a policy exists) and those policy terms. The rollouts
@@ -7,7 +7,7 @@ then fly, as ``groundstation.episode`` controllers:
 - ``offline``: the offline linear-Gaussian controller itself, u ~ N(û_t + K_t(x ⊖ x̂_t), Q_uu⁻¹);
 - ``mpc-true-cost``: MPC on ℓ − uᵀλ − ν log π̂ (the task cost with the policy terms);
 - ``mpc-surrogate``: MPC on ℓ̃ of eq. (5): −log p(x_t'|x_t) from the offline controller's
-  propagated Gaussians, − ν log π̂ − uᵀλ (reference §6.2; no task cost).
+  propagated Gaussians, − ν log π̂ − uᵀλ (docs/algorithm.md §6.2; no task cost).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""The dual variables of guided policy search: λ_t and ν_t per condition (reference §1.3–1.4).
+"""The dual variables of guided policy search, λ_t and ν_t per condition: docs/algorithm.md §1.3–4.
 
 λ_t (4,) prices the mismatch between the policy's and the controllers' mean actions; ν_t ≥ 0
 weighs the KL between them. Both enter the trajectory cost (eq. (3), (5): −uᵀλ − ν log π̂)
-and the policy's targets (eq. (2): μ* = μ_p − (ν P)⁻¹ λ, reference §9d). Updates follow
+and the policy's targets (eq. (2): μ* = μ_p − (ν P)⁻¹ λ, docs/algorithm.md §9d). Updates follow
 §9d: λ by a precision-weighted step every iteration, ν by mode 3 (the "matlab reference") from
 the KL of each step.
 
@@ -28,7 +28,7 @@ class Duals:
 
     @classmethod
     def initial(cls, steps: int, settings: DualSettings) -> Duals:
-        """λ = 0, ν = initial_nu (reference §1.3, §1.4)."""
+        """λ = 0, ν = initial_nu (docs/algorithm.md §1.3, §1.4)."""
         return cls(np.zeros((steps, 4)), np.full(steps, settings.initial_nu))
 
 
@@ -41,7 +41,7 @@ def masked_mean(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 def policy_target(mu_p: np.ndarray, precision: np.ndarray, nu: np.ndarray,
                   lam: np.ndarray) -> np.ndarray:
-    """μ* = μ_p − (ν_t P)⁻¹ λ_t (reference §1.2, the derived form, §9d), per sample.
+    """μ* = μ_p − (ν_t P)⁻¹ λ_t (docs/algorithm.md §1.2, the derived form, §9d), per sample.
 
     mu_p (..., T, 4), precision (..., T, 4, 4), nu (T,) > 0, lam (T, 4).
     """
@@ -51,7 +51,7 @@ def policy_target(mu_p: np.ndarray, precision: np.ndarray, nu: np.ndarray,
 
 def lambda_step(duals: Duals, mu_pi: np.ndarray, mu_p: np.ndarray, precision: np.ndarray,
                 valid: np.ndarray, rate: float) -> np.ndarray:
-    """λ_t + α ν_t mean_j P_jt (μ_π(o_jt) − μ_p(x_jt)) (reference §1.3 with precision, §9d).
+    """λ_t + α ν_t mean_j P_jt (μ_π(o_jt) − μ_p(x_jt)) (docs/algorithm.md §1.3 with precision, §9d).
 
     mu_pi, mu_p (M, T, 4); precision (M, T, 4, 4) the controllers' Q̃uu. Where the policy's
     mean exceeds the controllers', λ grows, which lowers the policy's next target
@@ -64,7 +64,7 @@ def lambda_step(duals: Duals, mu_pi: np.ndarray, mu_p: np.ndarray, precision: np
 
 def kl_controller_to_policy(mu_p: np.ndarray, quu: np.ndarray, mu_pi: np.ndarray,
                             sigma_pi: np.ndarray) -> np.ndarray:
-    """KL(p(u|x) ‖ π(u|o)) per sample (M, T) (reference §1.4).
+    """KL(p(u|x) ‖ π(u|o)) per sample (M, T) (docs/algorithm.md §1.4).
 
     p = N(μ_p, Q̃uu⁻¹), π = N(μ_π, Σ_π) with Σ_π (4, 4), or (T, 4, 4) for the linearized
     policy π̂ (its S̄_t): ½[tr(Σ_π⁻¹ Σ_p) + dᵀ Σ_π⁻¹ d − 4 + log|Σ_π| − log|Σ_p|], d = μ_π − μ_p.
@@ -81,7 +81,7 @@ def kl_controller_to_policy(mu_p: np.ndarray, quu: np.ndarray, mu_pi: np.ndarray
 
 
 def nu_step(nu: np.ndarray, kl_t: np.ndarray, settings: DualSettings) -> np.ndarray:
-    """Mode 3 of reference §1.4: with m, σ the mean and std of KL_t over t, halve ν_t where
+    """Mode 3 of docs/algorithm.md §1.4: with m, σ the mean and std of KL_t over t, halve ν_t where
     KL_t < m − 1.0σ and double it where KL_t ≥ m + 0.5σ (defaults); other steps keep ν_t."""
     m, s = float(np.mean(kl_t)), float(np.std(kl_t))
     nu = nu.copy()
@@ -95,7 +95,7 @@ def update_duals(duals: Duals, mu_pi: np.ndarray, mu_p: np.ndarray, quu: np.ndar
                  settings: DualSettings) -> tuple[Duals, np.ndarray]:
     """One dual update of a condition after the policy step: (new duals, KL_t (T,)).
 
-    λ first (with the current ν), then ν from the mean KL of each step (reference §1.5: the
+    λ first (with the current ν), then ν from the mean KL of each step (docs/algorithm.md §1.5: the
     dual step, ν on the last inner iteration; Algorithm 2 has one).
     """
     lam = lambda_step(duals, mu_pi, mu_p, quu, valid, settings.dual_rate)

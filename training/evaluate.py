@@ -1,6 +1,6 @@
 """Closed-loop flights of a policy in-process, from onboard observations only.
 
-The policy sees what the deployed network sees (DESIGN §4): the 40-D observation built by
+The policy sees what the deployed network sees (docs/design.md §4): the 40-D observation built by
 ``observation_from_frame`` from the simulated sensor frame, never the state. Each control
 step of 0.05 s is the offboard step of ``SitlServer.tick`` without the links:
 
@@ -114,7 +114,7 @@ class PolicyFlight:
 
 
 def onnx_policy(path: str | Path) -> PolicyFn:
-    """The exported policy (DESIGN §5: input ``observation``, output ``rotor_speed_rad_s``)
+    """The exported policy (docs/design.md §5: input ``observation``, output ``rotor_speed_rad_s``)
     run by onnxruntime on one thread, so parallel evaluations do not oversubscribe the cores."""
     import onnxruntime
 

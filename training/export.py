@@ -1,4 +1,4 @@
-"""Export the trained network as ``policy.onnx`` (DESIGN §5, flightstack/core/policyfile.py).
+"""Export the trained network as ``policy.onnx`` (docs/design.md §5; core/policyfile.py).
 
 The graph is the network's ``forward``: standardization, the ReLU layers, the output scaling
 and the rotor-speed clamp, so the deploy process needs nothing but onnxruntime. The file is

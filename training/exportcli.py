@@ -1,4 +1,4 @@
-"""``mpcgps export RUN``: the run's newest policy as ``RUN/policy.onnx`` (DESIGN §5).
+"""``mpcgps export RUN``: the run's newest policy as ``RUN/policy.onnx`` (docs/design.md §5).
 
 The network of the last complete iteration's checkpoint, normalization and clamping inside
 the graph, metadata filled (task, model error, variant, iterations, seed, commit).

@@ -1,6 +1,6 @@
 """MPC-guided policy search, the paper's Algorithm 2 with eq. (1)–(5).
 
-For k = 1..K, per training condition i (reference §1.5, §9c–9d; one pass per iteration):
+For k = 1..K, per training condition i (docs/algorithm.md §1.5, §9c–9d; one pass per iteration):
 
 1. **Offline iLQG** on eq. (3): ℓ − uᵀλ_i − ν_i log π̂_i (the task cost alone while no policy
    exists), from the condition's start, warm-started from the previous iteration's controls.
@@ -8,7 +8,7 @@ For k = 1..K, per training condition i (reference §1.5, §9c–9d; one pass per
    MAVLink in lockstep, flown by the variant's controller (training/controllers.py).
 3. **Policy step**, eq. (2): weighted least squares of the network on the targets
    μ* = μ_p − (ν P)⁻¹ λ from the rollouts' onboard observations (training/policy.py).
-4. **Linearization**: π̂_i refitted by linear regression with the GMM prior (reference §3).
+4. **Linearization**: π̂_i refitted by linear regression with the GMM prior (docs/algorithm.md §3).
 5. **Duals**: λ_i and ν_i (training/duals.py).
 
 After each iteration the policy also flies every condition in process from its onboard
@@ -74,7 +74,7 @@ class ConditionState:
     """The GMM prior's pool: features (n, T, 12) of the newest complete rollouts."""
     pool_o: np.ndarray | None = None
     """... and their observations (n, T, layout.size): the prior's actions are the policy's
-    μ_π(o) there, recomputed every iteration (reference §3.1; gps PolicyPriorGMM.update)."""
+    μ_π(o) there, recomputed every iteration (docs/algorithm.md §3.1; gps PolicyPriorGMM.update)."""
 
 
 @dataclass

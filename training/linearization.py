@@ -1,6 +1,6 @@
 """The linearized policy π̂_t(u|y) = N(K_t y + k_t, S_t), fitted by regression with a GMM prior.
 
-Reference gps_algorithm.md §3 (cbfinn/gps policy_prior_gmm.py, utility/gmm.py and
+docs/algorithm.md §3 (cbfinn/gps policy_prior_gmm.py, utility/gmm.py and
 algorithm_utils.gauss_fit_joint_prior). A Gaussian mixture over joint points [y; u] (y the
 12-D error-state features, u the policy's mean rotor speeds, rad/s) pooled from recent
 trajectories (§3.1–3.3) gives, at each step t, a normal-inverse-Wishart prior from the
@@ -88,7 +88,7 @@ def _responsibilities(log_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cluster_count(n_points_total: int, min_samples_per_cluster: int, max_clusters: int) -> int:
-    """Number of GMM clusters, reference §3.2: max(2, min(max_clusters, ⌊N·T / min_samples⌋)).
+    """Number of GMM clusters (docs/algorithm.md §3.2): max(2, min(max_clusters, ⌊N·T / min⌋)).
 
     ``n_points_total`` is N·T, the number of joint points the GMM is fitted on.
     """
@@ -101,11 +101,11 @@ def cluster_count(n_points_total: int, min_samples_per_cluster: int, max_cluster
 
 
 # ---------------------------------------------------------------------------------------------
-# The Gaussian mixture (reference §3.3, §3.4)
+# The Gaussian mixture (docs/algorithm.md §3.3, §3.4)
 
 
 class NormalWishartPrior(NamedTuple):
-    """Normal-inverse-Wishart prior of reference §3.4; leading axes follow the query batch."""
+    """Normal-inverse-Wishart prior of docs/algorithm.md §3.4; leading axes follow the queries."""
 
     mu0: np.ndarray
     """Prior mean (..., D): the responsibility-weighted mean of the cluster means."""
@@ -168,7 +168,7 @@ def _weighted_moments(data: _Centered, weights: np.ndarray) -> tuple[np.ndarray,
 
 
 class GaussianMixture:
-    """A full-covariance Gaussian mixture fitted by EM, reference §3.3 (gps utility/gmm.py).
+    """A full-covariance Gaussian mixture fitted by EM, docs/algorithm.md §3.3 (gps utility/gmm.py).
 
     ``fit`` warm-starts from the current clusters when called again with the same number of
     clusters and dimension; otherwise it initializes from a random hard assignment drawn from
@@ -239,7 +239,7 @@ class GaussianMixture:
     # -- EM -----------------------------------------------------------------------------------
 
     def fit(self, points: np.ndarray, n_clusters: int, max_iterations: int = 100) -> None:
-        """Run EM on ``points`` (P, D) with ``n_clusters`` clusters, reference §3.3.
+        """Run EM on ``points`` (P, D) with ``n_clusters`` clusters, docs/algorithm.md §3.3.
 
         At most ``max_iterations`` M-steps. EM stops when the log-likelihood falls (the
         clusters before that step are kept: the resets and the jitter make EM inexact) or when
@@ -365,7 +365,7 @@ class GaussianMixture:
 
 
 # ---------------------------------------------------------------------------------------------
-# The linearization (reference §3.5, §3.6)
+# The linearization (docs/algorithm.md §3.5, §3.6)
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -377,7 +377,7 @@ def _readonly(array: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class PolicyLinearization:
-    """π̂_t(u|y) = N(K_t y + k_t, S_t) per step t (reference §3, used by §2.2 and §6.2).
+    """π̂_t(u|y) = N(K_t y + k_t, S_t) per step t (docs/algorithm.md §3, used by §2.2 and §6.2).
 
     Shapes: K (T, dU, dX), k (T, dU), S (T, dU, dU); here dX = 12 error-state features and
     dU = 4 rotor speeds (rad/s). The arrays are stored as read-only copies.
@@ -439,7 +439,7 @@ def _posterior(joint: np.ndarray, prior: NormalWishartPrior,
 
 def _condition(mean: np.ndarray, sigma: np.ndarray,
                n_x: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Condition N(mean, sigma) on its first n_x coordinates, reference §3.6.
+    """Condition N(mean, sigma) on its first n_x coordinates, docs/algorithm.md §3.6.
 
     K = Σ_uxΣ_xx⁻¹, k = μ_u − K μ_x, S_c = Σ_uu − K Σ_xx Kᵀ (= Σ_uu − K Σ_xu), symmetrized.
     """
@@ -453,7 +453,8 @@ def _condition(mean: np.ndarray, sigma: np.ndarray,
 
 def fit_linearization(y: np.ndarray, mu_pi: np.ndarray, sigma_pi: np.ndarray,
                       gmm: GaussianMixture, strength: float = 1.0) -> PolicyLinearization:
-    """Fit π̂ to the policy at N samples of T steps, reference §3.4–3.6 (gps PolicyPriorGMM.fit).
+    """Fit π̂ to the policy at N samples of T steps: docs/algorithm.md §3.4–3.6 (gps
+    PolicyPriorGMM.fit).
 
     y (N, T, dX): the samples' state features; mu_pi (N, T, dU): the policy's mean action
     there, rad/s; sigma_pi (dU, dU): the policy's state-independent covariance, (rad/s)²;
@@ -480,12 +481,12 @@ def fit_linearization(y: np.ndarray, mu_pi: np.ndarray, sigma_pi: np.ndarray,
 
 
 # ---------------------------------------------------------------------------------------------
-# The prior across GPS iterations (reference §3.1, §3.2)
+# The prior across GPS iterations (docs/algorithm.md §3.1, §3.2)
 
 
 @dataclass(frozen=True)
 class PriorSettings:
-    """Settings of the GMM policy prior; defaults are gps POLICY_PRIOR_GMM (reference §3.2)."""
+    """Settings of the GMM policy prior; defaults: gps POLICY_PRIOR_GMM (docs/algorithm.md §3.2)."""
 
     min_samples_per_cluster: int = 20
     """Joint points per GMM cluster: K = ⌊N·T / min_samples_per_cluster⌋, clipped (§3.2)."""
@@ -532,7 +533,7 @@ class PolicyPrior:
 
     def update(self, y: np.ndarray, mu_pi: np.ndarray,
                mode: Literal["add", "replace"] = "add") -> None:
-        """Pool the newest trajectories and refit the GMM, reference §3.1–3.3.
+        """Pool the newest trajectories and refit the GMM, docs/algorithm.md §3.1–3.3.
 
         y (N, T, dX), mu_pi (N, T, dU). 'add' appends them to the pool and keeps the newest
         ``max_samples``; 'replace' drops the old ones first (then keeps the newest
@@ -559,7 +560,7 @@ class PolicyPrior:
         self.gmm.fit(points, n_clusters)
 
     def fit(self, y: np.ndarray, mu_pi: np.ndarray, sigma_pi: np.ndarray) -> PolicyLinearization:
-        """π̂ at these samples with this prior (``fit_linearization``, reference §3.4–3.6)."""
+        """π̂ at these samples with this prior (``fit_linearization``; docs/algorithm.md §3.4–6)."""
         if not self.gmm.is_fitted:
             raise RuntimeError("PolicyPrior.fit before any update(y, mu_pi)")
         return fit_linearization(y, mu_pi, sigma_pi, self.gmm, self.settings.strength)

@@ -1,14 +1,15 @@
-"""The policy network π_θ(u|o) and its supervised step, paper §IV-C eq. (2); reference §4, §9a.
+"""The policy network π_θ(u|o) and its supervised step: paper §IV-C eq. (2), docs/algorithm.md §4.
 
 The policy is N(μ_θ(o), Σ_π): μ_θ a ReLU network (40-40-40-4, paper §V-C) of the onboard
-observation (DESIGN §4) with its input standardization, output scaling and rotor-speed clamp
-inside the module (so the exported graph carries them, DESIGN §5), and Σ_π state-independent,
-in closed form. The policy step minimizes Σ_{i,j,t} ν_t KL(π_θ(u|o_jt) ‖ p(u|x_jt)) +
-λ_tᵀ E_π[u], which for Gaussians is the weighted least squares (reference §9a)
+observation (docs/design.md §4) with its input standardization, output scaling and rotor-speed
+clamp inside the module (so the exported graph carries them, docs/design.md §5), and Σ_π
+state-independent, in closed form. The policy step minimizes
+Σ_{i,j,t} ν_t KL(π_θ(u|o_jt) ‖ p(u|x_jt)) + λ_tᵀ E_π[u], which for Gaussians is the weighted
+least squares (docs/algorithm.md §9a)
 
     Σ ½ w (μ* − μ_θ(o))ᵀ P (μ* − μ_θ(o)),   μ* = μ_p(x) − (ν_t P)⁻¹ λ_t,   w = ν_t,
 
-P the MPC's Q̃uu at the sample (reference §4.1, §9d), plus Σ_π⁻¹ = Σ ν P / Σ ν. Shapes:
+P the MPC's Q̃uu at the sample (docs/algorithm.md §4.1, §9d), plus Σ_π⁻¹ = Σ ν P / Σ ν. Shapes:
 o (S, 40), targets and means (S, 4) rad/s, precisions (S, 4, 4) (rad/s)⁻², weights (S,).
 """
 
@@ -29,11 +30,11 @@ from flightstack.core.layout import CONTROL, OBSERVATION, ObservationLayout
 from training.duals import policy_target
 
 ROTOR_MIN_RAD_S = ROTOR_SPEED_OFFSET_RAD_S
-"""Lowest rotor speed a motor command maps to (c = 0, DESIGN §2); the output clamp's floor."""
+"""Lowest rotor speed a motor command maps to (c = 0, docs/design.md §2): the clamp's floor."""
 ROTOR_MAX_RAD_S = ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
 """Highest rotor speed a motor command maps to (c = 1); the output clamp's ceiling."""
 OBSERVATION_STD_FLOOR = 1e-3
-"""Input scale is 1/max(std, this), in each observation's unit (reference §4.4, gps)."""
+"""Input scale is 1/max(std, this), in each observation's unit (docs/algorithm.md §4.4, gps)."""
 def observation_std_floor(ranges_m: float, velocity_m_s: float, attitude: float,
                           body_rate_rad_s: float,
                           layout: ObservationLayout = OBSERVATION) -> np.ndarray:
@@ -58,11 +59,11 @@ OUTPUT_INIT_STD = 0.01
 """Std of the output layer's initial weights (gps's N(0, 0.01²)): μ_θ starts near the mean
 target. Hidden layers start He-normal, std √(2/fan_in), which suits ReLU."""
 WEIGHT_DECAY = 5e-3
-"""Coefficient of Σ ½‖θ‖² over every weight and bias (reference §4.2)."""
+"""Coefficient of Σ ½‖θ‖² over every weight and bias (docs/algorithm.md §4.2)."""
 PROGRESS_EVERY = 500
 """Minibatches between progress callbacks."""
 _ROBUST_FLOOR = 1e-2
-"""Weights at or below this are left out of the robust median (reference §4.2, gps)."""
+"""Weights at or below this are left out of the robust median (docs/algorithm.md §4.2, gps)."""
 
 
 class PolicyNetwork(nn.Module):
@@ -103,7 +104,7 @@ class PolicyNetwork(nn.Module):
                 layer.bias.zero_()
 
     def fit_normalization(self, o, u_target, std_floor=OBSERVATION_STD_FLOOR) -> None:
-        """Standardize inputs and scale outputs to this data (reference §4.4); once only.
+        """Standardize inputs and scale outputs to this data (docs/algorithm.md §4.4); once only.
 
         o (S, layout.size); u_target (S, 4) rad/s; std_floor, a number or (layout.size,):
         the least standard deviation an input is scaled by (observation_std_floor).
@@ -136,7 +137,7 @@ class PolicyNetwork(nn.Module):
         return torch.clamp(self.unclamped(o), ROTOR_MIN_RAD_S, ROTOR_MAX_RAD_S)
 
 
-# ---- the weighted least-squares data (reference §4.1, §4.2) ----------------------------------
+# ---- the weighted least-squares data (docs/algorithm.md §4.1, §4.2) ------------------------------
 
 class PolicyData(NamedTuple):
     """Per-sample targets of the policy step, flattened over (i, j, t)."""
@@ -150,7 +151,7 @@ class PolicyData(NamedTuple):
 
 
 def policy_targets(mu_p, precision, nu, lam) -> PolicyData:
-    """(μ*, P, w) per sample: μ* = μ_p − (ν_t P)⁻¹ λ_t (reference §1.2 derived form, §9d).
+    """(μ*, P, w) per sample: μ* = μ_p − (ν_t P)⁻¹ λ_t (docs/algorithm.md §1.2 derived form, §9d).
 
     mu_p (..., 4) the controllers' means K x + k at the sampled states; precision
     (..., 4, 4) their Q̃uu (SPD); nu and lam broadcast to (...) and (..., 4), e.g. (T,) and
@@ -187,7 +188,7 @@ def normalized_weights(nu) -> np.ndarray:
 
 def weighted_loss(mu_theta: torch.Tensor, target: torch.Tensor, precision: torch.Tensor,
                   weight: torch.Tensor) -> torch.Tensor:
-    """(1/2B) Σ_b w_b (μ*_b − μ_θ,b)ᵀ P_b (μ*_b − μ_θ,b), the batch mean (reference §4.2).
+    """(1/2B) Σ_b w_b (μ*_b − μ_θ,b)ᵀ P_b (μ*_b − μ_θ,b), the batch mean (docs/algorithm.md §4.2).
 
     mu_theta, target (B, 4); precision (B, 4, 4); weight (B,). The weight decay
     5e-3·Σ½‖θ‖² is not in here: train_policy gives it to Adam (see there).
@@ -202,8 +203,8 @@ def policy_covariance(precision, nu, diagonal: bool = False) -> np.ndarray:
 
     precision (..., 4, 4); nu broadcast to (...). Full by default: Q̃uu couples the rotors
     strongly (collective thrust against the three torques), and a diagonal Σ_π would lose
-    that shape in the linearized policy S̄ = S_c + Σ_π (reference §3.6). ``diagonal`` gives
-    gps's form diag(1/diag A) (reference §4.3), the minimizer over diagonal Σ.
+    that shape in the linearized policy S̄ = S_c + Σ_π (docs/algorithm.md §3.6). ``diagonal`` gives
+    gps's form diag(1/diag A) (docs/algorithm.md §4.3), the minimizer over diagonal Σ.
     """
     precision = np.asarray(precision, dtype=np.float64)
     nu = np.broadcast_to(np.asarray(nu, dtype=np.float64), precision.shape[:-2])
@@ -217,7 +218,7 @@ def policy_covariance(precision, nu, diagonal: bool = False) -> np.ndarray:
     return 0.5 * (sigma + sigma.T)
 
 
-# ---- training (reference §4.2, §4.4) ---------------------------------------------------------
+# ---- training (docs/algorithm.md §4.2, §4.4) -----------------------------------------------------
 
 def train_policy(network: PolicyNetwork, o, target, precision, weight, batches: int = 20000,
                  batch_size: int = 50, lr: float = 1e-3, weight_decay: float = WEIGHT_DECAY,

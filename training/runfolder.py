@@ -1,4 +1,4 @@
-"""The run folder (DESIGN §5) and its atomic files: config, checkpoints, metrics.
+"""The run folder (docs/design.md §5) and its atomic files: config, checkpoints, metrics.
 
 ``runs/<task>__<model-error>__<variant>__<seed>__<utc>/``::
 
@@ -37,7 +37,7 @@ _ITERATION_DIR = re.compile(r"^iter_(\d+)$")
 
 
 def run_name(config: TrainConfig, utc: datetime | None = None) -> str:
-    """<task>__<model-error>__<variant>__<seed>__<utc> (STYLE principle 12)."""
+    """<task>__<model-error>__<variant>__<seed>__<utc> (docs/style.md principle 12)."""
     utc = utc or datetime.now(UTC)
     return (f"{config.task}__{config.model_error}__{config.variant}__{config.seed}__"
             f"{utc:%Y%m%dT%H%M%SZ}")

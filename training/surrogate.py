@@ -3,7 +3,7 @@
 Reference §2.1–2.3 and §6.2. The linearized policy π̂_t(u|x) = N(K̄_t y(x) + k̄_t, S̄_t) acts
 on the 12-D state features y(x) = (p, v, log q, ω) (``policy_features``): the attitude enters
 as the rotation vector of q, so the features are global (one GMM over every condition,
-reference §3.1) and smooth for the near-level attitudes flown here.
+docs/algorithm.md §3.1) and smooth for the near-level attitudes flown here.
 
 The term is a cost term of ``groundstation.cost`` (value + QuadraticExpansion), so the
 offline iLQG adds it to the task cost ℓ (eq. (3)) and the MPC adds it to the tracking cost or

@@ -1,7 +1,7 @@
 """Rollouts at scale on one machine: W vehicle instances, one ground-station worker each.
 
 The trainer owns a ``WorkerPool``. Each worker is a process that starts its own SITL vehicle
-(PX4 instance ``first_instance + w``: API port 14540 + i, system id 1 + i; DESIGN §1) in
+(PX4 instance ``first_instance + w``: API port 14540 + i, system id 1 + i; docs/design.md §1) in
 lockstep and instrumented mode, connects to it once, and then flies ``RolloutTask``s from a
 shared queue: it loads the task's ConditionPlan (a pickle in the run folder, cached), flies
 the episode with the variant's controller (training/controllers.py), writes the rollout

@@ -30,7 +30,7 @@ UINT16_MAX = 65535
 OBSTACLE_BINS = 72
 """Length of OBSTACLE_DISTANCE.distances."""
 LASER_INCREMENT_DEG = 180.0 / (N_LASERS - 1)
-"""Angle between adjacent beams of the fan (DESIGN §4)."""
+"""Angle between adjacent beams of the fan (docs/design.md §4)."""
 LASER_ANGLE_OFFSET_DEG = -90.0
 """Angle of beam 0 from the nose, positive clockwise seen from above."""
 ROTOR_SPEED_OFFSET_RAD_S = 100.0
@@ -145,7 +145,7 @@ def rotor_speed_from_command(command) -> np.ndarray:
 
 
 def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, target_component=1):
-    """SET_ACTUATOR_CONTROL_TARGET, group 0, controls[0..3] = motors 1..4 (DESIGN §2)."""
+    """SET_ACTUATOR_CONTROL_TARGET, group 0, controls[0..3] = motors 1..4 (docs/design.md §2)."""
     controls = [0.0] * 8
     controls[:4] = [float(c) for c in command_from_rotor_speed(rotor_speed_rad_s)]
     return mavlink.MAVLink_set_actuator_control_target_message(
@@ -371,7 +371,7 @@ _OBSTACLE_TAIL = struct.pack("<HHBBffB", 0, int(round(LASER_MAX_RANGE_M * 100)),
 
 
 def obstacle_distance(t_s, ranges_m) -> Encoded:
-    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (DESIGN §4).
+    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (docs/design.md §4).
 
     Laid out as its struct (``<Q72HHHBBffB``) would, the beams as one uint16 array: the
     vehicle sends one every step, and 80 values through struct.pack cost more."""

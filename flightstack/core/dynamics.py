@@ -52,7 +52,7 @@ from flightstack.core.params import (
 )
 
 SUBSTEPS = 20
-"""RK4 substeps per control period: 20 x 2.5 ms = 400 Hz, DESIGN §3's minimum."""
+"""RK4 substeps per control period: 20 x 2.5 ms = 400 Hz, docs/design.md §3's minimum."""
 
 CONTACT_STIFFNESS_N_M = 3000.0
 """Ground spring per bottom corner (four corners: 1.2 mm static sag for 1.5 kg)."""

@@ -275,7 +275,8 @@ def cast_rays(origin3, directions, cylinders, walls, ceiling_m, include_ground, 
 
 
 def laser_directions_body(n_beams: int = 30, fan_deg: float = 180.0) -> np.ndarray:
-    """Unit beam directions (n_beams, 3) in body FRD for the horizontal laser fan (DESIGN §4).
+    """Unit beam directions (n_beams, 3) in body FRD of the horizontal laser fan (docs/design.md
+    §4).
 
     Beam j lies at a_j = -fan/2 + j fan/(n_beams - 1) degrees from the nose, positive
     clockwise seen from above, i.e. (cos a_j, sin a_j, 0): beam 0 points left (0, -1, 0) and

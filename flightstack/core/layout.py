@@ -1,4 +1,4 @@
-"""Named slices for the state, control and observation vectors (DESIGN §4).
+"""Named slices for the state, control and observation vectors (docs/design.md §4).
 
 State x (13): p_ned_m[3], v_ned_m_s[3], q_wxyz[4] (body -> NED), w_frd_rad_s[3].
 Control u (4): rotor speeds in rad/s, PX4 quad-X motor order (FR, BL, FL, BR).
@@ -54,7 +54,7 @@ class ControlLayout:
 
 
 class ObservationLayout:
-    """A policy observation, built from onboard sensors only (DESIGN §4).
+    """A policy observation, built from onboard sensors only (docs/design.md §4).
 
     Two layouts exist, the second a prefix-extension of the first: ``paper`` (40-D, the
     paper's §V-A: laser fan, velocity, attitude, body rates; every paper figure uses it) and

@@ -1,4 +1,4 @@
-"""The policy's observation o (DESIGN §4), built one way from two sources.
+"""The policy's observation o (docs/design.md §4), built one way from two sources.
 
 o = ranges_m[30], v_ned_m_s[3], q_wxyz[4] (w >= 0), w_frd_rad_s[3]: the laser fan, the
 velocity sensor and the onboard attitude estimate with the gyro rates; in the ``paper+range``

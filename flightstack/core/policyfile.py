@@ -1,14 +1,14 @@
-"""The policy file contract: what ``policy.onnx`` must contain to fly (DESIGN §5).
+"""The policy file contract: what ``policy.onnx`` must contain to fly (docs/design.md §5).
 
-One input ``observation`` float32 [N, 40] (DESIGN §4, in the order of OBSERVATION.names; [N, 41]
-for the ``paper+range`` layout, layout.OBSERVATION_WITH_RANGE), one
+One input ``observation`` float32 [N, 40] (docs/design.md §4, in the order of OBSERVATION.names;
+[N, 41] for the ``paper+range`` layout, layout.OBSERVATION_WITH_RANGE), one
 output ``rotor_speed_rad_s`` float32 [N, 4] (motors 1..4), the batch N dynamic, default-domain
 opset >= 17, and four metadata_props: the observation and action names, the control period
 and a JSON record of the training run. The deploy process refuses any file that does not
 match, so a network trained for another observation layout or control rate never flies.
 
 This module needs only the ``onnx`` package: the onboard process imports it, and imports
-neither torch nor the ``training`` package (DESIGN §7).
+neither torch nor the ``training`` package (docs/design.md §7).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ INPUT_NAME = "observation"
 OUTPUT_NAME = "rotor_speed_rad_s"
 """The graph's only output: commanded rotor speeds (N, 4) float32, rad/s, motor order."""
 MIN_OPSET = 17
-"""Lowest default-domain opset accepted (DESIGN §5)."""
+"""Lowest default-domain opset accepted (docs/design.md §5)."""
 KEY_OBSERVATION = "mpcgps.observation"
 """Metadata key: the observation layout's names, comma-separated (they say which layout)."""
 KEY_ACTION = "mpcgps.action"

@@ -101,7 +101,7 @@ def quat_to_euler(q):
 
 @njit(cache=True)
 def quat_canonical(q):
-    """The same rotation with w >= 0 (the observation's sign convention, DESIGN §4)."""
+    """The same rotation with w >= 0 (the observation's sign convention, docs/design.md §4)."""
     if q[0] < 0:
         return -q
     return q.copy()

@@ -1,10 +1,10 @@
 """The world a vehicle flies in: obstacles, start and task; its JSON file; built-in generators.
 
-Frame and units: local NED in metres with the origin on the ground (DESIGN §4), so a world file
-and the vehicle's LOCAL_POSITION_NED compare directly. Obstacle arrays follow
+Frame and units: local NED in metres with the origin on the ground (docs/design.md §4), so a world
+file and the vehicle's LOCAL_POSITION_NED compare directly. Obstacle arrays follow
 ``flightstack.core.geometry`` (cylinders (N, 4), walls (M, 6)).
 
-World file (DESIGN §5), JSON with ``"format": "mpcgps-world/1"``::
+World file (docs/design.md §5), JSON with ``"format": "mpcgps-world/1"``::
 
     {"format": "mpcgps-world/1",
      "name": "hallway",                                     optional, default: the file stem
@@ -156,7 +156,8 @@ class World:
 
     @property
     def max_obstacle_height_m(self) -> float:
-        """Altitude above which flight counts as a crash (DESIGN §2: no flying over obstacles).
+        """Altitude above which flight counts as a crash (docs/design.md §2: no flying over
+        obstacles).
 
         The ceiling altitude when there is a ceiling, else the tallest obstacle, including the
         forest's trees; np.inf for an empty world without ceiling (nothing to fly over).

@@ -1,5 +1,5 @@
-"""Real MAVLink clients against the real vehicle process (DESIGN §1: "MAVSDK-Python, MAVProxy
-and pymavlink must connect without configuration").
+"""Real MAVLink clients against the real vehicle process (docs/design.md §1: "MAVSDK-Python,
+MAVProxy and pymavlink must connect without configuration").
 
 Each test starts ``python -m flightstack`` on free loopback ports (tests/vehicle_process.py)
 and talks to it with an unmodified client, as a PX4 SITL user would:
@@ -267,7 +267,7 @@ def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
 
 
 def int32_as_float(value: int) -> float:
-    """PX4 bytewise encoding of an INT32 parameter in param_value (mavlink_peers.md §5)."""
+    """PX4 bytewise encoding of an INT32 parameter in param_value (docs/mavlink-peers.md §5)."""
     return struct.unpack("<f", struct.pack("<i", value))[0]
 
 

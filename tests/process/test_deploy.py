@@ -1,4 +1,4 @@
-"""``mpcgps deploy`` against the real vehicle process on free loopback ports (DESIGN §1-5).
+"""``mpcgps deploy`` against the real vehicle process on free loopback ports (docs/design.md §1-5).
 
 The vehicle runs with ``--api-link onboard``; the deploy process flies the cylinder run's
 policy (tests/data/policy_cylinder.onnx) from those messages only. Every process is stopped by
@@ -50,7 +50,7 @@ pytestmark = pytest.mark.timeout(60)
 POLICY = Path(__file__).resolve().parent.parent / "data" / "policy_cylinder.onnx"
 """The cylinder run's exported policy (a 40-40 MLP, 16 kB)."""
 RESET = 31010
-"""MAV_CMD_USER_1: the simulation's reset (DESIGN §2)."""
+"""MAV_CMD_USER_1: the simulation's reset (docs/design.md §2)."""
 IN_THE_AIR = (0.0, 0.5, -1.5, 0.0, 1.5, 0.0, 0.0)
 """Reset params: north 0, east 0.5, 1.5 m up, nose north, 1.5 m/s north (a training start)."""
 CYLINDER_CLEARANCE_EAST_M = 0.5 + 0.235

@@ -1,4 +1,4 @@
-"""One instrumented lockstep episode against the real vehicle process (DESIGN §2-3, §5)."""
+"""One instrumented lockstep episode against the real vehicle process (docs/design.md §2-3, §5)."""
 
 from __future__ import annotations
 

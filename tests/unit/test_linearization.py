@@ -1,4 +1,4 @@
-"""The linearized policy π̂ and its GMM prior (training/linearization.py, reference §3).
+"""The linearized policy π̂ and its GMM prior (training/linearization.py, docs/algorithm.md §3).
 
 Synthetic linear-Gaussian policies with known K, k, S stand in for the trained network:
 y ~ N(m_t, C) with 12 features, u = K y + k + noise with 4 rotor speeds near 600 rad/s.
@@ -48,7 +48,7 @@ def draw(rng, n, means, cov_y, gains, offsets, cov_u):
 
 
 def fitted_gmm(y, u, seed):
-    """A GMM over the joint points [y; u] of all samples and steps, K per reference §3.2."""
+    """A GMM over the joint points [y; u] of all samples and steps, K per docs/algorithm.md §3.2."""
     points = np.concatenate([y, u], axis=2).reshape(-1, DX + DU)
     gmm = GaussianMixture(np.random.default_rng(seed))
     gmm.fit(points, cluster_count(points.shape[0], 20, 50))

@@ -1,4 +1,4 @@
-"""The policy step: the weighted loss is the KL of reference §9a, Σ_π is its minimizer, the
+"""The policy step: the weighted loss is the KL of docs/algorithm.md §9a, Σ_π is its minimizer, the
 network fits, weights and normalization work, outputs are clamped, checkpoints round-trip."""
 
 import numpy as np
@@ -46,10 +46,10 @@ def fitted_network(o, u, seed=0):
     return network
 
 
-# ---- the loss is the KL (reference §9a) ------------------------------------------------------
+# ---- the loss is the KL (docs/algorithm.md §9a) --------------------------------------------------
 
 def kl_policy_to_controller(mu_pi, sigma_pi, mu_p, precision) -> float:
-    """Exact KL(π ‖ p̃) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹) (reference §9a), one sample:
+    """Exact KL(π ‖ p̃) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹) (docs/algorithm.md §9a), one sample:
     ½[tr(PΣ_π) + dᵀPd − dU − log|P| − log|Σ_π|], d = μ_π − μ_p."""
     d = mu_pi - mu_p
     return 0.5 * (np.trace(precision @ sigma_pi) + d @ precision @ d - len(d)
@@ -126,7 +126,7 @@ def test_weights_are_normalized_as_gps():
         pl.normalized_weights(np.zeros(3))
 
 
-# ---- Σ_π (reference §9a) ---------------------------------------------------------------------
+# ---- Σ_π (docs/algorithm.md §9a) -----------------------------------------------------------------
 
 def covariance_objective(sigma, precision, nu):
     """Σ ν [½tr(PΣ) − ½log|Σ|]."""

@@ -1,19 +1,31 @@
 """`mpcgps demo` end to end: train a small policy, export it, deploy it in forest worlds."""
 
+import contextlib
 import json
+import socket
 
 import pytest
 
 from flightstack.cli import main
 from flightstack.core.policyfile import check_policy_model
-from flightstack.processes import free_instance_block
+from flightstack.processes import instance_ports
 
 
 @pytest.mark.slow
-def test_demo_trains_exports_and_deploys(tmp_path, capsys):
-    first = free_instance_block(3)
-    assert main(["demo", "--out", str(tmp_path), "--flights", "2", "--max-duration", "10",
-                 "--instance", str(first), "--workers", "2"]) == 0
+def test_demo_trains_exports_and_deploys_beside_a_px4_holding_the_default_ports(tmp_path,
+                                                                               capsys):
+    held = []
+    for port in instance_ports(0):  # as a PX4 SITL or mavsdk_server would, if they are free
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            sock.bind(("127.0.0.1", port))
+        held.append(sock)
+    try:
+        assert main(["demo", "--out", str(tmp_path), "--flights", "2", "--max-duration", "10",
+                     "--workers", "2"]) == 0
+    finally:
+        for sock in held:
+            sock.close()
     (run,) = list(tmp_path.iterdir())
     check_policy_model(run / "policy.onnx")
     evaluation = json.loads((run / "forest" / "evaluation.json").read_text())

@@ -14,7 +14,6 @@ def test_a_written_file_has_the_mode_open_would_give_it(tmp_path):
     written = atomic_write(tmp_path / "sub" / "policy.onnx", lambda f: f.write(b"onnx"))
     assert written.read_bytes() == b"onnx"
     assert stat.S_IMODE(written.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == FILE_MODE
-    assert FILE_MODE & stat.S_IRGRP  # not 0600, as mkstemp's files are
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):

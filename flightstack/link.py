@@ -45,7 +45,12 @@ class Link:
         self.allowed = allowed
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(bind)
+        try:
+            self.sock.bind(bind)
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(exc.errno, f"the {name} link cannot bind udp {bind[0]}:{bind[1]}: "
+                                     f"{exc.strerror}") from exc
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True

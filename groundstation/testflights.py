@@ -38,6 +38,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -69,6 +70,10 @@ START_ALTITUDE_M = 1.5
 """Height of the start above the ground: the training conditions' (groundstation.conditions)."""
 MAV_CMD_RESET = 31010
 """MAV_CMD_USER_1: the simulator's episode reset (docs/design.md §2)."""
+HEARTBEAT_TIMEOUT_S = 60.0
+"""A fresh vehicle must send its first HEARTBEAT within this (numba loads its cache)."""
+VEHICLE_LOG = "vehicle.log"
+"""The vehicle process's log, beside its tlogs."""
 ACK_TIMEOUT_S = 10.0
 """A fresh vehicle must acknowledge the reset within this."""
 WALL_PER_SIM_S = 2.0
@@ -137,13 +142,32 @@ def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
 
 def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
                   tlog_dir: Path) -> subprocess.Popen:
-    """The vehicle in onboard mode and lockstep; its GCS link sends to gcs_port."""
+    """The vehicle in onboard mode and lockstep; its GCS link sends to gcs_port, its log goes
+    to tlog_dir/vehicle.log."""
     cmd = [sys.executable, "-m", "flightstack", "--instance", str(config.instance),
            "--world", config.world, "--seed", str(seed), "--api-link", "onboard", "--lockstep",
            "--model-error", config.model_error, "--sensor-noise", str(config.sensor_noise),
            "--gcs-remote-port", str(gcs_port), "--log-dir", str(tlog_dir)]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=die_with_parent)
+    tlog_dir.mkdir(parents=True, exist_ok=True)
+    with open(tlog_dir / VEHICLE_LOG, "wb") as log_file:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log_file,
+                                preexec_fn=die_with_parent)
+
+
+def wait_for_vehicle(gcs, vehicle: subprocess.Popen, log_path: Path, index: int) -> None:
+    """Return at the vehicle's first HEARTBEAT; RuntimeError with its last log line if it
+    exits first (a busy port, a bad world), TimeoutError after HEARTBEAT_TIMEOUT_S."""
+    deadline = time.monotonic() + HEARTBEAT_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if gcs.wait_heartbeat(timeout=0.5) is not None:
+            return
+        if vehicle.poll() is not None:
+            lines = log_path.read_text(errors="replace").strip().splitlines()
+            raise RuntimeError(f"flight {index}: the vehicle exited with {vehicle.returncode} "
+                               f"before its first heartbeat: "
+                               f"{lines[-1] if lines else 'it logged nothing'}")
+    raise TimeoutError(f"flight {index}: no heartbeat from the vehicle in "
+                       f"{HEARTBEAT_TIMEOUT_S:g} s")
 
 
 def flight_start(config: EvaluationConfig, world: World, index: int) -> StartState:
@@ -212,8 +236,7 @@ def fly(config: EvaluationConfig, index: int,
     vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
     timing_json = config.out / f"{stem}_deploy.json"
     try:
-        if gcs.wait_heartbeat(timeout=60) is None:
-            raise TimeoutError(f"no heartbeat from the vehicle of flight {index}")
+        wait_for_vehicle(gcs, vehicle, tlog_dir / VEHICLE_LOG, index)
         place_at_start(gcs, start or flight_start(config, world, index), 1 + config.instance)
         result = run_deploy(config, timing_json)
         if result.returncode not in (0, 1) or not timing_json.is_file():
@@ -422,6 +445,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"mpcgps evaluate: {exc}", file=sys.stderr)
         return 2
+    except (RuntimeError, OSError) as exc:  # a vehicle or deploy that could not fly
+        print(f"mpcgps evaluate: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -8,13 +8,14 @@ same starts; and a short forest evaluation writes its table, JSON, plots and tlo
 from __future__ import annotations
 
 import json
+import socket
 from dataclasses import replace
 from pathlib import Path
 
-from flightstack.processes import free_instance_block
+from flightstack.processes import free_instance_block, instance_ports
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
-from groundstation.testflights import EvaluationConfig, run
+from groundstation.testflights import EvaluationConfig, main, run
 from groundstation.track import CAUSES
 from training.evaluate import evaluate_conditions, onnx_policy
 
@@ -91,3 +92,19 @@ def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_pat
     assert [f["seed"] for f in again["flights"]] == [11, 12, 13]
     assert all((tmp_path / "two" / f"flight_{i:02d}.json").is_file() for i in range(3))
     assert again["flights"][0] == two["flights"][0]
+
+
+def test_a_vehicle_that_cannot_bind_its_port_fails_the_evaluation_at_once(tmp_path, capsys):
+    instance = free_instance_block(1)
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", instance_ports(instance)[2]))  # the vehicle's own GCS port
+    try:
+        code = main(["--policy", str(POLICY), "--world", "forest", "--flights", "1",
+                     "--max-duration", "3", "--instance", str(instance),
+                     "--out", str(tmp_path)])
+    finally:
+        busy.close()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 1
+    assert "the vehicle exited with 2 before its first heartbeat" in err  # not a timeout
+    assert f"cannot bind udp 127.0.0.1:{instance_ports(instance)[2]}" in err

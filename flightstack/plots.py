@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
@@ -170,11 +171,15 @@ def _draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> None
     centre_n, centre_e = 0.5 * sum(north_lim), 0.5 * sum(east_lim)
     radius_m = 0.5 * math.hypot(north_lim[1] - north_lim[0], east_lim[1] - east_lim[0])
     cylinders, walls = world.obstacles_near(centre_n, centre_e, radius_m)
-    for north_m, east_m, r_m, _height_m in cylinders:
-        ax.add_patch(Circle((east_m, north_m), r_m, facecolor="0.6", edgecolor="0.2"))
-    for from_n, from_e, to_n, to_e, _height_m, thickness_m in walls:
-        ax.add_patch(Polygon(_wall_footprint_en(from_n, from_e, to_n, to_e, thickness_m),
-                             closed=True, facecolor="0.4", edgecolor="0.2", linewidth=1.5))
+    # One collection per kind: a forest view holds hundreds of trees, and an artist each
+    # takes seconds to draw.
+    ax.add_collection(PatchCollection(
+        [Circle((east_m, north_m), r_m) for north_m, east_m, r_m, _height_m in cylinders],
+        facecolor="0.6", edgecolor="0.2"))
+    ax.add_collection(PatchCollection(
+        [Polygon(_wall_footprint_en(from_n, from_e, to_n, to_e, thickness_m), closed=True)
+         for from_n, from_e, to_n, to_e, _height_m, thickness_m in walls],
+        facecolor="0.4", edgecolor="0.2", linewidth=1.5))
 
 
 def _wall_footprint_en(from_n: float, from_e: float, to_n: float, to_e: float,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from importlib import metadata
 
 SUBCOMMANDS = {
     "sitl": ("flightstack.sitlcli", "run the SITL vehicle process"),
@@ -27,9 +28,17 @@ SUBCOMMANDS = {
 """Subcommand -> (module with main(argv) -> int, one-line help)."""
 
 
+def version() -> str:
+    """The installed package's version ('unknown' when run from a tree not installed)."""
+    try:
+        return metadata.version("mpcgps")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def usage() -> str:
     """The help text listing the subcommands."""
-    lines = ["usage: mpcgps COMMAND [ARGS...]", "", "commands:"]
+    lines = ["usage: mpcgps [--version] COMMAND [ARGS...]", "", "commands:"]
     lines += [f"  {name:<11} {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
     return "\n".join(lines)
 
@@ -40,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
         return 0 if argv else 2
+    if argv[0] == "--version":
+        print(f"mpcgps {version()}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         print(f"mpcgps: unknown command '{name}'\n\n{usage()}", file=sys.stderr)

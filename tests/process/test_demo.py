@@ -39,3 +39,9 @@ def test_demo_trains_exports_and_deploys_beside_a_px4_holding_the_default_ports(
 def test_unknown_command_is_an_error(capsys):
     assert main(["fly-to-the-moon"]) == 2
     assert "unknown command" in capsys.readouterr().err
+
+
+def test_version_names_the_installed_package(capsys):
+    assert main(["--version"]) == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith("mpcgps ") and out.split()[1][0].isdigit()

@@ -6,6 +6,7 @@ torch or ``training``.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 from importlib import metadata
@@ -26,6 +27,21 @@ SUBCOMMANDS = {
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every subcommand's --help: each option's help text ends with its default (none for a
+    required option, a flag, or an option whose default is None: its help says what)."""
+
+    def _get_help_string(self, action) -> str:
+        if action.required or action.default in (None, False, "", argparse.SUPPRESS):
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+def description(doc: str | None) -> str:
+    """A module docstring's first line as a --help description (reST backticks removed)."""
+    return (doc or "").strip().split("\n")[0].replace("``", "")
 
 
 def version() -> str:

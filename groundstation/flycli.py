@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS, nominal_model
 from flightstack.core.world import world_by_name_or_file
@@ -145,23 +146,31 @@ def run(cfg: FlyConfig) -> int:
 
 def parser() -> argparse.ArgumentParser:
     """Command-line options (docs/design.md §6)."""
-    p = argparse.ArgumentParser(prog="mpcgps fly", description=__doc__.split("\n")[0])
-    p.add_argument("--world", default="cylinder")
-    p.add_argument("--condition", type=int, default=0)
-    p.add_argument("--cost", choices=("task", "tracking"), default="tracking")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
-    p.add_argument("--steps", type=int, default=150)
-    p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON)
-    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS)
-    p.add_argument("--noise-scale", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--instance", type=int, default=0)
+    p = argparse.ArgumentParser(prog="mpcgps fly", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("--world", default="cylinder",
+                   help="world of the flight and its conditions: cylinder | hallway | FILE.json")
+    p.add_argument("--condition", type=int, default=0, help="start state: condition index")
+    p.add_argument("--cost", choices=("task", "tracking"), default="tracking",
+                   help="what the MPC minimizes: the task cost or tracking the offline plan")
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+                   help="what the controller's model gets wrong")
+    p.add_argument("--steps", type=int, default=150, help="control steps T (0.05 s each)")
+    p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON, help="MPC horizon, steps")
+    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS,
+                   help="DDP iterations per MPC step")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="scale of the sampled action noise (0: the mean action)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the action noise")
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance of the vehicle (API port 14540+I)")
     p.add_argument("--api-port", type=int, help="port to bind (default 14540 + instance)")
     p.add_argument("--spawn", action="store_true", help="start a vehicle process of our own")
     p.add_argument("--realtime", action="store_true",
                    help="with --spawn: the vehicle runs against the wall clock, not lockstep")
-    p.add_argument("--out", type=Path, default=Path("runs/fly"))
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("--out", type=Path, default=Path("runs/fly"),
+                   help="where the rollout and its tlog go")
+    p.add_argument("-v", "--verbose", action="store_true", help="log the flight's progress")
     return p
 
 

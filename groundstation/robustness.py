@@ -23,6 +23,7 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
 from flightstack.core.world import World
 from groundstation.episode import StartState
@@ -136,8 +137,9 @@ def _numbers(text: str) -> list[float]:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, fly the grid; 2 for a bad policy, world or start."""
-    p = argparse.ArgumentParser(prog="mpcgps robustness", description=__doc__.split("\n")[0])
-    p.add_argument("--policy", type=Path, required=True)
+    p = argparse.ArgumentParser(prog="mpcgps robustness", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
     p.add_argument("--world", default="forest", help="forest | winding-hallway | FILE.json")
     p.add_argument("--speeds", type=_numbers, default=[0.0, 1.0, 1.5, 2.0, 2.5], help="m/s")
     p.add_argument("--altitudes", type=_numbers, default=[1.0, 1.5, 2.0], help="m")
@@ -146,10 +148,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vertical-speeds", type=_numbers, default=[0.0],
                    help="m/s, down positive")
     p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
-    p.add_argument("--sensor-noise", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--instance", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("runs/robustness"))
+    p.add_argument("--sensor-noise", type=float, default=1.0,
+                   help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
+    p.add_argument("--seed", type=int, default=0, help="world seed of start 0 (start i: +i)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance of the vehicle (API port 14540+I)")
+    p.add_argument("--out", type=Path, default=Path("runs/robustness"),
+                   help="where robustness.json goes")
     p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
     p.add_argument("--resume", action="store_true",
                    help="keep the flights already recorded in --out for this sweep")

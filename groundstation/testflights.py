@@ -49,6 +49,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from flightstack.cli import HelpFormatter, description  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.policyfile import PolicyFileError, check_policy_model  # noqa: E402
@@ -414,22 +415,27 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
 
 def main(argv: list[str] | None = None) -> int:
     """Parse into an EvaluationConfig and run; 2 for a bad policy or world."""
-    p = argparse.ArgumentParser(prog="mpcgps evaluate", description=__doc__.split("\n")[0])
-    p.add_argument("--policy", type=Path, required=True)
+    p = argparse.ArgumentParser(prog="mpcgps evaluate", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
     p.add_argument("--world", required=True, help="forest | winding-hallway | FILE.json")
-    p.add_argument("--flights", type=int, default=20)
+    p.add_argument("--flights", type=int, default=20, help="test flights, each in a new world")
     p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
-    p.add_argument("--sensor-noise", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--instance", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("runs/evaluation"))
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+                   help="what the vehicle's true parameters get wrong")
+    p.add_argument("--sensor-noise", type=float, default=1.0,
+                   help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
+    p.add_argument("--seed", type=int, default=0, help="world seed of flight 0 (flight i: +i)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance of the vehicle (API port 14540+I)")
+    p.add_argument("--out", type=Path, default=Path("runs/evaluation"),
+                   help="where the table, JSON, plots and tlogs go")
     p.add_argument("--starts", choices=CONDITION_WORLDS, default="",
                    help="fly from this training world's conditions (flight i: condition i)")
     p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
     p.add_argument("--resume", action="store_true",
                    help="keep the flights already recorded in --out for this evaluation")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log each flight")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s: %(message)s")

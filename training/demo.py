@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
 from flightstack.processes import free_instance_block
 from groundstation.cost import CostWeights
@@ -46,13 +47,15 @@ DEMO_CONFIG = TrainConfig(
 
 def main(argv: list[str] | None = None) -> int:
     """Train, export, deploy in forest; print the tables; 0 when every stage ran."""
-    p = argparse.ArgumentParser(prog="mpcgps demo", description=__doc__.split("\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/demo"))
-    p.add_argument("--flights", type=int, default=3)
+    p = argparse.ArgumentParser(prog="mpcgps demo", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="where the run goes")
+    p.add_argument("--flights", type=int, default=3, help="forest flights of the policy")
     p.add_argument("--max-duration", type=float, default=30.0, help="simulated s per flight")
     p.add_argument("--instance", type=int, default=None,
                    help="first PX4 instance (default: the first of a block with free ports)")
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--workers", type=int, default=None,
+                   help="vehicles flying rollouts at once (default: one per core)")
     args = p.parse_args(argv)
     t0 = time.monotonic()
     workers = args.workers or os.cpu_count() or 1

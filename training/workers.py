@@ -29,9 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core.errors import ConfigError
 from flightstack.core.params import nominal_model
 from flightstack.core.world import load_world
-from flightstack.processes import die_with_parent, stop_process
+from flightstack.processes import (
+    die_with_parent,
+    free_instance_block,
+    instance_ports,
+    stop_process,
+    udp_port_free,
+)
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
 from groundstation.episode import StartState, fly_episode
@@ -226,6 +233,20 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
         flyer.close()
 
 
+def check_ports_free(instances: list[int]) -> None:
+    """ConfigError naming the first busy port of these PX4 instances (another SITL, a
+    mavsdk_server or a second run holds it) and a first_instance whose block is free: a
+    worker whose vehicle cannot bind would fail every episode it takes."""
+    for instance in instances:
+        for port in instance_ports(instance):
+            if not udp_port_free(port):
+                free = free_instance_block(len(instances))
+                raise ConfigError(
+                    f"PX4 instance {instance}: udp port {port} is in use (another SITL, "
+                    f"mavsdk_server or run?); set first_instance = {free} (instances {free}.."
+                    f"{free + len(instances) - 1} are free)")
+
+
 class WorkerPool:
     """W worker processes sharing one task queue (module docstring)."""
 
@@ -241,6 +262,7 @@ class WorkerPool:
         self._procs: dict[int, mp.Process] = {}
 
     def __enter__(self) -> WorkerPool:
+        check_ports_free(self.instances)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for instance in self.instances:
             self._spawn(instance)

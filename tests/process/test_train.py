@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import pickle
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -148,6 +149,21 @@ def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
     assert result.returncode == 2 and "bad.toml: unknown key 'samplez'" in result.stderr
     result = train("--resume", str(tmp_path))
     assert result.returncode == 2 and "not a run folder" in result.stderr
+
+
+def test_a_busy_vehicle_port_is_refused_before_any_rollout(tmp_path):
+    first = free_instance_block(2)
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 14540 + first + 1))  # as a mavsdk_server of instance first + 1
+    try:
+        result = train(str(small_config(tmp_path, first)), "--runs", str(tmp_path / "runs"),
+                       "--workers", "2")
+    finally:
+        busy.close()
+    assert result.returncode == 2
+    assert f"PX4 instance {first + 1}: udp port {14540 + first + 1} is in use" in result.stderr
+    assert "set first_instance = " in result.stderr
+    assert not list((tmp_path / "runs").rglob("*.npz"))
 
 
 @pytest.mark.slow

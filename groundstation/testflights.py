@@ -49,6 +49,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from flightstack import kernels  # noqa: E402
 from flightstack.cli import HelpFormatter, description  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
@@ -301,8 +302,10 @@ def recorded_flight(config: EvaluationConfig, index: int,
 def fly_all(config: EvaluationConfig, starts: list[StartState | None],
             progress) -> list[tuple[FlightResult, Track]]:
     """Flight i from starts[i] (None: flight_start), config.jobs at a time, each on an
-    instance of its own; recorded flights read back when config.resume. progress(index,
-    result, recorded) is called as each flight is done."""
+    instance of its own, once the vehicle's kernels are ready (flightstack.kernels);
+    recorded flights read back when config.resume. progress(index, result, recorded) is
+    called as each flight is done."""
+    log.info("vehicle kernels ready in %.1f s", kernels.prepare())
     instances: SimpleQueue[int] = SimpleQueue()
     for k in range(config.jobs):
         instances.put(config.instance + k)

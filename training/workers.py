@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack import kernels
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import nominal_model
-from flightstack.core.world import load_world, make_world
+from flightstack.core.world import load_world
 from flightstack.processes import (
     die_with_parent,
     free_instance_block,
@@ -46,7 +47,6 @@ from groundstation.model import Model
 from groundstation.rollout import RolloutMeta
 from training.config import TrainConfig
 from training.controllers import make_controller
-from training.evaluate import fly_policy
 
 log = logging.getLogger(__name__)
 
@@ -234,23 +234,6 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
         flyer.close()
 
 
-def prepare_vehicle_kernels() -> float:
-    """Compile the vehicle's numba kernels here, once, or load them from numba's cache (the
-    seconds it took). Why: on a machine's first run every vehicle process would compile them
-    at once, for minutes and silently, past CONNECT_TIMEOUT_S; from the cache each loads them
-    in about a second."""
-    t0 = time.monotonic()
-    print("preparing the simulator's compiled kernels (a machine's first run compiles them: "
-          "a few minutes)", file=sys.stderr, flush=True)
-    params = nominal_model("none")
-    hover = np.full((1, 4), params.hover_speed_rad_s)
-    fly_policy(lambda o: np.repeat(hover, len(o), axis=0), make_world("cylinder"),
-               StartState((0.0, 0.0, -1.5)), 2, params)
-    seconds = time.monotonic() - t0
-    log.info("vehicle kernels ready in %.1f s", seconds)
-    return seconds
-
-
 def check_ports_free(instances: list[int]) -> None:
     """ConfigError naming the first busy port of these PX4 instances (another SITL, a
     mavsdk_server or a second run holds it) and a first_instance whose block is free: a
@@ -281,7 +264,7 @@ class WorkerPool:
 
     def __enter__(self) -> WorkerPool:
         check_ports_free(self.instances)
-        prepare_vehicle_kernels()
+        log.info("vehicle kernels ready in %.1f s", kernels.prepare())
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for instance in self.instances:
             self._spawn(instance)

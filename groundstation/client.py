@@ -257,14 +257,20 @@ class VehicleClient:
         """Bind ``udpin:host:api_port`` and wait for the vehicle's HEARTBEAT (component 1).
 
         ``tlog_path``: append everything sent and received there. The source ids default to
-        a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). Raises VehicleTimeout when no
-        heartbeat of ``system_id`` arrives within ``timeout_s``.
+        a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). Raises VehicleError naming the
+        port when it is taken, VehicleTimeout when no heartbeat of ``system_id`` arrives within
+        ``timeout_s``.
         """
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         tlog = None
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            sock.bind((host, api_port))
+            try:
+                sock.bind((host, api_port))
+            except OSError as exc:
+                raise VehicleError(f"cannot bind udp {host}:{api_port} for the vehicle's API "
+                                   f"link: {exc.strerror} (another ground station, "
+                                   f"mavsdk_server or deploy holds it?)") from exc
             if tlog_path is not None:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
                 tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close()

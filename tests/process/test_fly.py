@@ -1,11 +1,13 @@
 """`mpcgps fly --spawn`: an MPC flight over MAVLink in lockstep against a real vehicle process."""
 
+import socket
 import time
 
 import numpy as np
 import pytest
 
 from flightstack.cli import main
+from flightstack.processes import free_instance_block
 from groundstation.rollout import Rollout
 
 
@@ -38,3 +40,16 @@ def test_fly_against_the_wall_clock(tmp_path, capsys):
     assert rollout.steps == 40 and rollout.complete and not rollout.crashed
     assert np.allclose(np.diff(rollout.t), 0.05, atol=1e-6), "a frame every control period"
     assert time.monotonic() - started > 40 * 0.05, "it flew against the wall clock"
+
+
+def test_a_taken_api_port_is_one_line_naming_it(tmp_path, capsys):
+    instance = free_instance_block(1)
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 14540 + instance))  # as mavsdk_server would
+    try:
+        code = main(["fly", "--instance", str(instance), "--out", str(tmp_path)])
+    finally:
+        busy.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert f"cannot bind udp 127.0.0.1:{14540 + instance}" in err[0]

@@ -290,7 +290,12 @@ class OnboardLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            sock.bind((host, api_port))
+            try:
+                sock.bind((host, api_port))
+            except OSError as exc:
+                raise OSError(exc.errno, f"udp {host}:{api_port}: {exc.strerror} (another "
+                                         f"deploy, ground station or mavsdk_server holds "
+                                         f"it?)") from exc
             sock.setblocking(False)
             link = cls(sock, system_id, keep_distance_sensor)
             deadline = time.monotonic() + timeout_s

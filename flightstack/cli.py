@@ -34,7 +34,9 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     required option, a flag, or an option whose default is None: its help says what)."""
 
     def _get_help_string(self, action) -> str:
-        if action.required or action.default in (None, False, "", argparse.SUPPRESS):
+        default = action.default
+        if action.required or default is None or default is False or default == "" \
+                or default == argparse.SUPPRESS:
             return action.help or ""
         return super()._get_help_string(action)
 

@@ -7,6 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS
 from flightstack.server import SitlConfig, SitlServer
@@ -14,16 +15,20 @@ from flightstack.server import SitlConfig, SitlServer
 
 def parser() -> argparse.ArgumentParser:
     """Command-line options (docs/design.md §6)."""
-    p = argparse.ArgumentParser(prog="mpcgps sitl", description=__doc__)
+    p = argparse.ArgumentParser(prog="mpcgps sitl", description=description(__doc__),
+                                formatter_class=HelpFormatter)
     p.add_argument("--instance", type=int, default=0, help="ports shift by I, sysid 1+I")
     p.add_argument("--world", default="cylinder", help="cylinder|hallway|forest|"
                    "winding-hallway or a world JSON file")
     p.add_argument("--seed", type=int, default=0, help="world and sensor-noise seed")
-    p.add_argument("--api-link", choices=("instrumented", "onboard"), default="instrumented")
+    p.add_argument("--api-link", choices=("instrumented", "onboard"), default="instrumented",
+                   help="instrumented: with motion capture (training); onboard: onboard "
+                   "sensors only, no position (deployment)")
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="step with the API controller")
     timing.add_argument("--speed", type=float, default=1.0, help="real-time factor")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none")
+    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+                   help="what the vehicle's true parameters differ by from the nominal IRIS+")
     p.add_argument("--sensor-noise", type=float, default=1.0,
                    help="initial SIM_NOISE_SCALE (0 = exact sensors)")
     p.add_argument("--bind", default="127.0.0.1", help="address the links bind")
@@ -37,7 +42,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
     p.add_argument("--spin-us", type=float, default=2000.0,
                    help="lockstep: poll this long before sleeping (0 = always sleep)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every link event")
     return p
 
 

@@ -30,6 +30,7 @@ from groundstation.episode import StartState
 from groundstation.testflights import (
     EvaluationConfig,
     FlightResult,
+    add_flight_options,
     check_evaluation,
     flight_world,
     fly_all,
@@ -147,17 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="degrees from the task direction, clockwise")
     p.add_argument("--vertical-speeds", type=_numbers, default=[0.0],
                    help="m/s, down positive")
-    p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
-    p.add_argument("--sensor-noise", type=float, default=1.0,
-                   help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
-    p.add_argument("--seed", type=int, default=0, help="world seed of start 0 (start i: +i)")
-    p.add_argument("--instance", type=int, default=0,
-                   help="PX4 instance of the vehicle (API port 14540+I)")
-    p.add_argument("--out", type=Path, default=Path("runs/robustness"),
-                   help="where robustness.json goes")
-    p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the flights already recorded in --out for this sweep")
+    add_flight_options(p, Path("runs/robustness"), "robustness.json and the flights' records")
     args = p.parse_args(argv)
     if not args.max_duration > 0 or any(a <= 0 for a in args.altitudes) \
             or any(s < 0 for s in args.speeds):

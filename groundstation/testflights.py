@@ -416,6 +416,21 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
     return pngs
 
 
+def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> None:
+    """The options of every command that flies test flights (evaluate, robustness): each
+    flight's length and noise, the worlds' seed, where the vehicles run and the output."""
+    p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
+    p.add_argument("--sensor-noise", type=float, default=1.0,
+                   help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
+    p.add_argument("--seed", type=int, default=0, help="world seed of flight 0 (flight i: +i)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance of the vehicle (API port 14540+I)")
+    p.add_argument("--out", type=Path, default=out, help=f"where {written} go")
+    p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the flights already recorded in --out for the same settings")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse into an EvaluationConfig and run; 2 for a bad policy or world."""
     p = argparse.ArgumentParser(prog="mpcgps evaluate", description=description(__doc__),
@@ -423,21 +438,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
     p.add_argument("--world", required=True, help="forest | winding-hallway | FILE.json")
     p.add_argument("--flights", type=int, default=20, help="test flights, each in a new world")
-    p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
     p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
                    help="what the vehicle's true parameters get wrong")
-    p.add_argument("--sensor-noise", type=float, default=1.0,
-                   help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
-    p.add_argument("--seed", type=int, default=0, help="world seed of flight 0 (flight i: +i)")
-    p.add_argument("--instance", type=int, default=0,
-                   help="PX4 instance of the vehicle (API port 14540+I)")
-    p.add_argument("--out", type=Path, default=Path("runs/evaluation"),
-                   help="where the table, JSON, plots and tlogs go")
     p.add_argument("--starts", choices=CONDITION_WORLDS, default="",
                    help="fly from this training world's conditions (flight i: condition i)")
-    p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the flights already recorded in --out for this evaluation")
+    add_flight_options(p, Path("runs/evaluation"), "the table, JSON, plots and tlogs")
     p.add_argument("-v", "--verbose", action="store_true", help="log each flight")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,

@@ -22,7 +22,6 @@ import numpy as np
 from benchmarks.hover_controller import HoverController
 from benchmarks.stats import Row
 from flightstack import telemetry
-from flightstack.autopilot import MAIN_OFFBOARD
 from flightstack.core.dynamics import (
     jacobian,
     model_step,
@@ -31,6 +30,7 @@ from flightstack.core.dynamics import (
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams, iris_plus
 from flightstack.core.world import World, make_world
+from flightstack.modes import MAIN_OFFBOARD
 from flightstack.processes import free_udp_port
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer

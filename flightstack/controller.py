@@ -1,14 +1,17 @@
-"""The vehicle's built-in cascaded controller (TAKEOFF, LOITER, LAND and failsafes).
+"""The vehicle's built-in cascaded controller: every mode but motor-level OFFBOARD.
 
 Position -> velocity -> acceleration -> attitude -> body rates -> torques -> rotor speeds,
 the structure of PX4's multicopter controllers, on the *nominal* model (the autopilot does not
-know the true parameters either). It runs at 100 Hz inside each 0.05 s period.
+know the true parameters either). It runs at 100 Hz inside each 0.05 s period. A ``Setpoint``
+enters at the position loop (TAKEOFF, LOITER, LAND, RTL, the offboard position, velocity and
+acceleration setpoints, POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the attitude or the rate
+loop (offboard SET_ATTITUDE_TARGET, STABILIZED, ACRO).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,6 +25,8 @@ from flightstack.core.quaternion import (
 
 MAX_TILT_RAD = math.radians(30.0)
 """Tilt limit of the position controller."""
+UNSET3 = np.full(3, np.nan)
+"""A 3-vector setpoint component that is not set (PX4's NaN convention)."""
 
 
 @dataclass(frozen=True)
@@ -46,18 +51,47 @@ class Gains:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """A position-hold target with velocity limits, in local NED."""
+    """What the position loop tracks, in local NED, with the speed limits that apply.
+
+    NaN marks a component that is not set, as in PX4's trajectory setpoints: on each axis a
+    position is tracked with the velocity (if set) as feed-forward, else the velocity is
+    tracked, else the acceleration alone is flown; an acceleration adds as feed-forward. A NaN
+    heading holds the present one turning at ``yaw_rate_rad_s`` (NaN: 0).
+    """
 
     p_ned_m: np.ndarray
-    """Target position."""
+    """Target position (NaN components: not set)."""
     yaw_rad: float
-    """Target heading."""
+    """Target heading (NaN: not set)."""
     max_xy_m_s: float = 3.0
     """Horizontal speed limit."""
     max_up_m_s: float = 1.5
     """Climb speed limit."""
     max_down_m_s: float = 1.0
     """Descent speed limit."""
+    v_ned_m_s: np.ndarray = field(default_factory=lambda: UNSET3)
+    """Velocity target or feed-forward (NaN components: not set)."""
+    a_ned_m_s2: np.ndarray = field(default_factory=lambda: UNSET3)
+    """Acceleration feed-forward (NaN components: not set)."""
+    yaw_rate_rad_s: float = math.nan
+    """Heading rate when no heading is set."""
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """What the attitude or rate loop tracks (SET_ATTITUDE_TARGET, STABILIZED, ACRO).
+
+    With an attitude the body rates add as feed-forward; without one (NaN) the body rates are
+    the target. Thrust is PX4's normalized collective thrust: the fraction of the four rotors'
+    full thrust (hover is about 0.52 for the IRIS+).
+    """
+
+    q_wxyz: np.ndarray
+    """Target attitude, body FRD to local NED (NaN: rates only)."""
+    w_frd_rad_s: np.ndarray
+    """Body-rate target or feed-forward (NaN components: 0)."""
+    thrust: float
+    """Collective thrust in [0, 1]."""
 
 
 class CascadedController:
@@ -68,25 +102,38 @@ class CascadedController:
         self.gains = gains or Gains()
         self._inertia = np.array(nominal.inertia_kg_m2)
         self._mix_inverse = np.linalg.inv(_allocation_matrix(nominal))
+        self._full_thrust_n = 4.0 * nominal.thrust_coefficient * nominal.max_speed_rad_s ** 2
 
     def rotor_speeds(self, x: np.ndarray, sp: Setpoint) -> np.ndarray:
-        """Rotor speeds (rad/s) that steer x (13,) toward the setpoint."""
+        """Rotor speeds (rad/s) that steer x (13,) toward the setpoint, by Setpoint's NaN rules."""
         g = self.gains
-        p, v, q, w = x[0:3], x[3:6], x[6:10], x[10:13]
-        v_sp = np.empty(3)
-        v_sp[:2] = g.position_xy * (sp.p_ned_m[:2] - p[:2])
-        v_sp[2] = g.position_z * (sp.p_ned_m[2] - p[2])
+        gain_p = (g.position_xy, g.position_xy, g.position_z)
+        gain_v = (g.velocity_xy, g.velocity_xy, g.velocity_z)
+        v_sp = [0.0, 0.0, 0.0]
+        for i in range(3):
+            p_sp, v_ff = float(sp.p_ned_m[i]), float(sp.v_ned_m_s[i])
+            if not math.isnan(p_sp):
+                v_sp[i] = gain_p[i] * (p_sp - x[i]) + (0.0 if math.isnan(v_ff) else v_ff)
+            else:
+                v_sp[i] = v_ff
         speed_xy = math.hypot(v_sp[0], v_sp[1])
         if speed_xy > sp.max_xy_m_s:
-            v_sp[:2] *= sp.max_xy_m_s / speed_xy
-        v_sp[2] = min(max(v_sp[2], -sp.max_up_m_s), sp.max_down_m_s)
+            v_sp[0] *= sp.max_xy_m_s / speed_xy
+            v_sp[1] *= sp.max_xy_m_s / speed_xy
+        if not math.isnan(v_sp[2]):
+            v_sp[2] = min(max(v_sp[2], -sp.max_up_m_s), sp.max_down_m_s)
         a_sp = np.empty(3)
-        a_sp[:2] = g.velocity_xy * (v_sp[:2] - v[:2])
-        a_sp[2] = g.velocity_z * (v_sp[2] - v[2])
-        return self.rotor_speeds_for_acceleration(q, w, a_sp, sp.yaw_rad)
+        for i in range(3):
+            a_ff = float(sp.a_ned_m_s2[i])
+            a_ff = 0.0 if math.isnan(a_ff) else a_ff
+            a_sp[i] = a_ff if math.isnan(v_sp[i]) else gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff
+        return self.rotor_speeds_for_acceleration(x[6:10], x[10:13], a_sp, sp.yaw_rad,
+                                                  sp.yaw_rate_rad_s)
 
-    def rotor_speeds_for_acceleration(self, q, w, a_sp_ned, yaw_rad) -> np.ndarray:
-        """Rotor speeds producing a desired NED acceleration and heading."""
+    def rotor_speeds_for_acceleration(self, q, w, a_sp_ned, yaw_rad,
+                                      yaw_rate_rad_s: float = math.nan) -> np.ndarray:
+        """Rotor speeds producing a desired NED acceleration and heading (NaN heading: the
+        present one, turning at yaw_rate_rad_s)."""
         gravity = self.params.gravity_m_s2
         a_xy_max = gravity * math.tan(MAX_TILT_RAD)
         a = np.array(a_sp_ned, dtype=float)
@@ -98,14 +145,36 @@ class CascadedController:
         b3_des = -force / np.linalg.norm(force)
         r = quat_to_matrix(q)
         thrust = max(0.0, float(-force @ r[:, 2]))
-        q_des = _attitude_from_thrust_axis(b3_des, yaw_rad)
+        heading = yaw_rad if math.isfinite(yaw_rad) else math.atan2(r[1, 0], r[0, 0])
+        q_des = _attitude_from_thrust_axis(b3_des, heading)
+        w_sp = self._rates_toward(q, q_des)
+        if not math.isfinite(yaw_rad):
+            w_sp[2] = yaw_rate_rad_s if math.isfinite(yaw_rate_rad_s) else 0.0
+        return self._rotor_speeds_for_rates(thrust, w, w_sp)
+
+    def rotor_speeds_for_attitude(self, x: np.ndarray, sp: AttitudeSetpoint) -> np.ndarray:
+        """Rotor speeds that fly an attitude (or body rates) at a collective thrust."""
+        q, w = x[6:10], x[10:13]
+        w_ff = np.nan_to_num(sp.w_frd_rad_s)
+        if np.all(np.isfinite(sp.q_wxyz)):
+            w_sp = self._rates_toward(q, sp.q_wxyz / np.linalg.norm(sp.q_wxyz)) + w_ff
+        else:
+            w_sp = w_ff
+        thrust_n = min(max(sp.thrust, 0.0), 1.0) * self._full_thrust_n
+        return self._rotor_speeds_for_rates(thrust_n, w, w_sp)
+
+    def _rates_toward(self, q, q_des) -> np.ndarray:
+        """Body-rate setpoint turning attitude q toward q_des (proportional on the error)."""
         q_err = quat_multiply(quat_conjugate(q), q_des)
         sign = 1.0 if q_err[0] >= 0 else -1.0
-        w_sp = np.clip(2.0 * self.gains.attitude * sign * q_err[1:4], -self.gains.max_rate_rad_s,
-                       self.gains.max_rate_rad_s)
+        return 2.0 * self.gains.attitude * sign * q_err[1:4]
+
+    def _rotor_speeds_for_rates(self, thrust_n: float, w, w_sp) -> np.ndarray:
+        """Rate loop and mixer: body rates toward w_sp (limited) at a collective thrust."""
+        w_sp = np.clip(w_sp, -self.gains.max_rate_rad_s, self.gains.max_rate_rad_s)
         j = self._inertia
         torque = j * (self.gains.rate * (w_sp - w)) + np.cross(w, j * w)
-        return self.mix(thrust, torque)
+        return self.mix(thrust_n, torque)
 
     def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
         """Rotor speeds for a collective thrust and body torque (squared speeds clipped)."""

@@ -80,13 +80,24 @@ class Link:
         if self.allowed is not None and msg.get_type() not in self.allowed:
             self.withheld += 1
             return
-        buf = self.pack(msg)
-        if self._queued_bytes + len(buf) > DATAGRAM_BYTES:
+        self._enqueue(self.pack(msg))
+
+    def send_frame(self, frame: bytes, kind: str) -> None:
+        """Queue an already framed message of type ``kind`` as it is (a forwarded message keeps
+        its sender's ids and sequence); the allow-list applies as in ``send``."""
+        if self.allowed is not None and kind not in self.allowed:
+            self.withheld += 1
+            return
+        self._enqueue(frame)
+
+    def _enqueue(self, frame: bytes) -> None:
+        """Queue one frame (sending the queue first if the frame would not fit) and log it."""
+        if self._queued_bytes + len(frame) > DATAGRAM_BYTES:
             self.transmit()
-        self._queue.append(buf)
-        self._queued_bytes += len(buf)
+        self._queue.append(frame)
+        self._queued_bytes += len(frame)
         self.sent += 1
-        self._log(buf)
+        self._log(frame)
 
     def pack(self, msg) -> bytes:
         """Frame a message with the link's sequence number (which then advances).

@@ -24,16 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import telemetry
-from flightstack.autopilot import (
-    CONTROL_SLICES,
-    MAIN_AUTO,
-    MAIN_OFFBOARD,
-    SUB_LAND,
-    SUB_TAKEOFF,
-    Autopilot,
-    custom_mode,
-)
+from flightstack import commands, modes, offboard, telemetry
+from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
@@ -42,14 +34,13 @@ from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import World, world_by_name_or_file
 from flightstack.link import Link
+from flightstack.manual import Sticks
 from flightstack.parameters import ParameterTable, param_specs
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 LOCKSTEP_SILENCE_S = 5.0
 """Wall time without the controller's answer before lockstep is abandoned."""
 WAIT_HEARTBEAT_S = 1.0
@@ -336,13 +327,13 @@ class SitlServer:
             slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
             for _ in range(CONTROL_SLICES):
                 speeds, low = ap.slice_targets(vehicle.x)
-                self.targets = vehicle.targets(speeds, low)
+                self.targets = self._rotor_targets(speeds, low)
                 result = vehicle.step(self.targets, ap.landing_allowed(), slice_dt, checks=1)
                 if result.crashed:
                     break
         else:
             speeds, low = ap.slice_targets(vehicle.x)
-            self.targets = vehicle.targets(speeds, low)
+            self.targets = self._rotor_targets(speeds, low)
             result = vehicle.step(self.targets, ap.landing_allowed())
         self.t_s = round(self.t_s + CONTROL_PERIOD_S, 9)
         self.step_index += 1
@@ -353,6 +344,14 @@ class SitlServer:
         self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
         self._sample()
         self._publish()
+
+    def _rotor_targets(self, speeds, low: float) -> np.ndarray:
+        """The true rotors' targets; a motor failed by INJECT_FAILURE gives none."""
+        targets = self.vehicle.targets(speeds, low)
+        failed = self.autopilot.rotor_failures()
+        if failed.any():
+            targets[failed] = 0.0
+        return targets
 
     def _sample(self) -> None:
         """Read the sensors for the current state."""
@@ -371,29 +370,28 @@ class SitlServer:
             status = mavlink.MAV_STATE_ACTIVE
         else:
             status = mavlink.MAV_STATE_STANDBY
-        if ap.mode[0] == MAIN_OFFBOARD:
-            extra = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        else:
-            extra = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
         if not vehicle.airborne:
             landed = mavlink.MAV_LANDED_STATE_ON_GROUND
-        elif ap.mode == (MAIN_AUTO, SUB_TAKEOFF):
+        elif ap.mode == modes.TAKEOFF:
             landed = mavlink.MAV_LANDED_STATE_TAKEOFF
-        elif ap.mode == (MAIN_AUTO, SUB_LAND):
+        elif ap.landing():
             landed = mavlink.MAV_LANDED_STATE_LANDING
         else:
             landed = mavlink.MAV_LANDED_STATE_IN_AIR
         health = telemetry.SENSOR_BITS
         if vehicle.crashed:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        command = codec.command_from_rotor_speed(self.targets) if ap.armed else np.zeros(4)
+        if ap.failures.gps_off:
+            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        spinning = ap.armed or ap.motor_test is not None
+        command = codec.command_from_rotor_speed(self.targets) if spinning else np.zeros(4)
         return telemetry.Snapshot(
             t_s=self.t_s, x=vehicle.x, frame=self.frame, command=np.clip(command, 0, 1),
-            armed=ap.armed, custom_mode=custom_mode(ap.mode), base_mode_extra=extra,
-            system_status=status, landed_state=landed, health=health,
-            errors_comm=self.reject_total(), consumed_mah=self.consumed_mah,
-            home=self.config.home,
+            armed=ap.armed, custom_mode=modes.custom_mode(ap.mode),
+            base_mode_extra=_base_mode_flags(ap.mode), system_status=status,
+            landed_state=landed, health=health, errors_comm=self.reject_total(),
+            consumed_mah=self.consumed_mah, origin=self.config.home,
+            home_ned_m=ap.home_ned_m, gps_fix=not ap.failures.gps_off,
         )
 
     def reject_total(self) -> int:
@@ -419,11 +417,14 @@ class SitlServer:
                 self._send_frame(snap)
             link.transmit()
 
+    def _frame_names(self) -> tuple[str, ...]:
+        """The messages of the API link's per-step frame."""
+        return (telemetry.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
+                else telemetry.ONBOARD_FRAME)
+
     def _send_frame(self, snap: telemetry.Snapshot) -> None:
         """The per-step sensor frame on the API link, all stamped with the step's time."""
-        names = (telemetry.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
-                 else telemetry.ONBOARD_FRAME)
-        for name in names:
+        for name in self._frame_names():
             self.api.send(telemetry.build(name, snap))
 
     def _say(self, severity: int, text: str) -> None:
@@ -481,59 +482,81 @@ class SitlServer:
                     self.lockstep_active = True
                     self._say(6, "Lockstep: controller answered, back in lockstep")
 
+    def _on_set_position_target_local_ned(self, link: Link, msg) -> None:
+        """Offboard position, velocity, acceleration and heading setpoint (by type_mask)."""
+        self._trajectory(codec.decode_position_target_local(msg))
+
+    def _on_set_position_target_global_int(self, link: Link, msg) -> None:
+        """The same with a latitude, longitude and altitude."""
+        self._trajectory(codec.decode_position_target_global(msg))
+
+    def _trajectory(self, target: codec.PositionTarget) -> None:
+        """A position target -> the autopilot's offboard setpoint; unflyable ones are refused."""
+        try:
+            setpoint = offboard.trajectory_setpoint(target, self.vehicle.x, self.config.home,
+                                                    self.home_altitude_amsl_m(),
+                                                    self.autopilot.limits())
+        except offboard.SetpointError as exc:
+            self._refuse_setpoint(exc)
+            return
+        self.autopilot.offboard_target(self.t_s, setpoint)
+
+    def _on_set_attitude_target(self, link: Link, msg) -> None:
+        """Offboard attitude (or body-rate) setpoint with collective thrust."""
+        try:
+            setpoint = offboard.attitude_setpoint(*codec.decode_attitude_target(msg))
+        except offboard.SetpointError as exc:
+            self._refuse_setpoint(exc)
+            return
+        self.autopilot.offboard_target(self.t_s, setpoint)
+
+    def _refuse_setpoint(self, exc: Exception) -> None:
+        """Count a refused setpoint and say why (rate-limited)."""
+        if self.rejects.add("bad_setpoint"):
+            self._say(4, f"Rejected setpoint: {exc}")
+
+    def _on_manual_control(self, link: Link, msg) -> None:
+        """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
+        self.autopilot.manual_control(self.t_s, Sticks.from_wire(msg.x, msg.y, msg.z, msg.r))
+
+    def _on_statustext(self, link: Link, msg) -> None:
+        """A STATUSTEXT from a peer (a companion, a ground station) goes on to the other link,
+        as PX4 forwards it."""
+        for other in self.links:
+            if other is not link:
+                other.send_frame(bytes(msg.get_msgbuf()), "STATUSTEXT")
+
     def _on_command_long(self, link: Link, msg) -> None:
-        """COMMAND_LONG."""
+        """COMMAND_LONG: positions in params 5..7 as latitude, longitude (deg), altitude AMSL."""
         params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                   msg.param7]
-        self._command(link, msg, msg.command, params)
+        self._command(link, msg, msg.command, params, mavlink.MAV_FRAME_GLOBAL)
 
     def _on_command_int(self, link: Link, msg) -> None:
-        """COMMAND_INT (x, y as integers; only the commands that take no position)."""
-        params = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
-                  msg.z]
-        self._command(link, msg, msg.command, params)
+        """COMMAND_INT: x, y latitude and longitude in 1e-7 deg (INT32_MAX: unset), z the
+        altitude in the message's frame."""
+        def degrees(value: int) -> float:
+            return math.nan if value == codec.PARAM_INT32_MAX else value * 1e-7
 
-    def _command(self, link: Link, msg, command: int, p: list[float]) -> None:
-        """Execute a MAV_CMD and acknowledge it."""
-        accepted, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
-        ap, vehicle = self.autopilot, self.vehicle
-        reason = ""
-        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] not in (0.0, 1.0):
-                self.rejects.add("bad_command")
-                reason = f"Arm command param1 must be 0 or 1, got {p[0]}"
-            else:
-                reason = ap.request_arm(p[0] == 1.0, p[1] == 21196.0, self.t_s, vehicle)
-        elif command == mavlink.MAV_CMD_DO_SET_MODE:
-            if not (math.isfinite(p[0]) and int(p[0]) & 1 and math.isfinite(p[1])):
-                self.rejects.add("bad_command")
-                reason = "DO_SET_MODE needs a PX4 custom mode"
-            else:
-                sub = int(p[2]) if math.isfinite(p[2]) else 0
-                main = int(p[1])
-                if main == MAIN_AUTO and sub == 0:
-                    sub = 3
-                reason = ap.request_mode((main, sub if main == MAIN_AUTO else 0), self.t_s,
-                                         vehicle)
-        elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
-            altitude = p[6] - self.config.home[2] if math.isfinite(p[6]) else math.nan
-            reason = ap.request_takeoff(altitude, vehicle)
-        elif command == mavlink.MAV_CMD_NAV_LAND:
-            reason = ap.request_land(vehicle)
-        elif command == MAV_CMD_RESET:
-            reason = self._reset(p)
-        elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            reason = self._set_interval(link, p[0], p[1])
-        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            reason = self._request_message(link, p[0])
-        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            reason = self._request_message(link, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        else:
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, degrees(msg.x),
+                  degrees(msg.y), msg.z]
+        self._command(link, msg, msg.command, params, msg.frame)
+
+    def _command(self, link: Link, msg, command: int, p: list[float], frame: int) -> None:
+        """Execute a MAV_CMD (flightstack/commands.py) and acknowledge it."""
+        handler = commands.HANDLERS.get(command)
+        if handler is None:
             self._ack(link, msg, command, mavlink.MAV_RESULT_UNSUPPORTED)
             return
-        self._ack(link, msg, command, denied if reason else accepted, reason)
+        reason = handler(self, link, p, frame)
+        self._ack(link, msg, command,
+                  mavlink.MAV_RESULT_DENIED if reason else mavlink.MAV_RESULT_ACCEPTED, reason)
 
-    def _reset(self, p: list[float]) -> str:
+    def home_altitude_amsl_m(self) -> float:
+        """Altitude of the home point above mean sea level."""
+        return self.config.home[2] - float(self.autopilot.home_ned_m[2])
+
+    def reset_command(self, p: list[float]) -> str:
         """MAV_CMD_USER_1: place the vehicle for a new episode (simulation only)."""
         try:
             p_ned_m, yaw_rad, v_ned_m_s = codec.decode_reset_command(p)
@@ -563,11 +586,13 @@ class SitlServer:
         self._say(6, f"Reset to n={p_ned_m[0]:.2f} e={p_ned_m[1]:.2f} d={p_ned_m[2]:.2f}")
         return ""
 
-    def _set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
+    def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default."""
         name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} cannot be streamed on the {link.name} link"
+        if link is self.api and name in self._frame_names():
+            return ""  # already in every step's frame: at the highest rate there is
         if not math.isfinite(interval_us) or interval_us < -1:
             return "Interval must be -1, 0 or a positive number of µs"
         if interval_us == -1:
@@ -579,7 +604,7 @@ class SitlServer:
         self.schedules[link.name].set_interval(name, interval)
         return ""
 
-    def _request_message(self, link: Link, message_id: float) -> str:
+    def request_message(self, link: Link, message_id: float) -> str:
         """MAV_CMD_REQUEST_MESSAGE: send one message now."""
         name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
@@ -589,9 +614,10 @@ class SitlServer:
 
     def _on_set_mode(self, link: Link, msg) -> None:
         """The legacy SET_MODE message (answered through COMMAND_ACK of DO_SET_MODE)."""
+        main, sub = modes.mode_from_custom(msg.custom_mode)
         self._command(link, msg, mavlink.MAV_CMD_DO_SET_MODE,
-                      [float(msg.base_mode), float((msg.custom_mode >> 16) & 0xFF),
-                       float((msg.custom_mode >> 24) & 0xFF), 0.0, 0.0, 0.0, 0.0])
+                      [float(msg.base_mode), float(main), float(sub), 0.0, 0.0, 0.0, 0.0],
+                      mavlink.MAV_FRAME_GLOBAL)
 
     def _on_param_request_list(self, link: Link, msg) -> None:
         """Send every parameter."""
@@ -609,8 +635,10 @@ class SitlServer:
             index = self.params.index(_param_name(msg.param_id))
         if 0 <= index < len(self.params):
             self._send_param(link, index)
-        elif self.rejects.add("unknown_param"):
-            self._say(4, f"Unknown parameter {_param_name(msg.param_id)!r}")
+        else:
+            self.rejects.add("unknown_param")
+            self._unknown_param(link, _param_name(msg.param_id) if msg.param_index < 0
+                                else f"index {msg.param_index}")
 
     def _on_param_set(self, link: Link, msg) -> None:
         """Set and echo a parameter; a refused value is echoed unchanged with the reason."""
@@ -618,15 +646,22 @@ class SitlServer:
             return
         name = _param_name(msg.param_id)
         value = self.params.from_wire(name, msg.param_value, msg.param_type)
+        if self.params.index(name) < 0:
+            self.rejects.add("unknown_param")
+            self._unknown_param(link, name)
+            return
         reason = self.params.set(name, value)
         if reason:
             self.rejects.add("bad_param")
             self._say(4, f"Parameter refused: {reason}")
-            if self.params.index(name) < 0:
-                return
         elif name.startswith("SIM_"):
             self._apply_sim_params(name)
         self._send_param(link, self.params.index(name))
+
+    def _unknown_param(self, link: Link, what: str) -> None:
+        """PX4's answer to a parameter it does not have: a STATUSTEXT to the asker, no
+        PARAM_VALUE (the client's own retries then time out, as against PX4)."""
+        link.send_text(6, f"[pm] unknown param: {what}")
 
     def _send_param(self, link: Link, index: int) -> None:
         """PARAM_VALUE for one index."""
@@ -676,6 +711,20 @@ class SitlServer:
         reply += bytes(251 - len(reply))
         link.send(mavlink.MAVLink_file_transfer_protocol_message(
             0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+
+
+def _base_mode_flags(mode: tuple[int, int]) -> int:
+    """HEARTBEAT base_mode bits of a mode, besides CUSTOM_MODE_ENABLED and SAFETY_ARMED."""
+    stabilize = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode == modes.OFFBOARD:
+        return mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | stabilize
+    if mode[0] == modes.MAIN_AUTO:
+        return mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | stabilize
+    if mode == modes.ACRO:
+        return mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    if mode == modes.ORBIT:
+        return mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | stabilize
+    return mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | stabilize
 
 
 def _param_name(raw) -> str:

@@ -68,6 +68,7 @@ its health bit as 'no breach') and PREARM_CHECK (MAVSDK's is_armable)."""
 
 MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in
                set(GCS_STREAMS_HZ) | set(INSTRUMENTED_FRAME) | {"ODOMETRY", "AUTOPILOT_VERSION"}}
+MESSAGE_IDS["PROTOCOL_VERSION"] = codec.ProtocolVersionMessage.id
 """Message name -> id, for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE."""
 MESSAGE_NAMES = {v: k for k, v in MESSAGE_IDS.items()}
 """Message id -> name."""
@@ -104,8 +105,12 @@ class Snapshot:
     """Rejected input so far (SYS_STATUS.errors_comm)."""
     consumed_mah: float
     """Battery use so far."""
-    home: tuple[float, float, float]
-    """Home latitude, longitude (deg) and altitude AMSL (m)."""
+    origin: tuple[float, float, float]
+    """Latitude, longitude (deg) and altitude AMSL (m) of the local NED origin."""
+    home_ned_m: np.ndarray
+    """The home point in local NED (the origin until DO_SET_HOME moves it)."""
+    gps_fix: bool = True
+    """The GPS has a 3D fix (False after an injected GPS failure)."""
 
 
 class StreamSchedule:
@@ -186,7 +191,10 @@ def _autopilot_version(snap: Snapshot):
     capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
     return mavlink.MAVLink_autopilot_version_message(
         capabilities, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
         0, [0] * 18,
@@ -203,10 +211,12 @@ BUILDERS = {
     "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(snap.t_s, snap.x[0:3],
                                                                 snap.x[3:6]),
     "GLOBAL_POSITION_INT": lambda snap: codec.global_position_int(
-        snap.t_s, snap.x[0:3], snap.x[3:6], quat_to_euler(snap.x[6:10])[2], snap.home),
-    "GPS_RAW_INT": lambda snap: codec.gps_raw_int(snap.t_s, snap.x[0:3], snap.x[3:6],
-                                                  snap.home),
-    "HOME_POSITION": lambda snap: codec.home_position(snap.home, t_s=snap.t_s),
+        snap.t_s, snap.x[0:3], snap.x[3:6], quat_to_euler(snap.x[6:10])[2], snap.origin,
+        float(snap.home_ned_m[2])),
+    "GPS_RAW_INT": lambda snap: codec.gps_raw_int(
+        snap.t_s, snap.x[0:3], snap.x[3:6], snap.origin, *((10, 3) if snap.gps_fix else (0, 0))),
+    "HOME_POSITION": lambda snap: codec.home_position(snap.origin, snap.home_ned_m,
+                                                      t_s=snap.t_s),
     "HIGHRES_IMU": _highres_imu,
     "DISTANCE_SENSOR": lambda snap: codec.distance_sensor(
         snap.t_s, snap.frame.range_down_m, RANGEFINDER_MIN_M, RANGEFINDER_MAX_M),
@@ -218,6 +228,7 @@ BUILDERS = {
     "BATTERY_STATUS": _battery_status,
     "SYSTEM_TIME": lambda snap: codec.system_time(time.time(), snap.t_s),
     "AUTOPILOT_VERSION": _autopilot_version,
+    "PROTOCOL_VERSION": lambda snap: codec.protocol_version(),
 }
 """Message name -> its builder from a snapshot (every streamed, frame or requested message)."""
 

@@ -126,7 +126,7 @@ class Vehicle:
         self.held = False
         self.airborne = False
         self._body_points = body_sample_points_frd(params.collision_box_m)
-        self._max_altitude_m = world.max_obstacle_height_m
+        self._max_altitude_m = world.crash_altitude_m
 
     @property
     def x(self) -> np.ndarray:

@@ -112,6 +112,22 @@ def _encoded_fields(msg_class, *values) -> Encoded:
                                                         for i in _wire_order(msg_class)]))
 
 
+class ProtocolVersionMessage:
+    """PROTOCOL_VERSION (300), which pymavlink 2.4.50's dialects lack: its id, CRC extra
+    (computed from minimal.xml's field list as mavgen does) and wire layout, for ``Encoded``."""
+
+    id = 300
+    crc_extra = 217
+    msgname = "PROTOCOL_VERSION"
+    unpacker = struct.Struct("<HHH8B8B")
+    """version, min_version, max_version, spec_version_hash[8], library_version_hash[8]."""
+
+
+def protocol_version() -> Encoded:
+    """PROTOCOL_VERSION: MAVLink 2 (version 200, minimum 100, maximum 200), hashes zero."""
+    return _encoded(ProtocolVersionMessage, 200, 100, 200, *([0] * 16))
+
+
 # ---- time ---------------------------------------------------------------------------------
 
 def time_usec(t_s: float) -> int:
@@ -196,6 +212,64 @@ def param_set(target_system: int, name: str, value: float, integer: bool):
 def decode_actuator_controls(msg) -> np.ndarray:
     """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped)."""
     return np.asarray(msg.controls[:4], dtype=np.float64)
+
+
+class PositionTarget(NamedTuple):
+    """A decoded SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT; NaN where type_mask ignores."""
+
+    frame: int
+    """MAV_FRAME of the position (and, for the BODY frames, of velocity and acceleration)."""
+    position: np.ndarray
+    """Local: x, y, z (m). Global: latitude, longitude (deg), altitude (m, by frame)."""
+    v_m_s: np.ndarray
+    """Velocity (m/s) in the message's frame."""
+    a_m_s2: np.ndarray
+    """Acceleration (m/s²) in the message's frame."""
+    yaw_rad: float
+    """Heading."""
+    yaw_rate_rad_s: float
+    """Heading rate."""
+
+
+def _masked(values, type_mask: int, first_bit: int) -> np.ndarray:
+    """Three values, NaN where POSITION_TARGET_TYPEMASK bits first_bit.. say ignore."""
+    return np.array([math.nan if type_mask & (1 << (first_bit + i)) else float(v)
+                     for i, v in enumerate(values)])
+
+
+def _position_target(msg, frame: int, position: np.ndarray) -> PositionTarget:
+    """The fields both SET_POSITION_TARGET messages share."""
+    mask = msg.type_mask
+    return PositionTarget(
+        frame, position, _masked((msg.vx, msg.vy, msg.vz), mask, 3),
+        _masked((msg.afx, msg.afy, msg.afz), mask, 6),
+        math.nan if mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE else float(msg.yaw),
+        math.nan if mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        else float(msg.yaw_rate))
+
+
+def decode_position_target_local(msg) -> PositionTarget:
+    """SET_POSITION_TARGET_LOCAL_NED -> PositionTarget (x, y, z in m)."""
+    return _position_target(msg, msg.coordinate_frame,
+                            _masked((msg.x, msg.y, msg.z), msg.type_mask, 0))
+
+
+def decode_position_target_global(msg) -> PositionTarget:
+    """SET_POSITION_TARGET_GLOBAL_INT -> PositionTarget (lat, lon in deg; alt in m)."""
+    return _position_target(msg, msg.coordinate_frame,
+                            _masked((msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt),
+                                    msg.type_mask, 0))
+
+
+def decode_attitude_target(msg) -> tuple[np.ndarray, np.ndarray, float]:
+    """SET_ATTITUDE_TARGET -> (q_wxyz, body rates FRD rad/s, thrust), NaN where ignored."""
+    mask = msg.type_mask
+    q = np.full(4, math.nan) if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE \
+        else np.asarray(msg.q, dtype=np.float64)
+    rates = _masked((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), mask, 0)
+    thrust = math.nan if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE \
+        else float(msg.thrust)
+    return q, rates, thrust
 
 
 def reset_command(p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
@@ -291,34 +365,36 @@ def local_position_ned(t_s, p_ned_m, v_ned_m_s) -> Encoded:
                     *(float(v) for v in p_ned_m), *(float(v) for v in v_ned_m_s))
 
 
-def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, home) -> Encoded:
-    """GLOBAL_POSITION_INT: lat/lon 1e-7 deg, alt/relative_alt mm, velocity cm/s, hdg cdeg."""
-    lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
+def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, origin, home_down_m=0.0) -> Encoded:
+    """GLOBAL_POSITION_INT: lat/lon 1e-7 deg, alt/relative_alt (above home) mm, velocity cm/s,
+    hdg cdeg; origin is the geodetic position of the local NED origin."""
+    lat, lon, alt = geodetic_from_ned(p_ned_m, *origin)
     return _encoded(
         mavlink.MAVLink_global_position_int_message, time_boot_ms(t_s), degrees_e7(lat),
-        degrees_e7(lon), int(round(alt * 1000)), int(round(-p_ned_m[2] * 1000)),
+        degrees_e7(lon), int(round(alt * 1000)), int(round((home_down_m - p_ned_m[2]) * 1000)),
         *(int(round(v * 100)) for v in v_ned_m_s), heading_cdeg(yaw_rad),
     )
 
 
-def gps_raw_int(t_s, p_ned_m, v_ned_m_s, home, satellites=10) -> Encoded:
-    """GPS_RAW_INT with a 3D fix: lat/lon 1e-7 deg, alt mm, speeds cm/s, cog cdeg."""
-    lat, lon, alt = geodetic_from_ned(p_ned_m, *home)
+def gps_raw_int(t_s, p_ned_m, v_ned_m_s, origin, satellites=10, fix_type=3) -> Encoded:
+    """GPS_RAW_INT: fix type (3: 3D), lat/lon 1e-7 deg, alt mm, speeds cm/s, cog cdeg."""
+    lat, lon, alt = geodetic_from_ned(p_ned_m, *origin)
     ground_speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
     cog = heading_cdeg(math.atan2(v_ned_m_s[1], v_ned_m_s[0])) if ground_speed > 0.1 else 0
     return _encoded_fields(
         mavlink.MAVLink_gps_raw_int_message,
-        time_usec(t_s), 3, degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
+        time_usec(t_s), fix_type, degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
         80, 120, int(round(ground_speed * 100)), cog, satellites,
         int(round(alt * 1000)), 500, 800, 100, 0, 0,
     )
 
 
-def home_position(home, q_wxyz=(1.0, 0.0, 0.0, 0.0), t_s=0.0):
-    """HOME_POSITION at the local NED origin (the world's origin on the ground)."""
-    lat, lon, alt = home
+def home_position(origin, home_ned_m=(0.0, 0.0, 0.0), q_wxyz=(1.0, 0.0, 0.0, 0.0), t_s=0.0):
+    """HOME_POSITION: the home point, local NED (m) and geodetic about the origin's geodetic
+    position (the world's origin on the ground, where home is until DO_SET_HOME moves it)."""
+    lat, lon, alt = geodetic_from_ned(home_ned_m, *origin)
     return mavlink.MAVLink_home_position_message(
-        degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)), 0.0, 0.0, 0.0,
+        degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)), *(float(v) for v in home_ned_m),
         [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, time_usec(t_s),
     )
 

@@ -13,9 +13,14 @@ World file (docs/design.md §5), JSON with ``"format": "mpcgps-world/1"``::
      "walls": [{"from_ne_m": [0.0, 2.6], "to_ne_m": [40.0, 2.6],
                 "height_m": 4.0, "thickness_m": 0.2}],
      "ceiling_m": 4.0,                                      optional, absent: no ceiling
+     "fly_over_obstacles": false,                           optional, default false
      "generator": {"name": "forest", "seed": 3},            optional, see below
      "start": {"north_m": 0.0, "east_m": 0.0, "down_m": -1.5, "yaw_deg": 0.0},
      "task": {"velocity_ned_m_s": [1.5, 0.0, 0.0], "altitude_m": 1.5, "d_safe_m": 0.7}}
+
+``fly_over_obstacles`` false is the paper's rule for its task worlds (docs/design.md §2): climbing
+above the tallest obstacle is a crash. A world for general flight sets it true; the ``empty``
+world has no obstacles at all, so nothing limits its altitude.
 
 The unbounded forest cannot be listed, so its file stores the generator instead:
 ``"generator": {"name": "forest", "seed": S}`` adds the seeded forest of ``forest_tile`` to the
@@ -42,7 +47,7 @@ from flightstack.core.geometry import signed_distance
 
 WORLD_FORMAT = "mpcgps-world/1"
 """Value of the ``format`` key of every world file."""
-WORLD_NAMES = ("cylinder", "hallway", "forest", "winding-hallway")
+WORLD_NAMES = ("cylinder", "hallway", "forest", "winding-hallway", "empty")
 """Built-in generators accepted by ``make_world``."""
 
 TASK_SPEED_M_S = 1.5
@@ -147,6 +152,8 @@ class World:
     """Seed the world was generated with; None for fixed worlds."""
     forest_seed: int | None = None
     """Seed of the unbounded forest added to the listed obstacles; None for a finite world."""
+    fly_over_obstacles: bool = False
+    """Whether flight above the obstacles is allowed (False: the paper's rule, a crash)."""
     _memo: _Memo = field(default_factory=_Memo, init=False, repr=False)
     """Forest tiles and the last obstacles_near answer; not part of the world's value."""
 
@@ -155,15 +162,18 @@ class World:
         object.__setattr__(self, "walls", _obstacle_array(self.walls, 6, "walls"))
 
     @property
-    def max_obstacle_height_m(self) -> float:
+    def crash_altitude_m(self) -> float:
         """Altitude above which flight counts as a crash (docs/design.md §2: no flying over
-        obstacles).
+        obstacles in the paper's worlds).
 
-        The ceiling altitude when there is a ceiling, else the tallest obstacle, including the
-        forest's trees; np.inf for an empty world without ceiling (nothing to fly over).
+        The ceiling altitude when there is a ceiling; else, unless the world lets the vehicle
+        fly over its obstacles, the tallest obstacle, including the forest's trees; np.inf
+        when nothing limits the altitude.
         """
         if self.ceiling_m < np.inf:
             return self.ceiling_m
+        if self.fly_over_obstacles:
+            return np.inf
         heights = [*self.cylinders[:, 3], *self.walls[:, 4]]
         if self.forest_seed is not None:
             heights.append(OBSTACLE_HEIGHT_M)
@@ -369,6 +379,13 @@ class _Fields:
             self.fail(self.at(key), f"must be a string, got {_json_type(value)}")
         return value
 
+    def boolean(self, key: str) -> bool:
+        """true or false."""
+        value = self.value[key]
+        if not isinstance(value, bool):
+            self.fail(self.at(key), f"must be true or false, got {_json_type(value)}")
+        return value
+
     def seed(self, key: str) -> int:
         """A non-negative integer."""
         value = self.value[key]
@@ -424,7 +441,7 @@ def world_from_dict(d: object, source: str = "<dict>", default_name: str = "worl
     Raises WorldError naming the field, also when the start lies inside an obstacle.
     """
     f = _Fields(d, source, "", ("format", "cylinders", "walls", "start", "task"),
-                ("name", "seed", "ceiling_m", "generator"))
+                ("name", "seed", "ceiling_m", "generator", "fly_over_obstacles"))
     if f.value["format"] != WORLD_FORMAT:
         f.fail("format", f"must be {WORLD_FORMAT!r}, got {f.value['format']!r}")
     cylinders = [_read_cylinder(c, source, f"cylinders[{i}]")
@@ -451,6 +468,8 @@ def world_from_dict(d: object, source: str = "<dict>", default_name: str = "worl
         task=task,
         seed=f.seed("seed") if f.has("seed") else forest_seed,
         forest_seed=forest_seed,
+        fly_over_obstacles=f.boolean("fly_over_obstacles") if f.has("fly_over_obstacles")
+        else False,
     )
     start_ned_m = np.array([start.north_m, start.east_m, start.down_m])
     near_cylinders, near_walls = world.obstacles_near(start.north_m, start.east_m, 0.0)
@@ -468,6 +487,8 @@ def world_to_dict(world: World) -> dict:
         d["generator"] = {"name": "forest", "seed": world.forest_seed}
     if world.ceiling_m < np.inf:
         d["ceiling_m"] = float(world.ceiling_m)
+    if world.fly_over_obstacles:
+        d["fly_over_obstacles"] = True
     d["start"] = {"north_m": world.start.north_m, "east_m": world.start.east_m,
                   "down_m": world.start.down_m, "yaw_deg": world.start.yaw_deg}
     d["task"] = {"velocity_ned_m_s": [float(v) for v in world.task.velocity_ned_m_s],
@@ -547,11 +568,19 @@ def _winding_hallway_world(seed: int) -> World:
                  _straight_task(), seed=seed)
 
 
+def _empty_world(seed: int) -> World:
+    """Ground only, no ceiling and nothing to hit: general flight at any altitude; seed unused."""
+    del seed
+    return World("empty", np.empty((0, 4)), np.empty((0, 6)), np.inf, _origin_start(),
+                 _straight_task(), fly_over_obstacles=True)
+
+
 _GENERATORS = {
     "cylinder": _cylinder_world,
     "hallway": _hallway_world,
     "forest": _forest_world,
     "winding-hallway": _winding_hallway_world,
+    "empty": _empty_world,
 }
 
 

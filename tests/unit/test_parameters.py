@@ -68,9 +68,10 @@ def test_set_and_get(table):
 
 
 def test_range_refusal_names_the_range(table):
-    reason = table.set("MIS_TAKEOFF_ALT", 10.0)
-    assert reason == "MIS_TAKEOFF_ALT must be in [0.5, 3.5], got 10"
-    assert table["MIS_TAKEOFF_ALT"] == 2.5  # unchanged
+    assert table.set("MIS_TAKEOFF_ALT", 10.0) == ""  # PX4's range is [0, 80] m
+    reason = table.set("MIS_TAKEOFF_ALT", 81.0)
+    assert reason == "MIS_TAKEOFF_ALT must be in [0, 80], got 81"
+    assert table["MIS_TAKEOFF_ALT"] == 10.0  # unchanged
     assert "must be in [0, 60]" in table.set("COM_OF_LOSS_T", -0.1)
 
 

@@ -61,7 +61,7 @@ def test_cylinder_world_is_the_papers_task():
     assert world.task.velocity_ned_m_s == (1.5, 0.0, 0.0)
     assert (world.task.altitude_m, world.task.d_safe_m) == (1.5, 0.7)
     assert world.ceiling_m == np.inf
-    assert world.max_obstacle_height_m == 4.0
+    assert world.crash_altitude_m == 4.0
     assert range_along(world, [0.0, 0.0, -1.5], [1.0, 0.0, 0.0]) == pytest.approx(4.5)
 
 
@@ -73,7 +73,7 @@ def test_round_trip_through_a_file(tmp_path, name):
     assert world_to_dict(loaded) == world_to_dict(world)
     np.testing.assert_array_equal(loaded.walls, world.walls)
     assert loaded.name == name
-    assert loaded.max_obstacle_height_m == world.max_obstacle_height_m
+    assert loaded.crash_altitude_m == world.crash_altitude_m
     a, _ = world.obstacles_near(30.0, 5.0, 8.0)
     b, _ = loaded.obstacles_near(30.0, 5.0, 8.0)
     np.testing.assert_array_equal(within(a, 30.0, 5.0, 8.0), within(b, 30.0, 5.0, 8.0))
@@ -92,7 +92,7 @@ def test_dict_without_optional_keys():
     del d["ceiling_m"]
     world = world_from_dict(d, default_name="plain")
     assert world.ceiling_m == np.inf and world.name == "plain" and world.seed is None
-    assert world.max_obstacle_height_m == 4.0
+    assert world.crash_altitude_m == 4.0
 
 
 def set_at(d, path, value):
@@ -179,7 +179,7 @@ def test_hallway_is_five_metres_wide_four_high_and_closed_behind():
     assert range_along(world, at, [0.0, 0.0, -1.0]) == pytest.approx(2.5)  # ceiling at 4 m
     assert range_along(world, [0.0, 0.0, -1.5], [-1.0, 0.0, 0.0]) == pytest.approx(1.5)
     assert range_along(world, [0.0, 0.0, -1.5], [1.0, 0.0, 0.0]) == np.inf  # open ahead
-    assert world.max_obstacle_height_m == 4.0
+    assert world.crash_altitude_m == 4.0
 
 
 def test_forest_is_the_same_whatever_order_it_is_visited_in():
@@ -201,7 +201,7 @@ def test_forest_trees_and_clear_start():
     near_start, _ = world.obstacles_near(0.0, 0.0, 8.0)
     assert len(near_start) > 0 and np.all(near_start[:, 2:] == [0.5, 4.0])
     assert np.min(np.hypot(near_start[:, 0], near_start[:, 1]) - near_start[:, 2]) >= 3.0
-    assert world.max_obstacle_height_m == 4.0
+    assert world.crash_altitude_m == 4.0
 
 
 def test_obstacles_near_reuses_its_last_answer_nearby():
@@ -254,7 +254,7 @@ def test_winding_hallway_turns_length_and_continuous_walls(seed):
     assert np.max(np.abs(turns_deg)) > 20.0  # the turns are random, not all tiny
     assert headings_deg[0] == 0.0 and np.all(np.abs(headings_deg) <= 60.0 + 1e-9)
     world = make_world("winding-hallway", seed)
-    assert world.ceiling_m == 4.0 and world.max_obstacle_height_m == 4.0
+    assert world.ceiling_m == 4.0 and world.crash_altitude_m == 4.0
     np.testing.assert_array_equal(world.walls, make_world("winding-hallway", seed).walls)
     # The centreline is 2.5 m from the walls everywhere: 5 m clear, never folding back.
     free = walls_only_distance(world, densify(centreline[1:], 0.5))

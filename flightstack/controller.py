@@ -103,6 +103,10 @@ class CascadedController:
         self._inertia = np.array(nominal.inertia_kg_m2)
         self._mix_inverse = np.linalg.inv(_allocation_matrix(nominal))
         self._full_thrust_n = 4.0 * nominal.thrust_coefficient * nominal.max_speed_rad_s ** 2
+        # Rotor drag at hover decelerates as lambda_1 sum|w| / m per m/s (paper §III-A): the
+        # velocity loop feeds it forward, as it has no integrator.
+        self._drag_per_m_s = (nominal.rotor_drag_coefficient * 4.0 * nominal.hover_speed_rad_s
+                              / nominal.mass_kg)
 
     def rotor_speeds(self, x: np.ndarray, sp: Setpoint) -> np.ndarray:
         """Rotor speeds (rad/s) that steer x (13,) toward the setpoint, by Setpoint's NaN rules."""
@@ -126,7 +130,11 @@ class CascadedController:
         for i in range(3):
             a_ff = float(sp.a_ned_m_s2[i])
             a_ff = 0.0 if math.isnan(a_ff) else a_ff
-            a_sp[i] = a_ff if math.isnan(v_sp[i]) else gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff
+            if math.isnan(v_sp[i]):
+                a_sp[i] = a_ff
+            else:
+                drag = self._drag_per_m_s * v_sp[i] if i < 2 else 0.0
+                a_sp[i] = gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff + drag
         return self.rotor_speeds_for_acceleration(x[6:10], x[10:13], a_sp, sp.yaw_rad,
                                                   sp.yaw_rate_rad_s)
 

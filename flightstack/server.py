@@ -95,6 +95,8 @@ class SitlConfig:
     """Stop after this many control steps (None: run until signalled)."""
     spin_s: float = 0.002
     """Lockstep only: poll this long without sleeping before blocking (0 always blocks)."""
+    params: tuple[tuple[str, float], ...] = ()
+    """Parameters set at boot (name, value), after the defaults."""
 
     def ports(self) -> dict[str, int]:
         """Local and remote ports of both links."""
@@ -143,8 +145,12 @@ class SitlServer:
         refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
         if refused:
             raise ConfigError(f"--sensor-noise: {refused}")
+        for name, value in config.params:
+            refused = self.params.set(name, value)
+            if refused:
+                raise ConfigError(f"--param {name}={value:g}: {refused}")
         self.autopilot = Autopilot(nominal, self.params)
-        self.sensors = Sensors(np.random.default_rng(config.seed), self._noise(),
+        self.sensors = Sensors(np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(),
                                config.home[2])
         self.rejects = RejectLog()
         self.t_s = 0.0

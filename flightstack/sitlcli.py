@@ -42,8 +42,25 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
     p.add_argument("--spin-us", type=float, default=2000.0,
                    help="lockstep: poll this long before sleeping (0 = always sleep)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter at boot, as PX4's `param set` (repeatable), "
+                        "e.g. SYS_FAILURE_EN=1")
     p.add_argument("-v", "--verbose", action="store_true", help="log every link event")
     return p
+
+
+def boot_params(pairs: list[str]) -> tuple[tuple[str, float], ...]:
+    """NAME=VALUE strings -> (name, value) pairs; ConfigError names a malformed one."""
+    out = []
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        try:
+            out.append((name.strip(), float(value)))
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ConfigError(f"--param {pair!r}: expected NAME=VALUE with a number")
+    return tuple(out)
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
@@ -58,6 +75,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         api_remote_port=args.api_remote_port,
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
+        params=boot_params(args.param),
     )
 
 

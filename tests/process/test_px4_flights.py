@@ -1,0 +1,255 @@
+"""What a PX4 SITL user's MAVSDK script does beyond takeoff and land, against the real vehicle
+process in the ``empty`` world (issue H; docs/design.md §2).
+
+Each test starts ``python -m flightstack --world empty`` on free loopback ports at 3x real time,
+connects MAVSDK-Python's bundled ``mavsdk_server`` to the API link, flies as a user would and
+asserts where the vehicle went from its own telemetry (LOCAL_POSITION_NED through MAVSDK's
+``position_velocity_ned``), within the tolerances stated at each check.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+from mavsdk_grpc.action import ActionError, OrbitYawBehavior
+from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
+from mavsdk_grpc.offboard import (
+    Attitude,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
+from mavsdk_grpc.telemetry import FlightMode
+
+from flightstack.core import codec
+from tests.mavsdk_harness import (
+    HOME_ALT_M,
+    HOME_LAT_DEG,
+    HOME_LON_DEG,
+    first,
+    mavsdk_drone,
+    samples_for,
+    vehicle_up,
+)
+from tests.vehicle_process import running_vehicle
+
+SPEED = "3"
+"""Real-time factor of the vehicle in these tests."""
+HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
+
+
+def ned(sample) -> np.ndarray:
+    """North, east, down (m) of an MAVSDK PositionVelocityNed sample."""
+    p = sample.position
+    return np.array([p.north_m, p.east_m, p.down_m])
+
+
+def velocity(sample) -> np.ndarray:
+    """North, east, down velocity (m/s) of an MAVSDK PositionVelocityNed sample."""
+    v = sample.velocity
+    return np.array([v.north_m_s, v.east_m_s, v.down_m_s])
+
+
+async def reach(drone, target_ned_m, tolerance_m: float, timeout_s: float, what: str):
+    """The first position sample within tolerance_m of target_ned_m (else AssertionError)."""
+    target = np.asarray(target_ned_m, dtype=float)
+    return await first(drone.telemetry.position_velocity_ned(), timeout_s, what,
+                       lambda s: np.linalg.norm(ned(s) - target) < tolerance_m)
+
+
+async def take_off(drone, altitude_m: float) -> None:
+    """Arm, take off to altitude_m and wait for HOLD there."""
+    tel, action = drone.telemetry, drone.action
+    await first(tel.health(), 15.0, "armable", lambda h: h.is_armable)
+    await asyncio.wait_for(action.set_takeoff_altitude(altitude_m), 5.0)
+    await asyncio.wait_for(action.arm(), 5.0)
+    await asyncio.wait_for(action.takeoff(), 5.0)
+    await first(tel.position(), 30.0, f"climb to {altitude_m} m",
+                lambda p: p.relative_altitude_m > altitude_m - 0.3)
+    await first(tel.flight_mode(), 10.0, "HOLD after takeoff", lambda m: m == FlightMode.HOLD)
+
+
+def fly(tmp_path, session, timeout_s: float = 240.0, *extra: str) -> None:
+    """Run an async MAVSDK session against a fresh vehicle in the empty world."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", SPEED, *extra) as vehicle:
+        vehicle_up(vehicle)
+
+        async def main():
+            async with mavsdk_drone(vehicle, tmp_path / "mavsdk_server.log") as drone:
+                await session(drone)
+
+        asyncio.run(asyncio.wait_for(main(), timeout_s))
+        assert vehicle.alive()
+
+
+async def offboard_session(drone) -> None:
+    tel, off = drone.telemetry, drone.offboard
+    await take_off(drone, 5.0)
+
+    # Position NED with a heading: to (8, -4) at 6 m, facing east.
+    await off.set_position_ned(PositionNedYaw(0.0, 0.0, -5.0, 0.0))
+    await asyncio.wait_for(off.start(), 5.0)
+    await first(tel.flight_mode(), 5.0, "OFFBOARD", lambda m: m == FlightMode.OFFBOARD)
+    await off.set_position_ned(PositionNedYaw(8.0, -4.0, -6.0, 90.0))
+    await reach(drone, (8.0, -4.0, -6.0), 0.3, 30.0, "offboard position (8, -4, -6)")
+    await first(tel.heading(), 10.0, "heading east", lambda h: abs(h.heading_deg - 90.0) < 5.0)
+
+    # Velocity NED: 2 m/s east, holding the heading.
+    start = ned(await first(tel.position_velocity_ned(), 5.0, "position"))
+    await off.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
+    moving = await first(tel.position_velocity_ned(), 15.0, "2 m/s east",
+                         lambda s: abs(velocity(s)[1] - 2.0) < 0.2
+                         and abs(velocity(s)[0]) < 0.2)
+    assert ned(moving)[1] > start[1], "did not move east"
+
+    # Velocity body: 1.5 m/s forward while facing east is 1.5 m/s east.
+    await off.set_velocity_body(VelocityBodyYawspeed(1.5, 0.0, 0.0, 0.0))
+    await first(tel.position_velocity_ned(), 15.0, "1.5 m/s forward = east",
+                lambda s: abs(velocity(s)[1] - 1.5) < 0.2 and abs(velocity(s)[0]) < 0.2)
+
+    # Position and velocity together: back to (0, 0) at 5 m, facing north.
+    await off.set_position_velocity_ned(PositionNedYaw(0.0, 0.0, -5.0, 0.0),
+                                        VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    await reach(drone, (0.0, 0.0, -5.0), 0.3, 40.0, "offboard position+velocity (0, 0, -5)")
+    await first(tel.heading(), 10.0, "heading north",
+                lambda h: min(h.heading_deg, 360.0 - h.heading_deg) < 5.0)
+
+    # Attitude: 10 degrees of right roll at about hover thrust accelerates east.
+    before = await first(tel.position_velocity_ned(), 5.0, "position before the roll")
+    await off.set_attitude(Attitude(10.0, 0.0, 0.0, 0.53))
+    rolled = await first(tel.position_velocity_ned(), 10.0, "east from a right roll",
+                         lambda s: velocity(s)[1] > 1.0)
+    assert ned(rolled)[1] > ned(before)[1] + 0.3, "the roll did not move the vehicle east"
+    await off.set_position_ned(PositionNedYaw(0.0, 0.0, -5.0, 0.0))
+    await reach(drone, (0.0, 0.0, -5.0), 0.5, 40.0, "back at (0, 0, -5) after the roll")
+
+    await asyncio.wait_for(off.stop(), 5.0)
+    await first(tel.flight_mode(), 5.0, "HOLD after offboard", lambda m: m == FlightMode.HOLD)
+
+
+def test_mavsdk_offboard_position_velocity_body_and_attitude(tmp_path):
+    """Offboard position NED, velocity NED, velocity body, position+velocity and attitude each
+    move the vehicle where they say (positions within 0.3 m, speeds within 0.2 m/s)."""
+    fly(tmp_path, offboard_session)
+
+
+async def goto_orbit_return_session(drone) -> None:
+    tel, action = drone.telemetry, drone.action
+    await take_off(drone, 5.0)
+
+    lat, lon, alt = codec.geodetic_from_ned((15.0, 10.0, -8.0), *HOME)
+    await asyncio.wait_for(action.goto_location(lat, lon, alt, 0.0), 5.0)
+    await reach(drone, (15.0, 10.0, -8.0), 0.5, 40.0, "goto (15, 10) at 8 m")
+
+    centre = (15.0, 15.0)
+    lat, lon, _ = codec.geodetic_from_ned((*centre, -8.0), *HOME)
+    await asyncio.wait_for(action.do_orbit(5.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
+                                           lat, lon, alt), 5.0)
+    circling = await samples_for(tel.position_velocity_ned(), 6.0)  # ~18 s simulated
+    assert len(circling) > 20
+    radii = [math.hypot(s.position.north_m - centre[0], s.position.east_m - centre[1])
+             for s in circling[5:]]
+    assert all(abs(r - 5.0) < 0.6 for r in radii), f"radius {min(radii):.2f}..{max(radii):.2f}"
+    angles = np.unwrap([math.atan2(s.position.east_m - centre[1], s.position.north_m - centre[0])
+                        for s in circling])
+    assert angles[-1] - angles[0] > math.radians(180.0), "orbited less than half a turn"
+
+    await asyncio.wait_for(action.set_return_to_launch_altitude(12.0), 5.0)
+    await asyncio.wait_for(action.return_to_launch(), 5.0)
+    await first(tel.flight_mode(), 5.0, "RETURN_TO_LAUNCH",
+                lambda m: m == FlightMode.RETURN_TO_LAUNCH)
+    await first(tel.position(), 20.0, "climb to the return altitude",
+                lambda p: p.relative_altitude_m > 11.5)
+    await first(tel.in_air(), 60.0, "landed", lambda in_air: not in_air)
+    await first(tel.armed(), 15.0, "disarmed after the return", lambda armed: not armed)
+    landed = ned(await first(tel.position_velocity_ned(), 5.0, "position after the return"))
+    assert math.hypot(landed[0], landed[1]) < 0.5 and landed[2] > -0.2, landed
+
+
+def test_mavsdk_goto_orbit_and_return_to_launch(tmp_path):
+    """goto_location reaches its point (0.5 m); do_orbit circles at its radius (±0.6 m) more
+    than half a turn; return_to_launch climbs to the RTL altitude, lands at home (0.5 m) and
+    disarms."""
+    fly(tmp_path, goto_orbit_return_session)
+
+
+async def manual_session(drone) -> None:
+    tel, manual = drone.telemetry, drone.manual_control
+    sticks = [0.0, 0.0, 0.5, 0.0]  # pitch, roll, throttle, yaw: centred
+
+    async def stream():
+        while True:
+            await manual.set_manual_control_input(*sticks)
+            await asyncio.sleep(0.05)
+
+    streamer = asyncio.create_task(stream())
+    try:
+        await take_off(drone, 5.0)
+        await asyncio.wait_for(manual.start_position_control(), 5.0)
+        await first(tel.flight_mode(), 5.0, "POSCTL", lambda m: m == FlightMode.POSCTL)
+        start = ned(await first(tel.position_velocity_ned(), 5.0, "position"))
+        sticks[0] = 0.5  # half forward: 5 m/s north (MPC_VEL_MANUAL 10 m/s)
+        await first(tel.position_velocity_ned(), 10.0, "north at half stick",
+                    lambda s: ned(s)[0] > start[0] + 5.0 and velocity(s)[0] > 3.0)
+        sticks[0] = 0.0
+        held = await first(tel.position_velocity_ned(), 10.0, "stopped with sticks centred",
+                           lambda s: np.linalg.norm(velocity(s)) < 0.2)
+        await asyncio.sleep(1.0)
+        still = ned(await first(tel.position_velocity_ned(), 5.0, "position held"))
+        assert np.linalg.norm(still - ned(held)) < 0.5, (still, ned(held))
+        assert abs(still[2] - start[2]) < 0.5, "altitude not held"
+        sticks[2] = 0.8  # throttle up: climb
+        await first(tel.position(), 10.0, "climb on throttle",
+                    lambda p: p.relative_altitude_m > 7.0)
+        sticks[2] = 0.5
+    finally:
+        streamer.cancel()
+    await first(tel.flight_mode(), 10.0, "RTL when the sticks stop",
+                lambda m: m == FlightMode.RETURN_TO_LAUNCH)
+
+
+def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
+    """POSCTL from MANUAL_CONTROL: half stick flies north, centred sticks hold the position
+    (0.5 m), throttle climbs; losing the sticks starts the return."""
+    fly(tmp_path, manual_session)
+
+
+async def motor_failure_session(drone) -> None:
+    await take_off(drone, 6.0)
+    await asyncio.wait_for(drone.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1),
+                           5.0)
+    await first(drone.telemetry.position(), 15.0, "falls with motor 1 off",
+                lambda p: p.relative_altitude_m < 1.0)
+
+
+def test_mavsdk_motor_failure_injection(tmp_path):
+    """With SYS_FAILURE_EN=1 set at boot (``--param``), motor 1 off brings a hovering
+    quadrotor down from 6 m to below 1 m."""
+    fly(tmp_path, motor_failure_session, 120.0, "--param", "SYS_FAILURE_EN=1")
+
+
+async def refusals_session(drone) -> None:
+    lat, lon, alt = codec.geodetic_from_ned((5.0, 0.0, -5.0), *HOME)
+    try:
+        await asyncio.wait_for(drone.action.goto_location(lat, lon, alt, 0.0), 5.0)
+    except ActionError as exc:
+        assert "DENIED" in str(exc).upper() or "REJECTED" in str(exc).upper(), str(exc)
+    else:
+        raise AssertionError("goto accepted on the ground")
+    try:
+        await asyncio.wait_for(drone.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1),
+                               5.0)
+    except FailureError as exc:  # MAVSDK's own check of SYS_FAILURE_EN, or the vehicle's
+        assert str(exc).startswith(("DISABLED", "DENIED")), str(exc)
+    else:
+        raise AssertionError("failure injected although SYS_FAILURE_EN is 0")
+    position = await first(drone.telemetry.position(), 5.0, "position")
+    assert abs(position.relative_altitude_m) < 0.2, "the vehicle moved"
+
+
+def test_mavsdk_refusals_on_the_ground(tmp_path):
+    """goto while landed is refused (not flying), and failure injection while SYS_FAILURE_EN
+    is 0, as PX4 refuses both; the vehicle stays on the ground."""
+    fly(tmp_path, refusals_session, 60.0)

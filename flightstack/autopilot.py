@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightstack import modes
+from flightstack import fence, modes
 from flightstack.controller import AttitudeSetpoint, CascadedController, Setpoint
-from flightstack.core.codec import rotor_speed_from_command
+from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.quaternion import quat_to_euler
 from flightstack.manual import (
@@ -29,8 +29,10 @@ from flightstack.manual import (
     attitude_from_sticks,
     rates_from_sticks,
 )
+from flightstack.mission import FENCE, MISSION, RALLY, Plans
 from flightstack.navigator import LAND as RETURN_LANDING
-from flightstack.navigator import Orbit, Return
+from flightstack.navigator import MISSION_TAKEOFF, MissionFlight, Orbit, Return, legs_from_items
+from flightstack.offboard import local_from_global
 from flightstack.parameters import ParameterTable
 
 log = logging.getLogger(__name__)
@@ -45,7 +47,8 @@ CRASH_ALTITUDE_MARGIN_M = 0.3
 """Takeoff and return altitudes stay this far below a world's crash altitude."""
 MOTORS, TRAJECTORY, ATTITUDE = "motors", "trajectory", "attitude"
 """The kinds of offboard signal."""
-POSITION_MODES = frozenset((modes.TAKEOFF, modes.LOITER, modes.RTL, modes.ORBIT, modes.POSCTL))
+POSITION_MODES = frozenset((modes.TAKEOFF, modes.LOITER, modes.RTL, modes.ORBIT, modes.POSCTL,
+                            modes.MISSION))
 """Modes that need a position estimate (GPS): lost, they fall back to LAND."""
 FAILURE_UNIT_GPS = 4
 """MAVLink FAILURE_UNIT_SENSOR_GPS."""
@@ -59,10 +62,12 @@ FAILURE_TYPE_OFF = 1
 
 @dataclass
 class Events:
-    """Messages the autopilot wants the links to announce (STATUSTEXT severity, text)."""
+    """What the autopilot wants the links to announce: STATUSTEXTs and other messages."""
 
     texts: list[tuple[int, str]] = field(default_factory=list)
     """Queued (severity, text) pairs."""
+    messages: list = field(default_factory=list)
+    """Queued pymavlink messages for both links (MISSION_ITEM_REACHED, MISSION_CURRENT)."""
 
     def say(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT and log it."""
@@ -83,9 +88,15 @@ class Failures:
 class Autopilot:
     """Mode logic and rotor targets for one vehicle."""
 
-    def __init__(self, nominal: QuadrotorParams, params: ParameterTable):
+    def __init__(self, nominal: QuadrotorParams, params: ParameterTable,
+                 origin: tuple[float, float, float]):
         self.nominal = nominal
         self.params = params
+        self.origin = origin  # geodetic position of the local NED origin
+        self.plans = Plans()
+        self.fence_areas: tuple[fence.Area, ...] = ()
+        self.fence_breach = ""  # why the vehicle is outside the fence ('' inside)
+        self.mission_state = mavlink.MISSION_STATE_NO_MISSION
         self.controller = CascadedController(nominal)
         self.mode = modes.LOITER
         self.armed = False
@@ -98,7 +109,7 @@ class Autopilot:
         self.sticks = CENTRED
         self.last_sticks_t = -math.inf
         self.stick_flight = StickFlight()
-        self.flight: Return | Orbit | None = None  # the navigator's flight of RTL or ORBIT
+        self.flight: Return | Orbit | MissionFlight | None = None  # RTL, ORBIT or MISSION
         self.home_ned_m = np.zeros(3)
         self.cruise_m_s = math.nan  # speed of goto and return (DO_CHANGE_SPEED; NaN: default)
         self.motor_test: tuple[int, float, float] | None = None  # motor, rad/s, until t
@@ -175,9 +186,11 @@ class Autopilot:
     def request_mode(self, mode: tuple[int, int], t_s: float, vehicle) -> str:
         """DO_SET_MODE / SET_MODE to a PX4 (main, sub) mode."""
         name = modes.MODE_NAMES.get(mode)
-        if name is None or mode in (modes.MISSION, modes.ORBIT):
+        if name is None or mode == modes.ORBIT:
             hint = " (use DO_ORBIT)" if mode == modes.ORBIT else ""
             return f"Mode {name or mode} not supported{hint}"
+        if mode == modes.MISSION and not self.plans.items[MISSION]:
+            return "Switching to AUTO.MISSION denied: no mission uploaded"
         if mode == modes.OFFBOARD and not self.stream_present(t_s):
             return "Switching to OFFBOARD denied: no offboard signal"
         if mode in modes.STICK_MODES and not self.sticks_present(t_s):
@@ -188,8 +201,62 @@ class Autopilot:
             return self.request_takeoff(self.params["MIS_TAKEOFF_ALT"], vehicle)
         if mode == modes.RTL:
             return self.request_return(vehicle)
+        if mode == modes.MISSION:
+            self._start_mission(vehicle)
+            return ""
         self._enter(mode, vehicle.x)
         return ""
+
+    def set_current_item(self, seq: int, vehicle) -> str:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: the mission item to fly next."""
+        items = self.plans.items[MISSION]
+        if not 0 <= seq < len(items):
+            return f"Mission item {seq} does not exist ({len(items)} items)"
+        self.plans.current = seq
+        if self.mode == modes.MISSION:
+            self._start_mission(vehicle)
+        self._announce_current()
+        return ""
+
+    def plans_changed(self, kind: int, vehicle) -> None:
+        """A plan was uploaded or cleared: re-read the fence; a new mission starts over."""
+        if kind == FENCE:
+            self.fence_areas = fence.areas_from_items(self.plans.items[FENCE], self.origin)
+            self.fence_breach = ""
+        elif kind == MISSION:
+            self.mission_state = (mavlink.MISSION_STATE_NOT_STARTED if self.plans.items[MISSION]
+                                  else mavlink.MISSION_STATE_NO_MISSION)
+            if self.mode == modes.MISSION:
+                self.flight = None
+                self._enter(modes.LOITER, vehicle.x)
+            self._announce_current()
+
+    def _start_mission(self, vehicle) -> None:
+        """Fly the mission from its current item (climbing first when on the ground)."""
+        legs = legs_from_items(self.plans.items[MISSION], self.origin, self._home_amsl_m(),
+                               self.params["NAV_ACC_RAD"])
+        on_ground = not vehicle.airborne
+        first = legs[self.plans.current] if self.plans.current < len(legs) else None
+        self.flight = MissionFlight(
+            legs, self.plans.current, self._cruise(), self.params["MIS_TAKEOFF_ALT"],
+            climbing=on_ground and (first is None or first.command != MISSION_TAKEOFF))
+        self.mission_state = mavlink.MISSION_STATE_ACTIVE
+        self._enter(modes.MISSION, vehicle.x)
+        self._announce_current()
+
+    def _announce_current(self) -> None:
+        """MISSION_CURRENT now (as well as at its stream rate)."""
+        self.events.messages.append(self.mission_current())
+
+    def mission_current(self):
+        """MISSION_CURRENT: the next item, the count, the mission's state and mode."""
+        in_mission = 1 if self.mode == modes.MISSION else 2
+        return mavlink.MAVLink_mission_current_message(
+            self.plans.current, len(self.plans.items[MISSION]), self.mission_state, in_mission)
+
+    def _home_amsl_m(self) -> float:
+        """Altitude of home above mean sea level."""
+        return self.origin[2] - float(self.home_ned_m[2])
 
     def request_takeoff(self, altitude_m: float, vehicle) -> str:
         """MAV_CMD_NAV_TAKEOFF to an altitude above the ground (NaN: MIS_TAKEOFF_ALT)."""
@@ -217,7 +284,7 @@ class Autopilot:
         if self.failures.gps_off:
             return "Return denied: no position (GPS lost)"
         x = vehicle.x
-        home = self.home_ned_m
+        home = self._return_point(x)
         altitude = float(home[2] - x[2])
         ceiling = float(home[2]) + vehicle.world.crash_altitude_m - CRASH_ALTITUDE_MARGIN_M
         wanted = max(altitude, self.params["RTL_RETURN_ALT"])
@@ -229,6 +296,19 @@ class Autopilot:
                              min(self.params["RTL_DESCEND_ALT"], target), self._cruise())
         self._enter(modes.RTL, x)
         return ""
+
+    def _return_point(self, x: np.ndarray) -> np.ndarray:
+        """Home, or the rally point nearest to the vehicle when one is nearer (on the ground)."""
+        best = self.home_ned_m
+        best_m = math.hypot(x[0] - best[0], x[1] - best[1])
+        for item in self.plans.items[RALLY]:
+            point = local_from_global((*item.lat_lon_deg, math.nan), item.frame, self.origin,
+                                      self._home_amsl_m())
+            point[2] = self.home_ned_m[2]
+            distance = math.hypot(x[0] - point[0], x[1] - point[1])
+            if distance < best_m:
+                best, best_m = point, distance
+        return best
 
     def request_reposition(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
                            vehicle) -> str:
@@ -375,6 +455,30 @@ class Autopilot:
         if self.failures.gps_off and self.mode in POSITION_MODES and self.armed:
             self._enter(modes.LAND, vehicle.x)
             self.events.say(4, "Failsafe: no position (GPS lost), landing")
+            return
+        self._check_fence(vehicle)
+
+    def _check_fence(self, vehicle) -> None:
+        """On entering a breach of the geofence, act as GF_ACTION says (once per breach)."""
+        p = self.params
+        if not (self.fence_areas or p["GF_MAX_HOR_DIST"] > 0 or p["GF_MAX_VER_DIST"] > 0):
+            return
+        x = vehicle.x
+        breach = fence.breached(self.fence_areas, x[0:3], self.home_ned_m, p["GF_MAX_HOR_DIST"],
+                                p["GF_MAX_VER_DIST"])
+        was_inside, self.fence_breach = not self.fence_breach, breach
+        if not (breach and was_inside and self.armed and vehicle.airborne):
+            return
+        action = int(p["GF_ACTION"])
+        self.events.say(2 if action != fence.GF_NONE else 4, f"Geofence breached: {breach}")
+        if action == fence.GF_HOLD:
+            self._enter(modes.LOITER, x)
+        elif action == fence.GF_RETURN and self.request_return(vehicle):
+            self._enter(modes.LAND, x)
+        elif action == fence.GF_LAND:
+            self._enter(modes.LAND, x)
+        elif action == fence.GF_TERMINATE:
+            self.terminate()
 
     def landing_allowed(self) -> bool:
         """Ground contact is a landing unless the motors are flown directly (motor-level
@@ -399,7 +503,7 @@ class Autopilot:
         low = self.nominal.min_speed_rad_s
         if self.flies_motors():
             return self.command_rad_s, low
-        if self.landed and (self.mode == modes.LAND or self._returning_to_ground()):
+        if self.landed and self.landing():
             return np.full(4, low), low
         return self._builtin_speeds(x), low
 
@@ -424,7 +528,7 @@ class Autopilot:
         if mode == modes.ACRO:
             return controller.rotor_speeds_for_attitude(x, rates_from_sticks(
                 self.sticks, math.radians(self.params["MC_ACRO_R_MAX"])))
-        if mode in (modes.RTL, modes.ORBIT):
+        if mode in (modes.RTL, modes.ORBIT, modes.MISSION):
             return controller.rotor_speeds(x, self.flight.setpoint(x, self.limits()))
         return controller.rotor_speeds(x, self.setpoint)
 
@@ -432,8 +536,10 @@ class Autopilot:
         """Motors that produce no thrust (injected failures), in motor order."""
         return self.failures.motors_off
 
-    def after_step(self, t_s: float, x: np.ndarray, on_ground: bool) -> None:
-        """Mode transitions at the end of a control step: takeoff done, landed, auto-disarm."""
+    def after_step(self, t_s: float, vehicle, on_ground: bool) -> None:
+        """Mode transitions at the end of a control step: takeoff done, mission progress,
+        landed, auto-disarm."""
+        x = vehicle.x
         self.landed = on_ground
         if self.motor_test is not None and (self.armed or t_s >= self.motor_test[2]):
             self.motor_test = None
@@ -444,6 +550,8 @@ class Autopilot:
                 target = self.setpoint
                 self._enter(modes.LOITER, x)
                 self.setpoint = target
+        if self.mode == modes.MISSION and self.armed and isinstance(self.flight, MissionFlight):
+            self._mission_progress(t_s, vehicle, on_ground)
         if not (self.armed and on_ground) or self.flies_motors():
             self.landed_since_t = math.inf
             return
@@ -458,13 +566,37 @@ class Autopilot:
         elif t_s - self.landed_since_t >= self.params["COM_DISARM_LAND"]:
             self.disarm("landed")
 
+    def _mission_progress(self, t_s: float, vehicle, on_ground: bool) -> None:
+        """Report reached items, and act on a return item or the mission's end."""
+        x = vehicle.x
+        for event, seq in self.flight.update(t_s, x, on_ground):
+            if event == "reached":
+                self.events.messages.append(mavlink.MAVLink_mission_item_reached_message(seq))
+                self.plans.current = min(seq + 1, len(self.plans.items[MISSION]) - 1)
+                self._announce_current()
+            elif event == "return":
+                self.plans.current = seq
+                self.mission_state = mavlink.MISSION_STATE_COMPLETE
+                self._announce_current()
+                if self.request_return(vehicle):
+                    self._enter(modes.LAND, x)
+            elif event == "done":
+                self.mission_state = mavlink.MISSION_STATE_COMPLETE
+                self.events.say(6, "Mission finished")
+                self._announce_current()
+                if not on_ground:
+                    self._enter(modes.LOITER, x)
+
     def _returning_to_ground(self) -> bool:
         """RTL in its landing phase."""
         return (self.mode == modes.RTL and isinstance(self.flight, Return)
                 and self.flight.phase == RETURN_LANDING)
 
     def landing(self) -> bool:
-        """Descending to land: LAND, or RTL's landing phase (EXTENDED_SYS_STATE LANDING)."""
+        """Descending to land: LAND, RTL's landing phase or a mission's landing (or its end on
+        the ground): EXTENDED_SYS_STATE LANDING, and idle rotors once down."""
+        if self.mode == modes.MISSION and isinstance(self.flight, MissionFlight):
+            return self.flight.landing or (self.flight.leg is None and self.landed)
         return self.mode == modes.LAND or self._returning_to_ground()
 
     def _enter(self, mode: tuple[int, int], x: np.ndarray) -> None:

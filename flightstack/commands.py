@@ -136,6 +136,21 @@ def _request_protocol_version(server, link, p, frame) -> str:
     return server.request_message(link, ProtocolVersionMessage.id)
 
 
+def _mission_start(server, link, p, frame) -> str:
+    ap = server.autopilot
+    if math.isfinite(p[0]) and p[0] > 0:
+        reason = ap.set_current_item(int(p[0]), server.vehicle)
+        if reason:
+            return reason
+    return ap.request_mode(modes.MISSION, server.t_s, server.vehicle)
+
+
+def _set_mission_current(server, link, p, frame) -> str:
+    if not math.isfinite(p[0]):
+        return "DO_SET_MISSION_CURRENT needs an item number"
+    return server.autopilot.set_current_item(int(p[0]), server.vehicle)
+
+
 HANDLERS: dict[int, Callable[..., str]] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: _arm,
     mavlink.MAV_CMD_DO_SET_MODE: _set_mode,
@@ -149,6 +164,8 @@ HANDLERS: dict[int, Callable[..., str]] = {
     mavlink.MAV_CMD_DO_MOTOR_TEST: _motor_test,
     mavlink.MAV_CMD_DO_FLIGHTTERMINATION: _terminate,
     mavlink.MAV_CMD_INJECT_FAILURE: _inject_failure,
+    mavlink.MAV_CMD_MISSION_START: _mission_start,
+    mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     MAV_CMD_RESET: _reset,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: _set_interval,
     mavlink.MAV_CMD_REQUEST_MESSAGE: _request_message,

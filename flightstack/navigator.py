@@ -1,9 +1,10 @@
-"""The automatic flights that move the vehicle somewhere: return to launch and orbit.
+"""The automatic flights that move the vehicle somewhere: return to launch, orbit, missions.
 
 Each gives the position loop a ``Setpoint`` for the present state, as PX4's navigator feeds its
 position controller. RTL follows PX4's multicopter return (docs/design.md §2): climb to the
-return altitude, fly home at cruise speed facing home, descend to RTL_DESCEND_ALT, land. ORBIT
-flies a circle at a tangential speed, facing its centre (DO_ORBIT, yaw behaviour 0).
+return altitude, fly to home (or the nearest rally point) at cruise speed facing it, descend to
+RTL_DESCEND_ALT, land. ORBIT flies a circle at a tangential speed, facing its centre (DO_ORBIT,
+yaw behaviour 0). AUTO.MISSION flies the mission's legs in order.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.controller import Setpoint
+from flightstack.core.codec import mavlink
+from flightstack.mission import Item
+from flightstack.offboard import local_from_global
 
 ARRIVED_M = 0.5
 """Horizontal distance at which a return counts as over home."""
@@ -101,3 +105,162 @@ class Orbit:
                         limits["max_xy_m_s"], limits["max_up_m_s"], limits["max_down_m_s"],
                         v_ned_m_s=np.array([v_ne[0], v_ne[1], math.nan]),
                         a_ned_m_s2=np.array([-centripetal * un, -centripetal * ue, math.nan]))
+
+
+WAYPOINT_ALTITUDE_M = 0.8
+"""Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
+MISSION_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+MISSION_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+MISSION_LAND = mavlink.MAV_CMD_NAV_LAND
+MISSION_LOITER = mavlink.MAV_CMD_NAV_LOITER_TIME
+MISSION_RETURN = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+MISSION_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One mission item as the vehicle flies it, in local NED."""
+
+    seq: int
+    """Index of the item in the mission."""
+    command: int
+    """MAV_CMD of the item."""
+    target_ned_m: np.ndarray
+    """Where it goes (NaN components: where the vehicle is when the leg starts)."""
+    hold_s: float = 0.0
+    """Time to stay once there (NAV_WAYPOINT param1, NAV_LOITER_TIME param1)."""
+    acceptance_m: float = 2.0
+    """Horizontal distance at which the target counts as reached."""
+    yaw_rad: float = math.nan
+    """Heading at the target (NaN: face the direction of travel)."""
+    speed_m_s: float = math.nan
+    """DO_CHANGE_SPEED's speed."""
+
+
+@dataclass
+class MissionFlight:
+    """AUTO.MISSION: the legs in order, each reached before the next one starts.
+
+    From the ground it first climbs to ``takeoff_altitude_m`` (PX4's implicit takeoff).
+    ``update`` says what happened at each step; the autopilot reports it (MISSION_ITEM_REACHED,
+    MISSION_CURRENT) and acts on a return or the end of the mission.
+    """
+
+    legs: tuple[Leg, ...]
+    """The mission."""
+    index: int
+    """Position of the present leg in ``legs``."""
+    cruise_m_s: float
+    """Horizontal speed between waypoints."""
+    takeoff_altitude_m: float
+    """Altitude of the implicit takeoff from the ground."""
+    climbing: bool = False
+    """In the implicit takeoff."""
+    leg_start_ned_m: np.ndarray | None = None
+    """Where the present leg began (for its NaN components and its heading)."""
+    arrived_t_s: float = math.nan
+    """When the present leg's target was reached (holding since)."""
+    landing: bool = False
+    """A NAV_LAND leg has reached its descent."""
+
+    @property
+    def leg(self) -> Leg | None:
+        """The present leg, None after the last."""
+        return self.legs[self.index] if self.index < len(self.legs) else None
+
+    def target(self, x: np.ndarray) -> np.ndarray:
+        """The present leg's target with its unset components filled in."""
+        if self.leg_start_ned_m is None:
+            self.leg_start_ned_m = x[0:3].copy()
+        t = self.leg.target_ned_m
+        return np.where(np.isnan(t), self.leg_start_ned_m, t)
+
+    def setpoint(self, x: np.ndarray, limits: dict[str, float]) -> Setpoint:
+        """The position-loop target of the present leg."""
+        up, down = limits["max_up_m_s"], limits["max_down_m_s"]
+        if self.climbing:
+            return Setpoint(np.array([x[0], x[1], -self.takeoff_altitude_m]), math.nan,
+                            limits["max_xy_m_s"], up, down)
+        target = self.target(x)
+        if self.leg.command == MISSION_TAKEOFF:
+            target = np.array([self.leg_start_ned_m[0], self.leg_start_ned_m[1], target[2]])
+        if self.landing:
+            return Setpoint(np.array([target[0], target[1], 5.0]), math.nan, limits["max_xy_m_s"],
+                            up, limits["land_m_s"])
+        yaw = self.leg.yaw_rad
+        start = self.leg_start_ned_m
+        if math.isnan(yaw) and math.hypot(target[0] - start[0], target[1] - start[1]) > 1.0:
+            yaw = math.atan2(target[1] - start[1], target[0] - start[0])
+        return Setpoint(target, yaw, min(self.cruise_m_s, limits["max_xy_m_s"]), up, down)
+
+    def update(self, t_s: float, x: np.ndarray, on_ground: bool) -> list[tuple[str, int]]:
+        """Advance through the legs; returns events ('reached', seq), ('return', seq),
+        ('done', seq of the last item)."""
+        events: list[tuple[str, int]] = []
+        if self.climbing:
+            if -x[2] >= self.takeoff_altitude_m - WAYPOINT_ALTITUDE_M:
+                self.climbing = False
+            return events
+        while (leg := self.leg) is not None:
+            if leg.command == MISSION_SPEED:
+                if math.isfinite(leg.speed_m_s) and leg.speed_m_s > 0:
+                    self.cruise_m_s = leg.speed_m_s
+                events.append(("reached", leg.seq))
+                self._next()
+                continue
+            if leg.command == MISSION_RETURN:
+                events.append(("return", leg.seq))
+                return events
+            if not self._done(t_s, x, on_ground):
+                return events
+            events.append(("reached", leg.seq))
+            self._next()
+        events.append(("done", self.legs[-1].seq if self.legs else 0))
+        return events
+
+    def _done(self, t_s: float, x: np.ndarray, on_ground: bool) -> bool:
+        """Whether the present (moving) leg is finished."""
+        leg = self.leg
+        target = self.target(x)
+        if leg.command == MISSION_LAND:
+            if not self.landing and math.hypot(x[0] - target[0], x[1] - target[1]) < ARRIVED_M:
+                self.landing = True
+            return self.landing and on_ground
+        if leg.command == MISSION_TAKEOFF:
+            return abs(x[2] - target[2]) < WAYPOINT_ALTITUDE_M
+        close = (math.hypot(x[0] - target[0], x[1] - target[1]) < leg.acceptance_m
+                 and abs(x[2] - target[2]) < WAYPOINT_ALTITUDE_M)
+        if not close and math.isnan(self.arrived_t_s):
+            return False
+        if math.isnan(self.arrived_t_s):
+            self.arrived_t_s = t_s
+        return t_s - self.arrived_t_s >= leg.hold_s
+
+    def _next(self) -> None:
+        """Start the following leg."""
+        self.index += 1
+        self.leg_start_ned_m = None
+        self.arrived_t_s = math.nan
+        self.landing = False
+
+
+def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
+                    acceptance_m: float) -> tuple[Leg, ...]:
+    """The mission plan's items as legs in local NED (acceptance_m: NAV_ACC_RAD, for items whose
+    param2 is 0)."""
+    legs = []
+    for seq, item in enumerate(items):
+        p = item.params
+        if item.command == MISSION_SPEED:
+            legs.append(Leg(seq, item.command, np.full(3, math.nan), speed_m_s=p[1]))
+            continue
+        target = local_from_global((*item.lat_lon_deg, item.z), item.frame, origin,
+                                   home_alt_amsl_m)
+        if item.command == MISSION_TAKEOFF:
+            target[:2] = math.nan
+        hold = p[0] if item.command in (MISSION_WAYPOINT, MISSION_LOITER) else 0.0
+        radius = p[1] if item.command == MISSION_WAYPOINT and p[1] > 0 else acceptance_m
+        yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
+        legs.append(Leg(seq, item.command, target, max(hold, 0.0) if math.isfinite(hold) else 0.0,
+                        radius, yaw))
+    return tuple(legs)

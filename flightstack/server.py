@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import commands, modes, offboard, telemetry
+from flightstack import commands, fence, modes, offboard, telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
@@ -35,6 +35,7 @@ from flightstack.core.params import model_error_pair
 from flightstack.core.world import World, world_by_name_or_file
 from flightstack.link import Link
 from flightstack.manual import Sticks
+from flightstack.mission import FENCE, MissionService
 from flightstack.parameters import ParameterTable, param_specs
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.vehicle import Vehicle
@@ -149,7 +150,11 @@ class SitlServer:
             refused = self.params.set(name, value)
             if refused:
                 raise ConfigError(f"--param {name}={value:g}: {refused}")
-        self.autopilot = Autopilot(nominal, self.params)
+        self.autopilot = Autopilot(nominal, self.params, config.home)
+        self.missions = MissionService(
+            self.autopilot.plans, self._validate_plan,
+            lambda kind: self.autopilot.plans_changed(kind, self.vehicle),
+            self._set_current_item)
         self.sensors = Sensors(np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(),
                                config.home[2])
         self.rejects = RejectLog()
@@ -320,6 +325,7 @@ class SitlServer:
             link = self._link_of[sock]
             for msg in link.receive():
                 self._handle(link, msg)
+        self.missions.poll()
         for link in self.links:
             link.transmit()
 
@@ -345,7 +351,7 @@ class SitlServer:
         self.step_index += 1
         if result.crashed and not was_crashed:
             ap.on_crash(f"{result.reason} t={self.t_s:.2f} s")
-        ap.after_step(self.t_s, vehicle.x, result.landed)
+        ap.after_step(self.t_s, vehicle, result.landed)
         current = 12.0 * float(np.mean(self.targets)) / 800.0 if ap.armed else 0.4
         self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
         self._sample()
@@ -389,6 +395,8 @@ class SitlServer:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         if ap.failures.gps_off:
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        if ap.fence_breach:
+            health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
         spinning = ap.armed or ap.motor_test is not None
         command = codec.command_from_rotor_speed(self.targets) if spinning else np.zeros(4)
         return telemetry.Snapshot(
@@ -398,6 +406,7 @@ class SitlServer:
             landed_state=landed, health=health, errors_comm=self.reject_total(),
             consumed_mah=self.consumed_mah, origin=self.config.home,
             home_ned_m=ap.home_ned_m, gps_fix=not ap.failures.gps_off,
+            mission_current=ap.mission_current(),
         )
 
     def reject_total(self) -> int:
@@ -416,6 +425,10 @@ class SitlServer:
             for link in self.links:
                 link.send_text(severity, text)
         self.autopilot.events.texts.clear()
+        for msg in self.autopilot.events.messages:
+            for link in self.links:
+                link.send(msg)
+        self.autopilot.events.messages.clear()
         for link in (self.api, self.gcs):
             for name in self.schedules[link.name].due(self.t_s):
                 link.send(telemetry.build(name, snap))
@@ -457,7 +470,7 @@ class SitlServer:
     def _handle(self, link: Link, msg) -> None:
         """Dispatch one received message."""
         kind = msg.get_type()
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        handler = getattr(self, f"_on_{kind.lower()}", None) or self.missions.handler(kind)
         if handler is None:
             return
         if hasattr(msg, "target_system") and not self._addressed_to_us(msg):
@@ -557,6 +570,23 @@ class SitlServer:
         reason = handler(self, link, p, frame)
         self._ack(link, msg, command,
                   mavlink.MAV_RESULT_DENIED if reason else mavlink.MAV_RESULT_ACCEPTED, reason)
+
+    def _validate_plan(self, kind: int, items) -> int:
+        """A complete upload judged as a whole: a fence's polygons must close."""
+        if kind == FENCE:
+            try:
+                fence.areas_from_items(items, self.config.home)
+            except ValueError as exc:
+                self._say(4, f"Fence refused: {exc}")
+                return mavlink.MAV_MISSION_INVALID
+        return mavlink.MAV_MISSION_ACCEPTED
+
+    def _set_current_item(self, seq: int) -> None:
+        """MISSION_SET_CURRENT: a refusal is said; MISSION_CURRENT answers either way."""
+        reason = self.autopilot.set_current_item(seq, self.vehicle)
+        if reason:
+            self._say(4, reason)
+            self.autopilot.events.messages.append(self.autopilot.mission_current())
 
     def home_altitude_amsl_m(self) -> float:
         """Altitude of the home point above mean sea level."""

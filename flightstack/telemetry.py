@@ -24,7 +24,7 @@ GCS_STREAMS_HZ = {
     "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 10.0, "GLOBAL_POSITION_INT": 5.0,
     "GPS_RAW_INT": 1.0, "HOME_POSITION": 0.5, "HIGHRES_IMU": 2.0, "DISTANCE_SENSOR": 1.0,
     "OBSTACLE_DISTANCE": 1.0, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5,
-    "SYSTEM_TIME": 1.0,
+    "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
 }
 """The GCS link's telemetry set (docs/design.md §1)."""
 
@@ -32,6 +32,7 @@ API_INSTRUMENTED_STREAMS_HZ = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 5.0,
     "LOCAL_POSITION_NED": 5.0, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0,
     "HOME_POSITION": 0.5, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5, "SYSTEM_TIME": 1.0,
+    "MISSION_CURRENT": 1.0,
 }
 """Periodic messages of the API link in ``instrumented`` mode, besides the frame."""
 
@@ -111,6 +112,8 @@ class Snapshot:
     """The home point in local NED (the origin until DO_SET_HOME moves it)."""
     gps_fix: bool = True
     """The GPS has a 3D fix (False after an injected GPS failure)."""
+    mission_current: object = None
+    """The MISSION_CURRENT message of this moment."""
 
 
 class StreamSchedule:
@@ -194,7 +197,10 @@ def _autopilot_version(snap: Snapshot):
                     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
     return mavlink.MAVLink_autopilot_version_message(
         capabilities, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
         0, [0] * 18,
@@ -229,6 +235,7 @@ BUILDERS = {
     "SYSTEM_TIME": lambda snap: codec.system_time(time.time(), snap.t_s),
     "AUTOPILOT_VERSION": _autopilot_version,
     "PROTOCOL_VERSION": lambda snap: codec.protocol_version(),
+    "MISSION_CURRENT": lambda snap: snap.mission_current,
 }
 """Message name -> its builder from a snapshot (every streamed, frame or requested message)."""
 

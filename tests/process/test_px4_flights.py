@@ -15,6 +15,8 @@ import math
 import numpy as np
 from mavsdk_grpc.action import ActionError, OrbitYawBehavior
 from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
+from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
+from mavsdk_grpc.mission import MissionItem, MissionPlan
 from mavsdk_grpc.offboard import (
     Attitude,
     PositionNedYaw,
@@ -253,3 +255,107 @@ def test_mavsdk_refusals_on_the_ground(tmp_path):
     """goto while landed is refused (not flying), and failure injection while SYS_FAILURE_EN
     is 0, as PX4 refuses both; the vehicle stays on the ground."""
     fly(tmp_path, refusals_session, 60.0)
+
+
+MISSION_POINTS_NED_M = ((12.0, 0.0, -5.0), (12.0, 12.0, -6.0), (0.0, 12.0, -5.0), (4.0, 4.0, -7.0))
+"""The four waypoints of the mission test (local NED)."""
+
+
+def mission_item(p_ned_m, speed_m_s: float = math.nan) -> MissionItem:
+    """A MAVSDK mission waypoint at a local NED point, flown through."""
+    lat, lon, _ = codec.geodetic_from_ned(p_ned_m, *HOME)
+    nan = math.nan
+    return MissionItem(lat, lon, -p_ned_m[2], speed_m_s, True, nan, nan,
+                       MissionItem.CameraAction.NONE, nan, nan, 1.0, nan, nan,
+                       MissionItem.VehicleAction.NONE)
+
+
+async def mission_session(drone) -> None:
+    tel, mission = drone.telemetry, drone.mission
+    items = [mission_item(p, 4.0) for p in MISSION_POINTS_NED_M]
+    await asyncio.wait_for(mission.set_return_to_launch_after_mission(True), 5.0)
+    await asyncio.wait_for(mission.upload_mission(MissionPlan(items)), 20.0)
+    downloaded = await asyncio.wait_for(mission.download_mission(), 20.0)
+    assert len(downloaded.mission_items) == 4
+    for sent, got in zip(items, downloaded.mission_items, strict=True):
+        assert abs(sent.latitude_deg - got.latitude_deg) < 1e-7
+        assert abs(sent.longitude_deg - got.longitude_deg) < 1e-7
+        assert abs(sent.relative_altitude_m - got.relative_altitude_m) < 1e-3
+
+    await first(tel.health(), 15.0, "armable", lambda h: h.is_armable)
+    await asyncio.wait_for(drone.action.arm(), 5.0)
+    await asyncio.wait_for(mission.start_mission(), 5.0)
+    await first(tel.flight_mode(), 5.0, "MISSION", lambda m: m == FlightMode.MISSION)
+
+    track: list[np.ndarray] = []
+    progress: list[tuple[int, int]] = []
+
+    async def record_track():
+        async for sample in tel.position_velocity_ned():
+            track.append(ned(sample))
+
+    recorder = asyncio.create_task(record_track())
+    try:
+        async def until_finished():
+            async for p in mission.mission_progress():
+                progress.append((p.current, p.total))
+                if p.current == p.total:
+                    return
+
+        await asyncio.wait_for(until_finished(), 60.0)
+        assert await mission.is_mission_finished()
+        await first(tel.flight_mode(), 10.0, "RTL after the mission",
+                    lambda m: m == FlightMode.RETURN_TO_LAUNCH)
+        await first(tel.in_air(), 60.0, "landed at home", lambda in_air: not in_air)
+    finally:
+        recorder.cancel()
+    assert [c for c, _ in progress] == sorted(c for c, _ in progress), progress
+    assert progress[-1] == (4, 4), progress
+    for point in MISSION_POINTS_NED_M:
+        closest = min(np.linalg.norm(p - np.array(point)) for p in track)
+        assert closest < 1.5, f"passed {closest:.2f} m from waypoint {point}"
+    landed = track[-1]
+    assert math.hypot(landed[0], landed[1]) < 0.5 and landed[2] > -0.2, landed
+    await first(tel.armed(), 15.0, "disarmed after landing", lambda armed: not armed)
+
+
+def test_mavsdk_mission_upload_download_fly_and_return(tmp_path):
+    """A 4-waypoint mission (with DO_CHANGE_SPEED items, MAVSDK's RTL at its end): uploaded and
+    downloaded unchanged, flown from the ground through every waypoint (1.5 m) with progress
+    1..4 of 4, then the return lands at home (0.5 m) and disarms."""
+    fly(tmp_path, mission_session, 300.0)
+
+
+def fence_square(half_side_m: float) -> Polygon:
+    """An inclusion square about the origin."""
+    corners = ((half_side_m, -half_side_m), (half_side_m, half_side_m),
+               (-half_side_m, half_side_m), (-half_side_m, -half_side_m))
+    points = []
+    for n, e in corners:
+        lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *HOME)
+        points.append(Point(lat, lon))
+    return Polygon(points, FenceType.INCLUSION)
+
+
+async def geofence_session(drone) -> None:
+    tel = drone.telemetry
+    await asyncio.wait_for(drone.geofence.upload_geofence(GeofenceData([fence_square(10.0)], [])),
+                           20.0)
+    fence_back = await asyncio.wait_for(drone.geofence.download_geofence(), 20.0)
+    assert len(fence_back.polygons) == 1 and len(fence_back.polygons[0].points) == 4
+    await take_off(drone, 5.0)
+    lat, lon, alt = codec.geodetic_from_ned((30.0, 0.0, -5.0), *HOME)
+    await asyncio.wait_for(drone.action.goto_location(lat, lon, alt, 0.0), 5.0)
+    await first(tel.position_velocity_ned(), 30.0, "beyond the fence line",
+                lambda s: ned(s)[0] > 10.0)
+    await first(tel.flight_mode(), 10.0, "HOLD on the breach (GF_ACTION 2)",
+                lambda m: m == FlightMode.HOLD)
+    stopped = await first(tel.position_velocity_ned(), 15.0, "stopped",
+                          lambda s: np.linalg.norm(velocity(s)) < 0.2)
+    assert 10.0 < ned(stopped)[0] < 14.0, f"stopped at {ned(stopped)}, not at the fence"
+
+
+def test_mavsdk_geofence_breach_holds(tmp_path):
+    """An inclusion square (±10 m) uploaded and downloaded; a goto to 30 m north breaches it and
+    the vehicle holds (GF_ACTION 2) within 4 m past the fence."""
+    fly(tmp_path, geofence_session)

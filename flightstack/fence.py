@@ -1,0 +1,102 @@
+"""The geofence: inclusion and exclusion polygons and circles, and when the vehicle breaches it.
+
+Built from the fence plan (flightstack/mission.py) as PX4 reads it: consecutive
+NAV_FENCE_POLYGON_VERTEX_* items with the same vertex count (param1) form one polygon, each
+NAV_FENCE_CIRCLE_* item a circle of radius param1. The vehicle is outside the fence when inclusion
+areas exist and it is in none of them, or when it is inside an exclusion area; GF_MAX_HOR_DIST
+and GF_MAX_VER_DIST (0: off) add a cylinder about home. GF_ACTION says what a breach does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from flightstack.mission import Item
+
+GF_NONE, GF_WARNING, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
+"""GF_ACTION values (PX4)."""
+
+POLYGON_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+POLYGON_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+
+
+@dataclass(frozen=True)
+class Area:
+    """One fence area in local north-east metres."""
+
+    inclusion: bool
+    """Inside is allowed (else inside is a breach)."""
+    polygon_ne_m: np.ndarray | None
+    """Vertices (n, 2) of a polygon, or None for a circle."""
+    centre_ne_m: tuple[float, float] = (0.0, 0.0)
+    """Circle centre."""
+    radius_m: float = 0.0
+    """Circle radius."""
+
+    def contains(self, north_m: float, east_m: float) -> bool:
+        """Whether the point is inside the area."""
+        if self.polygon_ne_m is None:
+            return math.hypot(north_m - self.centre_ne_m[0],
+                              east_m - self.centre_ne_m[1]) <= self.radius_m
+        return _inside_polygon(self.polygon_ne_m, north_m, east_m)
+
+
+def _inside_polygon(vertices: np.ndarray, north_m: float, east_m: float) -> bool:
+    """Even-odd rule: does a ray from the point cross the polygon's edges an odd number of
+    times?"""
+    inside = False
+    n = len(vertices)
+    for i in range(n):
+        (n1, e1), (n2, e2) = vertices[i], vertices[(i + 1) % n]
+        if (e1 > east_m) != (e2 > east_m):
+            crossing_n = n1 + (east_m - e1) * (n2 - n1) / (e2 - e1)
+            if north_m < crossing_n:
+                inside = not inside
+    return inside
+
+
+def areas_from_items(items: tuple[Item, ...], origin) -> tuple[Area, ...]:
+    """The fence plan's areas in local NE metres (ValueError for a polygon cut short)."""
+    areas: list[Area] = []
+    vertices: list[tuple[float, float]] = []
+    for item in items:
+        lat, lon = item.lat_lon_deg
+        north, east, _ = codec.ned_from_geodetic(lat, lon, origin[2], *origin)
+        if item.command in (POLYGON_INCLUSION, POLYGON_EXCLUSION):
+            vertices.append((north, east))
+            count = int(item.params[0])
+            if len(vertices) == count:
+                areas.append(Area(item.command == POLYGON_INCLUSION, np.array(vertices)))
+                vertices = []
+        elif item.command in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION):
+            if vertices:
+                raise ValueError("a fence polygon has fewer vertices than its count")
+            areas.append(Area(item.command == CIRCLE_INCLUSION, None, (north, east),
+                              float(item.params[0])))
+    if vertices:
+        raise ValueError("a fence polygon has fewer vertices than its count")
+    return tuple(areas)
+
+
+def breached(areas: tuple[Area, ...], p_ned_m, home_ned_m, max_horizontal_m: float,
+             max_vertical_m: float) -> str:
+    """'' inside the fence, else which rule the position breaks."""
+    north, east, down = float(p_ned_m[0]), float(p_ned_m[1]), float(p_ned_m[2])
+    inclusions = [a for a in areas if a.inclusion]
+    if inclusions and not any(a.contains(north, east) for a in inclusions):
+        return "outside the inclusion fence"
+    if any(a.contains(north, east) for a in areas if not a.inclusion):
+        return "inside an exclusion fence"
+    if max_horizontal_m > 0 and math.hypot(north - home_ned_m[0],
+                                           east - home_ned_m[1]) > max_horizontal_m:
+        return "beyond GF_MAX_HOR_DIST"
+    if max_vertical_m > 0 and home_ned_m[2] - down > max_vertical_m:
+        return "above GF_MAX_VER_DIST"
+    return ""

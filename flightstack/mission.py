@@ -1,0 +1,282 @@
+"""The vehicle's plans (mission, geofence, rally points) and its side of the MAVLink mission
+protocol (docs/mavlink-peers.md; https://mavlink.io/en/services/mission.html).
+
+Upload: the client sends MISSION_COUNT, the vehicle asks for each item in turn with
+MISSION_REQUEST_INT (again after REQUEST_RESEND_S of silence, giving up after TRANSFER_TIMEOUT_S)
+and answers the last with MISSION_ACK; the plan replaces the old one only when complete and every
+item is valid. Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_ITEM_INT for each
+MISSION_REQUEST_INT (MISSION_ITEM for the legacy MISSION_REQUEST). MISSION_CLEAR_ALL clears,
+MISSION_SET_CURRENT picks the next mission item. Items are kept as they travel (MISSION_ITEM_INT
+fields), so a download returns exactly what was uploaded.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from flightstack.core.codec import mavlink
+
+MAX_ITEMS = 500
+"""Largest plan of each type."""
+REQUEST_RESEND_S = 0.5
+"""Wall time without the requested item before the request goes out again."""
+TRANSFER_TIMEOUT_S = 5.0
+"""Wall time without progress after which an upload is abandoned."""
+
+MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
+                         mavlink.MAV_MISSION_TYPE_RALLY)
+"""The plan types (MAV_MISSION_TYPE)."""
+GLOBAL_FRAMES = frozenset((
+    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT))
+"""Frames whose x, y are latitude and longitude."""
+NAV_COMMANDS = frozenset((
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+"""Mission items that move the vehicle (a global frame)."""
+DO_COMMANDS = frozenset((mavlink.MAV_CMD_DO_CHANGE_SPEED,))
+"""Mission items that act at once (any frame)."""
+FENCE_COMMANDS = frozenset((
+    mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+    mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+    mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT))
+"""Geofence items."""
+RALLY_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_RALLY_POINT,))
+"""Rally items."""
+
+
+@dataclass(frozen=True)
+class Item:
+    """One plan item as MISSION_ITEM_INT carries it."""
+
+    frame: int
+    """MAV_FRAME of x, y, z."""
+    command: int
+    """MAV_CMD."""
+    params: tuple[float, float, float, float]
+    """param1..param4."""
+    x: int
+    """Latitude in 1e-7 deg (global frames), else x * 1e4."""
+    y: int
+    """Longitude in 1e-7 deg (global frames), else y * 1e4."""
+    z: float
+    """Altitude (m) in the frame."""
+    autocontinue: bool = True
+    """Go on to the next item when this one is done."""
+
+    @property
+    def lat_lon_deg(self) -> tuple[float, float]:
+        """Latitude and longitude in degrees; NaN when unset (0, 0)."""
+        if self.x == 0 and self.y == 0:
+            return math.nan, math.nan
+        return self.x * 1e-7, self.y * 1e-7
+
+
+def item_from_message(msg) -> Item:
+    """MISSION_ITEM_INT or MISSION_ITEM -> Item (MISSION_ITEM's degrees scaled to 1e-7)."""
+    x, y = msg.x, msg.y
+    if msg.get_type() == "MISSION_ITEM":
+        scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1e4
+        x, y = (int(round(v * scale)) if math.isfinite(v) else 0 for v in (msg.x, msg.y))
+    return Item(msg.frame, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
+                int(x), int(y), float(msg.z), bool(msg.autocontinue))
+
+
+def check_item(item: Item, mission_type: int) -> int:
+    """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT that refuses this item."""
+    allowed = {MISSION: NAV_COMMANDS | DO_COMMANDS, FENCE: FENCE_COMMANDS,
+               RALLY: RALLY_COMMANDS}[mission_type]
+    if item.command not in allowed:
+        return mavlink.MAV_MISSION_UNSUPPORTED
+    if item.command in DO_COMMANDS or item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return mavlink.MAV_MISSION_ACCEPTED  # no position: any frame
+    if item.frame not in GLOBAL_FRAMES:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+    if not (abs(item.x) <= 900_000_000 and abs(item.y) <= 1_800_000_000):
+        return mavlink.MAV_MISSION_INVALID_PARAM5_X
+    if not math.isfinite(item.z) and mission_type == MISSION:
+        return mavlink.MAV_MISSION_INVALID_PARAM7
+    if item.command in (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION):
+        if not (math.isfinite(item.params[0]) and item.params[0] >= 3):
+            return mavlink.MAV_MISSION_INVALID_PARAM1
+    if item.command in (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION):
+        if not (math.isfinite(item.params[0]) and item.params[0] > 0):
+            return mavlink.MAV_MISSION_INVALID_PARAM1
+    return mavlink.MAV_MISSION_ACCEPTED
+
+
+@dataclass
+class Plans:
+    """The three plans of the vehicle and the mission's current item."""
+
+    items: dict[int, tuple[Item, ...]] = field(
+        default_factory=lambda: {MISSION: (), FENCE: (), RALLY: ()})
+    """Items by MAV_MISSION_TYPE."""
+    current: int = 0
+    """Index of the mission item to fly next."""
+
+
+@dataclass
+class _Upload:
+    """An upload in progress."""
+
+    mission_type: int
+    count: int
+    peer: tuple[int, int]
+    """System and component id of the uploader."""
+    items: list[Item] = field(default_factory=list)
+    last_progress_s: float = field(default_factory=time.monotonic)
+    last_request_s: float = field(default_factory=time.monotonic)
+
+
+class MissionService:
+    """The vehicle's side of the mission protocol on its links.
+
+    ``validate(mission_type, items)`` judges a complete upload as a whole (MAV_MISSION_RESULT),
+    ``on_change(mission_type)`` is called when a plan is replaced or cleared, ``on_current(seq)``
+    when MISSION_SET_CURRENT picks the next mission item.
+    """
+
+    def __init__(self, plans: Plans, validate: Callable[[int, tuple[Item, ...]], int],
+                 on_change: Callable[[int], None], on_current: Callable[[int], None]) -> None:
+        self.plans = plans
+        self.validate = validate
+        self.on_change = on_change
+        self.on_current = on_current
+        self._uploads: dict[object, _Upload] = {}
+
+    def handler(self, kind: str):
+        """The method for a received mission message type, or None."""
+        return {"MISSION_COUNT": self.on_count, "MISSION_ITEM_INT": self.on_item,
+                "MISSION_ITEM": self.on_item, "MISSION_REQUEST_LIST": self.on_request_list,
+                "MISSION_REQUEST_INT": self.on_request, "MISSION_REQUEST": self.on_request,
+                "MISSION_CLEAR_ALL": self.on_clear_all,
+                "MISSION_SET_CURRENT": self.on_set_current,
+                "MISSION_ACK": self.on_ack}.get(kind)
+
+    # ---- upload ------------------------------------------------------------------------------
+
+    def on_count(self, link, msg) -> None:
+        """MISSION_COUNT starts an upload (count 0 clears the plan)."""
+        kind = msg.mission_type
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind not in self.plans.items:
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_UNSUPPORTED)
+            return
+        if msg.count > MAX_ITEMS:
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_NO_SPACE)
+            return
+        if msg.count == 0:
+            self._replace(kind, ())
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_ACCEPTED)
+            return
+        self._uploads[link] = _Upload(kind, msg.count, peer)
+        self._request(link, self._uploads[link])
+
+    def on_item(self, link, msg) -> None:
+        """MISSION_ITEM_INT (or MISSION_ITEM) of an upload: keep it, ask for the next one."""
+        upload = self._uploads.get(link)
+        if upload is None or msg.mission_type != upload.mission_type:
+            return
+        if msg.seq != len(upload.items):
+            self._request(link, upload)  # a duplicate or a gap: ask again for the one we need
+            return
+        item = item_from_message(msg)
+        result = check_item(item, upload.mission_type)
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            del self._uploads[link]
+            self._ack(link, upload.peer, upload.mission_type, result)
+            return
+        upload.items.append(item)
+        upload.last_progress_s = time.monotonic()
+        if len(upload.items) < upload.count:
+            self._request(link, upload)
+            return
+        del self._uploads[link]
+        result = self.validate(upload.mission_type, tuple(upload.items))
+        if result == mavlink.MAV_MISSION_ACCEPTED:
+            self._replace(upload.mission_type, tuple(upload.items))
+        self._ack(link, upload.peer, upload.mission_type, result)
+
+    def poll(self) -> None:
+        """Resend a request that went unanswered; abandon a stalled upload."""
+        now = time.monotonic()
+        for link, upload in list(self._uploads.items()):
+            if now - upload.last_progress_s > TRANSFER_TIMEOUT_S:
+                del self._uploads[link]
+                self._ack(link, upload.peer, upload.mission_type,
+                          mavlink.MAV_MISSION_OPERATION_CANCELLED)
+            elif now - upload.last_request_s > REQUEST_RESEND_S:
+                self._request(link, upload)
+
+    def _request(self, link, upload: _Upload) -> None:
+        upload.last_request_s = time.monotonic()
+        link.send(mavlink.MAVLink_mission_request_int_message(
+            *upload.peer, len(upload.items), upload.mission_type))
+
+    def _replace(self, kind: int, items: tuple[Item, ...]) -> None:
+        self.plans.items[kind] = items
+        if kind == MISSION:
+            self.plans.current = 0
+        self.on_change(kind)
+
+    # ---- download, clear, current ------------------------------------------------------------
+
+    def on_request_list(self, link, msg) -> None:
+        """MISSION_REQUEST_LIST -> MISSION_COUNT."""
+        kind = msg.mission_type
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind not in self.plans.items:
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_UNSUPPORTED)
+            return
+        link.send(mavlink.MAVLink_mission_count_message(*peer, len(self.plans.items[kind]),
+                                                        kind))
+
+    def on_request(self, link, msg) -> None:
+        """MISSION_REQUEST_INT -> MISSION_ITEM_INT (MISSION_REQUEST -> MISSION_ITEM)."""
+        kind = msg.mission_type
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        items = self.plans.items.get(kind)
+        if items is None or not 0 <= msg.seq < len(items):
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        item = items[msg.seq]
+        current = int(kind == MISSION and msg.seq == self.plans.current)
+        if msg.get_type() == "MISSION_REQUEST":
+            scale = 1e-7 if item.frame in GLOBAL_FRAMES else 1e-4
+            link.send(mavlink.MAVLink_mission_item_message(
+                *peer, msg.seq, item.frame, item.command, current, int(item.autocontinue),
+                *item.params, item.x * scale, item.y * scale, item.z, kind))
+        else:
+            link.send(mavlink.MAVLink_mission_item_int_message(
+                *peer, msg.seq, item.frame, item.command, current, int(item.autocontinue),
+                *item.params, item.x, item.y, item.z, kind))
+
+    def on_ack(self, link, msg) -> None:
+        """The client's MISSION_ACK closes a download; nothing to do."""
+
+    def on_clear_all(self, link, msg) -> None:
+        """MISSION_CLEAR_ALL of one type (or all) -> MISSION_ACK."""
+        kind = msg.mission_type
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        kinds = tuple(self.plans.items) if kind == mavlink.MAV_MISSION_TYPE_ALL else (kind,)
+        if any(k not in self.plans.items for k in kinds):
+            self._ack(link, peer, kind, mavlink.MAV_MISSION_UNSUPPORTED)
+            return
+        for k in kinds:
+            self._replace(k, ())
+        self._ack(link, peer, kind, mavlink.MAV_MISSION_ACCEPTED)
+
+    def on_set_current(self, link, msg) -> None:
+        """MISSION_SET_CURRENT: the next mission item (answered by MISSION_CURRENT)."""
+        self.on_current(msg.seq)
+
+    def _ack(self, link, peer: tuple[int, int], kind: int, result: int) -> None:
+        link.send(mavlink.MAVLink_mission_ack_message(*peer, result, kind))

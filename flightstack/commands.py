@@ -44,11 +44,20 @@ def _arm(server, link, p, frame) -> str:
 
 
 def _set_mode(server, link, p, frame) -> str:
-    if not (math.isfinite(p[0]) and int(p[0]) & 1 and math.isfinite(p[1])):
+    if not math.isfinite(p[0]) or not 0 <= p[0] <= 255:
         server.rejects.add("bad_command")
-        return "DO_SET_MODE needs a PX4 custom mode"
-    sub = int(p[2]) if math.isfinite(p[2]) else 0
-    mode = modes.mode_from_request(int(p[1]), sub)
+        return "DO_SET_MODE needs a base mode"
+    base = int(p[0])
+    if base & modes.MODE_FLAG_CUSTOM:
+        if not math.isfinite(p[1]):
+            server.rejects.add("bad_command")
+            return "DO_SET_MODE needs a PX4 custom mode"
+        mode = modes.mode_from_request(int(p[1]), int(p[2]) if math.isfinite(p[2]) else 0)
+    else:
+        mode = modes.mode_from_base(base)
+        if mode is None:
+            server.rejects.add("bad_command")
+            return f"DO_SET_MODE base mode {base} names no mode (AUTO, MANUAL_INPUT or custom)"
     return server.autopilot.request_mode(mode, server.t_s, server.vehicle)
 
 

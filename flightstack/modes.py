@@ -63,3 +63,30 @@ def mode_from_request(main: int, sub: int) -> tuple[int, int]:
     if main == MAIN_POSCTL and sub == SUB_ORBIT:
         return ORBIT
     return (main, 0)
+
+
+MODE_FLAG_CUSTOM = 1
+"""MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: param2/param3 of DO_SET_MODE carry the PX4 mode."""
+MODE_FLAG_AUTO = 4
+"""MAV_MODE_FLAG_AUTO_ENABLED."""
+MODE_FLAG_GUIDED = 8
+"""MAV_MODE_FLAG_GUIDED_ENABLED."""
+MODE_FLAG_STABILIZE = 16
+"""MAV_MODE_FLAG_STABILIZE_ENABLED."""
+MODE_FLAG_MANUAL = 64
+"""MAV_MODE_FLAG_MANUAL_INPUT_ENABLED."""
+
+
+def mode_from_base(base_mode: int) -> tuple[int, int] | None:
+    """The mode a DO_SET_MODE without the custom flag asks for, read from its base-mode flags as
+    PX4's commander reads them (AUTO: the mission; manual input with GUIDED: POSCTL, with
+    STABILIZE: STABILIZED, else MANUAL); None when the flags name no mode."""
+    if base_mode & MODE_FLAG_AUTO:
+        return MISSION
+    if base_mode & MODE_FLAG_MANUAL:
+        if base_mode & MODE_FLAG_GUIDED:
+            return POSCTL
+        if base_mode & MODE_FLAG_STABILIZE:
+            return STABILIZED
+        return MANUAL
+    return None

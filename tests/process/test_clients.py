@@ -33,6 +33,7 @@ from mavsdk_grpc import System  # noqa: E402
 from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from flightstack.core import codec  # noqa: E402
 from flightstack.parameters import param_specs  # noqa: E402
 from tests.mavsdk_harness import (  # noqa: E402
     HOME_ALT_M,
@@ -236,6 +237,78 @@ def refusal(conn, name: str, timeout_s: float = 5.0):
     assert text is not None, f"no STATUSTEXT about {name} within {timeout_s} s"
     assert echo is not None, f"no PARAM_VALUE echo for {name} within {timeout_s} s"
     return text, echo
+
+
+def mission_file(path: Path, points_ned_m) -> Path:
+    """A QGC WPL 110 file (MAVProxy's format): home, a takeoff to 5 m, then waypoints."""
+    rows = [(0, 1, 0, 16, HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M),
+            (1, 0, 3, 22, 0.0, 0.0, 5.0)]
+    for i, p in enumerate(points_ned_m):
+        lat, lon, _ = codec.geodetic_from_ned(p, HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
+        rows.append((2 + i, 0, 3, 16, lat, lon, -p[2]))
+    lines = ["QGC WPL 110"] + [
+        f"{seq}\t{current}\t{frame}\t{command}\t0\t1\t0\t0\t{lat:.7f}\t{lon:.7f}\t{alt:.2f}\t1"
+        for seq, current, frame, command, lat, lon, alt in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_mavproxy_loads_lists_and_flies_a_mission_then_returns(tmp_path):
+    """MAVProxy 1.8.75 on the GCS link: ``wp load`` uploads a mission, ``wp list`` reads it back,
+    ``arm throttle`` and ``mode 4`` (base-mode AUTO: MAVProxy's own PX4 mode names fail in
+    MAVProxy itself with a tuple error, against PX4 too) fly it, ``long NAV_RETURN_TO_LAUNCH``
+    brings the vehicle home; the API link's LOCAL_POSITION_NED shows both waypoints visited
+    (1.5 m) and the landing at home (0.5 m)."""
+    points = [(10.0, 0.0, -5.0), (10.0, 10.0, -5.0)]
+    plan = mission_file(tmp_path / "mission.txt", points)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "2", "--param",
+                         "RTL_RETURN_ALT=8", "--param", "RTL_DESCEND_ALT=4") as vehicle:
+        vehicle_up(vehicle)
+        watcher = vehicle.api()
+        proc = subprocess.Popen(
+            [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{vehicle.gcs_port}",
+             f"--state-basedir={tmp_path}"], cwd=tmp_path, env=env, stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        reader = LineReader(proc.stdout).start()
+
+        def say(command: str) -> None:
+            proc.stdin.write(command.encode() + b"\n")
+            proc.stdin.flush()
+
+        track = []
+        try:
+            deadline = time.monotonic() + 40.0
+            reader.wait_for(r"Received \d+ parameters", deadline)
+            say(f"wp load {plan}")
+            reader.wait_for(r"MISSION_ACK: TYPE_MISSION: ACCEPTED", time.monotonic() + 10.0)
+            say("wp list")
+            _, listed = reader.wait_for(r"Saved (\d+) waypoints", time.monotonic() + 10.0)
+            assert int(listed.group(1)) == 2 + len(points)
+            say("arm throttle")
+            reader.wait_for(r"ARMED", time.monotonic() + 10.0)
+            say("mode 4")
+            reader.wait_for(r"Mode MISSION", time.monotonic() + 10.0)
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                msg = watcher.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+                if msg is not None:
+                    track.append((msg.x, msg.y, msg.z))
+                if track and math.dist(track[-1], points[-1]) < 1.0:
+                    break
+            say("long NAV_RETURN_TO_LAUNCH")
+            reader.wait_for(r"NAV_RETURN_TO_LAUNCH: ACCEPTED", time.monotonic() + 10.0)
+            reader.wait_for(r"Mode RTL", time.monotonic() + 10.0)
+            landed = recv_until(watcher, lambda m: math.hypot(m.x, m.y) < 0.5 and m.z > -0.2,
+                                90.0, types="LOCAL_POSITION_NED")
+            assert landed is not None, "did not land at home"
+        finally:
+            watcher.close()
+            stop_process(proc, 10.0)
+            reader.join(5.0)
+        for point in points:
+            closest = min(math.dist(p, point) for p in track)
+            assert closest < 1.5, f"passed {closest:.2f} m from {point}"
 
 
 def test_pymavlink_sets_and_reads_parameters(tmp_path):

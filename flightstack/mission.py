@@ -132,8 +132,8 @@ class _Upload:
     peer: tuple[int, int]
     """System and component id of the uploader."""
     items: list[Item] = field(default_factory=list)
-    last_progress_s: float = field(default_factory=time.monotonic)
-    last_request_s: float = field(default_factory=time.monotonic)
+    last_progress_s: float = field(default_factory=lambda: time.monotonic())
+    last_request_s: float = field(default_factory=lambda: time.monotonic())
 
 
 class MissionService:

@@ -1,0 +1,173 @@
+"""The mission protocol's vehicle side, message by message, against a recording link; the fence
+geometry; PROTOCOL_VERSION's framing."""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from flightstack import fence, mission  # noqa: E402
+from flightstack.core import codec  # noqa: E402
+from flightstack.mission import FENCE, MISSION, Item, MissionService, Plans  # noqa: E402
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+
+
+class RecordingLink:
+    """Keeps what the service sends (the link interface it uses: send)."""
+
+    def __init__(self) -> None:
+        self.sent: list = []
+
+    def send(self, msg) -> None:
+        self.sent.append(msg)
+
+    def last(self, kind: str):
+        matches = [m for m in self.sent if m.get_type() == kind]
+        return matches[-1] if matches else None
+
+
+def from_client(msg):
+    """A message as received from the client 255/190 (pymavlink sets the ids when packing)."""
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    return mav.parse_char(msg.pack(mav))
+
+
+def waypoint(seq: int, n: float, e: float, alt: float, kind: int = MISSION,
+             command: int = mavlink.MAV_CMD_NAV_WAYPOINT, param1: float = 0.0):
+    lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *ORIGIN)
+    return from_client(mavlink.MAVLink_mission_item_int_message(
+        1, 1, seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 1, param1, 0.0, 0.0,
+        math.nan, codec.degrees_e7(lat), codec.degrees_e7(lon), alt, kind))
+
+
+@pytest.fixture
+def service():
+    changes = []
+    svc = MissionService(Plans(), lambda kind, items: mavlink.MAV_MISSION_ACCEPTED,
+                         changes.append, lambda seq: None)
+    svc.changes = changes
+    return svc
+
+
+def upload(svc, link, items, kind=MISSION):
+    svc.on_count(link, from_client(mavlink.MAVLink_mission_count_message(1, 1, len(items),
+                                                                         kind)))
+    for item in items:
+        svc.on_item(link, item)
+
+
+def test_upload_requests_each_item_in_turn_and_acks_at_the_end(service):
+    link = RecordingLink()
+    items = [waypoint(i, 10.0 * i, 0.0, 5.0) for i in range(3)]
+    upload(service, link, items)
+    requests = [m.seq for m in link.sent if m.get_type() == "MISSION_REQUEST_INT"]
+    assert requests == [0, 1, 2]
+    assert all(m.target_system == 255 and m.target_component == 190 for m in link.sent)
+    ack = link.last("MISSION_ACK")
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.mission_type == MISSION
+    assert len(service.plans.items[MISSION]) == 3 and service.changes == [MISSION]
+
+
+def test_download_returns_exactly_what_was_uploaded(service):
+    link = RecordingLink()
+    items = [waypoint(i, 3.0 * i, -2.0 * i, 4.0 + i) for i in range(4)]
+    upload(service, link, items)
+    service.on_request_list(link, from_client(mavlink.MAVLink_mission_request_list_message(
+        1, 1, MISSION)))
+    assert link.last("MISSION_COUNT").count == 4
+    for i, sent in enumerate(items):
+        service.on_request(link, from_client(mavlink.MAVLink_mission_request_int_message(
+            1, 1, i, MISSION)))
+        got = link.last("MISSION_ITEM_INT")
+        assert (got.seq, got.x, got.y, got.z, got.command, got.frame) == (
+            i, sent.x, sent.y, sent.z, sent.command, sent.frame)
+        assert got.current == (1 if i == 0 else 0)
+
+
+def test_out_of_order_item_is_asked_for_again_and_bad_items_abort(service):
+    link = RecordingLink()
+    service.on_count(link, from_client(mavlink.MAVLink_mission_count_message(1, 1, 2, MISSION)))
+    service.on_item(link, waypoint(1, 5.0, 0.0, 5.0))  # seq 1 before 0
+    assert link.last("MISSION_REQUEST_INT").seq == 0
+    bad = from_client(mavlink.MAVLink_mission_item_int_message(
+        1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_DO_JUMP, 0, 1,
+        0, 0, 0, 0, 0, 0, 5.0, MISSION))
+    service.on_item(link, bad)
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_UNSUPPORTED
+    assert service.plans.items[MISSION] == ()  # the old (empty) plan stays
+
+
+def test_stalled_upload_is_re_requested_then_cancelled(service, monkeypatch):
+    link = RecordingLink()
+    clock = [100.0]
+    monkeypatch.setattr(mission.time, "monotonic", lambda: clock[0])
+    service.on_count(link, from_client(mavlink.MAVLink_mission_count_message(1, 1, 2, MISSION)))
+    clock[0] += mission.REQUEST_RESEND_S + 0.01
+    service.poll()
+    assert [m.seq for m in link.sent if m.get_type() == "MISSION_REQUEST_INT"] == [0, 0]
+    clock[0] += mission.TRANSFER_TIMEOUT_S
+    service.poll()
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_OPERATION_CANCELLED
+
+
+def test_count_zero_and_clear_all_empty_the_plan(service):
+    link = RecordingLink()
+    upload(service, link, [waypoint(0, 1.0, 1.0, 3.0)])
+    service.on_clear_all(link, from_client(mavlink.MAVLink_mission_clear_all_message(
+        1, 1, mavlink.MAV_MISSION_TYPE_ALL)))
+    assert all(items == () for items in service.plans.items.values())
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+    service.on_count(link, from_client(mavlink.MAVLink_mission_count_message(1, 1, 0, FENCE)))
+    assert link.last("MISSION_ACK").mission_type == FENCE
+
+
+def test_request_beyond_the_plan_is_an_invalid_sequence(service):
+    link = RecordingLink()
+    service.on_request(link, from_client(mavlink.MAVLink_mission_request_int_message(
+        1, 1, 3, MISSION)))
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_INVALID_SEQUENCE
+
+
+def fence_items(vertices_ne, command=fence.POLYGON_INCLUSION):
+    out = []
+    for n, e in vertices_ne:
+        lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *ORIGIN)
+        out.append(Item(mavlink.MAV_FRAME_GLOBAL_INT, command, (len(vertices_ne), 0, 0, 0),
+                        codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0))
+    return tuple(out)
+
+
+def test_fence_polygon_inclusion_and_circle_exclusion():
+    square = fence_items([(10, -10), (10, 10), (-10, 10), (-10, -10)])
+    lat, lon, _ = codec.geodetic_from_ned((5.0, 5.0, 0.0), *ORIGIN)
+    circle = Item(mavlink.MAV_FRAME_GLOBAL_INT, fence.CIRCLE_EXCLUSION, (2.0, 0, 0, 0),
+                  codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0)
+    areas = fence.areas_from_items(square + (circle,), ORIGIN)
+    home = np.zeros(3)
+    assert fence.breached(areas, (0.0, 0.0, -5.0), home, 0, 0) == ""
+    assert fence.breached(areas, (9.9, -9.9, -5.0), home, 0, 0) == ""
+    assert "inclusion" in fence.breached(areas, (10.2, 0.0, -5.0), home, 0, 0)
+    assert "exclusion" in fence.breached(areas, (5.5, 4.5, -5.0), home, 0, 0)
+    assert "HOR" in fence.breached((), (30.0, 0.0, -5.0), home, 25.0, 0)
+    assert "VER" in fence.breached((), (0.0, 0.0, -31.0), home, 0, 30.0)
+
+
+def test_fence_polygon_cut_short_is_refused():
+    square = fence_items([(10, -10), (10, 10), (-10, 10), (-10, -10)])
+    with pytest.raises(ValueError, match="fewer vertices"):
+        fence.areas_from_items(square[:3], ORIGIN)
+
+
+def test_protocol_version_frames_as_mavlink_300():
+    frame = codec.protocol_version().frame(7, 1, 1)
+    assert frame[0] == 0xFD and frame[7:10] == (300).to_bytes(3, "little")
+    payload = frame[10:-2] + bytes(22 - len(frame[10:-2]))
+    assert payload[:6] == (200).to_bytes(2, "little") + (100).to_bytes(2, "little") + \
+        (200).to_bytes(2, "little")

@@ -142,3 +142,41 @@ def test_statustext_is_forwarded_and_frame_messages_are_never_doubled(tmp_path):
         assert None not in answers.values(), "no PROTOCOL_VERSION"
         gcs.close()
         api.close()
+
+
+def test_offboard_position_setpoints_start_offboard_and_their_loss_lands(tmp_path):
+    """OFFBOARD is refused without a setpoint stream and accepted with position setpoints
+    (SET_POSITION_TARGET_LOCAL_NED), which move the vehicle; when they stop, the offboard-loss
+    failsafe lands it, as for motor commands."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "2") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        take_off(gcs, sid, 4.0)
+        offboard = (1, modes.MAIN_OFFBOARD, 0)
+        assert command(gcs, sid, mavlink.MAV_CMD_DO_SET_MODE, *offboard).result == DENIED
+        position_only = 0b0000_1111_1111_1000  # position; no velocity, acceleration, yaw rate
+
+        def setpoint():
+            gcs.mav.set_position_target_local_ned_send(
+                0, sid, 1, mavlink.MAV_FRAME_LOCAL_NED, position_only, 3.0, 2.0, -4.0,
+                0, 0, 0, 0, 0, 0, 0.0, 0.0)
+
+        for _ in range(5):
+            setpoint()
+            time.sleep(0.05)
+        assert command(gcs, sid, mavlink.MAV_CMD_DO_SET_MODE, *offboard).result == ACCEPTED
+        deadline = time.monotonic() + 20.0
+        there = None
+        while time.monotonic() < deadline and there is None:
+            setpoint()
+            msg = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.1)
+            if msg is not None and math.dist((msg.x, msg.y, msg.z), (3.0, 2.0, -4.0)) < 0.3:
+                there = msg
+        assert there is not None, "the position setpoint was not reached"
+        lost_at = time.monotonic()
+        landing = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LAND,
+                             5.0, types="HEARTBEAT")
+        assert landing is not None, "no LAND after the setpoints stopped"
+        assert time.monotonic() - lost_at > 0.3, "LAND before COM_OF_LOSS_T"
+        gcs.close()

@@ -13,16 +13,19 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from deploy.runner import DeployConfig, run
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
-from flightstack.core.policyfile import PolicyFileError
+
+if TYPE_CHECKING:
+    from deploy.runner import DeployConfig
 
 
 def parser() -> argparse.ArgumentParser:
     """Command-line options (docs/design.md §6)."""
-    p = argparse.ArgumentParser(prog="mpcgps deploy", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="mpcgps deploy", description=description(__doc__),
+                                formatter_class=HelpFormatter)
     p.add_argument("--policy", type=Path, required=True, help="policy.onnx (docs/design.md §5)")
     p.add_argument("--instance", type=int, default=0, help="vehicle instance I: udp 14540+I, "
                    "system id 1+I")
@@ -45,12 +48,14 @@ def parser() -> argparse.ArgumentParser:
                    help="wait this long for the vehicle's HEARTBEAT")
     p.add_argument("--onnxruntime", action="store_true", help="run the network with "
                    "onnxruntime even where the compiled kernel supports the graph")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every link event")
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> DeployConfig:
     """The DeployConfig of parsed arguments (ConfigError for a bad value)."""
+    from deploy.runner import DeployConfig  # onnx and the kernels: not for --help
+
     return DeployConfig(
         policy=args.policy, instance=args.instance, takeover=args.takeover,
         lockstep=args.lockstep, max_duration_s=args.max_duration, timing_json=args.timing_json,
@@ -64,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from deploy.runner import run
+    from flightstack.core.policyfile import PolicyFileError
+
     try:
         return run(config_from_args(args))
     except (ConfigError, PolicyFileError) as exc:

@@ -38,6 +38,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if action.required or default is None or default is False or default == "" \
                 or default == argparse.SUPPRESS:
             return action.help or ""
+        if isinstance(default, tuple | list):  # a chosen subset: name its members plainly
+            return f"{action.help or ''} (default: {','.join(map(str, default))})"
         return super()._get_help_string(action)
 
 

@@ -49,16 +49,13 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack import kernels  # noqa: E402
 from flightstack.cli import HelpFormatter, description  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
-from flightstack.core.policyfile import PolicyFileError, check_policy_model  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.files import atomic_write  # noqa: E402
 from flightstack.operator import command  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
-from flightstack.plots import plot_flight, plot_top_down  # noqa: E402
 from flightstack.processes import die_with_parent, stop_process  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
@@ -305,6 +302,8 @@ def fly_all(config: EvaluationConfig, starts: list[StartState | None],
     instance of its own, once the vehicle's kernels are ready (flightstack.kernels);
     recorded flights read back when config.resume. progress(index, result, recorded) is
     called as each flight is done."""
+    from flightstack import kernels  # numba: imported when flying, not for --help
+
     log.info("vehicle kernels ready in %.1f s", kernels.prepare())
     instances: SimpleQueue[int] = SimpleQueue()
     for k in range(config.jobs):
@@ -349,6 +348,8 @@ def check_evaluation(config: EvaluationConfig) -> None:
     """ConfigError for what would fail only after vehicles start: a policy deploy refuses, an
     unknown world, a sensor-noise scale the vehicle refuses, an instance out of range; then
     the output folder is made."""
+    from flightstack.core.policyfile import PolicyFileError, check_policy_model  # onnx: not --help
+
     try:
         check_policy_model(config.policy)  # what deploy would refuse, refused before flying
     except PolicyFileError as exc:
@@ -398,6 +399,8 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
            tracks: list[Track]) -> list[str]:
     """One PNG per flight (path, altitude and speed; plots.plot_flight) and, for a world
     file, one top-down PNG of every flight together."""
+    from flightstack.plots import plot_flight, plot_top_down  # matplotlib: not for --help
+
     pngs = []
     for r, track in zip(results, tracks, strict=True):
         world, _ = flight_world(config, r.index)

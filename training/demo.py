@@ -31,8 +31,6 @@ from groundstation.cost import CostWeights
 from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
 from training.config import MpcSettings, PolicySettings, StartSettings, TrainConfig
-from training.gps import Trainer
-from training.runfolder import RunFolder
 from training.traincli import report
 
 DEMO_CONFIG = TrainConfig(
@@ -65,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{14540 + instance}..{14540 + instance + workers - 1})", file=sys.stderr)
     print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
           f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
+    from training.gps import Trainer  # torch: imported to train, not for --help
+    from training.runfolder import RunFolder
+
     run = RunFolder.create(config, args.out)
     trainer = Trainer(config, run, workers)
     state = trainer.train()

@@ -11,10 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
-from training.export import export_policy
-from training.gps import Trainer
-from training.runfolder import RunFolder
 
 
 def source_commit() -> str:
@@ -29,6 +27,10 @@ def source_commit() -> str:
 
 def export_run(run_path: Path, out: Path | None = None) -> Path:
     """Export the newest checkpoint's policy; ConfigError if the run has none."""
+    from training.export import export_policy  # torch and onnx: not for --help
+    from training.gps import Trainer
+    from training.runfolder import RunFolder
+
     run = RunFolder.open(run_path)
     k = run.last_complete_iteration()
     if k == 0:
@@ -43,9 +45,11 @@ def export_run(run_path: Path, out: Path | None = None) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, export, print the file's path; 2 for a bad run folder."""
-    p = argparse.ArgumentParser(prog="mpcgps export", description=__doc__.split("\n")[0])
-    p.add_argument("run", type=Path, help="run folder")
-    p.add_argument("--out", type=Path, default=None, help="default RUN/policy.onnx")
+    p = argparse.ArgumentParser(prog="mpcgps export", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("run", type=Path, help="run folder (runs/<task>__...__<utc>)")
+    p.add_argument("--out", type=Path, default=None, help="the ONNX file to write "
+                   "(default: RUN/policy.onnx)")
     args = p.parse_args(argv)
     try:
         path = export_run(args.run, args.out)

@@ -14,14 +14,13 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
-from flightstack.plots import plot_progress, plot_top_down
-from groundstation.rollout import Rollout
-from training.config import load_config
-from training.exportcli import export_run
-from training.gps import Trainer, TrainState
-from training.runfolder import RunFolder
+
+if TYPE_CHECKING:
+    from training.gps import Trainer, TrainState
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +46,10 @@ def summary_table(metrics: list[dict]) -> str:
 
 def report(trainer: Trainer, state: TrainState) -> None:
     """Table, plots and the policy file of a finished run."""
+    from flightstack.plots import plot_progress, plot_top_down
+    from groundstation.rollout import Rollout
+    from training.exportcli import export_run
+
     run = trainer.run
     print(summary_table(state.metrics))
     last = state.metrics[-1]
@@ -81,17 +84,26 @@ def report(trainer: Trainer, state: TrainState) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments, train, report."""
-    p = argparse.ArgumentParser(prog="mpcgps train", description=__doc__.split("\n")[0])
-    p.add_argument("config", nargs="?", type=Path, help="training config (TOML)")
-    p.add_argument("--resume", type=Path, metavar="RUN", help="continue this run folder")
+    p = argparse.ArgumentParser(prog="mpcgps train", description=description(__doc__),
+                                formatter_class=HelpFormatter)
+    p.add_argument("config", nargs="?", type=Path, help="training config (TOML), e.g. "
+                   "configs/cylinder-robust.toml")
+    p.add_argument("--resume", type=Path, metavar="RUN", help="continue this run folder from "
+                   "its last complete iteration")
     p.add_argument("--runs", type=Path, default=Path("runs"), help="where run folders go")
-    p.add_argument("--workers", type=int, default=None, help="vehicle instances (W)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("--workers", type=int, default=None, help="vehicle instances flying "
+                   "rollouts in parallel (default: the config's workers, 0 = one per core)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every phase's progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s: %(message)s")
     if (args.config is None) == (args.resume is None):
         p.error("give a CONFIG.toml or --resume RUN")
+    # torch and the trainer load only now, so that --help and argument errors answer at once
+    from training.config import load_config
+    from training.gps import Trainer
+    from training.runfolder import RunFolder
+
     try:
         if args.resume is not None:
             run = RunFolder.open(args.resume)

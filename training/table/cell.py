@@ -30,7 +30,6 @@ from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
 from training.config import TrainConfig, to_toml
 from training.exportcli import export_run
-from training.gps import Trainer
 from training.runfolder import RunFolder
 from training.table.grid import TEST_WORLD, Cell
 
@@ -106,6 +105,8 @@ def finished(cell: Cell, settings: TableSettings, folder: Path) -> dict | None:
 def train(config: TrainConfig, run: RunFolder) -> list[dict]:
     """Train the run to its last iteration (resuming), export its policy if missing; the
     per-iteration metrics."""
+    from training.gps import Trainer  # torch: loaded by the cell that trains
+
     trainer = Trainer(config, run)
     done = run.last_complete_iteration()
     if done < config.iterations:

@@ -21,11 +21,11 @@ import sys
 import time
 from pathlib import Path
 
+from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS
 from training.config import VARIANTS, load_config
 from training.exportcli import source_commit
-from training.table import report
 from training.table.backends import BACKENDS, run_cells
 from training.table.cell import TableSettings
 from training.table.grid import TASKS, cells
@@ -47,19 +47,24 @@ def _choices(allowed: tuple[str, ...]):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mpcgps table", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="mpcgps table", description=description(__doc__),
+                                formatter_class=HelpFormatter)
     p.add_argument("--out", type=Path, default=None,
                    help="the table's folder (default runs/table, runs/table-smoke)")
-    p.add_argument("--tasks", type=_choices(TASKS), default=TASKS)
-    p.add_argument("--model-errors", type=_choices(MODEL_ERRORS), default=MODEL_ERRORS)
-    p.add_argument("--variants", type=_choices(VARIANTS), default=VARIANTS)
+    p.add_argument("--tasks", type=_choices(TASKS), default=TASKS,
+                   help=f"comma-separated subset of {','.join(TASKS)}")
+    p.add_argument("--model-errors", type=_choices(MODEL_ERRORS), default=MODEL_ERRORS,
+                   help=f"comma-separated subset of {','.join(MODEL_ERRORS)}")
+    p.add_argument("--variants", type=_choices(VARIANTS), default=VARIANTS,
+                   help=f"comma-separated subset of {','.join(VARIANTS)}")
     p.add_argument("--seeds", type=int, default=1, help="training seeds per cell: 0 .. N-1")
     p.add_argument("--flights", type=int, default=None, help="test flights per cell (20)")
     p.add_argument("--max-duration", type=float, default=None,
                    help="simulated seconds per test flight (120)")
     p.add_argument("--test-seed", type=int, default=1000, help="world seed of flight 0")
     p.add_argument("--smoke", action="store_true", help="the whole grid in minutes")
-    p.add_argument("--backend", choices=BACKENDS, default="local")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="where cells run: this machine, or a Ray cluster (the cluster extra)")
     p.add_argument("--address", default=None, help="Ray cluster (default: start a local one)")
     p.add_argument("--cpus-per-cell", type=int, default=None,
                    help="vehicle workers of a cell's training (default: this machine's cores)")
@@ -114,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             "flights": settings.flights, "max_duration_s": settings.max_duration_s,
             "test_seed": settings.test_seed, "smoke": args.smoke, "commit": settings.commit,
             "wall_s_this_run": round(time.monotonic() - t0, 1)}
+    from training.table import report  # matplotlib: for the table's files, not for --help
+
     paths = report.write(results, out, header, meta)
     print(paths["md"].read_text())
     print("files: " + ", ".join(str(p) for p in paths.values()), file=sys.stderr)

@@ -161,15 +161,14 @@ def collect(conn, types: tuple[str, ...], max_s: float, quiet_s: float = 0.5) ->
 
 
 def check_timing(timing: dict, commands: int) -> None:
-    """The JSON timing block: one sample per command, ordered statistics in µs, medians in
-    the range of the benchmarks' figures (about 3 and 100 µs) with room for a busy CI machine
-    (a 10 ms stall per step, or a network call 100x slower, fails)."""
+    """The JSON timing block: one sample per command, ordered statistics in µs, the inference
+    inside the message-to-command time. How fast they are is the benchmarks' business
+    (``mpcgps bench deploy``), not a test's."""
     assert timing["clock"] == "time.perf_counter_ns"
-    for name, median_limit_us in (("inference_us", 300), ("message_in_to_command_out_us", 3000)):
+    for name in ("inference_us", "message_in_to_command_out_us"):
         t = timing[name]
         assert t["count"] == commands, (name, t)
-        assert 0 < t["median_us"] <= t["p99_us"] <= t["max_us"] < 50_000, (name, t)
-        assert t["median_us"] < median_limit_us, (name, t)
+        assert 0 < t["median_us"] <= t["p99_us"] <= t["max_us"], (name, t)
     assert (timing["inference_us"]["median_us"]
             < timing["message_in_to_command_out_us"]["median_us"])
 

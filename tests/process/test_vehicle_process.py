@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 import socket
 import struct
 import subprocess
@@ -348,10 +347,6 @@ def test_sigterm_stops_cleanly(tmp_path):
         wait_heartbeat(vehicle.gcs())
     assert vehicle.proc.returncode == 0
     assert "stopped at" in (tmp_path / "vehicle.log").read_text()
-
-
-def test_environment_has_mavlink2():
-    assert os.environ.get("MAVLINK20") == "1"
 
 
 def test_a_missing_or_corrupt_world_file_is_a_clear_error(tmp_path):

@@ -8,7 +8,6 @@ Hessian of δ ↦ l(x ⊕ δ) at δ = 0, which is what lxx claims to be.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -517,22 +516,6 @@ def test_cost_sum_adds_values_and_expansions():
     np.testing.assert_array_equal((a + zero).lxx, a.lxx)
     with pytest.raises(ValueError):
         CostSum([])
-
-
-def test_expansion_speed_for_the_mpc_horizon():
-    """T = 20, the MPC's horizon: generous bounds (targets: expand < 100 µs, value < 30 µs)."""
-    X, U = random_trajectory(20, seed=16, near_cylinder=True)
-    mu, _ = random_trajectory(20, seed=17)
-    terms = [task_cost(), TrackingCost(mu, random_covariances(21))]
-    for term in terms:
-        for method, bound_s in ((term.value, 3e-4), (term.expand, 1e-3)):
-            method(X, U)
-            times = []
-            for _ in range(200):
-                start = time.perf_counter()
-                method(X, U)
-                times.append(time.perf_counter() - start)
-            assert np.median(times) < bound_s, (type(term).__name__, method.__name__)
 
 
 def test_signed_distance_reference_for_the_hinge_tests():

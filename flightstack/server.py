@@ -29,7 +29,6 @@ from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
-from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import World, world_by_name_or_file
@@ -38,7 +37,7 @@ from flightstack.manual import Sticks
 from flightstack.mission import FENCE, MissionService
 from flightstack.parameters import ParameterTable, param_specs
 from flightstack.sensors import NoiseStd, Sensors
-from flightstack.vehicle import Vehicle
+from flightstack.simulation import DEFAULT_HOME, Simulation
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +47,6 @@ WAIT_HEARTBEAT_S = 1.0
 """While waiting in lockstep, heartbeats still go out at 1 Hz of wall time."""
 TEXT_MIN_INTERVAL_S = 1.0
 """Rate limit of repeated reject reports (wall time)."""
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)
-"""PX4 SITL's default home (Zurich): latitude, longitude (deg), altitude AMSL (m)."""
 FTP_NAK = 129
 FTP_ACK = 128
 FTP_ERR_UNKNOWN_COMMAND = 7
@@ -141,7 +138,6 @@ class SitlServer:
         self.system_id = 1 + config.instance
         self.world = world or world_by_name_or_file(config.world, config.seed)
         true_params, nominal = model_error_pair(config.model_error)
-        self.vehicle = Vehicle(true_params, self.world)
         self.params = ParameterTable(param_specs(self.system_id, config.seed))
         refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
         if refused:
@@ -155,13 +151,10 @@ class SitlServer:
             self.autopilot.plans, self._validate_plan,
             lambda kind: self.autopilot.plans_changed(kind, self.vehicle),
             self._set_current_item)
-        self.sensors = Sensors(np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(),
-                               config.home[2])
+        self.sim = Simulation(true_params, self.world, Sensors(
+            np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(), config.home[2]))
         self.rejects = RejectLog()
-        self.t_s = 0.0
         self.step_index = 0
-        self.frame = None
-        self.targets = np.zeros(4)
         self.consumed_mah = 0.0
         self.running = False
         self.lockstep_active = config.lockstep
@@ -173,6 +166,31 @@ class SitlServer:
         self.gcs: Link | None = None
         self.api: Link | None = None
         self.schedules: dict[str, telemetry.StreamSchedule] = {}
+
+    @property
+    def vehicle(self):
+        """The simulated airframe (``self.sim.vehicle``)."""
+        return self.sim.vehicle
+
+    @property
+    def sensors(self) -> Sensors:
+        """The sensors (``self.sim.sensors``)."""
+        return self.sim.sensors
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time (``self.sim.t_s``)."""
+        return self.sim.t_s
+
+    @property
+    def frame(self):
+        """The present sensor frame (``self.sim.frame``)."""
+        return self.sim.frame
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The rotor targets of the latest step (``self.sim.targets``)."""
+        return self.sim.targets
 
     # ---- lifetime ----------------------------------------------------------------------------
 
@@ -207,7 +225,7 @@ class SitlServer:
                           "api": telemetry.StreamSchedule(api_rates)}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
-        self._sample()
+        self.sim.sample()
         log.info("sitl %d: world %s, GCS udp %s:%d -> %d, API udp %s:%d -> %d (%s%s)",
                  cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
                  ports["gcs_remote"], cfg.bind_host, ports["api_local"], ports["api_remote"],
@@ -331,44 +349,31 @@ class SitlServer:
 
     def tick(self) -> None:
         """One control period: autopilot, physics, sensors, then publish the new frame."""
-        ap = self.autopilot
-        vehicle = self.vehicle
-        ap.check_failsafe(self.t_s, vehicle)
+        ap, sim = self.autopilot, self.sim
+        vehicle = sim.vehicle
+        ap.check_failsafe(sim.t_s, vehicle)
         was_crashed = vehicle.crashed
+        failed = ap.rotor_failures()
         if ap.uses_builtin_controller():
             slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
             for _ in range(CONTROL_SLICES):
                 speeds, low = ap.slice_targets(vehicle.x)
-                self.targets = self._rotor_targets(speeds, low)
-                result = vehicle.step(self.targets, ap.landing_allowed(), slice_dt, checks=1)
+                result = sim.step(sim.rotor_targets(speeds, low, failed), ap.landing_allowed(),
+                                  slice_dt, checks=1)
                 if result.crashed:
                     break
+            sim.advance_clock()
         else:
             speeds, low = ap.slice_targets(vehicle.x)
-            self.targets = self._rotor_targets(speeds, low)
-            result = vehicle.step(self.targets, ap.landing_allowed())
-        self.t_s = round(self.t_s + CONTROL_PERIOD_S, 9)
+            result = sim.motor_step(speeds, low, ap.landing_allowed(), failed)
         self.step_index += 1
         if result.crashed and not was_crashed:
-            ap.on_crash(f"{result.reason} t={self.t_s:.2f} s")
-        ap.after_step(self.t_s, vehicle, result.landed)
-        current = 12.0 * float(np.mean(self.targets)) / 800.0 if ap.armed else 0.4
+            ap.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
+        ap.after_step(sim.t_s, vehicle, result.landed)
+        current = 12.0 * float(np.mean(sim.targets)) / 800.0 if ap.armed else 0.4
         self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
-        self._sample()
+        sim.sample()
         self._publish()
-
-    def _rotor_targets(self, speeds, low: float) -> np.ndarray:
-        """The true rotors' targets; a motor failed by INJECT_FAILURE gives none."""
-        targets = self.vehicle.targets(speeds, low)
-        failed = self.autopilot.rotor_failures()
-        if failed.any():
-            targets[failed] = 0.0
-        return targets
-
-    def _sample(self) -> None:
-        """Read the sensors for the current state."""
-        self.frame = self.sensors.sample(self.t_s, self.vehicle.s, self.targets,
-                                         self.vehicle.packed, self.world, True)
 
     # ---- output ------------------------------------------------------------------------------
 
@@ -605,21 +610,18 @@ class SitlServer:
         return reason
 
     def reset_episode(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> str:
-        """Place the vehicle (docs/design.md §2 reset); '' on success, else why it is infeasible."""
-        p_ned_m = np.asarray(p_ned_m, dtype=np.float64)
-        if p_ned_m[2] > 0:
-            return f"Reset below the ground (down {p_ned_m[2]:.2f} m > 0)"
-        cylinders, walls = self.world.obstacles_near(p_ned_m[0], p_ned_m[1], 2.0)
-        clearance = signed_distance(p_ned_m, cylinders, walls, self.world.ceiling_m, False)
-        if clearance < 0.35:
-            return f"Reset inside or touching an obstacle (clearance {clearance:.2f} m)"
-        self.vehicle.reset(p_ned_m, yaw_rad, v_ned_m_s)
+        """Place the vehicle (docs/design.md §2 reset); '' on success, else why it is infeasible.
+
+        The episode's sensor noise depends on SIM_SEED alone, not on what came before it (a
+        vehicle that flew other episodes, or waited a while, draws the same sequence).
+        """
+        refused = self.sim.place(p_ned_m, yaw_rad, v_ned_m_s,
+                                 np.random.default_rng(int(self.params["SIM_SEED"])))
+        if refused:
+            return refused
         self.autopilot.on_reset()
-        # The episode's sensor noise depends on SIM_SEED alone, not on what came before it
-        # (a vehicle that flew other episodes, or waited a while, draws the same sequence).
-        self.sensors.rng = np.random.default_rng(int(self.params["SIM_SEED"]))
-        self._sample()
-        self._say(6, f"Reset to n={p_ned_m[0]:.2f} e={p_ned_m[1]:.2f} d={p_ned_m[2]:.2f}")
+        n, e, d = (float(v) for v in p_ned_m)
+        self._say(6, f"Reset to n={n:.2f} e={e:.2f} d={d:.2f}")
         return ""
 
     def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:

@@ -2,7 +2,8 @@
 
 The policy sees what the deployed network sees (docs/design.md §4): the 40-D observation built by
 ``observation_from_frame`` from the simulated sensor frame, never the state. Each control
-step of 0.05 s is the offboard step of ``SitlServer.tick`` without the links:
+step of 0.05 s is the motor-level offboard step of ``SitlServer.tick``, on the same
+``flightstack.simulation.Simulation``, without the links:
 
 1. the policy maps the batch of observations (N, 40) float32 (41 in the ``paper+range``
    layout) to rotor speeds (N, 4) rad/s;
@@ -11,14 +12,14 @@ step of 0.05 s is the offboard step of ``SitlServer.tick`` without the links:
    every speed is clamped to the motor command's range [100, 1100] rad/s;
 3. the speeds go through the motor command mapping w -> c = (w - 100) / 1000 -> w, the
    vehicle's rotor targets (per-rotor bias, lower limit = the nominal model's minimum speed,
-   as the autopilot's ``slice_targets`` in OFFBOARD) and one ``Vehicle.step`` with landing
-   not allowed (armed in OFFBOARD a ground contact is a crash), 4 collision checks;
+   as the autopilot's ``slice_targets`` in OFFBOARD) and ``Simulation.motor_step`` with landing
+   not allowed (armed in OFFBOARD a ground contact is a crash);
 4. the sensors are sampled at the new state, with contact on.
 
-A flight starts as the ground station's episode does: the server's reset checks (finite pose,
-velocity within 20 m/s, not below the ground, clearance >= 0.35 m), ``Vehicle.reset`` at the
-start pose and velocity (held, rotors at hover), the frame sampled while held, and arming,
-which releases the vehicle before the first command acts. It ends after ``steps`` control
+A flight starts as the ground station's episode does: the reset command's checks (finite pose,
+velocity within 20 m/s), ``Simulation.place`` (not below the ground, clear of obstacles; held,
+rotors at hover, the frame sampled while held), and arming, which releases the vehicle before
+the first command acts. It ends after ``steps`` control
 steps or at a crash, with the vehicle's crash reason (the text after ``CRASH:``).
 
 What differs from a flight over MAVLink: the wire's rounding (ranges in whole centimetres,
@@ -37,7 +38,6 @@ from typing import Protocol
 import numpy as np
 
 from flightstack.core import codec
-from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import (
     CONTROL,
     CONTROL_PERIOD_S,
@@ -48,9 +48,8 @@ from flightstack.core.layout import (
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import QuadrotorParams, model_error_pair
 from flightstack.core.world import World, make_world
-from flightstack.sensors import NoiseStd, SensorFrame, Sensors
-from flightstack.server import DEFAULT_HOME
-from flightstack.vehicle import Vehicle
+from flightstack.sensors import NoiseStd, Sensors
+from flightstack.simulation import DEFAULT_HOME, Simulation
 from groundstation.conditions import conditions
 from groundstation.episode import ROTOR_MAX_RAD_S, ROTOR_MIN_RAD_S
 
@@ -63,10 +62,6 @@ SeedLike = int | Sequence[int]
 
 DEFAULT_NOISE = NoiseStd()
 """The vehicle's default sensor noise (its SIM_*_STD parameters at SIM_NOISE_SCALE 1)."""
-RESET_MIN_CLEARANCE_M = 0.35
-"""Least clearance of a reset position (``SitlServer.reset_episode`` refuses less)."""
-RESET_SEARCH_RADIUS_M = 2.0
-"""Radius of the obstacles the server's reset check considers."""
 
 
 class StartLike(Protocol):
@@ -144,38 +139,15 @@ def sent_rotor_speeds(raw, rows: int, fallback_rad_s: float) -> tuple[np.ndarray
     return np.clip(u, ROTOR_MIN_RAD_S, ROTOR_MAX_RAD_S), nonfinite
 
 
-def checked_start(world: World, start: StartLike) -> tuple[np.ndarray, float, np.ndarray]:
-    """(p_ned_m, yaw_rad, v_ned_m_s) of a start, refused as the vehicle's reset refuses it.
-
-    The reset command's own checks (``codec.decode_reset_command``) and those of
-    ``SitlServer.reset_episode``; ValueError with the vehicle's reason.
-    """
-    p_ned_m, yaw_rad, v_ned_m_s = codec.decode_reset_command(
-        codec.reset_command(start.p_ned_m, start.yaw_rad, start.v_ned_m_s))
-    if p_ned_m[2] > 0:
-        raise ValueError(f"Reset below the ground (down {p_ned_m[2]:.2f} m > 0)")
-    cylinders, walls = world.obstacles_near(p_ned_m[0], p_ned_m[1], RESET_SEARCH_RADIUS_M)
-    clearance = signed_distance(p_ned_m, cylinders, walls, world.ceiling_m, False)
-    if clearance < RESET_MIN_CLEARANCE_M:
-        raise ValueError(f"Reset inside or touching an obstacle (clearance {clearance:.2f} m)")
-    return p_ned_m, yaw_rad, v_ned_m_s
-
-
 @dataclass
 class _Flight:
-    """One vehicle of a batch in flight, with its sensors and the record so far."""
+    """One vehicle of a batch in flight, with the record so far."""
 
-    vehicle: Vehicle
-    sensors: Sensors
-    world: World
+    sim: Simulation
     low_rad_s: float
     """Lower rotor limit of the targets (the nominal model's, as the autopilot's)."""
     layout: ObservationLayout
     """The observation the policy reads."""
-    frame: SensorFrame | None = None
-    """The latest sensor frame (the next observation's source)."""
-    t_s: float = 0.0
-    """Simulated time since the reset."""
     states: list = field(default_factory=list)
     """x (13,) at the start and after each step."""
     observations: list = field(default_factory=list)
@@ -186,45 +158,48 @@ class _Flight:
     """Steps whose policy output was replaced by the hover speed."""
 
     def start(self, start: StartLike) -> None:
-        """Reset at the start (held), sample the frame, release: the vehicle is armed."""
-        p_ned_m, yaw_rad, v_ned_m_s = checked_start(self.world, start)
-        self.vehicle.reset(p_ned_m, yaw_rad, v_ned_m_s)
-        self._sample(np.zeros(CONTROL.size))  # disarmed targets, as the server's held frames
-        self.vehicle.release()
-        self.states.append(self.vehicle.x)
+        """Reset at the start (held, frame sampled), release: the vehicle is armed.
+        ValueError with the vehicle's reason for a start it refuses."""
+        p_ned_m, yaw_rad, v_ned_m_s = codec.decode_reset_command(
+            codec.reset_command(start.p_ned_m, start.yaw_rad, start.v_ned_m_s))
+        refused = self.sim.place(p_ned_m, yaw_rad, v_ned_m_s)
+        if refused:
+            raise ValueError(refused)
+        self.sim.vehicle.release()
+        self.states.append(self.sim.vehicle.x)
+
+    @property
+    def crashed(self) -> bool:
+        """The flight ended in a crash."""
+        return self.sim.vehicle.crashed
 
     @property
     def observation(self) -> np.ndarray:
         """o (layout.size,) of the latest frame."""
-        return observation_from_frame(self.frame, self.layout)
+        return observation_from_frame(self.sim.frame, self.layout)
 
     def step(self, observation: np.ndarray, u_rad_s: np.ndarray, nonfinite: bool) -> None:
-        """One offboard control period under rotor speeds u (SitlServer.tick's offboard branch)."""
+        """One offboard control period under rotor speeds u (SitlServer.tick's motor step)."""
         command = codec.command_from_rotor_speed(u_rad_s)
-        target = self.vehicle.targets(codec.rotor_speed_from_command(command), self.low_rad_s)
-        result = self.vehicle.step(target, False)
-        self.t_s = round(self.t_s + CONTROL_PERIOD_S, 9)
+        result = self.sim.motor_step(codec.rotor_speed_from_command(command), self.low_rad_s,
+                                     False)
         self.observations.append(observation)
         self.actions.append(u_rad_s)
-        self.states.append(self.vehicle.x)
+        self.states.append(self.sim.vehicle.x)
         self.nonfinite += int(nonfinite)
         if not result.crashed:
-            self._sample(target)
-
-    def _sample(self, target: np.ndarray) -> None:
-        """Read the sensors at the vehicle's state, contact on."""
-        v = self.vehicle
-        self.frame = self.sensors.sample(self.t_s, v.s, target, v.packed, self.world, True)
+            self.sim.sample()
 
     def result(self) -> PolicyFlight:
         """The record as a PolicyFlight."""
         steps = len(self.actions)
+        vehicle = self.sim.vehicle
         return PolicyFlight(
             states=np.array(self.states),
             observations=np.array(self.observations, dtype=np.float32).reshape(
                 steps, self.layout.size),
             actions=np.array(self.actions).reshape(steps, CONTROL.size),
-            crashed=self.vehicle.crashed, crash_reason=self.vehicle.crash_reason, steps=steps,
+            crashed=vehicle.crashed, crash_reason=vehicle.crash_reason, steps=steps,
             nonfinite_actions=self.nonfinite)
 
 
@@ -249,13 +224,13 @@ def fly_batch(policy: PolicyFn, world: World, starts: Sequence[StartLike], steps
     if len(seeds) != len(starts):
         raise ValueError(f"{len(seeds)} seeds for {len(starts)} starts")
     nominal = params if nominal is None else nominal
-    flights = [_Flight(Vehicle(params, world),
-                       Sensors(np.random.default_rng(seed), noise, DEFAULT_HOME[2]), world,
+    flights = [_Flight(Simulation(params, world, Sensors(np.random.default_rng(seed), noise,
+                                                         DEFAULT_HOME[2])),
                        nominal.min_speed_rad_s, layout) for seed in seeds]
     for flight, start in zip(flights, starts, strict=True):
         flight.start(start)
     for _ in range(steps):
-        active = [f for f in flights if not f.vehicle.crashed]
+        active = [f for f in flights if not f.crashed]
         if not active:
             break
         observations = np.array([f.observation for f in active], dtype=np.float32)

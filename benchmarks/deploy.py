@@ -42,6 +42,7 @@ import numpy as np
 
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
+from flightstack.core import codec, ports
 from flightstack.core.errors import ConfigError
 from flightstack.operator import command
 from flightstack.processes import free_udp_port, stop_process
@@ -66,8 +67,6 @@ DEPLOY_LOOP_TARGET_US = 300.0
 """Deploy loop message-in -> command-out median target, µs."""
 RATIO_TARGET = 100.0
 """MPC step / policy inference target, median over median."""
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 SECTION_POLICY = "deploy: policy inference, batch 1, one thread"
 SECTION_MPC = "deploy: MPC step in the loop (benchmarks.mpc)"
 SECTION_LOOP = "deploy: deploy loop"
@@ -444,7 +443,7 @@ def _free_instance() -> int:
     for instance in list(range(100 + os.getpid() % 150, 255)) + list(range(100, 255)):
         socks = []
         try:
-            for port in (14540 + instance, 14580 + instance):
+            for port in (ports.api_peer_port(instance), ports.api_port(instance)):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
                 s.bind(("127.0.0.1", port))
@@ -477,7 +476,6 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    from flightstack.core import codec
     from groundstation.conditions import conditions
 
     instance = _free_instance()
@@ -508,7 +506,7 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
                                f"{_tail(vehicle_log)}")
         condition = conditions("cylinder")[config.deploy_condition]
         params = codec.reset_command(condition.p_ned_m, condition.yaw_rad, condition.v_ned_m_s)
-        ack = command(gcs, 1 + instance, MAV_CMD_RESET, *params,
+        ack = command(gcs, 1 + instance, codec.MAV_CMD_RESET, *params,
                       timeout_s=min(10.0, max(1.0, deadline - time.monotonic())))
         if ack is None or ack.result != 0:
             raise RuntimeError(f"reset not accepted ({ack})")

@@ -33,12 +33,10 @@ import statistics
 import sys
 import time
 
-from flightstack.core import codec
+from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
 from flightstack.core.params import iris_plus
 
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 HOVER_DOWN_M = -1.5
 """Reset position down (m) for the armed phase."""
 FIRST_FRAME_TIMEOUT_S = 30.0
@@ -195,14 +193,14 @@ class HoverController:
 
     def land_disarmed(self, parse: str) -> None:
         """Reset onto the ground at the origin: resting, disarmed."""
-        self._commands(parse, [(MAV_CMD_RESET, (0.0, 0.0, 0.0, 0.0, math.nan, math.nan,
+        self._commands(parse, [(codec.MAV_CMD_RESET, (0.0, 0.0, 0.0, 0.0, math.nan, math.nan,
                                                 math.nan))])
 
     def take_off_offboard(self, parse: str) -> None:
         """Reset into the air, OFFBOARD, arm: each command one step apart, each acknowledged."""
         self.heartbeat = None
         self._commands(parse, [
-            (MAV_CMD_RESET, (0.0, 0.0, HOVER_DOWN_M, 0.0, math.nan, math.nan, math.nan)),
+            (codec.MAV_CMD_RESET, (0.0, 0.0, HOVER_DOWN_M, 0.0, math.nan, math.nan, math.nan)),
             (mavlink.MAV_CMD_DO_SET_MODE, (1.0, 6.0, 0.0)),
             (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0)),
         ])
@@ -222,7 +220,8 @@ class HoverController:
         """Raise unless armed in OFFBOARD near the hover altitude."""
         hb, odo = self.heartbeat, self.odometry
         armed = hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        offboard = hb is not None and (hb.custom_mode >> 16) & 0xFF == 6
+        offboard = hb is not None and modes.mode_from_custom(hb.custom_mode)[0] == \
+            modes.MAIN_OFFBOARD
         if not (armed and offboard):
             raise BenchmarkError(f"vehicle not armed in OFFBOARD (heartbeat {hb}); "
                                  f"texts: {self.texts[-3:]}")

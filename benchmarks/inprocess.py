@@ -28,9 +28,9 @@ from flightstack.core.dynamics import (
     model_step_jacobians,
 )
 from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.modes import MAIN_OFFBOARD
 from flightstack.core.params import QuadrotorParams, iris_plus
 from flightstack.core.world import World, make_world
-from flightstack.modes import MAIN_OFFBOARD
 from flightstack.processes import free_udp_port
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer

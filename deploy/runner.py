@@ -49,6 +49,7 @@ from deploy import watchdog
 from deploy.link import OnboardLink, SensorFrame, VehicleTimeout
 from deploy.policy import OnnxPolicy
 from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
+from flightstack.core import modes, ports
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.observation import observation_from_messages
@@ -57,8 +58,6 @@ log = logging.getLogger(__name__)
 
 SUMMARY_FORMAT = "mpcgps-deploy/1"
 """The ``format`` of the JSON summary."""
-PX4_MAIN_OFFBOARD = 6
-"""PX4 custom main mode OFFBOARD (docs/design.md §1)."""
 STREAM_BEFORE_TAKEOVER_S = 1.0
 """Simulated time of streamed commands before ``takeover`` selects OFFBOARD (PX4's rule)."""
 EVENTS_KEPT = 200
@@ -118,7 +117,7 @@ class DeployConfig:
     @property
     def port(self) -> int:
         """The udp port bound: api_port or 14540 + instance."""
-        return 14540 + self.instance if self.api_port is None else self.api_port
+        return ports.api_peer_port(self.instance) if self.api_port is None else self.api_port
 
     @property
     def vehicle_system_id(self) -> int:
@@ -214,7 +213,7 @@ def quiet_collector():
 
 def offboard(custom_mode: int) -> bool:
     """PX4 custom mode is OFFBOARD."""
-    return (custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+    return modes.mode_from_custom(custom_mode)[0] == modes.MAIN_OFFBOARD
 
 
 class Deployment:
@@ -404,7 +403,7 @@ class Deployment:
         self._takeover_pending = False
         for what, cmd, params in (
                 ("OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
-                 (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)),
+                 (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.MAIN_OFFBOARD)),
                 ("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
             result = self.link.command(cmd, *params)
             if result != mavlink.MAV_RESULT_ACCEPTED:

@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightstack import fence, modes
+from flightstack import fence
 from flightstack.controller import AttitudeSetpoint, CascadedController, Setpoint
+from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.quaternion import quat_to_euler

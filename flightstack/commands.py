@@ -14,11 +14,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flightstack import modes, offboard
+from flightstack import offboard
+from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
 
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
 FORCE_DISARM = 21196.0
 """param2 of COMPONENT_ARM_DISARM that disarms in the air (PX4's and MAVLink's magic)."""
 ORBIT_DEFAULT_RADIUS_M = 10.0
@@ -175,7 +174,7 @@ HANDLERS: dict[int, Callable[..., str]] = {
     mavlink.MAV_CMD_INJECT_FAILURE: _inject_failure,
     mavlink.MAV_CMD_MISSION_START: _mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
-    MAV_CMD_RESET: _reset,
+    codec.MAV_CMD_RESET: _reset,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: _set_interval,
     mavlink.MAV_CMD_REQUEST_MESSAGE: _request_message,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_capabilities,

@@ -14,6 +14,8 @@ import socket
 import subprocess
 import sys
 
+from flightstack.core import ports
+
 PR_SET_PDEATHSIG = 1
 """Linux prctl option: the signal a process gets when its parent dies."""
 
@@ -28,7 +30,7 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 def instance_ports(instance: int) -> tuple[int, ...]:
     """The loopback UDP ports a vehicle of PX4 instance i uses (docs/design.md §1): its API peer's
     14540 + i, its own API 14580 + i and GCS 18570 + i."""
-    return 14540 + instance, 14580 + instance, 18570 + instance
+    return ports.api_peer_port(instance), ports.api_port(instance), ports.gcs_port(instance)
 
 
 def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:

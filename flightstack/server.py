@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import commands, fence, modes, offboard, telemetry
+from flightstack import commands, fence, offboard, telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
-from flightstack.core import codec
+from flightstack.core import codec, modes, ports
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
@@ -104,10 +104,10 @@ class SitlConfig:
             return default if override is None else override
 
         return {
-            "gcs_local": pick(self.gcs_local_port, 18570 + i),
-            "gcs_remote": pick(self.gcs_remote_port, 14550),
-            "api_local": pick(self.api_local_port, 14580 + i),
-            "api_remote": pick(self.api_remote_port, 14540 + i),
+            "gcs_local": pick(self.gcs_local_port, ports.gcs_port(i)),
+            "gcs_remote": pick(self.gcs_remote_port, ports.GCS_PEER_PORT),
+            "api_local": pick(self.api_local_port, ports.api_port(i)),
+            "api_remote": pick(self.api_remote_port, ports.api_peer_port(i)),
         }
 
 
@@ -135,7 +135,7 @@ class SitlServer:
 
     def __init__(self, config: SitlConfig, world: World | None = None):
         self.config = config
-        self.system_id = 1 + config.instance
+        self.system_id = ports.system_id(config.instance)
         self.world = world or world_by_name_or_file(config.world, config.seed)
         true_params, nominal = model_error_pair(config.model_error)
         self.params = ParameterTable(param_specs(self.system_id, config.seed))

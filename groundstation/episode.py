@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from flightstack.controller import CascadedController, Gains, Setpoint
-from flightstack.core import codec
+from flightstack.core import codec, modes
 from flightstack.core.codec import ROTOR_SPEED_OFFSET_RAD_S, ROTOR_SPEED_SCALE_RAD_S, mavlink
 from flightstack.core.layout import CONTROL, STATE
 from flightstack.core.params import QuadrotorParams, iris_plus
@@ -38,10 +38,6 @@ from groundstation.rollout import Rollout, RolloutMeta
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
-PX4_MAIN_OFFBOARD = 6
-"""PX4 custom main mode OFFBOARD (docs/design.md §1)."""
 PREFLIGHT_FRAMES = 3
 """Frames answered with the hover command between the reset and OFFBOARD."""
 LAND_MAX_STEPS = 400
@@ -284,7 +280,7 @@ def _finish(record: _Record, meta: RolloutMeta, wall0: float, failures: int,
 
 def _offboard(custom_mode: int) -> bool:
     """PX4 custom mode is OFFBOARD."""
-    return (custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+    return modes.mode_from_custom(custom_mode)[0] == modes.MAIN_OFFBOARD
 
 
 def _crash_of(frame: Frame) -> str:
@@ -308,12 +304,12 @@ def _expect(vehicle: VehicleClient, what: str, cmd: int, *params: float) -> None
 def _take_off(vehicle: VehicleClient, start: StartState, hover: np.ndarray) -> Frame:
     """Reset to the start, stream hover commands, OFFBOARD, arm; the first frame to fly."""
     frame = vehicle.next_frame()
-    _expect(vehicle, "the reset", MAV_CMD_RESET, *start.reset_params())
+    _expect(vehicle, "the reset", codec.MAV_CMD_RESET, *start.reset_params())
     for _ in range(PREFLIGHT_FRAMES):
         vehicle.send_rotor_speeds(frame.time_usec, hover)
         frame = vehicle.next_frame()
     _expect(vehicle, "OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.MAIN_OFFBOARD)
     _expect(vehicle, "arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     return frame
 
@@ -322,7 +318,7 @@ def _reset_on_ground(vehicle: VehicleClient, start: StartState, frame: Frame,
                      hover: np.ndarray) -> None:
     """After a crash: reset onto the ground below the start (disarmed), answer the frame."""
     ground = StartState((start.p_ned_m[0], start.p_ned_m[1], 0.0), start.yaw_rad)
-    _expect(vehicle, "the reset onto the ground", MAV_CMD_RESET, *ground.reset_params())
+    _expect(vehicle, "the reset onto the ground", codec.MAV_CMD_RESET, *ground.reset_params())
     vehicle.send_rotor_speeds(frame.time_usec, hover)
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.cli import HelpFormatter, description
+from flightstack.core import ports
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import MODEL_ERRORS, nominal_model
 from flightstack.core.world import world_by_name_or_file
@@ -110,7 +111,7 @@ def run(cfg: FlyConfig) -> int:
     cfg.out.mkdir(parents=True, exist_ok=True)
     stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{cfg.model_error}__s{cfg.seed}"
     vehicle_proc = None
-    api_port = cfg.api_port or 14540 + cfg.instance
+    api_port = cfg.api_port or ports.api_peer_port(cfg.instance)
     if cfg.spawn:
         vehicle_proc, api_port = spawn_vehicle_process(cfg.world, cfg.model_error,
                                                        cfg.out / "tlogs",

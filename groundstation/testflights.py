@@ -50,6 +50,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack.cli import HelpFormatter, description  # noqa: E402
+from flightstack.core import codec
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
@@ -67,8 +68,6 @@ GENERATED_WORLDS = ("forest", "winding-hallway")
 """Worlds drawn afresh for every flight (seed + i)."""
 START_ALTITUDE_M = 1.5
 """Height of the start above the ground: the training conditions' (groundstation.conditions)."""
-MAV_CMD_RESET = 31010
-"""MAV_CMD_USER_1: the simulator's episode reset (docs/design.md §2)."""
 HEARTBEAT_TIMEOUT_S = 60.0
 """A fresh vehicle must send its first HEARTBEAT within this (numba loads its cache)."""
 VEHICLE_LOG = "vehicle.log"
@@ -182,7 +181,7 @@ def flight_start(config: EvaluationConfig, world: World, index: int) -> StartSta
 
 def place_at_start(gcs, start: StartState, system_id: int) -> None:
     """Reset the vehicle at start, in the air (held until armed), at its velocity."""
-    ack = command(gcs, system_id, MAV_CMD_RESET, *start.reset_params(),
+    ack = command(gcs, system_id, codec.MAV_CMD_RESET, *start.reset_params(),
                   timeout_s=ACK_TIMEOUT_S)
     if ack is None:
         raise TimeoutError("the vehicle did not acknowledge the reset")

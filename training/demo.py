@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from flightstack.cli import HelpFormatter, description
+from flightstack.core import ports
 from flightstack.core.errors import ConfigError
 from flightstack.processes import free_instance_block
 from groundstation.cost import CostWeights
@@ -60,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     instance = free_instance_block(workers) if args.instance is None else args.instance
     config = dataclasses.replace(DEMO_CONFIG, first_instance=instance)
     print(f"vehicles on PX4 instances {instance}..{instance + workers - 1} (API ports "
-          f"{14540 + instance}..{14540 + instance + workers - 1})", file=sys.stderr)
+          f"{ports.api_peer_port(instance)}..{ports.api_peer_port(instance + workers - 1)})",
+          file=sys.stderr)
     print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
           f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
     from training.gps import Trainer  # torch: imported to train, not for --help

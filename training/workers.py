@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack import kernels
+from flightstack.core import ports
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import nominal_model
 from flightstack.core.world import load_world
@@ -96,7 +97,7 @@ class RolloutResult:
 
 def api_port(instance: int) -> int:
     """Where the vehicle of PX4 instance i sends its API link (14540 + i)."""
-    return 14540 + instance
+    return ports.api_peer_port(instance)
 
 
 class VehicleInstance:

@@ -272,6 +272,10 @@ def decode_attitude_target(msg) -> tuple[np.ndarray, np.ndarray, float]:
     return q, rates, thrust
 
 
+MAV_CMD_RESET = 31010
+"""MAV_CMD_USER_1: the simulation's episode reset (docs/design.md §2)."""
+
+
 def reset_command(p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> tuple[float, ...]:
     """The seven MAV_CMD_USER_1 params of a reset: north, east, down (m), yaw (deg), v (m/s)."""
     n, e, d = (float(v) for v in p_ned_m)

@@ -12,7 +12,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack import modes  # noqa: E402
+from flightstack.core import modes  # noqa: E402
 from flightstack.core.codec import ProtocolVersionMessage  # noqa: E402
 from tests.vehicle_process import (  # noqa: E402
     command,

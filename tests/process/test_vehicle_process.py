@@ -13,8 +13,8 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from flightstack.core.modes import MAIN_AUTO, SUB_LAND, mode_from_custom
 from flightstack.core.params import iris_plus
-from flightstack.modes import MAIN_AUTO, SUB_LAND, mode_from_custom
 from flightstack.telemetry import INSTRUMENTED_FRAME, ONBOARD_ALLOWED
 from tests.vehicle_process import command, recv_until, running_vehicle, wait_heartbeat
 

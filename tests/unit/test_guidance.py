@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from flightstack import modes
 from flightstack.autopilot import CONTROL_SLICES
 from flightstack.controller import CascadedController, Setpoint
-from flightstack.core import codec
+from flightstack.core import codec, modes
 from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import iris_plus

@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from flightstack import modes
-from flightstack.core import codec
+from flightstack.core import codec, modes
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import model_error_pair

@@ -33,7 +33,7 @@ import statistics
 import sys
 import time
 
-from flightstack.core import codec, modes
+from flightstack.core import codec, modes, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.params import iris_plus
 
@@ -43,10 +43,6 @@ FIRST_FRAME_TIMEOUT_S = 30.0
 """Wait for the vehicle's first frame (its start-up, numba cache loading)."""
 FRAME_TIMEOUT_S = 5.0
 """Wait for any later frame (lockstep answers in milliseconds)."""
-V2_MAGIC = 0xFD
-V2_OVERHEAD = 12
-"""MAVLink 2 header (10) and checksum (2) bytes around the payload."""
-SIGNATURE_LEN = 13
 LAZY_DECODED = frozenset((mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
                           mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_STATUSTEXT))
 """Message ids the lazy parser decodes; every other frame is skipped by its header."""
@@ -96,14 +92,13 @@ class HoverController:
         return None
 
     def _lazy(self, data: bytes) -> int | None:
-        """Walk the MAVLink 2 headers; decode only LAZY_DECODED ids."""
+        """Walk the MAVLink 2 headers (wire.scan); decode only LAZY_DECODED ids."""
         stamp = None
         i, n = 0, len(data)
-        while i + V2_OVERHEAD <= n and data[i] == V2_MAGIC:
-            end = i + V2_OVERHEAD + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & 1 else 0)
-            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-            if msg_id in LAZY_DECODED:
-                found = self._handle(self.mav.decode(bytearray(data[i:end])))
+        while i < n:
+            kind, start, end, msg_id = wire.scan(data, i)
+            if kind == wire.FRAME and msg_id in LAZY_DECODED:
+                found = self._handle(self.mav.decode(bytearray(data[start:end])))
                 stamp = found if found is not None else stamp
             i = end
         return stamp

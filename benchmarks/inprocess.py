@@ -22,6 +22,7 @@ import numpy as np
 from benchmarks.hover_controller import HoverController
 from benchmarks.stats import Row
 from flightstack import telemetry
+from flightstack.core import wire
 from flightstack.core.dynamics import (
     jacobian,
     model_step,
@@ -217,13 +218,13 @@ def server_tick(config: InProcessConfig) -> list[Row]:
             snapshot = server.snapshot()
 
             def frame():
-                for name in telemetry.INSTRUMENTED_FRAME:
+                for name in wire.INSTRUMENTED_FRAME:
                     pack(telemetry.build(name, snapshot))
 
             controller = HoverController(sinks[1])
             controller.vehicle_addr = sinks[1].getsockname()
             datagram = b"".join(pack(telemetry.build(name, snapshot))
-                                for name in telemetry.INSTRUMENTED_FRAME)
+                                for name in wire.INSTRUMENTED_FRAME)
 
             def control(parse):
                 controller.last_stamp = None
@@ -252,7 +253,7 @@ def server_tick(config: InProcessConfig) -> list[Row]:
             note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry of "
             "both links, pack, sendto to an idle socket; no receive, no wait"),
         Row("  API frame: telemetry.build + Link.pack", "µs/step", frames, section=SECTION,
-            note=f"the {len(telemetry.INSTRUMENTED_FRAME)} messages of the instrumented frame "
+            note=f"the {len(wire.INSTRUMENTED_FRAME)} messages of the instrumented frame "
             "(docs/design.md §3), built and framed, not sent"),
         *(Row(f"hover controller work, hot, {parse} parse", "µs/step", samples,
               section=SECTION, note="benchmarks.hover_controller on one frame datagram in a "

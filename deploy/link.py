@@ -41,11 +41,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from operator import itemgetter
 
-from flightstack.core import codec
+from flightstack.core import codec, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.telemetry import ONBOARD_ALLOWED
-from groundstation.client import FastDecoder, rotor_speed_frame
+from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
 
 log = logging.getLogger(__name__)
 
@@ -66,11 +65,6 @@ VEHICLE_COMPONENT = 1
 """The autopilot's component id (docs/design.md §1)."""
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 """The component id this process sends as."""
-V2_MAGIC = 0xFD
-V2_OVERHEAD = 12
-"""MAVLink 2 header (10) and checksum (2) bytes around the payload."""
-SIGNATURE_LEN = 13
-"""Trailing signature of a signed frame (incompat flag bit 0)."""
 LAYOUT_TOLERANCE_DEG = 1e-3
 """How far OBSTACLE_DISTANCE's angle_offset and increment_f may be from docs/design.md §4's fan."""
 
@@ -390,25 +384,17 @@ class OnboardLink:
         return True
 
     def _walk(self, data: bytes) -> None:
-        """Check, count and use each MAVLink 2 frame of one datagram."""
+        """Check, count and use each MAVLink 2 frame of one datagram (wire.scan),
+        resynchronising on the next magic byte after a frame that fails its CRC."""
         i, n = 0, len(data)
         while i < n:
-            if data[i] != V2_MAGIC:
+            kind, start, end, msg_id = wire.scan(data, i)
+            if kind != wire.FRAME:
                 self._drop("malformed")
-                i = data.find(b"\xfd", i + 1)
-                if i < 0:
-                    return
+                i = end
                 continue
-            if i + V2_OVERHEAD > n:
-                self._drop("malformed")
-                return
-            end = i + V2_OVERHEAD + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & 1 else 0)
-            if end > n:
-                self._drop("malformed")
-                return
-            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
             if msg_id in self._check_later:
-                self._later.append((msg_id, data[i:end], self._rx_addr))
+                self._later.append((msg_id, data[start:end], self._rx_addr))
                 i = end
                 continue
             decoder = _decoder(msg_id)
@@ -417,14 +403,13 @@ class OnboardLink:
                 i = end
                 continue
             try:
-                msg = decoder.decode(data[i:end])
-            except (ValueError, struct.error):  # bad CRC: resynchronise on the next magic
+                msg = decoder.decode(data[start:end])
+            except (ValueError, struct.error):
                 self._drop("bad_crc")
-                i = data.find(b"\xfd", i + 1)
-                if i < 0:
-                    return
+                i = wire.resync(data, start)
                 continue
-            self._accept(msg_id, decoder.msg_class.msgname, msg, data[i + 5], data[i + 6])
+            self._accept(msg_id, decoder.msg_class.msgname, msg, data[start + 5],
+                         data[start + 6])
             i = end
 
     def settle(self) -> None:

@@ -16,7 +16,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core.codec import STATUSTEXT_CHUNK, Encoded, frame_v2, mavlink, split_frames
+from flightstack.core.codec import STATUSTEXT_CHUNK, Encoded, frame_v2, mavlink
+from flightstack.core.wire import split_frames
 
 log = logging.getLogger(__name__)
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from flightstack import commands, fence, offboard, telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
-from flightstack.core import codec, modes, ports
+from flightstack.core import codec, modes, ports, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
@@ -212,7 +212,7 @@ class SitlServer:
 
         self.gcs = Link("gcs", (cfg.bind_host, ports["gcs_local"]),
                         (cfg.remote_host, ports["gcs_remote"]), self.system_id, tlog("gcs"))
-        allowed = telemetry.ONBOARD_ALLOWED if cfg.api_link == "onboard" else None
+        allowed = wire.ONBOARD_ALLOWED if cfg.api_link == "onboard" else None
         self.api = Link("api", (cfg.bind_host, ports["api_local"]),
                         (cfg.remote_host, ports["api_remote"]), self.system_id, tlog("api"),
                         allowed)
@@ -443,8 +443,8 @@ class SitlServer:
 
     def _frame_names(self) -> tuple[str, ...]:
         """The messages of the API link's per-step frame."""
-        return (telemetry.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
-                else telemetry.ONBOARD_FRAME)
+        return (wire.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
+                else wire.ONBOARD_FRAME)
 
     def _send_frame(self, snap: telemetry.Snapshot) -> None:
         """The per-step sensor frame on the API link, all stamped with the step's time."""

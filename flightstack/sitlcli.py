@@ -7,8 +7,8 @@ import logging
 import sys
 from pathlib import Path
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS
 from flightstack.server import SitlConfig, SitlServer
 

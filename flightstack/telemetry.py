@@ -2,8 +2,9 @@
 
 Rates are PX4's defaults (mavlink_main.cpp, NORMAL mode for the GCS link, ONBOARD for the API
 link), capped at the 20 Hz control rate at which sensors are sampled (docs/design.md §3). The sensor
-*frame* of a step goes out on the API link every step, in a fixed order, and closes the step:
-OBSTACLE_DISTANCE last in ``onboard`` mode, ODOMETRY last in ``instrumented`` mode.
+*frame* of a step (``flightstack.core.wire``'s message sets) goes out on the API link every
+step, in a fixed order, and closes the step: OBSTACLE_DISTANCE last in ``onboard`` mode,
+ODOMETRY last in ``instrumented`` mode.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.core.quaternion import quat_canonical, quat_to_euler
+from flightstack.core.wire import INSTRUMENTED_FRAME
 from flightstack.sensors import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M
 
 GCS_STREAMS_HZ = {
@@ -39,17 +41,6 @@ API_INSTRUMENTED_STREAMS_HZ = {
 API_ONBOARD_STREAMS_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}
 """Periodic messages of the API link in ``onboard`` mode, besides the frame."""
 
-ONBOARD_FRAME = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "VISION_SPEED_ESTIMATE",
-                 "DISTANCE_SENSOR", "OBSTACLE_DISTANCE")
-"""The per-step sensor frame of the API link (onboard sensors only)."""
-INSTRUMENTED_FRAME = ONBOARD_FRAME + ("ODOMETRY",)
-"""The per-step frame with motion capture added."""
-
-ONBOARD_ALLOWED = frozenset(
-    ("HEARTBEAT", "SYS_STATUS", "COMMAND_ACK", "STATUSTEXT") + ONBOARD_FRAME
-)
-"""Every message type the API link may carry in ``onboard`` mode: no position (docs/design.md
-§1)."""
 
 SENSOR_BITS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL

@@ -28,14 +28,13 @@ import math
 import socket
 import struct
 import time
-from collections import deque, namedtuple
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from fastcrc import crc16
 
-from flightstack.core import codec
+from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.observation import observation_from_messages
@@ -49,13 +48,6 @@ FRAME_TIMEOUT_S = 5.0
 """Default wait for the next frame (lockstep answers within milliseconds)."""
 COMMAND_TIMEOUT_S = 3.0
 """Default wait for a COMMAND_ACK (in lockstep the vehicle answers between frames)."""
-VEHICLE_COMPONENT = 1
-"""The autopilot's component id (docs/design.md §1)."""
-V2_MAGIC = 0xFD
-V2_OVERHEAD = 12
-"""MAVLink 2 header (10) and checksum (2) bytes around the payload."""
-SIGNATURE_LEN = 13
-"""Trailing signature of a signed frame (incompat flag bit 0)."""
 TLOG_STAMP = struct.Struct(">Q")
 """The tlog record prefix: unix time in µs, big-endian."""
 
@@ -74,59 +66,9 @@ DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _I
 _ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE)
 
 
-class FastDecoder:
-    """Decode one message type from pymavlink's definition: CRC, zero-padding, unpack, fields.
-
-    Returns a named tuple with the message's field names (arrays as tuples), so the codec's
-    decoders read it as they read a pymavlink message. A test checks it against pymavlink.
-    """
-
-    def __init__(self, msg_class):
-        self.msg_class = msg_class
-        """The pymavlink message class."""
-        self._unpack = msg_class.unpacker.unpack
-        self._size = msg_class.unpacker.size
-        self._crc_extra = bytes((msg_class.crc_extra,))
-        self._view = namedtuple(f"{msg_class.msgname.title()}View", msg_class.fieldnames)
-        spans = []
-        for order in msg_class.orders:  # message order -> (start, length) in the wire tuple
-            spans.append((sum(msg_class.lengths[:order]), msg_class.lengths[order]))
-        self._spans = tuple(spans)
-
-    def decode(self, frame: bytes):
-        """The message of one unsigned or signed MAVLink 2 frame; ValueError on a bad CRC."""
-        signed = SIGNATURE_LEN if frame[2] & 1 else 0
-        crc_at = len(frame) - 2 - signed
-        crc = crc16.mcrf4xx(frame[1:crc_at] + self._crc_extra, 0xFFFF)
-        if crc != frame[crc_at] | frame[crc_at + 1] << 8:
-            raise ValueError(f"bad CRC in {self.msg_class.msgname}")
-        payload = frame[10:crc_at]
-        if len(payload) < self._size:
-            payload += bytes(self._size - len(payload))
-        values = self._unpack(payload[:self._size])
-        return self._view(*[values[a] if n == 1 else values[a:a + n] for a, n in self._spans])
-
-
-_FAST = {msg_id: FastDecoder(mavlink.mavlink_map[msg_id])
+_FAST = {msg_id: wire.FastDecoder(mavlink.mavlink_map[msg_id])
          for msg_id in (_ID_ODOMETRY, *_ONBOARD_IDS)}
 """The per-step messages, decoded without pymavlink's generic (slow) decode."""
-_COMMAND_CLASS = mavlink.MAVLink_set_actuator_control_target_message
-
-
-def rotor_speed_frame(time_usec: int, rotor_speed_rad_s, target_system: int, seq: int,
-                      source_system: int, source_component: int) -> bytes:
-    """The MAVLink 2 frame of SET_ACTUATOR_CONTROL_TARGET, group 0, motors 1..4 (docs/design.md §2).
-
-    The same bytes as packing ``codec.actuator_control_target`` with pymavlink (a test
-    checks), laid out directly: the unit conversion is the codec's, the framing
-    ``codec.frame_v2``.
-    """
-    controls = codec.command_from_rotor_speed(rotor_speed_rad_s).tolist()
-    payload = _COMMAND_CLASS.unpacker.pack(int(time_usec), *controls, 0.0, 0.0, 0.0, 0.0, 0,
-                                           target_system, VEHICLE_COMPONENT)
-    return codec.frame_v2(_COMMAND_CLASS.id, _COMMAND_CLASS.crc_extra, payload, seq,
-                          source_system, source_component)
-
 
 class VehicleError(RuntimeError):
     """The vehicle did not answer as the control link needs."""
@@ -316,7 +258,7 @@ class VehicleClient:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise VehicleTimeout(f"no HEARTBEAT from system {self.system_id} component "
-                                     f"{VEHICLE_COMPONENT} on udp port {port} within "
+                                     f"{wire.VEHICLE_COMPONENT} on udp port {port} within "
                                      f"{timeout_s:g} s")
             self._receive_one(remaining)
         log.info("connected to vehicle %d at %s:%d", self.system_id, *self.vehicle_address)
@@ -386,46 +328,35 @@ class VehicleClient:
         return True
 
     def _walk(self, data: bytes, addr) -> None:
-        """Go through the MAVLink 2 frames of one datagram; decode only DECODED_IDS."""
+        """Go through the MAVLink 2 frames of one datagram (wire.scan); decode only
+        DECODED_IDS, resynchronising on the next magic byte after a frame that fails."""
         stats = self.stats
         i, n = 0, len(data)
         while i < n:
-            if data[i] != V2_MAGIC:
+            kind, start, end, msg_id = wire.scan(data, i)
+            if kind != wire.FRAME:
                 stats.malformed += 1
-                i = data.find(b"\xfd", i + 1)
-                if i < 0:
-                    return
+                i = end
                 continue
-            if i + V2_OVERHEAD > n:
-                stats.malformed += 1
-                return
-            end = i + V2_OVERHEAD + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & 1 else 0)
-            if end > n:
-                stats.malformed += 1
-                return
             if self._tlog is not None:
-                self._log(data[i:end])
-            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                self._log(data[start:end])
             if msg_id not in DECODED_IDS:
                 stats.skipped_messages += 1
                 i = end
                 continue
-            if data[i + 5] != self.system_id or data[i + 6] != VEHICLE_COMPONENT:
+            if data[start + 5] != self.system_id or data[start + 6] != wire.VEHICLE_COMPONENT:
                 stats.foreign += 1
                 i = end
                 continue
             fast = _FAST.get(msg_id)
             try:
                 if fast is not None:
-                    msg = fast.decode(data[i:end])
+                    msg = fast.decode(data[start:end])
                 else:
-                    msg = self._mav.decode(bytearray(data[i:end]))
+                    msg = self._mav.decode(bytearray(data[start:end]))
             except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
                 stats.malformed += 1
-                next_magic = data.find(b"\xfd", i + 1)
-                if next_magic < 0:
-                    return
-                i = next_magic
+                i = wire.resync(data, start)
                 continue
             stats.decoded += 1
             self._handle(msg_id, msg, addr)
@@ -508,7 +439,7 @@ class VehicleClient:
         mav = self._mav
         seq = mav.seq
         mav.seq = (seq + 1) % 256
-        self._send_bytes(rotor_speed_frame(time_usec, speeds, self.system_id, seq,
+        self._send_bytes(wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq,
                                            mav.srcSystem, mav.srcComponent))
 
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core import ports
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS, nominal_model
 from flightstack.core.world import world_by_name_or_file
 from flightstack.processes import free_udp_port

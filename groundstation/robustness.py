@@ -23,8 +23,8 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.world import World
 from groundstation.episode import StartState
 from groundstation.testflights import (

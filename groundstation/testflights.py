@@ -49,9 +49,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.cli import HelpFormatter, description  # noqa: E402
 from flightstack.core import codec
 from flightstack.core.errors import ConfigError  # noqa: E402
+from flightstack.core.help import HelpFormatter, description  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.files import atomic_write  # noqa: E402

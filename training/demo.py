@@ -24,9 +24,9 @@ import sys
 import time
 from pathlib import Path
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core import ports
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.processes import free_instance_block
 from groundstation.cost import CostWeights
 from groundstation.testflights import EvaluationConfig

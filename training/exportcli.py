@@ -11,8 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 
 
 def source_commit() -> str:

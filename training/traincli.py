@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 
 if TYPE_CHECKING:
     from training.gps import Trainer, TrainState

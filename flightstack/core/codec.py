@@ -282,26 +282,6 @@ def reset_command(p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> tuple[f
     return (n, e, d, math.degrees(yaw_rad), *(float(v) for v in v_ned_m_s))
 
 
-def split_frames(data: bytes) -> list[bytes]:
-    """The MAVLink 2 (or 1) frames of a datagram, by their headers; a torn tail is dropped."""
-    frames = []
-    i = 0
-    n = len(data)
-    while i + 2 <= n:
-        magic = data[i]
-        if magic == 0xFD and i + 3 <= n:
-            size = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
-        elif magic == 0xFE:
-            size = 8 + data[i + 1]
-        else:
-            break
-        if i + size > n:
-            break
-        frames.append(data[i:i + size])
-        i += size
-    return frames
-
-
 def decode_reset_command(params) -> tuple[np.ndarray, float, np.ndarray]:
     """MAV_CMD_USER_1 params -> (p_ned_m, yaw_rad, v_ned_m_s); ValueError names a bad one.
 

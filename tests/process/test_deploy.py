@@ -173,13 +173,6 @@ def check_timing(timing: dict, commands: int) -> None:
             < timing["message_in_to_command_out_us"]["median_us"])
 
 
-def test_deploy_imports_neither_torch_nor_training():
-    code = ("import sys, deploy.cli, deploy.runner, deploy.link, deploy.policy; "
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('torch', 'training')]; "
-            "assert not bad, bad")
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
-
-
 def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):
     run, summary, telemetry = takeover_flight(tmp_path, 7.5, vehicle_args=("--world", "cylinder"),
                                               watch=("LOCAL_POSITION_NED", "STATUSTEXT"))

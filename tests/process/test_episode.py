@@ -18,13 +18,12 @@ from pymavlink import mavutil
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.core.params import iris_plus
+from flightstack.core.wire import FastDecoder, rotor_speed_frame
 from groundstation.client import (
     DECODED_IDS,
-    FastDecoder,
     VehicleClient,
     VehicleLost,
     VehicleTimeout,
-    rotor_speed_frame,
 )
 from groundstation.episode import (
     HOLD_QUU,

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.core.modes import MAIN_AUTO, SUB_LAND, mode_from_custom
 from flightstack.core.params import iris_plus
-from flightstack.telemetry import INSTRUMENTED_FRAME, ONBOARD_ALLOWED
+from flightstack.core.wire import INSTRUMENTED_FRAME, ONBOARD_ALLOWED
 from tests.vehicle_process import command, recv_until, running_vehicle, wait_heartbeat
 
 HOVER_COMMAND = (iris_plus().hover_speed_rad_s - 100.0) / 1000.0

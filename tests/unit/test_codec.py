@@ -368,12 +368,21 @@ def test_reset_command_round_trip():
     assert math.isclose(yaw, math.radians(30.0)) and list(v) == [0.5, 0.0, -0.1]
 
 
-def test_split_frames_walks_a_datagram_and_drops_a_torn_tail():
+def test_split_frames_walks_a_datagram_and_drops_garbage_and_a_torn_tail():
+    from flightstack.core import wire
+
     sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     frames = [codec.odometry(0.0, np.r_[np.zeros(6), 1.0, np.zeros(6)]).pack(sender),
               mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(sender)]
-    assert codec.split_frames(b"".join(frames)) == frames
-    assert codec.split_frames(b"".join(frames) + frames[0][:5]) == frames
+    assert wire.split_frames(b"".join(frames)) == frames
+    assert wire.split_frames(b"".join(frames) + frames[0][:5]) == frames
+    assert wire.split_frames(b"junk" + frames[0] + b"\x00\x01" + frames[1]) == frames
+    kinds = []
+    data, i = b"ab" + frames[1] + frames[0][:7], 0
+    while i < len(data):
+        kind, _, i, _ = wire.scan(data, i)
+        kinds.append(kind)
+    assert kinds == [wire.GARBAGE, wire.FRAME, wire.TORN]
 
 
 def test_statustext_chunks_are_assembled_into_one_text():

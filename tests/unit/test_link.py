@@ -8,8 +8,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.core import codec
+from flightstack.core.wire import ONBOARD_ALLOWED
 from flightstack.link import DATAGRAM_BYTES, Link
-from flightstack.telemetry import ONBOARD_ALLOWED
 from tests.vehicle_process import free_udp_port
 
 

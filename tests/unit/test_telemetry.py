@@ -2,12 +2,8 @@
 
 import math
 
-from flightstack.telemetry import (
-    API_ONBOARD_STREAMS_HZ,
-    GCS_STREAMS_HZ,
-    ONBOARD_ALLOWED,
-    StreamSchedule,
-)
+from flightstack.core.wire import ONBOARD_ALLOWED
+from flightstack.telemetry import API_ONBOARD_STREAMS_HZ, GCS_STREAMS_HZ, StreamSchedule
 
 
 def count_over(schedule, seconds, dt=0.05):

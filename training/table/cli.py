@@ -21,8 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-from flightstack.cli import HelpFormatter, description
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS
 from training.config import VARIANTS, load_config
 from training.exportcli import source_commit

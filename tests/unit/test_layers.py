@@ -1,0 +1,42 @@
+"""The import graph: the pure layer (flightstack.core) imports nothing of the parts above it, and
+deploy imports nothing but the pure layer and itself (issue G; docs/design.md §7)."""
+
+from __future__ import annotations
+
+import json
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import flightstack.core
+
+PARTS = ("flightstack", "groundstation", "training", "deploy", "benchmarks")
+"""The project's top-level packages."""
+
+
+def loaded_by(modules: list[str]) -> list[str]:
+    """The project's modules a fresh interpreter has loaded after importing ``modules``."""
+    code = (f"import importlib, json, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+            f"print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in {PARTS!r})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    return json.loads(out.stdout)
+
+
+def test_the_pure_layer_imports_nothing_above_it():
+    core = [f"flightstack.core.{m.name}" for m in
+            pkgutil.iter_modules([str(Path(flightstack.core.__file__).parent)])]
+    assert "flightstack.core.wire" in core and "flightstack.core.codec" in core
+    outside = [m for m in loaded_by(core) if m not in ("flightstack", "flightstack.core")
+               and not m.startswith("flightstack.core.")]
+    assert not outside, outside
+
+
+def test_deploy_imports_only_the_pure_layer():
+    deploy = ["deploy.cli", "deploy.runner", "deploy.link", "deploy.policy", "deploy.compiled",
+              "deploy.watchdog", "deploy.timing"]
+    outside = [m for m in loaded_by(deploy)
+               if not (m in ("flightstack", "flightstack.core", "deploy")
+                       or m.startswith(("flightstack.core.", "deploy.")))]
+    assert not outside, outside

@@ -54,7 +54,7 @@ from training.runfolder import (
 )
 from training.starts import training_set
 from training.surrogate import PolicyTerm, policy_features
-from training.workers import RolloutResult, RolloutTask, WorkerPool
+from training.workers import RolloutResult, RolloutsFailed, RolloutTask, WorkerPool
 
 _YAW_COPY_STREAM = 0x596177  # "Yaw": the turned copies' headings
 
@@ -219,17 +219,18 @@ class Trainer:
                 tasks.append(RolloutTask(k, cond.index, j, start, seed, sensor_seed,
                                          str(self.run.plan_path(k, cond.index)),
                                          str(self.run.rollout_path(k, cond.index, j))))
-        crashes = 0
+        counts = {"flown": 0, "crashes": 0, "failed": 0}
         with Progress(len(tasks), f"rollouts {k}") as bar:
             def progress(result: RolloutResult) -> None:
-                nonlocal crashes
-                crashes += result.crashed
-                bar.update(1, crashes=crashes)
+                counts["flown"] += result.ok
+                counts["crashes"] += result.crashed
+                counts["failed"] += not result.ok
+                bar.update(1, **counts)
             results = pool.run(tasks, progress)
         failed = [r for r in results if not r.ok]
         if failed:
-            raise RuntimeError(f"iteration {k}: {len(failed)} rollouts could not be flown; "
-                               f"first: {failed[0].task.out_path}: {failed[0].error}")
+            raise RolloutsFailed(f"iteration {k}: {len(failed)} rollouts could not be flown; "
+                                 f"first: {failed[0].task.out_path}: {failed[0].error}")
         return self._load(tasks)
 
     def _load(self, tasks: list[RolloutTask]) -> IterationData:

@@ -103,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     from training.config import load_config
     from training.gps import Trainer
     from training.runfolder import RunFolder
+    from training.workers import RolloutsFailed
 
     try:
         if args.resume is not None:
@@ -120,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"mpcgps train: {exc}", file=sys.stderr)
         return 2
+    except RolloutsFailed as exc:
+        print(f"mpcgps train: {exc} (run folder kept: mpcgps train --resume {run.path})",
+              file=sys.stderr)
+        return 1
     report(trainer, state)
     return 0
 

@@ -9,7 +9,11 @@ the episode with the variant's controller (training/controllers.py), writes the 
 
 Faults: a flight that ends incomplete (the vehicle vanished or left OFFBOARD) is flown again
 on a freshly started vehicle, up to ATTEMPTS times; a worker process that dies is replaced
-and its task queued again. Vehicles are started with PR_SET_PDEATHSIG, and workers watch their
+and its task queued again. A worker that fails RETIRE_AFTER tasks in a row (its vehicle cannot
+start, or keeps dying), or whose process dies that often, is retired with its reason logged;
+its task goes back to the queue for the healthy workers (a task fails only when it failed on
+TASK_WORKERS different workers). The run fails only when no worker is left, saying why each
+was retired. Vehicles are started with PR_SET_PDEATHSIG, and workers watch their
 parent, so nothing outlives a trainer killed with SIGKILL.
 """
 
@@ -53,6 +57,10 @@ log = logging.getLogger(__name__)
 
 ATTEMPTS = 3
 """Flights of one task at most (the first and two retries on fresh vehicles)."""
+RETIRE_AFTER = 2
+"""Consecutive failed tasks (or process deaths) after which a worker is retired."""
+TASK_WORKERS = 2
+"""Different workers a task is tried on before it counts as failed."""
 CONNECT_TIMEOUT_S = 60.0
 """A fresh vehicle must send its first HEARTBEAT within this (numba loads its cache)."""
 STOP_TIMEOUT_S = 10.0
@@ -216,6 +224,7 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
                                                           ".log"),
                         format="%(asctime)s %(name)s: %(message)s", force=True)
     flyer = Flyer(instance, config, Path(log_dir), Path(world_path))
+    failures = 0
     try:
         while os.getppid() == parent:
             try:
@@ -231,6 +240,11 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
                 log.exception("rollout %s failed", task.out_path)
                 result = RolloutResult(task, False, False, 0, 1, f"{type(exc).__name__}: {exc}")
             results.put(("done", instance, result))
+            failures = 0 if result.ok else failures + 1
+            if failures >= RETIRE_AFTER:  # take no more tasks: the healthy workers fly them
+                results.put(("retired", instance, f"{failures} tasks failed in a row, the "
+                                                  f"last: {result.error}"))
+                break
     finally:
         flyer.close()
 
@@ -249,6 +263,14 @@ def check_ports_free(instances: list[int]) -> None:
                     f"{free + len(instances) - 1} are free)")
 
 
+class RolloutsFailed(RuntimeError):
+    """Rollouts could not be flown: the run cannot go on (the message says which and why)."""
+
+
+class NoWorkerLeft(RolloutsFailed):
+    """Every worker of the pool was retired: nothing can fly the remaining tasks."""
+
+
 class WorkerPool:
     """W worker processes sharing one task queue (module docstring)."""
 
@@ -262,6 +284,9 @@ class WorkerPool:
         self._tasks = self._ctx.Queue()
         self._results = self._ctx.Queue()
         self._procs: dict[int, mp.Process] = {}
+        self._strikes: dict[int, int] = {}
+        self.retired: dict[int, str] = {}
+        """Retired workers' instances and why they were retired."""
 
     def __enter__(self) -> WorkerPool:
         check_ports_free(self.instances)
@@ -284,12 +309,17 @@ class WorkerPool:
 
     def run(self, tasks: list[RolloutTask],
             progress: Callable[[RolloutResult], None] | None = None) -> list[RolloutResult]:
-        """Fly every task; results in the tasks' order. Dead workers are replaced."""
+        """Fly every task; results in the tasks' order. Dead workers are replaced, failing ones
+        retired (module docstring); NoWorkerLeft when none is left to fly."""
         for task in tasks:
             self._tasks.put(task)
         flying: dict[int, RolloutTask] = {}
         done: dict[str, RolloutResult] = {}
+        tried: dict[str, set[int]] = {}
         while len(done) < len(tasks):
+            if not self._procs:
+                raise NoWorkerLeft("no rollout worker can fly: " + "; ".join(
+                    f"instance {i}: {why}" for i, why in self.retired.items()))
             try:
                 kind, instance, item = self._results.get(timeout=1.0)
             except queue.Empty:
@@ -297,21 +327,51 @@ class WorkerPool:
                 continue
             if kind == "start":
                 flying[instance] = item
-            else:
-                flying.pop(instance, None)
-                done[item.task.out_path] = item
-                if progress is not None:
-                    progress(item)
+                continue
+            if kind == "retired":
+                self._retire(instance, item)
+                continue
+            flying.pop(instance, None)
+            key = item.task.out_path
+            tried.setdefault(key, set()).add(instance)
+            if item.ok:
+                self._strikes[instance] = 0
+            elif len(tried[key]) < TASK_WORKERS:
+                self._tasks.put(item.task)  # another worker tries it
+                continue
+            done[key] = item
+            if progress is not None:
+                progress(item)
         return [done[t.out_path] for t in tasks]
+
+    def _retire(self, instance: int, why: str) -> None:
+        """A worker stopped for good (its vehicle with it): say why."""
+        log.error("rollout worker %d retired: %s", instance, why)
+        print(f"rollout worker {instance} retired: {why}", file=sys.stderr)
+        self.retired[instance] = why
+        proc = self._procs.pop(instance, None)
+        if proc is not None:
+            proc.join(STOP_TIMEOUT_S)
+            if proc.is_alive():
+                proc.terminate()
 
     def _replace_dead(self, flying: dict[int, RolloutTask]) -> None:
         for instance, proc in list(self._procs.items()):
             if proc.is_alive():
                 continue
-            log.error("rollout worker %d died (exit code %s); starting a new one", instance,
-                      proc.exitcode)
             if instance in flying:
                 self._tasks.put(flying.pop(instance))
+            self._strikes[instance] = self._strikes.get(instance, 0) + 1
+            if self._strikes[instance] >= RETIRE_AFTER:
+                self._procs.pop(instance)
+                self.retired[instance] = f"its process died {RETIRE_AFTER} times in a row " \
+                                         f"(last exit code {proc.exitcode})"
+                log.error("rollout worker %d retired: %s", instance, self.retired[instance])
+                print(f"rollout worker {instance} retired: {self.retired[instance]}",
+                      file=sys.stderr)
+                continue
+            log.error("rollout worker %d died (exit code %s); starting a new one", instance,
+                      proc.exitcode)
             self._spawn(instance)
 
     def close(self) -> None:

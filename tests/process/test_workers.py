@@ -1,7 +1,9 @@
-"""Rollout workers on real vehicles (training/workers.py): a vehicle killed mid-flight.
+"""Rollout workers on real vehicles (training/workers.py): a vehicle killed mid-flight, a worker
+whose vehicle cannot start, a pool with no worker left.
 
-The worker notices the lost vehicle, starts a fresh one on the same PX4 instance and flies
-the episode again; every task still yields a complete rollout and its tlog.
+The worker notices a lost vehicle, starts a fresh one on the same PX4 instance and flies the
+episode again; a worker that cannot fly is retired and the healthy ones fly its tasks; when
+none is left the run fails saying why.
 """
 
 from __future__ import annotations
@@ -9,9 +11,13 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import socket
 import threading
 import time
 
+import pytest
+
+from flightstack.core import ports
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world, save_world
 from flightstack.processes import free_instance_block
@@ -24,7 +30,7 @@ from groundstation.warmstart import stabilized_hover_controls
 from tests.process.training_harness import vehicle_pids
 from training.config import config_from_toml
 from training.controllers import ConditionPlan
-from training.workers import RolloutTask, WorkerPool
+from training.workers import NoWorkerLeft, RolloutTask, WorkerPool
 
 STEPS = 150
 
@@ -70,3 +76,47 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
     assert results[0].attempts == 1 and sum(r.attempts for r in results) == 4
     assert all((tmp_path / f"c4_s{j}.tlog").stat().st_size > 0 for j in range(3))
     assert not vehicle_pids(instance)
+
+
+def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_tasks(tmp_path):
+    first = free_instance_block(2)
+    config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
+    plan = plan_file(tmp_path, 4)
+    c = condition("cylinder", 4)
+    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
+                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(4)]
+    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+    seen = []
+    with WorkerPool(config, tmp_path / "logs", 2, world_path) as pool:
+        # Taken after the pool checked its ports: worker 2's link can never bind, as when a
+        # user's mavsdk_server starts on that port during a run.
+        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        busy.bind(("127.0.0.1", ports.api_peer_port(first + 1)))
+        try:
+            results = pool.run(tasks, seen.append)
+        finally:
+            busy.close()
+        retired = dict(pool.retired)
+    assert [r.ok for r in results] == [True] * 4, [r.error for r in results]
+    assert list(retired) == [first + 1], retired
+    assert "failed in a row" in retired[first + 1]
+    assert len(seen) == 4  # every task reported once, however often it was tried
+    assert not vehicle_pids(first) and not vehicle_pids(first + 1)
+
+
+def test_the_run_fails_saying_why_when_no_worker_can_fly(tmp_path):
+    first = free_instance_block(1)
+    config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
+    plan = plan_file(tmp_path, 4)
+    c = condition("cylinder", 4)
+    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
+                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
+    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+    with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
+        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        busy.bind(("127.0.0.1", ports.api_peer_port(first)))
+        try:
+            with pytest.raises(NoWorkerLeft, match=f"instance {first}: 2 tasks failed"):
+                pool.run(tasks)
+        finally:
+            busy.close()

@@ -17,6 +17,7 @@ from collections import Counter
 from pathlib import Path
 
 from flightstack.core.codec import STATUSTEXT_CHUNK, Encoded, frame_v2, mavlink
+from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import split_frames
 
 log = logging.getLogger(__name__)
@@ -30,17 +31,18 @@ DATAGRAM_BYTES = 1400
 MAVLink output on UDP; a frame is never split across datagrams."""
 
 
-def _frame_payload(msg, seq, system_id, component_id, _mav, crc_extra, payload,
+def _frame_payload(msg, seq, system_id, component_id, signer, _mav, crc_extra, payload,
                    force_mavlink1=False):
     """Stand-in for pymavlink's ``_pack``: frame the payload it laid out (MAVLink 2 only)."""
-    return frame_v2(msg._header.msgId, crc_extra, payload, seq, system_id, component_id)
+    return frame_v2(msg._header.msgId, crc_extra, payload, seq, system_id, component_id, signer)
 
 
 class Link:
     """A bound UDP socket speaking MAVLink 2 as system ``system_id``, component 1."""
 
     def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int],
-                 system_id: int, tlog_path: Path | None, allowed: frozenset[str] | None = None):
+                 system_id: int, tlog_path: Path | None, allowed: frozenset[str] | None = None,
+                 signing: tuple[Signer, Verifier] | None = None):
         self.name = name
         self.remote = remote
         self.allowed = allowed
@@ -65,6 +67,17 @@ class Link:
         self._queued_bytes = 0
         self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
         self.tlog_path = tlog_path
+        self.signer: Signer | None = None
+        self.verifier: Verifier | None = None
+        if signing is not None:
+            self.sign_with(*signing)
+
+    def sign_with(self, signer: Signer, verifier: Verifier) -> None:
+        """Sign what goes out with signer and accept only the frames verifier accepts (MAVLink
+        2 signing, flightstack/core/signing.py; one verifier for all of a vehicle's links, so
+        a frame replayed on another link is refused too)."""
+        self.signer = signer
+        self.verifier = verifier
 
     @property
     def local_port(self) -> int:
@@ -110,9 +123,9 @@ class Link:
         seq = self.mav.seq
         if isinstance(msg, Encoded):
             self.mav.seq = (seq + 1) % 256
-            return msg.frame(seq, self.mav.srcSystem, self.mav.srcComponent)
+            return msg.frame(seq, self.mav.srcSystem, self.mav.srcComponent, self.signer)
         msg._pack = functools.partial(_frame_payload, msg, seq, self.mav.srcSystem,
-                                      self.mav.srcComponent)
+                                      self.mav.srcComponent, self.signer)
         buf = msg.pack(self.mav)
         self.mav.seq = (seq + 1) % 256
         return buf
@@ -155,12 +168,28 @@ class Link:
             except OSError as exc:
                 log.debug("%s: receive failed: %s", self.name, exc)
                 return out
-            for frame in split_frames(data):
+            frames = split_frames(data)
+            for frame in frames:
                 self._log(frame)
+            if self.verifier is not None:
+                data = self._signed_only(frames)
+                if not data:
+                    continue  # nothing signed with our key: not a peer, nothing to parse
             self._note_peer(addr)
             for msg in self._parse(data):
                 msg._sender = addr
                 out.append(msg)
+
+    def _signed_only(self, frames: list[bytes]) -> bytes:
+        """The frames the verifier accepts, joined; each refusal counted by its reason."""
+        kept = []
+        for frame in frames:
+            why = self.verifier.check(frame) if frame[0] == 0xFD else "unsigned"
+            if why:
+                self.rejects[why] += 1
+            else:
+                kept.append(frame)
+        return b"".join(kept)
 
     def _parse(self, data: bytes) -> list:
         """Messages of one datagram; rejects are counted, never raised."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from flightstack import commands, fence, offboard, telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
-from flightstack.core import codec, modes, ports, wire
+from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
@@ -95,6 +95,9 @@ class SitlConfig:
     """Lockstep only: poll this long without sleeping before blocking (0 always blocks)."""
     params: tuple[tuple[str, float], ...] = ()
     """Parameters set at boot (name, value), after the defaults."""
+    signing_key: Path | None = None
+    """MAVLink 2 signing key file: both links sign what they send and accept only frames
+    signed with it (flightstack/core/signing.py); None: no signing."""
 
     def ports(self) -> dict[str, int]:
         """Local and remote ports of both links."""
@@ -210,6 +213,7 @@ class SitlServer:
                 return None
             return tlog_dir / f"sitl{cfg.instance}_{stamp}_{name}.tlog"
 
+        key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
         self.gcs = Link("gcs", (cfg.bind_host, ports["gcs_local"]),
                         (cfg.remote_host, ports["gcs_remote"]), self.system_id, tlog("gcs"))
         allowed = wire.ONBOARD_ALLOWED if cfg.api_link == "onboard" else None
@@ -217,6 +221,8 @@ class SitlServer:
                         (cfg.remote_host, ports["api_remote"]), self.system_id, tlog("api"),
                         allowed)
         self.links = [self.gcs, self.api]
+        if key is not None:
+            self._sign_links(key)
         self._sockets = [link.sock for link in self.links]
         self._link_of = {link.sock: link for link in self.links}
         api_rates = (telemetry.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
@@ -341,8 +347,13 @@ class SitlServer:
                 return
         for sock in ready:
             link = self._link_of[sock]
+            refused = _signing_refusals(link)
             for msg in link.receive():
                 self._handle(link, msg)
+            if _signing_refusals(link) > refused and self.rejects.add("signing"):
+                counts = ", ".join(f"{link.rejects[k]} {k.replace('_', ' ')}" for k in
+                                   SIGNING_REFUSALS if link.rejects[k])
+                self._say(4, f"Signing: refused frames on the {link.name} link ({counts})")
         self.missions.poll()
         for link in self.links:
             link.transmit()
@@ -721,6 +732,24 @@ class SitlServer:
                         p["SIM_ATT_STD"], p["SIM_VEL_STD"], p["SIM_RNG_STD"],
                         p["SIM_MOCAP_STD"]).scaled(p["SIM_NOISE_SCALE"])
 
+    def _on_setup_signing(self, link: Link, msg) -> None:
+        """SETUP_SIGNING: a new key, taken only on a link that is signed already (the message
+        passed the present key's check); without signing it is refused, as PX4 refuses it on
+        an insecure link."""
+        if link.verifier is None:
+            if self.rejects.add("setup_signing"):
+                self._say(4, "SETUP_SIGNING refused: signing is off on this link (start "
+                             "the vehicle with --signing-key)")
+            return
+        self._say(6, "Signing: new key set")  # signed with the old key: the sender reads it
+        self._sign_links(bytes(msg.secret_key))
+
+    def _sign_links(self, key: bytes) -> None:
+        """Both links sign with key (link ids 0 and 1) and share one verifier of it."""
+        verifier = signing.Verifier(key)
+        for link_id, link in enumerate(self.links):
+            link.sign_with(signing.Signer(key, link_id), verifier)
+
     def _on_timesync(self, link: Link, msg) -> None:
         """Answer TIMESYNC requests (tc1 == 0) with the simulated clock in ns."""
         if msg.tc1 == 0 and link.allowed is None:
@@ -749,6 +778,15 @@ class SitlServer:
         reply += bytes(251 - len(reply))
         link.send(mavlink.MAVLink_file_transfer_protocol_message(
             0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+
+
+SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
+"""The link's reject counters of MAVLink 2 signing."""
+
+
+def _signing_refusals(link: Link) -> int:
+    """Frames a link has refused for their signature so far."""
+    return sum(link.rejects[k] for k in SIGNING_REFUSALS)
 
 
 def _base_mode_flags(mode: tuple[int, int]) -> int:

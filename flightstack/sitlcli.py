@@ -42,6 +42,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
     p.add_argument("--spin-us", type=float, default=2000.0,
                    help="lockstep: poll this long before sleeping (0 = always sleep)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key "
+                   "(64 hex digits): sign every frame sent, refuse frames not signed with it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter at boot, as PX4's `param set` (repeatable), "
                         "e.g. SYS_FAILURE_EN=1")
@@ -75,7 +77,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         api_remote_port=args.api_remote_port,
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
-        params=boot_params(args.param),
+        params=boot_params(args.param), signing_key=args.signing_key,
     )
 
 

@@ -53,17 +53,19 @@ msgid (24 bits)."""
 
 
 def frame_v2(msg_id: int, crc_extra: int, payload: bytes, seq: int, system_id: int,
-             component_id: int) -> bytes:
-    """One unsigned MAVLink 2 frame: header, payload without trailing zeros, X.25 CRC.
+             component_id: int, signer=None) -> bytes:
+    """One MAVLink 2 frame: header, payload without trailing zeros, X.25 CRC, and with a
+    ``flightstack.core.signing.Signer`` the signed flag and the signature.
 
     The same bytes pymavlink's ``MAVLink_message.pack`` produces (a test checks), at a third
     of its cost: the vehicle frames ten messages a step.
     """
     body = payload.rstrip(b"\x00") or payload[:1]
-    header = V2_HEADER.pack(253, len(body), 0, 0, seq, system_id, component_id,
-                            msg_id & 0xFFFF, msg_id >> 16)
+    header = V2_HEADER.pack(253, len(body), 0 if signer is None else 1, 0, seq, system_id,
+                            component_id, msg_id & 0xFFFF, msg_id >> 16)
     crc = crc16.mcrf4xx(header[1:] + body + bytes((crc_extra,)), 0xFFFF)
-    return header + body + struct.pack("<H", crc)
+    frame = header + body + struct.pack("<H", crc)
+    return frame if signer is None else frame + signer.tail(frame)
 
 
 class Encoded(NamedTuple):
@@ -82,10 +84,10 @@ class Encoded(NamedTuple):
         """Message name, e.g. 'ODOMETRY'."""
         return self.msg_class.msgname
 
-    def frame(self, seq: int, system_id: int, component_id: int) -> bytes:
-        """The MAVLink 2 frame."""
+    def frame(self, seq: int, system_id: int, component_id: int, signer=None) -> bytes:
+        """The MAVLink 2 frame (signed with a signer)."""
         return frame_v2(self.msg_class.id, self.msg_class.crc_extra, self.payload, seq,
-                        system_id, component_id)
+                        system_id, component_id, signer)
 
     def pack(self, mav) -> bytes:
         """As pymavlink's ``pack``: frame with the MAVLink object's seq and ids."""

@@ -48,6 +48,8 @@ def parser() -> argparse.ArgumentParser:
                    help="wait this long for the vehicle's HEARTBEAT")
     p.add_argument("--onnxruntime", action="store_true", help="run the network with "
                    "onnxruntime even where the compiled kernel supports the graph")
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key "
+                   "of the vehicle (sign every frame sent)")
     p.add_argument("-v", "--verbose", action="store_true", help="log every link event")
     return p
 
@@ -61,6 +63,7 @@ def config_from_args(args: argparse.Namespace) -> DeployConfig:
         lockstep=args.lockstep, max_duration_s=args.max_duration, timing_json=args.timing_json,
         api_port=args.api_port, bind_host=args.bind, system_id=args.system_id,
         connect_timeout_s=args.connect_timeout, force_onnxruntime=args.onnxruntime,
+        signing_key=args.signing_key,
     )
 
 

@@ -44,6 +44,7 @@ from operator import itemgetter
 from flightstack.core import codec, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.signing import Signer
 from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
 
 log = logging.getLogger(__name__)
@@ -251,6 +252,8 @@ class OnboardLink:
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=COMPANION_COMPONENT)
+        self.signer: Signer | None = None
+        """Signs every frame sent (None: unsigned)."""
         self._opened = time.monotonic()
         self._last_heard = self._opened
         self._frames: deque[SensorFrame] = deque()
@@ -274,9 +277,11 @@ class OnboardLink:
     @classmethod
     def connect(cls, api_port: int, system_id: int, *, host: str = "127.0.0.1",
                 timeout_s: float = 30.0, should_stop: Callable[[], bool] = lambda: False,
-                keep_distance_sensor: bool = False) -> OnboardLink:
+                keep_distance_sensor: bool = False,
+                signing_key: bytes | None = None) -> OnboardLink:
         """Bind ``host:api_port`` and wait for the vehicle's HEARTBEAT (component 1);
-        keep_distance_sensor as in the constructor.
+        keep_distance_sensor as in the constructor; with ``signing_key`` every frame sent is
+        signed (MAVLink 2 signing).
 
         Raises VehicleTimeout without one within ``timeout_s``, OSError if the port cannot be
         bound; returns early (without a vehicle address) when ``should_stop()`` turns true.
@@ -292,6 +297,8 @@ class OnboardLink:
                                          f"it?)") from exc
             sock.setblocking(False)
             link = cls(sock, system_id, keep_distance_sensor)
+            if signing_key is not None:
+                link.signer = Signer(signing_key)
             deadline = time.monotonic() + timeout_s
             while link.state.heartbeats == 0 and not should_stop():
                 remaining = deadline - time.monotonic()
@@ -531,7 +538,7 @@ class OnboardLink:
         seq = mav.seq
         mav.seq = (seq + 1) % 256
         self._send(rotor_speed_frame(time_usec, rotor_speed_rad_s, self.system_id, seq,
-                                     mav.srcSystem, mav.srcComponent))
+                                     mav.srcSystem, mav.srcComponent, self.signer))
         return time.perf_counter_ns()
 
     def command(self, cmd: int, *params: float,
@@ -554,8 +561,8 @@ class OnboardLink:
             if now >= deadline:
                 return None
             if now >= resend_at:
-                self._send(codec.command_long(self.system_id, cmd, params,
-                                              attempt).pack(self._mav))
+                self._send(wire.pack(codec.command_long(self.system_id, cmd, params, attempt),
+                                     self._mav, self.signer))
                 attempt += 1
                 resend_at = now + codec.COMMAND_RESEND_S
             self._receive_one(min(deadline, resend_at) - now)

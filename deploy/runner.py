@@ -49,7 +49,7 @@ from deploy import watchdog
 from deploy.link import OnboardLink, SensorFrame, VehicleTimeout
 from deploy.policy import OnnxPolicy
 from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
-from flightstack.core import modes, ports
+from flightstack.core import modes, ports, signing
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.observation import observation_from_messages
@@ -99,6 +99,9 @@ class DeployConfig:
     """Wait this long for the vehicle's first HEARTBEAT."""
     force_onnxruntime: bool = False
     """Run the network with onnxruntime even where the compiled kernel supports it."""
+    signing_key: Path | None = None
+    """MAVLink 2 signing key file: sign every frame sent (a vehicle started with it refuses
+    unsigned ones)."""
 
     def __post_init__(self):
         if not 0 <= self.instance <= 254:
@@ -507,13 +510,15 @@ def run(config: DeployConfig) -> int:
     Returns the exit code of the end reason (EXIT_CODES). OSError if the port cannot be bound.
     """
     policy = OnnxPolicy.load(config.policy, compiled=not config.force_onnxruntime)
+    key = None if config.signing_key is None else signing.load_key(config.signing_key)
     stop = StopFlag()
     with stop_on_signals(stop):
         try:
             link = OnboardLink.connect(config.port, config.vehicle_system_id,
                                        host=config.bind_host,
                                        timeout_s=config.connect_timeout_s, should_stop=stop,
-                                       keep_distance_sensor=policy.layout.range_down is not None)
+                                       keep_distance_sensor=policy.layout.range_down is not None,
+                                       signing_key=key)
         except VehicleTimeout as exc:
             log.error("deploy: %s", exc)
             return EXIT_CODES["no-vehicle"]

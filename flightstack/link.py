@@ -8,7 +8,6 @@ next one; every reject is counted by kind.
 
 from __future__ import annotations
 
-import functools
 import logging
 import socket
 import struct
@@ -16,7 +15,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core.codec import STATUSTEXT_CHUNK, Encoded, frame_v2, mavlink
+from flightstack.core import wire
+from flightstack.core.codec import STATUSTEXT_CHUNK, mavlink
 from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import split_frames
 
@@ -29,12 +29,6 @@ MAX_PEERS = 8
 DATAGRAM_BYTES = 1400
 """Queued frames are sent together in datagrams of at most this size, as PX4 batches its
 MAVLink output on UDP; a frame is never split across datagrams."""
-
-
-def _frame_payload(msg, seq, system_id, component_id, signer, _mav, crc_extra, payload,
-                   force_mavlink1=False):
-    """Stand-in for pymavlink's ``_pack``: frame the payload it laid out (MAVLink 2 only)."""
-    return frame_v2(msg._header.msgId, crc_extra, payload, seq, system_id, component_id, signer)
 
 
 class Link:
@@ -114,21 +108,9 @@ class Link:
         self._log(frame)
 
     def pack(self, msg) -> bytes:
-        """Frame a message with the link's sequence number (which then advances).
-
-        An ``Encoded`` message is framed as it is; for a pymavlink message its generated
-        ``pack`` lays out the payload and ``frame_v2`` frames it in place of pymavlink's slower
-        ``_pack``.
-        """
-        seq = self.mav.seq
-        if isinstance(msg, Encoded):
-            self.mav.seq = (seq + 1) % 256
-            return msg.frame(seq, self.mav.srcSystem, self.mav.srcComponent, self.signer)
-        msg._pack = functools.partial(_frame_payload, msg, seq, self.mav.srcSystem,
-                                      self.mav.srcComponent, self.signer)
-        buf = msg.pack(self.mav)
-        self.mav.seq = (seq + 1) % 256
-        return buf
+        """Frame a message with the link's sequence number (which then advances), signed when
+        the link signs (``wire.pack``)."""
+        return wire.pack(msg, self.mav, self.signer)
 
     def transmit(self) -> None:
         """Send the queued frames as one datagram to each target."""

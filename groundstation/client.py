@@ -38,6 +38,7 @@ from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.observation import observation_from_messages
+from flightstack.core.signing import Signer
 
 log = logging.getLogger(__name__)
 
@@ -189,19 +190,23 @@ class VehicleClient:
         """The last PARAM_VALUE of each parameter name, decoded (INT32 PX4-bytewise)."""
         self._texts_in = codec.StatusTextAssembler()
         self._heartbeat_seen = False
+        self.signer: Signer | None = None
+        """Signs every frame sent (None: unsigned)."""
 
     # ---- lifetime ----------------------------------------------------------------------------
 
     @classmethod
     def connect(cls, api_port: int, system_id: int = 1, timeout_s: float = 30.0, *,
                 host: str = "127.0.0.1", tlog_path: str | Path | None = None,
-                source_system: int = 255, source_component: int = 190) -> VehicleClient:
+                source_system: int = 255, source_component: int = 190,
+                signing_key: bytes | None = None) -> VehicleClient:
         """Bind ``udpin:host:api_port`` and wait for the vehicle's HEARTBEAT (component 1).
 
         ``tlog_path``: append everything sent and received there. The source ids default to
-        a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). Raises VehicleError naming the
-        port when it is taken, VehicleTimeout when no heartbeat of ``system_id`` arrives within
-        ``timeout_s``.
+        a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). With ``signing_key`` every frame
+        sent is signed (MAVLink 2 signing, for a vehicle started with ``--signing-key``).
+        Raises VehicleError naming the port when it is taken, VehicleTimeout when no heartbeat
+        of ``system_id`` arrives within ``timeout_s``.
         """
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         tlog = None
@@ -217,6 +222,8 @@ class VehicleClient:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
                 tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close()
             client = cls(sock, system_id, source_system, source_component, tlog)
+            if signing_key is not None:
+                client.signer = Signer(signing_key)
             client._wait_heartbeat(timeout_s, api_port)
         except BaseException:
             if tlog is not None:
@@ -440,7 +447,7 @@ class VehicleClient:
         seq = mav.seq
         mav.seq = (seq + 1) % 256
         self._send_bytes(wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq,
-                                           mav.srcSystem, mav.srcComponent))
+                                                mav.srcSystem, mav.srcComponent, self.signer))
 
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:
         """COMMAND_LONG to (system_id, 1); returns the COMMAND_ACK's MAV_RESULT.
@@ -489,8 +496,8 @@ class VehicleClient:
                                    f"holds {held:g})") from None
 
     def _send(self, msg) -> None:
-        """Pack a pymavlink message, send it to the vehicle, log."""
-        self._send_bytes(msg.pack(self._mav))
+        """Pack a pymavlink message (signed when the client signs), send it, log."""
+        self._send_bytes(wire.pack(msg, self._mav, self.signer))
 
     def _send_bytes(self, buf: bytes) -> None:
         """Send one frame to the vehicle, log."""

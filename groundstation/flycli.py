@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core import ports
+from flightstack.core import ports, signing
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS, nominal_model
@@ -70,6 +70,8 @@ class FlyConfig:
     """With --spawn: run that vehicle against the wall clock instead of lockstep."""
     out: Path = Path("runs/fly")
     """Where the rollout and tlogs go."""
+    signing_key: Path | None = None
+    """MAVLink 2 signing key file of the vehicle (also given to a spawned one)."""
 
 
 def start_of(cfg: FlyConfig, world) -> StartState:
@@ -84,7 +86,8 @@ def start_of(cfg: FlyConfig, world) -> StartState:
 
 
 def spawn_vehicle_process(world: str, model_error: str, tlog_dir: Path, log_path: Path,
-                          lockstep: bool = True) -> tuple[subprocess.Popen, int]:
+                          lockstep: bool = True,
+                          signing_key: Path | None = None) -> tuple[subprocess.Popen, int]:
     """A vehicle process on free ports; (process, the API port the ground station binds)."""
     api_remote = free_udp_port()
     cmd = [sys.executable, "-m", "flightstack", "--world", world, "--model-error", model_error,
@@ -93,6 +96,8 @@ def spawn_vehicle_process(world: str, model_error: str, tlog_dir: Path, log_path
            "--log-dir", str(tlog_dir)]
     if lockstep:
         cmd.append("--lockstep")
+    if signing_key is not None:
+        cmd += ["--signing-key", str(signing_key)]
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with open(log_path, "ab") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
@@ -111,15 +116,17 @@ def run(cfg: FlyConfig) -> int:
     cfg.out.mkdir(parents=True, exist_ok=True)
     stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{cfg.model_error}__s{cfg.seed}"
     vehicle_proc = None
+    key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
     api_port = cfg.api_port or ports.api_peer_port(cfg.instance)
     if cfg.spawn:
         vehicle_proc, api_port = spawn_vehicle_process(cfg.world, cfg.model_error,
-                                                       cfg.out / "tlogs",
-                                                       cfg.out / "vehicle.log", not cfg.realtime)
+                                                       cfg.out / "tlogs", cfg.out / "vehicle.log",
+                                                       not cfg.realtime, cfg.signing_key)
     wall0 = time.monotonic()
     try:
         with VehicleClient.connect(api_port, 1 + cfg.instance if not cfg.spawn else 1,
-                                   timeout_s=60, tlog_path=cfg.out / f"{stem}.tlog") as link:
+                                   timeout_s=60, tlog_path=cfg.out / f"{stem}.tlog",
+                                   signing_key=key) as link:
             rollout = fly_episode(link, controller, start, cfg.steps,
                                   np.random.default_rng(cfg.seed), cfg.noise_scale,
                                   RolloutMeta(condition=cfg.condition, model_error=cfg.model_error,
@@ -171,6 +178,8 @@ def parser() -> argparse.ArgumentParser:
                    help="with --spawn: the vehicle runs against the wall clock, not lockstep")
     p.add_argument("--out", type=Path, default=Path("runs/fly"),
                    help="where the rollout and its tlog go")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key of the vehicle (sign every frame sent)")
     p.add_argument("-v", "--verbose", action="store_true", help="log the flight's progress")
     return p
 
@@ -184,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                     model_error=args.model_error, steps=args.steps, horizon=args.horizon,
                     iterations=args.iterations, noise_scale=args.noise_scale, seed=args.seed,
                     instance=args.instance, api_port=args.api_port, spawn=args.spawn,
-                    realtime=args.realtime, out=args.out)
+                    realtime=args.realtime, out=args.out, signing_key=args.signing_key)
     try:
         return run(cfg)
     except (ConfigError, ValueError) as exc:

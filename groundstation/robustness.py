@@ -156,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     starts = grid(args.speeds, args.altitudes, args.headings, args.vertical_speeds)
     config = EvaluationConfig(args.policy, args.world, len(starts), args.max_duration,
                               sensor_noise=args.sensor_noise, seed=args.seed, out=args.out,
-                              instance=args.instance, jobs=args.jobs, resume=args.resume)
+                              instance=args.instance, jobs=args.jobs, resume=args.resume,
+                              signing_key=args.signing_key)
     try:
         run(config, starts)
     except ConfigError as exc:

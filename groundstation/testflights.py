@@ -49,7 +49,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core import codec
+from flightstack.core import (
+    codec,
+    signing,  # noqa: E402
+)
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.help import HelpFormatter, description  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
@@ -103,6 +106,8 @@ class EvaluationConfig:
     """Flights in the air at once, on instances instance .. instance + jobs - 1."""
     resume: bool = False
     """Read back the flights already recorded in out for this evaluation (module docstring)."""
+    signing_key: Path | None = None
+    """MAVLink 2 signing key file given to every vehicle and deploy process (None: none)."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +151,8 @@ def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
            "--world", config.world, "--seed", str(seed), "--api-link", "onboard", "--lockstep",
            "--model-error", config.model_error, "--sensor-noise", str(config.sensor_noise),
            "--gcs-remote-port", str(gcs_port), "--log-dir", str(tlog_dir)]
+    if config.signing_key is not None:
+        cmd += ["--signing-key", str(config.signing_key)]
     tlog_dir.mkdir(parents=True, exist_ok=True)
     with open(tlog_dir / VEHICLE_LOG, "wb") as log_file:
         return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log_file,
@@ -199,6 +206,8 @@ def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.Comple
     cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy), "--instance",
            str(config.instance), "--takeover", "--lockstep", "--max-duration",
            str(config.max_duration_s), "--timing-json", str(timing_json), "--onnxruntime"]
+    if config.signing_key is not None:
+        cmd += ["--signing-key", str(config.signing_key)]
     return subprocess.run(cmd, capture_output=True, text=True, preexec_fn=die_with_parent,
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 
@@ -230,6 +239,8 @@ def fly(config: EvaluationConfig, index: int,
     # The evaluator's GCS socket is bound first, on a port the OS picks, and the vehicle is
     # told that port: a number handed on before binding could be taken by a parallel flight.
     gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    if config.signing_key is not None:  # the vehicle refuses this script's unsigned commands
+        gcs.setup_signing(signing.load_key(config.signing_key), sign_outgoing=True)
     gcs_port = gcs.port.getsockname()[1]
     vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
     timing_json = config.out / f"{stem}_deploy.json"
@@ -431,6 +442,8 @@ def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> N
     p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
     p.add_argument("--resume", action="store_true",
                    help="keep the flights already recorded in --out for the same settings")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key for the vehicles and deploy (signed links)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -455,7 +468,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
                               args.model_error, args.sensor_noise, args.seed, args.out,
-                              args.instance, args.starts, args.jobs, args.resume)
+                              args.instance, args.starts, args.jobs, args.resume,
+                              args.signing_key)
     try:
         run(config)
     except ConfigError as exc:

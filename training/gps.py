@@ -102,9 +102,12 @@ class IterationData:
 class Trainer:
     """Runs Algorithm 2 in a run folder (module docstring)."""
 
-    def __init__(self, config: TrainConfig, run: RunFolder, workers: int | None = None):
+    def __init__(self, config: TrainConfig, run: RunFolder, workers: int | None = None,
+                 signing_key: Path | None = None):
         self.config = config
         self.run = run
+        self.signing_key = signing_key
+        """MAVLink 2 signing key file the workers' vehicles and links use (None: unsigned)."""
         self.workers = workers or config.workers or os.cpu_count() or 1
         self.indices = config.condition_indices()
         s = config.start
@@ -135,7 +138,8 @@ class Trainer:
         """Iterate from ``state`` (a fresh run if None) to K; checkpoint after each."""
         state = state or self.initial_state()
         world_path = save_world(self.world, self.run.path / "world.json")
-        with WorkerPool(self.config, self.run.path / "logs", self.workers, world_path) as pool:
+        with WorkerPool(self.config, self.run.path / "logs", self.workers, world_path,
+                        self.signing_key) as pool:
             for k in range(state.iteration + 1, self.config.iterations + 1):
                 self.run.clear_iteration(k)
                 state = self.iteration(k, state, pool)

@@ -93,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=Path, default=Path("runs"), help="where run folders go")
     p.add_argument("--workers", type=int, default=None, help="vehicle instances flying "
                    "rollouts in parallel (default: the config's workers, 0 = one per core)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key of "
+                   "the rollout vehicles (every vehicle and link signs with it)")
     p.add_argument("-v", "--verbose", action="store_true", help="log every phase's progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -108,13 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.resume is not None:
             run = RunFolder.open(args.resume)
-            trainer = Trainer(run.config, run, args.workers)
+            trainer = Trainer(run.config, run, args.workers, args.signing_key)
             done = run.last_complete_iteration()
             state = trainer.load(done) if done else None
             print(f"resuming {run.path} after iteration {done}", file=sys.stderr)
         else:
             run = RunFolder.create(load_config(args.config), args.runs)
-            trainer = Trainer(run.config, run, args.workers)
+            trainer = Trainer(run.config, run, args.workers, args.signing_key)
             state = None
             print(f"run folder {run.path}", file=sys.stderr)
         state = trainer.train(state)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack import kernels
-from flightstack.core import ports
+from flightstack.core import ports, signing
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import nominal_model
 from flightstack.core.world import load_world
@@ -111,9 +111,11 @@ def api_port(instance: int) -> int:
 class VehicleInstance:
     """One SITL vehicle process in lockstep, started and stopped by pid."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_path: Path, world_path: Path):
+    def __init__(self, instance: int, config: TrainConfig, log_path: Path, world_path: Path,
+                 signing_key: Path | None = None):
         self.instance = instance
         self.config = config
+        self.signing_key = signing_key
         self.log_path = log_path
         self.world_path = world_path
         self.proc: subprocess.Popen | None = None
@@ -123,12 +125,16 @@ class VehicleInstance:
         cmd = [sys.executable, "-m", "flightstack", "--instance", str(self.instance),
                "--world", str(self.world_path), "--model-error", self.config.model_error,
                "--api-link", "instrumented", "--lockstep", "--no-tlog"]
+        key = None
+        if self.signing_key is not None:
+            cmd += ["--signing-key", str(self.signing_key)]
+            key = signing.load_key(self.signing_key)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.log_path, "ab") as out:
             self.proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
                                          preexec_fn=die_with_parent)
         return VehicleClient.connect(api_port(self.instance), 1 + self.instance,
-                                     timeout_s=CONNECT_TIMEOUT_S)
+                                     timeout_s=CONNECT_TIMEOUT_S, signing_key=key)
 
     def alive(self) -> bool:
         """The process runs."""
@@ -143,13 +149,14 @@ class VehicleInstance:
 class Flyer:
     """A worker's state: its vehicle, link, model and controllers."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_dir: Path, world_path: Path):
+    def __init__(self, instance: int, config: TrainConfig, log_dir: Path, world_path: Path,
+                 signing_key: Path | None = None):
         self.config = config
         self.params = nominal_model(config.model_error)
         self.model = Model(self.params)
         self.world = load_world(world_path)
         self.vehicle = VehicleInstance(instance, config, log_dir / f"vehicle_{instance}.log",
-                                       world_path)
+                                       world_path, signing_key)
         self.link: VehicleClient | None = None
         self._controllers: dict[str, object] = {}
 
@@ -215,7 +222,7 @@ class Flyer:
 
 
 def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: str, tasks,
-                results) -> None:
+                results, signing_key: str | None = None) -> None:
     """A worker process: fly tasks in the world file world_path until a None arrives or the
     parent dies."""
     die_with_parent()
@@ -223,7 +230,8 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
     logging.basicConfig(level=logging.WARNING, filename=str(Path(log_dir) / f"worker_{instance}"
                                                           ".log"),
                         format="%(asctime)s %(name)s: %(message)s", force=True)
-    flyer = Flyer(instance, config, Path(log_dir), Path(world_path))
+    flyer = Flyer(instance, config, Path(log_dir), Path(world_path),
+                  None if signing_key is None else Path(signing_key))
     failures = 0
     try:
         while os.getppid() == parent:
@@ -274,8 +282,11 @@ class NoWorkerLeft(RolloutsFailed):
 class WorkerPool:
     """W worker processes sharing one task queue (module docstring)."""
 
-    def __init__(self, config: TrainConfig, log_dir: Path, workers: int, world_path: Path):
+    def __init__(self, config: TrainConfig, log_dir: Path, workers: int, world_path: Path,
+                 signing_key: Path | None = None):
         self.config = config
+        self.signing_key = signing_key
+        """MAVLink 2 signing key file of every vehicle and link (None: unsigned)."""
         self.log_dir = log_dir
         self.world_path = world_path
         """The world file every vehicle flies (the trainer's training world)."""
@@ -302,7 +313,9 @@ class WorkerPool:
     def _spawn(self, instance: int) -> None:
         proc = self._ctx.Process(target=worker_main, name=f"rollout-worker-{instance}",
                                  args=(instance, self.config, str(self.log_dir),
-                                       str(self.world_path), self._tasks, self._results),
+                                       str(self.world_path), self._tasks, self._results,
+                                       None if self.signing_key is None
+                                       else str(self.signing_key)),
                                  daemon=True)
         proc.start()
         self._procs[instance] = proc

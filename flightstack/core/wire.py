@@ -9,6 +9,7 @@ magic byte. Pure: no sockets.
 
 from __future__ import annotations
 
+import functools
 from collections import namedtuple
 
 from fastcrc import crc16
@@ -121,11 +122,35 @@ class FastDecoder:
         return self._view(*[values[a] if n == 1 else values[a:a + n] for a, n in self._spans])
 
 
+def _frame_payload(msg, seq, system_id, component_id, signer, _mav, crc_extra, payload,
+                   force_mavlink1=False):
+    """Stand-in for pymavlink's ``_pack``: frame the payload it laid out (MAVLink 2 only)."""
+    return codec.frame_v2(msg._header.msgId, crc_extra, payload, seq, system_id, component_id,
+                          signer)
+
+
+def pack(msg, mav, signer=None) -> bytes:
+    """Frame a message with ``mav``'s sequence number (which then advances) and ids, signed
+    with a ``flightstack.core.signing.Signer`` when given.
+
+    A ``codec.Encoded`` message is framed as it is; for a pymavlink message its generated
+    ``pack`` lays out the payload and ``codec.frame_v2`` frames it in place of pymavlink's
+    slower ``_pack``.
+    """
+    seq = mav.seq
+    mav.seq = (seq + 1) % 256
+    if isinstance(msg, codec.Encoded):
+        return msg.frame(seq, mav.srcSystem, mav.srcComponent, signer)
+    msg._pack = functools.partial(_frame_payload, msg, seq, mav.srcSystem, mav.srcComponent,
+                                  signer)
+    return msg.pack(mav)
+
+
 _COMMAND_CLASS = mavlink.MAVLink_set_actuator_control_target_message
 
 
 def rotor_speed_frame(time_usec: int, rotor_speed_rad_s, target_system: int, seq: int,
-                      source_system: int, source_component: int) -> bytes:
+                      source_system: int, source_component: int, signer=None) -> bytes:
     """The MAVLink 2 frame of SET_ACTUATOR_CONTROL_TARGET, group 0, motors 1..4 (docs/design.md §2).
 
     The same bytes as packing ``codec.actuator_control_target`` with pymavlink (a test
@@ -136,4 +161,4 @@ def rotor_speed_frame(time_usec: int, rotor_speed_rad_s, target_system: int, seq
     payload = _COMMAND_CLASS.unpacker.pack(int(time_usec), *controls, 0.0, 0.0, 0.0, 0.0, 0,
                                            target_system, VEHICLE_COMPONENT)
     return codec.frame_v2(_COMMAND_CLASS.id, _COMMAND_CLASS.crc_extra, payload, seq,
-                          source_system, source_component)
+                          source_system, source_component, signer)

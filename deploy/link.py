@@ -44,7 +44,7 @@ from operator import itemgetter
 from flightstack.core import codec, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.core.signing import Signer
+from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
 
 log = logging.getLogger(__name__)
@@ -254,6 +254,8 @@ class OnboardLink:
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=COMPANION_COMPONENT)
         self.signer: Signer | None = None
         """Signs every frame sent (None: unsigned)."""
+        self.verifier: Verifier | None = None
+        """Accepts only frames signed with the vehicle's key (None: any)."""
         self._opened = time.monotonic()
         self._last_heard = self._opened
         self._frames: deque[SensorFrame] = deque()
@@ -281,7 +283,9 @@ class OnboardLink:
                 signing_key: bytes | None = None) -> OnboardLink:
         """Bind ``host:api_port`` and wait for the vehicle's HEARTBEAT (component 1);
         keep_distance_sensor as in the constructor; with ``signing_key`` every frame sent is
-        signed (MAVLink 2 signing).
+        signed and every frame received must be (MAVLink 2 signing). Once the vehicle's
+        address is known, datagrams from any other address are dropped unread (until the
+        vehicle is lost: a restarted vehicle may come back from elsewhere).
 
         Raises VehicleTimeout without one within ``timeout_s``, OSError if the port cannot be
         bound; returns early (without a vehicle address) when ``should_stop()`` turns true.
@@ -299,6 +303,7 @@ class OnboardLink:
             link = cls(sock, system_id, keep_distance_sensor)
             if signing_key is not None:
                 link.signer = Signer(signing_key)
+                link.verifier = Verifier(signing_key)
             deadline = time.monotonic() + timeout_s
             while link.state.heartbeats == 0 and not should_stop():
                 remaining = deadline - time.monotonic()
@@ -385,8 +390,11 @@ class OnboardLink:
             log.debug("receive failed: %s", exc)
             return False
         self._rx_ns = time.perf_counter_ns()
-        self._rx_addr = addr
         self.stats.datagrams += 1
+        if self.vehicle_address is not None and addr != self.vehicle_address and not self.lost:
+            self._drop("foreign_address")  # not the vehicle: never parsed
+            return True
+        self._rx_addr = addr
         self._walk(data)
         return True
 
@@ -400,6 +408,12 @@ class OnboardLink:
                 self._drop("malformed")
                 i = end
                 continue
+            if self.verifier is not None:
+                refused = self.verifier.check(data[start:end])
+                if refused:
+                    self._drop(refused)
+                    i = end
+                    continue
             if msg_id in self._check_later:
                 self._later.append((msg_id, data[start:end], self._rx_addr))
                 i = end

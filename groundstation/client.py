@@ -38,7 +38,7 @@ from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.observation import observation_from_messages
-from flightstack.core.signing import Signer
+from flightstack.core.signing import Signer, Verifier
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +132,10 @@ class LinkStats:
     """Bytes that were not a MAVLink 2 frame, truncated frames, bad CRCs."""
     foreign: int = 0
     """Decodable messages from another system or component, ignored."""
+    foreign_datagrams: int = 0
+    """Datagrams from an address other than the vehicle's, once it is known: dropped unread."""
+    refused_signatures: int = 0
+    """Frames refused by the signing check (unsigned, wrongly signed, replayed)."""
     frames: int = 0
     """Frames completed (an ODOMETRY closed them)."""
     duplicate_frames: int = 0
@@ -192,6 +196,8 @@ class VehicleClient:
         self._heartbeat_seen = False
         self.signer: Signer | None = None
         """Signs every frame sent (None: unsigned)."""
+        self.verifier: Verifier | None = None
+        """Accepts only frames signed with the vehicle's key (None: any)."""
 
     # ---- lifetime ----------------------------------------------------------------------------
 
@@ -204,7 +210,9 @@ class VehicleClient:
 
         ``tlog_path``: append everything sent and received there. The source ids default to
         a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). With ``signing_key`` every frame
-        sent is signed (MAVLink 2 signing, for a vehicle started with ``--signing-key``).
+        sent is signed and every frame received must be (MAVLink 2 signing, for a vehicle
+        started with ``--signing-key``). Once the vehicle's address is known, datagrams from
+        any other address are dropped unread.
         Raises VehicleError naming the port when it is taken, VehicleTimeout when no heartbeat
         of ``system_id`` arrives within ``timeout_s``.
         """
@@ -224,6 +232,7 @@ class VehicleClient:
             client = cls(sock, system_id, source_system, source_component, tlog)
             if signing_key is not None:
                 client.signer = Signer(signing_key)
+                client.verifier = Verifier(signing_key)
             client._wait_heartbeat(timeout_s, api_port)
         except BaseException:
             if tlog is not None:
@@ -329,8 +338,11 @@ class VehicleClient:
         except OSError as exc:  # e.g. ICMP port unreachable surfaced by the kernel
             log.debug("receive failed: %s", exc)
             return False
-        self._last_rx = time.monotonic()
         self.stats.datagrams += 1
+        if self.vehicle_address is not None and addr != self.vehicle_address:
+            self.stats.foreign_datagrams += 1  # not the vehicle: never parsed
+            return True
+        self._last_rx = time.monotonic()
         self._walk(data, addr)
         return True
 
@@ -347,6 +359,10 @@ class VehicleClient:
                 continue
             if self._tlog is not None:
                 self._log(data[start:end])
+            if self.verifier is not None and self.verifier.check(data[start:end]):
+                stats.refused_signatures += 1
+                i = end
+                continue
             if msg_id not in DECODED_IDS:
                 stats.skipped_messages += 1
                 i = end

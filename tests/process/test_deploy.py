@@ -23,7 +23,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
-from deploy.link import ONBOARD_MESSAGES
+from deploy.link import ONBOARD_MESSAGES, OnboardLink
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (
@@ -291,67 +291,116 @@ def packed(msg, system=1, component=1) -> bytes:
     return msg.pack(mavlink.MAVLink(None, srcSystem=system, srcComponent=component))
 
 
-def test_malformed_and_nonfinite_messages_are_dropped_and_counted(tmp_path):
+def bad_inputs() -> list[bytes]:
+    """One datagram of each kind of bad input the onboard link must drop, and why."""
+    attitude = mavlink.MAVLink_attitude_quaternion_message(
+        1000, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4)
+    speed = mavlink.MAVLink_vision_speed_estimate_message(
+        1000, 1.5, math.inf, 0.0, [math.nan] + [0.0] * 8, 0)
+    fan = mavlink.MAVLink_obstacle_distance_message(
+        1000, 0, [300] * 30 + [65535] * 42, 0, 20, 500, math.nan, -90.0, 12)
+    wide_fan = mavlink.MAVLink_obstacle_distance_message(
+        1000, 0, [300] * 72, 0, 20, 500, 2.5, -90.0, 12)
+    good = packed(mavlink.MAVLink_attitude_quaternion_message(
+        1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4))
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0x5A
+    unknown = bytearray(good)
+    unknown[7:10] = (60000).to_bytes(3, "little")
+    injected = [
+        b"not mavlink at all",                                       # malformed
+        good[:15],                                                    # malformed
+        bytes(bad_crc),                                               # bad_crc
+        bytes(unknown),                                               # unknown_id
+        packed(attitude), packed(speed), packed(fan),                 # nonfinite
+        packed(wide_fan),                                             # bad_layout
+        packed(mavlink.MAVLink_local_position_ned_message(            # not_onboard
+            1000, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0)),
+        packed(mavlink.MAVLink_attitude_quaternion_message(           # foreign
+            1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4), system=42),
+        # the messages the link checks after the frame (settle): nonfinite, foreign
+        packed(mavlink.MAVLink_highres_imu_message(
+            1000, 0.0, 0.0, -9.8, math.nan, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.0, 0.0,
+            0.0, 20.0, 0, 0)),
+        packed(mavlink.MAVLink_distance_sensor_message(
+            1000, 10, 1000, 150, 0, 0, 25, 0), system=42),
+    ]
+    assert all(b"\xfd" not in d[1:] for d in injected[2:])  # one frame each
+    return injected
+
+
+def test_the_link_drops_and_counts_every_kind_of_bad_input():
+    """Each bad input, as from the vehicle's own address, dropped under its reason."""
+    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, False)
+    try:
+        for _ in range(3):
+            for datagram in bad_inputs():
+                link._rx_addr = ("127.0.0.1", 1)
+                link._walk(datagram)
+        link.settle()
+        assert link.stats.dropped == {
+            "malformed": 6, "bad_crc": 3, "unknown_id": 3,
+            "nonfinite:ATTITUDE_QUATERNION": 3, "nonfinite:VISION_SPEED_ESTIMATE": 3,
+            "nonfinite:OBSTACLE_DISTANCE": 3, "bad_layout:OBSTACLE_DISTANCE": 3,
+            "not_onboard:LOCAL_POSITION_NED": 3, "foreign:ATTITUDE_QUATERNION": 3,
+            "nonfinite:HIGHRES_IMU": 3, "foreign:DISTANCE_SENSOR": 3,
+        }
+        assert link.stats.received["LOCAL_POSITION_NED"] == 3
+    finally:
+        link.close()
+
+
+def test_the_link_parser_survives_hostile_input():
+    """100,000 hostile datagrams straight into the onboard link's walker: random bytes and
+    valid frames mutated, truncated and concatenated; none raises, each is counted."""
+    rng = np.random.default_rng(9)
+    valid = bad_inputs()[4:] + [packed(mavlink.MAVLink_attitude_quaternion_message(
+        1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4))]
+    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, False)
+    try:
+        for k in range(100_000):
+            data = bytearray(valid[int(rng.integers(len(valid)))])
+            if k % 4 == 0:
+                data = bytearray(rng.bytes(int(rng.integers(1, 600))))
+            elif k % 4 == 1:
+                for _ in range(int(rng.integers(1, 6))):
+                    data[int(rng.integers(len(data)))] = int(rng.integers(256))
+            elif k % 4 == 2:
+                data = data[:int(rng.integers(1, len(data)))]
+            else:
+                data = data + rng.bytes(int(rng.integers(1, 40))) + data
+            link._rx_addr = ("127.0.0.1", 1)
+            link._walk(bytes(data))
+            link.settle()
+        assert sum(link.stats.dropped.values()) > 50_000, link.stats.dropped
+    finally:
+        link.close()
+
+
+def test_an_intruders_datagrams_are_dropped_unread_while_deploy_flies(tmp_path):
     out = tmp_path / "deploy.json"
     with running_vehicle(tmp_path, "--api-link", "onboard", "--lockstep", "--no-tlog") as vehicle:
         wait_until_up(vehicle)
         proc, reader = start_deploy(deploy_cmd(vehicle, "--lockstep", "--timing-json",
                                                str(out)))
+        flood = 0
         try:
             reader.wait_for(r"connected to vehicle 1", time.monotonic() + 20)
-            attitude = mavlink.MAVLink_attitude_quaternion_message(
-                1000, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4)
-            speed = mavlink.MAVLink_vision_speed_estimate_message(
-                1000, 1.5, math.inf, 0.0, [math.nan] + [0.0] * 8, 0)
-            fan = mavlink.MAVLink_obstacle_distance_message(
-                1000, 0, [300] * 30 + [65535] * 42, 0, 20, 500, math.nan, -90.0, 12)
-            wide_fan = mavlink.MAVLink_obstacle_distance_message(
-                1000, 0, [300] * 72, 0, 20, 500, 2.5, -90.0, 12)
-            good = packed(mavlink.MAVLink_attitude_quaternion_message(
-                1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4))
-            bad_crc = bytearray(good)
-            bad_crc[-1] ^= 0x5A
-            unknown = bytearray(good)
-            unknown[7:10] = (60000).to_bytes(3, "little")
-            injected = [
-                b"not mavlink at all",                                       # malformed
-                good[:15],                                                    # malformed
-                bytes(bad_crc),                                               # bad_crc
-                bytes(unknown),                                               # unknown_id
-                packed(attitude), packed(speed), packed(fan),           # nonfinite
-                packed(wide_fan),                                           # bad_layout
-                packed(mavlink.MAVLink_local_position_ned_message(          # not_onboard
-                    1000, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0)),
-                packed(mavlink.MAVLink_attitude_quaternion_message(         # foreign
-                    1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4), system=42),
-                # the messages the link checks after the frame (settle): nonfinite, foreign
-                packed(mavlink.MAVLink_highres_imu_message(
-                    1000, 0.0, 0.0, -9.8, math.nan, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.0, 0.0,
-                    0.0, 20.0, 0, 0)),
-                packed(mavlink.MAVLink_distance_sensor_message(
-                    1000, 10, 1000, 150, 0, 0, 25, 0), system=42),
-            ]
-            assert all(b"\xfd" not in d[1:] for d in injected[2:])  # one frame each
+            rng = np.random.default_rng(3)
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-                for _ in range(3):
-                    for datagram in injected:
+                deadline = time.monotonic() + 2.0
+                while time.monotonic() < deadline:
+                    for datagram in bad_inputs() + [rng.bytes(200)]:
                         sock.sendto(datagram, ("127.0.0.1", vehicle.api_port))
-                    time.sleep(0.1)
-            reader.wait_for(r"dropped nonfinite:ATTITUDE_QUATERNION", time.monotonic() + 5)
+                        flood += 1
             time.sleep(0.5)
             assert proc.poll() is None, "\n".join(reader.seen[-30:])
         finally:
             code = finish(proc, reader)
     assert code == 0, "\n".join(reader.seen[-30:])
     summary = json.loads(out.read_text())
-    assert summary["link"]["dropped"] == {
-        "malformed": 6, "bad_crc": 3, "unknown_id": 3,
-        "nonfinite:ATTITUDE_QUATERNION": 3, "nonfinite:VISION_SPEED_ESTIMATE": 3,
-        "nonfinite:OBSTACLE_DISTANCE": 3, "bad_layout:OBSTACLE_DISTANCE": 3,
-        "not_onboard:LOCAL_POSITION_NED": 3, "foreign:ATTITUDE_QUATERNION": 3,
-        "nonfinite:HIGHRES_IMU": 3, "foreign:DISTANCE_SENSOR": 3,
-    }
-    assert summary["link"]["received"]["LOCAL_POSITION_NED"] == 3
+    assert summary["link"]["dropped"].get("foreign_address", 0) > 0.5 * flood, summary["link"]
+    assert set(summary["link"]["dropped"]) == {"foreign_address"}, summary["link"]["dropped"]
     steps = summary["steps"]
     assert steps["watchdog_events"] == 0 and steps["commands"] == steps["frames"] > 100
     assert summary["end_reason"] == "signal"

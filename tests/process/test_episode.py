@@ -302,7 +302,7 @@ def test_sampled_controls_have_the_covariance_of_quu_inverse():
     assert np.array_equal(sample_control(clipped, x, np.zeros(4), 0.0), [100, 1100, 500, 700])
 
 
-def test_the_client_counts_bad_input_and_keeps_flying(tmp_path):
+def test_the_client_drops_an_intruders_datagrams_unread_and_keeps_flying(tmp_path):
     x = np.zeros(13)
     x[6] = 1.0
     odometry = codec.odometry(1.0, x).frame(0, 1, 1)
@@ -321,9 +321,49 @@ def test_the_client_counts_bad_input_and_keeps_flying(tmp_path):
             frame = vehicle.next_frame()
             stamps.append(frame.time_usec)
         stats = vehicle.stats
-    assert stats.malformed == 3, stats
-    assert stats.foreign >= 1 and stats.incomplete_frames == 0, stats
+    assert stats.foreign_datagrams == len(datagrams), stats  # not the vehicle's address
+    assert stats.malformed == 0 and stats.incomplete_frames == 0, stats
     assert np.all(np.diff(stamps) == 50_000), "every step still arrives, none invented"
+
+
+def test_the_client_parser_counts_hostile_input_and_never_raises():
+    """100,000 hostile datagrams straight into the client's frame walker (as from the
+    vehicle's own address): random bytes, valid frames mutated, truncated, concatenated, from
+    other systems; every one counted, none raises, and a real frame after them still reads."""
+    rng = np.random.default_rng(5)
+    x = np.zeros(13)
+    x[6] = 1.0
+    valid = [codec.odometry(1.0, x).frame(0, 1, 1),
+             codec.obstacle_distance(1.0, np.full(30, 2.0)).frame(1, 1, 1),
+             codec.attitude_quaternion(1.0, [1.0, 0, 0, 0], [0, 0, 0]).frame(2, 1, 1),
+             mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(
+                 mavlink.MAVLink(None, srcSystem=1, srcComponent=1))]
+    client = VehicleClient(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, 255, 190)
+    try:
+        for k in range(100_000):
+            kind = k % 5
+            if kind == 0:
+                data = rng.bytes(int(rng.integers(1, 600)))
+            else:
+                data = bytearray(valid[int(rng.integers(len(valid)))])
+                if kind == 1:
+                    for _ in range(int(rng.integers(1, 6))):
+                        data[int(rng.integers(len(data)))] = int(rng.integers(256))
+                elif kind == 2:
+                    data = data[:int(rng.integers(1, len(data)))]
+                elif kind == 3:
+                    data[1] = int(rng.integers(256))  # a lying length byte
+                else:
+                    data = data + rng.bytes(int(rng.integers(1, 40))) + data
+                data = bytes(data)
+            client._walk(data, ("127.0.0.1", 1))
+        stats = client.stats
+        assert stats.malformed > 10_000 and stats.decoded > 10_000, stats
+        decoded = stats.decoded
+        client._walk(valid[0], ("127.0.0.1", 1))
+        assert client.stats.decoded == decoded + 1
+    finally:
+        client.close()
 
 
 @pytest.mark.parametrize("msg_id", sorted(i for i in DECODED_IDS if i in (

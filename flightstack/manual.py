@@ -20,6 +20,9 @@ from flightstack.core.quaternion import quat_from_euler, quat_to_euler
 
 DEADZONE = 0.1
 """Stick deflection that counts as centred (PX4's MPC_HOLD_DZ)."""
+HOLD_BELOW_M_S = 0.3
+"""Centred sticks brake to this speed, then hold where the vehicle is (as PX4: it stops, then
+locks the position, instead of flying back to where the sticks were let go)."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,8 @@ def _heading(x: np.ndarray) -> float:
 
 
 class StickFlight:
-    """Turns sticks into setpoints, locking position, altitude and heading while centred."""
+    """Turns sticks into setpoints; centred, it brakes, then locks position, altitude and
+    heading."""
 
     def __init__(self) -> None:
         self._hold_ne: tuple[float, float] | None = None
@@ -76,9 +80,12 @@ class StickFlight:
         p = np.full(3, math.nan)
         v = np.full(3, math.nan)
         if abs(sticks.pitch) < DEADZONE and abs(sticks.roll) < DEADZONE:
-            if self._hold_ne is None:
+            if self._hold_ne is None and math.hypot(x[3], x[4]) < HOLD_BELOW_M_S:
                 self._hold_ne = (float(x[0]), float(x[1]))
-            p[:2] = self._hold_ne
+            if self._hold_ne is None:
+                v[:2] = 0.0  # brake first
+            else:
+                p[:2] = self._hold_ne
         else:
             self._hold_ne = None
             yaw = _heading(x)
@@ -109,9 +116,12 @@ class StickFlight:
         """Throttle around centre: climb or descend at a speed, else hold the altitude."""
         climb = sticks.climb
         if abs(climb) < DEADZONE:
-            if self._hold_down is None:
+            if self._hold_down is None and abs(x[5]) < HOLD_BELOW_M_S:
                 self._hold_down = float(x[2])
-            p[2] = self._hold_down
+            if self._hold_down is None:
+                v[2] = 0.0  # brake first
+            else:
+                p[2] = self._hold_down
         else:
             self._hold_down = None
             v[2] = -climb * (limits["max_up_m_s"] if climb > 0 else limits["max_down_m_s"])

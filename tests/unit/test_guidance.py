@@ -134,6 +134,9 @@ def test_position_mode_sticks_fly_in_the_heading_frame_and_hold_centred():
     centred = flight.position_mode(state((3.0, 4.0, -5.0)), Sticks.from_wire(0, 0, 500, 0),
                                    LIMITS)
     np.testing.assert_allclose(centred.p_ned_m, (3.0, 4.0, -5.0))
+    braking = StickFlight().position_mode(state(v=(4.0, 0.0, 0.0)), Sticks.from_wire(0, 0, 500, 0),
+                                          LIMITS)
+    assert np.all(np.isnan(braking.p_ned_m[:2])) and np.all(braking.v_ned_m_s[:2] == 0.0)
     climb = flight.position_mode(state(), Sticks.from_wire(0, 0, 1000, 0), LIMITS)
     assert climb.v_ned_m_s[2] == pytest.approx(-3.0)
 

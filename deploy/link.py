@@ -213,6 +213,8 @@ class LinkStats:
     real-time vehicle)."""
     sent: int = 0
     """Frames sent (motor commands and COMMAND_LONGs)."""
+    resent_commands: int = 0
+    """Motor commands sent again for a repeated frame already answered (a lost answer)."""
 
 
 @dataclass(frozen=True)
@@ -256,6 +258,7 @@ class OnboardLink:
         """Signs every frame sent (None: unsigned)."""
         self.verifier: Verifier | None = None
         """Accepts only frames signed with the vehicle's key (None: any)."""
+        self._last_command: tuple[int, bytes] | None = None
         self._opened = time.monotonic()
         self._last_heard = self._opened
         self._frames: deque[SensorFrame] = deque()
@@ -517,6 +520,10 @@ class OnboardLink:
         """OBSTACLE_DISTANCE ends the step's frame."""
         stamp = obstacle.time_usec
         last = self._last_stamp
+        if stamp == last and self._last_command is not None and self._last_command[0] == stamp:
+            self.stats.resent_commands += 1  # the vehicle repeats a frame we answered: the
+            self._send(self._last_command[1])  # answer was lost, send the same bytes again
+            return
         new_boot = last is not None and stamp < last - NEW_BOOT_REGRESSION_US
         if new_boot:
             self.vehicle_address = self._rx_addr
@@ -551,8 +558,10 @@ class OnboardLink:
         mav = self._mav
         seq = mav.seq
         mav.seq = (seq + 1) % 256
-        self._send(rotor_speed_frame(time_usec, rotor_speed_rad_s, self.system_id, seq,
-                                     mav.srcSystem, mav.srcComponent, self.signer))
+        buf = rotor_speed_frame(time_usec, rotor_speed_rad_s, self.system_id, seq, mav.srcSystem,
+                                mav.srcComponent, self.signer)
+        self._last_command = (int(time_usec), buf)
+        self._send(buf)
         return time.perf_counter_ns()
 
     def command(self, cmd: int, *params: float,

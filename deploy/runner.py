@@ -498,6 +498,7 @@ class Deployment:
                      "dropped": dict(sorted(stats.dropped.items())),
                      "datagrams": stats.datagrams, "frames": stats.frames,
                      "skipped_frames": stats.skipped_frames, "sent": stats.sent,
+                     "resent_commands": stats.resent_commands,
                      "events": [vars(e) for e in self.link.events]},
             "timing": {"clock": CLOCK_NAME, "inference_us": self.inference.summary_us(),
                        "message_in_to_command_out_us": self.latency.summary_us()},

@@ -43,6 +43,9 @@ log = logging.getLogger(__name__)
 
 LOCKSTEP_SILENCE_S = 5.0
 """Wall time without the controller's answer before lockstep is abandoned."""
+FRAME_RESEND_S = 0.02
+"""Lockstep: wall time without the controller's answer after which the frame goes out again
+(same stamp), so a lost frame or command costs milliseconds, not a stall (docs/design.md §3)."""
 WAIT_HEARTBEAT_S = 1.0
 """While waiting in lockstep, heartbeats still go out at 1 Hz of wall time."""
 TEXT_MIN_INTERVAL_S = 1.0
@@ -162,6 +165,11 @@ class SitlServer:
         self.running = False
         self.lockstep_active = config.lockstep
         self.controller_answered = False
+        self.frames_resent = 0
+        """Lockstep frames sent again because the controller's answer did not come."""
+        self.stale_commands = 0
+        """Lockstep motor commands for another step than the one waiting (late or repeated)."""
+        self._frame_sent_s = 0.0
         self._released = False
         self.links: list[Link] = []
         self._sockets: list = []
@@ -307,10 +315,14 @@ class SitlServer:
         last_beat = waited_since
         self._released = False
         while self.running and not self._released:
-            self._poll(0.2)
+            self._poll(FRAME_RESEND_S if self.controller_answered else 0.2)
             now = time.monotonic()
             if self._released:
                 break
+            if self.controller_answered and now - self._frame_sent_s >= FRAME_RESEND_S:
+                self.frames_resent += 1
+                self._send_frame(self.snapshot())
+                self.api.transmit()
             if now - last_beat >= WAIT_HEARTBEAT_S:
                 last_beat = now
                 snap = self.snapshot()
@@ -461,6 +473,7 @@ class SitlServer:
         """The per-step sensor frame on the API link, all stamped with the step's time."""
         for name in self._frame_names():
             self.api.send(telemetry.build(name, snap))
+        self._frame_sent_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:
         """STATUSTEXT on both links now."""
@@ -508,9 +521,13 @@ class SitlServer:
             return
         if np.any((controls < 0) | (controls > 1)) and self.rejects.add("clamped_motor_command"):
             self._say(5, "Motor command outside [0, 1] clamped")
+        current = msg.time_usec == codec.time_usec(self.t_s)
+        if link is self.api and self.lockstep_active and self.controller_answered and not current:
+            self.stale_commands += 1  # an answer to an earlier frame, late or repeated: not ours
+            return
         self.autopilot.motor_command(self.t_s, controls)
         if link is self.api and self.config.lockstep:
-            if msg.time_usec == codec.time_usec(self.t_s):
+            if current:
                 self.controller_answered = True
                 self._released = True
                 if not self.lockstep_active:

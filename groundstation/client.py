@@ -36,7 +36,6 @@ import numpy as np
 
 from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
-from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.observation import observation_from_messages
 from flightstack.core.signing import Signer, Verifier
 
@@ -95,7 +94,7 @@ class Frame:
     o: np.ndarray
     """(41,) observation from the same step's OBSTACLE_DISTANCE, VISION_SPEED_ESTIMATE,
     ATTITUDE_QUATERNION and DISTANCE_SENSOR (OBSERVATION_WITH_RANGE: the paper's 40-D
-    observation first, docs/design.md §4); all NaN if one of them was missing or stale."""
+    observation first, docs/design.md §4); a frame missing one of them is never delivered."""
     texts: tuple[str, ...]
     """STATUSTEXTs received since the previous frame (chunked texts reassembled)."""
     armed: bool
@@ -139,13 +138,15 @@ class LinkStats:
     frames: int = 0
     """Frames completed (an ODOMETRY closed them)."""
     duplicate_frames: int = 0
-    """Frames repeated with the stamp of the previous one (the vehicle's 1 Hz re-send while
-    nobody has answered yet), dropped."""
+    """Frames repeated with the stamp of the previous one (the vehicle re-sends a frame its
+    controller has not answered: a frame or command was lost), dropped."""
+    resent_commands: int = 0
+    """Motor commands sent again for a repeated frame already answered."""
     skipped_frames: int = 0
     """Completed frames superseded by a newer one before ``next_frame`` was called (never in
     lockstep; a real-time vehicle runs ahead of a slow client)."""
     incomplete_frames: int = 0
-    """Frames whose onboard messages were missing or stale (their o is NaN)."""
+    """Frames whose onboard messages were missing or stale: not delivered, waited for again."""
     sent: int = 0
     """Frames sent (motor and other commands)."""
 
@@ -198,6 +199,7 @@ class VehicleClient:
         """Signs every frame sent (None: unsigned)."""
         self.verifier: Verifier | None = None
         """Accepts only frames signed with the vehicle's key (None: any)."""
+        self._last_command: tuple[int, bytes] | None = None
 
     # ---- lifetime ----------------------------------------------------------------------------
 
@@ -426,24 +428,29 @@ class VehicleClient:
         stamp = odometry.time_usec
         if stamp == self._last_stamp:
             self.stats.duplicate_frames += 1
+            if self._last_command is not None and self._last_command[0] == stamp:
+                self.stats.resent_commands += 1  # our answer was lost: the same bytes again
+                self._send_bytes(self._last_command[1])
             return
         pending = self._pending
-        self._pending = _Pending()
-        self._last_stamp = stamp
         onboard = pending.onboard
         obstacle, speed, att, distance = (onboard.get(i) for i in _ONBOARD_IDS)
         fresh = (obstacle is not None and speed is not None and att is not None
                  and distance is not None and obstacle.time_usec == stamp
                  and speed.usec == stamp and abs(att.time_boot_ms * 1000 - stamp) < 1000
                  and abs(distance.time_boot_ms * 1000 - stamp) < 1000)
-        if fresh:
-            o = observation_from_messages(obstacle, speed, att, distance)
-        else:
+        if not fresh:
+            # A message of the frame was lost or corrupt: wait for the frame again (in
+            # lockstep the vehicle repeats an unanswered frame; in real time the next comes).
             self.stats.incomplete_frames += 1
             if self.stats.incomplete_frames == 1:
-                log.warning("vehicle %d: frame at %d µs lacks its onboard messages (is the API "
-                            "link instrumented?); o is NaN", self.system_id, stamp)
-            o = np.full(OBSERVATION_WITH_RANGE.size, math.nan)
+                log.warning("vehicle %d: frame at %d µs lacks some of its onboard messages "
+                            "(lost, or the API link is not instrumented); waiting for it again",
+                            self.system_id, stamp)
+            return
+        self._pending = _Pending()
+        self._last_stamp = stamp
+        o = observation_from_messages(obstacle, speed, att, distance)
         self.stats.frames += 1
         self._frames.append(Frame(stamp, codec.decode_odometry(odometry), o,
                                   tuple(pending.texts), self.armed, self.custom_mode,
@@ -462,8 +469,10 @@ class VehicleClient:
         mav = self._mav
         seq = mav.seq
         mav.seq = (seq + 1) % 256
-        self._send_bytes(wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq,
-                                                mav.srcSystem, mav.srcComponent, self.signer))
+        buf = wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq, mav.srcSystem,
+                                     mav.srcComponent, self.signer)
+        self._last_command = (int(time_usec), buf)
+        self._send_bytes(buf)
 
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:
         """COMMAND_LONG to (system_id, 1); returns the COMMAND_ACK's MAV_RESULT.

@@ -2,10 +2,12 @@
 paper's motor-level OFFBOARD from a varied state loses its command stream and must land, not
 crash.
 
-Each trial places the vehicle in the empty world at a random altitude (1-4 m), velocity (up to
-3 m/s horizontally, 1 m/s vertically) and heading, arms it in OFFBOARD on a stream of hover
+Each trial places the vehicle in the empty world at a random altitude (2-4 m), velocity (up to
+3 m/s horizontally, 0.5 m/s vertically) and heading, arms it in OFFBOARD on a stream of hover
 commands for 0.3 s, then stops the stream: after COM_OF_LOSS_T the vehicle switches to LAND
-and must come to rest on the ground, disarmed, with no CRASH.
+and must come to rest on the ground, disarmed, with no CRASH. (The motors hold the last
+command for COM_OF_LOSS_T, 1 s, and in motor-level OFFBOARD the ground is a crash: a start
+lower or sinking faster can meet the ground before any failsafe may act, on PX4 too.)
 """
 
 from __future__ import annotations
@@ -50,8 +52,8 @@ def test_offboard_loss_lands_without_a_crash_in_100_of_100_trials(tmp_path):
         wait_heartbeat(api)
         sid = vehicle.system_id
         for trial in range(TRIALS):
-            altitude = rng.uniform(1.0, 4.0)
-            v = (*rng.uniform(-3.0, 3.0, 2) / math.sqrt(2), rng.uniform(-1.0, 1.0))
+            altitude = rng.uniform(2.0, 4.0)
+            v = (*rng.uniform(-3.0, 3.0, 2) / math.sqrt(2), rng.uniform(-0.5, 0.5))
             yaw = rng.uniform(-180.0, 180.0)
             ack = command(gcs, sid, codec.MAV_CMD_RESET, 0.0, 0.0, -altitude, yaw, *v)
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, trial

@@ -28,10 +28,22 @@ MOTOR_TEST_THROTTLE_PERCENT = 0
 """DO_MOTOR_TEST param2: the throttle is a percentage."""
 
 
+MAX_DISTANCE_M = 100_000.0
+"""Farthest a commanded position may lie from the origin (and the altitude from 0)."""
+
+
 def command_position(server, p: list[float], frame: int) -> np.ndarray:
-    """Local NED of a command's latitude, longitude and altitude (NaN where unset)."""
-    return offboard.local_from_global(p[4:7], frame, server.config.home,
-                                      server.home_altitude_amsl_m())
+    """Local NED of a command's latitude, longitude and altitude (NaN where unset);
+    ValueError for a latitude, longitude or altitude out of range or too far away."""
+    lat, lon, alt = p[4], p[5], p[6]
+    if not (math.isnan(lat) or -90.0 <= lat <= 90.0) or not (
+            math.isnan(lon) or -180.0 <= lon <= 180.0) or math.isinf(alt):
+        raise ValueError(f"position out of range (lat {lat:g}, lon {lon:g}, alt {alt:g})")
+    target = offboard.local_from_global(p[4:7], frame, server.config.home,
+                                        server.home_altitude_amsl_m())
+    if np.any(np.abs(np.nan_to_num(target)) > MAX_DISTANCE_M):
+        raise ValueError(f"position more than {MAX_DISTANCE_M:g} m away")
+    return target
 
 
 def _arm(server, link, p, frame) -> str:

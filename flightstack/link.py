@@ -26,6 +26,8 @@ PEER_TIMEOUT_S = 10.0
 """Forget a peer that has been silent this long (wall time)."""
 MAX_PEERS = 8
 """At most this many answering peers besides the remote address."""
+RECEIVE_BATCH = 64
+"""Datagrams one ``receive`` reads at most."""
 DATAGRAM_BYTES = 1400
 """Queued frames are sent together in datagrams of at most this size, as PX4 batches its
 MAVLink output on UDP; a frame is never split across datagrams."""
@@ -140,9 +142,12 @@ class Link:
                                                          len(chunks)))
 
     def receive(self) -> list:
-        """Drain the socket: the valid messages received, with their sender in ``_sender``."""
+        """Read what the socket holds, at most RECEIVE_BATCH datagrams: the valid messages
+        received, with their sender in ``_sender``. The bound keeps a flood of datagrams from
+        starving the vehicle's steps and heartbeats; what is left waits for the next call (or
+        is dropped by the kernel when its buffer is full)."""
         out = []
-        while True:
+        for _ in range(RECEIVE_BATCH):
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -161,6 +166,7 @@ class Link:
             for msg in self._parse(data):
                 msg._sender = addr
                 out.append(msg)
+        return out
 
     def _signed_only(self, frames: list[bytes]) -> bytes:
         """The frames the verifier accepts, joined; each refusal counted by its reason."""

@@ -459,10 +459,19 @@ class SitlServer:
         self.autopilot.events.messages.clear()
         for link in (self.api, self.gcs):
             for name in self.schedules[link.name].due(self.t_s):
-                link.send(telemetry.build(name, snap))
+                self._send_built(link, name, snap)
             if link is self.api:
                 self._send_frame(snap)
             link.transmit()
+
+    def _send_built(self, link: Link, name: str, snap: telemetry.Snapshot) -> None:
+        """A streamed message; one whose values do not fit its fields (a state driven out of
+        range) is skipped and reported, never the end of the process."""
+        try:
+            link.send(telemetry.build(name, snap))
+        except (struct.error, OverflowError, ValueError) as exc:
+            if self.rejects.add(f"unencodable_{name}"):
+                self._say(3, f"{name} not sent: {exc}")
 
     def _frame_names(self) -> tuple[str, ...]:
         """The messages of the API link's per-step frame."""
@@ -506,7 +515,7 @@ class SitlServer:
             return
         try:
             handler(link, msg)
-        except (ValueError, OverflowError, TypeError) as exc:
+        except (ValueError, OverflowError, TypeError, struct.error) as exc:
             if self.rejects.add("bad_content"):
                 self._say(4, f"Rejected {kind}: {exc}")
 
@@ -600,7 +609,11 @@ class SitlServer:
         if handler is None:
             self._ack(link, msg, command, mavlink.MAV_RESULT_UNSUPPORTED)
             return
-        reason = handler(self, link, p, frame)
+        try:
+            reason = handler(self, link, p, frame)
+        except (ValueError, OverflowError, struct.error) as exc:  # params no command can use
+            self.rejects.add("bad_command")
+            reason = f"Command {command} refused: {exc}"
         self._ack(link, msg, command,
                   mavlink.MAV_RESULT_DENIED if reason else mavlink.MAV_RESULT_ACCEPTED, reason)
 
@@ -661,6 +674,8 @@ class SitlServer:
             return ""  # already in every step's frame: at the highest rate there is
         if not math.isfinite(interval_us) or interval_us < -1:
             return "Interval must be -1, 0 or a positive number of µs"
+        if name == "HEARTBEAT" and (interval_us == -1 or interval_us > 1e6):
+            return "HEARTBEAT stays at 1 Hz or faster (peers judge the link by it)"
         if interval_us == -1:
             interval = math.inf
         elif interval_us == 0:
@@ -675,7 +690,7 @@ class SitlServer:
         name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
-        link.send(telemetry.build(name, self.snapshot()))
+        self._send_built(link, name, self.snapshot())
         return ""
 
     def _on_set_mode(self, link: Link, msg) -> None:

@@ -29,7 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core import codec  # noqa: E402
+from flightstack.core import codec, wire  # noqa: E402
 from groundstation.client import VehicleClient  # noqa: E402
 from groundstation.episode import BuiltinHoldController, StartState, fly_episode  # noqa: E402
 from tests.vehicle_process import (  # noqa: E402
@@ -102,21 +102,35 @@ def blast(port: int, pool: list[bytes], count: int) -> float:
 
 
 class HeartbeatMonitor(threading.Thread):
-    """The largest gap between the vehicle's HEARTBEATs on a connection, while running."""
+    """The largest gap between the vehicle's HEARTBEATs arriving at the GCS link's peer port,
+    while running: a raw socket and the frame scanner, so that the replies to the hostile
+    traffic (acks, texts) cannot slow the monitor down."""
 
-    def __init__(self, conn) -> None:
+    def __init__(self, port: int) -> None:
         super().__init__(daemon=True)
-        self.conn, self.max_gap_s, self.running, self.count = conn, 0.0, True, 0
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.2)
+        self.max_gap_s, self.running, self.count = 0.0, True, 0
 
     def run(self) -> None:
         last = time.monotonic()
         while self.running:
-            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            now = time.monotonic()
-            if msg is not None and msg.get_srcComponent() == 1:
-                self.max_gap_s = max(self.max_gap_s, now - last)
-                last = now
-                self.count += 1
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                continue
+            i = 0
+            while i < len(data):
+                kind, start, end, msg_id = wire.scan(data, i)
+                if kind == wire.FRAME and msg_id == 0 and data[start + 6] == 1:
+                    now = time.monotonic()
+                    self.max_gap_s = max(self.max_gap_s, now - last)
+                    last = now
+                    self.count += 1
+                i = end
+        self.sock.close()
 
 
 @pytest.mark.slow
@@ -124,14 +138,12 @@ def test_a_million_hostile_datagrams_at_each_port(tmp_path):
     pool = hostile_pool(np.random.default_rng(17))
     figures = {}
     with running_vehicle(tmp_path / "a", "--api-link", "onboard", "--no-tlog") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
         deploy = subprocess.Popen(
             [sys.executable, "-m", "deploy", "--policy", str(POLICY), "--api-port",
              str(vehicle.api_port), "--timing-json", str(tmp_path / "deploy.json")],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(3.0)  # deploy connects (it binds the vehicle's API peer port)
-        monitor = HeartbeatMonitor(gcs)
+        monitor = HeartbeatMonitor(vehicle.gcs_port)
         monitor.start()
         for name, port in (("vehicle GCS link", vehicle.gcs_local_port),
                            ("vehicle API link", vehicle.api_local_port),
@@ -142,6 +154,8 @@ def test_a_million_hostile_datagrams_at_each_port(tmp_path):
         assert vehicle.alive() and deploy.poll() is None
         figures["max heartbeat gap s"] = round(monitor.max_gap_s, 2)
         assert monitor.count > 0 and monitor.max_gap_s <= 1.5, figures
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
         ack = command(gcs, vehicle.system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
                       mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack is not None, "the vehicle no longer answers commands"

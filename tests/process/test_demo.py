@@ -7,15 +7,17 @@ import socket
 import pytest
 
 from flightstack.cli import main
+from flightstack.core import ports
 from flightstack.core.policyfile import check_policy_model
 from flightstack.processes import instance_ports
 
 
 @pytest.mark.slow
-def test_demo_trains_exports_and_deploys_beside_a_px4_holding_the_default_ports(tmp_path,
-                                                                               capsys):
+def test_demo_trains_exports_and_deploys_beside_px4_and_qgc_holding_the_default_ports(
+        tmp_path, capsys):
     held = []
-    for port in instance_ports(0):  # as a PX4 SITL or mavsdk_server would, if they are free
+    # As a PX4 SITL, a mavsdk_server and QGroundControl would, if they are free.
+    for port in (*instance_ports(0), ports.GCS_PEER_PORT):
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         with contextlib.suppress(OSError):
             sock.bind(("127.0.0.1", port))

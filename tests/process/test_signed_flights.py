@@ -8,9 +8,8 @@ from pathlib import Path
 
 from flightstack.cli import main
 from groundstation.rollout import Rollout
-from tests.process.test_workers import STEPS, plan_file
-from training.config import config_from_toml
-from training.workers import RolloutTask, WorkerPool
+from tests.process.test_workers import STEPS, pool_setup
+from training.workers import WorkerPool
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 
@@ -40,18 +39,7 @@ def test_evaluate_flies_deploy_on_a_signed_vehicle(tmp_path):
 
 
 def test_rollout_workers_fly_signed(tmp_path):
-    from flightstack.core.world import make_world, save_world
-    from flightstack.processes import free_instance_block
-    from groundstation.conditions import condition
-    from groundstation.episode import StartState
-
-    first = free_instance_block(1)
-    config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
-    plan = plan_file(tmp_path, 4)
-    c = condition("cylinder", 4)
-    task = RolloutTask(1, 4, 0, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), 0, 100,
-                       str(plan), str(tmp_path / "c4_s0.npz"))
-    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+    first, config, (task,), world_path = pool_setup(tmp_path, 1, 1)
     with WorkerPool(config, tmp_path / "logs", 1, world_path, key_file(tmp_path)) as pool:
         (result,) = pool.run([task])
     assert result.ok and result.steps == STEPS, result.error

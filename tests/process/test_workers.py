@@ -78,14 +78,20 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
     assert not vehicle_pids(instance)
 
 
-def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_tasks(tmp_path):
-    first = free_instance_block(2)
+def pool_setup(tmp_path, workers: int, count: int):
+    """A free instance block, a config flying there, ``count`` tasks of condition 4, the
+    world file: (first instance, config, tasks, world path)."""
+    first = free_instance_block(workers)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
     plan = plan_file(tmp_path, 4)
     c = condition("cylinder", 4)
     tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
-                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(4)]
-    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(count)]
+    return first, config, tasks, save_world(make_world("cylinder"), tmp_path / "world.json")
+
+
+def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_tasks(tmp_path):
+    first, config, tasks, world_path = pool_setup(tmp_path, 2, 4)
     seen = []
     with WorkerPool(config, tmp_path / "logs", 2, world_path) as pool:
         # Taken after the pool checked its ports: worker 2's link can never bind, as when a
@@ -105,13 +111,7 @@ def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_t
 
 
 def test_the_run_fails_saying_why_when_no_worker_can_fly(tmp_path):
-    first = free_instance_block(1)
-    config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
-    plan = plan_file(tmp_path, 4)
-    c = condition("cylinder", 4)
-    tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
-                         str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
-    world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
+    first, config, tasks, world_path = pool_setup(tmp_path, 1, 3)
     with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
         busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         busy.bind(("127.0.0.1", ports.api_peer_port(first)))

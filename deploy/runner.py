@@ -66,6 +66,8 @@ LOCKSTEP_WAIT_S = 0.1
 """Lockstep: longest wait for a frame before the stop flag is looked at again."""
 REALTIME_WAIT_S = watchdog.PERIOD_US * 1e-6
 """Real time: longest wait for a frame before the watchdog looks at the wall clock again."""
+TAKEOVER_COMMAND_TIMEOUT_S = 3.0
+"""How long the takeover's OFFBOARD and arm commands are resent without an ack."""
 EXIT_CODES = {"max-duration": 0, "signal": 0, "crash": 1, "takeover-refused": 1,
               "no-vehicle": 1}
 """Exit code of each end reason (2 is kept for usage and policy-file errors)."""
@@ -408,7 +410,9 @@ class Deployment:
                 ("OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
                  (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.MAIN_OFFBOARD)),
                 ("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
-            result = self.link.command(cmd, *params)
+            # A lossy link may lose a command or its ack: resent every 0.5 s for up to
+            # TAKEOVER_COMMAND_TIMEOUT_S (a repeated OFFBOARD or arm is accepted again).
+            result = self.link.command(cmd, *params, timeout_s=TAKEOVER_COMMAND_TIMEOUT_S)
             if result != mavlink.MAV_RESULT_ACCEPTED:
                 reason = self.link.recent_texts[-1] if self.link.recent_texts else "no reason"
                 log.error("deploy: the vehicle refused %s (MAV_RESULT %s): %s", what, result,

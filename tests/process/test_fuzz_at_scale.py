@@ -142,31 +142,35 @@ def test_a_million_hostile_datagrams_at_each_port(tmp_path):
             [sys.executable, "-m", "deploy", "--policy", str(POLICY), "--api-port",
              str(vehicle.api_port), "--timing-json", str(tmp_path / "deploy.json")],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(3.0)  # deploy connects (it binds the vehicle's API peer port)
-        monitor = HeartbeatMonitor(vehicle.gcs_port)
-        monitor.start()
-        for name, port in (("vehicle GCS link", vehicle.gcs_local_port),
-                           ("vehicle API link", vehicle.api_local_port),
-                           ("deploy", vehicle.api_port)):
-            figures[name] = round(blast(port, pool, DATAGRAMS))
-        monitor.running = False
-        monitor.join(2.0)
-        assert vehicle.alive() and deploy.poll() is None
-        figures["max heartbeat gap s"] = round(monitor.max_gap_s, 2)
-        assert monitor.count > 0 and monitor.max_gap_s <= 1.5, figures
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        ack = command(gcs, vehicle.system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
-                      mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        assert ack is not None, "the vehicle no longer answers commands"
-        position = recv_until(gcs, lambda m: True, 5.0, types="LOCAL_POSITION_NED")
-        assert position is not None and all(math.isfinite(v) for v in
-                                            (position.x, position.y, position.z))
-        deploy.terminate()
-        assert deploy.wait(10) == 0
-        summary = json.loads((tmp_path / "deploy.json").read_text())
-        figures["deploy dropped"] = sum(summary["link"]["dropped"].values())
-        gcs.close()
+        try:
+            time.sleep(3.0)  # deploy connects (it binds the vehicle's API peer port)
+            monitor = HeartbeatMonitor(vehicle.gcs_port)
+            monitor.start()
+            for name, port in (("vehicle GCS link", vehicle.gcs_local_port),
+                               ("vehicle API link", vehicle.api_local_port),
+                               ("deploy", vehicle.api_port)):
+                figures[name] = round(blast(port, pool, DATAGRAMS))
+            monitor.running = False
+            monitor.join(2.0)
+            assert vehicle.alive() and deploy.poll() is None
+            figures["max heartbeat gap s"] = round(monitor.max_gap_s, 2)
+            assert monitor.count > 0 and monitor.max_gap_s <= 1.5, figures
+            gcs = vehicle.gcs()
+            wait_heartbeat(gcs)
+            ack = command(gcs, vehicle.system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                          mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            assert ack is not None, "the vehicle no longer answers commands"
+            position = recv_until(gcs, lambda m: True, 5.0, types="LOCAL_POSITION_NED")
+            assert position is not None and all(math.isfinite(v) for v in
+                                                (position.x, position.y, position.z))
+            deploy.terminate()
+            assert deploy.wait(10) == 0
+            summary = json.loads((tmp_path / "deploy.json").read_text())
+            figures["deploy dropped"] = sum(summary["link"]["dropped"].values())
+            gcs.close()
+        finally:
+            if deploy.poll() is None:
+                deploy.kill()
 
     with running_vehicle(tmp_path / "b", "--lockstep", "--no-tlog") as vehicle, \
             VehicleClient.connect(vehicle.api_port, vehicle.system_id) as client:

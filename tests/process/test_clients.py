@@ -262,7 +262,7 @@ def test_mavproxy_loads_lists_and_flies_a_mission_then_returns(tmp_path):
     points = [(10.0, 0.0, -5.0), (10.0, 10.0, -5.0)]
     plan = mission_file(tmp_path / "mission.txt", points)
     env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))
-    with running_vehicle(tmp_path, "--world", "empty", "--speed", "2", "--param",
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "4", "--param",
                          "RTL_RETURN_ALT=8", "--param", "RTL_DESCEND_ALT=4") as vehicle:
         vehicle_up(vehicle)
         watcher = vehicle.api()

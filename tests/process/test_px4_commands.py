@@ -44,7 +44,7 @@ def mode_of(gcs) -> tuple[int, int]:
 def test_set_home_gps_failure_lands_and_termination_falls(tmp_path):
     """DO_SET_HOME moves HOME_POSITION; a GPS failure (SYS_FAILURE_EN=1) clears the fix and lands
     the vehicle from LOITER; DO_FLIGHTTERMINATION stops the motors in the air."""
-    with running_vehicle(tmp_path, "--world", "empty", "--speed", "4", "--param",
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "6", "--param",
                          "SYS_FAILURE_EN=1") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
@@ -85,7 +85,7 @@ def test_set_home_gps_failure_lands_and_termination_falls(tmp_path):
 def test_armed_on_the_ground_disarms_and_unknown_parameters_get_px4s_answer(tmp_path):
     """Armed without taking off, the vehicle disarms after COM_DISARM_PRFLT (3 s here); a read of
     an unknown parameter is answered with PX4's STATUSTEXT, not silence."""
-    with running_vehicle(tmp_path, "--world", "empty", "--speed", "2", "--param",
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "4", "--param",
                          "COM_DISARM_PRFLT=3") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
@@ -96,7 +96,8 @@ def test_armed_on_the_ground_disarms_and_unknown_parameters_get_px4s_answer(tmp_
                               and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                               10.0, types="HEARTBEAT")
         assert disarmed is not None, "still armed on the ground"
-        assert time.monotonic() - armed_at > 1.0, "disarmed before COM_DISARM_PRFLT"
+        # 3 s simulated at 4x real time is 0.75 s of wall time
+        assert time.monotonic() - armed_at > 0.6, "disarmed before COM_DISARM_PRFLT"
 
         gcs.mav.param_request_read_send(sid, 1, b"NO_SUCH_PARAM", -1)
         text = recv_until(gcs, lambda m: "unknown param" in m.text, 5.0, types="STATUSTEXT")

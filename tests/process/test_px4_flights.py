@@ -1,7 +1,7 @@
 """What a PX4 SITL user's MAVSDK script does beyond takeoff and land, against the real vehicle
 process in the ``empty`` world (issue H; docs/design.md §2).
 
-Each test starts ``python -m flightstack --world empty`` on free loopback ports at 3x real time,
+Each test starts ``python -m flightstack --world empty`` on free loopback ports at 6x real time,
 connects MAVSDK-Python's bundled ``mavsdk_server`` to the API link, flies as a user would and
 asserts where the vehicle went from its own telemetry (LOCAL_POSITION_NED through MAVSDK's
 ``position_velocity_ned``), within the tolerances stated at each check.
@@ -37,8 +37,12 @@ from tests.mavsdk_harness import (
 )
 from tests.vehicle_process import running_vehicle
 
-SPEED = "3"
-"""Real-time factor of the vehicle in these tests."""
+SPEED = "6"
+"""Real-time factor of the vehicle in these tests (MAVSDK streams setpoints at 20 Hz of wall
+time: 3 Hz simulated, within COM_OF_LOSS_T)."""
+STICK_SPEED = "4"
+"""Real-time factor of the stick test: MANUAL_CONTROL at 20 Hz of wall time must stay within
+COM_RC_LOSS_T (0.5 s simulated) even when the machine is busy."""
 HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
 
 
@@ -73,9 +77,9 @@ async def take_off(drone, altitude_m: float) -> None:
     await first(tel.flight_mode(), 10.0, "HOLD after takeoff", lambda m: m == FlightMode.HOLD)
 
 
-def fly(tmp_path, session, timeout_s: float = 240.0, *extra: str) -> None:
+def fly(tmp_path, session, timeout_s: float = 240.0, *extra: str, speed: str = SPEED) -> None:
     """Run an async MAVSDK session against a fresh vehicle in the empty world."""
-    with running_vehicle(tmp_path, "--world", "empty", "--speed", SPEED, *extra) as vehicle:
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", speed, *extra) as vehicle:
         vehicle_up(vehicle)
 
         async def main():
@@ -149,7 +153,7 @@ async def goto_orbit_return_session(drone) -> None:
     lat, lon, _ = codec.geodetic_from_ned((*centre, -8.0), *HOME)
     await asyncio.wait_for(action.do_orbit(5.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
                                            lat, lon, alt), 5.0)
-    circling = await samples_for(tel.position_velocity_ned(), 6.0)  # ~18 s simulated
+    circling = await samples_for(tel.position_velocity_ned(), 3.0)  # ~18 s simulated
     assert len(circling) > 20
     radii = [math.hypot(s.position.north_m - centre[0], s.position.east_m - centre[1])
              for s in circling[5:]]
@@ -215,7 +219,7 @@ async def manual_session(drone) -> None:
 def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
     """POSCTL from MANUAL_CONTROL: half stick flies north, centred sticks hold the position
     (0.5 m), throttle climbs; losing the sticks starts the return."""
-    fly(tmp_path, manual_session)
+    fly(tmp_path, manual_session, speed=STICK_SPEED)
 
 
 async def motor_failure_session(drone) -> None:

@@ -31,6 +31,7 @@ def test_an_infeasible_condition_is_a_clear_error(tmp_path, capsys):
     assert "cylinder" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # the real-time loop; lockstep flights cover the ground station by default
 def test_fly_against_the_wall_clock(tmp_path, capsys):
     started = time.monotonic()
     code = main(["fly", "--spawn", "--realtime", "--cost", "task", "--condition", "4",

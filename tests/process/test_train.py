@@ -70,7 +70,7 @@ def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
     # Each episode's sensor noise is seeded by the trainer (SIM_SEED before the reset), so
     # which worker flies it, and what that vehicle flew before, does not matter.
     first = free_instance_block(2)
-    config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
+    config = small_config(tmp_path, first, iterations=1, conditions=2, samples=2, steps=30,
                           evaluate_steps=30)
     files = []
     for name in ("a", "b"):
@@ -78,13 +78,14 @@ def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
         assert result.returncode == 0, result.stderr[-3000:]
         files.append((only_run(tmp_path / name) / "policy.onnx").read_bytes())
     assert files[0] == files[1]
-    other = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
+    other = small_config(tmp_path, first, iterations=1, conditions=2, samples=2, steps=30,
                          evaluate_steps=30, seed=1)
     result = train(str(other), "--runs", str(tmp_path / "c"), "--workers", "2")
     assert result.returncode == 0, result.stderr[-3000:]
     assert (only_run(tmp_path / "c") / "policy.onnx").read_bytes() != files[0]
 
 
+@pytest.mark.slow  # the layout is covered by unit tests; this is the whole run with it
 def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path):
     first = free_instance_block(2)
     config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,

@@ -32,7 +32,7 @@ from flightstack.manual import (
 )
 from flightstack.mission import FENCE, MISSION, RALLY, Plans
 from flightstack.navigator import LAND as RETURN_LANDING
-from flightstack.navigator import MISSION_TAKEOFF, MissionFlight, Orbit, Return, legs_from_items
+from flightstack.navigator import MissionFlight, Orbit, Return, legs_from_items
 from flightstack.offboard import local_from_global
 from flightstack.parameters import ParameterTable
 
@@ -240,7 +240,7 @@ class Autopilot:
         first = legs[self.plans.current] if self.plans.current < len(legs) else None
         self.flight = MissionFlight(
             legs, self.plans.current, self._cruise(), self.params["MIS_TAKEOFF_ALT"],
-            climbing=on_ground and (first is None or first.command != MISSION_TAKEOFF))
+            climbing=on_ground and (first is None or first.command != mavlink.MAV_CMD_NAV_TAKEOFF))
         self.mission_state = mavlink.MISSION_STATE_ACTIVE
         self._enter(modes.MISSION, vehicle.x)
         self._announce_current()

@@ -21,10 +21,9 @@ from flightstack.mission import Item
 GF_NONE, GF_WARNING, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 """GF_ACTION values (PX4)."""
 
-POLYGON_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
-POLYGON_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
-CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
-CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+_POLYGONS = (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+             mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+_CIRCLES = (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
 
 
 @dataclass(frozen=True)
@@ -69,16 +68,16 @@ def areas_from_items(items: tuple[Item, ...], origin) -> tuple[Area, ...]:
     for item in items:
         lat, lon = item.lat_lon_deg
         north, east, _ = codec.ned_from_geodetic(lat, lon, origin[2], *origin)
-        if item.command in (POLYGON_INCLUSION, POLYGON_EXCLUSION):
+        if item.command in _POLYGONS:
             vertices.append((north, east))
             count = int(item.params[0])
             if len(vertices) == count:
-                areas.append(Area(item.command == POLYGON_INCLUSION, np.array(vertices)))
+                areas.append(Area(item.command == _POLYGONS[0], np.array(vertices)))
                 vertices = []
-        elif item.command in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION):
+        elif item.command in _CIRCLES:
             if vertices:
                 raise ValueError("a fence polygon has fewer vertices than its count")
-            areas.append(Area(item.command == CIRCLE_INCLUSION, None, (north, east),
+            areas.append(Area(item.command == _CIRCLES[0], None, (north, east),
                               float(item.params[0])))
     if vertices:
         raise ValueError("a fence polygon has fewer vertices than its count")

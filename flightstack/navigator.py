@@ -109,12 +109,6 @@ class Orbit:
 
 WAYPOINT_ALTITUDE_M = 0.8
 """Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
-MISSION_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
-MISSION_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-MISSION_LAND = mavlink.MAV_CMD_NAV_LAND
-MISSION_LOITER = mavlink.MAV_CMD_NAV_LOITER_TIME
-MISSION_RETURN = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-MISSION_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 
 
 @dataclass(frozen=True)
@@ -182,7 +176,7 @@ class MissionFlight:
             return Setpoint(np.array([x[0], x[1], -self.takeoff_altitude_m]), math.nan,
                             limits["max_xy_m_s"], up, down)
         target = self.target(x)
-        if self.leg.command == MISSION_TAKEOFF:
+        if self.leg.command == mavlink.MAV_CMD_NAV_TAKEOFF:
             target = np.array([self.leg_start_ned_m[0], self.leg_start_ned_m[1], target[2]])
         if self.landing:
             return Setpoint(np.array([target[0], target[1], 5.0]), math.nan, limits["max_xy_m_s"],
@@ -202,13 +196,13 @@ class MissionFlight:
                 self.climbing = False
             return events
         while (leg := self.leg) is not None:
-            if leg.command == MISSION_SPEED:
+            if leg.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
                 if math.isfinite(leg.speed_m_s) and leg.speed_m_s > 0:
                     self.cruise_m_s = leg.speed_m_s
                 events.append(("reached", leg.seq))
                 self._next()
                 continue
-            if leg.command == MISSION_RETURN:
+            if leg.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 events.append(("return", leg.seq))
                 return events
             if not self._done(t_s, x, on_ground):
@@ -222,11 +216,11 @@ class MissionFlight:
         """Whether the present (moving) leg is finished."""
         leg = self.leg
         target = self.target(x)
-        if leg.command == MISSION_LAND:
+        if leg.command == mavlink.MAV_CMD_NAV_LAND:
             if not self.landing and math.hypot(x[0] - target[0], x[1] - target[1]) < ARRIVED_M:
                 self.landing = True
             return self.landing and on_ground
-        if leg.command == MISSION_TAKEOFF:
+        if leg.command == mavlink.MAV_CMD_NAV_TAKEOFF:
             return abs(x[2] - target[2]) < WAYPOINT_ALTITUDE_M
         close = (math.hypot(x[0] - target[0], x[1] - target[1]) < leg.acceptance_m
                  and abs(x[2] - target[2]) < WAYPOINT_ALTITUDE_M)
@@ -251,15 +245,16 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
     legs = []
     for seq, item in enumerate(items):
         p = item.params
-        if item.command == MISSION_SPEED:
+        if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             legs.append(Leg(seq, item.command, np.full(3, math.nan), speed_m_s=p[1]))
             continue
         target = local_from_global((*item.lat_lon_deg, item.z), item.frame, origin,
                                    home_alt_amsl_m)
-        if item.command == MISSION_TAKEOFF:
+        if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
             target[:2] = math.nan
-        hold = p[0] if item.command in (MISSION_WAYPOINT, MISSION_LOITER) else 0.0
-        radius = p[1] if item.command == MISSION_WAYPOINT and p[1] > 0 else acceptance_m
+        holds = item.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
+        hold = p[0] if holds else 0.0
+        radius = p[1] if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and p[1] > 0 else acceptance_m
         yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
         legs.append(Leg(seq, item.command, target, max(hold, 0.0) if math.isfinite(hold) else 0.0,
                         radius, yaw))

@@ -135,7 +135,7 @@ def test_request_beyond_the_plan_is_an_invalid_sequence(service):
     assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_INVALID_SEQUENCE
 
 
-def fence_items(vertices_ne, command=fence.POLYGON_INCLUSION):
+def fence_items(vertices_ne, command=mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION):
     out = []
     for n, e in vertices_ne:
         lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *ORIGIN)
@@ -147,8 +147,8 @@ def fence_items(vertices_ne, command=fence.POLYGON_INCLUSION):
 def test_fence_polygon_inclusion_and_circle_exclusion():
     square = fence_items([(10, -10), (10, 10), (-10, 10), (-10, -10)])
     lat, lon, _ = codec.geodetic_from_ned((5.0, 5.0, 0.0), *ORIGIN)
-    circle = Item(mavlink.MAV_FRAME_GLOBAL_INT, fence.CIRCLE_EXCLUSION, (2.0, 0, 0, 0),
-                  codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0)
+    circle = Item(mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+                  (2.0, 0, 0, 0), codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0)
     areas = fence.areas_from_items(square + (circle,), ORIGIN)
     home = np.zeros(3)
     assert fence.breached(areas, (0.0, 0.0, -5.0), home, 0, 0) == ""

@@ -210,6 +210,14 @@ async def manual_session(drone) -> None:
         await first(tel.position(), 10.0, "climb on throttle",
                     lambda p: p.relative_altitude_m > 7.0)
         sticks[2] = 0.5
+        await asyncio.wait_for(manual.start_altitude_control(), 5.0)
+        await first(tel.flight_mode(), 5.0, "ALTCTL", lambda m: m == FlightMode.ALTCTL)
+        level = ned(await first(tel.position_velocity_ned(), 5.0, "position in ALTCTL"))
+        sticks[0] = 0.3  # forward stick tilts forward: it accelerates north, altitude held
+        tilted = await first(tel.position_velocity_ned(), 10.0, "north in ALTCTL",
+                             lambda s: velocity(s)[0] > 2.0)
+        assert abs(ned(tilted)[2] - level[2]) < 0.7, (ned(tilted), level)
+        sticks[0] = 0.0
     finally:
         streamer.cancel()
     await first(tel.flight_mode(), 10.0, "RTL when the sticks stop",
@@ -218,7 +226,8 @@ async def manual_session(drone) -> None:
 
 def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
     """POSCTL from MANUAL_CONTROL: half stick flies north, centred sticks hold the position
-    (0.5 m), throttle climbs; losing the sticks starts the return."""
+    (0.5 m), throttle climbs; ALTCTL: the forward stick accelerates north with the altitude
+    held (0.7 m); losing the sticks starts the return."""
     fly(tmp_path, manual_session, speed=STICK_SPEED)
 
 

@@ -41,7 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from operator import itemgetter
 
-from flightstack.core import codec, wire
+from flightstack.core import codec, ports, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.signing import Signer, Verifier
@@ -299,9 +299,9 @@ class OnboardLink:
             try:
                 sock.bind((host, api_port))
             except OSError as exc:
-                raise OSError(exc.errno, f"udp {host}:{api_port}: {exc.strerror} (another "
-                                         f"deploy, ground station or mavsdk_server holds "
-                                         f"it?)") from exc
+                held = ports.holder(api_port) or (" (another deploy, ground station or "
+                                                  "mavsdk_server holds it?)")
+                raise OSError(exc.errno, f"udp {host}:{api_port}: {exc.strerror}{held}") from exc
             sock.setblocking(False)
             link = cls(sock, system_id, keep_distance_sensor)
             if signing_key is not None:

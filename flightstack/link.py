@@ -15,7 +15,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core import wire
+from flightstack.core import ports, wire
 from flightstack.core.codec import STATUSTEXT_CHUNK, mavlink
 from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import split_frames
@@ -49,7 +49,7 @@ class Link:
         except OSError as exc:
             self.sock.close()
             raise OSError(exc.errno, f"the {name} link cannot bind udp {bind[0]}:{bind[1]}: "
-                                     f"{exc.strerror}") from exc
+                                     f"{exc.strerror}{ports.holder(bind[1])}") from exc
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True

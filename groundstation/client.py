@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core import codec, wire
+from flightstack.core import codec, ports, wire
 from flightstack.core.codec import mavlink
 from flightstack.core.observation import observation_from_messages
 from flightstack.core.signing import Signer, Verifier
@@ -225,9 +225,10 @@ class VehicleClient:
             try:
                 sock.bind((host, api_port))
             except OSError as exc:
+                held = ports.holder(api_port) or (" (another ground station, mavsdk_server "
+                                                  "or deploy holds it?)")
                 raise VehicleError(f"cannot bind udp {host}:{api_port} for the vehicle's API "
-                                   f"link: {exc.strerror} (another ground station, "
-                                   f"mavsdk_server or deploy holds it?)") from exc
+                                   f"link: {exc.strerror}{held}") from exc
             if tlog_path is not None:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
                 tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close()

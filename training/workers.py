@@ -265,9 +265,10 @@ def check_ports_free(instances: list[int]) -> None:
         for port in instance_ports(instance):
             if not udp_port_free(port):
                 free = free_instance_block(len(instances))
+                held = ports.holder(port) or " (another SITL, mavsdk_server or run?)"
                 raise ConfigError(
-                    f"PX4 instance {instance}: udp port {port} is in use (another SITL, "
-                    f"mavsdk_server or run?); set first_instance = {free} (instances {free}.."
+                    f"PX4 instance {instance}: udp port {port} is in use{held}; set "
+                    f"first_instance = {free} (instances {free}.."
                     f"{free + len(instances) - 1} are free)")
 
 

@@ -8,6 +8,9 @@ MAVProxy).
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 GCS_PEER_PORT = 14550
 """Where every instance sends its GCS link."""
 
@@ -30,3 +33,36 @@ def gcs_port(instance: int) -> int:
 def system_id(instance: int) -> int:
     """The MAVLink system id of instance i."""
     return 1 + instance
+
+
+def holder(port: int) -> str:
+    """Who holds a UDP port on this machine, as ' (held by NAME, pid N)', or '' when the OS does
+    not say (not Linux, or the holder is another user's): for the one-line error of a busy port.
+
+    Reads /proc/net/udp{,6} for the port's socket inode, then /proc/*/fd for the process.
+    """
+    inode = ""
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            fields = row.split()
+            if len(fields) > 9 and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                inode = fields[9]
+                break
+        if inode:
+            break
+    if not inode:
+        return ""
+    wanted = f"socket:[{inode}]"
+    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") == wanted for fd in fds):
+                name = Path(f"/proc/{pid}/comm").read_text().strip()
+                return f" (held by {name}, pid {pid})"
+        except OSError:
+            continue
+    return ""

@@ -8,6 +8,7 @@ same starts; and a short forest evaluation writes its table, JSON, plots and tlo
 from __future__ import annotations
 
 import json
+import os
 import socket
 from dataclasses import replace
 from pathlib import Path
@@ -108,3 +109,5 @@ def test_a_vehicle_that_cannot_bind_its_port_fails_the_evaluation_at_once(tmp_pa
     assert code == 1
     assert "the vehicle exited with 2 before its first heartbeat" in err  # not a timeout
     assert f"cannot bind udp 127.0.0.1:{instance_ports(instance)[2]}" in err
+    if os.path.exists("/proc/net/udp"):  # the OS says who holds it: this test's process
+        assert f"pid {os.getpid()})" in err

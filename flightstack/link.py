@@ -90,7 +90,7 @@ class Link:
         if self.allowed is not None and msg.get_type() not in self.allowed:
             self.withheld += 1
             return
-        self._enqueue(self.pack(msg))
+        self._enqueue(wire.pack(msg, self.mav, self.signer))
 
     def send_frame(self, frame: bytes, kind: str) -> None:
         """Queue an already framed message of type ``kind`` as it is (a forwarded message keeps
@@ -107,7 +107,8 @@ class Link:
         self._queue.append(frame)
         self._queued_bytes += len(frame)
         self.sent += 1
-        self._log(frame)
+        if self._tlog is not None:
+            self._log(frame)
 
     def pack(self, msg) -> bytes:
         """Frame a message with the link's sequence number (which then advances), signed when

@@ -393,7 +393,7 @@ class SitlServer:
         if result.crashed and not was_crashed:
             ap.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
         ap.after_step(sim.t_s, vehicle, result.landed)
-        current = 12.0 * float(np.mean(sim.targets)) / 800.0 if ap.armed else 0.4
+        current = 12.0 * sum(sim.targets.tolist()) / 4 / 800.0 if ap.armed else 0.4
         self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
         sim.sample()
         self._publish()
@@ -426,9 +426,10 @@ class SitlServer:
         if ap.fence_breach:
             health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
         spinning = ap.armed or ap.motor_test is not None
-        command = codec.command_from_rotor_speed(self.targets) if spinning else np.zeros(4)
+        command = [min(max(c, 0.0), 1.0) for c in
+                   codec.command_from_rotor_speed(self.targets).tolist()] if spinning else [0.0] * 4
         return telemetry.Snapshot(
-            t_s=self.t_s, x=vehicle.x, frame=self.frame, command=np.clip(command, 0, 1),
+            t_s=self.t_s, x=vehicle.x, frame=self.frame, command=command,
             armed=ap.armed, custom_mode=modes.custom_mode(ap.mode),
             base_mode_extra=_base_mode_flags(ap.mode), system_status=status,
             landed_state=landed, health=health, errors_comm=self.reject_total(),
@@ -524,11 +525,12 @@ class SitlServer:
         controls = codec.decode_actuator_controls(msg)
         if msg.group_mlx != 0:
             return
-        if not np.all(np.isfinite(controls)):
+        if not all(map(math.isfinite, controls)):
             if self.rejects.add("nonfinite_motor_command"):
                 self._say(4, "Rejected non-finite motor command")
             return
-        if np.any((controls < 0) | (controls > 1)) and self.rejects.add("clamped_motor_command"):
+        if not all(0.0 <= c <= 1.0 for c in controls) and self.rejects.add(
+                "clamped_motor_command"):
             self._say(5, "Motor command outside [0, 1] clamped")
         current = msg.time_usec == codec.time_usec(self.t_s)
         if link is self.api and self.lockstep_active and self.controller_answered and not current:

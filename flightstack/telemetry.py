@@ -17,7 +17,7 @@ import numpy as np
 
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
-from flightstack.core.quaternion import quat_canonical, quat_to_euler
+from flightstack.core.quaternion import quat_to_euler
 from flightstack.core.wire import INSTRUMENTED_FRAME
 from flightstack.sensors import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M
 
@@ -79,8 +79,8 @@ class Snapshot:
     """True 13-D state."""
     frame: object
     """The step's SensorFrame."""
-    command: np.ndarray
-    """Normalized motor outputs (0 when stopped)."""
+    command: list[float]
+    """Normalized motor outputs in [0, 1] (0 when stopped)."""
     armed: bool
     """Armed state."""
     custom_mode: int
@@ -154,7 +154,7 @@ def heartbeat(snap: Snapshot):
 def _battery(snap: Snapshot) -> tuple[float, float, float]:
     """(voltage V, current A, remaining %) of a simple 3S discharge model."""
     remaining = max(0.0, 100.0 * (1.0 - snap.consumed_mah / BATTERY_CAPACITY_MAH))
-    current = 12.0 * (sum(snap.command.tolist()) / len(snap.command) / 0.7) if snap.armed \
+    current = 12.0 * (sum(snap.command) / len(snap.command) / 0.7) if snap.armed \
         else 0.4
     return 11.1 + 1.5 * remaining / 100.0, current, remaining
 
@@ -168,6 +168,14 @@ def _sys_status(snap: Snapshot):
 def _attitude(snap: Snapshot):
     roll, pitch, yaw = quat_to_euler(snap.x[6:10])
     return codec.attitude(snap.t_s, roll, pitch, yaw, snap.x[10:13])
+
+
+def _attitude_quaternion(snap: Snapshot):
+    """ATTITUDE_QUATERNION of the onboard estimate, w >= 0 (``quat_canonical``'s convention)."""
+    q = snap.frame.q_est_wxyz.tolist()
+    if q[0] < 0:
+        q = [-v for v in q]
+    return codec.attitude_quaternion(snap.t_s, q, snap.frame.gyro_frd_rad_s.tolist())
 
 
 def _highres_imu(snap: Snapshot):
@@ -203,15 +211,15 @@ BUILDERS = {
     "SYS_STATUS": _sys_status,
     "EXTENDED_SYS_STATE": lambda snap: codec.extended_sys_state(snap.landed_state),
     "ATTITUDE": _attitude,
-    "ATTITUDE_QUATERNION": lambda snap: codec.attitude_quaternion(
-        snap.t_s, quat_canonical(snap.frame.q_est_wxyz), snap.frame.gyro_frd_rad_s),
-    "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(snap.t_s, snap.x[0:3],
-                                                                snap.x[3:6]),
+    "ATTITUDE_QUATERNION": _attitude_quaternion,
+    "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(snap.t_s, snap.x[0:3].tolist(),
+                                                                snap.x[3:6].tolist()),
     "GLOBAL_POSITION_INT": lambda snap: codec.global_position_int(
-        snap.t_s, snap.x[0:3], snap.x[3:6], quat_to_euler(snap.x[6:10])[2], snap.origin,
-        float(snap.home_ned_m[2])),
+        snap.t_s, snap.x[0:3].tolist(), snap.x[3:6].tolist(), float(quat_to_euler(snap.x[6:10])[2]),
+        snap.origin, float(snap.home_ned_m[2])),
     "GPS_RAW_INT": lambda snap: codec.gps_raw_int(
-        snap.t_s, snap.x[0:3], snap.x[3:6], snap.origin, *((10, 3) if snap.gps_fix else (0, 0))),
+        snap.t_s, snap.x[0:3].tolist(), snap.x[3:6].tolist(), snap.origin,
+        *((10, 3) if snap.gps_fix else (0, 0))),
     "HOME_POSITION": lambda snap: codec.home_position(snap.origin, snap.home_ned_m,
                                                       t_s=snap.t_s),
     "HIGHRES_IMU": _highres_imu,

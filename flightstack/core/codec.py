@@ -61,11 +61,17 @@ def frame_v2(msg_id: int, crc_extra: int, payload: bytes, seq: int, system_id: i
     of its cost: the vehicle frames ten messages a step.
     """
     body = payload.rstrip(b"\x00") or payload[:1]
-    header = V2_HEADER.pack(253, len(body), 0 if signer is None else 1, 0, seq, system_id,
-                            component_id, msg_id & 0xFFFF, msg_id >> 16)
-    crc = crc16.mcrf4xx(header[1:] + body + bytes((crc_extra,)), 0xFFFF)
-    frame = header + body + struct.pack("<H", crc)
-    return frame if signer is None else frame + signer.tail(frame)
+    unsigned = signer is None
+    frame = _pack_header(253, len(body), 0 if unsigned else 1, 0, seq, system_id, component_id,
+                         msg_id & 0xFFFF, msg_id >> 16) + body
+    frame += _pack_crc(crc16.mcrf4xx(frame[1:] + _CRC_EXTRA[crc_extra], 0xFFFF))
+    return frame if unsigned else frame + signer.tail(frame)
+
+
+_pack_header = V2_HEADER.pack
+_pack_crc = struct.Struct("<H").pack
+_CRC_EXTRA = [bytes((b,)) for b in range(256)]
+"""Each CRC extra byte as the one-byte string the checksum appends."""
 
 
 class Encoded(NamedTuple):
@@ -158,8 +164,8 @@ def command_from_rotor_speed(rotor_speed_rad_s) -> np.ndarray:
 
 def rotor_speed_from_command(command) -> np.ndarray:
     """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c."""
-    c = np.clip(np.asarray(command, dtype=np.float64), 0.0, 1.0)
-    return ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * c
+    return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * min(max(c, 0.0), 1.0)
+                     for c in np.asarray(command, dtype=np.float64).tolist()])
 
 
 def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, target_component=1):
@@ -211,9 +217,10 @@ def param_set(target_system: int, name: str, value: float, integer: bool):
                                              param_type)
 
 
-def decode_actuator_controls(msg) -> np.ndarray:
-    """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped)."""
-    return np.asarray(msg.controls[:4], dtype=np.float64)
+def decode_actuator_controls(msg) -> list[float]:
+    """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped), as plain
+    floats: the vehicle checks one every step."""
+    return [float(c) for c in msg.controls[:4]]
 
 
 class PositionTarget(NamedTuple):
@@ -415,13 +422,12 @@ def decode_distance_sensor(msg) -> float:
     return msg.current_distance / 100.0
 
 
-def obstacle_distances_cm(ranges_m) -> np.ndarray:
-    """The beams' OBSTACLE_DISTANCE bins, uint16 little-endian: ranges in cm, max+1 (501) for
-    no return (NaN included)."""
-    r = np.asarray(ranges_m, dtype=np.float64)
-    max_cm = int(round(LASER_MAX_RANGE_M * 100))
-    return np.where(r < LASER_MAX_RANGE_M, np.rint(np.maximum(r, 0.0) * 100),
-                    max_cm + 1).astype("<u2")
+def obstacle_distances_cm(ranges_m) -> list[int]:
+    """The beams' OBSTACLE_DISTANCE bins: ranges in cm (rounded half to even), max+1 (501) for
+    no return (NaN included). Plain floats: the vehicle converts 30 beams every step."""
+    no_return = int(round(LASER_MAX_RANGE_M * 100)) + 1
+    return [round(max(r, 0.0) * 100) if r < LASER_MAX_RANGE_M else no_return
+            for r in np.asarray(ranges_m, dtype=np.float64).tolist()]
 
 
 _OBSTACLE_TIME = struct.Struct("<Q")
@@ -435,10 +441,10 @@ _OBSTACLE_TAIL = struct.pack("<HHBBffB", 0, int(round(LASER_MAX_RANGE_M * 100)),
 def obstacle_distance(t_s, ranges_m) -> Encoded:
     """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (docs/design.md §4).
 
-    Laid out as its struct (``<Q72HHHBBffB``) would, the beams as one uint16 array: the
-    vehicle sends one every step, and 80 values through struct.pack cost more."""
+    Laid out as its struct (``<Q72HHHBBffB``) would, from three pieces (time, the beams, the
+    fixed tail): the vehicle sends one every step."""
     beams = obstacle_distances_cm(ranges_m)
-    payload = (_OBSTACLE_TIME.pack(time_usec(t_s)) + beams.tobytes()
+    payload = (_OBSTACLE_TIME.pack(time_usec(t_s)) + struct.pack(f"<{len(beams)}H", *beams)
                + _UNUSED_BIN * (OBSTACLE_BINS - len(beams)) + _OBSTACLE_TAIL)
     return Encoded(mavlink.MAVLink_obstacle_distance_message, payload)
 
@@ -479,11 +485,9 @@ def odometry(t_s, x, pose_variance=None) -> Encoded:
     Velocity is expressed in the child frame (body FRD) as MAVLink specifies; ``x`` is the
     13-D state, whose velocity is NED.
     """
-    x = np.asarray(x, dtype=np.float64)
-    v_frd = quat_to_matrix(x[6:10]).T @ x[3:6]
-    values = x.tolist()
-    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[0:3], *values[6:10], *v_frd.tolist(),
-                               *values[10:13])
+    values = np.asarray(x, dtype=np.float64).tolist()
+    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[0:3], *values[6:10],
+                               *_ned_to_body(values[6:10], values[3:6]), *values[10:13])
     if pose_variance is None:
         return Encoded(mavlink.MAVLink_odometry_message, head + _ODOMETRY_UNKNOWN_TAIL)
     pose_cov = [0.0] * 21
@@ -491,6 +495,19 @@ def odometry(t_s, x, pose_variance=None) -> Encoded:
         pose_cov[k] = float(pose_variance)
     return Encoded(mavlink.MAVLink_odometry_message,
                    head + _ODOMETRY_COVARIANCES.pack(*pose_cov, *NAN_COVARIANCE) + _ODOMETRY_IDS)
+
+
+def _ned_to_body(q_wxyz: list[float], v_ned: list[float]) -> tuple[float, float, float]:
+    """R(q)^T v in plain floats (``quat_to_matrix``'s R, transposed): a NED vector in body FRD,
+    for a message built every step."""
+    w, x, y, z = q_wxyz
+    n, e, d = v_ned
+    return ((w * w + x * x - y * y - z * z) * n + 2 * (x * y + w * z) * e
+            + 2 * (x * z - w * y) * d,
+            2 * (x * y - w * z) * n + (w * w - x * x + y * y - z * z) * e
+            + 2 * (y * z + w * x) * d,
+            2 * (x * z + w * y) * n + 2 * (y * z - w * x) * e
+            + (w * w - x * x - y * y + z * z) * d)
 
 
 _ODOMETRY_HEAD = struct.Struct("<Q13f")

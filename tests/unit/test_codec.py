@@ -116,7 +116,7 @@ def test_obstacle_distance_round_trip():
 
 
 def test_obstacle_distances_nan_is_no_return_and_unused_bins_are_max():
-    assert codec.obstacle_distances_cm([math.nan, 3.0, -1.0, 7.0]).tolist() == [501, 300, 0, 501]
+    assert codec.obstacle_distances_cm([math.nan, 3.0, -1.0, 7.0]) == [501, 300, 0, 501]
     msg = wire(codec.obstacle_distance(1.0, [math.nan, 3.0]))
     assert list(msg.distances[:2]) == [501, 300] and list(msg.distances[2:]) == [65535] * 70
 

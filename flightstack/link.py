@@ -181,7 +181,19 @@ class Link:
         return b"".join(kept)
 
     def _parse(self, data: bytes) -> list:
-        """Messages of one datagram; rejects are counted, never raised."""
+        """Messages of one datagram; rejects are counted, never raised.
+
+        A datagram that is one whole valid frame (a lockstep command) is decoded at once;
+        anything else goes through pymavlink's byte-wise parser, which counts what is wrong.
+        """
+        if wire.scan(data, 0)[:3] == (wire.FRAME, 0, len(data)):
+            try:
+                msg = self.mav.decode(bytearray(data))
+            except Exception:  # noqa: BLE001 - counted by the parser below
+                pass
+            else:
+                self.received += 1
+                return [msg]
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on some malformed input even when robust

@@ -36,7 +36,7 @@ MAVLink output on UDP; a frame is never split across datagrams."""
 class Link:
     """A bound UDP socket speaking MAVLink 2 as system ``system_id``, component 1."""
 
-    def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int],
+    def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int] | None,
                  system_id: int, tlog_path: Path | None, allowed: frozenset[str] | None = None,
                  signing: tuple[Signer, Verifier] | None = None):
         self.name = name
@@ -233,8 +233,9 @@ class Link:
                 del self.peers[peer]
 
     def _targets(self):
-        """Remote address first, then peers."""
-        yield self.remote
+        """Remote address first (if the link has one), then peers."""
+        if self.remote is not None:
+            yield self.remote
         yield from self.peers
 
     def _log(self, buf: bytes) -> None:

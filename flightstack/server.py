@@ -32,6 +32,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import World, world_by_name_or_file
+from flightstack.launch import write_ports_file
 from flightstack.link import Link
 from flightstack.manual import Sticks
 from flightstack.mission import FENCE, MissionService
@@ -79,13 +80,13 @@ class SitlConfig:
     remote_host: str = "127.0.0.1"
     """Address the links send to."""
     gcs_local_port: int | None = None
-    """Override of 18570 + instance."""
+    """Override of 18570 + instance (0: the OS picks a free port)."""
     gcs_remote_port: int | None = None
-    """Override of 14550."""
+    """Override of 14550 (0: no remote; the link answers whoever sends to it)."""
     api_local_port: int | None = None
-    """Override of 14580 + instance."""
+    """Override of 14580 + instance (0: the OS picks a free port)."""
     api_remote_port: int | None = None
-    """Override of 14540 + instance."""
+    """Override of 14540 + instance (0: no remote, as for the GCS link)."""
     log_dir: Path | None = Path("logs")
     """Where the .tlog of each link is written; None writes none."""
     noise_scale: float = 1.0
@@ -101,6 +102,9 @@ class SitlConfig:
     signing_key: Path | None = None
     """MAVLink 2 signing key file: both links sign what they send and accept only frames
     signed with it (flightstack/core/signing.py); None: no signing."""
+    ports_file: Path | None = None
+    """Where to write the bound ports once both links are bound (``bound_ports``), so that a
+    launcher that asked for port 0 learns them without a bind-close-reuse race."""
 
     def ports(self) -> dict[str, int]:
         """Local and remote ports of both links."""
@@ -222,12 +226,15 @@ class SitlServer:
             return tlog_dir / f"sitl{cfg.instance}_{stamp}_{name}.tlog"
 
         key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
-        self.gcs = Link("gcs", (cfg.bind_host, ports["gcs_local"]),
-                        (cfg.remote_host, ports["gcs_remote"]), self.system_id, tlog("gcs"))
+        def remote(port):
+            return (cfg.remote_host, port) if port else None
+
+        self.gcs = Link("gcs", (cfg.bind_host, ports["gcs_local"]), remote(ports["gcs_remote"]),
+                        self.system_id, tlog("gcs"))
         allowed = wire.ONBOARD_ALLOWED if cfg.api_link == "onboard" else None
-        self.api = Link("api", (cfg.bind_host, ports["api_local"]),
-                        (cfg.remote_host, ports["api_remote"]), self.system_id, tlog("api"),
-                        allowed)
+        self.api = Link("api", (cfg.bind_host, ports["api_local"]), remote(ports["api_remote"]),
+                        self.system_id, tlog("api"), allowed)
+        ports["gcs_local"], ports["api_local"] = self.gcs.local_port, self.api.local_port
         self.links = [self.gcs, self.api]
         if key is not None:
             self._sign_links(key)
@@ -244,6 +251,8 @@ class SitlServer:
                  cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
                  ports["gcs_remote"], cfg.bind_host, ports["api_local"], ports["api_remote"],
                  cfg.api_link, ", lockstep" if cfg.lockstep else f", {cfg.speed:g}x real time")
+        if cfg.ports_file is not None:
+            write_ports_file(cfg.ports_file, ports)
         return self
 
     def close(self) -> None:

@@ -33,10 +33,16 @@ def parser() -> argparse.ArgumentParser:
                    help="initial SIM_NOISE_SCALE (0 = exact sensors)")
     p.add_argument("--bind", default="127.0.0.1", help="address the links bind")
     p.add_argument("--remote-host", default="127.0.0.1", help="address the links send to")
-    p.add_argument("--gcs-port", type=int, help="local GCS port (default 18570+I)")
-    p.add_argument("--gcs-remote-port", type=int, help="remote GCS port (default 14550)")
-    p.add_argument("--api-port", type=int, help="local API port (default 14580+I)")
-    p.add_argument("--api-remote-port", type=int, help="remote API port (default 14540+I)")
+    p.add_argument("--gcs-port", type=int, help="local GCS port (default 18570+I; 0: the OS "
+                   "picks a free one)")
+    p.add_argument("--gcs-remote-port", type=int, help="remote GCS port (default 14550; 0: none, "
+                   "answer only who sends to the local port)")
+    p.add_argument("--api-port", type=int, help="local API port (default 14580+I; 0: the OS "
+                   "picks a free one)")
+    p.add_argument("--api-remote-port", type=int, help="remote API port (default 14540+I; 0: "
+                   "none, answer only who sends to the local port)")
+    p.add_argument("--ports-file", type=Path, metavar="PATH", help="once both links are bound, "
+                   "write their ports there as JSON (for launchers: docs/design.md §1)")
     p.add_argument("--log-dir", type=Path, default=Path("logs"), help="where .tlogs go")
     p.add_argument("--no-tlog", action="store_true", help="write no .tlog")
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
@@ -78,6 +84,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
         params=boot_params(args.param), signing_key=args.signing_key,
+        ports_file=args.ports_file,
     )
 
 

@@ -204,19 +204,33 @@ class VehicleClient:
     # ---- lifetime ----------------------------------------------------------------------------
 
     @classmethod
-    def connect(cls, api_port: int, system_id: int = 1, timeout_s: float = 30.0, *,
-                host: str = "127.0.0.1", tlog_path: str | Path | None = None,
-                source_system: int = 255, source_component: int = 190,
-                signing_key: bytes | None = None) -> VehicleClient:
-        """Bind ``udpin:host:api_port`` and wait for the vehicle's HEARTBEAT (component 1).
+    def connect(cls, api_port: int, system_id: int = 1, timeout_s: float = 30.0,
+                **kwargs) -> VehicleClient:
+        """Bind ``udpin:host:api_port`` and wait for the vehicle's HEARTBEAT (component 1);
+        ``bind`` and ``wait_for_vehicle`` in one (their options; VehicleTimeout when no
+        heartbeat of ``system_id`` arrives within ``timeout_s``)."""
+        client = cls.bind(api_port, system_id, **kwargs)
+        try:
+            client.wait_for_vehicle(timeout_s)
+        except BaseException:
+            client.close()
+            raise
+        return client
+
+    @classmethod
+    def bind(cls, api_port: int, system_id: int = 1, *, host: str = "127.0.0.1",
+             tlog_path: str | Path | None = None, source_system: int = 255,
+             source_component: int = 190, signing_key: bytes | None = None) -> VehicleClient:
+        """Bind ``udpin:host:api_port`` (0: a port the OS picks, then ``port``), where the
+        vehicle's API link sends; a launcher binds first, then starts the vehicle with
+        ``--api-remote-port`` set to ``port``, then waits (``wait_for_vehicle``).
 
         ``tlog_path``: append everything sent and received there. The source ids default to
         a ground station's (255, MAV_COMP_ID_MISSIONPLANNER). With ``signing_key`` every frame
         sent is signed and every frame received must be (MAVLink 2 signing, for a vehicle
         started with ``--signing-key``). Once the vehicle's address is known, datagrams from
         any other address are dropped unread.
-        Raises VehicleError naming the port when it is taken, VehicleTimeout when no heartbeat
-        of ``system_id`` arrives within ``timeout_s``.
+        Raises VehicleError naming the port when it is taken.
         """
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         tlog = None
@@ -236,7 +250,6 @@ class VehicleClient:
             if signing_key is not None:
                 client.signer = Signer(signing_key)
                 client.verifier = Verifier(signing_key)
-            client._wait_heartbeat(timeout_s, api_port)
         except BaseException:
             if tlog is not None:
                 tlog.close()
@@ -270,14 +283,20 @@ class VehicleClient:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _wait_heartbeat(self, timeout_s: float, port: int) -> None:
-        """Receive until the first HEARTBEAT of our vehicle (no loss check: it may be booting)."""
+    @property
+    def port(self) -> int:
+        """The bound port, where the vehicle sends."""
+        return self._sock.getsockname()[1]
+
+    def wait_for_vehicle(self, timeout_s: float) -> None:
+        """Receive until the first HEARTBEAT of our vehicle (no loss check: it may be booting);
+        VehicleTimeout after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while not self._heartbeat_seen:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise VehicleTimeout(f"no HEARTBEAT from system {self.system_id} component "
-                                     f"{wire.VEHICLE_COMPONENT} on udp port {port} within "
+                                     f"{wire.VEHICLE_COMPONENT} on udp port {self.port} within "
                                      f"{timeout_s:g} s")
             self._receive_one(remaining)
         log.info("connected to vehicle %d at %s:%d", self.system_id, *self.vehicle_address)

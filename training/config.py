@@ -130,7 +130,8 @@ class TrainConfig:
     workers: int = 0
     """W, vehicle instances flying in parallel; 0 = the machine's core count."""
     first_instance: int = 0
-    """PX4 instance number of the first vehicle (ports 14540 + i, ...; docs/design.md §1)."""
+    """Instance number of the first vehicle (system id 1 + i); its ports are picked by the OS
+    (flightstack/launch.py), so a run never collides with a PX4, MAVSDK or another run."""
     evaluate_steps: int = 150
     """Steps of the in-process policy flights after each iteration."""
     observation: str = "paper"

@@ -1,8 +1,9 @@
 """Rollouts at scale on one machine: W vehicle instances, one ground-station worker each.
 
 The trainer owns a ``WorkerPool``. Each worker is a process that starts its own SITL vehicle
-(PX4 instance ``first_instance + w``: API port 14540 + i, system id 1 + i; docs/design.md §1) in
-lockstep and instrumented mode, connects to it once, and then flies ``RolloutTask``s from a
+(instance ``first_instance + w``, system id 1 + i) in lockstep and instrumented mode on ports
+the OS picks (its API link sends to the worker's own bound port: flightstack/launch.py),
+connects to it once, and then flies ``RolloutTask``s from a
 shared queue: it loads the task's ConditionPlan (a pickle in the run folder, cached), flies
 the episode with the variant's controller (training/controllers.py), writes the rollout
 ``.npz`` with the flight's ``.tlog`` beside it, and reports a ``RolloutResult``.
@@ -24,7 +25,6 @@ import multiprocessing as mp
 import os
 import pickle
 import queue
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -34,17 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from flightstack import kernels
-from flightstack.core import ports, signing
-from flightstack.core.errors import ConfigError
+from flightstack.core import signing
 from flightstack.core.params import nominal_model
 from flightstack.core.world import load_world
-from flightstack.processes import (
-    die_with_parent,
-    free_instance_block,
-    instance_ports,
-    stop_process,
-    udp_port_free,
-)
+from flightstack.launch import LaunchedVehicle, launch_vehicle
+from flightstack.processes import die_with_parent
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
 from groundstation.episode import StartState, fly_episode
@@ -103,11 +97,6 @@ class RolloutResult:
     wall_s: float = 0.0
 
 
-def api_port(instance: int) -> int:
-    """Where the vehicle of PX4 instance i sends its API link (14540 + i)."""
-    return ports.api_peer_port(instance)
-
-
 class VehicleInstance:
     """One SITL vehicle process in lockstep, started and stopped by pid."""
 
@@ -118,32 +107,41 @@ class VehicleInstance:
         self.signing_key = signing_key
         self.log_path = log_path
         self.world_path = world_path
-        self.proc: subprocess.Popen | None = None
+        self.vehicle: LaunchedVehicle | None = None
 
     def start(self) -> VehicleClient:
-        """Start the process and connect its API link (VehicleTimeout if it never answers)."""
-        cmd = [sys.executable, "-m", "flightstack", "--instance", str(self.instance),
-               "--world", str(self.world_path), "--model-error", self.config.model_error,
-               "--api-link", "instrumented", "--lockstep", "--no-tlog"]
+        """Bind the API link on a port the OS picks, start the vehicle on ports it picks
+        (``flightstack.launch``), and connect (VehicleError if it cannot start, VehicleTimeout
+        if it never answers)."""
+        args = ["--instance", str(self.instance), "--world", str(self.world_path),
+                "--model-error", self.config.model_error, "--api-link", "instrumented",
+                "--lockstep", "--no-tlog", "--gcs-remote-port", "0"]
         key = None
         if self.signing_key is not None:
-            cmd += ["--signing-key", str(self.signing_key)]
+            args += ["--signing-key", str(self.signing_key)]
             key = signing.load_key(self.signing_key)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.log_path, "ab") as out:
-            self.proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
-                                         preexec_fn=die_with_parent)
-        return VehicleClient.connect(api_port(self.instance), 1 + self.instance,
-                                     timeout_s=CONNECT_TIMEOUT_S, signing_key=key)
+        link = VehicleClient.bind(0, 1 + self.instance, signing_key=key)
+        try:
+            try:
+                self.vehicle = launch_vehicle([*args, "--api-remote-port", str(link.port)],
+                                              self.log_path, timeout_s=CONNECT_TIMEOUT_S)
+            except (RuntimeError, TimeoutError) as exc:
+                raise VehicleError(f"instance {self.instance}: {exc}") from exc
+            link.wait_for_vehicle(CONNECT_TIMEOUT_S)
+        except BaseException:
+            link.close()
+            raise
+        return link
 
     def alive(self) -> bool:
         """The process runs."""
-        return self.proc is not None and self.proc.poll() is None
+        return self.vehicle is not None and self.vehicle.alive()
 
     def stop(self) -> None:
         """SIGTERM, wait, SIGKILL if needed (idempotent)."""
-        stop_process(self.proc, STOP_TIMEOUT_S)
-        self.proc = None
+        if self.vehicle is not None:
+            self.vehicle.stop(STOP_TIMEOUT_S)
+        self.vehicle = None
 
 
 class Flyer:
@@ -257,21 +255,6 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
         flyer.close()
 
 
-def check_ports_free(instances: list[int]) -> None:
-    """ConfigError naming the first busy port of these PX4 instances (another SITL, a
-    mavsdk_server or a second run holds it) and a first_instance whose block is free: a
-    worker whose vehicle cannot bind would fail every episode it takes."""
-    for instance in instances:
-        for port in instance_ports(instance):
-            if not udp_port_free(port):
-                free = free_instance_block(len(instances))
-                held = ports.holder(port) or " (another SITL, mavsdk_server or run?)"
-                raise ConfigError(
-                    f"PX4 instance {instance}: udp port {port} is in use{held}; set "
-                    f"first_instance = {free} (instances {free}.."
-                    f"{free + len(instances) - 1} are free)")
-
-
 class RolloutsFailed(RuntimeError):
     """Rollouts could not be flown: the run cannot go on (the message says which and why)."""
 
@@ -301,7 +284,6 @@ class WorkerPool:
         """Retired workers' instances and why they were retired."""
 
     def __enter__(self) -> WorkerPool:
-        check_ports_free(self.instances)
         log.info("vehicle kernels ready in %.1f s", kernels.prepare())
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for instance in self.instances:

@@ -21,8 +21,7 @@ import onnxruntime as ort
 import pytest
 
 from flightstack.core.policyfile import check_policy, check_policy_model
-from flightstack.processes import free_instance_block
-from tests.process.training_harness import small_config, vehicle_pids
+from tests.process.training_harness import fresh_instances, small_config, vehicle_pids
 
 
 def train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -36,7 +35,7 @@ def only_run(runs: Path) -> Path:
 
 
 def test_smoke_config_trains_and_exports(tmp_path):
-    first = free_instance_block(2)
+    first = fresh_instances(2)
     config = small_config(tmp_path, first)
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -69,7 +68,7 @@ def test_smoke_config_trains_and_exports(tmp_path):
 def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
     # Each episode's sensor noise is seeded by the trainer (SIM_SEED before the reset), so
     # which worker flies it, and what that vehicle flew before, does not matter.
-    first = free_instance_block(2)
+    first = fresh_instances(2)
     config = small_config(tmp_path, first, iterations=1, conditions=2, samples=2, steps=30,
                           evaluate_steps=30)
     files = []
@@ -87,7 +86,7 @@ def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
 
 @pytest.mark.slow  # the layout is covered by unit tests; this is the whole run with it
 def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path):
-    first = free_instance_block(2)
+    first = fresh_instances(2)
     config = small_config(tmp_path, first, iterations=2, conditions=2, samples=2, steps=30,
                           evaluate_steps=30, observation="paper+range")
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")
@@ -101,7 +100,7 @@ def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path
 
 
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
-    first = free_instance_block(2)
+    first = fresh_instances(2)
     config = small_config(tmp_path, first, iterations=3, conditions=2, steps=40,
                           evaluate_steps=40)
     proc = subprocess.Popen([sys.executable, "-m", "training", str(config), "--runs",
@@ -152,26 +151,30 @@ def test_bad_config_and_run_folder_exit_2_naming_the_problem(tmp_path):
     assert result.returncode == 2 and "not a run folder" in result.stderr
 
 
-def test_a_busy_vehicle_port_is_refused_before_any_rollout(tmp_path):
-    first = free_instance_block(2)
-    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    busy.bind(("127.0.0.1", 14540 + first + 1))  # as a mavsdk_server of instance first + 1
+def test_training_flies_while_the_px4_ports_of_its_instances_are_taken(tmp_path):
+    first = fresh_instances(2)
+    taken = []
+    for port in (14540 + first + 1, 14580 + first + 1, 18570 + first + 1):  # a PX4 + MAVSDK
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", port))
+        taken.append(sock)
     try:
         result = train(str(small_config(tmp_path, first)), "--runs", str(tmp_path / "runs"),
                        "--workers", "2")
     finally:
-        busy.close()
-    assert result.returncode == 2
-    assert f"PX4 instance {first + 1}: udp port {14540 + first + 1} is in use" in result.stderr
-    assert "set first_instance = " in result.stderr
-    assert not list((tmp_path / "runs").rglob("*.npz"))
+        for sock in taken:
+            sock.close()
+    assert result.returncode == 0, result.stderr[-2000:]
+    run = next((tmp_path / "runs").iterdir())
+    assert (run / "policy.onnx").is_file()
+    assert all(list((it / "rollouts").glob("*.npz")) for it in run.glob("iter_*"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", ["offline", "mpc-true-cost"])
 def test_the_other_variants_train_with_the_policy_terms(tmp_path, variant):
     """Table 1's other rollout controllers: iteration 2 plans and flies with −ν log π̂ − uᵀλ."""
-    first = free_instance_block(2)
+    first = fresh_instances(2)
     config = small_config(tmp_path, first, variant=variant, conditions=2, steps=40,
                           evaluate_steps=40)
     result = train(str(config), "--runs", str(tmp_path / "runs"), "--workers", "2")

@@ -11,23 +11,20 @@ from __future__ import annotations
 import os
 import pickle
 import signal
-import socket
 import threading
 import time
 
 import pytest
 
-from flightstack.core import ports
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world, save_world
-from flightstack.processes import free_instance_block
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.warmstart import stabilized_hover_controls
-from tests.process.training_harness import vehicle_pids
+from tests.process.training_harness import fresh_instances, vehicle_pids
 from training.config import config_from_toml
 from training.controllers import ConditionPlan
 from training.workers import NoWorkerLeft, RolloutTask, WorkerPool
@@ -50,7 +47,7 @@ def plan_file(tmp_path, index):
 
 
 def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tmp_path):
-    instance = free_instance_block(1)
+    instance = fresh_instances(1)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {instance}\n")
     plan = plan_file(tmp_path, 4)
     c = condition("cylinder", 4)
@@ -79,9 +76,9 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
 
 
 def pool_setup(tmp_path, workers: int, count: int):
-    """A free instance block, a config flying there, ``count`` tasks of condition 4, the
+    """Unused instance numbers, a config flying them, ``count`` tasks of condition 4, the
     world file: (first instance, config, tasks, world path)."""
-    first = free_instance_block(workers)
+    first = fresh_instances(workers)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
     plan = plan_file(tmp_path, 4)
     c = condition("cylinder", 4)
@@ -90,18 +87,18 @@ def pool_setup(tmp_path, workers: int, count: int):
     return first, config, tasks, save_world(make_world("cylinder"), tmp_path / "world.json")
 
 
+def unwritable_log(tmp_path, instance: int) -> None:
+    """A directory where the vehicle of ``instance`` would write its log: that vehicle can
+    never start, as on a full disk or an unwritable path."""
+    (tmp_path / "logs" / f"vehicle_{instance}.log").mkdir(parents=True)
+
+
 def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_tasks(tmp_path):
     first, config, tasks, world_path = pool_setup(tmp_path, 2, 4)
     seen = []
+    unwritable_log(tmp_path, first + 1)
     with WorkerPool(config, tmp_path / "logs", 2, world_path) as pool:
-        # Taken after the pool checked its ports: worker 2's link can never bind, as when a
-        # user's mavsdk_server starts on that port during a run.
-        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        busy.bind(("127.0.0.1", ports.api_peer_port(first + 1)))
-        try:
-            results = pool.run(tasks, seen.append)
-        finally:
-            busy.close()
+        results = pool.run(tasks, seen.append)
         retired = dict(pool.retired)
     assert [r.ok for r in results] == [True] * 4, [r.error for r in results]
     assert list(retired) == [first + 1], retired
@@ -112,11 +109,7 @@ def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_t
 
 def test_the_run_fails_saying_why_when_no_worker_can_fly(tmp_path):
     first, config, tasks, world_path = pool_setup(tmp_path, 1, 3)
+    unwritable_log(tmp_path, first)
     with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
-        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        busy.bind(("127.0.0.1", ports.api_peer_port(first)))
-        try:
-            with pytest.raises(NoWorkerLeft, match=f"instance {first}: 2 tasks failed"):
-                pool.run(tasks)
-        finally:
-            busy.close()
+        with pytest.raises(NoWorkerLeft, match=f"instance {first}: 2 tasks failed"):
+            pool.run(tasks)

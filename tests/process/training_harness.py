@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+import random
 import subprocess
 from pathlib import Path
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def fresh_instances(count: int) -> int:
+    """The first of ``count`` instance numbers (system ids 1 + i) that no running vehicle uses:
+    the tests find their vehicles' pids by instance."""
+    rng = random.Random()
+    while True:
+        first = rng.randrange(100, 250 - count)
+        if not any(vehicle_pids(i) for i in range(first, first + count)):
+            return first
 
 
 def vehicle_pids(instance: int) -> list[int]:

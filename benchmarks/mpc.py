@@ -19,13 +19,11 @@ import numpy as np
 from benchmarks.stats import Row, percentile
 from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world
-from flightstack.processes import stop_process
 from flightstack.vehicle import Vehicle
-from groundstation.client import VehicleClient
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets, TrackingCost
 from groundstation.episode import StartState, fly_episode
-from groundstation.flycli import spawn_vehicle_process
+from groundstation.flycli import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController, RecedingHorizon, TrackingWindows
@@ -85,17 +83,13 @@ def episode_over_mavlink(model, world, cost_name, condition_index, steps, out_di
     controller = MpcController(model, TaskCost.for_world(world, params),
                                TaskTargets.from_world(world), cost_name, steps,
                                tracking_cost=TrackingCost)
-    proc, api_port = spawn_vehicle_process("cylinder", "none", out_dir / "tlogs",
-                                           out_dir / "vehicle.log", lockstep=True)
-    try:
-        with VehicleClient.connect(api_port, 1, timeout_s=60) as link:
-            controller.start(start)  # plan (and load kernels) outside the timing
-            t0 = time.perf_counter()
-            rollout = fly_episode(link, controller, start, steps, np.random.default_rng(0),
-                                  1.0, params=params)
-            wall_s = time.perf_counter() - t0
-    finally:
-        stop_process(proc, 10.0)
+    with spawned_vehicle("cylinder", "none", out_dir / "vehicle.log",
+                         tlog_dir=out_dir / "tlogs") as link:
+        controller.start(start)  # plan (and load kernels) outside the timing
+        t0 = time.perf_counter()
+        rollout = fly_episode(link, controller, start, steps, np.random.default_rng(0),
+                              1.0, params=params)
+        wall_s = time.perf_counter() - t0
     return wall_s / (rollout.steps * model.dt)
 
 

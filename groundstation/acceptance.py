@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,11 +24,10 @@ import numpy as np
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
 from flightstack.core.world import make_world
-from groundstation.client import VehicleClient
 from groundstation.conditions import CONDITION_WORLDS, conditions
 from groundstation.cost import TaskCost, TaskTargets, TrackingCost
 from groundstation.episode import StartState, fly_episode
-from groundstation.flycli import spawn_vehicle_process
+from groundstation.flycli import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController
@@ -73,38 +70,29 @@ def fly_group(world_name: str, model_error: str, costs: tuple[str, ...], out: Pa
     world = make_world(world_name)
     params = nominal_model(model_error)
     model = Model(params)
-    proc, api_port = spawn_vehicle_process(world_name, model_error, out / "tlogs",
-                                           out / f"vehicle_{world_name}_{model_error}.log",
-                                           lockstep=True)
     rows = []
-    try:
-        with VehicleClient.connect(api_port, 1, timeout_s=60) as link:
-            for cost in costs:
-                controller = MpcController(model, TaskCost.for_world(world, params),
-                                           TaskTargets.from_world(world), cost, STEPS,
-                                           tracking_cost=TrackingCost)
-                for c in conditions(world_name):
-                    start = StartState(tuple(c.p_ned_m), c.yaw_rad, tuple(c.v_ned_m_s))
-                    wall0 = time.monotonic()
-                    rollout = fly_episode(link, controller, start, STEPS,
-                                          np.random.default_rng(seed + c.index), 1.0,
-                                          RolloutMeta(condition=c.index, model_error=model_error,
-                                                      world=world_name, cost=cost),
-                                          params=params)
-                    rollout.save(out / f"{c.name.replace('[', '_').rstrip(']')}__{cost}__"
-                                       f"{model_error}.npz")
-                    rows.append({"world": world_name, "model_error": model_error, "cost": cost,
-                                 "condition": c.index, "crashed": bool(rollout.crashed),
-                                 "complete": bool(rollout.complete), "steps": rollout.steps,
-                                 "crash_text": rollout.crash_text,
-                                 "wall_s": time.monotonic() - wall0})
-                    log.info("%s %s %s: crashed=%s", c.name, cost, model_error, rollout.crashed)
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    with spawned_vehicle(world_name, model_error, out / f"vehicle_{world_name}_{model_error}.log",
+                         tlog_dir=out / "tlogs") as link:
+        for cost in costs:
+            controller = MpcController(model, TaskCost.for_world(world, params),
+                                       TaskTargets.from_world(world), cost, STEPS,
+                                       tracking_cost=TrackingCost)
+            for c in conditions(world_name):
+                start = StartState(tuple(c.p_ned_m), c.yaw_rad, tuple(c.v_ned_m_s))
+                wall0 = time.monotonic()
+                rollout = fly_episode(link, controller, start, STEPS,
+                                      np.random.default_rng(seed + c.index), 1.0,
+                                      RolloutMeta(condition=c.index, model_error=model_error,
+                                                  world=world_name, cost=cost),
+                                      params=params)
+                rollout.save(out / f"{c.name.replace('[', '_').rstrip(']')}__{cost}__"
+                                   f"{model_error}.npz")
+                rows.append({"world": world_name, "model_error": model_error, "cost": cost,
+                             "condition": c.index, "crashed": bool(rollout.crashed),
+                             "complete": bool(rollout.complete), "steps": rollout.steps,
+                             "crash_text": rollout.crash_text,
+                             "wall_s": time.monotonic() - wall0})
+                log.info("%s %s %s: crashed=%s", c.name, cost, model_error, rollout.crashed)
     return rows
 
 

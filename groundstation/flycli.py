@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
-import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +26,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS, nominal_model
 from flightstack.core.world import world_by_name_or_file
-from flightstack.processes import free_udp_port
+from flightstack.launch import launch_vehicle
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.conditions import CONDITION_WORLDS, condition
 from groundstation.cost import TaskCost, TaskTargets, TrackingCost
@@ -36,6 +36,8 @@ from groundstation.mpc import DEFAULT_HORIZON, DEFAULT_ITERATIONS, MpcController
 from groundstation.rollout import RolloutMeta
 
 log = logging.getLogger(__name__)
+CONNECT_TIMEOUT_S = 60.0
+"""How long to wait for the vehicle's first HEARTBEAT."""
 
 
 @dataclass(frozen=True)
@@ -85,23 +87,31 @@ def start_of(cfg: FlyConfig, world) -> StartState:
                       tuple(targets.velocity_ned_m_s))
 
 
-def spawn_vehicle_process(world: str, model_error: str, tlog_dir: Path, log_path: Path,
-                          lockstep: bool = True,
-                          signing_key: Path | None = None) -> tuple[subprocess.Popen, int]:
-    """A vehicle process on free ports; (process, the API port the ground station binds)."""
-    api_remote = free_udp_port()
-    cmd = [sys.executable, "-m", "flightstack", "--world", world, "--model-error", model_error,
-           "--gcs-port", str(free_udp_port()), "--gcs-remote-port", str(free_udp_port()),
-           "--api-port", str(free_udp_port()), "--api-remote-port", str(api_remote),
-           "--log-dir", str(tlog_dir)]
+@contextmanager
+def spawned_vehicle(world: str, model_error: str, log_path: Path, *,
+                    tlog_dir: Path | None = None, lockstep: bool = True,
+                    signing_key: Path | None = None,
+                    tlog_path: Path | None = None) -> Iterator[VehicleClient]:
+    """A vehicle process of its own, connected: the API link bound first on a port the OS
+    picks, the vehicle started sending there on ports it picks (``flightstack.launch``), its
+    GCS link without a remote; stopped by pid on exit. VehicleError if it cannot start."""
+    key = None if signing_key is None else signing.load_key(signing_key)
+    args = ["--world", world, "--model-error", model_error, "--gcs-remote-port", "0"]
+    args += ["--no-tlog"] if tlog_dir is None else ["--log-dir", str(tlog_dir)]
     if lockstep:
-        cmd.append("--lockstep")
+        args.append("--lockstep")
     if signing_key is not None:
-        cmd += ["--signing-key", str(signing_key)]
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_path, "ab") as out:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-    return proc, api_remote
+        args += ["--signing-key", str(signing_key)]
+    with VehicleClient.bind(0, 1, tlog_path=tlog_path, signing_key=key) as link:
+        try:
+            vehicle = launch_vehicle([*args, "--api-remote-port", str(link.port)], log_path)
+        except (RuntimeError, TimeoutError) as exc:
+            raise VehicleError(str(exc)) from exc
+        try:
+            link.wait_for_vehicle(CONNECT_TIMEOUT_S)
+            yield link
+        finally:
+            vehicle.stop(10.0)
 
 
 def run(cfg: FlyConfig) -> int:
@@ -115,30 +125,23 @@ def run(cfg: FlyConfig) -> int:
                                cfg.horizon, cfg.iterations, TrackingCost)
     cfg.out.mkdir(parents=True, exist_ok=True)
     stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{cfg.model_error}__s{cfg.seed}"
-    vehicle_proc = None
-    key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
-    api_port = cfg.api_port or ports.api_peer_port(cfg.instance)
+    tlog_path = cfg.out / f"{stem}.tlog"
     if cfg.spawn:
-        vehicle_proc, api_port = spawn_vehicle_process(cfg.world, cfg.model_error,
-                                                       cfg.out / "tlogs", cfg.out / "vehicle.log",
-                                                       not cfg.realtime, cfg.signing_key)
+        connection = spawned_vehicle(cfg.world, cfg.model_error, cfg.out / "vehicle.log",
+                                     tlog_dir=cfg.out / "tlogs", lockstep=not cfg.realtime,
+                                     signing_key=cfg.signing_key, tlog_path=tlog_path)
+    else:
+        key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
+        connection = VehicleClient.connect(cfg.api_port or ports.api_peer_port(cfg.instance),
+                                           1 + cfg.instance, timeout_s=CONNECT_TIMEOUT_S,
+                                           tlog_path=tlog_path, signing_key=key)
     wall0 = time.monotonic()
-    try:
-        with VehicleClient.connect(api_port, 1 + cfg.instance if not cfg.spawn else 1,
-                                   timeout_s=60, tlog_path=cfg.out / f"{stem}.tlog",
-                                   signing_key=key) as link:
-            rollout = fly_episode(link, controller, start, cfg.steps,
-                                  np.random.default_rng(cfg.seed), cfg.noise_scale,
-                                  RolloutMeta(condition=cfg.condition, model_error=cfg.model_error,
-                                              world=world.name, cost=cfg.cost),
-                                  params=params)
-    finally:
-        if vehicle_proc is not None:
-            vehicle_proc.send_signal(signal.SIGTERM)
-            try:
-                vehicle_proc.wait(10)
-            except subprocess.TimeoutExpired:
-                vehicle_proc.kill()
+    with connection as link:
+        rollout = fly_episode(link, controller, start, cfg.steps,
+                              np.random.default_rng(cfg.seed), cfg.noise_scale,
+                              RolloutMeta(condition=cfg.condition, model_error=cfg.model_error,
+                                          world=world.name, cost=cfg.cost),
+                              params=params)
     path = rollout.save(cfg.out / f"{stem}.npz")
     wall = time.monotonic() - wall0
     sim = rollout.steps * model.dt

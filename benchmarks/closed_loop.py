@@ -24,7 +24,7 @@ from pathlib import Path
 from benchmarks import pingpong
 from benchmarks.stats import Row
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.processes import free_udp_port, stop_process
+from flightstack.processes import stop_process
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 """Working directory of the child processes (``benchmarks`` is importable from it)."""
@@ -136,9 +136,9 @@ def run_processes(config: ClosedLoopConfig) -> dict:
                 vehicle = subprocess.Popen(
                     [sys.executable, *profile, "-m", "flightstack", "--lockstep", "--api-link",
                      "instrumented", "--no-tlog", "--world", config.world,
-                     "--gcs-port", str(free_udp_port()), "--gcs-remote-port",
-                     str(drain.port if config.drain_gcs else free_udp_port()),
-                     "--api-port", str(free_udp_port()), "--api-remote-port", str(api_remote),
+                     "--gcs-port", "0", "--gcs-remote-port",
+                     str(drain.port if config.drain_gcs else 0),
+                     "--api-port", "0", "--api-remote-port", str(api_remote),
                      *config.vehicle_args],
                     cwd=REPO_ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
             t0 = time.monotonic()

@@ -28,7 +28,6 @@ import json
 import logging
 import math
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,10 +41,11 @@ import numpy as np
 
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
-from flightstack.core import codec, ports
+from flightstack.core import codec
 from flightstack.core.errors import ConfigError
+from flightstack.launch import launch_vehicle
 from flightstack.operator import command
-from flightstack.processes import free_udp_port, stop_process
+from flightstack.processes import stop_process
 
 if TYPE_CHECKING:
     from deploy.compiled import CompiledPolicy
@@ -435,27 +435,6 @@ def loop_latency_from_timing(summary: dict) -> LatencySummary:
                          f"{{count, median_us, p99_us}}: {exc!r}") from exc
 
 
-def _free_instance() -> int:
-    """A vehicle instance whose default API ports (14540+I, 14580+I) are free right now.
-
-    Instances stay at most 254: the system id 1 + I is one byte.
-    """
-    for instance in list(range(100 + os.getpid() % 150, 255)) + list(range(100, 255)):
-        socks = []
-        try:
-            for port in (ports.api_peer_port(instance), ports.api_port(instance)):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return instance
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("deploy benchmark: no free vehicle instance")
-
-
 def _tail(path: Path, chars: int = 1500) -> str:
     """The end of a log file ('' if missing)."""
     try:
@@ -468,39 +447,34 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
     """One lockstep flight of the deploy process; its timing JSON.
 
     The vehicle (``python -m flightstack --api-link onboard --lockstep --world cylinder``) runs
-    as a free instance I (default API ports) with free GCS ports; on the GCS link it is reset
-    into the air at the configured condition (MAV_CMD_USER_1, acknowledged); then ``deploy.cli``
-    runs with ``--policy F --instance I --takeover --max-duration D --timing-json PATH``. Both
-    processes are stopped by pid. RuntimeError naming the step that failed.
+    on ports it picks (flightstack.launch), its API link without a remote; on the GCS link it
+    is reset into the air at the configured condition (MAV_CMD_USER_1, acknowledged); then
+    ``deploy`` runs with ``--policy F --vehicle-port P --takeover --max-duration D
+    --timing-json PATH``. Both processes are stopped by pid. RuntimeError naming the step that
+    failed.
     """
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
     from groundstation.conditions import conditions
 
-    instance = _free_instance()
-    gcs_remote = free_udp_port()
+    instance = 0
     timing_path = workdir / "timing.json"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    vehicle_cmd = [sys.executable, "-m", "flightstack", "--instance", str(instance),
-                   "--api-link", "onboard", "--lockstep", "--world", "cylinder",
-                   "--gcs-port", str(free_udp_port()), "--gcs-remote-port", str(gcs_remote),
-                   "--no-tlog", "--log-dir", str(workdir / "tlogs")]
-    deploy_cmd = [sys.executable, "-c",
-                  "import sys; from deploy.cli import main; sys.exit(main(sys.argv[1:]))",
-                  "--policy", str(config.policy_path), "--instance", str(instance),
-                  "--takeover", "--lockstep", "--max-duration",
-                  f"{config.deploy_max_duration_s:g}",
-                  "--timing-json", str(timing_path)]
     deadline = time.monotonic() + config.deploy_timeout_s
     vehicle = deployer = gcs = None
     vehicle_log, deploy_log = workdir / "vehicle.log", workdir / "deploy.log"
     try:
-        with open(vehicle_log, "ab") as out:
-            vehicle = subprocess.Popen(vehicle_cmd, stdout=out, stderr=subprocess.STDOUT,
-                                       cwd=REPO_ROOT, env=env)
-        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_remote}", source_system=255)
+        # Every socket on a port the OS picks: the evaluator's GCS socket bound first, the
+        # vehicle's own reported by the launcher, deploy's chosen when it says HEARTBEAT.
+        gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+        vehicle = launch_vehicle(["--instance", str(instance), "--api-link", "onboard",
+                                  "--lockstep", "--world", "cylinder", "--gcs-remote-port",
+                                  str(gcs.port.getsockname()[1]), "--api-remote-port", "0",
+                                  "--no-tlog"], vehicle_log)
+        deploy_cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy_path),
+                      "--instance", str(instance), "--vehicle-port", str(vehicle.api_port),
+                      "--takeover", "--lockstep", "--max-duration",
+                      f"{config.deploy_max_duration_s:g}", "--timing-json", str(timing_path)]
         if gcs.wait_heartbeat(timeout=max(1.0, deadline - time.monotonic())) is None:
             raise RuntimeError(f"no vehicle HEARTBEAT on the GCS link; vehicle log:\n"
                                f"{_tail(vehicle_log)}")
@@ -511,8 +485,7 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
         if ack is None or ack.result != 0:
             raise RuntimeError(f"reset not accepted ({ack})")
         with open(deploy_log, "ab") as out:
-            deployer = subprocess.Popen(deploy_cmd, stdout=out, stderr=subprocess.STDOUT,
-                                        cwd=REPO_ROOT, env=env)
+            deployer = subprocess.Popen(deploy_cmd, stdout=out, stderr=subprocess.STDOUT)
         try:
             code = deployer.wait(max(1.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired as exc:
@@ -526,7 +499,8 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
             raise RuntimeError(f"no readable timing JSON at {timing_path} ({exc})") from exc
     finally:
         stop_process(deployer)
-        stop_process(vehicle)
+        if vehicle is not None:
+            vehicle.stop()
         if gcs is not None:
             gcs.close()
 

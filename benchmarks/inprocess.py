@@ -32,7 +32,6 @@ from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.modes import MAIN_OFFBOARD
 from flightstack.core.params import QuadrotorParams, iris_plus
 from flightstack.core.world import World, make_world
-from flightstack.processes import free_udp_port
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.vehicle import Vehicle
@@ -194,8 +193,8 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
     for s in sinks:
         s.bind(("127.0.0.1", 0))
-    cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=free_udp_port(),
-                     gcs_remote_port=sinks[0].getsockname()[1], api_local_port=free_udp_port(),
+    cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0,
+                     gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
                      api_remote_port=sinks[1].getsockname()[1])
     command = np.full(4, (iris_plus().hover_speed_rad_s - 100.0) / 1000.0)
     try:

@@ -42,6 +42,9 @@ def parser() -> argparse.ArgumentParser:
                    help="write the timing and flight summary here as JSON")
     p.add_argument("--api-port", type=int, metavar="P", help="udp port to bind, where the "
                    "vehicle sends its API link (default 14540+I)")
+    p.add_argument("--vehicle-port", type=int, metavar="P", help="the vehicle's own API port: "
+                   "say HEARTBEAT there until it answers (udpout; then --api-port defaults to "
+                   "a free one)")
     p.add_argument("--bind", default="127.0.0.1", help="address to bind")
     p.add_argument("--system-id", type=int, help="the vehicle's system id (default 1+I)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
@@ -61,7 +64,8 @@ def config_from_args(args: argparse.Namespace) -> DeployConfig:
     return DeployConfig(
         policy=args.policy, instance=args.instance, takeover=args.takeover,
         lockstep=args.lockstep, max_duration_s=args.max_duration, timing_json=args.timing_json,
-        api_port=args.api_port, bind_host=args.bind, system_id=args.system_id,
+        api_port=args.api_port, vehicle_port=args.vehicle_port, bind_host=args.bind,
+        system_id=args.system_id,
         connect_timeout_s=args.connect_timeout, force_onnxruntime=args.onnxruntime,
         signing_key=args.signing_key,
     )

@@ -48,6 +48,8 @@ from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
 
 log = logging.getLogger(__name__)
+HELLO_INTERVAL_S = 0.5
+"""How often ``connect`` with a vehicle port says HEARTBEAT until the vehicle answers."""
 
 ONBOARD_MESSAGES = ONBOARD_ALLOWED
 """Every message type the onboard link uses: the vehicle's onboard allow-list (docs/design.md §1);
@@ -254,6 +256,8 @@ class OnboardLink:
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=COMPANION_COMPONENT)
+        self.port: int = sock.getsockname()[1]
+        """The bound udp port (kept for the summary after the socket is closed)."""
         self.signer: Signer | None = None
         """Signs every frame sent (None: unsigned)."""
         self.verifier: Verifier | None = None
@@ -282,13 +286,17 @@ class OnboardLink:
     @classmethod
     def connect(cls, api_port: int, system_id: int, *, host: str = "127.0.0.1",
                 timeout_s: float = 30.0, should_stop: Callable[[], bool] = lambda: False,
-                keep_distance_sensor: bool = False,
-                signing_key: bytes | None = None) -> OnboardLink:
-        """Bind ``host:api_port`` and wait for the vehicle's HEARTBEAT (component 1);
-        keep_distance_sensor as in the constructor; with ``signing_key`` every frame sent is
-        signed and every frame received must be (MAVLink 2 signing). Once the vehicle's
-        address is known, datagrams from any other address are dropped unread (until the
-        vehicle is lost: a restarted vehicle may come back from elsewhere).
+                keep_distance_sensor: bool = False, signing_key: bytes | None = None,
+                vehicle_port: int | None = None) -> OnboardLink:
+        """Bind ``host:api_port`` (0: a port the OS picks) and wait for the vehicle's HEARTBEAT
+        (component 1); keep_distance_sensor as in the constructor; with ``signing_key`` every
+        frame sent is signed and every frame received must be (MAVLink 2 signing). Once the
+        vehicle's address is known, datagrams from any other address are dropped unread (until
+        the vehicle is lost: a restarted vehicle may come back from elsewhere).
+
+        With ``vehicle_port`` (the vehicle's own API port) a HEARTBEAT goes there every
+        HELLO_INTERVAL_S while waiting, as a ``udpout`` client does: the vehicle answers
+        whoever sends to it, so its API link needs no remote port agreed beforehand.
 
         Raises VehicleTimeout without one within ``timeout_s``, OSError if the port cannot be
         bound; returns early (without a vehicle address) when ``should_stop()`` turns true.
@@ -308,19 +316,33 @@ class OnboardLink:
                 link.signer = Signer(signing_key)
                 link.verifier = Verifier(signing_key)
             deadline = time.monotonic() + timeout_s
+            hello_at = time.monotonic()
             while link.state.heartbeats == 0 and not should_stop():
-                remaining = deadline - time.monotonic()
+                now = time.monotonic()
+                remaining = deadline - now
                 if remaining <= 0:
                     raise VehicleTimeout(f"no HEARTBEAT from system {system_id} component "
-                                         f"{VEHICLE_COMPONENT} on udp {host}:{api_port} within "
-                                         f"{timeout_s:g} s")
-                link._receive_one(min(remaining, 0.1))
+                                         f"{VEHICLE_COMPONENT} on udp {host}:"
+                                         f"{sock.getsockname()[1]} within {timeout_s:g} s")
+                if vehicle_port is not None and now >= hello_at:
+                    link._hello((host, vehicle_port))
+                    hello_at = now + HELLO_INTERVAL_S
+                link._receive_one(min(remaining, 0.1, max(hello_at - now, 0.0)))
         except BaseException:
             sock.close()
             raise
         if link.vehicle_address is not None:
             log.info("connected to vehicle %d at %s:%d", system_id, *link.vehicle_address)
         return link
+
+    def _hello(self, address: tuple[str, int]) -> None:
+        """One HEARTBEAT of an onboard controller to ``address`` (signed when the link signs)."""
+        msg = codec.heartbeat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                              0, 0, mavlink.MAV_STATE_ACTIVE)
+        try:
+            self._sock.sendto(wire.pack(msg, self._mav, self.signer), address)
+        except OSError as exc:
+            log.debug("hello to %s failed: %s", address, exc)
 
     def close(self) -> None:
         """Close the socket (idempotent)."""

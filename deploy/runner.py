@@ -92,7 +92,11 @@ class DeployConfig:
     timing_json: Path | None = None
     """Where the JSON summary (timing and flight) is written on exit (None: printed only)."""
     api_port: int | None = None
-    """Local udp port to bind, where the vehicle sends its API link (default 14540+I)."""
+    """Local udp port to bind, where the vehicle sends its API link (default 14540+I; with
+    vehicle_port, a port the OS picks)."""
+    vehicle_port: int | None = None
+    """The vehicle's own API port: say HEARTBEAT there until it answers (a vehicle whose API
+    link has no remote port, as the evaluator starts it); None: wait to be sent to."""
     bind_host: str = "127.0.0.1"
     """Address to bind."""
     system_id: int | None = None
@@ -114,6 +118,8 @@ class DeployConfig:
             raise ConfigError(f"--max-duration must be > 0 s, got {self.max_duration_s}")
         if self.api_port is not None and not 0 < self.api_port < 65536:
             raise ConfigError(f"--api-port must be in 1..65535, got {self.api_port}")
+        if self.vehicle_port is not None and not 0 < self.vehicle_port < 65536:
+            raise ConfigError(f"--vehicle-port must be in 1..65535, got {self.vehicle_port}")
         if self.system_id is not None and not 0 < self.system_id < 256:
             raise ConfigError(f"--system-id must be in 1..255, got {self.system_id}")
         if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0):
@@ -121,8 +127,11 @@ class DeployConfig:
 
     @property
     def port(self) -> int:
-        """The udp port bound: api_port or 14540 + instance."""
-        return ports.api_peer_port(self.instance) if self.api_port is None else self.api_port
+        """The udp port bound: api_port, else 0 (the OS picks) with a vehicle port, else
+        14540 + instance."""
+        if self.api_port is not None:
+            return self.api_port
+        return 0 if self.vehicle_port is not None else ports.api_peer_port(self.instance)
 
     @property
     def vehicle_system_id(self) -> int:
@@ -488,7 +497,7 @@ class Deployment:
             "policy": str(self.policy.path),
             "policy_backend": self.policy.backend,
             "training": self.policy.training,
-            "vehicle": {"system_id": self.link.system_id, "api_port": self.config.port,
+            "vehicle": {"system_id": self.link.system_id, "api_port": self.link.port,
                         "lockstep": self.config.lockstep},
             "end_reason": self.end_reason,
             "takeover": None if first is None else {
@@ -523,7 +532,7 @@ def run(config: DeployConfig) -> int:
                                        host=config.bind_host,
                                        timeout_s=config.connect_timeout_s, should_stop=stop,
                                        keep_distance_sensor=policy.layout.range_down is not None,
-                                       signing_key=key)
+                                       signing_key=key, vehicle_port=config.vehicle_port)
         except VehicleTimeout as exc:
             log.error("deploy: %s", exc)
             return EXIT_CODES["no-vehicle"]

@@ -11,8 +11,9 @@ only), then the onboard deploy process with ``--takeover``, flying until a crash
 ``--max-duration`` of simulated time. The flight's duration is taken from the vehicle's
 ``CRASH: … t=…`` report (simulated time since boot) minus the takeover stamp; a flight that
 does not crash counts the full duration (censored, as in the paper's protocol). ``--jobs J``
-flies J flights at once, on PX4 instances ``instance`` .. ``instance + J - 1``; the flights
-and their figures are the same as one at a time (each has its own world, vehicle and seed).
+flies J flights at once, as instances ``instance`` .. ``instance + J - 1`` (system ids 1 + i;
+every vehicle on ports the OS picks, flightstack/launch.py); the flights and their figures
+are the same as one at a time (each has its own world, vehicle and seed).
 
 Each finished flight is recorded at once in ``DIR/flight_NN.json``; ``--resume`` reads back
 the flights recorded there for the same policy file, world, seed, start, model error, noise
@@ -58,9 +59,10 @@ from flightstack.core.help import HelpFormatter, description  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
 from flightstack.files import atomic_write  # noqa: E402
+from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
 from flightstack.operator import command  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
-from flightstack.processes import die_with_parent, stop_process  # noqa: E402
+from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
 from groundstation.track import CAUSES, Track, crash_cause, read_track  # noqa: E402
@@ -97,7 +99,7 @@ class EvaluationConfig:
     seed: int = 0
     out: Path = Path("runs/evaluation")
     instance: int = 0
-    """PX4 instance of the vehicle (API port 14540 + instance)."""
+    """Instance of the vehicle: its system id is 1 + instance (its ports the OS picks)."""
     starts: str = ""
     """A training world ('cylinder', 'hallway'): fly from its conditions' starts, flight i
     from condition i (to compare with the in-process flights of training); '' = the world's
@@ -144,33 +146,32 @@ def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
 
 
 def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
-                  tlog_dir: Path) -> subprocess.Popen:
-    """The vehicle in onboard mode and lockstep; its GCS link sends to gcs_port, its log goes
-    to tlog_dir/vehicle.log."""
-    cmd = [sys.executable, "-m", "flightstack", "--instance", str(config.instance),
-           "--world", config.world, "--seed", str(seed), "--api-link", "onboard", "--lockstep",
-           "--model-error", config.model_error, "--sensor-noise", str(config.sensor_noise),
-           "--gcs-remote-port", str(gcs_port), "--log-dir", str(tlog_dir)]
+                  tlog_dir: Path) -> LaunchedVehicle:
+    """The vehicle in onboard mode and lockstep on ports it picks (flightstack.launch): its
+    GCS link sends to gcs_port, its API link has no remote (deploy says HEARTBEAT to it first),
+    its log goes to tlog_dir/vehicle.log. RuntimeError with its last log line if it exits
+    before binding (a bad world, a bad key)."""
+    args = ["--instance", str(config.instance), "--world", config.world, "--seed", str(seed),
+            "--api-link", "onboard", "--lockstep", "--model-error", config.model_error,
+            "--sensor-noise", str(config.sensor_noise), "--gcs-remote-port", str(gcs_port),
+            "--api-remote-port", "0", "--log-dir", str(tlog_dir)]
     if config.signing_key is not None:
-        cmd += ["--signing-key", str(config.signing_key)]
-    tlog_dir.mkdir(parents=True, exist_ok=True)
-    with open(tlog_dir / VEHICLE_LOG, "wb") as log_file:
-        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log_file,
-                                preexec_fn=die_with_parent)
+        args += ["--signing-key", str(config.signing_key)]
+    shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
+    return launch_vehicle(args, tlog_dir / VEHICLE_LOG, timeout_s=HEARTBEAT_TIMEOUT_S)
 
 
-def wait_for_vehicle(gcs, vehicle: subprocess.Popen, log_path: Path, index: int) -> None:
+def wait_for_vehicle(gcs, vehicle: LaunchedVehicle, index: int) -> None:
     """Return at the vehicle's first HEARTBEAT; RuntimeError with its last log line if it
-    exits first (a busy port, a bad world), TimeoutError after HEARTBEAT_TIMEOUT_S."""
+    exits first, TimeoutError after HEARTBEAT_TIMEOUT_S."""
     deadline = time.monotonic() + HEARTBEAT_TIMEOUT_S
     while time.monotonic() < deadline:
         if gcs.wait_heartbeat(timeout=0.5) is not None:
             return
-        if vehicle.poll() is not None:
-            lines = log_path.read_text(errors="replace").strip().splitlines()
-            raise RuntimeError(f"flight {index}: the vehicle exited with {vehicle.returncode} "
-                               f"before its first heartbeat: "
-                               f"{lines[-1] if lines else 'it logged nothing'}")
+        if not vehicle.alive():
+            raise RuntimeError(f"flight {index}: the vehicle exited with "
+                               f"{vehicle.proc.returncode} before its first heartbeat: "
+                               f"{last_line(vehicle.log_path)}")
     raise TimeoutError(f"flight {index}: no heartbeat from the vehicle in "
                        f"{HEARTBEAT_TIMEOUT_S:g} s")
 
@@ -196,7 +197,8 @@ def place_at_start(gcs, start: StartState, system_id: int) -> None:
         raise ConfigError(f"the vehicle refused the start {start}: MAV_RESULT {ack.result}")
 
 
-def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.CompletedProcess:
+def run_deploy(config: EvaluationConfig, timing_json: Path,
+               vehicle_port: int) -> subprocess.CompletedProcess:
     """The onboard deploy process, taking over, until a crash or the maximum duration.
 
     It runs the network with onnxruntime: the compiled kernel's one-time set-up (numba's
@@ -204,7 +206,8 @@ def run_deploy(config: EvaluationConfig, timing_json: Path) -> subprocess.Comple
     a step save.
     """
     cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy), "--instance",
-           str(config.instance), "--takeover", "--lockstep", "--max-duration",
+           str(config.instance), "--vehicle-port", str(vehicle_port), "--takeover",
+           "--lockstep", "--max-duration",
            str(config.max_duration_s), "--timing-json", str(timing_json), "--onnxruntime"]
     if config.signing_key is not None:
         cmd += ["--signing-key", str(config.signing_key)]
@@ -235,26 +238,30 @@ def fly(config: EvaluationConfig, index: int,
     world, seed = flight_world(config, index)
     stem = f"flight_{index:02d}_{world.name}_s{seed}"
     tlog_dir = config.out / "tlogs" / stem
-    shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
     # The evaluator's GCS socket is bound first, on a port the OS picks, and the vehicle is
     # told that port: a number handed on before binding could be taken by a parallel flight.
     gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
     if config.signing_key is not None:  # the vehicle refuses this script's unsigned commands
         gcs.setup_signing(signing.load_key(config.signing_key), sign_outgoing=True)
     gcs_port = gcs.port.getsockname()[1]
-    vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
     timing_json = config.out / f"{stem}_deploy.json"
+    vehicle = None
     try:
-        wait_for_vehicle(gcs, vehicle, tlog_dir / VEHICLE_LOG, index)
+        try:
+            vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
+        except RuntimeError as exc:
+            raise RuntimeError(f"flight {index}: {exc}") from exc
+        wait_for_vehicle(gcs, vehicle, index)
         place_at_start(gcs, start or flight_start(config, world, index), 1 + config.instance)
-        result = run_deploy(config, timing_json)
+        result = run_deploy(config, timing_json, vehicle.api_port)
         if result.returncode not in (0, 1) or not timing_json.is_file():
             # 0: flew the full duration, 1: the flight ended in a crash (deploy's exit codes)
             raise RuntimeError(f"flight {index}: deploy exited {result.returncode}: "
                                f"{result.stderr.strip().splitlines()[-1:]}")
     finally:
         gcs.close()
-        stop_process(vehicle, 10.0)
+        if vehicle is not None:
+            vehicle.stop(10.0)
     report = json.loads(timing_json.read_text())
     crashed, duration, crash_text, reason = duration_of(report, config.max_duration_s)
     tlog = next(iter(sorted(tlog_dir.glob("*_gcs.tlog"))), None)
@@ -437,7 +444,7 @@ def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> N
                    help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
     p.add_argument("--seed", type=int, default=0, help="world seed of flight 0 (flight i: +i)")
     p.add_argument("--instance", type=int, default=0,
-                   help="PX4 instance of the vehicle (API port 14540+I)")
+                   help="instance of the vehicle: system id 1+I (ports: free ones)")
     p.add_argument("--out", type=Path, default=out, help=f"where {written} go")
     p.add_argument("--jobs", type=int, default=1, help="flights at once (instances I..I+J-1)")
     p.add_argument("--resume", action="store_true",

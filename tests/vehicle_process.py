@@ -1,8 +1,9 @@
 """Start the real SITL vehicle process on free loopback ports, and stop it by its pid.
 
 Tests that need the vehicle use ``running_vehicle(...)``: it launches ``python -m flightstack``
-with every port chosen free, waits for its first HEARTBEAT on the GCS link, and on exit sends
-SIGTERM to the pid (SIGKILL if it does not stop within 5 s).
+with the one launcher (flightstack/launch.py: the vehicle binds ports the OS picks and reports
+them), sending to two free ports the test's clients bind, and on exit sends SIGTERM to the
+pid (SIGKILL if it does not stop within 5 s).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import contextlib
 import os
 import queue
 import re
+import socket
 import subprocess
 import sys
 import threading
@@ -22,10 +24,19 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
+from flightstack.launch import launch_vehicle  # noqa: E402
 from flightstack.operator import command  # noqa: E402, F401 (re-exported)
-from flightstack.processes import free_udp_port, stop_process  # noqa: E402, F401 (re-exported)
+from flightstack.processes import stop_process  # noqa: E402, F401 (re-exported)
 
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody holds right now, for a test client that binds it next (the vehicle
+    itself always binds ports the OS picks: flightstack/launch.py)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
 """MAVProxy's console script in this venv."""
 
 
@@ -72,16 +83,14 @@ class VehicleProcess:
 def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
     """Launch ``python -m flightstack`` with free ports and the given extra arguments."""
     tmp_path.mkdir(parents=True, exist_ok=True)
-    ports = [free_udp_port() for _ in range(4)]
+    gcs_remote, api_remote = free_udp_port(), free_udp_port()  # the test's clients bind these
     log_dir = tmp_path / "logs"
-    cmd = [sys.executable, "-m", "flightstack", "--gcs-port", str(ports[0]),
-           "--gcs-remote-port", str(ports[1]), "--api-port", str(ports[2]),
-           "--api-remote-port", str(ports[3]), "--log-dir", str(log_dir), *args]
-    out = open(tmp_path / "vehicle.log", "ab")  # noqa: SIM115 - closed with the process
-    proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-    out.close()
+    launched = launch_vehicle(["--gcs-remote-port", str(gcs_remote), "--api-remote-port",
+                               str(api_remote), "--log-dir", str(log_dir), *args],
+                              tmp_path / "vehicle.log", tied_to_caller=False)
     instance = int(args[args.index("--instance") + 1]) if "--instance" in args else 0
-    return VehicleProcess(proc, ports[1], ports[3], ports[0], ports[2], log_dir, 1 + instance)
+    return VehicleProcess(launched.proc, gcs_remote, api_remote, launched.gcs_port,
+                          launched.api_port, log_dir, 1 + instance)
 
 
 def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:

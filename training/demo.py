@@ -10,24 +10,21 @@
 4. print the flight table and where the run folder, plots and tlogs are.
 
 ``--out DIR`` (default ``runs/demo``), ``--flights`` (3), ``--max-duration`` (30 s simulated),
-``--instance`` (first PX4 instance used; the vehicles take the next few). By default the demo
-takes a block of instances whose ports are all free (from 100 up), so it runs beside a PX4
-SITL, a ``mavsdk_server`` or another demo holding PX4's default ports.
+``--workers``. Every vehicle binds ports the OS picks and reports them (flightstack/launch.py),
+so the demo runs beside a PX4 SITL, a ``mavsdk_server``, QGroundControl or another demo
+holding PX4's default ports.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time
 from pathlib import Path
 
-from flightstack.core import ports
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from flightstack.processes import free_instance_block
 from groundstation.cost import CostWeights
 from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
@@ -51,18 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="where the run goes")
     p.add_argument("--flights", type=int, default=3, help="forest flights of the policy")
     p.add_argument("--max-duration", type=float, default=30.0, help="simulated s per flight")
-    p.add_argument("--instance", type=int, default=None,
-                   help="first PX4 instance (default: the first of a block with free ports)")
     p.add_argument("--workers", type=int, default=None,
                    help="vehicles flying rollouts at once (default: one per core)")
     args = p.parse_args(argv)
     t0 = time.monotonic()
     workers = args.workers or os.cpu_count() or 1
-    instance = free_instance_block(workers) if args.instance is None else args.instance
-    config = dataclasses.replace(DEMO_CONFIG, first_instance=instance)
-    print(f"vehicles on PX4 instances {instance}..{instance + workers - 1} (API ports "
-          f"{ports.api_peer_port(instance)}..{ports.api_peer_port(instance + workers - 1)})",
-          file=sys.stderr)
+    config = DEMO_CONFIG
     print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
           f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
     from training.gps import Trainer  # torch: imported to train, not for --help
@@ -76,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"[2/3] exported {policy}", file=sys.stderr)
     print(f"[3/3] deploying onboard in {args.flights} forest worlds", file=sys.stderr)
     evaluation = EvaluationConfig(policy, "forest", args.flights, args.max_duration,
-                                  out=run.path / "forest", instance=instance)
+                                  out=run.path / "forest")
     try:
         evaluate(evaluation)
     except ConfigError as exc:

@@ -9,7 +9,6 @@ import pytest
 from flightstack.cli import main
 from flightstack.core import ports
 from flightstack.core.policyfile import check_policy_model
-from flightstack.processes import instance_ports
 
 
 @pytest.mark.slow
@@ -17,7 +16,7 @@ def test_demo_trains_exports_and_deploys_beside_px4_and_qgc_holding_the_default_
         tmp_path, capsys):
     held = []
     # As a PX4 SITL, a mavsdk_server and QGroundControl would, if they are free.
-    for port in (*instance_ports(0), ports.GCS_PEER_PORT):
+    for port in (ports.api_peer_port(0), ports.api_port(0), ports.gcs_port(0), ports.GCS_PEER_PORT):
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         with contextlib.suppress(OSError):
             sock.bind(("127.0.0.1", port))

@@ -8,12 +8,11 @@ same starts; and a short forest evaluation writes its table, JSON, plots and tlo
 from __future__ import annotations
 
 import json
-import os
 import socket
 from dataclasses import replace
 from pathlib import Path
 
-from flightstack.processes import free_instance_block, instance_ports
+from flightstack.core import ports
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, main, run
@@ -26,7 +25,7 @@ POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
     starts = 3
     summary = run(EvaluationConfig(POLICY, "cylinder", starts, 7.5, out=tmp_path,
-                                   instance=free_instance_block(1), starts="cylinder"))
+                                   instance=5, starts="cylinder"))
     over_mavlink = [f["crashed"] for f in summary["flights"]]
     in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), "cylinder",
                                                          steps=150)[:starts]]
@@ -36,7 +35,7 @@ def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
 
 def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     summary = run(EvaluationConfig(POLICY, "forest", 2, 8.0, out=tmp_path,
-                                   instance=free_instance_block(1), seed=5))
+                                   instance=5, seed=5))
     assert [f["seed"] for f in summary["flights"]] == [5, 6]
     saved = json.loads((tmp_path / "evaluation.json").read_text())
     assert saved["duration_mean_s"] == summary["duration_mean_s"]
@@ -51,14 +50,14 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     assert "mean ± std duration" in capsys.readouterr().out
     # A second run into the same folder reads its own tlogs, not the first run's.
     again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
-                                 instance=free_instance_block(1), seed=5))
+                                 instance=5, seed=5))
     assert again["flights"][0]["path_length_m"] < summary["flights"][0]["path_length_m"]
 
 
 def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsys):
     starts = grid([0.0, 2.0], [1.5], [20.0], [0.0])
     config = EvaluationConfig(POLICY, "forest", len(starts), 3.0, out=tmp_path,
-                              instance=free_instance_block(1), seed=3)
+                              instance=5, seed=3)
     summary = robustness(config, starts)
     flights = summary["flights"]
     assert [f["speed_m_s"] for f in flights] == [0.0, 2.0]
@@ -72,9 +71,9 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
 
 def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_path):
     one = run(EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "one",
-                               instance=free_instance_block(1), seed=11))
+                               instance=5, seed=11))
     config = EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "two",
-                              instance=free_instance_block(2), seed=11, jobs=2)
+                              instance=8, seed=11, jobs=2)
     two = run(config)
     keys = ("seed", "crashed", "cause")
     assert [[f[k] for k in keys] for f in one["flights"]] == \
@@ -95,19 +94,25 @@ def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_pat
     assert again["flights"][0] == two["flights"][0]
 
 
-def test_a_vehicle_that_cannot_bind_its_port_fails_the_evaluation_at_once(tmp_path, capsys):
-    instance = free_instance_block(1)
-    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    busy.bind(("127.0.0.1", instance_ports(instance)[2]))  # the vehicle's own GCS port
+def test_an_evaluation_flies_while_the_px4_ports_of_its_instance_are_taken(tmp_path):
+    instance = 7
+    taken = []
+    for port in (ports.api_peer_port(instance), ports.api_port(instance), ports.gcs_port(instance),
+                 ports.GCS_PEER_PORT):  # a PX4 SITL and a QGroundControl
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:  # already held by another program: just as taken
+            sock.close()
+            continue
+        taken.append(sock)
     try:
         code = main(["--policy", str(POLICY), "--world", "forest", "--flights", "1",
                      "--max-duration", "3", "--instance", str(instance),
                      "--out", str(tmp_path)])
     finally:
-        busy.close()
-    err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert code == 1
-    assert "the vehicle exited with 2 before its first heartbeat" in err  # not a timeout
-    assert f"cannot bind udp 127.0.0.1:{instance_ports(instance)[2]}" in err
-    if os.path.exists("/proc/net/udp"):  # the OS says who holds it: this test's process
-        assert f"pid {os.getpid()})" in err
+        for sock in taken:
+            sock.close()
+    assert code == 0
+    record = json.loads((tmp_path / "flight_00.json").read_text())
+    assert record["result"]["duration_s"] > 0

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from flightstack.cli import main
-from flightstack.processes import free_instance_block
 from groundstation.rollout import Rollout
 
 
@@ -44,9 +43,13 @@ def test_fly_against_the_wall_clock(tmp_path, capsys):
 
 
 def test_a_taken_api_port_is_one_line_naming_it(tmp_path, capsys):
-    instance = free_instance_block(1)
     busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    busy.bind(("127.0.0.1", 14540 + instance))  # as mavsdk_server would
+    for instance in range(100, 250):  # the first instance whose API port we can take
+        try:
+            busy.bind(("127.0.0.1", 14540 + instance))  # as mavsdk_server would
+            break
+        except OSError:
+            continue
     try:
         code = main(["fly", "--instance", str(instance), "--out", str(tmp_path)])
     finally:

@@ -12,11 +12,10 @@ import time
 
 import numpy as np
 
-from flightstack.processes import free_udp_port
 from flightstack.relay import Faults, Relay
 from groundstation.client import VehicleClient
 from groundstation.episode import BuiltinHoldController, StartState, fly_episode
-from tests.vehicle_process import running_vehicle, wait_heartbeat
+from tests.vehicle_process import free_udp_port, running_vehicle, wait_heartbeat
 
 START = StartState((0.0, 0.0, -1.5), 0.0, (0.8, 0.2, 0.0))
 STEPS = 120

@@ -16,8 +16,8 @@ import pytest
 from deploy.link import OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
-from flightstack.processes import free_udp_port
 from groundstation.client import VehicleClient, VehicleError
+from tests.vehicle_process import free_udp_port
 
 LAND = mavlink.MAV_CMD_NAV_LAND
 

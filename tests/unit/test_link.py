@@ -10,7 +10,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from flightstack.core import codec
 from flightstack.core.wire import ONBOARD_ALLOWED
 from flightstack.link import DATAGRAM_BYTES, Link
-from tests.vehicle_process import free_udp_port
 
 
 @pytest.fixture
@@ -19,7 +18,7 @@ def pair():
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", 0))
     client.settimeout(2.0)
-    link = Link("test", ("127.0.0.1", free_udp_port()), client.getsockname(), 7, None)
+    link = Link("test", ("127.0.0.1", 0), client.getsockname(), 7, None)
     yield link, client
     link.close()
     client.close()
@@ -98,7 +97,7 @@ def test_corrupt_datagrams_are_counted_and_do_not_poison_the_next(pair):
 def test_allow_list_withholds_position():
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", 0))
-    link = Link("api", ("127.0.0.1", free_udp_port()), client.getsockname(), 1, None,
+    link = Link("api", ("127.0.0.1", 0), client.getsockname(), 1, None,
                 ONBOARD_ALLOWED)
     try:
         link.send(codec.local_position_ned(0.0, [1, 2, 3], [0, 0, 0]))

@@ -14,7 +14,6 @@ from flightstack.core.observation import (
     observation_from_messages,
 )
 from flightstack.server import SitlConfig, SitlServer
-from tests.vehicle_process import free_udp_port
 
 
 def _wire(msg):
@@ -25,9 +24,8 @@ def _wire(msg):
 
 @pytest.mark.parametrize("yaw_deg", [0.0, 40.0, -70.0])
 def test_frame_and_messages_give_the_same_observation(yaw_deg):
-    ports = [free_udp_port() for _ in range(4)]
-    cfg = SitlConfig(log_dir=None, gcs_local_port=ports[0], gcs_remote_port=ports[1],
-                     api_local_port=ports[2], api_remote_port=ports[3], seed=3)
+    cfg = SitlConfig(log_dir=None, gcs_local_port=0, gcs_remote_port=0, api_local_port=0,
+                     api_remote_port=0, seed=3)  # ports the OS picks; nothing sent
     with SitlServer(cfg) as server:
         assert server.reset_episode([3.2, 0.4, -1.5], math.radians(yaw_deg), [1.0, 0.2, 0.0]) == ""
         server.autopilot.armed = True

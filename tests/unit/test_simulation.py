@@ -16,7 +16,6 @@ from flightstack.core.world import make_world
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.simulation import Simulation, reset_refusal
 from groundstation.episode import StartState
-from tests.vehicle_process import free_udp_port
 from training.evaluate import fly_policy
 
 STEPS = 120
@@ -45,10 +44,9 @@ def test_server_and_evaluator_fly_the_same_states(world_name, model_error, seed)
     policy = levelling_policy(nominal.hover_speed_rad_s)
     in_process = fly_policy(policy, world, start, STEPS, true_params, seed=seed, nominal=nominal)
 
-    ports = [free_udp_port() for _ in range(4)]
     config = SitlConfig(world=world_name, seed=seed, model_error=model_error, log_dir=None,
-                        lockstep=True, gcs_local_port=ports[0], gcs_remote_port=ports[1],
-                        api_local_port=ports[2], api_remote_port=ports[3])
+                        lockstep=True, gcs_local_port=0, gcs_remote_port=0, api_local_port=0,
+                        api_remote_port=0)  # ports the OS picks; nothing sent
     states = []
     with SitlServer(config, world) as server:
         assert server.reset_episode(start.p_ned_m, start.yaw_rad, start.v_ned_m_s) == ""

@@ -33,11 +33,11 @@ def test_the_grid_is_the_papers_24_cells_in_its_order():
 
 def test_a_cell_trains_its_tasks_config_with_its_error_variant_and_seed():
     cell = Cell("hallway", "rotor-bias", "offline", 2)
-    config = cell_config(cell, SETTINGS, 40)
+    config = cell_config(cell, SETTINGS)
     assert (config.task, config.model_error, config.variant, config.seed) == \
            ("hallway", "rotor-bias", "offline", 2)
-    assert config.first_instance == 40 and config.steps == HALLWAY.steps
-    smoke = cell_config(cell, replace(SETTINGS, smoke=True), 40)
+    assert config.steps == HALLWAY.steps
+    smoke = cell_config(cell, replace(SETTINGS, smoke=True))
     assert {k: getattr(smoke, k) for k in SMOKE} == SMOKE
     # Where the vehicles run does not change a cell; what it trains or flies does.
     assert cell_key(cell, SETTINGS) == cell_key(cell, replace(SETTINGS, workers=3, jobs=2))

@@ -28,18 +28,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
-from flightstack.processes import free_instance_block
 from training.table.cell import TableSettings, finished, run_cell
 from training.table.grid import Cell
 
 BACKENDS = ("local", "ray")
 
 Say = Callable[[str], None]
-
-
-def instances_per_cell(settings: TableSettings, cpus: int) -> int:
-    """PX4 instances a cell's vehicles need at once: its training workers or its flights."""
-    return max(settings.workers or cpus, settings.jobs)
 
 
 class Tally:
@@ -85,19 +79,18 @@ def describe(result: dict | None, recorded: bool) -> str:
                f"{wall['test_flights']:.0f}"))
 
 
-def run_local(cells: list[Cell], settings: TableSettings, out: Path, say: Say,
-              cpus: int) -> dict[Cell, dict]:
+def run_local(cells: list[Cell], settings: TableSettings, out: Path,
+              say: Say) -> dict[Cell, dict]:
     """Every cell in turn on this machine; a cell that fails is reported and left undone."""
     tally = Tally(cells, say)
     results = {}
-    instance = free_instance_block(instances_per_cell(settings, cpus))
     for cell in cells:
         folder = out / "cells" / cell.name
         done = finished(cell, settings, folder)
         if done is None:
             tally.start(cell)
             try:
-                done = run_cell(cell, settings, folder, instance)
+                done = run_cell(cell, settings, folder)
             except (ConfigError, RuntimeError, OSError, subprocess.SubprocessError) as exc:
                 done = {"error": f"{type(exc).__name__}: {exc}"}
             tally.finish(cell, done)
@@ -134,14 +127,13 @@ def unpack(blob: bytes, folder: Path) -> None:
             tar.extractall(folder, filter="data")
 
 
-def ray_cell(cell: Cell, settings: TableSettings, blob: bytes, cpus: int) -> bytes:
+def ray_cell(cell: Cell, settings: TableSettings, blob: bytes) -> bytes:
     """A Ray task: the cell run in a temporary folder of its node, returned packed."""
     scratch = Path(tempfile.mkdtemp(prefix=f"mpcgps-{cell.name}-"))
     try:
         folder = scratch / cell.name
         unpack(blob, folder)
-        instance = free_instance_block(instances_per_cell(settings, cpus))
-        run_cell(cell, settings, folder, instance)
+        run_cell(cell, settings, folder)
         return pack(folder)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -168,7 +160,7 @@ def run_ray(cells: list[Cell], settings: TableSettings, out: Path, say: Say, cpu
                 results[cell] = done
                 tally.finish(cell, done, recorded=True)
                 continue
-            pending[task.remote(cell, settings, pack(folder), cpus)] = cell
+            pending[task.remote(cell, settings, pack(folder))] = cell
             tally.start(cell)
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -192,4 +184,4 @@ def run_cells(backend: str, cells: list[Cell], settings: TableSettings, out: Pat
     say = say or (lambda line: print(line, file=sys.stderr, flush=True))
     if backend == "ray":
         return run_ray(cells, settings, out, say, cpus, address)
-    return run_local(cells, settings, out, say, cpus)
+    return run_local(cells, settings, out, say)

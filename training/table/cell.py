@@ -63,31 +63,31 @@ class TableSettings:
     """Source commit, recorded in cell.json."""
 
 
-def cell_config(cell: Cell, settings: TableSettings, instance: int) -> TrainConfig:
-    """The training config of a cell, its vehicles on instances from ``instance``."""
+def cell_config(cell: Cell, settings: TableSettings) -> TrainConfig:
+    """The training config of a cell (its vehicles on ports the OS picks: any number of cells
+    may run at once on one machine)."""
     base = settings.configs[cell.task]
     if base.task != cell.task:
         raise ConfigError(f"the {cell.task} cells' config is of task {base.task!r}")
     config = replace(base, model_error=cell.model_error, variant=cell.variant, seed=cell.seed,
-                     first_instance=instance, workers=settings.workers)
+                     workers=settings.workers)
     if settings.smoke:
         config = replace(config, **SMOKE, policy=replace(config.policy, batches=SMOKE_BATCHES))
     return config
 
 
-def evaluation_config(cell: Cell, settings: TableSettings, folder: Path,
-                      instance: int) -> EvaluationConfig:
+def evaluation_config(cell: Cell, settings: TableSettings, folder: Path) -> EvaluationConfig:
     """The test flights of a cell's policy."""
     return EvaluationConfig(folder / "run" / "policy.onnx", TEST_WORLD[cell.task],
                             settings.flights, settings.max_duration_s, cell.model_error,
                             settings.sensor_noise, settings.test_seed, folder / "evaluation",
-                            instance, jobs=settings.jobs, resume=True)
+                            jobs=settings.jobs, resume=True)
 
 
 def cell_key(cell: Cell, settings: TableSettings) -> dict:
     """What a cell's figures depend on: its training config (wherever its vehicles ran) and
     the test flights' settings. A cell.json of another key is recomputed."""
-    config = cell_config(cell, settings, 0)
+    config = cell_config(cell, settings)
     return {"config": to_toml(replace(config, workers=0)), "flights": settings.flights,
             "max_duration_s": settings.max_duration_s, "sensor_noise": settings.sensor_noise,
             "test_seed": settings.test_seed}
@@ -130,7 +130,7 @@ def training_phases(metrics: list[dict]) -> dict[str, float]:
 
 def commands(cell: Cell, settings: TableSettings) -> list[str]:
     """The mpcgps commands that redo this cell by hand, from the table's folder."""
-    e = evaluation_config(cell, settings, Path("cells") / cell.name, 0)
+    e = evaluation_config(cell, settings, Path("cells") / cell.name)
     return [f"mpcgps train --resume {Path('cells') / cell.name / 'run'}",
             f"mpcgps evaluate --policy {e.policy} --world {e.world} --flights {e.flights} "
             f"--max-duration {e.max_duration_s:g} --model-error {e.model_error} "
@@ -138,15 +138,14 @@ def commands(cell: Cell, settings: TableSettings) -> list[str]:
             f"--resume"]
 
 
-def run_cell(cell: Cell, settings: TableSettings, folder: Path, instance: int) -> dict:
+def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
     """The cell's figures: read back if done, else trained, exported, flown and written to
-    cell.json. Vehicles use instances instance .. instance + max(workers, jobs) - 1;
-    what training and evaluation print goes to cell.log."""
+    cell.json; what training and evaluation print goes to cell.log."""
     done = finished(cell, settings, folder)
     if done is not None:
         return done
-    config = cell_config(cell, settings, instance)
-    evaluation = evaluation_config(cell, settings, folder, instance)
+    config = cell_config(cell, settings)
+    evaluation = evaluation_config(cell, settings, folder)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "cell.log", "a", buffering=1) as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):

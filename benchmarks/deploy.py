@@ -42,9 +42,9 @@ import numpy as np
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
 from flightstack.core import codec
+from flightstack.core.command import command
 from flightstack.core.errors import ConfigError
 from flightstack.launch import launch_vehicle
-from flightstack.operator import command
 from flightstack.processes import stop_process
 
 if TYPE_CHECKING:

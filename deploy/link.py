@@ -43,6 +43,7 @@ from operator import itemgetter
 
 from flightstack.core import codec, ports, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
+from flightstack.core.command import until_acked
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
@@ -596,21 +597,12 @@ class OnboardLink:
         """
         self.settle()
         self._acks.pop(cmd, None)
-        deadline = time.monotonic() + timeout_s
-        attempt, resend_at = 0, 0.0
-        while True:
-            result = self._acks.get(cmd)
-            if result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
-                return result
-            now = time.monotonic()
-            if now >= deadline:
-                return None
-            if now >= resend_at:
-                self._send(wire.pack(codec.command_long(self.system_id, cmd, params, attempt),
-                                     self._mav, self.signer))
-                attempt += 1
-                resend_at = now + codec.COMMAND_RESEND_S
-            self._receive_one(min(deadline, resend_at) - now)
+        return until_acked(
+            lambda attempt: self._send(wire.pack(codec.command_long(self.system_id, cmd, params,
+                                                                    attempt),
+                                                 self._mav, self.signer)),
+            lambda: self._acks.get(cmd),
+            lambda until: self._receive_one(until - time.monotonic()), timeout_s)
 
     def _send(self, buf: bytes) -> None:
         """Send one frame to the vehicle (a send error is left to the loss check)."""

@@ -36,6 +36,7 @@ import numpy as np
 
 from flightstack.core import codec, ports, wire
 from flightstack.core.codec import mavlink
+from flightstack.core.command import until_acked
 from flightstack.core.observation import observation_from_messages
 from flightstack.core.signing import Signer, Verifier
 
@@ -506,16 +507,14 @@ class VehicleClient:
             raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
         self._acks.pop(cmd, None)
         deadline = time.monotonic() + timeout_s
-        attempt, resend_at = 0, 0.0
-        while True:
-            result = self._acks.get(cmd)
-            if result is not None and result != mavlink.MAV_RESULT_IN_PROGRESS:
-                return result
-            if time.monotonic() >= resend_at:
-                self._send(codec.command_long(self.system_id, cmd, params, attempt))
-                attempt += 1
-                resend_at = time.monotonic() + codec.COMMAND_RESEND_S
-            self._receive_until(deadline, f"COMMAND_ACK of command {cmd}", wake_at=resend_at)
+        what = f"COMMAND_ACK of command {cmd}"
+        result = until_acked(
+            lambda attempt: self._send(codec.command_long(self.system_id, cmd, params, attempt)),
+            lambda: self._acks.get(cmd),
+            lambda until: self._receive_until(deadline, what, wake_at=until), timeout_s)
+        if result is None:
+            raise VehicleTimeout(f"no {what} within {timeout_s:g} s")
+        return result
 
     def set_parameter(self, name: str, value: float, integer: bool,
                       timeout_s: float = COMMAND_TIMEOUT_S) -> None:

@@ -21,12 +21,13 @@ from flightstack.core.params import iris_plus
 from flightstack.core.world import make_world
 from flightstack.vehicle import Vehicle
 from groundstation.conditions import conditions
-from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
 from groundstation.flycli import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController, RecedingHorizon, TrackingWindows
+from groundstation.tracking import TrackingCost
 from groundstation.warmstart import stabilized_hover_controls
 
 SECTION = "ground station (in process)"

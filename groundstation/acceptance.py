@@ -25,13 +25,14 @@ from flightstack.core.geometry import signed_distance
 from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
 from flightstack.core.world import make_world
 from groundstation.conditions import CONDITION_WORLDS, conditions
-from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
 from groundstation.flycli import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController
 from groundstation.rollout import RolloutMeta
+from groundstation.tracking import TrackingCost
 from groundstation.warmstart import stabilized_hover_controls
 
 log = logging.getLogger(__name__)

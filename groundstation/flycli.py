@@ -29,11 +29,12 @@ from flightstack.core.world import world_by_name_or_file
 from flightstack.launch import launch_vehicle
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.conditions import CONDITION_WORLDS, condition
-from groundstation.cost import TaskCost, TaskTargets, TrackingCost
+from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
 from groundstation.model import Model
 from groundstation.mpc import DEFAULT_HORIZON, DEFAULT_ITERATIONS, MpcController
 from groundstation.rollout import RolloutMeta
+from groundstation.tracking import TrackingCost
 
 log = logging.getLogger(__name__)
 CONNECT_TIMEOUT_S = 60.0

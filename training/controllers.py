@@ -16,11 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.cost import CostSum, TaskTargets, TrackingCost
+from groundstation.cost import TaskTargets
 from groundstation.episode import LinearGaussian, StartState
+from groundstation.expansion import CostSum
 from groundstation.ilqg import Solution
 from groundstation.model import Model
 from groundstation.mpc import RecedingHorizon, TrackingWindows, start_state_vector
+from groundstation.tracking import TrackingCost
 from training.config import MpcSettings
 from training.surrogate import PolicyTerm
 

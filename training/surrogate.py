@@ -5,7 +5,7 @@ on the 12-D state features y(x) = (p, v, log q, ω) (``policy_features``): the a
 as the rotation vector of q, so the features are global (one GMM over every condition,
 docs/algorithm.md §3.1) and smooth for the near-level attitudes flown here.
 
-The term is a cost term of ``groundstation.cost`` (value + QuadraticExpansion), so the
+The term is a cost term of ``groundstation.expansion`` (value + QuadraticExpansion), so the
 offline iLQG adds it to the task cost ℓ (eq. (3)) and the MPC adds it to the tracking cost or
 to ℓ (eq. (5), variants mpc-surrogate and mpc-true-cost) with ``CostSum``, unchanged code.
 With r = u − K̄ y − k̄, P = S̄⁻¹ and J = ∂y/∂δx = diag(I₆, J_r⁻¹(log q), I₃):
@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from flightstack.core.quaternion import rotvec_right_jacobian_inverse_into
-from groundstation.cost import QuadraticExpansion
+from groundstation.expansion import QuadraticExpansion
 
 FEATURE_SIZE = 12
 """Length of the state features y(x)."""

@@ -1,4 +1,5 @@
-"""Cost terms against finite differences in the error state (groundstation/cost.py).
+"""Cost terms against finite differences in the error state (groundstation/expansion.py,
+cost.py, tracking.py).
 
 Perturbations follow the derivative contract: x ⊕ δ = (p + δp, v + δv, q ⊗ exp(δθ), ω + δω).
 Hessians are checked by central second differences of the value along x ⊕ δ, i.e. as the
@@ -18,16 +19,10 @@ from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler, quat_retract
 from flightstack.core.world import Start, Task, World, make_world
-from groundstation.cost import (
-    VARIANCE_FLOOR,
-    CostSum,
-    CostWeights,
-    QuadraticExpansion,
-    TaskCost,
-    TaskTargets,
-    TrackingCost,
-)
+from groundstation.cost import CostWeights, TaskCost, TaskTargets
+from groundstation.expansion import CostSum, QuadraticExpansion
 from groundstation.model import state_difference, state_retract
+from groundstation.tracking import VARIANCE_FLOOR, TrackingCost
 
 PARAMS = iris_plus()
 U_HOVER = math.sqrt(PARAMS.mass_kg * PARAMS.gravity_m_s2 / (4.0 * PARAMS.thrust_coefficient))

@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.cost import CostSum, TrackingCost
+from groundstation.expansion import CostSum
+from groundstation.tracking import TrackingCost
 from tests.unit.test_cost import (
     fd_control_gradient,
     fd_state_gradient,

@@ -23,7 +23,7 @@ from flightstack.core.layout import OBSERVATIONS
 from flightstack.core.params import MODEL_ERRORS
 from groundstation.conditions import CONDITION_WORLDS, conditions
 from groundstation.cost import CostWeights
-from training.linearization import PriorSettings
+from training.policyprior import PriorSettings
 
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
 """The paper's Table 1 variants (docs/algorithm.md §9g)."""

@@ -43,7 +43,8 @@ from training.config import TrainConfig
 from training.controllers import ConditionPlan, with_policy
 from training.duals import Duals, kl_controller_to_policy, update_duals
 from training.evaluate import PolicyFlight, fly_batch
-from training.linearization import PolicyLinearization, PolicyPrior
+from training.linearization import PolicyLinearization
+from training.policyprior import PolicyPrior
 from training.progress import Progress
 from training.runfolder import (
     RunFolder,

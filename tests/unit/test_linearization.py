@@ -1,4 +1,5 @@
-"""The linearized policy π̂ and its GMM prior (training/linearization.py, docs/algorithm.md §3).
+"""The linearized policy π̂ and its GMM prior (training/gmm.py, linearization.py, policyprior.py;
+docs/algorithm.md §3).
 
 Synthetic linear-Gaussian policies with known K, k, S stand in for the trained network:
 y ~ N(m_t, C) with 12 features, u = K y + k + noise with 4 rotor speeds near 600 rad/s.
@@ -11,14 +12,9 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from flightstack.core.errors import ConfigError
-from training.linearization import (
-    GaussianMixture,
-    PolicyLinearization,
-    PolicyPrior,
-    PriorSettings,
-    cluster_count,
-    fit_linearization,
-)
+from training.gmm import GaussianMixture
+from training.linearization import PolicyLinearization, fit_linearization
+from training.policyprior import PolicyPrior, PriorSettings, cluster_count
 
 DX, DU = 12, 4
 """Feature and action sizes of the project's π̂ (error state, rotor speeds)."""

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from flightstack.files import atomic_write
+from flightstack.core.files import atomic_write
 from flightstack.processes import die_with_parent, stop_process
 
 PORT_NAMES = ("gcs_local", "gcs_remote", "api_local", "api_remote")

@@ -19,8 +19,8 @@ from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
+from flightstack.core.files import atomic_write
 from flightstack.core.world import World
-from flightstack.files import atomic_write
 
 MARGIN_M = 2.0
 """Space shown around the flight paths in a top-down view."""

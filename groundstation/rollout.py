@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core.files import atomic_write
 from flightstack.core.layout import CONTROL, STATE
 from flightstack.core.layout import OBSERVATION_WITH_RANGE as RECORDED
-from flightstack.files import atomic_write
 
 FORMAT = "mpcgps-rollout/1"
 """Stored under the key ``format``; a file with another value is refused."""

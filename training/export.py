@@ -23,6 +23,7 @@ import onnxruntime
 import torch
 from onnx import numpy_helper
 
+from flightstack.core.files import atomic_write
 from flightstack.core.policyfile import (
     INPUT_NAME,
     MIN_OPSET,
@@ -31,7 +32,6 @@ from flightstack.core.policyfile import (
     policy_metadata,
     without_subnormals,
 )
-from flightstack.files import atomic_write
 from training.policy import PolicyNetwork, predict
 
 log = logging.getLogger(__name__)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from flightstack.files import atomic_write
+from flightstack.core.files import atomic_write
 from training.config import TrainConfig, load_config, to_toml
 
 CHECKPOINT_FORMAT = "mpcgps-checkpoint/1"

@@ -42,6 +42,7 @@ from typing import NoReturn
 import numpy as np
 
 from flightstack.core.errors import WorldError
+from flightstack.core.files import atomic_write
 from flightstack.core.forest import tile_trees, tiles_touching
 from flightstack.core.geometry import signed_distance
 
@@ -518,12 +519,9 @@ def load_world(path: str | os.PathLike) -> World:
 
 
 def save_world(world: World, path: str | os.PathLike) -> Path:
-    """Write the world file atomically (a temporary file renamed into place); return the path."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(world_to_dict(world), indent=2) + "\n", encoding="utf-8")
-    os.replace(temporary, path)
-    return path
+    """Write the world file whole or not at all (``atomic_write``); return the path."""
+    text = json.dumps(world_to_dict(world), indent=2) + "\n"
+    return atomic_write(Path(path), lambda f: f.write(text.encode("utf-8")))
 
 
 def _straight_task() -> Task:

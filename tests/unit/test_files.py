@@ -5,7 +5,7 @@ import stat
 
 import pytest
 
-from flightstack.files import FILE_MODE, atomic_write
+from flightstack.core.files import FILE_MODE, atomic_write
 
 
 def test_a_written_file_has_the_mode_open_would_give_it(tmp_path):

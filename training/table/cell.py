@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
-from flightstack.files import atomic_write
+from flightstack.core.files import atomic_write
 from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
 from training.config import TrainConfig, to_toml

@@ -1,8 +1,8 @@
 """``mpcgps bench [PART ...] [OPTIONS]``: ``python -m benchmarks`` with the parts named first.
 
 ``mpcgps bench deploy --quick`` is ``python -m benchmarks --only deploy --quick``; ``mpcgps bench``
-alone runs the default parts (benchmarks.runner.DEFAULT_PARTS: all but training). The options
-are the runner's.
+alone runs the default parts (benchmarks.runner.DEFAULT_PARTS: all but training and
+coldstart). The options are the runner's.
 """
 
 from __future__ import annotations

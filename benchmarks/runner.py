@@ -21,7 +21,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from benchmarks import closed_loop, deploy, inprocess, mpc, training
+from benchmarks import closed_loop, coldstart, deploy, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.stats import Row, format_table, ratio_row
 
@@ -29,10 +29,10 @@ log = logging.getLogger(__name__)
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 """Default folder of the JSON results (gitignored)."""
-PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training")
+PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart")
 DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
 """What runs without --only: the paper-size training run (about 3 minutes, needs the train
-extra) runs on request."""
+extra) and the first-run compile (a few minutes) run on request."""
 
 
 @dataclass(frozen=True)
@@ -193,6 +193,9 @@ def run(config: BenchConfig) -> dict:
     if "training" in config.parts:
         log.info("training benchmark (one mpcgps train run, by phase) ...")
         rows += training.run(config.training)
+    if "coldstart" in config.parts:
+        log.info("first-run benchmark (the kernels compiled from an empty cache) ...")
+        rows += coldstart.run(coldstart.ColdStartConfig())
     rows += ratio_rows(rows)
     wall_s = time.monotonic() - t0
     table = format_table(rows)

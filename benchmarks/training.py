@@ -9,7 +9,6 @@ plus the training crashes. One run, so each row has one sample.
 
 from __future__ import annotations
 
-import dataclasses
 import tempfile
 import time
 from dataclasses import dataclass
@@ -32,8 +31,6 @@ class TrainingBenchConfig:
     """The training config (the paper's cylinder run)."""
     workers: int = 0
     """Vehicle instances; 0 = the core count."""
-    first_instance: int = 120
-    """PX4 instance of the first vehicle (away from a user's SITL at 0)."""
 
 
 def run(config: TrainingBenchConfig) -> list[Row]:
@@ -43,7 +40,6 @@ def run(config: TrainingBenchConfig) -> list[Row]:
     from training.runfolder import RunFolder
 
     train_config = load_config(config.config)
-    train_config = dataclasses.replace(train_config, first_instance=config.first_instance)
     with tempfile.TemporaryDirectory(prefix="mpcgps-bench-train-") as tmp:
         run_folder = RunFolder.create(train_config, Path(tmp))
         trainer = Trainer(train_config, run_folder, config.workers or None)

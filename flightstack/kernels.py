@@ -1,55 +1,169 @@
-"""The vehicle's compiled kernels, made ready before vehicle processes start.
+"""The compiled kernels, made ready before vehicle processes and rollout workers start.
 
-The physics, contact, ray casting and sensor kernels are numba functions cached on disk
-beside their sources. On a machine's first run each vehicle process would compile them —
+The physics, contact, ray casting, sensor and model kernels are numba functions cached on
+disk beside their sources. On a machine's first run each vehicle process would compile them —
 minutes of silence, every process at once, past a launcher's heartbeat timeout; from the
-cache a process loads them in about a second. ``prepare`` compiles them (or loads them) once
-in the launcher, saying on stderr what it compiles and how far along it is.
+cache a process loads them in about a second. ``prepare`` makes them ready once, in the
+launcher, saying on stderr what it compiles and how far along it is. Kernels not yet in the
+cache are compiled in parallel, a group of stages per child process (``python -m
+flightstack.kernels STAGE...``), as many children as cores; the launcher then loads them all
+from the cache.
 """
 
 from __future__ import annotations
 
+import importlib
+import os
+import subprocess
 import sys
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-
-from flightstack.core.dynamics import model_step, model_step_jacobians
-from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world
-from flightstack.sensors import NoiseStd, Sensors
-from flightstack.vehicle import Vehicle
 
 PREPARE_HOME_ALT_M = 488.0
 """Home altitude of the throwaway flight (any value compiles the same kernels)."""
 
 
-def prepare() -> float:
-    """Compile (or load) every kernel a vehicle process calls each step — the physics and
-    contacts, the sensors' ray casting — and the MPC model's step and Jacobians, in that
-    order, each announced on stderr with how far along the list it is and how long it took;
-    the seconds in all."""
-    t0 = time.monotonic()
-    print("preparing the compiled kernels (a machine's first run compiles them, a few "
-          "minutes in all; later runs load them from the cache)", file=sys.stderr, flush=True)
+@dataclass(frozen=True)
+class Stage:
+    """One group of kernels made ready together."""
+
+    what: str
+    """What it is, as announced."""
+    run: str
+    """``module:function`` of a function without arguments that calls the kernels once."""
+    probe: str
+    """``module:name`` of one of its kernels: its on-disk cache index says whether the group
+    has been compiled on this machine."""
+    cold_s: float
+    """A first compile's seconds on the project's 2-core VM: balances the child processes."""
+
+
+def physics() -> None:
+    """A vehicle step: the RK4 integration and the contact checks."""
+    vehicle, target, _, _ = _hover()
+    vehicle.step(target, False)
+
+
+def sensors() -> None:
+    """A sensor sample: the laser fan's ray casting, IMU, attitude, velocity, mocap."""
+    from flightstack.sensors import NoiseStd, Sensors
+
+    vehicle, target, world, _ = _hover()
+    Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M).sample(
+        0.05, vehicle.s, target, vehicle.packed, world, True)
+
+
+def model() -> None:
+    """The MPC model's step."""
+    from flightstack.core.dynamics import model_step
+
+    vehicle, target, _, _ = _hover()
+    model_step(vehicle.x, target, vehicle.packed)
+
+
+def jacobians() -> None:
+    """The MPC model's step with its Jacobians."""
+    from flightstack.core.dynamics import model_step_jacobians
+
+    vehicle, target, _, _ = _hover()
+    model_step_jacobians(vehicle.x, target, vehicle.packed)
+
+
+def _hover():
+    """(vehicle, its hover rotor targets, the cylinder world, params) of a throwaway flight."""
+    from flightstack.core.params import iris_plus
+    from flightstack.core.world import make_world
+    from flightstack.vehicle import Vehicle
+
     params = iris_plus()
     world = make_world("cylinder")
     vehicle = Vehicle(params, world)
-    sensors = Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M)
     vehicle.reset((0.0, 0.0, -1.5), 0.0)
     vehicle.release()
     target = vehicle.targets(np.full(4, params.hover_speed_rad_s), params.min_speed_rad_s)
-    x = vehicle.x
-    stages = (
-        ("vehicle physics and contacts", lambda: vehicle.step(target, False)),
-        ("sensors and ray casting", lambda: sensors.sample(0.05, vehicle.s, target,
-                                                            vehicle.packed, world, True)),
-        ("the MPC model's step", lambda: model_step(x, target, vehicle.packed)),
-        ("the MPC model's Jacobians", lambda: model_step_jacobians(x, target, vehicle.packed)),
-    )
-    for k, (what, run) in enumerate(stages, 1):
+    return vehicle, target, world, params
+
+
+VEHICLE_STAGES = (
+    Stage("vehicle physics and contacts", "flightstack.kernels:physics",
+          "flightstack.vehicle:advance", 10.0),
+    Stage("sensors and ray casting", "flightstack.kernels:sensors", "flightstack.sensors:_sense",
+          8.0),
+    Stage("the MPC model's step", "flightstack.kernels:model",
+          "flightstack.core.dynamics:integrate", 8.0),
+    Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",
+          "flightstack.core.dynamics:_model_step_jacobians", 12.0),
+)
+"""What every vehicle process calls each step, and the model its controllers plan with."""
+
+
+def _resolve(ref: str):
+    """The object named by ``module:name``."""
+    module, _, name = ref.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def compiled(stage: Stage) -> bool:
+    """The stage's probe kernel has a cache index on disk (numba's internals; if they change,
+    the stage is taken as compiled and made ready in process, as before)."""
+    try:
+        return Path(_resolve(stage.probe)._cache._cache_file._index_path).exists()
+    except AttributeError:
+        return True
+
+
+def groups(stages: Sequence[Stage], jobs: int) -> list[list[Stage]]:
+    """Stages split into at most ``jobs`` groups of similar compile time (longest first, each
+    to the group with the least so far)."""
+    out: list[list[Stage]] = [[] for _ in range(max(1, min(jobs, len(stages))))]
+    for stage in sorted(stages, key=lambda s: -s.cold_s):
+        min(out, key=lambda g: sum(s.cold_s for s in g)).append(stage)
+    return [g for g in out if g]
+
+
+def prepare(stages: Sequence[Stage] = VEHICLE_STAGES, jobs: int | None = None) -> float:
+    """Make every stage's kernels ready, in order, each announced on stderr with how far along
+    the list it is and how long it took; those not yet compiled on this machine are first
+    compiled in ``jobs`` child processes at once (default: the core count). The seconds in all.
+    """
+    t0 = time.monotonic()
+    say("preparing the compiled kernels (a machine's first run compiles them, a minute or "
+        "two; later runs load them from the cache)")
+    cold = [s for s in stages if not compiled(s)]
+    jobs = jobs or os.cpu_count() or 1
+    if len(cold) > 1 and jobs > 1:
+        parts = groups(cold, jobs)
+        say(f"  compiling {len(cold)} of {len(stages)} kernel groups in {len(parts)} processes "
+            f"at once")
+        children = [subprocess.Popen([sys.executable, "-m", "flightstack.kernels",
+                                      *(s.run for s in part)]) for part in parts]
+        failed = [child.args for child in children if child.wait() != 0]
+        if failed:  # made ready in process below, where a failure raises with its traceback
+            say(f"  a compiling process failed ({len(failed)} of {len(children)}); "
+                f"compiling in this process")
+    for k, stage in enumerate(stages, 1):
         started = time.monotonic()
-        run()
-        print(f"  kernels {k}/{len(stages)}: {what} ready in "
-              f"{time.monotonic() - started:.1f} s", file=sys.stderr, flush=True)
+        _resolve(stage.run)()
+        say(f"  kernels {k}/{len(stages)}: {stage.what} ready in "
+            f"{time.monotonic() - started:.1f} s")
     return time.monotonic() - t0
+
+
+def say(line: str) -> None:
+    """A progress line on stderr, at once."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def main(refs: list[str]) -> int:
+    """A compiling child: run each ``module:function`` stage given."""
+    for ref in refs:
+        _resolve(ref)()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -42,6 +42,7 @@ from flightstack.processes import die_with_parent
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.cost import TaskCost
 from groundstation.episode import StartState, fly_episode
+from groundstation.kernels import GROUND_STATION_STAGES
 from groundstation.model import Model
 from groundstation.rollout import RolloutMeta
 from training.config import TrainConfig
@@ -284,7 +285,8 @@ class WorkerPool:
         """Retired workers' instances and why they were retired."""
 
     def __enter__(self) -> WorkerPool:
-        log.info("vehicle kernels ready in %.1f s", kernels.prepare())
+        seconds = kernels.prepare(kernels.VEHICLE_STAGES + GROUND_STATION_STAGES)
+        log.info("vehicle and ground-station kernels ready in %.1f s", seconds)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for instance in self.instances:
             self._spawn(instance)

@@ -31,7 +31,8 @@ from flightstack.core.dynamics import (
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.modes import MAIN_OFFBOARD
 from flightstack.core.params import QuadrotorParams, iris_plus
-from flightstack.core.world import World, make_world
+from flightstack.core.world import World
+from flightstack.core.worlds import make_world
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.vehicle import Vehicle

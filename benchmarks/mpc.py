@@ -18,7 +18,7 @@ import numpy as np
 
 from benchmarks.stats import Row, percentile
 from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from flightstack.vehicle import Vehicle
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets

@@ -76,7 +76,7 @@ def jacobians() -> None:
 def _hover():
     """(vehicle, its hover rotor targets, the cylinder world, params) of a throwaway flight."""
     from flightstack.core.params import iris_plus
-    from flightstack.core.world import make_world
+    from flightstack.core.worlds import make_world
     from flightstack.vehicle import Vehicle
 
     params = iris_plus()

@@ -31,7 +31,8 @@ from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import model_error_pair
-from flightstack.core.world import World, world_by_name_or_file
+from flightstack.core.world import World
+from flightstack.core.worlds import world_by_name_or_file
 from flightstack.launch import write_ports_file
 from flightstack.link import Link
 from flightstack.manual import Sticks

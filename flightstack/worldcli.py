@@ -1,7 +1,7 @@
 """``mpcgps world NAME|FILE --seed S --out F.json``: write a built-in or checked world file.
 
 The forest is written in its generator form (``"generator": {"name": "forest", "seed": S}``),
-every other world with its obstacles listed; see flightstack/core/world.py for the format.
+every other world with its obstacles listed; see flightstack/core/worldfile.py for the format.
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 from flightstack.core.errors import WorldError
-from flightstack.core.world import WORLD_NAMES, save_world, world_by_name_or_file
+from flightstack.core.worldfile import save_world
+from flightstack.core.worlds import WORLD_NAMES, world_by_name_or_file
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -23,7 +23,7 @@ import numpy as np
 
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.conditions import CONDITION_WORLDS, conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode

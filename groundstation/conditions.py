@@ -41,7 +41,8 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler
-from flightstack.core.world import World, make_world
+from flightstack.core.world import World
+from flightstack.core.worlds import make_world
 
 CONDITION_WORLDS = ("cylinder", "hallway")
 """Worlds with training conditions."""

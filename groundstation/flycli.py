@@ -25,7 +25,7 @@ from flightstack.core import ports, signing
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS, nominal_model
-from flightstack.core.world import world_by_name_or_file
+from flightstack.core.worlds import world_by_name_or_file
 from flightstack.launch import launch_vehicle
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.conditions import CONDITION_WORLDS, condition

@@ -14,7 +14,7 @@ STEPS = 10
 def offline() -> None:
     """The hover warm start and one offline iLQG solve on the task cost."""
     from flightstack.core.params import iris_plus
-    from flightstack.core.world import make_world
+    from flightstack.core.worlds import make_world
     from groundstation.conditions import conditions
     from groundstation.cost import TaskCost, TaskTargets
     from groundstation.ilqg import ILQG
@@ -32,7 +32,7 @@ def offline() -> None:
 def mpc() -> None:
     """The tracking-cost MPC's start: its offline plan and the propagated marginals."""
     from flightstack.core.params import iris_plus
-    from flightstack.core.world import make_world
+    from flightstack.core.worlds import make_world
     from groundstation.conditions import conditions
     from groundstation.cost import TaskCost, TaskTargets
     from groundstation.episode import StartState

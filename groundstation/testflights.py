@@ -59,7 +59,8 @@ from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
 from flightstack.core.help import HelpFormatter, description  # noqa: E402
 from flightstack.core.params import MODEL_ERRORS  # noqa: E402
-from flightstack.core.world import World, world_by_name_or_file  # noqa: E402
+from flightstack.core.world import World
+from flightstack.core.worlds import world_by_name_or_file  # noqa: E402
 from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
 from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402

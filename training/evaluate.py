@@ -47,7 +47,8 @@ from flightstack.core.layout import (
 )
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import QuadrotorParams, model_error_pair
-from flightstack.core.world import World, make_world
+from flightstack.core.world import World
+from flightstack.core.worlds import make_world
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
 from groundstation.conditions import conditions

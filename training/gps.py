@@ -30,7 +30,7 @@ from flightstack.core import codec
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATION, OBSERVATIONS, STATE
 from flightstack.core.params import model_error_pair
-from flightstack.core.world import save_world
+from flightstack.core.worldfile import save_world
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
 from groundstation.ilqg import ILQG

@@ -35,7 +35,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from flightstack.core.world import World, make_world
+from flightstack.core.world import World
+from flightstack.core.worlds import make_world
 from groundstation.conditions import Condition, check_clearance, conditions
 
 SITE_SPACING_M = 500.0

@@ -36,7 +36,7 @@ import numpy as np
 from flightstack import kernels
 from flightstack.core import signing
 from flightstack.core.params import nominal_model
-from flightstack.core.world import load_world
+from flightstack.core.worldfile import load_world
 from flightstack.launch import LaunchedVehicle, launch_vehicle
 from flightstack.processes import die_with_parent
 from groundstation.client import VehicleClient, VehicleError

@@ -10,7 +10,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.client import VehicleClient
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets

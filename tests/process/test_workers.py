@@ -17,7 +17,8 @@ import time
 import pytest
 
 from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world, save_world
+from flightstack.core.worldfile import save_world
+from flightstack.core.worlds import make_world
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState

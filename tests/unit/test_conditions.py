@@ -11,7 +11,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.conditions import (
     MIN_START_CLEARANCE_M,
     Condition,

@@ -18,7 +18,8 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler, quat_retract
-from flightstack.core.world import Start, Task, World, make_world
+from flightstack.core.world import Start, Task, World
+from flightstack.core.worlds import make_world
 from groundstation.cost import CostWeights, TaskCost, TaskTargets
 from groundstation.expansion import CostSum, QuadraticExpansion
 from groundstation.model import state_difference, state_retract

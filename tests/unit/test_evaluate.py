@@ -12,7 +12,7 @@ from onnx import TensorProto, helper
 
 from flightstack.core.layout import LASER_MAX_RANGE_M, OBSERVATION
 from flightstack.core.params import iris_plus
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from flightstack.plots import plot_progress, plot_top_down
 from flightstack.sensors import NoiseStd
 from groundstation.conditions import conditions

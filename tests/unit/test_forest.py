@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from flightstack.core.forest import MIN_SPACING_M, PoissonDiscForest, tiles_touching
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 
 BODY_HALF_WIDTH_M = 0.235
 """Half the 0.47 m body: a trunk whose surface comes this close to the path is hit."""

@@ -15,7 +15,7 @@ from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from flightstack.manual import StickFlight, Sticks
 from flightstack.offboard import SetpointError, attitude_setpoint, trajectory_setpoint
 from flightstack.vehicle import Vehicle

@@ -6,7 +6,7 @@ import pytest
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_to_euler
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.ilqg import ILQG

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.robustness import GridStart, grid, summarize, table
 
 

@@ -12,7 +12,7 @@ from flightstack.core import codec, modes
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import model_error_pair
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.simulation import Simulation, reset_refusal
 from groundstation.episode import StartState

@@ -7,7 +7,7 @@ import pytest
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.conditions import conditions
 from training.config import config_from_toml
 from training.starts import SITE_SPACING_M, assigned, training_set

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flightstack.core.world import make_world
+from flightstack.core.worlds import make_world
 from groundstation.track import Track, crash_cause
 
 

@@ -12,15 +12,8 @@ import pytest
 from flightstack.core.errors import WorldError
 from flightstack.core.forest import TILE_M
 from flightstack.core.geometry import cast_rays, signed_distance
-from flightstack.core.world import (
-    load_world,
-    make_world,
-    save_world,
-    winding_centreline_ne_m,
-    world_by_name_or_file,
-    world_from_dict,
-    world_to_dict,
-)
+from flightstack.core.worldfile import load_world, save_world, world_from_dict, world_to_dict
+from flightstack.core.worlds import make_world, winding_centreline_ne_m, world_by_name_or_file
 from flightstack.worldcli import main as world_main
 
 NO_CYLINDERS = np.empty((0, 4))

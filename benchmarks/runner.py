@@ -24,6 +24,7 @@ from pathlib import Path
 from benchmarks import closed_loop, coldstart, deploy, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.stats import Row, format_table, ratio_row
+from flightstack.core.help import HelpFormatter, description
 
 log = logging.getLogger(__name__)
 
@@ -241,13 +242,14 @@ def _jsonable(value):
 
 def parser() -> argparse.ArgumentParser:
     """Command-line options."""
-    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks", description=description(__doc__),
+                                formatter_class=HelpFormatter)
     p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
     p.add_argument("--json", type=Path, help="write the result here (default "
                    "benchmarks/results/<name>.json)")
     p.add_argument("--name", help="run name (default bench[-quick]__<utc>)")
     p.add_argument("--only", choices=PARTS, action="append",
-                   help="run only this part (repeatable)")
+                   help=f"run only this part (repeatable; without it: {' '.join(DEFAULT_PARTS)})")
     p.add_argument("--world", default="cylinder", help="the closed loop's vehicle world")
     p.add_argument("--phases", help="closed-loop phases STATE:PARSE[:WAIT],... (default "
                    "disarmed:lazy,armed:lazy,armed:full; e.g. add armed:lazy:spin)")
@@ -255,7 +257,7 @@ def parser() -> argparse.ArgumentParser:
                    help="extra vehicle argument, repeatable (e.g. --vehicle-arg=--spin-us=0)")
     p.add_argument("--profile-vehicle", type=Path, metavar="FILE",
                    help="run the closed loop's vehicle under cProfile (slower; diagnosis)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log each part's progress")
     return p
 
 

@@ -77,12 +77,17 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from deploy.runner import run
+    from flightstack.core.endpoint import PortTaken
     from flightstack.core.policyfile import PolicyFileError
 
     try:
         return run(config_from_args(args))
     except (ConfigError, PolicyFileError) as exc:
         print(f"mpcgps deploy: {exc}", file=sys.stderr)
+        return 2
+    except PortTaken as exc:
+        print(f"mpcgps deploy: {exc}; --api-port P or --instance I binds another",
+              file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"mpcgps deploy: cannot open the link: {exc}", file=sys.stderr)

@@ -41,12 +41,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from operator import itemgetter
 
-from flightstack.core import codec, ports, wire
+from flightstack.core import codec, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
-from flightstack.core.command import until_acked
+from flightstack.core.endpoint import EndpointStats, VehicleEndpoint, VehicleTimeout, bind_udp
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.core.signing import Signer, Verifier
-from flightstack.core.wire import ONBOARD_ALLOWED, FastDecoder, rotor_speed_frame
+from flightstack.core.wire import ONBOARD_ALLOWED, VEHICLE_COMPONENT, FastDecoder
 
 log = logging.getLogger(__name__)
 HELLO_INTERVAL_S = 0.5
@@ -65,8 +64,6 @@ COMMAND_TIMEOUT_S = 1.0
 """Default wait for a COMMAND_ACK (the vehicle answers between steps, within milliseconds)."""
 DROP_LOG_INTERVAL_S = 1.0
 """At most one log line per drop reason in this much wall time."""
-VEHICLE_COMPONENT = 1
-"""The autopilot's component id (docs/design.md §1)."""
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 """The component id this process sends as."""
 LAYOUT_TOLERANCE_DEG = 1e-3
@@ -142,10 +139,6 @@ def fan_layout_ok(obstacle) -> bool:
             and abs(obstacle.increment_f - LASER_INCREMENT_DEG) < LAYOUT_TOLERANCE_DEG)
 
 
-class VehicleTimeout(TimeoutError):
-    """The vehicle did not send its HEARTBEAT in time."""
-
-
 @dataclass(frozen=True, eq=False, slots=True)
 class SensorFrame:
     """One control step's onboard sensor messages, closed by its OBSTACLE_DISTANCE."""
@@ -186,38 +179,13 @@ class SensorFrame:
 
 
 @dataclass
-class VehicleState:
-    """What the vehicle's HEARTBEATs say (updated as they arrive)."""
-
-    heartbeats: int = 0
-    """HEARTBEATs received so far: a change means new information."""
-    armed: bool = False
-    """MAV_MODE_FLAG_SAFETY_ARMED of the latest HEARTBEAT."""
-    custom_mode: int = 0
-    """PX4 custom mode (main << 16 | sub << 24) of the latest HEARTBEAT."""
-    system_status: int = 0
-    """MAV_STATE of the latest HEARTBEAT (EMERGENCY after a crash)."""
-
-
-@dataclass
-class LinkStats:
+class LinkStats(EndpointStats):
     """Counters of the onboard link."""
 
     received: Counter = field(default_factory=Counter)
     """Messages with a good checksum, by type name (whatever happened to them next)."""
     dropped: Counter = field(default_factory=Counter)
     """Dropped input by reason (see the module docstring), 'reason' or 'reason:TYPE'."""
-    datagrams: int = 0
-    """UDP datagrams received."""
-    frames: int = 0
-    """Sensor frames closed."""
-    skipped_frames: int = 0
-    """Frames superseded by a newer one queued before they were used (a controller behind a
-    real-time vehicle)."""
-    sent: int = 0
-    """Frames sent (motor commands and COMMAND_LONGs)."""
-    resent_commands: int = 0
-    """Motor commands sent again for a repeated frame already answered (a lost answer)."""
 
 
 @dataclass(frozen=True)
@@ -232,38 +200,24 @@ class LinkEvent:
     """What was observed."""
 
 
-class OnboardLink:
+class OnboardLink(VehicleEndpoint):
     """The onboard MAVLink link to one vehicle. Create it with ``OnboardLink.connect``."""
 
-    def __init__(self, sock: socket.socket, system_id: int, keep_distance_sensor: bool = False):
+    def __init__(self, sock: socket.socket, system_id: int, keep_distance_sensor: bool = False,
+                 signing_key: bytes | None = None):
         """keep_distance_sensor: decode DISTANCE_SENSOR as it arrives and hand it on in each
         SensorFrame (for a policy that reads the downward range), instead of only checking
-        it after the step."""
-        self.system_id = system_id
-        """The vehicle's MAVLink system id (also this process's)."""
+        it after the step. The process sends as system ``system_id`` (the vehicle's own)."""
+        super().__init__(sock, system_id, system_id, COMPANION_COMPONENT, signing_key,
+                         recent_texts=20)
         self.stats = LinkStats()
         """Link counters."""
-        self.state = VehicleState()
-        """The vehicle's latest HEARTBEAT."""
         self.events: list[LinkEvent] = []
         """Connection changes, in order."""
-        self.recent_texts: deque[str] = deque(maxlen=20)
-        """The vehicle's latest STATUSTEXTs (why a command was denied)."""
-        self.vehicle_address: tuple[str, int] | None = None
-        """Where the vehicle sends from; commands go there."""
         self.lost = False
         """Nothing from the vehicle for LOST_AFTER_S (until it is heard again)."""
-        self._sock = sock
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
-        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=COMPANION_COMPONENT)
-        self.port: int = sock.getsockname()[1]
-        """The bound udp port (kept for the summary after the socket is closed)."""
-        self.signer: Signer | None = None
-        """Signs every frame sent (None: unsigned)."""
-        self.verifier: Verifier | None = None
-        """Accepts only frames signed with the vehicle's key (None: any)."""
-        self._last_command: tuple[int, bytes] | None = None
         self._opened = time.monotonic()
         self._last_heard = self._opened
         self._frames: deque[SensorFrame] = deque()
@@ -273,8 +227,6 @@ class OnboardLink:
         self._check_later = _CHECK_LATER - {_ID_DISTANCE} if keep_distance_sensor \
             else _CHECK_LATER
         self._texts: list[str] = []
-        self._texts_in = codec.StatusTextAssembler()
-        self._acks: dict[int, int] = {}
         self._last_stamp: int | None = None
         self._new_boot = False
         self._rx_ns = 0
@@ -299,23 +251,15 @@ class OnboardLink:
         HELLO_INTERVAL_S while waiting, as a ``udpout`` client does: the vehicle answers
         whoever sends to it, so its API link needs no remote port agreed beforehand.
 
-        Raises VehicleTimeout without one within ``timeout_s``, OSError if the port cannot be
-        bound; returns early (without a vehicle address) when ``should_stop()`` turns true.
+        Raises VehicleTimeout without one within ``timeout_s``, PortTaken (core/endpoint.py)
+        naming the port and its holder if it cannot be bound; returns early (without a
+        vehicle address) when ``should_stop()`` turns true.
         """
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock = bind_udp(host, api_port, "the vehicle's API link",
+                        "another deploy, ground station or mavsdk_server")
         try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            try:
-                sock.bind((host, api_port))
-            except OSError as exc:
-                held = ports.holder(api_port) or (" (another deploy, ground station or "
-                                                  "mavsdk_server holds it?)")
-                raise OSError(exc.errno, f"udp {host}:{api_port}: {exc.strerror}{held}") from exc
             sock.setblocking(False)
-            link = cls(sock, system_id, keep_distance_sensor)
-            if signing_key is not None:
-                link.signer = Signer(signing_key)
-                link.verifier = Verifier(signing_key)
+            link = cls(sock, system_id, keep_distance_sensor, signing_key)
             deadline = time.monotonic() + timeout_s
             hello_at = time.monotonic()
             while link.state.heartbeats == 0 and not should_stop():
@@ -344,16 +288,6 @@ class OnboardLink:
             self._sock.sendto(wire.pack(msg, self._mav, self.signer), address)
         except OSError as exc:
             log.debug("hello to %s failed: %s", address, exc)
-
-    def close(self) -> None:
-        """Close the socket (idempotent)."""
-        self._sock.close()
-
-    def __enter__(self) -> OnboardLink:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # ---- receiving ---------------------------------------------------------------------------
 
@@ -501,12 +435,11 @@ class OnboardLink:
         elif msg_id == _ID_DISTANCE:
             self._distance = msg
         elif msg_id == _ID_HEARTBEAT:
-            self._heartbeat(msg)
+            self._heartbeat(msg, self._rx_addr)
         elif msg_id == _ID_TEXT:
             self._text(msg)
         elif msg_id == _ID_ACK:
-            if msg.target_system in (0, self.system_id):
-                self._acks[msg.command] = msg.result
+            self._ack(msg)
 
     def _heard(self) -> None:
         """A valid message of our vehicle: it is not lost (any more)."""
@@ -517,35 +450,15 @@ class OnboardLink:
             self._event("back", f"vehicle {self.system_id} heard again from "
                         f"{self._rx_addr[0]}:{self._rx_addr[1]}", logging.WARNING)
 
-    def _heartbeat(self, msg) -> None:
-        """HEARTBEAT: armed, mode, status; the first one gives the vehicle's address."""
-        state = self.state
-        state.heartbeats += 1
-        state.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        state.custom_mode = msg.custom_mode
-        state.system_status = msg.system_status
-        if self.vehicle_address is None:
-            self.vehicle_address = self._rx_addr
-
-    def _text(self, msg) -> None:
-        """STATUSTEXT: whole, or the last chunk of a longer text (codec.StatusTextAssembler)."""
-        text = self._texts_in.add(msg.id, msg.text)
-        if text is not None:
-            self._add_text(text)
-
-    def _add_text(self, text: str) -> None:
-        """A complete STATUSTEXT."""
-        log.info("vehicle %d: %s", self.system_id, text)
-        self.recent_texts.append(text)
+    def _texted(self, text: str) -> None:
+        """A complete STATUSTEXT goes with the next frame."""
         self._texts.append(text)
 
     def _close_frame(self, obstacle) -> None:
         """OBSTACLE_DISTANCE ends the step's frame."""
         stamp = obstacle.time_usec
         last = self._last_stamp
-        if stamp == last and self._last_command is not None and self._last_command[0] == stamp:
-            self.stats.resent_commands += 1  # the vehicle repeats a frame we answered: the
-            self._send(self._last_command[1])  # answer was lost, send the same bytes again
+        if stamp == last and self._answer_again(stamp):
             return
         new_boot = last is not None and stamp < last - NEW_BOOT_REGRESSION_US
         if new_boot:
@@ -578,36 +491,17 @@ class OnboardLink:
     def send_rotor_speeds(self, time_usec: int, rotor_speed_rad_s) -> int:
         """SET_ACTUATOR_CONTROL_TARGET for the frame stamped ``time_usec`` (motors 1..4, rad/s,
         as c = (w - 100) / 1000); perf_counter_ns() when sendto returned."""
-        mav = self._mav
-        seq = mav.seq
-        mav.seq = (seq + 1) % 256
-        buf = rotor_speed_frame(time_usec, rotor_speed_rad_s, self.system_id, seq, mav.srcSystem,
-                                mav.srcComponent, self.signer)
-        self._last_command = (int(time_usec), buf)
-        self._send(buf)
+        self._send_rotor_speeds(time_usec, rotor_speed_rad_s)
         return time.perf_counter_ns()
 
     def command(self, cmd: int, *params: float,
                 timeout_s: float = COMMAND_TIMEOUT_S) -> int | None:
-        """COMMAND_LONG to (system_id, 1); the COMMAND_ACK's MAV_RESULT, None on timeout.
-
-        Sent again every ``codec.COMMAND_RESEND_S`` without an ack (the command protocol's
-        retransmission: a LAND must not be lost with one datagram). Frames that arrive
-        meanwhile are kept for ``next_frame``.
-        """
+        """COMMAND_LONG to (system_id, 1), resent until acked (VehicleEndpoint.command); the
+        COMMAND_ACK's MAV_RESULT, None on timeout. Frames that arrive meanwhile are kept for
+        ``next_frame``."""
         self.settle()
-        self._acks.pop(cmd, None)
-        return until_acked(
-            lambda attempt: self._send(wire.pack(codec.command_long(self.system_id, cmd, params,
-                                                                    attempt),
-                                                 self._mav, self.signer)),
-            lambda: self._acks.get(cmd),
-            lambda until: self._receive_one(until - time.monotonic()), timeout_s)
+        return super().command(cmd, *params, timeout_s=timeout_s)
 
-    def _send(self, buf: bytes) -> None:
-        """Send one frame to the vehicle (a send error is left to the loss check)."""
-        try:
-            self._sock.sendto(buf, self.vehicle_address)
-        except OSError as exc:
-            log.debug("send failed: %s", exc)
-        self.stats.sent += 1
+    def _wait_until(self, until: float) -> None:
+        """Receive one datagram, waiting until ``until`` at most."""
+        self._receive_one(until - time.monotonic())

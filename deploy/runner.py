@@ -521,7 +521,7 @@ class Deployment:
 def run(config: DeployConfig) -> int:
     """Load the policy (PolicyFileError), connect, fly, print and write the summary.
 
-    Returns the exit code of the end reason (EXIT_CODES). OSError if the port cannot be bound.
+    Returns the exit code of the end reason (EXIT_CODES). PortTaken if the port cannot be bound.
     """
     policy = OnnxPolicy.load(config.policy, compiled=not config.force_onnxruntime)
     key = None if config.signing_key is None else signing.load_key(config.signing_key)

@@ -11,25 +11,26 @@ import sys
 from pathlib import Path
 
 from flightstack.core.errors import WorldError
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.worldfile import save_world
 from flightstack.core.worlds import WORLD_NAMES, world_by_name_or_file
 
 
-def _parser() -> argparse.ArgumentParser:
-    """Arguments of ``mpcgps world``."""
-    parser = argparse.ArgumentParser(
-        prog="mpcgps world", description="Write a world file (docs/design.md §5).")
+def parser() -> argparse.ArgumentParser:
+    """Arguments of ``mpcgps world`` (docs/design.md §5: the world file)."""
+    parser = argparse.ArgumentParser(prog="mpcgps world", description=description(__doc__),
+                                     formatter_class=HelpFormatter)
     parser.add_argument("world", metavar="NAME|FILE",
                         help=f"a built-in world ({', '.join(WORLD_NAMES)}) or a world file")
     parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the forest and winding-hallway generators (default 0)")
+                        help="seed of the forest and winding-hallway generators")
     parser.add_argument("--out", type=Path, required=True, help="world file to write (.json)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Write the world; print where. Returns 0, or 2 with a message on stderr on bad input."""
-    args = _parser().parse_args(argv)
+    args = parser().parse_args(argv)
     try:
         world = world_by_name_or_file(args.world, args.seed)
         path = save_world(world, args.out)

@@ -34,11 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core import codec, ports, wire
+from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
-from flightstack.core.command import until_acked
+from flightstack.core.endpoint import (
+    EndpointStats,
+    VehicleEndpoint,
+    VehicleError,
+    VehicleLost,
+    VehicleTimeout,
+    bind_udp,
+)
 from flightstack.core.observation import observation_from_messages
-from flightstack.core.signing import Signer, Verifier
 
 log = logging.getLogger(__name__)
 
@@ -70,18 +76,6 @@ _ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE)
 _FAST = {msg_id: wire.FastDecoder(mavlink.mavlink_map[msg_id])
          for msg_id in (_ID_ODOMETRY, *_ONBOARD_IDS)}
 """The per-step messages, decoded without pymavlink's generic (slow) decode."""
-
-class VehicleError(RuntimeError):
-    """The vehicle did not answer as the control link needs."""
-
-
-class VehicleLost(VehicleError):
-    """The vehicle stopped sending (process gone, link down)."""
-
-
-class VehicleTimeout(VehicleError, TimeoutError):
-    """The vehicle is alive but what we waited for (heartbeat, frame, ack) did not come."""
-
 
 @dataclass(frozen=True, eq=False)
 class Frame:
@@ -119,11 +113,9 @@ class Frame:
 
 
 @dataclass
-class LinkStats:
+class LinkStats(EndpointStats):
     """Counters of the control link (receive side unless noted)."""
 
-    datagrams: int = 0
-    """UDP datagrams received."""
     decoded: int = 0
     """Messages decoded (the DECODED_IDS of our vehicle)."""
     skipped_messages: int = 0
@@ -136,20 +128,11 @@ class LinkStats:
     """Datagrams from an address other than the vehicle's, once it is known: dropped unread."""
     refused_signatures: int = 0
     """Frames refused by the signing check (unsigned, wrongly signed, replayed)."""
-    frames: int = 0
-    """Frames completed (an ODOMETRY closed them)."""
     duplicate_frames: int = 0
     """Frames repeated with the stamp of the previous one (the vehicle re-sends a frame its
     controller has not answered: a frame or command was lost), dropped."""
-    resent_commands: int = 0
-    """Motor commands sent again for a repeated frame already answered."""
-    skipped_frames: int = 0
-    """Completed frames superseded by a newer one before ``next_frame`` was called (never in
-    lockstep; a real-time vehicle runs ahead of a slow client)."""
     incomplete_frames: int = 0
     """Frames whose onboard messages were missing or stale: not delivered, waited for again."""
-    sent: int = 0
-    """Frames sent (motor and other commands)."""
 
 
 @dataclass
@@ -164,43 +147,22 @@ class _Pending:
     """HEARTBEATs."""
 
 
-class VehicleClient:
+class VehicleClient(VehicleEndpoint):
     """The control link to one vehicle. Create it with ``VehicleClient.connect``."""
 
     def __init__(self, sock: socket.socket, system_id: int, source_system: int,
-                 source_component: int, tlog=None):
-        self.system_id = system_id
-        """The vehicle's MAVLink system id."""
+                 source_component: int, signing_key: bytes | None = None, tlog=None):
+        super().__init__(sock, system_id, source_system, source_component, signing_key,
+                         recent_texts=50)
         self.stats = LinkStats()
         """Link counters."""
-        self.recent_texts: deque[str] = deque(maxlen=50)
-        """The vehicle's latest STATUSTEXTs, oldest first (why a command was denied)."""
-        self.vehicle_address: tuple[str, int] | None = None
-        """Where the vehicle's API link sends from; commands go there."""
-        self.armed = False
-        """Armed, from the latest HEARTBEAT."""
-        self.custom_mode = 0
-        """PX4 custom mode from the latest HEARTBEAT."""
-        self.system_status = 0
-        """MAV_STATE from the latest HEARTBEAT."""
-        self._sock = sock
         self._tlog = tlog
-        self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
-        self._source_system = source_system
         self._last_rx = time.monotonic()
         self._pending = _Pending()
         self._frames: deque[Frame] = deque()
         self._last_stamp: int | None = None
-        self._acks: dict[int, int] = {}
         self._param_values: dict[str, float] = {}
         """The last PARAM_VALUE of each parameter name, decoded (INT32 PX4-bytewise)."""
-        self._texts_in = codec.StatusTextAssembler()
-        self._heartbeat_seen = False
-        self.signer: Signer | None = None
-        """Signs every frame sent (None: unsigned)."""
-        self.verifier: Verifier | None = None
-        """Accepts only frames signed with the vehicle's key (None: any)."""
-        self._last_command: tuple[int, bytes] | None = None
 
     # ---- lifetime ----------------------------------------------------------------------------
 
@@ -231,26 +193,16 @@ class VehicleClient:
         sent is signed and every frame received must be (MAVLink 2 signing, for a vehicle
         started with ``--signing-key``). Once the vehicle's address is known, datagrams from
         any other address are dropped unread.
-        Raises VehicleError naming the port when it is taken.
+        Raises PortTaken (a VehicleError) naming the port when it is taken.
         """
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock = bind_udp(host, api_port, "the vehicle's API link",
+                        "another ground station, mavsdk_server or deploy")
         tlog = None
         try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            try:
-                sock.bind((host, api_port))
-            except OSError as exc:
-                held = ports.holder(api_port) or (" (another ground station, mavsdk_server "
-                                                  "or deploy holds it?)")
-                raise VehicleError(f"cannot bind udp {host}:{api_port} for the vehicle's API "
-                                   f"link: {exc.strerror}{held}") from exc
             if tlog_path is not None:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
                 tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close()
-            client = cls(sock, system_id, source_system, source_component, tlog)
-            if signing_key is not None:
-                client.signer = Signer(signing_key)
-                client.verifier = Verifier(signing_key)
+            client = cls(sock, system_id, source_system, source_component, signing_key, tlog)
         except BaseException:
             if tlog is not None:
                 tlog.close()
@@ -263,7 +215,7 @@ class VehicleClient:
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
-        self._sock.close()
+        super().close()
 
     def log_to(self, tlog_path: str | Path | None) -> None:
         """Close the current tlog and append from now on to ``tlog_path`` (None: no log).
@@ -278,22 +230,11 @@ class VehicleClient:
             Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
             self._tlog = open(tlog_path, "ab")  # noqa: SIM115 - closed by close() or log_to()
 
-    def __enter__(self) -> VehicleClient:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    @property
-    def port(self) -> int:
-        """The bound port, where the vehicle sends."""
-        return self._sock.getsockname()[1]
-
     def wait_for_vehicle(self, timeout_s: float) -> None:
         """Receive until the first HEARTBEAT of our vehicle (no loss check: it may be booting);
         VehicleTimeout after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
-        while not self._heartbeat_seen:
+        while self.state.heartbeats == 0:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise VehicleTimeout(f"no HEARTBEAT from system {self.system_id} component "
@@ -415,33 +356,19 @@ class VehicleClient:
         elif msg_id in _ONBOARD_IDS:
             self._pending.onboard[msg_id] = msg
         elif msg_id == _ID_HEARTBEAT:
-            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.custom_mode = msg.custom_mode
-            self.system_status = msg.system_status
+            self._heartbeat(msg, addr)
             self._pending.heartbeats += 1
-            if not self._heartbeat_seen:
-                self._heartbeat_seen = True
-                self.vehicle_address = addr
         elif msg_id == _ID_TEXT:
             self._text(msg)
         elif msg_id == _ID_ACK:
-            if msg.target_system in (0, self._source_system):
-                self._acks[msg.command] = msg.result
+            self._ack(msg)
         elif msg_id == _ID_PARAM_VALUE:
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) \
                 else bytes(msg.param_id).rstrip(b"\x00").decode(errors="replace")
             self._param_values[name] = codec.param_from_wire(msg.param_value, msg.param_type)
 
-    def _text(self, msg) -> None:
-        """STATUSTEXT: whole, or the last chunk of a longer text (codec.StatusTextAssembler)."""
-        text = self._texts_in.add(msg.id, msg.text)
-        if text is not None:
-            self._add_text(text)
-
-    def _add_text(self, text: str) -> None:
-        """A complete STATUSTEXT."""
-        log.info("vehicle %d: %s", self.system_id, text)
-        self.recent_texts.append(text)
+    def _texted(self, text: str) -> None:
+        """A complete STATUSTEXT goes with the next frame."""
         self._pending.texts.append(text)
 
     def _close_frame(self, odometry) -> None:
@@ -449,9 +376,7 @@ class VehicleClient:
         stamp = odometry.time_usec
         if stamp == self._last_stamp:
             self.stats.duplicate_frames += 1
-            if self._last_command is not None and self._last_command[0] == stamp:
-                self.stats.resent_commands += 1  # our answer was lost: the same bytes again
-                self._send_bytes(self._last_command[1])
+            self._answer_again(stamp)
             return
         pending = self._pending
         onboard = pending.onboard
@@ -474,8 +399,9 @@ class VehicleClient:
         o = observation_from_messages(obstacle, speed, att, distance)
         self.stats.frames += 1
         self._frames.append(Frame(stamp, codec.decode_odometry(odometry), o,
-                                  tuple(pending.texts), self.armed, self.custom_mode,
-                                  self.system_status, pending.heartbeats))
+                                  tuple(pending.texts), self.state.armed,
+                                  self.state.custom_mode, self.state.system_status,
+                                  pending.heartbeats))
 
     # ---- sending -----------------------------------------------------------------------------
 
@@ -487,34 +413,22 @@ class VehicleClient:
         speeds = np.asarray(rotor_speed_rad_s, dtype=np.float64)
         if speeds.shape != (4,) or not np.all(np.isfinite(speeds)):
             raise ValueError(f"rotor speeds must be 4 finite values, got {speeds!r}")
-        mav = self._mav
-        seq = mav.seq
-        mav.seq = (seq + 1) % 256
-        buf = wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq, mav.srcSystem,
-                                     mav.srcComponent, self.signer)
-        self._last_command = (int(time_usec), buf)
-        self._send_bytes(buf)
+        self._send_rotor_speeds(time_usec, speeds)
 
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S) -> int:
-        """COMMAND_LONG to (system_id, 1); returns the COMMAND_ACK's MAV_RESULT.
-
-        Sent again every ``codec.COMMAND_RESEND_S`` without an ack, as the command protocol
-        asks. Frames that arrive while waiting are kept for ``next_frame`` (in lockstep the
-        vehicle answers commands between frames without advancing). Raises VehicleTimeout
-        without an ack, VehicleLost when the vehicle goes silent.
+        """COMMAND_LONG to (system_id, 1), resent until acked (VehicleEndpoint.command); the
+        COMMAND_ACK's MAV_RESULT. Frames that arrive while waiting are kept for
+        ``next_frame``. Raises VehicleTimeout without an ack, VehicleLost when the vehicle
+        goes silent.
         """
-        if len(params) > 7:
-            raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
-        self._acks.pop(cmd, None)
-        deadline = time.monotonic() + timeout_s
-        what = f"COMMAND_ACK of command {cmd}"
-        result = until_acked(
-            lambda attempt: self._send(codec.command_long(self.system_id, cmd, params, attempt)),
-            lambda: self._acks.get(cmd),
-            lambda until: self._receive_until(deadline, what, wake_at=until), timeout_s)
+        result = super().command(cmd, *params, timeout_s=timeout_s)
         if result is None:
-            raise VehicleTimeout(f"no {what} within {timeout_s:g} s")
+            raise VehicleTimeout(f"no COMMAND_ACK of command {cmd} within {timeout_s:g} s")
         return result
+
+    def _wait_until(self, until: float) -> None:
+        """Receive until ``until`` (VehicleLost when the vehicle goes silent meanwhile)."""
+        self._receive_until(math.inf, "COMMAND_ACK", wake_at=until)
 
     def set_parameter(self, name: str, value: float, integer: bool,
                       timeout_s: float = COMMAND_TIMEOUT_S) -> None:
@@ -539,17 +453,9 @@ class VehicleClient:
                 raise VehicleError(f"vehicle {self.system_id} refused {name} = {value:g} (it "
                                    f"holds {held:g})") from None
 
-    def _send(self, msg) -> None:
-        """Pack a pymavlink message (signed when the client signs), send it, log."""
-        self._send_bytes(wire.pack(msg, self._mav, self.signer))
-
     def _send_bytes(self, buf: bytes) -> None:
-        """Send one frame to the vehicle, log."""
-        try:
-            self._sock.sendto(buf, self.vehicle_address)
-        except OSError as exc:  # the loss check reports a vanished vehicle
-            log.debug("send failed: %s", exc)
-        self.stats.sent += 1
+        """Send one frame to the vehicle, log it."""
+        super()._send_bytes(buf)
         if self._tlog is not None:
             self._log(buf)
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core import ports, signing
+from flightstack.core.endpoint import PortTaken
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS, nominal_model
@@ -203,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"mpcgps fly: {exc}", file=sys.stderr)
         return 2
+    except PortTaken as exc:
+        print(f"mpcgps fly: {exc}; --api-port P or --instance I binds another", file=sys.stderr)
+        return 1
     except VehicleError as exc:
         print(f"mpcgps fly: {exc}", file=sys.stderr)
         return 1

@@ -115,7 +115,7 @@ def test_hold_episode_stays_put_records_everything_and_lands(tmp_path):
         meta = RolloutMeta(condition=1, sample=2, iteration=3, world="cylinder", cost="hold")
         rollout = fly_episode(vehicle, controller, CYLINDER_START, 60,
                               np.random.default_rng(0), 1.0, meta)
-        assert not vehicle.armed, "the episode ends disarmed"
+        assert not vehicle.state.armed, "the episode ends disarmed"
         after = resting_frame(vehicle)
         assert not after.armed and abs(after.x[2] - GROUND_DOWN_M) < 0.03, after.x[:3]
         stats = vehicle.stats

@@ -57,3 +57,4 @@ def test_a_taken_api_port_is_one_line_naming_it(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1
     assert f"cannot bind udp 127.0.0.1:{14540 + instance}" in err[0]
+    assert err[0].endswith("--api-port P or --instance I binds another"), err[0]

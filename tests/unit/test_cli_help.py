@@ -1,0 +1,50 @@
+"""Every subcommand's --help as a user reads it: each option explained, its default shown, the
+description plain text (flightstack/core/help.py), and ``mpcgps --version``."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from flightstack import cli
+from flightstack.core.help import HelpFormatter
+
+
+def parser_of(name: str, monkeypatch) -> argparse.ArgumentParser:
+    """The parser whose help ``mpcgps NAME --help`` prints, caught as it formats it."""
+    seen: list[argparse.ArgumentParser] = []
+    real = argparse.ArgumentParser.format_help
+
+    def catch(self):
+        seen.append(self)
+        return real(self)
+
+    monkeypatch.setattr(argparse.ArgumentParser, "format_help", catch)
+    try:
+        code = cli.main([name, "--help"])
+    except SystemExit as done:
+        code = done.code
+    assert code == 0 and seen, name
+    return seen[-1]
+
+
+@pytest.mark.parametrize("name", sorted(cli.SUBCOMMANDS))
+def test_every_option_has_help_and_its_default_shows(name, monkeypatch, capsys):
+    p = parser_of(name, monkeypatch)
+    out = capsys.readouterr().out
+    assert p.formatter_class is HelpFormatter, name
+    assert "``" not in out and ":func:" not in out, out
+    for action in p._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        what = "/".join(action.option_strings) or action.dest
+        assert action.help, f"mpcgps {name} {what}: no help text"
+        shown = HelpFormatter(name)._get_help_string(action)
+        if not (action.required or action.default in (None, False, "", argparse.SUPPRESS)):
+            assert "default" in shown, f"mpcgps {name} {what}: default not shown"
+
+
+def test_version(capsys):
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("mpcgps ")

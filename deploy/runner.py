@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy import watchdog
-from deploy.link import OnboardLink, SensorFrame, VehicleTimeout
+from deploy.onboardlink import OnboardLink, SensorFrame, VehicleTimeout
 from deploy.policy import OnnxPolicy
 from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
 from flightstack.core import modes, ports, signing

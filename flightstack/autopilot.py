@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightstack import fence
-from flightstack.controller import AttitudeSetpoint, CascadedController, Setpoint
+from flightstack.cascade import AttitudeSetpoint, CascadedController, Setpoint
 from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.core.params import QuadrotorParams
@@ -34,7 +34,7 @@ from flightstack.mission import FENCE, MISSION, RALLY, Plans
 from flightstack.navigator import LAND as RETURN_LANDING
 from flightstack.navigator import MissionFlight, Orbit, Return, legs_from_items
 from flightstack.offboard import local_from_global
-from flightstack.parameters import ParameterTable
+from flightstack.paramtable import ParameterTable
 
 log = logging.getLogger(__name__)
 

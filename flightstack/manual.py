@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.controller import AttitudeSetpoint, Setpoint
+from flightstack.cascade import AttitudeSetpoint, Setpoint
 from flightstack.core.quaternion import quat_from_euler, quat_to_euler
 
 DEADZONE = 0.1

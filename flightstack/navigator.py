@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.controller import Setpoint
+from flightstack.cascade import Setpoint
 from flightstack.core.codec import mavlink
 from flightstack.mission import Item
 from flightstack.offboard import local_from_global

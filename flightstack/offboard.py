@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from flightstack.controller import AttitudeSetpoint, Setpoint
+from flightstack.cascade import AttitudeSetpoint, Setpoint
 from flightstack.core import codec
 from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.quaternion import quat_to_euler

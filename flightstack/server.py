@@ -37,7 +37,7 @@ from flightstack.handlers import MessageHandlers
 from flightstack.launch import write_ports_file
 from flightstack.link import Link
 from flightstack.mission import MissionService
-from flightstack.parameters import ParameterTable, param_specs
+from flightstack.paramtable import ParameterTable, param_specs
 from flightstack.sensors import Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
 

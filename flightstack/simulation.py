@@ -2,7 +2,7 @@
 autopilot.
 
 Both the SITL vehicle process (``SitlServer.tick``) and the in-process evaluator
-(``training/evaluate.py``) step this one class: the same reset checks, rotor targets,
+(``training/inprocess.py``) step this one class: the same reset checks, rotor targets,
 integration and sensor sampling, so a policy flown in process meets the plant it meets over
 MAVLink (tests/unit/test_simulation.py checks them step for step).
 """

@@ -62,7 +62,7 @@ from flightstack.core.params import MODEL_ERRORS  # noqa: E402
 from flightstack.core.world import World
 from flightstack.core.worlds import world_by_name_or_file  # noqa: E402
 from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
-from flightstack.parameters import ParameterTable, param_specs  # noqa: E402
+from flightstack.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import CONDITION_WORLDS, conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402

@@ -12,7 +12,7 @@ For k = 1..K, per training condition i (docs/algorithm.md §1.5, §9c–9d; one 
 5. **Duals**: λ_i and ν_i (training/duals.py).
 
 After each iteration the policy also flies every condition in process from its onboard
-observations alone (training/evaluate.py); the iteration's checkpoint is written last.
+observations alone (training/inprocess.py); the iteration's checkpoint is written last.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from training.augment import with_turned_copies
 from training.config import TrainConfig
 from training.controllers import ConditionPlan, with_policy
 from training.duals import Duals, kl_controller_to_policy, update_duals
-from training.evaluate import PolicyFlight, fly_batch
+from training.inprocess import PolicyFlight, fly_batch
 from training.linearization import PolicyLinearization
 from training.policyprior import PolicyPrior
 from training.progress import Progress

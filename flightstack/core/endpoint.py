@@ -1,5 +1,5 @@
 """What the vehicle's two API-link peers share: the ground station's ``VehicleClient``
-(groundstation/client.py) and deploy's ``OnboardLink`` (deploy/link.py).
+(groundstation/client.py) and deploy's ``OnboardLink`` (deploy/onboardlink.py).
 
 One UDP socket bound where the vehicle's API link sends (port 0: one the OS picks), the
 vehicle's address learned from its first HEARTBEAT and its state from the latest, MAVLink 2

@@ -23,7 +23,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
-from deploy.link import ONBOARD_MESSAGES, OnboardLink
+from deploy.onboardlink import ONBOARD_MESSAGES, OnboardLink
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (

@@ -1,7 +1,7 @@
 """`mpcgps evaluate` over MAVLink against the in-process flights of training.
 
 The trained cylinder policy, deployed onboard (sensor messages only) from three training
-starts, has the same crash/no-crash outcome as training.evaluate's in-process flights from the
+starts, has the same crash/no-crash outcome as training.inprocess's in-process flights from the
 same starts; and a short forest evaluation writes its table, JSON, plots and tlogs.
 """
 
@@ -17,7 +17,7 @@ from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, main, run
 from groundstation.track import CAUSES
-from training.evaluate import evaluate_conditions, onnx_policy
+from training.inprocess import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 

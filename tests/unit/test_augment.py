@@ -10,7 +10,7 @@ from flightstack.core.worlds import make_world
 from flightstack.sensors import NoiseStd
 from groundstation.episode import StartState
 from training.augment import turned_observations, with_turned_copies
-from training.evaluate import fly_policy
+from training.inprocess import fly_policy
 from training.starts import turned_world
 
 NO_NOISE = NoiseStd(laser_m=0.0, accel_m_s2=0.0, gyro_rad_s=0.0, attitude_rad=0.0,

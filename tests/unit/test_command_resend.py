@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from deploy.link import OnboardLink
+from deploy.onboardlink import OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from groundstation.client import VehicleClient, VehicleError

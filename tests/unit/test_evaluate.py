@@ -17,7 +17,7 @@ from flightstack.plots import plot_progress, plot_top_down
 from flightstack.sensors import NoiseStd
 from groundstation.conditions import conditions
 from groundstation.episode import StartState
-from training.evaluate import (
+from training.inprocess import (
     evaluate_conditions,
     fly_batch,
     fly_policy,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flightstack.autopilot import CONTROL_SLICES
-from flightstack.controller import CascadedController, Setpoint
+from flightstack.cascade import CascadedController, Setpoint
 from flightstack.core import codec, modes
 from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S

@@ -34,8 +34,8 @@ def test_the_pure_layer_imports_nothing_above_it():
 
 
 def test_deploy_imports_only_the_pure_layer():
-    deploy = ["deploy.cli", "deploy.runner", "deploy.link", "deploy.policy", "deploy.compiled",
-              "deploy.watchdog", "deploy.timing"]
+    deploy = ["deploy.cli", "deploy.runner", "deploy.onboardlink", "deploy.policy",
+              "deploy.compiled", "deploy.watchdog", "deploy.timing"]
     outside = [m for m in loaded_by(deploy)
                if not (m in ("flightstack", "flightstack.core", "deploy")
                        or m.startswith(("flightstack.core.", "deploy.")))]

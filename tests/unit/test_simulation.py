@@ -16,7 +16,7 @@ from flightstack.core.worlds import make_world
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.simulation import Simulation, reset_refusal
 from groundstation.episode import StartState
-from training.evaluate import fly_policy
+from training.inprocess import fly_policy
 
 STEPS = 120
 

@@ -1,4 +1,4 @@
-"""The PARAM table: PX4 bytewise INT32 on the wire, refusals with reasons (parameters.py)."""
+"""The PARAM table (flightstack/paramtable.py): PX4 bytewise INT32 on the wire, refusals."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.core.codec import PARAM_INT32_MAX, PARAM_TYPE_INT32, PARAM_TYPE_REAL32
-from flightstack.parameters import ParameterTable, param_specs
+from flightstack.paramtable import ParameterTable, param_specs
 
 
 @pytest.fixture

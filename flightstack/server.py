@@ -44,7 +44,7 @@ from flightstack.simulation import DEFAULT_HOME, Simulation
 log = logging.getLogger(__name__)
 
 LOCKSTEP_SILENCE_S = 5.0
-"""Wall time without the controller's answer before lockstep is abandoned."""
+"""Default wall time without the controller's answer before lockstep is abandoned."""
 FRAME_RESEND_S = 0.02
 """Lockstep: wall time without the controller's answer after which the frame goes out again
 (same stamp), so a lost frame or command costs milliseconds, not a stall (docs/design.md §3)."""
@@ -96,6 +96,10 @@ class SitlConfig:
     """Stop after this many control steps (None: run until signalled)."""
     spin_s: float = 0.002
     """Lockstep only: poll this long without sleeping before blocking (0 always blocks)."""
+    lockstep_silence_s: float = LOCKSTEP_SILENCE_S
+    """Lockstep only: the controller's silence (wall s) after which the vehicle runs in real
+    time; 0 waits for it forever, as PX4's lockstep does (a trainer's vehicles: a worker idle
+    between iterations must find its vehicle where it left it, docs/design.md §3)."""
     params: tuple[tuple[str, float], ...] = ()
     """Parameters set at boot (name, value), after the defaults."""
     signing_key: Path | None = None
@@ -340,7 +344,8 @@ class SitlServer(MessageHandlers):
                     self._send_frame(snap)
                 for link in self.links:
                     link.transmit()
-            if self.controller_answered and now - waited_since > LOCKSTEP_SILENCE_S:
+            silence = self.config.lockstep_silence_s
+            if self.controller_answered and 0 < silence < now - waited_since:
                 self.lockstep_active = False
                 self._say(4, "Lockstep: controller silent for 5 s, running in real time")
                 return False

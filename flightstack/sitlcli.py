@@ -10,7 +10,7 @@ from pathlib import Path
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.params import MODEL_ERRORS
-from flightstack.server import SitlConfig, SitlServer
+from flightstack.server import LOCKSTEP_SILENCE_S, SitlConfig, SitlServer
 
 
 def parser() -> argparse.ArgumentParser:
@@ -48,6 +48,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
     p.add_argument("--spin-us", type=float, default=2000.0,
                    help="lockstep: poll this long before sleeping (0 = always sleep)")
+    p.add_argument("--lockstep-silence", type=float, default=LOCKSTEP_SILENCE_S, metavar="S",
+                   help="lockstep: after S s of wall time without the controller's answer, run "
+                        "in real time (0: wait for it forever)")
     p.add_argument("--signing-key", type=Path, metavar="FILE", help="MAVLink 2 signing key "
                    "(64 hex digits): sign every frame sent, refuse frames not signed with it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -83,6 +86,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         api_remote_port=args.api_remote_port,
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
+        lockstep_silence_s=max(args.lockstep_silence, 0.0),
         params=boot_params(args.param), signing_key=args.signing_key,
         ports_file=args.ports_file,
     )

@@ -113,10 +113,13 @@ class VehicleInstance:
     def start(self) -> VehicleClient:
         """Bind the API link on a port the OS picks, start the vehicle on ports it picks
         (``flightstack.launch``), and connect (VehicleError if it cannot start, VehicleTimeout
-        if it never answers)."""
+        if it never answers). The vehicle waits in lockstep for as long as the worker is idle
+        (``--lockstep-silence 0``): one that ran on in real time between iterations would draw
+        sensor noise until the next episode caught it up, and its rollouts would depend on
+        the wall clock."""
         args = ["--instance", str(self.instance), "--world", str(self.world_path),
                 "--model-error", self.config.model_error, "--api-link", "instrumented",
-                "--lockstep", "--no-tlog", "--gcs-remote-port", "0"]
+                "--lockstep", "--lockstep-silence", "0", "--no-tlog", "--gcs-remote-port", "0"]
         key = None
         if self.signing_key is not None:
             args += ["--signing-key", str(self.signing_key)]

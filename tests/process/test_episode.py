@@ -107,6 +107,33 @@ def resting_frame(vehicle: VehicleClient, steps: int = 40):
     raise AssertionError(f"no HEARTBEAT within {steps} frames")
 
 
+def test_a_trainers_vehicle_waits_in_lockstep_however_long_its_controller_is_idle(tmp_path):
+    """``--lockstep-silence 0`` (the trainer's vehicles, training/workers.py): 6 s without an
+    answer, past the default 5 s, and the vehicle still waits at the same frame; the same seeds
+    then fly the same episode, sensor noise included, as before the pause."""
+    meta = RolloutMeta(condition=0, sample=0, iteration=1, world="cylinder", cost="hold")
+    with running_vehicle(tmp_path, "--lockstep", "--lockstep-silence", "0", "--no-tlog") as proc, \
+            VehicleClient.connect(proc.api_port, proc.system_id) as vehicle:
+
+        def episode() -> Rollout:
+            vehicle.drain()
+            vehicle.set_parameter("SIM_SEED", 7, integer=True)
+            return fly_episode(vehicle, BuiltinHoldController(), CYLINDER_START, 30,
+                               np.random.default_rng(0), 1.0, meta)
+
+        before = episode()
+        waiting = vehicle.next_frame()
+        time.sleep(6.0)
+        vehicle.drain()
+        vehicle.send_rotor_speeds(waiting.time_usec, np.zeros(4))
+        resumed = vehicle.next_frame()
+        assert resumed.time_usec == waiting.time_usec + 50_000, "no step meanwhile"
+        vehicle.send_rotor_speeds(resumed.time_usec, np.zeros(4))
+        after = episode()
+    for name in ("x", "o", "u"):
+        assert np.array_equal(getattr(before, name), getattr(after, name)), name
+
+
 def test_hold_episode_stays_put_records_everything_and_lands(tmp_path):
     tlog = tmp_path / "gs.tlog"
     with running_vehicle(tmp_path, "--lockstep", "--no-tlog") as proc, \

@@ -105,6 +105,9 @@ class StartSettings:
     """Start offsets along the task direction spread over the conditions; () = 0."""
     yaw_offsets_deg: tuple[float, ...] = ()
     """Start headings off the task direction spread over the conditions; () = 0."""
+    lateral_spread_m: float = 0.0
+    """The conditions' lateral offsets stretched to span ± this (training/starts.py); 0 = the
+    paper's (1.25 m in the hallway, 1.7 m at the cylinder)."""
 
 
 @dataclass(frozen=True)
@@ -169,7 +172,7 @@ _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluat
 _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
                  "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
                  "position_std_m", "velocity_std_m_s", "speeds_m_s", "input_std_floor",
-                 "yaw_copies"}
+                 "yaw_copies", "lateral_spread_m"}
 
 
 def _check_value(name: str, value, where: str) -> None:

@@ -114,7 +114,7 @@ class Trainer:
         s = config.start
         self.world, self.conditions = training_set(
             config.task, self.indices, s.speeds_m_s, s.altitudes_m, s.vertical_speeds_m_s,
-            s.headings_deg, s.along_offsets_m, s.yaw_offsets_deg)
+            s.headings_deg, s.along_offsets_m, s.yaw_offsets_deg, s.lateral_spread_m)
         """The training world (the task's, or its turned copies) and its conditions."""
         self.layout = OBSERVATIONS[config.observation]
         """What the policy reads: the first layout.size entries of a rollout's o."""

@@ -20,6 +20,10 @@ condition i keeps its paper start's lateral offset and gets, from each list, one
   the task direction, which stays as it was: the plan turns back onto the task, so the data
   hold obstacles and walls seen at an angle ahead (a turn of the winding hallway, a takeover
   off the course);
+- ``lateral_spread_m`` (one number, not a list): the paper starts' lateral offsets stretched
+  to span ± this, e.g. 1.9 m in the 5 m hallway puts the outer starts inside the obstacle
+  hinge's band (walls nearer than d_safe), where the paper's ±1.25 m keeps every rollout out
+  of it, so the data hold the MPC's answer to a near wall;
 - ``headings_deg``: the whole task turned by this angle about the vertical — start, velocity,
   attitude target and obstacles. Each distinct heading gets its own copy of the task world,
   turned about its origin and set SITE_SPACING_M further east, so the training world is the
@@ -100,10 +104,30 @@ def _turned_condition(c: Condition, heading_rad: float, east_offset_m: float, sp
                    task_altitude_m=altitude_m)
 
 
+def _stretched(paper: Sequence[Condition], world: World, spread_m: float) -> list[Condition]:
+    """The conditions' lateral offsets (across the task direction, about the world's start)
+    scaled so that the task's whole set of starts spans ±spread_m; ConfigError naming a start
+    with too little clearance."""
+    everyone = conditions(world.name)
+    across = np.array([-math.sin(everyone[0].yaw_rad), math.cos(everyone[0].yaw_rad)])
+    centre = np.array([world.start.north_m, world.start.east_m])
+    widest = max(abs(float(np.dot(np.asarray(c.p_ned_m[:2]) - centre, across))) for c in everyone)
+    result = []
+    for c in paper:
+        ne = np.asarray(c.p_ned_m[:2])
+        offset = float(np.dot(ne - centre, across))
+        ne = ne + (offset * spread_m / widest - offset) * across
+        moved = replace(c, p_ned_m=(float(ne[0]), float(ne[1]), c.p_ned_m[2]))
+        check_clearance(moved, world)
+        result.append(moved)
+    return result
+
+
 def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] = (),
                  altitudes_m: Sequence[float] = (), vertical_speeds_m_s: Sequence[float] = (),
                  headings_deg: Sequence[float] = (), along_offsets_m: Sequence[float] = (),
-                 yaw_offsets_deg: Sequence[float] = ()) -> tuple[World, list[Condition]]:
+                 yaw_offsets_deg: Sequence[float] = (),
+                 lateral_spread_m: float = 0.0) -> tuple[World, list[Condition]]:
     """The training world and the conditions indices of task (module docstring).
 
     Empty lists keep the paper's value. ConfigError naming a condition whose varied start
@@ -111,6 +135,8 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     """
     paper = [conditions(task)[i] for i in indices]
     world = make_world(task)
+    if lateral_spread_m > 0.0:
+        paper = _stretched(paper, world, lateral_spread_m)
     if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg or along_offsets_m
             or yaw_offsets_deg):
         return world, paper

@@ -79,6 +79,21 @@ def test_yaw_offsets_turn_the_start_but_not_the_task():
         assert c.task_velocity_ned_m_s == pytest.approx((1.5, 0.0, 0.0))  # along the hallway
 
 
+def test_lateral_spread_stretches_the_starts_across_the_hallway_and_keeps_the_rest():
+    paper = conditions("hallway")
+    _, wide = training_set("hallway", range(6), lateral_spread_m=1.9)
+    centre = make_world("hallway").start.east_m
+    east = [c.p_ned_m[1] - centre for c in wide]
+    assert max(east) == pytest.approx(1.9) and min(east) == pytest.approx(-1.9)
+    for p, c in zip(paper, wide, strict=True):
+        assert (c.p_ned_m[0], c.p_ned_m[2], c.yaw_rad, c.v_ned_m_s) == \
+            (p.p_ned_m[0], p.p_ned_m[2], p.yaw_rad, p.v_ned_m_s)
+        assert (c.p_ned_m[1] - centre) * (p.p_ned_m[1] - centre) >= 0  # same side, farther out
+    with pytest.raises(ConfigError, match="clearance"):
+        training_set("hallway", range(6), lateral_spread_m=2.45)  # at the wall
+    assert config_from_toml("[start]\nlateral_spread_m = 1.9\n").start.lateral_spread_m == 1.9
+
+
 def test_a_varied_start_too_close_to_the_ground_is_a_config_error():
     with pytest.raises(ConfigError, match=r"cylinder\[\d+\].*clearance"):
         training_set("cylinder", range(18), altitudes_m=[0.3])

@@ -1,6 +1,6 @@
 """Forward propagation of state means and covariances under a linear-Gaussian controller.
 
-Reference §2.6, the recurrence of the paper's §IV-B: with the error-state linearization
+docs/algorithm.md §2.6, the recurrence of the paper's §IV-B: with the error-state linearization
 (F_t, G_t) about the nominal x̂_t and the controller u = û_t + K_t (x ⊖ x̂_t) + noise of
 covariance S_t = Q_uu,t⁻¹,
 

@@ -299,7 +299,7 @@ class GaussianMixture:
     def mean_responsibilities(self, points: np.ndarray) -> np.ndarray:
         """Responsibilities averaged over the M query points, (..., K) for points (..., M, D).
 
-        Reference §3.4: these are the w_k of the prior at one step.
+        docs/algorithm.md §3.4: these are the w_k of the prior at one step.
         """
         points = self._query(points)
         resp, _ = _responsibilities(self._log_joint(_centered(points.reshape(-1, self.dim))))

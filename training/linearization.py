@@ -85,7 +85,7 @@ def _posterior(joint: np.ndarray, prior: NormalWishartPrior,
                n_x: int) -> tuple[np.ndarray, np.ndarray]:
     """Posterior mean (T, D) and covariance (T, D, D) of each step's joint points (T, N, D).
 
-    Reference §3.5 with weights 1/N: the mean stays the sample mean μ̂, and
+    docs/algorithm.md §3.5 with weights 1/N: the mean stays the sample mean μ̂, and
     Σ = [N Σ_e + Φ + (N m/(N + m))(μ̂ − μ₀)(μ̂ − μ₀)ᵀ] / (N + n₀), symmetrized, plus
     FIRST_STEP_JITTER·I on the state block at t = 0.
     """

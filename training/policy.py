@@ -172,7 +172,7 @@ def policy_targets(mu_p, precision, nu, lam) -> PolicyData:
 
 
 def normalized_weights(nu) -> np.ndarray:
-    """Reference §4.2 (gps policy_opt): w ← w·S/Σw; w ← min(w, 2 m); w ← w / m.
+    """docs/algorithm.md §4.2 (gps policy_opt): w ← w·S/Σw; w ← min(w, 2 m); w ← w / m.
 
     m is the robust median, of the weights above 1e-2 after the first step. The result has
     nu's shape; its scale is irrelevant to the minimizer but sets Adam's effective step,

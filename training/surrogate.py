@@ -1,6 +1,6 @@
 """The policy terms of the trajectory costs: −ν_t log π̂(u|x) − uᵀλ_t (paper eq. (3) and (5)).
 
-Reference §2.1–2.3 and §6.2. The linearized policy π̂_t(u|x) = N(K̄_t y(x) + k̄_t, S̄_t) acts
+docs/algorithm.md §2.1–2.3 and §6.2. The linearized policy π̂_t(u|x) = N(K̄_t y(x) + k̄_t, S̄_t) acts
 on the 12-D state features y(x) = (p, v, log q, ω) (``policy_features``): the attitude enters
 as the rotation vector of q, so the features are global (one GMM over every condition,
 docs/algorithm.md §3.1) and smooth for the near-level attitudes flown here.

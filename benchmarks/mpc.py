@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.stats import Row, percentile
+from flightstack.core.layout import STATE
 from flightstack.core.params import iris_plus
 from flightstack.core.worlds import make_world
 from flightstack.vehicle import Vehicle
@@ -58,7 +59,7 @@ def _fly(model, mpc, world, x0, steps):
     """Fly the true airframe under the MPC; per-solve latencies (s) and whether it crashed."""
     params = model.params
     vehicle = Vehicle(params, world)
-    vehicle.reset(x0[0:3], 0.0, x0[3:6])
+    vehicle.reset(x0[STATE.p_ned], 0.0, x0[STATE.v_ned])
     vehicle.release()
     mpc.start()
     latencies = []

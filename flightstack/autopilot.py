@@ -21,6 +21,7 @@ from flightstack import fence
 from flightstack.cascade import AttitudeSetpoint, CascadedController, Setpoint
 from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
+from flightstack.core.layout import STATE
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.quaternion import quat_to_euler
 from flightstack.manual import (
@@ -322,7 +323,7 @@ class Autopilot:
         if self.failures.gps_off:
             return "Reposition denied: no position (GPS lost)"
         x = vehicle.x
-        target = np.where(np.isnan(target_ned_m), x[0:3], target_ned_m)
+        target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
         ceiling = vehicle.world.crash_altitude_m - CRASH_ALTITUDE_MARGIN_M
         if -target[2] > ceiling:
             return f"Reposition altitude {-target[2]:.1f} m above the world's limit {ceiling:.1f} m"
@@ -465,8 +466,8 @@ class Autopilot:
         if not (self.fence_areas or p["GF_MAX_HOR_DIST"] > 0 or p["GF_MAX_VER_DIST"] > 0):
             return
         x = vehicle.x
-        breach = fence.breached(self.fence_areas, x[0:3], self.home_ned_m, p["GF_MAX_HOR_DIST"],
-                                p["GF_MAX_VER_DIST"])
+        breach = fence.breached(self.fence_areas, x[STATE.p_ned], self.home_ned_m,
+                                p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
         was_inside, self.fence_breach = not self.fence_breach, breach
         if not (breach and was_inside and self.armed and vehicle.airborne):
             return
@@ -618,7 +619,7 @@ class Autopilot:
 
     def _hold_here(self, x: np.ndarray) -> None:
         """Hold the current position and heading."""
-        self.setpoint = Setpoint(x[0:3].copy(), self._yaw(x), self.params["MPC_XY_VEL_MAX"])
+        self.setpoint = Setpoint(x[STATE.p_ned].copy(), self._yaw(x), self.params["MPC_XY_VEL_MAX"])
 
     def _takeoff_setpoint(self, x: np.ndarray, altitude_m: float) -> None:
         """Climb above the current position."""
@@ -642,4 +643,4 @@ class Autopilot:
     @staticmethod
     def _yaw(x: np.ndarray) -> float:
         """Heading of state x."""
-        return float(quat_to_euler(x[6:10])[2])
+        return float(quat_to_euler(x[STATE.q_wxyz])[2])

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightstack.core.layout import STATE
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.quaternion import (
     quat_conjugate,
@@ -135,7 +136,7 @@ class CascadedController:
             else:
                 drag = self._drag_per_m_s * v_sp[i] if i < 2 else 0.0
                 a_sp[i] = gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff + drag
-        return self.rotor_speeds_for_acceleration(x[6:10], x[10:13], a_sp, sp.yaw_rad,
+        return self.rotor_speeds_for_acceleration(x[STATE.q_wxyz], x[STATE.w_frd], a_sp, sp.yaw_rad,
                                                   sp.yaw_rate_rad_s)
 
     def rotor_speeds_for_acceleration(self, q, w, a_sp_ned, yaw_rad,
@@ -162,7 +163,7 @@ class CascadedController:
 
     def rotor_speeds_for_attitude(self, x: np.ndarray, sp: AttitudeSetpoint) -> np.ndarray:
         """Rotor speeds that fly an attitude (or body rates) at a collective thrust."""
-        q, w = x[6:10], x[10:13]
+        q, w = x[STATE.q_wxyz], x[STATE.w_frd]
         w_ff = np.nan_to_num(sp.w_frd_rad_s)
         if np.all(np.isfinite(sp.q_wxyz)):
             w_sp = self._rates_toward(q, sp.q_wxyz / np.linalg.norm(sp.q_wxyz)) + w_ff

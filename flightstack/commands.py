@@ -17,6 +17,7 @@ import numpy as np
 from flightstack import offboard
 from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
+from flightstack.core.layout import STATE
 
 FORCE_DISARM = 21196.0
 """param2 of COMPONENT_ARM_DISARM that disarms in the air (PX4's and MAVLink's magic)."""
@@ -93,7 +94,7 @@ def _reposition(server, link, p, frame) -> str:
 
 def _orbit(server, link, p, frame) -> str:
     given = command_position(server, p, frame)
-    centre = np.where(np.isnan(given), server.vehicle.x[0:3], given)
+    centre = np.where(np.isnan(given), server.vehicle.x[STATE.p_ned], given)
     radius = p[0] if math.isfinite(p[0]) else ORBIT_DEFAULT_RADIUS_M
     speed = abs(p[1]) if math.isfinite(p[1]) else ORBIT_DEFAULT_SPEED_M_S
     return server.autopilot.request_orbit((float(centre[0]), float(centre[1])), radius, speed,
@@ -107,7 +108,7 @@ def _change_speed(server, link, p, frame) -> str:
 def _set_home(server, link, p, frame) -> str:
     ap = server.autopilot
     if p[0] == 1.0:
-        home = server.vehicle.x[0:3]
+        home = server.vehicle.x[STATE.p_ned]
     else:
         home = command_position(server, p, frame)
         if np.any(np.isnan(home)):

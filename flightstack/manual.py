@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.cascade import AttitudeSetpoint, Setpoint
+from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler, quat_to_euler
 
 DEADZONE = 0.1
@@ -59,7 +60,7 @@ CENTRED = Sticks(0.0, 0.0, 0.5, 0.0)
 
 def _heading(x: np.ndarray) -> float:
     """Yaw of state x."""
-    return float(quat_to_euler(x[6:10])[2])
+    return float(quat_to_euler(x[STATE.q_wxyz])[2])
 
 
 class StickFlight:

@@ -16,6 +16,7 @@ import numpy as np
 
 from flightstack.cascade import Setpoint
 from flightstack.core.codec import mavlink
+from flightstack.core.layout import STATE
 from flightstack.mission import Item
 from flightstack.offboard import local_from_global
 
@@ -165,7 +166,7 @@ class MissionFlight:
     def target(self, x: np.ndarray) -> np.ndarray:
         """The present leg's target with its unset components filled in."""
         if self.leg_start_ned_m is None:
-            self.leg_start_ned_m = x[0:3].copy()
+            self.leg_start_ned_m = x[STATE.p_ned].copy()
         t = self.leg.target_ned_m
         return np.where(np.isnan(t), self.leg_start_ned_m, t)
 

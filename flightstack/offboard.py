@@ -18,6 +18,7 @@ import numpy as np
 from flightstack.cascade import AttitudeSetpoint, Setpoint
 from flightstack.core import codec
 from flightstack.core.codec import PositionTarget, mavlink
+from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_to_euler
 
 LOCAL_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED,)
@@ -40,7 +41,7 @@ class SetpointError(ValueError):
 
 def heading_rotation(x: np.ndarray) -> np.ndarray:
     """The 3x3 rotation from the heading frame (forward, right, down) to local NED."""
-    yaw = float(quat_to_euler(x[6:10])[2])
+    yaw = float(quat_to_euler(x[STATE.q_wxyz])[2])
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -57,10 +58,10 @@ def trajectory_setpoint(target: PositionTarget, x: np.ndarray, origin: tuple[flo
     if frame in LOCAL_FRAMES:
         p_ned = p
     elif frame in OFFSET_FRAMES:
-        p_ned = x[0:3] + p
+        p_ned = x[STATE.p_ned] + p
     elif frame in HEADING_FRAMES:
         rot = heading_rotation(x)
-        p_ned = x[0:3] + rot @ p
+        p_ned = x[STATE.p_ned] + rot @ p
         v, a = rot @ v, rot @ a
     elif frame in AMSL_FRAMES or frame in RELATIVE_FRAMES:
         p_ned = local_from_global(p, frame, origin, home_alt_m)

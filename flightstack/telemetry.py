@@ -17,6 +17,7 @@ import numpy as np
 
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
+from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_to_euler
 from flightstack.core.wire import INSTRUMENTED_FRAME
 from flightstack.sensors import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M
@@ -166,8 +167,8 @@ def _sys_status(snap: Snapshot):
 
 
 def _attitude(snap: Snapshot):
-    roll, pitch, yaw = quat_to_euler(snap.x[6:10])
-    return codec.attitude(snap.t_s, roll, pitch, yaw, snap.x[10:13])
+    roll, pitch, yaw = quat_to_euler(snap.x[STATE.q_wxyz])
+    return codec.attitude(snap.t_s, roll, pitch, yaw, snap.x[STATE.w_frd])
 
 
 def _attitude_quaternion(snap: Snapshot):
@@ -212,13 +213,14 @@ BUILDERS = {
     "EXTENDED_SYS_STATE": lambda snap: codec.extended_sys_state(snap.landed_state),
     "ATTITUDE": _attitude,
     "ATTITUDE_QUATERNION": _attitude_quaternion,
-    "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(snap.t_s, snap.x[0:3].tolist(),
-                                                                snap.x[3:6].tolist()),
+    "LOCAL_POSITION_NED": lambda snap: codec.local_position_ned(
+        snap.t_s, snap.x[STATE.p_ned].tolist(), snap.x[STATE.v_ned].tolist()),
     "GLOBAL_POSITION_INT": lambda snap: codec.global_position_int(
-        snap.t_s, snap.x[0:3].tolist(), snap.x[3:6].tolist(), float(quat_to_euler(snap.x[6:10])[2]),
+        snap.t_s, snap.x[STATE.p_ned].tolist(), snap.x[STATE.v_ned].tolist(),
+        float(quat_to_euler(snap.x[STATE.q_wxyz])[2]),
         snap.origin, float(snap.home_ned_m[2])),
     "GPS_RAW_INT": lambda snap: codec.gps_raw_int(
-        snap.t_s, snap.x[0:3].tolist(), snap.x[3:6].tolist(), snap.origin,
+        snap.t_s, snap.x[STATE.p_ned].tolist(), snap.x[STATE.v_ned].tolist(), snap.origin,
         *((10, 3) if snap.gps_fix else (0, 0))),
     "HOME_POSITION": lambda snap: codec.home_position(snap.origin, snap.home_ned_m,
                                                       t_s=snap.t_s),

@@ -203,7 +203,7 @@ class Vehicle:
             TOO_HIGH: f"climbed above the obstacles ({-x[2]:.2f} m)",
             HIT_GROUND: f"hit the ground at {speed:.2f} m/s at {where}",
             HARD_LANDING: f"hard landing ({x[5]:.2f} m/s, "
-                          f"{math.degrees(tilt_angle(x[6:10])):.0f} deg)",
+                          f"{math.degrees(tilt_angle(x[STATE.q_wxyz])):.0f} deg)",
             NON_FINITE: "non-finite state",
         }[outcome]
 

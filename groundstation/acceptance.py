@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.geometry import signed_distance
+from flightstack.core.layout import STATE
 from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
 from flightstack.core.worlds import make_world
 from groundstation.conditions import CONDITION_WORLDS, conditions
@@ -57,8 +58,8 @@ def offline_check() -> list[dict]:
             seconds = time.perf_counter() - t0
             cylinders, walls = world.obstacles_near(float(np.mean(solution.xs[:, 0])),
                                                     float(np.mean(solution.xs[:, 1])), 60.0)
-            clearance = min(signed_distance(x[0:3], cylinders, walls, world.ceiling_m, False)
-                            for x in solution.xs)
+            clearance = min(signed_distance(x[STATE.p_ned], cylinders, walls, world.ceiling_m,
+                                            False) for x in solution.xs)
             rows.append({"condition": c.name, "cost": solution.cost, "clearance_m": clearance,
                          "iterations": solution.iterations, "converged": solution.converged,
                          "seconds": seconds, "collision_free": clearance > 0.0})

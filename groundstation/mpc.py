@@ -19,6 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler
 from groundstation.episode import LinearGaussian
 from groundstation.ilqg import ILQG, Solution, SolverSettings
@@ -175,7 +176,7 @@ class MpcController:
 def start_state_vector(start) -> np.ndarray:
     """x0 (13,) of an episode StartState: level at its heading, with its velocity."""
     x = np.zeros(13)
-    x[0:3] = start.p_ned_m
-    x[3:6] = start.v_ned_m_s
-    x[6:10] = quat_from_euler(0.0, 0.0, start.yaw_rad)
+    x[STATE.p_ned] = start.p_ned_m
+    x[STATE.v_ned] = start.v_ned_m_s
+    x[STATE.q_wxyz] = quat_from_euler(0.0, 0.0, start.yaw_rad)
     return x

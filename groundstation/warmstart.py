@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from flightstack.cascade import CascadedController, Gains
+from flightstack.core.layout import STATE
 from groundstation.model import Model
 
 WARM_START_GAINS = Gains(position_xy=0.0, position_z=1.0, velocity_xy=1.5, velocity_z=2.0,
@@ -39,7 +40,8 @@ def stabilized_hover_controls(model: Model, x0, velocity_ned_m_s, altitude_m: fl
         a_sp = np.array([gains.velocity_xy * (v_star[0] - x[3]) + drag_per_m_s * v_star[0],
                          gains.velocity_xy * (v_star[1] - x[4]) + drag_per_m_s * v_star[1],
                          gains.velocity_z * (v_sp_z - x[5])])
-        us[t] = np.clip(controller.rotor_speeds_for_acceleration(x[6:10], x[10:13], a_sp, yaw),
+        us[t] = np.clip(controller.rotor_speeds_for_acceleration(x[STATE.q_wxyz], x[STATE.w_frd],
+                                                                 a_sp, yaw),
                         model.u_low, model.u_high)
         x = model.predict(x, us[t])
     return us

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from fastcrc import crc16  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS  # noqa: E402
+from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS, STATE  # noqa: E402
 from flightstack.core.quaternion import quat_to_matrix  # noqa: E402
 
 EARTH_RADIUS_M = 6378137.0
@@ -486,8 +486,9 @@ def odometry(t_s, x, pose_variance=None) -> Encoded:
     13-D state, whose velocity is NED.
     """
     values = np.asarray(x, dtype=np.float64).tolist()
-    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[0:3], *values[6:10],
-                               *_ned_to_body(values[6:10], values[3:6]), *values[10:13])
+    q = values[STATE.q_wxyz]
+    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[STATE.p_ned], *q,
+                               *_ned_to_body(q, values[STATE.v_ned]), *values[STATE.w_frd])
     if pose_variance is None:
         return Encoded(mavlink.MAVLink_odometry_message, head + _ODOMETRY_UNKNOWN_TAIL)
     pose_cov = [0.0] * 21

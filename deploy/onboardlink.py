@@ -45,7 +45,18 @@ from flightstack.core import codec, wire
 from flightstack.core.codec import LASER_ANGLE_OFFSET_DEG, LASER_INCREMENT_DEG, mavlink
 from flightstack.core.endpoint import EndpointStats, VehicleEndpoint, VehicleTimeout, bind_udp
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.core.wire import ONBOARD_ALLOWED, VEHICLE_COMPONENT, FastDecoder
+from flightstack.core.wire import (
+    ID_ACK,
+    ID_ATTITUDE,
+    ID_DISTANCE,
+    ID_HEARTBEAT,
+    ID_OBSTACLE,
+    ID_SPEED,
+    ID_TEXT,
+    ONBOARD_ALLOWED,
+    VEHICLE_COMPONENT,
+    FastDecoder,
+)
 
 log = logging.getLogger(__name__)
 HELLO_INTERVAL_S = 0.5
@@ -69,13 +80,6 @@ COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 LAYOUT_TOLERANCE_DEG = 1e-3
 """How far OBSTACLE_DISTANCE's angle_offset and increment_f may be from docs/design.md §4's fan."""
 
-_ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
-_ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
-_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
-_ID_DISTANCE = mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR
-_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
-_ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
-_ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
 
 
 def _finite_check(msg_class) -> Callable[[tuple], bool] | None:
@@ -224,7 +228,7 @@ class OnboardLink(VehicleEndpoint):
         self._speed = None
         self._attitude = None
         self._distance = None
-        self._check_later = _CHECK_LATER - {_ID_DISTANCE} if keep_distance_sensor \
+        self._check_later = _CHECK_LATER - {ID_DISTANCE} if keep_distance_sensor \
             else _CHECK_LATER
         self._texts: list[str] = []
         self._last_stamp: int | None = None
@@ -423,22 +427,22 @@ class OnboardLink(VehicleEndpoint):
             self._drop(f"nonfinite:{name}")
             return
         self._heard()
-        if msg_id == _ID_OBSTACLE:
+        if msg_id == ID_OBSTACLE:
             if fan_layout_ok(msg):
                 self._close_frame(msg)
             else:
                 self._drop(f"bad_layout:{name}")
-        elif msg_id == _ID_ATTITUDE:
+        elif msg_id == ID_ATTITUDE:
             self._attitude = msg
-        elif msg_id == _ID_SPEED:
+        elif msg_id == ID_SPEED:
             self._speed = msg
-        elif msg_id == _ID_DISTANCE:
+        elif msg_id == ID_DISTANCE:
             self._distance = msg
-        elif msg_id == _ID_HEARTBEAT:
+        elif msg_id == ID_HEARTBEAT:
             self._heartbeat(msg, self._rx_addr)
-        elif msg_id == _ID_TEXT:
+        elif msg_id == ID_TEXT:
             self._text(msg)
-        elif msg_id == _ID_ACK:
+        elif msg_id == ID_ACK:
             self._ack(msg)
 
     def _heard(self) -> None:
@@ -467,7 +471,7 @@ class OnboardLink(VehicleEndpoint):
                         f"{self.system_id} restarted", logging.WARNING)
         self._last_stamp = stamp
         self.stats.frames += 1
-        distance = self._distance if _ID_DISTANCE not in self._check_later else None
+        distance = self._distance if ID_DISTANCE not in self._check_later else None
         self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude, distance,
                                         self._rx_ns, tuple(self._texts), new_boot))
         self._texts.clear()

@@ -45,6 +45,17 @@ from flightstack.core.endpoint import (
     bind_udp,
 )
 from flightstack.core.observation import observation_from_messages
+from flightstack.core.wire import (
+    ID_ACK,
+    ID_ATTITUDE,
+    ID_DISTANCE,
+    ID_HEARTBEAT,
+    ID_OBSTACLE,
+    ID_ODOMETRY,
+    ID_PARAM_VALUE,
+    ID_SPEED,
+    ID_TEXT,
+)
 
 log = logging.getLogger(__name__)
 
@@ -58,23 +69,14 @@ COMMAND_TIMEOUT_S = 3.0
 TLOG_STAMP = struct.Struct(">Q")
 """The tlog record prefix: unix time in µs, big-endian."""
 
-_ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
-_ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
-_ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
-_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
-_ID_DISTANCE = mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR
-_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
-_ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
-_ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
-_ID_PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
-DECODED_IDS = frozenset((_ID_ODOMETRY, _ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE,
-                         _ID_HEARTBEAT, _ID_TEXT, _ID_ACK, _ID_PARAM_VALUE))
+DECODED_IDS = frozenset((ID_ODOMETRY, ID_OBSTACLE, ID_SPEED, ID_ATTITUDE, ID_DISTANCE,
+                         ID_HEARTBEAT, ID_TEXT, ID_ACK, ID_PARAM_VALUE))
 """The only message ids this client decodes; all others are skipped by their header."""
-_ONBOARD_IDS = (_ID_OBSTACLE, _ID_SPEED, _ID_ATTITUDE, _ID_DISTANCE)
+_ONBOARD_IDS = (ID_OBSTACLE, ID_SPEED, ID_ATTITUDE, ID_DISTANCE)
 
 
 _FAST = {msg_id: wire.FastDecoder(mavlink.mavlink_map[msg_id])
-         for msg_id in (_ID_ODOMETRY, *_ONBOARD_IDS)}
+         for msg_id in (ID_ODOMETRY, *_ONBOARD_IDS)}
 """The per-step messages, decoded without pymavlink's generic (slow) decode."""
 
 @dataclass(frozen=True, eq=False)
@@ -351,18 +353,18 @@ class VehicleClient(VehicleEndpoint):
 
     def _handle(self, msg_id: int, msg, addr) -> None:
         """Keep what a decoded message says."""
-        if msg_id == _ID_ODOMETRY:
+        if msg_id == ID_ODOMETRY:
             self._close_frame(msg)
         elif msg_id in _ONBOARD_IDS:
             self._pending.onboard[msg_id] = msg
-        elif msg_id == _ID_HEARTBEAT:
+        elif msg_id == ID_HEARTBEAT:
             self._heartbeat(msg, addr)
             self._pending.heartbeats += 1
-        elif msg_id == _ID_TEXT:
+        elif msg_id == ID_TEXT:
             self._text(msg)
-        elif msg_id == _ID_ACK:
+        elif msg_id == ID_ACK:
             self._ack(msg)
-        elif msg_id == _ID_PARAM_VALUE:
+        elif msg_id == ID_PARAM_VALUE:
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) \
                 else bytes(msg.param_id).rstrip(b"\x00").decode(errors="replace")
             self._param_values[name] = codec.param_from_wire(msg.param_value, msg.param_type)

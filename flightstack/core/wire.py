@@ -30,6 +30,18 @@ SIGNATURE_LEN = 13
 VEHICLE_COMPONENT = 1
 """The autopilot's component id (docs/design.md §1)."""
 
+ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+ID_OBSTACLE = mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
+ID_SPEED = mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE
+ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+ID_DISTANCE = mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR
+ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+ID_TEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+ID_PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
+"""The ids of the messages the API-link peers decode (groundstation/client.py,
+deploy/onboardlink.py), by short name."""
+
 FRAME, FRAME_V1, GARBAGE, TORN = range(4)
 """What ``scan`` finds: a whole MAVLink 2 frame, a whole MAVLink 1 frame, bytes before the next
 magic, a frame cut short by the end of the datagram."""

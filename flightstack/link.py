@@ -49,7 +49,8 @@ class Link:
         except OSError as exc:
             self.sock.close()
             raise OSError(exc.errno, f"the {name} link cannot bind udp {bind[0]}:{bind[1]}: "
-                                     f"{exc.strerror}{ports.holder(bind[1])}") from exc
+                                     f"{exc.strerror}{ports.holder(bind[1])}; --{name}-port P "
+                                     f"or --instance I binds another") from exc
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True

@@ -3,6 +3,7 @@ reports them; the launcher never hands on a port it bound and closed."""
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 
@@ -66,3 +67,19 @@ def test_a_vehicle_that_cannot_start_fails_the_launch_at_once_with_its_own_line(
                                            " unknown world 'atlantis'"):
         launch_vehicle(["--world", "atlantis"], tmp_path / "vehicle.log")
     assert time.monotonic() - t0 < 20.0  # not the 60 s timeout
+
+
+def test_a_vehicle_on_a_taken_port_says_which_who_holds_it_and_the_flag(tmp_path):
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    port = busy.getsockname()[1]
+    try:
+        with pytest.raises(RuntimeError) as failed:
+            launch_vehicle(["--no-tlog", "--api-port", str(port)], tmp_path / "vehicle.log")
+    finally:
+        busy.close()
+    line = str(failed.value)
+    assert f"the api link cannot bind udp 127.0.0.1:{port}: Address already in use" in line
+    if os.path.exists("/proc/net/udp"):  # Linux: the OS says who holds it (this test)
+        assert f"pid {os.getpid()})" in line
+    assert line.endswith("--api-port P or --instance I binds another")

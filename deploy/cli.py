@@ -41,7 +41,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--timing-json", type=Path, metavar="PATH",
                    help="write the timing and flight summary here as JSON")
     p.add_argument("--api-port", type=int, metavar="P", help="udp port to bind, where the "
-                   "vehicle sends its API link (default 14540+I)")
+                   "vehicle sends its API link (default 14540+I; 0: a port the OS picks, "
+                   "the default with --vehicle-port)")
     p.add_argument("--vehicle-port", type=int, metavar="P", help="the vehicle's own API port: "
                    "say HEARTBEAT there until it answers (udpout; then --api-port defaults to "
                    "a free one)")

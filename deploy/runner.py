@@ -93,7 +93,7 @@ class DeployConfig:
     """Where the JSON summary (timing and flight) is written on exit (None: printed only)."""
     api_port: int | None = None
     """Local udp port to bind, where the vehicle sends its API link (default 14540+I; with
-    vehicle_port, a port the OS picks)."""
+    vehicle_port, a port the OS picks; 0: a port the OS picks)."""
     vehicle_port: int | None = None
     """The vehicle's own API port: say HEARTBEAT there until it answers (a vehicle whose API
     link has no remote port, as the evaluator starts it); None: wait to be sent to."""
@@ -116,8 +116,8 @@ class DeployConfig:
         if self.max_duration_s is not None and not (
                 math.isfinite(self.max_duration_s) and self.max_duration_s > 0):
             raise ConfigError(f"--max-duration must be > 0 s, got {self.max_duration_s}")
-        if self.api_port is not None and not 0 < self.api_port < 65536:
-            raise ConfigError(f"--api-port must be in 1..65535, got {self.api_port}")
+        if self.api_port is not None and not 0 <= self.api_port < 65536:
+            raise ConfigError(f"--api-port must be in 0..65535, got {self.api_port}")
         if self.vehicle_port is not None and not 0 < self.vehicle_port < 65536:
             raise ConfigError(f"--vehicle-port must be in 1..65535, got {self.vehicle_port}")
         if self.system_id is not None and not 0 < self.system_id < 256:

@@ -2,10 +2,14 @@
 
 The vehicle sends to the relay's ``vehicle_side`` port (give it as the vehicle's remote port);
 the relay passes each datagram on to the client's port from its ``client_side`` socket, and
-what the client answers back to the vehicle. On the way each datagram may be dropped,
-duplicated, held back behind the next one (reordered), delayed, or have one byte flipped
-(corrupted), at the rates of a ``Faults``, drawn from a seeded generator, so a run is repeatable
-in what it does to the traffic (not in when the kernel delivers it).
+what the client answers back to the vehicle. With client port 0 the client is whoever sends to
+``client_side`` (a client that binds a port the OS picks and speaks first, as deploy with
+``--vehicle-port``); until then the vehicle's datagrams are dropped.
+
+On the way each datagram may be dropped, duplicated, held back behind the next one
+(reordered), delayed, or have one byte flipped (corrupted), at the rates of a ``Faults``, drawn
+from a seeded generator, so a run is repeatable in what it does to the traffic (not in when
+the kernel delivers it).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ class Relay:
         self.faults = faults
         self.counts = RelayCounts()
         self._rng = np.random.default_rng(seed)
-        self._client = (host, client_port)
+        self._client: tuple[str, int] | None = (host, client_port) if client_port else None
         self._vehicle: tuple[str, int] | None = None
         self._vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._vehicle_side.bind((host, 0))
@@ -75,6 +79,11 @@ class Relay:
     def vehicle_side(self) -> int:
         """The port the vehicle sends its link to."""
         return self._vehicle_side.getsockname()[1]
+
+    @property
+    def client_side(self) -> int:
+        """The port the client's datagrams to the vehicle go to."""
+        return self._client_side.getsockname()[1]
 
     def __enter__(self) -> Relay:
         self._thread.start()
@@ -100,8 +109,12 @@ class Relay:
                     continue
                 if sock is self._vehicle_side:
                     self._vehicle = addr
-                    self._pass("to_client", self._client_side, self._client, data)
-                elif self._vehicle is not None:
+                    if self._client is not None:
+                        self._pass("to_client", self._client_side, self._client, data)
+                    continue
+                if self._client is None:
+                    self._client = addr
+                if self._vehicle is not None:
                     self._pass("to_vehicle", self._vehicle_side, self._vehicle, data)
             now = time.monotonic()
             while self._queue and self._queue[0][0] <= now:

@@ -2,8 +2,9 @@
 
 Tests that need the vehicle use ``running_vehicle(...)``: it launches ``python -m flightstack``
 with the one launcher (flightstack/launch.py: the vehicle binds ports the OS picks and reports
-them), sending to two free ports the test's clients bind, and on exit sends SIGTERM to the
-pid (SIGKILL if it does not stop within 5 s).
+them), sending to two ports reserved for the test's clients (held bound until a client
+takes one, so nobody, the vehicle included, can be given it meanwhile), and on exit sends
+SIGTERM to the pid (SIGKILL if it does not stop within 5 s).
 """
 
 from __future__ import annotations
@@ -31,13 +32,25 @@ from flightstack.processes import stop_process  # noqa: E402, F401 (re-exported)
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 
 
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port nobody holds right now, for a test client that binds it next (the vehicle
-    itself always binds ports the OS picks: flightstack/launch.py)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
 """MAVProxy's console script in this venv."""
+
+
+class ReservedPort:
+    """A UDP port the OS picked, held by a bound socket until a test's client takes it: the
+    client binds it at once after ``take``, so no process starting meanwhile is given it."""
+
+    def __init__(self, host: str = "127.0.0.1"):
+        self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, 0))
+        self.port: int = self._sock.getsockname()[1]
+        """The reserved port number (a vehicle may be told to send there before it is taken)."""
+
+    def take(self) -> int:
+        """Release the port to the caller, who binds it next; the port number."""
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        return self.port
 
 
 @dataclass
@@ -46,10 +59,10 @@ class VehicleProcess:
 
     proc: subprocess.Popen
     """The vehicle process."""
-    gcs_port: int
-    """Where the vehicle sends GCS telemetry (a client binds it: udpin)."""
-    api_port: int
-    """Where the vehicle sends API-link traffic (a client binds it: udpin)."""
+    gcs_reserved: ReservedPort
+    """Where the vehicle sends GCS telemetry, held until a client takes it."""
+    api_reserved: ReservedPort
+    """Where the vehicle sends API-link traffic, held until a client takes it."""
     gcs_local_port: int
     """The vehicle's own GCS port."""
     api_local_port: int
@@ -58,6 +71,17 @@ class VehicleProcess:
     """Where its .tlogs go."""
     system_id: int
     """Its MAVLink system id."""
+
+    @property
+    def gcs_port(self) -> int:
+        """Where the vehicle sends GCS telemetry: read by the client that binds it next
+        (udpin), which takes the reservation."""
+        return self.gcs_reserved.take()
+
+    @property
+    def api_port(self) -> int:
+        """Where the vehicle sends API-link traffic: read by the client that binds it next."""
+        return self.api_reserved.take()
 
     @property
     def pid(self) -> int:
@@ -81,20 +105,28 @@ class VehicleProcess:
 
 
 def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
-    """Launch ``python -m flightstack`` with free ports and the given extra arguments."""
+    """Launch ``python -m flightstack`` sending to two reserved ports, with the given extra
+    arguments (a later ``--api-remote-port`` or ``--gcs-remote-port`` wins)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
-    gcs_remote, api_remote = free_udp_port(), free_udp_port()  # the test's clients bind these
+    gcs_remote, api_remote = ReservedPort(), ReservedPort()  # the test's clients take these
     log_dir = tmp_path / "logs"
-    launched = launch_vehicle(["--gcs-remote-port", str(gcs_remote), "--api-remote-port",
-                               str(api_remote), "--log-dir", str(log_dir), *args],
-                              tmp_path / "vehicle.log", tied_to_caller=False)
+    try:
+        launched = launch_vehicle(["--gcs-remote-port", str(gcs_remote.port),
+                                   "--api-remote-port", str(api_remote.port),
+                                   "--log-dir", str(log_dir), *args],
+                                  tmp_path / "vehicle.log", tied_to_caller=False)
+    except BaseException:
+        gcs_remote.take(), api_remote.take()
+        raise
     instance = int(args[args.index("--instance") + 1]) if "--instance" in args else 0
     return VehicleProcess(launched.proc, gcs_remote, api_remote, launched.gcs_port,
                           launched.api_port, log_dir, 1 + instance)
 
 
 def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:
-    """SIGTERM the pid, then SIGKILL after timeout_s; returns the exit code."""
+    """SIGTERM the pid, then SIGKILL after timeout_s; returns the exit code. Ports no client
+    took are released."""
+    vehicle.gcs_reserved.take(), vehicle.api_reserved.take()
     return stop_process(vehicle.proc, timeout_s)
 
 

@@ -37,7 +37,6 @@ from tests.vehicle_process import (
     LineReader,
     VehicleProcess,
     command,
-    free_udp_port,
     running_vehicle,
     start_vehicle,
     stop_process,
@@ -92,7 +91,7 @@ def restart_on_same_ports(old: VehicleProcess, tmp_path: Path, *args: str) -> Ve
            "--api-remote-port", str(old.api_port), "--log-dir", str(old.log_dir), *args]
     with open(tmp_path / "vehicle2.log", "ab") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-    return VehicleProcess(proc, old.gcs_port, old.api_port, old.gcs_local_port,
+    return VehicleProcess(proc, old.gcs_reserved, old.api_reserved, old.gcs_local_port,
                           old.api_local_port, old.log_dir, old.system_id)
 
 
@@ -476,7 +475,7 @@ def test_an_unusable_policy_file_is_one_clear_line_and_exit_2(tmp_path, case, me
         names[30], names[31] = names[31], names[30]
         metadata[KEY_OBSERVATION] = ",".join(names)
         policy_model(path, metadata)
-    port = str(free_udp_port())
+    port = "0"  # bound and never answered: every case fails before it waits for a vehicle
     for cmd in ([sys.executable, "-m", "deploy"],
                 [sys.executable, "-m", "flightstack.cli", "deploy"]):  # the mpcgps entry
         run = subprocess.run([*cmd, "--policy", str(path), "--api-port", port,

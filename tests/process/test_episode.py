@@ -270,12 +270,10 @@ def test_a_vanishing_vehicle_ends_the_episode_incomplete_with_its_data(tmp_path)
 
 
 def test_connect_without_a_vehicle_times_out_clearly():
-    from tests.vehicle_process import free_udp_port
-
-    port = free_udp_port()
     t0 = time.monotonic()
-    with pytest.raises(TimeoutError, match=f"no HEARTBEAT from system 1 .* port {port}"):
-        VehicleClient.connect(port, 1, timeout_s=0.5)
+    with VehicleClient.bind(0, 1) as client, \
+            pytest.raises(TimeoutError, match=f"no HEARTBEAT from system 1 .* port {client.port}"):
+        client.wait_for_vehicle(0.5)
     assert time.monotonic() - t0 < 2.0
 
 

@@ -20,15 +20,14 @@ from groundstation.mpc import MpcController
 from tests.vehicle_process import (
     MAVPROXY,
     LineReader,
-    free_udp_port,
     running_vehicle,
     stop_process,
 )
 
 
-def watch(port: int, seen: dict, stop: threading.Event) -> None:
-    """Collect what MAVProxy forwards: armed HEARTBEATs and positions, until stopped."""
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+def watch(conn, seen: dict, stop: threading.Event) -> None:
+    """Collect what MAVProxy forwards to ``conn``: armed HEARTBEATs and positions, until
+    stopped."""
     while not stop.is_set():
         msg = conn.recv_match(type=["HEARTBEAT", "GLOBAL_POSITION_INT"], blocking=True,
                               timeout=0.2)
@@ -44,7 +43,8 @@ def test_mavproxy_on_the_gcs_link_sees_the_mpc_flight(tmp_path):
     world = make_world("cylinder")
     params = iris_plus()
     start = condition("cylinder", 12)
-    watch_port = free_udp_port()
+    watcher_conn = mavutil.mavlink_connection("udpin:127.0.0.1:0")  # bound first: MAVProxy
+    watch_port = watcher_conn.port.getsockname()[1]                  # is told a port held
     seen: dict = {}
     stop = threading.Event()
     with running_vehicle(tmp_path, "--lockstep", "--no-tlog") as vehicle:
@@ -55,7 +55,7 @@ def test_mavproxy_on_the_gcs_link_sees_the_mpc_flight(tmp_path):
             env=dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path)),
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         reader = LineReader(proc.stdout).start()
-        watcher = threading.Thread(target=watch, args=(watch_port, seen, stop), daemon=True)
+        watcher = threading.Thread(target=watch, args=(watcher_conn, seen, stop), daemon=True)
         watcher.start()
         try:
             controller = MpcController(Model(params), TaskCost.for_world(world, params),
@@ -71,6 +71,7 @@ def test_mavproxy_on_the_gcs_link_sees_the_mpc_flight(tmp_path):
         finally:
             stop.set()
             watcher.join(5.0)
+            watcher_conn.close()
             stop_process(proc, 10.0)
             reader.join(5.0)
     assert rollout.complete and not rollout.crashed

@@ -15,7 +15,7 @@ import numpy as np
 from flightstack.relay import Faults, Relay
 from groundstation.client import VehicleClient
 from groundstation.episode import BuiltinHoldController, StartState, fly_episode
-from tests.vehicle_process import free_udp_port, running_vehicle, wait_heartbeat
+from tests.vehicle_process import running_vehicle, wait_heartbeat
 
 START = StartState((0.0, 0.0, -1.5), 0.0, (0.8, 0.2, 0.0))
 STEPS = 120
@@ -25,11 +25,10 @@ LOSSY = Faults(drop=0.05, duplicate=0.03, reorder=0.03, corrupt=0.02)
 def episode_through(tmp_path, faults: Faults, seed: int):
     """One hold episode with action noise, through a relay; (rollout, stats, relay counts,
     wall seconds, vehicle log)."""
-    client_port = free_udp_port()
-    with Relay(client_port, faults, seed) as relay, \
+    with VehicleClient.bind(0, 1) as vehicle, Relay(vehicle.port, faults, seed) as relay, \
             running_vehicle(tmp_path, "--lockstep", "--no-tlog", "--api-remote-port",
-                            str(relay.vehicle_side)) as proc, \
-            VehicleClient.connect(client_port, proc.system_id) as vehicle:
+                            str(relay.vehicle_side)):
+        vehicle.wait_for_vehicle(30.0)
         wall0 = time.monotonic()
         rollout = fly_episode(vehicle, BuiltinHoldController(), START, STEPS,
                               np.random.default_rng(4), 1.0)
@@ -57,18 +56,18 @@ def test_deploy_keeps_flying_in_real_time_through_a_link_losing_a_tenth(tmp_path
     watchdog's view of the late frames is in the summary."""
     from tests.process.test_deploy import IN_THE_AIR, POLICY, reset_in_the_air
 
-    client_port = free_udp_port()
     out = tmp_path / "deploy.json"
     faults = Faults(drop=0.10, duplicate=0.02, reorder=0.02)
-    with Relay(client_port, faults, 7) as relay, \
+    with Relay(0, faults, 7) as relay, \
             running_vehicle(tmp_path, "--world", "empty", "--api-link", "onboard", "--no-tlog",
                             "--api-remote-port", str(relay.vehicle_side)) as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
         reset_in_the_air(gcs, vehicle, IN_THE_AIR)
         run = subprocess.run(
-            [sys.executable, "-m", "deploy", "--policy", str(POLICY), "--api-port",
-             str(client_port), "--takeover", "--max-duration", "8", "--timing-json", str(out)],
+            [sys.executable, "-m", "deploy", "--policy", str(POLICY),
+             "--vehicle-port", str(relay.client_side), "--takeover", "--max-duration", "8",
+             "--timing-json", str(out)],
             capture_output=True, text=True, timeout=60)
         gcs.close()
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]

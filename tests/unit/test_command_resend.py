@@ -7,6 +7,7 @@ next. The MAVLink command protocol asks the sender to resend with ``confirmation
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 import time
@@ -17,20 +18,22 @@ from deploy.onboardlink import OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from groundstation.client import VehicleClient, VehicleError
-from tests.vehicle_process import free_udp_port
 
 LAND = mavlink.MAV_CMD_NAV_LAND
 
 
 class LossyVehicle:
-    """A socket speaking for vehicle 1/1: heartbeats to a client port, the first command
-    dropped, later ones acked (accepted). Keeps every COMMAND_LONG it received."""
+    """A socket speaking for vehicle 1/1: heartbeats to a client port (0: to whoever sends to
+    it first), the first command dropped, later ones acked (accepted). Keeps every
+    COMMAND_LONG it received."""
 
     def __init__(self, client_port: int, drop: int = 1):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
-        self.client = ("127.0.0.1", client_port)
+        self.port: int = self.sock.getsockname()[1]
+        """Where the client's datagrams go."""
+        self.client = ("127.0.0.1", client_port) if client_port else None
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.drop = drop
         self.received: list = []
@@ -54,15 +57,17 @@ class LossyVehicle:
         parser.robust_parsing = True
         last_beat = 0.0
         while not self._stop.is_set():
-            if time.monotonic() - last_beat > 0.1:
+            if self.client is not None and time.monotonic() - last_beat > 0.1:
                 last_beat = time.monotonic()
                 self._send(mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
                     mavlink.MAV_STATE_STANDBY, 3))
             try:
-                data = self.sock.recv(65535)
+                data, addr = self.sock.recvfrom(65535)
             except TimeoutError:
                 continue
+            if self.client is None:
+                self.client = addr
             for msg in parser.parse_buffer(data) or []:
                 self._answer(msg)
 
@@ -77,17 +82,24 @@ class LossyVehicle:
                 msg.get_srcComponent()))
 
 
-def connected(kind: str, port: int):
-    """The ground-station client or the onboard link, connected to the peer on ``port``."""
+@contextlib.contextmanager
+def connected(kind: str, peer_class=LossyVehicle, **peer_args):
+    """(the peer, the ground-station client or the onboard link connected to it). The client
+    binds a port the OS picks first and the peer is told it (groundstation), or the client
+    speaks first to the peer's port (deploy's --vehicle-port): no port is probed and handed on."""
     if kind == "groundstation":
-        return VehicleClient.connect(port, 1, timeout_s=5.0)
-    return OnboardLink.connect(port, 1, timeout_s=5.0)
+        with VehicleClient.bind(0, 1) as client, peer_class(client.port, **peer_args) as peer:
+            client.wait_for_vehicle(5.0)
+            yield peer, client
+    else:
+        with peer_class(0, **peer_args) as peer, \
+                OnboardLink.connect(0, 1, timeout_s=5.0, vehicle_port=peer.port) as client:
+            yield peer, client
 
 
 @pytest.mark.parametrize("kind", ["groundstation", "deploy"])
 def test_a_command_whose_datagram_is_lost_is_sent_again_and_acked(kind):
-    port = free_udp_port()
-    with LossyVehicle(port) as peer, connected(kind, port) as client:
+    with connected(kind) as (peer, client):
         t0 = time.monotonic()
         assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
         waited = time.monotonic() - t0
@@ -98,8 +110,7 @@ def test_a_command_whose_datagram_is_lost_is_sent_again_and_acked(kind):
 
 @pytest.mark.parametrize("kind", ["groundstation", "deploy"])
 def test_an_acked_command_is_sent_once(kind):
-    port = free_udp_port()
-    with LossyVehicle(port, drop=0) as peer, connected(kind, port) as client:
+    with connected(kind, drop=0) as (peer, client):
         assert client.command(LAND, timeout_s=3.0) == mavlink.MAV_RESULT_ACCEPTED
         time.sleep(codec.COMMAND_RESEND_S * 1.5)
     assert [m.confirmation for m in peer.received] == [0]
@@ -107,8 +118,7 @@ def test_an_acked_command_is_sent_once(kind):
 
 def test_the_deploy_link_gives_up_at_its_timeout_having_resent_at_the_protocol_rate():
     """Sends at 0, 0.5 and 1.0 s, then None at 1.25 s (a quarter period of slack each way)."""
-    port = free_udp_port()
-    with LossyVehicle(port, drop=100) as peer, connected("deploy", port) as client:
+    with connected("deploy", drop=100) as (peer, client):
         t0 = time.monotonic()
         assert client.command(LAND, timeout_s=2.5 * codec.COMMAND_RESEND_S) is None
         assert time.monotonic() - t0 >= 2.5 * codec.COMMAND_RESEND_S
@@ -137,18 +147,14 @@ class StaleEchoVehicle(LossyVehicle):
 
 
 def test_a_late_echo_of_an_earlier_value_does_not_fail_a_parameter_set():
-    port = free_udp_port()
-    with StaleEchoVehicle(port, stale=1_900_000_000) as peer:
-        with VehicleClient.connect(port, 1, timeout_s=5.0) as client:
-            client.set_parameter("SIM_SEED", 1_800_000_000, integer=True, timeout_s=3.0)
+    with connected("groundstation", StaleEchoVehicle, stale=1_900_000_000) as (peer, client):
+        client.set_parameter("SIM_SEED", 1_800_000_000, integer=True, timeout_s=3.0)
     assert codec.param_from_wire(peer.received[0].param_value,
                                  peer.received[0].param_type) == 1_800_000_000
 
 
 def test_a_refused_parameter_set_names_the_value_the_vehicle_holds():
-    port = free_udp_port()
-    with StaleEchoVehicle(port, stale=7, refuse=True) as peer:
-        with VehicleClient.connect(port, 1, timeout_s=5.0) as client:
-            with pytest.raises(VehicleError, match="refused SIM_SEED = 12 .it holds 7."):
-                client.set_parameter("SIM_SEED", 12, integer=True, timeout_s=1.2)
+    with connected("groundstation", StaleEchoVehicle, stale=7, refuse=True) as (peer, client):
+        with pytest.raises(VehicleError, match="refused SIM_SEED = 12 .it holds 7."):
+            client.set_parameter("SIM_SEED", 12, integer=True, timeout_s=1.2)
     assert len(peer.received) >= 2  # resent while waiting

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.geometry import signed_distance
+from flightstack.core.help import HelpFormatter, description
 from flightstack.core.layout import STATE
 from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
 from flightstack.core.worlds import make_world
@@ -116,11 +117,14 @@ def table(flights: list[dict], costs: tuple[str, ...], errors: tuple[str, ...]) 
 def main(argv: list[str] | None = None) -> int:
     """Run the acceptance; 0 when every tracking flight and offline solve is collision-free."""
     p = argparse.ArgumentParser(prog="python -m groundstation.acceptance",
-                                description=__doc__.split("\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/acceptance_b"))
-    p.add_argument("--costs", default="tracking,task")
-    p.add_argument("--errors", default=",".join(MODEL_ERRORS))
-    p.add_argument("--seed", type=int, default=0)
+                                description=description(__doc__), formatter_class=HelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/acceptance_b"),
+                   help="folder of acceptance.json, the rollouts and their tlogs")
+    p.add_argument("--costs", default="tracking,task",
+                   help="comma-separated MPC costs to fly (tracking: eq. 5; task: the paper's)")
+    p.add_argument("--errors", default=",".join(MODEL_ERRORS),
+                   help="comma-separated model errors, one vehicle each")
+    p.add_argument("--seed", type=int, default=0, help="seed of the flights' noise")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("groundstation.client").setLevel(logging.WARNING)

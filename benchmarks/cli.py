@@ -1,7 +1,7 @@
 """``mpcgps bench [PART ...] [OPTIONS]``: ``python -m benchmarks`` with the parts named first.
 
 ``mpcgps bench deploy --quick`` is ``python -m benchmarks --only deploy --quick``; ``mpcgps bench``
-alone runs the default parts (benchmarks.runner.DEFAULT_PARTS: all but training and
+alone runs the default parts (benchmarks.DEFAULT_PARTS: all but training and
 coldstart). The options are the runner's.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from benchmarks import runner
+from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 
 
 def split_parts(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -23,13 +23,15 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parts, rest = split_parts(argv)
     if any(arg in ("-h", "--help") for arg in rest):
-        print(f"usage: mpcgps bench [PART ...] [OPTIONS]\n\nPART: {' | '.join(runner.PARTS)} "
-              f"(default: {' '.join(runner.DEFAULT_PARTS)})\n")
-        print(runner.parser().format_help())
+        print(f"usage: mpcgps bench [PART ...] [OPTIONS]\n\nPART: {' | '.join(PARTS)} "
+              f"(default: {' '.join(DEFAULT_PARTS)})\n")
+        print(parser().format_help())
         return 0
-    unknown = [p for p in parts if p not in runner.PARTS]
+    unknown = [p for p in parts if p not in PARTS]
     if unknown:
         print(f"mpcgps bench: unknown part {unknown[0]!r}; choose from "
-              f"{', '.join(runner.PARTS)}", file=sys.stderr)
+              f"{', '.join(PARTS)}", file=sys.stderr)
         return 2
+    from benchmarks import runner  # every part's modules: to run, not for --help
+
     return runner.main([arg for part in parts for arg in ("--only", part)] + rest)

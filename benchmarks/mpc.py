@@ -24,7 +24,7 @@ from flightstack.vehicle import Vehicle
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
-from groundstation.flycli import spawned_vehicle
+from groundstation.flight import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController, RecedingHorizon, TrackingWindows

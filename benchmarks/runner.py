@@ -1,4 +1,4 @@
-"""``python -m benchmarks``: options, the run, the table and the JSON file.
+"""``python -m benchmarks``: the run, the table and the JSON file (options: benchmarks/options.py).
 
 ``main(argv)`` parses the options into a BenchConfig and calls ``run(config)``, which returns
 the result dictionary it prints and writes (``benchmarks/results/<name>.json`` unless ``--json
@@ -23,17 +23,13 @@ from pathlib import Path
 
 from benchmarks import closed_loop, coldstart, deploy, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
+from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 from benchmarks.stats import Row, format_table, ratio_row
-from flightstack.core.help import HelpFormatter, description
 
 log = logging.getLogger(__name__)
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 """Default folder of the JSON results (gitignored)."""
-PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart")
-DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
-"""What runs without --only: the paper-size training run (about 3 minutes, needs the train
-extra) and the first-run compile (a few minutes) run on request."""
 
 
 @dataclass(frozen=True)
@@ -238,27 +234,6 @@ def _jsonable(value):
     if isinstance(value, Path):
         return str(value)
     return value
-
-
-def parser() -> argparse.ArgumentParser:
-    """Command-line options."""
-    p = argparse.ArgumentParser(prog="python -m benchmarks", description=description(__doc__),
-                                formatter_class=HelpFormatter)
-    p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
-    p.add_argument("--json", type=Path, help="write the result here (default "
-                   "benchmarks/results/<name>.json)")
-    p.add_argument("--name", help="run name (default bench[-quick]__<utc>)")
-    p.add_argument("--only", choices=PARTS, action="append",
-                   help=f"run only this part (repeatable; without it: {' '.join(DEFAULT_PARTS)})")
-    p.add_argument("--world", default="cylinder", help="the closed loop's vehicle world")
-    p.add_argument("--phases", help="closed-loop phases STATE:PARSE[:WAIT],... (default "
-                   "disarmed:lazy,armed:lazy,armed:full; e.g. add armed:lazy:spin)")
-    p.add_argument("--vehicle-arg", action="append", default=[], metavar="ARG",
-                   help="extra vehicle argument, repeatable (e.g. --vehicle-arg=--spin-us=0)")
-    p.add_argument("--profile-vehicle", type=Path, metavar="FILE",
-                   help="run the closed loop's vehicle under cProfile (slower; diagnosis)")
-    p.add_argument("-v", "--verbose", action="store_true", help="log each part's progress")
-    return p
 
 
 def config_from_args(args: argparse.Namespace) -> BenchConfig:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import importlib
 import sys
-from importlib import metadata
 
 SUBCOMMANDS = {
     "sitl": ("flightstack.sitlcli", "run the SITL vehicle process"),
@@ -17,8 +16,8 @@ SUBCOMMANDS = {
     "train": ("training.traincli", "guided policy search: train the policy (CONFIG.toml)"),
     "export": ("training.exportcli", "export a run's policy to ONNX"),
     "deploy": ("deploy.cli", "fly an ONNX policy onboard from sensor messages only"),
-    "evaluate": ("groundstation.testflights", "the paper's test flights of a deployed policy"),
-    "robustness": ("groundstation.robustness", "a deployed policy's takeovers from a grid of "
+    "evaluate": ("groundstation.evaluatecli", "the paper's test flights of a deployed policy"),
+    "robustness": ("groundstation.robustnesscli", "a deployed policy's takeovers from a grid of "
                    "start states"),
     "table": ("training.table.cli", "the paper's Table 1: every cell trained and flown, "
               "resumable (local or Ray)"),
@@ -30,6 +29,8 @@ SUBCOMMANDS = {
 
 def version() -> str:
     """The installed package's version ('unknown' when run from a tree not installed)."""
+    from importlib import metadata  # 0.1 s: only for --version
+
     try:
         return metadata.version("mpcgps")
     except metadata.PackageNotFoundError:

@@ -27,6 +27,7 @@ import numpy as np
 from flightstack import telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec, modes, ports, signing, wire
+from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S
@@ -43,8 +44,6 @@ from flightstack.simulation import DEFAULT_HOME, Simulation
 
 log = logging.getLogger(__name__)
 
-LOCKSTEP_SILENCE_S = 5.0
-"""Default wall time without the controller's answer before lockstep is abandoned."""
 FRAME_RESEND_S = 0.02
 """Lockstep: wall time without the controller's answer after which the frame goes out again
 (same stamp), so a lost frame or command costs milliseconds, not a stall (docs/design.md §3)."""

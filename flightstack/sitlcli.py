@@ -6,11 +6,14 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from flightstack.core.choices import LOCKSTEP_SILENCE_S, MODEL_ERRORS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from flightstack.core.params import MODEL_ERRORS
-from flightstack.server import LOCKSTEP_SILENCE_S, SitlConfig, SitlServer
+
+if TYPE_CHECKING:
+    from flightstack.server import SitlConfig
 
 
 def parser() -> argparse.ArgumentParser:
@@ -76,6 +79,8 @@ def boot_params(pairs: list[str]) -> tuple[tuple[str, float], ...]:
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
     """The SitlConfig of parsed arguments."""
+    from flightstack.server import SitlConfig  # numba and pymavlink: to run, not for --help
+
     if args.speed <= 0:
         raise ConfigError(f"--speed must be > 0, got {args.speed}")
     return SitlConfig(
@@ -99,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     try:
         config = config_from_args(args)
+        from flightstack.server import SitlServer
+
         with SitlServer(config) as server:
             return server.run()
     except ConfigError as exc:

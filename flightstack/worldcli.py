@@ -10,10 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from flightstack.core.choices import WORLD_NAMES
 from flightstack.core.errors import WorldError
 from flightstack.core.help import HelpFormatter, description
-from flightstack.core.worldfile import save_world
-from flightstack.core.worlds import WORLD_NAMES, world_by_name_or_file
 
 
 def parser() -> argparse.ArgumentParser:
@@ -31,6 +30,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Write the world; print where. Returns 0, or 2 with a message on stderr on bad input."""
     args = parser().parse_args(argv)
+    from flightstack.core.worldfile import save_world  # numba: to write, not for --help
+    from flightstack.core.worlds import world_by_name_or_file
+
     try:
         world = world_by_name_or_file(args.world, args.seed)
         path = save_world(world, args.out)

@@ -21,15 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core.choices import CONDITION_WORLDS, MODEL_ERRORS
 from flightstack.core.geometry import signed_distance
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.layout import STATE
-from flightstack.core.params import MODEL_ERRORS, iris_plus, nominal_model
+from flightstack.core.params import iris_plus, nominal_model
 from flightstack.core.worlds import make_world
-from groundstation.conditions import CONDITION_WORLDS, conditions
+from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
-from groundstation.flycli import spawned_vehicle
+from groundstation.flight import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController

@@ -37,6 +37,7 @@ from functools import cache
 
 import numpy as np
 
+from flightstack.core.choices import CONDITION_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import STATE
@@ -44,8 +45,6 @@ from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.world import World
 from flightstack.core.worlds import make_world
 
-CONDITION_WORLDS = ("cylinder", "hallway")
-"""Worlds with training conditions."""
 CYLINDER_CONDITIONS = 18
 """Starts in the cylinder world (paper §V-C; iris_plus.toml [paper] conditions_cylinder)."""
 CYLINDER_EAST_SPREAD_M = 1.7

@@ -19,6 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flightstack.core.choices import DEFAULT_HORIZON, DEFAULT_ITERATIONS
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler
 from groundstation.episode import LinearGaussian
@@ -29,10 +30,6 @@ from groundstation.warmstart import stabilized_hover_controls
 
 log = logging.getLogger(__name__)
 
-DEFAULT_HORIZON = 20
-"""Steps of the MPC window (1 s; docs/algorithm.md §9b)."""
-DEFAULT_ITERATIONS = 2
-"""iLQG iterations per control step."""
 
 
 class RecedingHorizon:

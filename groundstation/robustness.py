@@ -14,23 +14,18 @@ writes ``robustness.json`` with every flight. ``--jobs`` and ``--resume`` are ev
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import math
 import statistics
 import sys
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
-from flightstack.core.errors import ConfigError
-from flightstack.core.help import HelpFormatter, description
 from flightstack.core.world import World
 from groundstation.episode import StartState
 from groundstation.testflights import (
     EvaluationConfig,
     FlightResult,
-    add_flight_options,
     check_evaluation,
     flight_world,
     fly_all,
@@ -123,48 +118,3 @@ def run(config: EvaluationConfig, starts: list[GridStart]) -> dict:
     print(table(summary))
     print(f"JSON: {config.out / 'robustness.json'}")
     return summary
-
-
-def _numbers(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected numbers separated by commas, got {text!r}") from None
-    if not values or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
-    return values
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Parse, fly the grid; 2 for a bad policy, world or start."""
-    p = argparse.ArgumentParser(prog="mpcgps robustness", description=description(__doc__),
-                                formatter_class=HelpFormatter)
-    p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
-    p.add_argument("--world", default="forest", help="forest | winding-hallway | FILE.json")
-    p.add_argument("--speeds", type=_numbers, default=[0.0, 1.0, 1.5, 2.0, 2.5], help="m/s")
-    p.add_argument("--altitudes", type=_numbers, default=[1.0, 1.5, 2.0], help="m")
-    p.add_argument("--headings", type=_numbers, default=[-20.0, 0.0, 20.0],
-                   help="degrees from the task direction, clockwise")
-    p.add_argument("--vertical-speeds", type=_numbers, default=[0.0],
-                   help="m/s, down positive")
-    add_flight_options(p, Path("runs/robustness"), "robustness.json and the flights' records")
-    args = p.parse_args(argv)
-    if not args.max_duration > 0 or any(a <= 0 for a in args.altitudes) \
-            or any(s < 0 for s in args.speeds):
-        p.error("--max-duration and --altitudes must be > 0, --speeds >= 0")
-    starts = grid(args.speeds, args.altitudes, args.headings, args.vertical_speeds)
-    config = EvaluationConfig(args.policy, args.world, len(starts), args.max_duration,
-                              sensor_noise=args.sensor_noise, seed=args.seed, out=args.out,
-                              instance=args.instance, jobs=args.jobs, resume=args.resume,
-                              signing_key=args.signing_key)
-    try:
-        run(config, starts)
-    except ConfigError as exc:
-        print(f"mpcgps robustness: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -18,24 +18,27 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flightstack.core.choices import (
+    CONDITION_WORLDS,
+    DEFAULT_HORIZON,
+    DEFAULT_ITERATIONS,
+    MODEL_ERRORS,
+    VARIANTS,
+)
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATIONS
-from flightstack.core.params import MODEL_ERRORS
-from groundstation.conditions import CONDITION_WORLDS, conditions
+from groundstation.conditions import conditions
 from groundstation.cost import CostWeights
 from training.policyprior import PriorSettings
-
-VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
-"""The paper's Table 1 variants (docs/algorithm.md §9g)."""
 
 
 @dataclass(frozen=True)
 class MpcSettings:
     """The rollouts' receding-horizon controller (docs/algorithm.md §9b, §9f)."""
 
-    horizon: int = 20
+    horizon: int = DEFAULT_HORIZON
     """MPC window, control steps (1 s)."""
-    iterations: int = 2
+    iterations: int = DEFAULT_ITERATIONS
     """iLQG iterations per control step."""
     noise_scale: float = 1.0
     """Scale of the sampled action noise: u ~ N(K̃x + k̃, noise_scale² Q̃uu⁻¹) (§9f)."""

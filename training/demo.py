@@ -22,23 +22,28 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from groundstation.cost import CostWeights
-from groundstation.testflights import EvaluationConfig
-from groundstation.testflights import run as evaluate
-from training.config import MpcSettings, PolicySettings, StartSettings, TrainConfig
 from training.traincli import report
 
-DEMO_CONFIG = TrainConfig(
-    task="cylinder", conditions=6, samples=2, steps=150, iterations=3, mpc=MpcSettings(),
-    policy=PolicySettings(batches=4000, input_std_floor=(1.0, 0.5, 0.05, 0.5),
-                          targets_at_observed_velocity=True),
-    start=StartSettings(vertical_speeds_m_s=(-0.6, -0.3, 0.0, 0.3, 0.6),
-                        speeds_m_s=(0.0, 0.75, 1.5, 2.25, 3.0)),
-    cost=CostWeights(w_vertical_velocity=1e5))
-"""configs/cylinder-robust.toml at a reduced N, M, K: what the demo trains with."""
+if TYPE_CHECKING:
+    from training.config import TrainConfig
+
+
+def demo_config() -> TrainConfig:
+    """configs/cylinder-robust.toml at a reduced N, M, K: what the demo trains with."""
+    from groundstation.cost import CostWeights  # numba: to train, not for --help
+    from training.config import MpcSettings, PolicySettings, StartSettings, TrainConfig
+
+    return TrainConfig(
+        task="cylinder", conditions=6, samples=2, steps=150, iterations=3, mpc=MpcSettings(),
+        policy=PolicySettings(batches=4000, input_std_floor=(1.0, 0.5, 0.05, 0.5),
+                              targets_at_observed_velocity=True),
+        start=StartSettings(vertical_speeds_m_s=(-0.6, -0.3, 0.0, 0.3, 0.6),
+                            speeds_m_s=(0.0, 0.75, 1.5, 2.25, 3.0)),
+        cost=CostWeights(w_vertical_velocity=1e5))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,9 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     t0 = time.monotonic()
     workers = args.workers or os.cpu_count() or 1
-    config = DEMO_CONFIG
+    config = demo_config()
     print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
           f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
+    from groundstation.testflights import EvaluationConfig
+    from groundstation.testflights import run as evaluate
     from training.gps import Trainer  # torch: imported to train, not for --help
     from training.runfolder import RunFolder
 

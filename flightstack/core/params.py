@@ -17,13 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core.choices import MODEL_ERRORS
 from flightstack.core.errors import ConfigError
 
 GRAVITY_M_S2 = 9.80665
 """Standard gravity, the value iris_plus.toml's derived hover speed uses."""
-
-MODEL_ERRORS = ("none", "mass", "rotor-bias", "perturbed")
-"""The paper's four model-error scenarios (Table 1 columns)."""
 
 
 @dataclass(frozen=True)

@@ -12,12 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.core.choices import WORLD_NAMES
 from flightstack.core.errors import WorldError
 from flightstack.core.world import Start, Task, World
 from flightstack.core.worldfile import load_world, world_from_dict
 
-WORLD_NAMES = ("cylinder", "hallway", "forest", "winding-hallway", "empty")
-"""Built-in generators accepted by ``make_world``."""
 TASK_SPEED_M_S = 1.5
 """Commanded forward speed of the built-in tasks (paper §V)."""
 TASK_ALTITUDE_M = 1.5

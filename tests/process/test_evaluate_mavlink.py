@@ -13,9 +13,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from flightstack.core import ports
+from groundstation.evaluatecli import main
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
-from groundstation.testflights import EvaluationConfig, main, run
+from groundstation.testflights import EvaluationConfig, run
 from groundstation.track import CAUSES
 from training.inprocess import evaluate_conditions, onnx_policy
 

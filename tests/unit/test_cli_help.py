@@ -4,6 +4,9 @@ description plain text (flightstack/core/help.py), and ``mpcgps --version``."""
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 
 import pytest
 
@@ -48,3 +51,19 @@ def test_every_option_has_help_and_its_default_shows(name, monkeypatch, capsys):
 def test_version(capsys):
     assert cli.main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("mpcgps ")
+
+
+HEAVY = ("numba", "pymavlink", "torch", "onnx", "onnxruntime", "matplotlib", "scipy", "ray")
+"""Libraries a command loads to run, which its --help must not wait for."""
+
+
+@pytest.mark.parametrize("name", sorted(cli.SUBCOMMANDS))
+def test_help_answers_without_loading_the_libraries_the_command_runs_on(name):
+    code = (f"import contextlib, io, json, sys\nfrom flightstack import cli\n"
+            f"with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    try:\n        cli.main([{name!r}, '--help'])\n"
+            f"    except SystemExit:\n        pass\n"
+            f"print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in {HEAVY!r})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [], name

@@ -10,9 +10,9 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from flightstack.core.choices import MODEL_ERRORS
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import (
-    MODEL_ERRORS,
     P_GRAVITY,
     P_KF,
     P_MASS,

@@ -5,8 +5,8 @@ import io
 import json
 from dataclasses import replace
 
-from flightstack.core.params import MODEL_ERRORS
-from training.config import VARIANTS, config_from_toml
+from flightstack.core.choices import MODEL_ERRORS, VARIANTS
+from training.config import config_from_toml
 from training.table import report
 from training.table.backends import pack, unpack
 from training.table.cell import SMOKE, TableSettings, cell_config, cell_key, finished

@@ -9,8 +9,9 @@ import pytest
 
 from flightstack.core.errors import ConfigError
 from flightstack.server import SitlConfig, SitlServer
-from groundstation.robustness import main as robustness_main
-from groundstation.testflights import duration_of, main
+from groundstation.evaluatecli import main
+from groundstation.robustnesscli import main as robustness_main
+from groundstation.testflights import duration_of
 
 TAKEOVER_USEC = 3_150_000
 

@@ -31,8 +31,6 @@ from flightstack.core.errors import ConfigError
 from training.table.cell import TableSettings, finished, run_cell
 from training.table.grid import Cell
 
-BACKENDS = ("local", "ray")
-
 Say = Callable[[str], None]
 
 

@@ -20,15 +20,15 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from flightstack.core.choices import BACKENDS, MODEL_ERRORS, VARIANTS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from flightstack.core.params import MODEL_ERRORS
-from training.config import VARIANTS, load_config
-from training.exportcli import source_commit
-from training.table.backends import BACKENDS, run_cells
-from training.table.cell import TableSettings
 from training.table.grid import TASKS, cells
+
+if TYPE_CHECKING:
+    from training.table.cell import TableSettings
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 """The repository's configs: the tasks' default training configs are <task>-robust.toml."""
@@ -78,6 +78,10 @@ def parser() -> argparse.ArgumentParser:
 
 def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
     """TableSettings of the arguments; ConfigError for a missing or bad config."""
+    from training.config import load_config  # numba: to run the cells, not for --help
+    from training.exportcli import source_commit
+    from training.table.cell import TableSettings
+
     configs = {}
     for task in args.tasks:
         path = getattr(args, f"{task}_config")
@@ -107,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         chosen = cells(args.tasks, args.model_errors, args.variants, args.seeds)
         print(f"mpcgps table: {len(chosen)} cells in {out} ({args.backend} backend, "
               f"{cpus} CPUs per cell)", file=sys.stderr)
+        from training.table.backends import run_cells
+
         results = run_cells(args.backend, chosen, settings, out, cpus, args.address)
     except ConfigError as exc:
         print(f"mpcgps table: {exc}", file=sys.stderr)

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.core.params import MODEL_ERRORS
-from training.config import VARIANTS
+from flightstack.core.choices import MODEL_ERRORS, VARIANTS
 
 TASKS = ("cylinder", "hallway")
 """Training tasks, in the paper's order."""

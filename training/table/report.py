@@ -21,9 +21,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from flightstack.core.choices import MODEL_ERRORS, VARIANTS  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
-from flightstack.core.params import MODEL_ERRORS  # noqa: E402
-from training.config import VARIANTS  # noqa: E402
 from training.table.grid import (  # noqa: E402
     MODEL_ERROR_TITLE,
     PAPER,

@@ -1,0 +1,38 @@
+"""The options of ``python -m benchmarks`` and ``mpcgps bench``, and the parts they name.
+
+Apart from the runner (benchmarks/runner.py), which imports every part, so that ``--help``
+answers at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from flightstack.core.help import HelpFormatter
+
+PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart")
+DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
+"""What runs without --only: the paper-size training run (about 3 minutes, needs the train
+extra) and the first-run compile (a few minutes) run on request."""
+
+
+def parser() -> argparse.ArgumentParser:
+    """Command-line options."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks", formatter_class=HelpFormatter,
+                                description="every speed target of the project in one table")
+    p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
+    p.add_argument("--json", type=Path, help="write the result here (default "
+                   "benchmarks/results/<name>.json)")
+    p.add_argument("--name", help="run name (default bench[-quick]__<utc>)")
+    p.add_argument("--only", choices=PARTS, action="append",
+                   help=f"run only this part (repeatable; without it: {' '.join(DEFAULT_PARTS)})")
+    p.add_argument("--world", default="cylinder", help="the closed loop's vehicle world")
+    p.add_argument("--phases", help="closed-loop phases STATE:PARSE[:WAIT],... (default "
+                   "disarmed:lazy,armed:lazy,armed:full; e.g. add armed:lazy:spin)")
+    p.add_argument("--vehicle-arg", action="append", default=[], metavar="ARG",
+                   help="extra vehicle argument, repeatable (e.g. --vehicle-arg=--spin-us=0)")
+    p.add_argument("--profile-vehicle", type=Path, metavar="FILE",
+                   help="run the closed loop's vehicle under cProfile (slower; diagnosis)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log each part's progress")
+    return p

@@ -16,6 +16,7 @@ import importlib
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -101,6 +102,10 @@ VEHICLE_STAGES = (
 """What every vehicle process calls each step, and the model its controllers plan with."""
 
 
+_preparing = threading.Lock()
+"""One preparation at a time when several threads of a process find the kernels cold."""
+
+
 def _resolve(ref: str):
     """The object named by ``module:name``."""
     module, _, name = ref.partition(":")
@@ -151,6 +156,15 @@ def prepare(stages: Sequence[Stage] = VEHICLE_STAGES, jobs: int | None = None) -
         say(f"  kernels {k}/{len(stages)}: {stage.what} ready in "
             f"{time.monotonic() - started:.1f} s")
     return time.monotonic() - t0
+
+
+def prepare_if_cold(stages: Sequence[Stage] = VEHICLE_STAGES) -> None:
+    """``prepare`` the stages when one of them is not compiled on this machine yet (its first
+    run), so that what starts next (a vehicle, a launch's timeout) does not wait on numba
+    unannounced; nothing is said when all are cached."""
+    with _preparing:
+        if not all(compiled(stage) for stage in stages):
+            prepare(stages)
 
 
 def say(line: str) -> None:

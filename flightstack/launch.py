@@ -71,8 +71,13 @@ def launch_vehicle(args: list[str], log_path: Path, *, timeout_s: float = 60.0,
     Both local ports are 0 (the OS picks) unless ``args`` give ``--gcs-port`` or
     ``--api-port``. With ``tied_to_caller`` the vehicle gets SIGTERM when the calling thread
     ends (``die_with_parent``). Raises RuntimeError with the vehicle's last log line when it
-    exits before binding (a busy port, a bad world), TimeoutError after ``timeout_s``.
+    exits before binding (a busy port, a bad world), TimeoutError after ``timeout_s``, which
+    starts once the vehicle's kernels are compiled: a machine's first run compiles them here
+    first, announced (``flightstack.kernels.prepare_if_cold``), not unseen in the vehicle.
     """
+    from flightstack import kernels  # numba: only when a vehicle is launched
+
+    kernels.prepare_if_cold()
     log_path = Path(log_path)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="mpcgps-launch-") as tmp:

@@ -104,7 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     try:
         config = config_from_args(args)
+        from flightstack import kernels
         from flightstack.server import SitlServer
+
+        kernels.prepare_if_cold()  # a machine's first run: say what compiles, not a silence
 
         with SitlServer(config) as server:
             return server.run()

@@ -48,3 +48,18 @@ def test_a_first_run_compiles_the_cold_stages_in_parallel_children(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "compiling 4 of 4 kernel groups in 2 processes at once" in done.stderr
     assert "kernels 4/4:" in done.stderr and "failed" not in done.stderr
+
+
+@pytest.mark.slow
+def test_a_vehicle_launched_on_a_first_run_starts_within_a_short_timeout(tmp_path):
+    # The launcher compiles first, then starts its clock: 15 s is far less than the compile.
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    args = ["--no-tlog", "--gcs-remote-port", "0", "--api-remote-port", "0"]
+    code = ("from flightstack.launch import launch_vehicle\n"
+            f"v = launch_vehicle({args!r}, {str(tmp_path / 'vehicle.log')!r}, timeout_s=15.0)\n"
+            "print(v.ports['api_local'] > 0, v.stop())")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[0] == "True"
+    assert "preparing the compiled kernels" in done.stderr

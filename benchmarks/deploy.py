@@ -62,7 +62,7 @@ PARITY_TOLERANCE_RAD_S = 1e-3
 """Largest |method − onnxruntime run| accepted, rad/s: the export's parity tolerance
 (training/export.py); a rebuilt network outside it is not the same network."""
 POLICY_TARGET_US = 10.0
-"""Policy inference median target, µs (issue D, item 3)."""
+"""Policy inference median target, µs."""
 DEPLOY_LOOP_TARGET_US = 300.0
 """Deploy loop message-in -> command-out median target, µs."""
 RATIO_TARGET = 100.0

@@ -1,4 +1,4 @@
-"""The guided-policy-search run, timed by phase (issue C's benchmark).
+"""The guided-policy-search run, timed by phase.
 
 One complete ``mpcgps train`` run in a temporary run folder: the paper-size ``cylinder`` run
 (configs/cylinder.toml: N = 18, M = 4, T = 150, K = 5) by default, ``configs/smoke.toml`` with

@@ -21,10 +21,9 @@ from groundstation.model import state_retract
 
 DEFAULT_PROCESS_NOISE = np.array([1e-5, 1e-5, 1e-5, 4e-4, 4e-4, 4e-4,
                                   1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])
-"""Diagonal of W per 0.05 s step in the error state (m², (m/s)², rad², (rad/s)²). Ten times
-these let the propagated covariances grow to σ_v ≈ 0.9 m/s within the 20-step window, and the
-tracking MPC then drifted off its trajectory (measured: 1, 1, 2, 2 crashes in 18 cylinder
-flights in process under none, mass, rotor-bias, perturbed; with these 0, 0, 1, 2)."""
+"""Diagonal of W per 0.05 s step in the error state (m², (m/s)², rad², (rad/s)²): wide enough
+that Σ_t' is full rank, narrow enough that the tracking MPC keeps to its trajectory
+(docs/algorithm.md §9i)."""
 
 
 @njit(cache=True)

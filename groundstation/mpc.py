@@ -35,9 +35,7 @@ log = logging.getLogger(__name__)
 class RecedingHorizon:
     """iLQG over a moving window; ``window_cost(t, steps, x)`` builds the window's cost.
 
-    ``bias_gain`` low-passes the model-error estimate; 0.6 measured best of 0.1–1.0 (tracking
-    cost, 18 cylinder flights in process per model error: 0, 0, 1, 0 crashes at 0.6 against
-    0, 0, 1, 2 at 0.3).
+    ``bias_gain`` low-passes the model-error estimate (docs/algorithm.md §9h: why 0.6).
     """
 
     def __init__(self, model: Model, window_cost: Callable, episode_steps: int,

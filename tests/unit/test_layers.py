@@ -40,3 +40,20 @@ def test_deploy_imports_only_the_pure_layer():
                if not (m in ("flightstack", "flightstack.core", "deploy")
                        or m.startswith(("flightstack.core.", "deploy.")))]
     assert not outside, outside
+
+
+def modules_of(package: str) -> list[str]:
+    """Every module of a top-level package (not its subpackages' __main__)."""
+    root = Path(__file__).resolve().parents[2] / package
+    return [f"{package}.{m.name}" for m in pkgutil.iter_modules([str(root)])
+            if m.name != "__main__"]
+
+
+def test_data_flows_one_way_vehicle_then_ground_station_then_training():
+    # flightstack.cli dispatches upwards by name, as the console script on top of every part.
+    vehicle = [m for m in modules_of("flightstack") if m != "flightstack.cli"]
+    above_vehicle = [m for m in loaded_by(vehicle) if m.split(".")[0] != "flightstack"]
+    assert not above_vehicle, above_vehicle
+    above_ground = [m for m in loaded_by(modules_of("groundstation"))
+                    if m.split(".")[0] not in ("flightstack", "groundstation")]
+    assert not above_ground, above_ground

@@ -119,7 +119,7 @@ class VehicleEndpoint:
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._acks: dict[int, int] = {}
         self._texts_in = codec.StatusTextAssembler()
-        self._last_command: tuple[int, bytes] | None = None
+        self._last_command: tuple[int, bytes, list[float]] | None = None
 
     def close(self) -> None:
         """Close the socket (idempotent)."""
@@ -185,19 +185,26 @@ class VehicleEndpoint:
         mav = self._mav
         seq = mav.seq
         mav.seq = (seq + 1) % 256
-        buf = wire.rotor_speed_frame(time_usec, rotor_speed_rad_s, self.system_id, seq,
+        speeds = [float(w) for w in rotor_speed_rad_s]
+        buf = wire.rotor_speed_frame(time_usec, speeds, self.system_id, seq,
                                      mav.srcSystem, mav.srcComponent, self.signer)
-        self._last_command = (int(time_usec), buf)
+        self._last_command = (int(time_usec), buf, speeds)
         self._send_bytes(buf)
 
     def _answer_again(self, stamp: int) -> bool:
         """The vehicle repeats the frame stamped ``stamp``: if we answered it, our answer was
-        lost, so the same bytes go again (True)."""
+        lost or late, so it goes again (True): the same bytes, or on a signed link a new frame
+        with its own signature, since the same signed bytes twice are a replay the vehicle must
+        refuse when the first copy did arrive. Either copy answers the same frame, which the
+        vehicle steps once."""
         last = self._last_command
         if last is None or last[0] != stamp:
             return False
         self.stats.resent_commands += 1
-        self._send_bytes(last[1])
+        if self.signer is None:
+            self._send_bytes(last[1])
+        else:
+            self._send_rotor_speeds(stamp, last[2])
         return True
 
     def _send(self, msg) -> None:

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from deploy.onboardlink import OnboardLink
-from flightstack.core import codec
+from flightstack.core import codec, signing
 from flightstack.core.codec import mavlink
 from groundstation.client import VehicleClient, VehicleError
 
@@ -158,3 +158,21 @@ def test_a_refused_parameter_set_names_the_value_the_vehicle_holds():
         with pytest.raises(VehicleError, match="refused SIM_SEED = 12 .it holds 7."):
             client.set_parameter("SIM_SEED", 12, integer=True, timeout_s=1.2)
     assert len(peer.received) >= 2  # resent while waiting
+
+
+def test_a_signed_answer_given_again_is_a_new_frame_the_vehicle_accepts():
+    # A lockstep answer repeated for a repeated frame: were it the same signed bytes, a vehicle
+    # that got the first copy would refuse the second as a replay.
+    key = bytes(range(32))
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(2.0)
+    verifier = signing.Verifier(key)
+    with VehicleClient.bind(0, 1, signing_key=key) as client:
+        client.vehicle_address = vehicle.getsockname()
+        client._send_rotor_speeds(5_000_000, [700.0, 701.0, 702.0, 703.0])
+        assert client._answer_again(5_000_000) and not client._answer_again(4_950_000)
+        first, again = vehicle.recv(512), vehicle.recv(512)
+    vehicle.close()
+    assert first != again and [verifier.check(first), verifier.check(again)] == ["", ""]
+    assert first[10:-13 - 2] == again[10:-13 - 2]  # the same command for the same frame

@@ -30,8 +30,6 @@ from flightstack.launch import launch_vehicle  # noqa: E402
 from flightstack.processes import stop_process  # noqa: E402, F401 (re-exported)
 
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
-
-
 """MAVProxy's console script in this venv."""
 
 

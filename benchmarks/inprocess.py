@@ -35,6 +35,7 @@ from flightstack.core.world import World
 from flightstack.core.worlds import make_world
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
+from flightstack.telemetrykernel import TelemetryKernel
 from flightstack.vehicle import Vehicle
 
 HOVER_ALTITUDE_M = 1.5
@@ -214,16 +215,20 @@ def server_tick(config: InProcessConfig) -> list[Row]:
                 server.tick()
 
             link = server.api
-            pack = getattr(link, "pack", None) or (lambda msg: msg.pack(link.mav))
             snapshot = server.snapshot()
+            kernel = TelemetryKernel(wire.INSTRUMENTED_FRAME)
 
             def frame():
+                kernel.encode(wire.INSTRUMENTED_FRAME, server.t_s, server.frame,
+                              server.vehicle.s, link.mav)
+
+            def frame_by_builders():
                 for name in wire.INSTRUMENTED_FRAME:
-                    pack(telemetry.build(name, snapshot))
+                    link.pack(telemetry.build(name, snapshot))
 
             controller = HoverController(sinks[1])
             controller.vehicle_addr = sinks[1].getsockname()
-            datagram = b"".join(pack(telemetry.build(name, snapshot))
+            datagram = b"".join(link.pack(telemetry.build(name, snapshot))
                                 for name in wire.INSTRUMENTED_FRAME)
 
             def control(parse):
@@ -233,14 +238,16 @@ def server_tick(config: InProcessConfig) -> list[Row]:
             for _ in range(50):
                 tick()
                 frame()
+                frame_by_builders()
                 control("lazy")
                 control("full")
-            ticks, frames = [], []
+            ticks, frames, built_frames = [], [], []
             controls = {"lazy": [], "full": []}
             for _ in range(config.reps):
                 gc.collect()
                 ticks.append(per_call_s(tick, config.steps) * 1e6)
                 frames.append(per_call_s(frame, config.steps) * 1e6)
+                built_frames.append(per_call_s(frame_by_builders, config.steps) * 1e6)
                 for parse, samples in controls.items():
                     samples.append(per_call_s(lambda p=parse: control(p), config.steps) * 1e6)
             if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
@@ -249,12 +256,16 @@ def server_tick(config: InProcessConfig) -> list[Row]:
         for s in sinks:
             s.close()
     return [
-        Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, section=SECTION,
-            note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry of "
-            "both links, pack, sendto to an idle socket; no receive, no wait"),
-        Row("  API frame: telemetry.build + Link.pack", "µs/step", frames, section=SECTION,
+        Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, target=100.0,
+            higher_is_better=False, section=SECTION,
+            note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry "
+            "of both links, pack, sendto to an idle socket; no receive, no wait"),
+        Row("  API frame: the telemetry kernel", "µs/step", frames, section=SECTION,
             note=f"the {len(wire.INSTRUMENTED_FRAME)} messages of the instrumented frame "
-            "(docs/design.md §3), built and framed, not sent"),
+            "(docs/design.md §3), encoded and framed as the tick does, not sent"),
+        Row("  API frame: telemetry.build + Link.pack", "µs/step", built_frames,
+            section=SECTION, note="the same messages built one by one by the telemetry "
+            "builders and framed by codec.frame_v2 (signed links, REQUEST_MESSAGE)"),
         *(Row(f"hover controller work, hot, {parse} parse", "µs/step", samples,
               section=SECTION, note="benchmarks.hover_controller on one frame datagram in a "
               "tight loop: parse, build, pack, sendto (what 'controller busy' is in the loop)")

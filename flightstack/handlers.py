@@ -226,7 +226,7 @@ class MessageHandlers:
         name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
-        self._send_built(link, name, self.snapshot())
+        self._send_built(link, name, self.snapshot(), {})
         return ""
 
     def _on_set_mode(self, link: Link, msg) -> None:

@@ -58,6 +58,20 @@ def sensors() -> None:
         0.05, vehicle.s, target, vehicle.packed, world, True)
 
 
+def telemetry() -> None:
+    """The telemetry kernel: a sensor frame and the fast streams, encoded and framed."""
+    from flightstack.core import wire
+    from flightstack.core.codec import mavlink
+    from flightstack.sensors import NoiseStd, Sensors
+    from flightstack.telemetrykernel import TelemetryKernel
+
+    vehicle, target, world, _ = _hover()
+    frame = Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M).sample(
+        0.05, vehicle.s, target, vehicle.packed, world, True)
+    TelemetryKernel(wire.INSTRUMENTED_FRAME).encode(
+        wire.INSTRUMENTED_FRAME, 0.05, frame, vehicle.s, mavlink.MAVLink(None))
+
+
 def model() -> None:
     """The MPC model's step."""
     from flightstack.core.dynamics import model_step
@@ -94,6 +108,8 @@ VEHICLE_STAGES = (
           "flightstack.vehicle:advance", 10.0),
     Stage("sensors and ray casting", "flightstack.kernels:sensors", "flightstack.sensors:_sense",
           8.0),
+    Stage("the telemetry kernel", "flightstack.kernels:telemetry",
+          "flightstack.telemetrykernel:_encode", 6.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
           "flightstack.core.dynamics:integrate", 8.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",

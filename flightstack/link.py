@@ -101,6 +101,21 @@ class Link:
             return
         self._enqueue(frame)
 
+    def send_frames(self, data: bytes, ends: list[int], kinds: tuple[str, ...]) -> None:
+        """Queue already framed messages joined in ``data`` (frame i, of type kinds[i], ends at
+        ends[i]) as ``send_frame`` would one by one; in one piece when the link keeps no tlog,
+        withholds none of them and the datagram being filled has room for all."""
+        if (self._tlog is None and self._queued_bytes + len(data) <= DATAGRAM_BYTES
+                and (self.allowed is None or self.allowed.issuperset(kinds))):
+            self._queue.append(data)
+            self._queued_bytes += len(data)
+            self.sent += len(ends)
+            return
+        start = 0
+        for end, kind in zip(ends, kinds, strict=True):
+            self.send_frame(data[start:end], kind)
+            start = end
+
     def _enqueue(self, frame: bytes) -> None:
         """Queue one frame (sending the queue first if the frame would not fit) and log it."""
         if self._queued_bytes + len(frame) > DATAGRAM_BYTES:

@@ -21,7 +21,7 @@ from numba import njit
 
 from flightstack.core.dynamics import derivative
 from flightstack.core.geometry import cast_rays, laser_directions_body
-from flightstack.core.layout import LASER_MAX_RANGE_M
+from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS
 from flightstack.core.params import P_GRAVITY
 from flightstack.core.quaternion import quat_from_rotvec, quat_multiply, quat_to_matrix
 
@@ -57,32 +57,68 @@ class NoiseStd:
         return NoiseStd(*(factor * v for v in self.__dict__.values()))
 
 
-@dataclass(frozen=True)
 class SensorFrame:
-    """All sensor readings of one control step, SI units, at simulated time t_s."""
+    """All sensor readings of one control step, SI units, at simulated time t_s: one vector
+    (offsets O_*) and a name for each reading in it (the vehicle makes a frame every step;
+    the telemetry kernel reads the vector whole, ``flightstack.telemetrykernel``)."""
 
-    t_s: float
-    """Simulated time since boot."""
-    ranges_m: np.ndarray
-    """Laser fan, beam 0 (left) to 29 (right); LASER_MAX_RANGE_M for no return."""
-    specific_force_frd_m_s2: np.ndarray
-    """Accelerometer: non-gravitational acceleration in body FRD (hover: (0, 0, -g))."""
-    gyro_frd_rad_s: np.ndarray
-    """Gyro body rates."""
-    mag_frd_gauss: np.ndarray
-    """Magnetometer."""
-    pressure_hpa: float
-    """Barometric pressure (ISA)."""
-    pressure_alt_m: float
-    """Barometric altitude AMSL."""
-    q_est_wxyz: np.ndarray
-    """Onboard attitude estimate (body -> NED)."""
-    v_ned_m_s: np.ndarray
-    """Velocity sensor."""
-    range_down_m: float
-    """Downward rangefinder, clamped to its limits."""
-    mocap_state: np.ndarray
-    """Motion capture: the 13-D state (position noise only)."""
+    __slots__ = ("t_s", "readings")
+
+    def __init__(self, t_s: float, readings: np.ndarray):
+        self.t_s = t_s
+        """Simulated time since boot."""
+        self.readings = readings
+        """Every reading, at the offsets O_* (O_SIZE values)."""
+
+    @property
+    def ranges_m(self) -> np.ndarray:
+        """Laser fan, beam 0 (left) to 29 (right); LASER_MAX_RANGE_M for no return."""
+        return self.readings[O_RANGES:O_RANGES + N_LASERS]
+
+    @property
+    def specific_force_frd_m_s2(self) -> np.ndarray:
+        """Accelerometer: non-gravitational acceleration in body FRD (hover: (0, 0, -g))."""
+        return self.readings[O_ACCEL:O_ACCEL + 3]
+
+    @property
+    def gyro_frd_rad_s(self) -> np.ndarray:
+        """Gyro body rates."""
+        return self.readings[O_GYRO:O_GYRO + 3]
+
+    @property
+    def mag_frd_gauss(self) -> np.ndarray:
+        """Magnetometer."""
+        return self.readings[O_MAG:O_MAG + 3]
+
+    @property
+    def pressure_hpa(self) -> float:
+        """Barometric pressure (ISA)."""
+        return float(self.readings[O_PRESSURE])
+
+    @property
+    def pressure_alt_m(self) -> float:
+        """Barometric altitude AMSL."""
+        return float(self.readings[O_PRESSURE_ALT])
+
+    @property
+    def q_est_wxyz(self) -> np.ndarray:
+        """Onboard attitude estimate (body -> NED)."""
+        return self.readings[O_Q:O_Q + 4]
+
+    @property
+    def v_ned_m_s(self) -> np.ndarray:
+        """Velocity sensor."""
+        return self.readings[O_VEL:O_VEL + 3]
+
+    @property
+    def range_down_m(self) -> float:
+        """Downward rangefinder, clamped to its limits."""
+        return float(self.readings[O_DOWN])
+
+    @property
+    def mocap_state(self) -> np.ndarray:
+        """Motion capture: the 13-D state (position noise only)."""
+        return self.readings[O_MOCAP:O_MOCAP + 13]
 
 
 def isa_pressure_hpa(altitude_amsl_m: float) -> float:
@@ -93,14 +129,16 @@ def isa_pressure_hpa(altitude_amsl_m: float) -> float:
 # Offsets of the standard normals drawn each step: one block of Z_SIZE, the same number of draws
 # whatever the noise settings, so a seed gives one noise sequence.
 Z_RANGES, Z_DOWN, Z_ACCEL, Z_GYRO, Z_ATT, Z_VEL, Z_MOCAP, Z_SIZE = 0, 30, 31, 34, 37, 40, 43, 46
-# Offsets in the kernel's output vector.
-O_RANGES, O_DOWN, O_ACCEL, O_GYRO, O_MAG, O_Q, O_VEL, O_MOCAP, O_SIZE = (
-    0, 30, 31, 34, 37, 40, 44, 47, 60)
+# Offsets in the readings vector (the kernel's output up to O_PRESSURE, then the barometer's).
+O_RANGES, O_DOWN, O_ACCEL, O_GYRO, O_MAG, O_Q, O_VEL, O_MOCAP, O_PRESSURE, O_PRESSURE_ALT = (
+    0, 30, 31, 34, 37, 40, 44, 47, 60, 61)
+O_SIZE = 62
 
 
 @njit(cache=True)
 def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, out):
-    """Every reading of one step into ``out`` (offsets O_*), noise = stds x standard normals z.
+    """Every reading of one step but the barometer's into ``out`` (offsets O_RANGES to
+    O_MOCAP), noise = stds x standard normals z.
 
     stds = (laser, accel, gyro, attitude, velocity, rangefinder, mocap).
     """
@@ -164,16 +202,7 @@ class Sensors:
         _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
                self._stds, contact, out)
         altitude_amsl = self.home_alt_m - s[2]
-        return SensorFrame(
-            t_s=t_s,
-            ranges_m=out[O_RANGES:O_RANGES + 30].copy(),
-            specific_force_frd_m_s2=out[O_ACCEL:O_ACCEL + 3].copy(),
-            gyro_frd_rad_s=out[O_GYRO:O_GYRO + 3].copy(),
-            mag_frd_gauss=out[O_MAG:O_MAG + 3].copy(),
-            pressure_hpa=isa_pressure_hpa(altitude_amsl),
-            pressure_alt_m=altitude_amsl,
-            q_est_wxyz=out[O_Q:O_Q + 4].copy(),
-            v_ned_m_s=out[O_VEL:O_VEL + 3].copy(),
-            range_down_m=float(out[O_DOWN]),
-            mocap_state=out[O_MOCAP:O_MOCAP + 13].copy(),
-        )
+        readings = out.copy()
+        readings[O_PRESSURE] = isa_pressure_hpa(altitude_amsl)
+        readings[O_PRESSURE_ALT] = altitude_amsl
+        return SensorFrame(t_s, readings)

@@ -41,6 +41,8 @@ from flightstack.mission import MissionService
 from flightstack.paramtable import ParameterTable, param_specs
 from flightstack.sensors import Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
+from flightstack.telemetrykernel import KINDS as COMPILED_MESSAGES
+from flightstack.telemetrykernel import TelemetryKernel
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +178,8 @@ class SitlServer(MessageHandlers):
         self.stale_commands = 0
         """Lockstep motor commands for another step than the one waiting (late or repeated)."""
         self._frame_sent_s = 0.0
+        self._kernel = TelemetryKernel(
+            wire.INSTRUMENTED_FRAME if config.api_link == "instrumented" else wire.ONBOARD_FRAME)
         self._released = False
         self.links: list[Link] = []
         self._sockets: list = []
@@ -332,7 +336,7 @@ class SitlServer(MessageHandlers):
                 break
             if self.controller_answered and now - self._frame_sent_s >= FRAME_RESEND_S:
                 self.frames_resent += 1
-                self._send_frame(self.snapshot())
+                self._send_frame()
                 self.api.transmit()
             if now - last_beat >= WAIT_HEARTBEAT_S:
                 last_beat = now
@@ -340,7 +344,7 @@ class SitlServer(MessageHandlers):
                 for link in self.links:
                     link.send(telemetry.heartbeat(snap))
                 if not self.controller_answered:
-                    self._send_frame(snap)
+                    self._send_frame()
                 for link in self.links:
                     link.transmit()
             silence = self.config.lockstep_silence_s
@@ -461,7 +465,6 @@ class SitlServer(MessageHandlers):
         The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry.
         """
-        snap = self.snapshot()
         for severity, text in self.autopilot.events.texts:
             for link in self.links:
                 link.send_text(severity, text)
@@ -470,31 +473,66 @@ class SitlServer(MessageHandlers):
             for link in self.links:
                 link.send(msg)
         self.autopilot.events.messages.clear()
-        for link in (self.api, self.gcs):
-            for name in self.schedules[link.name].due(self.t_s):
-                self._send_built(link, name, snap)
+        order = (self.api, self.gcs)
+        due = [self.schedules[link.name].due(self.t_s) for link in order]
+        snap = self.snapshot() if any(n not in COMPILED_MESSAGES for names in due
+                                      for n in names) else None
+        built: dict[str, object] = {}
+        for link, names in zip(order, due, strict=True):
+            self._send_streams(link, names, snap, built)
             if link is self.api:
-                self._send_frame(snap)
+                self._send_frame()
             link.transmit()
 
-    def _send_built(self, link: Link, name: str, snap: telemetry.Snapshot) -> None:
-        """A streamed message; one whose values do not fit its fields (a state driven out of
-        range) is skipped and reported, never the end of the process."""
+    def _send_streams(self, link: Link, names: list[str], snap: telemetry.Snapshot | None,
+                      built: dict[str, object]) -> None:
+        """The streamed messages due on a link, in order: each run of the telemetry kernel's
+        messages encoded in one call, the others built (``_send_built``)."""
+        run: list[str] = []
+        for name in names:
+            if name in COMPILED_MESSAGES:
+                run.append(name)
+                continue
+            if run:
+                self._send_compiled(link, tuple(run))
+                run.clear()
+            self._send_built(link, name, snap, built)
+        if run:
+            self._send_compiled(link, tuple(run))
+
+    def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
+        """Messages of the telemetry kernel, encoded in one call
+        (``flightstack.telemetrykernel``)."""
+        data, ends = self._kernel.encode(names, self.t_s, self.frame, self.vehicle.s, link.mav,
+                                         link.signer)
+        link.send_frames(data, ends, names)
+
+    def _send_built(self, link: Link, name: str, snap: telemetry.Snapshot,
+                    built: dict[str, object]) -> None:
+        """A message: by the telemetry kernel if it is one of its messages, else built once per
+        step for both links (``built``: name -> message); one whose values do not fit its
+        fields (a state driven out of range) is skipped and reported, never the end of the
+        process."""
+        if name in COMPILED_MESSAGES:
+            self._send_compiled(link, (name,))
+            return
         try:
-            link.send(telemetry.build(name, snap))
+            msg = built.get(name)
+            if msg is None:
+                msg = built[name] = telemetry.build(name, snap)
+            link.send(msg)
         except (struct.error, OverflowError, ValueError) as exc:
             if self.rejects.add(f"unencodable_{name}"):
                 self._say(3, f"{name} not sent: {exc}")
 
     def _frame_names(self) -> tuple[str, ...]:
         """The messages of the API link's per-step frame."""
-        return (wire.INSTRUMENTED_FRAME if self.config.api_link == "instrumented"
-                else wire.ONBOARD_FRAME)
+        return self._kernel.frame_names
 
-    def _send_frame(self, snap: telemetry.Snapshot) -> None:
-        """The per-step sensor frame on the API link, all stamped with the step's time."""
-        for name in self._frame_names():
-            self.api.send(telemetry.build(name, snap))
+    def _send_frame(self) -> None:
+        """The per-step sensor frame on the API link, all stamped with the step's time
+        (framed in one compiled call: ``flightstack.telemetrykernel``)."""
+        self._send_compiled(self.api, self._kernel.frame_names)
         self._frame_sent_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:

@@ -131,14 +131,18 @@ class StreamSchedule:
             return []
         out = []
         earliest = math.inf
+        now = t_s + 1e-9
+        next_due = self.next_due
         for name, interval in self.intervals.items():
             if interval == math.inf:
                 continue
-            if t_s + 1e-9 >= self.next_due[name]:
+            due_s = next_due[name]
+            if now >= due_s:
                 out.append(name)
-                following = self.next_due[name] + interval
-                self.next_due[name] = following if following > t_s + 1e-9 else t_s + interval
-            earliest = min(earliest, self.next_due[name])
+                following = due_s + interval
+                due_s = next_due[name] = following if following > now else t_s + interval
+            if due_s < earliest:
+                earliest = due_s
         self._earliest = earliest
         return out
 

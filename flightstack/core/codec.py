@@ -422,11 +422,15 @@ def decode_distance_sensor(msg) -> float:
     return msg.current_distance / 100.0
 
 
+OBSTACLE_NO_RETURN_CM = int(round(LASER_MAX_RANGE_M * 100)) + 1
+"""OBSTACLE_DISTANCE's bin for a beam without return: max_distance + 1, as the message
+specifies."""
+
+
 def obstacle_distances_cm(ranges_m) -> list[int]:
-    """The beams' OBSTACLE_DISTANCE bins: ranges in cm (rounded half to even), max+1 (501) for
-    no return (NaN included). Plain floats: the vehicle converts 30 beams every step."""
-    no_return = int(round(LASER_MAX_RANGE_M * 100)) + 1
-    return [round(max(r, 0.0) * 100) if r < LASER_MAX_RANGE_M else no_return
+    """The beams' OBSTACLE_DISTANCE bins: ranges in cm (rounded half to even),
+    OBSTACLE_NO_RETURN_CM for no return (NaN included)."""
+    return [round(max(r, 0.0) * 100) if r < LASER_MAX_RANGE_M else OBSTACLE_NO_RETURN_CM
             for r in np.asarray(ranges_m, dtype=np.float64).tolist()]
 
 

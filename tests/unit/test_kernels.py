@@ -18,7 +18,8 @@ def test_prepare_announces_each_kernel_group_in_turn(capsys):
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("preparing the compiled kernels")
     stages = [line for line in err if line.strip().startswith("kernels ")]
-    assert [line.split()[1] for line in stages] == ["1/4:", "2/4:", "3/4:", "4/4:"]
+    n = len(kernels.VEHICLE_STAGES)
+    assert [line.split()[1] for line in stages] == [f"{k}/{n}:" for k in range(1, n + 1)]
     assert all(line.rstrip().endswith(" s") for line in stages)
     assert not any("processes at once" in line for line in err)  # all cached by now
     assert seconds > 0

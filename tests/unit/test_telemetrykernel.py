@@ -1,0 +1,156 @@
+"""The telemetry kernel frames the same bytes as the telemetry builders and the codec's framing.
+
+For random states and readings (quaternions of both signs, beams without return, NaN,
+stamps on a rounding half, zeros that MAVLink 2 truncates), every message the kernel
+encodes, alone and in the runs the vehicle sends, is compared byte for byte with
+``telemetry.build`` framed by ``codec.frame_v2``; signed frames pass the vehicle's verifier.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from flightstack import telemetry
+from flightstack.core import codec, signing, wire
+from flightstack.sensors import (
+    O_DOWN,
+    O_MOCAP,
+    O_PRESSURE,
+    O_PRESSURE_ALT,
+    O_Q,
+    O_RANGES,
+    O_SIZE,
+    RANGEFINDER_MAX_M,
+    RANGEFINDER_MIN_M,
+    SensorFrame,
+)
+from flightstack.telemetrykernel import KINDS, TelemetryKernel
+
+SYSTEM_ID, COMPONENT_ID = 3, 1
+
+
+def random_step(rng: np.random.Generator):
+    """(t_s, sensor frame, 17-D state) with awkward values mixed in."""
+    readings = rng.normal(0.0, 3.0, O_SIZE)
+    readings[O_RANGES:O_RANGES + 30] = rng.uniform(-0.1, 6.0, 30)
+    readings[O_RANGES + rng.integers(30)] = math.nan
+    readings[O_RANGES + rng.integers(30)] = 1.005  # a half centimetre: rounding to even
+    readings[O_RANGES + 29] = 0.0  # a zero in the last beam's bin
+    readings[O_DOWN] = rng.uniform(RANGEFINDER_MIN_M, RANGEFINDER_MAX_M)
+    for at in (O_Q, O_MOCAP + 6):
+        q = rng.normal(size=4)
+        readings[at:at + 4] = q / np.linalg.norm(q) * rng.choice([-1.0, 1.0])
+    readings[O_PRESSURE] = rng.uniform(900.0, 1013.0)
+    readings[O_PRESSURE_ALT] = rng.uniform(0.0, 600.0)
+    state = rng.normal(0.0, 2.0, 17)
+    q = rng.normal(size=4)
+    state[6:10] = q / np.linalg.norm(q)
+    t_s = round(rng.integers(0, 10**6) * 0.05 + rng.choice([0.0, 0.0000005, 0.0005]), 9)
+    if rng.random() < 0.2:  # at rest at the origin at boot: payloads of zeros, cut to one byte
+        state[:13] = 0.0
+        state[6] = 1.0
+        t_s = 0.0
+    return t_s, SensorFrame(t_s, readings), state
+
+
+def snapshot(t_s, frame, state) -> telemetry.Snapshot:
+    """What the builders read at this step."""
+    return telemetry.Snapshot(
+        t_s=t_s, x=state[:13].copy(), frame=frame, command=[0.0] * 4, armed=True,
+        custom_mode=0, base_mode_extra=0, system_status=0, landed_state=0, health=0,
+        errors_comm=0, consumed_mah=0.0, origin=(47.0, 8.0, 488.0), home_ned_m=np.zeros(3))
+
+
+def built_frames(names, snap, seq0, signer=None) -> list[bytes]:
+    """The frames the builders and ``codec.frame_v2`` make."""
+    return [telemetry.build(name, snap).frame((seq0 + i) % 256, SYSTEM_ID, COMPONENT_ID, signer)
+            for i, name in enumerate(names)]
+
+
+def kernel_frames(kernel, names, t_s, frame, state, mav, signer=None) -> list[bytes]:
+    """The kernel's frames of ``names``, split where it says each ends."""
+    data, ends = kernel.encode(names, t_s, frame, state, mav, signer)
+    return [data[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+RUNS = [(name,) for name in KINDS] + [
+    wire.INSTRUMENTED_FRAME, wire.ONBOARD_FRAME,
+    ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"), ("ATTITUDE", "LOCAL_POSITION_NED"),
+    ("HIGHRES_IMU", "DISTANCE_SENSOR", "OBSTACLE_DISTANCE"),
+]
+
+
+@pytest.mark.parametrize("names", RUNS, ids=lambda names: "+".join(names))
+def test_kernel_frames_the_builders_bytes(names):
+    rng = np.random.default_rng(len(names) * 1000 + KINDS.index(names[0]))
+    kernel = TelemetryKernel(wire.INSTRUMENTED_FRAME)
+    mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+    mav.seq = 250  # the sequence wraps inside a run
+    for _ in range(300):
+        t_s, frame, state = random_step(rng)
+        seq0 = mav.seq
+        got = kernel_frames(kernel, names, t_s, frame, state, mav)
+        assert got == built_frames(names, snapshot(t_s, frame, state), seq0)
+        assert mav.seq == (seq0 + len(names)) % 256
+
+
+def test_kernel_frames_decode_as_the_readings():
+    """What a client decodes: stamps, the quaternion with w >= 0, beams in cm, 501 for none."""
+    rng = np.random.default_rng(7)
+    t_s, frame, state = random_step(rng)
+    mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+    frames = kernel_frames(TelemetryKernel(wire.INSTRUMENTED_FRAME), wire.INSTRUMENTED_FRAME,
+                           t_s, frame, state, mav)
+    parser = mavlink.MAVLink(None)
+    msgs = {m.get_type(): m for m in parser.parse_buffer(b"".join(frames))}
+    assert list(msgs) == list(wire.INSTRUMENTED_FRAME)
+    assert msgs["ODOMETRY"].time_usec == codec.time_usec(t_s)
+    q = msgs["ATTITUDE_QUATERNION"]
+    assert q.q1 >= 0 and q.time_boot_ms == codec.time_boot_ms(t_s)
+    assert np.allclose(codec.decode_obstacle_distance(msgs["OBSTACLE_DISTANCE"]),
+                       np.where(np.isnan(frame.ranges_m), 5.0,
+                                np.clip(np.round(frame.ranges_m, 2), 0.0, 5.0)), atol=0.006)
+    assert np.allclose(codec.decode_odometry(msgs["ODOMETRY"]), frame.mocap_state, atol=1e-5)
+
+
+def test_signed_kernel_frames_pass_the_verifier():
+    key = bytes(range(32))
+    signer, verifier = signing.Signer(key), signing.Verifier(key)
+    rng = np.random.default_rng(3)
+    kernel = TelemetryKernel(wire.INSTRUMENTED_FRAME)
+    mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+    for _ in range(20):
+        t_s, frame, state = random_step(rng)
+        seq0 = mav.seq
+        got = kernel_frames(kernel, wire.INSTRUMENTED_FRAME, t_s, frame, state, mav, signer)
+        built = built_frames(wire.INSTRUMENTED_FRAME, snapshot(t_s, frame, state), seq0, signer)
+        for mine, theirs in zip(got, built, strict=True):
+            tail = wire.SIGNATURE_LEN
+            assert mine[:-tail] == theirs[:-tail]  # the signatures' timestamps differ
+            assert verifier.check(mine) == ""
+
+
+def test_a_float_beyond_float32_goes_as_infinity():
+    """Where the builders refuse the message (the server then skips and reports it), the
+    kernel sends ±inf, which MAVLink's float fields may carry."""
+    rng = np.random.default_rng(5)
+    t_s, frame, state = random_step(rng)
+    state[0], state[4] = 1e300, -1e300
+    mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+    (frame_bytes,) = kernel_frames(TelemetryKernel(wire.ONBOARD_FRAME), ("LOCAL_POSITION_NED",),
+                                   t_s, frame, state, mav)
+    msg = mavlink.MAVLink(None).decode(bytearray(frame_bytes))
+    assert msg.x == math.inf and msg.vy == -math.inf
+    with pytest.raises(OverflowError):
+        telemetry.build("LOCAL_POSITION_NED", snapshot(t_s, frame, state)).frame(0, 1, 1)
+
+
+def test_sensor_frame_names_views_of_its_readings():
+    readings = np.arange(O_SIZE, dtype=float)
+    frame = SensorFrame(1.5, readings)
+    assert np.shares_memory(frame.ranges_m, readings) and len(frame.ranges_m) == 30
+    assert frame.range_down_m == O_DOWN and frame.pressure_hpa == O_PRESSURE
+    assert frame.pressure_alt_m == O_PRESSURE_ALT
+    assert list(frame.mocap_state) == list(range(O_MOCAP, O_MOCAP + 13))

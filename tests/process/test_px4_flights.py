@@ -41,8 +41,11 @@ SPEED = "6"
 """Real-time factor of the vehicle in these tests (MAVSDK streams setpoints at 20 Hz of wall
 time: 3 Hz simulated, within COM_OF_LOSS_T)."""
 STICK_SPEED = "4"
-"""Real-time factor of the stick test: MANUAL_CONTROL at 20 Hz of wall time must stay within
-COM_RC_LOSS_T (0.5 s simulated) even when the machine is busy."""
+"""Real-time factor of the stick test."""
+STICK_LOSS_S = "1.5"
+"""COM_RC_LOSS_T of the stick test (PX4's 0.5 s is 125 ms of wall time at 4x, which a busy
+machine's MAVSDK client has been seen to miss): MANUAL_CONTROL at 20 Hz of wall time stays well
+within it, and the loss is still found within a second of wall time."""
 HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
 
 
@@ -228,7 +231,8 @@ def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
     """POSCTL from MANUAL_CONTROL: half stick flies north, centred sticks hold the position
     (0.5 m), throttle climbs; ALTCTL: the forward stick accelerates north with the altitude
     held (0.7 m); losing the sticks starts the return."""
-    fly(tmp_path, manual_session, speed=STICK_SPEED)
+    fly(tmp_path, manual_session, 240.0, "--param", f"COM_RC_LOSS_T={STICK_LOSS_S}",
+        speed=STICK_SPEED)
 
 
 async def motor_failure_session(drone) -> None:

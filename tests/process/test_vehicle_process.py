@@ -30,13 +30,15 @@ def motor_command(conn, system_id, t_us, value):
 
 
 class LockstepDriver:
-    """Answers each lockstep frame of the API link with a motor command."""
+    """Answers each lockstep frame of the API link with a motor command; a frame the vehicle
+    sends again (our answer late or lost) gets the same answer again and is not a new frame."""
 
     def __init__(self, conn, system_id, closing="ODOMETRY"):
         self.conn = conn
         self.system_id = system_id
         self.closing = closing
         self.frames: list[dict[str, dict]] = []
+        self.last_answer: tuple[int, float] | None = None
         self.texts: list[tuple[int, str]] = []
         self.heartbeats: list = []
         self.acks: list = []
@@ -60,13 +62,18 @@ class LockstepDriver:
                 frame[kind] = msg.to_dict()
                 frame[kind]["_stamp"] = getattr(msg, "time_usec", None)
             if kind == self.closing:
+                if self.last_answer and frame[kind]["_stamp"] == self.last_answer[0]:
+                    motor_command(self.conn, self.system_id, *self.last_answer)
+                    frame = {}
+                    continue
                 self.frames.append(frame)
                 return frame
         raise AssertionError("no lockstep frame within the timeout")
 
     def answer(self, frame, value):
         """Command for this frame's stamp."""
-        motor_command(self.conn, self.system_id, frame[self.closing]["_stamp"], value)
+        self.last_answer = (frame[self.closing]["_stamp"], value)
+        motor_command(self.conn, self.system_id, *self.last_answer)
 
 
 def fly_lockstep_sequence(tmp_path, steps=60):

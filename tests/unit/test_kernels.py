@@ -47,8 +47,9 @@ def test_a_first_run_compiles_the_cold_stages_in_parallel_children(tmp_path):
                            "kernels.prepare(jobs=2)"], env=env, capture_output=True, text=True,
                           timeout=900)
     assert done.returncode == 0, done.stderr
-    assert "compiling 4 of 4 kernel groups in 2 processes at once" in done.stderr
-    assert "kernels 4/4:" in done.stderr and "failed" not in done.stderr
+    n = len(kernels.VEHICLE_STAGES)
+    assert f"compiling {n} of {n} kernel groups in 2 processes at once" in done.stderr
+    assert f"kernels {n}/{n}:" in done.stderr and "failed" not in done.stderr
 
 
 @pytest.mark.slow

@@ -143,6 +143,11 @@ class TrainConfig:
     observation: str = "paper"
     """What the policy reads: 'paper' (40-D, §V-A; every paper figure) or 'paper+range'
     (41-D, with the downward rangefinder; flightstack.core.layout.OBSERVATIONS)."""
+    d_safe_m: float = 0.0
+    """d_safe of the task cost's hinge max(d_safe − signed_distance(p), 0) (paper §V-A; the
+    signed distance is from the vehicle's centre); 0 = the training world's task.d_safe_m.
+    A plan that minimizes the cost passes an obstacle at d_safe, and the MPC that tracks it
+    on a wrong model strays inward of it (docs/algorithm.md §10g)."""
     mpc: MpcSettings = field(default_factory=MpcSettings)
     """[mpc]"""
     policy: PolicySettings = field(default_factory=PolicySettings)
@@ -175,7 +180,7 @@ _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluat
 _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale",
                  "weight_decay", "dual_rate", "nu_lower_sigmas", "nu_upper_sigmas",
                  "position_std_m", "velocity_std_m_s", "speeds_m_s", "input_std_floor",
-                 "yaw_copies", "lateral_spread_m"}
+                 "yaw_copies", "lateral_spread_m", "d_safe_m"}
 
 
 def _check_value(name: str, value, where: str) -> None:

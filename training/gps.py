@@ -121,8 +121,9 @@ class Trainer:
         self.true_params, self.params = model_error_pair(config.model_error)
         """What the vehicle flies, and what the controllers' model assumes."""
         self.model = Model(self.params)
-        self.targets = [TaskTargets.along(c.task_velocity_ned_m_s, c.task_altitude_m,
-                                          self.world.task.d_safe_m) for c in self.conditions]
+        d_safe_m = config.d_safe_m or self.world.task.d_safe_m
+        self.targets = [TaskTargets.along(c.task_velocity_ned_m_s, c.task_altitude_m, d_safe_m)
+                        for c in self.conditions]
         """Each condition's task targets."""
         self.task_costs = [TaskCost(t, self.world, self.params.hover_speed_rad_s, config.cost)
                            for t in self.targets]

@@ -93,3 +93,19 @@ def test_yaw_copies_is_a_count():
         config_from_toml("[policy]\nyaw_copies = -1\n")
     with pytest.raises(ConfigError, match="yaw_copies"):
         config_from_toml("[policy]\nyaw_copies = 1.5\n")
+
+
+def test_d_safe_sets_the_training_hinge_and_zero_keeps_the_worlds(tmp_path):
+    from training.gps import Trainer
+    from training.runfolder import RunFolder
+
+    def hinge_d_safe(text):
+        config = config_from_toml(text)
+        trainer = Trainer(config, RunFolder(tmp_path, config))
+        return {cost.targets.d_safe_m for cost in trainer.task_costs}
+
+    assert hinge_d_safe("d_safe_m = 1.0") == {1.0}
+    assert hinge_d_safe("") == {0.7}, "the cylinder world's task.d_safe_m"
+    assert config_from_toml(to_toml(config_from_toml("d_safe_m = 1.0"))).d_safe_m == 1.0
+    with pytest.raises(ConfigError, match="d_safe_m: must be >= 0"):
+        config_from_toml("d_safe_m = -0.1")

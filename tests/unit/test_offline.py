@@ -14,16 +14,23 @@ from groundstation.model import Model
 from groundstation.warmstart import stabilized_hover_controls
 
 
-@pytest.mark.parametrize("world_name,index", [("cylinder", 7), ("cylinder", 10), ("hallway", 0)])
-def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index):
+@pytest.mark.parametrize("world_name,index,d_safe_m,max_cost", [
+    ("cylinder", 7, None, 2e4), ("cylinder", 10, None, 2e4), ("hallway", 0, None, 2e4),
+    ("cylinder", 9, 1.0, 2.5e4)])
+def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index, d_safe_m, max_cost):
+    """None: the world's d_safe; cylinder 9 at 1.0 m is the cylinder config's (its plan at
+    0.7 m grazed the band's edge, docs/algorithm.md §10g), a wider swerve that costs more."""
     params = iris_plus()
     model = Model(params)
     world = make_world(world_name)
     targets = TaskTargets.from_world(world)
+    if d_safe_m is not None:
+        targets = TaskTargets.along(targets.velocity_ned_m_s, targets.altitude_m, d_safe_m)
     start = condition(world_name, index)
     x0 = start.initial_state()
     us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m, 150)
-    solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0)
+    cost = TaskCost(targets, world, params.hover_speed_rad_s)
+    solution = ILQG(model).solve(cost, x0, us0)
     assert solution.converged
     cylinders, walls = world.obstacles_near(5.0, 0.0, 40.0)
     clearance = min(signed_distance(x[0:3], cylinders, walls, world.ceiling_m, False)
@@ -31,7 +38,7 @@ def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index):
     assert clearance >= targets.d_safe_m - 0.05
     assert solution.xs[-1][0] > 9.0, "flies on along the task velocity"
     assert max(abs(quat_to_euler(x[6:10])[2]) for x in solution.xs) < 0.3, "no yaw spin"
-    assert np.all(np.isfinite(solution.gains)) and solution.cost < 2e4
+    assert np.all(np.isfinite(solution.gains)) and solution.cost < max_cost
 
 
 def test_warm_start_holds_velocity_and_altitude():

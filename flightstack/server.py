@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import telemetry
+from flightstack import telemetry, telemetrykernel
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
@@ -42,7 +42,7 @@ from flightstack.paramtable import ParameterTable, param_specs
 from flightstack.sensors import Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
 from flightstack.telemetrykernel import KINDS as COMPILED_MESSAGES
-from flightstack.telemetrykernel import TelemetryKernel
+from flightstack.telemetrykernel import STATUS_MESSAGES, TelemetryKernel
 
 log = logging.getLogger(__name__)
 
@@ -419,40 +419,61 @@ class SitlServer(MessageHandlers):
     def snapshot(self) -> telemetry.Snapshot:
         """The vehicle's status for the message builders."""
         ap = self.autopilot
-        vehicle = self.vehicle
-        if vehicle.crashed:
+        if self.vehicle.crashed:
             status = mavlink.MAV_STATE_EMERGENCY
         elif ap.armed:
             status = mavlink.MAV_STATE_ACTIVE
         else:
             status = mavlink.MAV_STATE_STANDBY
-        if not vehicle.airborne:
-            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
-        elif ap.mode == modes.TAKEOFF:
-            landed = mavlink.MAV_LANDED_STATE_TAKEOFF
-        elif ap.landing():
-            landed = mavlink.MAV_LANDED_STATE_LANDING
-        else:
-            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+        return telemetry.Snapshot(
+            t_s=self.t_s, x=self.vehicle.x, frame=self.frame, command=self._motor_outputs(),
+            armed=ap.armed, custom_mode=modes.custom_mode(ap.mode),
+            base_mode_extra=_base_mode_flags(ap.mode), system_status=status,
+            landed_state=self._landed_state(), health=self._health(),
+            errors_comm=self.reject_total(), consumed_mah=self.consumed_mah,
+            origin=self.config.home, home_ned_m=ap.home_ned_m,
+            gps_fix=not ap.failures.gps_off, mission_current=ap.mission_current(),
+        )
+
+    def status(self) -> np.ndarray:
+        """The snapshot's part that the telemetry kernel's STATUS_MESSAGES read, as its
+        status vector (``flightstack.telemetrykernel.status``)."""
+        ap = self.autopilot
+        return telemetrykernel.status(self.config.home, float(ap.home_ned_m[2]), self._health(),
+                                      self._landed_state(), self.reject_total(),
+                                      self._motor_outputs(), ap.armed, self.consumed_mah)
+
+    def _landed_state(self) -> int:
+        """MAV_LANDED_STATE."""
+        ap = self.autopilot
+        if not self.vehicle.airborne:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if ap.mode == modes.TAKEOFF:
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
+        if ap.landing():
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def _health(self) -> int:
+        """SYS_STATUS health bits: every sensor's, less what a crash or injected failure
+        takes away."""
+        ap = self.autopilot
         health = telemetry.SENSOR_BITS
-        if vehicle.crashed:
+        if self.vehicle.crashed:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         if ap.failures.gps_off:
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
         if ap.fence_breach:
             health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
-        spinning = ap.armed or ap.motor_test is not None
-        command = [min(max(c, 0.0), 1.0) for c in
-                   codec.command_from_rotor_speed(self.targets).tolist()] if spinning else [0.0] * 4
-        return telemetry.Snapshot(
-            t_s=self.t_s, x=vehicle.x, frame=self.frame, command=command,
-            armed=ap.armed, custom_mode=modes.custom_mode(ap.mode),
-            base_mode_extra=_base_mode_flags(ap.mode), system_status=status,
-            landed_state=landed, health=health, errors_comm=self.reject_total(),
-            consumed_mah=self.consumed_mah, origin=self.config.home,
-            home_ned_m=ap.home_ned_m, gps_fix=not ap.failures.gps_off,
-            mission_current=ap.mission_current(),
-        )
+        return health
+
+    def _motor_outputs(self) -> list[float]:
+        """Normalized motor outputs in [0, 1]; 0 while the motors are stopped."""
+        ap = self.autopilot
+        if not (ap.armed or ap.motor_test is not None):
+            return [0.0] * 4
+        return [min(max(c, 0.0), 1.0) for c in
+                codec.command_from_rotor_speed(self.targets).tolist()]
 
     def reject_total(self) -> int:
         """Every rejected input so far: parse failures on both links and refused content."""
@@ -475,36 +496,39 @@ class SitlServer(MessageHandlers):
         self.autopilot.events.messages.clear()
         order = (self.api, self.gcs)
         due = [self.schedules[link.name].due(self.t_s) for link in order]
-        snap = self.snapshot() if any(n not in COMPILED_MESSAGES for names in due
-                                      for n in names) else None
+        due_names = {name for names in due for name in names}
+        snap = self.snapshot() if not due_names.issubset(COMPILED_MESSAGES) else None
+        status = self.status() if not due_names.isdisjoint(STATUS_MESSAGES) else None
         built: dict[str, object] = {}
         for link, names in zip(order, due, strict=True):
-            self._send_streams(link, names, snap, built)
+            self._send_streams(link, names, snap, status, built)
             if link is self.api:
                 self._send_frame()
             link.transmit()
 
     def _send_streams(self, link: Link, names: list[str], snap: telemetry.Snapshot | None,
-                      built: dict[str, object]) -> None:
+                      status: np.ndarray | None, built: dict[str, object]) -> None:
         """The streamed messages due on a link, in order: each run of the telemetry kernel's
-        messages encoded in one call, the others built (``_send_built``)."""
+        messages encoded in one call (``status``: the status vector, if a message reads it),
+        the others built (``_send_built``)."""
         run: list[str] = []
         for name in names:
             if name in COMPILED_MESSAGES:
                 run.append(name)
                 continue
             if run:
-                self._send_compiled(link, tuple(run))
+                self._send_compiled(link, tuple(run), status)
                 run.clear()
             self._send_built(link, name, snap, built)
         if run:
-            self._send_compiled(link, tuple(run))
+            self._send_compiled(link, tuple(run), status)
 
-    def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
+    def _send_compiled(self, link: Link, names: tuple[str, ...],
+                       status: np.ndarray | None = None) -> None:
         """Messages of the telemetry kernel, encoded in one call
-        (``flightstack.telemetrykernel``)."""
+        (``flightstack.telemetrykernel``; ``status`` needed by its STATUS_MESSAGES only)."""
         data, ends = self._kernel.encode(names, self.t_s, self.frame, self.vehicle.s, link.mav,
-                                         link.signer)
+                                         link.signer, status)
         link.send_frames(data, ends, names)
 
     def _send_built(self, link: Link, name: str, snap: telemetry.Snapshot,
@@ -514,7 +538,7 @@ class SitlServer(MessageHandlers):
         fields (a state driven out of range) is skipped and reported, never the end of the
         process."""
         if name in COMPILED_MESSAGES:
-            self._send_compiled(link, (name,))
+            self._send_compiled(link, (name,), self.status())
             return
         try:
             msg = built.get(name)

@@ -156,12 +156,16 @@ def heartbeat(snap: Snapshot):
                            snap.custom_mode, snap.system_status)
 
 
-def _battery(snap: Snapshot) -> tuple[float, float, float]:
+def battery(consumed_mah: float, command: list[float], armed: bool) -> tuple[float, float, float]:
     """(voltage V, current A, remaining %) of a simple 3S discharge model."""
-    remaining = max(0.0, 100.0 * (1.0 - snap.consumed_mah / BATTERY_CAPACITY_MAH))
-    current = 12.0 * (sum(snap.command) / len(snap.command) / 0.7) if snap.armed \
-        else 0.4
+    remaining = max(0.0, 100.0 * (1.0 - consumed_mah / BATTERY_CAPACITY_MAH))
+    current = 12.0 * (sum(command) / len(command) / 0.7) if armed else 0.4
     return 11.1 + 1.5 * remaining / 100.0, current, remaining
+
+
+def _battery(snap: Snapshot) -> tuple[float, float, float]:
+    """``battery`` of a snapshot."""
+    return battery(snap.consumed_mah, snap.command, snap.armed)
 
 
 def _sys_status(snap: Snapshot):

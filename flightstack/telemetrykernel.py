@@ -1,27 +1,31 @@
 """The telemetry sent at the control rate, encoded and framed by one compiled kernel.
 
 Every step the vehicle sends the API link's sensor frame (``flightstack.core.wire``'s
-ONBOARD_FRAME and INSTRUMENTED_FRAME, docs/design.md §3), and every other step the GCS link's
-10 Hz streams (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED). Through the codec each
+ONBOARD_FRAME and INSTRUMENTED_FRAME, docs/design.md §3), every other step the GCS link's
+10 Hz streams (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED), and every fourth step the
+5 Hz ones (GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE; SERVO_OUTPUT_RAW at 2 Hz),
+which read the vehicle's status (``status``) besides its state. Through the codec each
 message takes several Python calls to lay out its payload and ``codec.frame_v2`` more to frame
 it; here one numba kernel lays out the payloads, drops their trailing zeros, and writes their
 MAVLink 2 headers and X.25 checksums. The payloads are the telemetry builders': every field
 the kernel does not write comes from a template that ``telemetry.build`` made, and the fields
 it writes follow the codec's conversions, so the bytes are the same (a unit test checks every
 message against ``telemetry.build`` and ``codec.frame_v2`` for random states and readings;
-only a float beyond float32's range differs: sent as ±inf where the builders refuse it).
+only a value beyond its field's range differs, where the builders refuse it: a float beyond
+float32's sent as ±inf, an integer field saturated, NaN sent as 0 in an integer field).
 A signed link gets the signed flag in each header and each frame's signature appended here.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 from numba import njit
 
 from flightstack import telemetry
-from flightstack.core.codec import OBSTACLE_NO_RETURN_CM
+from flightstack.core.codec import EARTH_RADIUS_M, OBSTACLE_NO_RETURN_CM
 from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS
 from flightstack.core.quaternion import quat_to_euler
 from flightstack.sensors import (
@@ -42,13 +46,33 @@ from flightstack.sensors import (
 )
 
 (HIGHRES_IMU, ATTITUDE_QUATERNION, VISION_SPEED_ESTIMATE, DISTANCE_SENSOR, OBSTACLE_DISTANCE,
- ODOMETRY, ATTITUDE, LOCAL_POSITION_NED) = range(8)
+ ODOMETRY, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE,
+ SERVO_OUTPUT_RAW) = range(12)
 """The kernel's number for each message it encodes."""
 KINDS = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "VISION_SPEED_ESTIMATE", "DISTANCE_SENSOR",
-         "OBSTACLE_DISTANCE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED")
+         "OBSTACLE_DISTANCE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+         "SYS_STATUS", "EXTENDED_SYS_STATE", "SERVO_OUTPUT_RAW")
 """Message name of each number: what the kernel encodes."""
+STATUS_MESSAGES = frozenset(("GLOBAL_POSITION_INT", "SYS_STATUS", "EXTENDED_SYS_STATE",
+                             "SERVO_OUTPUT_RAW"))
+"""The kernel's messages that read the status vector (``status``)."""
+(S_ORIGIN, S_HOME_DOWN, S_HEALTH, S_VOLTS, S_AMPS, S_REMAINING, S_ERRORS_COMM, S_LANDED,
+ S_COMMAND) = (0, 3, 4, 5, 6, 7, 8, 9, 10)
+S_SIZE = 14
+"""Offsets in the status vector: the local origin's latitude, longitude (deg) and altitude (m
+AMSL), home's down (m), SYS_STATUS's health bits, the battery's voltage (V), current (A) and
+remaining (%), errors_comm, MAV_LANDED_STATE, the four motor outputs in [0, 1]."""
 HEADER_LEN = 10
 """MAVLink 2 header bytes before the payload."""
+
+
+def status(origin, home_down_m: float, health: int, landed_state: int, errors_comm: int,
+           command: list[float], armed: bool, consumed_mah: float) -> np.ndarray:
+    """The status vector (offsets S_*) of what the builders read from a Snapshot's fields of
+    these names (home_down_m: home_ned_m's down)."""
+    volts, amps, remaining = telemetry.battery(consumed_mah, command, armed)
+    return np.array([*origin, home_down_m, health, volts, amps, remaining,
+                     min(errors_comm, 65535), landed_state, *command], np.float64)
 
 
 def _template_snapshot() -> telemetry.Snapshot:
@@ -78,6 +102,8 @@ def _layout() -> tuple[np.ndarray, np.ndarray]:
 
 
 _TEMPLATES, _ROWS = _layout()
+_NO_STATUS = np.zeros(S_SIZE)
+"""The status vector passed with messages that do not read it."""
 
 
 @njit(cache=True)
@@ -96,6 +122,19 @@ def _uint(out, at, value, size):
 
 
 @njit(cache=True)
+def _int(out, at, value, size, signed):
+    """Write round(value) (half to even) as a little-endian integer of ``size`` bytes at
+    out[at], saturated to the field's range (NaN: 0)."""
+    if math.isnan(value):
+        number = 0
+    else:
+        bits = 8 * size
+        lo, hi = (-(2.0 ** (bits - 1)), 2.0 ** (bits - 1) - 1) if signed else (0.0, 2.0 ** bits - 1)
+        number = int(min(max(np.rint(value), lo), hi))
+    _uint(out, at, number, size)
+
+
+@njit(cache=True)
 def _x25(out, start, end, extra):
     """MAVLink's X.25 (MCRF4XX) checksum of out[start:end] followed by the CRC extra byte."""
     crc = 0xFFFF
@@ -108,10 +147,11 @@ def _x25(out, start, end, extra):
 
 
 @njit(cache=True)
-def _payload(kind, out, at, readings, state, t_usec, t_ms, scratch, scratch_bytes):
+def _payload(kind, out, at, readings, state, status, t_usec, t_ms, scratch, scratch_bytes):
     """Write the fields of message ``kind`` that change step to step into its payload at
     out[at] (wire order, the codec's conversions; the rest is the template's): the sensors'
-    ``readings`` (offsets O_*) or the true ``state`` (ATTITUDE, LOCAL_POSITION_NED)."""
+    ``readings`` (offsets O_*), the true ``state`` (ATTITUDE, LOCAL_POSITION_NED,
+    GLOBAL_POSITION_INT) or the ``status`` (offsets S_*)."""
     if kind == HIGHRES_IMU:  # <Q 9f f f f f H B: time, acc, gyro, mag, abs, diff, alt, temp
         _uint(out, at, t_usec, 8)
         for k in range(3):
@@ -153,6 +193,33 @@ def _payload(kind, out, at, readings, state, t_usec, t_ms, scratch, scratch_byte
         _uint(out, at, t_ms, 4)
         for k in range(6):
             _f32(out, at + 4 + 4 * k, state[k], scratch, scratch_bytes)
+    elif kind == GLOBAL_POSITION_INT:  # <I 4i 3h H: time, lat, lon, alt, above home, v, hdg
+        _uint(out, at, t_ms, 4)
+        lat0 = status[S_ORIGIN]
+        lat = lat0 + math.degrees(state[0] / EARTH_RADIUS_M)
+        lon = status[S_ORIGIN + 1] + math.degrees(
+            state[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+        _int(out, at + 4, lat * 1e7, 4, True)
+        _int(out, at + 8, lon * 1e7, 4, True)
+        _int(out, at + 12, (status[S_ORIGIN + 2] - state[2]) * 1000, 4, True)
+        _int(out, at + 16, (status[S_HOME_DOWN] - state[2]) * 1000, 4, True)
+        for k in range(3):
+            _int(out, at + 20 + 2 * k, state[3 + k] * 100, 2, True)
+        yaw = quat_to_euler(state[6:10])[2]
+        _uint(out, at + 26, int(np.rint(math.degrees(yaw) % 360.0 * 100)) % 36000, 2)
+    elif kind == SYS_STATUS:  # <3I H H h H H 4H b 3I: sensors, load, battery, comm, remaining
+        _uint(out, at + 8, int(status[S_HEALTH]), 4)
+        _int(out, at + 14, status[S_VOLTS] * 1000, 2, False)
+        _int(out, at + 16, status[S_AMPS] * 100, 2, True)
+        _uint(out, at + 20, int(status[S_ERRORS_COMM]), 2)
+        _uint(out, at + 30, int(status[S_REMAINING]), 1)
+    elif kind == EXTENDED_SYS_STATE:  # <B B: vtol state, landed state
+        out[at + 1] = int(status[S_LANDED])
+    elif kind == SERVO_OUTPUT_RAW:  # <I 8H B 8H: time, PWM of the motors (µs), port, more
+        _uint(out, at, t_usec & 0xFFFFFFFF, 4)
+        for k in range(4):
+            command = min(max(status[S_COMMAND + k], 0.0), 1.0)
+            _int(out, at + 4 + 2 * k, 1000 + 1000 * command, 2, False)
     else:  # ODOMETRY <Q 3f 4f 3f 3f ...: time, position, q, body velocity, rates
         m = O_MOCAP
         _uint(out, at, t_usec, 8)
@@ -174,8 +241,8 @@ def _payload(kind, out, at, readings, state, t_usec, t_ms, scratch, scratch_byte
 
 
 @njit(cache=True)
-def _encode(kinds, readings, state, t_s, seq, system_id, component_id, incompat, templates,
-            rows, out, ends):
+def _encode(kinds, readings, state, status, t_s, seq, system_id, component_id, incompat,
+            templates, rows, out, ends):
     """Frame messages ``kinds`` into ``out`` one after another; ends[i] is where frame i
     ends. Each: header, the payload without trailing zeros (at least one byte), checksum.
     Stamps as ``codec.time_usec`` and ``codec.time_boot_ms`` (rounded half to even)."""
@@ -189,7 +256,7 @@ def _encode(kinds, readings, state, t_s, seq, system_id, component_id, incompat,
         start, length, msg_id, extra = rows[kind, 0], rows[kind, 1], rows[kind, 2], rows[kind, 3]
         body = at + HEADER_LEN
         out[body:body + length] = templates[start:start + length]
-        _payload(kind, out, body, readings, state, t_usec, t_ms, scratch, scratch_bytes)
+        _payload(kind, out, body, readings, state, status, t_usec, t_ms, scratch, scratch_bytes)
         while length > 1 and out[body + length - 1] == 0:
             length -= 1
         out[at] = 0xFD
@@ -219,18 +286,25 @@ class TelemetryKernel:
         self._ends = np.empty(0, np.int64)
 
     def encode(self, names: tuple[str, ...], t_s: float, frame: SensorFrame, state: np.ndarray,
-               mav, signer=None) -> tuple[bytes, list[int]]:
-        """Messages ``names`` (of KINDS) of the sensor frame ``frame`` and the true ``state``
-        at t_s, numbered from ``mav``'s sequence (which then advances) with its ids, signed
-        with a ``flightstack.core.signing.Signer`` when given: their frames joined, and where
-        each ends."""
+               mav, signer=None, status: np.ndarray | None = None) -> tuple[bytes, list[int]]:
+        """Messages ``names`` (of KINDS) of the sensor frame ``frame``, the true ``state`` and
+        the ``status`` vector (``status``; needed by STATUS_MESSAGES only) at t_s, numbered
+        from ``mav``'s sequence (which then advances) with its ids, signed with a
+        ``flightstack.core.signing.Signer`` when given: their frames joined, and where each
+        ends."""
         kinds = self._kinds.get(names)
         if kinds is None:
             kinds = self._kinds[names] = self._plan(names)
+        if status is None:
+            if not STATUS_MESSAGES.isdisjoint(names):
+                raise ValueError(f"{', '.join(sorted(STATUS_MESSAGES.intersection(names)))} "
+                                 "need the status vector")
+            status = _NO_STATUS
         seq = mav.seq
         mav.seq = (seq + len(names)) % 256
-        end = _encode(kinds, frame.readings, state, t_s, seq, mav.srcSystem, mav.srcComponent,
-                      0 if signer is None else 1, _TEMPLATES, _ROWS, self._out, self._ends)
+        end = _encode(kinds, frame.readings, state, status, t_s, seq, mav.srcSystem,
+                      mav.srcComponent, 0 if signer is None else 1, _TEMPLATES, _ROWS, self._out,
+                      self._ends)
         data = self._out[:end].tobytes()
         ends = self._ends[:len(names)].tolist()
         if signer is None:

@@ -1,12 +1,14 @@
 """The telemetry kernel frames the same bytes as the telemetry builders and the codec's framing.
 
-For random states and readings (quaternions of both signs, beams without return, NaN,
-stamps on a rounding half, zeros that MAVLink 2 truncates), every message the kernel
+For random states, readings and status (quaternions of both signs, beams without return, NaN,
+stamps on a rounding half, zeros that MAVLink 2 truncates, headings across north, negative
+speeds, a battery from full to empty, commands outside [0, 1]), every message the kernel
 encodes, alone and in the runs the vehicle sends, is compared byte for byte with
 ``telemetry.build`` framed by ``codec.frame_v2``; signed frames pass the vehicle's verifier.
 """
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -26,7 +28,7 @@ from flightstack.sensors import (
     RANGEFINDER_MIN_M,
     SensorFrame,
 )
-from flightstack.telemetrykernel import KINDS, TelemetryKernel
+from flightstack.telemetrykernel import KINDS, TelemetryKernel, status
 
 SYSTEM_ID, COMPONENT_ID = 3, 1
 
@@ -55,12 +57,29 @@ def random_step(rng: np.random.Generator):
     return t_s, SensorFrame(t_s, readings), state
 
 
-def snapshot(t_s, frame, state) -> telemetry.Snapshot:
-    """What the builders read at this step."""
-    return telemetry.Snapshot(
+def snapshot(t_s, frame, state, rng=None) -> telemetry.Snapshot:
+    """What the builders read at this step: the status fields random if rng is given."""
+    snap = telemetry.Snapshot(
         t_s=t_s, x=state[:13].copy(), frame=frame, command=[0.0] * 4, armed=True,
         custom_mode=0, base_mode_extra=0, system_status=0, landed_state=0, health=0,
         errors_comm=0, consumed_mah=0.0, origin=(47.0, 8.0, 488.0), home_ned_m=np.zeros(3))
+    if rng is not None:
+        snap.command = rng.uniform(-0.2, 1.2, 4).tolist()
+        snap.armed = bool(rng.random() < 0.8)
+        snap.landed_state = int(rng.integers(0, 5))
+        snap.health = int(telemetry.SENSOR_BITS & ~int(rng.integers(0, 2**31)))
+        snap.errors_comm = int(rng.choice([0, rng.integers(0, 70000)]))
+        snap.consumed_mah = float(rng.uniform(0.0, 6000.0))
+        snap.origin = (float(rng.uniform(-80, 80)), float(rng.uniform(-180, 180)),
+                       float(rng.uniform(-100, 3000)))
+        snap.home_ned_m = rng.normal(0.0, 5.0, 3)
+    return snap
+
+
+def status_of(snap: telemetry.Snapshot) -> np.ndarray:
+    """The kernel's status vector of a snapshot."""
+    return status(snap.origin, float(snap.home_ned_m[2]), snap.health, snap.landed_state,
+                  snap.errors_comm, snap.command, snap.armed, snap.consumed_mah)
 
 
 def built_frames(names, snap, seq0, signer=None) -> list[bytes]:
@@ -69,9 +88,10 @@ def built_frames(names, snap, seq0, signer=None) -> list[bytes]:
             for i, name in enumerate(names)]
 
 
-def kernel_frames(kernel, names, t_s, frame, state, mav, signer=None) -> list[bytes]:
+def kernel_frames(kernel, names, t_s, frame, state, mav, signer=None,
+                  status_vector=None) -> list[bytes]:
     """The kernel's frames of ``names``, split where it says each ends."""
-    data, ends = kernel.encode(names, t_s, frame, state, mav, signer)
+    data, ends = kernel.encode(names, t_s, frame, state, mav, signer, status_vector)
     return [data[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
@@ -79,6 +99,8 @@ RUNS = [(name,) for name in KINDS] + [
     wire.INSTRUMENTED_FRAME, wire.ONBOARD_FRAME,
     ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"), ("ATTITUDE", "LOCAL_POSITION_NED"),
     ("HIGHRES_IMU", "DISTANCE_SENSOR", "OBSTACLE_DISTANCE"),
+    ("SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),
+    ("GLOBAL_POSITION_INT", "SERVO_OUTPUT_RAW"),
 ]
 
 
@@ -90,10 +112,18 @@ def test_kernel_frames_the_builders_bytes(names):
     mav.seq = 250  # the sequence wraps inside a run
     for _ in range(300):
         t_s, frame, state = random_step(rng)
+        snap = snapshot(t_s, frame, state, rng)
         seq0 = mav.seq
-        got = kernel_frames(kernel, names, t_s, frame, state, mav)
-        assert got == built_frames(names, snapshot(t_s, frame, state), seq0)
+        got = kernel_frames(kernel, names, t_s, frame, state, mav, None, status_of(snap))
+        assert got == built_frames(names, snap, seq0)
         assert mav.seq == (seq0 + len(names)) % 256
+
+
+def test_the_status_messages_need_the_status_vector():
+    t_s, frame, state = random_step(np.random.default_rng(1))
+    with pytest.raises(ValueError, match="SYS_STATUS need the status vector"):
+        TelemetryKernel(wire.INSTRUMENTED_FRAME).encode(("ATTITUDE", "SYS_STATUS"), t_s, frame,
+                                                        state, mavlink.MAVLink(None))
 
 
 def test_kernel_frames_decode_as_the_readings():
@@ -145,6 +175,22 @@ def test_a_float_beyond_float32_goes_as_infinity():
     assert msg.x == math.inf and msg.vy == -math.inf
     with pytest.raises(OverflowError):
         telemetry.build("LOCAL_POSITION_NED", snapshot(t_s, frame, state)).frame(0, 1, 1)
+
+
+def test_an_integer_field_beyond_its_range_saturates():
+    """A speed beyond int16's cm/s and a NaN altitude, which the builders refuse: saturated
+    and 0."""
+    rng = np.random.default_rng(6)
+    t_s, frame, state = random_step(rng)
+    state[2], state[3], state[4] = math.nan, 400.0, -400.0
+    snap = snapshot(t_s, frame, state, rng)
+    mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+    (frame_bytes,) = kernel_frames(TelemetryKernel(wire.ONBOARD_FRAME), ("GLOBAL_POSITION_INT",),
+                                   t_s, frame, state, mav, None, status_of(snap))
+    msg = mavlink.MAVLink(None).decode(bytearray(frame_bytes))
+    assert (msg.vx, msg.vy, msg.alt, msg.relative_alt) == (32767, -32768, 0, 0)
+    with pytest.raises((struct.error, ValueError)):
+        telemetry.build("GLOBAL_POSITION_INT", snap).frame(0, 1, 1)
 
 
 def test_sensor_frame_names_views_of_its_readings():

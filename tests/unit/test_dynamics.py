@@ -8,6 +8,7 @@ rotor drag -lambda_1 sum|w_i| v / m, first-order motor lag w* - (w* - w0) exp(-t
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 
 import numpy as np
@@ -459,9 +460,15 @@ def test_model_trajectory_jacobians_equal_per_step(substeps):
 
 
 def test_model_kernels_default_to_the_control_period():
+    """model_step's defaults step as the trajectory kernel at the control period; the kernel's
+    own defaults are read off its signature (calling it without them would compile another
+    specialization, a minute on a fresh machine, that no caller uses)."""
     x0, u = trajectory(np.random.default_rng(32), 3)
-    x_next, _, _ = model_trajectory_jacobians(np.tile(x0, (3, 1)), u, P)
+    x_next, _, _ = model_trajectory_jacobians(np.tile(x0, (3, 1)), u, P, CONTROL_PERIOD_S,
+                                              SUBSTEPS)
     np.testing.assert_array_equal(x_next[0], model_step(x0, u[0], P))
+    defaults = inspect.signature(model_trajectory_jacobians.py_func).parameters
+    assert (defaults["dt"].default, defaults["substeps"].default) == (CONTROL_PERIOD_S, SUBSTEPS)
 
 
 def test_model_step_jacobians_clipped_rotor_has_zero_column():

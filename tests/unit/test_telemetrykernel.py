@@ -200,3 +200,31 @@ def test_sensor_frame_names_views_of_its_readings():
     assert frame.range_down_m == O_DOWN and frame.pressure_hpa == O_PRESSURE
     assert frame.pressure_alt_m == O_PRESSURE_ALT
     assert list(frame.mocap_state) == list(range(O_MOCAP, O_MOCAP + 13))
+
+
+def test_the_servers_status_vector_is_its_snapshots():
+    """What the kernel reads (SitlServer.status) and what the builders read (its snapshot)
+    agree, resting disarmed and flying armed with a rejected input counted."""
+    from flightstack.core import modes
+    from flightstack.core.params import iris_plus
+    from flightstack.server import SitlConfig, SitlServer
+
+    hover = (iris_plus().hover_speed_rad_s - 100.0) / 1000.0  # codec's command of hover speed
+
+    config = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0, gcs_remote_port=0,
+                        api_local_port=0, api_remote_port=0)  # ports the OS picks; nothing sent
+    with SitlServer(config) as server:
+        np.testing.assert_array_equal(server.status(), status_of(server.snapshot()))
+        server.vehicle.reset([0.0, 0.0, -1.5], 0.0)
+        server.autopilot.on_reset()
+        ap = server.autopilot
+        ap.motor_command(server.t_s, np.full(4, hover))
+        assert ap.request_mode(modes.OFFBOARD, server.t_s, server.vehicle) == ""
+        assert ap.request_arm(True, False, server.t_s, server.vehicle) == ""
+        server.rejects.add("unencodable_test")
+        for _ in range(20):
+            ap.motor_command(server.t_s, np.full(4, hover))
+            server.tick()
+        snap = server.snapshot()
+        assert snap.armed and snap.errors_comm >= 1 and min(snap.command) > 0.3
+        np.testing.assert_array_equal(server.status(), status_of(snap))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import subprocess
 from pathlib import Path
@@ -11,12 +12,25 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 def fresh_instances(count: int) -> int:
     """The first of ``count`` instance numbers (system ids 1 + i) that no running vehicle uses:
-    the tests find their vehicles' pids by instance."""
+    the tests find their vehicles' pids by instance. Each pytest-xdist worker draws from its
+    own part of 100-249, so that tests running at once never pick the same instance."""
+    low, high = _worker_instances()
     rng = random.Random()
     while True:
-        first = rng.randrange(100, 250 - count)
+        first = rng.randrange(low, high - count)
         if not any(vehicle_pids(i) for i in range(first, first + count)):
             return first
+
+
+def _worker_instances() -> tuple[int, int]:
+    """This test process's part [low, high) of the instances 100-249: all of it without
+    pytest-xdist, else one part per worker (PYTEST_XDIST_WORKER gw<k> of
+    PYTEST_XDIST_WORKER_COUNT)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    span = 150 // workers
+    low = 100 + int(worker.removeprefix("gw")) * span
+    return low, low + span
 
 
 def vehicle_pids(instance: int) -> list[int]:

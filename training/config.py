@@ -27,6 +27,7 @@ from flightstack.core.choices import (
 )
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATIONS
+from flightstack.core.splits import TRAINING
 from groundstation.conditions import conditions
 from groundstation.cost import CostWeights
 from training.policyprior import PriorSettings
@@ -198,6 +199,10 @@ def _check_value(name: str, value, where: str) -> None:
                 raise ConfigError(f"{where}: must be > 0, got {number!r}")
             if name in _NON_NEGATIVE and number < 0:
                 raise ConfigError(f"{where}: must be >= 0, got {number!r}")
+            if name == "seed" and number not in TRAINING:
+                raise ConfigError(f"{where}: a training seed lies in {TRAINING.first}.."
+                                  f"{TRAINING.stop - 1} (flightstack/core/splits.py), got "
+                                  f"{number!r}")
 
 
 def _convert(kind, value, where: str):

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.files import atomic_write
+from flightstack.core.splits import FLIGHT_SPLITS
 from groundstation.testflights import EvaluationConfig
 from groundstation.testflights import run as evaluate
 from training.config import TrainConfig, to_toml
@@ -53,8 +54,9 @@ class TableSettings:
     """Simulated seconds a test flight may last (paper: 120 s)."""
     sensor_noise: float = 1.0
     """The vehicle's SIM_NOISE_SCALE in the test flights."""
-    test_seed: int = 1000
-    """World seed of the first test flight (flight i flies world test_seed + i)."""
+    split: str = "test"
+    """The seed range the test flights' worlds come from (flightstack/core/splits.py): flight i
+    flies world seed first + i of it."""
     workers: int = 0
     """Vehicle workers of a training run (0: one per core)."""
     jobs: int = 1
@@ -80,7 +82,8 @@ def evaluation_config(cell: Cell, settings: TableSettings, folder: Path) -> Eval
     """The test flights of a cell's policy."""
     return EvaluationConfig(folder / "run" / "policy.onnx", TEST_WORLD[cell.task],
                             settings.flights, settings.max_duration_s, cell.model_error,
-                            settings.sensor_noise, settings.test_seed, folder / "evaluation",
+                            settings.sensor_noise, FLIGHT_SPLITS[settings.split].first,
+                            folder / "evaluation",
                             jobs=settings.jobs, resume=True)
 
 
@@ -90,7 +93,7 @@ def cell_key(cell: Cell, settings: TableSettings) -> dict:
     config = cell_config(cell, settings)
     return {"config": to_toml(replace(config, workers=0)), "flights": settings.flights,
             "max_duration_s": settings.max_duration_s, "sensor_noise": settings.sensor_noise,
-            "test_seed": settings.test_seed}
+            "split": settings.split}
 
 
 def finished(cell: Cell, settings: TableSettings, folder: Path) -> dict | None:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 from flightstack.core.choices import BACKENDS, MODEL_ERRORS, VARIANTS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.splits import FLIGHT_SPLITS, REPORTED_TRAINING_SEED, TRAINING
 from training.table.grid import TASKS, cells
 
 if TYPE_CHECKING:
@@ -57,11 +58,15 @@ def parser() -> argparse.ArgumentParser:
                    help=f"comma-separated subset of {','.join(MODEL_ERRORS)}")
     p.add_argument("--variants", type=_choices(VARIANTS), default=VARIANTS,
                    help=f"comma-separated subset of {','.join(VARIANTS)}")
-    p.add_argument("--seeds", type=int, default=1, help="training seeds per cell: 0 .. N-1")
+    p.add_argument("--seeds", type=int, default=1,
+                   help="training seeds per cell: S .. S+N-1, S = --first-seed")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help=f"first training seed (the reported runs: {REPORTED_TRAINING_SEED})")
     p.add_argument("--flights", type=int, default=None, help="test flights per cell (20)")
     p.add_argument("--max-duration", type=float, default=None,
                    help="simulated seconds per test flight (120)")
-    p.add_argument("--test-seed", type=int, default=1000, help="world seed of flight 0")
+    p.add_argument("--split", choices=tuple(FLIGHT_SPLITS), default="test",
+                   help="the test worlds' seed range: validation for a design's screening")
     p.add_argument("--smoke", action="store_true", help="the whole grid in minutes")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where cells run: this machine, or a Ray cluster (the cluster extra)")
@@ -90,7 +95,7 @@ def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
         configs[task] = load_config(path)
     flights = args.flights or (SMOKE_FLIGHTS if args.smoke else 20)
     duration = args.max_duration or (SMOKE_MAX_DURATION_S if args.smoke else 120.0)
-    return TableSettings(configs, args.smoke, flights, duration, 1.0, args.test_seed,
+    return TableSettings(configs, args.smoke, flights, duration, 1.0, args.split,
                          workers=cpus, jobs=args.jobs or cpus, commit=source_commit())
 
 
@@ -103,12 +108,17 @@ def main(argv: list[str] | None = None) -> int:
             or (args.cpus_per_cell is not None and args.cpus_per_cell < 1) \
             or (args.jobs is not None and args.jobs < 1):
         p.error("--seeds, --flights, --cpus-per-cell, --jobs must be >= 1, --max-duration > 0")
+    last = args.first_seed + args.seeds - 1
+    if args.first_seed not in TRAINING or last not in TRAINING:
+        p.error(f"training seeds {args.first_seed}..{last} must lie in the training range "
+                f"{TRAINING.first}..{TRAINING.stop - 1}")
     cpus = args.cpus_per_cell or os.cpu_count() or 1
     out = args.out or Path("runs/table-smoke" if args.smoke else "runs/table")
     t0 = time.monotonic()
     try:
         settings = settings_from(args, cpus)
-        chosen = cells(args.tasks, args.model_errors, args.variants, args.seeds)
+        chosen = cells(args.tasks, args.model_errors, args.variants, args.seeds,
+                       args.first_seed)
         print(f"mpcgps table: {len(chosen)} cells in {out} ({args.backend} backend, "
               f"{cpus} CPUs per cell)", file=sys.stderr)
         from training.table.backends import run_cells
@@ -123,7 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"argv": list(argv if argv is not None else sys.argv[1:]),
             "backend": args.backend, "cpus_per_cell": cpus, "seeds": args.seeds,
             "flights": settings.flights, "max_duration_s": settings.max_duration_s,
-            "test_seed": settings.test_seed, "smoke": args.smoke, "commit": settings.commit,
+            "training_seeds": [args.first_seed, last],
+            "test_worlds": FLIGHT_SPLITS[settings.split].describe(settings.flights),
+            "smoke": args.smoke, "commit": settings.commit,
             "wall_s_this_run": round(time.monotonic() - t0, 1)}
     from training.table import report  # matplotlib: for the table's files, not for --help
 

@@ -86,7 +86,9 @@ class Cell:
 
 
 def cells(tasks=TASKS, model_errors=MODEL_ERRORS, variants=VARIANTS,
-          seeds: int = 1) -> list[Cell]:
-    """The selected cells in the paper's order (task, model error, variant), seeds innermost."""
+          seeds: int = 1, first_seed: int = 0) -> list[Cell]:
+    """The selected cells in the paper's order (task, model error, variant), training seeds
+    first_seed .. first_seed + seeds - 1 innermost."""
     return [Cell(t, e, v, s) for t in TASKS if t in tasks for e in MODEL_ERRORS
-            if e in model_errors for v in VARIANTS if v in variants for s in range(seeds)]
+            if e in model_errors for v in VARIANTS if v in variants
+            for s in range(first_seed, first_seed + seeds)]

@@ -4,13 +4,15 @@ A config file has top-level keys for the experiment (task, model error, variant,
 workers) and one table per part: ``[mpc]``, ``[policy]``, ``[duals]``, ``[prior]``,
 ``[start]``, ``[cost]``. Every key is optional (the defaults are the paper's settings, reference
 docs/algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
-ConfigError naming the file and the field. ``to_toml`` writes a complete, reloadable copy
-(the run folder's ``config.toml``, docs/design.md §5).
+ConfigError naming the file and the field (for an unknown key, also the near match if any).
+``to_toml`` writes a complete, reloadable copy (the run folder's ``config.toml``,
+docs/design.md §5).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 import types
@@ -232,14 +234,18 @@ def _convert(kind, value, where: str):
 
 
 def _build(cls, data: dict, source: str, table: str):
-    """An instance of the dataclass cls from a TOML table; nested tables for dataclass fields."""
+    """An instance of the dataclass cls from a TOML table; nested tables for dataclass fields.
+    An unknown key is an error that names the table's nearest key when one is close (difflib),
+    since most are typos."""
     hints = typing.get_type_hints(cls)
     known = {f.name: f for f in dataclasses.fields(cls)}
     prefix = f"[{table}] " if table else ""
     unknown = sorted(set(data) - set(known))
     if unknown:
+        near = difflib.get_close_matches(unknown[0], known, n=1)
         raise ConfigError(f"{source}: unknown key '{unknown[0]}'"
-                          + (f" in [{table}]" if table else ""))
+                          + (f" in [{table}]" if table else "")
+                          + (f"; did you mean '{near[0]}'?" if near else ""))
     values = {}
     for name, value in data.items():
         kind = hints[name]

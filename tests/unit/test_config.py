@@ -52,6 +52,20 @@ def test_errors_name_the_file_and_field(text, message):
         config_from_toml(text, "my.toml")
 
 
+@pytest.mark.parametrize("text, message", [
+    ("[policy]\nbatchez = 3", "unknown key 'batchez' in [policy]; did you mean 'batches'?"),
+    ("iterationz = 3", "unknown key 'iterationz'; did you mean 'iterations'?"),
+    ("[polcy]\nbatches = 3", "unknown key 'polcy'; did you mean 'policy'?"),
+    ("[start]\nspeed_m_s = [1.0]", "unknown key 'speed_m_s' in [start]; did you mean "
+                                    "'speeds_m_s'?"),
+    ("[gmm]\nx = 1", "unknown key 'gmm'"),  # nothing close: no guess
+])
+def test_an_unknown_key_names_the_near_match(text, message):
+    with pytest.raises(ConfigError) as error:
+        config_from_toml(text, "my.toml")
+    assert str(error.value) == f"my.toml: {message}"
+
+
 def test_missing_file_is_named(tmp_path):
     with pytest.raises(ConfigError, match="nope.toml: cannot read"):
         load_config(tmp_path / "nope.toml")

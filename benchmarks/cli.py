@@ -7,6 +7,7 @@ coldstart). The options are the runner's.
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from benchmarks.options import DEFAULT_PARTS, PARTS, parser
@@ -18,14 +19,22 @@ def split_parts(argv: list[str]) -> tuple[list[str], list[str]]:
     return argv[:n], argv[n:]
 
 
+def help_parser() -> argparse.ArgumentParser:
+    """The runner's options under this command's name, with the parts it takes first: what
+    ``--help`` prints, one usage block."""
+    p = parser("mpcgps bench")
+    p.usage = "%(prog)s [PART ...] [OPTIONS]"
+    p.add_argument("part", nargs="*", metavar="PART", default=DEFAULT_PARTS,
+                   help=f"parts to run, before any option: {' | '.join(PARTS)}")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     """Map the parts to ``--only`` and run the benchmarks; 2 for an unknown part."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parts, rest = split_parts(argv)
     if any(arg in ("-h", "--help") for arg in rest):
-        print(f"usage: mpcgps bench [PART ...] [OPTIONS]\n\nPART: {' | '.join(PARTS)} "
-              f"(default: {' '.join(DEFAULT_PARTS)})\n")
-        print(parser().format_help())
+        help_parser().print_help()
         return 0
     unknown = [p for p in parts if p not in PARTS]
     if unknown:

@@ -17,9 +17,9 @@ DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
 extra) and the first-run compile (a few minutes) run on request."""
 
 
-def parser() -> argparse.ArgumentParser:
-    """Command-line options."""
-    p = argparse.ArgumentParser(prog="python -m benchmarks", formatter_class=HelpFormatter,
+def parser(prog: str = "python -m benchmarks") -> argparse.ArgumentParser:
+    """Command-line options, under the name of the command they are given to."""
+    p = argparse.ArgumentParser(prog=prog, formatter_class=HelpFormatter,
                                 description="every speed target of the project in one table")
     p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
     p.add_argument("--json", type=Path, help="write the result here (default "

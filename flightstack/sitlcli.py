@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from flightstack.core.choices import LOCKSTEP_SILENCE_S, MODEL_ERRORS
+from flightstack.core.choices import LOCKSTEP_SILENCE_S, MODEL_ERRORS, WORLD_NAMES
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 
@@ -21,8 +21,8 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpcgps sitl", description=description(__doc__),
                                 formatter_class=HelpFormatter)
     p.add_argument("--instance", type=int, default=0, help="ports shift by I, sysid 1+I")
-    p.add_argument("--world", default="cylinder", help="cylinder|hallway|forest|"
-                   "winding-hallway or a world JSON file")
+    p.add_argument("--world", default="cylinder",
+                   help=f"{' | '.join(WORLD_NAMES)} or a world JSON file")
     p.add_argument("--seed", type=int, default=0, help="world and sensor-noise seed")
     p.add_argument("--api-link", choices=("instrumented", "onboard"), default="instrumented",
                    help="instrumented: with motion capture (training); onboard: onboard "

@@ -12,9 +12,11 @@ import sys
 from pathlib import Path
 
 from flightstack.core.choices import (
+    CONDITION_WORLDS,
     DEFAULT_HORIZON,
     DEFAULT_ITERATIONS,
     MODEL_ERRORS,
+    WORLD_NAMES,
 )
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
@@ -25,8 +27,11 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpcgps fly", description=description(__doc__),
                                 formatter_class=HelpFormatter)
     p.add_argument("--world", default="cylinder",
-                   help="world of the flight and its conditions: cylinder | hallway | FILE.json")
-    p.add_argument("--condition", type=int, default=0, help="start state: condition index")
+                   help=f"world of the flight: {' | '.join(WORLD_NAMES)} | FILE.json (a seeded "
+                   "world with seed 0; without --spawn the vehicle must fly the same)")
+    p.add_argument("--condition", type=int, default=0,
+                   help=f"start state: condition index in {' or '.join(CONDITION_WORLDS)} "
+                   "(other worlds start at their own start)")
     p.add_argument("--cost", choices=("task", "tracking"), default="tracking",
                    help="what the MPC minimizes: the task cost or tracking the offline plan")
     p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",

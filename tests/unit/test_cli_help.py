@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 
 import pytest
 
+from benchmarks.options import PARTS
 from flightstack import cli
+from flightstack.core.choices import WORLD_NAMES
 from flightstack.core.help import HelpFormatter
 
 
@@ -67,3 +70,16 @@ def test_help_answers_without_loading_the_libraries_the_command_runs_on(name):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == [], name
+
+
+@pytest.mark.parametrize("name", ["fly", "sitl"])
+def test_world_help_names_every_built_in_world(name, monkeypatch, capsys):
+    (world,) = [a for a in parser_of(name, monkeypatch)._actions if "--world" in a.option_strings]
+    assert set(WORLD_NAMES) <= set(re.findall(r"[\w-]+", world.help)), world.help
+
+
+def test_bench_help_is_one_usage_block_naming_the_parts(capsys):
+    assert cli.main(["bench", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("usage:") == 1 and out.startswith("usage: mpcgps bench [PART ...]"), out
+    assert all(part in out for part in PARTS) and "--quick" in out

@@ -28,7 +28,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Write the world; print where. Returns 0, or 2 with a message on stderr on bad input."""
+    """Write the world; print where. Returns 0, or 2 with one line on stderr, ``mpcgps world:
+    <what is wrong>`` as the other commands say it, on bad input."""
     args = parser().parse_args(argv)
     from flightstack.core.worldfile import save_world  # numba: to write, not for --help
     from flightstack.core.worlds import world_by_name_or_file
@@ -36,8 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         world = world_by_name_or_file(args.world, args.seed)
         path = save_world(world, args.out)
-    except (WorldError, OSError) as error:
-        print(f"mpcgps world: error: {error}", file=sys.stderr)
+    except WorldError as error:
+        print(f"mpcgps world: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"mpcgps world: {args.out}: cannot write the world file: {error.strerror}",
+              file=sys.stderr)
         return 2
     print(f"wrote world {world.name!r} (seed {world.seed}) to {path}")
     return 0

@@ -277,3 +277,21 @@ def test_worldcli_writes_each_world(tmp_path, capsys):
     assert world_main(["maze", "--out", str(tmp_path / "x.json")]) == 2
     assert "unknown world 'maze'" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.parametrize("args, what", [
+    (["maze", "--out", "{out}"], "unknown world 'maze': neither a built-in world"),
+    (["forest", "--seed", "-3", "--out", "{out}"], "world seed must be a non-negative integer"),
+    (["{bad}", "--out", "{out}"], "bad.json: malformed JSON at line 1"),
+    (["forest", "--out", "{tmp}"], "cannot write the world file: Is a directory"),
+])
+def test_worldcli_says_what_is_wrong_in_one_line_as_the_other_commands(tmp_path, capsys, args,
+                                                                       what):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    out = tmp_path / "x.json"
+    assert world_main([a.format(bad=bad, out=out, tmp=tmp_path) for a in args]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1 and not out.exists()
+    assert captured.err.startswith("mpcgps world: ") and what in captured.err, captured.err
+    assert "error:" not in captured.err and "usage" not in captured.err

@@ -12,9 +12,10 @@ import logging
 import sys
 from pathlib import Path
 
-from flightstack.core.choices import CONDITION_WORLDS, MODEL_ERRORS
+from flightstack.core.choices import CONDITION_WORLDS, MODEL_ERRORS, TEST_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.splits import FLIGHT_SPLITS
 
 
 def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> None:
@@ -23,7 +24,11 @@ def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> N
     p.add_argument("--max-duration", type=float, default=120.0, help="simulated seconds")
     p.add_argument("--sensor-noise", type=float, default=1.0,
                    help="the vehicle's SIM_NOISE_SCALE (0: exact sensors)")
-    p.add_argument("--seed", type=int, default=0, help="world seed of flight 0 (flight i: +i)")
+    p.add_argument("--split", choices=tuple(FLIGHT_SPLITS), default="test",
+                   help="the worlds' seed range (flightstack/core/splits.py): test for "
+                        "reported figures, validation for a design's screening")
+    p.add_argument("--seed", type=int, default=None,
+                   help="world seed of flight 0 (flight i: +i) instead of the split's first")
     p.add_argument("--instance", type=int, default=0,
                    help="instance of the vehicle: system id 1+I (ports: free ones)")
     p.add_argument("--out", type=Path, default=out, help=f"where {written} go")
@@ -34,12 +39,20 @@ def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> N
                    help="MAVLink 2 signing key for the vehicles and deploy (signed links)")
 
 
+def add_world_option(p: argparse.ArgumentParser) -> None:
+    """--world: where the test flights fly, by default the policy's task's test world."""
+    p.add_argument("--world", default=None,
+                   help=f"{' | '.join(dict.fromkeys(TEST_WORLDS.values()))} | FILE.json "
+                        "(default: where the policy's training task is tested: "
+                        + ", ".join(f"{k} -> {v}" for k, v in TEST_WORLDS.items()) + ")")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse into an EvaluationConfig and run; 2 for a bad policy or world."""
     p = argparse.ArgumentParser(prog="mpcgps evaluate", description=description(__doc__),
                                 formatter_class=HelpFormatter)
     p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
-    p.add_argument("--world", required=True, help="forest | winding-hallway | FILE.json")
+    add_world_option(p)
     p.add_argument("--flights", type=int, default=20, help="test flights, each in a new world")
     p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
                    help="what the vehicle's true parameters get wrong")
@@ -53,14 +66,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.flights < 1 or not args.max_duration > 0:
         p.error("--flights must be >= 1 and --max-duration > 0")
     from groundstation.conditions import conditions  # numba: to fly, not for --help
-    from groundstation.testflights import EvaluationConfig, run
+    from groundstation.testflights import EvaluationConfig, policy_test_world, run
 
     if args.starts and args.flights > len(conditions(args.starts)):
         p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
-    config = EvaluationConfig(args.policy, args.world, args.flights, args.max_duration,
+    try:
+        world = args.world or policy_test_world(args.policy)
+    except ConfigError as exc:
+        print(f"mpcgps evaluate: {exc}", file=sys.stderr)
+        return 2
+    config = EvaluationConfig(args.policy, world, args.flights, args.max_duration,
                               args.model_error, args.sensor_noise, args.seed, args.out,
                               args.instance, args.starts, args.jobs, args.resume,
-                              args.signing_key)
+                              args.signing_key, args.split)
     try:
         run(config)
     except ConfigError as exc:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from groundstation.evaluatecli import add_flight_options
+from groundstation.evaluatecli import add_flight_options, add_world_option
 
 
 def _numbers(text: str) -> list[float]:
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="mpcgps robustness", description=description(__doc__),
                                 formatter_class=HelpFormatter)
     p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
-    p.add_argument("--world", default="forest", help="forest | winding-hallway | FILE.json")
+    add_world_option(p)
     p.add_argument("--speeds", type=_numbers, default=[0.0, 1.0, 1.5, 2.0, 2.5], help="m/s")
     p.add_argument("--altitudes", type=_numbers, default=[1.0, 1.5, 2.0], help="m")
     p.add_argument("--headings", type=_numbers, default=[-20.0, 0.0, 20.0],
@@ -45,11 +45,17 @@ def main(argv: list[str] | None = None) -> int:
             or any(s < 0 for s in args.speeds):
         p.error("--max-duration and --altitudes must be > 0, --speeds >= 0")
     from groundstation.robustness import grid, run  # numba: to fly, not for --help
-    from groundstation.testflights import EvaluationConfig
+    from groundstation.testflights import EvaluationConfig, policy_test_world
 
     starts = grid(args.speeds, args.altitudes, args.headings, args.vertical_speeds)
-    config = EvaluationConfig(args.policy, args.world, len(starts), args.max_duration,
+    try:
+        world = args.world or policy_test_world(args.policy)
+    except ConfigError as exc:
+        print(f"mpcgps robustness: {exc}", file=sys.stderr)
+        return 2
+    config = EvaluationConfig(args.policy, world, len(starts), args.max_duration,
                               sensor_noise=args.sensor_noise, seed=args.seed, out=args.out,
+                              split=args.split,
                               instance=args.instance, jobs=args.jobs, resume=args.resume,
                               signing_key=args.signing_key)
     try:

@@ -1,29 +1,34 @@
 """``mpcgps evaluate``: the paper's test protocol (§V-D) for a deployed policy, over MAVLink.
 
-``mpcgps evaluate --policy F --world forest|winding-hallway|FILE --flights 20
-[--max-duration 120] [--model-error E] [--sensor-noise S] [--seed S] [--out DIR] [--jobs J]
-[--resume]``
+``mpcgps evaluate --policy F --world forest|winding-hallway|FILE [--flights 20]
+[--max-duration 120] [--model-error E] [--sensor-noise S] [--split test|validation]
+[--seed S] [--out DIR] [--jobs J] [--resume]``
 
-Each flight: a fresh world (seed ``seed + i`` for a generated world, or the given file), a
-vehicle process in ``onboard`` mode and lockstep, the world's start placed in the air at the
-task's altitude and velocity by the evaluator (MAV_CMD_USER_1 on the GCS link, simulation
-only), then the onboard deploy process with ``--takeover``, flying until a crash or
-``--max-duration`` of simulated time. The flight's duration is taken from the vehicle's
-``CRASH: … t=…`` report (simulated time since boot) minus the takeover stamp; a flight that
-does not crash counts the full duration (censored, as in the paper's protocol). ``--jobs J``
-flies J flights at once, as instances ``instance`` .. ``instance + J - 1`` (system ids 1 + i;
-every vehicle on ports the OS picks, flightstack/launch.py); the flights and their figures
-are the same as one at a time (each has its own world, vehicle and seed).
+Each flight: a fresh world (world seed ``first + i`` of the ``--split`` seed range,
+flightstack/core/splits.py, or ``--seed S`` + i; a world file is flown as it is), a vehicle
+process in ``onboard`` mode and lockstep, the world's start placed in the air at the task's
+altitude and velocity by the evaluator (MAV_CMD_USER_1 on the GCS link, simulation only), then
+the onboard deploy process with ``--takeover``, flying until its flight ends or
+``--max-duration`` of simulated time. How the flight ended, its duration and its progress along
+the task are groundstation/outcome.py's: the first of a crash, the watchdog's LAND, leaving
+OFFBOARD, a stall or the cap, and nothing after it is credited. A flight that reaches the cap
+counts the full duration (censored, as in the paper's protocol). ``--jobs J`` flies J flights
+at once, as instances ``instance`` .. ``instance + J - 1`` (system ids 1 + i; every vehicle on
+ports the OS picks, flightstack/launch.py); the flights and their figures are the same as one
+at a time (each has its own world, vehicle and seed).
 
 Each finished flight is recorded at once in ``DIR/flight_NN.json``; ``--resume`` reads back
 the flights recorded there for the same policy file, world, seed, start, model error, noise
 and duration, and flies only the others (an evaluation killed halfway loses at most the
-flights in the air).
+flights in the air). Without ``--resume`` whatever an earlier evaluation left in DIR is
+removed first, so a folder never mixes two evaluations.
 
-Output in DIR: a table per flight with the mean ± std, ``evaluation.json`` (per flight also
-how it ended — ground, tree, wall —, its path length, mean sink rate and altitude range,
-from the GCS link's telemetry: groundstation/track.py), the vehicles' ``.tlog``s, each
-flight's deploy timing JSON, and a PNG per flight of its path, altitude and speed.
+Output in DIR: a table per flight with the mean, per-flight std and 95 % interval of the
+duration and the progress (flightstack/core/intervals.py), ``evaluation.json`` (the seed
+range flown, and per flight its ending, duration, progress, along-task speed share, path
+length, sink rate and altitude range, from the GCS link's telemetry: groundstation/track.py),
+the vehicles' ``.tlog``s, each flight's deploy timing JSON, and a PNG per flight of its path,
+altitude and speed.
 """
 
 from __future__ import annotations
@@ -33,9 +38,7 @@ import json
 import logging
 import math
 import os
-import re
 import shutil
-import statistics
 import subprocess
 import sys
 import time
@@ -53,17 +56,22 @@ from flightstack.core import (
     codec,
     signing,  # noqa: E402
 )
+from flightstack.core.choices import TEST_WORLDS  # noqa: E402
 from flightstack.core.command import command  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
-from flightstack.core.world import World
+from flightstack.core.intervals import flights_estimate  # noqa: E402
+from flightstack.core.provenance import provenance  # noqa: E402
+from flightstack.core.splits import FLIGHT_SPLITS, range_of  # noqa: E402
+from flightstack.core.world import World  # noqa: E402
 from flightstack.core.worlds import world_by_name_or_file  # noqa: E402
 from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
 from flightstack.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
-from groundstation.track import CAUSES, Track, crash_cause, read_track  # noqa: E402
+from groundstation.outcome import CRASH_ENDINGS, ENDINGS, outcome  # noqa: E402
+from groundstation.track import Track, read_track  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -80,8 +88,12 @@ ACK_TIMEOUT_S = 10.0
 WALL_PER_SIM_S = 2.0
 """Wall-clock allowance per simulated second before a flight is abandoned (lockstep runs
 ~50x faster than real time; this only catches a hung process)."""
-_CRASH_T = re.compile(r"t=([0-9.]+) s")
-_CRASH_AT = re.compile(r"n=(?P<n>-?[0-9.]+) e=(?P<e>-?[0-9.]+) alt=(?P<alt>-?[0-9.]+)")
+PROTOCOL = "mpcgps-testflight/2"
+"""The test protocol's version, part of every flight's record key: a record of another
+version (other endings, another duration rule) is flown again."""
+OUTPUTS = ("flight_*.json", "flight_*.png", "flight_*_deploy.json", "evaluation.json",
+           "robustness.json", "*.png")
+"""What an evaluation writes in its folder (besides tlogs/): cleared before a new one."""
 
 
 @dataclass(frozen=True)
@@ -94,7 +106,8 @@ class EvaluationConfig:
     max_duration_s: float = 120.0
     model_error: str = "none"
     sensor_noise: float = 1.0
-    seed: int = 0
+    seed: int | None = None
+    """World seed of flight 0 (flight i: seed + i); None: the first seed of ``split``."""
     out: Path = Path("runs/evaluation")
     instance: int = 0
     """Instance of the vehicle: its system id is 1 + instance (its ports the OS picks)."""
@@ -108,22 +121,52 @@ class EvaluationConfig:
     """Read back the flights already recorded in out for this evaluation (module docstring)."""
     signing_key: Path | None = None
     """MAVLink 2 signing key file given to every vehicle and deploy process (None: none)."""
+    split: str = "test"
+    """The seed range of the worlds (flightstack/core/splits.py): 'test' for reported figures,
+    'validation' for a design's screening."""
+
+    @property
+    def first_seed(self) -> int:
+        """World seed of flight 0."""
+        return FLIGHT_SPLITS[self.split].first if self.seed is None else self.seed
+
+    def command(self) -> list[str]:
+        """The ``mpcgps evaluate`` command line that flies this evaluation."""
+        line = ["mpcgps", "evaluate", "--policy", str(self.policy), "--world", self.world,
+                "--flights", str(self.flights), "--max-duration", f"{self.max_duration_s:g}",
+                "--model-error", self.model_error, "--sensor-noise", f"{self.sensor_noise:g}"]
+        line += (["--split", self.split] if self.seed is None else ["--seed", str(self.seed)])
+        if self.starts:
+            line += ["--starts", self.starts]
+        line += ["--out", str(self.out), "--jobs", str(self.jobs)]
+        return line + (["--resume"] if self.resume else [])
+
+    def seed_range(self) -> dict:
+        """The JSON record of the world seeds flown: their range's name, first and last."""
+        try:
+            name = range_of(self.first_seed).name
+        except ValueError:
+            name = "outside the project's ranges"
+        return {"split": name, "first_seed": self.first_seed,
+                "last_seed": self.first_seed + self.flights - 1,
+                "generated": self.world in GENERATED_WORLDS}
 
 
 @dataclass(frozen=True)
 class FlightResult:
-    """One test flight."""
+    """One test flight: where, and what it did up to its end (groundstation/outcome.py)."""
 
     index: int
     world: str
     seed: int
-    crashed: bool
+    ending: str
+    """One of groundstation.outcome.ENDINGS."""
     duration_s: float
-    """Takeover to crash (simulated), or max_duration_s without a crash."""
-    crash_text: str
-    end_reason: str
-    cause: str
-    """How it ended: one of groundstation.track.CAUSES."""
+    """Takeover to the flight's end, simulated seconds."""
+    progress_m: float
+    """Distance made good along the task's course."""
+    along_task_share: float
+    """Mean along-task speed as a share of the task speed."""
     path_length_m: float
     """Horizontal path length flown."""
     sink_rate_m_s: float
@@ -131,16 +174,39 @@ class FlightResult:
     altitude_min_m: float
     altitude_max_m: float
     """Altitude range over the flight."""
+    crash_text: str
+    """The vehicle's CRASH report if the flight ended in one, else ''."""
+    deploy_end: str
+    """How the deploy process itself stopped (its summary's end_reason)."""
     tlog: str
     """The flight's GCS-link .tlog, relative to the evaluation's folder ('' if none)."""
     timing_json: str
     """The deploy process's timing report, relative to the evaluation's folder."""
 
+    @property
+    def crashed(self) -> bool:
+        """The flight ended in a crash."""
+        return self.ending in CRASH_ENDINGS
+
 
 def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
-    """The world of flight index and its seed (seed + index for a generated world)."""
-    seed = config.seed + index if config.world in GENERATED_WORLDS else config.seed
+    """The world of flight index and its seed (first_seed + index for a generated world)."""
+    seed = config.first_seed + index if config.world in GENERATED_WORLDS else config.first_seed
     return world_by_name_or_file(config.world, seed), seed
+
+
+def policy_test_world(policy: Path) -> str:
+    """The test world of the task the policy was trained on (its file's training record);
+    ConfigError for a file deploy would refuse or a task without one."""
+    from flightstack.core.policyfile import PolicyFileError, check_policy_model  # onnx
+
+    try:
+        task = check_policy_model(policy)["task"]
+    except PolicyFileError as exc:
+        raise ConfigError(str(exc)) from exc
+    if task not in TEST_WORLDS:
+        raise ConfigError(f"{policy}: trained on {task!r}, which has no test world; give --world")
+    return TEST_WORLDS[task]
 
 
 def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
@@ -213,23 +279,6 @@ def run_deploy(config: EvaluationConfig, timing_json: Path,
                           timeout=60.0 + WALL_PER_SIM_S * config.max_duration_s)
 
 
-def duration_of(report: dict, max_duration_s: float) -> tuple[bool, float, str, str]:
-    """(crashed, duration s, crash text, end reason) from the deploy process's JSON report.
-
-    The duration runs from the takeover stamp to the crash stamp, read from the vehicle's
-    ``CRASH: … t=… s`` text (simulated time since boot) when present.
-    """
-    crash = report.get("crash")
-    reason = str(report.get("end_reason", ""))
-    if not crash:
-        return False, min(float(report["flight_duration_s"]), max_duration_s), "", reason
-    text = str(crash["text"])
-    match = _CRASH_T.search(text)
-    crash_s = float(match.group(1)) if match else crash["time_usec"] * 1e-6
-    takeover_s = report["takeover"]["time_usec"] * 1e-6
-    return True, crash_s - takeover_s, text, reason
-
-
 def fly(config: EvaluationConfig, index: int,
         start: StartState | None = None) -> tuple[FlightResult, Track]:
     """One test flight (module docstring) and its track; start overrides flight_start."""
@@ -261,23 +310,21 @@ def fly(config: EvaluationConfig, index: int,
         if vehicle is not None:
             vehicle.stop(10.0)
     report = json.loads(timing_json.read_text())
-    crashed, duration, crash_text, reason = duration_of(report, config.max_duration_s)
     tlog = next(iter(sorted(tlog_dir.glob("*_gcs.tlog"))), None)
-    track = read_track(tlog, int(report["takeover"]["time_usec"]))
-    end = _CRASH_AT.search(crash_text)
-    where = ((float(end["n"]), float(end["e"]), -float(end["alt"])) if end
-             else track.p_ned_m[-1] if len(track.t_s) else (0.0, 0.0, 0.0))
-    low, high = track.altitude_range_m
-    result = FlightResult(index, world.name, seed, crashed, duration, crash_text, reason,
-                          crash_cause(crash_text, world, where), track.path_length_m,
-                          track.sink_rate_m_s, low, high,
+    takeover_usec = int((report.get("takeover") or {"time_usec": 0})["time_usec"])
+    track = read_track(tlog, takeover_usec)
+    o = outcome(report, track, world, config.max_duration_s)
+    result = FlightResult(index, world.name, seed, o.ending, o.duration_s, o.progress_m,
+                          o.along_task_share, o.path_length_m, o.sink_rate_m_s,
+                          o.altitude_min_m, o.altitude_max_m, o.crash_text,
+                          str(report.get("end_reason")),
                           str(tlog.relative_to(config.out)) if tlog else "",
                           str(timing_json.relative_to(config.out)))
     record = {"key": flight_key(config, index, start), "result": asdict(result),
-              "takeover_usec": int(report["takeover"]["time_usec"])}
+              "takeover_usec": takeover_usec}
     atomic_write(record_path(config, index),
                  lambda f: f.write(json.dumps(record, indent=2).encode()))
-    return result, track
+    return result, track.until(o.duration_s)
 
 
 def record_path(config: EvaluationConfig, index: int) -> Path:
@@ -290,7 +337,8 @@ def flight_key(config: EvaluationConfig, index: int, start: StartState | None) -
     the world and its seed, the start, the vehicle's model error and noise, the duration."""
     world, seed = flight_world(config, index)
     start = start or flight_start(config, world, index)
-    return {"policy_sha256": hashlib.sha256(config.policy.read_bytes()).hexdigest(),
+    return {"protocol": PROTOCOL,
+            "policy_sha256": hashlib.sha256(config.policy.read_bytes()).hexdigest(),
             "world": config.world, "seed": seed, "start": list(start.reset_params()),
             "model_error": config.model_error, "sensor_noise": config.sensor_noise,
             "max_duration_s": config.max_duration_s}
@@ -305,8 +353,9 @@ def recorded_flight(config: EvaluationConfig, index: int,
             return None
         result = FlightResult(**record["result"])
         tlog = config.out / result.tlog
-        return result, read_track(tlog if result.tlog and tlog.is_file() else None,
-                                  record["takeover_usec"])
+        track = read_track(tlog if result.tlog and tlog.is_file() else None,
+                           record["takeover_usec"])
+        return result, track.until(result.duration_s)
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -340,23 +389,57 @@ def fly_all(config: EvaluationConfig, starts: list[StartState | None],
         return list(pool.map(one, range(len(starts))))
 
 
-def table(results: list[FlightResult]) -> str:
-    """Per-flight rows and the mean ± std of the duration."""
-    lines = [f"{'flight':>6} {'world':<18} {'seed':>5} {'duration s':>11} {'path m':>7} "
-             f"{'sink m/s':>9} {'altitude m':>11}  outcome"]
+def endings_text(results: list[FlightResult], max_duration_s: float) -> str:
+    """'12 reached the 120 s cap, 5 tree, 3 stalled': how many flights ended each way."""
+    names = {"reached the cap": f"reached the {max_duration_s:g} s cap"}
+    counts = [(names.get(e, e), sum(r.ending == e for r in results)) for e in ENDINGS]
+    return ", ".join(f"{n} {name}" for name, n in counts if n)
+
+
+def summary_figures(results: list[FlightResult]) -> dict:
+    """Mean, per-flight std and 95 % interval of duration and progress; ending counts."""
+    return {"duration_s": flights_estimate([r.duration_s for r in results]).as_dict(),
+            "progress_m": flights_estimate([r.progress_m for r in results]).as_dict(),
+            "along_task_share": flights_estimate([r.along_task_share
+                                                  for r in results]).as_dict(),
+            "endings": {e: sum(r.ending == e for r in results) for e in ENDINGS},
+            "crashes": sum(r.crashed for r in results)}
+
+
+def _ending_text(r: FlightResult) -> str:
+    """The ending, with the vehicle's words for a crash (without its clock since boot)."""
+    if not r.crash_text:
+        return r.ending
+    words = r.crash_text.removeprefix("CRASH: ").split(" t=")[0]
+    return f"{r.ending}: {words}"
+
+
+def table(results: list[FlightResult], max_duration_s: float) -> str:
+    """Per-flight rows, then mean ± per-flight std [95 % interval] of duration and progress."""
+    lines = [f"{'flight':>6} {'world':<16} {'seed':>7} {'duration s':>10} {'progress m':>10} "
+             f"{'speed':>6} {'path m':>7} {'altitude m':>11}  ending"]
     for r in results:
-        outcome = (f"{r.cause}: {r.crash_text.removeprefix('CRASH: ')}" if r.crashed
-                   else f"no crash ({r.end_reason})")
-        lines.append(f"{r.index:>6} {r.world:<18} {r.seed:>5} {r.duration_s:>11.1f} "
-                     f"{r.path_length_m:>7.1f} {r.sink_rate_m_s:>9.3f} "
-                     f"{r.altitude_min_m:>5.2f}-{r.altitude_max_m:<5.2f}  {outcome}")
-    durations = [r.duration_s for r in results]
-    spread = statistics.stdev(durations) if len(durations) > 1 else 0.0
-    causes = ", ".join(f"{sum(r.cause == c for r in results)} {c}" for c in CAUSES
-                       if any(r.cause == c for r in results))
-    lines.append(f"mean ± std duration: {statistics.mean(durations):.1f} ± {spread:.1f} s over "
-                 f"{len(results)} flights ({causes})")
+        lines.append(f"{r.index:>6} {r.world:<16} {r.seed:>7} {r.duration_s:>10.1f} "
+                     f"{r.progress_m:>10.1f} {r.along_task_share:>6.0%} {r.path_length_m:>7.1f} "
+                     f"{r.altitude_min_m:>5.2f}-{r.altitude_max_m:<5.2f}  {_ending_text(r)}")
+    duration = flights_estimate([r.duration_s for r in results])
+    made = flights_estimate([r.progress_m for r in results])
+    lines.append(f"duration s, mean ± std [95 % interval]: {duration.text()}")
+    lines.append(f"progress m along the task:               {made.text()}")
+    lines.append(f"{len(results)} flights: {endings_text(results, max_duration_s)}; speed: mean "
+                 "along-task speed as a share of the task speed")
     return "\n".join(lines)
+
+
+def clear_earlier(out: Path) -> None:
+    """Remove what an earlier evaluation wrote in out (OUTPUTS and tlogs/), saying so."""
+    earlier = [p for pattern in OUTPUTS for p in out.glob(pattern)]
+    if earlier or (out / "tlogs").exists():
+        print(f"{out}: replacing the earlier evaluation there ({len(earlier)} files; "
+              "--resume keeps its flights)", file=sys.stderr)
+    for path in earlier:
+        path.unlink(missing_ok=True)
+    shutil.rmtree(out / "tlogs", ignore_errors=True)
 
 
 def check_evaluation(config: EvaluationConfig) -> None:
@@ -369,7 +452,10 @@ def check_evaluation(config: EvaluationConfig) -> None:
         check_policy_model(config.policy)  # what deploy would refuse, refused before flying
     except PolicyFileError as exc:
         raise ConfigError(str(exc)) from exc
-    world_by_name_or_file(config.world, config.seed)
+    if config.split not in FLIGHT_SPLITS:
+        raise ConfigError(f"--split must be one of {', '.join(FLIGHT_SPLITS)}, got "
+                          f"{config.split!r}")
+    world_by_name_or_file(config.world, config.first_seed)
     refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", config.sensor_noise)
     if refused:
         raise ConfigError(f"--sensor-noise: {refused}")
@@ -379,6 +465,8 @@ def check_evaluation(config: EvaluationConfig) -> None:
         raise ConfigError(f"--instance must be in 0..{255 - config.jobs} (system ids 1+I .. "
                           f"I+J), got {config.instance}")
     config.out.mkdir(parents=True, exist_ok=True)
+    if not config.resume:
+        clear_earlier(config.out)
 
 
 def run(config: EvaluationConfig) -> dict:
@@ -386,26 +474,22 @@ def run(config: EvaluationConfig) -> dict:
     check_evaluation(config)
 
     def progress(index: int, result: FlightResult, recorded: bool) -> None:
-        log.info("flight %d: %.1f s, %s", index, result.duration_s,
-                 result.crash_text or "no crash")
-        print(f"flight {index + 1}/{config.flights}: {result.duration_s:.1f} s "
-              f"{'crash' if result.crashed else 'no crash'}{' (recorded)' if recorded else ''}",
+        log.info("flight %d: %.1f s, %s", index, result.duration_s, _ending_text(result))
+        print(f"flight {index + 1}/{config.flights}: {result.duration_s:.1f} s, "
+              f"{result.progress_m:.1f} m, {result.ending}{' (recorded)' if recorded else ''}",
               file=sys.stderr)
 
     flown = fly_all(config, [None] * config.flights, progress)
     results, tracks = [r for r, _ in flown], [t for _, t in flown]
     pngs = _plots(config, results, tracks)
-    durations = [r.duration_s for r in results]
-    summary = {"config": {k: str(v) for k, v in asdict(config).items()},
-               "flights": [asdict(r) for r in results],
-               "duration_mean_s": statistics.mean(durations),
-               "duration_std_s": statistics.stdev(durations) if len(durations) > 1 else 0.0,
-               "crashes": sum(r.crashed for r in results),
-               "causes": {c: sum(r.cause == c for r in results) for c in CAUSES},
-               "plots": pngs}
-    (config.out / "evaluation.json").write_text(json.dumps(summary, indent=2))
-    print(table(results))
-    print(f"JSON: {config.out / 'evaluation.json'}\nplots: {', '.join(pngs)}\n"
+    summary = {"format": "mpcgps-evaluation/2", **provenance(config.command()),
+               "config": {k: str(v) for k, v in asdict(config).items()},
+               "worlds": config.seed_range(), **summary_figures(results),
+               "flights": [asdict(r) for r in results], "plots": pngs}
+    atomic_write(config.out / "evaluation.json",
+                 lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    print(table(results, config.max_duration_s))
+    print(f"JSON: {config.out / 'evaluation.json'}\nplots: {config.out}/flight_*.png\n"
           f"tlogs: {config.out / 'tlogs'}")
     return summary
 
@@ -420,9 +504,8 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
     for r, track in zip(results, tracks, strict=True):
         world, _ = flight_world(config, r.index)
         out = config.out / f"flight_{r.index:02d}_{world.name}_s{r.seed}.png"
-        ending = f"crashed: {r.cause}" if r.crashed else "no crash"
         title = (f"{config.policy.name} in {world.name} seed {r.seed}: {r.duration_s:.1f} s, "
-                 f"{ending}; sink {r.sink_rate_m_s:+.3f} m/s")
+                 f"{r.progress_m:.1f} m along the task, {r.ending}")
         plot_flight(world, track.t_s, track.p_ned_m, track.v_ned_m_s, out, title, r.crashed)
         pngs.append(str(out))
     if config.world not in GENERATED_WORLDS:

@@ -30,6 +30,11 @@ class Track:
     p_ned_m: np.ndarray
     v_ned_m_s: np.ndarray
 
+    def until(self, t_s: float) -> Track:
+        """The track up to t_s after the takeover."""
+        kept = self.t_s <= t_s
+        return Track(self.t_s[kept], self.p_ned_m[kept], self.v_ned_m_s[kept])
+
     @property
     def altitude_m(self) -> np.ndarray:
         """Height above the ground (n,)."""

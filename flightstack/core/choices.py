@@ -11,6 +11,8 @@ WORLD_NAMES = ("cylinder", "hallway", "forest", "winding-hallway", "empty")
 """Built-in generators accepted by ``flightstack.core.worlds.make_world``."""
 CONDITION_WORLDS = ("cylinder", "hallway")
 """Worlds with training conditions (groundstation/conditions.py)."""
+TEST_WORLDS = {"cylinder": "forest", "hallway": "winding-hallway"}
+"""Where a policy trained in each training world is tested (paper §V-D)."""
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
 """The paper's Table 1 variants (docs/algorithm.md §9g)."""
 BACKENDS = ("local", "ray")

@@ -53,6 +53,10 @@ class Task:
     """Target altitude -z* above the ground."""
     d_safe_m: float
     """Safety distance of the obstacle term max(d_safe - signed_distance(x), 0)."""
+    course_ne_m: tuple[tuple[float, float], ...] = ()
+    """The path along which a flight's progress is measured (north, east vertices, m): a
+    hallway's centreline. Empty: the straight line through the start along the task velocity
+    (flightstack/core/progress.py)."""
 
 
 @dataclass

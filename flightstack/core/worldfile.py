@@ -12,7 +12,12 @@ World file (docs/design.md §5), JSON with ``"format": "mpcgps-world/1"``::
      "fly_over_obstacles": false,                           optional, default false
      "generator": {"name": "forest", "seed": 3},            optional, see below
      "start": {"north_m": 0.0, "east_m": 0.0, "down_m": -1.5, "yaw_deg": 0.0},
-     "task": {"velocity_ned_m_s": [1.5, 0.0, 0.0], "altitude_m": 1.5, "d_safe_m": 0.7}}
+     "task": {"velocity_ned_m_s": [1.5, 0.0, 0.0], "altitude_m": 1.5, "d_safe_m": 0.7,
+              "course_ne_m": [[-1.5, 0.0], [40.0, 0.0]]}}           course_ne_m optional
+
+``task.course_ne_m`` is the path a flight's progress is measured along (a hallway's
+centreline, flightstack/core/progress.py); without it, the straight line through the start
+along the task velocity.
 
 ``fly_over_obstacles`` false is the paper's rule for its task worlds (docs/design.md §2): climbing
 above the tallest obstacle is a crash. A world for general flight sets it true; the ``empty``
@@ -155,6 +160,20 @@ def _read_wall(value: object, source: str, path: str) -> list[float]:
             f.number("thickness_m", minimum=0.0)]
 
 
+def _read_course(t: _Fields) -> tuple[tuple[float, float], ...]:
+    """task.course_ne_m: at least two [north, east] vertices, each finite."""
+    vertices = t.items("course_ne_m")
+    if len(vertices) < 2:
+        t.fail(t.at("course_ne_m"), f"needs at least 2 vertices, got {len(vertices)}")
+    course = []
+    for i, vertex in enumerate(vertices):
+        where = f"{t.at('course_ne_m')}[{i}]"
+        if not isinstance(vertex, list) or len(vertex) != 2:
+            t.fail(where, f"must be [north_m, east_m], got {vertex!r}")
+        course.append(tuple(_number(v, where, t) for v in vertex))
+    return tuple(course)
+
+
 def world_from_dict(d: object, source: str = "<dict>", default_name: str = "world") -> World:
     """Build a World from a decoded world file (module docstring), checking every field.
 
@@ -177,9 +196,11 @@ def world_from_dict(d: object, source: str = "<dict>", default_name: str = "worl
     s = _Fields(f.value["start"], source, "start", ("north_m", "east_m", "down_m", "yaw_deg"))
     start = Start(s.number("north_m"), s.number("east_m"),
                   s.number("down_m", maximum=0.0), s.number("yaw_deg"))
-    t = _Fields(f.value["task"], source, "task", ("velocity_ned_m_s", "altitude_m", "d_safe_m"))
+    t = _Fields(f.value["task"], source, "task", ("velocity_ned_m_s", "altitude_m", "d_safe_m"),
+                ("course_ne_m",))
     task = Task(t.vector("velocity_ned_m_s", 3), t.number("altitude_m", minimum=0.0),
-                t.number("d_safe_m", minimum=0.0, inclusive=True))
+                t.number("d_safe_m", minimum=0.0, inclusive=True),
+                _read_course(t) if t.has("course_ne_m") else ())
     world = World(
         name=f.text("name") if f.has("name") else default_name,
         cylinders=cylinders,
@@ -214,6 +235,8 @@ def world_to_dict(world: World) -> dict:
                   "down_m": world.start.down_m, "yaw_deg": world.start.yaw_deg}
     d["task"] = {"velocity_ned_m_s": [float(v) for v in world.task.velocity_ned_m_s],
                  "altitude_m": world.task.altitude_m, "d_safe_m": world.task.d_safe_m}
+    if world.task.course_ne_m:
+        d["task"]["course_ne_m"] = [[float(n), float(e)] for n, e in world.task.course_ne_m]
     d["cylinders"] = [dict(zip(("north_m", "east_m", "radius_m", "height_m"),
                                map(float, row), strict=True)) for row in world.cylinders]
     d["walls"] = [{"from_ne_m": [float(row[0]), float(row[1])],

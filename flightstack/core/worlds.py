@@ -99,9 +99,11 @@ def hallway_walls(centreline_ne_m: np.ndarray, width_m: float, thickness_m: floa
     return np.column_stack([rows, np.full(len(rows), height_m), np.full(len(rows), thickness_m)])
 
 
-def _straight_task() -> Task:
-    """Fly north at TASK_SPEED_M_S, TASK_ALTITUDE_M up, keeping TASK_D_SAFE_M from obstacles."""
-    return Task((TASK_SPEED_M_S, 0.0, 0.0), TASK_ALTITUDE_M, TASK_D_SAFE_M)
+def _straight_task(course_ne_m: np.ndarray | None = None) -> Task:
+    """Fly north at TASK_SPEED_M_S, TASK_ALTITUDE_M up, keeping TASK_D_SAFE_M from obstacles;
+    progress measured along course_ne_m (a hallway's centreline) or, if None, due north."""
+    course = () if course_ne_m is None else tuple(map(tuple, course_ne_m.tolist()))
+    return Task((TASK_SPEED_M_S, 0.0, 0.0), TASK_ALTITUDE_M, TASK_D_SAFE_M, course)
 
 
 def _origin_start() -> Start:
@@ -124,7 +126,7 @@ def _hallway_world(seed: int) -> World:
     walls = hallway_walls(centreline_ne_m, HALLWAY_WIDTH_M, HALLWAY_WALL_THICKNESS_M,
                           HALLWAY_HEIGHT_M)
     return World("hallway", np.empty((0, 4)), walls, HALLWAY_HEIGHT_M, _origin_start(),
-                 _straight_task())
+                 _straight_task(centreline_ne_m))
 
 
 def _forest_world(seed: int) -> World:
@@ -135,10 +137,11 @@ def _forest_world(seed: int) -> World:
 
 def _winding_hallway_world(seed: int) -> World:
     """The seeded winding hallway (winding_centreline_ne_m), start facing its first piece."""
-    walls = hallway_walls(winding_centreline_ne_m(seed), HALLWAY_WIDTH_M,
-                          HALLWAY_WALL_THICKNESS_M, HALLWAY_HEIGHT_M)
+    centreline_ne_m = winding_centreline_ne_m(seed)
+    walls = hallway_walls(centreline_ne_m, HALLWAY_WIDTH_M, HALLWAY_WALL_THICKNESS_M,
+                          HALLWAY_HEIGHT_M)
     return World("winding-hallway", np.empty((0, 4)), walls, HALLWAY_HEIGHT_M, _origin_start(),
-                 _straight_task(), seed=seed)
+                 _straight_task(centreline_ne_m), seed=seed)
 
 
 def _empty_world(seed: int) -> World:

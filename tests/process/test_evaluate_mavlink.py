@@ -14,10 +14,10 @@ from pathlib import Path
 
 from flightstack.core import ports
 from groundstation.evaluatecli import main
+from groundstation.outcome import CRASH_ENDINGS, ENDINGS
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
-from groundstation.track import CAUSES
 from training.inprocess import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -27,11 +27,12 @@ def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
     starts = 3
     summary = run(EvaluationConfig(POLICY, "cylinder", starts, 7.5, out=tmp_path,
                                    instance=5, starts="cylinder"))
-    over_mavlink = [f["crashed"] for f in summary["flights"]]
+    over_mavlink = [f["ending"] in CRASH_ENDINGS for f in summary["flights"]]
     in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), "cylinder",
                                                          steps=150)[:starts]]
     assert over_mavlink == in_process
-    assert all(abs(f["duration_s"] - 7.5) < 0.06 or f["crashed"] for f in summary["flights"])
+    assert all(abs(f["duration_s"] - 7.5) < 0.06 or f["ending"] in CRASH_ENDINGS
+               for f in summary["flights"])
 
 
 def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
@@ -39,16 +40,21 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
                                    instance=5, seed=5))
     assert [f["seed"] for f in summary["flights"]] == [5, 6]
     saved = json.loads((tmp_path / "evaluation.json").read_text())
-    assert saved["duration_mean_s"] == summary["duration_mean_s"]
+    assert saved["duration_s"] == summary["duration_s"]
+    assert saved["worlds"] == {"split": "training", "first_seed": 5, "last_seed": 6,
+                               "generated": True}
+    assert saved["command"].startswith("mpcgps evaluate --policy ") and saved["commit"]
     assert len(list(tmp_path.glob("flight_*_forest_s*.png"))) == 2
     assert len(list((tmp_path / "tlogs").rglob("*.tlog"))) >= 2
     for f in summary["flights"]:
         assert 0.0 < f["duration_s"] <= 8.0 and f["path_length_m"] > 5.0
-        assert f["cause"] == ("none" if not f["crashed"] else f["cause"]) in CAUSES
+        assert 5.0 < f["progress_m"] <= f["path_length_m"] + 0.1
+        assert f["ending"] in ENDINGS and f["ending"] != "stalled"
         assert f["altitude_min_m"] <= 1.5 + 0.05 and f["altitude_max_m"] >= 1.5 - 0.05
         assert abs(f["sink_rate_m_s"]) < 1.5 / 8.0 + 0.2  # at most the whole height in 8 s
-    assert sum(saved["causes"].values()) == 2
-    assert "mean ± std duration" in capsys.readouterr().out
+    assert sum(saved["endings"].values()) == 2
+    printed = capsys.readouterr().out
+    assert "duration s, mean ± std [95 % interval]" in printed and "progress m" in printed
     # A second run into the same folder reads its own tlogs, not the first run's.
     again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
                                  instance=5, seed=5))
@@ -76,7 +82,7 @@ def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_pat
     config = EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "two",
                               instance=8, seed=11, jobs=2)
     two = run(config)
-    keys = ("seed", "crashed", "cause")
+    keys = ("seed", "ending")
     assert [[f[k] for k in keys] for f in one["flights"]] == \
            [[f[k] for k in keys] for f in two["flights"]]
     for a, b in zip(one["flights"], two["flights"], strict=True):

@@ -45,26 +45,35 @@ def test_a_cell_trains_its_tasks_config_with_its_error_variant_and_seed():
     assert cell_key(cell, SETTINGS) != cell_key(replace(cell, seed=1), SETTINGS)
 
 
-def fake(crashes, mean, std, ground=0):
-    return {"training_crashes": crashes, "training_rollouts": 360, "duration_mean_s": mean,
-            "duration_std_s": std, "causes": {"ground": ground},
+def fake(seed, crashes, durations, ground=0):
+    return {"cell": {"seed": seed}, "training_crashes": crashes, "training_rollouts": 360,
+            "duration_mean_s": sum(durations) / len(durations), "durations_s": durations,
+            "progress_m": [1.4 * d for d in durations], "endings": {"ground": ground},
             "wall_s": {"training": 1.0, "test_flights": 2.0, "training_phases": {}}}
 
 
-def test_seeds_pool_into_a_mean_with_their_spread_and_failures_are_marked(tmp_path):
-    results = {Cell("cylinder", "none", "mpc-surrogate", 0): fake(0, 80.0, 30.0),
-               Cell("cylinder", "none", "mpc-surrogate", 1): fake(1, 100.0, 10.0, ground=2),
+def test_seeds_pool_into_a_mean_with_its_interval_and_failures_are_marked(tmp_path):
+    low, high = [70.0, 80.0, 90.0] * 4, [110.0, 100.0, 90.0] * 4
+    results = {Cell("cylinder", "none", "mpc-surrogate", 0): fake(0, 0, low),
+               Cell("cylinder", "none", "mpc-surrogate", 1): fake(1, 1, high, ground=2),
                Cell("cylinder", "none", "offline", 0): {"error": "RuntimeError: boom"}}
     groups = report.groups(results)
     full = groups[("cylinder", "none", "mpc-surrogate")]
-    assert full["duration_mean_s"] == 90.0 and abs(full["duration_spread_s"] - 14.142) < 1e-3
+    assert full["duration_s"]["mean"] == 90.0  # the mean of the seeds' means
+    # two seeds resampled: the interval reaches down and up towards one seed alone
+    assert 70.0 < full["duration_s"]["low"] < 85.0 and 95.0 < full["duration_s"]["high"] < 110.0
     assert full["crashes"] == [0, 1] and full["ground"] == [0, 2]
+    assert full["seed_means_s"] == [80.0, 100.0]
+    # 90 s against the paper's 53.4 ± 22.5 s: an interval wholly above 1
+    assert full["ratio_to_paper"]["low"] > 1.0 and full["versus_paper"] == "above"
     assert groups[("cylinder", "none", "offline")] is None
-    one = report.pooled([fake(0, 50.0, 7.0)])
-    assert one["duration_spread_s"] == 7.0  # one seed: the flights' spread, as the paper
+    near = report.pooled([fake(0, 0, [50.0, 56.0] * 10)], PAPER[("cylinder", "none",
+                                                                    "mpc-surrogate")])
+    assert near["versus_paper"] == "not distinguished"  # 53 s against 53.4 ± 22.5 s
     md = report.markdown(results, "header")
-    assert "| test flight s, ours | failed | 90.0 ± 14.1 (80.0 / 100.0) |" in md
     assert "| training crashes, paper | 1 | 0 |" in md and "hallway" not in md
+    assert "| test flight s, ours | failed | **90.0 ± " in md
+    assert "| per training seed, s | failed | 80.0 / 100.0 |" in md
     rows = list(csv.DictReader(io.StringIO(report.csv_text(results))))
     assert [r["seed"] for r in rows] == ["0", "0", "1"]
     assert rows[0]["error"] == "RuntimeError: boom" and rows[1]["paper_duration_mean_s"] == "53.4"

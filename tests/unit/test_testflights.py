@@ -1,44 +1,52 @@
-"""``mpcgps evaluate`` (groundstation/testflights.py) without a vehicle: the flight duration
-from a deploy report, and the bad input refused before any process starts."""
+"""``mpcgps evaluate`` (groundstation/testflights.py) without a vehicle: the worlds' seed
+range, the output folder, and the bad input refused before any process starts."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.splits import TEST, VALIDATION
 from flightstack.server import SitlConfig, SitlServer
 from groundstation.evaluatecli import main
 from groundstation.robustnesscli import main as robustness_main
-from groundstation.testflights import duration_of
+from groundstation.testflights import (
+    EvaluationConfig,
+    clear_earlier,
+    flight_world,
+    policy_test_world,
+)
 
-TAKEOVER_USEC = 3_150_000
-
-
-def report(crash_text: str | None, crash_usec: int = 0, flown_s: float = 0.0) -> dict:
-    """A deploy process's JSON summary, the fields duration_of reads."""
-    crash = None if crash_text is None else {"text": crash_text, "time_usec": crash_usec}
-    return {"crash": crash, "end_reason": "crash" if crash else "max-duration",
-            "flight_duration_s": flown_s, "takeover": {"time_usec": TAKEOVER_USEC}}
+POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 
 
-def test_a_crash_lasts_from_the_takeover_to_the_time_in_the_vehicles_report():
-    text = "CRASH: hit an obstacle at n=20.85 e=0.29 alt=0.64 t=17.10 s"
-    crashed, duration, got_text, reason = duration_of(report(text, 17_150_000), 120.0)
-    assert crashed and reason == "crash" and got_text == text
-    assert duration == pytest.approx(17.10 - 3.15)  # the text's t, not the frame's stamp
+def test_the_worlds_come_from_the_test_range_unless_told_otherwise():
+    config = EvaluationConfig(POLICY, "forest", 20)
+    assert [flight_world(config, i)[1] for i in (0, 19)] == [TEST.first, TEST.first + 19]
+    assert config.seed_range() == {"split": "test", "first_seed": TEST.first,
+                                   "last_seed": TEST.first + 19, "generated": True}
+    screening = replace(config, split="validation")
+    assert flight_world(screening, 3)[1] == VALIDATION.first + 3
+    own = replace(config, seed=7)
+    assert flight_world(own, 2)[1] == 9 and own.seed_range()["split"] == "training"
+    assert "--split" in config.command() and "--seed" in own.command()
 
 
-def test_a_crash_report_without_a_time_falls_back_to_its_stamp():
-    crashed, duration, _, _ = duration_of(report("CRASH: (system_status EMERGENCY)",
-                                                 9_150_000), 120.0)
-    assert crashed and duration == pytest.approx(6.0)
+def test_a_policys_test_world_is_its_training_tasks():
+    assert policy_test_world(POLICY) == "forest"
+    assert policy_test_world(POLICY.with_name("policy_hallway.onnx")) == "winding-hallway"
 
 
-def test_no_crash_is_the_flown_time_capped_at_the_maximum():
-    assert duration_of(report(None, flown_s=30.0), 120.0)[:2] == (False, 30.0)
-    assert duration_of(report(None, flown_s=120.05), 120.0)[:2] == (False, 120.0)
+def test_a_new_evaluation_clears_what_an_earlier_one_left_in_its_folder(tmp_path, capsys):
+    for name in ("flight_01.json", "flight_02_forest_s3.png", "evaluation.json", "mine.txt"):
+        (tmp_path / name).write_text("old")
+    (tmp_path / "tlogs" / "flight_02").mkdir(parents=True)
+    clear_earlier(tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == ["mine.txt"]  # not an evaluation's file
+    assert "replacing the earlier evaluation" in capsys.readouterr().err
 
 
 def test_a_corrupt_policy_is_refused_with_exit_2_before_flying(tmp_path, capsys):
@@ -52,8 +60,7 @@ def test_a_corrupt_policy_is_refused_with_exit_2_before_flying(tmp_path, capsys)
 @pytest.mark.parametrize("args", [["--sensor-noise", "20"], ["--sensor-noise", "nan"],
                                   ["--instance", "300"]])
 def test_out_of_range_arguments_exit_2_naming_the_flag(tmp_path, args, capsys):
-    policy = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
-    assert main(["--policy", str(policy), "--world", "forest", "--out", str(tmp_path),
+    assert main(["--policy", str(POLICY), "--world", "forest", "--out", str(tmp_path),
                  *args]) == 2
     assert args[0] in capsys.readouterr().err
     assert not (tmp_path / "tlogs").exists()

@@ -71,7 +71,8 @@ def describe(result: dict | None, recorded: bool) -> str:
     wall = result["wall_s"]
     phases = ", ".join(f"{p} {s:.0f}" for p, s in wall["training_phases"].items())
     return (f"{result['training_crashes']} crashes in {result['training_rollouts']} rollouts; "
-            f"test flights {result['duration_mean_s']:.1f} ± {result['duration_std_s']:.1f} s"
+            f"test flights {result['duration_mean_s']:.1f} ± {result['duration_std_s']:.1f} s, "
+            f"{sum(result['progress_m']) / len(result['progress_m']):.1f} m along the task"
             + (" (done before)" if recorded else
                f"; wall s: training {wall['training']:.0f} ({phases}), test flights "
                f"{wall['test_flights']:.0f}"))

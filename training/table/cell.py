@@ -19,20 +19,20 @@ from __future__ import annotations
 
 import contextlib
 import json
-import statistics
+import shlex
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from flightstack.core.choices import TEST_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.files import atomic_write
-from flightstack.core.splits import FLIGHT_SPLITS
-from groundstation.testflights import EvaluationConfig
+from groundstation.testflights import PROTOCOL, EvaluationConfig
 from groundstation.testflights import run as evaluate
 from training.config import TrainConfig, to_toml
 from training.exportcli import export_run
 from training.runfolder import RunFolder
-from training.table.grid import TEST_WORLD, Cell
+from training.table.grid import Cell
 
 SMOKE = {"iterations": 2, "conditions": 2, "samples": 1, "steps": 40, "evaluate_steps": 40}
 """The smoke preset's training size (every phase of a run, in seconds)."""
@@ -80,11 +80,10 @@ def cell_config(cell: Cell, settings: TableSettings) -> TrainConfig:
 
 def evaluation_config(cell: Cell, settings: TableSettings, folder: Path) -> EvaluationConfig:
     """The test flights of a cell's policy."""
-    return EvaluationConfig(folder / "run" / "policy.onnx", TEST_WORLD[cell.task],
+    return EvaluationConfig(folder / "run" / "policy.onnx", TEST_WORLDS[cell.task],
                             settings.flights, settings.max_duration_s, cell.model_error,
-                            settings.sensor_noise, FLIGHT_SPLITS[settings.split].first,
-                            folder / "evaluation",
-                            jobs=settings.jobs, resume=True)
+                            settings.sensor_noise, out=folder / "evaluation",
+                            jobs=settings.jobs, resume=True, split=settings.split)
 
 
 def cell_key(cell: Cell, settings: TableSettings) -> dict:
@@ -93,7 +92,7 @@ def cell_key(cell: Cell, settings: TableSettings) -> dict:
     config = cell_config(cell, settings)
     return {"config": to_toml(replace(config, workers=0)), "flights": settings.flights,
             "max_duration_s": settings.max_duration_s, "sensor_noise": settings.sensor_noise,
-            "split": settings.split}
+            "split": settings.split, "protocol": PROTOCOL}
 
 
 def finished(cell: Cell, settings: TableSettings, folder: Path) -> dict | None:
@@ -135,10 +134,7 @@ def commands(cell: Cell, settings: TableSettings) -> list[str]:
     """The mpcgps commands that redo this cell by hand, from the table's folder."""
     e = evaluation_config(cell, settings, Path("cells") / cell.name)
     return [f"mpcgps train --resume {Path('cells') / cell.name / 'run'}",
-            f"mpcgps evaluate --policy {e.policy} --world {e.world} --flights {e.flights} "
-            f"--max-duration {e.max_duration_s:g} --model-error {e.model_error} "
-            f"--sensor-noise {e.sensor_noise:g} --seed {e.seed} --out {e.out} --jobs {e.jobs} "
-            f"--resume"]
+            shlex.join(e.command())]
 
 
 def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
@@ -157,15 +153,18 @@ def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
         t1 = time.monotonic()
         summary = evaluate(evaluation)
         t2 = time.monotonic()
-    durations = [f["duration_s"] for f in summary["flights"]]
+    flights = summary["flights"]
     result = {
         "key": cell_key(cell, settings), "cell": asdict(cell),
         "training_crashes": sum(m["crashes"] for m in metrics),
         "training_rollouts": sum(m["rollouts"] for m in metrics),
         "iterations": len(metrics),
-        "duration_mean_s": statistics.mean(durations),
-        "duration_std_s": statistics.stdev(durations) if len(durations) > 1 else 0.0,
-        "durations_s": durations, "causes": summary["causes"],
+        "worlds": summary["worlds"],
+        "duration_mean_s": summary["duration_s"]["mean"],
+        "duration_std_s": summary["duration_s"]["std"],
+        "durations_s": [f["duration_s"] for f in flights],
+        "progress_m": [f["progress_m"] for f in flights],
+        "endings": summary["endings"],
         "wall_s": {"training": round(t1 - t0, 3), "test_flights": round(t2 - t1, 3),
                    "training_phases": training_phases(metrics)},
         "run": "run", "policy": "run/policy.onnx", "evaluation": "evaluation/evaluation.json",

@@ -14,8 +14,6 @@ from flightstack.core.choices import MODEL_ERRORS, VARIANTS
 
 TASKS = ("cylinder", "hallway")
 """Training tasks, in the paper's order."""
-TEST_WORLD = {"cylinder": "forest", "hallway": "winding-hallway"}
-"""Where each task's policy is flown after training (paper §V-D)."""
 TASK_TITLE = {"cylinder": "train: single cylinder; test: infinite forest",
               "hallway": "train: straight hallway; test: winding hallway"}
 MODEL_ERROR_TITLE = {"none": "no model error", "mass": "0.05 kg mass error",

@@ -1,9 +1,12 @@
 """Table 1 written out: Markdown in the paper's layout, CSV and JSON per cell, a bar chart.
 
-Per (task, model error, variant) the seeds' figures are pooled: training crashes as the
-seeds' counts; the test-flight duration as the mean over seeds of each seed's 20-flight
-mean, ± the standard deviation of those means across seeds (with one seed, ± the flights'
-standard deviation, as the paper reports it).
+Per (task, model error, variant) the seeds' figures are pooled (flightstack/core/intervals.py):
+training crashes as the seeds' counts; the test flights' duration and progress as the mean over
+seeds of each seed's flight mean, ± the standard deviation over all their flights (the paper's
+± is its flights' std), with a 95 % interval from a bootstrap over seeds and flights; and the
+ratio of our mean to the paper's with its 95 % interval, the paper's own sampling error
+included. A cell is marked above (below) the paper only where that interval lies wholly above
+(below) 1.
 """
 
 from __future__ import annotations
@@ -11,26 +14,32 @@ from __future__ import annotations
 import csv
 import io
 import json
-import statistics
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from flightstack.core.choices import MODEL_ERRORS, VARIANTS  # noqa: E402
+from flightstack.core.choices import MODEL_ERRORS, TEST_WORLDS, VARIANTS  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
+from flightstack.core.intervals import (  # noqa: E402
+    Ratio,
+    estimate,
+    flights_estimate,
+    ratio_estimate,
+)
 from training.table.grid import (  # noqa: E402
     MODEL_ERROR_TITLE,
     PAPER,
     TASK_TITLE,
     TASKS,
-    TEST_WORLD,
     VARIANT_TITLE,
     Cell,
+    PaperCell,
 )
 
 VARIANT_COLOR = {"offline": "tab:blue", "mpc-true-cost": "tab:orange",
@@ -43,19 +52,34 @@ def in_paper_order(results: dict[Cell, dict]) -> list[tuple[Cell, dict]]:
     return sorted(results.items(), key=lambda item: item[0].order)
 
 
-def pooled(results: list[dict]) -> dict | None:
+def pooled(results: list[dict], paper: PaperCell) -> dict | None:
     """The seeds of one (task, model error, variant) together; None if none finished."""
     ok = [r for r in results if "error" not in r]
     if not ok:
         return None
-    means = [r["duration_mean_s"] for r in ok]
-    spread = (statistics.stdev(means) if len(ok) > 1 else ok[0]["duration_std_s"])
+    durations = [r["durations_s"] for r in ok]
+    duration = estimate(durations)
+    ratio = (None if paper.duration_mean_s is None else
+             ratio_estimate(durations, paper.duration_mean_s, paper.duration_std_s))
     return {"seeds": len(ok), "failed": len(results) - len(ok),
+            "training_seeds": [r["cell"]["seed"] for r in ok],
             "crashes": [r["training_crashes"] for r in ok],
             "rollouts": [r["training_rollouts"] for r in ok],
-            "duration_mean_s": statistics.mean(means), "duration_spread_s": spread,
-            "seed_means_s": means,
-            "ground": [r["causes"].get("ground", 0) for r in ok]}
+            "duration_s": duration.as_dict(),
+            "progress_m": estimate([r["progress_m"] for r in ok]).as_dict(),
+            "ratio_to_paper": None if ratio is None else ratio.as_dict(),
+            "versus_paper": None if ratio is None else versus(ratio),
+            "seed_means_s": [r["duration_mean_s"] for r in ok],
+            "ground": [r["endings"].get("ground", 0) for r in ok]}
+
+
+def versus(ratio: Ratio) -> str:
+    """'above', 'below' or 'not distinguished' from the paper, by the ratio's interval."""
+    if ratio.low > 1.0:
+        return "above"
+    if ratio.high < 1.0:
+        return "below"
+    return "not distinguished"
 
 
 def groups(results: dict[Cell, dict]) -> dict[tuple[str, str, str], dict | None]:
@@ -63,20 +87,39 @@ def groups(results: dict[Cell, dict]) -> dict[tuple[str, str, str], dict | None]
     by_group: dict[tuple[str, str, str], list[dict]] = {}
     for cell, result in in_paper_order(results):
         by_group.setdefault((cell.task, cell.model_error, cell.variant), []).append(result)
-    return {key: pooled(rs) for key, rs in by_group.items()}
+    return {key: pooled(rs, PAPER[key]) for key, rs in by_group.items()}
 
 
 def _ours_crashes(g: dict | None) -> str:
     return "failed" if g is None else " / ".join(str(c) for c in g["crashes"])
 
 
+def _estimate_text(e: dict) -> str:
+    return f"{e['mean']:.1f} ± {e['std']:.1f} [{e['low']:.1f}, {e['high']:.1f}]"
+
+
 def _ours_duration(g: dict | None) -> str:
     if g is None:
         return "failed"
-    text = f"{g['duration_mean_s']:.1f} ± {g['duration_spread_s']:.1f}"
-    if g["seeds"] > 1:
-        text += " (" + " / ".join(f"{m:.1f}" for m in g["seed_means_s"]) + ")"
-    return text
+    text = _estimate_text(g["duration_s"])
+    return f"**{text}**" if g["versus_paper"] == "above" else text
+
+
+def _ours_progress(g: dict | None) -> str:
+    return "failed" if g is None else _estimate_text(g["progress_m"])
+
+
+def _ratio(g: dict | None) -> str:
+    if g is None or g["ratio_to_paper"] is None:
+        return "N/A" if g is not None else "failed"
+    r = g["ratio_to_paper"]
+    return f"{r['ratio']:.2f}x [{r['low']:.2f}, {r['high']:.2f}] {g['versus_paper']}"
+
+
+def _seed_means(g: dict | None) -> str:
+    if g is None:
+        return "failed"
+    return " / ".join(f"{m:.1f}" for m in g["seed_means_s"])
 
 
 def _paper_crashes(key) -> str:
@@ -99,32 +142,41 @@ def markdown(results: dict[Cell, dict], header: str) -> str:
         columns = [(e, v) for e in MODEL_ERRORS for v in VARIANTS if (task, e, v) in g]
         if not columns:
             continue
-        lines += [f"## {TASK_TITLE[task]} ({task} → {TEST_WORLD[task]})", ""]
+        lines += [f"## {TASK_TITLE[task]} ({task} → {TEST_WORLDS[task]})", ""]
         lines.append("| | " + " | ".join(f"{MODEL_ERROR_TITLE[e]}: {VARIANT_TITLE[v]}"
                                             for e, v in columns) + " |")
         lines.append("|---" * (len(columns) + 1) + "|")
-        rows = (("training crashes, paper", lambda k: _paper_crashes(k)),
+        rows = [("training crashes, paper", lambda k: _paper_crashes(k)),
                 ("training crashes, ours", lambda k: _ours_crashes(g[k])),
                 ("test flight s, paper", lambda k: _paper_duration(k)),
-                ("test flight s, ours", lambda k: _ours_duration(g[k])))
+                ("test flight s, ours", lambda k: _ours_duration(g[k])),
+                ("progress m, ours", lambda k: _ours_progress(g[k])),
+                ("ours / paper", lambda k: _ratio(g[k]))]
+        if any(g[(task, e, v)] is not None and g[(task, e, v)]["seeds"] > 1
+               for e, v in columns):
+            rows.append(("per training seed, s", lambda k: _seed_means(g[k])))
         for label, cell_text in rows:
             lines.append(f"| {label} | " + " | ".join(cell_text((task, e, v))
                                                      for e, v in columns) + " |")
         lines.append("")
-    lines.append("Ours: crashes per training seed; duration the mean over seeds of each seed's "
-                 "test-flight mean ± the spread across seeds (one seed: ± the flights' std); "
-                 "per-seed means in brackets.")
+    lines.append("Ours: training crashes per training seed; test flights: mean ± per-flight "
+                 "std [95 % interval over seeds and flights]; progress: distance made good "
+                 "along the task; ours / paper: the ratio of the means with its 95 % interval "
+                 "(the paper's sampling error included): above or below the paper only where "
+                 "the interval excludes 1 (bold: above).")
     return "\n".join(lines) + "\n"
 
 
 CSV_FIELDS = ("task", "model_error", "variant", "seed", "training_crashes", "training_rollouts",
-              "duration_mean_s", "duration_std_s", "ground", "paper_crashes",
+              "duration_mean_s", "duration_std_s", "duration_low_s", "duration_high_s",
+              "progress_mean_m", "progress_std_m", "ground", "paper_crashes",
               "paper_duration_mean_s", "paper_duration_std_s", "training_wall_s",
               "test_flights_wall_s", "folder", "error")
 
 
 def csv_text(results: dict[Cell, dict]) -> str:
-    """One row per cell (seed), the paper's figures beside ours."""
+    """One row per cell (seed), the paper's figures beside ours; the interval over its
+    flights."""
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, CSV_FIELDS, lineterminator="\n")
     writer.writeheader()
@@ -136,11 +188,17 @@ def csv_text(results: dict[Cell, dict]) -> str:
                "paper_duration_std_s": paper.duration_std_s,
                "folder": f"cells/{cell.name}", "error": r.get("error", "")}
         if "error" not in r:
+            duration = flights_estimate(r["durations_s"])
+            made = flights_estimate(r["progress_m"])
             row.update({"training_crashes": r["training_crashes"],
                         "training_rollouts": r["training_rollouts"],
-                        "duration_mean_s": round(r["duration_mean_s"], 3),
-                        "duration_std_s": round(r["duration_std_s"], 3),
-                        "ground": r["causes"].get("ground", 0),
+                        "duration_mean_s": round(duration.mean, 3),
+                        "duration_std_s": round(duration.std, 3),
+                        "duration_low_s": round(duration.low, 3),
+                        "duration_high_s": round(duration.high, 3),
+                        "progress_mean_m": round(made.mean, 3),
+                        "progress_std_m": round(made.std, 3),
+                        "ground": r["endings"].get("ground", 0),
                         "training_wall_s": r["wall_s"]["training"],
                         "test_flights_wall_s": r["wall_s"]["test_flights"]})
         writer.writerow(row)
@@ -164,16 +222,18 @@ def plot(results: dict[Cell, dict], path: Path) -> Path:
                 x = i + (j - (len(VARIANTS) - 1) / 2) * width
                 if g[key] is not None:
                     xs.append(x)
-                    ys.append(g[key]["duration_mean_s"])
-                    errs.append(g[key]["duration_spread_s"])
+                    d = g[key]["duration_s"]
+                    ys.append(d["mean"])
+                    errs.append([[d["mean"] - d["low"]], [d["high"] - d["mean"]]])
                 if PAPER[key].duration_mean_s is not None:
                     paper_x.append(x)
                     paper_y.append(PAPER[key].duration_mean_s)
-            ax.bar(xs, ys, width * 0.9, yerr=errs, capsize=3, color=VARIANT_COLOR[variant])
+            yerr = np.hstack(errs) if errs else None
+            ax.bar(xs, ys, width * 0.9, yerr=yerr, capsize=3, color=VARIANT_COLOR[variant])
             ax.scatter(paper_x, paper_y, marker="_", s=300, color="black", zorder=3)
         ax.set_xticks(range(len(MODEL_ERRORS)), [MODEL_ERROR_TITLE[e] for e in MODEL_ERRORS])
         ax.set_ylabel("mean test flight (s)")
-        ax.set_title(f"{TASK_TITLE[task]}: bars ours (± spread), black ticks the paper's")
+        ax.set_title(f"{TASK_TITLE[task]}: bars ours (95 % interval), black ticks the paper's")
         handles = [Patch(color=VARIANT_COLOR[v], label=VARIANT_TITLE[v]) for v in VARIANTS]
         handles.append(Line2D([], [], color="black", marker="_", markersize=14,
                               linestyle="none", label="paper"))

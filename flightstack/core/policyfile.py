@@ -110,10 +110,11 @@ def check_training_record(training: object, source: str) -> dict:
 def check_policy_model(model: str | os.PathLike | onnx.ModelProto) -> dict:
     """Check a policy file (or an in-memory model) against the contract; its training record.
 
-    Raises PolicyFileError naming the file and the first fault: missing file, not ONNX or
-    corrupt, opset < 17, wrong input/output names, types or shapes, a metadata key missing
-    or different from this build's layouts (an observation asking for a sensor the onboard
-    link does not carry is named), a malformed training record.
+    Raises PolicyFileError naming the file and the first fault: missing file, a directory
+    (the policy.onnx in it named), not ONNX or corrupt, opset < 17, wrong input/output names,
+    types or shapes, a metadata key missing or different from this build's layouts (an
+    observation asking for a sensor the onboard link does not carry is named), a malformed
+    training record.
     """
     return check_policy(model)[0]
 
@@ -149,11 +150,18 @@ def _observation_layout(value: str, source: str) -> ObservationLayout:
 
 
 def _load(model: str | os.PathLike | onnx.ModelProto) -> tuple[onnx.ModelProto, str]:
-    """(model, name for messages), loaded from a path if needed and passed by onnx.checker."""
+    """(model, name for messages), loaded from a path if needed and passed by onnx.checker. A
+    directory given for the file (a run folder, most likely: docs/design.md §5) is said to be
+    one, with the policy.onnx it holds named as the file meant."""
     if isinstance(model, onnx.ModelProto):
         proto, source = model, "<in-memory policy model>"
     else:
         source = str(model)
+        if Path(model).is_dir():
+            inside = Path(model) / "policy.onnx"
+            raise PolicyFileError(f"{source}: is a directory, not a policy file" + (
+                f"; did you mean {inside}?" if inside.is_file()
+                else " (it holds no policy.onnx)"))
         if not Path(model).is_file():
             raise PolicyFileError(f"{source}: no such policy file")
         try:

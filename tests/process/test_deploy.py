@@ -487,6 +487,24 @@ def test_an_unusable_policy_file_is_one_clear_line_and_exit_2(tmp_path, case, me
         assert re.search(message, lines[0]), lines[0]
 
 
+
+@pytest.mark.parametrize("holds_policy", [True, False])
+def test_a_directory_given_for_the_policy_is_named_as_one(tmp_path, holds_policy):
+    run_folder = tmp_path / "run"
+    run_folder.mkdir()
+    if holds_policy:
+        (run_folder / "policy.onnx").write_bytes(POLICY.read_bytes())
+    hint = (f"; did you mean {run_folder / 'policy.onnx'}?" if holds_policy
+            else " (it holds no policy.onnx)")
+    for args in (["deploy", "--api-port", "0", "--connect-timeout", "1"],
+                 ["evaluate", "--world", "forest"], ["robustness"]):
+        run = subprocess.run([sys.executable, "-m", "flightstack.cli", *args, "--policy",
+                              str(run_folder)], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 2, run.stderr
+        assert run.stderr.strip().splitlines() == [
+            f"mpcgps {args[0]}: {run_folder}: is a directory, not a policy file{hint}"]
+
+
 def nan_near_obstacles(path: Path) -> Path:
     """The test policy, but its output NaN once any laser range is below NAN_BELOW_M: it flies
     normally until the vehicle nears the cylinder. Built with onnx.helper on the real graph."""

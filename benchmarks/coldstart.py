@@ -17,6 +17,8 @@ import time
 from dataclasses import dataclass
 
 from benchmarks.stats import Row
+from flightstack.kernels import VEHICLE_STAGES
+from groundstation.kernels import GROUND_STATION_STAGES
 
 SECTION = "first run (numba kernels from an empty cache)"
 PREPARE = ("import sys; from flightstack import kernels; "
@@ -49,7 +51,8 @@ def run(config: ColdStartConfig) -> list[Row]:
         serial = prepare_s(one, 1)
         parallel = prepare_s(many, cores)
         warm = prepare_s(many, cores)
-    note = "kernels.prepare of the vehicle's and the ground station's kernels (6 groups)"
+    note = (f"kernels.prepare of the vehicle's and the ground station's kernels "
+            f"({len(VEHICLE_STAGES + GROUND_STATION_STAGES)} groups)")
     return [
         Row("cold start, compiled in one process", "s", [serial], section=SECTION, note=note),
         Row(f"cold start, compiled in {cores} processes at once", "s", [parallel],

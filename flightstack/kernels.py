@@ -4,10 +4,11 @@ The physics, contact, ray casting, sensor and model kernels are numba functions 
 disk beside their sources. On a machine's first run each vehicle process would compile them —
 minutes of silence, every process at once, past a launcher's heartbeat timeout; from the
 cache a process loads them in about a second. ``prepare`` makes them ready once, in the
-launcher, saying on stderr what it compiles and how far along it is. Kernels not yet in the
-cache are compiled in parallel, a group of stages per child process (``python -m
-flightstack.kernels STAGE...``), as many children as cores; the launcher then loads them all
-from the cache.
+launcher. Kernels not yet in the cache are compiled in parallel, a group of stages per child
+process (``python -m flightstack.kernels STAGE...``, which reports each stage's seconds on
+stdout as it finishes), as many children as cores; the launcher says on stderr what it
+compiles and each group's own compile time as that group finishes, then loads them all from
+the cache. When every group is in the cache it says nothing.
 """
 
 from __future__ import annotations
@@ -147,31 +148,85 @@ def groups(stages: Sequence[Stage], jobs: int) -> list[list[Stage]]:
 
 
 def prepare(stages: Sequence[Stage] = VEHICLE_STAGES, jobs: int | None = None) -> float:
-    """Make every stage's kernels ready, in order, each announced on stderr with how far along
-    the list it is and how long it took; those not yet compiled on this machine are first
-    compiled in ``jobs`` child processes at once (default: the core count). The seconds in all.
-    """
+    """Make every stage's kernels ready in this process; the seconds in all. Those not yet
+    compiled on this machine are compiled first, in ``jobs`` child processes at once when more
+    than one is (default: the core count), each announced on stderr with its own seconds as it
+    finishes; nothing is said when every stage is compiled already."""
     t0 = time.monotonic()
-    say("preparing the compiled kernels (a machine's first run compiles them, a minute or "
-        "two; later runs load them from the cache)")
     cold = [s for s in stages if not compiled(s)]
-    jobs = jobs or os.cpu_count() or 1
+    if cold:
+        say("preparing the compiled kernels: a machine's first run compiles them once, later "
+            "runs load them from the cache")
+        _compile(cold, len(stages), jobs or os.cpu_count() or 1)
+    for stage in stages:
+        _resolve(stage.run)()
+    seconds = time.monotonic() - t0
+    if cold:
+        say(f"  kernels ready in {seconds:.1f} s")
+    return seconds
+
+
+class _Progress:
+    """The cold stages made ready so far, each announced as it finishes (from any thread)."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self.done: set[str] = set()
+        """``run`` of each stage announced."""
+        self._lock = threading.Lock()
+
+    def finished(self, stage: Stage, seconds: float) -> None:
+        """Announce the stage as made ready, in ``seconds`` of its own."""
+        with self._lock:
+            self.done.add(stage.run)
+            say(f"  kernels {len(self.done)}/{self.total}: {stage.what} compiled in "
+                f"{seconds:.1f} s")
+
+
+def _compile(cold: Sequence[Stage], total: int, jobs: int) -> None:
+    """Compile the cold stages (of ``total``): in child processes when more than one is and
+    ``jobs`` > 1, then in this process whatever a failed child left, where a failure raises
+    with its traceback."""
+    progress = _Progress(len(cold))
     if len(cold) > 1 and jobs > 1:
         parts = groups(cold, jobs)
-        say(f"  compiling {len(cold)} of {len(stages)} kernel groups in {len(parts)} processes "
+        say(f"  compiling {len(cold)} of {total} kernel groups in {len(parts)} processes "
             f"at once")
-        children = [subprocess.Popen([sys.executable, "-m", "flightstack.kernels",
-                                      *(s.run for s in part)]) for part in parts]
-        failed = [child.args for child in children if child.wait() != 0]
-        if failed:  # made ready in process below, where a failure raises with its traceback
-            say(f"  a compiling process failed ({len(failed)} of {len(children)}); "
-                f"compiling in this process")
-    for k, stage in enumerate(stages, 1):
-        started = time.monotonic()
-        _resolve(stage.run)()
-        say(f"  kernels {k}/{len(stages)}: {stage.what} ready in "
-            f"{time.monotonic() - started:.1f} s")
-    return time.monotonic() - t0
+        failed = _compile_in_children(parts, progress)
+        if failed:
+            say(f"  a compiling process failed ({failed} of {len(parts)}); compiling the rest "
+                f"in this process")
+    else:
+        say(f"  compiling {len(cold)} of {total} kernel groups in this process")
+    for stage in cold:
+        if stage.run not in progress.done:
+            started = time.monotonic()
+            _resolve(stage.run)()
+            progress.finished(stage, time.monotonic() - started)
+
+
+def _compile_in_children(parts: list[list[Stage]], progress: _Progress) -> int:
+    """One child process per group at once, each stage announced as its child reports it;
+    how many children failed."""
+    by_run = {stage.run: stage for part in parts for stage in part}
+    children = [subprocess.Popen([sys.executable, "-m", "flightstack.kernels",
+                                  *(s.run for s in part)], stdout=subprocess.PIPE, text=True)
+                for part in parts]
+
+    def relay(child: subprocess.Popen) -> None:
+        for line in child.stdout:
+            run, _, seconds = line.rstrip("\n").rpartition(" ")
+            if run in by_run:
+                progress.finished(by_run[run], float(seconds))
+            else:  # the stage's own output, not a report
+                sys.stderr.write(line)
+
+    readers = [threading.Thread(target=relay, args=(child,)) for child in children]
+    for reader in readers:
+        reader.start()
+    for reader in readers:
+        reader.join()
+    return sum(child.wait() != 0 for child in children)
 
 
 def prepare_if_cold(stages: Sequence[Stage] = VEHICLE_STAGES) -> None:
@@ -189,9 +244,12 @@ def say(line: str) -> None:
 
 
 def main(refs: list[str]) -> int:
-    """A compiling child: run each ``module:function`` stage given."""
+    """A compiling child: run each ``module:function`` stage given, and report on stdout, as
+    each finishes, ``module:function seconds`` for the launcher to announce."""
     for ref in refs:
+        started = time.monotonic()
         _resolve(ref)()
+        print(ref, f"{time.monotonic() - started:.3f}", flush=True)
     return 0
 
 

@@ -1,28 +1,61 @@
-"""The launcher's kernel preparation: what it compiles, how far along it is, and which
-stages a machine has not compiled yet (those go to child processes in parallel)."""
+"""The launcher's kernel preparation: what it compiles, each group announced with its own
+time as it finishes, silence when all are cached, and which stages a machine has not compiled
+yet (those go to child processes in parallel)."""
 
 import os
+import re
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from flightstack import kernels
 from groundstation.kernels import GROUND_STATION_STAGES
+from tests.unit import toystages
 
 STAGES = kernels.VEHICLE_STAGES + GROUND_STATION_STAGES
+ROOT = Path(__file__).resolve().parents[2]
+"""The repository, where the compiling children import the toy stages from."""
 
 
-def test_prepare_announces_each_kernel_group_in_turn(capsys):
-    seconds = kernels.prepare()
-    err = capsys.readouterr().err.splitlines()
-    assert err[0].startswith("preparing the compiled kernels")
-    stages = [line for line in err if line.strip().startswith("kernels ")]
-    n = len(kernels.VEHICLE_STAGES)
-    assert [line.split()[1] for line in stages] == [f"{k}/{n}:" for k in range(1, n + 1)]
-    assert all(line.rstrip().endswith(" s") for line in stages)
-    assert not any("processes at once" in line for line in err)  # all cached by now
-    assert seconds > 0
+def test_prepare_says_nothing_when_every_group_is_compiled(capsys):
+    kernels.prepare()  # compiles them first if this machine has not yet
+    capsys.readouterr()
+    assert kernels.prepare() > 0
+    assert capsys.readouterr().err == ""
+
+
+def stderr_lines(code: str, cache_dir: Path) -> list[tuple[float, str]]:
+    """Each stderr line of ``python -c code`` with that numba cache, and the seconds after the
+    start at which it arrived."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    t0 = time.monotonic()
+    child = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env,
+                             stderr=subprocess.PIPE, text=True)
+    lines = [(time.monotonic() - t0, line.rstrip("\n")) for line in child.stderr]
+    assert child.wait(timeout=120) == 0, "\n".join(line for _, line in lines)
+    return lines
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_first_run_announces_each_group_with_its_own_time_as_it_finishes(tmp_path, jobs):
+    code = ("from flightstack import kernels; from tests.unit import toystages; "
+            f"kernels.prepare(toystages.STAGES, jobs={jobs})")
+    lines = stderr_lines(code, tmp_path)
+    done = {}
+    for arrived_s, line in lines:
+        match = re.fullmatch(r"  kernels (\d)/2: (.+) compiled in (\d+\.\d) s", line)
+        if match:
+            done[match[2]] = (int(match[1]), arrived_s, float(match[3]))
+    quick, slow = (done.get(stage.what) for stage in toystages.STAGES)
+    assert quick and slow, lines
+    assert (quick[0], slow[0]) == (1, 2)
+    assert slow[2] > quick[2] + toystages.SLOW_EXTRA_S / 2, lines  # each group's own time
+    assert slow[1] - quick[1] > toystages.SLOW_EXTRA_S / 2, lines  # said as it finished
+    assert "compiling 2 of 2 kernel groups" in lines[1][1]
+    assert stderr_lines(code, tmp_path) == []  # the second run: all cached, nothing said
 
 
 def test_every_stage_probes_a_cached_numba_kernel():

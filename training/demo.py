@@ -1,9 +1,9 @@
-"""``mpcgps demo``: the whole pipeline in a few minutes on the embedded default world.
+"""``mpcgps demo``: the whole pipeline at a reduced size on the embedded default world.
 
-1. **Train** a small policy by MPC-guided policy search on ``cylinder`` (6 of the 18
-   conditions, 2 rollouts each, 3 iterations, 4,000 SGD batches: the paper's method at a
-   reduced N, M, K, with configs/cylinder-robust.toml's start design, vertical cost and
-   policy step), with SITL vehicles over MAVLink in lockstep;
+1. **Train** a small policy by MPC-guided policy search on ``cylinder`` with
+   configs/cylinder-robust.toml's design, every value read from the file but the size
+   (SIZE and SGD_BATCHES: fewer conditions, rollouts per condition, iterations and SGD
+   batches), with SITL vehicles over MAVLink in lockstep;
 2. **export** it to ``policy.onnx``;
 3. **deploy** it onboard (``mpcgps deploy``, sensor messages only) in ``forest`` worlds it has
    never seen, the paper's test protocol (``mpcgps evaluate``) with short flights;
@@ -18,6 +18,7 @@ holding PX4's default ports.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -26,24 +27,29 @@ from typing import TYPE_CHECKING
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from training.table.cli import CONFIGS
 from training.traincli import report
 
 if TYPE_CHECKING:
     from training.config import TrainConfig
 
+CONFIG = CONFIGS / "cylinder-robust.toml"
+"""The design the demo trains with: the repository's file (docs/algorithm.md §10), the one
+``mpcgps train`` and the table's cylinder cells read."""
+SIZE = {"conditions": 6, "samples": 2, "iterations": 3}
+"""N, M and K of the demo's training, in place of the file's (T is the file's)."""
+SGD_BATCHES = 4000
+"""Adam minibatches per iteration, in place of the file's [policy] batches."""
+
 
 def demo_config() -> TrainConfig:
-    """configs/cylinder-robust.toml at a reduced N, M, K: what the demo trains with."""
-    from groundstation.cost import CostWeights  # numba: to train, not for --help
-    from training.config import MpcSettings, PolicySettings, StartSettings, TrainConfig
+    """CONFIG at the demo's size (SIZE, SGD_BATCHES), every other value the file's: what the
+    demo trains with. ConfigError naming the file if it is missing or bad."""
+    from training.config import load_config  # numba: to train, not for --help
 
-    return TrainConfig(
-        task="cylinder", conditions=6, samples=2, steps=150, iterations=3, mpc=MpcSettings(),
-        policy=PolicySettings(batches=4000, input_std_floor=(1.0, 0.5, 0.05, 0.5),
-                              targets_at_observed_velocity=True),
-        start=StartSettings(vertical_speeds_m_s=(-0.6, -0.3, 0.0, 0.3, 0.6),
-                            speeds_m_s=(0.0, 0.75, 1.5, 2.25, 3.0)),
-        cost=CostWeights(w_vertical_velocity=1e5))
+    config = load_config(CONFIG)
+    return dataclasses.replace(config, **SIZE,
+                               policy=dataclasses.replace(config.policy, batches=SGD_BATCHES))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,9 +64,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     t0 = time.monotonic()
     workers = args.workers or os.cpu_count() or 1
-    config = demo_config()
-    print(f"[1/3] training on cylinder: N = {len(config.condition_indices())}, "
-          f"M = {config.samples}, T = {config.steps}, K = {config.iterations}", file=sys.stderr)
+    try:
+        config = demo_config()
+    except ConfigError as exc:
+        print(f"mpcgps demo: {exc}", file=sys.stderr)
+        return 2
+    print(f"[1/3] training on {config.task} with {CONFIG}'s design at N = "
+          f"{len(config.condition_indices())}, M = {config.samples}, T = {config.steps}, "
+          f"K = {config.iterations}, {config.policy.batches} SGD batches", file=sys.stderr)
     from groundstation.testflights import EvaluationConfig
     from groundstation.testflights import run as evaluate
     from training.gps import Trainer  # torch: imported to train, not for --help

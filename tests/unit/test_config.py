@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
 from flightstack.core.errors import ConfigError
 from training.config import TrainConfig, config_from_toml, load_config, to_toml
+from training.demo import demo_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -25,6 +27,28 @@ def test_presets_have_the_papers_settings():
     smoke = load_config(CONFIGS / "smoke.toml")
     assert smoke.condition_indices() == (0, 8, 17)
 
+
+
+def flat(config: TrainConfig) -> dict:
+    """Every value of a config by its key, a table's as ``table.key``."""
+    out = {}
+    for key, value in dataclasses.asdict(config).items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{inner}": v for inner, v in value.items()})
+        else:
+            out[key] = value
+    return out
+
+
+def test_the_demo_trains_with_cylinder_robust_at_a_reduced_size_only():
+    demo, design = demo_config(), load_config(CONFIGS / "cylinder-robust.toml")
+    ours, theirs = flat(demo), flat(design)
+    differ = {key for key in theirs if ours[key] != theirs[key]}
+    size = {"conditions", "samples", "steps", "iterations", "policy.batches"}
+    assert differ <= size, {key: (ours[key], theirs[key]) for key in differ - size}
+    assert demo.d_safe_m == design.d_safe_m == 1.0
+    # What the README says it runs: 6 conditions, 2 rollouts each, 3 iterations.
+    assert (len(demo.condition_indices()), demo.samples, demo.iterations) == (6, 2, 3)
 
 def test_to_toml_round_trips():
     config = load_config(CONFIGS / "smoke.toml")

@@ -213,12 +213,15 @@ def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
                   tlog_dir: Path) -> LaunchedVehicle:
     """The vehicle in onboard mode and lockstep on ports it picks (flightstack.launch): its
     GCS link sends to gcs_port, its API link has no remote (deploy says HEARTBEAT to it first),
-    its log goes to tlog_dir/vehicle.log. RuntimeError with its last log line if it exits
+    its log goes to tlog_dir/vehicle.log. It sleeps between steps instead of polling
+    (``--spin-us 0``): with a deploy process per vehicle and flights in parallel the cores
+    are shared, and a polling vehicle takes the core its own deploy needs; lockstep makes the
+    flight the same either way. RuntimeError with its last log line if it exits
     before binding (a bad world, a bad key)."""
     args = ["--instance", str(config.instance), "--world", config.world, "--seed", str(seed),
             "--api-link", "onboard", "--lockstep", "--model-error", config.model_error,
             "--sensor-noise", str(config.sensor_noise), "--gcs-remote-port", str(gcs_port),
-            "--api-remote-port", "0", "--log-dir", str(tlog_dir)]
+            "--api-remote-port", "0", "--log-dir", str(tlog_dir), "--spin-us", "0"]
     if config.signing_key is not None:
         args += ["--signing-key", str(config.signing_key)]
     shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's

@@ -11,20 +11,19 @@ import argparse
 import json
 import logging
 import os
-import platform
 import pstats
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 
 from benchmarks import closed_loop, coldstart, deploy, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 from benchmarks.stats import Row, format_table, ratio_row
+from flightstack.core.provenance import provenance
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +55,8 @@ class BenchConfig:
     training: training.TrainingBenchConfig = field(
         default_factory=training.TrainingBenchConfig)
     """The training run (configs/cylinder.toml; smoke.toml with --quick)."""
+    command: tuple[str, ...] = ("python", "-m", "benchmarks")
+    """The command line that runs this benchmark again (recorded in its JSON)."""
 
 
 def quick_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfig]:
@@ -69,55 +70,6 @@ def full_sizes() -> tuple[inprocess.InProcessConfig, closed_loop.ClosedLoopConfi
     """The default sizes: about a minute in all."""
     return (inprocess.InProcessConfig(reps=9, steps=1000, model_calls=1000),
             closed_loop.ClosedLoopConfig(warmup=100, steps=2000, reps=5))
-
-
-def machine_info() -> dict:
-    """Platform, CPUs, Python and library versions, load (the machine is shared)."""
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = {}
-    for package in ("numpy", "numba", "pymavlink", "scipy", "onnxruntime", "torch"):
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            versions[package] = None
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu_model": model,
-        "cpu_count": os.cpu_count(),
-        "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-        else None,
-        "python": sys.version,
-        "python_implementation": platform.python_implementation(),
-        "versions": versions,
-        "commit": _commit(),
-    }
-
-
-def _commit() -> str | None:
-    """The checked-out commit read from .git (no git command is run); None if unknown."""
-    git = Path(__file__).resolve().parent.parent / ".git"
-    try:
-        head = (git / "HEAD").read_text().strip()
-        if head.startswith("ref: "):
-            ref = head[5:]
-            ref_file = git / ref
-            if ref_file.is_file():
-                return ref_file.read_text().strip()
-            for line in (git / "packed-refs").read_text().splitlines():
-                if line.endswith(" " + ref):
-                    return line.split()[0]
-            return None
-        return head
-    except OSError:
-        return None
 
 
 def _row(rows: list[Row], name: str) -> Row | None:
@@ -205,12 +157,11 @@ def run(config: BenchConfig) -> dict:
           f"load average {load_before[0]:.2f} -> {os.getloadavg()[0]:.2f}; "
           f"JSON: {config.json_path}")
     result = {
+        "format": "mpcgps-bench/2",
+        **provenance(list(config.command)),
         "name": config.name,
-        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "command": " ".join([Path(sys.executable).name, "-m", "benchmarks", *sys.argv[1:]]),
         "quick": config.quick,
         "wall_s": wall_s,
-        "machine": machine_info(),
         "load_average": {"before": load_before, "after": os.getloadavg()},
         "config": _jsonable(asdict(config)),
         "rows": [r.to_dict() for r in rows],
@@ -280,7 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.verbose:  # the in-process SitlServer's start-up and mode messages
         logging.getLogger("flightstack").setLevel(logging.WARNING)
     try:
-        run(config_from_args(args))
+        run(replace(config_from_args(args),
+                    command=("python", "-m", "benchmarks", *(sys.argv[1:] if argv is None
+                                                             else argv))))
     except RuntimeError as exc:
         print(f"python -m benchmarks: {exc}", file=sys.stderr)
         return 1

@@ -21,6 +21,7 @@ SUBCOMMANDS = {
                    "start states"),
     "table": ("training.table.cli", "the paper's Table 1: every cell trained and flown, "
               "resumable (local or Ray)"),
+    "results": ("training.results", "docs/results.md rendered from docs/results/*.json"),
     "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
 }

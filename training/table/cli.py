@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -127,10 +128,14 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"mpcgps table: {exc}", file=sys.stderr)
         return 2
-    header = (f"`mpcgps {' '.join(['table', *(argv if argv is not None else sys.argv[1:])])}`"
+    header = (f"`{shlex.join(['mpcgps', 'table', *(argv if argv is not None else sys.argv[1:])])}`"
               f" — {len(chosen)} cells, {settings.flights} test flights of at most "
               f"{settings.max_duration_s:g} s each, commit {settings.commit[:12]}.")
-    meta = {"argv": list(argv if argv is not None else sys.argv[1:]),
+    from flightstack.core.provenance import provenance
+
+    args_given = list(argv if argv is not None else sys.argv[1:])
+    meta = {"format": "mpcgps-table/2", **provenance(["mpcgps", "table", *args_given]),
+            "argv": args_given,
             "backend": args.backend, "cpus_per_cell": cpus, "seeds": args.seeds,
             "flights": settings.flights, "max_duration_s": settings.max_duration_s,
             "training_seeds": [args.first_seed, last],

@@ -135,14 +135,19 @@ def _paper_duration(key) -> str:
 
 
 def markdown(results: dict[Cell, dict], header: str) -> str:
-    """Both halves of Table 1 (the tasks run), our row under the paper's in each."""
+    """Table 1 as a document: a title, the header line, then tables_markdown."""
+    return f"# Table 1, reproduced\n\n{header}\n\n{tables_markdown(results)}"
+
+
+def tables_markdown(results: dict[Cell, dict]) -> str:
+    """Both halves of Table 1 (the tasks run), our rows under the paper's in each."""
     g = groups(results)
-    lines = ["# Table 1, reproduced", "", header, ""]
+    lines = []
     for task in TASKS:
         columns = [(e, v) for e in MODEL_ERRORS for v in VARIANTS if (task, e, v) in g]
         if not columns:
             continue
-        lines += [f"## {TASK_TITLE[task]} ({task} → {TEST_WORLDS[task]})", ""]
+        lines += [f"**{TASK_TITLE[task]}** ({task} → {TEST_WORLDS[task]})", ""]
         lines.append("| | " + " | ".join(f"{MODEL_ERROR_TITLE[e]}: {VARIANT_TITLE[v]}"
                                             for e, v in columns) + " |")
         lines.append("|---" * (len(columns) + 1) + "|")

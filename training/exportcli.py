@@ -7,22 +7,12 @@ the graph, metadata filled (task, model error, variant, iterations, seed, commit
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-
-
-def source_commit() -> str:
-    """The git commit of this source tree ('unknown' outside a git checkout)."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).resolve().parent, timeout=10, check=True)
-        return out.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+from flightstack.core.provenance import commit
 
 
 def export_run(run_path: Path, out: Path | None = None) -> Path:
@@ -39,7 +29,7 @@ def export_run(run_path: Path, out: Path | None = None) -> Path:
     state = trainer.load(k)
     c = run.config
     meta = {"task": c.task, "model_error": c.model_error, "variant": c.variant,
-            "iterations": k, "seed": c.seed, "commit": source_commit()}
+            "iterations": k, "seed": c.seed, "commit": commit()}
     return export_policy(state.network, out or run.path / "policy.onnx", meta)
 
 

@@ -84,8 +84,8 @@ def parser() -> argparse.ArgumentParser:
 
 def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
     """TableSettings of the arguments; ConfigError for a missing or bad config."""
+    from flightstack.core.provenance import commit
     from training.config import load_config  # numba: to run the cells, not for --help
-    from training.exportcli import source_commit
     from training.table.cell import TableSettings
 
     configs = {}
@@ -97,7 +97,7 @@ def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
     flights = args.flights or (SMOKE_FLIGHTS if args.smoke else 20)
     duration = args.max_duration or (SMOKE_MAX_DURATION_S if args.smoke else 120.0)
     return TableSettings(configs, args.smoke, flights, duration, 1.0, args.split,
-                         workers=cpus, jobs=args.jobs or cpus, commit=source_commit())
+                         workers=cpus, jobs=args.jobs or cpus, commit=commit())
 
 
 def main(argv: list[str] | None = None) -> int:

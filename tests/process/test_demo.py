@@ -34,7 +34,7 @@ def test_demo_trains_exports_and_deploys_beside_px4_and_qgc_holding_the_default_
     assert all(f["duration_s"] > 0 for f in evaluation["flights"])
     assert len(list((run / "forest").glob("*.png"))) == 2
     out = capsys.readouterr().out
-    assert "mean ± std duration" in out and "run folder" in out
+    assert "duration s, mean ± std [95 % interval]" in out and "run folder" in out
 
 
 def test_unknown_command_is_an_error(capsys):

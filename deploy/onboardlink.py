@@ -16,15 +16,20 @@ type (``not_onboard:TYPE``), another system or component (``foreign:TYPE``), a N
 measurement (``nonfinite:TYPE``; covariances are exempt, NaN there is MAVLink's "unknown"), a
 laser fan with another layout than docs/design.md §4 (``bad_layout:OBSTACLE_DISTANCE``).
 
-HIGHRES_IMU, DISTANCE_SENSOR and SYS_STATUS, which the policy does not use, are checked and
-counted only after the step's command is out (``settle``, called before the link waits or
-receives again): the frame's command does not wait for them.
+HIGHRES_IMU and SYS_STATUS, which the policy does not use, are checked and counted only after
+the step's command is out (``settle``, called before the link waits or receives again): the
+frame's command does not wait for them. The latest HIGHRES_IMU is kept (``imu``): its
+barometric altitude sets a takeoff's.
 
 The per-step sensor frame ends with OBSTACLE_DISTANCE: it closes a ``SensorFrame`` with the
-latest VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION, whose stamps the watchdog compares with
-the frame's. A vehicle that sends nothing for LOST_AFTER_S is reported lost; when it is heard
-again it is back, and an OBSTACLE_DISTANCE stamped well before the previous one marks a new
-boot (a restarted vehicle on the same ports: its clock starts again at 0).
+latest VISION_SPEED_ESTIMATE, ATTITUDE_QUATERNION and DISTANCE_SENSOR; the watchdog compares
+the stamps of those the policy reads with the frame's. The downward range is in every frame,
+whatever the policy reads: the runner tells the ground from the air by it and records each
+flight's altitude.
+
+A vehicle that sends nothing for LOST_AFTER_S is reported lost; when it is heard again it is
+back, and an OBSTACLE_DISTANCE stamped well before the previous one marks a new boot (a
+restarted vehicle on the same ports: its clock starts again at 0).
 """
 
 from __future__ import annotations
@@ -116,8 +121,8 @@ def _tuple_getter(indices: list[int]) -> Callable[[tuple], tuple]:
 
 
 _ONBOARD_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in ONBOARD_MESSAGES)
-_CHECK_LATER = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
-                         for name in ("HIGHRES_IMU", "DISTANCE_SENSOR", "SYS_STATUS"))
+ID_IMU = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+_CHECK_LATER = frozenset((ID_IMU, mavlink.MAVLINK_MSG_ID_SYS_STATUS))
 """Onboard messages only checked and counted, after the step's command (``settle``)."""
 _DECODERS: dict[int, FastDecoder] = {
     msg_id: FastDecoder(mavlink.mavlink_map[msg_id]) for msg_id in _ONBOARD_IDS}
@@ -157,8 +162,8 @@ class SensorFrame:
     attitude: object | None
     """The latest ATTITUDE_QUATERNION (None if none yet), maybe of an older step."""
     distance: object | None
-    """The latest DISTANCE_SENSOR when the link keeps it (OnboardLink's keep_distance_sensor; None
-    otherwise or if none yet), maybe of an older step."""
+    """The latest DISTANCE_SENSOR (downward range; None if none yet), maybe of an older
+    step."""
     received_ns: int
     """perf_counter_ns() when the datagram carrying the OBSTACLE_DISTANCE was received."""
     texts: tuple[str, ...]
@@ -207,11 +212,8 @@ class LinkEvent:
 class OnboardLink(VehicleEndpoint):
     """The onboard MAVLink link to one vehicle. Create it with ``OnboardLink.connect``."""
 
-    def __init__(self, sock: socket.socket, system_id: int, keep_distance_sensor: bool = False,
-                 signing_key: bytes | None = None):
-        """keep_distance_sensor: decode DISTANCE_SENSOR as it arrives and hand it on in each
-        SensorFrame (for a policy that reads the downward range), instead of only checking
-        it after the step. The process sends as system ``system_id`` (the vehicle's own)."""
+    def __init__(self, sock: socket.socket, system_id: int, signing_key: bytes | None = None):
+        """The process sends as system ``system_id`` (the vehicle's own)."""
         super().__init__(sock, system_id, system_id, COMPANION_COMPONENT, signing_key,
                          recent_texts=20)
         self.stats = LinkStats()
@@ -220,6 +222,8 @@ class OnboardLink(VehicleEndpoint):
         """Connection changes, in order."""
         self.lost = False
         """Nothing from the vehicle for LOST_AFTER_S (until it is heard again)."""
+        self.imu = None
+        """The latest HIGHRES_IMU (None before the first)."""
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
         self._opened = time.monotonic()
@@ -228,8 +232,6 @@ class OnboardLink(VehicleEndpoint):
         self._speed = None
         self._attitude = None
         self._distance = None
-        self._check_later = _CHECK_LATER - {ID_DISTANCE} if keep_distance_sensor \
-            else _CHECK_LATER
         self._texts: list[str] = []
         self._last_stamp: int | None = None
         self._new_boot = False
@@ -243,10 +245,10 @@ class OnboardLink(VehicleEndpoint):
     @classmethod
     def connect(cls, api_port: int, system_id: int, *, host: str = "127.0.0.1",
                 timeout_s: float = 30.0, should_stop: Callable[[], bool] = lambda: False,
-                keep_distance_sensor: bool = False, signing_key: bytes | None = None,
+                signing_key: bytes | None = None,
                 vehicle_port: int | None = None) -> OnboardLink:
         """Bind ``host:api_port`` (0: a port the OS picks) and wait for the vehicle's HEARTBEAT
-        (component 1); keep_distance_sensor as in the constructor; with ``signing_key`` every
+        (component 1); with ``signing_key`` every
         frame sent is signed and every frame received must be (MAVLink 2 signing). Once the
         vehicle's address is known, datagrams from any other address are dropped unread (until
         the vehicle is lost: a restarted vehicle may come back from elsewhere).
@@ -263,7 +265,7 @@ class OnboardLink(VehicleEndpoint):
                         "another deploy, ground station or mavsdk_server")
         try:
             sock.setblocking(False)
-            link = cls(sock, system_id, keep_distance_sensor, signing_key)
+            link = cls(sock, system_id, signing_key)
             deadline = time.monotonic() + timeout_s
             hello_at = time.monotonic()
             while link.state.heartbeats == 0 and not should_stop():
@@ -378,7 +380,7 @@ class OnboardLink(VehicleEndpoint):
                     self._drop(refused)
                     i = end
                     continue
-            if msg_id in self._check_later:
+            if msg_id in _CHECK_LATER:
                 self._later.append((msg_id, data[start:end], self._rx_addr))
                 i = end
                 continue
@@ -398,9 +400,8 @@ class OnboardLink(VehicleEndpoint):
             i = end
 
     def settle(self) -> None:
-        """Check and count the messages kept for later (HIGHRES_IMU, DISTANCE_SENSOR,
-        SYS_STATUS); the link calls it before it receives again, a summary before reading
-        ``stats``."""
+        """Check and count the messages kept for later (HIGHRES_IMU, SYS_STATUS); the link
+        calls it before it receives again, a summary before reading ``stats``."""
         later, self._later = self._later, []
         received_addr = self._rx_addr
         for msg_id, frame, addr in later:
@@ -438,6 +439,8 @@ class OnboardLink(VehicleEndpoint):
             self._speed = msg
         elif msg_id == ID_DISTANCE:
             self._distance = msg
+        elif msg_id == ID_IMU:
+            self.imu = msg
         elif msg_id == ID_HEARTBEAT:
             self._heartbeat(msg, self._rx_addr)
         elif msg_id == ID_TEXT:
@@ -471,9 +474,9 @@ class OnboardLink(VehicleEndpoint):
                         f"{self.system_id} restarted", logging.WARNING)
         self._last_stamp = stamp
         self.stats.frames += 1
-        distance = self._distance if ID_DISTANCE not in self._check_later else None
-        self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude, distance,
-                                        self._rx_ns, tuple(self._texts), new_boot))
+        self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude,
+                                        self._distance, self._rx_ns, tuple(self._texts),
+                                        new_boot))
         self._texts.clear()
 
     def _drop(self, reason: str) -> None:

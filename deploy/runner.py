@@ -1,19 +1,44 @@
 """The deploy loop: fly an ONNX policy from the onboard sensor messages, with a watchdog.
 
 Every control step: the link closes the step's sensor frame (OBSTACLE_DISTANCE, with the latest
-VISION_SPEED_ESTIMATE and ATTITUDE_QUATERNION, and DISTANCE_SENSOR for a policy whose file asks
-for the downward range), the watchdog checks its stamps, the shared
-builder makes the observation (``flightstack.core.observation``, docs/design.md §4), the policy
-gives four rotor speeds, and SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
+VISION_SPEED_ESTIMATE, ATTITUDE_QUATERNION and DISTANCE_SENSOR), the watchdog checks the stamps
+of the messages the policy reads, the shared builder makes the observation
+(``flightstack.core.observation``, docs/design.md §4), the policy gives four rotor speeds, and
+SET_ACTUATOR_CONTROL_TARGET goes out stamped with the frame's time.
 
-Commands stream from the first frame on, as PX4 needs a command stream before OFFBOARD. With
-``takeover`` the process itself selects OFFBOARD and arms after STREAM_BEFORE_TAKEOVER_S of
-simulated time of streaming; otherwise it waits for an operator to do so, which it sees in the
-vehicle's HEARTBEAT (sent at 1 Hz, so the flight's start is known to within a second). The
-flight ends when the vehicle leaves armed OFFBOARD, crashes (STATUSTEXT ``CRASH:``), restarts,
-or the watchdog lands it; the process stops at a crash, at ``max_duration_s`` of simulated time
-since the latest takeover, or on SIGINT/SIGTERM, and then hands a vehicle still flying on its
-commands over to the built-in LAND.
+Commands stream from the first frame on, as PX4 needs a command stream before OFFBOARD; outside
+OFFBOARD the vehicle ignores their values (in lockstep they still move its clock). Without
+``takeover`` the process waits for an operator to select OFFBOARD and arm, which it sees in the
+vehicle's HEARTBEAT (sent at 1 Hz, so a flight's start and end are known to within a second),
+and follows every flight until a crash, ``max_duration_s`` of simulated time since the latest
+takeover, or SIGINT/SIGTERM.
+
+With ``takeover`` the process flies one flight. After STREAM_BEFORE_TAKEOVER_S of simulated time
+of streaming it reads the height above the ground (``height_above_ground_m``: the downward
+range, tilt corrected). A vehicle in the air is taken over at once: OFFBOARD, arm. A vehicle on
+the ground (below GROUND_CLEARANCE_M) takes off first, as a companion computer takes off a PX4
+(MAVSDK's arm and takeoff): arm, then MAV_CMD_NAV_TAKEOFF to ``takeoff_altitude_m`` (the
+policy's training task's start altitude), flown by the vehicle's own AUTO.TAKEOFF; once a
+HEARTBEAT shows AUTO.LOITER (the vehicle reached the altitude) and the height holds within
+TAKEOFF_HOLD_M at less than TAKEOFF_HOLD_SPEED_M_S, OFFBOARD, arm. The policy so takes over at
+hover (in lockstep every frame is answered with a motor command, which in OFFBOARD overrides a
+velocity setpoint, so no speed-up phase can precede it); the training conditions include hover
+starts. NAV_TAKEOFF carries its altitude as AMSL in param7, which the process takes from the
+barometer (HIGHRES_IMU.pressure_alt, less the height): over the onboard link the vehicle serves
+no PARAM_SET, so MAVSDK's way (MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN) is closed, and no
+position is needed. A refused takeoff or takeover ends the run with one line saying what to do;
+a takeoff that does not hold within TAKEOFF_TIMEOUT_S is landed. The run ends when the flight
+does: the vehicle leaves armed OFFBOARD (``left-offboard``), the watchdog lands it
+(``watchdog-land``), it crashes, restarts, the flight reaches ``max_duration_s`` or a signal
+comes; that ending is the run's ``end_reason`` (a restart before the flight ends the run too).
+
+A flight runs from the first frame answered in armed OFFBOARD to the frame it ended at, and
+only those frames count for it: its distance (VISION_SPEED_ESTIMATE's horizontal speed,
+integrated), its lowest and highest height, and whether it left the ground (a height above
+GROUND_CLEARANCE_M). One that never did ends ``never-airborne`` (unless it crashed) and is not
+counted as flown. When the process stops, a vehicle still flying on its commands is handed over
+to the built-in LAND; in lockstep the frame it stopped at is answered (values ignored outside
+OFFBOARD), so whatever the vehicle does next starts at once.
 
 Watchdog (``deploy.watchdog``): sensor messages more than three control periods older than their
 frame, stamped after it, or (real time) a frame older than three periods by the wall clock or
@@ -40,7 +65,7 @@ import logging
 import math
 import os
 import signal
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -49,10 +74,11 @@ from deploy import watchdog
 from deploy.onboardlink import OnboardLink, SensorFrame, VehicleTimeout
 from deploy.policy import OnnxPolicy
 from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
-from flightstack.core import modes, ports, signing
+from flightstack.core import codec, modes, ports, signing
 from flightstack.core.codec import mavlink
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, WorldError
 from flightstack.core.observation import observation_from_messages
+from flightstack.core.worlds import make_world
 
 log = logging.getLogger(__name__)
 
@@ -67,10 +93,29 @@ LOCKSTEP_WAIT_S = 0.1
 REALTIME_WAIT_S = watchdog.PERIOD_US * 1e-6
 """Real time: longest wait for a frame before the watchdog looks at the wall clock again."""
 TAKEOVER_COMMAND_TIMEOUT_S = 3.0
-"""How long the takeover's OFFBOARD and arm commands are resent without an ack."""
-EXIT_CODES = {"max-duration": 0, "signal": 0, "crash": 1, "takeover-refused": 1,
-              "no-vehicle": 1}
-"""Exit code of each end reason (2 is kept for usage and policy-file errors)."""
+"""How long the takeover's and takeoff's commands are resent without an ack."""
+GROUND_CLEARANCE_M = 0.3
+"""Height above the ground beyond which the vehicle is in the air: below it ``takeover`` takes
+off first, and a flight that never exceeds it never left the ground."""
+RANGE_COS_MAX_TILT = math.cos(math.radians(45.0))
+"""Cosine of the largest tilt at which the downward range measures the height (PX4's EKF2
+range-finder tilt limit, 45 deg)."""
+TAKEOFF_HOLD_M = 0.05
+"""The takeoff holds its altitude once the height is within this of it, in AUTO.LOITER."""
+TAKEOFF_HOLD_SPEED_M_S = 0.3
+"""The takeoff holds only while the vehicle also moves slower than this (VISION_SPEED_ESTIMATE):
+the takeover is at hover."""
+TAKEOFF_TIMEOUT_S = 30.0
+"""Simulated time from the takeoff's acceptance within which it must hold its altitude, else
+the vehicle is landed and the run ends (``takeoff-failed``)."""
+TAKE_OFF_BY_HAND = ("take off from a ground station (AUTO.TAKEOFF) and run deploy --takeover "
+                    "again once the vehicle holds in the air")
+"""What to do when deploy cannot take off itself."""
+EXIT_CODES = {"max-duration": 0, "signal": 0, "crash": 1, "watchdog-land": 1,
+              "left-offboard": 1, "vehicle-restarted": 1, "never-airborne": 1,
+              "takeover-refused": 1, "takeoff-refused": 1, "takeoff-failed": 1, "no-vehicle": 1}
+"""Exit code of each end reason: 0 stopped as asked (a flight flown to its end), 1 an ending
+that is not a full flight (2 is kept for usage and policy-file errors)."""
 
 
 @dataclass(frozen=True)
@@ -82,8 +127,12 @@ class DeployConfig:
     instance: int = 0
     """Vehicle instance I: API link on udp 14540+I, system id 1+I (docs/design.md §1)."""
     takeover: bool = False
-    """Select OFFBOARD and arm after streaming commands for STREAM_BEFORE_TAKEOVER_S; without
-    it, an operator does."""
+    """Fly one flight: take off first if the vehicle is on the ground, then select OFFBOARD and
+    arm after streaming commands for STREAM_BEFORE_TAKEOVER_S; without it, an operator does,
+    as often as they like."""
+    takeoff_altitude_m: float | None = None
+    """Height above the ground a ``takeover`` from the ground takes off to (None: the start
+    altitude of the policy's training task)."""
     lockstep: bool = False
     """The vehicle runs in lockstep (answer every frame, no wall-clock staleness); else real
     time."""
@@ -116,6 +165,11 @@ class DeployConfig:
         if self.max_duration_s is not None and not (
                 math.isfinite(self.max_duration_s) and self.max_duration_s > 0):
             raise ConfigError(f"--max-duration must be > 0 s, got {self.max_duration_s}")
+        if self.takeoff_altitude_m is not None and not (
+                math.isfinite(self.takeoff_altitude_m)
+                and self.takeoff_altitude_m > GROUND_CLEARANCE_M):
+            raise ConfigError(f"--takeoff-altitude must be > {GROUND_CLEARANCE_M:g} m (clear "
+                              f"of the ground), got {self.takeoff_altitude_m}")
         if self.api_port is not None and not 0 <= self.api_port < 65536:
             raise ConfigError(f"--api-port must be in 0..65535, got {self.api_port}")
         if self.vehicle_port is not None and not 0 < self.vehicle_port < 65536:
@@ -139,6 +193,28 @@ class DeployConfig:
         return 1 + self.instance if self.system_id is None else self.system_id
 
 
+def task_start_altitude_m(training: dict) -> float | None:
+    """The start altitude of the built-in world a policy's training record names as its task
+    (None if it names none)."""
+    try:
+        return -make_world(str(training.get("task"))).start.down_m
+    except WorldError:
+        return None
+
+
+def height_above_ground_m(distance, attitude) -> float | None:
+    """Height above the ground below, from a DISTANCE_SENSOR and an ATTITUDE_QUATERNION: the
+    downward range times the cosine of the tilt (PX4's distance to the bottom); None without
+    either message or beyond RANGE_COS_MAX_TILT."""
+    if distance is None or attitude is None:
+        return None
+    w, x, y, z = attitude.q1, attitude.q2, attitude.q3, attitude.q4
+    cos_tilt = w * w - x * x - y * y + z * z  # R[2, 2]: the body's down axis on NED down
+    if cos_tilt < RANGE_COS_MAX_TILT:
+        return None
+    return codec.decode_distance_sensor(distance) * cos_tilt
+
+
 @dataclass
 class Flight:
     """One stretch of the vehicle flying, armed in OFFBOARD, on this process's commands."""
@@ -151,9 +227,44 @@ class Flight:
     """Stamp of the frame at which it ended."""
     end: str | None = None
     """'max-duration', 'signal', 'crash', 'watchdog-land', 'left-offboard',
-    'vehicle-restarted'."""
+    'vehicle-restarted', or 'never-airborne' for any but a crash when it never left the
+    ground."""
     steps: int = 0
     """Policy commands sent during it."""
+    distance_m: float = 0.0
+    """Horizontal distance flown: VISION_SPEED_ESTIMATE's horizontal speed integrated over its
+    frames (trapezoidal, between frame stamps)."""
+    altitude_min_m: float | None = None
+    """Lowest height above the ground over its frames (``height_above_ground_m``; None without
+    one)."""
+    altitude_max_m: float | None = None
+    """Highest height above the ground over its frames."""
+    left_ground: bool = False
+    """The height exceeded GROUND_CLEARANCE_M in one of its frames."""
+    _sampled_usec: int | None = field(default=None, repr=False)
+    """Stamp of the latest frame sampled."""
+    _speed: tuple[int, float] | None = field(default=None, repr=False)
+    """Stamp and horizontal speed of the latest frame with a speed, for the integral."""
+
+    def sample(self, frame: SensorFrame) -> None:
+        """One of its frames (again: ignored): distance, height range, ground clearance."""
+        if frame.time_usec == self._sampled_usec:
+            return
+        self._sampled_usec = frame.time_usec
+        speed = frame.speed
+        if speed is not None:
+            v_m_s = math.hypot(speed.x, speed.y)
+            if self._speed is not None:
+                t0, v0 = self._speed
+                self.distance_m += 0.5 * (v0 + v_m_s) * (frame.time_usec - t0) * 1e-6
+            self._speed = (frame.time_usec, v_m_s)
+        height = height_above_ground_m(frame.distance, frame.attitude)
+        if height is not None:
+            if self.altitude_min_m is None or height < self.altitude_min_m:
+                self.altitude_min_m = height
+            if self.altitude_max_m is None or height > self.altitude_max_m:
+                self.altitude_max_m = height
+            self.left_ground = self.left_ground or height > GROUND_CLEARANCE_M
 
     def as_dict(self) -> dict:
         """JSON form, with the duration in simulated seconds."""
@@ -161,8 +272,37 @@ class Flight:
         duration = None if end is None else (end - self.takeover_time_usec) / 1e6
         return {"by": self.by, "takeover_time_usec": self.takeover_time_usec,
                 "end_time_usec": end, "duration_s": duration, "end": self.end,
-                "steps": self.steps}
+                "steps": self.steps, "distance_m": round(self.distance_m, 3),
+                "altitude_min_m": _rounded(self.altitude_min_m),
+                "altitude_max_m": _rounded(self.altitude_max_m),
+                "left_ground": self.left_ground}
 
+
+@dataclass
+class Takeoff:
+    """``takeover``'s takeoff from the ground, flown by the vehicle's AUTO.TAKEOFF."""
+
+    time_usec: int
+    """Stamp of the frame after which it was commanded, simulated µs."""
+    target_altitude_m: float
+    """The height above the ground asked for."""
+    heartbeats: int
+    """The link's HEARTBEAT count when it was accepted: later ones show its progress."""
+    reached_time_usec: int | None = None
+    """Stamp of the frame at which it held its altitude (the takeover followed)."""
+    altitude_m: float | None = None
+    """The height then."""
+
+    def as_dict(self) -> dict:
+        """JSON form."""
+        return {"time_usec": self.time_usec, "target_altitude_m": self.target_altitude_m,
+                "reached_time_usec": self.reached_time_usec,
+                "altitude_m": _rounded(self.altitude_m)}
+
+
+def _rounded(value: float | None) -> float | None:
+    """A height for the summary: mm, None kept."""
+    return None if value is None else round(value, 3)
 
 @dataclass
 class Counts:
@@ -173,8 +313,8 @@ class Counts:
     commands: int = 0
     """Policy commands sent (one per frame that passed the watchdog)."""
     clock_answers: int = 0
-    """Lockstep frames answered after a watchdog trip or the hand-over to LAND, with values
-    the vehicle ignores."""
+    """Lockstep frames answered with values the vehicle ignores: after a watchdog trip, and
+    the frame the run stopped at."""
     old_frames: int = 0
     """Frames not newer than the previous one (repeated or out of order), ignored."""
     watchdog_events: int = 0
@@ -234,14 +374,16 @@ class Deployment:
     """The control loop's state for one connected vehicle. ``fly()`` runs it."""
 
     def __init__(self, config: DeployConfig, policy: OnnxPolicy, link: OnboardLink,
-                 stop: StopFlag):
+                 stop: StopFlag, takeoff_altitude_m: float | None = None):
         self.config = config
         self.policy = policy
         self.link = link
         self.stop = stop
+        self.takeoff_altitude_m = takeoff_altitude_m
+        """Height a takeover from the ground takes off to (None: unknown, so such a takeoff is
+        refused)."""
         self._reads_range = policy.layout.range_down is not None
-        """The paper+range layout: DISTANCE_SENSOR is one of the observation's sources (the
-        link must keep it: ``run`` connects it so)."""
+        """The paper+range layout: DISTANCE_SENSOR is one of the observation's sources."""
         self.counts = Counts()
         """Loop counters."""
         self.inference = LatencyRecorder("inference")
@@ -250,6 +392,9 @@ class Deployment:
         """Receipt of the datagram closing the frame to the return of the command's sendto."""
         self.flights: list[Flight] = []
         """Every flight, oldest first."""
+        self.takeoff: Takeoff | None = None
+        """The takeover's takeoff from the ground (None: none was needed, or it was
+        refused)."""
         self.events: list[dict] = []
         """The first EVENTS_KEPT watchdog events."""
         self.crash: dict | None = None
@@ -263,9 +408,11 @@ class Deployment:
         self._starting: str | None = None
         self._takeover_usec: int | None = None
         self._takeover_pending = config.takeover
+        self._taking_off = False  # in the takeoff we commanded, until our takeover
         self._stream_start_usec: int | None = None
         self._seen_beats = 0
         self._last_stamp: int | None = None
+        self._frame: SensorFrame | None = None
         self._last_frame_ns: int | None = None
         self._unanswered_usec: int | None = None
         self._in_outage = False
@@ -275,7 +422,7 @@ class Deployment:
     # ---- the loop ----------------------------------------------------------------------------
 
     def fly(self) -> int:
-        """Run until a crash, max_duration_s, a refused takeover or a signal; the exit code."""
+        """Run until the run ends (module docstring) or a signal; the exit code."""
         realtime = not self.config.lockstep
         wait_s = REALTIME_WAIT_S if realtime else LOCKSTEP_WAIT_S
         with quiet_collector():
@@ -294,20 +441,20 @@ class Deployment:
 
     def _step(self, frame: SensorFrame) -> None:
         """One frame: bookkeeping, watchdog, observation, policy, command."""
-        if frame.new_boot:
-            self._restarted(frame.time_usec)
         stamp = frame.time_usec
+        if frame.new_boot:
+            self._restarted(stamp)
         if self._last_stamp is not None and stamp <= self._last_stamp:
             self.counts.old_frames += 1
             return
         self._last_stamp = stamp
+        self._frame = frame
         self._last_frame_ns = frame.received_ns
         self._in_outage = False
         self.counts.frames += 1
-        if self._crashed(frame):
-            return
-        self._follow_vehicle(stamp)
-        if self._duration_over(stamp):
+        if (self.end_reason is not None or self._crashed(frame) or self._follow_vehicle(frame)
+                or self._duration_over(stamp)):
+            self._unanswered_usec = stamp
             return
         sources = {"VISION_SPEED_ESTIMATE": frame.speed_usec,
                    "ATTITUDE_QUATERNION": frame.attitude_usec}
@@ -335,27 +482,36 @@ class Deployment:
         self.hold_rad_s = u
         if self._flight is not None:
             self._flight.steps += 1
+            self._flight.sample(frame)  # after the command: the step does not wait for it
         if self._takeover_pending:
-            self._take_over_when_streamed(stamp)
+            self._take_over_when_ready(frame)
 
     # ---- flight bookkeeping ------------------------------------------------------------------
 
     def _start_flight(self, by: str, stamp: int) -> None:
-        """The vehicle flies on our commands from this frame on."""
+        """The vehicle flies on our commands from the frame stamped ``stamp`` on."""
         self._flight = Flight(by, stamp)
         self.flights.append(self._flight)
         self._takeover_usec = stamp
         log.info("deploy: flying the policy from t=%.2f s (takeover by %s)", stamp * 1e-6, by)
 
     def _end_flight(self, end: str, stamp: int | None) -> None:
-        """The current flight (if any) ends."""
+        """The current flight (if any) ends at the frame stamped ``stamp`` (None: the latest
+        frame); with ``takeover`` so does the run, for the same reason."""
         flight = self._flight
         self._flight = None
         self._starting = None
         if flight is not None:
-            flight.end, flight.end_time_usec = end, stamp
+            flight.end_time_usec = self._last_stamp if stamp is None else stamp
+            if self._frame is not None and self._frame.time_usec == flight.end_time_usec:
+                flight.sample(self._frame)
+            if not flight.left_ground and end != "crash":
+                end = "never-airborne"
+            flight.end = end
             log.info("deploy: flight ended (%s) after %.2f s", end,
-                     ((stamp or flight.takeover_time_usec) - flight.takeover_time_usec) * 1e-6)
+                     (flight.end_time_usec - flight.takeover_time_usec) * 1e-6)
+        if self.config.takeover:
+            self.end_reason = end
 
     def _crashed(self, frame: SensorFrame) -> bool:
         """A CRASH report (or EMERGENCY while flying) ends the run; True if so."""
@@ -366,26 +522,29 @@ class Deployment:
         if not text:
             return False
         self.crash = {"text": text, "time_usec": frame.time_usec}
+        self._taking_off = False
         log.error("deploy: %s (t=%.2f s)", text, frame.time_usec * 1e-6)
         self._end_flight("crash", frame.time_usec)
         self.end_reason = "crash"
         return True
 
-    def _follow_vehicle(self, stamp: int) -> None:
-        """Start or end the flight from our takeover or the vehicle's latest HEARTBEAT."""
+    def _follow_vehicle(self, frame: SensorFrame) -> bool:
+        """Start or end the flight from our takeover or the vehicle's latest HEARTBEAT; True if
+        that ended the run."""
         if self._starting is not None:
-            self._start_flight(self._starting, stamp)
+            self._start_flight(self._starting, frame.time_usec)
             self._starting = None
         state = self.link.state
         if state.heartbeats != self._seen_beats:
             self._seen_beats = state.heartbeats
             flying = state.armed and offboard(state.custom_mode)
             if flying and self._flight is None:
-                self._start_flight("operator", stamp)
+                self._start_flight("operator", frame.time_usec)
             elif not flying and self._flight is not None:
                 log.warning("deploy: the vehicle left armed OFFBOARD (armed %s, mode %#x)",
                             state.armed, state.custom_mode)
-                self._end_flight("left-offboard", stamp)
+                self._end_flight("left-offboard", frame.time_usec)
+        return self.end_reason is not None
 
     def _duration_over(self, stamp: int) -> bool:
         """max_duration_s of simulated time since the latest takeover is over; True if so."""
@@ -393,56 +552,165 @@ class Deployment:
             return False
         if stamp - self._takeover_usec < self._max_duration_us:
             return False
-        self._unanswered_usec = stamp
         self.end_reason = "max-duration"
         return True
 
     def _restarted(self, stamp: int) -> None:
-        """The vehicle rebooted: its flight is over, and an operator must start the next."""
+        """The vehicle rebooted: its flight is over (with ``takeover``, the run too), and an
+        operator must start the next."""
         self._end_flight("vehicle-restarted", self._last_stamp)
+        self._taking_off = False
         self._last_stamp = None
         self._stream_start_usec = None
         self._takeover_pending = False
-        log.warning("deploy: the vehicle restarted (t=%.2f s); waiting for an operator to "
-                    "select OFFBOARD and arm", stamp * 1e-6)
+        if self.end_reason is None:
+            log.warning("deploy: the vehicle restarted (t=%.2f s); waiting for an operator to "
+                        "select OFFBOARD and arm", stamp * 1e-6)
+        else:
+            log.warning("deploy: the vehicle restarted (t=%.2f s)", stamp * 1e-6)
 
-    # ---- takeover and hand-over --------------------------------------------------------------
+    # ---- takeoff, takeover and hand-over -----------------------------------------------------
 
-    def _take_over_when_streamed(self, stamp: int) -> None:
-        """``takeover``: after STREAM_BEFORE_TAKEOVER_S of streaming, OFFBOARD and arm."""
+    def _take_over_when_ready(self, frame: SensorFrame) -> None:
+        """``takeover``, after STREAM_BEFORE_TAKEOVER_S of streaming: in the air, OFFBOARD and
+        arm; on the ground, take off first and take over once the altitude holds."""
+        stamp = frame.time_usec
         if self._stream_start_usec is None:
             self._stream_start_usec = stamp
         if (stamp - self._stream_start_usec) * 1e-6 < STREAM_BEFORE_TAKEOVER_S:
             return
+        if self.takeoff is not None:
+            if self._takeoff_holds(frame):
+                self._take_over()
+            return
+        stale = watchdog.check_frame(stamp, {"DISTANCE_SENSOR": frame.distance_usec})
+        height = height_above_ground_m(frame.distance, frame.attitude)
+        if stale is not None or height is None:
+            why = (stale.detail if stale is not None else "the vehicle tilts beyond "
+                   f"{math.degrees(math.acos(RANGE_COS_MAX_TILT)):.0f} deg")
+            self._refuse("takeover-refused", f"cannot tell whether the vehicle is on the "
+                         f"ground ({why}); place it on the ground or in the air, level, and "
+                         "run again")
+        elif height < GROUND_CLEARANCE_M:
+            self._take_off(frame, height)
+        else:
+            self._take_over()
+
+    def _take_off(self, frame: SensorFrame, height: float) -> None:
+        """The vehicle stands on the ground: arm, then NAV_TAKEOFF to takeoff_altitude_m."""
+        altitude = self.takeoff_altitude_m
+        if altitude is None:
+            self._refuse("takeoff-refused", "cannot take off: the policy's training task "
+                         f"{self.policy.training.get('task')!r} names no built-in world, so "
+                         "its start altitude is unknown; give --takeoff-altitude M, or "
+                         + TAKE_OFF_BY_HAND)
+            return
+        imu = self.link.imu
+        if imu is None:
+            self._refuse("takeoff-refused", "cannot take off: no HIGHRES_IMU received (its "
+                         "barometric altitude sets the takeoff's); " + TAKE_OFF_BY_HAND)
+            return
+        log.info("deploy: on the ground (%.2f m): arming and taking off to %.2f m", height,
+                 altitude)
+        arm = self._command("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if arm is not None:
+            self._refuse("takeoff-refused", f"the vehicle refused arming for the takeoff "
+                         f"({arm}); " + TAKE_OFF_BY_HAND)
+            return
+        amsl_m = imu.pressure_alt - height + altitude
+        nan = math.nan
+        refused = self._command("the takeoff", mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan,
+                                nan, nan, amsl_m)
+        if refused is not None:
+            self.link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+            self._refuse("takeoff-refused", f"the vehicle refused the takeoff to "
+                         f"{altitude:.2f} m ({refused}); " + TAKE_OFF_BY_HAND)
+            return
+        self.takeoff = Takeoff(frame.time_usec, altitude, self.link.state.heartbeats)
+        self._taking_off = True
+
+    def _takeoff_holds(self, frame: SensorFrame) -> bool:
+        """The takeoff reached its altitude and holds there (module docstring). A takeoff the
+        vehicle left ends the run; one that does not hold within TAKEOFF_TIMEOUT_S too, and the
+        hand-over lands the vehicle."""
+        takeoff = self.takeoff
+        state = self.link.state
+        loitering = False
+        if state.heartbeats > takeoff.heartbeats:
+            mode = modes.mode_from_custom(state.custom_mode)
+            if not state.armed or mode not in (modes.TAKEOFF, modes.LOITER):
+                self._taking_off = False
+                self._refuse("takeoff-failed", "the vehicle left the takeoff ("
+                             f"{'armed' if state.armed else 'disarmed'}, mode "
+                             f"{modes.MODE_NAMES.get(mode, hex(state.custom_mode))})")
+                return False
+            loitering = mode == modes.LOITER
+        height = height_above_ground_m(frame.distance, frame.attitude)
+        if frame.time_usec - takeoff.time_usec > TAKEOFF_TIMEOUT_S * 1e6:
+            shown = "?" if height is None else f"{height:.2f}"
+            self._refuse("takeoff-failed", f"the takeoff did not hold "
+                         f"{takeoff.target_altitude_m:.2f} m within {TAKEOFF_TIMEOUT_S:g} s "
+                         f"(height {shown} m); landing; " + TAKE_OFF_BY_HAND)
+            return False
+        speed_m_s = (math.inf if frame.speed is None
+                     else float(np.linalg.norm(codec.decode_vision_speed(frame.speed))))
+        if not (loitering and height is not None
+                and abs(height - takeoff.target_altitude_m) <= TAKEOFF_HOLD_M
+                and speed_m_s < TAKEOFF_HOLD_SPEED_M_S):
+            return False
+        takeoff.reached_time_usec, takeoff.altitude_m = frame.time_usec, height
+        log.info("deploy: the takeoff holds %.2f m (t=%.2f s)", height, frame.time_usec * 1e-6)
+        return True
+
+    def _take_over(self) -> None:
+        """OFFBOARD and arm; the flight starts with the next frame."""
         self._takeover_pending = False
         for what, cmd, params in (
                 ("OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
                  (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.MAIN_OFFBOARD)),
                 ("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
-            # A lossy link may lose a command or its ack: resent every 0.5 s for up to
-            # TAKEOVER_COMMAND_TIMEOUT_S (a repeated OFFBOARD or arm is accepted again).
-            result = self.link.command(cmd, *params, timeout_s=TAKEOVER_COMMAND_TIMEOUT_S)
-            if result != mavlink.MAV_RESULT_ACCEPTED:
-                reason = self.link.recent_texts[-1] if self.link.recent_texts else "no reason"
-                log.error("deploy: the vehicle refused %s (MAV_RESULT %s): %s", what, result,
-                          reason)
-                self.end_reason = "takeover-refused"
+            refused = self._command(what, cmd, *params)
+            if refused is not None:
+                self._refuse("takeover-refused", f"the vehicle refused {what} ({refused})")
                 return
         self._starting = "deploy"
+        self._taking_off = False
         self._seen_beats = self.link.state.heartbeats  # heartbeats so far predate the takeover
 
-    def _hand_over(self) -> None:
-        """On stopping: a vehicle flying on our commands is handed over to the built-in LAND.
+    def _command(self, what: str, cmd: int, *params: float) -> str | None:
+        """A command of the takeover or takeoff: None if accepted, else what the vehicle said.
 
-        In lockstep the frame the run stopped at is then answered (values ignored in LAND),
-        so the landing starts at once rather than after the vehicle's 5 s of waiting.
+        A lossy link may lose a command or its ack: it is resent every 0.5 s for up to
+        TAKEOVER_COMMAND_TIMEOUT_S (a repeated OFFBOARD, arm or takeoff is accepted again).
         """
-        if self._flight is None and self._starting is None:
-            return
-        self._end_flight(self.end_reason, self._last_stamp)
-        result = self.link.command(mavlink.MAV_CMD_NAV_LAND)
-        log.info("deploy: handing the vehicle over to LAND (MAV_RESULT %s)", result)
-        if result == mavlink.MAV_RESULT_ACCEPTED and self._unanswered_usec is not None:
+        result = self.link.command(cmd, *params, timeout_s=TAKEOVER_COMMAND_TIMEOUT_S)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            return None
+        if result is None:
+            return f"no answer to {what} within {TAKEOVER_COMMAND_TIMEOUT_S:g} s"
+        reason = self.link.recent_texts[-1] if self.link.recent_texts else "no reason given"
+        return f"MAV_RESULT {result}: {reason}"
+
+    def _refuse(self, end_reason: str, message: str) -> None:
+        """End the run before (or instead of) a flight, saying why in one line."""
+        self._takeover_pending = False
+        log.error("deploy: %s", message)
+        self.end_reason = end_reason
+
+    def _hand_over(self) -> None:
+        """On stopping: a vehicle flying on our commands, or in the takeoff we commanded, is
+        handed over to the built-in LAND; in lockstep the frame the run stopped at is then
+        answered (values ignored outside OFFBOARD), so that what the vehicle does next starts
+        at once rather than after its lockstep silence. A LAND refused or unanswered leaves
+        that frame unanswered: the vehicle then falls back to its own offboard-loss
+        failsafe."""
+        if self._flight is not None or self._starting is not None or self._taking_off:
+            self._end_flight(self.end_reason, self._last_stamp)
+            result = self.link.command(mavlink.MAV_CMD_NAV_LAND)
+            log.info("deploy: handing the vehicle over to LAND (MAV_RESULT %s)", result)
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                return
+        if self._unanswered_usec is not None:
             self._clock_answer(self._unanswered_usec)
 
     # ---- watchdog ----------------------------------------------------------------------------
@@ -461,6 +729,8 @@ class Deployment:
         """No command for this step; LAND if we are flying the vehicle; answer the clock."""
         action = "skip"
         self._stream_start_usec = None  # the takeover needs an unbroken stream
+        if self._flight is not None and stamp is not None:
+            self._flight.sample(self._frame)
         if self._flight is not None or self._starting is not None:
             result = self.link.command(mavlink.MAV_CMD_NAV_LAND)
             if result == mavlink.MAV_RESULT_ACCEPTED:
@@ -487,10 +757,15 @@ class Deployment:
     # ---- summary -----------------------------------------------------------------------------
 
     def summary(self) -> dict:
-        """The JSON summary: end, flights, watchdog, link counters, timing."""
+        """The JSON summary: end, takeoff, flights, watchdog, link counters, timing.
+
+        ``flight_duration_s`` sums the flights that left the ground: one that never did was
+        not flown.
+        """
         self.link.settle()
         first = self.flights[0] if self.flights else None
-        flown_s = sum(f.as_dict()["duration_s"] or 0.0 for f in self.flights)
+        flights = [f.as_dict() for f in self.flights]
+        flown_s = sum(f["duration_s"] or 0.0 for f in flights if f["left_ground"])
         stats = self.link.stats
         return {
             "format": SUMMARY_FORMAT,
@@ -500,11 +775,12 @@ class Deployment:
             "vehicle": {"system_id": self.link.system_id, "api_port": self.link.port,
                         "lockstep": self.config.lockstep},
             "end_reason": self.end_reason,
+            "takeoff": None if self.takeoff is None else self.takeoff.as_dict(),
             "takeover": None if first is None else {
                 "by": first.by, "time_usec": first.takeover_time_usec},
             "crash": self.crash,
             "flight_duration_s": round(flown_s, 6),
-            "flights": [f.as_dict() for f in self.flights],
+            "flights": flights,
             "steps": vars(self.counts).copy(),
             "watchdog_events": self.events,
             "link": {"received": dict(sorted(stats.received.items())),
@@ -524,6 +800,8 @@ def run(config: DeployConfig) -> int:
     Returns the exit code of the end reason (EXIT_CODES). PortTaken if the port cannot be bound.
     """
     policy = OnnxPolicy.load(config.policy, compiled=not config.force_onnxruntime)
+    takeoff_altitude_m = (task_start_altitude_m(policy.training)
+                          if config.takeoff_altitude_m is None else config.takeoff_altitude_m)
     key = None if config.signing_key is None else signing.load_key(config.signing_key)
     stop = StopFlag()
     with stop_on_signals(stop):
@@ -531,13 +809,12 @@ def run(config: DeployConfig) -> int:
             link = OnboardLink.connect(config.port, config.vehicle_system_id,
                                        host=config.bind_host,
                                        timeout_s=config.connect_timeout_s, should_stop=stop,
-                                       keep_distance_sensor=policy.layout.range_down is not None,
                                        signing_key=key, vehicle_port=config.vehicle_port)
         except VehicleTimeout as exc:
             log.error("deploy: %s", exc)
             return EXIT_CODES["no-vehicle"]
         with link:
-            deployment = Deployment(config, policy, link, stop)
+            deployment = Deployment(config, policy, link, stop, takeoff_altitude_m)
             code = deployment.fly() if link.vehicle_address is not None else 0
             if deployment.end_reason is None:
                 deployment.end_reason = "signal"
@@ -557,15 +834,37 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
+def flown_text(summary: dict) -> str:
+    """What was flown, as the summary's first line says it: time, distance and height range
+    of the flights that left the ground, or that none did."""
+    flights = summary["flights"]
+    if not flights:
+        return "flew 0.00 s (no takeover)"
+    takeover = summary["takeover"]
+    takeoff = summary["takeoff"]
+    start = (f"from t={takeover['time_usec'] * 1e-6:.2f} s (takeover by {takeover['by']}"
+             + ("" if takeoff is None or takeoff["altitude_m"] is None else
+                f", after taking off to {takeoff['altitude_m']:.2f} m") + ")")
+    airborne = [f for f in flights if f["left_ground"]]
+    if not airborne:
+        armed_s = sum(f["duration_s"] or 0.0 for f in flights)
+        return f"never left the ground in {armed_s:.2f} s armed in OFFBOARD {start}"
+    text = (f"flew {summary['flight_duration_s']:.2f} s, "
+            f"{sum(f['distance_m'] for f in airborne):.1f} m, altitude "
+            f"{min(f['altitude_min_m'] for f in airborne):.2f}-"
+            f"{max(f['altitude_max_m'] for f in airborne):.2f} m, {start}")
+    grounded = len(flights) - len(airborne)
+    if grounded:
+        text += f"; {grounded} of {len(flights)} flights never left the ground"
+    return text
+
+
 def format_summary(summary: dict) -> str:
     """The summary as a few lines of text for the terminal."""
-    takeover = summary["takeover"]
     crash = summary["crash"]
     steps = summary["steps"]
     lines = [
-        f"deploy: {summary['end_reason']}; flew {summary['flight_duration_s']:.2f} s "
-        + ("(no takeover)" if takeover is None else
-           f"from t={takeover['time_usec'] * 1e-6:.2f} s (takeover by {takeover['by']})")
+        f"deploy: {summary['end_reason']}; {flown_text(summary)}"
         + ("" if crash is None else f"; {crash['text']} at t={crash['time_usec'] * 1e-6:.2f} s"),
         f"  steps: {steps['frames']} frames, {steps['commands']} commands, "
         f"{steps['clock_answers']} clock answers, {steps['watchdog_events']} watchdog events",

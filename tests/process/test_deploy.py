@@ -24,7 +24,9 @@ import pytest
 from onnx import TensorProto, helper
 
 from deploy.onboardlink import ONBOARD_MESSAGES, OnboardLink
+from flightstack.core import codec
 from flightstack.core.codec import mavlink
+from flightstack.core.command import until_acked
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (
     INPUT_NAME,
@@ -55,6 +57,7 @@ IN_THE_AIR = (0.0, 0.5, -1.5, 0.0, 1.5, 0.0, 0.0)
 CYLINDER_CLEARANCE_EAST_M = 0.5 + 0.235
 """Cylinder radius plus the body's half width: flying straight at a smaller east hits it."""
 OFFBOARD = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+AUTO_LOITER = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
 TRAINING = {"task": "cylinder", "model_error": "none", "variant": "test", "iterations": 1,
             "seed": 0, "commit": "0" * 40}
 
@@ -177,10 +180,11 @@ def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):
                                               watch=("LOCAL_POSITION_NED", "STATUSTEXT"))
     assert run.returncode == 0, run.stdout + run.stderr
     assert summary["end_reason"] == "max-duration" and summary["crash"] is None
-    assert summary["takeover"]["by"] == "deploy"
+    assert summary["takeover"]["by"] == "deploy" and summary["takeoff"] is None  # in the air
     assert summary["flight_duration_s"] == 7.5
     flight, = summary["flights"]
     assert flight["end"] == "max-duration" and flight["steps"] == 150  # 7.5 s / 0.05 s
+    assert flight["left_ground"] is True
     steps = summary["steps"]
     # one command per step: every frame was answered once, by the policy or (the last one,
     # after the hand-over to LAND) with values the vehicle ignores
@@ -192,19 +196,38 @@ def test_the_policy_flies_around_the_cylinder_in_lockstep(tmp_path):
     assert set(received) <= ONBOARD_MESSAGES, set(received) - ONBOARD_MESSAGES
     assert received["OBSTACLE_DISTANCE"] == steps["frames"]
     assert summary["link"]["dropped"] == {}
-    assert "deploy: max-duration; flew 7.50 s" in run.stdout
+    assert re.search(r"deploy: max-duration; flew 7\.50 s, \d+\.\d m, altitude "
+                     r"\d\.\d\d-\d\.\d\d m, from t=", run.stdout), run.stdout
     assert "message in -> command out" in run.stdout and "Traceback" not in run.stderr
     assert summary["policy_backend"] == "numba"  # the exported MLP: the compiled kernel
     # the flight, as the GCS link saw it: around the cylinder (north 5, east 0), at altitude
     texts = [m.text for m in telemetry if m.get_type() == "STATUSTEXT"]
     assert not any(t.startswith("CRASH") for t in texts), texts
-    flown = np.array([(m.x, m.y, m.z) for m in telemetry if m.get_type() ==
-                      "LOCAL_POSITION_NED" and m.time_boot_ms * 1000 >=
-                      summary["takeover"]["time_usec"]])
+    flown = track(telemetry, flight)
     passing = flown[np.abs(flown[:, 0] - 5.0) < 0.3]
     assert len(passing) and np.all(np.abs(passing[:, 1]) > CYLINDER_CLEARANCE_EAST_M), passing
     assert flown[:, 0].max() > 9.0
     assert np.all((flown[:, 2] > -2.5) & (flown[:, 2] < -0.8))
+    check_flown(flight, flown)
+
+
+def track(telemetry: list, flight: dict) -> np.ndarray:
+    """The GCS link's LOCAL_POSITION_NED (n, 3) from a flight's takeover to its end."""
+    return np.array([(m.x, m.y, m.z) for m in telemetry if m.get_type() == "LOCAL_POSITION_NED"
+                     and flight["takeover_time_usec"] <= m.time_boot_ms * 1000
+                     <= flight["end_time_usec"]])
+
+
+def check_flown(flight: dict, flown: np.ndarray) -> None:
+    """A flight record's distance and altitude range, from onboard sensors only, against the
+    GCS link's LOCAL_POSITION_NED over the same time (n, 3): the path length within 5 %
+    (the sensor's noise and a 10 Hz track), the altitude range within 0.1 m."""
+    path_m = float(np.sum(np.hypot(*np.diff(flown[:, :2], axis=0).T)))
+    assert path_m > 1.0 and abs(flight["distance_m"] - path_m) < 0.05 * path_m, (
+        flight, path_m)
+    altitudes = -flown[:, 2]
+    assert abs(flight["altitude_min_m"] - altitudes.min()) < 0.1, (flight, altitudes.min())
+    assert abs(flight["altitude_max_m"] - altitudes.max()) < 0.1, (flight, altitudes.max())
 
 
 def test_a_frozen_vehicle_trips_the_watchdog_and_is_found_again(tmp_path):
@@ -224,14 +247,14 @@ def test_a_frozen_vehicle_trips_the_watchdog_and_is_found_again(tmp_path):
             os.kill(vehicle.pid, signal.SIGCONT)
             reader.wait_for(r"link back: vehicle 1 heard again", time.monotonic() + 5)
             reader.wait_for(r"left armed OFFBOARD", time.monotonic() + 5)  # the LAND it got
-            assert proc.poll() is None
+            proc.wait(10)  # the flight is over, and with it the run
         finally:
             os.kill(vehicle.pid, signal.SIGCONT)
             code = finish(proc, reader)
         texts = [m.text for m in collect(gcs, ("STATUSTEXT",), max_s=2.0)]
-    assert code == 0, "\n".join(reader.seen[-30:])
+    assert code == 1, "\n".join(reader.seen[-30:])
     summary = json.loads(out.read_text())
-    assert summary["end_reason"] == "signal" and summary["crash"] is None
+    assert summary["end_reason"] == "left-offboard" and summary["crash"] is None
     assert summary["policy_backend"] == "onnxruntime"  # as asked
     assert [e["kind"] for e in summary["link"]["events"]] == ["lost", "back"]
     event, = [e for e in summary["watchdog_events"] if e["kind"] == "no-frame"]
@@ -240,6 +263,78 @@ def test_a_frozen_vehicle_trips_the_watchdog_and_is_found_again(tmp_path):
     assert flight["end"] == "left-offboard" and flight["steps"] >= 15  # 1 s before the freeze
     assert "Mode AUTO.LAND" in texts and not any(t.startswith("CRASH") for t in texts), texts
     check_timing(summary["timing"], summary["steps"]["commands"])
+
+
+def command_watching(conn, system_id: int, cmd: int, *params: float, timeout_s: float = 10.0):
+    """COMMAND_LONG over a pymavlink connection, resent until its COMMAND_ACK (the command
+    protocol, flightstack/core/command.py): the final MAV_RESULT (None on timeout) and every
+    message received meanwhile, in order, what was queued first."""
+    seen, acks = [], []
+
+    def wait(until: float) -> None:
+        while not acks and (left := until - time.monotonic()) > 0:
+            msg = conn.recv_match(blocking=True, timeout=left)
+            if msg is None:
+                return
+            seen.append(msg)
+            if msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+                acks.append(msg.result)
+
+    result = until_acked(lambda attempt: conn.mav.send(codec.command_long(system_id, cmd, params,
+                                                                           attempt)),
+                         lambda: acks[-1] if acks else None, wait, timeout_s)
+    return result, seen
+
+
+def stamp_before_text(messages: list, text: str) -> int:
+    """Simulated µs of the newest stamped message received before the first STATUSTEXT
+    ``text``: when the vehicle said it, to within a control step."""
+    stamps = []
+    for m in messages:
+        if m.get_type() == "STATUSTEXT" and m.text == text:
+            return max(stamps) * 1000
+        if hasattr(m, "time_boot_ms"):
+            stamps.append(m.time_boot_ms)
+    raise AssertionError(f"no STATUSTEXT {text!r}")
+
+
+def test_an_operator_leaving_offboard_ends_the_run_at_that_moment(tmp_path):
+    # --takeover flies one flight: the operator's mode change (a DO_SET_MODE on the GCS link)
+    # ends it, and the run stops there, not at the 60 s cap, with the flight's own ending.
+    out = tmp_path / "deploy.json"
+    with running_vehicle(tmp_path, "--world", "empty", "--api-link", "onboard", "--lockstep",
+                         "--no-tlog") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, vehicle)
+        proc, reader = start_deploy(deploy_cmd(vehicle, "--takeover", "--lockstep",
+                                               "--max-duration", "60", "--timing-json",
+                                               str(out)))
+        try:
+            reader.wait_for(r"flying the policy", time.monotonic() + 30)
+            result, seen = command_watching(gcs, vehicle.system_id,
+                                            mavlink.MAV_CMD_DO_SET_MODE, *AUTO_LOITER)
+            assert result == mavlink.MAV_RESULT_ACCEPTED, result
+            proc.wait(20)
+        finally:
+            code = finish(proc, reader)
+        seen += collect(gcs, ("STATUSTEXT", "HEARTBEAT", "LOCAL_POSITION_NED"), max_s=2.0)
+    output = "\n".join(reader.seen)
+    assert code == 1, output[-3000:]
+    summary = json.loads(out.read_text())
+    assert summary["end_reason"] == "left-offboard" and summary["crash"] is None
+    flight, = summary["flights"]
+    assert flight["by"] == "deploy" and flight["end"] == "left-offboard"
+    switched_usec = stamp_before_text(seen, "Mode AUTO.LOITER")
+    # seen in the vehicle's next HEARTBEAT (1 Hz): within a second and a step of the switch
+    assert 0 <= flight["end_time_usec"] - switched_usec <= 1_050_000, (flight, switched_usec)
+    assert flight["duration_s"] == summary["flight_duration_s"] < 60.0
+    assert flight["left_ground"] and flight["altitude_min_m"] > 1.0
+    # the operator has the vehicle: no LAND from deploy, it holds armed in AUTO.LOITER
+    assert "handing the vehicle over" not in output
+    texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+    assert "Mode AUTO.LAND" not in texts and not any(t.startswith("CRASH") for t in texts)
+    assert re.search(r"deploy: left-offboard; flew \d\.\d\d s, ", output), output[-3000:]
 
 
 def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
@@ -283,6 +378,42 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
     steps = summary["steps"]
     assert steps["commands"] + steps["clock_answers"] == steps["frames"]
     check_timing(summary["timing"], steps["commands"])
+
+
+def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
+    out = tmp_path / "deploy.json"
+    args = ("--api-link", "onboard", "--lockstep", "--no-tlog")
+    first = start_vehicle(tmp_path, *args)
+    second = None
+    proc = reader = None
+    try:
+        gcs = first.gcs()
+        wait_heartbeat(gcs)
+        reset_in_the_air(gcs, first)
+        proc, reader = start_deploy(deploy_cmd(first, "--takeover", "--lockstep",
+                                               "--max-duration", "60", "--timing-json",
+                                               str(out)))
+        reader.wait_for(r"flying the policy", time.monotonic() + 30)
+        time.sleep(0.3)  # some steps of the flight (a few simulated seconds in lockstep)
+        assert stop_vehicle(first) == 0
+        gcs.close()
+        second = restart_on_same_ports(first, tmp_path, *args)
+        reader.wait_for(r"vehicle restarted", time.monotonic() + 20)
+        proc.wait(10)
+    finally:
+        code = None if proc is None else finish(proc, reader)
+        for vehicle in (first, second):
+            if vehicle is not None:
+                stop_vehicle(vehicle)
+    assert code == 1, "\n".join(reader.seen[-30:])
+    summary = json.loads(out.read_text())
+    assert summary["end_reason"] == "vehicle-restarted" and summary["crash"] is None
+    flight, = summary["flights"]
+    assert flight["end"] == "vehicle-restarted" and flight["left_ground"]
+    # ended at the old vehicle's last frame, not carried on into the new one's clock
+    assert 0 < flight["duration_s"] == summary["flight_duration_s"] < 60
+    assert flight["steps"] == round(flight["duration_s"] / 0.05) + 1  # both ends answered
+    assert "handing the vehicle over" not in "\n".join(reader.seen)
 
 
 def packed(msg, system=1, component=1) -> bytes:
@@ -330,7 +461,7 @@ def bad_inputs() -> list[bytes]:
 
 def test_the_link_drops_and_counts_every_kind_of_bad_input():
     """Each bad input, as from the vehicle's own address, dropped under its reason."""
-    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, False)
+    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1)
     try:
         for _ in range(3):
             for datagram in bad_inputs():
@@ -355,7 +486,7 @@ def test_the_link_parser_survives_hostile_input():
     rng = np.random.default_rng(9)
     valid = bad_inputs()[4:] + [packed(mavlink.MAVLink_attitude_quaternion_message(
         1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4))]
-    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, False)
+    link = OnboardLink(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1)
     try:
         for k in range(100_000):
             data = bytearray(valid[int(rng.integers(len(valid)))])
@@ -534,27 +665,32 @@ NAN_BELOW_M = 3.5
 """Range below which nan_near_obstacles' policy outputs NaN (the start sees 4.5 m)."""
 
 
-def test_a_nonfinite_network_output_lands_the_vehicle_and_is_never_sent(tmp_path):
+def test_a_nonfinite_network_output_lands_the_vehicle_and_ends_the_run(tmp_path):
+    # The watchdog's LAND ends the one flight of --takeover, and the run stops at that frame:
+    # the flight is not kept running (and labelled) to the 7.5 s cap, and nothing the
+    # vehicle does in its LAND (a crash included) is credited to it.
     policy = nan_near_obstacles(tmp_path / "nan_near.onnx")
     run, summary, watched = takeover_flight(tmp_path, 7.5, policy, watch=("STATUSTEXT",))
-    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.returncode == 1, run.stdout + run.stderr
     texts = [m.text for m in watched]
     assert summary["policy_backend"] == "onnxruntime"  # extra nodes: not the compiled MLP
-    first = summary["watchdog_events"][0]
-    assert first["kind"] == "nonfinite-output" and first["action"] == "land", first
-    assert all(e["kind"] == "nonfinite-output" and e["action"] == "skip"
-               for e in summary["watchdog_events"][1:])
+    trip, = summary["watchdog_events"]  # the first trip, and the last frame handled
+    assert trip["kind"] == "nonfinite-output" and trip["action"] == "land", trip
+    assert summary["end_reason"] == "watchdog-land" and summary["crash"] is None
     flight, = summary["flights"]
-    assert flight["end"] == "watchdog-land" and first["time_usec"] == flight["end_time_usec"]
+    assert flight["end"] == "watchdog-land" and trip["time_usec"] == flight["end_time_usec"]
     assert flight["steps"] >= 5 and flight["duration_s"] < 3.0  # flew, then neared it
+    assert summary["flight_duration_s"] == flight["duration_s"]
+    assert flight["left_ground"] and 1.0 < flight["altitude_min_m"]
+    assert 0.0 < flight["distance_m"] < 1.6 * flight["duration_s"] + 0.1  # about 1.5 m/s
     steps = summary["steps"]
-    # every frame answered (a trip with values ignored in LAND) but the one the run stopped
-    # at: the vehicle was no longer flying on our commands, so there was nothing to hand over
-    assert steps["commands"] + steps["clock_answers"] == steps["frames"] - 1
-    assert steps["clock_answers"] == steps["watchdog_events"] == len(summary["watchdog_events"])
+    # every frame answered: the trip's with values ignored in LAND
+    assert steps["commands"] + steps["clock_answers"] == steps["frames"]
+    assert steps["clock_answers"] == steps["watchdog_events"] == 1
     assert "Mode AUTO.LAND" in texts, texts
     assert not any("non-finite" in t or t.startswith("CRASH") for t in texts), texts
     assert "watchdog: nonfinite-output" in run.stderr
+    assert re.search(r"deploy: watchdog-land; flew \d\.\d\d s, ", run.stdout), run.stdout
 
 
 def test_a_crash_ends_the_run_with_its_report_and_exit_1(tmp_path):

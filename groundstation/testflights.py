@@ -305,7 +305,7 @@ def fly(config: EvaluationConfig, index: int,
         place_at_start(gcs, start or flight_start(config, world, index), 1 + config.instance)
         result = run_deploy(config, timing_json, vehicle.api_port)
         if result.returncode not in (0, 1) or not timing_json.is_file():
-            # 0: flew the full duration, 1: the flight ended in a crash (deploy's exit codes)
+            # deploy's exit codes: 0 the full duration, 1 a flight that ended otherwise
             raise RuntimeError(f"flight {index}: deploy exited {result.returncode}: "
                                f"{result.stderr.strip().splitlines()[-1:]}")
     finally:

@@ -116,10 +116,13 @@ class VehicleInstance:
         if it never answers). The vehicle waits in lockstep for as long as the worker is idle
         (``--lockstep-silence 0``): one that ran on in real time between iterations would draw
         sensor noise until the next episode caught it up, and its rollouts would depend on
-        the wall clock."""
+        the wall clock. It sleeps between steps (``--spin-us 0``): the workers, their vehicles
+        and the trainer share the cores, and a polling vehicle takes the core its own worker's
+        MPC needs."""
         args = ["--instance", str(self.instance), "--world", str(self.world_path),
                 "--model-error", self.config.model_error, "--api-link", "instrumented",
-                "--lockstep", "--lockstep-silence", "0", "--no-tlog", "--gcs-remote-port", "0"]
+                "--lockstep", "--lockstep-silence", "0", "--no-tlog", "--gcs-remote-port", "0",
+                "--spin-us", "0"]
         key = None
         if self.signing_key is not None:
             args += ["--signing-key", str(self.signing_key)]

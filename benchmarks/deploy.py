@@ -9,8 +9,10 @@ In one run, on one machine:
   (flightstack/core/policyfile.py): onnxruntime by each of its calling methods (one thread,
   sequential execution, every graph optimization), torch eager, and a numpy reference of the
   same network (its weights read from the ONNX initializers), the floor of Python overhead;
-- the deploy process's message-in -> command-out latency, read from the timing JSON of a short
-  lockstep flight (``mpcgps deploy --timing-json``);
+- the deploy process's message-in -> command-out latency and its policy call, read from the
+  timing JSON of two short flights (``mpcgps deploy --timing-json``): one in lockstep, the
+  benchmark's hot loop, and one in real time, the cost as a flight sees it (one step every
+  50 ms of wall time, so every step starts with cold caches and a sleeping process);
 - the ratio MPC / policy, median over median.
 
 Every latency is sampled one call at a time with ``time.perf_counter_ns`` (a monotonic clock):
@@ -93,7 +95,9 @@ class DeployBenchConfig:
     deploy_condition: int = 7
     """Cylinder condition the deploy flight is reset to (groundstation/conditions.py)."""
     deploy_max_duration_s: float = 5.0
-    """The deploy process's --max-duration."""
+    """The deploy process's --max-duration in lockstep."""
+    realtime_max_duration_s: float = 10.0
+    """The deploy process's --max-duration in the real-time flight (wall seconds as well)."""
     deploy_timeout_s: float = 120.0
     """Wall-time limit of the deploy flight, s (vehicle start-up and deploy start-up included)."""
 
@@ -422,16 +426,18 @@ def mpc_rows(config: mpc.MpcConfig) -> dict[str, list[Row]]:
 
 # ---- the deploy loop ------------------------------------------------------------------------
 
-def loop_latency_from_timing(summary: dict) -> LatencySummary:
-    """Message-in -> command-out median and p99 (µs) from the deploy process's JSON summary
-    (deploy/runner.py: ``timing.message_in_to_command_out_us`` with count, median_us, p99_us;
-    its p99 is the nearest rank, deploy/timing.py). ValueError naming what is missing."""
+def loop_latency_from_timing(summary: dict,
+                             name: str = "message_in_to_command_out_us") -> LatencySummary:
+    """A latency's median and p99 (µs) from the deploy process's JSON summary (deploy/runner.py:
+    ``timing.message_in_to_command_out_us`` or ``timing.inference_us``, with count, median_us,
+    p99_us; its p99 is the nearest rank, deploy/timing.py). ValueError naming what is
+    missing."""
     try:
-        figures = summary["timing"]["message_in_to_command_out_us"]
+        figures = summary["timing"][name]
         return LatencySummary(float(figures["median_us"]), float(figures["p99_us"]),
                               int(figures["count"]))
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"deploy summary without timing.message_in_to_command_out_us "
+        raise ValueError(f"deploy summary without timing.{name} "
                          f"{{count, median_us, p99_us}}: {exc!r}") from exc
 
 
@@ -443,16 +449,18 @@ def _tail(path: Path, chars: int = 1500) -> str:
         return ""
 
 
-def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
-    """One lockstep flight of the deploy process; its timing JSON.
+def fly_deploy(config: DeployBenchConfig, workdir: Path, lockstep: bool = True) -> dict:
+    """One flight of the deploy process, in lockstep or in real time; its timing JSON.
 
-    The vehicle (``python -m flightstack --api-link onboard --lockstep --world cylinder``) runs
-    on ports it picks (flightstack.launch), its API link without a remote; on the GCS link it
-    is reset into the air at the configured condition (MAV_CMD_USER_1, acknowledged); then
-    ``deploy`` runs with ``--policy F --vehicle-port P --takeover --max-duration D
+    The vehicle (``python -m flightstack --api-link onboard [--lockstep] --world cylinder``)
+    runs on ports it picks (flightstack.launch), its API link without a remote; on the GCS link
+    it is reset into the air at the configured condition (MAV_CMD_USER_1, acknowledged); then
+    ``deploy`` runs with ``--policy F --vehicle-port P --takeover [--lockstep] --max-duration D
     --timing-json PATH``. Both processes are stopped by pid. RuntimeError naming the step that
     failed.
     """
+    mode = ["--lockstep"] if lockstep else []
+    duration_s = config.deploy_max_duration_s if lockstep else config.realtime_max_duration_s
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
@@ -468,13 +476,13 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
         # vehicle's own reported by the launcher, deploy's chosen when it says HEARTBEAT.
         gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
         vehicle = launch_vehicle(["--instance", str(instance), "--api-link", "onboard",
-                                  "--lockstep", "--world", "cylinder", "--gcs-remote-port",
+                                  *mode, "--world", "cylinder", "--gcs-remote-port",
                                   str(gcs.port.getsockname()[1]), "--api-remote-port", "0",
                                   "--no-tlog"], vehicle_log)
         deploy_cmd = [sys.executable, "-m", "deploy", "--policy", str(config.policy_path),
                       "--instance", str(instance), "--vehicle-port", str(vehicle.api_port),
-                      "--takeover", "--lockstep", "--max-duration",
-                      f"{config.deploy_max_duration_s:g}", "--timing-json", str(timing_path)]
+                      "--takeover", *mode, "--max-duration", f"{duration_s:g}",
+                      "--timing-json", str(timing_path)]
         if gcs.wait_heartbeat(timeout=max(1.0, deadline - time.monotonic())) is None:
             raise RuntimeError(f"no vehicle HEARTBEAT on the GCS link; vehicle log:\n"
                                f"{_tail(vehicle_log)}")
@@ -506,22 +514,36 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path) -> dict:
 
 
 def deploy_loop_rows(config: DeployBenchConfig) -> list[Row]:
-    """Message-in -> command-out median and p99 rows, or one row saying why not measured."""
-    what = "deploy loop, message-in → command-out"
-    if not config.deploy_flight:
-        return [not_measured_row(what, "deploy flight disabled", SECTION_LOOP)]
-    with tempfile.TemporaryDirectory(prefix="mpcgps-bench-deploy-") as tmp:
-        try:
-            timing = fly_deploy(config, Path(tmp))
-            summary = loop_latency_from_timing(timing)
-        except (RuntimeError, ValueError) as exc:
-            log.warning("deploy flight: %s", exc)
-            first = str(exc).splitlines()[0]
-            return [not_measured_row(what, first[:80], SECTION_LOOP, str(exc)[:400])]
-    note = (f"deploy process's timing JSON, lockstep flight of {config.deploy_max_duration_s:g} "
-            f"s from cylinder condition {config.deploy_condition} "
-            f"({summary.calls or 'unknown number of'} steps)")
-    return latency_rows(what, [summary], SECTION_LOOP, note, DEPLOY_LOOP_TARGET_US)
+    """Message-in -> command-out median and p99 rows of the lockstep flight, and the real-time
+    flight's message-in -> command-out and policy call as a flight sees them; or one row per
+    flight saying why it was not measured."""
+    rows = []
+    for lockstep in (True, False):
+        what = ("deploy loop, message-in → command-out" if lockstep else
+                "real-time flight, message-in → command-out")
+        if not config.deploy_flight:
+            rows.append(not_measured_row(what, "deploy flight disabled", SECTION_LOOP))
+            continue
+        with tempfile.TemporaryDirectory(prefix="mpcgps-bench-deploy-") as tmp:
+            try:
+                timing = fly_deploy(config, Path(tmp), lockstep)
+                loop = loop_latency_from_timing(timing)
+                call = loop_latency_from_timing(timing, "inference_us")
+            except (RuntimeError, ValueError) as exc:
+                log.warning("deploy flight: %s", exc)
+                first = str(exc).splitlines()[0]
+                rows.append(not_measured_row(what, first[:80], SECTION_LOOP, str(exc)[:400]))
+                continue
+        seconds = config.deploy_max_duration_s if lockstep else config.realtime_max_duration_s
+        note = (f"deploy process's timing JSON, {'lockstep' if lockstep else 'real-time'} "
+                f"flight of {seconds:g} s from cylinder condition {config.deploy_condition} "
+                f"({loop.calls or 'unknown number of'} steps, the policy "
+                f"{timing.get('policy_backend', '?')})")
+        rows += latency_rows(what, [loop], SECTION_LOOP, note,
+                             DEPLOY_LOOP_TARGET_US if lockstep else None)
+        if not lockstep:
+            rows += latency_rows("real-time flight, policy call", [call], SECTION_LOOP, note)
+    return rows
 
 
 def run(config: DeployBenchConfig) -> list[Row]:

@@ -201,7 +201,8 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
                                                "profile_path": args.profile_vehicle,
                                                "vehicle_args": tuple(args.vehicle_arg)})
     mpc_cfg = mpc.MpcConfig(conditions=(7,), steps=60) if args.quick else mpc.MpcConfig()
-    deploy_cfg = (deploy.DeployBenchConfig(reps=4, calls_per_rep=5000, mpc=mpc_cfg)
+    deploy_cfg = (deploy.DeployBenchConfig(reps=4, calls_per_rep=5000, mpc=mpc_cfg,
+                                           realtime_max_duration_s=5.0)
                   if args.quick else deploy.DeployBenchConfig())
     train_cfg = (training.TrainingBenchConfig(config=training.CONFIGS / "smoke.toml")
                  if args.quick else training.TrainingBenchConfig())

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, unknown_key
 from flightstack.core.geometry import signed_distance_gradient
 from flightstack.core.params import QuadrotorParams, read_iris_toml
 from flightstack.core.quaternion import quat_from_euler
@@ -63,7 +63,7 @@ class CostWeights:
         names = [f.name for f in fields(cls)]
         for key in table:
             if key not in names:
-                raise ConfigError(f"{source}: unknown key '{key}' in [cost]")
+                raise unknown_key(source, key, names, "cost")
         if "w_vertical_velocity" not in table and "w_velocity" in table:
             table["w_vertical_velocity"] = table["w_velocity"]
         for name in names:

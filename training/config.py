@@ -12,7 +12,6 @@ docs/design.md §5).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 import types
@@ -27,7 +26,7 @@ from flightstack.core.choices import (
     MODEL_ERRORS,
     VARIANTS,
 )
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, unknown_key
 from flightstack.core.layout import OBSERVATIONS
 from flightstack.core.splits import TRAINING
 from groundstation.conditions import conditions
@@ -242,10 +241,7 @@ def _build(cls, data: dict, source: str, table: str):
     prefix = f"[{table}] " if table else ""
     unknown = sorted(set(data) - set(known))
     if unknown:
-        near = difflib.get_close_matches(unknown[0], known, n=1)
-        raise ConfigError(f"{source}: unknown key '{unknown[0]}'"
-                          + (f" in [{table}]" if table else "")
-                          + (f"; did you mean '{near[0]}'?" if near else ""))
+        raise unknown_key(source, unknown[0], known, table)
     values = {}
     for name, value in data.items():
         kind = hints[name]

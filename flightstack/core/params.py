@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core.choices import MODEL_ERRORS
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, unknown_key
 
 GRAVITY_M_S2 = 9.80665
 """Standard gravity, the value iris_plus.toml's derived hover speed uses."""
@@ -189,7 +189,7 @@ def _table(data: dict, name: str, source: str, keys: set[str]) -> dict:
         raise ConfigError(f"{source}: missing table [{name}]")
     unknown = sorted(set(table) - keys)
     if unknown:
-        raise ConfigError(f"{source}: unknown key '{unknown[0]}' in [{name}]")
+        raise unknown_key(source, unknown[0], keys, name)
     missing = sorted(keys - set(table))
     if missing:
         raise ConfigError(f"{source}: missing key '{missing[0]}' in [{name}]")

@@ -143,6 +143,10 @@ def test_unknown_key_raises_naming_it(tmp_path):
     data["rotors"]["k_dd"] = 0.1
     with pytest.raises(ConfigError, match=r"unknown key 'k_dd' in \[rotors\]"):
         QuadrotorParams.from_toml(write_toml(tmp_path, data))
+    data = packaged_tables()
+    data["rotors"]["max_sped_rad_s"] = data["rotors"].pop("max_speed_rad_s")  # a typo
+    with pytest.raises(ConfigError, match=r"in \[rotors\]; did you mean 'max_speed_rad_s'\?"):
+        QuadrotorParams.from_toml(write_toml(tmp_path, data))
 
 
 def test_missing_key_raises_naming_it(tmp_path):

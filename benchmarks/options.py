@@ -11,10 +11,11 @@ from pathlib import Path
 
 from flightstack.core.help import HelpFormatter
 
-PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart")
+PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart", "firsthour")
 DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
-"""What runs without --only: the paper-size training run (about 3 minutes, needs the train
-extra) and the first-run compile (a few minutes) run on request."""
+"""What runs without --only: the paper-size training run (minutes, needs the train extra),
+the first-run compile (minutes) and the README's commands in a fresh clone (a quarter of an
+hour or more, needs the package registries) run on request."""
 
 
 def parser(prog: str = "python -m benchmarks") -> argparse.ArgumentParser:

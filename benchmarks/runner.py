@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from benchmarks import closed_loop, coldstart, deploy, inprocess, mpc, training
+from benchmarks import closed_loop, coldstart, deploy, firsthour, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 from benchmarks.stats import Row, format_table, ratio_row
@@ -148,6 +148,9 @@ def run(config: BenchConfig) -> dict:
     if "coldstart" in config.parts:
         log.info("first-run benchmark (the kernels compiled from an empty cache) ...")
         rows += coldstart.run(coldstart.ColdStartConfig())
+    if "firsthour" in config.parts:
+        log.info("first-hour benchmark (the README's commands in a fresh clone) ...")
+        rows += firsthour.run(firsthour.FirstHourConfig())
     rows += ratio_rows(rows)
     wall_s = time.monotonic() - t0
     table = format_table(rows)

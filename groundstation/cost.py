@@ -41,7 +41,7 @@ class CostWeights:
     """Weight of the vertical part (v_d − v*_d)², per (m/s)²; the paper has one velocity
     weight (w_velocity) for all three. A policy whose observation holds no altitude keeps its
     height only through its answer to vertical velocity: this weight sets how stiff the
-    controllers it imitates make that answer (docs/algorithm.md §10b)."""
+    controllers it imitates make that answer (docs/decisions.md §16)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -23,7 +23,7 @@ DEFAULT_PROCESS_NOISE = np.array([1e-5, 1e-5, 1e-5, 4e-4, 4e-4, 4e-4,
                                   1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])
 """Diagonal of W per 0.05 s step in the error state (m², (m/s)², rad², (rad/s)²): wide enough
 that Σ_t' is full rank, narrow enough that the tracking MPC keeps to its trajectory
-(docs/algorithm.md §9i)."""
+(docs/decisions.md §3)."""
 
 
 @njit(cache=True)
@@ -49,7 +49,7 @@ def propagate(xs_nominal, a, n, t0, d0, sigma0, horizon):
     """Means (horizon+1, 13) and covariances (horizon+1, 12, 12) from step t0.
 
     a, n from ``closed_loop``. Index 0 is step t0 itself (x̂_t0 ⊕ d0, sigma0); the horizon is
-    clipped at the end of the nominal (docs/algorithm.md §9e).
+    clipped at the end of the nominal (docs/decisions.md §11).
     """
     steps = min(horizon, a.shape[0] - t0)
     mus = np.empty((steps + 1, 13))

@@ -1,4 +1,4 @@
-"""The controllers' model of the vehicle in the 12-D error state (docs/algorithm.md §9b).
+"""The controllers' model of the vehicle in the 12-D error state (docs/decisions.md §4).
 
 Simulation keeps the 13-D state x = (p, v, q, w); linearization, covariances and costs use the
 error state dx = (dp, dv, dtheta, dw) about a reference x_ref, with q = q_ref ⊗ exp(dtheta) (a

@@ -1,8 +1,8 @@
 """Receding-horizon MPC: iLQG over H steps from the measured state, warm-started (paper §IV-B).
 
-At control step t the MPC solves the window [t, t + H'] (H' = min(H, T - t), docs/algorithm.md §9e)
+At control step t the MPC solves the window [t, t + H'] (H' = min(H, T - t), docs/decisions.md §11)
 from the motion-capture state x_t, starting from the previous solution shifted by one step, a
-few iterations per step (docs/algorithm.md §9b: 2, stopping early on convergence). It returns the
+few iterations per step (docs/decisions.md §2: 2, stopping early on convergence). It returns the
 linear-Gaussian controller of the window's first step; the episode samples the action from it.
 
 Two costs (``mpcgps fly --cost``):
@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 class RecedingHorizon:
     """iLQG over a moving window; ``window_cost(t, steps, x)`` builds the window's cost.
 
-    ``bias_gain`` low-passes the model-error estimate (docs/algorithm.md §9h: why 0.6).
+    ``bias_gain`` low-passes the model-error estimate (docs/decisions.md §14: why 0.6).
     """
 
     def __init__(self, model: Model, window_cost: Callable, episode_steps: int,

@@ -1,4 +1,4 @@
-"""Initial controls for offline iLQG: hover, stabilized (docs/algorithm.md §9c).
+"""Initial controls for offline iLQG: hover, stabilized (docs/decisions.md §6).
 
 Constant hover rotor speeds from a moving start tumble within seconds (rotor drag pitches the
 vehicle), and iLQG started there ends in poor local optima (yaw spins). So the initial

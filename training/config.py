@@ -3,8 +3,9 @@
 A config file has top-level keys for the experiment (task, model error, variant, N, M, T, K,
 workers) and one table per part: ``[mpc]``, ``[policy]``, ``[duals]``, ``[prior]``,
 ``[start]``, ``[cost]``. Every key is optional (the defaults are the paper's settings, reference
-docs/algorithm.md §6.3 and §9); an unknown key, a wrong type or an out-of-range value is a
-ConfigError naming the file and the field (for an unknown key, also the near match if any).
+docs/algorithm.md §6.3 and docs/decisions.md §1–§14); an unknown key, a wrong type or an
+out-of-range value is a ConfigError naming the file and the field (for an unknown key, also the
+near match if any).
 ``to_toml`` writes a complete, reloadable copy (the run folder's ``config.toml``,
 docs/design.md §5).
 """
@@ -36,14 +37,15 @@ from training.policyprior import PriorSettings
 
 @dataclass(frozen=True)
 class MpcSettings:
-    """The rollouts' receding-horizon controller (docs/algorithm.md §9b, §9f)."""
+    """The rollouts' receding-horizon controller (docs/decisions.md §2, §11, §12)."""
 
     horizon: int = DEFAULT_HORIZON
     """MPC window, control steps (1 s)."""
     iterations: int = DEFAULT_ITERATIONS
     """iLQG iterations per control step."""
     noise_scale: float = 1.0
-    """Scale of the sampled action noise: u ~ N(K̃x + k̃, noise_scale² Q̃uu⁻¹) (§9f)."""
+    """Scale of the sampled action noise: u ~ N(K̃x + k̃, noise_scale² Q̃uu⁻¹)
+    (docs/decisions.md §12)."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,8 @@ class PolicySettings:
 
 @dataclass(frozen=True)
 class DualSettings:
-    """λ and ν of the BADMM-style updates (docs/algorithm.md §1.3, §1.4, §9d)."""
+    """λ and ν of the BADMM-style updates (docs/algorithm.md §1.3, §1.4; docs/decisions.md §8,
+    §9)."""
 
     initial_nu: float = 0.01
     """ν_t at the first iteration (gps `init_pol_wt`)."""
@@ -122,9 +125,10 @@ class TrainConfig:
     task: str = "cylinder"
     """Training world with its conditions: 'cylinder' or 'hallway'."""
     model_error: str = "none"
-    """What the controllers' model gets wrong: none, mass, rotor-bias, perturbed (§9g)."""
+    """What the controllers' model gets wrong: none, mass, rotor-bias, perturbed
+    (docs/decisions.md §13)."""
     variant: str = "mpc-surrogate"
-    """Rollout controller: offline, mpc-true-cost or mpc-surrogate (§9g)."""
+    """Rollout controller: offline, mpc-true-cost or mpc-surrogate (docs/decisions.md §13)."""
     seed: int = 0
     """Seeds start states, action noise, SGD and the GMM."""
     iterations: int = 5
@@ -149,7 +153,7 @@ class TrainConfig:
     """d_safe of the task cost's hinge max(d_safe − signed_distance(p), 0) (paper §V-A; the
     signed distance is from the vehicle's centre); 0 = the training world's task.d_safe_m.
     A plan that minimizes the cost passes an obstacle at d_safe, and the MPC that tracks it
-    on a wrong model strays inward of it (docs/algorithm.md §10g)."""
+    on a wrong model strays inward of it (docs/decisions.md §21)."""
     mpc: MpcSettings = field(default_factory=MpcSettings)
     """[mpc]"""
     policy: PolicySettings = field(default_factory=PolicySettings)

@@ -1,4 +1,4 @@
-"""The rollout controllers of the three variants (paper Table 1, docs/algorithm.md §9g).
+"""The rollout controllers of the three variants (paper Table 1, docs/decisions.md §13).
 
 Each iteration gives every condition a ``ConditionPlan``: the offline iLQG solution of eq. (3)
 (task cost ℓ plus the policy terms once a policy exists) and those policy terms. The rollouts
@@ -36,7 +36,8 @@ class ConditionPlan:
     offline: Solution
     """Offline iLQG on eq. (3) from the condition's mean start state."""
     policy: PolicyTerm | None
-    """−ν log π̂ − uᵀλ over the episode; None before the first policy (ν = 0, §9c)."""
+    """−ν log π̂ − uᵀλ over the episode; None before the first policy (ν = 0,
+    docs/decisions.md §7)."""
     targets: TaskTargets
     """The condition's task targets (the task cost of ``mpc-true-cost``)."""
 

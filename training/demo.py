@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from training.config import TrainConfig
 
 CONFIG = CONFIGS / "cylinder-robust.toml"
-"""The design the demo trains with: the repository's file (docs/algorithm.md §10), the one
+"""The design the demo trains with: the repository's file (docs/decisions.md §15–§21), the one
 ``mpcgps train`` and the table's cylinder cells read."""
 SIZE = {"conditions": 6, "samples": 2, "iterations": 3}
 """N, M and K of the demo's training, in place of the file's (T is the file's)."""

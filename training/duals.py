@@ -2,9 +2,9 @@
 
 λ_t (4,) prices the mismatch between the policy's and the controllers' mean actions; ν_t ≥ 0
 weighs the KL between them. Both enter the trajectory cost (eq. (3), (5): −uᵀλ − ν log π̂)
-and the policy's targets (eq. (2): μ* = μ_p − (ν P)⁻¹ λ, docs/algorithm.md §9d). Updates follow
-§9d: λ by a precision-weighted step every iteration, ν by mode 3 (the "matlab reference") from
-the KL of each step.
+and the policy's targets (eq. (2): μ* = μ_p − (ν P)⁻¹ λ, docs/decisions.md §8). Updates follow
+docs/decisions.md §8 and §9: λ by a precision-weighted step every iteration, ν by mode 3 (the
+"matlab reference") from the KL of each step.
 
 Samples are arrays (M, T, ...) with a mask valid (M, T): a rollout that crashed at step c
 has valid[j, c:] = False, and its missing steps are left out of every mean.
@@ -41,7 +41,8 @@ def masked_mean(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 def policy_target(mu_p: np.ndarray, precision: np.ndarray, nu: np.ndarray,
                   lam: np.ndarray) -> np.ndarray:
-    """μ* = μ_p − (ν_t P)⁻¹ λ_t (docs/algorithm.md §1.2, the derived form, §9d), per sample.
+    """μ* = μ_p − (ν_t P)⁻¹ λ_t per sample (docs/algorithm.md §1.2, the derived form;
+    docs/decisions.md §8).
 
     mu_p (..., T, 4), precision (..., T, 4, 4), nu (T,) > 0, lam (T, 4).
     """
@@ -51,7 +52,8 @@ def policy_target(mu_p: np.ndarray, precision: np.ndarray, nu: np.ndarray,
 
 def lambda_step(duals: Duals, mu_pi: np.ndarray, mu_p: np.ndarray, precision: np.ndarray,
                 valid: np.ndarray, rate: float) -> np.ndarray:
-    """λ_t + α ν_t mean_j P_jt (μ_π(o_jt) − μ_p(x_jt)) (docs/algorithm.md §1.3 with precision, §9d).
+    """λ_t + α ν_t mean_j P_jt (μ_π(o_jt) − μ_p(x_jt)) (docs/algorithm.md §1.3 with precision;
+    docs/decisions.md §8).
 
     mu_pi, mu_p (M, T, 4); precision (M, T, 4, 4) the controllers' Q̃uu. Where the policy's
     mean exceeds the controllers', λ grows, which lowers the policy's next target

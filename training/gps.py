@@ -1,6 +1,7 @@
 """MPC-guided policy search, the paper's Algorithm 2 with eq. (1)–(5).
 
-For k = 1..K, per training condition i (docs/algorithm.md §1.5, §9c–9d; one pass per iteration):
+For k = 1..K, per training condition i (docs/algorithm.md §1.5, docs/decisions.md §5–§10; one
+pass per iteration):
 
 1. **Offline iLQG** on eq. (3): ℓ − uᵀλ_i − ν_i log π̂_i (the task cost alone while no policy
    exists), from the condition's start, warm-started from the previous iteration's controls.

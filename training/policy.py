@@ -5,11 +5,12 @@ observation (docs/design.md §4) with its input standardization, output scaling 
 clamp inside the module (so the exported graph carries them, docs/design.md §5), and Σ_π
 state-independent, in closed form. The policy step minimizes
 Σ_{i,j,t} ν_t KL(π_θ(u|o_jt) ‖ p(u|x_jt)) + λ_tᵀ E_π[u], which for Gaussians is the weighted
-least squares (docs/algorithm.md §9a)
+least squares (docs/decisions.md §1)
 
     Σ ½ w (μ* − μ_θ(o))ᵀ P (μ* − μ_θ(o)),   μ* = μ_p(x) − (ν_t P)⁻¹ λ_t,   w = ν_t,
 
-P the MPC's Q̃uu at the sample (docs/algorithm.md §4.1, §9d), plus Σ_π⁻¹ = Σ ν P / Σ ν. Shapes:
+P the MPC's Q̃uu at the sample (docs/algorithm.md §4.1, docs/decisions.md §8), plus
+Σ_π⁻¹ = Σ ν P / Σ ν. Shapes:
 o (S, 40), targets and means (S, 4) rad/s, precisions (S, 4, 4) (rad/s)⁻², weights (S,).
 """
 
@@ -151,7 +152,8 @@ class PolicyData(NamedTuple):
 
 
 def policy_targets(mu_p, precision, nu, lam) -> PolicyData:
-    """(μ*, P, w) per sample: μ* = μ_p − (ν_t P)⁻¹ λ_t (docs/algorithm.md §1.2 derived form, §9d).
+    """(μ*, P, w) per sample: μ* = μ_p − (ν_t P)⁻¹ λ_t (docs/algorithm.md §1.2 derived form,
+    docs/decisions.md §8).
 
     mu_p (..., 4) the controllers' means K x + k at the sampled states; precision
     (..., 4, 4) their Q̃uu (SPD); nu and lam broadcast to (...) and (..., 4), e.g. (T,) and
@@ -199,7 +201,8 @@ def weighted_loss(mu_theta: torch.Tensor, target: torch.Tensor, precision: torch
 
 
 def policy_covariance(precision, nu, diagonal: bool = False) -> np.ndarray:
-    """Σ_π (4, 4) = (Σ ν P / Σ ν)⁻¹, the exact minimizer of Σ ν[½tr(PΣ) − ½log|Σ|] (§9a).
+    """Σ_π (4, 4) = (Σ ν P / Σ ν)⁻¹, the exact minimizer of Σ ν[½tr(PΣ) − ½log|Σ|]
+    (docs/decisions.md §1).
 
     precision (..., 4, 4); nu broadcast to (...). Full by default: Q̃uu couples the rotors
     strongly (collective thrust against the three torques), and a diagonal Σ_π would lose

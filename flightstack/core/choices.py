@@ -14,11 +14,11 @@ CONDITION_WORLDS = ("cylinder", "hallway")
 TEST_WORLDS = {"cylinder": "forest", "hallway": "winding-hallway"}
 """Where a policy trained in each training world is tested (paper §V-D)."""
 VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
-"""The paper's Table 1 variants (docs/algorithm.md §9g)."""
+"""The paper's Table 1 variants (docs/decisions.md §13)."""
 BACKENDS = ("local", "ray")
 """Where the table's cells run (training/table/backends.py)."""
 DEFAULT_HORIZON = 20
-"""Steps of the MPC window (1 s; docs/algorithm.md §9b)."""
+"""Steps of the MPC window (1 s; docs/decisions.md §2)."""
 DEFAULT_ITERATIONS = 2
 """iLQG iterations per MPC control step."""
 LOCKSTEP_SILENCE_S = 5.0

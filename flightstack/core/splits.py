@@ -6,7 +6,7 @@ on. Every seed the project draws from therefore belongs to exactly one range:
 - ``training``: the seeds of training runs (a config's ``seed``: its conditions' spread, the
   MPC's action noise, the network's initial weights and minibatches).
 - ``validation``: the world seeds of every screening flight and every design choice (the
-  in-process screening of docs/algorithm.md §10, ``--split validation`` of ``evaluate``,
+  in-process screening of docs/decisions.md §15–§21, ``--split validation`` of ``evaluate``,
   ``robustness`` and ``table``). Every world seed screened before these ranges were named
   (forests and winding hallways 1000–1044, the start grid's 2000–2044) lies here.
 - ``test``: the world seeds of the figures reported in docs/results.md, never consulted for a

@@ -19,7 +19,7 @@ from groundstation.warmstart import stabilized_hover_controls
     ("cylinder", 9, 1.0, 2.5e4)])
 def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index, d_safe_m, max_cost):
     """None: the world's d_safe; cylinder 9 at 1.0 m is the cylinder config's (its plan at
-    0.7 m grazed the band's edge, docs/algorithm.md §10g), a wider swerve that costs more."""
+    0.7 m grazed the band's edge, docs/decisions.md §21), a wider swerve that costs more."""
     params = iris_plus()
     model = Model(params)
     world = make_world(world_name)

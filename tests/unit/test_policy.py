@@ -1,4 +1,4 @@
-"""The policy step: the weighted loss is the KL of docs/algorithm.md §9a, Σ_π is its minimizer, the
+"""The policy step: the weighted loss is the KL of docs/decisions.md §1, Σ_π is its minimizer, the
 network fits, weights and normalization work, outputs are clamped, checkpoints round-trip."""
 
 import numpy as np
@@ -46,10 +46,10 @@ def fitted_network(o, u, seed=0):
     return network
 
 
-# ---- the loss is the KL (docs/algorithm.md §9a) --------------------------------------------------
+# ---- the loss is the KL (docs/decisions.md §1) ---------------------------------------------------
 
 def kl_policy_to_controller(mu_pi, sigma_pi, mu_p, precision) -> float:
-    """Exact KL(π ‖ p̃) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹) (docs/algorithm.md §9a), one sample:
+    """Exact KL(π ‖ p̃) of π = N(μ_π, Σ_π) from p̃ = N(μ_p, P⁻¹) (docs/decisions.md §1), one sample:
     ½[tr(PΣ_π) + dᵀPd − dU − log|P| − log|Σ_π|], d = μ_π − μ_p."""
     d = mu_pi - mu_p
     return 0.5 * (np.trace(precision @ sigma_pi) + d @ precision @ d - len(d)
@@ -82,7 +82,8 @@ def test_exact_kl_matches_monte_carlo():
 
 
 def test_targets_absorb_the_dual_term():
-    """ν KL(π‖p) + λᵀμ_π = ν (dᵀP d)/2 at d = μ* − μ_π, plus a constant (derived form, §9d)."""
+    """ν KL(π‖p) + λᵀμ_π = ν (dᵀP d)/2 at d = μ* − μ_π, plus a constant (derived form,
+    docs/decisions.md §8)."""
     rng = np.random.default_rng(2)
     quu, mu_p, lam, nu = spd(rng, scale=1e-3), 800 + rng.normal(0, 20, 4), rng.normal(0, 1, 4), 0.02
     data = pl.policy_targets(mu_p[None], quu[None], nu, lam[None])
@@ -126,7 +127,7 @@ def test_weights_are_normalized_as_gps():
         pl.normalized_weights(np.zeros(3))
 
 
-# ---- Σ_π (docs/algorithm.md §9a) -----------------------------------------------------------------
+# ---- Σ_π (docs/decisions.md §1) ------------------------------------------------------------------
 
 def covariance_objective(sigma, precision, nu):
     """Σ ν [½tr(PΣ) − ½log|Σ|]."""

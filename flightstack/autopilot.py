@@ -1,6 +1,6 @@
 """Flight modes, arming, failsafes and the rotor targets of every mode (docs/design.md §2).
 
-The modes are PX4's (flightstack/modes.py). OFFBOARD takes one of three signals: motor commands
+The modes are PX4's (flightstack/core/modes.py). OFFBOARD takes one of three signals: motor commands
 (SET_ACTUATOR_CONTROL_TARGET, flown as they are: the paper's path), trajectory setpoints
 (position, velocity, acceleration, heading) or attitude setpoints, both flown by the built-in
 cascaded controller. Every other mode is flown by that controller too, from a setpoint the mode

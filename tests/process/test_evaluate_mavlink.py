@@ -48,7 +48,9 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     assert len(list((tmp_path / "tlogs").rglob("*.tlog"))) >= 2
     for f in summary["flights"]:
         assert 0.0 < f["duration_s"] <= 8.0 and f["path_length_m"] > 5.0
-        assert 5.0 < f["progress_m"] <= f["path_length_m"] + 0.1
+        # progress counts from the start, the path from the first position after the
+        # takeover, up to one 10 Hz sample (0.15 m at the task speed) later
+        assert 5.0 < f["progress_m"] <= f["path_length_m"] + 0.2
         assert f["ending"] in ENDINGS and f["ending"] != "stalled"
         assert f["altitude_min_m"] <= 1.5 + 0.05 and f["altitude_max_m"] >= 1.5 - 0.05
         assert abs(f["sink_rate_m_s"]) < 1.5 / 8.0 + 0.2  # at most the whole height in 8 s

@@ -32,6 +32,7 @@ from flightstack.core.intervals import (  # noqa: E402
     flights_estimate,
     ratio_estimate,
 )
+from groundstation.outcome import ENDINGS  # noqa: E402
 from training.table.grid import (  # noqa: E402
     MODEL_ERROR_TITLE,
     PAPER,
@@ -70,7 +71,9 @@ def pooled(results: list[dict], paper: PaperCell) -> dict | None:
             "ratio_to_paper": None if ratio is None else ratio.as_dict(),
             "versus_paper": None if ratio is None else versus(ratio),
             "seed_means_s": [r["duration_mean_s"] for r in ok],
-            "ground": [r["endings"].get("ground", 0) for r in ok]}
+            "ground": [r["endings"].get("ground", 0) for r in ok],
+            "endings": {e: sum(r["endings"].get(e, 0) for r in ok) for e in ENDINGS
+                        if any(r["endings"].get(e, 0) for r in ok)}}
 
 
 def versus(ratio: Ratio) -> str:
@@ -116,6 +119,13 @@ def _ratio(g: dict | None) -> str:
     return f"{r['ratio']:.2f}x [{r['low']:.2f}, {r['high']:.2f}] {g['versus_paper']}"
 
 
+def _endings(g: dict | None) -> str:
+    if g is None:
+        return "failed"
+    return ", ".join(f"{n} {'cap' if e == 'reached the cap' else e}"
+                     for e, n in g["endings"].items())
+
+
 def _seed_means(g: dict | None) -> str:
     if g is None:
         return "failed"
@@ -156,6 +166,7 @@ def tables_markdown(results: dict[Cell, dict]) -> str:
                 ("test flight s, paper", lambda k: _paper_duration(k)),
                 ("test flight s, ours", lambda k: _ours_duration(g[k])),
                 ("progress m, ours", lambda k: _ours_progress(g[k])),
+                ("test flights ended, ours", lambda k: _endings(g[k])),
                 ("ours / paper", lambda k: _ratio(g[k]))]
         if any(g[(task, e, v)] is not None and g[(task, e, v)]["seeds"] > 1
                for e, v in columns):
@@ -166,9 +177,10 @@ def tables_markdown(results: dict[Cell, dict]) -> str:
         lines.append("")
     lines.append("Ours: training crashes per training seed; test flights: mean ± per-flight "
                  "std [95 % interval over seeds and flights]; progress: distance made good "
-                 "along the task; ours / paper: the ratio of the means with its 95 % interval "
-                 "(the paper's sampling error included): above or below the paper only where "
-                 "the interval excludes 1 (bold: above).")
+                 "along the task; ended: how the flights ended, every seed's together (cap: "
+                 "flew to the time limit); ours / paper: the ratio of the means with its 95 % "
+                 "interval (the paper's sampling error included): above or below the paper "
+                 "only where the interval excludes 1 (bold: above).")
     return "\n".join(lines) + "\n"
 
 

@@ -22,7 +22,8 @@ def parser(prog: str = "python -m benchmarks") -> argparse.ArgumentParser:
     """Command-line options, under the name of the command they are given to."""
     p = argparse.ArgumentParser(prog=prog, formatter_class=HelpFormatter,
                                 description="every speed target of the project in one table")
-    p.add_argument("--quick", action="store_true", help="short run (smoke test, ~15 s)")
+    p.add_argument("--quick", action="store_true",
+                   help="short measurements: a smoke test of every part")
     p.add_argument("--json", type=Path, help="write the result here (default "
                    "benchmarks/results/<name>.json)")
     p.add_argument("--name", help="run name (default bench[-quick]__<utc>)")

@@ -4,7 +4,7 @@
 (one ``Vehicle.step`` over 0.05 s: 400 Hz RK4, 4 collision checks) plus ``Sensors.sample`` (the
 30-beam laser fan, downward rangefinder, IMU, attitude, velocity, motion capture), with the
 vehicle hovering under constant rotor targets, noise on. ``server_tick`` times the whole
-``SitlServer.tick`` (physics, sensors, telemetry build, MAVLink pack, sendto on loopback).
+``SitlServer.tick`` (physics, sensors, the telemetry kernel's frames, sendto on loopback).
 ``model`` times ``model_step`` and ``model_step_jacobians`` at 20 and 4 substeps.
 """
 
@@ -21,8 +21,7 @@ import numpy as np
 
 from benchmarks.hover_controller import HoverController
 from benchmarks.stats import Row
-from flightstack import telemetry
-from flightstack.core import wire
+from flightstack.core import codec, messages, wire
 from flightstack.core.dynamics import (
     jacobian,
     model_step,
@@ -198,7 +197,7 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0,
                      gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
                      api_remote_port=sinks[1].getsockname()[1])
-    command = np.full(4, (iris_plus().hover_speed_rad_s - 100.0) / 1000.0)
+    command = codec.command_from_rotor_speed(np.full(4, iris_plus().hover_speed_rad_s))
     try:
         with SitlServer(cfg) as server:
             server.vehicle.reset([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
@@ -215,20 +214,19 @@ def server_tick(config: InProcessConfig) -> list[Row]:
                 server.tick()
 
             link = server.api
-            snapshot = server.snapshot()
+            record = server.status_record()
             kernel = TelemetryKernel(wire.INSTRUMENTED_FRAME)
 
             def frame():
-                kernel.encode(wire.INSTRUMENTED_FRAME, server.t_s, server.frame,
-                              server.vehicle.s, link.mav)
+                kernel.encode(wire.INSTRUMENTED_FRAME, record, link.mav)
 
             def frame_by_builders():
                 for name in wire.INSTRUMENTED_FRAME:
-                    link.pack(telemetry.build(name, snapshot))
+                    link.pack(messages.build(name, record))
 
             controller = HoverController(sinks[1])
             controller.vehicle_addr = sinks[1].getsockname()
-            datagram = b"".join(link.pack(telemetry.build(name, snapshot))
+            datagram = b"".join(link.pack(messages.build(name, record))
                                 for name in wire.INSTRUMENTED_FRAME)
 
             def control(parse):
@@ -256,16 +254,16 @@ def server_tick(config: InProcessConfig) -> list[Row]:
         for s in sinks:
             s.close()
     return [
-        Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, target=100.0,
+        Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, target=90.0,
             higher_is_better=False, section=SECTION,
             note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry "
             "of both links, pack, sendto to an idle socket; no receive, no wait"),
         Row("  API frame: the telemetry kernel", "µs/step", frames, section=SECTION,
             note=f"the {len(wire.INSTRUMENTED_FRAME)} messages of the instrumented frame "
             "(docs/design.md §3), encoded and framed as the tick does, not sent"),
-        Row("  API frame: telemetry.build + Link.pack", "µs/step", built_frames,
-            section=SECTION, note="the same messages built one by one by the telemetry "
-            "builders and framed by codec.frame_v2 (signed links, REQUEST_MESSAGE)"),
+        Row("  API frame: messages.build + Link.pack", "µs/step", built_frames,
+            section=SECTION, note="the same messages built one by one by the message "
+            "table's Python builders (pymavlink's packing), framed by codec.frame_v2"),
         *(Row(f"hover controller work, hot, {parse} parse", "µs/step", samples,
               section=SECTION, note="benchmarks.hover_controller on one frame datagram in a "
               "tight loop: parse, build, pack, sendto (what 'controller busy' is in the loop)")

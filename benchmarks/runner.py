@@ -94,7 +94,7 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
         sim_us = Row("physics+sensors cylinder µs", "µs", [1e6 / v for v in sim.samples])
         out.append(ratio_row("SitlServer.tick / physics+sensors, cylinder", tick, sim_us,
                              "the rest of the tick is telemetry, autopilot and links"))
-    add("API frame: builders / telemetry kernel", "  API frame: telemetry.build + Link.pack",
+    add("API frame: builders / telemetry kernel", "  API frame: messages.build + Link.pack",
         "  API frame: the telemetry kernel", "the frame's cost one message at a time over its "
         "cost in the kernel")
     for sub in (20, 4):

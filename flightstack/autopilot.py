@@ -19,7 +19,7 @@ import numpy as np
 
 from flightstack import fence
 from flightstack.cascade import AttitudeSetpoint, CascadedController, Setpoint
-from flightstack.core import modes
+from flightstack.core import messages, modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.core.layout import STATE
 from flightstack.core.params import QuadrotorParams
@@ -250,11 +250,17 @@ class Autopilot:
         """MISSION_CURRENT now (as well as at its stream rate)."""
         self.events.messages.append(self.mission_current())
 
-    def mission_current(self):
-        """MISSION_CURRENT: the next item, the count, the mission's state and mode."""
+    def mission_status(self) -> tuple[int, int, int, int]:
+        """MISSION_CURRENT's values: the next item, the count, the mission's state and mode
+        (1 while flying it, else 2)."""
         in_mission = 1 if self.mode == modes.MISSION else 2
-        return mavlink.MAVLink_mission_current_message(
-            self.plans.current, len(self.plans.items[MISSION]), self.mission_state, in_mission)
+        return self.plans.current, len(self.plans.items[MISSION]), self.mission_state, in_mission
+
+    def mission_current(self):
+        """MISSION_CURRENT of this moment (the message table's)."""
+        seq, total, state, mode = self.mission_status()
+        return messages.build("MISSION_CURRENT", messages.record(
+            mission_seq=seq, mission_total=total, mission_state=state, mission_mode=mode))
 
     def _home_amsl_m(self) -> float:
         """Altitude of home above mean sea level."""

@@ -13,10 +13,11 @@ import struct
 
 import numpy as np
 
-from flightstack import commands, fence, offboard, telemetry
+from flightstack import commands, fence, offboard
 from flightstack.core import codec, modes, signing
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.messages import MESSAGE_NAMES
 from flightstack.link import Link
 from flightstack.manual import Sticks
 from flightstack.mission import FENCE
@@ -203,7 +204,7 @@ class MessageHandlers:
 
     def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default."""
-        name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} cannot be streamed on the {link.name} link"
         if link is self.api and name in self._frame_names():
@@ -223,10 +224,10 @@ class MessageHandlers:
 
     def request_message(self, link: Link, message_id: float) -> str:
         """MAV_CMD_REQUEST_MESSAGE: send one message now."""
-        name = telemetry.MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
-        self._send_built(link, name, self.snapshot(), {})
+        self.send_now(link, name)
         return ""
 
     def _on_set_mode(self, link: Link, msg) -> None:

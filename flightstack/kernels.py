@@ -60,17 +60,12 @@ def sensors() -> None:
 
 
 def telemetry() -> None:
-    """The telemetry kernel: a sensor frame and the fast streams, encoded and framed."""
-    from flightstack.core import wire
+    """The telemetry kernel: every message of the table encoded and framed from a record."""
+    from flightstack.core import messages
     from flightstack.core.codec import mavlink
-    from flightstack.sensors import NoiseStd, Sensors
-    from flightstack.telemetrykernel import TelemetryKernel
+    from flightstack.telemetrykernel import KINDS, TelemetryKernel
 
-    vehicle, target, world, _ = _hover()
-    frame = Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M).sample(
-        0.05, vehicle.s, target, vehicle.packed, world, True)
-    TelemetryKernel(wire.INSTRUMENTED_FRAME).encode(
-        wire.INSTRUMENTED_FRAME, 0.05, frame, vehicle.s, mavlink.MAVLink(None))
+    TelemetryKernel(()).encode(KINDS, messages.record(t_s=0.05), mavlink.MAVLink(None))
 
 
 def model() -> None:

@@ -21,16 +21,18 @@ from numba import njit
 
 from flightstack.core.dynamics import derivative
 from flightstack.core.geometry import cast_rays, laser_directions_body
-from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS
+from flightstack.core.layout import (
+    LASER_MAX_RANGE_M,
+    N_LASERS,
+    RANGEFINDER_MAX_M,
+    RANGEFINDER_MIN_M,
+    STATUS,
+)
 from flightstack.core.params import P_GRAVITY
 from flightstack.core.quaternion import quat_from_rotvec, quat_multiply, quat_to_matrix
 
 EARTH_FIELD_NED_GAUSS = np.array([0.21, 0.016, 0.43])
 """Geomagnetic field near PX4's default SITL home (Zurich), NED, gauss."""
-RANGEFINDER_MIN_M = 0.05
-"""Downward rangefinder's minimum range."""
-RANGEFINDER_MAX_M = 8.0
-"""Downward rangefinder's maximum range."""
 
 
 @dataclass(frozen=True)
@@ -129,19 +131,27 @@ def isa_pressure_hpa(altitude_amsl_m: float) -> float:
 # Offsets of the standard normals drawn each step: one block of Z_SIZE, the same number of draws
 # whatever the noise settings, so a seed gives one noise sequence.
 Z_RANGES, Z_DOWN, Z_ACCEL, Z_GYRO, Z_ATT, Z_VEL, Z_MOCAP, Z_SIZE = 0, 30, 31, 34, 37, 40, 43, 46
-# Offsets in the readings vector (the kernel's output up to O_PRESSURE, then the barometer's).
-O_RANGES, O_DOWN, O_ACCEL, O_GYRO, O_MAG, O_Q, O_VEL, O_MOCAP, O_PRESSURE, O_PRESSURE_ALT = (
-    0, 30, 31, 34, 37, 40, 44, 47, 60, 61)
-O_SIZE = 62
+# Offsets in the readings vector: the status record's readings (flightstack/core/layout.py),
+# the kernel's output up to O_PRESSURE, then the barometer's. The kernel takes them as an
+# argument (SENSE_AT), so that a changed record layout never meets a stale cached kernel.
+SENSE_AT = np.array([STATUS.range_down_m if name == "range_down_m" else getattr(STATUS, name).start
+                     for name in ("ranges_m", "range_down_m", "specific_force_frd_m_s2",
+                                  "gyro_frd_rad_s", "mag_frd_gauss", "q_est_wxyz",
+                                  "v_est_ned_m_s", "mocap_state")], np.int64)
+O_RANGES, O_DOWN, O_ACCEL, O_GYRO, O_MAG, O_Q, O_VEL, O_MOCAP = SENSE_AT.tolist()
+O_PRESSURE, O_PRESSURE_ALT = STATUS.pressure_hpa, STATUS.pressure_alt_m
+O_SIZE = STATUS.readings.stop
 
 
 @njit(cache=True)
-def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, out):
-    """Every reading of one step but the barometer's into ``out`` (offsets O_RANGES to
-    O_MOCAP), noise = stds x standard normals z.
+def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, at, out):
+    """Every reading of one step but the barometer's into ``out`` (offsets ``at``: SENSE_AT),
+    noise = stds x standard normals z.
 
     stds = (laser, accel, gyro, attitude, velocity, rangefinder, mocap).
     """
+    o_ranges, o_down, o_accel, o_gyro, o_mag, o_q, o_vel, o_mocap = (
+        at[0], at[1], at[2], at[3], at[4], at[5], at[6], at[7])
     r = quat_to_matrix(s[6:10])
     directions = beams_frd @ r.T
     ranges = np.empty(beams_frd.shape[0])
@@ -152,24 +162,24 @@ def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contac
             d = min(max(d + stds[0] * z[Z_RANGES + j], 0.0), LASER_MAX_RANGE_M)
         else:
             d = LASER_MAX_RANGE_M
-        out[O_RANGES + j] = d
+        out[o_ranges + j] = d
     down = np.empty(1)
     cast_rays(s[0:3], r[:, 2:3].T.copy(), cylinders, walls, ceiling_m, True, RANGEFINDER_MAX_M,
               down)
     d = down[0] + stds[5] * z[Z_DOWN]
-    out[O_DOWN] = min(max(d, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M) if np.isfinite(d) else (
+    out[o_down] = min(max(d, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M) if np.isfinite(d) else (
         RANGEFINDER_MAX_M)
     deriv = np.empty(17)
     derivative(s, target, p, True, contact, deriv)
     acc = deriv[3:6].copy()
     acc[2] -= p[P_GRAVITY]
-    out[O_ACCEL:O_ACCEL + 3] = r.T @ acc + stds[1] * z[Z_ACCEL:Z_ACCEL + 3]
-    out[O_GYRO:O_GYRO + 3] = s[10:13] + stds[2] * z[Z_GYRO:Z_GYRO + 3]
-    out[O_MAG:O_MAG + 3] = r.T @ EARTH_FIELD_NED_GAUSS
-    out[O_Q:O_Q + 4] = quat_multiply(s[6:10], quat_from_rotvec(stds[3] * z[Z_ATT:Z_ATT + 3]))
-    out[O_VEL:O_VEL + 3] = s[3:6] + stds[4] * z[Z_VEL:Z_VEL + 3]
-    out[O_MOCAP:O_MOCAP + 13] = s[0:13]
-    out[O_MOCAP:O_MOCAP + 3] += stds[6] * z[Z_MOCAP:Z_MOCAP + 3]
+    out[o_accel:o_accel + 3] = r.T @ acc + stds[1] * z[Z_ACCEL:Z_ACCEL + 3]
+    out[o_gyro:o_gyro + 3] = s[10:13] + stds[2] * z[Z_GYRO:Z_GYRO + 3]
+    out[o_mag:o_mag + 3] = r.T @ EARTH_FIELD_NED_GAUSS
+    out[o_q:o_q + 4] = quat_multiply(s[6:10], quat_from_rotvec(stds[3] * z[Z_ATT:Z_ATT + 3]))
+    out[o_vel:o_vel + 3] = s[3:6] + stds[4] * z[Z_VEL:Z_VEL + 3]
+    out[o_mocap:o_mocap + 13] = s[0:13]
+    out[o_mocap:o_mocap + 3] += stds[6] * z[Z_MOCAP:Z_MOCAP + 3]
 
 
 class Sensors:
@@ -200,7 +210,7 @@ class Sensors:
         z = self.rng.standard_normal(Z_SIZE)
         out = self._out
         _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
-               self._stds, contact, out)
+               self._stds, contact, SENSE_AT, out)
         altitude_amsl = self.home_alt_m - s[2]
         readings = out.copy()
         readings[O_PRESSURE] = isa_pressure_hpa(altitude_amsl)

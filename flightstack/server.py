@@ -16,7 +16,6 @@ import math
 import os
 import select
 import signal
-import struct
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -24,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import telemetry, telemetrykernel
+from flightstack import telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
-from flightstack.core.layout import CONTROL_PERIOD_S
+from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
+from flightstack.core.messages import SENSOR_BITS
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import World
 from flightstack.core.worlds import world_by_name_or_file
@@ -41,8 +41,7 @@ from flightstack.mission import MissionService
 from flightstack.paramtable import ParameterTable, param_specs
 from flightstack.sensors import Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
-from flightstack.telemetrykernel import KINDS as COMPILED_MESSAGES
-from flightstack.telemetrykernel import STATUS_MESSAGES, TelemetryKernel
+from flightstack.telemetrykernel import TelemetryKernel
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +54,8 @@ TEXT_MIN_INTERVAL_S = 1.0
 """Rate limit of repeated reject reports (wall time)."""
 SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
 """The link's reject counters of MAVLink 2 signing."""
+GPS_SATELLITES = 10
+"""Satellites the simulated GPS sees while it has its fix."""
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,8 @@ class SitlServer(MessageHandlers):
         self._frame_sent_s = 0.0
         self._kernel = TelemetryKernel(
             wire.INSTRUMENTED_FRAME if config.api_link == "instrumented" else wire.ONBOARD_FRAME)
+        self._record = np.zeros(STATUS.size)
+        """The vehicle's status record (``status_record``), rewritten in place each step."""
         self._released = False
         self.links: list[Link] = []
         self._sockets: list = []
@@ -340,9 +343,8 @@ class SitlServer(MessageHandlers):
                 self.api.transmit()
             if now - last_beat >= WAIT_HEARTBEAT_S:
                 last_beat = now
-                snap = self.snapshot()
                 for link in self.links:
-                    link.send(telemetry.heartbeat(snap))
+                    self.send_now(link, "HEARTBEAT")
                 if not self.controller_answered:
                     self._send_frame()
                 for link in self.links:
@@ -416,32 +418,51 @@ class SitlServer(MessageHandlers):
 
     # ---- output ------------------------------------------------------------------------------
 
-    def snapshot(self) -> telemetry.Snapshot:
-        """The vehicle's status for the message builders."""
-        ap = self.autopilot
-        if self.vehicle.crashed:
-            status = mavlink.MAV_STATE_EMERGENCY
-        elif ap.armed:
-            status = mavlink.MAV_STATE_ACTIVE
-        else:
-            status = mavlink.MAV_STATE_STANDBY
-        return telemetry.Snapshot(
-            t_s=self.t_s, x=self.vehicle.x, frame=self.frame, command=self._motor_outputs(),
-            armed=ap.armed, custom_mode=modes.custom_mode(ap.mode),
-            base_mode_extra=_base_mode_flags(ap.mode), system_status=status,
-            landed_state=self._landed_state(), health=self._health(),
-            errors_comm=self.reject_total(), consumed_mah=self.consumed_mah,
-            origin=self.config.home, home_ned_m=ap.home_ned_m,
-            gps_fix=not ap.failures.gps_off, mission_current=ap.mission_current(),
-        )
+    def status_record(self) -> np.ndarray:
+        """The vehicle's status record now (``flightstack.core.layout.STATUS``), all of it
+        written (its derived fields are the encoder's): what every message the vehicle sends
+        is made of."""
+        self._write_step()
+        self._write_vehicle()
+        return self._record
 
-    def status(self) -> np.ndarray:
-        """The snapshot's part that the telemetry kernel's STATUS_MESSAGES read, as its
-        status vector (``flightstack.telemetrykernel.status``)."""
-        ap = self.autopilot
-        return telemetrykernel.status(self.config.home, float(ap.home_ned_m[2]), self._health(),
-                                      self._landed_state(), self.reject_total(),
-                                      self._motor_outputs(), ap.armed, self.consumed_mah)
+    def _write_step(self) -> None:
+        """The record's every-step part: sensor readings, time, true state."""
+        r = self._record
+        r[STATUS.readings] = self.frame.readings
+        r[STATUS.t_s] = self.t_s
+        r[STATUS.state] = self.vehicle.s[:13]
+
+    def _write_vehicle(self) -> None:
+        """The record's vehicle part: modes, health, battery, home, GPS, mission, clock."""
+        ap, r = self.autopilot, self._record
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if ap.armed else 0
+        r[STATUS.base_mode] = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                               | _base_mode_flags(ap.mode) | armed)
+        r[STATUS.custom_mode] = modes.custom_mode(ap.mode)
+        if self.vehicle.crashed:
+            r[STATUS.system_status] = mavlink.MAV_STATE_EMERGENCY
+        else:
+            r[STATUS.system_status] = (mavlink.MAV_STATE_ACTIVE if ap.armed
+                                       else mavlink.MAV_STATE_STANDBY)
+        r[STATUS.landed_state] = self._landed_state()
+        r[STATUS.health] = self._health()
+        r[STATUS.errors_comm] = self.reject_total()
+        outputs = self._motor_outputs()
+        r[STATUS.motor_outputs] = outputs
+        (r[STATUS.battery_voltage_v], r[STATUS.battery_current_a],
+         r[STATUS.battery_remaining_pct]) = telemetry.battery(self.consumed_mah, outputs,
+                                                               ap.armed)
+        r[STATUS.battery_consumed_mah] = self.consumed_mah
+        r[STATUS.origin_lat_deg], r[STATUS.origin_lon_deg], r[STATUS.origin_alt_m] = \
+            self.config.home
+        r[STATUS.home_ned_m] = ap.home_ned_m
+        r[STATUS.gps_fix_type], r[STATUS.gps_satellites] = (
+            (mavlink.GPS_FIX_TYPE_NO_GPS, 0) if ap.failures.gps_off
+            else (mavlink.GPS_FIX_TYPE_3D_FIX, GPS_SATELLITES))
+        (r[STATUS.mission_seq], r[STATUS.mission_total], r[STATUS.mission_state],
+         r[STATUS.mission_mode]) = ap.mission_status()
+        r[STATUS.unix_time_s] = time.time()
 
     def _landed_state(self) -> int:
         """MAV_LANDED_STATE."""
@@ -458,7 +479,7 @@ class SitlServer(MessageHandlers):
         """SYS_STATUS health bits: every sensor's, less what a crash or injected failure
         takes away."""
         ap = self.autopilot
-        health = telemetry.SENSOR_BITS
+        health = SENSOR_BITS
         if self.vehicle.crashed:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         if ap.failures.gps_off:
@@ -481,10 +502,12 @@ class SitlServer(MessageHandlers):
             self.rejects.counts.values())
 
     def _publish(self) -> None:
-        """Queued texts, then the API link's due streams and frame, then the GCS link.
+        """Queued texts, then the API link's due streams and its frame (one encoding), then
+        the GCS link's due streams.
 
         The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
-        lockstep controller, whose work then overlaps the GCS link's telemetry.
+        lockstep controller, whose work then overlaps the GCS link's telemetry. The record's
+        vehicle part is written only on steps where a message due reads it.
         """
         for severity, text in self.autopilot.events.texts:
             for link in self.links:
@@ -494,68 +517,38 @@ class SitlServer(MessageHandlers):
             for link in self.links:
                 link.send(msg)
         self.autopilot.events.messages.clear()
-        order = (self.api, self.gcs)
-        due = [self.schedules[link.name].due(self.t_s) for link in order]
-        due_names = {name for names in due for name in names}
-        snap = self.snapshot() if not due_names.issubset(COMPILED_MESSAGES) else None
-        status = self.status() if not due_names.isdisjoint(STATUS_MESSAGES) else None
-        built: dict[str, object] = {}
-        for link, names in zip(order, due, strict=True):
-            self._send_streams(link, names, snap, status, built)
-            if link is self.api:
-                self._send_frame()
-            link.transmit()
+        api, gcs = self.api, self.gcs
+        api_due = tuple(self.schedules["api"].due(self.t_s)) + self._kernel.frame_names
+        gcs_due = tuple(self.schedules["gcs"].due(self.t_s))
+        self._write_step()
+        if self._kernel.reads_vehicle(api_due) or self._kernel.reads_vehicle(gcs_due):
+            self._write_vehicle()
+        self._send_compiled(api, api_due)
+        self._frame_sent_s = time.monotonic()
+        api.transmit()
+        if gcs_due:
+            self._send_compiled(gcs, gcs_due)
+        gcs.transmit()
 
-    def _send_streams(self, link: Link, names: list[str], snap: telemetry.Snapshot | None,
-                      status: np.ndarray | None, built: dict[str, object]) -> None:
-        """The streamed messages due on a link, in order: each run of the telemetry kernel's
-        messages encoded in one call (``status``: the status vector, if a message reads it),
-        the others built (``_send_built``)."""
-        run: list[str] = []
-        for name in names:
-            if name in COMPILED_MESSAGES:
-                run.append(name)
-                continue
-            if run:
-                self._send_compiled(link, tuple(run), status)
-                run.clear()
-            self._send_built(link, name, snap, built)
-        if run:
-            self._send_compiled(link, tuple(run), status)
+    def send_now(self, link: Link, name: str) -> None:
+        """One message of the table (``flightstack.core.messages``) now, of the whole record."""
+        self.status_record()
+        self._send_compiled(link, (name,))
 
-    def _send_compiled(self, link: Link, names: tuple[str, ...],
-                       status: np.ndarray | None = None) -> None:
-        """Messages of the telemetry kernel, encoded in one call
-        (``flightstack.telemetrykernel``; ``status`` needed by its STATUS_MESSAGES only)."""
-        data, ends = self._kernel.encode(names, self.t_s, self.frame, self.vehicle.s, link.mav,
-                                         link.signer, status)
+    def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
+        """Messages of the status record as it stands, encoded in one call
+        (``flightstack.telemetrykernel``)."""
+        data, ends = self._kernel.encode(names, self._record, link.mav, link.signer)
         link.send_frames(data, ends, names)
-
-    def _send_built(self, link: Link, name: str, snap: telemetry.Snapshot,
-                    built: dict[str, object]) -> None:
-        """A message: by the telemetry kernel if it is one of its messages, else built once per
-        step for both links (``built``: name -> message); one whose values do not fit its
-        fields (a state driven out of range) is skipped and reported, never the end of the
-        process."""
-        if name in COMPILED_MESSAGES:
-            self._send_compiled(link, (name,), self.status())
-            return
-        try:
-            msg = built.get(name)
-            if msg is None:
-                msg = built[name] = telemetry.build(name, snap)
-            link.send(msg)
-        except (struct.error, OverflowError, ValueError) as exc:
-            if self.rejects.add(f"unencodable_{name}"):
-                self._say(3, f"{name} not sent: {exc}")
 
     def _frame_names(self) -> tuple[str, ...]:
         """The messages of the API link's per-step frame."""
         return self._kernel.frame_names
 
     def _send_frame(self) -> None:
-        """The per-step sensor frame on the API link, all stamped with the step's time
-        (framed in one compiled call: ``flightstack.telemetrykernel``)."""
+        """The per-step sensor frame of the present state on the API link, all stamped with
+        the step's time (framed in one compiled call: ``flightstack.telemetrykernel``)."""
+        self._write_step()
         self._send_compiled(self.api, self._kernel.frame_names)
         self._frame_sent_s = time.monotonic()
 

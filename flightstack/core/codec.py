@@ -20,15 +20,13 @@ import numpy as np  # noqa: E402
 from fastcrc import crc16  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS, STATE  # noqa: E402
+from flightstack.core.layout import LASER_MAX_RANGE_M, N_LASERS  # noqa: E402
 from flightstack.core.quaternion import quat_to_matrix  # noqa: E402
 
 EARTH_RADIUS_M = 6378137.0
 """WGS-84 equatorial radius, for the flat-earth local NED <-> geodetic conversion."""
 UINT16_MAX = 65535
 """OBSTACLE_DISTANCE's marker for an unused bin."""
-OBSTACLE_BINS = 72
-"""Length of OBSTACLE_DISTANCE.distances."""
 LASER_INCREMENT_DEG = 180.0 / (N_LASERS - 1)
 """Angle between adjacent beams of the fan (docs/design.md §4)."""
 LASER_ANGLE_OFFSET_DEG = -90.0
@@ -100,11 +98,6 @@ class Encoded(NamedTuple):
         return self.frame(mav.seq, mav.srcSystem, mav.srcComponent)
 
 
-def _encoded(msg_class, *values) -> Encoded:
-    """Lay out ``values`` (wire order, arrays flattened) with the class's struct."""
-    return Encoded(msg_class, msg_class.unpacker.pack(*values))
-
-
 @functools.cache
 def _wire_order(msg_class) -> tuple[int, ...]:
     """Where each wire-order field sits among the constructor's arguments (a message class
@@ -122,18 +115,18 @@ def _encoded_fields(msg_class, *values) -> Encoded:
 
 class ProtocolVersionMessage:
     """PROTOCOL_VERSION (300), which pymavlink 2.4.50's dialects lack: its id, CRC extra
-    (computed from minimal.xml's field list as mavgen does) and wire layout, for ``Encoded``."""
+    (computed from minimal.xml's field list as mavgen does) and its fields as a pymavlink
+    class describes them, for ``Encoded`` and the message table."""
 
     id = 300
     crc_extra = 217
     msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
+                  "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    array_lengths = [0, 0, 0, 8, 8]
     unpacker = struct.Struct("<HHH8B8B")
-    """version, min_version, max_version, spec_version_hash[8], library_version_hash[8]."""
-
-
-def protocol_version() -> Encoded:
-    """PROTOCOL_VERSION: MAVLink 2 (version 200, minimum 100, maximum 200), hashes zero."""
-    return _encoded(ProtocolVersionMessage, 200, 100, 200, *([0] * 16))
 
 
 # ---- time ---------------------------------------------------------------------------------
@@ -330,92 +323,7 @@ def degrees_e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
-def heading_cdeg(yaw_rad: float) -> int:
-    """Yaw (rad, NED) -> heading in centidegrees 0..35999."""
-    return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
-
-
-# ---- telemetry encoders -------------------------------------------------------------------
-
-def attitude(t_s, roll_rad, pitch_rad, yaw_rad, w_frd_rad_s) -> Encoded:
-    """ATTITUDE: Euler angles and body rates (rad, rad/s)."""
-    return _encoded(mavlink.MAVLink_attitude_message, time_boot_ms(t_s), roll_rad, pitch_rad,
-                    yaw_rad, float(w_frd_rad_s[0]), float(w_frd_rad_s[1]),
-                    float(w_frd_rad_s[2]))
-
-
-def attitude_quaternion(t_s, q_wxyz, w_frd_rad_s) -> Encoded:
-    """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z and body rates."""
-    q = [float(v) for v in q_wxyz]
-    w = [float(v) for v in w_frd_rad_s]
-    return _encoded(mavlink.MAVLink_attitude_quaternion_message, time_boot_ms(t_s), *q, *w,
-                    0.0, 0.0, 0.0, 0.0)
-
-
-def local_position_ned(t_s, p_ned_m, v_ned_m_s) -> Encoded:
-    """LOCAL_POSITION_NED: position (m) and velocity (m/s) in world NED."""
-    return _encoded(mavlink.MAVLink_local_position_ned_message, time_boot_ms(t_s),
-                    *(float(v) for v in p_ned_m), *(float(v) for v in v_ned_m_s))
-
-
-def global_position_int(t_s, p_ned_m, v_ned_m_s, yaw_rad, origin, home_down_m=0.0) -> Encoded:
-    """GLOBAL_POSITION_INT: lat/lon 1e-7 deg, alt/relative_alt (above home) mm, velocity cm/s,
-    hdg cdeg; origin is the geodetic position of the local NED origin."""
-    lat, lon, alt = geodetic_from_ned(p_ned_m, *origin)
-    return _encoded(
-        mavlink.MAVLink_global_position_int_message, time_boot_ms(t_s), degrees_e7(lat),
-        degrees_e7(lon), int(round(alt * 1000)), int(round((home_down_m - p_ned_m[2]) * 1000)),
-        *(int(round(v * 100)) for v in v_ned_m_s), heading_cdeg(yaw_rad),
-    )
-
-
-def gps_raw_int(t_s, p_ned_m, v_ned_m_s, origin, satellites=10, fix_type=3) -> Encoded:
-    """GPS_RAW_INT: fix type (3: 3D), lat/lon 1e-7 deg, alt mm, speeds cm/s, cog cdeg."""
-    lat, lon, alt = geodetic_from_ned(p_ned_m, *origin)
-    ground_speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
-    cog = heading_cdeg(math.atan2(v_ned_m_s[1], v_ned_m_s[0])) if ground_speed > 0.1 else 0
-    return _encoded_fields(
-        mavlink.MAVLink_gps_raw_int_message,
-        time_usec(t_s), fix_type, degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)),
-        80, 120, int(round(ground_speed * 100)), cog, satellites,
-        int(round(alt * 1000)), 500, 800, 100, 0, 0,
-    )
-
-
-def home_position(origin, home_ned_m=(0.0, 0.0, 0.0), q_wxyz=(1.0, 0.0, 0.0, 0.0), t_s=0.0):
-    """HOME_POSITION: the home point, local NED (m) and geodetic about the origin's geodetic
-    position (the world's origin on the ground, where home is until DO_SET_HOME moves it)."""
-    lat, lon, alt = geodetic_from_ned(home_ned_m, *origin)
-    return mavlink.MAVLink_home_position_message(
-        degrees_e7(lat), degrees_e7(lon), int(round(alt * 1000)), *(float(v) for v in home_ned_m),
-        [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, time_usec(t_s),
-    )
-
-
-def highres_imu(t_s, specific_force_frd_m_s2, gyro_frd_rad_s, mag_frd_gauss, pressure_hpa,
-                pressure_alt_m, temperature_c) -> Encoded:
-    """HIGHRES_IMU: accelerometer (specific force, m/s^2), gyro, mag (gauss), baro."""
-    fields_updated = 0x1FFF  # acc, gyro, mag (3 each), abs/diff pressure, pressure alt, temp
-    return _encoded(
-        mavlink.MAVLink_highres_imu_message, time_usec(t_s),
-        *np.asarray(specific_force_frd_m_s2, dtype=np.float64).tolist(),
-        *np.asarray(gyro_frd_rad_s, dtype=np.float64).tolist(),
-        *np.asarray(mag_frd_gauss, dtype=np.float64).tolist(), float(pressure_hpa), 0.0,
-        float(pressure_alt_m), float(temperature_c), fields_updated, 0,
-    )
-
-
-def distance_sensor(t_s, range_m, min_m, max_m, sensor_id=0, orientation=25,
-                    variance_m2=None) -> Encoded:
-    """DISTANCE_SENSOR in cm; orientation 25 = PITCH_270 (downward); covariance in cm^2."""
-    covariance = 255 if variance_m2 is None else min(254, int(round(variance_m2 * 1e4)))
-    current = int(round(min(max(range_m, min_m), max_m) * 100))
-    return _encoded(
-        mavlink.MAVLink_distance_sensor_message, time_boot_ms(t_s), int(round(min_m * 100)),
-        int(round(max_m * 100)), current, mavlink.MAV_DISTANCE_SENSOR_LASER, sensor_id,
-        orientation, covariance, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 100,
-    )
-
+# ---- decoders and the companion's HEARTBEAT -----------------------------------------------
 
 def decode_distance_sensor(msg) -> float:
     """DISTANCE_SENSOR.current_distance -> m."""
@@ -427,49 +335,12 @@ OBSTACLE_NO_RETURN_CM = int(round(LASER_MAX_RANGE_M * 100)) + 1
 specifies."""
 
 
-def obstacle_distances_cm(ranges_m) -> list[int]:
-    """The beams' OBSTACLE_DISTANCE bins: ranges in cm (rounded half to even),
-    OBSTACLE_NO_RETURN_CM for no return (NaN included)."""
-    return [round(max(r, 0.0) * 100) if r < LASER_MAX_RANGE_M else OBSTACLE_NO_RETURN_CM
-            for r in np.asarray(ranges_m, dtype=np.float64).tolist()]
-
-
-_OBSTACLE_TIME = struct.Struct("<Q")
-_UNUSED_BIN = struct.pack("<H", UINT16_MAX)
-_OBSTACLE_TAIL = struct.pack("<HHBBffB", 0, int(round(LASER_MAX_RANGE_M * 100)),
-                             mavlink.MAV_DISTANCE_SENSOR_LASER, 0, LASER_INCREMENT_DEG,
-                             LASER_ANGLE_OFFSET_DEG, mavlink.MAV_FRAME_BODY_FRD)
-"""OBSTACLE_DISTANCE's fixed fields past the 72 bins, in wire order."""
-
-
-def obstacle_distance(t_s, ranges_m) -> Encoded:
-    """OBSTACLE_DISTANCE of the laser fan, frame BODY_FRD, beam 0 at -90 deg (docs/design.md §4).
-
-    Laid out as its struct (``<Q72HHHBBffB``) would, from three pieces (time, the beams, the
-    fixed tail): the vehicle sends one every step."""
-    beams = obstacle_distances_cm(ranges_m)
-    payload = (_OBSTACLE_TIME.pack(time_usec(t_s)) + struct.pack(f"<{len(beams)}H", *beams)
-               + _UNUSED_BIN * (OBSTACLE_BINS - len(beams)) + _OBSTACLE_TAIL)
-    return Encoded(mavlink.MAVLink_obstacle_distance_message, payload)
-
-
 def decode_obstacle_distance(msg) -> np.ndarray:
     """OBSTACLE_DISTANCE -> the 30 ranges in m, 5.0 (max range) for no return."""
     cm = np.asarray(msg.distances[:N_LASERS], dtype=np.float64)
     ranges = cm / 100.0
     ranges[cm > msg.max_distance] = LASER_MAX_RANGE_M
     return np.minimum(ranges, LASER_MAX_RANGE_M)
-
-
-def vision_speed_estimate(t_s, v_ned_m_s, variance_m2_s2=None) -> Encoded:
-    """VISION_SPEED_ESTIMATE: the velocity sensor, local NED m/s, covariance row-major 3x3."""
-    if variance_m2_s2 is None:
-        covariance = [math.nan] + [0.0] * 8
-    else:
-        covariance = [0.0] * 9
-        covariance[0] = covariance[4] = covariance[8] = float(variance_m2_s2)
-    return _encoded(mavlink.MAVLink_vision_speed_estimate_message, time_usec(t_s),
-                    *(float(v) for v in v_ned_m_s), *covariance, 0)
 
 
 def decode_vision_speed(msg) -> np.ndarray:
@@ -483,49 +354,6 @@ def decode_attitude_quaternion(msg) -> tuple[np.ndarray, np.ndarray]:
             np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
 
 
-def odometry(t_s, x, pose_variance=None) -> Encoded:
-    """ODOMETRY from motion capture: frame LOCAL_NED, child BODY_FRD, estimator MOCAP.
-
-    Velocity is expressed in the child frame (body FRD) as MAVLink specifies; ``x`` is the
-    13-D state, whose velocity is NED.
-    """
-    values = np.asarray(x, dtype=np.float64).tolist()
-    q = values[STATE.q_wxyz]
-    head = _ODOMETRY_HEAD.pack(time_usec(t_s), *values[STATE.p_ned], *q,
-                               *_ned_to_body(q, values[STATE.v_ned]), *values[STATE.w_frd])
-    if pose_variance is None:
-        return Encoded(mavlink.MAVLink_odometry_message, head + _ODOMETRY_UNKNOWN_TAIL)
-    pose_cov = [0.0] * 21
-    for k in (0, 6, 11, 15, 18, 20):
-        pose_cov[k] = float(pose_variance)
-    return Encoded(mavlink.MAVLink_odometry_message,
-                   head + _ODOMETRY_COVARIANCES.pack(*pose_cov, *NAN_COVARIANCE) + _ODOMETRY_IDS)
-
-
-def _ned_to_body(q_wxyz: list[float], v_ned: list[float]) -> tuple[float, float, float]:
-    """R(q)^T v in plain floats (``quat_to_matrix``'s R, transposed): a NED vector in body FRD,
-    for a message built every step."""
-    w, x, y, z = q_wxyz
-    n, e, d = v_ned
-    return ((w * w + x * x - y * y - z * z) * n + 2 * (x * y + w * z) * e
-            + 2 * (x * z - w * y) * d,
-            2 * (x * y - w * z) * n + (w * w - x * x + y * y - z * z) * e
-            + 2 * (y * z + w * x) * d,
-            2 * (x * z + w * y) * n + 2 * (y * z - w * x) * e
-            + (w * w - x * x - y * y + z * z) * d)
-
-
-_ODOMETRY_HEAD = struct.Struct("<Q13f")
-"""ODOMETRY's wire layout up to the covariances: time, position, q, velocity, rates."""
-_ODOMETRY_COVARIANCES = struct.Struct("<42f")
-_ODOMETRY_IDS = struct.pack("<BBBBb", mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                            0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
-"""Frame, child frame, reset counter, estimator and quality: the same in every message."""
-_ODOMETRY_UNKNOWN_TAIL = _ODOMETRY_COVARIANCES.pack(*NAN_COVARIANCE, *NAN_COVARIANCE) + \
-    _ODOMETRY_IDS
-"""Both covariances unknown, then the ids: the tail of every motion-capture message."""
-
-
 def decode_odometry(msg) -> np.ndarray:
     """ODOMETRY (LOCAL_NED / BODY_FRD) -> the 13-D state with NED velocity."""
     q = np.array(msg.q, dtype=np.float64)
@@ -537,58 +365,11 @@ def decode_odometry(msg) -> np.ndarray:
                            [msg.rollspeed, msg.pitchspeed, msg.yawspeed]])
 
 
-def servo_output_raw(t_s, command) -> Encoded:
-    """SERVO_OUTPUT_RAW: motor commands c in [0, 1] as PWM 1000..2000 µs (0 when stopped)."""
-    pwm = [0] * 16
-    for i, c in enumerate(command[:4]):
-        pwm[i] = int(round(1000 + 1000 * min(max(c, 0.0), 1.0)))
-    return _encoded_fields(mavlink.MAVLink_servo_output_raw_message,
-                           time_usec(t_s) & 0xFFFFFFFF, 0, *pwm)
-
-
-def actuator_output_status(t_s, command):
-    """ACTUATOR_OUTPUT_STATUS: the four normalized motor outputs."""
-    values = [0.0] * 32
-    values[:4] = [float(c) for c in command[:4]]
-    return mavlink.MAVLink_actuator_output_status_message(time_usec(t_s), 0b1111, values)
-
-
-def battery_status(voltage_v, current_a, consumed_mah, remaining_pct):
-    """BATTERY_STATUS: cells in mV (first cell = pack voltage), cA, mAh, %."""
-    voltages = [UINT16_MAX] * 10
-    voltages[0] = int(round(voltage_v * 1000))
-    return mavlink.MAVLink_battery_status_message(
-        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, voltages,
-        int(round(current_a * 100)), int(round(consumed_mah)), -1, int(remaining_pct), 0,
-        mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
-    )
-
-
-def sys_status(present, enabled, health, voltage_v, current_a, remaining_pct, errors_comm=0,
-               drop_rate_pct=0.0) -> Encoded:
-    """SYS_STATUS: sensor bitmasks, battery mV/cA/%, comm drop rate in 0.01 %."""
-    return _encoded_fields(
-        mavlink.MAVLink_sys_status_message,
-        present, enabled, health, 0, int(round(voltage_v * 1000)), int(round(current_a * 100)),
-        int(remaining_pct), int(round(drop_rate_pct * 100)), errors_comm, 0, 0, 0, 0, 0, 0, 0,
-    )
-
-
 def heartbeat(vehicle_type: int, autopilot: int, base_mode: int, custom_mode: int,
               system_status: int) -> Encoded:
     """HEARTBEAT of a MAVLink 2 vehicle."""
     return _encoded_fields(mavlink.MAVLink_heartbeat_message, vehicle_type, autopilot,
                            base_mode, custom_mode, system_status, 3)
-
-
-def extended_sys_state(landed_state: int) -> Encoded:
-    """EXTENDED_SYS_STATE of a multicopter (no VTOL state)."""
-    return _encoded(mavlink.MAVLink_extended_sys_state_message, 0, landed_state)
-
-
-def system_time(unix_s: float, t_s: float):
-    """SYSTEM_TIME: unix time in µs and time since boot in ms."""
-    return mavlink.MAVLink_system_time_message(int(unix_s * 1e6), time_boot_ms(t_s))
 
 
 STATUSTEXT_CHUNK = 50

@@ -5,9 +5,13 @@ Control u (4): rotor speeds in rad/s, PX4 quad-X motor order (FR, BL, FL, BR).
 Observation o (40): ranges_m[30], v_ned_m_s[3], q_wxyz[4] (w >= 0), w_frd_rad_s[3]; 41 with
 the downward range (ObservationLayout).
 The vehicle's physical state adds the four actual rotor speeds behind the motor lag (17).
+The vehicle's status record (StatusLayout): every value a message the vehicle sends is made
+of, sensor readings first (the SensorFrame's vector), one float64 vector.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 N_LASERS = 30
 """Beams in the laser fan (paper §V-A)."""
@@ -15,6 +19,10 @@ LASER_MAX_RANGE_M = 5.0
 """Maximum range of each beam."""
 CONTROL_PERIOD_S = 0.05
 """The paper's dt: one control step."""
+RANGEFINDER_MIN_M = 0.05
+"""Downward rangefinder's minimum range."""
+RANGEFINDER_MAX_M = 8.0
+"""Downward rangefinder's maximum range."""
 
 
 class StateLayout:
@@ -89,6 +97,189 @@ class ObservationLayout:
         """The onboard MAVLink messages the observation is made of."""
 
 
+class Field(NamedTuple):
+    """One field of a record: how many values, and their SI unit ('' for counts, bits,
+    enums and unit quaternions)."""
+
+    size: int
+    """Values in the field."""
+    unit: str
+    """SI unit, spelled as the MAVLink XML spells units ('m/s/s', 'rad/s', 'degC')."""
+
+
+class Span(NamedTuple):
+    """The fields of a record from ``first`` to ``last``, in declaration order."""
+
+    first: str
+    """Name of the first field."""
+    last: str
+    """Name of the last field."""
+
+
+def record_layout(cls):
+    """Lay a record class out: each Field of its body, in declaration order, becomes its
+    offset (an int for one value, a slice for several) and each Span the slice from its first
+    field's start to its last field's end; ``size`` is the record's length, ``units`` each
+    field's unit and ``fields`` each field's offset, by name."""
+    at, units, fields = 0, {}, {}
+    for name, value in list(vars(cls).items()):
+        if isinstance(value, Field):
+            offset = at if value.size == 1 else slice(at, at + value.size)
+            setattr(cls, name, offset)
+            units[name], fields[name] = value.unit, offset
+            at += value.size
+    for name, value in list(vars(cls).items()):
+        if isinstance(value, Span):
+            first, last = (_as_slice(fields[n]) for n in value)
+            setattr(cls, name, slice(first.start, last.stop))
+    cls.size, cls.units, cls.fields = at, units, fields
+    return cls
+
+
+def _as_slice(offset: int | slice) -> slice:
+    """A field's offset as a slice."""
+    return offset if isinstance(offset, slice) else slice(offset, offset + 1)
+
+
+@record_layout
+class StatusLayout:
+    """The vehicle's status record: what each message the vehicle sends is made of
+    (flightstack/core/messages.py, docs/design.md §1), one float64 vector.
+
+    Four parts, in order. The sensor readings (``readings``: a SensorFrame's vector,
+    flightstack/sensors.py), the time and the true state, which the vehicle writes every step;
+    what the message table derives from them (``step_derived``); the vehicle's status
+    (``vehicle``: modes, health, battery, home, GPS, mission), which the vehicle writes on the
+    steps where a message due reads it; what the table derives from it and the state
+    (``vehicle_derived``). Derived fields are written by ``messages.derive`` only. Every
+    field is in SI units (or a count, bits, an enum); the wire's units are the table's.
+    """
+
+    ranges_m = Field(N_LASERS, "m")
+    """Laser fan, beam 0 (left) to 29 (right); LASER_MAX_RANGE_M for no return."""
+    range_down_m = Field(1, "m")
+    """Downward rangefinder, clamped to its limits."""
+    specific_force_frd_m_s2 = Field(3, "m/s/s")
+    """Accelerometer: non-gravitational acceleration in body FRD (hover: (0, 0, -g))."""
+    gyro_frd_rad_s = Field(3, "rad/s")
+    """Gyro body rates."""
+    mag_frd_gauss = Field(3, "gauss")
+    """Magnetometer."""
+    q_est_wxyz = Field(4, "")
+    """Onboard attitude estimate (body -> NED)."""
+    v_est_ned_m_s = Field(3, "m/s")
+    """Velocity sensor, local NED."""
+    mocap_p_ned_m = Field(3, "m")
+    """Motion capture: position (its only noise)."""
+    mocap_v_ned_m_s = Field(3, "m/s")
+    """Motion capture: velocity, local NED."""
+    mocap_q_wxyz = Field(4, "")
+    """Motion capture: attitude."""
+    mocap_w_frd_rad_s = Field(3, "rad/s")
+    """Motion capture: body rates."""
+    pressure_hpa = Field(1, "hPa")
+    """Barometric pressure (ISA)."""
+    pressure_alt_m = Field(1, "m")
+    """Barometric altitude AMSL."""
+    t_s = Field(1, "s")
+    """Simulated time since boot."""
+    p_ned_m = Field(3, "m")
+    """True position, local NED (the world's coordinates)."""
+    v_ned_m_s = Field(3, "m/s")
+    """True velocity, local NED."""
+    q_wxyz = Field(4, "")
+    """True attitude, body FRD -> NED."""
+    w_frd_rad_s = Field(3, "rad/s")
+    """True body rates."""
+    attitude_q_wxyz = Field(4, "")
+    """Derived: the attitude estimate with w >= 0 (the observation's sign, §4)."""
+    mocap_v_frd_m_s = Field(3, "m/s")
+    """Derived: the motion-capture velocity in body FRD (ODOMETRY's child frame)."""
+    roll_rad = Field(1, "rad")
+    """Derived: roll of the true attitude (3-2-1 Euler angles)."""
+    pitch_rad = Field(1, "rad")
+    """Derived: pitch of the true attitude."""
+    yaw_rad = Field(1, "rad")
+    """Derived: yaw (heading) of the true attitude."""
+    base_mode = Field(1, "")
+    """HEARTBEAT's MAV_MODE_FLAG bits, the armed bit included."""
+    custom_mode = Field(1, "")
+    """PX4's custom mode (``main << 16 | sub << 24``)."""
+    system_status = Field(1, "")
+    """MAV_STATE."""
+    landed_state = Field(1, "")
+    """MAV_LANDED_STATE."""
+    health = Field(1, "")
+    """SYS_STATUS health bits (MAV_SYS_STATUS_SENSOR)."""
+    errors_comm = Field(1, "")
+    """Rejected input so far."""
+    motor_outputs = Field(4, "")
+    """Normalized motor outputs in [0, 1], motor order; 0 while the motors are stopped."""
+    battery_voltage_v = Field(1, "V")
+    """Pack voltage."""
+    battery_current_a = Field(1, "A")
+    """Pack current."""
+    battery_remaining_pct = Field(1, "%")
+    """Charge remaining."""
+    battery_consumed_mah = Field(1, "mAh")
+    """Charge used since boot."""
+    origin_lat_deg = Field(1, "deg")
+    """Latitude of the local NED origin."""
+    origin_lon_deg = Field(1, "deg")
+    """Longitude of the local NED origin."""
+    origin_alt_m = Field(1, "m")
+    """Altitude AMSL of the local NED origin."""
+    home_ned_m = Field(3, "m")
+    """The home point, local NED (the origin until DO_SET_HOME moves it)."""
+    gps_fix_type = Field(1, "")
+    """GPS_FIX_TYPE (3: 3D; 0 after an injected GPS failure)."""
+    gps_satellites = Field(1, "")
+    """Satellites visible."""
+    mission_seq = Field(1, "")
+    """The mission's current item."""
+    mission_total = Field(1, "")
+    """Items in the mission."""
+    mission_state = Field(1, "")
+    """MISSION_STATE."""
+    mission_mode = Field(1, "")
+    """1 while flying the mission, 2 otherwise (MISSION_CURRENT.mission_mode)."""
+    unix_time_s = Field(1, "s")
+    """Wall-clock UNIX time (SYSTEM_TIME)."""
+    lat_deg = Field(1, "deg")
+    """Derived: latitude of the true position (flat earth about the origin)."""
+    lon_deg = Field(1, "deg")
+    """Derived: longitude of the true position."""
+    alt_amsl_m = Field(1, "m")
+    """Derived: altitude AMSL of the true position."""
+    height_above_home_m = Field(1, "m")
+    """Derived: height of the true position above home."""
+    home_lat_deg = Field(1, "deg")
+    """Derived: latitude of home."""
+    home_lon_deg = Field(1, "deg")
+    """Derived: longitude of home."""
+    home_alt_amsl_m = Field(1, "m")
+    """Derived: altitude AMSL of home."""
+    ground_speed_m_s = Field(1, "m/s")
+    """Derived: horizontal speed."""
+    course_rad = Field(1, "rad")
+    """Derived: course over ground; NaN below GROUND_SPEED_FOR_COURSE_M_S (no course)."""
+
+    readings = Span("ranges_m", "pressure_alt_m")
+    """The sensor readings: a SensorFrame's vector."""
+    mocap_state = Span("mocap_p_ned_m", "mocap_w_frd_rad_s")
+    """Motion capture: the 13-D state (StateLayout's order)."""
+    state = Span("p_ned_m", "w_frd_rad_s")
+    """The true 13-D state (StateLayout's order)."""
+    step_derived = Span("attitude_q_wxyz", "yaw_rad")
+    """What ``messages.derive`` makes of the readings and the state."""
+    step = Span("ranges_m", "yaw_rad")
+    """Written every step: readings, time, state and what is derived from them."""
+    vehicle = Span("base_mode", "unix_time_s")
+    """The vehicle's status, written on the steps where a message due reads it."""
+    vehicle_derived = Span("lat_deg", "course_rad")
+    """What ``messages.derive`` makes of the vehicle's status and the state."""
+
+
 STATE = StateLayout()
 CONTROL = ControlLayout()
 OBSERVATION = ObservationLayout("paper", False)
@@ -97,3 +288,5 @@ OBSERVATION_WITH_RANGE = ObservationLayout("paper+range", True)
 """The paper's observation and the downward range (41-D); also what a rollout records."""
 OBSERVATIONS = {layout.name: layout for layout in (OBSERVATION, OBSERVATION_WITH_RANGE)}
 """The layouts by name."""
+STATUS = StatusLayout()
+"""The vehicle's status record (docs/design.md §1)."""

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from flightstack.core import codec
+from flightstack.core import codec, messages
 from flightstack.core.codec import mavlink
 from flightstack.core.params import iris_plus
 from flightstack.core.wire import FastDecoder, rotor_speed_frame
@@ -330,9 +330,10 @@ def test_sampled_controls_have_the_covariance_of_quu_inverse():
 def test_the_client_drops_an_intruders_datagrams_unread_and_keeps_flying(tmp_path):
     x = np.zeros(13)
     x[6] = 1.0
-    odometry = codec.odometry(1.0, x).frame(0, 1, 1)
-    bad_crc = odometry[:-1] + bytes([odometry[-1] ^ 0xFF])
-    foreign = codec.odometry(1.0, x).frame(0, 7, 1)
+    odometry = messages.build("ODOMETRY", messages.record(t_s=1.0, mocap_state=x))
+    bad_crc = odometry.frame(0, 1, 1)[:-1] + bytes([odometry.frame(0, 1, 1)[-1] ^ 0xFF])
+    foreign = odometry.frame(0, 7, 1)
+    odometry = odometry.frame(0, 1, 1)
     datagrams = [os.urandom(300).replace(b"\xfd", b"\x00"), odometry[:40], bad_crc, foreign]
     with running_vehicle(tmp_path, "--lockstep", "--no-tlog") as proc, \
             VehicleClient.connect(proc.api_port, proc.system_id) as vehicle, \
@@ -358,9 +359,10 @@ def test_the_client_parser_counts_hostile_input_and_never_raises():
     rng = np.random.default_rng(5)
     x = np.zeros(13)
     x[6] = 1.0
-    valid = [codec.odometry(1.0, x).frame(0, 1, 1),
-             codec.obstacle_distance(1.0, np.full(30, 2.0)).frame(1, 1, 1),
-             codec.attitude_quaternion(1.0, [1.0, 0, 0, 0], [0, 0, 0]).frame(2, 1, 1),
+    valid = [messages.build("ODOMETRY", messages.record(t_s=1.0, mocap_state=x)).frame(0, 1, 1),
+             messages.build("OBSTACLE_DISTANCE", messages.record(
+                 t_s=1.0, ranges_m=np.full(30, 2.0))).frame(1, 1, 1),
+             messages.build("ATTITUDE_QUATERNION", messages.record(t_s=1.0)).frame(2, 1, 1),
              mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(
                  mavlink.MAVLink(None, srcSystem=1, srcComponent=1))]
     client = VehicleClient(socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 1, 255, 190)
@@ -397,16 +399,10 @@ def test_the_client_parser_counts_hostile_input_and_never_raises():
 def test_fast_decoder_matches_pymavlink(msg_id):
     rng = np.random.default_rng(msg_id)
     x = np.concatenate([rng.normal(size=6), [0.6, 0.0, 0.8, 0.0], rng.normal(size=3)])
-    messages = {
-        mavlink.MAVLINK_MSG_ID_ODOMETRY: codec.odometry(3.25, x, pose_variance=0.01),
-        mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: codec.obstacle_distance(
-            3.25, rng.uniform(0.2, 6.0, size=30)),
-        mavlink.MAVLINK_MSG_ID_VISION_SPEED_ESTIMATE: codec.vision_speed_estimate(
-            3.25, rng.normal(size=3), 0.04),
-        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: codec.attitude_quaternion(
-            3.25, x[6:10], x[10:13]),
-    }
-    frame = messages[msg_id].frame(17, 1, 1)
+    record = messages.record(t_s=3.25, mocap_state=x, ranges_m=rng.uniform(0.2, 6.0, size=30),
+                             v_est_ned_m_s=rng.normal(size=3), q_est_wxyz=x[6:10],
+                             gyro_frd_rad_s=x[10:13])
+    frame = messages.build(messages.MESSAGE_NAMES[msg_id], record).frame(17, 1, 1)
     reference = mavlink.MAVLink(None).decode(bytearray(frame))
     fast = FastDecoder(type(reference)).decode(frame)
     for name in reference.fieldnames:

@@ -29,7 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core import codec, wire  # noqa: E402
+from flightstack.core import messages, wire  # noqa: E402
 from groundstation.client import VehicleClient  # noqa: E402
 from groundstation.episode import BuiltinHoldController, StartState, fly_episode  # noqa: E402
 from tests.vehicle_process import (  # noqa: E402
@@ -48,9 +48,10 @@ def hostile_pool(rng: np.random.Generator, size: int = 20_000) -> list[bytes]:
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     x = np.r_[np.zeros(6), 1.0, np.zeros(6)]
     valid = [
-        codec.odometry(1.0, x).frame(0, 1, 1),
-        codec.obstacle_distance(1.0, np.full(30, 2.0)).frame(0, 1, 1),
-        codec.attitude_quaternion(1.0, [1.0, 0, 0, 0], [0, 0, 0]).frame(0, 1, 1),
+        messages.build("ODOMETRY", messages.record(t_s=1.0, mocap_state=x)).frame(0, 1, 1),
+        messages.build("OBSTACLE_DISTANCE", messages.record(
+            t_s=1.0, ranges_m=np.full(30, 2.0))).frame(0, 1, 1),
+        messages.build("ATTITUDE_QUATERNION", messages.record(t_s=1.0)).frame(0, 1, 1),
         mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(mav),
     ]
     for _ in range(300):  # well-formed hostile messages

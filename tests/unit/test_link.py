@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.core import codec
+from flightstack.core import messages
 from flightstack.core.wire import ONBOARD_ALLOWED
 from flightstack.link import DATAGRAM_BYTES, Link
 
@@ -28,10 +28,11 @@ def sample_messages():
     """One of each kind the vehicle sends most, with awkward values (zeros at the end, NaN)."""
     x = np.array([1.0, -2.0, -1.5, 0.5, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     return [
-        codec.odometry(1.25, x),
-        codec.obstacle_distance(1.25, np.linspace(0.5, 6.0, 30)),
-        codec.vision_speed_estimate(1.25, [0.0, 0.0, 0.0]),
-        codec.attitude_quaternion(1.25, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+        messages.build("ODOMETRY", messages.record(t_s=1.25, mocap_state=x)),
+        messages.build("OBSTACLE_DISTANCE", messages.record(
+            t_s=1.25, ranges_m=np.linspace(0.5, 6.0, 30))),
+        messages.build("VISION_SPEED_ESTIMATE", messages.record(t_s=1.25)),
+        messages.build("ATTITUDE_QUATERNION", messages.record(t_s=1.25)),
         mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3),
         mavlink.MAVLink_statustext_message(6, b"hello", 0, 0),
         mavlink.MAVLink_param_value_message(b"COM_OF_LOSS_T", 1.0, 9, 16, 0),
@@ -64,7 +65,7 @@ def test_sequence_wraps_and_batches_arrive_parsed(pair):
 def test_datagrams_never_exceed_the_limit(pair):
     link, client = pair
     for _ in range(40):
-        link.send(codec.obstacle_distance(0.0, np.full(30, 1.0)))
+        link.send(messages.build("OBSTACLE_DISTANCE", messages.record(ranges_m=np.ones(30))))
     link.transmit()
     sizes = []
     client.settimeout(0.5)
@@ -100,8 +101,8 @@ def test_allow_list_withholds_position():
     link = Link("api", ("127.0.0.1", 0), client.getsockname(), 1, None,
                 ONBOARD_ALLOWED)
     try:
-        link.send(codec.local_position_ned(0.0, [1, 2, 3], [0, 0, 0]))
-        link.send(codec.odometry(0.0, np.r_[np.zeros(6), 1.0, np.zeros(6)]))
+        link.send(messages.build("LOCAL_POSITION_NED", messages.record(p_ned_m=[1, 2, 3])))
+        link.send(messages.build("ODOMETRY", messages.record()))
         link.send(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
         assert (link.withheld, link.sent) == (2, 1)
     finally:

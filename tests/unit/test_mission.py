@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack import fence, mission  # noqa: E402
-from flightstack.core import codec  # noqa: E402
+from flightstack.core import codec, messages  # noqa: E402
 from flightstack.mission import FENCE, MISSION, Item, MissionService, Plans  # noqa: E402
 
 ORIGIN = (47.397742, 8.545594, 488.0)
@@ -166,7 +166,7 @@ def test_fence_polygon_cut_short_is_refused():
 
 
 def test_protocol_version_frames_as_mavlink_300():
-    frame = codec.protocol_version().frame(7, 1, 1)
+    frame = messages.build("PROTOCOL_VERSION", messages.record()).frame(7, 1, 1)
     assert frame[0] == 0xFD and frame[7:10] == (300).to_bytes(3, "little")
     payload = frame[10:-2] + bytes(22 - len(frame[10:-2]))
     assert payload[:6] == (200).to_bytes(2, "little") + (100).to_bytes(2, "little") + \

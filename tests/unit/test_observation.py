@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack import telemetry
+from flightstack.core import messages
 from flightstack.core.layout import OBSERVATION, OBSERVATION_WITH_RANGE
 from flightstack.core.observation import (
     build_observation,
@@ -32,10 +32,11 @@ def test_frame_and_messages_give_the_same_observation(yaw_deg):
         server.vehicle.release()
         for _ in range(3):
             server.tick()
-        snap = server.snapshot()
+        record = server.status_record()
         from_frame = observation_from_frame(server.frame)
         with_range = observation_from_frame(server.frame, OBSERVATION_WITH_RANGE)
-        msgs = {name: _wire(telemetry.build(name, snap)) for name in OBSERVATION_WITH_RANGE.sources}
+        msgs = {name: _wire(messages.build(name, record))
+                for name in OBSERVATION_WITH_RANGE.sources}
     from_wire = observation_from_messages(msgs["OBSTACLE_DISTANCE"],
                                           msgs["VISION_SPEED_ESTIMATE"],
                                           msgs["ATTITUDE_QUATERNION"])

@@ -25,6 +25,7 @@ import numpy as np
 
 from flightstack import telemetry
 from flightstack.autopilot import CONTROL_SLICES, Autopilot
+from flightstack.battery import Battery
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import mavlink
@@ -170,7 +171,7 @@ class SitlServer(MessageHandlers):
             np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(), config.home[2]))
         self.rejects = RejectLog()
         self.step_index = 0
-        self.consumed_mah = 0.0
+        self.battery = Battery()
         self.running = False
         self.lockstep_active = config.lockstep
         self.controller_answered = False
@@ -411,8 +412,7 @@ class SitlServer(MessageHandlers):
         if result.crashed and not was_crashed:
             ap.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
         ap.after_step(sim.t_s, vehicle, result.landed)
-        current = 12.0 * sum(sim.targets.tolist()) / 4 / 800.0 if ap.armed else 0.4
-        self.consumed_mah += current * CONTROL_PERIOD_S / 3.6
+        self.battery.draw(self._motor_outputs(), ap.armed, CONTROL_PERIOD_S)
         sim.sample()
         self._publish()
 
@@ -448,12 +448,12 @@ class SitlServer(MessageHandlers):
         r[STATUS.landed_state] = self._landed_state()
         r[STATUS.health] = self._health()
         r[STATUS.errors_comm] = self.reject_total()
-        outputs = self._motor_outputs()
-        r[STATUS.motor_outputs] = outputs
-        (r[STATUS.battery_voltage_v], r[STATUS.battery_current_a],
-         r[STATUS.battery_remaining_pct]) = telemetry.battery(self.consumed_mah, outputs,
-                                                               ap.armed)
-        r[STATUS.battery_consumed_mah] = self.consumed_mah
+        r[STATUS.motor_outputs] = self._motor_outputs()
+        battery = self.battery
+        r[STATUS.battery_voltage_v], r[STATUS.battery_current_a] = (battery.voltage_v,
+                                                                    battery.current_a)
+        r[STATUS.battery_remaining] = battery.remaining
+        r[STATUS.battery_consumed_mah] = battery.consumed_mah
         r[STATUS.origin_lat_deg], r[STATUS.origin_lon_deg], r[STATUS.origin_alt_m] = \
             self.config.home
         r[STATUS.home_ned_m] = ap.home_ned_m
@@ -493,8 +493,7 @@ class SitlServer(MessageHandlers):
         ap = self.autopilot
         if not (ap.armed or ap.motor_test is not None):
             return [0.0] * 4
-        return [min(max(c, 0.0), 1.0) for c in
-                codec.command_from_rotor_speed(self.targets).tolist()]
+        return codec.motor_outputs(self.targets.tolist())
 
     def reject_total(self) -> int:
         """Every rejected input so far: parse failures on both links and refused content."""

@@ -33,10 +33,6 @@ API_ONBOARD_STREAMS_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}
 """Periodic messages of the API link in ``onboard`` mode, besides the frame."""
 
 
-BATTERY_CAPACITY_MAH = 5100.0
-"""IRIS+ 3S pack."""
-
-
 class StreamSchedule:
     """Per-link message intervals in simulated time, adjustable by SET_MESSAGE_INTERVAL."""
 
@@ -74,10 +70,3 @@ class StreamSchedule:
                 earliest = due_s
         self._earliest = earliest
         return out
-
-
-def battery(consumed_mah: float, command: list[float], armed: bool) -> tuple[float, float, float]:
-    """(voltage V, current A, remaining %) of a simple 3S discharge model."""
-    remaining = max(0.0, 100.0 * (1.0 - consumed_mah / BATTERY_CAPACITY_MAH))
-    current = 12.0 * (sum(command) / len(command) / 0.7) if armed else 0.4
-    return 11.1 + 1.5 * remaining / 100.0, current, remaining

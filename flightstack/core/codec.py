@@ -155,6 +155,13 @@ def command_from_rotor_speed(rotor_speed_rad_s) -> np.ndarray:
     )
 
 
+def motor_outputs(rotor_speed_rad_s: list[float]) -> list[float]:
+    """Rotor speeds (rad/s) -> the motor outputs they take, c = (w - 100) / 1000 clamped to
+    [0, 1] (SERVO_OUTPUT_RAW's, the battery's)."""
+    return [min(max((w - ROTOR_SPEED_OFFSET_RAD_S) / ROTOR_SPEED_SCALE_RAD_S, 0.0), 1.0)
+            for w in rotor_speed_rad_s]
+
+
 def rotor_speed_from_command(command) -> np.ndarray:
     """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c."""
     return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * min(max(c, 0.0), 1.0)

@@ -218,9 +218,9 @@ class StatusLayout:
     battery_voltage_v = Field(1, "V")
     """Pack voltage."""
     battery_current_a = Field(1, "A")
-    """Pack current."""
-    battery_remaining_pct = Field(1, "%")
-    """Charge remaining."""
+    """Pack current (flightstack/battery.py: the one the charge used integrates)."""
+    battery_remaining = Field(1, "")
+    """Charge left, a fraction of the capacity."""
     battery_consumed_mah = Field(1, "mAh")
     """Charge used since boot."""
     origin_lat_deg = Field(1, "deg")

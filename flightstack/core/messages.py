@@ -130,8 +130,8 @@ MV = Unit("V", "mV", 1e3)
 """Volts -> millivolts."""
 CA = Unit("A", "cA", 1e2)
 """Amperes -> centiamperes."""
-PERCENT = Unit("%", "%", rounding=TRUNC)
-"""A percentage, whole percent below it."""
+PERCENT = Unit("", "%", 1e2, rounding=TRUNC)
+"""A fraction in whole percent, rounded down."""
 MAH = Unit("mAh", "mAh")
 """Charge, whole mAh."""
 COUNT16 = Unit("", "", hi=UINT16_MAX)
@@ -236,7 +236,7 @@ MESSAGES = {m.name: m for m in (
             onboard_control_sensors_health=Source("health"),
             voltage_battery=Source("battery_voltage_v", MV),
             current_battery=Source("battery_current_a", CA),
-            battery_remaining=Source("battery_remaining_pct", PERCENT),
+            battery_remaining=Source("battery_remaining", PERCENT),
             errors_comm=Source("errors_comm", COUNT16)),
     Message("EXTENDED_SYS_STATE", landed_state=Source("landed_state")),
     Message("ATTITUDE", time_boot_ms=Source("t_s", MS), roll=Source("roll_rad"),
@@ -293,7 +293,7 @@ MESSAGES = {m.name: m for m in (
             voltages=Source("battery_voltage_v", MV, fill=UINT16_MAX),
             current_battery=Source("battery_current_a", CA),
             current_consumed=Source("battery_consumed_mah", MAH), energy_consumed=-1,
-            battery_remaining=Source("battery_remaining_pct", PERCENT),
+            battery_remaining=Source("battery_remaining", PERCENT),
             charge_state=mavlink.MAV_BATTERY_CHARGE_STATE_OK),
     Message("SYSTEM_TIME", time_unix_usec=Source("unix_time_s", UNIX_US),
             time_boot_ms=Source("t_s", MS)),

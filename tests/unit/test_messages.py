@@ -220,7 +220,7 @@ def test_servo_output_raw_pwm():
 
 def test_battery_and_sys_status_units():
     battery = {"battery_voltage_v": 12.15, "battery_current_a": 10.5,
-               "battery_consumed_mah": 250.4, "battery_remaining_pct": 80.9}
+               "battery_consumed_mah": 250.4, "battery_remaining": 0.809}
     status = wire("BATTERY_STATUS", **battery)
     assert status.voltages[0] == 12150  # mV
     assert list(status.voltages[1:]) == [65535] * 9

@@ -65,7 +65,7 @@ def random_record(rng: np.random.Generator) -> np.ndarray:
     r[STATUS.motor_outputs] = rng.uniform(-0.2, 1.2, 4)
     r[STATUS.battery_voltage_v] = rng.uniform(10.0, 13.0)
     r[STATUS.battery_current_a] = rng.uniform(0.0, 30.0)
-    r[STATUS.battery_remaining_pct] = rng.uniform(0.0, 100.0)
+    r[STATUS.battery_remaining] = rng.uniform(0.0, 1.0)
     r[STATUS.battery_consumed_mah] = rng.uniform(0.0, 6000.0)
     r[STATUS.origin_lat_deg] = rng.uniform(-80, 80)
     r[STATUS.origin_lon_deg] = rng.uniform(-180, 180)

@@ -73,7 +73,7 @@ any other is dropped."""
 LOST_AFTER_S = 3.0
 """No message from the vehicle for this long (wall time) means it is lost. A vehicle waiting
 in lockstep still sends a HEARTBEAT every second, so this silence is never normal."""
-NEW_BOOT_REGRESSION_US = 3 * round(CONTROL_PERIOD_S * 1e6)
+NEW_BOOT_REGRESSION_US = 3 * codec.time_usec(CONTROL_PERIOD_S)
 """A frame stamped this much before the previous one comes from a new boot (a frame a little
 older is an out-of-order or repeated one)."""
 COMMAND_TIMEOUT_S = 1.0
@@ -179,12 +179,14 @@ class SensorFrame:
     @property
     def attitude_usec(self) -> int | None:
         """The ATTITUDE_QUATERNION's stamp converted to µs (it is sent in ms)."""
-        return None if self.attitude is None else self.attitude.time_boot_ms * 1000
+        return None if self.attitude is None else codec.usec_from_boot_ms(
+            self.attitude.time_boot_ms)
 
     @property
     def distance_usec(self) -> int | None:
         """The DISTANCE_SENSOR's stamp converted to µs (it is sent in ms)."""
-        return None if self.distance is None else self.distance.time_boot_ms * 1000
+        return None if self.distance is None else codec.usec_from_boot_ms(
+            self.distance.time_boot_ms)
 
 
 @dataclass

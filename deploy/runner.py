@@ -90,7 +90,7 @@ EVENTS_KEPT = 200
 """Watchdog events kept for the summary (all are logged and counted)."""
 LOCKSTEP_WAIT_S = 0.1
 """Lockstep: longest wait for a frame before the stop flag is looked at again."""
-REALTIME_WAIT_S = watchdog.PERIOD_US * 1e-6
+REALTIME_WAIT_S = codec.seconds_from_usec(watchdog.PERIOD_US)
 """Real time: longest wait for a frame before the watchdog looks at the wall clock again."""
 TAKEOVER_COMMAND_TIMEOUT_S = 3.0
 """How long the takeover's and takeoff's commands are resent without an ack."""
@@ -256,7 +256,8 @@ class Flight:
             v_m_s = math.hypot(speed.x, speed.y)
             if self._speed is not None:
                 t0, v0 = self._speed
-                self.distance_m += 0.5 * (v0 + v_m_s) * (frame.time_usec - t0) * 1e-6
+                self.distance_m += 0.5 * (v0 + v_m_s) * codec.seconds_from_usec(
+                    frame.time_usec - t0)
             self._speed = (frame.time_usec, v_m_s)
         height = height_above_ground_m(frame.distance, frame.attitude)
         if height is not None:
@@ -269,7 +270,8 @@ class Flight:
     def as_dict(self) -> dict:
         """JSON form, with the duration in simulated seconds."""
         end = self.end_time_usec
-        duration = None if end is None else (end - self.takeover_time_usec) / 1e6
+        duration = (None if end is None
+                    else codec.seconds_from_usec(end - self.takeover_time_usec))
         return {"by": self.by, "takeover_time_usec": self.takeover_time_usec,
                 "end_time_usec": end, "duration_s": duration, "end": self.end,
                 "steps": self.steps, "distance_m": round(self.distance_m, 3),
@@ -417,7 +419,7 @@ class Deployment:
         self._unanswered_usec: int | None = None
         self._in_outage = False
         self._max_duration_us = (None if config.max_duration_s is None
-                                 else round(config.max_duration_s * 1e6))
+                                 else codec.time_usec(config.max_duration_s))
 
     # ---- the loop ----------------------------------------------------------------------------
 
@@ -493,7 +495,8 @@ class Deployment:
         self._flight = Flight(by, stamp)
         self.flights.append(self._flight)
         self._takeover_usec = stamp
-        log.info("deploy: flying the policy from t=%.2f s (takeover by %s)", stamp * 1e-6, by)
+        log.info("deploy: flying the policy from t=%.2f s (takeover by %s)",
+                 codec.seconds_from_usec(stamp), by)
 
     def _end_flight(self, end: str, stamp: int | None) -> None:
         """The current flight (if any) ends at the frame stamped ``stamp`` (None: the latest
@@ -509,7 +512,7 @@ class Deployment:
                 end = "never-airborne"
             flight.end = end
             log.info("deploy: flight ended (%s) after %.2f s", end,
-                     (flight.end_time_usec - flight.takeover_time_usec) * 1e-6)
+                     codec.seconds_from_usec(flight.end_time_usec - flight.takeover_time_usec))
         if self.config.takeover:
             self.end_reason = end
 
@@ -523,7 +526,7 @@ class Deployment:
             return False
         self.crash = {"text": text, "time_usec": frame.time_usec}
         self._taking_off = False
-        log.error("deploy: %s (t=%.2f s)", text, frame.time_usec * 1e-6)
+        log.error("deploy: %s (t=%.2f s)", text, codec.seconds_from_usec(frame.time_usec))
         self._end_flight("crash", frame.time_usec)
         self.end_reason = "crash"
         return True
@@ -565,9 +568,9 @@ class Deployment:
         self._takeover_pending = False
         if self.end_reason is None:
             log.warning("deploy: the vehicle restarted (t=%.2f s); waiting for an operator to "
-                        "select OFFBOARD and arm", stamp * 1e-6)
+                        "select OFFBOARD and arm", codec.seconds_from_usec(stamp))
         else:
-            log.warning("deploy: the vehicle restarted (t=%.2f s)", stamp * 1e-6)
+            log.warning("deploy: the vehicle restarted (t=%.2f s)", codec.seconds_from_usec(stamp))
 
     # ---- takeoff, takeover and hand-over -----------------------------------------------------
 
@@ -577,7 +580,7 @@ class Deployment:
         stamp = frame.time_usec
         if self._stream_start_usec is None:
             self._stream_start_usec = stamp
-        if (stamp - self._stream_start_usec) * 1e-6 < STREAM_BEFORE_TAKEOVER_S:
+        if codec.seconds_from_usec(stamp - self._stream_start_usec) < STREAM_BEFORE_TAKEOVER_S:
             return
         if self.takeoff is not None:
             if self._takeoff_holds(frame):
@@ -646,7 +649,7 @@ class Deployment:
                 return False
             loitering = mode == modes.LOITER
         height = height_above_ground_m(frame.distance, frame.attitude)
-        if frame.time_usec - takeoff.time_usec > TAKEOFF_TIMEOUT_S * 1e6:
+        if frame.time_usec - takeoff.time_usec > codec.time_usec(TAKEOFF_TIMEOUT_S):
             shown = "?" if height is None else f"{height:.2f}"
             self._refuse("takeoff-failed", f"the takeoff did not hold "
                          f"{takeoff.target_altitude_m:.2f} m within {TAKEOFF_TIMEOUT_S:g} s "
@@ -659,7 +662,8 @@ class Deployment:
                 and speed_m_s < TAKEOFF_HOLD_SPEED_M_S):
             return False
         takeoff.reached_time_usec, takeoff.altitude_m = frame.time_usec, height
-        log.info("deploy: the takeoff holds %.2f m (t=%.2f s)", height, frame.time_usec * 1e-6)
+        log.info("deploy: the takeoff holds %.2f m (t=%.2f s)", height,
+                 codec.seconds_from_usec(frame.time_usec))
         return True
 
     def _take_over(self) -> None:

@@ -13,11 +13,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from flightstack.core import codec
 from flightstack.core.layout import CONTROL_PERIOD_S
 
 STALE_PERIODS = 3
 """Sensor data older than this many control periods must not fly."""
-PERIOD_US = round(CONTROL_PERIOD_S * 1e6)
+PERIOD_US = codec.time_usec(CONTROL_PERIOD_S)
 """One control period, µs."""
 STALE_US = STALE_PERIODS * PERIOD_US
 """The oldest a sensor message may be relative to its frame, µs (simulated time)."""

@@ -640,11 +640,12 @@ class Autopilot:
 
     def limits(self) -> dict[str, float]:
         """The speed, tilt and rate limits of the position and stick modes (PX4 parameters)."""
-        p = self.params
-        return {"max_xy_m_s": p["MPC_XY_VEL_MAX"], "max_up_m_s": p["MPC_Z_VEL_MAX_UP"],
-                "max_down_m_s": p["MPC_Z_VEL_MAX_DN"], "land_m_s": p["MPC_LAND_SPEED"],
-                "manual_m_s": p["MPC_VEL_MANUAL"], "tilt_rad": math.radians(p["MPC_MAN_TILT_MAX"]),
-                "yaw_rate_rad_s": math.radians(p["MPC_MAN_Y_MAX"])}
+        params = self.params
+        return {"max_xy_m_s": params["MPC_XY_VEL_MAX"], "max_up_m_s": params["MPC_Z_VEL_MAX_UP"],
+                "max_down_m_s": params["MPC_Z_VEL_MAX_DN"],
+                "land_m_s": params["MPC_LAND_SPEED"], "manual_m_s": params["MPC_VEL_MANUAL"],
+                "tilt_rad": math.radians(params["MPC_MAN_TILT_MAX"]),
+                "yaw_rate_rad_s": math.radians(params["MPC_MAN_Y_MAX"])}
 
     @staticmethod
     def _yaw(x: np.ndarray) -> float:

@@ -88,8 +88,8 @@ def _return(server, link, p, frame) -> str:
 
 def _reposition(server, link, p, frame) -> str:
     target = command_position(server, p, frame)
-    yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
-    return server.autopilot.request_reposition(target, p[0], yaw, server.vehicle)
+    return server.autopilot.request_reposition(target, p[0], codec.yaw_param_rad(p[3]),
+                                               server.vehicle)
 
 
 def _orbit(server, link, p, frame) -> str:
@@ -121,8 +121,8 @@ def _set_home(server, link, p, frame) -> str:
 def _motor_test(server, link, p, frame) -> str:
     if p[1] != MOTOR_TEST_THROTTLE_PERCENT or not all(math.isfinite(v) for v in p[0:4]):
         return "Motor test needs motor, throttle type 0 (percent), throttle and timeout"
-    return server.autopilot.request_motor_test(int(p[0]), p[2] / 100.0, p[3], server.t_s,
-                                               server.vehicle)
+    return server.autopilot.request_motor_test(int(p[0]), codec.fraction_from_percent(p[2]),
+                                               p[3], server.t_s, server.vehicle)
 
 
 def _terminate(server, link, p, frame) -> str:

@@ -115,7 +115,7 @@ class MessageHandlers:
 
     def _on_manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
-        self.autopilot.manual_control(self.t_s, Sticks.from_wire(msg.x, msg.y, msg.z, msg.r))
+        self.autopilot.manual_control(self.t_s, Sticks.clamped(*codec.decode_manual_control(msg)))
 
     def _on_statustext(self, link: Link, msg) -> None:
         """A STATUSTEXT from a peer (a companion, a ground station) goes on to the other link,
@@ -132,13 +132,8 @@ class MessageHandlers:
 
     def _on_command_int(self, link: Link, msg) -> None:
         """COMMAND_INT: x, y latitude and longitude in 1e-7 deg (INT32_MAX: unset), z the
-        altitude in the message's frame."""
-        def degrees(value: int) -> float:
-            return math.nan if value == codec.PARAM_INT32_MAX else value * 1e-7
-
-        params = [msg.param1, msg.param2, msg.param3, msg.param4, degrees(msg.x),
-                  degrees(msg.y), msg.z]
-        self._command(link, msg, msg.command, params, msg.frame)
+        altitude in the message's frame (``codec.decode_command_int``)."""
+        self._command(link, msg, msg.command, codec.decode_command_int(msg), msg.frame)
 
     def _command(self, link: Link, msg, command: int, p: list[float], frame: int) -> None:
         """Execute a MAV_CMD (flightstack/commands.py) and acknowledge it."""
@@ -211,14 +206,14 @@ class MessageHandlers:
             return ""  # already in every step's frame: at the highest rate there is
         if not math.isfinite(interval_us) or interval_us < -1:
             return "Interval must be -1, 0 or a positive number of µs"
-        if name == "HEARTBEAT" and (interval_us == -1 or interval_us > 1e6):
+        if name == "HEARTBEAT" and (interval_us == -1 or codec.seconds_from_usec(interval_us) > 1):
             return "HEARTBEAT stays at 1 Hz or faster (peers judge the link by it)"
         if interval_us == -1:
             interval = math.inf
         elif interval_us == 0:
             interval = None
         else:
-            interval = max(interval_us * 1e-6, CONTROL_PERIOD_S)
+            interval = max(codec.seconds_from_usec(interval_us), CONTROL_PERIOD_S)
         self.schedules[link.name].set_interval(name, interval)
         return ""
 
@@ -322,7 +317,7 @@ class MessageHandlers:
     def _on_timesync(self, link: Link, msg) -> None:
         """Answer TIMESYNC requests (tc1 == 0) with the simulated clock in ns."""
         if msg.tc1 == 0 and link.allowed is None:
-            link.send(mavlink.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
+            link.send(codec.timesync_reply(self.t_s, msg.ts1))
 
     def _on_ping(self, link: Link, msg) -> None:
         """Answer a PING request (target 0/0) to its sender."""

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import logging
 import socket
-import struct
 import time
 from collections import Counter
 from pathlib import Path
 
-from flightstack.core import ports, wire
+from flightstack.core import codec, ports, wire
 from flightstack.core.codec import STATUSTEXT_CHUNK, mavlink
 from flightstack.core.signing import Signer, Verifier
 from flightstack.core.wire import split_frames
@@ -260,7 +259,7 @@ class Link:
         One record per frame, as pymavlink's tlog reader expects.
         """
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+            self._tlog.write(codec.tlog_record(bytes(buf), time.time()))
 
     def flush(self) -> None:
         """Push the tlog to disk."""

@@ -31,22 +31,22 @@ class Sticks:
     """One MANUAL_CONTROL sample, normalized."""
 
     pitch: float
-    """Forward stick in [-1, 1] (x / 1000)."""
+    """Forward stick in [-1, 1] (MANUAL_CONTROL.x, ``codec.decode_manual_control``)."""
     roll: float
-    """Right stick in [-1, 1] (y / 1000)."""
+    """Right stick in [-1, 1] (y)."""
     throttle: float
-    """Throttle in [0, 1] (z / 1000)."""
+    """Throttle in [0, 1] (z)."""
     yaw: float
-    """Clockwise stick in [-1, 1] (r / 1000)."""
+    """Clockwise stick in [-1, 1] (r)."""
 
     @classmethod
-    def from_wire(cls, x: int, y: int, z: int, r: int) -> Sticks:
-        """MANUAL_CONTROL x, y, z, r -> normalized sticks, clamped to their ranges."""
+    def clamped(cls, pitch: float, roll: float, throttle: float, yaw: float) -> Sticks:
+        """Normalized sticks clamped to their ranges."""
         def clamp(v, lo, hi):
             return min(max(v, lo), hi)
 
-        return cls(clamp(x / 1000.0, -1.0, 1.0), clamp(y / 1000.0, -1.0, 1.0),
-                   clamp(z / 1000.0, 0.0, 1.0), clamp(r / 1000.0, -1.0, 1.0))
+        return cls(clamp(pitch, -1.0, 1.0), clamp(roll, -1.0, 1.0), clamp(throttle, 0.0, 1.0),
+                   clamp(yaw, -1.0, 1.0))
 
     @property
     def climb(self) -> float:

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from flightstack.core import codec
 from flightstack.core.codec import mavlink
 
 MAX_ITEMS = 500
@@ -61,7 +62,7 @@ class Item:
     params: tuple[float, float, float, float]
     """param1..param4."""
     x: int
-    """Latitude in 1e-7 deg (global frames), else x * 1e4."""
+    """Latitude in 1e-7 deg (global frames), else x * 1e4 (``codec.mission_xy_int``)."""
     y: int
     """Longitude in 1e-7 deg (global frames), else y * 1e4."""
     z: float
@@ -74,15 +75,14 @@ class Item:
         """Latitude and longitude in degrees; NaN when unset (0, 0)."""
         if self.x == 0 and self.y == 0:
             return math.nan, math.nan
-        return self.x * 1e-7, self.y * 1e-7
+        return codec.degrees_from_e7(self.x), codec.degrees_from_e7(self.y)
 
 
 def item_from_message(msg) -> Item:
     """MISSION_ITEM_INT or MISSION_ITEM -> Item (MISSION_ITEM's degrees scaled to 1e-7)."""
     x, y = msg.x, msg.y
     if msg.get_type() == "MISSION_ITEM":
-        scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1e4
-        x, y = (int(round(v * scale)) if math.isfinite(v) else 0 for v in (msg.x, msg.y))
+        x, y = codec.mission_xy_int(msg.x, msg.y, msg.frame in GLOBAL_FRAMES)
     return Item(msg.frame, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
                 int(x), int(y), float(msg.z), bool(msg.autocontinue))
 
@@ -250,10 +250,10 @@ class MissionService:
         item = items[msg.seq]
         current = int(kind == MISSION and msg.seq == self.plans.current)
         if msg.get_type() == "MISSION_REQUEST":
-            scale = 1e-7 if item.frame in GLOBAL_FRAMES else 1e-4
+            x, y = codec.mission_xy_float(item.x, item.y, item.frame in GLOBAL_FRAMES)
             link.send(mavlink.MAVLink_mission_item_message(
                 *peer, msg.seq, item.frame, item.command, current, int(item.autocontinue),
-                *item.params, item.x * scale, item.y * scale, item.z, kind))
+                *item.params, x, y, item.z, kind))
         else:
             link.send(mavlink.MAVLink_mission_item_int_message(
                 *peer, msg.seq, item.frame, item.command, current, int(item.autocontinue),

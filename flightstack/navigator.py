@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.cascade import Setpoint
+from flightstack.core import codec
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import STATE
 from flightstack.mission import Item
@@ -256,7 +257,6 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
         holds = item.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
         hold = p[0] if holds else 0.0
         radius = p[1] if item.command == mavlink.MAV_CMD_NAV_WAYPOINT and p[1] > 0 else acceptance_m
-        yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
         legs.append(Leg(seq, item.command, target, max(hold, 0.0) if math.isfinite(hold) else 0.0,
-                        radius, yaw))
+                        radius, codec.yaw_param_rad(p[3])))
     return tuple(legs)

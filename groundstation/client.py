@@ -66,8 +66,8 @@ FRAME_TIMEOUT_S = 5.0
 """Default wait for the next frame (lockstep answers within milliseconds)."""
 COMMAND_TIMEOUT_S = 3.0
 """Default wait for a COMMAND_ACK (in lockstep the vehicle answers between frames)."""
-TLOG_STAMP = struct.Struct(">Q")
-"""The tlog record prefix: unix time in µs, big-endian."""
+STAMP_MS_US = 1000
+"""A time_boot_ms stamp is of the frame's time_usec when within this many µs (one ms)."""
 
 DECODED_IDS = frozenset((ID_ODOMETRY, ID_OBSTACLE, ID_SPEED, ID_ATTITUDE, ID_DISTANCE,
                          ID_HEARTBEAT, ID_TEXT, ID_ACK, ID_PARAM_VALUE))
@@ -385,8 +385,9 @@ class VehicleClient(VehicleEndpoint):
         obstacle, speed, att, distance = (onboard.get(i) for i in _ONBOARD_IDS)
         fresh = (obstacle is not None and speed is not None and att is not None
                  and distance is not None and obstacle.time_usec == stamp
-                 and speed.usec == stamp and abs(att.time_boot_ms * 1000 - stamp) < 1000
-                 and abs(distance.time_boot_ms * 1000 - stamp) < 1000)
+                 and speed.usec == stamp
+                 and abs(codec.usec_from_boot_ms(att.time_boot_ms) - stamp) < STAMP_MS_US
+                 and abs(codec.usec_from_boot_ms(distance.time_boot_ms) - stamp) < STAMP_MS_US)
         if not fresh:
             # A message of the frame was lost or corrupt: wait for the frame again (in
             # lockstep the vehicle repeats an unanswered frame; in real time the next comes).
@@ -463,4 +464,4 @@ class VehicleClient(VehicleEndpoint):
 
     def _log(self, frame: bytes) -> None:
         """One tlog record: 8-byte big-endian unix time in µs, then the frame's bytes."""
-        self._tlog.write(TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
+        self._tlog.write(codec.tlog_record(frame, time.time()))

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.core import progress
+from flightstack.core import codec, progress
 from flightstack.core.world import World
 from groundstation.track import Track, crash_cause
 
@@ -76,8 +76,8 @@ def _first_flight(report: dict) -> dict | None:
 def _crash_time_s(crash: dict, takeover_usec: int) -> float:
     """Takeover to the crash: the vehicle's own clock in its text, else the frame's stamp."""
     match = _CRASH_T.search(str(crash["text"]))
-    crash_s = float(match.group(1)) if match else crash["time_usec"] * 1e-6
-    return max(0.0, crash_s - takeover_usec * 1e-6)
+    crash_s = float(match.group(1)) if match else codec.seconds_from_usec(crash["time_usec"])
+    return max(0.0, crash_s - codec.seconds_from_usec(takeover_usec))
 
 
 def reported_end(report: dict, world: World, track: Track,

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+from flightstack.core import codec
 from flightstack.core.geometry import signed_distance
 from flightstack.core.world import World
 
@@ -72,7 +73,8 @@ def read_track(tlog: Path | None, takeover_usec: int) -> Track:
     if tlog is not None:
         reader = mavutil.mavlink_connection(str(tlog))
         while (msg := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
-            t_s = (msg.time_boot_ms * 1000 - takeover_usec) * 1e-6
+            t_s = codec.seconds_from_usec(codec.usec_from_boot_ms(msg.time_boot_ms)
+                                          - takeover_usec)
             if t_s >= 0.0:
                 rows.append((t_s, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
     a = np.array(rows, dtype=np.float64).reshape(-1, 7)

@@ -64,6 +64,8 @@ PROGRESS_EVERY = 500
 """Minibatches between progress callbacks."""
 _ROBUST_FLOOR = 1e-2
 """Weights at or below this are left out of the robust median (docs/algorithm.md §4.2, gps)."""
+SYMMETRY_RTOL = 1e-6
+"""A precision is symmetric when its asymmetry is at most this share of its largest entry."""
 
 
 class PolicyNetwork(nn.Module):
@@ -453,7 +455,8 @@ def _check_spd(precision: np.ndarray, where: str) -> None:
     size = np.abs(precision).max(axis=(-1, -2))
     asymmetry = np.abs(precision - np.swapaxes(precision, -1, -2)).max(axis=(-1, -2))
     symmetric = 0.5 * (precision + np.swapaxes(precision, -1, -2))
-    bad = np.flatnonzero((asymmetry > 1e-6 * size) | (np.linalg.eigvalsh(symmetric)[..., 0] <= 0))
+    bad = np.flatnonzero((asymmetry > SYMMETRY_RTOL * size)
+                         | (np.linalg.eigvalsh(symmetric)[..., 0] <= 0))
     if bad.size:
         raise ValueError(f"{where}: precision of sample {int(bad[0])} is not symmetric "
                          f"positive definite")

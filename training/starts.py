@@ -150,14 +150,15 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     yaw_offsets = assigned(yaw_offsets_deg or [0.0], count, 5)
     sites = sorted(set(headings.tolist()))
     site_of = {h: k for k, h in enumerate(sites)}
-    union = _union(world.name, [turned_world(world, math.radians(h), SITE_SPACING_M * k)
-                                for k, h in enumerate(sites)])
+    union = _union(world.name, [turned_world(world, math.radians(heading_deg), SITE_SPACING_M * k)
+                                for k, heading_deg in enumerate(sites)])
     varied = []
-    for c, speed, altitude, vertical, heading, along, yaw_offset in zip(
+    for c, speed, altitude, vertical, heading_deg, along, yaw_offset_deg in zip(
             paper, speeds, altitudes, verticals, headings, alongs, yaw_offsets, strict=True):
-        turned = _turned_condition(c, math.radians(heading), SITE_SPACING_M * site_of[heading],
-                                   float(speed), float(altitude), float(vertical), float(along),
-                                   math.radians(yaw_offset), task_speed)
+        turned = _turned_condition(c, math.radians(heading_deg),
+                                   SITE_SPACING_M * site_of[heading_deg], float(speed),
+                                   float(altitude), float(vertical), float(along),
+                                   math.radians(yaw_offset_deg), task_speed)
         check_clearance(turned, union)
         varied.append(turned)
     return union, varied

@@ -1,9 +1,12 @@
 """The MAVLink codec: SI values <-> MAVLink 2 wire fields (cm, mm, cdeg, 1e-7 deg, µs, ms).
 
-Every unit and frame conversion between the project's SI quantities and MAVLink fields lives in
-this module, next to its round-trip tests (tests/unit/test_codec.py). Encoders return pymavlink
-message objects (packed by the link that sends them); decoders take received messages and
-return SI values. No sockets here.
+Every unit and frame conversion between the project's SI quantities and MAVLink fields lives
+in this module or in the message table (flightstack/core/messages.py: the messages the vehicle
+sends, field by field), next to their round-trip tests (tests/unit/test_codec.py,
+test_messages.py); tests/unit/test_conversions.py finds any elsewhere. Here: framing, the
+commands and parameters the peers send, the decoders of what they receive, and the
+conversions of the request-answer messages (COMMAND_INT, MISSION_ITEM, TIMESYNC,
+MANUAL_CONTROL, SET_MESSAGE_INTERVAL). No sockets here.
 """
 
 from __future__ import annotations
@@ -144,6 +147,30 @@ def time_boot_ms(t_s: float) -> int:
 def seconds_from_usec(t_us: int) -> float:
     """MAVLink time_usec -> seconds."""
     return t_us * 1e-6
+
+
+def usec_from_boot_ms(t_ms: int) -> int:
+    """MAVLink time_boot_ms -> the µs of time_usec (to compare stamps of both kinds)."""
+    return t_ms * 1000
+
+
+def time_nsec(t_s: float) -> int:
+    """Simulated seconds since boot -> nanoseconds (TIMESYNC's tc1)."""
+    return int(t_s * 1e9)
+
+
+def timesync_reply(t_s: float, ts1: int):
+    """TIMESYNC answering a request: tc1 the simulated clock in ns, ts1 the request's."""
+    return mavlink.MAVLink_timesync_message(time_nsec(t_s), ts1)
+
+
+def tlog_record(frame: bytes, unix_s: float) -> bytes:
+    """One .tlog record: the unix time in µs (8 bytes, big-endian), then the frame's bytes, as
+    pymavlink's tlog reader expects."""
+    return _TLOG_STAMP.pack(int(unix_s * 1e6)) + frame
+
+
+_TLOG_STAMP = struct.Struct(">Q")
 
 
 # ---- motor commands -----------------------------------------------------------------------
@@ -330,11 +357,68 @@ def degrees_e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
+def degrees_from_e7(value: int) -> float:
+    """1e-7 degrees (lat/lon fields) -> degrees."""
+    return value * 1e-7
+
+
+INT32_UNSET = 0x7FFFFFFF
+"""INT32_MAX: a COMMAND_INT coordinate that is not set."""
+
+
+def decode_command_int(msg) -> list[float]:
+    """COMMAND_INT's seven params as COMMAND_LONG carries them: x, y latitude and longitude
+    in degrees (NaN where INT32_MAX says unset), z the altitude in the message's frame."""
+    def degrees(value: int) -> float:
+        return math.nan if value == INT32_UNSET else degrees_from_e7(value)
+
+    return [msg.param1, msg.param2, msg.param3, msg.param4, degrees(msg.x), degrees(msg.y),
+            msg.z]
+
+
+MISSION_LOCAL_SCALE = 1e4
+"""MISSION_ITEM_INT's x, y per metre in a local frame (1e-7 degrees in a global one)."""
+
+
+def mission_xy_int(x: float, y: float, global_frame: bool) -> tuple[int, int]:
+    """MISSION_ITEM's float x, y -> MISSION_ITEM_INT's integers (1e-7 deg, or m * 1e4 in a
+    local frame); a non-finite value is 0 (unset)."""
+    scale = 1e7 if global_frame else MISSION_LOCAL_SCALE
+    return tuple(int(round(v * scale)) if math.isfinite(v) else 0 for v in (x, y))
+
+
+def mission_xy_float(x: int, y: int, global_frame: bool) -> tuple[float, float]:
+    """MISSION_ITEM_INT's x, y -> MISSION_ITEM's floats (degrees, or m in a local frame)."""
+    scale = 1e-7 if global_frame else 1.0 / MISSION_LOCAL_SCALE
+    return x * scale, y * scale
+
+
+def yaw_param_rad(yaw_deg: float) -> float:
+    """A MAV_CMD's yaw param (deg) -> rad; NaN stays NaN (unset)."""
+    return math.radians(yaw_deg) if math.isfinite(yaw_deg) else math.nan
+
+
+def fraction_from_percent(percent: float) -> float:
+    """A percentage param (DO_MOTOR_TEST's throttle) -> a fraction."""
+    return percent / 100.0
+
+
+def decode_manual_control(msg) -> tuple[float, float, float, float]:
+    """MANUAL_CONTROL x, y, z, r (-1000..1000, z 0..1000) -> normalized forward, right,
+    throttle, clockwise sticks (not clamped)."""
+    return msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0
+
+
 # ---- decoders and the companion's HEARTBEAT -----------------------------------------------
+
+def m_from_cm(cm: float) -> float:
+    """Centimetres (DISTANCE_SENSOR, OBSTACLE_DISTANCE) -> metres."""
+    return cm / 100.0
+
 
 def decode_distance_sensor(msg) -> float:
     """DISTANCE_SENSOR.current_distance -> m."""
-    return msg.current_distance / 100.0
+    return m_from_cm(msg.current_distance)
 
 
 OBSTACLE_NO_RETURN_CM = int(round(LASER_MAX_RANGE_M * 100)) + 1
@@ -345,7 +429,7 @@ specifies."""
 def decode_obstacle_distance(msg) -> np.ndarray:
     """OBSTACLE_DISTANCE -> the 30 ranges in m, 5.0 (max range) for no return."""
     cm = np.asarray(msg.distances[:N_LASERS], dtype=np.float64)
-    ranges = cm / 100.0
+    ranges = m_from_cm(cm)
     ranges[cm > msg.max_distance] = LASER_MAX_RANGE_M
     return np.minimum(ranges, LASER_MAX_RANGE_M)
 

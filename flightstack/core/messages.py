@@ -546,6 +546,16 @@ def reads_vehicle(name: str) -> bool:
     return not LAYOUTS[name].reads.isdisjoint(_VEHICLE)
 
 
+def wire_value(name: str, field: str, value: float) -> float:
+    """One SI value as the table sends it in field ``field`` of message ``name`` (its Unit's
+    conversion, integral for an integer field)."""
+    layout = LAYOUTS[name]
+    wire_field = next(f for f in layout.fields if f.name == field)
+    source = layout.message.sources[field]
+    unit = _IDENTITY if source.unit is None else source.unit
+    return convert(value, *unit.params, wire_field.integer)
+
+
 def build(name: str, r: np.ndarray) -> codec.Encoded:
     """The message ``name`` of status record r (its derived fields written first), the
     payload packed by pymavlink's struct of the message from the fields in wire order. An

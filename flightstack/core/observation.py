@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightstack.core import codec
+from flightstack.core import codec, messages
 from flightstack.core.layout import (
     LASER_MAX_RANGE_M,
     N_LASERS,
@@ -41,10 +41,11 @@ def build_observation(ranges_m, v_ned_m_s, q_wxyz, w_frd_rad_s,
 
 def observation_from_frame(frame, layout: ObservationLayout = OBSERVATION) -> np.ndarray:
     """o of a layout from a simulator SensorFrame (what the vehicle then sends on the onboard
-    link; the range in whole centimetres, as DISTANCE_SENSOR carries it)."""
+    link; the range as DISTANCE_SENSOR carries it, the message table's whole centimetres)."""
     range_down_m = None
     if layout.range_down is not None:
-        range_down_m = round(frame.range_down_m * 100.0) / 100.0
+        range_down_m = codec.m_from_cm(messages.wire_value("DISTANCE_SENSOR", "current_distance",
+                                                           frame.range_down_m))
     return build_observation(frame.ranges_m, frame.v_ned_m_s, frame.q_est_wxyz,
                              frame.gyro_frd_rad_s, range_down_m)
 

@@ -162,3 +162,34 @@ def test_statustext_chunks_are_assembled_into_one_text():
     assert texts.add(7, long_text[:STATUSTEXT_CHUNK].encode()) is None
     assert texts.add(7, long_text[STATUSTEXT_CHUNK:]) == long_text
     assert texts.add(7, "next") == "next"  # the id is free again
+
+
+def test_command_int_coordinates_in_degrees_and_int32_max_unset():
+    msg = wire(mavlink.MAVLink_command_int_message(
+        1, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 1.0, 0.0,
+        math.nan, 473977421, codec.INT32_UNSET, 512.5))
+    params = codec.decode_command_int(msg)
+    assert params[:4] == [-1.0, 1.0, 0.0, pytest.approx(math.nan, nan_ok=True)]
+    assert params[4] == pytest.approx(47.3977421, abs=1e-12) and math.isnan(params[5])
+    assert params[6] == 512.5
+
+
+def test_mission_item_coordinates_round_trip_both_frames():
+    assert codec.mission_xy_int(47.3977421, -122.0, True) == (473977421, -1220000000)
+    assert codec.mission_xy_int(12.34567, math.nan, False) == (123457, 0)  # m * 1e4; unset 0
+    lat, lon = codec.mission_xy_float(473977421, -1220000000, True)
+    assert (lat, lon) == (pytest.approx(47.3977421), pytest.approx(-122.0))
+    assert codec.mission_xy_float(123457, -5, False) == (pytest.approx(12.3457),
+                                                         pytest.approx(-0.0005))
+
+
+def test_command_params_and_sticks_in_si():
+    assert codec.yaw_param_rad(90.0) == pytest.approx(math.pi / 2)
+    assert math.isnan(codec.yaw_param_rad(math.nan))
+    assert codec.fraction_from_percent(35.0) == pytest.approx(0.35)
+    sticks = wire(mavlink.MAVLink_manual_control_message(1, 500, -1000, 250, 1200, 0))
+    assert codec.decode_manual_control(sticks) == (0.5, -1.0, 0.25, 1.2)  # not clamped here
+    assert codec.time_nsec(1.25) == 1_250_000_000
+    assert codec.usec_from_boot_ms(1500) == 1_500_000
+    assert codec.tlog_record(b"\xfd", 1.5) == (1_500_000).to_bytes(8, "big") + b"\xfd"
+    assert codec.motor_outputs([100.0, 600.0, 1100.0, 50.0, 2000.0]) == [0.0, 0.5, 1.0, 0.0, 1.0]

@@ -126,18 +126,18 @@ def test_attitude_setpoint_at_hover_thrust_tilts_and_accelerates():
 
 
 def test_position_mode_sticks_fly_in_the_heading_frame_and_hold_centred():
-    sticks_forward = Sticks.from_wire(500, 0, 500, 0)
+    sticks_forward = Sticks.clamped(0.5, 0.0, 0.5, 0.0)
     flight = StickFlight()
     sp = flight.position_mode(state(yaw_deg=90.0), sticks_forward, LIMITS)
     np.testing.assert_allclose(sp.v_ned_m_s[:2], (0.0, 5.0), atol=1e-12)  # forward = east
     assert math.isnan(sp.v_ned_m_s[2]) and sp.p_ned_m[2] == -5.0  # throttle centred: hold
-    centred = flight.position_mode(state((3.0, 4.0, -5.0)), Sticks.from_wire(0, 0, 500, 0),
+    centred = flight.position_mode(state((3.0, 4.0, -5.0)), Sticks.clamped(0.0, 0.0, 0.5, 0.0),
                                    LIMITS)
     np.testing.assert_allclose(centred.p_ned_m, (3.0, 4.0, -5.0))
-    braking = StickFlight().position_mode(state(v=(4.0, 0.0, 0.0)), Sticks.from_wire(0, 0, 500, 0),
-                                          LIMITS)
+    braking = StickFlight().position_mode(state(v=(4.0, 0.0, 0.0)),
+                                          Sticks.clamped(0.0, 0.0, 0.5, 0.0), LIMITS)
     assert np.all(np.isnan(braking.p_ned_m[:2])) and np.all(braking.v_ned_m_s[:2] == 0.0)
-    climb = flight.position_mode(state(), Sticks.from_wire(0, 0, 1000, 0), LIMITS)
+    climb = flight.position_mode(state(), Sticks.clamped(0.0, 0.0, 1.0, 0.0), LIMITS)
     assert climb.v_ned_m_s[2] == pytest.approx(-3.0)
 
 

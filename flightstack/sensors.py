@@ -61,8 +61,8 @@ class NoiseStd:
 
 class SensorFrame:
     """All sensor readings of one control step, SI units, at simulated time t_s: one vector
-    (offsets O_*) and a name for each reading in it (the vehicle makes a frame every step;
-    the telemetry kernel reads the vector whole, ``flightstack.telemetrykernel``)."""
+    (offsets O_*: the status record's readings, ``flightstack.core.layout.STATUS``, which the
+    vehicle copies it into whole every step) and a name for each reading in it."""
 
     __slots__ = ("t_s", "readings")
 

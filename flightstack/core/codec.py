@@ -185,8 +185,8 @@ def command_from_rotor_speed(rotor_speed_rad_s) -> np.ndarray:
 def motor_outputs(rotor_speed_rad_s: list[float]) -> list[float]:
     """Rotor speeds (rad/s) -> the motor outputs they take, c = (w - 100) / 1000 clamped to
     [0, 1] (SERVO_OUTPUT_RAW's, the battery's)."""
-    return [min(max((w - ROTOR_SPEED_OFFSET_RAD_S) / ROTOR_SPEED_SCALE_RAD_S, 0.0), 1.0)
-            for w in rotor_speed_rad_s]
+    commands = [(w - ROTOR_SPEED_OFFSET_RAD_S) / ROTOR_SPEED_SCALE_RAD_S for w in rotor_speed_rad_s]
+    return [0.0 if c < 0.0 else 1.0 if c > 1.0 else c for c in commands]
 
 
 def rotor_speed_from_command(command) -> np.ndarray:

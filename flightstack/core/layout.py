@@ -272,8 +272,6 @@ class StatusLayout:
     """The true 13-D state (StateLayout's order)."""
     step_derived = Span("attitude_q_wxyz", "yaw_rad")
     """What ``messages.derive`` makes of the readings and the state."""
-    step = Span("ranges_m", "yaw_rad")
-    """Written every step: readings, time, state and what is derived from them."""
     vehicle = Span("base_mode", "unix_time_s")
     """The vehicle's status, written on the steps where a message due reads it."""
     vehicle_derived = Span("lat_deg", "course_rad")

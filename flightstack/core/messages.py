@@ -7,9 +7,10 @@ to the wire (scale, offset, clamping, rounding, wrap, a no-data value). A field 
 not name is 0. Everything else is derived here, at import, from pymavlink's own definition
 of the message (``fieldnames``, ``ordered_fieldnames``, ``fieldtypes``, ``array_lengths``,
 ``crc_extra``): each field's byte offset and type in the payload and the template of its
-constant fields (``LAYOUT``, which flightstack/telemetrykernel.py's compiled encoder reads),
-and the Python builder (``build``, pymavlink's own message). A unit that disagrees with the
-XML's unit of its field, or a field the message does not have, is an error at import.
+constant fields (``LAYOUTS``, which flightstack/telemetrykernel.py's compiled encoder reads),
+and the Python builder (``build``, its payload packed by pymavlink's struct of the message).
+A unit that disagrees with the XML's unit of its field, a record field of another SI unit,
+or a field the message does not have, is an error at import.
 
 What the table reads but the vehicle does not write (Euler angles, the geodetic position,
 body-frame velocity, course) is derived from the record by ``derive``, once, for both the
@@ -304,10 +305,8 @@ MESSAGES = {m.name: m for m in (
 )}
 """Every message the vehicle streams or sends on request, by name."""
 
-MESSAGE_IDS = {name: m.msg_class.id for name, m in MESSAGES.items()}
-"""Message name -> id, for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE."""
-MESSAGE_NAMES = {v: k for k, v in MESSAGE_IDS.items()}
-"""Message id -> name."""
+MESSAGE_NAMES = {m.msg_class.id: name for name, m in MESSAGES.items()}
+"""Message id -> name, for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE."""
 
 
 # ---- what is derived from the record ------------------------------------------------------

@@ -309,6 +309,19 @@ def test_a_unit_the_xml_contradicts_is_refused():
         Layout(Message("LOCAL_POSITION_NED", x=Source("p_ned_m", element=3)))
 
 
+def test_derive_writes_the_derived_fields_only():
+    """From a record of random values, derive changes STATUS.step_derived and
+    STATUS.vehicle_derived and nothing else, and writes every field of them."""
+    rng = np.random.default_rng(4)
+    r = rng.uniform(-1.0, 1.0, STATUS.size)
+    before = r.copy()
+    messages.derive(r, messages.DERIVE_AT)
+    derived = np.zeros(STATUS.size, bool)
+    derived[STATUS.step_derived] = derived[STATUS.vehicle_derived] = True
+    np.testing.assert_array_equal(r[~derived], before[~derived])
+    assert np.all(r[derived] != before[derived])
+
+
 def test_only_messages_of_the_vehicles_status_wait_for_it():
     assert not any(map(messages.reads_vehicle, ("ATTITUDE", "LOCAL_POSITION_NED",
                                                  "OBSTACLE_DISTANCE", "ODOMETRY")))

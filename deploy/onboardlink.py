@@ -21,7 +21,7 @@ the step's command is out (``settle``, called before the link waits or receives 
 frame's command does not wait for them. The latest HIGHRES_IMU is kept (``imu``): its
 barometric altitude sets a takeoff's.
 
-The per-step sensor frame ends with OBSTACLE_DISTANCE: it closes a ``SensorFrame`` with the
+The per-step sensor frame ends with OBSTACLE_DISTANCE: it closes a ``MessageFrame`` with the
 latest VISION_SPEED_ESTIMATE, ATTITUDE_QUATERNION and DISTANCE_SENSOR; the watchdog compares
 the stamps of those the policy reads with the frame's. The downward range is in every frame,
 whatever the policy reads: the runner tells the ground from the air by it and records each
@@ -77,7 +77,9 @@ NEW_BOOT_REGRESSION_US = 3 * codec.time_usec(CONTROL_PERIOD_S)
 """A frame stamped this much before the previous one comes from a new boot (a frame a little
 older is an out-of-order or repeated one)."""
 COMMAND_TIMEOUT_S = 1.0
-"""Default wait for a COMMAND_ACK (the vehicle answers between steps, within milliseconds)."""
+"""Default wait for a COMMAND_ACK on the onboard link: shorter than a ground station's
+(flightstack/core/command.py), since the control loop waits on it (a watchdog's LAND to a
+vehicle that stopped answering must not hold the loop for long)."""
 DROP_LOG_INTERVAL_S = 1.0
 """At most one log line per drop reason in this much wall time."""
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -149,7 +151,7 @@ def fan_layout_ok(obstacle) -> bool:
 
 
 @dataclass(frozen=True, eq=False, slots=True)
-class SensorFrame:
+class MessageFrame:
     """One control step's onboard sensor messages, closed by its OBSTACLE_DISTANCE."""
 
     time_usec: int
@@ -190,7 +192,7 @@ class SensorFrame:
 
 
 @dataclass
-class LinkStats(EndpointStats):
+class OnboardLinkStats(EndpointStats):
     """Counters of the onboard link."""
 
     received: Counter = field(default_factory=Counter)
@@ -218,7 +220,7 @@ class OnboardLink(VehicleEndpoint):
         """The process sends as system ``system_id`` (the vehicle's own)."""
         super().__init__(sock, system_id, system_id, COMPANION_COMPONENT, signing_key,
                          recent_texts=20)
-        self.stats = LinkStats()
+        self.stats = OnboardLinkStats()
         """Link counters."""
         self.events: list[LinkEvent] = []
         """Connection changes, in order."""
@@ -230,7 +232,7 @@ class OnboardLink(VehicleEndpoint):
         self._poll.register(sock, select.POLLIN)
         self._opened = time.monotonic()
         self._last_heard = self._opened
-        self._frames: deque[SensorFrame] = deque()
+        self._frames: deque[MessageFrame] = deque()
         self._speed = None
         self._attitude = None
         self._distance = None
@@ -299,7 +301,7 @@ class OnboardLink(VehicleEndpoint):
 
     # ---- receiving ---------------------------------------------------------------------------
 
-    def next_frame(self, timeout_s: float) -> SensorFrame | None:
+    def next_frame(self, timeout_s: float) -> MessageFrame | None:
         """The newest sensor frame, or None if none completed within ``timeout_s``.
 
         What is already queued is processed first, so a controller that fell behind a
@@ -323,7 +325,7 @@ class OnboardLink(VehicleEndpoint):
             frame = self._merge_newest(frame)
         return frame
 
-    def _merge_newest(self, oldest: SensorFrame) -> SensorFrame:
+    def _merge_newest(self, oldest: MessageFrame) -> MessageFrame:
         """The newest queued frame, carrying the texts and new-boot marks of the older ones."""
         older = [oldest, *list(self._frames)[:-1]]
         newest = self._frames[-1]
@@ -476,7 +478,7 @@ class OnboardLink(VehicleEndpoint):
                         f"{self.system_id} restarted", logging.WARNING)
         self._last_stamp = stamp
         self.stats.frames += 1
-        self._frames.append(SensorFrame(stamp, obstacle, self._speed, self._attitude,
+        self._frames.append(MessageFrame(stamp, obstacle, self._speed, self._attitude,
                                         self._distance, self._rx_ns, tuple(self._texts),
                                         new_boot))
         self._texts.clear()

@@ -71,7 +71,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy import watchdog
-from deploy.onboardlink import OnboardLink, SensorFrame, VehicleTimeout
+from deploy.onboardlink import MessageFrame, OnboardLink, VehicleTimeout
 from deploy.policy import OnnxPolicy
 from deploy.timing import CLOCK, CLOCK_NAME, LatencyRecorder
 from flightstack.core import codec, modes, ports, signing
@@ -246,7 +246,7 @@ class Flight:
     _speed: tuple[int, float] | None = field(default=None, repr=False)
     """Stamp and horizontal speed of the latest frame with a speed, for the integral."""
 
-    def sample(self, frame: SensorFrame) -> None:
+    def sample(self, frame: MessageFrame) -> None:
         """One of its frames (again: ignored): distance, height range, ground clearance."""
         if frame.time_usec == self._sampled_usec:
             return
@@ -414,7 +414,7 @@ class Deployment:
         self._stream_start_usec: int | None = None
         self._seen_beats = 0
         self._last_stamp: int | None = None
-        self._frame: SensorFrame | None = None
+        self._frame: MessageFrame | None = None
         self._last_frame_ns: int | None = None
         self._unanswered_usec: int | None = None
         self._in_outage = False
@@ -441,7 +441,7 @@ class Deployment:
         self._hand_over()
         return EXIT_CODES[self.end_reason]
 
-    def _step(self, frame: SensorFrame) -> None:
+    def _step(self, frame: MessageFrame) -> None:
         """One frame: bookkeeping, watchdog, observation, policy, command."""
         stamp = frame.time_usec
         if frame.new_boot:
@@ -516,7 +516,7 @@ class Deployment:
         if self.config.takeover:
             self.end_reason = end
 
-    def _crashed(self, frame: SensorFrame) -> bool:
+    def _crashed(self, frame: MessageFrame) -> bool:
         """A CRASH report (or EMERGENCY while flying) ends the run; True if so."""
         text = next((t for t in frame.texts if t.startswith("CRASH:")), "")
         if not text and self._flight is not None and (
@@ -531,7 +531,7 @@ class Deployment:
         self.end_reason = "crash"
         return True
 
-    def _follow_vehicle(self, frame: SensorFrame) -> bool:
+    def _follow_vehicle(self, frame: MessageFrame) -> bool:
         """Start or end the flight from our takeover or the vehicle's latest HEARTBEAT; True if
         that ended the run."""
         if self._starting is not None:
@@ -574,7 +574,7 @@ class Deployment:
 
     # ---- takeoff, takeover and hand-over -----------------------------------------------------
 
-    def _take_over_when_ready(self, frame: SensorFrame) -> None:
+    def _take_over_when_ready(self, frame: MessageFrame) -> None:
         """``takeover``, after STREAM_BEFORE_TAKEOVER_S of streaming: in the air, OFFBOARD and
         arm; on the ground, take off first and take over once the altitude holds."""
         stamp = frame.time_usec
@@ -599,7 +599,7 @@ class Deployment:
         else:
             self._take_over()
 
-    def _take_off(self, frame: SensorFrame, height: float) -> None:
+    def _take_off(self, frame: MessageFrame, height: float) -> None:
         """The vehicle stands on the ground: arm, then NAV_TAKEOFF to takeoff_altitude_m."""
         altitude = self.takeoff_altitude_m
         if altitude is None:
@@ -632,7 +632,7 @@ class Deployment:
         self.takeoff = Takeoff(frame.time_usec, altitude, self.link.state.heartbeats)
         self._taking_off = True
 
-    def _takeoff_holds(self, frame: SensorFrame) -> bool:
+    def _takeoff_holds(self, frame: MessageFrame) -> bool:
         """The takeoff reached its altitude and holds there (module docstring). A takeoff the
         vehicle left ends the run; one that does not hold within TAKEOFF_TIMEOUT_S too, and the
         hand-over lands the vehicle."""

@@ -36,6 +36,7 @@ import numpy as np
 
 from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
+from flightstack.core.command import COMMAND_TIMEOUT_S
 from flightstack.core.endpoint import (
     EndpointStats,
     VehicleEndpoint,
@@ -64,8 +65,6 @@ LOST_AFTER_S = 3.0
 in lockstep still sends a HEARTBEAT every second of wall time, so silence is never normal."""
 FRAME_TIMEOUT_S = 5.0
 """Default wait for the next frame (lockstep answers within milliseconds)."""
-COMMAND_TIMEOUT_S = 3.0
-"""Default wait for a COMMAND_ACK (in lockstep the vehicle answers between frames)."""
 STAMP_MS_US = 1000
 """A time_boot_ms stamp is of the frame's time_usec when within this many µs (one ms)."""
 
@@ -115,7 +114,7 @@ class Frame:
 
 
 @dataclass
-class LinkStats(EndpointStats):
+class ControlLinkStats(EndpointStats):
     """Counters of the control link (receive side unless noted)."""
 
     decoded: int = 0
@@ -156,7 +155,7 @@ class VehicleClient(VehicleEndpoint):
                  source_component: int, signing_key: bytes | None = None, tlog=None):
         super().__init__(sock, system_id, source_system, source_component, signing_key,
                          recent_texts=50)
-        self.stats = LinkStats()
+        self.stats = ControlLinkStats()
         """Link counters."""
         self._tlog = tlog
         self._last_rx = time.monotonic()

@@ -16,6 +16,12 @@ from collections.abc import Callable
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 
+COMMAND_TIMEOUT_S = 3.0
+"""How long a ground station's command is resent without its COMMAND_ACK before it gives up,
+by default: a vehicle answers between steps, within milliseconds; the margin covers a loaded
+machine and a lossy link's resends (every ``codec.COMMAND_RESEND_S``). The onboard link waits
+less (deploy/onboardlink.py): its control loop waits on it."""
+
 
 def until_acked(send: Callable[[int], None], result: Callable[[], int | None],
                 wait: Callable[[float], None], timeout_s: float) -> int | None:

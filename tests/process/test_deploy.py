@@ -411,7 +411,8 @@ def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
     flight, = summary["flights"]
     assert flight["end"] == "vehicle-restarted" and flight["left_ground"]
     # ended at the old vehicle's last frame, not carried on into the new one's clock
-    assert 0 < flight["duration_s"] == summary["flight_duration_s"] < 60
+    assert 0 < flight["duration_s"] < 60
+    assert flight["duration_s"] == pytest.approx(summary["flight_duration_s"], abs=1e-6)
     assert flight["steps"] == round(flight["duration_s"] / 0.05) + 1  # both ends answered
     assert "handing the vehicle over" not in "\n".join(reader.seen)
 

@@ -21,6 +21,9 @@ REPO_PATH = re.compile(r"(?<![\w./-])((?:flightstack|groundstation|training|depl
 OTHER_PROJECTS = ("docs/en", "tests/.gitkeep")
 """Paths in other projects' trees that the docs cite (PX4's documentation, MAVSDK-Python's
 empty tests folder), not this repository's."""
+OUTPUTS = tuple(line.rstrip("/") for line in (ROOT / ".gitignore").read_text().splitlines()
+                if REPO_PATH.fullmatch(line.rstrip("/")))
+"""Folders the commands write and .gitignore keeps out of a clone (benchmarks/results)."""
 GONE = re.compile(r"DESIGN §|STYLE principle|gps_algorithm\.md|reference\.md|\bReference §")
 """How the code once cited documents outside the repository."""
 
@@ -65,12 +68,14 @@ def test_no_reference_to_a_document_outside_the_repository():
 
 def test_every_repository_path_cited_exists():
     """A file or folder named in the code or the docs is there (a template such as
-    docs/results/NAME.json names its pattern's folder, which must exist)."""
+    docs/results/NAME.json names its pattern's folder, which must exist; an output folder
+    that .gitignore keeps out of a clone is written by the command that cites it)."""
     missing = []
     for path in SOURCES:
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
             for cited in REPO_PATH.findall(line):
-                if any(cited == o or cited.startswith(o + "/") for o in OTHER_PROJECTS):
+                if any(cited == o or cited.startswith(o + "/")
+                       for o in OTHER_PROJECTS + OUTPUTS):
                     continue
                 parts = cited.split("/")
                 kept = [p for p in parts if not re.fullmatch(r"[A-Z]+(\.\w+)?", p)]

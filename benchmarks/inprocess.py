@@ -22,16 +22,18 @@ import numpy as np
 from benchmarks.hover_controller import HoverController
 from benchmarks.stats import Row
 from flightstack.core import codec, messages, wire
+from flightstack.core.codec import mavlink
 from flightstack.core.dynamics import (
     jacobian,
     model_step,
     model_step_jacobians,
 )
 from flightstack.core.layout import CONTROL_PERIOD_S
-from flightstack.core.modes import MAIN_OFFBOARD
+from flightstack.core.modes import MAIN_OFFBOARD, MODE_FLAG_CUSTOM
 from flightstack.core.params import QuadrotorParams, iris_plus
 from flightstack.core.world import World
 from flightstack.core.worlds import make_world
+from flightstack.inbox import MotorCommand
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.telemetrykernel import TelemetryKernel
@@ -188,8 +190,9 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     and building + framing the step's API frame alone.
 
     The links send to sockets nobody reads (the kernel drops what overflows), so the tick is
-    the vehicle's own work per lockstep step: autopilot, physics, sensors, telemetry of both
-    links, packing and sendto, without receiving the command or waiting for it.
+    the vehicle's own work per lockstep step: the motor command drained from the inbox,
+    commander and flight control, physics, sensors, telemetry of both links, packing and
+    sendto, without receiving and decoding the command or waiting for it.
     """
     sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
     for s in sinks:
@@ -197,20 +200,21 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0,
                      gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
                      api_remote_port=sinks[1].getsockname()[1])
-    command = codec.command_from_rotor_speed(np.full(4, iris_plus().hover_speed_rad_s))
+    command = tuple(codec.command_from_rotor_speed(
+        np.full(4, iris_plus().hover_speed_rad_s)).tolist())
     try:
         with SitlServer(cfg) as server:
-            server.vehicle.reset([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
-            server.autopilot.on_reset()
-            ap = server.autopilot
-            ap.motor_command(server.t_s, command)
-            for reason in (ap.request_mode((MAIN_OFFBOARD, 0), server.t_s, server.vehicle),
-                           ap.request_arm(True, False, server.t_s, server.vehicle)):
-                if reason:
-                    raise RuntimeError(f"in-process server: {reason}")
+            server.reset_episode([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
+            server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
+            server.drain()
+            for result in (server.command(mavlink.MAV_CMD_DO_SET_MODE, MODE_FLAG_CUSTOM,
+                                          MAIN_OFFBOARD),
+                           server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)):
+                if result.reason:
+                    raise RuntimeError(f"in-process server: {result.reason}")
 
             def tick():
-                ap.motor_command(server.t_s, command)
+                server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
                 server.tick()
 
             link = server.api
@@ -256,7 +260,8 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     return [
         Row("SitlServer.tick (cylinder, offboard hover)", "µs/call", ticks, target=90.0,
             higher_is_better=False, section=SECTION,
-            note="the whole lockstep step in-process: autopilot, physics, sensors, telemetry "
+            note="the whole lockstep step in-process: the motor command from the inbox, "
+            "commander, flight control, physics, sensors, telemetry "
             "of both links, pack, sendto to an idle socket; no receive, no wait"),
         Row("  API frame: the telemetry kernel", "µs/step", frames, section=SECTION,
             note=f"the {len(wire.INSTRUMENTED_FRAME)} messages of the instrumented frame "

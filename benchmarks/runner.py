@@ -93,7 +93,8 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
     if tick is not None and sim is not None:
         sim_us = Row("physics+sensors cylinder µs", "µs", [1e6 / v for v in sim.samples])
         out.append(ratio_row("SitlServer.tick / physics+sensors, cylinder", tick, sim_us,
-                             "the rest of the tick is telemetry, autopilot and links"))
+                             "the rest of the tick is telemetry, commander, flight control "
+                             "and links"))
     add("API frame: builders / telemetry kernel", "  API frame: messages.build + Link.pack",
         "  API frame: the telemetry kernel", "the frame's cost one message at a time over its "
         "cost in the kernel")

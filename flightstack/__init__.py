@@ -1,1 +1,2 @@
-"""The SITL vehicle: IRIS+ physics, worlds, sensors, autopilot and MAVLink 2 links."""
+"""The SITL vehicle: IRIS+ physics, worlds, sensors, commander, navigator, flight control and
+MAVLink 2 links."""

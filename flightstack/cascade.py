@@ -1,11 +1,11 @@
 """The vehicle's built-in cascaded controller: every mode but motor-level OFFBOARD.
 
 Position -> velocity -> acceleration -> attitude -> body rates -> torques -> rotor speeds,
-the structure of PX4's multicopter controllers, on the *nominal* model (the autopilot does not
-know the true parameters either). It runs at 100 Hz inside each 0.05 s period. A ``Setpoint``
-enters at the position loop (TAKEOFF, LOITER, LAND, RTL, the offboard position, velocity and
-acceleration setpoints, POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the attitude or the rate
-loop (offboard SET_ATTITUDE_TARGET, STABILIZED, ACRO).
+the structure of PX4's multicopter controllers, on the *nominal* model (the vehicle's own
+flight control does not know the true parameters either). It runs at 100 Hz inside each 0.05 s
+period. A ``Setpoint`` enters at the position loop (TAKEOFF, LOITER, LAND, RTL, the offboard
+position, velocity and acceleration setpoints, POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the
+attitude or the rate loop (offboard SET_ATTITUDE_TARGET, STABILIZED, ACRO).
 """
 
 from __future__ import annotations

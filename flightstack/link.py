@@ -273,3 +273,11 @@ class Link:
             self._tlog.close()
             self._tlog = None
         self.sock.close()
+
+
+def sign_links(links: list[Link], key: bytes) -> None:
+    """Every link signs with key (link ids in order) and all share one verifier of it
+    (MAVLink 2 signing, docs/design.md §2)."""
+    verifier = Verifier(key)
+    for link_id, link in enumerate(links):
+        link.sign_with(Signer(key, link_id), verifier)

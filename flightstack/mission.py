@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
@@ -114,13 +115,27 @@ def check_item(item: Item, mission_type: int) -> int:
 
 @dataclass
 class Plans:
-    """The three plans of the vehicle and the mission's current item."""
+    """The three plans of the vehicle."""
 
     items: dict[int, tuple[Item, ...]] = field(
         default_factory=lambda: {MISSION: (), FENCE: (), RALLY: ()})
     """Items by MAV_MISSION_TYPE."""
-    current: int = 0
-    """Index of the mission item to fly next."""
+
+
+class PlanChange(NamedTuple):
+    """A plan replaced by a completed upload, or cleared."""
+
+    kind: int
+    """MAV_MISSION_TYPE: mission, fence or rally."""
+    items: tuple[Item, ...]
+    """The new plan (empty: cleared)."""
+
+
+class CurrentItem(NamedTuple):
+    """MISSION_SET_CURRENT: the mission item to fly next."""
+
+    seq: int
+    """Its index."""
 
 
 @dataclass
@@ -139,17 +154,19 @@ class _Upload:
 class MissionService:
     """The vehicle's side of the mission protocol on its links.
 
-    ``validate(mission_type, items)`` judges a complete upload as a whole (MAV_MISSION_RESULT),
-    ``on_change(mission_type)`` is called when a plan is replaced or cleared, ``on_current(seq)``
-    when MISSION_SET_CURRENT picks the next mission item.
+    ``validate(mission_type, items)`` judges a complete upload as a whole (MAV_MISSION_RESULT);
+    ``publish`` takes the ``PlanChange`` of a plan replaced or cleared and the ``CurrentItem``
+    of a MISSION_SET_CURRENT; ``current_item()`` is the mission item the vehicle flies next.
     """
 
-    def __init__(self, plans: Plans, validate: Callable[[int, tuple[Item, ...]], int],
-                 on_change: Callable[[int], None], on_current: Callable[[int], None]) -> None:
-        self.plans = plans
+    def __init__(self, validate: Callable[[int, tuple[Item, ...]], int],
+                 publish: Callable[[PlanChange | CurrentItem], None],
+                 current_item: Callable[[], int]) -> None:
+        self.plans = Plans()
+        """The plans as the last complete uploads left them."""
         self.validate = validate
-        self.on_change = on_change
-        self.on_current = on_current
+        self.publish = publish
+        self.current_item = current_item
         self._uploads: dict[object, _Upload] = {}
 
     def handler(self, kind: str):
@@ -223,9 +240,7 @@ class MissionService:
 
     def _replace(self, kind: int, items: tuple[Item, ...]) -> None:
         self.plans.items[kind] = items
-        if kind == MISSION:
-            self.plans.current = 0
-        self.on_change(kind)
+        self.publish(PlanChange(kind, items))
 
     # ---- download, clear, current ------------------------------------------------------------
 
@@ -248,7 +263,7 @@ class MissionService:
             self._ack(link, peer, kind, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
         item = items[msg.seq]
-        current = int(kind == MISSION and msg.seq == self.plans.current)
+        current = int(kind == MISSION and msg.seq == self.current_item())
         if msg.get_type() == "MISSION_REQUEST":
             x, y = codec.mission_xy_float(item.x, item.y, item.frame in GLOBAL_FRAMES)
             link.send(mavlink.MAVLink_mission_item_message(
@@ -276,7 +291,7 @@ class MissionService:
 
     def on_set_current(self, link, msg) -> None:
         """MISSION_SET_CURRENT: the next mission item (answered by MISSION_CURRENT)."""
-        self.on_current(msg.seq)
+        self.publish(CurrentItem(msg.seq))
 
     def _ack(self, link, peer: tuple[int, int], kind: int, result: int) -> None:
         link.send(mavlink.MAVLink_mission_ack_message(*peer, result, kind))

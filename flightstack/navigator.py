@@ -1,35 +1,52 @@
-"""The automatic flights that move the vehicle somewhere: return to launch, orbit, missions.
+"""The navigator: the setpoints of the automatic modes, the plans they fly and the geofence,
+as PX4's navigator feeds its position controller (docs/design.md §2).
 
-Each gives the position loop a ``Setpoint`` for the present state, as PX4's navigator feeds its
-position controller. RTL follows PX4's multicopter return (docs/design.md §2): climb to the
-return altitude, fly to home (or the nearest rally point) at cruise speed facing it, descend to
-RTL_DESCEND_ALT, land. ORBIT flies a circle at a tangential speed, facing its centre (DO_ORBIT,
-yaw behaviour 0). AUTO.MISSION flies the mission's legs in order.
+``Navigator`` holds the target of TAKEOFF, LOITER (hold and goto) and LAND, the flight of RTL,
+ORBIT and AUTO.MISSION in progress, the plans (mission, fence, rally points), the mission's
+current item and state, home, and whether the vehicle is outside the fence. The commander
+(flightstack/commander.py) switches the modes and asks the navigator for each mode's flight;
+the flight control (flightstack/flightcontrol.py) asks it for the setpoint of the present one.
+It publishes ``NavigatorStatus`` (mission, home, fence), which goes into the vehicle's status.
+
+Each flight gives the position loop a ``Setpoint`` for the present state. RTL follows PX4's
+multicopter return: climb to the return altitude, fly to home (or the nearest rally point) at
+cruise speed facing it, descend to RTL_DESCEND_ALT, land. ORBIT flies a circle at a tangential
+speed, facing its centre (DO_ORBIT, yaw behaviour 0). AUTO.MISSION flies the mission's legs in
+order.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from flightstack import fence
 from flightstack.cascade import Setpoint
-from flightstack.core import codec
+from flightstack.core import codec, messages, modes
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import STATE
-from flightstack.mission import Item
+from flightstack.core.quaternion import quat_to_euler
+from flightstack.events import Events
+from flightstack.mission import FENCE, MISSION, RALLY, Item
 from flightstack.offboard import local_from_global
+from flightstack.paramtable import ParameterTable
 
 ARRIVED_M = 0.5
 """Horizontal distance at which a return counts as over home."""
 ALTITUDE_REACHED_M = 0.3
 """Vertical distance at which a climb or descent counts as done."""
+TAKEOFF_REACHED_M = 0.15
+"""Distance below the takeoff altitude at which TAKEOFF hands over to LOITER."""
 ORBIT_RADIAL_GAIN = 1.0
 """Radial error to radial speed of the orbit, 1/s."""
 
 CLIMB, RETURN, DESCEND, LAND = "climb", "return", "descend", "land"
 """The phases of a return to launch, in order."""
+CRASH_ALTITUDE_MARGIN_M = 0.3
+"""Takeoff, goto and return altitudes stay this far below a world's crash altitude."""
 
 
 @dataclass
@@ -138,8 +155,8 @@ class MissionFlight:
     """AUTO.MISSION: the legs in order, each reached before the next one starts.
 
     From the ground it first climbs to ``takeoff_altitude_m`` (PX4's implicit takeoff).
-    ``update`` says what happened at each step; the autopilot reports it (MISSION_ITEM_REACHED,
-    MISSION_CURRENT) and acts on a return or the end of the mission.
+    ``update`` says what happened at each step; the navigator reports it (MISSION_ITEM_REACHED,
+    MISSION_CURRENT) and the commander acts on a return or the end of the mission.
     """
 
     legs: tuple[Leg, ...]
@@ -260,3 +277,283 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
         legs.append(Leg(seq, item.command, target, max(hold, 0.0) if math.isfinite(hold) else 0.0,
                         radius, codec.yaw_param_rad(p[3])))
     return tuple(legs)
+
+
+def yaw_of(x: np.ndarray) -> float:
+    """Heading of state x."""
+    return float(quat_to_euler(x[STATE.q_wxyz])[2])
+
+
+def limits(params: ParameterTable) -> dict[str, float]:
+    """The speed, tilt and rate limits of the position and stick modes (PX4 parameters)."""
+    return {"max_xy_m_s": params["MPC_XY_VEL_MAX"], "max_up_m_s": params["MPC_Z_VEL_MAX_UP"],
+            "max_down_m_s": params["MPC_Z_VEL_MAX_DN"],
+            "land_m_s": params["MPC_LAND_SPEED"], "manual_m_s": params["MPC_VEL_MANUAL"],
+            "tilt_rad": math.radians(params["MPC_MAN_TILT_MAX"]),
+            "yaw_rate_rad_s": math.radians(params["MPC_MAN_Y_MAX"])}
+
+
+class NavigatorStatus(NamedTuple):
+    """What the navigator publishes (PX4's ``mission_result``, ``home_position`` and
+    ``geofence_result``): the navigator's part of the vehicle's status."""
+
+    mission_seq: int
+    """The mission's current item."""
+    mission_total: int
+    """Items in the mission."""
+    mission_state: int
+    """MISSION_STATE."""
+    home_ned_m: np.ndarray
+    """The home point, local NED (never changed in place: a new array when it moves)."""
+    fence_breach: str
+    """Why the vehicle is outside the fence ('' inside)."""
+
+
+RETURN_TO_LAUNCH, HOLD = "return", "hold"
+"""What the mission asks of the commander at a return item or at its end in the air."""
+
+
+class Navigator:
+    """The automatic modes' setpoints, the plans and the mission's progress (module
+    docstring)."""
+
+    def __init__(self, params: ParameterTable, origin: tuple[float, float, float],
+                 crash_altitude_m: float, events: Events) -> None:
+        self.params = params
+        self.origin = origin
+        """Geodetic position of the local NED origin (lat, lon deg, alt AMSL m)."""
+        self.ceiling_m = crash_altitude_m - CRASH_ALTITUDE_MARGIN_M
+        """Highest altitude a takeoff, goto or return may aim for."""
+        self.events = events
+        self.plans: dict[int, tuple[Item, ...]] = {MISSION: (), FENCE: (), RALLY: ()}
+        """The plans by MAV_MISSION_TYPE, as the last complete uploads left them."""
+        self.fence_areas: tuple[fence.Area, ...] = ()
+        self.setpoint = Setpoint(np.zeros(3), 0.0)
+        """The target of TAKEOFF, LOITER and LAND."""
+        self.flight: Return | Orbit | MissionFlight | None = None
+        """The flight of RTL, ORBIT or MISSION."""
+        self.cruise_m_s = math.nan
+        """Speed of goto and return (DO_CHANGE_SPEED; NaN: MPC_XY_CRUISE)."""
+        self.status = NavigatorStatus(0, 0, mavlink.MISSION_STATE_NO_MISSION, np.zeros(3), "")
+        """The published status; replaced, never changed in place."""
+
+    def _publish(self, **changes) -> None:
+        """Replace the published status by one with these fields changed."""
+        self.status = self.status._replace(**changes)
+
+    # ---- plans, home, mission bookkeeping ----------------------------------------------------
+
+    def replace_plan(self, kind: int, items: tuple[Item, ...]) -> None:
+        """A plan uploaded or cleared: re-read the fence; a new mission starts at item 0."""
+        self.plans[kind] = items
+        if kind == FENCE:
+            self.fence_areas = fence.areas_from_items(items, self.origin)
+            self._publish(fence_breach="")
+        elif kind == MISSION:
+            self._publish(mission_seq=0, mission_total=len(items), mission_state=(
+                mavlink.MISSION_STATE_NOT_STARTED if items
+                else mavlink.MISSION_STATE_NO_MISSION))
+
+    def set_current(self, seq: int) -> str:
+        """The mission item to fly next; '' or why there is none such."""
+        total = self.status.mission_total
+        if not 0 <= seq < total:
+            return f"Mission item {seq} does not exist ({total} items)"
+        self._publish(mission_seq=seq)
+        return ""
+
+    def set_home(self, home_ned_m: np.ndarray) -> None:
+        """DO_SET_HOME: home moves there."""
+        self._publish(home_ned_m=np.array(home_ned_m, dtype=np.float64))
+        self.events.say(6, f"Home set to n={home_ned_m[0]:.2f} e={home_ned_m[1]:.2f} "
+                           f"d={home_ned_m[2]:.2f}")
+
+    def home_amsl_m(self) -> float:
+        """Altitude of home above mean sea level."""
+        return self.origin[2] - float(self.status.home_ned_m[2])
+
+    def announce_current(self, in_mission: bool) -> None:
+        """MISSION_CURRENT now (as well as at its stream rate)."""
+        self.events.messages.append(self.mission_current(in_mission))
+
+    def mission_current(self, in_mission: bool):
+        """MISSION_CURRENT of this moment (the message table's)."""
+        st = self.status
+        return messages.build("MISSION_CURRENT", messages.record(
+            mission_seq=st.mission_seq, mission_total=st.mission_total,
+            mission_state=st.mission_state, mission_mode=1 if in_mission else 2))
+
+    # ---- the modes' flights; each request returns '' or the reason it is refused ------------
+
+    def hold(self, x: np.ndarray) -> None:
+        """LOITER: hold the current position and heading."""
+        self.setpoint = Setpoint(x[STATE.p_ned].copy(), yaw_of(x), self.params["MPC_XY_VEL_MAX"])
+
+    def land(self, x: np.ndarray) -> None:
+        """LAND: descend at MPC_LAND_SPEED where the vehicle is."""
+        self.setpoint = Setpoint(np.array([x[0], x[1], 5.0]), yaw_of(x),
+                                 self.params["MPC_XY_VEL_MAX"],
+                                 max_down_m_s=self.params["MPC_LAND_SPEED"])
+
+    def takeoff(self, x: np.ndarray, altitude_m: float) -> None:
+        """TAKEOFF: climb above the current position."""
+        self.setpoint = Setpoint(np.array([x[0], x[1], -altitude_m]), yaw_of(x),
+                                 self.params["MPC_XY_VEL_MAX"],
+                                 max_up_m_s=self.params["MPC_TKO_SPEED"])
+
+    def takeoff_refusal(self, altitude_m: float) -> str:
+        """'' when a takeoff to this altitude is flyable, else why not."""
+        if not 0.3 < altitude_m <= self.ceiling_m:
+            return f"Takeoff altitude {altitude_m:.2f} m outside (0.3, {self.ceiling_m:.2f}] m"
+        return ""
+
+    def goto(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
+             x: np.ndarray) -> Setpoint | str:
+        """DO_REPOSITION's hold point (NaN components of the target: the present ones; a NaN
+        heading faces the target), or why it is refused."""
+        target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
+        if -target[2] > self.ceiling_m:
+            return (f"Reposition altitude {-target[2]:.1f} m above the world's limit "
+                    f"{self.ceiling_m:.1f} m")
+        if math.isfinite(speed_m_s) and speed_m_s > 0:
+            self.cruise_m_s = speed_m_s
+        if not math.isfinite(yaw_rad):
+            far = math.hypot(target[0] - x[0], target[1] - x[1]) > 1.0
+            yaw_rad = math.atan2(target[1] - x[1], target[0] - x[0]) if far else yaw_of(x)
+        return Setpoint(target, yaw_rad, self.cruise(), self.params["MPC_Z_VEL_MAX_UP"],
+                        self.params["MPC_Z_VEL_MAX_DN"])
+
+    def start_return(self, x: np.ndarray) -> None:
+        """RTL: climb to RTL_RETURN_ALT (below the world's obstacles' top), fly home or to the
+        nearest rally point, descend and land."""
+        home = self._return_point(x)
+        altitude = float(home[2] - x[2])
+        ceiling = float(home[2]) + self.ceiling_m
+        wanted = max(altitude, self.params["RTL_RETURN_ALT"])
+        target = min(wanted, max(altitude, ceiling))
+        if target < wanted:
+            self.events.say(5, f"Return altitude {target:.1f} m: the world's obstacles end "
+                               "above it")
+        self.flight = Return(home.copy(), target, min(self.params["RTL_DESCEND_ALT"], target),
+                             self.cruise())
+
+    def _return_point(self, x: np.ndarray) -> np.ndarray:
+        """Home, or the rally point nearest to the vehicle when one is nearer (on the ground)."""
+        home = self.status.home_ned_m
+        best, best_m = home, math.hypot(x[0] - home[0], x[1] - home[1])
+        for item in self.plans[RALLY]:
+            point = local_from_global((*item.lat_lon_deg, math.nan), item.frame, self.origin,
+                                      self.home_amsl_m())
+            point[2] = home[2]
+            distance = math.hypot(x[0] - point[0], x[1] - point[1])
+            if distance < best_m:
+                best, best_m = point, distance
+        return best
+
+    def start_orbit(self, centre_ne_m: tuple[float, float], radius_m: float, speed_m_s: float,
+                    down_m: float) -> str:
+        """DO_ORBIT: circle a centre at a tangential speed; '' or why it is refused."""
+        if not 1.0 <= abs(radius_m) <= 1000.0:
+            return f"Orbit radius {radius_m:g} m outside [1, 1000] m"
+        if not 0.0 < speed_m_s <= self.params["MPC_XY_VEL_MAX"]:
+            return f"Orbit speed {speed_m_s:g} m/s outside (0, MPC_XY_VEL_MAX]"
+        self.flight = Orbit(centre_ne_m, radius_m, speed_m_s, down_m)
+        return ""
+
+    def start_mission(self, airborne: bool) -> None:
+        """AUTO.MISSION from its current item (climbing first when on the ground)."""
+        legs = legs_from_items(self.plans[MISSION], self.origin, self.home_amsl_m(),
+                               self.params["NAV_ACC_RAD"])
+        current = self.status.mission_seq
+        first = legs[current] if current < len(legs) else None
+        self.flight = MissionFlight(
+            legs, current, self.cruise(), self.params["MIS_TAKEOFF_ALT"],
+            climbing=not airborne and (first is None
+                                       or first.command != mavlink.MAV_CMD_NAV_TAKEOFF))
+        self._publish(mission_state=mavlink.MISSION_STATE_ACTIVE)
+
+    def stop(self) -> None:
+        """No RTL, ORBIT or MISSION flight (a reset, or the mission replaced under it)."""
+        self.flight = None
+
+    def change_speed(self, speed_m_s: float, loitering: bool) -> str:
+        """DO_CHANGE_SPEED: the horizontal speed of goto and return (-2: default, -1: as
+        is)."""
+        if speed_m_s == -2.0:
+            self.cruise_m_s = math.nan
+        elif speed_m_s == -1.0:
+            return ""
+        elif not 0.0 < speed_m_s <= self.params["MPC_XY_VEL_MAX"]:
+            return f"Speed {speed_m_s:g} m/s outside (0, MPC_XY_VEL_MAX]"
+        else:
+            self.cruise_m_s = speed_m_s
+        if loitering:
+            sp = self.setpoint
+            self.setpoint = Setpoint(sp.p_ned_m, sp.yaw_rad, self.cruise(), sp.max_up_m_s,
+                                     sp.max_down_m_s)
+        if isinstance(self.flight, Return):
+            self.flight.cruise_m_s = self.cruise()
+        return ""
+
+    def cruise(self) -> float:
+        """Horizontal speed of goto and return."""
+        return self.cruise_m_s if math.isfinite(self.cruise_m_s) else self.params["MPC_XY_CRUISE"]
+
+    # ---- per step ----------------------------------------------------------------------------
+
+    def flight_setpoint(self, x: np.ndarray, limits_now: dict[str, float]) -> Setpoint:
+        """The position-loop target of the RTL, ORBIT or MISSION flight."""
+        return self.flight.setpoint(x, limits_now)
+
+    def takeoff_reached(self, x: np.ndarray) -> bool:
+        """TAKEOFF is at its altitude (it then hands over to LOITER, holding its target)."""
+        return abs(x[2] - self.setpoint.p_ned_m[2]) < TAKEOFF_REACHED_M
+
+    def mission_progress(self, t_s: float, x: np.ndarray, on_ground: bool) -> str:
+        """Report the mission's reached items; '' or what the commander must do:
+        RETURN_TO_LAUNCH at a return item, HOLD at the end in the air."""
+        if not isinstance(self.flight, MissionFlight):
+            return ""
+        last = len(self.plans[MISSION]) - 1
+        action = ""
+        for event, seq in self.flight.update(t_s, x, on_ground):
+            if event == "reached":
+                self.events.messages.append(mavlink.MAVLink_mission_item_reached_message(seq))
+                self._publish(mission_seq=min(seq + 1, last))
+                self.announce_current(True)
+            elif event == "return":
+                self._publish(mission_seq=seq, mission_state=mavlink.MISSION_STATE_COMPLETE)
+                self.announce_current(True)
+                action = RETURN_TO_LAUNCH
+            elif event == "done":
+                self._publish(mission_state=mavlink.MISSION_STATE_COMPLETE)
+                self.events.say(6, "Mission finished")
+                self.announce_current(True)
+                action = "" if on_ground else HOLD
+        return action
+
+    def landing(self, mode: tuple[int, int], landed: bool) -> bool:
+        """Descending to land in this mode: LAND, RTL's landing phase or a mission's landing
+        (or its end on the ground)."""
+        if mode == modes.MISSION and isinstance(self.flight, MissionFlight):
+            return self.flight.landing or (self.flight.leg is None and landed)
+        if mode == modes.LAND:
+            return True
+        return (mode == modes.RTL and isinstance(self.flight, Return)
+                and self.flight.phase == LAND)
+
+    def fence_enabled(self) -> bool:
+        """A fence plan, or GF_MAX_HOR_DIST or GF_MAX_VER_DIST, bounds the flight."""
+        p = self.params
+        return bool(self.fence_areas) or p["GF_MAX_HOR_DIST"] > 0 or p["GF_MAX_VER_DIST"] > 0
+
+    def check_fence(self, x: np.ndarray) -> str:
+        """The breach the vehicle has just entered ('' when inside, or still in the same
+        breach); the status keeps the present one (a fence enabled: ``fence_enabled``)."""
+        p = self.params
+        breach = fence.breached(self.fence_areas, x[STATE.p_ned], self.status.home_ned_m,
+                                p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+        was_inside = not self.status.fence_breach
+        if breach != self.status.fence_breach:
+            self._publish(fence_breach=breach)
+        return breach if was_inside else ""

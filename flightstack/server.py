@@ -1,4 +1,5 @@
-"""The SITL vehicle process: physics, sensors and autopilot behind a GCS and an API link.
+"""The SITL vehicle process: physics, sensors, commander, navigator and flight control behind a
+GCS and an API link.
 
 Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550) and API
 14580+i (sending to 14540+i), system id 1+i, component 1. Time advances one 0.05 s control
@@ -6,6 +7,15 @@ step at a time, either against the wall clock (``speed`` x real time, zero-order
 last motor command) or in lockstep with the API link's controller (docs/design.md §3): the vehicle
 publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with that
 frame's time_usec arrives.
+
+The server wires the vehicle's modules, which meet only through small records: the handlers
+(flightstack/handlers.py) decode what the links receive into the inbox (flightstack/inbox.py);
+``drain`` applies its records in order to the commander (flightstack/commander.py), the
+navigator (flightstack/navigator.py) and the flight control (flightstack/flightcontrol.py),
+as each message is decoded and at the start of every step; a MAV_CMD runs on a
+``CommandContext`` (flightstack/commands.py) and is acknowledged at once. The commander
+publishes the ``VehicleStatus`` that the step's crash check reads and that becomes the status
+record's vehicle part (``flightstack.core.layout.STATUS``), of which telemetry is made.
 """
 
 from __future__ import annotations
@@ -16,31 +26,46 @@ import math
 import os
 import select
 import signal
+import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from flightstack import telemetry
-from flightstack.autopilot import CONTROL_SLICES, Autopilot
+from flightstack import commands, fence, offboard, telemetry
 from flightstack.battery import Battery
+from flightstack.cascade import AttitudeSetpoint
+from flightstack.commander import (
+    ATTITUDE,
+    MOTORS,
+    TRAJECTORY,
+    Commander,
+    VehicleState,
+    VehicleStatus,
+)
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
-from flightstack.core.codec import mavlink
+from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
-from flightstack.core.messages import SENSOR_BITS
+from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
 from flightstack.core.params import model_error_pair
 from flightstack.core.world import World
 from flightstack.core.worlds import world_by_name_or_file
-from flightstack.handlers import MessageHandlers
+from flightstack.events import Events
+from flightstack.flightcontrol import CONTROL_SLICES, FlightControl
+from flightstack.handlers import MessageHandlers, RejectLog
+from flightstack.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.launch import write_ports_file
-from flightstack.link import Link
-from flightstack.mission import MissionService
+from flightstack.link import Link, sign_links
+from flightstack.manual import Sticks
+from flightstack.mission import FENCE, CurrentItem, Item, MissionService, PlanChange
+from flightstack.navigator import Navigator, limits
 from flightstack.paramtable import ParameterTable, param_specs
-from flightstack.sensors import Sensors
+from flightstack.sensors import NoiseStd, Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
 from flightstack.telemetrykernel import TelemetryKernel
 
@@ -51,8 +76,6 @@ FRAME_RESEND_S = 0.02
 (same stamp), so a lost frame or command costs milliseconds, not a stall (docs/design.md §3)."""
 WAIT_HEARTBEAT_S = 1.0
 """While waiting in lockstep, heartbeats still go out at 1 Hz of wall time."""
-TEXT_MIN_INTERVAL_S = 1.0
-"""Rate limit of repeated reject reports (wall time)."""
 SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
 """The link's reject counters of MAVLink 2 signing."""
 GPS_SATELLITES = 10
@@ -127,26 +150,7 @@ class SitlConfig:
         }
 
 
-@dataclass
-class RejectLog:
-    """Counts of bad input that is not a link-level parse failure."""
-
-    counts: dict[str, int] = field(default_factory=dict)
-    """Rejects by kind."""
-    last_text: dict[str, float] = field(default_factory=dict)
-    """Wall time of the last report of each kind."""
-
-    def add(self, kind: str) -> bool:
-        """Count one; True when a report is due (rate-limited)."""
-        self.counts[kind] = self.counts.get(kind, 0) + 1
-        now = time.monotonic()
-        if now - self.last_text.get(kind, -math.inf) >= TEXT_MIN_INTERVAL_S:
-            self.last_text[kind] = now
-            return True
-        return False
-
-
-class SitlServer(MessageHandlers):
+class SitlServer:
     """One simulated vehicle and its two MAVLink links."""
 
     def __init__(self, config: SitlConfig, world: World | None = None):
@@ -162,14 +166,25 @@ class SitlServer(MessageHandlers):
             refused = self.params.set(name, value)
             if refused:
                 raise ConfigError(f"--param {name}={value:g}: {refused}")
-        self.autopilot = Autopilot(nominal, self.params, config.home)
-        self.missions = MissionService(
-            self.autopilot.plans, self._validate_plan,
-            lambda kind: self.autopilot.plans_changed(kind, self.vehicle),
-            self._set_current_item)
+        self.events = Events()
+        """What the modules want announced on both links."""
+        self.navigator = Navigator(self.params, config.home, self.world.crash_altitude_m,
+                                   self.events)
+        self.commander = Commander(self.params, self.navigator, self.events)
+        self.control = FlightControl(nominal, self.params, self.navigator)
+        self.inbox = Inbox()
+        """What was received and is not yet applied (``drain``)."""
+        self.missions = MissionService(self._validate_plan, self.inbox.put,
+                                       lambda: self.navigator.status.mission_seq)
         self.sim = Simulation(true_params, self.world, Sensors(
             np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(), config.home[2]))
         self.rejects = RejectLog()
+        self._apply = {MotorCommand: self._on_motor_command, PositionTarget: self._on_trajectory,
+                       AttitudeSetpoint: self._on_attitude, Sticks: self._on_sticks,
+                       CommandRequest: self._on_command, PlanChange: self._on_plan_change,
+                       CurrentItem: self._on_current_item,
+                       ParameterUpdate: self._on_parameter_update}
+        """Record type -> how ``drain`` applies it; True when the status may have changed."""
         self.step_index = 0
         self.battery = Battery()
         self.running = False
@@ -188,8 +203,10 @@ class SitlServer(MessageHandlers):
         self.links: list[Link] = []
         self._sockets: list = []
         self._link_of: dict = {}
+        self._link_named: dict[str, Link] = {}
         self.gcs: Link | None = None
         self.api: Link | None = None
+        self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, telemetry.StreamSchedule] = {}
 
     @property
@@ -223,7 +240,7 @@ class SitlServer(MessageHandlers):
         """Bind both links and place the vehicle at the world's start."""
         cfg = self.config
         self.vehicle.warm_up()
-        self.autopilot.controller.rotor_speeds(self.vehicle.x, self.autopilot.setpoint)
+        self.control.controller.rotor_speeds(self.vehicle.x, self.navigator.setpoint)
         ports = self.ports = cfg.ports()
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
         tlog_dir = cfg.log_dir
@@ -247,9 +264,13 @@ class SitlServer(MessageHandlers):
         ports["gcs_local"], ports["api_local"] = self.gcs.local_port, self.api.local_port
         self.links = [self.gcs, self.api]
         if key is not None:
-            self._sign_links(key)
+            sign_links(self.links, key)
         self._sockets = [link.sock for link in self.links]
         self._link_of = {link.sock: link for link in self.links}
+        self._link_named = {link.name: link for link in self.links}
+        self.handlers = MessageHandlers(self.system_id, self.links, self.inbox, self.params,
+                                        self.missions, self.rejects, self._say,
+                                        lambda: self.sim.t_s)
         api_rates = (telemetry.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else telemetry.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": telemetry.StreamSchedule(telemetry.GCS_STREAMS_HZ),
@@ -358,7 +379,8 @@ class SitlServer(MessageHandlers):
         return self._released
 
     def _poll(self, timeout: float) -> None:
-        """Wait up to timeout for datagrams and handle every message received.
+        """Wait up to timeout for datagrams; decode every message received into the inbox and
+        drain it.
 
         In lockstep the vehicle first polls without sleeping for up to ``spin_s`` (yielding the
         core between polls): a controller that answers within that window finds the vehicle
@@ -380,7 +402,9 @@ class SitlServer(MessageHandlers):
             link = self._link_of[sock]
             refused = _signing_refusals(link)
             for msg in link.receive():
-                self._handle(link, msg)
+                self.handlers.handle(link, msg)
+                if self.inbox.records:
+                    self.drain()
             if _signing_refusals(link) > refused and self.rejects.add("signing"):
                 counts = ", ".join(f"{link.rejects[k]} {k.replace('_', ' ')}" for k in
                                    SIGNING_REFUSALS if link.rejects[k])
@@ -390,31 +414,225 @@ class SitlServer(MessageHandlers):
             link.transmit()
 
     def tick(self) -> None:
-        """One control period: autopilot, physics, sensors, then publish the new frame."""
-        ap, sim = self.autopilot, self.sim
+        """One control period: what waits in the inbox, the commander's failsafes, the flight
+        control's rotor targets through the physics, the commander's transitions, the
+        battery, the sensors, then the new frame out."""
+        if self.inbox.records:
+            self.drain()
+        commander, control, sim = self.commander, self.control, self.sim
         vehicle = sim.vehicle
-        ap.check_failsafe(sim.t_s, vehicle)
+        if commander.check_failsafe(sim.t_s, self._state):
+            commander.publish()
+        status = commander.status
         was_crashed = vehicle.crashed
-        failed = ap.rotor_failures()
-        if ap.uses_builtin_controller():
+        failed = status.motors_off
+        landing_allowed = not (status.armed and status.flies_motors)
+        if status.armed and not status.flies_motors:
             slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
             for _ in range(CONTROL_SLICES):
-                speeds, low = ap.slice_targets(vehicle.x)
-                result = sim.step(sim.rotor_targets(speeds, low, failed), ap.landing_allowed(),
+                speeds, low = control.slice_targets(status, vehicle.x)
+                result = sim.step(sim.rotor_targets(speeds, low, failed), landing_allowed,
                                   slice_dt, checks=1)
                 if result.crashed:
                     break
             sim.advance_clock()
         else:
-            speeds, low = ap.slice_targets(vehicle.x)
-            result = sim.motor_step(speeds, low, ap.landing_allowed(), failed)
+            speeds, low = control.slice_targets(status, vehicle.x)
+            result = sim.motor_step(speeds, low, landing_allowed, failed)
         self.step_index += 1
         if result.crashed and not was_crashed:
-            ap.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
-        ap.after_step(sim.t_s, vehicle, result.landed)
-        self.battery.draw(self._motor_outputs(), ap.armed, CONTROL_PERIOD_S)
+            commander.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
+        commander.after_step(sim.t_s, result.landed, self._state)
+        status = commander.publish()
+        self.battery.draw(self._motor_outputs(status), status.armed, CONTROL_PERIOD_S)
         sim.sample()
         self._publish()
+
+    def _state(self) -> VehicleState:
+        """The airframe now, as the commander's requests read it."""
+        vehicle = self.sim.vehicle
+        return VehicleState(self.sim.t_s, vehicle.x, vehicle.airborne, vehicle.crashed)
+
+    # ---- the inbox ---------------------------------------------------------------------------
+
+    def drain(self) -> None:
+        """Apply what waits in the inbox, oldest first (flightstack/inbox.py): as each
+        received message is decoded, so that what the messages do and their answers keep the
+        order they came in (a COMMAND_ACK at once, as PX4's), and at the start of every step
+        (what was put in the inbox in process). The commander publishes its status again
+        after each record that may change it."""
+        for record in self.inbox.take():
+            try:
+                changed = self._apply[type(record)](record)
+            except (ValueError, OverflowError, TypeError, struct.error) as exc:
+                if self.rejects.add("bad_content"):
+                    self._say(4, f"Rejected {type(record).__name__}: {exc}")
+                continue
+            if changed:
+                self._published()
+
+    def _published(self) -> None:
+        """The commander publishes its status; a vehicle armed after a reset in the air is
+        let go by the rig."""
+        if self.commander.publish().armed and self.vehicle.held:
+            self.vehicle.release()
+
+    def _on_motor_command(self, command: MotorCommand) -> bool:
+        """A motor command; in lockstep, the API link's answer to the frame waiting releases
+        the step, and one for another step is ignored (docs/design.md §3)."""
+        t_s = self.sim.t_s
+        current = command.time_usec == codec.time_usec(t_s)
+        api = command.link == "api"
+        if api and self.lockstep_active and self.controller_answered and not current:
+            self.stale_commands += 1  # an answer to an earlier frame, late or repeated: not ours
+            return False
+        self.control.motor_command(command.controls)
+        changed = self.commander.offboard_signal(t_s, MOTORS)
+        if api and self.config.lockstep and current:
+            self.controller_answered = True
+            self._released = True
+            if not self.lockstep_active:
+                self.lockstep_active = True
+                self._say(6, "Lockstep: controller answered, back in lockstep")
+        return changed
+
+    def _on_trajectory(self, target: PositionTarget) -> bool:
+        """A position target -> the offboard setpoint in local NED; unflyable ones are
+        refused."""
+        try:
+            setpoint = offboard.trajectory_setpoint(target, self.vehicle.x, self.config.home,
+                                                    self.navigator.home_amsl_m(),
+                                                    limits(self.params))
+        except offboard.SetpointError as exc:
+            self.handlers.refuse_setpoint(exc)
+            return False
+        self.control.offboard_target(setpoint)
+        return self.commander.offboard_signal(self.sim.t_s, TRAJECTORY,
+                                              not np.all(np.isnan(setpoint.p_ned_m)))
+
+    def _on_attitude(self, setpoint: AttitudeSetpoint) -> bool:
+        """An attitude (or body-rate) setpoint for OFFBOARD."""
+        self.control.offboard_target(setpoint)
+        return self.commander.offboard_signal(self.sim.t_s, ATTITUDE)
+
+    def _on_sticks(self, sticks: Sticks) -> bool:
+        """A MANUAL_CONTROL sample."""
+        self.control.manual_control(sticks)
+        self.commander.sticks_seen(self.sim.t_s)
+        return False
+
+    def _on_command(self, request: CommandRequest) -> bool:
+        """Run a MAV_CMD and acknowledge it."""
+        result = self._execute(request)
+        self._ack(self._link_named[request.link], request, result.result, result.reason)
+        return False
+
+    def command(self, command: int, *params: float, link: str = "api",
+                frame: int = mavlink.MAV_FRAME_GLOBAL) -> commands.CommandResult:
+        """Run a MAV_CMD in process as if it had come on ``link`` (its params as COMMAND_LONG
+        carries them, missing ones 0), without a COMMAND_ACK: what the tests and the
+        benchmarks command a vehicle with."""
+        params = tuple(float(v) for v in params) + (0.0,) * (7 - len(params))
+        return self._execute(CommandRequest(command, params, frame, link, (0, 0)))
+
+    def _execute(self, request: CommandRequest) -> commands.CommandResult:
+        """A MAV_CMD on its context (flightstack/commands.py); the status published after."""
+        link = self._link_named[request.link]
+        ctx = commands.CommandContext(
+            self._state(), self.config.home, self.navigator.status.home_ned_m, self.commander,
+            self.reset_episode, partial(self.set_interval, link),
+            partial(self.request_message, link))
+        result = commands.execute(ctx, request.command, request.params, request.frame)
+        if result.malformed:
+            self.rejects.add("bad_command")
+        self._published()
+        return result
+
+    def _on_plan_change(self, change: PlanChange) -> bool:
+        """A plan uploaded or cleared: the commander and navigator take it."""
+        self.commander.plan_changed(change.kind, change.items, self.vehicle.x)
+        return True
+
+    def _on_current_item(self, item: CurrentItem) -> bool:
+        """MISSION_SET_CURRENT: a refusal is said; MISSION_CURRENT answers either way."""
+        reason = self.commander.set_current_item(item.seq, self._state())
+        if reason:
+            self._say(4, reason)
+            self.events.messages.append(self.navigator.mission_current(
+                self.commander.mode == modes.MISSION))
+        return True
+
+    def _on_parameter_update(self, update: ParameterUpdate) -> bool:
+        """SIM_* changes take effect at once (the others are read where they are used)."""
+        if update.name.startswith("SIM_"):
+            self.sensors.noise = self._noise()
+            if update.name == "SIM_SEED":
+                self.sensors.rng = np.random.default_rng(int(self.params["SIM_SEED"]))
+        return False
+
+    def _noise(self) -> NoiseStd:
+        """Sensor noise from the SIM_* parameters."""
+        p = self.params
+        return NoiseStd(p["SIM_LASER_STD"], p["SIM_ACC_STD"], p["SIM_GYRO_STD"],
+                        p["SIM_ATT_STD"], p["SIM_VEL_STD"], p["SIM_RNG_STD"],
+                        p["SIM_MOCAP_STD"]).scaled(p["SIM_NOISE_SCALE"])
+
+    def _validate_plan(self, kind: int, items: tuple[Item, ...]) -> int:
+        """A complete upload judged as a whole: a fence's polygons must close."""
+        if kind == FENCE:
+            try:
+                fence.areas_from_items(items, self.config.home)
+            except ValueError as exc:
+                self._say(4, f"Fence refused: {exc}")
+                return mavlink.MAV_MISSION_INVALID
+        return mavlink.MAV_MISSION_ACCEPTED
+
+    # ---- what a command may ask of the vehicle process ---------------------------------------
+
+    def reset_episode(self, p_ned_m, yaw_rad: float, v_ned_m_s=(0.0, 0.0, 0.0)) -> str:
+        """Place the vehicle (docs/design.md §2 reset); '' on success, else why it is infeasible.
+
+        The episode's sensor noise depends on SIM_SEED alone, not on what came before it (a
+        vehicle that flew other episodes, or waited a while, draws the same sequence).
+        """
+        refused = self.sim.place(p_ned_m, yaw_rad, v_ned_m_s,
+                                 np.random.default_rng(int(self.params["SIM_SEED"])))
+        if refused:
+            return refused
+        self.commander.on_reset()
+        self.control.on_reset()
+        self._published()
+        n, e, d = (float(v) for v in p_ned_m)
+        self._say(6, f"Reset to n={n:.2f} e={e:.2f} d={d:.2f}")
+        return ""
+
+    def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default."""
+        name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        if name is None or (link.allowed is not None and name not in link.allowed):
+            return f"Message {message_id:g} cannot be streamed on the {link.name} link"
+        if link is self.api and name in self._kernel.frame_names:
+            return ""  # already in every step's frame: at the highest rate there is
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return "Interval must be -1, 0 or a positive number of µs"
+        if name == "HEARTBEAT" and (interval_us == -1 or codec.seconds_from_usec(interval_us) > 1):
+            return "HEARTBEAT stays at 1 Hz or faster (peers judge the link by it)"
+        if interval_us == -1:
+            interval = math.inf
+        elif interval_us == 0:
+            interval = None
+        else:
+            interval = max(codec.seconds_from_usec(interval_us), CONTROL_PERIOD_S)
+        self.schedules[link.name].set_interval(name, interval)
+        return ""
+
+    def request_message(self, link: Link, message_id: float) -> str:
+        """MAV_CMD_REQUEST_MESSAGE: send one message now."""
+        name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        if name is None or (link.allowed is not None and name not in link.allowed):
+            return f"Message {message_id:g} not available on the {link.name} link"
+        self.send_now(link, name)
+        return ""
 
     # ---- output ------------------------------------------------------------------------------
 
@@ -434,21 +652,24 @@ class SitlServer(MessageHandlers):
         r[STATUS.state] = self.vehicle.s[:13]
 
     def _write_vehicle(self) -> None:
-        """The record's vehicle part: modes, health, battery, home, GPS, mission, clock."""
-        ap, r = self.autopilot, self._record
-        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if ap.armed else 0
+        """The record's vehicle part, from the commander's published status: modes, health,
+        battery, home, GPS, mission, clock."""
+        status, r = self.commander.status, self._record
+        nav = status.navigation
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if status.armed else 0
         r[STATUS.base_mode] = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                               | _base_mode_flags(ap.mode) | armed)
-        r[STATUS.custom_mode] = modes.custom_mode(ap.mode)
-        if self.vehicle.crashed:
+                               | _base_mode_flags(status.mode) | armed)
+        r[STATUS.custom_mode] = modes.custom_mode(status.mode)
+        crashed = self.vehicle.crashed
+        if crashed:
             r[STATUS.system_status] = mavlink.MAV_STATE_EMERGENCY
         else:
-            r[STATUS.system_status] = (mavlink.MAV_STATE_ACTIVE if ap.armed
+            r[STATUS.system_status] = (mavlink.MAV_STATE_ACTIVE if status.armed
                                        else mavlink.MAV_STATE_STANDBY)
-        r[STATUS.landed_state] = self._landed_state()
-        r[STATUS.health] = self._health()
+        r[STATUS.landed_state] = _landed_state(status, self.vehicle.airborne)
+        r[STATUS.health] = _health(status, crashed)
         r[STATUS.errors_comm] = self.reject_total()
-        r[STATUS.motor_outputs] = self._motor_outputs()
+        r[STATUS.motor_outputs] = self._motor_outputs(status)
         battery = self.battery
         r[STATUS.battery_voltage_v], r[STATUS.battery_current_a] = (battery.voltage_v,
                                                                     battery.current_a)
@@ -456,42 +677,18 @@ class SitlServer(MessageHandlers):
         r[STATUS.battery_consumed_mah] = battery.consumed_mah
         r[STATUS.origin_lat_deg], r[STATUS.origin_lon_deg], r[STATUS.origin_alt_m] = \
             self.config.home
-        r[STATUS.home_ned_m] = ap.home_ned_m
+        r[STATUS.home_ned_m] = nav.home_ned_m
         r[STATUS.gps_fix_type], r[STATUS.gps_satellites] = (
-            (mavlink.GPS_FIX_TYPE_NO_GPS, 0) if ap.failures.gps_off
-            else (mavlink.GPS_FIX_TYPE_3D_FIX, GPS_SATELLITES))
-        (r[STATUS.mission_seq], r[STATUS.mission_total], r[STATUS.mission_state],
-         r[STATUS.mission_mode]) = ap.mission_status()
+            (mavlink.GPS_FIX_TYPE_3D_FIX, GPS_SATELLITES) if status.gps_ok
+            else (mavlink.GPS_FIX_TYPE_NO_GPS, 0))
+        r[STATUS.mission_seq], r[STATUS.mission_total], r[STATUS.mission_state] = (
+            nav.mission_seq, nav.mission_total, nav.mission_state)
+        r[STATUS.mission_mode] = 1 if status.in_mission else 2
         r[STATUS.unix_time_s] = time.time()
 
-    def _landed_state(self) -> int:
-        """MAV_LANDED_STATE."""
-        ap = self.autopilot
-        if not self.vehicle.airborne:
-            return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if ap.mode == modes.TAKEOFF:
-            return mavlink.MAV_LANDED_STATE_TAKEOFF
-        if ap.landing():
-            return mavlink.MAV_LANDED_STATE_LANDING
-        return mavlink.MAV_LANDED_STATE_IN_AIR
-
-    def _health(self) -> int:
-        """SYS_STATUS health bits: every sensor's, less what a crash or injected failure
-        takes away."""
-        ap = self.autopilot
-        health = SENSOR_BITS
-        if self.vehicle.crashed:
-            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        if ap.failures.gps_off:
-            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
-        if ap.fence_breach:
-            health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
-        return health
-
-    def _motor_outputs(self) -> list[float]:
+    def _motor_outputs(self, status: VehicleStatus) -> list[float]:
         """Normalized motor outputs in [0, 1]; 0 while the motors are stopped."""
-        ap = self.autopilot
-        if not (ap.armed or ap.motor_test is not None):
+        if not (status.armed or status.motor_test is not None):
             return [0.0] * 4
         return codec.motor_outputs(self.targets.tolist())
 
@@ -508,14 +705,15 @@ class SitlServer(MessageHandlers):
         lockstep controller, whose work then overlaps the GCS link's telemetry. The record's
         vehicle part is written only on steps where a message due reads it.
         """
-        for severity, text in self.autopilot.events.texts:
+        events = self.events
+        for severity, text in events.texts:
             for link in self.links:
                 link.send_text(severity, text)
-        self.autopilot.events.texts.clear()
-        for msg in self.autopilot.events.messages:
+        events.texts.clear()
+        for msg in events.messages:
             for link in self.links:
                 link.send(msg)
-        self.autopilot.events.messages.clear()
+        events.messages.clear()
         api, gcs = self.api, self.gcs
         api_due = tuple(self.schedules["api"].due(self.t_s)) + self._kernel.frame_names
         gcs_due = tuple(self.schedules["gcs"].due(self.t_s))
@@ -540,10 +738,6 @@ class SitlServer(MessageHandlers):
         data, ends = self._kernel.encode(names, self._record, link.mav, link.signer)
         link.send_frames(data, ends, names)
 
-    def _frame_names(self) -> tuple[str, ...]:
-        """The messages of the API link's per-step frame."""
-        return self._kernel.frame_names
-
     def _send_frame(self) -> None:
         """The per-step sensor frame of the present state on the API link, all stamped with
         the step's time (framed in one compiled call: ``flightstack.telemetrykernel``)."""
@@ -557,16 +751,41 @@ class SitlServer(MessageHandlers):
         for link in self.links:
             link.send_text(severity, text)
 
-    def _ack(self, link: Link, msg, command: int, result: int, reason: str = "") -> None:
+    def _ack(self, link: Link, request: CommandRequest, result: int, reason: str) -> None:
         """COMMAND_ACK from 1/1 to the sender (MAVSDK requires the source to match)."""
         if reason:
             self._say(4 if result != mavlink.MAV_RESULT_ACCEPTED else 6, reason)
-        link.send(mavlink.MAVLink_command_ack_message(
-            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        link.send(mavlink.MAVLink_command_ack_message(request.command, result, 0, 0,
+                                                      *request.sender))
+
 
 def _signing_refusals(link: Link) -> int:
     """Frames a link has refused for their signature so far."""
     return sum(link.rejects[k] for k in SIGNING_REFUSALS)
+
+
+def _landed_state(status: VehicleStatus, airborne: bool) -> int:
+    """MAV_LANDED_STATE."""
+    if not airborne:
+        return mavlink.MAV_LANDED_STATE_ON_GROUND
+    if status.mode == modes.TAKEOFF:
+        return mavlink.MAV_LANDED_STATE_TAKEOFF
+    if status.landing:
+        return mavlink.MAV_LANDED_STATE_LANDING
+    return mavlink.MAV_LANDED_STATE_IN_AIR
+
+
+def _health(status: VehicleStatus, crashed: bool) -> int:
+    """SYS_STATUS health bits: every sensor's, less what a crash, an injected failure or a
+    fence breach takes away."""
+    health = SENSOR_BITS
+    if crashed:
+        health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    if not status.gps_ok:
+        health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    if status.navigation.fence_breach:
+        health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
+    return health
 
 
 def _base_mode_flags(mode: tuple[int, int]) -> int:

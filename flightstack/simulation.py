@@ -1,5 +1,5 @@
-"""One simulated vehicle in its world: physics, sensors and simulated time, without links or
-autopilot.
+"""One simulated vehicle in its world: physics, sensors and simulated time, without links,
+commander or flight control.
 
 Both the SITL vehicle process (``SitlServer.tick``) and the in-process evaluator
 (``training/inprocess.py``) step this one class: the same reset checks, rotor targets,

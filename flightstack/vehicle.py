@@ -1,10 +1,11 @@
 """The simulated airframe: physical state, motors, ground contact and crash detection.
 
 The vehicle integrates the true parameters (``flightstack.core.dynamics``) over one control
-period at a time. It knows nothing of modes or MAVLink: the autopilot gives it rotor targets
-and says whether a ground contact is a landing. docs/design.md §2 defines a crash: the body touching
-an obstacle, or the ground outside a landing, or climbing above the obstacles' height; a crashed
-vehicle stops its motors and freezes until it is reset.
+period at a time. It knows nothing of modes or MAVLink: the flight control gives it rotor
+targets and the commander's status says whether a ground contact is a landing.
+docs/design.md §2 defines a crash: the body touching an obstacle, or the ground outside a
+landing, or climbing above the obstacles' height; a crashed vehicle stops its motors and
+freezes until it is reset.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ step of 0.05 s is the motor-level offboard step of ``SitlServer.tick``, on the s
    every speed is clamped to the motor command's range [100, 1100] rad/s;
 3. the speeds go through the motor command mapping w -> c = (w - 100) / 1000 -> w, the
    vehicle's rotor targets (per-rotor bias, lower limit = the nominal model's minimum speed,
-   as the autopilot's ``slice_targets`` in OFFBOARD) and ``Simulation.motor_step`` with landing
+   as the flight control's ``slice_targets`` in OFFBOARD) and ``Simulation.motor_step`` with landing
    not allowed (armed in OFFBOARD a ground contact is a crash);
 4. the sensors are sampled at the new state, with contact on.
 
@@ -146,7 +146,7 @@ class _Flight:
 
     sim: Simulation
     low_rad_s: float
-    """Lower rotor limit of the targets (the nominal model's, as the autopilot's)."""
+    """Lower rotor limit of the targets (the nominal model's, as the flight control's)."""
     layout: ObservationLayout
     """The observation the policy reads."""
     states: list = field(default_factory=list)

@@ -190,9 +190,13 @@ def motor_outputs(rotor_speed_rad_s: list[float]) -> list[float]:
 
 
 def rotor_speed_from_command(command) -> np.ndarray:
-    """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c."""
-    return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * min(max(c, 0.0), 1.0)
-                     for c in np.asarray(command, dtype=np.float64).tolist()])
+    """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c. A
+    tuple (a received motor command's, every step) is read as it is, anything else through
+    numpy; the clamp compares, as ``motor_outputs``'s."""
+    values = command if type(command) is tuple else np.asarray(command, dtype=np.float64).tolist()
+    return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
+                     * (0.0 if c < 0.0 else 1.0 if c > 1.0 else c) for c in values],
+                    dtype=np.float64)
 
 
 def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, target_component=1):
@@ -244,10 +248,10 @@ def param_set(target_system: int, name: str, value: float, integer: bool):
                                              param_type)
 
 
-def decode_actuator_controls(msg) -> list[float]:
+def decode_actuator_controls(msg) -> tuple[float, float, float, float]:
     """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped), as plain
     floats: the vehicle checks one every step."""
-    return [float(c) for c in msg.controls[:4]]
+    return tuple([float(c) for c in msg.controls[:4]])
 
 
 class PositionTarget(NamedTuple):

@@ -5,7 +5,9 @@ import pytest
 
 from flightstack.battery import CAPACITY_MAH, Battery
 from flightstack.core import codec, messages, modes
+from flightstack.core.codec import mavlink
 from flightstack.core.layout import STATUS
+from flightstack.inbox import MotorCommand
 
 
 def test_the_current_of_a_step_is_what_its_charge_integrates():
@@ -27,18 +29,20 @@ def test_sys_status_reports_the_current_the_vehicle_integrates():
     from flightstack.core.params import iris_plus
     from flightstack.server import SitlConfig, SitlServer
 
-    hover = codec.command_from_rotor_speed(np.full(4, iris_plus().hover_speed_rad_s))
+    hover = tuple(codec.command_from_rotor_speed(np.full(4, iris_plus().hover_speed_rad_s))
+                  .tolist())
     config = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0, gcs_remote_port=0,
                         api_local_port=0, api_remote_port=0)  # ports the OS picks; nothing sent
     with SitlServer(config) as server:
         assert server.reset_episode([0.0, 0.0, -1.5], 0.0) == ""
-        ap = server.autopilot
-        ap.motor_command(server.t_s, hover)
-        assert ap.request_mode(modes.OFFBOARD, server.t_s, server.vehicle) == ""
-        assert ap.request_arm(True, False, server.t_s, server.vehicle) == ""
+        server.inbox.put(MotorCommand(hover, codec.time_usec(server.t_s), "api"))
+        server.drain()
+        assert server.command(mavlink.MAV_CMD_DO_SET_MODE, modes.MODE_FLAG_CUSTOM,
+                              modes.MAIN_OFFBOARD).reason == ""
+        assert server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).reason == ""
         consumed = 0.0
         for _ in range(40):
-            ap.motor_command(server.t_s, hover)
+            server.inbox.put(MotorCommand(hover, codec.time_usec(server.t_s), "api"))
             server.tick()
             record = server.status_record()
             current = float(record[STATUS.battery_current_a])

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from flightstack.autopilot import CONTROL_SLICES
 from flightstack.cascade import CascadedController, Setpoint
 from flightstack.core import codec, modes
 from flightstack.core.codec import PositionTarget, mavlink
@@ -16,6 +15,7 @@ from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.worlds import make_world
+from flightstack.flightcontrol import CONTROL_SLICES
 from flightstack.manual import StickFlight, Sticks
 from flightstack.offboard import SetpointError, attitude_setpoint, trajectory_setpoint
 from flightstack.vehicle import Vehicle

@@ -14,7 +14,14 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack import fence, mission  # noqa: E402
 from flightstack.core import codec, messages  # noqa: E402
-from flightstack.mission import FENCE, MISSION, Item, MissionService, Plans  # noqa: E402
+from flightstack.mission import (  # noqa: E402
+    FENCE,
+    MISSION,
+    CurrentItem,
+    Item,
+    MissionService,
+    PlanChange,
+)
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 
@@ -49,10 +56,10 @@ def waypoint(seq: int, n: float, e: float, alt: float, kind: int = MISSION,
 
 @pytest.fixture
 def service():
-    changes = []
-    svc = MissionService(Plans(), lambda kind, items: mavlink.MAV_MISSION_ACCEPTED,
-                         changes.append, lambda seq: None)
-    svc.changes = changes
+    published = []
+    svc = MissionService(lambda kind, items: mavlink.MAV_MISSION_ACCEPTED, published.append,
+                         lambda: 0)
+    svc.published = published
     return svc
 
 
@@ -72,7 +79,8 @@ def test_upload_requests_each_item_in_turn_and_acks_at_the_end(service):
     assert all(m.target_system == 255 and m.target_component == 190 for m in link.sent)
     ack = link.last("MISSION_ACK")
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.mission_type == MISSION
-    assert len(service.plans.items[MISSION]) == 3 and service.changes == [MISSION]
+    assert len(service.plans.items[MISSION]) == 3
+    assert service.published == [PlanChange(MISSION, service.plans.items[MISSION])]
 
 
 def test_download_returns_exactly_what_was_uploaded(service):
@@ -89,6 +97,19 @@ def test_download_returns_exactly_what_was_uploaded(service):
         assert (got.seq, got.x, got.y, got.z, got.command, got.frame) == (
             i, sent.x, sent.y, sent.z, sent.command, sent.frame)
         assert got.current == (1 if i == 0 else 0)
+
+
+def test_set_current_is_published_and_a_download_marks_the_vehicles_current_item(service):
+    link = RecordingLink()
+    upload(service, link, [waypoint(i, 2.0 * i, 0.0, 3.0) for i in range(3)])
+    service.on_set_current(link, from_client(mavlink.MAVLink_mission_set_current_message(
+        1, 1, 2)))
+    assert service.published[-1] == CurrentItem(2) and not link.last("MISSION_CURRENT")
+    service.current_item = lambda: 2  # the vehicle's status says item 2 is next
+    for seq in range(3):
+        service.on_request(link, from_client(mavlink.MAVLink_mission_request_int_message(
+            1, 1, seq, MISSION)))
+        assert link.last("MISSION_ITEM_INT").current == (seq == 2)
 
 
 def test_out_of_order_item_is_asked_for_again_and_bad_items_abort(service):

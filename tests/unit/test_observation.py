@@ -28,8 +28,7 @@ def test_frame_and_messages_give_the_same_observation(yaw_deg):
                      api_remote_port=0, seed=3)  # ports the OS picks; nothing sent
     with SitlServer(cfg) as server:
         assert server.reset_episode([3.2, 0.4, -1.5], math.radians(yaw_deg), [1.0, 0.2, 0.0]) == ""
-        server.autopilot.armed = True
-        server.vehicle.release()
+        assert server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).reason == ""
         for _ in range(3):
             server.tick()
         record = server.status_record()

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from flightstack.core import codec, modes
+from flightstack.core.codec import mavlink
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import model_error_pair
 from flightstack.core.worlds import make_world
+from flightstack.inbox import MotorCommand
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.simulation import Simulation, reset_refusal
 from groundstation.episode import StartState
@@ -50,16 +52,19 @@ def test_server_and_evaluator_fly_the_same_states(world_name, model_error, seed)
     states = []
     with SitlServer(config, world) as server:
         assert server.reset_episode(start.p_ned_m, start.yaw_rad, start.v_ned_m_s) == ""
-        ap = server.autopilot
         states.append(server.vehicle.x)
         for k in range(STEPS):
             o = observation_from_frame(server.frame).astype(np.float32)  # as the record keeps it
             np.testing.assert_array_equal(o, in_process.observations[k], err_msg=f"step {k}")
             u = policy(o[None, :])[0]
-            ap.motor_command(server.t_s, np.clip(codec.command_from_rotor_speed(u), 0, 1))
+            server.inbox.put(MotorCommand(
+                tuple(np.clip(codec.command_from_rotor_speed(u), 0, 1).tolist()),
+                codec.time_usec(server.t_s), "api"))
             if k == 0:
-                assert ap.request_mode(modes.OFFBOARD, server.t_s, server.vehicle) == ""
-                assert ap.request_arm(True, False, server.t_s, server.vehicle) == ""
+                server.drain()
+                assert server.command(mavlink.MAV_CMD_DO_SET_MODE, modes.MODE_FLAG_CUSTOM,
+                                      modes.MAIN_OFFBOARD).reason == ""
+                assert server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).reason == ""
             server.tick()
             states.append(server.vehicle.x)
             if server.vehicle.crashed:

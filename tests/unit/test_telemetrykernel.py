@@ -22,6 +22,7 @@ from flightstack.cascade import CascadedController, Setpoint
 from flightstack.core import codec, messages, modes, signing, wire
 from flightstack.core.layout import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M, STATUS
 from flightstack.core.messages import LAYOUTS, MESSAGE_NAMES, MESSAGES, SENSOR_BITS
+from flightstack.inbox import MotorCommand
 from flightstack.sensors import O_DOWN, O_MOCAP, O_PRESSURE, O_PRESSURE_ALT, O_SIZE, SensorFrame
 from flightstack.telemetrykernel import KINDS, TelemetryKernel
 
@@ -208,17 +209,19 @@ def fly(server, steps: int, sinks, check) -> None:
     """Fly the in-process ``server`` ``steps`` motor-level OFFBOARD steps north through its
     world, weaving, from 1.5 m up; after each step call check(datagrams), datagrams the
     (link index, bytes) the two links sent (GCS 0, API 1)."""
-    controller = CascadedController(server.autopilot.nominal)
-    ap = server.autopilot
+    controller = CascadedController(server.control.controller.params)
     assert server.reset_episode([0.0, 0.0, -1.5], 0.0) == ""
-    ap.motor_command(server.t_s, np.full(4, 0.5))
-    assert ap.request_mode(modes.OFFBOARD, server.t_s, server.vehicle) == ""
-    assert ap.request_arm(True, False, server.t_s, server.vehicle) == ""
+    server.inbox.put(MotorCommand((0.5,) * 4, codec.time_usec(server.t_s), "api"))
+    server.drain()
+    assert server.command(mavlink.MAV_CMD_DO_SET_MODE, modes.MODE_FLAG_CUSTOM,
+                          modes.MAIN_OFFBOARD).reason == ""
+    assert server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).reason == ""
     for k in range(steps):
         setpoint = Setpoint(np.array([math.nan, math.nan, -1.5]), 0.2 * math.sin(0.05 * k),
                             v_ned_m_s=np.array([0.7, 0.6 * math.sin(0.15 * k), math.nan]))
         speeds = controller.rotor_speeds(server.vehicle.x, setpoint)
-        ap.motor_command(server.t_s, codec.command_from_rotor_speed(speeds))
+        server.inbox.put(MotorCommand(tuple(codec.command_from_rotor_speed(speeds).tolist()),
+                                      codec.time_usec(server.t_s), "api"))
         server.tick()
         datagrams = []
         for index, sink in enumerate(sinks):

@@ -1,0 +1,473 @@
+"""The commander: arming, the flight modes and their transitions, and the failsafes
+(docs/design.md §2), as PX4's commander.
+
+The modes are PX4's (flightstack/core/modes.py). The commander takes the requests of the
+MAV_CMDs (flightstack/commands.py), notes each offboard signal and MANUAL_CONTROL sample as it
+arrives (their kind and time, not their values: those are the flight control's), runs the
+failsafes at the start of each step and the mode transitions at its end (takeoff done, mission
+progress, landing detected, auto-disarm). Entering a mode asks the navigator
+(flightstack/navigator.py) for its flight. It publishes ``VehicleStatus``, which telemetry, the
+flight control and the step's crash check read.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from flightstack import fence
+from flightstack.core import modes
+from flightstack.core.codec import rotor_speed_from_command
+from flightstack.events import Events
+from flightstack.mission import MISSION
+from flightstack.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, NavigatorStatus
+from flightstack.paramtable import ParameterTable
+
+STREAM_PRESENT_S = 1.0
+"""OFFBOARD needs a valid offboard signal within this much simulated time (PX4's rule)."""
+MOTORS, TRAJECTORY, ATTITUDE = "motors", "trajectory", "attitude"
+"""The kinds of offboard signal."""
+POSITION_MODES = frozenset((modes.TAKEOFF, modes.LOITER, modes.RTL, modes.ORBIT, modes.POSCTL,
+                            modes.MISSION))
+"""Modes that need a position estimate (GPS): lost, they fall back to LAND."""
+FAILURE_UNIT_GPS = 4
+"""MAVLink FAILURE_UNIT_SENSOR_GPS."""
+FAILURE_UNIT_MOTOR = 101
+"""MAVLink FAILURE_UNIT_SYSTEM_MOTOR."""
+FAILURE_TYPE_OK = 0
+"""MAVLink FAILURE_TYPE_OK: the unit works again."""
+FAILURE_TYPE_OFF = 1
+"""MAVLink FAILURE_TYPE_OFF: the unit stops."""
+NO_MOTOR_FAILED = np.zeros(4, dtype=bool)
+"""No injected motor failure (never changed in place)."""
+
+
+class VehicleState(NamedTuple):
+    """What a request may need to know of the airframe at the moment it is made."""
+
+    t_s: float
+    """Simulated time."""
+    x: np.ndarray
+    """The 13-D state (a copy)."""
+    airborne: bool
+    """Off the ground."""
+    crashed: bool
+    """Crashed and frozen until a reset."""
+
+
+class VehicleStatus(NamedTuple):
+    """What the commander publishes (PX4's ``vehicle_status``) with the navigator's part: the
+    vehicle's status that telemetry writes into the status record (flightstack/core/layout.py
+    STATUS), that the flight control flies and the step's crash check reads."""
+
+    armed: bool
+    """The motors may run."""
+    mode: tuple[int, int]
+    """PX4's (main, sub) mode."""
+    flies_motors: bool
+    """OFFBOARD on motor commands: the rotor targets are the command itself, and a ground
+    contact is a crash (docs/design.md §2)."""
+    landed: bool
+    """Resting on the ground at the end of the latest step."""
+    landing: bool
+    """Descending to land (EXTENDED_SYS_STATE LANDING; idle rotors once down)."""
+    motor_test: tuple[int, float, float] | None
+    """DO_MOTOR_TEST in progress: motor index, rotor speed (rad/s), until when (s)."""
+    motors_off: np.ndarray
+    """Injected motor failures, in motor order (never changed in place)."""
+    gps_ok: bool
+    """The GPS has its fix (no injected failure)."""
+    activation: int
+    """Counts the entries into a mode and the armings: a new value starts the mode's flight
+    afresh (the stick modes forget what they held)."""
+    navigation: NavigatorStatus
+    """The navigator's part: mission, home, fence."""
+
+    @property
+    def in_mission(self) -> bool:
+        """Flying AUTO.MISSION."""
+        return self.mode == modes.MISSION
+
+
+class Commander:
+    """Arming, modes and failsafes of one vehicle (module docstring)."""
+
+    def __init__(self, params: ParameterTable, navigator: Navigator, events: Events) -> None:
+        self.params = params
+        self.navigator = navigator
+        self.events = events
+        self.mode = modes.LOITER
+        self.armed = False
+        self.armed_t = -math.inf
+        self.flown_since_arming = False
+        self.landed = True
+        self.landed_since_t = math.inf
+        self.offboard_kind = ""
+        """The kind of the latest offboard signal (MOTORS, TRAJECTORY, ATTITUDE; '' none)."""
+        self.offboard_has_position = False
+        """The latest trajectory setpoint sets a position (lost with the GPS)."""
+        self.last_offboard_t = -math.inf
+        self.last_sticks_t = -math.inf
+        self.motor_test: tuple[int, float, float] | None = None
+        self.motors_off = NO_MOTOR_FAILED
+        self.gps_off = False
+        self.activation = 0
+        self.status = self.publish()
+        """The latest published ``VehicleStatus``."""
+
+    def publish(self) -> VehicleStatus:
+        """Publish the status as it is now (after a request, a failsafe, a step)."""
+        nav = self.navigator
+        mode = self.mode
+        self.status = VehicleStatus(
+            self.armed, mode, mode == modes.OFFBOARD and self.offboard_kind == MOTORS,
+            self.landed, nav.landing(mode, self.landed), self.motor_test, self.motors_off,
+            not self.gps_off, self.activation, nav.status)
+        return self.status
+
+    def stream_present(self, t_s: float) -> bool:
+        """A valid offboard signal (of any kind) arrived within the last second."""
+        return t_s - self.last_offboard_t <= STREAM_PRESENT_S
+
+    def sticks_present(self, t_s: float) -> bool:
+        """MANUAL_CONTROL arrived within COM_RC_LOSS_T."""
+        return t_s - self.last_sticks_t <= self.params["COM_RC_LOSS_T"]
+
+    # ---- offboard and stick input ------------------------------------------------------------
+
+    def offboard_signal(self, t_s: float, kind: str, has_position: bool = False) -> bool:
+        """A valid offboard signal of this kind arrived (PX4's ``offboard_control_mode``);
+        True when its kind differs from the previous one (the status then changes)."""
+        changed = kind != self.offboard_kind
+        self.offboard_kind = kind
+        self.offboard_has_position = has_position
+        self.last_offboard_t = t_s
+        return changed
+
+    def sticks_seen(self, t_s: float) -> None:
+        """A MANUAL_CONTROL sample arrived."""
+        self.last_sticks_t = t_s
+
+    # ---- requests from commands; each returns '' or the reason it was refused --------------
+
+    def request_arm(self, arm: bool, force: bool, state: VehicleState) -> str:
+        """MAV_CMD_COMPONENT_ARM_DISARM (the server lets go of a vehicle held in the air once
+        it is armed)."""
+        if arm == self.armed:
+            return ""
+        if not arm:
+            if state.airborne and not force:
+                return "Disarming denied: vehicle in the air"
+            self.disarm("disarmed by command")
+            return ""
+        if state.crashed:
+            return "Arming denied: crashed, reset the vehicle"
+        if self.mode == modes.LAND:
+            return "Arming denied: switch out of LAND first"
+        if self.mode == modes.OFFBOARD and not self.stream_present(state.t_s):
+            return "Arming denied: no offboard signal"
+        if self.mode in modes.STICK_MODES and not self.sticks_present(state.t_s):
+            return "Arming denied: no manual control input"
+        self.armed = True
+        self.armed_t = state.t_s
+        self.flown_since_arming = state.airborne
+        self.landed_since_t = math.inf
+        if self.mode == modes.LOITER:
+            self.navigator.hold(state.x)
+        if self.mode == modes.TAKEOFF:
+            self.navigator.takeoff(state.x, self.params["MIS_TAKEOFF_ALT"])
+        self.activation += 1
+        self.events.say(6, "Armed")
+        return ""
+
+    def request_mode(self, mode: tuple[int, int], state: VehicleState) -> str:
+        """DO_SET_MODE / SET_MODE to a PX4 (main, sub) mode."""
+        name = modes.MODE_NAMES.get(mode)
+        if name is None or mode == modes.ORBIT:
+            hint = " (use DO_ORBIT)" if mode == modes.ORBIT else ""
+            return f"Mode {name or mode} not supported{hint}"
+        if mode == modes.MISSION and not self.navigator.status.mission_total:
+            return "Switching to AUTO.MISSION denied: no mission uploaded"
+        if mode == modes.OFFBOARD and not self.stream_present(state.t_s):
+            return "Switching to OFFBOARD denied: no offboard signal"
+        if mode in modes.STICK_MODES and not self.sticks_present(state.t_s):
+            return f"Switching to {name} denied: no manual control input"
+        if mode in POSITION_MODES and self.gps_off:
+            return f"Switching to {name} denied: no position (GPS lost)"
+        if mode == modes.TAKEOFF:
+            return self.request_takeoff(self.params["MIS_TAKEOFF_ALT"], state)
+        if mode == modes.RTL:
+            return self.request_return(state)
+        if mode == modes.MISSION:
+            self._start_mission(state)
+            return ""
+        self._enter(mode, state.x)
+        return ""
+
+    def set_current_item(self, seq: int, state: VehicleState) -> str:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: the mission item to fly next."""
+        reason = self.navigator.set_current(seq)
+        if reason:
+            return reason
+        if self.mode == modes.MISSION:
+            self._start_mission(state)
+        self.navigator.announce_current(self.mode == modes.MISSION)
+        return ""
+
+    def start_mission(self, seq: float, state: VehicleState) -> str:
+        """MAV_CMD_MISSION_START: AUTO.MISSION, from item ``seq`` when it is a positive
+        number."""
+        if math.isfinite(seq) and seq > 0:
+            reason = self.set_current_item(int(seq), state)
+            if reason:
+                return reason
+        return self.request_mode(modes.MISSION, state)
+
+    def plan_changed(self, kind: int, items, x: np.ndarray) -> None:
+        """A plan was uploaded or cleared: the navigator takes it; a new mission stops the one
+        being flown (LOITER)."""
+        self.navigator.replace_plan(kind, items)
+        if kind == MISSION:
+            if self.mode == modes.MISSION:
+                self.navigator.stop()
+                self._enter(modes.LOITER, x)
+            self.navigator.announce_current(self.mode == modes.MISSION)
+
+    def _start_mission(self, state: VehicleState) -> None:
+        """Fly the mission from its current item (climbing first when on the ground)."""
+        self.navigator.start_mission(state.airborne)
+        self._enter(modes.MISSION, state.x)
+        self.navigator.announce_current(True)
+
+    def request_takeoff(self, altitude_m: float, state: VehicleState) -> str:
+        """MAV_CMD_NAV_TAKEOFF to an altitude above the ground (NaN: MIS_TAKEOFF_ALT)."""
+        if not math.isfinite(altitude_m):
+            altitude_m = self.params["MIS_TAKEOFF_ALT"]
+        refused = self.navigator.takeoff_refusal(altitude_m)
+        if refused:
+            return refused
+        if self.gps_off:
+            return "Takeoff denied: no position (GPS lost)"
+        self.mode = modes.TAKEOFF
+        self.navigator.takeoff(state.x, altitude_m)
+        self.events.say(6, f"Takeoff to {altitude_m:.1f} m")
+        return ""
+
+    def request_land(self, state: VehicleState) -> str:
+        """MAV_CMD_NAV_LAND at the current horizontal position."""
+        self._enter(modes.LAND, state.x)
+        return ""
+
+    def request_return(self, state: VehicleState) -> str:
+        """AUTO.RTL (MAV_CMD_NAV_RETURN_TO_LAUNCH): climb, fly home, descend and land."""
+        if not self.armed or not state.airborne:
+            return "Return denied: not flying"
+        if self.gps_off:
+            return "Return denied: no position (GPS lost)"
+        self.navigator.start_return(state.x)
+        self._enter(modes.RTL, state.x)
+        return ""
+
+    def request_reposition(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
+                           state: VehicleState) -> str:
+        """MAV_CMD_DO_REPOSITION: fly to a point and hold there (AUTO.LOITER), as PX4's goto.
+
+        NaN components of the target keep the present ones; a NaN heading faces the target.
+        """
+        if not self.armed or not state.airborne:
+            return "Reposition denied: not flying"
+        if self.gps_off:
+            return "Reposition denied: no position (GPS lost)"
+        goto = self.navigator.goto(target_ned_m, speed_m_s, yaw_rad, state.x)
+        if isinstance(goto, str):
+            return goto
+        self._enter(modes.LOITER, state.x)
+        self.navigator.setpoint = goto
+        return ""
+
+    def request_orbit(self, centre_ne_m: tuple[float, float], radius_m: float, speed_m_s: float,
+                      down_m: float, state: VehicleState) -> str:
+        """MAV_CMD_DO_ORBIT: circle a centre at a tangential speed (mode POSCTL/ORBIT)."""
+        if not self.armed or not state.airborne:
+            return "Orbit denied: not flying"
+        if self.gps_off:
+            return "Orbit denied: no position (GPS lost)"
+        refused = self.navigator.start_orbit(centre_ne_m, radius_m, speed_m_s, down_m)
+        if refused:
+            return refused
+        self._enter(modes.ORBIT, state.x)
+        return ""
+
+    def change_speed(self, speed_m_s: float) -> str:
+        """MAV_CMD_DO_CHANGE_SPEED: the horizontal speed of goto and return (-2: default)."""
+        return self.navigator.change_speed(speed_m_s, self.mode == modes.LOITER)
+
+    def set_home(self, home_ned_m: np.ndarray) -> str:
+        """MAV_CMD_DO_SET_HOME to a local NED point."""
+        self.navigator.set_home(home_ned_m)
+        return ""
+
+    def inject_failure(self, unit: int, kind: int, instance: int) -> str:
+        """MAV_CMD_INJECT_FAILURE for motors and GPS (SYS_FAILURE_EN must be 1)."""
+        if self.params["SYS_FAILURE_EN"] != 1:
+            return "Failure injection disabled (set SYS_FAILURE_EN to 1)"
+        if kind not in (FAILURE_TYPE_OK, FAILURE_TYPE_OFF):
+            return f"Failure type {kind} not supported (OK or OFF)"
+        broken = kind == FAILURE_TYPE_OFF
+        if unit == FAILURE_UNIT_MOTOR:
+            if not 0 <= instance <= 4:
+                return f"Motor instance {instance} outside 0 (all) .. 4"
+            which = slice(None) if instance == 0 else slice(instance - 1, instance)
+            motors_off = self.motors_off.copy()
+            motors_off[which] = broken
+            self.motors_off = motors_off
+            self.events.say(2 if broken else 6, f"Failure injected: motor {instance or 'all'} "
+                                                f"{'off' if broken else 'ok'}")
+        elif unit == FAILURE_UNIT_GPS:
+            self.gps_off = broken
+            self.events.say(2 if broken else 6,
+                            f"Failure injected: GPS {'off' if broken else 'ok'}")
+        else:
+            return f"Failure unit {unit} not supported (GPS 4 or motor 101)"
+        return ""
+
+    def request_motor_test(self, motor: int, throttle: float, duration_s: float,
+                           state: VehicleState) -> str:
+        """MAV_CMD_DO_MOTOR_TEST: spin one motor (1..4) at a throttle fraction for a while, only
+        disarmed on the ground."""
+        if self.armed or state.airborne:
+            return "Motor test denied: disarm on the ground first"
+        if not (1 <= motor <= 4 and 0.0 <= throttle <= 1.0 and 0.0 <= duration_s <= 30.0):
+            return "Motor test needs motor 1..4, throttle 0..100 % and a timeout of 0..30 s"
+        self.motor_test = (motor - 1, rotor_speed_from_command([throttle])[0],
+                           state.t_s + duration_s)
+        return ""
+
+    def terminate(self) -> str:
+        """MAV_CMD_DO_FLIGHTTERMINATION: motors off at once, in the air too."""
+        self.armed = False
+        self.events.say(0, "Flight termination: motors off")
+        return ""
+
+    # ---- per-step logic ----------------------------------------------------------------------
+
+    def disarm(self, why: str) -> None:
+        """Stop the motors."""
+        if self.armed:
+            self.armed = False
+            self.events.say(6, f"Disarmed ({why})")
+
+    def on_crash(self, reason: str) -> None:
+        """The vehicle crashed: disarm and report (docs/design.md §2)."""
+        self.armed = False
+        self.events.say(0, f"CRASH: {reason}")
+
+    def on_reset(self) -> None:
+        """After an episode reset: disarmed, hold mode, fresh offboard stream, no failures."""
+        self.armed = False
+        self.mode = modes.LOITER
+        self.last_offboard_t = -math.inf
+        self.offboard_kind = ""
+        self.offboard_has_position = False
+        self.navigator.stop()
+        self.motors_off = NO_MOTOR_FAILED
+        self.gps_off = False
+        self.motor_test = None
+        self.landed = True
+        self.landed_since_t = math.inf
+
+    def check_failsafe(self, t_s: float, airframe: Callable[[], VehicleState]) -> bool:
+        """Offboard loss -> LAND; stick loss -> RTL (LAND without GPS); GPS loss in a mode that
+        needs a position -> LAND; a geofence breach -> GF_ACTION (docs/design.md §2). True when
+        one acted (the status is then published again). ``airframe()`` is the vehicle's state,
+        asked for only where a check needs it."""
+        if self.mode == modes.OFFBOARD:
+            if t_s - self.last_offboard_t > self.params["COM_OF_LOSS_T"]:
+                self._enter(modes.LAND, airframe().x)
+                self.events.say(4, "Failsafe: offboard control lost, landing")
+                return True
+            if self.gps_off and self.offboard_kind == TRAJECTORY and self.offboard_has_position:
+                self._enter(modes.LAND, airframe().x)
+                self.events.say(4, "Failsafe: no position (GPS lost), landing")
+                return True
+        if self.mode in modes.STICK_MODES and self.armed and not self.sticks_present(t_s):
+            state = airframe()
+            refused = self.request_return(state)
+            if refused:
+                self._enter(modes.LAND, state.x)
+            self.events.say(4, "Failsafe: manual control lost, "
+                               f"{'landing' if refused else 'returning'}")
+            return True
+        if self.gps_off and self.mode in POSITION_MODES and self.armed:
+            self._enter(modes.LAND, airframe().x)
+            self.events.say(4, "Failsafe: no position (GPS lost), landing")
+            return True
+        if not self.navigator.fence_enabled():
+            return False
+        state = airframe()
+        breach = self.navigator.check_fence(state.x)
+        if not (breach and self.armed and state.airborne):
+            return False
+        action = int(self.params["GF_ACTION"])
+        self.events.say(2 if action != fence.GF_NONE else 4, f"Geofence breached: {breach}")
+        if action == fence.GF_HOLD:
+            self._enter(modes.LOITER, state.x)
+        elif action == fence.GF_RETURN and self.request_return(state):
+            self._enter(modes.LAND, state.x)
+        elif action == fence.GF_LAND:
+            self._enter(modes.LAND, state.x)
+        elif action == fence.GF_TERMINATE:
+            self.terminate()
+        return True
+
+    def after_step(self, t_s: float, on_ground: bool,
+                   airframe: Callable[[], VehicleState]) -> None:
+        """Mode transitions at the end of a control step: takeoff done, mission progress,
+        landed, auto-disarm (``airframe()`` as for ``check_failsafe``)."""
+        self.landed = on_ground
+        if self.motor_test is not None and (self.armed or t_s >= self.motor_test[2]):
+            self.motor_test = None
+        if self.armed and not on_ground:
+            self.flown_since_arming = True
+        if self.mode == modes.TAKEOFF and self.armed:
+            x = airframe().x
+            if self.navigator.takeoff_reached(x):
+                target = self.navigator.setpoint
+                self._enter(modes.LOITER, x)
+                self.navigator.setpoint = target
+        if self.mode == modes.MISSION and self.armed:
+            state = airframe()
+            action = self.navigator.mission_progress(t_s, state.x, on_ground)
+            if action == RETURN_TO_LAUNCH and self.request_return(state):
+                self._enter(modes.LAND, state.x)
+            elif action == HOLD:
+                self._enter(modes.LOITER, state.x)
+        if not (self.armed and on_ground) or (self.mode == modes.OFFBOARD
+                                              and self.offboard_kind == MOTORS):
+            self.landed_since_t = math.inf
+            return
+        if not self.flown_since_arming:
+            wait = self.params["COM_DISARM_PRFLT"]
+            if wait > 0 and t_s - self.armed_t >= wait:
+                self.disarm("not taken off")
+            return
+        if self.landed_since_t == math.inf:
+            self.landed_since_t = t_s
+            self.events.say(6, "Landing detected")
+        elif t_s - self.landed_since_t >= self.params["COM_DISARM_LAND"]:
+            self.disarm("landed")
+
+    def _enter(self, mode: tuple[int, int], x: np.ndarray) -> None:
+        """Switch mode; the navigator sets LOITER's and LAND's targets."""
+        if mode != self.mode:
+            self.events.say(6, f"Mode {modes.MODE_NAMES[mode]}")
+        self.mode = mode
+        self.activation += 1
+        if mode == modes.LOITER:
+            self.navigator.hold(x)
+        elif mode == modes.LAND:
+            self.navigator.land(x)
+            self.landed_since_t = math.inf

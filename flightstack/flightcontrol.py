@@ -1,0 +1,111 @@
+"""The flight control: the rotor targets of every mode, for each 0.01 s slice of a control
+period (docs/design.md §2), as PX4's flight tasks, position and attitude controllers and
+control allocation together.
+
+OFFBOARD takes one of three signals: motor commands (SET_ACTUATOR_CONTROL_TARGET, flown as
+they are: the paper's path), trajectory setpoints (position, velocity, acceleration, heading)
+or attitude setpoints, both flown by the built-in cascaded controller (flightstack/cascade.py).
+Every other mode is flown by that controller too, from the setpoint the mode makes: the
+navigator's (hold, takeoff, land, return to launch, orbit, mission: flightstack/navigator.py) or
+the sticks' (flightstack/manual.py). Which mode, armed or not, and what the step's crash check
+must know come from the commander's ``VehicleStatus`` (flightstack/commander.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.cascade import AttitudeSetpoint, CascadedController, Setpoint
+from flightstack.commander import VehicleStatus
+from flightstack.core import modes
+from flightstack.core.codec import rotor_speed_from_command
+from flightstack.core.params import QuadrotorParams
+from flightstack.manual import CENTRED, StickFlight, Sticks, attitude_from_sticks, rates_from_sticks
+from flightstack.navigator import Navigator, limits
+from flightstack.paramtable import ParameterTable
+
+CONTROL_SLICES = 5
+"""Built-in controller updates per 0.05 s control period (100 Hz)."""
+
+
+class FlightControl:
+    """The offboard signal and the sticks as they arrived, and the rotor targets of the mode
+    the status says."""
+
+    def __init__(self, nominal: QuadrotorParams, params: ParameterTable,
+                 navigator: Navigator) -> None:
+        self.params = params
+        self.navigator = navigator
+        self.controller = CascadedController(nominal)
+        """The built-in controller, on the nominal model."""
+        self.min_speed_rad_s = nominal.min_speed_rad_s
+        """Lower rotor limit while the motors run."""
+        self.command_rad_s = np.zeros(4)
+        """The latest motor command as rotor speeds."""
+        self.offboard_setpoint: Setpoint | AttitudeSetpoint | None = None
+        """The latest trajectory or attitude setpoint."""
+        self.sticks = CENTRED
+        """The latest MANUAL_CONTROL sample."""
+        self.stick_flight = StickFlight()
+        self._activation = 0
+
+    def motor_command(self, controls) -> None:
+        """A motor command (normalized, clamped to [0, 1] here)."""
+        self.command_rad_s = rotor_speed_from_command(controls)
+
+    def offboard_target(self, setpoint: Setpoint | AttitudeSetpoint) -> None:
+        """A trajectory or attitude setpoint for OFFBOARD."""
+        self.offboard_setpoint = setpoint
+
+    def manual_control(self, sticks: Sticks) -> None:
+        """A MANUAL_CONTROL sample."""
+        self.sticks = sticks
+
+    def on_reset(self) -> None:
+        """After an episode reset: no offboard signal kept."""
+        self.command_rad_s = np.zeros(4)
+        self.offboard_setpoint = None
+
+    def slice_targets(self, status: VehicleStatus, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """Rotor speeds for the next 0.01 s slice and the lower speed limit to apply."""
+        if not status.armed:
+            speeds = np.zeros(4)
+            if status.motor_test is not None:
+                speeds[status.motor_test[0]] = status.motor_test[1]
+            return speeds, 0.0
+        low = self.min_speed_rad_s
+        if status.flies_motors:
+            return self.command_rad_s, low
+        if status.landed and self.navigator.landing(status.mode, True):
+            return np.full(4, low), low
+        return self._builtin_speeds(status, x), low
+
+    def _builtin_speeds(self, status: VehicleStatus, x: np.ndarray) -> np.ndarray:
+        """The built-in controller's rotor speeds for the present mode."""
+        if status.activation != self._activation:
+            self._activation = status.activation
+            self.stick_flight.reset()
+        mode, controller, params = status.mode, self.controller, self.params
+        if mode == modes.OFFBOARD:
+            target = self.offboard_setpoint
+            if isinstance(target, Setpoint):
+                return controller.rotor_speeds(x, target)
+            return controller.rotor_speeds_for_attitude(x, target)
+        if mode == modes.POSCTL:
+            return controller.rotor_speeds(x, self.stick_flight.position_mode(
+                x, self.sticks, limits(params)))
+        if mode == modes.ALTCTL:
+            return controller.rotor_speeds(x, self.stick_flight.altitude_mode(
+                x, self.sticks, limits(params)))
+        if mode in (modes.STABILIZED, modes.MANUAL):
+            return controller.rotor_speeds_for_attitude(x, attitude_from_sticks(
+                x, self.sticks, math.radians(params["MPC_MAN_TILT_MAX"]),
+                math.radians(params["MPC_MAN_Y_MAX"])))
+        if mode == modes.ACRO:
+            return controller.rotor_speeds_for_attitude(x, rates_from_sticks(
+                self.sticks, math.radians(params["MC_ACRO_R_MAX"])))
+        if mode in (modes.RTL, modes.ORBIT, modes.MISSION):
+            return controller.rotor_speeds(x, self.navigator.flight_setpoint(x, limits(params)))
+        return controller.rotor_speeds(x, self.navigator.setpoint)

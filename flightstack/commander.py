@@ -281,11 +281,10 @@ class Commander:
             return "Reposition denied: not flying"
         if self.gps_off:
             return "Reposition denied: no position (GPS lost)"
-        goto = self.navigator.goto(target_ned_m, speed_m_s, yaw_rad, state.x)
-        if isinstance(goto, str):
-            return goto
-        self._enter(modes.LOITER, state.x)
-        self.navigator.setpoint = goto
+        refused = self.navigator.goto(target_ned_m, speed_m_s, yaw_rad, state.x)
+        if refused:
+            return refused
+        self._enter(modes.LOITER, state.x, keep_target=True)
         return ""
 
     def request_orbit(self, centre_ne_m: tuple[float, float], radius_m: float, speed_m_s: float,
@@ -435,9 +434,7 @@ class Commander:
         if self.mode == modes.TAKEOFF and self.armed:
             x = airframe().x
             if self.navigator.takeoff_reached(x):
-                target = self.navigator.setpoint
-                self._enter(modes.LOITER, x)
-                self.navigator.setpoint = target
+                self._enter(modes.LOITER, x, keep_target=True)
         if self.mode == modes.MISSION and self.armed:
             state = airframe()
             action = self.navigator.mission_progress(t_s, state.x, on_ground)
@@ -460,13 +457,14 @@ class Commander:
         elif t_s - self.landed_since_t >= self.params["COM_DISARM_LAND"]:
             self.disarm("landed")
 
-    def _enter(self, mode: tuple[int, int], x: np.ndarray) -> None:
-        """Switch mode; the navigator sets LOITER's and LAND's targets."""
+    def _enter(self, mode: tuple[int, int], x: np.ndarray, keep_target: bool = False) -> None:
+        """Switch mode; the navigator sets LOITER's and LAND's targets (LOITER holds where the
+        vehicle is unless it keeps the navigator's target: a takeoff's or a goto's)."""
         if mode != self.mode:
             self.events.say(6, f"Mode {modes.MODE_NAMES[mode]}")
         self.mode = mode
         self.activation += 1
-        if mode == modes.LOITER:
+        if mode == modes.LOITER and not keep_target:
             self.navigator.hold(x)
         elif mode == modes.LAND:
             self.navigator.land(x)

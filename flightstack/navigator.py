@@ -408,9 +408,9 @@ class Navigator:
         return ""
 
     def goto(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
-             x: np.ndarray) -> Setpoint | str:
-        """DO_REPOSITION's hold point (NaN components of the target: the present ones; a NaN
-        heading faces the target), or why it is refused."""
+             x: np.ndarray) -> str:
+        """DO_REPOSITION: hold at the target (NaN components: the present ones; a NaN heading
+        faces the target); '' or why it is refused."""
         target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
         if -target[2] > self.ceiling_m:
             return (f"Reposition altitude {-target[2]:.1f} m above the world's limit "
@@ -420,8 +420,9 @@ class Navigator:
         if not math.isfinite(yaw_rad):
             far = math.hypot(target[0] - x[0], target[1] - x[1]) > 1.0
             yaw_rad = math.atan2(target[1] - x[1], target[0] - x[0]) if far else yaw_of(x)
-        return Setpoint(target, yaw_rad, self.cruise(), self.params["MPC_Z_VEL_MAX_UP"],
-                        self.params["MPC_Z_VEL_MAX_DN"])
+        self.setpoint = Setpoint(target, yaw_rad, self.cruise(), self.params["MPC_Z_VEL_MAX_UP"],
+                                 self.params["MPC_Z_VEL_MAX_DN"])
+        return ""
 
     def start_return(self, x: np.ndarray) -> None:
         """RTL: climb to RTL_RETURN_ALT (below the world's obstacles' top), fly home or to the

@@ -559,7 +559,7 @@ class SitlServer:
         if reason:
             self._say(4, reason)
             self.events.messages.append(self.navigator.mission_current(
-                self.commander.mode == modes.MISSION))
+                self.commander.status.in_mission))
         return True
 
     def _on_parameter_update(self, update: ParameterUpdate) -> bool:

@@ -1,0 +1,113 @@
+"""The vehicle's modules on their own, without a server or a link: the inbox keeps its order,
+the commander arms, switches and fails safe from the records it is given and publishes its
+status, and a MAV_CMD runs on a context whose requests a test can stand in for."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack import commands
+from flightstack.commander import MOTORS, Commander, VehicleState
+from flightstack.core import codec, modes
+from flightstack.core.codec import mavlink
+from flightstack.events import Events
+from flightstack.inbox import Inbox, ParameterUpdate
+from flightstack.navigator import Navigator
+from flightstack.paramtable import ParameterTable, param_specs
+from flightstack.simulation import DEFAULT_HOME
+
+HOVER_X = np.array([2.0, -1.0, -1.5, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0])
+"""Level at 1.5 m, at rest, facing north."""
+
+
+def commander() -> Commander:
+    params = ParameterTable(param_specs(1, 0))
+    events = Events()
+    return Commander(params, Navigator(params, DEFAULT_HOME, 4.0, events), events)
+
+
+def airborne(t_s: float) -> VehicleState:
+    return VehicleState(t_s, HOVER_X.copy(), True, False)
+
+
+def test_the_inbox_gives_its_records_oldest_first_and_is_empty_after():
+    inbox = Inbox()
+    first, second = ParameterUpdate("SIM_SEED"), ParameterUpdate("COM_OF_LOSS_T")
+    inbox.put(first)
+    inbox.put(second)
+    assert inbox.take() == [first, second]
+    assert inbox.take() == [] and inbox.records == []
+
+
+def test_offboard_needs_a_signal_and_loses_it_to_land():
+    c = commander()
+    assert c.request_mode(modes.OFFBOARD, airborne(0.0)) == (
+        "Switching to OFFBOARD denied: no offboard signal")
+    assert c.offboard_signal(0.0, MOTORS)  # a new kind of signal: the status changes
+    assert not c.offboard_signal(0.05, MOTORS)
+    assert c.request_mode(modes.OFFBOARD, airborne(0.05)) == ""
+    assert c.request_arm(True, False, airborne(0.05)) == ""
+    status = c.publish()
+    assert status.armed and status.mode == modes.OFFBOARD and status.flies_motors
+    loss_s = c.params["COM_OF_LOSS_T"]
+    assert not c.check_failsafe(0.04 + loss_s, lambda: airborne(0.04 + loss_s))
+    assert c.check_failsafe(0.06 + loss_s, lambda: airborne(0.06 + loss_s))
+    status = c.publish()
+    assert status.mode == modes.LAND and status.landing and not status.flies_motors
+    assert (4, "Failsafe: offboard control lost, landing") in c.events.texts
+
+
+def test_the_published_status_is_a_snapshot():
+    """What telemetry and the step read does not change under them: a request changes the
+    commander, and the status only when it publishes again."""
+    c = commander()
+    before = c.publish()
+    c.offboard_signal(0.0, MOTORS)
+    assert c.request_mode(modes.OFFBOARD, airborne(0.0)) == ""
+    assert before.mode == modes.LOITER and c.status is before
+    assert c.publish().mode == modes.OFFBOARD
+
+
+class Requests:
+    """Stands in for the commander: records each request it is given."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def __getattr__(self, name):
+        def request(*args):
+            self.calls.append((name, *args))
+            return ""
+        return request
+
+
+def context(requests: Requests, x: np.ndarray) -> commands.CommandContext:
+    return commands.CommandContext(VehicleState(3.0, x, True, False), DEFAULT_HOME, np.zeros(3),
+                                   requests, lambda *a: "", lambda *a: "", lambda *a: "")
+
+
+def test_a_command_reads_its_context_and_makes_its_request():
+    """DO_REPOSITION 10 m north of the origin at 2 m above home: the request carries the local
+    NED target; no server, no link."""
+    requests = Requests()
+    lat, lon, _ = codec.geodetic_from_ned(np.array([10.0, 0.0, 0.0]), *DEFAULT_HOME)
+    p = (1.5, 0.0, 0.0, math.nan, lat, lon, DEFAULT_HOME[2] + 2.0)
+    result = commands.execute(context(requests, HOVER_X), mavlink.MAV_CMD_DO_REPOSITION, p,
+                              mavlink.MAV_FRAME_GLOBAL)
+    assert result == commands.CommandResult(mavlink.MAV_RESULT_ACCEPTED, "", False)
+    (name, target, speed, yaw, state), = requests.calls
+    assert name == "request_reposition" and (speed, state.t_s) == (1.5, 3.0)
+    np.testing.assert_allclose(target, [10.0, 0.0, -2.0], atol=1e-6)
+    assert math.isnan(yaw)
+
+
+def test_unusable_params_and_unknown_commands_make_no_request():
+    requests = Requests()
+    ctx = context(requests, HOVER_X)
+    bad = commands.execute(ctx, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (2.0,) + (0.0,) * 6, 0)
+    assert bad.result == mavlink.MAV_RESULT_DENIED and bad.malformed
+    unknown = commands.execute(ctx, mavlink.MAV_CMD_DO_SET_SERVO, (0.0,) * 7, 0)
+    assert unknown == commands.CommandResult(mavlink.MAV_RESULT_UNSUPPORTED, "", False)
+    assert requests.calls == []

@@ -51,16 +51,11 @@ class ParameterUpdate(NamedTuple):
 
 
 class Inbox:
-    """The records received and not yet applied, oldest first."""
+    """The records received and not yet applied, oldest first (``SitlServer.drain`` takes
+    them from the front)."""
 
     def __init__(self) -> None:
         self.records: list = []
         """Waiting records."""
         self.put = self.records.append
         """Add one record."""
-
-    def take(self) -> list:
-        """Every waiting record, oldest first; the inbox is empty after."""
-        records = self.records[:]
-        self.records.clear()
-        return records

@@ -461,7 +461,9 @@ class SitlServer:
         order they came in (a COMMAND_ACK at once, as PX4's), and at the start of every step
         (what was put in the inbox in process). The commander publishes its status again
         after each record that may change it."""
-        for record in self.inbox.take():
+        records = self.inbox.records
+        while records:
+            record = records.pop(0)
             try:
                 changed = self._apply[type(record)](record)
             except (ValueError, OverflowError, TypeError, struct.error) as exc:

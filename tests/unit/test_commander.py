@@ -1,5 +1,5 @@
-"""The vehicle's modules on their own, without a server or a link: the inbox keeps its order,
-the commander arms, switches and fails safe from the records it is given and publishes its
+"""The vehicle's modules on their own, without a link: the inbox keeps its order, the
+commander arms, switches and fails safe from the records it is given and publishes its
 status, and a MAV_CMD runs on a context whose requests a test can stand in for."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from flightstack.commander import MOTORS, Commander, VehicleState
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
 from flightstack.events import Events
-from flightstack.inbox import Inbox, ParameterUpdate
+from flightstack.inbox import ParameterUpdate
 from flightstack.navigator import Navigator
 from flightstack.paramtable import ParameterTable, param_specs
 from flightstack.simulation import DEFAULT_HOME
@@ -32,13 +32,26 @@ def airborne(t_s: float) -> VehicleState:
     return VehicleState(t_s, HOVER_X.copy(), True, False)
 
 
-def test_the_inbox_gives_its_records_oldest_first_and_is_empty_after():
-    inbox = Inbox()
-    first, second = ParameterUpdate("SIM_SEED"), ParameterUpdate("COM_OF_LOSS_T")
-    inbox.put(first)
-    inbox.put(second)
-    assert inbox.take() == [first, second]
-    assert inbox.take() == [] and inbox.records == []
+def test_a_record_put_while_draining_is_applied_after_those_before_it():
+    """The server drains its inbox oldest first; a record put while it drains waits behind
+    those already there."""
+    from flightstack.server import SitlConfig, SitlServer
+
+    server = SitlServer(SitlConfig(log_dir=None))
+    applied = []
+
+    def apply(record: ParameterUpdate) -> bool:
+        applied.append(record.name)
+        if record.name == "first":
+            server.inbox.put(ParameterUpdate("third"))
+        return False
+
+    server._apply = {ParameterUpdate: apply}
+    server.inbox.put(ParameterUpdate("first"))
+    server.inbox.put(ParameterUpdate("second"))
+    server.drain()
+    assert applied == ["first", "second", "third"]
+    assert server.inbox.records == []
 
 
 def test_offboard_needs_a_signal_and_loses_it_to_land():

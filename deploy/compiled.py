@@ -1,13 +1,13 @@
 """The exported policy graph compiled to one numba kernel: the onboard fast path.
 
-onnxruntime's Python call costs ~16 µs for this 40 → 40 → 40 → 4 network on the project's
-machine, however it is called (benchmarks: plain run, IOBinding, OrtValue vectors), against
-~2 µs of arithmetic. ``CompiledPolicy.from_onnx`` reads the graph that ``training.export``
-writes — (o − mean) · scale, then Gemm + Relu layers, a last Gemm, · action_scale +
-action_mean, Clip — and runs exactly that arithmetic in float32 in a compiled loop. It refuses
-any other graph (the caller then uses onnxruntime), and it is checked against onnxruntime on
-random and recorded-range observations before it flies (``verify``): the same file, the same
-numbers to float32 rounding.
+onnxruntime's Python call costs several times the arithmetic of this 40 → 40 → 40 → 4
+network, however it is called (plain run, IOBinding, OrtValue vectors; ``mpcgps bench
+deploy`` compares them; docs/decisions.md §26). ``CompiledPolicy.from_onnx`` reads the
+graph that ``training.export`` writes — (o − mean) · scale, then Gemm + Relu layers, a last
+Gemm, · action_scale + action_mean, Clip — and runs exactly that arithmetic in float32 in a
+compiled loop. It refuses any other graph (the caller then uses onnxruntime), and it is
+checked against onnxruntime on random and recorded-range observations before it flies
+(``verify``): the same file, the same numbers to float32 rounding.
 """
 
 from __future__ import annotations

@@ -253,8 +253,8 @@ def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylin
 @njit(cache=True)
 def _task_values(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders, walls,
                  ceiling_m):
-    """_task_kernel's costs alone: one array back to Python instead of six (each returned
-    array costs ~1 µs to box, as much as the kernel's arithmetic for a 20-step window)."""
+    """_task_kernel's costs alone: one array back to Python instead of six (boxing each
+    returned array costs about as much as the kernel's arithmetic; docs/decisions.md §26)."""
     return _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders,
                         walls, ceiling_m, False)[0]
 
@@ -272,9 +272,8 @@ class TaskCost:
     Attitude: the residual s q − q* is differentiated through q ⊗ exp(δθ) (dq/dδθ = G =
     ½ q ⊗ [0; I]); the Hessian is the Gauss–Newton 2 w_q GᵀG = (w_q/2) I. The exact one,
     (w_q/2)|q·q*| I, is PSD as well but fades to 0 as the attitude error nears 180°, which
-    makes a half-turn nearly free to the backward pass: measured on the hallway (T = 150, from
-    hover controls) iLQG with the exact Hessian converged to yaw spins of two full turns
-    (cost 1.28e6), with Gauss–Newton to straight flight (cost 6.2e3).
+    makes a half-turn nearly free to the backward pass: iLQG then converges to yaw spins
+    (docs/decisions.md §25).
 
     The hinge is linear in sd, so its exact Hessian is −w_obs ∇²sd: zero for walls and
     negative semi-definite (−w_obs/ρ on the horizontal tangent) around a cylinder, i.e. never

@@ -101,12 +101,11 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
 
     Q_uu is regularized by mu I (docs/algorithm.md §5.2, type 1); ok is False when Q_uu + mu I is
     not positive definite at some step (the caller raises mu and repeats). Every product is a
-    loop over preallocated buffers: for these 12- and 4-wide blocks that is ~4x faster than
-    temporaries and BLAS calls (measured at H = 20). The second-order terms are one 16x16
-    block Q = l + [F G]ᵀ Vxx [F G] = [Qxx Qxu; Qux Quu] (Qxu is not needed), four rows per
-    pass over its 16 columns: loops of that length the compiler vectorizes (shorter ones it
-    unrolls into scalar code), ~25% off the pass. Each entry still sums its terms from l in
-    ascending k, so the result is that of the textbook dot products to the bit.
+    loop over preallocated buffers, not temporaries and BLAS calls (docs/decisions.md §23).
+    The second-order terms are one 16x16 block Q = l + [F G]ᵀ Vxx [F G] = [Qxx Qxu; Qux Quu]
+    (Qxu is not needed), four rows per pass over its 16 columns: loops of that length the
+    compiler vectorizes (shorter ones it unrolls into scalar code). Each entry still sums its
+    terms from l in ascending k, so the result is that of the textbook dot products to the bit.
     """
     steps = f.shape[0]
     nx, nu = 12, 4

@@ -1,7 +1,7 @@
 """Kernels for the small dense blocks of the solver and the costs (4x4 Q_uu, 12x12 Σ_t):
-Cholesky and its solve, as loops on the caller's buffers (at these sizes ~4x faster than
-numpy's LAPACK calls from numba, and a matrix that is not positive definite returns False
-instead of raising)."""
+Cholesky and its solve, as loops on the caller's buffers rather than numpy's LAPACK calls
+(docs/decisions.md §23); a matrix that is not positive definite returns False instead of
+raising."""
 
 from __future__ import annotations
 

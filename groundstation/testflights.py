@@ -87,7 +87,7 @@ ACK_TIMEOUT_S = 10.0
 """A fresh vehicle must acknowledge the reset within this."""
 WALL_PER_SIM_S = 2.0
 """Wall-clock allowance per simulated second before a flight is abandoned (lockstep runs
-~50x faster than real time; this only catches a hung process)."""
+many times faster than real time; this only catches a hung process)."""
 PROTOCOL = "mpcgps-testflight/2"
 """The test protocol's version, part of every flight's record key: a record of another
 version (other endings, another duration rule) is flown again."""

@@ -153,9 +153,10 @@ def _floored_precision(sigma, floor):
     """(Σ_t⁻¹, ½ log det 2πΣ_t) of symmetrized Σ_t with eigenvalues floored at ``floor``.
 
     Σ − floor·I positive definite means no eigenvalue is floored: then the inverse comes from
-    a Cholesky factor (≈ 2 µs for 12 × 12). Otherwise an eigendecomposition floors it. Either
-    way the result is that of the floored eigendecomposition (TrackingCost's docstring); the
-    propagated covariances of the MPC take the fast path at every step but the first.
+    a Cholesky factor, far cheaper than an eigendecomposition. Otherwise an eigendecomposition
+    floors it. Either way the result is that of the floored eigendecomposition (TrackingCost's
+    docstring); the propagated covariances of the MPC take the fast path at every step but
+    the first.
     """
     n, d = sigma.shape[0], sigma.shape[1]
     precision = np.empty((n, d, d))

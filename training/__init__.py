@@ -2,8 +2,8 @@
 
 Importing the package first (``mpcgps train``, ``python -m training``) limits BLAS to one
 thread before numpy loads it: the trainer shares the machine with its vehicle and worker
-processes, and two BLAS threads on a busy 2-core machine made the GMM fit up to 10x slower
-(measured: 0.6-7.3 s against 0.7 s for the same update).
+processes, where more BLAS threads than cores slow the GMM fit many times over
+(docs/decisions.md §24).
 """
 
 import os

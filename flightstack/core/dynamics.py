@@ -487,9 +487,8 @@ def _stage_product(a, w, lag, first, o_y, o_d, o_rate):
     columns. Otherwise A's sparsity sets the sums: position rows copy Y's velocity rows, the
     v and w rows sum over v, q, w (and the carried rotor rows with lag), the quaternion rows
     over q and w only, the lag rows are diagonal. Every row that a row of Y enters is
-    accumulated in one pass over that row (ten for Y's q and w rows): passes that long the
-    compiler vectorizes, ~2x faster than separate passes for the quaternion rows. Each entry
-    still sums over k in ascending order.
+    accumulated in one pass over that row (ten for Y's q and w rows), so that the compiler
+    vectorizes it (docs/decisions.md §23). Each entry still sums over k in ascending order.
     """
     rows, width, _ = _block_layout(lag)
     if first:

@@ -56,9 +56,8 @@ def without_subnormals(a: np.ndarray) -> np.ndarray:
     """float32 ``a`` with its subnormal entries (0 < |a| < 1.18e-38) set to zero (a copy).
 
     Training leaves some weights that small (weight decay drives unused ones toward zero), and
-    on x86 every multiplication by one takes a microcode assist of ~100 cycles: the cylinder
-    policy's 177 subnormals of 3,534 parameters took the onboard kernel from 1.7 to 3.0 µs.
-    What they add to a rotor speed is below 1e-36 rad/s.
+    on x86 every multiplication by one takes a microcode assist, enough to slow the onboard
+    kernel markedly (docs/decisions.md §26). What they add to a rotor speed is below 1e-36 rad/s.
     """
     a = np.array(a, dtype=np.float32)
     a[np.abs(a) < np.finfo(np.float32).tiny] = 0.0

@@ -125,6 +125,12 @@ def ray_cluster():
         cluster.shutdown()
 
 
+RAY_TIMEOUT_S = 900
+"""A hang's limit for a test that starts a Ray cluster beside a table: two smoke cells on one
+CPU each, and Ray's own start, take several minutes on a loaded 2-core machine."""
+
+
+@pytest.mark.timeout(RAY_TIMEOUT_S)
 def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_path):
     out = tmp_path / "table"
     result = table(out, "--backend", "ray", "--address", ray_cluster)
@@ -135,6 +141,7 @@ def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_pat
         assert not list(folder.glob("run/iter_*/rollouts/*.tlog"))
 
 
+@pytest.mark.timeout(RAY_TIMEOUT_S)
 def test_a_ray_driver_killed_midway_completes_the_grid_on_rerun(local_table, ray_cluster,
                                                                 tmp_path):
     out = tmp_path / "table"

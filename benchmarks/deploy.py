@@ -464,6 +464,7 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path, lockstep: bool = True) 
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
+    from flightstack.core.registry import WORLDS
     from groundstation.conditions import conditions
 
     instance = 0
@@ -486,7 +487,7 @@ def fly_deploy(config: DeployBenchConfig, workdir: Path, lockstep: bool = True) 
         if gcs.wait_heartbeat(timeout=max(1.0, deadline - time.monotonic())) is None:
             raise RuntimeError(f"no vehicle HEARTBEAT on the GCS link; vehicle log:\n"
                                f"{_tail(vehicle_log)}")
-        condition = conditions("cylinder")[config.deploy_condition]
+        condition = conditions(WORLDS["cylinder"])[config.deploy_condition]
         params = codec.reset_command(condition.p_ned_m, condition.yaw_rad, condition.v_ned_m_s)
         ack = command(gcs, 1 + instance, codec.MAV_CMD_RESET, *params,
                       timeout_s=min(10.0, max(1.0, deadline - time.monotonic())))

@@ -19,6 +19,7 @@ import numpy as np
 from benchmarks.stats import Row, percentile
 from flightstack.core.layout import STATE
 from flightstack.core.params import iris_plus
+from flightstack.core.registry import MODEL_ERRORS, WORLDS
 from flightstack.core.worlds import make_world
 from flightstack.vehicle import Vehicle
 from groundstation.conditions import conditions
@@ -80,12 +81,12 @@ def episode_over_mavlink(model, world, cost_name, condition_index, steps, out_di
     Timed around fly_episode: reset, arming and the landing afterwards are included.
     """
     params = model.params
-    start_c = conditions("cylinder")[condition_index]
+    start_c = conditions(WORLDS["cylinder"])[condition_index]
     start = StartState(tuple(start_c.p_ned_m), start_c.yaw_rad, tuple(start_c.v_ned_m_s))
     controller = MpcController(model, TaskCost.for_world(world, params),
                                TaskTargets.from_world(world), cost_name, steps,
                                tracking_cost=TrackingCost)
-    with spawned_vehicle("cylinder", "none", out_dir / "vehicle.log",
+    with spawned_vehicle(world, MODEL_ERRORS["none"], out_dir / "vehicle.log",
                          tlog_dir=out_dir / "tlogs") as link:
         controller.start(start)  # plan (and load kernels) outside the timing
         t0 = time.perf_counter()
@@ -117,7 +118,7 @@ def in_the_loop(config: MpcConfig) -> InTheLoop:
     world = make_world("cylinder")
     task = TaskCost.for_world(world, params)
     targets = TaskTargets.from_world(world)
-    starts = [conditions("cylinder")[i].initial_state() for i in config.conditions]
+    starts = [conditions(WORLDS["cylinder"])[i].initial_state() for i in config.conditions]
     result = InTheLoop([], {"task": [], "tracking": []}, {"task": [], "tracking": []},
                        {"task": 0, "tracking": 0})
     _offline(model, task, starts[0], targets)  # load the numba caches

@@ -48,7 +48,7 @@ def run(config: TrainingBenchConfig) -> list[Row]:
         total = time.monotonic() - t0
     metrics = state.metrics
     name = config.config.stem
-    note = (f"{name}: N = {len(train_config.condition_indices())}, M = {train_config.samples}, "
+    note = (f"{name}: N = {len(trainer.indices)}, M = {train_config.samples}, "
             f"T = {train_config.steps}, K = {train_config.iterations}, "
             f"W = {trainer.workers} vehicles; one run (the total includes starting them)")
     rows = [Row(f"{name} run, total wall time", "s", [total], TARGET_S, False, note, SECTION)]

@@ -32,9 +32,8 @@ from flightstack.core.codec import mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
 from flightstack.core.messages import SENSOR_BITS
-from flightstack.core.params import model_error_pair
+from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
-from flightstack.core.worlds import world_by_name_or_file
 from flightstack.handlers import MessageHandlers
 from flightstack.launch import write_ports_file
 from flightstack.link import Link
@@ -65,8 +64,10 @@ class SitlConfig:
 
     instance: int = 0
     """Instance index: shifts every port by it; system id 1 + instance."""
-    world: str = "cylinder"
-    """World name (cylinder, hallway, forest, winding-hallway) or JSON file."""
+    scenario: Scenario = field(default_factory=resolve_scenario)
+    """The world (built with ``seed``) and the model error (the true parameters the vehicle
+    flies, the nominal ones its autopilot models), resolved from the command line
+    (flightstack/core/scenario.py); default: the cylinder world without model error."""
     seed: int = 0
     """World generator seed and sensor noise seed."""
     api_link: str = "instrumented"
@@ -75,8 +76,6 @@ class SitlConfig:
     """Step only when the API link's controller answers each frame."""
     speed: float = 1.0
     """Real-time factor when not in lockstep."""
-    model_error: str = "none"
-    """none, mass, rotor-bias or perturbed (paper §V-B)."""
     bind_host: str = "127.0.0.1"
     """Address the links bind."""
     remote_host: str = "127.0.0.1"
@@ -152,8 +151,8 @@ class SitlServer(MessageHandlers):
     def __init__(self, config: SitlConfig, world: World | None = None):
         self.config = config
         self.system_id = ports.system_id(config.instance)
-        self.world = world or world_by_name_or_file(config.world, config.seed)
-        true_params, nominal = model_error_pair(config.model_error)
+        self.world = world or config.scenario.world.build(config.seed)
+        true_params, nominal = config.scenario.true_params, config.scenario.nominal_params
         self.params = ParameterTable(param_specs(self.system_id, config.seed))
         refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
         if refused:

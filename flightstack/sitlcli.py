@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from flightstack.core.choices import LOCKSTEP_SILENCE_S, MODEL_ERRORS, WORLD_NAMES
+from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.registry import MODEL_ERRORS, WORLDS
 
 if TYPE_CHECKING:
     from flightstack.server import SitlConfig
@@ -22,7 +23,7 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=HelpFormatter)
     p.add_argument("--instance", type=int, default=0, help="ports shift by I, sysid 1+I")
     p.add_argument("--world", default="cylinder",
-                   help=f"{' | '.join(WORLD_NAMES)} or a world JSON file")
+                   help=f"{' | '.join(WORLDS.names())} or a world JSON file")
     p.add_argument("--seed", type=int, default=0, help="world and sensor-noise seed")
     p.add_argument("--api-link", choices=("instrumented", "onboard"), default="instrumented",
                    help="instrumented: with motion capture (training); onboard: onboard "
@@ -30,7 +31,7 @@ def parser() -> argparse.ArgumentParser:
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="step with the API controller")
     timing.add_argument("--speed", type=float, default=1.0, help="real-time factor")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+    p.add_argument("--model-error", choices=MODEL_ERRORS.names(), default="none",
                    help="what the vehicle's true parameters differ by from the nominal IRIS+")
     p.add_argument("--sensor-noise", type=float, default=1.0,
                    help="initial SIM_NOISE_SCALE (0 = exact sensors)")
@@ -78,14 +79,18 @@ def boot_params(pairs: list[str]) -> tuple[tuple[str, float], ...]:
 
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
-    """The SitlConfig of parsed arguments."""
+    """The SitlConfig of parsed arguments, its world and model error resolved once into its
+    Scenario (flightstack/core/scenario.py); WorldError for an unknown world."""
+    from flightstack.core.scenario import resolve_scenario
     from flightstack.server import SitlConfig  # numba and pymavlink: to run, not for --help
 
     if args.speed <= 0:
         raise ConfigError(f"--speed must be > 0, got {args.speed}")
     return SitlConfig(
-        instance=args.instance, world=args.world, seed=args.seed, api_link=args.api_link,
-        lockstep=args.lockstep, speed=args.speed, model_error=args.model_error,
+        instance=args.instance, seed=args.seed, api_link=args.api_link,
+        scenario=resolve_scenario(world=args.world, model_error=args.model_error,
+                                  sensor_noise=args.sensor_noise),
+        lockstep=args.lockstep, speed=args.speed,
         bind_host=args.bind, remote_host=args.remote_host, gcs_local_port=args.gcs_port,
         gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,
         api_remote_port=args.api_remote_port,

@@ -10,9 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from flightstack.core.choices import WORLD_NAMES
 from flightstack.core.errors import WorldError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.registry import WORLDS, seeded_names
 
 
 def parser() -> argparse.ArgumentParser:
@@ -20,9 +20,10 @@ def parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mpcgps world", description=description(__doc__),
                                      formatter_class=HelpFormatter)
     parser.add_argument("world", metavar="NAME|FILE",
-                        help=f"a built-in world ({', '.join(WORLD_NAMES)}) or a world file")
+                        help="a built-in world or a world file: " + "; ".join(
+                            f"{w.name} ({w.help})" for w in WORLDS))
     parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the forest and winding-hallway generators")
+                        help=f"seed of the {' and '.join(seeded_names())} generators")
     parser.add_argument("--out", type=Path, required=True, help="world file to write (.json)")
     return parser
 

@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core.choices import CONDITION_WORLDS, MODEL_ERRORS
 from flightstack.core.geometry import signed_distance
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.layout import STATE
-from flightstack.core.params import iris_plus, nominal_model
-from flightstack.core.worlds import make_world
+from flightstack.core.params import iris_plus
+from flightstack.core.registry import MODEL_ERRORS, tasks
+from flightstack.core.scenario import Scenario, resolve_scenario
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode
@@ -47,11 +47,11 @@ def offline_check() -> list[dict]:
     params = iris_plus()
     model = Model(params)
     rows = []
-    for world_name in CONDITION_WORLDS:
-        world = make_world(world_name)
+    for task in tasks():
+        world = task.build(0)
         cost = TaskCost.for_world(world, params)
         targets = TaskTargets.from_world(world)
-        for c in conditions(world_name):
+        for c in conditions(task):
             x0 = c.initial_state()
             us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s,
                                             targets.altitude_m, STEPS)
@@ -68,20 +68,22 @@ def offline_check() -> list[dict]:
     return rows
 
 
-def fly_group(world_name: str, model_error: str, costs: tuple[str, ...], out: Path,
-              seed: int) -> list[dict]:
-    """One vehicle (world, model error) in lockstep; every condition once per cost."""
-    world = make_world(world_name)
-    params = nominal_model(model_error)
+def fly_group(flown: Scenario, costs: tuple[str, ...], out: Path, seed: int) -> list[dict]:
+    """One vehicle (the scenario's task and model error) in lockstep; every condition of the
+    task once per cost."""
+    world_name, model_error = flown.task.name, flown.model_error.name
+    world = flown.task.build(0)
+    params = flown.nominal_params
     model = Model(params)
     rows = []
-    with spawned_vehicle(world_name, model_error, out / f"vehicle_{world_name}_{model_error}.log",
+    with spawned_vehicle(world, flown.model_error,
+                         out / f"vehicle_{world_name}_{model_error}.log",
                          tlog_dir=out / "tlogs") as link:
         for cost in costs:
             controller = MpcController(model, TaskCost.for_world(world, params),
                                        TaskTargets.from_world(world), cost, STEPS,
                                        tracking_cost=TrackingCost)
-            for c in conditions(world_name):
+            for c in conditions(flown.task):
                 start = StartState(tuple(c.p_ned_m), c.yaw_rad, tuple(c.v_ned_m_s))
                 wall0 = time.monotonic()
                 rollout = fly_episode(link, controller, start, STEPS,
@@ -123,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="folder of acceptance.json, the rollouts and their tlogs")
     p.add_argument("--costs", default="tracking,task",
                    help="comma-separated MPC costs to fly (tracking: eq. 5; task: the paper's)")
-    p.add_argument("--errors", default=",".join(MODEL_ERRORS),
+    p.add_argument("--errors", default=",".join(MODEL_ERRORS.names()),
                    help="comma-separated model errors, one vehicle each")
     p.add_argument("--seed", type=int, default=0, help="seed of the flights' noise")
     args = p.parse_args(argv)
@@ -137,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     offline = offline_check()
     flights = []
     for error in errors:
-        for world_name in CONDITION_WORLDS:
-            flights += fly_group(world_name, error, costs, args.out, args.seed)
+        for task in tasks():
+            flights += fly_group(resolve_scenario(world=task, model_error=error, task=task), costs,
+                                 args.out, args.seed)
     result = {"offline": offline, "flights": flights, "wall_s": time.monotonic() - t0,
               "table": table(flights, costs, errors)}
     (args.out / "acceptance.json").write_text(json.dumps(result, indent=2))

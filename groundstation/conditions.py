@@ -4,21 +4,21 @@ Paper: "For the cylinder avoidance task, we used N = 18 initial states with vary
 (x, y) positions in front of the cylinder; for the hallway task, we used N = 6 initial states
 with varying y-coordinate values." The paper gives no numbers; the choices here are:
 
-- ``cylinder`` (make_world('cylinder'): one cylinder of radius 0.5 m at north 5 m, east 0):
-  18 starts at north 0, altitude 1.5 m (down −1.5 m), east offsets linspace(−1.7, 1.7, 18)
-  (0.2 m apart). The cylinder's hinge band reaches |east| < radius + d_safe = 1.2 m: 12 starts
-  lie inside it and must swerve (8 of them, |east| < 0.5 + 0.235 m, the body's half width,
-  would hit the cylinder flying straight); the outer 6 pass it flying straight, so the data
-  show both going around and not needing to. An even count leaves no start on the axis
-  (east 0), where left and right tie and the optimizer's lateral gradient vanishes; the
-  spread is symmetric, so the policy sees both ways around. (Varying north as well would
-  mostly shift the encounter in time.)
-- ``hallway`` (make_world('hallway'): inner wall faces at east ±2.5 m, closed 1.5 m behind
-  the start): 6 starts at the world's start (north 0, the entrance) with east offsets
+- ``cylinder`` (``cylinder_conditions``; the world: one cylinder of radius 0.5 m at north 5 m,
+  east 0): 18 starts at north 0, altitude 1.5 m (down −1.5 m), east offsets linspace(−1.7, 1.7,
+  18) (0.2 m apart). The cylinder's hinge band reaches |east| < radius + d_safe = 1.2 m: 12
+  starts lie inside it and must swerve (8 of them, |east| < 0.5 + 0.235 m, the body's half
+  width, would hit the cylinder flying straight); the outer 6 pass it flying straight, so the
+  data show both going around and not needing to. An even count leaves no start on the axis
+  (east 0), where left and right tie and the optimizer's lateral gradient vanishes; the spread
+  is symmetric, so the policy sees both ways around. (Varying north as well would mostly shift
+  the encounter in time.)
+- ``hallway`` (``hallway_conditions``; the world: inner wall faces at east ±2.5 m, closed 1.5 m
+  behind the start): 6 starts at the world's start (north 0, the entrance) with east offsets
   linspace(−1.25, 1.25, 6) (0.5 m apart), i.e. across the middle half of the hallway. Every
   start keeps 2.5 − 1.25 = 1.25 m from the walls, outside the hinge's d_safe = 0.7 m band, so
-  none starts with an active obstacle cost, while the outer ones start only 0.55 m outside
-  that band, so the data cover the vehicle near either wall as well as in the middle.
+  none starts with an active obstacle cost, while the outer ones start only 0.55 m outside that
+  band, so the data cover the vehicle near either wall as well as in the middle.
 - Both: yaw 0 (the nose along the task velocity) and initial velocity = the task velocity
   (1.5 m/s north). The paper does not give the initial velocity; starting at cruise means
   the 7.5 s (T = 150) episode is spent on the obstacle rather than on accelerating from hover
@@ -27,6 +27,11 @@ with varying y-coordinate values." The paper gives no numbers; the choices here 
 
 Every start is checked to be collision-free with at least MIN_START_CLEARANCE_M of signed
 distance (ground included); an infeasible one is a ConfigError naming it.
+
+A task's conditions are a function of its world, named by its entry in
+flightstack/core/registry.py (``WorldSpec.conditions``); ``conditions(task)`` builds the
+task's world once and calls it. A new task's conditions are one such function, usually
+``lateral_starts`` with its own numbers.
 """
 
 from __future__ import annotations
@@ -37,13 +42,12 @@ from functools import cache
 
 import numpy as np
 
-from flightstack.core.choices import CONDITION_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler
+from flightstack.core.registry import WorldSpec, resolve
 from flightstack.core.world import World
-from flightstack.core.worlds import make_world
 
 CYLINDER_CONDITIONS = 18
 """Starts in the cylinder world (paper §V-C; iris_plus.toml [paper] conditions_cylinder)."""
@@ -64,9 +68,9 @@ class Condition:
     """One initial state: position, heading and velocity; level, no rotation."""
 
     world_name: str
-    """Built-in world the condition belongs to."""
+    """The task (registered world) the condition belongs to."""
     index: int
-    """Position in conditions(world_name), from 0."""
+    """Position in its task's conditions, from 0."""
     p_ned_m: tuple[float, float, float]
     """Start position, local NED."""
     yaw_rad: float
@@ -107,39 +111,47 @@ def check_clearance(condition: Condition, world: World,
     return clearance_m
 
 
-def _lateral_starts(world: World, name: str, count: int, spread_m: float,
-                    north_m: float, east_centre_m: float) -> tuple[Condition, ...]:
-    """count starts at north_m, east spread over ±spread_m, at the task's velocity and heading."""
+def lateral_starts(world: World, count: int, spread_m: float, north_m: float,
+                   east_centre_m: float) -> tuple[Condition, ...]:
+    """count starts of world at north_m, east spread over ±spread_m about east_centre_m, at
+    the task's velocity and heading and the start altitude; each checked for clearance."""
     v_ned = tuple(float(v) for v in world.task.velocity_ned_m_s)
     yaw_rad = math.atan2(v_ned[1], v_ned[0])
     result = []
     for i, east_m in enumerate(np.linspace(-spread_m, spread_m, count)):
-        c = Condition(name, i, (float(north_m), float(east_centre_m + east_m), -START_ALTITUDE_M),
+        c = Condition(world.name, i,
+                      (float(north_m), float(east_centre_m + east_m), -START_ALTITUDE_M),
                       yaw_rad, v_ned, v_ned, float(world.task.altitude_m))
         check_clearance(c, world)
         result.append(c)
     return tuple(result)
 
 
+def cylinder_conditions(world: World) -> tuple[Condition, ...]:
+    """The cylinder task's 18 starts (module docstring)."""
+    return lateral_starts(world, CYLINDER_CONDITIONS, CYLINDER_EAST_SPREAD_M, 0.0, 0.0)
+
+
+def hallway_conditions(world: World) -> tuple[Condition, ...]:
+    """The hallway task's 6 starts across the middle half of the hallway (module docstring)."""
+    return lateral_starts(world, HALLWAY_CONDITIONS, HALLWAY_EAST_SPREAD_M, world.start.north_m,
+                          world.start.east_m)
+
+
 @cache
-def conditions(world_name: str) -> tuple[Condition, ...]:
-    """The training conditions of a world (module docstring): 18 for 'cylinder', 6 'hallway'."""
-    if world_name not in CONDITION_WORLDS:
-        raise ConfigError(f"no training conditions for world {world_name!r}: expected one of "
-                          f"{', '.join(CONDITION_WORLDS)}")
-    world = make_world(world_name)
-    if world_name == "cylinder":
-        return _lateral_starts(world, world_name, CYLINDER_CONDITIONS, CYLINDER_EAST_SPREAD_M,
-                               0.0, 0.0)
-    return _lateral_starts(world, world_name, HALLWAY_CONDITIONS, HALLWAY_EAST_SPREAD_M,
-                           world.start.north_m, world.start.east_m)
+def conditions(task: WorldSpec) -> tuple[Condition, ...]:
+    """The training conditions of a task (its registered conditions function on its world at
+    seed 0); ConfigError for a world that is no task."""
+    if not task.is_task:
+        raise ConfigError(f"no training conditions for world {task.name!r}")
+    return resolve(task.conditions)(task.build(0))
 
 
-def condition(world_name: str, index: int) -> Condition:
-    """Condition index of conditions(world_name); ConfigError if out of range."""
-    all_conditions = conditions(world_name)
+def condition(task: WorldSpec, index: int) -> Condition:
+    """Condition index of conditions(task); ConfigError if out of range."""
+    all_conditions = conditions(task)
     if isinstance(index, bool) or not isinstance(index, int | np.integer) \
             or not 0 <= index < len(all_conditions):
-        raise ConfigError(f"condition index for {world_name!r} must be an integer in "
+        raise ConfigError(f"condition index for {task.name!r} must be an integer in "
                           f"0..{len(all_conditions) - 1}, got {index!r}")
     return all_conditions[int(index)]

@@ -11,11 +11,15 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from flightstack.core.choices import CONDITION_WORLDS, MODEL_ERRORS, TEST_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.registry import MODEL_ERRORS, WORLDS, task_names, tasks
 from flightstack.core.splits import FLIGHT_SPLITS
+
+if TYPE_CHECKING:
+    from flightstack.core.scenario import Scenario
 
 
 def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> None:
@@ -40,11 +44,27 @@ def add_flight_options(p: argparse.ArgumentParser, out: Path, written: str) -> N
 
 
 def add_world_option(p: argparse.ArgumentParser) -> None:
-    """--world: where the test flights fly, by default the policy's task's test world."""
+    """--world: where the test flights fly, by default the policy's task's test world (the
+    registered tasks' test worlds are named first, then every other world)."""
+    tested = dict.fromkeys(t.test_world for t in tasks())
+    others = [w.name for w in WORLDS if w.name not in tested]
     p.add_argument("--world", default=None,
-                   help=f"{' | '.join(dict.fromkeys(TEST_WORLDS.values()))} | FILE.json "
+                   help=f"{' | '.join([*tested, *others])} | FILE.json "
                         "(default: where the policy's training task is tested: "
-                        + ", ".join(f"{k} -> {v}" for k, v in TEST_WORLDS.items()) + ")")
+                        + ", ".join(f"{t.name} -> {t.test_world}" for t in tasks()) + ")")
+
+
+def flight_scenario(args: argparse.Namespace) -> Scenario:
+    """The test flights' scenario from the parsed options, resolved once: --world (else the
+    policy's task's test world), the vehicle's --model-error and --sensor-noise, --split and
+    --starts; ConfigError for an unknown name or a policy without a test world."""
+    from flightstack.core.scenario import resolve_scenario  # numpy: to fly, not for --help
+    from groundstation.testflights import policy_test_world  # pymavlink
+
+    return resolve_scenario(world=args.world or policy_test_world(args.policy),
+                    model_error=getattr(args, "model_error", "none"),
+                    task=getattr(args, "starts", "") or None, sensor_noise=args.sensor_noise,
+                    split=args.split)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,10 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", type=Path, required=True, help="the policy.onnx to deploy")
     add_world_option(p)
     p.add_argument("--flights", type=int, default=20, help="test flights, each in a new world")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+    p.add_argument("--model-error", choices=MODEL_ERRORS.names(), default="none",
                    help="what the vehicle's true parameters get wrong")
-    p.add_argument("--starts", choices=CONDITION_WORLDS, default="",
-                   help="fly from this training world's conditions (flight i: condition i)")
+    p.add_argument("--starts", choices=task_names(), default="",
+                   help="fly from this training task's conditions (flight i: condition i)")
     add_flight_options(p, Path("runs/evaluation"), "the table, JSON, plots and tlogs")
     p.add_argument("-v", "--verbose", action="store_true", help="log each flight")
     args = p.parse_args(argv)
@@ -66,19 +86,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.flights < 1 or not args.max_duration > 0:
         p.error("--flights must be >= 1 and --max-duration > 0")
     from groundstation.conditions import conditions  # numba: to fly, not for --help
-    from groundstation.testflights import EvaluationConfig, policy_test_world, run
+    from groundstation.testflights import EvaluationConfig, run
 
-    if args.starts and args.flights > len(conditions(args.starts)):
-        p.error(f"--starts {args.starts} has {len(conditions(args.starts))} conditions")
     try:
-        world = args.world or policy_test_world(args.policy)
+        scenario = flight_scenario(args)
     except ConfigError as exc:
         print(f"mpcgps evaluate: {exc}", file=sys.stderr)
         return 2
-    config = EvaluationConfig(args.policy, world, args.flights, args.max_duration,
-                              args.model_error, args.sensor_noise, args.seed, args.out,
-                              args.instance, args.starts, args.jobs, args.resume,
-                              args.signing_key, args.split)
+    if scenario.task is not None and args.flights > len(conditions(scenario.task)):
+        p.error(f"--starts {args.starts} has {len(conditions(scenario.task))} conditions")
+    config = EvaluationConfig(args.policy, scenario, args.flights, args.max_duration, args.seed,
+                              args.out, args.instance, args.jobs, args.resume, args.signing_key)
     try:
         run(config)
     except ConfigError as exc:

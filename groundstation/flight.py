@@ -20,9 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.core import ports, signing
-from flightstack.core.choices import CONDITION_WORLDS, DEFAULT_HORIZON, DEFAULT_ITERATIONS
-from flightstack.core.params import nominal_model
-from flightstack.core.worlds import world_by_name_or_file
+from flightstack.core.choices import DEFAULT_HORIZON, DEFAULT_ITERATIONS
+from flightstack.core.registry import ModelErrorSpec
+from flightstack.core.scenario import Scenario
+from flightstack.core.world import World
+from flightstack.core.worldfile import save_world
 from flightstack.launch import launch_vehicle
 from groundstation.client import VehicleClient, VehicleError
 from groundstation.conditions import condition
@@ -42,14 +44,15 @@ CONNECT_TIMEOUT_S = 60.0
 class FlyConfig:
     """Everything one `mpcgps fly` is started with."""
 
-    world: str = "cylinder"
-    """World name or file (the vehicle must fly the same)."""
+    scenario: Scenario
+    """The world (seed 0; the vehicle must fly the same), the model error whose nominal
+    model the MPC plans with (a spawned vehicle flies its true one), and the task whose
+    condition is the start (the world's, if it is a training task; None: the world's own
+    start), resolved once from the command line (flightstack/core/scenario.py)."""
     condition: int = 0
     """Training condition (cylinder 0..17, hallway 0..5); other worlds use their start."""
     cost: str = "tracking"
     """'task' (the paper's MPC baseline) or 'tracking' (offline iLQG, then MPC on eq. (5))."""
-    model_error: str = "none"
-    """Which nominal model to plan with (the vehicle flies the true one)."""
     steps: int = 150
     """Control steps T."""
     horizon: int = DEFAULT_HORIZON
@@ -75,9 +78,9 @@ class FlyConfig:
 
 
 def start_of(cfg: FlyConfig, world) -> StartState:
-    """The condition's start (built-in training worlds) or the world file's start."""
-    if cfg.world in CONDITION_WORLDS:
-        c = condition(cfg.world, cfg.condition)
+    """The condition's start (training tasks) or the world's own start."""
+    if cfg.scenario.task is not None:
+        c = condition(cfg.scenario.task, cfg.condition)
         return StartState(tuple(c.p_ned_m), c.yaw_rad, tuple(c.v_ned_m_s))
     s = world.start
     targets = TaskTargets.from_world(world)
@@ -86,15 +89,19 @@ def start_of(cfg: FlyConfig, world) -> StartState:
 
 
 @contextmanager
-def spawned_vehicle(world: str, model_error: str, log_path: Path, *,
+def spawned_vehicle(world: World, model_error: ModelErrorSpec, log_path: Path, *,
                     tlog_dir: Path | None = None, lockstep: bool = True,
                     signing_key: Path | None = None,
                     tlog_path: Path | None = None) -> Iterator[VehicleClient]:
-    """A vehicle process of its own, connected: the API link bound first on a port the OS
-    picks, the vehicle started sending there on ports it picks (``flightstack.launch``), its
-    GCS link without a remote; stopped by pid on exit. VehicleError if it cannot start."""
+    """A vehicle process of its own flying world under model_error, connected: the API link
+    bound first on a port the OS picks, the vehicle started sending there on ports it picks
+    (``flightstack.launch``), its GCS link without a remote; stopped by pid on exit. The world
+    goes to the vehicle as a world file beside log_path (``<log stem>.world.json``), so a
+    world registered only in this process flies too. VehicleError if it cannot start."""
     key = None if signing_key is None else signing.load_key(signing_key)
-    args = ["--world", world, "--model-error", model_error, "--gcs-remote-port", "0"]
+    world_path = save_world(world, log_path.with_name(f"{log_path.stem}.world.json"))
+    args = ["--world", str(world_path), "--model-error", model_error.name,
+            "--gcs-remote-port", "0"]
     args += ["--no-tlog"] if tlog_dir is None else ["--log-dir", str(tlog_dir)]
     if lockstep:
         args.append("--lockstep")
@@ -114,18 +121,19 @@ def spawned_vehicle(world: str, model_error: str, log_path: Path, *,
 
 def run(cfg: FlyConfig) -> int:
     """Fly one episode; 0 when flown without a crash, 1 after a crash or an incomplete flight."""
-    world = world_by_name_or_file(cfg.world, 0)
+    world = cfg.scenario.world.build(0)
     start = start_of(cfg, world)
-    params = nominal_model(cfg.model_error)
+    params = cfg.scenario.nominal_params
     model = Model(params)
     controller = MpcController(model, TaskCost.for_world(world, params),
                                TaskTargets.from_world(world), cfg.cost, cfg.steps,
                                cfg.horizon, cfg.iterations, TrackingCost)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{cfg.model_error}__s{cfg.seed}"
+    model_error = cfg.scenario.model_error
+    stem = f"{world.name}__c{cfg.condition}__{cfg.cost}__{model_error.name}__s{cfg.seed}"
     tlog_path = cfg.out / f"{stem}.tlog"
     if cfg.spawn:
-        connection = spawned_vehicle(cfg.world, cfg.model_error, cfg.out / "vehicle.log",
+        connection = spawned_vehicle(world, model_error, cfg.out / "vehicle.log",
                                      tlog_dir=cfg.out / "tlogs", lockstep=not cfg.realtime,
                                      signing_key=cfg.signing_key, tlog_path=tlog_path)
     else:
@@ -137,7 +145,7 @@ def run(cfg: FlyConfig) -> int:
     with connection as link:
         rollout = fly_episode(link, controller, start, cfg.steps,
                               np.random.default_rng(cfg.seed), cfg.noise_scale,
-                              RolloutMeta(condition=cfg.condition, model_error=cfg.model_error,
+                              RolloutMeta(condition=cfg.condition, model_error=model_error.name,
                                           world=world.name, cost=cfg.cost),
                               params=params)
     path = rollout.save(cfg.out / f"{stem}.npz")

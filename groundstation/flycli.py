@@ -11,15 +11,10 @@ import logging
 import sys
 from pathlib import Path
 
-from flightstack.core.choices import (
-    CONDITION_WORLDS,
-    DEFAULT_HORIZON,
-    DEFAULT_ITERATIONS,
-    MODEL_ERRORS,
-    WORLD_NAMES,
-)
+from flightstack.core.choices import DEFAULT_HORIZON, DEFAULT_ITERATIONS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.registry import MODEL_ERRORS, WORLDS, task_names
 
 
 def parser() -> argparse.ArgumentParser:
@@ -27,14 +22,14 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpcgps fly", description=description(__doc__),
                                 formatter_class=HelpFormatter)
     p.add_argument("--world", default="cylinder",
-                   help=f"world of the flight: {' | '.join(WORLD_NAMES)} | FILE.json (a seeded "
+                   help=f"world of the flight: {' | '.join(WORLDS.names())} | FILE.json (a seeded "
                    "world with seed 0; without --spawn the vehicle must fly the same)")
     p.add_argument("--condition", type=int, default=0,
-                   help=f"start state: condition index in {' or '.join(CONDITION_WORLDS)} "
+                   help=f"start state: condition index in {' or '.join(task_names())} "
                    "(other worlds start at their own start)")
     p.add_argument("--cost", choices=("task", "tracking"), default="tracking",
                    help="what the MPC minimizes: the task cost or tracking the offline plan")
-    p.add_argument("--model-error", choices=MODEL_ERRORS, default="none",
+    p.add_argument("--model-error", choices=MODEL_ERRORS.names(), default="none",
                    help="what the controller's model gets wrong")
     p.add_argument("--steps", type=int, default=150, help="control steps T (0.05 s each)")
     p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON, help="MPC horizon, steps")
@@ -63,15 +58,19 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from flightstack.core.endpoint import PortTaken  # pymavlink, numba: to fly, not for --help
+    from flightstack.core.scenario import resolve_scenario, resolve_world
     from groundstation.client import VehicleError
     from groundstation.flight import FlyConfig, run
 
-    cfg = FlyConfig(world=args.world, condition=args.condition, cost=args.cost,
-                    model_error=args.model_error, steps=args.steps, horizon=args.horizon,
-                    iterations=args.iterations, noise_scale=args.noise_scale, seed=args.seed,
-                    instance=args.instance, api_port=args.api_port, spawn=args.spawn,
-                    realtime=args.realtime, out=args.out, signing_key=args.signing_key)
     try:
+        world = resolve_world(args.world)
+        cfg = FlyConfig(resolve_scenario(world=world, model_error=args.model_error,
+                                 task=world if world.is_task else None),
+                        condition=args.condition, cost=args.cost, steps=args.steps,
+                        horizon=args.horizon, iterations=args.iterations,
+                        noise_scale=args.noise_scale, seed=args.seed, instance=args.instance,
+                        api_port=args.api_port, spawn=args.spawn, realtime=args.realtime,
+                        out=args.out, signing_key=args.signing_key)
         return run(cfg)
     except (ConfigError, ValueError) as exc:
         print(f"mpcgps fly: {exc}", file=sys.stderr)

@@ -5,6 +5,7 @@ loop (the tracking cost, the propagated marginals), made ready before rollout wo
 
 from __future__ import annotations
 
+from flightstack.core.registry import WORLDS
 from flightstack.kernels import Stage
 
 STEPS = 10
@@ -23,7 +24,7 @@ def offline() -> None:
 
     params, world = iris_plus(), make_world("cylinder")
     model, targets = Model(params), TaskTargets.from_world(world)
-    x0 = conditions("cylinder")[0].initial_state()
+    x0 = conditions(WORLDS["cylinder"])[0].initial_state()
     controls = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s,
                                          targets.altitude_m, STEPS)
     ILQG(model).solve(TaskCost.for_world(world, params), x0, controls, final_pass=True)
@@ -41,7 +42,7 @@ def mpc() -> None:
     from groundstation.tracking import TrackingCost
 
     params, world = iris_plus(), make_world("cylinder")
-    c = conditions("cylinder")[0]
+    c = conditions(WORLDS["cylinder"])[0]
     controller = MpcController(Model(params), TaskCost.for_world(world, params),
                                TaskTargets.from_world(world), "tracking", STEPS,
                                tracking_cost=TrackingCost)

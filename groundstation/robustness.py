@@ -160,7 +160,7 @@ def run(config: EvaluationConfig, starts: list[GridStart]) -> dict:
                **provenance(["mpcgps", "robustness", "--policy", str(config.policy),
                              *robustness_arguments(config, starts)]),
                **summarize(starts, flights, config.max_duration_s, speed),
-               "config": {k: str(v) for k, v in asdict(config).items()},
+               "config": config.record(),
                "worlds": config.seed_range(), "flights": flights}
     atomic_write(config.out / "robustness.json",
                  lambda f: f.write(json.dumps(summary, indent=2).encode()))
@@ -174,10 +174,11 @@ def robustness_arguments(config: EvaluationConfig, starts: list[GridStart]) -> l
     def values(axis: str) -> str:
         return ",".join(f"{v:g}" for v in dict.fromkeys(getattr(s, axis) for s in starts))
 
-    line = ["--world", config.world, "--speeds", values("speed_m_s"),
+    flown = config.scenario
+    line = ["--world", flown.world.name, "--speeds", values("speed_m_s"),
             "--altitudes", values("altitude_m"), "--headings", values("heading_deg"),
             "--vertical-speeds", values("vertical_m_s"),
             "--max-duration", f"{config.max_duration_s:g}",
-            "--sensor-noise", f"{config.sensor_noise:g}"]
-    line += (["--split", config.split] if config.seed is None else ["--seed", str(config.seed)])
+            "--sensor-noise", f"{flown.sensor_noise:g}"]
+    line += (["--split", flown.split.name] if config.seed is None else ["--seed", str(config.seed)])
     return line + ["--out", str(config.out), "--jobs", str(config.jobs)]

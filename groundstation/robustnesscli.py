@@ -13,7 +13,7 @@ from pathlib import Path
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from groundstation.evaluatecli import add_flight_options, add_world_option
+from groundstation.evaluatecli import add_flight_options, add_world_option, flight_scenario
 
 
 def _numbers(text: str) -> list[float]:
@@ -45,20 +45,14 @@ def main(argv: list[str] | None = None) -> int:
             or any(s < 0 for s in args.speeds):
         p.error("--max-duration and --altitudes must be > 0, --speeds >= 0")
     from groundstation.robustness import grid, run  # numba: to fly, not for --help
-    from groundstation.testflights import EvaluationConfig, policy_test_world
+    from groundstation.testflights import EvaluationConfig
 
     starts = grid(args.speeds, args.altitudes, args.headings, args.vertical_speeds)
     try:
-        world = args.world or policy_test_world(args.policy)
-    except ConfigError as exc:
-        print(f"mpcgps robustness: {exc}", file=sys.stderr)
-        return 2
-    config = EvaluationConfig(args.policy, world, len(starts), args.max_duration,
-                              sensor_noise=args.sensor_noise, seed=args.seed, out=args.out,
-                              split=args.split,
-                              instance=args.instance, jobs=args.jobs, resume=args.resume,
-                              signing_key=args.signing_key)
-    try:
+        config = EvaluationConfig(args.policy, flight_scenario(args), len(starts),
+                                  args.max_duration, seed=args.seed, out=args.out,
+                                  instance=args.instance, jobs=args.jobs, resume=args.resume,
+                                  signing_key=args.signing_key)
         run(config, starts)
     except ConfigError as exc:
         print(f"mpcgps robustness: {exc}", file=sys.stderr)

@@ -56,15 +56,16 @@ from flightstack.core import (
     codec,
     signing,  # noqa: E402
 )
-from flightstack.core.choices import TEST_WORLDS  # noqa: E402
 from flightstack.core.command import command  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
 from flightstack.core.intervals import flights_estimate  # noqa: E402
 from flightstack.core.provenance import provenance  # noqa: E402
+from flightstack.core.registry import WORLDS  # noqa: E402
+from flightstack.core.scenario import Scenario  # noqa: E402
 from flightstack.core.splits import FLIGHT_SPLITS, range_of  # noqa: E402
 from flightstack.core.world import World  # noqa: E402
-from flightstack.core.worlds import world_by_name_or_file  # noqa: E402
+from flightstack.core.worldfile import save_world  # noqa: E402
 from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
 from flightstack.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402
@@ -75,14 +76,15 @@ from groundstation.track import Track, read_track  # noqa: E402
 
 log = logging.getLogger(__name__)
 
-GENERATED_WORLDS = ("forest", "winding-hallway")
-"""Worlds drawn afresh for every flight (seed + i)."""
 START_ALTITUDE_M = 1.5
 """Height of the start above the ground: the training conditions' (groundstation.conditions)."""
 HEARTBEAT_TIMEOUT_S = 60.0
 """A fresh vehicle must send its first HEARTBEAT within this (numba loads its cache)."""
 VEHICLE_LOG = "vehicle.log"
 """The vehicle process's log, beside its tlogs."""
+VEHICLE_WORLD = "world.json"
+"""The world file the vehicle flies, beside its tlogs: the evaluator's own world of the
+flight, so a world registered only in this process reaches the vehicle too."""
 ACK_TIMEOUT_S = 10.0
 """A fresh vehicle must acknowledge the reset within this."""
 WALL_PER_SIM_S = 2.0
@@ -98,44 +100,57 @@ OUTPUTS = ("flight_*.json", "flight_*.png", "flight_*_deploy.json", "evaluation.
 
 @dataclass(frozen=True)
 class EvaluationConfig:
-    """One evaluation: a policy, a world, how many flights."""
+    """One evaluation: a policy, its scenario, how many flights."""
 
     policy: Path
-    world: str
+    scenario: Scenario
+    """The world flown (a fresh one per flight if it is seeded), the vehicle's model error and
+    sensor noise, the worlds' seed range ('test' for reported figures, 'validation' for a
+    design's screening), and the task whose conditions the flights start from (None: the
+    world's start; flight i from condition i, to compare with the in-process flights of
+    training): resolved once from the command line (flightstack/core/scenario.py)."""
     flights: int = 20
     max_duration_s: float = 120.0
-    model_error: str = "none"
-    sensor_noise: float = 1.0
     seed: int | None = None
     """World seed of flight 0 (flight i: seed + i); None: the first seed of ``split``."""
     out: Path = Path("runs/evaluation")
     instance: int = 0
     """Instance of the vehicle: its system id is 1 + instance (its ports the OS picks)."""
-    starts: str = ""
-    """A training world ('cylinder', 'hallway'): fly from its conditions' starts, flight i
-    from condition i (to compare with the in-process flights of training); '' = the world's
-    start."""
     jobs: int = 1
     """Flights in the air at once, on instances instance .. instance + jobs - 1."""
     resume: bool = False
     """Read back the flights already recorded in out for this evaluation (module docstring)."""
     signing_key: Path | None = None
     """MAVLink 2 signing key file given to every vehicle and deploy process (None: none)."""
-    split: str = "test"
-    """The seed range of the worlds (flightstack/core/splits.py): 'test' for reported figures,
-    'validation' for a design's screening."""
 
     @property
     def first_seed(self) -> int:
         """World seed of flight 0."""
-        return FLIGHT_SPLITS[self.split].first if self.seed is None else self.seed
+        return self.scenario.split.first if self.seed is None else self.seed
+
+    @property
+    def starts(self) -> str:
+        """The name of the task the flights start from ('' for the world's start)."""
+        return "" if self.scenario.task is None else self.scenario.task.name
+
+    def record(self) -> dict[str, str]:
+        """The settings as the JSON files record them: each field's text, the scenario's by
+        its names (world, model error, sensor noise, starts, split)."""
+        s = self.scenario
+        return {"policy": str(self.policy), "world": s.world.name, "flights": str(self.flights),
+                "max_duration_s": str(self.max_duration_s), "model_error": s.model_error.name,
+                "sensor_noise": str(s.sensor_noise), "seed": str(self.seed),
+                "out": str(self.out), "instance": str(self.instance), "starts": self.starts,
+                "jobs": str(self.jobs), "resume": str(self.resume),
+                "signing_key": str(self.signing_key), "split": s.split.name}
 
     def command(self) -> list[str]:
         """The ``mpcgps evaluate`` command line that flies this evaluation."""
-        line = ["mpcgps", "evaluate", "--policy", str(self.policy), "--world", self.world,
+        s = self.scenario
+        line = ["mpcgps", "evaluate", "--policy", str(self.policy), "--world", s.world.name,
                 "--flights", str(self.flights), "--max-duration", f"{self.max_duration_s:g}",
-                "--model-error", self.model_error, "--sensor-noise", f"{self.sensor_noise:g}"]
-        line += (["--split", self.split] if self.seed is None else ["--seed", str(self.seed)])
+                "--model-error", s.model_error.name, "--sensor-noise", f"{s.sensor_noise:g}"]
+        line += (["--split", s.split.name] if self.seed is None else ["--seed", str(self.seed)])
         if self.starts:
             line += ["--starts", self.starts]
         line += ["--out", str(self.out), "--jobs", str(self.jobs)]
@@ -149,7 +164,7 @@ class EvaluationConfig:
             name = "outside the project's ranges"
         return {"split": name, "first_seed": self.first_seed,
                 "last_seed": self.first_seed + self.flights - 1,
-                "generated": self.world in GENERATED_WORLDS}
+                "generated": self.scenario.world.seeded}
 
 
 @dataclass(frozen=True)
@@ -190,41 +205,47 @@ class FlightResult:
 
 
 def flight_world(config: EvaluationConfig, index: int) -> tuple[World, int]:
-    """The world of flight index and its seed (first_seed + index for a generated world)."""
-    seed = config.first_seed + index if config.world in GENERATED_WORLDS else config.first_seed
-    return world_by_name_or_file(config.world, seed), seed
+    """The world of flight index and its seed (first_seed + index for a seeded world)."""
+    world = config.scenario.world
+    seed = config.first_seed + index if world.seeded else config.first_seed
+    return world.build(seed), seed
 
 
 def policy_test_world(policy: Path) -> str:
-    """The test world of the task the policy was trained on (its file's training record);
-    ConfigError for a file deploy would refuse or a task without one."""
+    """The test world of the task the policy was trained on (its file's training record, the
+    task's registered test world); ConfigError for a file deploy would refuse or a task
+    without one."""
     from flightstack.core.policyfile import PolicyFileError, check_policy_model  # onnx
 
     try:
         task = check_policy_model(policy)["task"]
     except PolicyFileError as exc:
         raise ConfigError(str(exc)) from exc
-    if task not in TEST_WORLDS:
+    if task not in WORLDS or not WORLDS[task].is_task:
         raise ConfigError(f"{policy}: trained on {task!r}, which has no test world; give --world")
-    return TEST_WORLDS[task]
+    return WORLDS[task].test_world
 
 
-def start_vehicle(config: EvaluationConfig, seed: int, gcs_port: int,
+def start_vehicle(config: EvaluationConfig, world: World, seed: int, gcs_port: int,
                   tlog_dir: Path) -> LaunchedVehicle:
-    """The vehicle in onboard mode and lockstep on ports it picks (flightstack.launch): its
+    """The vehicle in onboard mode and lockstep on ports it picks (flightstack.launch), flying
+    world (written to tlog_dir/world.json: the vehicle flies the evaluator's world, registered
+    here or not), seed its sensor noise's: its
     GCS link sends to gcs_port, its API link has no remote (deploy says HEARTBEAT to it first),
     its log goes to tlog_dir/vehicle.log. It sleeps between steps instead of polling
     (``--spin-us 0``): with a deploy process per vehicle and flights in parallel the cores
     are shared, and a polling vehicle takes the core its own deploy needs; lockstep makes the
     flight the same either way. RuntimeError with its last log line if it exits
     before binding (a bad world, a bad key)."""
-    args = ["--instance", str(config.instance), "--world", config.world, "--seed", str(seed),
-            "--api-link", "onboard", "--lockstep", "--model-error", config.model_error,
-            "--sensor-noise", str(config.sensor_noise), "--gcs-remote-port", str(gcs_port),
+    shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
+    world_path = save_world(world, tlog_dir / VEHICLE_WORLD)
+    s = config.scenario
+    args = ["--instance", str(config.instance), "--world", str(world_path), "--seed", str(seed),
+            "--api-link", "onboard", "--lockstep", "--model-error", s.model_error.name,
+            "--sensor-noise", str(s.sensor_noise), "--gcs-remote-port", str(gcs_port),
             "--api-remote-port", "0", "--log-dir", str(tlog_dir), "--spin-us", "0"]
     if config.signing_key is not None:
         args += ["--signing-key", str(config.signing_key)]
-    shutil.rmtree(tlog_dir, ignore_errors=True)  # an earlier run's tlog is not this flight's
     return launch_vehicle(args, tlog_dir / VEHICLE_LOG, timeout_s=HEARTBEAT_TIMEOUT_S)
 
 
@@ -246,8 +267,8 @@ def wait_for_vehicle(gcs, vehicle: LaunchedVehicle, index: int) -> None:
 def flight_start(config: EvaluationConfig, world: World, index: int) -> StartState:
     """Where flight index starts: training condition index (``--starts``), else the world's
     start at the training altitude and the task's velocity."""
-    if config.starts:
-        c = conditions(config.starts)[index]
+    if config.scenario.task is not None:
+        c = conditions(config.scenario.task)[index]
         return StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s)
     start = world.start
     return StartState((start.north_m, start.east_m, -START_ALTITUDE_M),
@@ -298,7 +319,7 @@ def fly(config: EvaluationConfig, index: int,
     vehicle = None
     try:
         try:
-            vehicle = start_vehicle(config, seed, gcs_port, tlog_dir)
+            vehicle = start_vehicle(config, world, seed, gcs_port, tlog_dir)
         except RuntimeError as exc:
             raise RuntimeError(f"flight {index}: {exc}") from exc
         wait_for_vehicle(gcs, vehicle, index)
@@ -342,8 +363,9 @@ def flight_key(config: EvaluationConfig, index: int, start: StartState | None) -
     start = start or flight_start(config, world, index)
     return {"protocol": PROTOCOL,
             "policy_sha256": hashlib.sha256(config.policy.read_bytes()).hexdigest(),
-            "world": config.world, "seed": seed, "start": list(start.reset_params()),
-            "model_error": config.model_error, "sensor_noise": config.sensor_noise,
+            "world": config.scenario.world.name, "seed": seed,
+            "start": list(start.reset_params()), "model_error": config.scenario.model_error.name,
+            "sensor_noise": config.scenario.sensor_noise,
             "max_duration_s": config.max_duration_s}
 
 
@@ -455,11 +477,12 @@ def check_evaluation(config: EvaluationConfig) -> None:
         check_policy_model(config.policy)  # what deploy would refuse, refused before flying
     except PolicyFileError as exc:
         raise ConfigError(str(exc)) from exc
-    if config.split not in FLIGHT_SPLITS:
+    if config.scenario.split.name not in FLIGHT_SPLITS:
         raise ConfigError(f"--split must be one of {', '.join(FLIGHT_SPLITS)}, got "
-                          f"{config.split!r}")
-    world_by_name_or_file(config.world, config.first_seed)
-    refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE", config.sensor_noise)
+                          f"{config.scenario.split.name!r}")
+    config.scenario.world.build(config.first_seed)
+    refused = ParameterTable(param_specs(1, 0)).set("SIM_NOISE_SCALE",
+                                                    config.scenario.sensor_noise)
     if refused:
         raise ConfigError(f"--sensor-noise: {refused}")
     if config.jobs < 1:
@@ -486,7 +509,7 @@ def run(config: EvaluationConfig) -> dict:
     results, tracks = [r for r, _ in flown], [t for _, t in flown]
     pngs = _plots(config, results, tracks)
     summary = {"format": "mpcgps-evaluation/2", **provenance(config.command()),
-               "config": {k: str(v) for k, v in asdict(config).items()},
+               "config": config.record(),
                "worlds": config.seed_range(), **summary_figures(results),
                "flights": [asdict(r) for r in results], "plots": pngs}
     atomic_write(config.out / "evaluation.json",
@@ -511,7 +534,7 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
                  f"{r.progress_m:.1f} m along the task, {r.ending}")
         plot_flight(world, track.t_s, track.p_ned_m, track.v_ned_m_s, out, title, r.crashed)
         pngs.append(str(out))
-    if config.world not in GENERATED_WORLDS:
+    if not config.scenario.world.seeded:
         world, _ = flight_world(config, 0)
         out = config.out / f"{world.name}.png"
         plot_top_down(world, [t.p_ned_m for t in tracks], out,

@@ -20,17 +20,12 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flightstack.core.choices import (
-    CONDITION_WORLDS,
-    DEFAULT_HORIZON,
-    DEFAULT_ITERATIONS,
-    MODEL_ERRORS,
-    VARIANTS,
-)
+from flightstack.core.choices import DEFAULT_HORIZON, DEFAULT_ITERATIONS
 from flightstack.core.errors import ConfigError, unknown_key
 from flightstack.core.layout import OBSERVATIONS
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, task_names
+from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.splits import TRAINING
-from groundstation.conditions import conditions
 from groundstation.cost import CostWeights
 from training.policyprior import PriorSettings
 
@@ -123,12 +118,14 @@ class TrainConfig:
     """One guided-policy-search run (Algorithm 2)."""
 
     task: str = "cylinder"
-    """Training world with its conditions: 'cylinder' or 'hallway'."""
+    """Training task, a registered world with conditions (flightstack/core/registry.py): the
+    paper's 'cylinder' or 'hallway'."""
     model_error: str = "none"
-    """What the controllers' model gets wrong: none, mass, rotor-bias, perturbed
-    (docs/decisions.md §13)."""
+    """What the controllers' model gets wrong, a registered model error: the paper's none,
+    mass, rotor-bias, perturbed (docs/decisions.md §13)."""
     variant: str = "mpc-surrogate"
-    """Rollout controller: offline, mpc-true-cost or mpc-surrogate (docs/decisions.md §13)."""
+    """Rollout controller, a registered variant: the paper's offline, mpc-true-cost or
+    mpc-surrogate (docs/decisions.md §13)."""
     seed: int = 0
     """Seeds start states, action noise, SGD and the GMM."""
     iterations: int = 5
@@ -167,17 +164,21 @@ class TrainConfig:
     cost: CostWeights = field(default_factory=CostWeights)
     """[cost]: the task cost's weights (paper §V-A; groundstation.cost.CostWeights)."""
 
-    def condition_indices(self) -> tuple[int, ...]:
-        """The conditions trained on: all, or N evenly spaced ones."""
-        total = len(conditions(self.task))
+    def condition_indices(self, total: int) -> tuple[int, ...]:
+        """The conditions trained on, of the task's total: all, or N evenly spaced ones."""
         count = self.conditions or total
         if count >= total:
             return tuple(range(total))
         return tuple(sorted({round(i * (total - 1) / max(count - 1, 1)) for i in range(count)}))
 
 
-_CHOICES = {"task": CONDITION_WORLDS, "model_error": MODEL_ERRORS, "variant": VARIANTS,
-            "observation": tuple(OBSERVATIONS)}
+def _choices() -> dict[str, tuple[str, ...]]:
+    """The registered names a field takes (read when checked: a test's own entries count)."""
+    return {"task": task_names(), "model_error": MODEL_ERRORS.names(),
+            "variant": VARIANTS.names(), "observation": tuple(OBSERVATIONS)}
+
+
+
 _POSITIVE = {"hidden", "altitudes_m", "iterations", "samples", "steps", "evaluate_steps",
              "horizon",
              "batches", "batch_size", "learning_rate", "initial_nu", "nu_decrease",
@@ -191,8 +192,9 @@ _NON_NEGATIVE = {"seed", "conditions", "workers", "first_instance", "noise_scale
 
 def _check_value(name: str, value, where: str) -> None:
     """Range and choice checks of one field (ConfigError naming it)."""
-    if name in _CHOICES and value not in _CHOICES[name]:
-        raise ConfigError(f"{where}: must be one of {', '.join(_CHOICES[name])}, got {value!r}")
+    choices = _choices()
+    if name in choices and value not in choices[name]:
+        raise ConfigError(f"{where}: must be one of {', '.join(choices[name])}, got {value!r}")
     if name == "hidden" and value == ():
         raise ConfigError(f"{where}: expected a non-empty array, got []")
     numbers = value if isinstance(value, tuple) else (value,)
@@ -310,3 +312,10 @@ def to_toml(config: TrainConfig) -> str:
         else:
             top.append(f"{f.name} = {_toml_value(value)}")
     return "\n".join(top) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+def training_scenario(config: TrainConfig) -> Scenario:
+    """The run's task (its world), model error (its true and nominal parameters) and variant,
+    resolved once in the registries (flightstack/core/scenario.py); its seed's range."""
+    return resolve_scenario(world=config.task, model_error=config.model_error,
+                            task=config.task, variant=config.variant, split=TRAINING.name)

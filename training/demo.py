@@ -69,9 +69,6 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"mpcgps demo: {exc}", file=sys.stderr)
         return 2
-    print(f"[1/3] training on {config.task} with {CONFIG}'s design at N = "
-          f"{len(config.condition_indices())}, M = {config.samples}, T = {config.steps}, "
-          f"K = {config.iterations}, {config.policy.batches} SGD batches", file=sys.stderr)
     from groundstation.testflights import EvaluationConfig
     from groundstation.testflights import run as evaluate
     from training.gps import Trainer  # torch: imported to train, not for --help
@@ -79,13 +76,18 @@ def main(argv: list[str] | None = None) -> int:
 
     run = RunFolder.create(config, args.out)
     trainer = Trainer(config, run, workers)
+    print(f"[1/3] training on {config.task} with {CONFIG}'s design at N = "
+          f"{len(trainer.indices)}, M = {config.samples}, T = {config.steps}, "
+          f"K = {config.iterations}, {config.policy.batches} SGD batches", file=sys.stderr)
     state = trainer.train()
     report(trainer, state)  # the table, the plots and policy.onnx
     policy = run.path / "policy.onnx"
     print(f"[2/3] exported {policy}", file=sys.stderr)
-    print(f"[3/3] deploying onboard in {args.flights} forest worlds", file=sys.stderr)
-    evaluation = EvaluationConfig(policy, "forest", args.flights, args.max_duration,
-                                  out=run.path / "forest")
+    tested = trainer.scenario.tested(1.0, "test")  # the cylinder task's: the forest
+    print(f"[3/3] deploying onboard in {args.flights} {tested.world.name} worlds",
+          file=sys.stderr)
+    evaluation = EvaluationConfig(policy, tested, args.flights, args.max_duration,
+                                  out=run.path / tested.world.name)
     try:
         evaluate(evaluation)
     except ConfigError as exc:

@@ -30,8 +30,9 @@ import numpy as np
 from flightstack.core import codec
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATION, OBSERVATIONS, STATE
-from flightstack.core.params import model_error_pair
+from flightstack.core.scenario import Scenario
 from flightstack.core.worldfile import save_world
+from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState
 from groundstation.ilqg import ILQG
@@ -40,7 +41,7 @@ from groundstation.rollout import Rollout
 from groundstation.warmstart import stabilized_hover_controls
 from training import policy as policy_lib
 from training.augment import with_turned_copies
-from training.config import TrainConfig
+from training.config import TrainConfig, training_scenario
 from training.controllers import ConditionPlan, with_policy
 from training.duals import Duals, kl_controller_to_policy, update_duals
 from training.inprocess import PolicyFlight, fly_batch
@@ -105,21 +106,27 @@ class Trainer:
     """Runs Algorithm 2 in a run folder (module docstring)."""
 
     def __init__(self, config: TrainConfig, run: RunFolder, workers: int | None = None,
-                 signing_key: Path | None = None):
+                 signing_key: Path | None = None, scenario: Scenario | None = None):
         self.config = config
         self.run = run
+        self.scenario = scenario or training_scenario(config)
+        """The run's task, model error (true and nominal parameters) and variant, resolved once
+        from the config (or by the caller, as a table's cell does) and handed down."""
+        if (self.scenario.task.name, self.scenario.model_error.name,
+                self.scenario.variant.name) != (config.task, config.model_error, config.variant):
+            raise ValueError("Trainer: the scenario is not the config's")
         self.signing_key = signing_key
         """MAVLink 2 signing key file the workers' vehicles and links use (None: unsigned)."""
         self.workers = workers or config.workers or os.cpu_count() or 1
-        self.indices = config.condition_indices()
+        self.indices = config.condition_indices(len(conditions(self.scenario.task)))
         s = config.start
         self.world, self.conditions = training_set(
-            config.task, self.indices, s.speeds_m_s, s.altitudes_m, s.vertical_speeds_m_s,
+            self.scenario.task, self.indices, s.speeds_m_s, s.altitudes_m, s.vertical_speeds_m_s,
             s.headings_deg, s.along_offsets_m, s.yaw_offsets_deg, s.lateral_spread_m)
         """The training world (the task's, or its turned copies) and its conditions."""
         self.layout = OBSERVATIONS[config.observation]
         """What the policy reads: the first layout.size entries of a rollout's o."""
-        self.true_params, self.params = model_error_pair(config.model_error)
+        self.true_params, self.params = self.scenario.true_params, self.scenario.nominal_params
         """What the vehicle flies, and what the controllers' model assumes."""
         self.model = Model(self.params)
         d_safe_m = config.d_safe_m or self.world.task.d_safe_m
@@ -141,8 +148,8 @@ class Trainer:
         """Iterate from ``state`` (a fresh run if None) to K; checkpoint after each."""
         state = state or self.initial_state()
         world_path = save_world(self.world, self.run.path / "world.json")
-        with WorkerPool(self.config, self.run.path / "logs", self.workers, world_path,
-                        self.signing_key) as pool:
+        with WorkerPool(self.config, self.scenario, self.run.path / "logs", self.workers,
+                        world_path, self.signing_key) as pool:
             for k in range(state.iteration + 1, self.config.iterations + 1):
                 self.run.clear_iteration(k)
                 state = self.iteration(k, state, pool)

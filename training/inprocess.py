@@ -46,9 +46,9 @@ from flightstack.core.layout import (
     ObservationLayout,
 )
 from flightstack.core.observation import observation_from_frame
-from flightstack.core.params import QuadrotorParams, model_error_pair
+from flightstack.core.params import QuadrotorParams
+from flightstack.core.scenario import Scenario
 from flightstack.core.world import World
-from flightstack.core.worlds import make_world
 from flightstack.sensors import NoiseStd, Sensors
 from flightstack.simulation import DEFAULT_HOME, Simulation
 from groundstation.conditions import conditions
@@ -256,15 +256,14 @@ def fly_policy(policy: PolicyFn, world: World, start: StartLike, steps: int,
     return fly_batch(policy, world, [start], steps, params, noise, [seed], nominal, layout)[0]
 
 
-def evaluate_conditions(policy: PolicyFn, world_name: str, steps: int = 150,
-                        model_error: str = "none", noise: NoiseStd = DEFAULT_NOISE,
-                        seed: int = 0) -> list[PolicyFlight]:
-    """Fly the training conditions of a world (``groundstation.conditions``) in one batch.
+def evaluate_conditions(policy: PolicyFn, scenario: Scenario, steps: int = 150,
+                        noise: NoiseStd = DEFAULT_NOISE, seed: int = 0) -> list[PolicyFlight]:
+    """Fly the training conditions of the scenario's task (``groundstation.conditions``) in
+    its world (seed 0), in one batch.
 
-    The vehicle flies the true model of the paper's model-error scenario ``model_error``;
+    The vehicle flies the scenario's true parameters, the motor floor its nominal ones';
     condition i draws its noise from seed (seed, i), so runs with different seeds share none.
     """
-    true_params, nominal = model_error_pair(model_error)
-    starts = conditions(world_name)
-    return fly_batch(policy, make_world(world_name), starts, steps, true_params, noise,
-                     [(seed, c.index) for c in starts], nominal)
+    starts = conditions(scenario.task)
+    return fly_batch(policy, scenario.task.build(0), starts, steps, scenario.true_params,
+                     noise, [(seed, c.index) for c in starts], scenario.nominal_params)

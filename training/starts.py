@@ -3,7 +3,8 @@
 Paper §V-C fixes N and says the cylinder starts vary in (x, y) and the hallway starts in y;
 the start states' speed, altitude, vertical velocity and heading are ours to design
 (Algorithm 2's p_i(x_1)). With every ``[start]`` list at its default the conditions are
-exactly ``groundstation.conditions.conditions(task)`` in the task's own world. Otherwise each
+exactly ``groundstation.conditions.conditions(task)`` in the task's own world (its registered
+spec's, flightstack/core/registry.py). Otherwise each
 condition i keeps its paper start's lateral offset and gets, from each list, one value
 (``assigned``: every value equally often, decorrelated from i and from the other lists):
 
@@ -39,8 +40,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from flightstack.core.registry import WorldSpec
 from flightstack.core.world import World
-from flightstack.core.worlds import make_world
 from groundstation.conditions import Condition, check_clearance, conditions
 
 SITE_SPACING_M = 500.0
@@ -104,11 +105,11 @@ def _turned_condition(c: Condition, heading_rad: float, east_offset_m: float, sp
                    task_altitude_m=altitude_m)
 
 
-def _stretched(paper: Sequence[Condition], world: World, spread_m: float) -> list[Condition]:
+def _stretched(paper: Sequence[Condition], everyone: Sequence[Condition], world: World,
+               spread_m: float) -> list[Condition]:
     """The conditions' lateral offsets (across the task direction, about the world's start)
-    scaled so that the task's whole set of starts spans ±spread_m; ConfigError naming a start
-    with too little clearance."""
-    everyone = conditions(world.name)
+    scaled so that the task's whole set of starts (everyone) spans ±spread_m; ConfigError
+    naming a start with too little clearance."""
     across = np.array([-math.sin(everyone[0].yaw_rad), math.cos(everyone[0].yaw_rad)])
     centre = np.array([world.start.north_m, world.start.east_m])
     widest = max(abs(float(np.dot(np.asarray(c.p_ned_m[:2]) - centre, across))) for c in everyone)
@@ -123,7 +124,7 @@ def _stretched(paper: Sequence[Condition], world: World, spread_m: float) -> lis
     return result
 
 
-def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] = (),
+def training_set(task: WorldSpec, indices: Sequence[int], speeds_m_s: Sequence[float] = (),
                  altitudes_m: Sequence[float] = (), vertical_speeds_m_s: Sequence[float] = (),
                  headings_deg: Sequence[float] = (), along_offsets_m: Sequence[float] = (),
                  yaw_offsets_deg: Sequence[float] = (),
@@ -133,10 +134,11 @@ def training_set(task: str, indices: Sequence[int], speeds_m_s: Sequence[float] 
     Empty lists keep the paper's value. ConfigError naming a condition whose varied start
     has too little clearance.
     """
-    paper = [conditions(task)[i] for i in indices]
-    world = make_world(task)
+    everyone = conditions(task)
+    paper = [everyone[i] for i in indices]
+    world = task.build(0)
     if lateral_spread_m > 0.0:
-        paper = _stretched(paper, world, lateral_spread_m)
+        paper = _stretched(paper, everyone, world, lateral_spread_m)
     if not (speeds_m_s or altitudes_m or vertical_speeds_m_s or headings_deg or along_offsets_m
             or yaw_offsets_deg):
         return world, paper

@@ -6,7 +6,10 @@ the OS picks (its API link sends to the worker's own bound port: flightstack/lau
 connects to it once, and then flies ``RolloutTask``s from a
 shared queue: it loads the task's ConditionPlan (a pickle in the run folder, cached), flies
 the episode with the variant's controller (training/controllers.py), writes the rollout
-``.npz`` with the flight's ``.tlog`` beside it, and reports a ``RolloutResult``.
+``.npz`` with the flight's ``.tlog`` beside it, and reports a ``RolloutResult``. A worker
+receives the run's Scenario (flightstack/core/scenario.py; its variant's spec names the
+controller, so a variant registered only in the trainer's process still reaches it) and its
+vehicle the training world as a file: neither resolves a name again.
 
 Faults: a flight that ends incomplete (the vehicle vanished or left OFFBOARD) is flown again
 on a freshly started vehicle, up to ATTEMPTS times; a worker process that dies is replaced
@@ -35,7 +38,7 @@ import numpy as np
 
 from flightstack import kernels
 from flightstack.core import signing
-from flightstack.core.params import nominal_model
+from flightstack.core.scenario import Scenario
 from flightstack.core.worldfile import load_world
 from flightstack.launch import LaunchedVehicle, launch_vehicle
 from flightstack.processes import die_with_parent
@@ -101,10 +104,10 @@ class RolloutResult:
 class VehicleInstance:
     """One SITL vehicle process in lockstep, started and stopped by pid."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_path: Path, world_path: Path,
+    def __init__(self, instance: int, scenario: Scenario, log_path: Path, world_path: Path,
                  signing_key: Path | None = None):
         self.instance = instance
-        self.config = config
+        self.scenario = scenario
         self.signing_key = signing_key
         self.log_path = log_path
         self.world_path = world_path
@@ -120,7 +123,7 @@ class VehicleInstance:
         and the trainer share the cores, and a polling vehicle takes the core its own worker's
         MPC needs."""
         args = ["--instance", str(self.instance), "--world", str(self.world_path),
-                "--model-error", self.config.model_error, "--api-link", "instrumented",
+                "--model-error", self.scenario.model_error.name, "--api-link", "instrumented",
                 "--lockstep", "--lockstep-silence", "0", "--no-tlog", "--gcs-remote-port", "0",
                 "--spin-us", "0"]
         key = None
@@ -154,13 +157,14 @@ class VehicleInstance:
 class Flyer:
     """A worker's state: its vehicle, link, model and controllers."""
 
-    def __init__(self, instance: int, config: TrainConfig, log_dir: Path, world_path: Path,
-                 signing_key: Path | None = None):
+    def __init__(self, instance: int, config: TrainConfig, scenario: Scenario, log_dir: Path,
+                 world_path: Path, signing_key: Path | None = None):
         self.config = config
-        self.params = nominal_model(config.model_error)
+        self.scenario = scenario
+        self.params = scenario.nominal_params
         self.model = Model(self.params)
         self.world = load_world(world_path)
-        self.vehicle = VehicleInstance(instance, config, log_dir / f"vehicle_{instance}.log",
+        self.vehicle = VehicleInstance(instance, scenario, log_dir / f"vehicle_{instance}.log",
                                        world_path, signing_key)
         self.link: VehicleClient | None = None
         self._controllers: dict[str, object] = {}
@@ -186,7 +190,7 @@ class Flyer:
             task_cost = TaskCost(plan.targets, self.world, self.params.hover_speed_rad_s,
                                  self.config.cost)
             self._controllers[plan_path] = make_controller(
-                self.config.variant, plan, self.model, task_cost, self.config.mpc,
+                self.scenario.variant, plan, self.model, task_cost, self.config.mpc,
                 self.config.steps)
         return self._controllers[plan_path]
 
@@ -194,8 +198,9 @@ class Flyer:
         """Fly a task, retrying on a fresh vehicle after an incomplete flight."""
         wall0 = time.monotonic()
         meta = RolloutMeta(condition=task.condition, sample=task.sample,
-                           iteration=task.iteration, model_error=self.config.model_error,
-                           world=self.config.task, cost=self.config.variant)
+                           iteration=task.iteration,
+                           model_error=self.scenario.model_error.name,
+                           world=self.scenario.task.name, cost=self.scenario.variant.name)
         out = Path(task.out_path)
         rollout, error = None, ""
         for attempt in range(1, ATTEMPTS + 1):
@@ -226,8 +231,8 @@ class Flyer:
                              time.monotonic() - wall0)
 
 
-def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: str, tasks,
-                results, signing_key: str | None = None) -> None:
+def worker_main(instance: int, config: TrainConfig, scenario: Scenario, log_dir: str,
+                world_path: str, tasks, results, signing_key: str | None = None) -> None:
     """A worker process: fly tasks in the world file world_path until a None arrives or the
     parent dies."""
     die_with_parent()
@@ -235,7 +240,7 @@ def worker_main(instance: int, config: TrainConfig, log_dir: str, world_path: st
     logging.basicConfig(level=logging.WARNING, filename=str(Path(log_dir) / f"worker_{instance}"
                                                           ".log"),
                         format="%(asctime)s %(name)s: %(message)s", force=True)
-    flyer = Flyer(instance, config, Path(log_dir), Path(world_path),
+    flyer = Flyer(instance, config, scenario, Path(log_dir), Path(world_path),
                   None if signing_key is None else Path(signing_key))
     failures = 0
     try:
@@ -273,9 +278,11 @@ class NoWorkerLeft(RolloutsFailed):
 class WorkerPool:
     """W worker processes sharing one task queue (module docstring)."""
 
-    def __init__(self, config: TrainConfig, log_dir: Path, workers: int, world_path: Path,
-                 signing_key: Path | None = None):
+    def __init__(self, config: TrainConfig, scenario: Scenario, log_dir: Path, workers: int,
+                 world_path: Path, signing_key: Path | None = None):
         self.config = config
+        self.scenario = scenario
+        """The run's scenario, handed to every worker (its variant, its model error)."""
         self.signing_key = signing_key
         """MAVLink 2 signing key file of every vehicle and link (None: unsigned)."""
         self.log_dir = log_dir
@@ -303,7 +310,7 @@ class WorkerPool:
 
     def _spawn(self, instance: int) -> None:
         proc = self._ctx.Process(target=worker_main, name=f"rollout-worker-{instance}",
-                                 args=(instance, self.config, str(self.log_dir),
+                                 args=(instance, self.config, self.scenario, str(self.log_dir),
                                        str(self.world_path), self._tasks, self._results,
                                        None if self.signing_key is None
                                        else str(self.signing_key)),

@@ -1,20 +1,10 @@
 """What the commands and configs choose from, and the defaults their ``--help`` shows.
 
-Pure (it imports nothing), so that every command's parser names its choices and shows its
-defaults at once, without loading numba, pymavlink or torch (docs/design.md §6). The modules
-that give each name its meaning import it from here.
+Pure (it imports nothing), so that every command's parser shows its defaults at once, without
+loading numba, pymavlink or torch (docs/design.md §6). The worlds, tasks, model errors and
+variants the commands choose from are the registries' (flightstack/core/registry.py).
 """
 
-MODEL_ERRORS = ("none", "mass", "rotor-bias", "perturbed")
-"""The paper's four model-error scenarios (Table 1 columns; flightstack/core/params.py)."""
-WORLD_NAMES = ("cylinder", "hallway", "forest", "winding-hallway", "empty")
-"""Built-in generators accepted by ``flightstack.core.worlds.make_world``."""
-CONDITION_WORLDS = ("cylinder", "hallway")
-"""Worlds with training conditions (groundstation/conditions.py)."""
-TEST_WORLDS = {"cylinder": "forest", "hallway": "winding-hallway"}
-"""Where a policy trained in each training world is tested (paper §V-D)."""
-VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
-"""The paper's Table 1 variants (docs/decisions.md §13)."""
 BACKENDS = ("local", "ray")
 """Where the table's cells run (training/table/backends.py)."""
 DEFAULT_HORIZON = 20

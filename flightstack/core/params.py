@@ -1,7 +1,8 @@
 """IRIS+ vehicle parameters, loaded from the package's copy of ``iris_plus.toml``.
 
 The vehicle always flies the *true* parameters; controllers (MPC, the built-in autopilot) use a
-*nominal* model that may differ from them by one of the paper's model errors (§V-B):
+*nominal* model that may differ from them by one of the paper's model errors (§V-B), each
+derived here from the base parameters and registered in flightstack/core/registry.py:
 ``mass`` (+0.05 kg on the vehicle), ``rotor-bias`` (+8 % speed on the two right-hand rotors),
 ``perturbed`` (the model's parameters rounded to one significant digit).
 """
@@ -17,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.core.choices import MODEL_ERRORS
 from flightstack.core.errors import ConfigError, unknown_key
+from flightstack.core.registry import MODEL_ERRORS
 
 GRAVITY_M_S2 = 9.80665
 """Standard gravity, the value iris_plus.toml's derived hover speed uses."""
@@ -232,23 +233,38 @@ def right_hand_rotors(params: QuadrotorParams) -> list[int]:
     return [i for i, p in enumerate(params.rotor_positions_frd_m) if p[1] > 0]
 
 
-def model_error_pair(
-    kind: str, base: QuadrotorParams | None = None
-) -> tuple[QuadrotorParams, QuadrotorParams]:
-    """Return (true parameters the vehicle flies, nominal parameters controllers use)."""
-    base = base or iris_plus()
-    if kind == "none":
-        return base, base
-    if kind == "mass":
-        return dataclasses.replace(base, mass_kg=base.mass_kg + 0.05), base
-    if kind == "rotor-bias":
-        scale = [1.0, 1.0, 1.0, 1.0]
-        for i in right_hand_rotors(base):
-            scale[i] = 1.08
-        return dataclasses.replace(base, rotor_speed_scale=tuple(scale)), base
-    if kind == "perturbed":
-        return base, perturbed(base)
-    raise ConfigError(f"model error must be one of {', '.join(MODEL_ERRORS)}, got '{kind}'")
+Pair = tuple[QuadrotorParams, QuadrotorParams]
+"""(true parameters the vehicle flies, nominal parameters controllers use)."""
+
+
+def no_error(base: QuadrotorParams) -> Pair:
+    """``none``: the vehicle flies the model."""
+    return base, base
+
+
+def mass_error(base: QuadrotorParams) -> Pair:
+    """``mass``: the vehicle is 0.05 kg heavier than the model (paper §V-B)."""
+    return dataclasses.replace(base, mass_kg=base.mass_kg + 0.05), base
+
+
+def rotor_bias_error(base: QuadrotorParams) -> Pair:
+    """``rotor-bias``: the vehicle's right-hand rotors spin 8 % faster than commanded."""
+    scale = [1.0, 1.0, 1.0, 1.0]
+    for i in right_hand_rotors(base):
+        scale[i] = 1.08
+    return dataclasses.replace(base, rotor_speed_scale=tuple(scale)), base
+
+
+def perturbed_error(base: QuadrotorParams) -> Pair:
+    """``perturbed``: the model's parameters rounded to one significant digit."""
+    return base, perturbed(base)
+
+
+def model_error_pair(kind: str, base: QuadrotorParams | None = None) -> Pair:
+    """(true, nominal) of the registered model error kind (ConfigError naming the choices
+    otherwise). For scripts and tests: a run receives the pair in its Scenario
+    (flightstack/core/scenario.py)."""
+    return MODEL_ERRORS[kind].pair(base)
 
 
 def nominal_model(kind: str) -> QuadrotorParams:

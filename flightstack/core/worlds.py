@@ -1,6 +1,7 @@
-"""The built-in worlds (``make_world``): the paper's cylinder, hallway, forest and winding
-hallway (§V), and an empty world for general flight; ``world_by_name_or_file`` takes a name or
-a world file.
+"""The built-in worlds' builders: the paper's cylinder, hallway, forest and winding hallway (§V),
+and an empty world for general flight. Each is registered by name, with whether it is seeded
+and, for a training task, its conditions and test world, in flightstack/core/registry.py;
+``make_world`` builds a registered world by name, ``world_by_name_or_file`` also reads a file.
 """
 
 from __future__ import annotations
@@ -8,14 +9,13 @@ from __future__ import annotations
 import json
 import math
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
-from flightstack.core.choices import WORLD_NAMES
-from flightstack.core.errors import WorldError
+from flightstack.core.registry import WORLDS
+from flightstack.core.scenario import resolve_world
 from flightstack.core.world import Start, Task, World
-from flightstack.core.worldfile import load_world, world_from_dict
+from flightstack.core.worldfile import world_from_dict
 
 TASK_SPEED_M_S = 1.5
 """Commanded forward speed of the built-in tasks (paper §V)."""
@@ -111,7 +111,7 @@ def _origin_start() -> Start:
     return Start(0.0, 0.0, -TASK_ALTITUDE_M, 0.0)
 
 
-def _cylinder_world(seed: int) -> World:
+def cylinder_world(seed: int) -> World:
     """The embedded default (paper §V): fly forward around one cylinder; seed is unused."""
     del seed
     source = resources.files("flightstack.core") / "data" / "cylinder.json"
@@ -119,7 +119,7 @@ def _cylinder_world(seed: int) -> World:
                            source="flightstack/core/data/cylinder.json", default_name="cylinder")
 
 
-def _hallway_world(seed: int) -> World:
+def hallway_world(seed: int) -> World:
     """A straight hallway north, closed HALLWAY_BACK_M behind the start; seed is unused."""
     del seed
     centreline_ne_m = np.array([[-HALLWAY_BACK_M, 0.0], [HALLWAY_LENGTH_M, 0.0]])
@@ -129,13 +129,13 @@ def _hallway_world(seed: int) -> World:
                  _straight_task(centreline_ne_m))
 
 
-def _forest_world(seed: int) -> World:
+def forest_world(seed: int) -> World:
     """The unbounded seeded forest (forest_tile) with a clear disc around the start."""
     return World("forest", np.empty((0, 4)), np.empty((0, 6)), np.inf, _origin_start(),
                  _straight_task(), seed=seed, forest_seed=seed)
 
 
-def _winding_hallway_world(seed: int) -> World:
+def winding_hallway_world(seed: int) -> World:
     """The seeded winding hallway (winding_centreline_ne_m), start facing its first piece."""
     centreline_ne_m = winding_centreline_ne_m(seed)
     walls = hallway_walls(centreline_ne_m, HALLWAY_WIDTH_M, HALLWAY_WALL_THICKNESS_M,
@@ -144,36 +144,19 @@ def _winding_hallway_world(seed: int) -> World:
                  _straight_task(centreline_ne_m), seed=seed)
 
 
-def _empty_world(seed: int) -> World:
+def empty_world(seed: int) -> World:
     """Ground only, no ceiling and nothing to hit: general flight at any altitude; seed unused."""
     del seed
     return World("empty", np.empty((0, 4)), np.empty((0, 6)), np.inf, _origin_start(),
                  _straight_task(), fly_over_obstacles=True)
 
 
-_GENERATORS = {
-    "cylinder": _cylinder_world,
-    "hallway": _hallway_world,
-    "forest": _forest_world,
-    "winding-hallway": _winding_hallway_world,
-    "empty": _empty_world,
-}
-
-
 def make_world(name: str, seed: int = 0) -> World:
-    """The built-in world name (WORLD_NAMES); seed matters for forest and winding-hallway."""
-    if name not in _GENERATORS:
-        raise WorldError(f"unknown world {name!r}: expected one of {', '.join(WORLD_NAMES)}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise WorldError(f"world seed must be a non-negative integer, got {seed!r}")
-    return _GENERATORS[name](seed)
+    """The registered world name at seed (the seed matters for the seeded ones); WorldError
+    naming the registered worlds for an unknown name."""
+    return WORLDS[name].build(seed)
 
 
 def world_by_name_or_file(arg: str, seed: int = 0) -> World:
-    """A built-in world by name, else the world file at path arg (whose seed is its own)."""
-    if arg in _GENERATORS:
-        return make_world(arg, seed)
-    if not Path(arg).is_file():
-        raise WorldError(f"unknown world {arg!r}: neither a built-in world "
-                         f"({', '.join(WORLD_NAMES)}) nor a world file")
-    return load_world(arg)
+    """A registered world by name, else the world file at path arg (whose seed is its own)."""
+    return resolve_world(arg).build(seed)

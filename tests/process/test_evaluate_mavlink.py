@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from flightstack.core import ports
+from flightstack.core.scenario import resolve_scenario
 from groundstation.evaluatecli import main
 from groundstation.outcome import CRASH_ENDINGS, ENDINGS
 from groundstation.robustness import grid
@@ -21,14 +22,15 @@ from groundstation.testflights import EvaluationConfig, run
 from training.inprocess import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
+FOREST = resolve_scenario(world="forest")
 
 
 def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
     starts = 3
-    summary = run(EvaluationConfig(POLICY, "cylinder", starts, 7.5, out=tmp_path,
-                                   instance=5, starts="cylinder"))
+    cylinder = resolve_scenario(world="cylinder", task="cylinder")
+    summary = run(EvaluationConfig(POLICY, cylinder, starts, 7.5, out=tmp_path, instance=5))
     over_mavlink = [f["ending"] in CRASH_ENDINGS for f in summary["flights"]]
-    in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), "cylinder",
+    in_process = [f.crashed for f in evaluate_conditions(onnx_policy(POLICY), cylinder,
                                                          steps=150)[:starts]]
     assert over_mavlink == in_process
     assert all(abs(f["duration_s"] - 7.5) < 0.06 or f["ending"] in CRASH_ENDINGS
@@ -36,7 +38,7 @@ def test_deployed_outcomes_match_the_in_process_flights(tmp_path):
 
 
 def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
-    summary = run(EvaluationConfig(POLICY, "forest", 2, 8.0, out=tmp_path,
+    summary = run(EvaluationConfig(POLICY, FOREST, 2, 8.0, out=tmp_path,
                                    instance=5, seed=5))
     assert [f["seed"] for f in summary["flights"]] == [5, 6]
     saved = json.loads((tmp_path / "evaluation.json").read_text())
@@ -58,14 +60,14 @@ def test_forest_evaluation_writes_table_json_plots_and_tlogs(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "duration s, mean ± std [95 % interval]" in printed and "progress m" in printed
     # A second run into the same folder reads its own tlogs, not the first run's.
-    again = run(EvaluationConfig(POLICY, "forest", 1, 3.0, out=tmp_path,
+    again = run(EvaluationConfig(POLICY, FOREST, 1, 3.0, out=tmp_path,
                                  instance=5, seed=5))
     assert again["flights"][0]["path_length_m"] < summary["flights"][0]["path_length_m"]
 
 
 def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsys):
     starts = grid([0.0, 2.0], [1.5], [20.0], [0.0])
-    config = EvaluationConfig(POLICY, "forest", len(starts), 3.0, out=tmp_path,
+    config = EvaluationConfig(POLICY, FOREST, len(starts), 3.0, out=tmp_path,
                               instance=5, seed=3)
     summary = robustness(config, starts)
     flights = summary["flights"]
@@ -79,9 +81,9 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
 
 
 def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_path):
-    one = run(EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "one",
+    one = run(EvaluationConfig(POLICY, FOREST, 3, 4.0, out=tmp_path / "one",
                                instance=5, seed=11))
-    config = EvaluationConfig(POLICY, "forest", 3, 4.0, out=tmp_path / "two",
+    config = EvaluationConfig(POLICY, FOREST, 3, 4.0, out=tmp_path / "two",
                               instance=8, seed=11, jobs=2)
     two = run(config)
     keys = ("seed", "ending")

@@ -10,6 +10,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from flightstack.core.params import iris_plus
+from flightstack.core.registry import WORLDS
 from flightstack.core.worlds import make_world
 from groundstation.client import VehicleClient
 from groundstation.conditions import condition
@@ -42,7 +43,7 @@ def watch(conn, seen: dict, stop: threading.Event) -> None:
 def test_mavproxy_on_the_gcs_link_sees_the_mpc_flight(tmp_path):
     world = make_world("cylinder")
     params = iris_plus()
-    start = condition("cylinder", 12)
+    start = condition(WORLDS["cylinder"], 12)
     watcher_conn = mavutil.mavlink_connection("udpin:127.0.0.1:0")  # bound first: MAVProxy
     watch_port = watcher_conn.port.getsockname()[1]                  # is told a port held
     seen: dict = {}

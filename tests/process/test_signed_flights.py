@@ -9,6 +9,7 @@ from pathlib import Path
 from flightstack.cli import main
 from groundstation.rollout import Rollout
 from tests.process.test_workers import STEPS, pool_setup
+from training.config import training_scenario
 from training.workers import WorkerPool
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -40,7 +41,8 @@ def test_evaluate_flies_deploy_on_a_signed_vehicle(tmp_path):
 
 def test_rollout_workers_fly_signed(tmp_path):
     first, config, (task,), world_path = pool_setup(tmp_path, 1, 1)
-    with WorkerPool(config, tmp_path / "logs", 1, world_path, key_file(tmp_path)) as pool:
+    with WorkerPool(config, training_scenario(config), tmp_path / "logs", 1, world_path,
+                    key_file(tmp_path)) as pool:
         (result,) = pool.run([task])
     assert result.ok and result.steps == STEPS, result.error
     log = (tmp_path / "logs" / f"vehicle_{first}.log").read_text()

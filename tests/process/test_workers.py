@@ -17,6 +17,7 @@ import time
 import pytest
 
 from flightstack.core.params import iris_plus
+from flightstack.core.registry import WORLDS
 from flightstack.core.worldfile import save_world
 from flightstack.core.worlds import make_world
 from groundstation.conditions import condition
@@ -26,7 +27,7 @@ from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.warmstart import stabilized_hover_controls
 from tests.process.training_harness import fresh_instances, vehicle_pids
-from training.config import config_from_toml
+from training.config import config_from_toml, training_scenario
 from training.controllers import ConditionPlan
 from training.workers import NoWorkerLeft, RolloutTask, WorkerPool
 
@@ -38,7 +39,7 @@ def plan_file(tmp_path, index):
     params = iris_plus()
     model, world = Model(params), make_world("cylinder")
     targets = TaskTargets.from_world(world)
-    x0 = condition("cylinder", index).initial_state()
+    x0 = condition(WORLDS["cylinder"], index).initial_state()
     us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m,
                                     STEPS)
     solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0, final_pass=True)
@@ -51,7 +52,7 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
     instance = fresh_instances(1)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {instance}\n")
     plan = plan_file(tmp_path, 4)
-    c = condition("cylinder", 4)
+    c = condition(WORLDS["cylinder"], 4)
     tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
                          str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(3)]
     killed = []
@@ -66,7 +67,7 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
             threading.Thread(target=kill, daemon=True).start()
 
     world_path = save_world(make_world("cylinder"), tmp_path / "world.json")
-    with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
+    with WorkerPool(config, training_scenario(config), tmp_path / "logs", 1, world_path) as pool:
         results = pool.run(tasks, kill_during_the_second_flight)
     assert killed, "no vehicle process was found to kill"
     assert [r.ok for r in results] == [True, True, True]
@@ -82,7 +83,7 @@ def pool_setup(tmp_path, workers: int, count: int):
     first = fresh_instances(workers)
     config = config_from_toml(f"steps = {STEPS}\nfirst_instance = {first}\n")
     plan = plan_file(tmp_path, 4)
-    c = condition("cylinder", 4)
+    c = condition(WORLDS["cylinder"], 4)
     tasks = [RolloutTask(1, 4, j, StartState(c.p_ned_m, c.yaw_rad, c.v_ned_m_s), j, 100 + j,
                          str(plan), str(tmp_path / f"c4_s{j}.npz")) for j in range(count)]
     return first, config, tasks, save_world(make_world("cylinder"), tmp_path / "world.json")
@@ -98,7 +99,7 @@ def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_t
     first, config, tasks, world_path = pool_setup(tmp_path, 2, 4)
     seen = []
     unwritable_log(tmp_path, first + 1)
-    with WorkerPool(config, tmp_path / "logs", 2, world_path) as pool:
+    with WorkerPool(config, training_scenario(config), tmp_path / "logs", 2, world_path) as pool:
         results = pool.run(tasks, seen.append)
         retired = dict(pool.retired)
     assert [r.ok for r in results] == [True] * 4, [r.error for r in results]
@@ -111,6 +112,6 @@ def test_a_worker_whose_vehicle_cannot_start_is_retired_and_the_others_fly_its_t
 def test_the_run_fails_saying_why_when_no_worker_can_fly(tmp_path):
     first, config, tasks, world_path = pool_setup(tmp_path, 1, 3)
     unwritable_log(tmp_path, first)
-    with WorkerPool(config, tmp_path / "logs", 1, world_path) as pool:
+    with WorkerPool(config, training_scenario(config), tmp_path / "logs", 1, world_path) as pool:
         with pytest.raises(NoWorkerLeft, match=f"instance {first}: 2 tasks failed"):
             pool.run(tasks)

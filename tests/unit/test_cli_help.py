@@ -13,8 +13,8 @@ import pytest
 
 from benchmarks.options import PARTS
 from flightstack import cli
-from flightstack.core.choices import WORLD_NAMES
 from flightstack.core.help import HelpFormatter
+from flightstack.core.registry import WORLDS
 
 
 def parser_of(name: str, monkeypatch) -> argparse.ArgumentParser:
@@ -75,7 +75,7 @@ def test_help_answers_without_loading_the_libraries_the_command_runs_on(name):
 @pytest.mark.parametrize("name", ["fly", "sitl"])
 def test_world_help_names_every_built_in_world(name, monkeypatch, capsys):
     (world,) = [a for a in parser_of(name, monkeypatch)._actions if "--world" in a.option_strings]
-    assert set(WORLD_NAMES) <= set(re.findall(r"[\w-]+", world.help)), world.help
+    assert set(WORLDS.names()) <= set(re.findall(r"[\w-]+", world.help)), world.help
 
 
 def test_bench_help_is_one_usage_block_naming_the_parts(capsys):

@@ -11,6 +11,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler
+from flightstack.core.registry import WORLDS
 from flightstack.core.worlds import make_world
 from groundstation.conditions import (
     MIN_START_CLEARANCE_M,
@@ -22,21 +23,22 @@ from groundstation.conditions import (
 
 
 def east_offsets(world_name):
-    return np.array([c.p_ned_m[1] for c in conditions(world_name)])
+    return np.array([c.p_ned_m[1] for c in conditions(WORLDS[world_name])])
 
 
 def test_counts_are_the_papers():
-    assert len(conditions("cylinder")) == 18
-    assert len(conditions("hallway")) == 6
+    assert len(conditions(WORLDS["cylinder"])) == 18
+    assert len(conditions(WORLDS["hallway"])) == 6
     for name in ("cylinder", "hallway"):
-        assert [c.index for c in conditions(name)] == list(range(len(conditions(name))))
-        assert {c.world_name for c in conditions(name)} == {name}
+        made = conditions(WORLDS[name])
+        assert [c.index for c in made] == list(range(len(made)))
+        assert {c.world_name for c in conditions(WORLDS[name])} == {name}
 
 
 def test_cylinder_starts_spread_across_the_cylinder():
     np.testing.assert_allclose(east_offsets("cylinder"), np.linspace(-1.7, 1.7, 18),
                                atol=1e-15)
-    for c in conditions("cylinder"):
+    for c in conditions(WORLDS["cylinder"]):
         assert c.p_ned_m[0] == 0.0 and c.p_ned_m[2] == -1.5
     east = np.abs(east_offsets("cylinder"))
     assert east.min() > 0.05  # nobody on the axis, where left and right tie
@@ -53,7 +55,7 @@ def test_hallway_starts_spread_across_the_entrance():
     world = make_world("hallway")
     np.testing.assert_allclose(east_offsets("hallway"),
                                world.start.east_m + np.linspace(-1.25, 1.25, 6), atol=1e-15)
-    for c in conditions("hallway"):
+    for c in conditions(WORLDS["hallway"]):
         assert c.p_ned_m[0] == world.start.north_m
         assert c.p_ned_m[2] == -1.5
 
@@ -61,7 +63,7 @@ def test_hallway_starts_spread_across_the_entrance():
 @pytest.mark.parametrize("name", ["cylinder", "hallway"])
 def test_starts_fly_the_task_velocity_level_and_facing_north(name):
     world = make_world(name)
-    for c in conditions(name):
+    for c in conditions(WORLDS[name]):
         assert c.yaw_rad == 0.0
         assert c.v_ned_m_s == tuple(world.task.velocity_ned_m_s) == (1.5, 0.0, 0.0)
         x = c.initial_state()
@@ -74,7 +76,7 @@ def test_starts_fly_the_task_velocity_level_and_facing_north(name):
 @pytest.mark.parametrize("name", ["cylinder", "hallway"])
 def test_every_start_has_clearance(name):
     world = make_world(name)
-    for c in conditions(name):
+    for c in conditions(WORLDS[name]):
         p = np.array(c.p_ned_m)
         sd = signed_distance(p, world.cylinders, world.walls, world.ceiling_m, True)
         assert sd >= MIN_START_CLEARANCE_M
@@ -82,7 +84,7 @@ def test_every_start_has_clearance(name):
     if name == "hallway":  # the outer starts are 1.25 m from the walls' inner faces
         assert min(signed_distance(np.array(c.p_ned_m), world.cylinders, world.walls,
                                    world.ceiling_m, True)
-                   for c in conditions(name)) == pytest.approx(1.25)
+                   for c in conditions(WORLDS[name])) == pytest.approx(1.25)
 
 
 def test_an_infeasible_start_is_a_config_error_naming_it():
@@ -100,11 +102,11 @@ def test_an_infeasible_start_is_a_config_error_naming_it():
 
 
 def test_condition_lookup_and_errors():
-    assert condition("hallway", 2) == conditions("hallway")[2]
-    assert condition("cylinder", 17).name == "cylinder[17]"
+    assert condition(WORLDS["hallway"], 2) == conditions(WORLDS["hallway"])[2]
+    assert condition(WORLDS["cylinder"], 17).name == "cylinder[17]"
     with pytest.raises(ConfigError, match="0..5"):
-        condition("hallway", 6)
+        condition(WORLDS["hallway"], 6)
     with pytest.raises(ConfigError, match="forest"):
-        conditions("forest")
+        conditions(WORLDS["forest"])
     with pytest.raises(dataclasses.FrozenInstanceError):
-        conditions("cylinder")[0].yaw_rad = 1.0
+        conditions(WORLDS["cylinder"])[0].yaw_rad = 1.0

@@ -8,24 +8,36 @@ from pathlib import Path
 import pytest
 
 from flightstack.core.errors import ConfigError
-from training.config import TrainConfig, config_from_toml, load_config, to_toml
+from groundstation.conditions import conditions
+from training.config import (
+    TrainConfig,
+    config_from_toml,
+    load_config,
+    to_toml,
+    training_scenario,
+)
 from training.demo import demo_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
+def trained(config: TrainConfig) -> tuple[int, ...]:
+    """The conditions a run of config trains on, of its task's."""
+    return config.condition_indices(len(conditions(training_scenario(config).task)))
+
+
 def test_presets_have_the_papers_settings():
     cylinder = load_config(CONFIGS / "cylinder.toml")
     hallway = load_config(CONFIGS / "hallway.toml")
-    assert (len(cylinder.condition_indices()), cylinder.samples, cylinder.steps,
+    assert (len(trained(cylinder)), cylinder.samples, cylinder.steps,
             cylinder.iterations) == (18, 4, 150, 5)
-    assert (len(hallway.condition_indices()), hallway.samples, hallway.steps,
+    assert (len(trained(hallway)), hallway.samples, hallway.steps,
             hallway.iterations) == (6, 4, 150, 5)
     assert cylinder.policy.hidden == (40, 40)
     assert (cylinder.policy.batches, cylinder.policy.batch_size) == (20000, 50)
     assert cylinder.variant == "mpc-surrogate"
     smoke = load_config(CONFIGS / "smoke.toml")
-    assert smoke.condition_indices() == (0, 8, 17)
+    assert trained(smoke) == (0, 8, 17)
 
 
 
@@ -48,7 +60,7 @@ def test_the_demo_trains_with_cylinder_robust_at_a_reduced_size_only():
     assert differ <= size, {key: (ours[key], theirs[key]) for key in differ - size}
     assert demo.d_safe_m == design.d_safe_m == 1.0
     # What the README says it runs: 6 conditions, 2 rollouts each, 3 iterations.
-    assert (len(demo.condition_indices()), demo.samples, demo.iterations) == (6, 2, 3)
+    assert (len(trained(demo)), demo.samples, demo.iterations) == (6, 2, 3)
 
 def test_to_toml_round_trips():
     config = load_config(CONFIGS / "smoke.toml")
@@ -96,8 +108,8 @@ def test_missing_file_is_named(tmp_path):
 
 
 def test_fewer_conditions_are_spread_over_the_set():
-    assert config_from_toml("conditions = 2").condition_indices() == (0, 17)
-    assert config_from_toml("task = 'hallway'\nconditions = 0").condition_indices() == tuple(
+    assert trained(config_from_toml("conditions = 2")) == (0, 17)
+    assert trained(config_from_toml("task = 'hallway'\nconditions = 0")) == tuple(
         range(6))
 
 

@@ -12,6 +12,8 @@ from onnx import TensorProto, helper
 
 from flightstack.core.layout import LASER_MAX_RANGE_M, OBSERVATION
 from flightstack.core.params import iris_plus
+from flightstack.core.registry import WORLDS
+from flightstack.core.scenario import resolve_scenario
 from flightstack.core.worlds import make_world
 from flightstack.plots import plot_progress, plot_top_down
 from flightstack.sensors import NoiseStd
@@ -108,7 +110,7 @@ def test_sent_rotor_speeds_replace_bad_rows_and_clamp():
 
 def test_batch_equals_flights_one_by_one():
     world = make_world("cylinder")
-    starts = [TOWARD_CYLINDER, *conditions("cylinder")[::6]]
+    starts = [TOWARD_CYLINDER, *conditions(WORLDS["cylinder"])[::6]]
     seeds = [11, 12, 13, 14]
     batch = fly_batch(reacting, world, starts, 40, PARAMS, seeds=seeds)
     single = [fly_policy(reacting, world, s, 40, PARAMS, seed=seed)
@@ -126,7 +128,7 @@ def test_batch_equals_flights_one_by_one():
 
 def test_policy_gets_only_observation_batches():
     recorder = Recorder()
-    starts = [TOWARD_CYLINDER, *conditions("cylinder")[:2]]
+    starts = [TOWARD_CYLINDER, *conditions(WORLDS["cylinder"])[:2]]
     flights = fly_batch(recorder, make_world("cylinder"), starts, 30, PARAMS)
     assert len(recorder.calls) == 30
     sizes = []
@@ -166,9 +168,9 @@ def test_starts_the_vehicle_would_refuse_raise():
 
 
 def test_evaluate_conditions_flies_every_condition():
-    flights = evaluate_conditions(hover, "hallway", steps=5)
-    assert len(flights) == len(conditions("hallway")) == 6
-    for flight, c in zip(flights, conditions("hallway"), strict=True):
+    flights = evaluate_conditions(hover, resolve_scenario(world="hallway", task="hallway"), steps=5)
+    assert len(flights) == len(conditions(WORLDS["hallway"])) == 6
+    for flight, c in zip(flights, conditions(WORLDS["hallway"]), strict=True):
         np.testing.assert_allclose(flight.positions[0], c.p_ned_m)
         assert flight.steps == 5 and not flight.crashed
 
@@ -185,7 +187,8 @@ def test_onnx_policy_runs_an_exported_graph(tmp_path):
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     onnx.save(model, tmp_path / "policy.onnx")
     policy = onnx_policy(tmp_path / "policy.onnx")
-    flights = fly_batch(policy, make_world("cylinder"), conditions("cylinder")[:3], 10, PARAMS)
+    flights = fly_batch(policy, make_world("cylinder"), conditions(WORLDS["cylinder"])[:3], 10,
+                        PARAMS)
     for flight in flights:
         np.testing.assert_allclose(flight.actions, HOVER_RAD_S, rtol=1e-6)
 
@@ -203,11 +206,11 @@ def test_plots_write_png_files(tmp_path):
     _assert_png(plot_progress(metrics, tmp_path / "progress.png"))
     _assert_png(plot_progress([], tmp_path / "empty.png"))
     world = make_world("cylinder")
-    starts = [TOWARD_CYLINDER, *conditions("cylinder")[:2]]
+    starts = [TOWARD_CYLINDER, *conditions(WORLDS["cylinder"])[:2]]
     flights = fly_batch(hover, world, starts, 20, PARAMS)
     _assert_png(plot_top_down(world, [f.positions for f in flights], tmp_path / "cyl.png",
                               "cylinder", [f.crashed for f in flights]))
-    hallway = fly_batch(hover, make_world("hallway"), conditions("hallway"), 10, PARAMS)
+    hallway = fly_batch(hover, make_world("hallway"), conditions(WORLDS["hallway"]), 10, PARAMS)
     _assert_png(plot_top_down(make_world("hallway"), [f.positions for f in hallway],
                               tmp_path / "runs" / "hallway.png", "hallway"))
     _assert_png(plot_top_down(world, [], tmp_path / "nothing.png"))

@@ -6,6 +6,7 @@ import pytest
 from flightstack.core.geometry import signed_distance
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_to_euler
+from flightstack.core.registry import WORLDS
 from flightstack.core.worlds import make_world
 from groundstation.conditions import condition
 from groundstation.cost import TaskCost, TaskTargets
@@ -26,7 +27,7 @@ def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index, d_saf
     targets = TaskTargets.from_world(world)
     if d_safe_m is not None:
         targets = TaskTargets.along(targets.velocity_ned_m_s, targets.altitude_m, d_safe_m)
-    start = condition(world_name, index)
+    start = condition(WORLDS[world_name], index)
     x0 = start.initial_state()
     us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m, 150)
     cost = TaskCost(targets, world, params.hover_speed_rad_s)
@@ -43,7 +44,7 @@ def test_offline_ilqg_finds_a_collision_free_trajectory(world_name, index, d_saf
 
 def test_warm_start_holds_velocity_and_altitude():
     model = Model(iris_plus())
-    x0 = condition("cylinder", 0).initial_state()
+    x0 = condition(WORLDS["cylinder"], 0).initial_state()
     us = stabilized_hover_controls(model, x0, (1.5, 0.0, 0.0), 1.5, 150)
     xs = model.rollout(x0, us)
     assert np.all(np.abs(xs[:, 2] + 1.5) < 0.1) and np.all(np.abs(xs[-20:, 3] - 1.5) < 0.1)
@@ -61,7 +62,7 @@ def test_offline_controller_is_not_left_regularized(index):
     model = Model(params)
     world = make_world("cylinder")
     targets = TaskTargets.from_world(world)
-    x0 = condition("cylinder", index).initial_state()
+    x0 = condition(WORLDS["cylinder"], index).initial_state()
     us0 = stabilized_hover_controls(model, x0, targets.velocity_ned_m_s, targets.altitude_m, 150)
     solution = ILQG(model).solve(TaskCost.for_world(world, params), x0, us0, final_pass=True)
     assert np.max(np.linalg.eigvalsh(solution.quu)) < 10.0

@@ -10,7 +10,6 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from flightstack.core.choices import MODEL_ERRORS
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import (
     P_GRAVITY,
@@ -28,6 +27,7 @@ from flightstack.core.params import (
     right_hand_rotors,
     round_significant,
 )
+from flightstack.core.registry import MODEL_ERRORS
 
 PACKAGED = tomllib.loads(
     resources.files("flightstack.core").joinpath("data/iris_plus.toml").read_text())
@@ -269,7 +269,7 @@ def test_unknown_model_error_raises():
 
 
 def test_nominal_model_is_the_controllers_side():
-    assert MODEL_ERRORS == ("none", "mass", "rotor-bias", "perturbed")
-    for kind in MODEL_ERRORS:
+    assert MODEL_ERRORS.names() == ("none", "mass", "rotor-bias", "perturbed")
+    for kind in MODEL_ERRORS.names():
         assert nominal_model(kind) == model_error_pair(kind)[1]
     assert nominal_model("mass").mass_kg == 1.5

@@ -12,6 +12,7 @@ from flightstack.core import codec, modes
 from flightstack.core.layout import OBSERVATION
 from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import model_error_pair
+from flightstack.core.scenario import resolve_scenario
 from flightstack.core.worlds import make_world
 from flightstack.server import SitlConfig, SitlServer
 from flightstack.simulation import Simulation, reset_refusal
@@ -40,11 +41,12 @@ def levelling_policy(hover_rad_s: float):
 def test_server_and_evaluator_fly_the_same_states(world_name, model_error, seed):
     world = make_world(world_name, seed)
     start = StartState((0.0, 0.0, -1.5), math.radians(10.0), (1.2, 0.1, 0.0))
-    true_params, nominal = model_error_pair(model_error)
+    flown = resolve_scenario(world=world_name, model_error=model_error)
+    true_params, nominal = flown.true_params, flown.nominal_params
     policy = levelling_policy(nominal.hover_speed_rad_s)
     in_process = fly_policy(policy, world, start, STEPS, true_params, seed=seed, nominal=nominal)
 
-    config = SitlConfig(world=world_name, seed=seed, model_error=model_error, log_dir=None,
+    config = SitlConfig(scenario=flown, seed=seed, log_dir=None,
                         lockstep=True, gcs_local_port=0, gcs_remote_port=0, api_local_port=0,
                         api_remote_port=0)  # ports the OS picks; nothing sent
     states = []

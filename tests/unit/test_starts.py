@@ -7,6 +7,7 @@ import pytest
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
+from flightstack.core.registry import WORLDS
 from flightstack.core.worlds import make_world
 from groundstation.conditions import conditions
 from training.config import config_from_toml
@@ -15,8 +16,8 @@ from training.starts import SITE_SPACING_M, assigned, training_set
 
 def test_default_lists_give_the_papers_conditions_in_the_task_world():
     for task in ("cylinder", "hallway"):
-        world, chosen = training_set(task, range(len(conditions(task))))
-        assert world.name == task and chosen == list(conditions(task))
+        world, chosen = training_set(WORLDS[task], range(len(conditions(WORLDS[task]))))
+        assert world.name == task and chosen == list(conditions(WORLDS[task]))
         for c in chosen:
             assert c.task_velocity_ned_m_s == (1.5, 0.0, 0.0) and c.task_altitude_m == 1.5
 
@@ -36,8 +37,8 @@ def clearance(world, p):
 
 @pytest.mark.parametrize("task", ["cylinder", "hallway"])
 def test_turned_tasks_keep_each_starts_geometry_and_aim_along_the_heading(task):
-    paper = conditions(task)
-    world, varied = training_set(task, range(len(paper)), speeds_m_s=[0.0, 2.0],
+    paper = conditions(WORLDS[task])
+    world, varied = training_set(WORLDS[task], range(len(paper)), speeds_m_s=[0.0, 2.0],
                                  altitudes_m=[1.0, 2.0], vertical_speeds_m_s=[-0.5, 0.5],
                                  headings_deg=[-30.0, 0.0, 25.0])
     sites = {round(c.p_ned_m[1] / SITE_SPACING_M) for c in varied}
@@ -61,8 +62,8 @@ def test_turned_tasks_keep_each_starts_geometry_and_aim_along_the_heading(task):
 
 
 def test_along_offsets_move_each_start_along_its_task_direction():
-    paper = conditions("cylinder")
-    _, moved = training_set("cylinder", range(18), along_offsets_m=[-3.0, 0.0],
+    paper = conditions(WORLDS["cylinder"])
+    _, moved = training_set(WORLDS["cylinder"], range(18), along_offsets_m=[-3.0, 0.0],
                             headings_deg=[0.0])
     offsets = sorted(round(c.p_ned_m[0] - p.p_ned_m[0], 9) for p, c in zip(paper, moved,
                                                                             strict=True))
@@ -71,7 +72,8 @@ def test_along_offsets_move_each_start_along_its_task_direction():
 
 
 def test_yaw_offsets_turn_the_start_but_not_the_task():
-    _, varied = training_set("hallway", range(6), speeds_m_s=[2.0], yaw_offsets_deg=[-30.0, 30.0])
+    _, varied = training_set(WORLDS["hallway"], range(6), speeds_m_s=[2.0],
+                             yaw_offsets_deg=[-30.0, 30.0])
     for c in varied:
         assert round(math.degrees(c.yaw_rad)) in (-30, 30)
         np.testing.assert_allclose(c.v_ned_m_s[:2], 2.0 * np.array([math.cos(c.yaw_rad),
@@ -80,8 +82,8 @@ def test_yaw_offsets_turn_the_start_but_not_the_task():
 
 
 def test_lateral_spread_stretches_the_starts_across_the_hallway_and_keeps_the_rest():
-    paper = conditions("hallway")
-    _, wide = training_set("hallway", range(6), lateral_spread_m=1.9)
+    paper = conditions(WORLDS["hallway"])
+    _, wide = training_set(WORLDS["hallway"], range(6), lateral_spread_m=1.9)
     centre = make_world("hallway").start.east_m
     east = [c.p_ned_m[1] - centre for c in wide]
     assert max(east) == pytest.approx(1.9) and min(east) == pytest.approx(-1.9)
@@ -90,13 +92,13 @@ def test_lateral_spread_stretches_the_starts_across_the_hallway_and_keeps_the_re
             (p.p_ned_m[0], p.p_ned_m[2], p.yaw_rad, p.v_ned_m_s)
         assert (c.p_ned_m[1] - centre) * (p.p_ned_m[1] - centre) >= 0  # same side, farther out
     with pytest.raises(ConfigError, match="clearance"):
-        training_set("hallway", range(6), lateral_spread_m=2.45)  # at the wall
+        training_set(WORLDS["hallway"], range(6), lateral_spread_m=2.45)  # at the wall
     assert config_from_toml("[start]\nlateral_spread_m = 1.9\n").start.lateral_spread_m == 1.9
 
 
 def test_a_varied_start_too_close_to_the_ground_is_a_config_error():
     with pytest.raises(ConfigError, match=r"cylinder\[\d+\].*clearance"):
-        training_set("cylinder", range(18), altitudes_m=[0.3])
+        training_set(WORLDS["cylinder"], range(18), altitudes_m=[0.3])
 
 
 def test_the_start_lists_are_read_from_the_config():

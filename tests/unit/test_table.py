@@ -5,7 +5,7 @@ import io
 import json
 from dataclasses import replace
 
-from flightstack.core.choices import MODEL_ERRORS, VARIANTS
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS
 from training.config import config_from_toml
 from training.table import report
 from training.table.backends import pack, unpack
@@ -20,8 +20,8 @@ SETTINGS = TableSettings({"cylinder": CYLINDER, "hallway": HALLWAY})
 def test_the_grid_is_the_papers_24_cells_in_its_order():
     grid = cells()
     assert len(grid) == 24 == len(PAPER) and len(set(grid)) == 24
-    assert [c.variant for c in grid[:3]] == list(VARIANTS)
-    assert [c.model_error for c in grid[:12:3]] == list(MODEL_ERRORS)
+    assert [c.variant for c in grid[:3]] == list(VARIANTS.names())
+    assert [c.model_error for c in grid[:12:3]] == list(MODEL_ERRORS.names())
     assert {c.task for c in grid[:12]} == {"cylinder"}
     assert PAPER[("cylinder", "none", "mpc-surrogate")].duration_mean_s == 53.4
     assert PAPER[("hallway", "perturbed", "offline")].crashes is None  # N/A in the paper

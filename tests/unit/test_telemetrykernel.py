@@ -238,6 +238,7 @@ def test_every_datagram_of_a_flight_is_what_pymavlink_packs_of_the_record(api_li
     of the vehicle's whole status record at that step, written afresh; the API link in
     ``onboard`` mode carries only its allowed set. The record's vehicle part, which the
     vehicle writes only on the steps where a message reads it, is then never stale."""
+    from flightstack.core.scenario import resolve_scenario
     from flightstack.server import SitlConfig, SitlServer
 
     monkeypatch.setattr("time.time", lambda: 1_800_000_000.25)  # SYSTEM_TIME's unix time
@@ -246,8 +247,9 @@ def test_every_datagram_of_a_flight_is_what_pymavlink_packs_of_the_record(api_li
         sink.bind(("127.0.0.1", 0))
         sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         sink.setblocking(False)
-    config = SitlConfig(world="forest", seed=100000, api_link=api_link, lockstep=True,
-                        log_dir=None, gcs_local_port=0, api_local_port=0,
+    config = SitlConfig(scenario=resolve_scenario(world="forest"), seed=100000,
+                        api_link=api_link, lockstep=True, log_dir=None, gcs_local_port=0,
+                        api_local_port=0,
                         gcs_remote_port=sinks[0].getsockname()[1],
                         api_remote_port=sinks[1].getsockname()[1])
     seen: dict[str, int] = {}

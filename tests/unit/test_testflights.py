@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.scenario import resolve_scenario
 from flightstack.core.splits import TEST, VALIDATION
 from flightstack.server import SitlConfig, SitlServer
 from groundstation.evaluatecli import main
@@ -24,11 +25,11 @@ POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 
 
 def test_the_worlds_come_from_the_test_range_unless_told_otherwise():
-    config = EvaluationConfig(POLICY, "forest", 20)
+    config = EvaluationConfig(POLICY, resolve_scenario(world="forest"), 20)
     assert [flight_world(config, i)[1] for i in (0, 19)] == [TEST.first, TEST.first + 19]
     assert config.seed_range() == {"split": "test", "first_seed": TEST.first,
                                    "last_seed": TEST.first + 19, "generated": True}
-    screening = replace(config, split="validation")
+    screening = replace(config, scenario=resolve_scenario(world="forest", split="validation"))
     assert flight_world(screening, 3)[1] == VALIDATION.first + 3
     own = replace(config, seed=7)
     assert flight_world(own, 2)[1] == 9 and own.seed_range()["split"] == "training"

@@ -10,9 +10,11 @@
 Each step picks up where a killed run stopped: training resumes after its last complete
 iteration (``mpcgps train --resume``), the export is redone if the policy file is missing,
 and the evaluation flies only the flights it has no record of (``mpcgps evaluate --resume``).
-Training uses the cell's task config (``configs/<task>-robust.toml`` by default) with the
-cell's model error, variant and seed; the test flights apply the same model error to the
-vehicle, so the policy meets the plant it was trained on, as in the paper.
+Training uses the cell's task config (the task's registered one, ``configs/<task>-robust.toml``
+for the paper's, by default) with the cell's model error, variant and seed; the test flights
+apply the same model error to the vehicle, so the policy meets the plant it was trained on, as
+in the paper. The cell's names are resolved once into its Scenario
+(flightstack/core/scenario.py), which training and the test flights receive.
 """
 
 from __future__ import annotations
@@ -24,12 +26,12 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from flightstack.core.choices import TEST_WORLDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.files import atomic_write
+from flightstack.core.scenario import Scenario
 from groundstation.testflights import PROTOCOL, EvaluationConfig
 from groundstation.testflights import run as evaluate
-from training.config import TrainConfig, to_toml
+from training.config import TrainConfig, to_toml, training_scenario
 from training.exportcli import export_run
 from training.runfolder import RunFolder
 from training.table.grid import Cell
@@ -78,12 +80,14 @@ def cell_config(cell: Cell, settings: TableSettings) -> TrainConfig:
     return config
 
 
-def evaluation_config(cell: Cell, settings: TableSettings, folder: Path) -> EvaluationConfig:
-    """The test flights of a cell's policy."""
-    return EvaluationConfig(folder / "run" / "policy.onnx", TEST_WORLDS[cell.task],
-                            settings.flights, settings.max_duration_s, cell.model_error,
-                            settings.sensor_noise, out=folder / "evaluation",
-                            jobs=settings.jobs, resume=True, split=settings.split)
+def evaluation_config(scenario: Scenario, settings: TableSettings,
+                      folder: Path) -> EvaluationConfig:
+    """The test flights of the policy trained in a cell's scenario (its task's test world,
+    its model error on the vehicle)."""
+    return EvaluationConfig(folder / "run" / "policy.onnx",
+                            scenario.tested(settings.sensor_noise, settings.split),
+                            settings.flights, settings.max_duration_s,
+                            out=folder / "evaluation", jobs=settings.jobs, resume=True)
 
 
 def cell_key(cell: Cell, settings: TableSettings) -> dict:
@@ -104,12 +108,12 @@ def finished(cell: Cell, settings: TableSettings, folder: Path) -> dict | None:
     return result if result.get("key") == cell_key(cell, settings) else None
 
 
-def train(config: TrainConfig, run: RunFolder) -> list[dict]:
+def train(config: TrainConfig, scenario: Scenario, run: RunFolder) -> list[dict]:
     """Train the run to its last iteration (resuming), export its policy if missing; the
     per-iteration metrics."""
     from training.gps import Trainer  # torch: loaded by the cell that trains
 
-    trainer = Trainer(config, run)
+    trainer = Trainer(config, run, scenario=scenario)
     done = run.last_complete_iteration()
     if done < config.iterations:
         trainer.train(trainer.load(done) if done else None)
@@ -130,9 +134,9 @@ def training_phases(metrics: list[dict]) -> dict[str, float]:
     return phases
 
 
-def commands(cell: Cell, settings: TableSettings) -> list[str]:
+def commands(cell: Cell, scenario: Scenario, settings: TableSettings) -> list[str]:
     """The mpcgps commands that redo this cell by hand, from the table's folder."""
-    e = evaluation_config(cell, settings, Path("cells") / cell.name)
+    e = evaluation_config(scenario, settings, Path("cells") / cell.name)
     return [f"mpcgps train --resume {Path('cells') / cell.name / 'run'}",
             shlex.join(e.command())]
 
@@ -144,12 +148,13 @@ def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
     if done is not None:
         return done
     config = cell_config(cell, settings)
-    evaluation = evaluation_config(cell, settings, folder)
+    scenario = training_scenario(config)
+    evaluation = evaluation_config(scenario, settings, folder)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "cell.log", "a", buffering=1) as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         t0 = time.monotonic()
-        metrics = train(config, RunFolder.at(folder / "run", config))
+        metrics = train(config, scenario, RunFolder.at(folder / "run", config))
         t1 = time.monotonic()
         summary = evaluate(evaluation)
         t2 = time.monotonic()
@@ -168,7 +173,7 @@ def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
         "wall_s": {"training": round(t1 - t0, 3), "test_flights": round(t2 - t1, 3),
                    "training_phases": training_phases(metrics)},
         "run": "run", "policy": "run/policy.onnx", "evaluation": "evaluation/evaluation.json",
-        "commands": commands(cell, settings), "commit": settings.commit,
+        "commands": commands(cell, scenario, settings), "commit": settings.commit,
     }
     atomic_write(folder / "cell.json", lambda f: f.write(json.dumps(result, indent=2).encode()))
     return result

@@ -23,17 +23,19 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from flightstack.core.choices import BACKENDS, MODEL_ERRORS, VARIANTS
+from flightstack.core.choices import BACKENDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, WORLDS, task_names
 from flightstack.core.splits import FLIGHT_SPLITS, REPORTED_TRAINING_SEED, TRAINING
-from training.table.grid import TASKS, cells
+from training.table.grid import cells
 
 if TYPE_CHECKING:
     from training.table.cell import TableSettings
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-"""The repository's configs: the tasks' default training configs are <task>-robust.toml."""
+"""The repository's configs, where a task's registered training config is (the paper's tasks':
+<task>-robust.toml)."""
 SMOKE_FLIGHTS = 2
 SMOKE_MAX_DURATION_S = 4.0
 
@@ -53,12 +55,13 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=HelpFormatter)
     p.add_argument("--out", type=Path, default=None,
                    help="the table's folder (default runs/table, runs/table-smoke)")
-    p.add_argument("--tasks", type=_choices(TASKS), default=TASKS,
-                   help=f"comma-separated subset of {','.join(TASKS)}")
-    p.add_argument("--model-errors", type=_choices(MODEL_ERRORS), default=MODEL_ERRORS,
-                   help=f"comma-separated subset of {','.join(MODEL_ERRORS)}")
-    p.add_argument("--variants", type=_choices(VARIANTS), default=VARIANTS,
-                   help=f"comma-separated subset of {','.join(VARIANTS)}")
+    tasks, errors, variants = task_names(), MODEL_ERRORS.names(), VARIANTS.names()
+    p.add_argument("--tasks", type=_choices(tasks), default=tasks,
+                   help=f"comma-separated subset of {','.join(tasks)}")
+    p.add_argument("--model-errors", type=_choices(errors), default=errors,
+                   help=f"comma-separated subset of {','.join(errors)}")
+    p.add_argument("--variants", type=_choices(variants), default=variants,
+                   help=f"comma-separated subset of {','.join(variants)}")
     p.add_argument("--seeds", type=int, default=1,
                    help="training seeds per cell: S .. S+N-1, S = --first-seed")
     p.add_argument("--first-seed", type=int, default=0,
@@ -76,21 +79,26 @@ def parser() -> argparse.ArgumentParser:
                    help="vehicle workers of a cell's training (default: this machine's cores)")
     p.add_argument("--jobs", type=int, default=None,
                    help="test flights at once (default: --cpus-per-cell)")
-    for task in TASKS:
-        p.add_argument(f"--{task}-config", type=Path, default=CONFIGS / f"{task}-robust.toml",
-                       help=f"training config of the {task} cells")
+    for task in tasks:
+        config = WORLDS[task].config
+        p.add_argument(f"--{task}-config", type=Path, default=CONFIGS / config if config else None,
+                       help=f"training config of the {task} cells" + (
+                           "" if config else " (default: the config defaults)"))
     return p
 
 
 def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
     """TableSettings of the arguments; ConfigError for a missing or bad config."""
     from flightstack.core.provenance import commit
-    from training.config import load_config  # numba: to run the cells, not for --help
+    from training.config import TrainConfig, load_config  # numba: to run, not for --help
     from training.table.cell import TableSettings
 
     configs = {}
     for task in args.tasks:
-        path = getattr(args, f"{task}_config")
+        path = getattr(args, f"{task.replace('-', '_')}_config")
+        if path is None:
+            configs[task] = TrainConfig(task=task)
+            continue
         if not path.is_file():
             raise ConfigError(f"{path}: no such config (give --{task}-config)")
         configs[task] = load_config(path)

@@ -3,23 +3,17 @@
 The paper (Table 1) trains each of three variants under each of four model errors in two
 tasks, and reports per cell the training crashes and the mean ± std duration of 20 test
 flights of the final policy. A cell here also names its training seed: one training run is
-not a measurement of a method, so ``--seeds N`` trains every cell N times.
+not a measurement of a method, so ``--seeds N`` trains every cell N times. The grid is the
+registries' (flightstack/core/registry.py): every registered task, model error and variant,
+in the order registered (the paper's first); a cell the paper has no figures for shows N/A
+for them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.core.choices import MODEL_ERRORS, VARIANTS
-
-TASKS = ("cylinder", "hallway")
-"""Training tasks, in the paper's order."""
-TASK_TITLE = {"cylinder": "train: single cylinder; test: infinite forest",
-              "hallway": "train: straight hallway; test: winding hallway"}
-MODEL_ERROR_TITLE = {"none": "no model error", "mass": "0.05 kg mass error",
-                     "rotor-bias": "8 % rotor bias", "perturbed": "perturbed model parameters"}
-VARIANT_TITLE = {"offline": "(baseline) offline c(x,u)", "mpc-true-cost": "(baseline) MPC c(x,u)",
-                 "mpc-surrogate": "full: MPC c~(x,u)"}
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, task_names
 
 
 @dataclass(frozen=True)
@@ -36,6 +30,11 @@ def _row(*cells: tuple) -> list[PaperCell]:
 
 
 _NA = (None, None, None)
+NOT_IN_PAPER = PaperCell(*_NA)
+"""The paper's figures of a cell it did not run (a registered task, model error or variant of
+our own): N/A."""
+PAPER_VARIANTS = ("offline", "mpc-true-cost", "mpc-surrogate")
+"""The paper's variants, in the order of its Table 1's columns (docs/decisions.md §13)."""
 PAPER: dict[tuple[str, str, str], PaperCell] = {
     (task, error, variant): cell
     for task, rows in {
@@ -53,9 +52,14 @@ PAPER: dict[tuple[str, str, str], PaperCell] = {
         },
     }.items()
     for error, cells in rows.items()
-    for variant, cell in zip(VARIANTS, cells, strict=True)
+    for variant, cell in zip(PAPER_VARIANTS, cells, strict=True)
 }
 """(task, model error, variant) -> the paper's Table 1 entry."""
+
+
+def paper_figures(key: tuple[str, str, str]) -> PaperCell:
+    """The paper's figures of (task, model error, variant); NOT_IN_PAPER if it has none."""
+    return PAPER.get(key, NOT_IN_PAPER)
 
 
 @dataclass(frozen=True)
@@ -74,19 +78,23 @@ class Cell:
 
     @property
     def paper(self) -> PaperCell:
-        return PAPER[(self.task, self.model_error, self.variant)]
+        """The paper's figures (NOT_IN_PAPER for a cell it did not run)."""
+        return paper_figures((self.task, self.model_error, self.variant))
 
     @property
     def order(self) -> tuple[int, int, int, int]:
-        """Its place in the paper's table: task, model error, variant, then seed."""
-        return (TASKS.index(self.task), MODEL_ERRORS.index(self.model_error),
-                VARIANTS.index(self.variant), self.seed)
+        """Its place in the table: task, model error, variant (each in the order registered,
+        the paper's first), then seed."""
+        return (task_names().index(self.task), MODEL_ERRORS.names().index(self.model_error),
+                VARIANTS.names().index(self.variant), self.seed)
 
 
-def cells(tasks=TASKS, model_errors=MODEL_ERRORS, variants=VARIANTS,
-          seeds: int = 1, first_seed: int = 0) -> list[Cell]:
-    """The selected cells in the paper's order (task, model error, variant), training seeds
-    first_seed .. first_seed + seeds - 1 innermost."""
-    return [Cell(t, e, v, s) for t in TASKS if t in tasks for e in MODEL_ERRORS
-            if e in model_errors for v in VARIANTS if v in variants
+def cells(tasks: tuple[str, ...] | None = None, model_errors: tuple[str, ...] | None = None,
+          variants: tuple[str, ...] | None = None, seeds: int = 1,
+          first_seed: int = 0) -> list[Cell]:
+    """The selected cells (None: every registered one) in the table's order (task, model
+    error, variant), training seeds first_seed .. first_seed + seeds - 1 innermost."""
+    return [Cell(t, e, v, s) for t in task_names() if tasks is None or t in tasks
+            for e in MODEL_ERRORS.names() if model_errors is None or e in model_errors
+            for v in VARIANTS.names() if variants is None or v in variants
             for s in range(first_seed, first_seed + seeds)]

@@ -24,7 +24,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from flightstack.core.choices import MODEL_ERRORS, TEST_WORLDS, VARIANTS  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
 from flightstack.core.intervals import (  # noqa: E402
     Ratio,
@@ -32,20 +31,19 @@ from flightstack.core.intervals import (  # noqa: E402
     flights_estimate,
     ratio_estimate,
 )
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, WORLDS, task_names  # noqa: E402
 from groundstation.outcome import ENDINGS  # noqa: E402
-from training.table.grid import (  # noqa: E402
-    MODEL_ERROR_TITLE,
-    PAPER,
-    TASK_TITLE,
-    TASKS,
-    VARIANT_TITLE,
-    Cell,
-    PaperCell,
-)
+from training.table.grid import Cell, PaperCell, paper_figures  # noqa: E402
 
-VARIANT_COLOR = {"offline": "tab:blue", "mpc-true-cost": "tab:orange",
-                 "mpc-surrogate": "tab:green"}
-"""One colour per variant in every panel."""
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
+          "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
+"""One colour per variant in every panel, by its place in the registry (the paper's three
+first: blue, orange, green)."""
+
+
+def variant_color(variant: str) -> str:
+    """The colour of a registered variant's bars."""
+    return COLORS[VARIANTS.names().index(variant) % len(COLORS)]
 
 
 def in_paper_order(results: dict[Cell, dict]) -> list[tuple[Cell, dict]]:
@@ -90,7 +88,7 @@ def groups(results: dict[Cell, dict]) -> dict[tuple[str, str, str], dict | None]
     by_group: dict[tuple[str, str, str], list[dict]] = {}
     for cell, result in in_paper_order(results):
         by_group.setdefault((cell.task, cell.model_error, cell.variant), []).append(result)
-    return {key: pooled(rs, PAPER[key]) for key, rs in by_group.items()}
+    return {key: pooled(rs, paper_figures(key)) for key, rs in by_group.items()}
 
 
 def _ours_crashes(g: dict | None) -> str:
@@ -133,12 +131,12 @@ def _seed_means(g: dict | None) -> str:
 
 
 def _paper_crashes(key) -> str:
-    c = PAPER[key].crashes
+    c = paper_figures(key).crashes
     return "N/A" if c is None else str(c)
 
 
 def _paper_duration(key) -> str:
-    p = PAPER[key]
+    p = paper_figures(key)
     if p.duration_mean_s is None:
         return "N/A"
     return f"{p.duration_mean_s:.1f} ± {p.duration_std_s:.1f}"
@@ -153,12 +151,14 @@ def tables_markdown(results: dict[Cell, dict]) -> str:
     """Both halves of Table 1 (the tasks run), our rows under the paper's in each."""
     g = groups(results)
     lines = []
-    for task in TASKS:
-        columns = [(e, v) for e in MODEL_ERRORS for v in VARIANTS if (task, e, v) in g]
+    for task in task_names():
+        columns = [(e, v) for e in MODEL_ERRORS.names() for v in VARIANTS.names()
+                   if (task, e, v) in g]
         if not columns:
             continue
-        lines += [f"**{TASK_TITLE[task]}** ({task} → {TEST_WORLDS[task]})", ""]
-        lines.append("| | " + " | ".join(f"{MODEL_ERROR_TITLE[e]}: {VARIANT_TITLE[v]}"
+        spec = WORLDS[task]
+        lines += [f"**{spec.title or task}** ({task} → {spec.test_world})", ""]
+        lines.append("| | " + " | ".join(f"{MODEL_ERRORS[e].title}: {VARIANTS[v].title}"
                                             for e, v in columns) + " |")
         lines.append("|---" * (len(columns) + 1) + "|")
         rows = [("training crashes, paper", lambda k: _paper_crashes(k)),
@@ -226,32 +226,34 @@ def plot(results: dict[Cell, dict], path: Path) -> Path:
     """Grouped bars per task: ours (mean over seeds, spread as error bar) per model error and
     variant, the paper's figure as a black tick on each bar."""
     g = groups(results)
-    tasks = [t for t in TASKS if any(k[0] == t for k in g)]
+    tasks = [t for t in task_names() if any(k[0] == t for k in g)]
+    variants, errors = VARIANTS.names(), MODEL_ERRORS.names()
     fig, axes = plt.subplots(len(tasks), 1, figsize=(10, 3.6 * len(tasks)), squeeze=False)
-    width = 0.8 / len(VARIANTS)
+    width = 0.8 / len(variants)
     for ax, task in zip(axes[:, 0], tasks, strict=True):
-        for j, variant in enumerate(VARIANTS):
+        for j, variant in enumerate(variants):
             xs, ys, errs, paper_x, paper_y = [], [], [], [], []
-            for i, error in enumerate(MODEL_ERRORS):
+            for i, error in enumerate(errors):
                 key = (task, error, variant)
                 if key not in g:
                     continue
-                x = i + (j - (len(VARIANTS) - 1) / 2) * width
+                x = i + (j - (len(variants) - 1) / 2) * width
                 if g[key] is not None:
                     xs.append(x)
                     d = g[key]["duration_s"]
                     ys.append(d["mean"])
                     errs.append([[d["mean"] - d["low"]], [d["high"] - d["mean"]]])
-                if PAPER[key].duration_mean_s is not None:
+                if paper_figures(key).duration_mean_s is not None:
                     paper_x.append(x)
-                    paper_y.append(PAPER[key].duration_mean_s)
+                    paper_y.append(paper_figures(key).duration_mean_s)
             yerr = np.hstack(errs) if errs else None
-            ax.bar(xs, ys, width * 0.9, yerr=yerr, capsize=3, color=VARIANT_COLOR[variant])
+            ax.bar(xs, ys, width * 0.9, yerr=yerr, capsize=3, color=variant_color(variant))
             ax.scatter(paper_x, paper_y, marker="_", s=300, color="black", zorder=3)
-        ax.set_xticks(range(len(MODEL_ERRORS)), [MODEL_ERROR_TITLE[e] for e in MODEL_ERRORS])
+        ax.set_xticks(range(len(errors)), [MODEL_ERRORS[e].title for e in errors])
         ax.set_ylabel("mean test flight (s)")
-        ax.set_title(f"{TASK_TITLE[task]}: bars ours (95 % interval), black ticks the paper's")
-        handles = [Patch(color=VARIANT_COLOR[v], label=VARIANT_TITLE[v]) for v in VARIANTS]
+        ax.set_title(f"{WORLDS[task].title or task}: bars ours (95 % interval), black ticks "
+                     "the paper's")
+        handles = [Patch(color=variant_color(v), label=VARIANTS[v].title) for v in variants]
         handles.append(Line2D([], [], color="black", marker="_", markersize=14,
                               linestyle="none", label="paper"))
         ax.legend(handles=handles, fontsize=8, loc="upper right")

@@ -4,7 +4,7 @@ Paper: "For the cylinder avoidance task, we used N = 18 initial states with vary
 (x, y) positions in front of the cylinder; for the hallway task, we used N = 6 initial states
 with varying y-coordinate values." The paper gives no numbers; the choices here are:
 
-- ``cylinder`` (``cylinder_conditions``; the world: one cylinder of radius 0.5 m at north 5 m,
+- ``cylinder`` (``Starts(18, 1.7)``; the world: one cylinder of radius 0.5 m at north 5 m,
   east 0): 18 starts at north 0, altitude 1.5 m (down −1.5 m), east offsets linspace(−1.7, 1.7,
   18) (0.2 m apart). The cylinder's hinge band reaches |east| < radius + d_safe = 1.2 m: 12
   starts lie inside it and must swerve (8 of them, |east| < 0.5 + 0.235 m, the body's half
@@ -13,7 +13,7 @@ with varying y-coordinate values." The paper gives no numbers; the choices here 
   (east 0), where left and right tie and the optimizer's lateral gradient vanishes; the spread
   is symmetric, so the policy sees both ways around. (Varying north as well would mostly shift
   the encounter in time.)
-- ``hallway`` (``hallway_conditions``; the world: inner wall faces at east ±2.5 m, closed 1.5 m
+- ``hallway`` (``Starts(6, 1.25)``; the world: inner wall faces at east ±2.5 m, closed 1.5 m
   behind the start): 6 starts at the world's start (north 0, the entrance) with east offsets
   linspace(−1.25, 1.25, 6) (0.5 m apart), i.e. across the middle half of the hallway. Every
   start keeps 2.5 − 1.25 = 1.25 m from the walls, outside the hinge's d_safe = 0.7 m band, so
@@ -28,10 +28,9 @@ with varying y-coordinate values." The paper gives no numbers; the choices here 
 Every start is checked to be collision-free with at least MIN_START_CLEARANCE_M of signed
 distance (ground included); an infeasible one is a ConfigError naming it.
 
-A task's conditions are a function of its world, named by its entry in
-flightstack/core/registry.py (``WorldSpec.conditions``); ``conditions(task)`` builds the
-task's world once and calls it. A new task's conditions are one such function, usually
-``lateral_starts`` with its own numbers.
+A task declares its count and spread in its entry of flightstack/core/registry.py
+(``WorldSpec.conditions``, a ``Starts``); ``conditions(task)`` builds the task's world once and
+spreads them across its start (``lateral_starts``).
 """
 
 from __future__ import annotations
@@ -46,17 +45,9 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler
-from flightstack.core.registry import WorldSpec, resolve
+from flightstack.core.registry import WorldSpec
 from flightstack.core.world import World
 
-CYLINDER_CONDITIONS = 18
-"""Starts in the cylinder world (paper §V-C; iris_plus.toml [paper] conditions_cylinder)."""
-CYLINDER_EAST_SPREAD_M = 1.7
-"""Cylinder starts span east −1.7 .. +1.7 m (module docstring)."""
-HALLWAY_CONDITIONS = 6
-"""Starts in the hallway (paper §V-C; iris_plus.toml [paper] conditions_hallway)."""
-HALLWAY_EAST_SPREAD_M = 1.25
-"""Hallway starts span east −1.25 .. +1.25 m about the world's start."""
 START_ALTITUDE_M = 1.5
 """Altitude of every start (the task altitude)."""
 MIN_START_CLEARANCE_M = 0.5
@@ -127,24 +118,16 @@ def lateral_starts(world: World, count: int, spread_m: float, north_m: float,
     return tuple(result)
 
 
-def cylinder_conditions(world: World) -> tuple[Condition, ...]:
-    """The cylinder task's 18 starts (module docstring)."""
-    return lateral_starts(world, CYLINDER_CONDITIONS, CYLINDER_EAST_SPREAD_M, 0.0, 0.0)
-
-
-def hallway_conditions(world: World) -> tuple[Condition, ...]:
-    """The hallway task's 6 starts across the middle half of the hallway (module docstring)."""
-    return lateral_starts(world, HALLWAY_CONDITIONS, HALLWAY_EAST_SPREAD_M, world.start.north_m,
-                          world.start.east_m)
-
-
 @cache
 def conditions(task: WorldSpec) -> tuple[Condition, ...]:
-    """The training conditions of a task (its registered conditions function on its world at
-    seed 0); ConfigError for a world that is no task."""
+    """The training conditions of a task (module docstring): its Starts across the start of
+    its world at seed 0 (the paper's: 18 in the cylinder world, 6 in the hallway); ConfigError
+    for a world that is no task."""
     if not task.is_task:
         raise ConfigError(f"no training conditions for world {task.name!r}")
-    return resolve(task.conditions)(task.build(0))
+    world = task.build(0)
+    return lateral_starts(world, task.conditions.count, task.conditions.spread_m,
+                          world.start.north_m, world.start.east_m)
 
 
 def condition(task: WorldSpec, index: int) -> Condition:

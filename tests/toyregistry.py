@@ -1,10 +1,10 @@
 """A toy world, a toy task and a toy variant, registered by the tests that use them and by no
-other file (flightstack/core/registry.py): each is its builder (conditions, controller) here
+other file (flightstack/core/registry.py): each is its builder (world, controller) here
 and one spec below, as docs/design.md §7 shows adding one to the project.
 
 - ``toy-slalom``: a seeded world, cylinders every 6 m ahead alternating left and right;
-- ``toy-gate``: a training task, two cylinders a 2 m gate apart, two starts; tested in the
-  slalom;
+- ``toy-gate``: a training task, two cylinders a 2 m gate apart, two starts 1.2 m apart
+  (each threads the gate off-centre); tested in the slalom;
 - ``toy-blend``: a variant whose MPC minimizes the surrogate ℓ̃ plus the task cost ℓ: the
   surrogate variant's controller with one method more.
 
@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightstack.core.registry import VariantSpec, WorldSpec
+from flightstack.core.registry import Starts, VariantSpec, WorldSpec
 from flightstack.core.world import OBSTACLE_HEIGHT_M, OBSTACLE_RADIUS_M, Start, Task, World
-from groundstation.conditions import Condition, lateral_starts
 from groundstation.expansion import CostSum
 from training.controllers import SurrogateMpc
 
@@ -60,11 +59,6 @@ def gate_world(seed: int) -> World:
     return _straight_north(np.array(cylinders), "toy-gate", None)
 
 
-def gate_conditions(world: World) -> tuple[Condition, ...]:
-    """Two starts at north 0, east ±0.6 m: each must thread the gate off-centre."""
-    return lateral_starts(world, 2, 0.6, 0.0, 0.0)
-
-
 class BlendMpc(SurrogateMpc):
     """MPC on ℓ̃ + ℓ: the surrogate's tracking cost and the task cost, then the policy terms."""
 
@@ -76,6 +70,6 @@ class BlendMpc(SurrogateMpc):
 TOY_WORLD = WorldSpec("toy-slalom", slalom_world, "a toy seeded slalom of cylinders",
                       seeded=True)
 TOY_TASK = WorldSpec("toy-gate", gate_world, "a toy gate between two cylinders",
-                     conditions=gate_conditions, test_world="toy-slalom",
+                     conditions=Starts(2, 0.6), test_world="toy-slalom",
                      title="train: toy gate; test: toy slalom")
 TOY_VARIANT = VariantSpec("toy-blend", "toy: MPC c~(x,u) + c(x,u)", BlendMpc)

@@ -7,18 +7,19 @@ world, derives a model error or flies a variant's rollouts as ``"module:function
 references, resolved only on use (as flightstack/kernels.py's Stage names its kernels), so a
 command's parser lists the choices at once without loading numba, pymavlink or torch
 (docs/design.md §6), and a reference into a layer above the core is imported only by that
-layer when it flies (the conditions by groundstation/conditions.py, the controllers by
-training/controllers.py): the imports still run one way (tests/unit/test_layers.py).
+layer when it flies (the controllers by training/controllers.py): the imports still run one
+way (tests/unit/test_layers.py).
 
 - ``WORLDS``: a ``WorldSpec`` per world (name, builder, whether seeded). A world with
-  ``conditions`` is a training task: its conditions, its test world, its Table 1 title.
+  ``conditions`` (``Starts``: how many, how far apart) is a training task, with its test world
+  and its Table 1 title.
 - ``MODEL_ERRORS``: a ``ModelErrorSpec`` per model error (the paper's §V-B): how the true
   and nominal parameters derive from the base IRIS+.
 - ``VARIANTS``: a ``VariantSpec`` per training variant (Table 1's columns): its rollout
   controller.
 
-Adding one is a file holding its builder (or conditions, derivation, controller) and one
-``register_*`` line below (docs/design.md §7); a test registers its own for the time it runs
+Adding one is a file holding its builder (derivation, controller) and one ``register_*``
+line below (docs/design.md §7); a test registers its own for the time it runs
 with ``registered(...)``. A vehicle or worker process started as a child knows only what is
 registered at import: the project hands its children a world as a world file and a variant
 as its spec (docs/design.md §1).
@@ -52,6 +53,18 @@ def resolve(ref: Ref) -> Callable:
 
 
 @dataclass(frozen=True)
+class Starts:
+    """A training task's conditions (paper §V-C): count starts at the world's start, their east
+    offsets spread evenly over ±spread_m, each at the task's velocity, heading and altitude
+    (groundstation/conditions.py makes and checks them, and says why the paper's are these)."""
+
+    count: int
+    """N, the conditions."""
+    spread_m: float
+    """The outermost starts' east offset from the world's start."""
+
+
+@dataclass(frozen=True)
 class WorldSpec:
     """A world: what makes it, from a seed; for a training task, also its conditions."""
 
@@ -64,9 +77,8 @@ class WorldSpec:
     seeded: bool = False
     """Its seed draws another world: a test protocol's flight i flies seed first + i
     (groundstation/testflights.py); an unseeded world is the same whatever the seed."""
-    conditions: Ref | None = None
-    """A training task's start states: (the world at seed 0) -> tuple[Condition, ...]
-    (groundstation/conditions.py); None: not a training task."""
+    conditions: Starts | None = None
+    """A training task's start states (groundstation/conditions.py); None: not a task."""
     test_world: str = ""
     """A task's: the registered world its policies are tested in (paper §V-D)."""
     title: str = ""
@@ -246,12 +258,12 @@ def world_file(path: str) -> WorldSpec:
 register_world(WorldSpec(
     "cylinder", "flightstack.core.worlds:cylinder_world",
     "fly forward around one cylinder: the paper's first task, the embedded default",
-    conditions="groundstation.conditions:cylinder_conditions", test_world="forest",
+    conditions=Starts(18, 1.7), test_world="forest",
     title="train: single cylinder; test: infinite forest", config="cylinder-robust.toml"))
 register_world(WorldSpec(
     "hallway", "flightstack.core.worlds:hallway_world",
     "a straight hallway 5 m wide: the paper's second task",
-    conditions="groundstation.conditions:hallway_conditions", test_world="winding-hallway",
+    conditions=Starts(6, 1.25), test_world="winding-hallway",
     title="train: straight hallway; test: winding hallway", config="hallway-robust.toml"))
 register_world(WorldSpec(
     "forest", "flightstack.core.worlds:forest_world",

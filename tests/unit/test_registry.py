@@ -17,6 +17,7 @@ from flightstack.core.registry import (
     MODEL_ERRORS,
     VARIANTS,
     WORLDS,
+    Starts,
     VariantSpec,
     WorldSpec,
     registered,
@@ -75,7 +76,7 @@ def test_a_scenario_resolves_names_once_and_says_which_is_unknown():
     with pytest.raises(ConfigError, match="no training conditions for world 'forest'"):
         resolve_scenario(task="forest")
     with pytest.raises(ValueError, match="names its test world"):
-        WorldSpec("nowhere", "m:f", "a task without a test world", conditions="m:g")
+        WorldSpec("nowhere", "m:f", "a task without a test world", conditions=Starts(2, 1.0))
     with pytest.raises(ValueError, match="registered already"):
         WORLDS.register(dataclasses.replace(WORLDS["cylinder"]))
 

@@ -7,12 +7,14 @@ and in the runs the vehicle sends, is compared byte for byte with pymavlink's ow
 the table's field values, packed by pymavlink: the kernel's offsets, types, truncation, header
 and checksum against pymavlink's. Signed frames pass the vehicle's verifier. Over 400 steps
 of a motor-level OFFBOARD flight in the forest, in both API-link modes, every datagram of both
-links is what pymavlink packs of the vehicle's status record at that step.
+links is what pymavlink packs of the vehicle's status record at that step, and the mode,
+arming and landed state both links send are those of the commander's published status.
 """
 
 import math
 import socket
 import struct
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -205,6 +207,30 @@ def test_sensor_frame_names_views_of_its_readings():
                                                      slice(O_MOCAP, O_MOCAP + 13))
 
 
+@contextmanager
+def forest_vehicle(api_link: str):
+    """An in-process lockstep vehicle in the first test forest whose links send to two sinks
+    of ours (GCS 0, API 1), read without blocking: (server, sinks)."""
+    from flightstack.core.scenario import resolve_scenario
+    from flightstack.server import SitlConfig, SitlServer
+
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        for sink in sinks:
+            sink.bind(("127.0.0.1", 0))
+            sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+            sink.setblocking(False)
+        config = SitlConfig(scenario=resolve_scenario(world="forest"), seed=100000,
+                            api_link=api_link, lockstep=True, log_dir=None, gcs_local_port=0,
+                            api_local_port=0, gcs_remote_port=sinks[0].getsockname()[1],
+                            api_remote_port=sinks[1].getsockname()[1])
+        with SitlServer(config) as server:
+            yield server, sinks
+    finally:
+        for sink in sinks:
+            sink.close()
+
+
 def fly(server, steps: int, sinks, check) -> None:
     """Fly the in-process ``server`` ``steps`` motor-level OFFBOARD steps north through its
     world, weaving, from 1.5 m up; after each step call check(datagrams), datagrams the
@@ -241,20 +267,7 @@ def test_every_datagram_of_a_flight_is_what_pymavlink_packs_of_the_record(api_li
     of the vehicle's whole status record at that step, written afresh; the API link in
     ``onboard`` mode carries only its allowed set. The record's vehicle part, which the
     vehicle writes only on the steps where a message reads it, is then never stale."""
-    from flightstack.core.scenario import resolve_scenario
-    from flightstack.server import SitlConfig, SitlServer
-
     monkeypatch.setattr("time.time", lambda: 1_800_000_000.25)  # SYSTEM_TIME's unix time
-    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
-    for sink in sinks:
-        sink.bind(("127.0.0.1", 0))
-        sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        sink.setblocking(False)
-    config = SitlConfig(scenario=resolve_scenario(world="forest"), seed=100000,
-                        api_link=api_link, lockstep=True, log_dir=None, gcs_local_port=0,
-                        api_local_port=0,
-                        gcs_remote_port=sinks[0].getsockname()[1],
-                        api_remote_port=sinks[1].getsockname()[1])
     seen: dict[str, int] = {}
 
     def check(datagrams) -> None:
@@ -277,13 +290,9 @@ def test_every_datagram_of_a_flight_is_what_pymavlink_packs_of_the_record(api_li
                 assert frame == expected, name
                 seen[name] = seen.get(name, 0) + 1
 
-    try:
-        with SitlServer(config) as server:
-            fly(server, 400, sinks, check)
-            assert not server.vehicle.crashed
-    finally:
-        for sink in sinks:
-            sink.close()
+    with forest_vehicle(api_link) as (server, sinks):
+        fly(server, 400, sinks, check)
+        assert not server.vehicle.crashed
     streamed = {"HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE",
                 "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                 "GPS_RAW_INT", "HOME_POSITION", "HIGHRES_IMU", "DISTANCE_SENSOR",
@@ -292,3 +301,53 @@ def test_every_datagram_of_a_flight_is_what_pymavlink_packs_of_the_record(api_li
     assert streamed <= set(seen), streamed - set(seen)
     assert ("ODOMETRY" in seen) == (api_link == "instrumented")
     assert seen["OBSTACLE_DISTANCE"] >= 400
+
+
+@pytest.mark.parametrize("api_link", ["instrumented", "onboard"])
+def test_both_links_say_what_the_commander_published(api_link):
+    """300 forest steps: motor-level OFFBOARD, then LOITER at step 100, then LAND at step 200
+    (in process, as a ground station's commands would run). Every HEARTBEAT and
+    EXTENDED_SYS_STATE either link sent after a step says the mode, the arming and the landed
+    state of the ``VehicleStatus`` the commander published at that step; each of the three
+    modes is seen on both links."""
+    from flightstack.commander import VehicleStatus
+
+    seen: set[tuple[int, str, tuple[int, int]]] = set()
+    steps = []
+
+    def landed_state(status: VehicleStatus) -> int:
+        if status.landed:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if status.landing:
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def check(datagrams) -> None:
+        status = server.commander.status
+        for index, datagram in datagrams:
+            for frame in wire.split_frames(datagram):
+                name = MESSAGE_NAMES.get(frame[7] | frame[8] << 8 | frame[9] << 16)
+                if name not in ("HEARTBEAT", "EXTENDED_SYS_STATE"):
+                    continue
+                msg = mavlink.MAVLink(None).decode(bytearray(frame))
+                if name == "HEARTBEAT":
+                    assert modes.mode_from_custom(msg.custom_mode) == status.mode
+                    assert bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) == \
+                        status.armed
+                else:
+                    assert msg.landed_state == landed_state(status), len(steps)
+                seen.add((index, name, status.mode))
+        steps.append(status.mode)
+        if len(steps) == 100:
+            assert server.command(mavlink.MAV_CMD_DO_SET_MODE, modes.MODE_FLAG_CUSTOM,
+                                  modes.MAIN_AUTO, modes.SUB_LOITER).reason == ""
+        if len(steps) == 200:
+            assert server.command(mavlink.MAV_CMD_NAV_LAND).reason == ""
+
+    with forest_vehicle(api_link) as (server, sinks):
+        fly(server, 300, sinks, check)
+        assert not server.vehicle.crashed
+    assert (steps[99], steps[199], steps[299]) == (modes.OFFBOARD, modes.LOITER, modes.LAND)
+    assert {(index, mode) for index, name, mode in seen if name == "HEARTBEAT"} == {
+        (index, mode) for index in (0, 1) for mode in (modes.OFFBOARD, modes.LOITER, modes.LAND)}
+    assert (0, "EXTENDED_SYS_STATE", modes.LAND) in seen

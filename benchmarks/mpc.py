@@ -29,7 +29,7 @@ from groundstation.flight import spawned_vehicle
 from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController, RecedingHorizon, TrackingWindows
-from groundstation.tracking import TrackingCost
+from groundstation.trackingcost import TrackingCost
 from groundstation.warmstart import stabilized_hover_controls
 
 SECTION = "ground station (in process)"

@@ -35,7 +35,7 @@ from groundstation.ilqg import ILQG
 from groundstation.model import Model
 from groundstation.mpc import MpcController
 from groundstation.rollout import RolloutMeta
-from groundstation.tracking import TrackingCost
+from groundstation.trackingcost import TrackingCost
 from groundstation.warmstart import stabilized_hover_controls
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ Derivatives are taken in the 12-D error state δx = (δp, δv, δθ, δw) at eac
 the attitude perturbed on the body side, q = q_t ⊗ exp(δθ) (``quat_retract``). So lx is
 (T+1, 12), lxx (T+1, 12, 12) and lux (T, 4, 12). Where the exact Hessian is not positive
 semi-definite a term returns a Gauss–Newton (PSD) curvature instead and says so. The terms:
-the task cost (groundstation/cost.py), the tracking cost (groundstation/tracking.py), the
+the task cost (groundstation/cost.py), the tracking cost (groundstation/trackingcost.py), the
 policy's −ν log π̂(u|x) and the duals −uᵀλ (training/surrogate.py).
 """
 

@@ -33,7 +33,7 @@ from groundstation.episode import StartState, fly_episode
 from groundstation.model import Model
 from groundstation.mpc import MpcController
 from groundstation.rollout import RolloutMeta
-from groundstation.tracking import TrackingCost
+from groundstation.trackingcost import TrackingCost
 
 log = logging.getLogger(__name__)
 CONNECT_TIMEOUT_S = 60.0

@@ -39,7 +39,7 @@ def mpc() -> None:
     from groundstation.episode import StartState
     from groundstation.model import Model
     from groundstation.mpc import MpcController
-    from groundstation.tracking import TrackingCost
+    from groundstation.trackingcost import TrackingCost
 
     params, world = iris_plus(), make_world("cylinder")
     c = conditions(WORLDS["cylinder"])[0]
@@ -53,6 +53,6 @@ GROUND_STATION_STAGES = (
     Stage("offline iLQG and its warm start", "groundstation.kernels:offline",
           "groundstation.ilqg:backward_pass", 45.0),
     Stage("the MPC in the loop", "groundstation.kernels:mpc",
-          "groundstation.tracking:_tracking_kernel", 10.0),
+          "groundstation.trackingcost:_tracking_kernel", 10.0),
 )
 """What a rollout worker's controllers compile on their first flight."""

@@ -93,7 +93,7 @@ class RecedingHorizon:
 class TrackingWindows:
     """Window costs −log p(x_t' | x_t) from an offline solution (the surrogate's tracking part).
 
-    ``tracking_cost(mus, sigmas)`` makes the cost term (groundstation.tracking.TrackingCost).
+    ``tracking_cost(mus, sigmas)`` makes the cost term (groundstation.trackingcost.TrackingCost).
     """
 
     def __init__(self, model: Model, offline: Solution, tracking_cost: Callable,

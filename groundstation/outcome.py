@@ -3,7 +3,7 @@
 A flight starts at the deploy process's takeover and ends at the first of (docs/design.md §8):
 
 - a crash, timed by the vehicle's own ``CRASH: … t=…`` report and named by what was hit
-  (``groundstation.track.crash_cause``);
+  (``groundstation.flighttrack.crash_cause``);
 - the deploy watchdog's LAND or the vehicle leaving armed OFFBOARD (a mode switch, a failsafe),
   timed by the deploy process's record of its flight: what the vehicle did after that — a
   landing, a crash during it — is not the policy's and is not credited to it;
@@ -24,7 +24,7 @@ import numpy as np
 
 from flightstack.core import codec, progress
 from flightstack.core.world import World
-from groundstation.track import Track, crash_cause
+from groundstation.flighttrack import Track, crash_cause
 
 CRASH_ENDINGS = ("tree", "wall", "ground", "above the obstacles", "other crash")
 """Endings that are crashes, by what was hit."""

@@ -31,6 +31,7 @@ from flightstack.core.files import atomic_write
 from flightstack.core.provenance import provenance
 from flightstack.core.world import World
 from groundstation.episode import StartState
+from groundstation.flighttrack import Track
 from groundstation.testflights import (
     EvaluationConfig,
     FlightResult,
@@ -38,7 +39,6 @@ from groundstation.testflights import (
     flight_world,
     fly_all,
 )
-from groundstation.track import Track
 
 SURVIVAL_S = (10.0, 60.0)
 """Durations whose survival share the sweep reports (those within the flights' cap)."""

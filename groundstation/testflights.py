@@ -26,7 +26,7 @@ removed first, so a folder never mixes two evaluations.
 Output in DIR: a table per flight with the mean, per-flight std and 95 % interval of the
 duration and the progress (flightstack/core/intervals.py), ``evaluation.json`` (the seed
 range flown, and per flight its ending, duration, progress, along-task speed share, path
-length, sink rate and altitude range, from the GCS link's telemetry: groundstation/track.py),
+length, sink rate and altitude range, from the GCS link's telemetry: groundstation/flighttrack.py),
 the vehicles' ``.tlog``s, each flight's deploy timing JSON, and a PNG per flight of its path,
 altitude and speed.
 """
@@ -71,8 +71,8 @@ from flightstack.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
+from groundstation.flighttrack import Track, read_track  # noqa: E402
 from groundstation.outcome import CRASH_ENDINGS, ENDINGS, outcome  # noqa: E402
-from groundstation.track import Track, read_track  # noqa: E402
 
 log = logging.getLogger(__name__)
 

@@ -30,7 +30,7 @@ from groundstation.expansion import CostSum
 from groundstation.ilqg import Solution
 from groundstation.model import Model
 from groundstation.mpc import RecedingHorizon, TrackingWindows, start_state_vector
-from groundstation.tracking import TrackingCost
+from groundstation.trackingcost import TrackingCost
 from training.config import MpcSettings
 from training.surrogate import PolicyTerm
 

@@ -1,5 +1,5 @@
 """Cost terms against finite differences in the error state (groundstation/expansion.py,
-cost.py, tracking.py).
+cost.py, trackingcost.py).
 
 Perturbations follow the derivative contract: x ⊕ δ = (p + δp, v + δv, q ⊗ exp(δθ), ω + δω).
 Hessians are checked by central second differences of the value along x ⊕ δ, i.e. as the
@@ -23,7 +23,7 @@ from flightstack.core.worlds import make_world
 from groundstation.cost import CostWeights, TaskCost, TaskTargets
 from groundstation.expansion import CostSum, QuadraticExpansion
 from groundstation.model import state_difference, state_retract
-from groundstation.tracking import VARIANCE_FLOOR, TrackingCost
+from groundstation.trackingcost import VARIANCE_FLOOR, TrackingCost
 
 PARAMS = iris_plus()
 U_HOVER = math.sqrt(PARAMS.mass_kg * PARAMS.gravity_m_s2 / (4.0 * PARAMS.thrust_coefficient))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from flightstack.core.worlds import make_world
+from groundstation.flighttrack import Track
 from groundstation.outcome import outcome, survived
-from groundstation.track import Track
 
 TAKEOVER_USEC = 3_150_000
 CAP_S = 120.0

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from groundstation.expansion import CostSum
-from groundstation.tracking import TrackingCost
+from groundstation.trackingcost import TrackingCost
 from tests.unit.test_cost import (
     fd_control_gradient,
     fd_state_gradient,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flightstack.core.worlds import make_world
-from groundstation.track import Track, crash_cause
+from groundstation.flighttrack import Track, crash_cause
 
 
 def test_a_steadily_sinking_flight_has_its_sink_rate_range_and_length():

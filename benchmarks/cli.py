@@ -43,4 +43,5 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from benchmarks import runner  # every part's modules: to run, not for --help
 
-    return runner.main([arg for part in parts for arg in ("--only", part)] + rest)
+    return runner.main([arg for part in parts for arg in ("--only", part)] + rest,
+                       command=("mpcgps", "bench", *argv))

@@ -220,8 +220,11 @@ def _terminate(signum, _frame) -> None:
     raise SystemExit(128 + signum)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks; 0 when they ran (targets missed or not), 1 when one failed."""
+def main(argv: list[str] | None = None, command: tuple[str, ...] | None = None) -> int:
+    """Run the benchmarks; 0 when they ran (targets missed or not), 1 when one failed.
+
+    ``command`` is the command line recorded in the result (default: ``python -m benchmarks``
+    with argv), so that a result names the command its user typed."""
     p = parser()
     args = p.parse_args(argv)
     if args.phases:
@@ -235,9 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.verbose:  # the in-process SitlServer's start-up and mode messages
         logging.getLogger("flightstack").setLevel(logging.WARNING)
     try:
-        run(replace(config_from_args(args),
-                    command=("python", "-m", "benchmarks", *(sys.argv[1:] if argv is None
-                                                             else argv))))
+        if command is None:
+            command = ("python", "-m", "benchmarks", *(sys.argv[1:] if argv is None else argv))
+        run(replace(config_from_args(args), command=command))
     except RuntimeError as exc:
         print(f"python -m benchmarks: {exc}", file=sys.stderr)
         return 1

@@ -87,6 +87,21 @@ def finish(proc: subprocess.Popen, reader: LineReader, timeout_s: float = 10.0) 
     return code
 
 
+RESTARTED_VEHICLE = ("--api-link", "onboard", "--lockstep", "--no-tlog")
+"""The vehicle the restart tests stop and start again on the same ports."""
+
+
+def finish_with_vehicles(proc: subprocess.Popen | None, reader: LineReader | None,
+                         *vehicles: VehicleProcess | None) -> int | None:
+    """Finish the deploy process (None if it never started), then stop every vehicle that
+    started; deploy's exit code."""
+    code = None if proc is None else finish(proc, reader)
+    for vehicle in vehicles:
+        if vehicle is not None:
+            stop_vehicle(vehicle)
+    return code
+
+
 def restart_on_same_ports(old: VehicleProcess, tmp_path: Path, *args: str) -> VehicleProcess:
     """A new vehicle process with the ports of ``old`` (which must have stopped)."""
     cmd = [sys.executable, "-m", "flightstack", "--gcs-port", str(old.gcs_local_port),
@@ -339,10 +354,8 @@ def test_an_operator_leaving_offboard_ends_the_run_at_that_moment(tmp_path):
 
 def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
     out = tmp_path / "deploy.json"
-    args = ("--api-link", "onboard", "--lockstep", "--no-tlog")
-    first = start_vehicle(tmp_path, *args)
-    second = None
-    proc = reader = None
+    first = start_vehicle(tmp_path, *RESTARTED_VEHICLE)
+    second = proc = reader = None
     try:
         wait_until_up(first)
         proc, reader = start_deploy(deploy_cmd(first, "--lockstep", "--max-duration", "2",
@@ -351,7 +364,7 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
         time.sleep(0.3)
         assert stop_vehicle(first) == 0
         reader.wait_for(r"link lost", time.monotonic() + 6)
-        second = restart_on_same_ports(first, tmp_path, *args)
+        second = restart_on_same_ports(first, tmp_path, *RESTARTED_VEHICLE)
         reader.wait_for(r"link back", time.monotonic() + 15)
         reader.wait_for(r"link new-boot: stamps went back", time.monotonic() + 2)
         reader.wait_for(r"vehicle restarted .* waiting for an operator", time.monotonic() + 2)
@@ -364,10 +377,7 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
             operator_command(gcs, second, cmd, *params)
         proc.wait(20)
     finally:
-        code = None if proc is None else finish(proc, reader)
-        for vehicle in (first, second):
-            if vehicle is not None:
-                stop_vehicle(vehicle)
+        code = finish_with_vehicles(proc, reader, first, second)
     assert code == 0, "\n".join(reader.seen[-30:])
     summary = json.loads(out.read_text())
     assert [e["kind"] for e in summary["link"]["events"]] == ["lost", "back", "new-boot"]
@@ -382,10 +392,8 @@ def test_a_restarted_vehicle_is_found_and_an_operator_can_engage(tmp_path):
 
 def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
     out = tmp_path / "deploy.json"
-    args = ("--api-link", "onboard", "--lockstep", "--no-tlog")
-    first = start_vehicle(tmp_path, *args)
-    second = None
-    proc = reader = None
+    first = start_vehicle(tmp_path, *RESTARTED_VEHICLE)
+    second = proc = reader = None
     try:
         gcs = first.gcs()
         wait_heartbeat(gcs)
@@ -397,14 +405,11 @@ def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
         time.sleep(0.3)  # some steps of the flight (a few simulated seconds in lockstep)
         assert stop_vehicle(first) == 0
         gcs.close()
-        second = restart_on_same_ports(first, tmp_path, *args)
+        second = restart_on_same_ports(first, tmp_path, *RESTARTED_VEHICLE)
         reader.wait_for(r"vehicle restarted", time.monotonic() + 20)
         proc.wait(10)
     finally:
-        code = None if proc is None else finish(proc, reader)
-        for vehicle in (first, second):
-            if vehicle is not None:
-                stop_vehicle(vehicle)
+        code = finish_with_vehicles(proc, reader, first, second)
     assert code == 1, "\n".join(reader.seen[-30:])
     summary = json.loads(out.read_text())
     assert summary["end_reason"] == "vehicle-restarted" and summary["crash"] is None

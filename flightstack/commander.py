@@ -20,7 +20,7 @@ import numpy as np
 
 from flightstack import fence
 from flightstack.core import modes
-from flightstack.core.codec import rotor_speed_from_command
+from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.events import Events
 from flightstack.mission import MISSION
 from flightstack.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, NavigatorStatus
@@ -180,7 +180,7 @@ class Commander:
         if self.mode == modes.TAKEOFF:
             self.navigator.takeoff(state.x, self.params["MIS_TAKEOFF_ALT"])
         self.activation += 1
-        self.events.say(6, "Armed")
+        self.events.say(mavlink.MAV_SEVERITY_INFO, "Armed")
         return ""
 
     def request_mode(self, mode: tuple[int, int], state: VehicleState) -> str:
@@ -253,7 +253,7 @@ class Commander:
             return "Takeoff denied: no position (GPS lost)"
         self.mode = modes.TAKEOFF
         self.navigator.takeoff(state.x, altitude_m)
-        self.events.say(6, f"Takeoff to {altitude_m:.1f} m")
+        self.events.say(mavlink.MAV_SEVERITY_INFO, f"Takeoff to {altitude_m:.1f} m")
         return ""
 
     def request_land(self, state: VehicleState) -> str:
@@ -323,12 +323,13 @@ class Commander:
             motors_off = self.motors_off.copy()
             motors_off[which] = broken
             self.motors_off = motors_off
-            self.events.say(2 if broken else 6, f"Failure injected: motor {instance or 'all'} "
-                                                f"{'off' if broken else 'ok'}")
+            severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
+            self.events.say(severity, f"Failure injected: motor {instance or 'all'} "
+                                      f"{'off' if broken else 'ok'}")
         elif unit == FAILURE_UNIT_GPS:
             self.gps_off = broken
-            self.events.say(2 if broken else 6,
-                            f"Failure injected: GPS {'off' if broken else 'ok'}")
+            severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
+            self.events.say(severity, f"Failure injected: GPS {'off' if broken else 'ok'}")
         else:
             return f"Failure unit {unit} not supported (GPS 4 or motor 101)"
         return ""
@@ -348,7 +349,7 @@ class Commander:
     def terminate(self) -> str:
         """MAV_CMD_DO_FLIGHTTERMINATION: motors off at once, in the air too."""
         self.armed = False
-        self.events.say(0, "Flight termination: motors off")
+        self.events.say(mavlink.MAV_SEVERITY_EMERGENCY, "Flight termination: motors off")
         return ""
 
     # ---- per-step logic ----------------------------------------------------------------------
@@ -357,12 +358,12 @@ class Commander:
         """Stop the motors."""
         if self.armed:
             self.armed = False
-            self.events.say(6, f"Disarmed ({why})")
+            self.events.say(mavlink.MAV_SEVERITY_INFO, f"Disarmed ({why})")
 
     def on_crash(self, reason: str) -> None:
         """The vehicle crashed: disarm and report (docs/design.md §2)."""
         self.armed = False
-        self.events.say(0, f"CRASH: {reason}")
+        self.events.say(mavlink.MAV_SEVERITY_EMERGENCY, f"CRASH: {reason}")
 
     def on_reset(self) -> None:
         """After an episode reset: disarmed, hold mode, fresh offboard stream, no failures."""
@@ -386,23 +387,26 @@ class Commander:
         if self.mode == modes.OFFBOARD:
             if t_s - self.last_offboard_t > self.params["COM_OF_LOSS_T"]:
                 self._enter(modes.LAND, airframe().x)
-                self.events.say(4, "Failsafe: offboard control lost, landing")
+                self.events.say(mavlink.MAV_SEVERITY_WARNING,
+                                "Failsafe: offboard control lost, landing")
                 return True
             if self.gps_off and self.offboard_kind == TRAJECTORY and self.offboard_has_position:
                 self._enter(modes.LAND, airframe().x)
-                self.events.say(4, "Failsafe: no position (GPS lost), landing")
+                self.events.say(mavlink.MAV_SEVERITY_WARNING,
+                                "Failsafe: no position (GPS lost), landing")
                 return True
         if self.mode in modes.STICK_MODES and self.armed and not self.sticks_present(t_s):
             state = airframe()
             refused = self.request_return(state)
             if refused:
                 self._enter(modes.LAND, state.x)
-            self.events.say(4, "Failsafe: manual control lost, "
+            self.events.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: manual control lost, "
                                f"{'landing' if refused else 'returning'}")
             return True
         if self.gps_off and self.mode in POSITION_MODES and self.armed:
             self._enter(modes.LAND, airframe().x)
-            self.events.say(4, "Failsafe: no position (GPS lost), landing")
+            self.events.say(mavlink.MAV_SEVERITY_WARNING,
+                            "Failsafe: no position (GPS lost), landing")
             return True
         if not self.navigator.fence_enabled():
             return False
@@ -411,7 +415,9 @@ class Commander:
         if not (breach and self.armed and state.airborne):
             return False
         action = int(self.params["GF_ACTION"])
-        self.events.say(2 if action != fence.GF_NONE else 4, f"Geofence breached: {breach}")
+        severity = (mavlink.MAV_SEVERITY_CRITICAL if action != fence.GF_NONE
+                    else mavlink.MAV_SEVERITY_WARNING)
+        self.events.say(severity, f"Geofence breached: {breach}")
         if action == fence.GF_HOLD:
             self._enter(modes.LOITER, state.x)
         elif action == fence.GF_RETURN and self.request_return(state):
@@ -453,7 +459,7 @@ class Commander:
             return
         if self.landed_since_t == math.inf:
             self.landed_since_t = t_s
-            self.events.say(6, "Landing detected")
+            self.events.say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
         elif t_s - self.landed_since_t >= self.params["COM_DISARM_LAND"]:
             self.disarm("landed")
 
@@ -461,7 +467,7 @@ class Commander:
         """Switch mode; the navigator sets LOITER's and LAND's targets (LOITER holds where the
         vehicle is unless it keeps the navigator's target: a takeoff's or a goto's)."""
         if mode != self.mode:
-            self.events.say(6, f"Mode {modes.MODE_NAMES[mode]}")
+            self.events.say(mavlink.MAV_SEVERITY_INFO, f"Mode {modes.MODE_NAMES[mode]}")
         self.mode = mode
         self.activation += 1
         if mode == modes.LOITER and not keep_target:

@@ -95,7 +95,7 @@ class MessageHandlers:
             handler(link, msg)
         except (ValueError, OverflowError, TypeError, struct.error) as exc:
             if self.rejects.add("bad_content"):
-                self.say(4, f"Rejected {kind}: {exc}")
+                self.say(mavlink.MAV_SEVERITY_WARNING, f"Rejected {kind}: {exc}")
 
     def _on_set_actuator_control_target(self, link: Link, msg) -> None:
         """Motor command (docs/design.md §2): NaN/inf drops it; values outside [0, 1] clamp."""
@@ -104,11 +104,11 @@ class MessageHandlers:
             return
         if not all(map(math.isfinite, controls)):
             if self.rejects.add("nonfinite_motor_command"):
-                self.say(4, "Rejected non-finite motor command")
+                self.say(mavlink.MAV_SEVERITY_WARNING, "Rejected non-finite motor command")
             return
         if not all(0.0 <= c <= 1.0 for c in controls) and self.rejects.add(
                 "clamped_motor_command"):
-            self.say(5, "Motor command outside [0, 1] clamped")
+            self.say(mavlink.MAV_SEVERITY_NOTICE, "Motor command outside [0, 1] clamped")
         self.inbox.put(MotorCommand(controls, msg.time_usec, link.name))
 
     def _on_set_position_target_local_ned(self, link: Link, msg) -> None:
@@ -131,7 +131,7 @@ class MessageHandlers:
     def refuse_setpoint(self, exc: Exception) -> None:
         """Count a refused setpoint and say why (rate-limited)."""
         if self.rejects.add("bad_setpoint"):
-            self.say(4, f"Rejected setpoint: {exc}")
+            self.say(mavlink.MAV_SEVERITY_WARNING, f"Rejected setpoint: {exc}")
 
     def _on_manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
@@ -201,7 +201,7 @@ class MessageHandlers:
         reason = self.params.set(name, value)
         if reason:
             self.rejects.add("bad_param")
-            self.say(4, f"Parameter refused: {reason}")
+            self.say(mavlink.MAV_SEVERITY_WARNING, f"Parameter refused: {reason}")
         else:
             self.inbox.put(ParameterUpdate(name))
         self._send_param(link, self.params.index(name))
@@ -209,7 +209,7 @@ class MessageHandlers:
     def _unknown_param(self, link: Link, what: str) -> None:
         """PX4's answer to a parameter it does not have: a STATUSTEXT to the asker, no
         PARAM_VALUE (the client's own retries then time out, as against PX4)."""
-        link.send_text(6, f"[pm] unknown param: {what}")
+        link.send_text(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {what}")
 
     def _send_param(self, link: Link, index: int) -> None:
         """PARAM_VALUE for one index."""
@@ -224,10 +224,12 @@ class MessageHandlers:
         an insecure link."""
         if link.verifier is None:
             if self.rejects.add("setup_signing"):
-                self.say(4, "SETUP_SIGNING refused: signing is off on this link (start "
+                self.say(mavlink.MAV_SEVERITY_WARNING,
+                         "SETUP_SIGNING refused: signing is off on this link (start "
                             "the vehicle with --signing-key)")
             return
-        self.say(6, "Signing: new key set")  # signed with the old key: the sender reads it
+        self.say(mavlink.MAV_SEVERITY_INFO,
+                 "Signing: new key set")  # signed with the old key: the sender reads it
         sign_links(self.links, bytes(msg.secret_key))
 
     def _on_timesync(self, link: Link, msg) -> None:

@@ -365,7 +365,8 @@ class Navigator:
     def set_home(self, home_ned_m: np.ndarray) -> None:
         """DO_SET_HOME: home moves there."""
         self._publish(home_ned_m=np.array(home_ned_m, dtype=np.float64))
-        self.events.say(6, f"Home set to n={home_ned_m[0]:.2f} e={home_ned_m[1]:.2f} "
+        self.events.say(mavlink.MAV_SEVERITY_INFO,
+                        f"Home set to n={home_ned_m[0]:.2f} e={home_ned_m[1]:.2f} "
                            f"d={home_ned_m[2]:.2f}")
 
     def home_amsl_m(self) -> float:
@@ -433,7 +434,8 @@ class Navigator:
         wanted = max(altitude, self.params["RTL_RETURN_ALT"])
         target = min(wanted, max(altitude, ceiling))
         if target < wanted:
-            self.events.say(5, f"Return altitude {target:.1f} m: the world's obstacles end "
+            self.events.say(mavlink.MAV_SEVERITY_NOTICE,
+                            f"Return altitude {target:.1f} m: the world's obstacles end "
                                "above it")
         self.flight = Return(home.copy(), target, min(self.params["RTL_DESCEND_ALT"], target),
                              self.cruise())
@@ -528,7 +530,7 @@ class Navigator:
                 action = RETURN_TO_LAUNCH
             elif event == "done":
                 self._publish(mission_state=mavlink.MISSION_STATE_COMPLETE)
-                self.events.say(6, "Mission finished")
+                self.events.say(mavlink.MAV_SEVERITY_INFO, "Mission finished")
                 self.announce_current(True)
                 action = "" if on_ground else HOLD
         return action

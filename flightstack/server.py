@@ -373,7 +373,8 @@ class SitlServer:
             silence = self.config.lockstep_silence_s
             if self.controller_answered and 0 < silence < now - waited_since:
                 self.lockstep_active = False
-                self._say(4, "Lockstep: controller silent for 5 s, running in real time")
+                self._say(mavlink.MAV_SEVERITY_WARNING,
+                          "Lockstep: controller silent for 5 s, running in real time")
                 return False
         return self._released
 
@@ -407,7 +408,8 @@ class SitlServer:
             if _signing_refusals(link) > refused and self.rejects.add("signing"):
                 counts = ", ".join(f"{link.rejects[k]} {k.replace('_', ' ')}" for k in
                                    SIGNING_REFUSALS if link.rejects[k])
-                self._say(4, f"Signing: refused frames on the {link.name} link ({counts})")
+                self._say(mavlink.MAV_SEVERITY_WARNING,
+                          f"Signing: refused frames on the {link.name} link ({counts})")
         self.missions.poll()
         for link in self.links:
             link.transmit()
@@ -467,7 +469,8 @@ class SitlServer:
                 changed = self._apply[type(record)](record)
             except (ValueError, OverflowError, TypeError, struct.error) as exc:
                 if self.rejects.add("bad_content"):
-                    self._say(4, f"Rejected {type(record).__name__}: {exc}")
+                    self._say(mavlink.MAV_SEVERITY_WARNING,
+                              f"Rejected {type(record).__name__}: {exc}")
                 continue
             if changed:
                 self._published()
@@ -494,7 +497,8 @@ class SitlServer:
             self._released = True
             if not self.lockstep_active:
                 self.lockstep_active = True
-                self._say(6, "Lockstep: controller answered, back in lockstep")
+                self._say(mavlink.MAV_SEVERITY_INFO,
+                          "Lockstep: controller answered, back in lockstep")
         return changed
 
     def _on_trajectory(self, target: PositionTarget) -> bool:
@@ -558,7 +562,7 @@ class SitlServer:
         """MISSION_SET_CURRENT: a refusal is said; MISSION_CURRENT answers either way."""
         reason = self.commander.set_current_item(item.seq, self._state())
         if reason:
-            self._say(4, reason)
+            self._say(mavlink.MAV_SEVERITY_WARNING, reason)
             self.events.messages.append(self.navigator.mission_current(
                 self.commander.status.in_mission))
         return True
@@ -584,7 +588,7 @@ class SitlServer:
             try:
                 fence.areas_from_items(items, self.config.home)
             except ValueError as exc:
-                self._say(4, f"Fence refused: {exc}")
+                self._say(mavlink.MAV_SEVERITY_WARNING, f"Fence refused: {exc}")
                 return mavlink.MAV_MISSION_INVALID
         return mavlink.MAV_MISSION_ACCEPTED
 
@@ -604,7 +608,7 @@ class SitlServer:
         self.control.on_reset()
         self._published()
         n, e, d = (float(v) for v in p_ned_m)
-        self._say(6, f"Reset to n={n:.2f} e={e:.2f} d={d:.2f}")
+        self._say(mavlink.MAV_SEVERITY_INFO, f"Reset to n={n:.2f} e={e:.2f} d={d:.2f}")
         return ""
 
     def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
@@ -755,7 +759,8 @@ class SitlServer:
     def _ack(self, link: Link, request: CommandRequest, result: int, reason: str) -> None:
         """COMMAND_ACK from 1/1 to the sender (MAVSDK requires the source to match)."""
         if reason:
-            self._say(4 if result != mavlink.MAV_RESULT_ACCEPTED else 6, reason)
+            self._say(mavlink.MAV_SEVERITY_WARNING if result != mavlink.MAV_RESULT_ACCEPTED
+                      else mavlink.MAV_SEVERITY_INFO, reason)
         link.send(mavlink.MAVLink_command_ack_message(request.command, result, 0, 0,
                                                       *request.sender))
 

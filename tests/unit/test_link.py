@@ -113,7 +113,7 @@ def test_allow_list_withholds_position():
 def test_long_statustext_is_chunked(pair):
     link, client = pair
     text = "CRASH: hit an obstacle at n=4.27 e=0.00 alt=1.50 t=12.35 s"
-    link.send_text(0, text)
+    link.send_text(mavlink.MAV_SEVERITY_EMERGENCY, text)
     link.transmit()
     msgs = mavlink.MAVLink(None).parse_buffer(client.recvfrom(65535)[0])
     assert [m.chunk_seq for m in msgs] == [0, 1]

@@ -54,7 +54,7 @@ class ClosedLoopConfig:
                                "armed:full:block")
     """STATE:PARSE[:WAIT] of each phase (see hover_controller); reps go round-robin. The
     headline (the issue's minimal controller) is lazy parse, busy-polling like the vehicle:
-    on this VM a process that sleeps in recvfrom pays a wake-up of ~100 µs every step."""
+    a process that sleeps in recvfrom pays a wake-up every step (the block phases measure it)."""
     world: str = "cylinder"
     """The vehicle's world."""
     timeout_s: float = 150.0

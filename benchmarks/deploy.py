@@ -44,7 +44,7 @@ import numpy as np
 from benchmarks import mpc
 from benchmarks.stats import Row, ratio_row
 from flightstack.core import codec
-from flightstack.core.command import command
+from flightstack.core.commandprotocol import command
 from flightstack.core.errors import ConfigError
 from flightstack.launch import launch_vehicle
 from flightstack.processes import stop_process

@@ -78,7 +78,7 @@ NEW_BOOT_REGRESSION_US = 3 * codec.time_usec(CONTROL_PERIOD_S)
 older is an out-of-order or repeated one)."""
 COMMAND_TIMEOUT_S = 1.0
 """Default wait for a COMMAND_ACK on the onboard link: shorter than a ground station's
-(flightstack/core/command.py), since the control loop waits on it (a watchdog's LAND to a
+(flightstack/core/commandprotocol.py), since the control loop waits on it (a watchdog's LAND to a
 vehicle that stopped answering must not hold the loop for long)."""
 DROP_LOG_INTERVAL_S = 1.0
 """At most one log line per drop reason in this much wall time."""

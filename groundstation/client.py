@@ -36,7 +36,7 @@ import numpy as np
 
 from flightstack.core import codec, wire
 from flightstack.core.codec import mavlink
-from flightstack.core.command import COMMAND_TIMEOUT_S
+from flightstack.core.commandprotocol import COMMAND_TIMEOUT_S
 from flightstack.core.endpoint import (
     EndpointStats,
     VehicleEndpoint,

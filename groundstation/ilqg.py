@@ -226,7 +226,7 @@ def backward_pass(f, g, lx, lu, lxx, luu, lux, mu):
 
 @njit(cache=True)
 def _all_finite(a):
-    """np.all(np.isfinite(a)) without the temporary (~7x faster on a (21, 13) trajectory)."""
+    """np.all(np.isfinite(a)) without the temporary array (docs/decisions.md §23)."""
     for v in a.flat:
         if not math.isfinite(v):
             return False

@@ -269,8 +269,8 @@ def _tangent_sandwich(fx, fu, e_in, e_out, m, f, g):
     State index of error index i: i for i < 6, i + 1 for i >= 9; the attitude rows 6..8 of E+
     mix state rows 6..9, the attitude columns 6..8 of E mix state columns 6..9: e_in (4x3) and
     e_out (3x4) are these blocks (_attitude_in, _attitude_out; building the full maps takes 16
-    temporary arrays per step). Loops over the non-zero blocks only: ~20x fewer operations
-    than the dense products (and no BLAS calls).
+    temporary arrays per step). Loops over the non-zero blocks only: far fewer operations
+    than the dense products, and no BLAS calls (docs/decisions.md §23).
     """
     for a in range(STATE_SIZE):  # m = fx E (13 x 12)
         for j in range(ERROR_SIZE):

@@ -56,7 +56,7 @@ from flightstack.core import (
     codec,
     signing,  # noqa: E402
 )
-from flightstack.core.command import command  # noqa: E402
+from flightstack.core.commandprotocol import command  # noqa: E402
 from flightstack.core.errors import ConfigError  # noqa: E402
 from flightstack.core.files import atomic_write  # noqa: E402
 from flightstack.core.intervals import flights_estimate  # noqa: E402

@@ -25,7 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from flightstack.core.command import command  # noqa: E402, F401 (re-exported)
+from flightstack.core.commandprotocol import command  # noqa: E402, F401 (re-exported)
 from flightstack.launch import launch_vehicle  # noqa: E402
 from flightstack.processes import stop_process  # noqa: E402, F401 (re-exported)
 

@@ -241,7 +241,7 @@ def _integrate_into(x, target, p, h, n, lag, contact, stage, k1, k2, k3, k4, r, 
     """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch.
 
     Inlined: where the caller passes ``lag`` and ``contact`` as constants (the model's
-    kernels) the compiler drops their branches, which makes a substep ~2x faster.
+    kernels) the compiler drops their branches (docs/decisions.md §23).
     """
     for _ in range(n):
         _derivative_into(x, target, p, lag, contact, r, wrench, k1)

@@ -5,7 +5,7 @@ One UDP socket bound where the vehicle's API link sends (port 0: one the OS pick
 vehicle's address learned from its first HEARTBEAT and its state from the latest, MAVLink 2
 signing of every frame sent and a check of every frame received (docs/design.md §2, signing),
 STATUSTEXTs reassembled from their chunks, COMMAND_LONG sent again until its COMMAND_ACK
-(core/command.py), and the lockstep motor command kept, so that a frame the vehicle repeats
+(core/commandprotocol.py), and the lockstep motor command kept, so that a frame the vehicle repeats
 because the answer was lost gets the same bytes again (docs/design.md §3).
 
 Each peer walks its datagrams its own way (the client decodes lazily, deploy checks all it
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from flightstack.core import codec, ports, wire
 from flightstack.core.codec import mavlink
-from flightstack.core.command import until_acked
+from flightstack.core.commandprotocol import until_acked
 from flightstack.core.signing import Signer, Verifier
 
 log = logging.getLogger(__name__)

@@ -26,7 +26,7 @@ from onnx import TensorProto, helper
 from deploy.onboardlink import ONBOARD_MESSAGES, OnboardLink
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
-from flightstack.core.command import until_acked
+from flightstack.core.commandprotocol import until_acked
 from flightstack.core.layout import OBSERVATION_WITH_RANGE
 from flightstack.core.policyfile import (
     INPUT_NAME,
@@ -282,7 +282,7 @@ def test_a_frozen_vehicle_trips_the_watchdog_and_is_found_again(tmp_path):
 
 def command_watching(conn, system_id: int, cmd: int, *params: float, timeout_s: float = 10.0):
     """COMMAND_LONG over a pymavlink connection, resent until its COMMAND_ACK (the command
-    protocol, flightstack/core/command.py): the final MAV_RESULT (None on timeout) and every
+    protocol, flightstack/core/commandprotocol.py): the final MAV_RESULT (None on timeout) and every
     message received meanwhile, in order, what was queued first."""
     seen, acks = [], []
 

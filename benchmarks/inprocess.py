@@ -33,11 +33,11 @@ from flightstack.core.modes import MAIN_OFFBOARD, MODE_FLAG_CUSTOM
 from flightstack.core.params import QuadrotorParams, iris_plus
 from flightstack.core.world import World
 from flightstack.core.worlds import make_world
-from flightstack.inbox import MotorCommand
-from flightstack.sensors import NoiseStd, Sensors
+from flightstack.mavlink.inbox import MotorCommand
+from flightstack.mavlink.telemetrykernel import TelemetryKernel
 from flightstack.server import SitlConfig, SitlServer
-from flightstack.telemetrykernel import TelemetryKernel
-from flightstack.vehicle import Vehicle
+from flightstack.sim.airframe import Vehicle
+from flightstack.sim.sensors import NoiseStd, Sensors
 
 HOVER_ALTITUDE_M = 1.5
 """Reset altitude of the hovering vehicle (the tasks' altitude)."""

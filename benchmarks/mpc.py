@@ -1,7 +1,7 @@
 """The ground station's solver: MPC step latency in the loop, and offline iLQG per condition.
 
 ``mpc_latency`` flies the paper's cylinder conditions in process — the true airframe
-(flightstack.vehicle, motor lag, contact checks) under the receding-horizon MPC on the nominal
+(flightstack.sim.airframe, motor lag, contact checks) under the receding-horizon MPC on the nominal
 model — and times every receding-horizon solve (H = 20, warm-started, 2 iterations) as it is
 flown, for the task cost and for the tracking cost (offline iLQG first). ``offline`` times
 offline iLQG on the task cost for T = 150 from the stabilized-hover warm start.
@@ -21,7 +21,7 @@ from flightstack.core.layout import STATE
 from flightstack.core.params import iris_plus
 from flightstack.core.registry import MODEL_ERRORS, WORLDS
 from flightstack.core.worlds import make_world
-from flightstack.vehicle import Vehicle
+from flightstack.sim.airframe import Vehicle
 from groundstation.conditions import conditions
 from groundstation.cost import TaskCost, TaskTargets
 from groundstation.episode import StartState, fly_episode

@@ -52,7 +52,7 @@ def physics() -> None:
 
 def sensors() -> None:
     """A sensor sample: the laser fan's ray casting, IMU, attitude, velocity, mocap."""
-    from flightstack.sensors import NoiseStd, Sensors
+    from flightstack.sim.sensors import NoiseStd, Sensors
 
     vehicle, target, world, _ = _hover()
     Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M).sample(
@@ -63,7 +63,7 @@ def telemetry() -> None:
     """The telemetry kernel: every message of the table encoded and framed from a record."""
     from flightstack.core import messages
     from flightstack.core.codec import mavlink
-    from flightstack.telemetrykernel import KINDS, TelemetryKernel
+    from flightstack.mavlink.telemetrykernel import KINDS, TelemetryKernel
 
     TelemetryKernel(()).encode(KINDS, messages.record(t_s=0.05), mavlink.MAVLink(None))
 
@@ -88,7 +88,7 @@ def _hover():
     """(vehicle, its hover rotor targets, the cylinder world, params) of a throwaway flight."""
     from flightstack.core.params import iris_plus
     from flightstack.core.worlds import make_world
-    from flightstack.vehicle import Vehicle
+    from flightstack.sim.airframe import Vehicle
 
     params = iris_plus()
     world = make_world("cylinder")
@@ -101,11 +101,11 @@ def _hover():
 
 VEHICLE_STAGES = (
     Stage("vehicle physics and contacts", "flightstack.kernels:physics",
-          "flightstack.vehicle:advance", 10.0),
-    Stage("sensors and ray casting", "flightstack.kernels:sensors", "flightstack.sensors:_sense",
-          8.0),
+          "flightstack.sim.airframe:advance", 10.0),
+    Stage("sensors and ray casting", "flightstack.kernels:sensors",
+          "flightstack.sim.sensors:_sense", 8.0),
     Stage("the telemetry kernel", "flightstack.kernels:telemetry",
-          "flightstack.telemetrykernel:_encode", 6.0),
+          "flightstack.mavlink.telemetrykernel:_encode", 6.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
           "flightstack.core.dynamics:integrate", 8.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",

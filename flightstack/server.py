@@ -9,13 +9,14 @@ publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TAR
 frame's time_usec arrives.
 
 The server wires the vehicle's modules, which meet only through small records: the handlers
-(flightstack/handlers.py) decode what the links receive into the inbox (flightstack/inbox.py);
-``drain`` applies its records in order to the commander (flightstack/commander.py), the
-navigator (flightstack/navigator.py) and the flight control (flightstack/flightcontrol.py),
-as each message is decoded and at the start of every step; a MAV_CMD runs on a
-``CommandContext`` (flightstack/commands.py) and is acknowledged at once. The commander
-publishes the ``VehicleStatus`` that the step's crash check reads and that becomes the status
-record's vehicle part (``flightstack.core.layout.STATUS``), of which telemetry is made.
+(flightstack/mavlink/handlers.py) decode what the links receive into the inbox
+(flightstack/mavlink/inbox.py); ``drain`` applies its records in order to the commander
+(flightstack/autopilot/commander.py), the navigator (flightstack/autopilot/navigator.py) and the
+flight control (flightstack/autopilot/flightcontrol.py), as each message is decoded and at the start
+of every step; a MAV_CMD runs on a ``CommandContext`` (flightstack/mavlink/commands.py) and is
+acknowledged at once. The commander publishes the ``VehicleStatus`` that the step's crash check
+reads and that becomes the status record's vehicle part (``flightstack.core.layout.STATUS``), of
+which telemetry is made.
 """
 
 from __future__ import annotations
@@ -35,10 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack import commands, fence, offboard, telemetry
-from flightstack.battery import Battery
-from flightstack.cascade import AttitudeSetpoint
-from flightstack.commander import (
+from flightstack.autopilot import fence, offboard
+from flightstack.autopilot.cascade import AttitudeSetpoint
+from flightstack.autopilot.commander import (
     ATTITUDE,
     MOTORS,
     TRAJECTORY,
@@ -46,6 +46,12 @@ from flightstack.commander import (
     VehicleState,
     VehicleStatus,
 )
+from flightstack.autopilot.events import Events
+from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
+from flightstack.autopilot.manual import Sticks
+from flightstack.autopilot.mission import FENCE, CurrentItem, Item, MissionService, PlanChange
+from flightstack.autopilot.navigator import Navigator, limits
+from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import PositionTarget, mavlink
@@ -54,19 +60,15 @@ from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
 from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
 from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
-from flightstack.events import Events
-from flightstack.flightcontrol import CONTROL_SLICES, FlightControl
-from flightstack.handlers import MessageHandlers, RejectLog
-from flightstack.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.launch import write_ports_file
-from flightstack.link import Link, sign_links
-from flightstack.manual import Sticks
-from flightstack.mission import FENCE, CurrentItem, Item, MissionService, PlanChange
-from flightstack.navigator import Navigator, limits
-from flightstack.paramtable import ParameterTable, param_specs
-from flightstack.sensors import NoiseStd, Sensors
-from flightstack.simulation import DEFAULT_HOME, Simulation
-from flightstack.telemetrykernel import TelemetryKernel
+from flightstack.mavlink import commands, streams
+from flightstack.mavlink.handlers import MessageHandlers, RejectLog
+from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
+from flightstack.mavlink.link import Link, sign_links
+from flightstack.mavlink.telemetrykernel import TelemetryKernel
+from flightstack.sim.battery import Battery
+from flightstack.sim.sensors import NoiseStd, Sensors
+from flightstack.sim.simulation import DEFAULT_HOME, Simulation
 
 log = logging.getLogger(__name__)
 
@@ -206,7 +208,7 @@ class SitlServer:
         self.gcs: Link | None = None
         self.api: Link | None = None
         self.handlers: MessageHandlers | None = None
-        self.schedules: dict[str, telemetry.StreamSchedule] = {}
+        self.schedules: dict[str, streams.StreamSchedule] = {}
 
     @property
     def vehicle(self):
@@ -270,10 +272,10 @@ class SitlServer:
         self.handlers = MessageHandlers(self.system_id, self.links, self.inbox, self.params,
                                         self.missions, self.rejects, self._say,
                                         lambda: self.sim.t_s)
-        api_rates = (telemetry.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
-                     else telemetry.API_INSTRUMENTED_STREAMS_HZ)
-        self.schedules = {"gcs": telemetry.StreamSchedule(telemetry.GCS_STREAMS_HZ),
-                          "api": telemetry.StreamSchedule(api_rates)}
+        api_rates = (streams.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
+                     else streams.API_INSTRUMENTED_STREAMS_HZ)
+        self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
+                          "api": streams.StreamSchedule(api_rates)}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
         self.sim.sample()
@@ -457,7 +459,7 @@ class SitlServer:
     # ---- the inbox ---------------------------------------------------------------------------
 
     def drain(self) -> None:
-        """Apply what waits in the inbox, oldest first (flightstack/inbox.py): as each
+        """Apply what waits in the inbox, oldest first (flightstack/mavlink/inbox.py): as each
         received message is decoded, so that what the messages do and their answers keep the
         order they came in (a COMMAND_ACK at once, as PX4's), and at the start of every step
         (what was put in the inbox in process). The commander publishes its status again
@@ -541,7 +543,8 @@ class SitlServer:
         return self._execute(CommandRequest(command, params, frame, link, (0, 0)))
 
     def _execute(self, request: CommandRequest) -> commands.CommandResult:
-        """A MAV_CMD on its context (flightstack/commands.py); the status published after."""
+        """A MAV_CMD on its context (flightstack/mavlink/commands.py); the status published
+        after."""
         link = self._link_named[request.link]
         ctx = commands.CommandContext(
             self._state(), self.config.home, self.navigator.status.home_ned_m, self.commander,
@@ -739,13 +742,13 @@ class SitlServer:
 
     def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
         """Messages of the status record as it stands, encoded in one call
-        (``flightstack.telemetrykernel``)."""
+        (``flightstack.mavlink.telemetrykernel``)."""
         data, ends = self._kernel.encode(names, self._record, link.mav, link.signer)
         link.send_frames(data, ends, names)
 
     def _send_frame(self) -> None:
         """The per-step sensor frame of the present state on the API link, all stamped with
-        the step's time (framed in one compiled call: ``flightstack.telemetrykernel``)."""
+        the step's time (framed in one compiled call: ``flightstack.mavlink.telemetrykernel``)."""
         self._write_step()
         self._send_compiled(self.api, self._kernel.frame_names)
         self._frame_sent_s = time.monotonic()

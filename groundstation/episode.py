@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from flightstack.cascade import CascadedController, Gains, Setpoint
+from flightstack.autopilot.cascade import CascadedController, Gains, Setpoint
 from flightstack.core import codec, modes
 from flightstack.core.codec import ROTOR_SPEED_OFFSET_RAD_S, ROTOR_SPEED_SCALE_RAD_S, mavlink
 from flightstack.core.layout import CONTROL, STATE
@@ -117,7 +117,7 @@ class Controller(Protocol):
 class BuiltinHoldController:
     """The simple baseline, NOT the MPC: the vehicle's own cascaded position hold.
 
-    It wraps ``flightstack.cascade.CascadedController`` on the nominal IRIS+ and holds the
+    It wraps ``flightstack.autopilot.cascade.CascadedController`` on the nominal IRIS+ and holds the
     start position and heading. Its policy is deterministic — K = 0, k = the cascaded
     controller's rotor speeds at x — with Quu = HOLD_QUU I, so sampled noise is small. It
     runs once per 0.05 s step (the vehicle's built-in modes run it at 100 Hz), so its

@@ -52,6 +52,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from flightstack.autopilot.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.core import (
     codec,
     signing,  # noqa: E402
@@ -67,7 +68,6 @@ from flightstack.core.splits import FLIGHT_SPLITS, range_of  # noqa: E402
 from flightstack.core.world import World  # noqa: E402
 from flightstack.core.worldfile import save_world  # noqa: E402
 from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noqa: E402
-from flightstack.paramtable import ParameterTable, param_specs  # noqa: E402
 from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402

@@ -2,7 +2,7 @@
 
 Constant hover rotor speeds from a moving start tumble within seconds (rotor drag pitches the
 vehicle), and iLQG started there ends in poor local optima (yaw spins). So the initial
-controls come from the built-in cascaded controller (flightstack.cascade) flying the
+controls come from the built-in cascaded controller (flightstack.autopilot.cascade) flying the
 task's velocity at the task's altitude on the nominal model, obstacles ignored: a hover-like,
 stable trajectory that iLQG then bends around the obstacles.
 """
@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from flightstack.cascade import CascadedController, Gains
+from flightstack.autopilot.cascade import CascadedController, Gains
 from flightstack.core.layout import STATE
 from groundstation.model import Model
 

@@ -3,7 +3,7 @@
 The policy sees what the deployed network sees (docs/design.md §4): the 40-D observation built by
 ``observation_from_frame`` from the simulated sensor frame, never the state. Each control
 step of 0.05 s is the motor-level offboard step of ``SitlServer.tick``, on the same
-``flightstack.simulation.Simulation``, without the links:
+``flightstack.sim.simulation.Simulation``, without the links:
 
 1. the policy maps the batch of observations (N, 40) float32 (41 in the ``paper+range``
    layout) to rotor speeds (N, 4) rad/s;
@@ -49,8 +49,8 @@ from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.scenario import Scenario
 from flightstack.core.world import World
-from flightstack.sensors import NoiseStd, Sensors
-from flightstack.simulation import DEFAULT_HOME, Simulation
+from flightstack.sim.sensors import NoiseStd, Sensors
+from flightstack.sim.simulation import DEFAULT_HOME, Simulation
 from groundstation.conditions import conditions
 from groundstation.episode import ROTOR_MAX_RAD_S, ROTOR_MIN_RAD_S
 

@@ -147,7 +147,7 @@ class StatusLayout:
     (flightstack/core/messages.py, docs/design.md §1), one float64 vector.
 
     Four parts, in order. The sensor readings (``readings``: a SensorFrame's vector,
-    flightstack/sensors.py), the time and the true state, which the vehicle writes every step;
+    flightstack/sim/sensors.py), the time and the true state, which the vehicle writes every step;
     what the message table derives from them (``step_derived``); the vehicle's status
     (``vehicle``: modes, health, battery, home, GPS, mission), which the vehicle writes on the
     steps where a message due reads it; what the table derives from it and the state
@@ -218,7 +218,7 @@ class StatusLayout:
     battery_voltage_v = Field(1, "V")
     """Pack voltage."""
     battery_current_a = Field(1, "A")
-    """Pack current (flightstack/battery.py: the one the charge used integrates)."""
+    """Pack current (flightstack/sim/battery.py: the one the charge used integrates)."""
     battery_remaining = Field(1, "")
     """Charge left, a fraction of the capacity."""
     battery_consumed_mah = Field(1, "mAh")

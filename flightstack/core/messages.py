@@ -1,23 +1,23 @@
 """The message table: every message the vehicle sends, declared once from its status record.
 
-One ``Message`` per MAVLink message the vehicle streams or sends on request (docs/design.md
-§1): for each field, where its value comes from (a field of the status record,
-``flightstack.core.layout.STATUS``, or a constant) and the ``Unit`` that converts it from SI
-to the wire (scale, offset, clamping, rounding, wrap, a no-data value). A field the entry does
-not name is 0. Everything else is derived here, at import, from pymavlink's own definition
-of the message (``fieldnames``, ``ordered_fieldnames``, ``fieldtypes``, ``array_lengths``,
-``crc_extra``): each field's byte offset and type in the payload and the template of its
-constant fields (``LAYOUTS``, which flightstack/telemetrykernel.py's compiled encoder reads),
-and the Python builder (``build``, its payload packed by pymavlink's struct of the message).
-A unit that disagrees with the XML's unit of its field, a record field of another SI unit,
-or a field the message does not have, is an error at import.
+One ``Message`` per MAVLink message the vehicle streams or sends on request (docs/design.md §1): for
+each field, where its value comes from (a field of the status record,
+``flightstack.core.layout.STATUS``, or a constant) and the ``Unit`` that converts it from SI to the
+wire (scale, offset, clamping, rounding, wrap, a no-data value). A field the entry does not name is
+0. Everything else is derived here, at import, from pymavlink's own definition of the message
+(``fieldnames``, ``ordered_fieldnames``, ``fieldtypes``, ``array_lengths``, ``crc_extra``): each
+field's byte offset and type in the payload and the template of its constant fields (``LAYOUTS``,
+which flightstack/mavlink/telemetrykernel.py's compiled encoder reads), and the Python builder
+(``build``, its payload packed by pymavlink's struct of the message). A unit that disagrees with the
+XML's unit of its field, a record field of another SI unit, or a field the message does not have, is
+an error at import.
 
 What the table reads but the vehicle does not write (Euler angles, the geodetic position,
 body-frame velocity, course) is derived from the record by ``derive``, once, for both the
 builders and the compiled encoder. Messages that answer a request field by field
 (COMMAND_ACK, PARAM_VALUE, the mission protocol, STATUSTEXT) are built where they are
 answered, their conversions in flightstack/core/codec.py. Adding a stream is one entry here
-and its rate in flightstack/telemetry.py.
+and its rate in flightstack/mavlink/streams.py.
 """
 
 from __future__ import annotations

@@ -33,8 +33,8 @@ from mavsdk_grpc import System  # noqa: E402
 from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from flightstack.autopilot.paramtable import param_specs  # noqa: E402
 from flightstack.core import codec  # noqa: E402
-from flightstack.paramtable import param_specs  # noqa: E402
 from tests.mavsdk_harness import (  # noqa: E402
     HOME_ALT_M,
     HOME_LAT_DEG,

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from flightstack.relay import Faults, Relay
+from flightstack.mavlink.relay import Faults, Relay
 from groundstation.client import VehicleClient
 from groundstation.episode import BuiltinHoldController, StartState, fly_episode
 from tests.vehicle_process import running_vehicle, wait_heartbeat

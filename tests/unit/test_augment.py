@@ -7,7 +7,7 @@ import numpy as np
 from flightstack.core.layout import OBSERVATION, OBSERVATION_WITH_RANGE
 from flightstack.core.params import iris_plus
 from flightstack.core.worlds import make_world
-from flightstack.sensors import NoiseStd
+from flightstack.sim.sensors import NoiseStd
 from groundstation.episode import StartState
 from training.augment import turned_observations, with_turned_copies
 from training.inprocess import fly_policy

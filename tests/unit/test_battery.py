@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from flightstack.battery import CAPACITY_MAH, Battery
 from flightstack.core import codec, messages, modes
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import STATUS
-from flightstack.inbox import MotorCommand
+from flightstack.mavlink.inbox import MotorCommand
+from flightstack.sim.battery import CAPACITY_MAH, Battery
 
 
 def test_the_current_of_a_step_is_what_its_charge_integrates():

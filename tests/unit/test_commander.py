@@ -8,15 +8,15 @@ import math
 
 import numpy as np
 
-from flightstack import commands
-from flightstack.commander import MOTORS, Commander, VehicleState
+from flightstack.autopilot.commander import MOTORS, Commander, VehicleState
+from flightstack.autopilot.events import Events
+from flightstack.autopilot.navigator import Navigator
+from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
-from flightstack.events import Events
-from flightstack.inbox import ParameterUpdate
-from flightstack.navigator import Navigator
-from flightstack.paramtable import ParameterTable, param_specs
-from flightstack.simulation import DEFAULT_HOME
+from flightstack.mavlink import commands
+from flightstack.mavlink.inbox import ParameterUpdate
+from flightstack.sim.simulation import DEFAULT_HOME
 
 HOVER_X = np.array([2.0, -1.0, -1.5, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0])
 """Level at 1.5 m, at rest, facing north."""

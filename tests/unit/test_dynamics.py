@@ -32,7 +32,7 @@ from flightstack.core.layout import CONTROL_PERIOD_S, STATE
 from flightstack.core.params import P_W_MAX, P_W_MIN, iris_plus, model_error_pair
 from flightstack.core.quaternion import quat_from_euler, tilt_angle
 from flightstack.core.worlds import make_world
-from flightstack.sensors import NoiseStd, Sensors
+from flightstack.sim.sensors import NoiseStd, Sensors
 
 IRIS = iris_plus()
 P = IRIS.packed()

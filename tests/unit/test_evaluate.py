@@ -16,7 +16,7 @@ from flightstack.core.registry import WORLDS
 from flightstack.core.scenario import resolve_scenario
 from flightstack.core.worlds import make_world
 from flightstack.plots import plot_progress, plot_top_down
-from flightstack.sensors import NoiseStd
+from flightstack.sim.sensors import NoiseStd
 from groundstation.conditions import conditions
 from groundstation.episode import StartState
 from training.inprocess import (

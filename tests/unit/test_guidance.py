@@ -8,17 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from flightstack.cascade import CascadedController, Setpoint
+from flightstack.autopilot.cascade import CascadedController, Setpoint
+from flightstack.autopilot.flightcontrol import CONTROL_SLICES
+from flightstack.autopilot.manual import StickFlight, Sticks
+from flightstack.autopilot.offboard import SetpointError, attitude_setpoint, trajectory_setpoint
 from flightstack.core import codec, modes
 from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import iris_plus
 from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.worlds import make_world
-from flightstack.flightcontrol import CONTROL_SLICES
-from flightstack.manual import StickFlight, Sticks
-from flightstack.offboard import SetpointError, attitude_setpoint, trajectory_setpoint
-from flightstack.vehicle import Vehicle
+from flightstack.sim.airframe import Vehicle
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 LIMITS = {"max_xy_m_s": 12.0, "max_up_m_s": 3.0, "max_down_m_s": 1.5, "land_m_s": 0.7,

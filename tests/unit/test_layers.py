@@ -1,5 +1,6 @@
-"""The import graph: the pure layer (flightstack.core) imports nothing of the parts above it, and
-deploy imports nothing but the pure layer and itself (issue G; docs/design.md §7)."""
+"""The import graph: the pure layer (flightstack.core) imports nothing of the parts above it, the
+vehicle's rooms import only what lies below them, and deploy imports nothing but the pure layer and
+itself (issues G and K; docs/design.md §7)."""
 
 from __future__ import annotations
 
@@ -43,10 +44,33 @@ def test_deploy_imports_only_the_pure_layer():
 
 
 def modules_of(package: str) -> list[str]:
-    """Every module of a top-level package (not its subpackages' __main__)."""
-    root = Path(__file__).resolve().parents[2] / package
-    return [f"{package}.{m.name}" for m in pkgutil.iter_modules([str(root)])
-            if m.name != "__main__"]
+    """Every module of a package and of its subpackages, but ``__main__``."""
+    root = Path(__file__).resolve().parents[2] / package.replace(".", "/")
+    return [f"{package}.{m.name}" for m in pkgutil.walk_packages([str(root)])
+            if not m.name.endswith("__main__")]
+
+
+ROOMS = {"flightstack.sim": ("flightstack.core",),
+         "flightstack.autopilot": ("flightstack.core",),
+         "flightstack.mavlink": ("flightstack.core", "flightstack.autopilot")}
+"""Each room of the vehicle process and the rooms below it that it may import."""
+
+
+def test_each_room_of_the_vehicle_imports_only_the_rooms_below_it():
+    for room, below in ROOMS.items():
+        modules = modules_of(room)
+        assert len(modules) >= 4, (room, modules)
+        outside = [m for m in loaded_by(modules) if m not in ("flightstack", room)
+                   and not m.startswith(tuple(f"{r}." for r in (room, *below)))
+                   and m not in below]
+        assert not outside, (room, outside)
+
+
+def test_the_vehicle_process_keeps_no_module_beside_its_rooms_but_the_top():
+    top = {m.name for m in pkgutil.iter_modules([str(Path(flightstack.core.__file__).parents[1])])
+           if not m.ispkg}
+    assert top == {"__main__", "cli", "kernels", "launch", "plots", "processes", "server",
+                   "sitlcli", "worldcli"}, top
 
 
 def test_data_flows_one_way_vehicle_then_ground_station_then_training():

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.core import messages
 from flightstack.core.wire import ONBOARD_ALLOWED
-from flightstack.link import DATAGRAM_BYTES, Link
+from flightstack.mavlink.link import DATAGRAM_BYTES, Link
 
 
 @pytest.fixture

@@ -12,9 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack import fence, mission  # noqa: E402
-from flightstack.core import codec, messages  # noqa: E402
-from flightstack.mission import (  # noqa: E402
+from flightstack.autopilot import fence, mission  # noqa: E402
+from flightstack.autopilot.mission import (  # noqa: E402
     FENCE,
     MISSION,
     CurrentItem,
@@ -22,6 +21,7 @@ from flightstack.mission import (  # noqa: E402
     MissionService,
     PlanChange,
 )
+from flightstack.core import codec, messages  # noqa: E402
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 

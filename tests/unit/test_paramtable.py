@@ -1,4 +1,5 @@
-"""The PARAM table (flightstack/paramtable.py): PX4 bytewise INT32 on the wire, refusals."""
+"""The PARAM table (flightstack/autopilot/paramtable.py): PX4 bytewise INT32 on the wire,
+refusals."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core.codec import PARAM_INT32_MAX, PARAM_TYPE_INT32, PARAM_TYPE_REAL32
-from flightstack.paramtable import ParameterTable, param_specs
 
 
 @pytest.fixture

@@ -15,9 +15,9 @@ from flightstack.core.observation import observation_from_frame
 from flightstack.core.params import model_error_pair
 from flightstack.core.scenario import resolve_scenario
 from flightstack.core.worlds import make_world
-from flightstack.inbox import MotorCommand
+from flightstack.mavlink.inbox import MotorCommand
 from flightstack.server import SitlConfig, SitlServer
-from flightstack.simulation import Simulation, reset_refusal
+from flightstack.sim.simulation import Simulation, reset_refusal
 from groundstation.episode import StartState
 from training.inprocess import fly_policy
 

@@ -3,7 +3,7 @@
 import math
 
 from flightstack.core.wire import ONBOARD_ALLOWED
-from flightstack.telemetry import API_ONBOARD_STREAMS_HZ, GCS_STREAMS_HZ, StreamSchedule
+from flightstack.mavlink.streams import API_ONBOARD_STREAMS_HZ, GCS_STREAMS_HZ, StreamSchedule
 
 
 def count_over(schedule, seconds, dt=0.05):

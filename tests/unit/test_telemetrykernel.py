@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.cascade import CascadedController, Setpoint
+from flightstack.autopilot.cascade import CascadedController, Setpoint
 from flightstack.core import codec, messages, modes, signing, wire
 from flightstack.core.layout import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M, STATUS
 from flightstack.core.messages import LAYOUTS, MESSAGE_NAMES, MESSAGES, SENSOR_BITS
-from flightstack.inbox import MotorCommand
-from flightstack.sensors import O_DOWN, O_MOCAP, O_PRESSURE, O_PRESSURE_ALT, O_SIZE, SensorFrame
-from flightstack.telemetrykernel import KINDS, TelemetryKernel
+from flightstack.mavlink.inbox import MotorCommand
+from flightstack.mavlink.telemetrykernel import KINDS, TelemetryKernel
+from flightstack.sim.sensors import O_DOWN, O_MOCAP, O_PRESSURE, O_PRESSURE_ALT, O_SIZE, SensorFrame
 
 SYSTEM_ID, COMPONENT_ID = 3, 1
 
@@ -310,7 +310,7 @@ def test_both_links_say_what_the_commander_published(api_link):
     EXTENDED_SYS_STATE either link sent after a step says the mode, the arming and the landed
     state of the ``VehicleStatus`` the commander published at that step; each of the three
     modes is seen on both links."""
-    from flightstack.commander import VehicleStatus
+    from flightstack.autopilot.commander import VehicleStatus
 
     seen: set[tuple[int, str, tuple[int, int]]] = set()
     steps = []

@@ -1,6 +1,6 @@
 """The geofence: inclusion and exclusion polygons and circles, and when the vehicle breaches it.
 
-Built from the fence plan (flightstack/mission.py) as PX4 reads it: consecutive
+Built from the fence plan (flightstack/autopilot/mission.py) as PX4 reads it: consecutive
 NAV_FENCE_POLYGON_VERTEX_* items with the same vertex count (param1) form one polygon, each
 NAV_FENCE_CIRCLE_* item a circle of radius param1. The vehicle is outside the fence when inclusion
 areas exist and it is in none of them, or when it is inside an exclusion area; GF_MAX_HOR_DIST
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightstack.autopilot.mission import Item
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
-from flightstack.mission import Item
 
 GF_NONE, GF_WARNING, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 """GF_ACTION values (PX4)."""

@@ -1,13 +1,13 @@
 """The commander: arming, the flight modes and their transitions, and the failsafes
 (docs/design.md §2), as PX4's commander.
 
-The modes are PX4's (flightstack/core/modes.py). The commander takes the requests of the
-MAV_CMDs (flightstack/commands.py), notes each offboard signal and MANUAL_CONTROL sample as it
-arrives (their kind and time, not their values: those are the flight control's), runs the
-failsafes at the start of each step and the mode transitions at its end (takeoff done, mission
-progress, landing detected, auto-disarm). Entering a mode asks the navigator
-(flightstack/navigator.py) for its flight. It publishes ``VehicleStatus``, which telemetry, the
-flight control and the step's crash check read.
+The modes are PX4's (flightstack/core/modes.py). The commander takes the requests of the MAV_CMDs
+(flightstack/mavlink/commands.py), notes each offboard signal and MANUAL_CONTROL sample as it
+arrives (their kind and time, not their values: those are the flight control's), runs the failsafes
+at the start of each step and the mode transitions at its end (takeoff done, mission progress,
+landing detected, auto-disarm). Entering a mode asks the navigator
+(flightstack/autopilot/navigator.py) for its flight. It publishes ``VehicleStatus``, which
+telemetry, the flight control and the step's crash check read.
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flightstack import fence
+from flightstack.autopilot import fence
+from flightstack.autopilot.events import Events
+from flightstack.autopilot.mission import MISSION
+from flightstack.autopilot.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, NavigatorStatus
+from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
-from flightstack.events import Events
-from flightstack.mission import MISSION
-from flightstack.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, NavigatorStatus
-from flightstack.paramtable import ParameterTable
 
 STREAM_PRESENT_S = 1.0
 """OFFBOARD needs a valid offboard signal within this much simulated time (PX4's rule)."""

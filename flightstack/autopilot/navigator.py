@@ -1,12 +1,13 @@
 """The navigator: the setpoints of the automatic modes, the plans they fly and the geofence,
 as PX4's navigator feeds its position controller (docs/design.md §2).
 
-``Navigator`` holds the target of TAKEOFF, LOITER (hold and goto) and LAND, the flight of RTL,
-ORBIT and AUTO.MISSION in progress, the plans (mission, fence, rally points), the mission's
-current item and state, home, and whether the vehicle is outside the fence. The commander
-(flightstack/commander.py) switches the modes and asks the navigator for each mode's flight;
-the flight control (flightstack/flightcontrol.py) asks it for the setpoint of the present one.
-It publishes ``NavigatorStatus`` (mission, home, fence), which goes into the vehicle's status.
+``Navigator`` holds the target of TAKEOFF, LOITER (hold and goto) and LAND, the flight of RTL, ORBIT
+and AUTO.MISSION in progress, the plans (mission, fence, rally points), the mission's current item
+and state, home, and whether the vehicle is outside the fence. The commander
+(flightstack/autopilot/commander.py) switches the modes and asks the navigator for each mode's
+flight; the flight control (flightstack/autopilot/flightcontrol.py) asks it for the setpoint of the
+present one. It publishes ``NavigatorStatus`` (mission, home, fence), which goes into the vehicle's
+status.
 
 Each flight gives the position loop a ``Setpoint`` for the present state. RTL follows PX4's
 multicopter return: climb to the return altitude, fly to home (or the nearest rally point) at
@@ -23,16 +24,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flightstack import fence
-from flightstack.cascade import Setpoint
+from flightstack.autopilot import fence
+from flightstack.autopilot.cascade import Setpoint
+from flightstack.autopilot.events import Events
+from flightstack.autopilot.mission import FENCE, MISSION, RALLY, Item
+from flightstack.autopilot.offboard import local_from_global
+from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import codec, messages, modes
 from flightstack.core.codec import mavlink
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_to_euler
-from flightstack.events import Events
-from flightstack.mission import FENCE, MISSION, RALLY, Item
-from flightstack.offboard import local_from_global
-from flightstack.paramtable import ParameterTable
 
 ARRIVED_M = 0.5
 """Horizontal distance at which a return counts as over home."""

@@ -2,13 +2,13 @@
 period (docs/design.md §2), as PX4's flight tasks, position and attitude controllers and
 control allocation together.
 
-OFFBOARD takes one of three signals: motor commands (SET_ACTUATOR_CONTROL_TARGET, flown as
-they are: the paper's path), trajectory setpoints (position, velocity, acceleration, heading)
-or attitude setpoints, both flown by the built-in cascaded controller (flightstack/cascade.py).
-Every other mode is flown by that controller too, from the setpoint the mode makes: the
-navigator's (hold, takeoff, land, return to launch, orbit, mission: flightstack/navigator.py) or
-the sticks' (flightstack/manual.py). Which mode, armed or not, and what the step's crash check
-must know come from the commander's ``VehicleStatus`` (flightstack/commander.py).
+OFFBOARD takes one of three signals: motor commands (SET_ACTUATOR_CONTROL_TARGET, flown as they are:
+the paper's path), trajectory setpoints (position, velocity, acceleration, heading) or attitude
+setpoints, both flown by the built-in cascaded controller (flightstack/autopilot/cascade.py). Every
+other mode is flown by that controller too, from the setpoint the mode makes: the navigator's (hold,
+takeoff, land, return to launch, orbit, mission: flightstack/autopilot/navigator.py) or the sticks'
+(flightstack/autopilot/manual.py). Which mode, armed or not, and what the step's crash check must
+know come from the commander's ``VehicleStatus`` (flightstack/autopilot/commander.py).
 """
 
 from __future__ import annotations
@@ -17,14 +17,20 @@ import math
 
 import numpy as np
 
-from flightstack.cascade import AttitudeSetpoint, CascadedController, Setpoint
-from flightstack.commander import VehicleStatus
+from flightstack.autopilot.cascade import AttitudeSetpoint, CascadedController, Setpoint
+from flightstack.autopilot.commander import VehicleStatus
+from flightstack.autopilot.manual import (
+    CENTRED,
+    StickFlight,
+    Sticks,
+    attitude_from_sticks,
+    rates_from_sticks,
+)
+from flightstack.autopilot.navigator import Navigator, limits
+from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import modes
 from flightstack.core.codec import rotor_speed_from_command
 from flightstack.core.params import QuadrotorParams
-from flightstack.manual import CENTRED, StickFlight, Sticks, attitude_from_sticks, rates_from_sticks
-from flightstack.navigator import Navigator, limits
-from flightstack.paramtable import ParameterTable
 
 CONTROL_SLICES = 5
 """Built-in controller updates per 0.05 s control period (100 Hz)."""

@@ -1,9 +1,10 @@
 """What the vehicle receives, as small frozen records, and the inbox they wait in.
 
-The message handlers (flightstack/handlers.py) and the mission service (flightstack/mission.py)
-decode what arrives and put it here; they touch no vehicle state. The server drains the inbox
-into the commander, the navigator and the flight control (``SitlServer.drain``), in the order
-the records arrived, as PX4's mavlink receiver publishes uORB topics that its modules read.
+The message handlers (flightstack/mavlink/handlers.py) and the mission service
+(flightstack/autopilot/mission.py) decode what arrives and put it here; they touch no vehicle state.
+The server drains the inbox into the commander, the navigator and the flight control
+(``SitlServer.drain``), in the order the records arrived, as PX4's mavlink receiver publishes uORB
+topics that its modules read.
 
 The records: a motor command (``MotorCommand``), an offboard position target
 (``codec.PositionTarget``), an offboard attitude target (``cascade.AttitudeSetpoint``), the
@@ -29,7 +30,7 @@ class MotorCommand(NamedTuple):
 
 
 class CommandRequest(NamedTuple):
-    """A MAV_CMD from COMMAND_LONG, COMMAND_INT or SET_MODE (flightstack/commands.py)."""
+    """A MAV_CMD from COMMAND_LONG, COMMAND_INT or SET_MODE (flightstack/mavlink/commands.py)."""
 
     command: int
     """MAV_CMD id."""

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from flightstack.cascade import AttitudeSetpoint, Setpoint
+from flightstack.autopilot.cascade import AttitudeSetpoint, Setpoint
 from flightstack.core import codec
 from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.layout import STATE

@@ -1,13 +1,13 @@
 """The vehicle's answer to each message it receives (docs/design.md §1–§2).
 
-``MessageHandlers`` decodes what arrives into the records of flightstack/inbox.py (motor
-commands, setpoints, sticks, MAV_CMDs, parameter updates) and puts them in the vehicle's
-inbox, which the server drains into the commander, the navigator and the flight control; it
-touches no vehicle state. What the MAVLink layer answers by itself, as PX4's mavlink module
-does, it answers on the link: parameters, signing, time sync, ping, FTP, a STATUSTEXT passed on
-to the other link, and the mission protocol (flightstack/mission.py). ``handle`` dispatches a
-received message to ``_on_<message name>`` (or the mission service's handler) after the address
-check, and turns bad content into a counted reject.
+``MessageHandlers`` decodes what arrives into the records of flightstack/mavlink/inbox.py (motor
+commands, setpoints, sticks, MAV_CMDs, parameter updates) and puts them in the vehicle's inbox,
+which the server drains into the commander, the navigator and the flight control; it touches no
+vehicle state. What the MAVLink layer answers by itself, as PX4's mavlink module does, it answers on
+the link: parameters, signing, time sync, ping, FTP, a STATUSTEXT passed on to the other link, and
+the mission protocol (flightstack/autopilot/mission.py). ``handle`` dispatches a received message to
+``_on_<message name>`` (or the mission service's handler) after the address check, and turns bad
+content into a counted reject.
 """
 
 from __future__ import annotations
@@ -18,14 +18,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from flightstack import offboard
+from flightstack.autopilot import offboard
+from flightstack.autopilot.manual import Sticks
+from flightstack.autopilot.mission import MissionService
+from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
-from flightstack.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
-from flightstack.link import Link, sign_links
-from flightstack.manual import Sticks
-from flightstack.mission import MissionService
-from flightstack.paramtable import ParameterTable
+from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
+from flightstack.mavlink.link import Link, sign_links
 
 FTP_NAK = 129
 FTP_ACK = 128
@@ -156,7 +156,7 @@ class MessageHandlers:
         self._command(link, msg, msg.command, tuple(codec.decode_command_int(msg)), msg.frame)
 
     def _command(self, link: Link, msg, command: int, p: tuple[float, ...], frame: int) -> None:
-        """A MAV_CMD for the inbox (flightstack/commands.py; acknowledged when applied)."""
+        """A MAV_CMD for the inbox (flightstack/mavlink/commands.py; acknowledged when applied)."""
         self.inbox.put(CommandRequest(command, p, frame, link.name,
                                       (msg.get_srcSystem(), msg.get_srcComponent())))
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.cascade import AttitudeSetpoint, Setpoint
+from flightstack.autopilot.cascade import AttitudeSetpoint, Setpoint
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler, quat_to_euler
 

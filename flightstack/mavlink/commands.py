@@ -21,8 +21,8 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from flightstack import offboard
-from flightstack.commander import VehicleState
+from flightstack.autopilot import offboard
+from flightstack.autopilot.commander import VehicleState
 from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
 from flightstack.core.layout import STATE
@@ -40,7 +40,7 @@ MAX_DISTANCE_M = 100_000.0
 
 
 class FlightRequests(Protocol):
-    """The requests a command may make of the commander (flightstack/commander.py); each
+    """The requests a command may make of the commander (flightstack/autopilot/commander.py); each
     returns '' or the reason it is refused."""
 
     def request_arm(self, arm: bool, force: bool, state: VehicleState) -> str: ...

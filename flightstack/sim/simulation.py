@@ -15,8 +15,8 @@ from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.world import World
-from flightstack.sensors import SensorFrame, Sensors
-from flightstack.vehicle import StepResult, Vehicle
+from flightstack.sim.airframe import StepResult, Vehicle
+from flightstack.sim.sensors import SensorFrame, Sensors
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich): latitude, longitude (deg), altitude AMSL (m)."""

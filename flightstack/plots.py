@@ -82,7 +82,7 @@ def plot_top_down(world: World, paths: Sequence[np.ndarray], path: str | Path,
     north_lim, east_lim = _view(world, paths)
     fig = Figure(figsize=(7.0, 7.0), layout="constrained")
     ax = fig.subplots()
-    _draw_obstacles(ax, world, north_lim, east_lim)
+    draw_obstacles(ax, world, north_lim, east_lim)
     for i, (p, hit) in enumerate(zip(paths, crashed, strict=True)):
         line, = ax.plot(p[:, 1], p[:, 0], linewidth=1.2)
         ax.plot(p[0, 1], p[0, 0], "o", color=line.get_color(), markersize=3,
@@ -120,7 +120,7 @@ def plot_flight(world: World, t_s: np.ndarray, p_ned_m: np.ndarray, v_ned_m_s: n
     height_ax = fig.add_subplot(grid[0, 1])
     speed_ax = fig.add_subplot(grid[1, 1], sharex=height_ax)
     north_lim, east_lim = _view(world, [p] if len(p) else [])
-    _draw_obstacles(top, world, north_lim, east_lim)
+    draw_obstacles(top, world, north_lim, east_lim)
     if len(p):
         top.plot(p[:, 1], p[:, 0], color="tab:blue", linewidth=1.2, label="path")
         top.plot(p[0, 1], p[0, 0], "o", color="tab:blue", markersize=4, label="takeover")
@@ -166,7 +166,7 @@ def _view(world: World, paths: list[np.ndarray]) -> tuple[tuple, tuple]:
     return (low[0], high[0]), (middle - half, middle + half)
 
 
-def _draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> None:
+def draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> None:
     """Cylinders and walls of ``world.obstacles_near`` the view's centre, covering the view."""
     centre_n, centre_e = 0.5 * sum(north_lim), 0.5 * sum(east_lim)
     radius_m = 0.5 * math.hypot(north_lim[1] - north_lim[0], east_lim[1] - east_lim[0])

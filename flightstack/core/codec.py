@@ -432,9 +432,14 @@ specifies."""
 
 def decode_obstacle_distance(msg) -> np.ndarray:
     """OBSTACLE_DISTANCE -> the 30 ranges in m, 5.0 (max range) for no return."""
-    cm = np.asarray(msg.distances[:N_LASERS], dtype=np.float64)
+    return ranges_from_cm(msg.distances[:N_LASERS], msg.max_distance)
+
+
+def ranges_from_cm(distances_cm, max_distance_cm: float) -> np.ndarray:
+    """OBSTACLE_DISTANCE's bins (cm) -> ranges in m, 5.0 (max range) beyond max_distance_cm."""
+    cm = np.asarray(distances_cm, dtype=np.float64)
     ranges = m_from_cm(cm)
-    ranges[cm > msg.max_distance] = LASER_MAX_RANGE_M
+    ranges[cm > max_distance_cm] = LASER_MAX_RANGE_M
     return np.minimum(ranges, LASER_MAX_RANGE_M)
 
 

@@ -22,6 +22,7 @@ and its rate in flightstack/mavlink/streams.py.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -102,6 +103,18 @@ def convert(value, scale, offset, lo, hi, rounding, wrap, invalid_from, invalid,
         if wrap > 0.0:
             value = value % wrap
     return value
+
+
+convert_compiled = njit(cache=True)(convert)
+"""``convert`` compiled, for the kernels that encode many values (the telemetry kernel's)."""
+
+
+@njit(cache=True)
+def _convert_each(values, params, integer, out):
+    """out[i] = convert(values[i], *params, integer)."""
+    for i in range(values.shape[0]):
+        out[i] = convert_compiled(values[i], params[0], params[1], params[2], params[3],
+                                  params[4], params[5], params[6], params[7], integer)
 
 
 SAME = None
@@ -549,24 +562,27 @@ def wire_value(name: str, field: str, value: float) -> float:
     """One SI value as the table sends it in field ``field`` of message ``name`` (its Unit's
     conversion, integral for an integer field)."""
     params, integer = _conversion(name, field)
-    return convert(value, *params, integer)
+    return convert(value, *params.tolist(), integer)
 
 
 def wire_values(name: str, field: str, values) -> np.ndarray:
     """SI values as the table sends them in the array field ``field`` of message ``name``
     (``wire_value`` of each)."""
     params, integer = _conversion(name, field)
-    return np.array([convert(float(v), *params, integer) for v in values])
+    out = np.empty(len(values))
+    _convert_each(np.asarray(values, dtype=np.float64), params, integer, out)
+    return out
 
 
-def _conversion(name: str, field: str) -> tuple[tuple[float, ...], bool]:
+@functools.cache
+def _conversion(name: str, field: str) -> tuple[np.ndarray, bool]:
     """``convert``'s arguments for field ``field`` of message ``name``: its Unit's, and
-    whether the field is an integer."""
+    whether the field is an integer (looked up once per field)."""
     layout = LAYOUTS[name]
     wire_field = next(f for f in layout.fields if f.name == field)
     source = layout.message.sources[field]
     unit = _IDENTITY if source.unit is None else source.unit
-    return unit.params, wire_field.integer
+    return np.array(unit.params), wire_field.integer
 
 
 def build(name: str, r: np.ndarray) -> codec.Encoded:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from flightstack.core.world import World
 
@@ -56,25 +57,58 @@ def task_speed_m_s(world: World) -> float:
 
 def along_course_m(course_ne_m: np.ndarray, p_ne_m: np.ndarray) -> np.ndarray:
     """Arc length (n,) along the course of each position's nearest course point; p (n, 2)."""
-    p = np.asarray(p_ne_m, dtype=np.float64).reshape(-1, 2)
-    a, b = course_ne_m[:-1], course_ne_m[1:]
-    seg = b - a
-    length = np.hypot(seg[:, 0], seg[:, 1])
-    arc_start = np.concatenate([[0.0], np.cumsum(length)[:-1]])
-    rel = p[:, None, :] - a[None, :, :]  # (n, K, 2)
-    s = np.clip(np.einsum("nkd,kd->nk", rel, seg) / np.maximum(length, 1e-12) ** 2, 0.0, 1.0)
-    nearest = a[None] + s[..., None] * seg[None]
-    gap = np.hypot(p[:, None, 0] - nearest[..., 0], p[:, None, 1] - nearest[..., 1])
-    k = np.argmin(gap, axis=1)
-    rows = np.arange(len(p))
-    return arc_start[k] + s[rows, k] * length[k]
+    return _Segments(course_ne_m).along_m(p_ne_m)
+
+
+class _Segments:
+    """A course's segments, their lengths and the arc length at each one's start."""
+
+    def __init__(self, course_ne_m: np.ndarray):
+        self.course = np.ascontiguousarray(course_ne_m, dtype=np.float64)
+        self.seg = self.course[1:] - self.course[:-1]
+        self.length = np.hypot(self.seg[:, 0], self.seg[:, 1])
+        self.arc_start = np.concatenate([[0.0], np.cumsum(self.length)[:-1]])
+
+    def along_m(self, p_ne_m: np.ndarray) -> np.ndarray:
+        """along_course_m of positions (n, 2)."""
+        p = np.ascontiguousarray(np.asarray(p_ne_m, dtype=np.float64).reshape(-1, 2))
+        out = np.empty(len(p))
+        _along(self.course, self.seg, self.length, self.arc_start, p, out)
+        return out
+
+
+@njit(cache=True)
+def _along(course, seg, length, arc_start, p, out):
+    """along_course_m's arc lengths into out: per position, the nearest point of each segment
+    (its projection clamped to the segment), the first nearest segment's arc length there."""
+    for i in range(p.shape[0]):
+        best_gap, best = np.inf, 0.0
+        for k in range(seg.shape[0]):
+            rel_n, rel_e = p[i, 0] - course[k, 0], p[i, 1] - course[k, 1]
+            s = (rel_n * seg[k, 0] + rel_e * seg[k, 1]) / max(length[k], 1e-12) ** 2
+            s = min(max(s, 0.0), 1.0)
+            gap = math.hypot(rel_n - s * seg[k, 0], rel_e - s * seg[k, 1])
+            if gap < best_gap:
+                best_gap, best = gap, arc_start[k] + s * length[k]
+        out[i] = best
+
+
+class Course:
+    """A world's course, laid out once: the along-task coordinate of positions in it."""
+
+    def __init__(self, world: World):
+        self._segments = _Segments(course_of(world))
+        self._start_m = self._segments.along_m(
+            np.array([[world.start.north_m, world.start.east_m]]))[0]
+
+    def progress_m(self, p_ne_m: np.ndarray) -> np.ndarray:
+        """Along-task coordinate (n,) of each position (n, 2), from the world's start."""
+        return self._segments.along_m(p_ne_m) - self._start_m
 
 
 def progress_m(world: World, p_ne_m: np.ndarray) -> np.ndarray:
     """Along-task coordinate (n,) of each position, measured from the world's start."""
-    course = course_of(world)
-    start = along_course_m(course, np.array([[world.start.north_m, world.start.east_m]]))[0]
-    return along_course_m(course, p_ne_m) - start
+    return Course(world).progress_m(p_ne_m)
 
 
 def stall_time_s(t_s: np.ndarray, progress: np.ndarray, task_speed: float) -> float | None:

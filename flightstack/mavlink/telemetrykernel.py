@@ -54,7 +54,7 @@ def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 
 _TEMPLATES, _ROWS, _ELEMENTS, _UNITS = _tables()
-_convert = njit(cache=True)(messages.convert)
+_convert = messages.convert_compiled
 
 
 @njit(cache=True)

@@ -31,7 +31,7 @@ import numpy as np
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
-from flightstack.core.progress import progress_m
+from flightstack.core.progress import Course
 from flightstack.core.registry import WORLDS
 from flightstack.core.scenario import Scenario
 from flightstack.core.splits import RANGES, TRAINING, SeedRange
@@ -139,7 +139,7 @@ class StepCost:
     def __init__(self, world: World, scenario: Scenario, steps: int):
         self._cost = TaskCost.for_world(world, scenario.nominal_params)
         self._hover = np.full(4, scenario.nominal_params.hover_speed_rad_s)
-        self._world = world
+        self._course = Course(world)
         self.steps = steps
         """The episode's cap, in control steps."""
 
@@ -157,4 +157,4 @@ class StepCost:
 
     def progress_m(self, x: np.ndarray) -> float:
         """Distance made good along the task from the world's start, m."""
-        return float(progress_m(self._world, x[None, STATE.p_ned][:, 0:2])[0])
+        return float(self._course.progress_m(x[None, 0:2])[0])

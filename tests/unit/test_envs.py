@@ -198,3 +198,18 @@ def test_bad_keywords_are_one_line_errors():
         with pytest.raises(Exception, match=words) as err:
             make(**kwargs)
         assert "\n" not in str(err.value)
+
+
+def test_the_readme_and_usage_examples_run_as_written():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for doc, heading in ((root / "README.md", "## Your own learning algorithm"),
+                         (root / "docs" / "usage.md", "## Gymnasium environments")):
+        text = doc.read_text()
+        section = text[text.index(heading):]
+        start = section.index("```python\n") + len("```python\n")
+        code = section[start:section.index("\n```", start)]
+        scope: dict = {}
+        exec(compile(code, str(doc), "exec"), scope)  # noqa: S102 - the project's own docs
+        assert scope["observation" if "observation" in scope else "obs"].shape[0] >= 40

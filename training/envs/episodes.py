@@ -140,12 +140,16 @@ class StepCost:
         self._cost = TaskCost.for_world(world, scenario.nominal_params)
         self._hover = np.full(4, scenario.nominal_params.hover_speed_rad_s)
         self._course = Course(world)
+        self._x = np.empty((2, STATE.size))
+        self._u = np.empty((1, 4))
         self.steps = steps
         """The episode's cap, in control steps."""
 
     def step(self, x: np.ndarray, u_rad_s: np.ndarray) -> float:
         """ℓ(x, u) of one step."""
-        return float(self._cost.value(np.stack([x, x]), u_rad_s[None, :])[0])
+        self._x[:] = x
+        self._u[0] = u_rad_s
+        return float(self._cost.value(self._x, self._u)[0])
 
     def crash(self, x: np.ndarray, steps_flown: int) -> float:
         """The crashed vehicle's cost until the cap: standing still at x (no velocity, no

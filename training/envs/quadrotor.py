@@ -106,7 +106,8 @@ class QuadrotorEnv(gymnasium.Env):
         return self._observation(), -cost, terminated, truncated, self._info(cost=cost)
 
     def _observation(self) -> np.ndarray:
-        return np.clip(self._last.observation, self._low, self._high).astype(np.float32)
+        return np.minimum(np.maximum(self._last.observation, self._low), self._high).astype(
+            np.float32)
 
     def _info(self, cost: float) -> dict:
         episode = self.episode

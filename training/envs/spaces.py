@@ -66,7 +66,8 @@ def rotor_speed_from_action(action) -> np.ndarray:
     a = np.asarray(action, dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action must be finite, got {a!r}")
-    return ROTOR_SPEED_OFFSET_RAD_S + (np.clip(a, -1.0, 1.0) + 1.0) * 0.5 * ROTOR_SPEED_SCALE_RAD_S
+    return (ROTOR_SPEED_OFFSET_RAD_S
+            + (np.minimum(np.maximum(a, -1.0), 1.0) + 1.0) * 0.5 * ROTOR_SPEED_SCALE_RAD_S)
 
 
 def action_from_rotor_speed(rotor_speed_rad_s) -> np.ndarray:

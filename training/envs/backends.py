@@ -7,8 +7,10 @@ does before OFFBOARD and arming (groundstation/episode.py), releases it, and the
 motor command per control step. It reports what the vehicle said: the observation as the
 onboard link carries it, the motion-capture state, and whether it crashed and why. The
 in-process backend does what ``SitlServer.tick`` does in motor-level OFFBOARD, without the
-links; the MAVLink backend asks a lockstep vehicle process
-for the same, and a test finds both the same step for step.
+links: the motor command's controls as float32, as the vehicle receives them, and the
+sensors sampled after every step, a crashing one too. The MAVLink backend
+(training/envs/mavlinkbackend.py) asks a lockstep vehicle process for the same, and
+tests/process/test_env_backends.py finds both the same step for step.
 """
 
 from __future__ import annotations
@@ -78,13 +80,13 @@ class InProcessBackend:
         return self._observed()
 
     def step(self, rotor_speed_rad_s: np.ndarray) -> Observed:
-        """The motor command's rotor speeds through the true rotors' bias and limits, one
-        control period, the sensors sampled unless the step crashed."""
+        """The motor command's rotor speeds as the vehicle receives them (float32 controls),
+        through the true rotors' bias and limits, one control period, then the sensors
+        sampled, as ``SitlServer.tick`` samples them after a crash too."""
         sim = self._sim
-        command = codec.command_from_rotor_speed(rotor_speed_rad_s)
-        result = sim.motor_step(codec.rotor_speed_from_command(command), self._low_rad_s, False)
-        if not result.crashed:
-            sim.sample()
+        command = codec.command_from_rotor_speed(rotor_speed_rad_s).astype(np.float32)
+        sim.motor_step(codec.rotor_speed_from_command(command), self._low_rad_s, False)
+        sim.sample()
         return self._observed()
 
     def _observed(self) -> Observed:

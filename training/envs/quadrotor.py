@@ -11,9 +11,12 @@ and the step's cost. ``reset(seed=…)`` makes the same episode for the same see
 
 The keyword arguments are the command lines': ``model_error`` and ``sensor_noise`` as
 ``mpcgps sitl`` takes them, ``observation`` as a training config's (``paper``,
-``paper+range``), ``max_duration_s``, ``backend`` (``inprocess``: the one ``Simulation``),
-``render_mode`` (``rgb_array``:
-a top and a side view, training/envs/render.py).
+``paper+range``), ``max_duration_s``, ``backend`` (``inprocess``: the one ``Simulation``,
+training/envs/backends.py; ``mavlink``: a lockstep vehicle process over its instrumented API
+link, started at the first reset and stopped at ``close()``,
+training/envs/mavlinkbackend.py; both fly the same episode step for step), ``render_mode``
+(``rgb_array``: a top and a side view, training/envs/render.py; the picture is drawn from the
+episode's world and the reported states, so either backend renders).
 """
 
 from __future__ import annotations
@@ -30,8 +33,9 @@ from flightstack.core.scenario import resolve_scenario
 from training.envs import spaces
 from training.envs.backends import Backend, InProcessBackend, Observed
 from training.envs.episodes import EpisodeStart, StepCost, draw_start, steps_of
+from training.envs.mavlinkbackend import MavlinkBackend
 
-BACKENDS = ("inprocess",)
+BACKENDS = ("inprocess", "mavlink")
 """The ``backend`` keyword's choices."""
 DEFAULT_MAX_DURATION_S = 7.5
 """An episode's default cap: the paper's training episode (T = 150 steps, §V-C)."""
@@ -75,6 +79,8 @@ class QuadrotorEnv(gymnasium.Env):
         self._path: list[np.ndarray] = []
 
     def _make_backend(self) -> Backend:
+        if self._backend_name == "mavlink":
+            return MavlinkBackend(self.scenario, self.layout)
         return InProcessBackend(self.scenario, self.layout)
 
     def reset(self, *, seed: int | None = None,

@@ -15,6 +15,8 @@ SUBCOMMANDS = {
     "fly": ("groundstation.flycli", "one instrumented MPC flight over MAVLink"),
     "train": ("training.traincli", "guided policy search: train the policy (CONFIG.toml)"),
     "export": ("training.exportcli", "export a run's policy to ONNX"),
+    "rl": ("training.rl.cli", "model-free RL (PPO, SAC; Stable-Baselines3 or RLlib): "
+           "mpcgps rl train"),
     "deploy": ("deploy.cli", "fly an ONNX policy onboard from sensor messages only"),
     "evaluate": ("groundstation.evaluatecli", "the paper's test flights of a deployed policy"),
     "robustness": ("groundstation.robustnesscli", "a deployed policy's takeovers from a grid of "

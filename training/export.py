@@ -53,14 +53,22 @@ def export_policy(network: PolicyNetwork, path: str | Path, training_meta: dict)
     """
     if not bool(network.fitted):
         raise RuntimeError("export_policy: the network has no fitted normalization")
-    metadata = policy_metadata(training_meta, network.layout)
-    path = Path(path)
     model = onnx_model(network)
+    return write_policy(model, policy_metadata(training_meta, network.layout), path,
+                        lambda data: _check_parity(network, data))
+
+
+def write_policy(model: onnx.ModelProto, metadata: dict[str, str], path: str | Path,
+                 check_parity) -> Path:
+    """Add metadata (policyfile.policy_metadata) to model, check it against the contract,
+    call check_parity(serialized bytes) (RuntimeError there stops the export), write it
+    atomically to path and check the file as read back; the path."""
+    path = Path(path)
     for key, value in metadata.items():
         model.metadata_props.add(key=key, value=value)
     check_policy_model(model)
     data = model.SerializeToString()
-    _check_parity(network, data)
+    check_parity(data)
     atomic_write(path, lambda f: f.write(data))
     check_policy_model(path)
     log.info("exported the policy to %s (%d bytes)", path, len(data))
@@ -68,15 +76,20 @@ def export_policy(network: PolicyNetwork, path: str | Path, training_meta: dict)
 
 
 def onnx_model(network: PolicyNetwork) -> onnx.ModelProto:
-    """The network's forward as an ONNX graph, opset MIN_OPSET, batch dimension dynamic; its
-    subnormal parameters zero (policyfile.without_subnormals: they slow every runtime on x86
-    and change nothing)."""
+    """The network's forward as an ONNX graph (module_onnx)."""
+    return module_onnx(network, network.observation_mean.detach().reshape(1, -1).clone())
+
+
+def module_onnx(module: torch.nn.Module, example: torch.Tensor) -> onnx.ModelProto:
+    """A module mapping observations (N, width) to rotor speeds (N, 4) as an ONNX graph with
+    the policy file's input and output names, opset MIN_OPSET, batch dimension dynamic,
+    traced at example (1, width); its subnormal parameters zero (policyfile.without_subnormals:
+    they slow every runtime on x86 and change nothing)."""
     buffer = io.BytesIO()
-    example = network.observation_mean.detach().reshape(1, -1).clone()
     with warnings.catch_warnings():
         # The exporter's own deprecation notice: see the module docstring.
         warnings.filterwarnings("ignore", category=DeprecationWarning)
-        torch.onnx.export(network, (example,), buffer, dynamo=False, opset_version=MIN_OPSET,
+        torch.onnx.export(module, (example,), buffer, dynamo=False, opset_version=MIN_OPSET,
                           input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
                           dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}})
     model = onnx.load_from_string(buffer.getvalue())

@@ -112,19 +112,6 @@ def test_a_table_killed_at_a_random_moment_completes_with_the_same_figures(local
                == [1, 2]
 
 
-@pytest.fixture(scope="module")
-def ray_cluster():
-    cluster_utils = pytest.importorskip("ray.cluster_utils")
-    store = 200 * 1024 * 1024  # bytes per node: a smoke cell's folder is a few MB
-    cluster = cluster_utils.Cluster(initialize_head=True, head_node_args={
-        "num_cpus": 1, "include_dashboard": False, "object_store_memory": store})
-    cluster.add_node(num_cpus=1, object_store_memory=store)
-    try:
-        yield cluster.address
-    finally:
-        cluster.shutdown()
-
-
 RAY_TIMEOUT_S = 900
 """A hang's limit for a test that starts a Ray cluster beside a table: two smoke cells on one
 CPU each, and Ray's own start, take several minutes on a loaded 2-core machine."""

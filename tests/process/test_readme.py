@@ -104,6 +104,9 @@ def check(line: str, result: subprocess.CompletedProcess, cwd: Path) -> None:
         for key in ("conditions = 18", "samples = 4", "steps = 150", "iterations = 5"):
             assert key in text, key  # the paper's size
         check_policy_model(run / "policy.onnx")
+    elif command == "rl":
+        record = check_policy_model(cwd / "runs" / "ppo" / "policy.onnx")
+        assert record["variant"] == "sb3-ppo" and record["iterations"] >= 20000  # whole rollouts
     elif command == "evaluate":
         summary = json.loads((cwd / "runs" / "evaluation" / "evaluation.json").read_text())
         assert len(summary["flights"]) == 4 and summary["worlds"]["split"] == "test"

@@ -32,7 +32,7 @@ from training.envs.spaces import observation_bounds, rotor_speed_from_action
 from training.rl import checkpoints
 from training.rl.cli import main as rl
 from training.rl.export import parity_observations
-from training.rl.sb3 import ALGORITHMS, MODEL, REPLAY, STATISTICS
+from training.rl.sb3 import CLASSES, MODEL, REPLAY, STATISTICS
 
 torch.set_num_threads(1)
 
@@ -80,7 +80,7 @@ def test_a_run_writes_a_policy_file_the_contract_accepts(runs, algo):
 @pytest.mark.parametrize("algo", sorted(RUNS))
 def test_the_graph_is_the_libraries_deterministic_action_in_rotor_speeds(runs, algo):
     folder, _ = checkpoints.newest(runs[algo])
-    model = ALGORITHMS[algo].load(folder / MODEL, device="cpu")
+    model = CLASSES[algo].load(folder / MODEL, device="cpu")
     statistics = None
     if (folder / STATISTICS).is_file():
         with open(folder / STATISTICS, "rb") as f:

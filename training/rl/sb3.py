@@ -36,7 +36,7 @@ from training.rl.export import Standardize, export_actor
 
 log = logging.getLogger(__name__)
 
-ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+CLASSES: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 """--algo -> the Stable-Baselines3 class."""
 VEC_ENV_CLASSES = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
 """--vec-env -> Stable-Baselines3's vectorisation."""
@@ -49,7 +49,9 @@ default size; a run never needs more than its steps)."""
 
 def vector_env(config: RlConfig, seed: int) -> VecEnv:
     """The run's config.envs environments, each in a Monitor, env i seeded seed + i (the id
-    names its module, so that a SubprocVecEnv's fresh processes register it)."""
+    names its module, so that a SubprocVecEnv's fresh processes register it). The one line
+    that builds them is where Gymnasium's vector entry point goes once the batched
+    environment lands."""
     return make_vec_env(f"training.envs:{env_id(config.world)}", n_envs=config.envs, seed=seed,
                         env_kwargs=config.env_kwargs, vec_env_cls=VEC_ENV_CLASSES[config.vec_env])
 
@@ -61,7 +63,7 @@ def new_model(config: RlConfig, env: VecEnv, seed: int) -> BaseAlgorithm:
     if config.algo == "sac":
         params.setdefault("buffer_size", min(config.steps, MAX_BUFFER))
     try:
-        return ALGORITHMS[config.algo]("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+        return CLASSES[config.algo]("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
                                        **params)
     except TypeError as exc:
         raise ConfigError(f"--param: {exc}") from None
@@ -113,7 +115,7 @@ def restore(config: RlConfig) -> tuple[BaseAlgorithm, VecEnv]:
     folder = found[0]
     if config.normalize:
         env = VecNormalize.load(str(folder / STATISTICS), env)
-    model = ALGORITHMS[config.algo].load(folder / MODEL, env=env, device="cpu")
+    model = CLASSES[config.algo].load(folder / MODEL, env=env, device="cpu")
     model.set_random_seed(seed)
     if config.algo == "sac":
         model.load_replay_buffer(folder / REPLAY)

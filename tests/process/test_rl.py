@@ -98,6 +98,7 @@ def test_the_graph_is_the_libraries_deterministic_action_in_rotor_speeds(runs, a
     assert np.ptp(got, axis=0).max() > 1.0  # the observations move the rotors
 
 
+@pytest.mark.slow
 def test_a_sigkilled_run_restarted_continues_from_its_checkpoint(tmp_path):
     out = tmp_path / "run"
     args = ["--algo", "ppo", "--steps", "2048", "--envs", "2", "--seed", "3",

@@ -32,7 +32,7 @@ from training.envs.spaces import observation_bounds, rotor_speed_from_action
 from training.rl import checkpoints
 from training.rl.cli import main as rl
 from training.rl.export import parity_observations
-from training.rl.sb3 import CLASSES, MODEL, REPLAY, STATISTICS
+from training.rl.sb3 import CLASSES, MODEL, REPLAY, STATISTICS, TALLY
 
 torch.set_num_threads(1)
 
@@ -75,6 +75,9 @@ def test_a_run_writes_a_policy_file_the_contract_accepts(runs, algo):
     assert at == steps and (found / MODEL).is_file()
     assert (found / STATISTICS).is_file() == (algo == "ppo")
     assert (found / REPLAY).is_file() == (algo == "sac")
+    tally = json.loads((found / TALLY).read_text())
+    # An untrained policy crashes: every episode of 150 steps or fewer, most ended by a crash.
+    assert tally["episodes"] >= steps // 150 and 0 < tally["crashes"] <= tally["episodes"]
 
 
 @pytest.mark.parametrize("algo", sorted(RUNS))

@@ -101,7 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mpcgps rl train: {exc}", file=sys.stderr)
         return 2
     ret = summary["return_mean"]
-    print(f"trained {summary['steps']} steps; "
+    crashes = (f"{summary['crashes']} of {summary['episodes']} episodes crashed; "
+               if "crashes" in summary else "")
+    print(f"trained {summary['steps']} steps; {crashes}"
           + (f"recent episodes (up to 100): mean return {ret:.1f}, mean length "
              f"{summary['length_mean']:.0f} steps; " if ret is not None else "")
           + f"policy: {summary['policy']}")

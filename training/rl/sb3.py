@@ -3,8 +3,9 @@ moment continues where its newest checkpoint left it (docs/usage.md, ``mpcgps rl
 
 A checkpoint (training/rl/checkpoints.py), taken at the first rollout boundary past every
 ``checkpoint_every`` steps and at the end, holds the model (``model.zip``: weights, optimiser
-state and the step count), VecNormalize's running statistics (``vecnormalize.pkl``) and SAC's
-replay buffer (``replay_buffer.pkl``). A restart loads them and trains the steps left; its
+state and the step count), VecNormalize's running statistics (``vecnormalize.pkl``), SAC's
+replay buffer (``replay_buffer.pkl``) and the episodes flown so far with their crashes
+(``episodes.json``). A restart loads them and trains the steps left; its
 environments and generators are seeded from (seed, step count), so it does not fly again the
 episodes it flew from the start. At the end the actor is exported as ``policy.onnx``
 (training/rl/export.py). Training runs torch on one thread: the networks are small, and the
@@ -13,8 +14,10 @@ cores are the environments'.
 
 from __future__ import annotations
 
+import json
 import logging
 import pickle
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +43,8 @@ CLASSES: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 """--algo -> the Stable-Baselines3 class."""
 VEC_ENV_CLASSES = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
 """--vec-env -> Stable-Baselines3's vectorisation."""
-MODEL, STATISTICS, REPLAY = "model.zip", "vecnormalize.pkl", "replay_buffer.pkl"
+MODEL, STATISTICS, REPLAY, TALLY = ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl",
+                                    "episodes.json")
 """A checkpoint's files."""
 MAX_BUFFER = 1_000_000
 """SAC's replay buffer holds min(steps, MAX_BUFFER) transitions (Stable-Baselines3's
@@ -69,30 +73,50 @@ def new_model(config: RlConfig, env: VecEnv, seed: int) -> BaseAlgorithm:
         raise ConfigError(f"--param: {exc}") from None
 
 
-class Checkpoints(BaseCallback):
-    """Save a checkpoint at the first rollout boundary past each multiple of every."""
+@dataclass
+class Tally:
+    """The episodes a run has flown while learning, and how many ended in a crash (the
+    paper's training crashes: the safety argument for guided policy search)."""
 
-    def __init__(self, config: RlConfig, env: VecEnv, start: int):
+    episodes: int = 0
+    crashes: int = 0
+
+    def count(self, dones, infos) -> None:
+        """Add the episodes that ended in this vector step (an info's ``crash`` names one)."""
+        for done, info in zip(dones, infos, strict=True):
+            if done:
+                self.episodes += 1
+                self.crashes += int(bool(info.get("crash")))
+
+
+class Checkpoints(BaseCallback):
+    """Count the episodes; save a checkpoint at the first rollout boundary past each multiple
+    of every."""
+
+    def __init__(self, config: RlConfig, env: VecEnv, start: int, tally: Tally):
         super().__init__()
         self._config = config
         self._env = env
+        self.tally = tally
         self._next = (start // config.checkpoint_every + 1) * config.checkpoint_every
 
     def _on_rollout_start(self) -> None:
         if self.num_timesteps >= self._next:
-            save(self._config, self.model, self._env)
+            save(self._config, self.model, self._env, self.tally)
             self._next = (self.num_timesteps // self._config.checkpoint_every + 1) \
                 * self._config.checkpoint_every
 
     def _on_step(self) -> bool:
+        self.tally.count(self.locals["dones"], self.locals["infos"])
         return True
 
 
-def save(config: RlConfig, model: BaseAlgorithm, env: VecEnv) -> None:
+def save(config: RlConfig, model: BaseAlgorithm, env: VecEnv, tally: Tally) -> None:
     """One checkpoint of the model at its step count (module docstring)."""
     steps = int(model.num_timesteps)
     folder = checkpoints.folder_of(config.out, steps)
     model.save(folder / MODEL)
+    (folder / TALLY).write_text(json.dumps(asdict(tally)))
     if isinstance(env, VecNormalize):
         with open(folder / STATISTICS, "wb") as f:
             pickle.dump(env, f)
@@ -102,8 +126,9 @@ def save(config: RlConfig, model: BaseAlgorithm, env: VecEnv) -> None:
     log.info("checkpoint at %d steps", steps)
 
 
-def restore(config: RlConfig) -> tuple[BaseAlgorithm, VecEnv]:
-    """The model and its environments: from the newest checkpoint if there is one, else new."""
+def restore(config: RlConfig) -> tuple[BaseAlgorithm, VecEnv, Tally]:
+    """The model, its environments and its episodes so far: from the newest checkpoint if
+    there is one, else new."""
     found = checkpoints.newest(config.out)
     start = found[1] if found else 0
     seed = checkpoints.seed_at(config.seed, start)
@@ -111,8 +136,9 @@ def restore(config: RlConfig) -> tuple[BaseAlgorithm, VecEnv]:
     if found is None:
         if config.normalize:
             env = VecNormalize(env)
-        return new_model(config, env, seed), env
+        return new_model(config, env, seed), env, Tally()
     folder = found[0]
+    tally = Tally(**json.loads((folder / TALLY).read_text()))
     if config.normalize:
         env = VecNormalize.load(str(folder / STATISTICS), env)
     model = CLASSES[config.algo].load(folder / MODEL, env=env, device="cpu")
@@ -120,7 +146,7 @@ def restore(config: RlConfig) -> tuple[BaseAlgorithm, VecEnv]:
     if config.algo == "sac":
         model.load_replay_buffer(folder / REPLAY)
     log.info("resumed from %s at %d steps", folder, start)
-    return model, env
+    return model, env, tally
 
 
 def actor_of(model: BaseAlgorithm) -> torch.nn.Module:
@@ -188,20 +214,21 @@ def export(config: RlConfig, model: BaseAlgorithm, env: VecEnv) -> Path:
 
 def train(config: RlConfig) -> dict:
     """Train (or continue) the run to config.steps, checkpoint it, export its policy; a
-    summary: steps, the recent episodes' (up to 100) mean return and length, the policy's
-    path."""
+    summary: steps, the episodes flown while learning and how many crashed, the recent
+    episodes' (up to 100) mean return and length, the policy's path."""
     torch.set_num_threads(1)
     config.check_folder()
-    model, env = restore(config)
+    model, env, tally = restore(config)
     config.write_record()
     try:
         left = config.steps - int(model.num_timesteps)
         if left > 0:
-            model.learn(left, callback=Checkpoints(config, env, int(model.num_timesteps)),
+            model.learn(left, callback=Checkpoints(config, env, int(model.num_timesteps), tally),
                         reset_num_timesteps=False)
-            save(config, model, env)
+            save(config, model, env, tally)
         episodes = list(model.ep_info_buffer or ())
-        return {"steps": int(model.num_timesteps),
+        return {"steps": int(model.num_timesteps), "episodes": tally.episodes,
+                "crashes": tally.crashes,
                 "return_mean": float(np.mean([e["r"] for e in episodes])) if episodes else None,
                 "length_mean": float(np.mean([e["l"] for e in episodes])) if episodes else None,
                 "policy": str(export(config, model, env))}

@@ -440,7 +440,7 @@ class SitlServer:
                     break
             sim.advance_clock()
         else:
-            speeds, low = control.slice_targets(status, vehicle.x)
+            speeds, low = control.direct_targets(status)
             result = sim.motor_step(speeds, low, landing_allowed, failed)
         self.step_index += 1
         if result.crashed and not was_crashed:
@@ -654,10 +654,10 @@ class SitlServer:
 
     def _write_step(self) -> None:
         """The record's every-step part: sensor readings, time, true state."""
-        r = self._record
-        r[STATUS.readings] = self.frame.readings
-        r[STATUS.t_s] = self.t_s
-        r[STATUS.state] = self.vehicle.s[:13]
+        sim, r = self.sim, self._record
+        r[STATUS.readings] = sim.frame.readings
+        r[STATUS.t_s] = sim.t_s
+        r[STATUS.state] = sim.vehicle.s[:13]
 
     def _write_vehicle(self) -> None:
         """The record's vehicle part, from the commander's published status: modes, health,
@@ -698,7 +698,7 @@ class SitlServer:
         """Normalized motor outputs in [0, 1]; 0 while the motors are stopped."""
         if not (status.armed or status.motor_test is not None):
             return [0.0] * 4
-        return codec.motor_outputs(self.targets.tolist())
+        return codec.motor_outputs(self.sim.targets.tolist())
 
     def reject_total(self) -> int:
         """Every rejected input so far: parse failures on both links and refused content."""
@@ -722,11 +722,11 @@ class SitlServer:
             for link in self.links:
                 link.send(msg)
         events.messages.clear()
-        api, gcs = self.api, self.gcs
-        api_due = tuple(self.schedules["api"].due(self.t_s)) + self._kernel.frame_names
-        gcs_due = tuple(self.schedules["gcs"].due(self.t_s))
+        api, gcs, kernel, t_s = self.api, self.gcs, self._kernel, self.sim.t_s
+        api_due = tuple(self.schedules["api"].due(t_s)) + kernel.frame_names
+        gcs_due = tuple(self.schedules["gcs"].due(t_s))
         self._write_step()
-        if self._kernel.reads_vehicle(api_due) or self._kernel.reads_vehicle(gcs_due):
+        if kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due):
             self._write_vehicle()
         self._send_compiled(api, api_due)
         self._frame_sent_s = time.monotonic()

@@ -41,8 +41,8 @@ FAILURE_TYPE_OK = 0
 """MAVLink FAILURE_TYPE_OK: the unit works again."""
 FAILURE_TYPE_OFF = 1
 """MAVLink FAILURE_TYPE_OFF: the unit stops."""
-NO_MOTOR_FAILED = np.zeros(4, dtype=bool)
-"""No injected motor failure (never changed in place)."""
+NO_MOTOR_FAILED = (False, False, False, False)
+"""No injected motor failure."""
 
 
 class VehicleState(NamedTuple):
@@ -76,8 +76,8 @@ class VehicleStatus(NamedTuple):
     """Descending to land (EXTENDED_SYS_STATE LANDING; idle rotors once down)."""
     motor_test: tuple[int, float, float] | None
     """DO_MOTOR_TEST in progress: motor index, rotor speed (rad/s), until when (s)."""
-    motors_off: np.ndarray
-    """Injected motor failures, in motor order (never changed in place)."""
+    motors_off: tuple[bool, bool, bool, bool]
+    """Injected motor failures, in motor order."""
     gps_ok: bool
     """The GPS has its fix (no injected failure)."""
     activation: int
@@ -319,10 +319,8 @@ class Commander:
         if unit == FAILURE_UNIT_MOTOR:
             if not 0 <= instance <= 4:
                 return f"Motor instance {instance} outside 0 (all) .. 4"
-            which = slice(None) if instance == 0 else slice(instance - 1, instance)
-            motors_off = self.motors_off.copy()
-            motors_off[which] = broken
-            self.motors_off = motors_off
+            self.motors_off = tuple(broken if instance in (0, motor + 1) else off
+                                    for motor, off in enumerate(self.motors_off))
             severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
             self.events.say(severity, f"Failure injected: motor {instance or 'all'} "
                                       f"{'off' if broken else 'ok'}")

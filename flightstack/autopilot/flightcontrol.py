@@ -76,17 +76,23 @@ class FlightControl:
 
     def slice_targets(self, status: VehicleStatus, x: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotor speeds for the next 0.01 s slice and the lower speed limit to apply."""
+        if not status.armed or status.flies_motors:
+            return self.direct_targets(status)
+        low = self.min_speed_rad_s
+        if status.landed and self.navigator.landing(status.mode, True):
+            return np.full(4, low), low
+        return self._builtin_speeds(status, x), low
+
+    def direct_targets(self, status: VehicleStatus) -> tuple[np.ndarray, float]:
+        """Rotor speeds and their lower limit while no built-in controller flies (for a whole
+        step, the state unread): disarmed, stopped or the motor under test; in motor-level
+        OFFBOARD, the motor command."""
         if not status.armed:
             speeds = np.zeros(4)
             if status.motor_test is not None:
                 speeds[status.motor_test[0]] = status.motor_test[1]
             return speeds, 0.0
-        low = self.min_speed_rad_s
-        if status.flies_motors:
-            return self.command_rad_s, low
-        if status.landed and self.navigator.landing(status.mode, True):
-            return np.full(4, low), low
-        return self._builtin_speeds(status, x), low
+        return self.command_rad_s, self.min_speed_rad_s
 
     def _builtin_speeds(self, status: VehicleStatus, x: np.ndarray) -> np.ndarray:
         """The built-in controller's rotor speeds for the present mode."""

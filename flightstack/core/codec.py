@@ -159,6 +159,11 @@ def time_nsec(t_s: float) -> int:
     return int(t_s * 1e9)
 
 
+def seconds_from_nsec(t_ns: int) -> float:
+    """Nanoseconds -> seconds, the double nearest t_ns / 10^9 (the simulated clock's)."""
+    return t_ns / 1e9
+
+
 def timesync_reply(t_s: float, ts1: int):
     """TIMESYNC answering a request: tc1 the simulated clock in ns, ts1 the request's."""
     return mavlink.MAVLink_timesync_message(time_nsec(t_s), ts1)

@@ -207,7 +207,7 @@ def derivative(s, target, p, lag, contact, out):
 
 
 @njit(cache=True, inline="always")
-def _rotor_targets_into(u, p, low, target, slope):
+def rotor_targets_into(u, p, low, target, slope):
     """rotor_targets into caller-provided target (4,) and slope (4,)."""
     for i in range(4):
         raw = p[P_SCALE + i] * u[i]
@@ -224,7 +224,7 @@ def rotor_targets(u, p, low):
     """Commanded speeds after the per-rotor bias and the limits [low, w_max]; and d/du."""
     target = np.empty(4)
     slope = np.empty(4)
-    _rotor_targets_into(u, p, low, target, slope)
+    rotor_targets_into(u, p, low, target, slope)
     return target, slope
 
 
@@ -676,7 +676,7 @@ def _trajectory_jacobians_into(x, u, p, h, n, x_next, fx, fu):
     w, a, r, wrench, s, target, slope = _workspace(False)
     o_x = _offsets(False)[5]
     for t in range(x.shape[0]):
-        _rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
+        rotor_targets_into(u[t], p, p[P_W_MIN], target, slope)
         for k in range(13):
             s[k] = x[t, k]
         for i in range(4):
@@ -752,7 +752,7 @@ def model_step_into(x, u, p, h, n, work, out):
     model_step's, so out equals its result exactly. Inlined, with motor lag and contact off.
     """
     s, target, slope, stage, k1, k2, k3, k4, r, wrench = work
-    _rotor_targets_into(u, p, p[P_W_MIN], target, slope)
+    rotor_targets_into(u, p, p[P_W_MIN], target, slope)
     for k in range(13):
         s[k] = x[k]
     for i in range(4):

@@ -52,14 +52,14 @@ class StreamSchedule:
 
     def due(self, t_s: float) -> list[str]:
         """Names due at t_s; advances their next due time."""
-        if t_s + 1e-9 < self._earliest:
+        now = t_s + 1e-9
+        if now < self._earliest:
             return []
         out = []
-        earliest = math.inf
-        now = t_s + 1e-9
+        earliest = never = math.inf
         next_due = self.next_due
         for name, interval in self.intervals.items():
-            if interval == math.inf:
+            if interval == never:
                 continue
             due_s = next_due[name]
             if now >= due_s:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from flightstack.core.dynamics import SUBSTEPS, integrate, rotation_into, rotor_targets
+from flightstack.core.dynamics import SUBSTEPS, integrate, rotation_into, rotor_targets_into
 from flightstack.core.geometry import signed_distance_many
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
 from flightstack.core.params import QuadrotorParams
@@ -69,34 +69,42 @@ CLEAR, HIT_OBSTACLE, TOO_HIGH, HIT_GROUND, HARD_LANDING, NON_FINITE = range(6)
 @njit(cache=True)
 def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m, max_alt_m,
             airborne, landing_allowed):
-    """Integrate ``checks`` x ``n`` RK4 substeps, checking the body after every ``n``.
+    """Integrate ``checks`` x ``n`` RK4 substeps, checking the body after every ``n``, in
+    place: s (17,) becomes the state where the step ends (no new array to box for the caller).
 
-    Returns (s_next, outcome, airborne, touched_ground). The first contact ends the step:
-    an obstacle or the ceiling, climbing above ``max_alt_m``, or the ground while airborne
-    (a crash unless ``landing_allowed``; a hard landing when too fast or too tilted).
+    Returns (outcome, airborne, touched_ground). The first contact ends the step: an obstacle
+    or the ceiling, climbing above ``max_alt_m``, or the ground while airborne (a crash unless
+    ``landing_allowed``; a hard landing when too fast or too tilted).
     """
     x = s
     touched = False
+    outcome = CLEAR
     for _ in range(checks):
         x = integrate(x, target, p, h, n, True, True)
         if not np.all(np.isfinite(x)):
-            return x, NON_FINITE, airborne, touched
+            outcome = NON_FINITE
+            break
         if -x[2] > max_alt_m:
-            return x, TOO_HIGH, airborne, touched
+            outcome = TOO_HIGH
+            break
         clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
         if clearance <= 0.0:
-            return x, HIT_OBSTACLE, airborne, touched
+            outcome = HIT_OBSTACLE
+            break
         if lowest < -AIRBORNE_CLEARANCE_M:
             airborne = True
         elif lowest > 0.0:
             touched = True
             if airborne:
                 if not landing_allowed:
-                    return x, HIT_GROUND, airborne, touched
+                    outcome = HIT_GROUND
+                    break
                 if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
-                    return x, HARD_LANDING, airborne, touched
+                    outcome = HARD_LANDING
+                    break
                 airborne = False
-    return x, CLEAR, airborne, touched
+    s[:] = x
+    return outcome, airborne, touched
 
 
 @dataclass
@@ -127,6 +135,8 @@ class Vehicle:
         self.held = False
         self.airborne = False
         self._body_points = body_sample_points_frd(params.collision_box_m)
+        self._slope = np.empty(4)
+        """Scratch for the rotor targets' d/du, which ``targets`` does not return."""
         self._max_altitude_m = world.crash_altitude_m
 
     @property
@@ -168,9 +178,11 @@ class Vehicle:
         self.held = False
 
     def targets(self, rotor_speed_rad_s, low_rad_s: float) -> np.ndarray:
-        """Rotor targets after the true vehicle's bias and limits (``low`` 0 when stopped)."""
-        target, _ = rotor_targets(np.asarray(rotor_speed_rad_s, dtype=np.float64), self.packed,
-                                  low_rad_s)
+        """Rotor targets after the true vehicle's bias and limits (``low`` 0 when stopped), a
+        new array (written by the kernel: a returned array costs the call its boxing)."""
+        target = np.empty(4)
+        rotor_targets_into(np.asarray(rotor_speed_rad_s, dtype=np.float64), self.packed,
+                           low_rad_s, target, self._slope)
         return target
 
     def step(self, target, landing_allowed: bool, dt: float = CONTROL_PERIOD_S,
@@ -183,10 +195,10 @@ class Vehicle:
             return result
         n = max(1, round(dt / (CONTROL_PERIOD_S / SUBSTEPS) / checks))
         h = dt / (n * checks)
-        p = self.s
-        reach_m = 1.0 + math.hypot(p[3], p[4]) * dt
-        cylinders, walls = self.world.obstacles_near(p[0], p[1], reach_m)
-        self.s, outcome, self.airborne, result.touched_ground = advance(
+        north_m, east_m, _, v_north_m_s, v_east_m_s = self.s[:5].tolist()
+        reach_m = 1.0 + math.hypot(v_north_m_s, v_east_m_s) * dt
+        cylinders, walls = self.world.obstacles_near(north_m, east_m, reach_m)
+        outcome, self.airborne, result.touched_ground = advance(
             self.s, target, self.packed, h, n, checks, self._body_points, cylinders, walls,
             self.world.ceiling_m, self._max_altitude_m, self.airborne, landing_allowed)
         if outcome != CLEAR:

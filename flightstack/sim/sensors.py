@@ -190,7 +190,8 @@ class Sensors:
         self.noise = noise
         self.home_alt_m = home_alt_m
         self._beams_frd = laser_directions_body()
-        self._out = np.empty(O_SIZE)
+        self._z = np.empty(Z_SIZE)
+        """The step's standard normals, drawn in place."""
 
     @property
     def noise(self) -> NoiseStd:
@@ -206,13 +207,13 @@ class Sensors:
 
     def sample(self, t_s, s, target, params_packed, world, contact) -> SensorFrame:
         """Read every sensor at vehicle state s (17,) under rotor targets ``target``."""
-        cylinders, walls = world.obstacles_near(s[0], s[1], LASER_MAX_RANGE_M + 1.0)
-        z = self.rng.standard_normal(Z_SIZE)
-        out = self._out
+        north_m, east_m, down_m = s[:3].tolist()
+        cylinders, walls = world.obstacles_near(north_m, east_m, LASER_MAX_RANGE_M + 1.0)
+        z = self.rng.standard_normal(out=self._z)
+        readings = np.empty(O_SIZE)
         _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
-               self._stds, contact, SENSE_AT, out)
-        altitude_amsl = self.home_alt_m - s[2]
-        readings = out.copy()
+               self._stds, contact, SENSE_AT, readings)
+        altitude_amsl = self.home_alt_m - down_m
         readings[O_PRESSURE] = isa_pressure_hpa(altitude_amsl)
         readings[O_PRESSURE_ALT] = altitude_amsl
         return SensorFrame(t_s, readings)

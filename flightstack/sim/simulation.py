@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightstack.core import codec
 from flightstack.core.geometry import signed_distance
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams
@@ -18,6 +19,8 @@ from flightstack.core.world import World
 from flightstack.sim.airframe import StepResult, Vehicle
 from flightstack.sim.sensors import SensorFrame, Sensors
 
+CONTROL_PERIOD_NS = codec.time_nsec(CONTROL_PERIOD_S)
+"""One control step in nanoseconds."""
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich): latitude, longitude (deg), altitude AMSL (m)."""
 RESET_MIN_CLEARANCE_M = 0.35
@@ -45,7 +48,9 @@ class Simulation:
         self.vehicle = Vehicle(params, world)
         self.sensors = sensors
         self.t_s = 0.0
-        """Simulated time."""
+        """Simulated time: ``t_ns`` in seconds."""
+        self.t_ns = 0
+        """Simulated time in whole nanoseconds, the clock itself (stamps stay exact)."""
         self.targets = np.zeros(4)
         """The rotor targets of the latest step (zero while stopped)."""
         self.frame: SensorFrame | None = None
@@ -68,12 +73,13 @@ class Simulation:
         return ""
 
     def rotor_targets(self, rotor_speed_rad_s, low_rad_s: float,
-                      failed: np.ndarray | None = None) -> np.ndarray:
+                      failed: tuple[bool, ...] | None = None) -> np.ndarray:
         """The true rotors' targets for commanded speeds (bias and limits of the true vehicle,
-        ``low_rad_s`` the lower limit); a failed motor gives none."""
+        ``low_rad_s`` the lower limit); a failed motor (True in ``failed``, motor order) gives
+        none."""
         targets = self.vehicle.targets(rotor_speed_rad_s, low_rad_s)
-        if failed is not None and failed.any():
-            targets[failed] = 0.0
+        if failed is not None and any(failed):
+            targets[np.array(failed)] = 0.0
         return targets
 
     def step(self, targets: np.ndarray, landing_allowed: bool, dt: float = CONTROL_PERIOD_S,
@@ -85,7 +91,7 @@ class Simulation:
         return self.vehicle.step(targets, landing_allowed, dt, checks=checks)
 
     def motor_step(self, rotor_speed_rad_s, low_rad_s: float, landing_allowed: bool,
-                   failed: np.ndarray | None = None) -> StepResult:
+                   failed: tuple[bool, ...] | None = None) -> StepResult:
         """One control period under commanded rotor speeds, held for the period (the paper's
         motor-level OFFBOARD step); the clock advances, the frame is not yet sampled."""
         result = self.step(self.rotor_targets(rotor_speed_rad_s, low_rad_s, failed),
@@ -94,8 +100,11 @@ class Simulation:
         return result
 
     def advance_clock(self) -> None:
-        """One control period later (rounded to the ns, so that stamps stay exact)."""
-        self.t_s = round(self.t_s + CONTROL_PERIOD_S, 9)
+        """One control period later. Counting integer nanoseconds gives the double nearest
+        the exact time, as rounding the sum of seconds to 9 digits would, without the decimal
+        rounding's cost."""
+        self.t_ns += CONTROL_PERIOD_NS
+        self.t_s = codec.seconds_from_nsec(self.t_ns)
 
     def sample(self) -> None:
         """Read the sensors at the present state, contact on."""

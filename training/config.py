@@ -23,7 +23,7 @@ from pathlib import Path
 from flightstack.core.choices import DEFAULT_HORIZON, DEFAULT_ITERATIONS
 from flightstack.core.errors import ConfigError, unknown_key
 from flightstack.core.layout import OBSERVATIONS
-from flightstack.core.registry import MODEL_ERRORS, VARIANTS, task_names
+from flightstack.core.registry import MODEL_ERRORS, gps_variant_names, task_names
 from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.splits import TRAINING
 from groundstation.cost import CostWeights
@@ -175,7 +175,7 @@ class TrainConfig:
 def _choices() -> dict[str, tuple[str, ...]]:
     """The registered names a field takes (read when checked: a test's own entries count)."""
     return {"task": task_names(), "model_error": MODEL_ERRORS.names(),
-            "variant": VARIANTS.names(), "observation": tuple(OBSERVATIONS)}
+            "variant": gps_variant_names(), "observation": tuple(OBSERVATIONS)}
 
 
 

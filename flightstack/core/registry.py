@@ -15,8 +15,9 @@ way (tests/unit/test_layers.py).
   and its Table 1 title.
 - ``MODEL_ERRORS``: a ``ModelErrorSpec`` per model error (the paper's §V-B): how the true
   and nominal parameters derive from the base IRIS+.
-- ``VARIANTS``: a ``VariantSpec`` per training variant (Table 1's columns): its rollout
-  controller.
+- ``VARIANTS``: a ``VariantSpec`` per training variant (Table 1's columns): guided policy
+  search's rollout controller, or the trainer of a variant that learns otherwise (``ppo``:
+  Stable-Baselines3's PPO on the environments, training/rl/table.py).
 
 Adding one is a file holding its builder (derivation, controller) and one ``register_*``
 line below (docs/design.md §7); a test registers its own for the time it runs
@@ -131,15 +132,21 @@ class ModelErrorSpec:
 
 @dataclass(frozen=True)
 class VariantSpec:
-    """A training variant (a column of Table 1): how its rollouts are flown."""
+    """A training variant (a column of Table 1): how its policy learns."""
 
     name: str
     """Its name in configs and on the command line (``variant = NAME``, ``--variants``)."""
     title: str
     """Its Table 1 column heading."""
-    controller: Ref
-    """(plan, model, task_cost, settings, steps) -> the episode controller of one condition's
-    plan (training/controllers.py)."""
+    controller: Ref | None
+    """Guided policy search's rollout controller: (plan, model, task_cost, settings, steps)
+    -> the episode controller of one condition's plan (training/controllers.py); None for a
+    variant that learns otherwise (its ``trainer``)."""
+    trainer: Ref = "training.table.cell:GpsCell"
+    """(cell, settings) -> how a Table 1 cell of this variant trains (training/table/cell.py's
+    ``CellTraining``): guided policy search by default."""
+    default: bool = True
+    """In ``mpcgps table``'s cells unless ``--variants`` names others."""
 
 
 S = TypeVar("S", WorldSpec, ModelErrorSpec, VariantSpec)
@@ -232,6 +239,16 @@ def registered(*specs: WorldSpec | ModelErrorSpec | VariantSpec) -> Iterator[Non
             _REGISTRIES[type(spec)].unregister(spec.name)
 
 
+def gps_variant_names() -> tuple[str, ...]:
+    """The variants guided policy search trains (a training config's ``variant``)."""
+    return tuple(v.name for v in VARIANTS if v.controller is not None)
+
+
+def default_variant_names() -> tuple[str, ...]:
+    """The variants of ``mpcgps table`` when ``--variants`` names none."""
+    return tuple(v.name for v in VARIANTS if v.default)
+
+
 def tasks() -> tuple[WorldSpec, ...]:
     """The training tasks (worlds with conditions), in the order registered."""
     return tuple(w for w in WORLDS if w.is_task)
@@ -290,5 +307,7 @@ for _variant in (VariantSpec("offline", "(baseline) offline c(x,u)",
                  VariantSpec("mpc-true-cost", "(baseline) MPC c(x,u)",
                              f"{_CONTROLLERS}:TrueCostMpc"),
                  VariantSpec("mpc-surrogate", "full: MPC c~(x,u)",
-                             f"{_CONTROLLERS}:SurrogateMpc")):
+                             f"{_CONTROLLERS}:SurrogateMpc"),
+                 VariantSpec("ppo", "(model-free) PPO", None, "training.rl.table:PpoCell",
+                             default=False)):
     register_variant(_variant)

@@ -135,3 +135,19 @@ def test_a_ray_driver_killed_midway_completes_the_grid_on_rerun(local_table, ray
     kill_at_random_then_resume(out, (*ONE_CELL, "--backend", "ray", "--address", ray_cluster),
                                within_s=25.0)
     assert figures(out) == full_method_rows(local_table)
+
+
+@pytest.mark.slow
+def test_the_model_free_row_trains_ppo_counts_its_crashes_and_flies_it(tmp_path):
+    out = tmp_path / "table"
+    result = table(out, "--variants", "ppo")
+    assert result.returncode == 0, result.stderr[-3000:]
+    cell = json.loads((out / "cells" / "cylinder__none__ppo__s0" / "cell.json").read_text())
+    assert cell["training_env_steps"] == 1024  # smoke: one PPO update of 8 x 128 steps
+    # An untrained PPO policy crashes in training: the paper's case for guided policy search.
+    assert 0 < cell["training_crashes"] <= cell["training_rollouts"]
+    assert len(cell["durations_s"]) == 2 and cell["worlds"]
+    assert cell["commands"][0].startswith("mpcgps rl train --algo ppo --world cylinder")
+    md = (out / "table.md").read_text()
+    assert "no model error: (model-free) PPO" in md and "| training crashes, paper | N/A |" in md
+    assert "| training rollouts (steps, wall), ours | " in md and "1,024 steps" in md

@@ -20,6 +20,8 @@ from flightstack.core.registry import (
     Starts,
     VariantSpec,
     WorldSpec,
+    default_variant_names,
+    gps_variant_names,
     registered,
     task_names,
 )
@@ -42,8 +44,8 @@ def test_the_built_in_entries_are_the_papers_in_its_order():
     assert {t: WORLDS[t].test_world for t in task_names()} == {
         "cylinder": "forest", "hallway": "winding-hallway"}
     assert MODEL_ERRORS.names() == ("none", "mass", "rotor-bias", "perturbed")
-    assert VARIANTS.names() == ("offline", "mpc-true-cost", "mpc-surrogate")
-    assert {k[2] for k in PAPER} == set(VARIANTS.names())
+    assert VARIANTS.names() == ("offline", "mpc-true-cost", "mpc-surrogate", "ppo")
+    assert {k[2] for k in PAPER} == set(default_variant_names()) == set(gps_variant_names())
 
 
 def test_each_model_error_derives_its_pair_from_the_base_once():
@@ -117,7 +119,8 @@ def test_a_toy_task_and_variant_train_by_config_and_fill_the_table_with_na(tmp_p
         cell = cells(("toy-gate",), ("none",), ("toy-blend",))[0]
         result = {"cell": {"seed": 0}, "training_crashes": 0, "training_rollouts": 4,
                   "duration_mean_s": 4.0, "durations_s": [4.0, 4.0], "progress_m": [6.0, 6.0],
-                  "endings": {"reached the cap": 2}}
+                  "endings": {"reached the cap": 2},
+                  "wall_s": {"training": 1.0, "test_flights": 2.0, "training_phases": {}}}
         md = report.tables_markdown({cell: result})
         assert "**train: toy gate; test: toy slalom** (toy-gate → toy-slalom)" in md
         assert "no model error: toy: MPC c~(x,u) + c(x,u)" in md
@@ -139,7 +142,8 @@ def test_evaluation_flies_a_registered_seeded_world_a_fresh_one_per_flight(tmp_p
 
 
 def test_a_variant_is_its_controller_class_and_the_paper_keeps_its_names():
-    assert [VARIANTS[v].controller.rpartition(":")[2] for v in VARIANTS.names()] == [
+    assert [VARIANTS[v].controller.rpartition(":")[2] for v in gps_variant_names()] == [
         "OfflineController", "TrueCostMpc", "SurrogateMpc"]
+    assert VARIANTS["ppo"].controller is None and not VARIANTS["ppo"].default
     assert isinstance(TOY_VARIANT, VariantSpec) and TOY_VARIANT.controller is BlendMpc
     assert PAPER[("cylinder", "none", "mpc-surrogate")].duration_mean_s == 53.4

@@ -4,8 +4,12 @@ import csv
 import io
 import json
 from dataclasses import replace
+from pathlib import Path
 
-from flightstack.core.registry import MODEL_ERRORS, VARIANTS
+import pytest
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, default_variant_names
 from training.config import config_from_toml
 from training.table import report
 from training.table.backends import pack, unpack
@@ -20,7 +24,8 @@ SETTINGS = TableSettings({"cylinder": CYLINDER, "hallway": HALLWAY})
 def test_the_grid_is_the_papers_24_cells_in_its_order():
     grid = cells()
     assert len(grid) == 24 == len(PAPER) and len(set(grid)) == 24
-    assert [c.variant for c in grid[:3]] == list(VARIANTS.names())
+    assert [c.variant for c in grid[:3]] == list(default_variant_names()) == list(
+        VARIANTS.names()[:3])
     assert [c.model_error for c in grid[:12:3]] == list(MODEL_ERRORS.names())
     assert {c.task for c in grid[:12]} == {"cylinder"}
     assert PAPER[("cylinder", "none", "mpc-surrogate")].duration_mean_s == 53.4
@@ -43,6 +48,29 @@ def test_a_cell_trains_its_tasks_config_with_its_error_variant_and_seed():
     assert cell_key(cell, SETTINGS) == cell_key(cell, replace(SETTINGS, workers=3, jobs=2))
     assert cell_key(cell, SETTINGS) != cell_key(cell, replace(SETTINGS, flights=5))
     assert cell_key(cell, SETTINGS) != cell_key(replace(cell, seed=1), SETTINGS)
+
+
+def test_a_model_free_cell_trains_ppo_on_its_task_as_the_gps_cells_fly_it():
+    from training.rl.cli import config_from_args, parser
+    from training.rl.table import SMOKE_STEPS, PpoCell
+
+    cell = Cell("cylinder", "mass", "ppo", 3)
+    ppo = PpoCell(cell, replace(SETTINGS, rl_steps=50_000))
+    c = ppo.config
+    assert (c.algo, c.world, c.model_error, c.seed, c.steps) == ("ppo", "cylinder", "mass", 3,
+                                                                 50_000)
+    assert c.max_duration_s == CYLINDER.steps * 0.05 and c.observation == CYLINDER.observation
+    assert (ppo.scenario.task.name, ppo.scenario.variant.name) == ("cylinder", "ppo")
+    assert ppo.scenario.true_params != ppo.scenario.nominal_params  # the mass error applied
+    assert PpoCell(cell, replace(SETTINGS, smoke=True)).config.steps == SMOKE_STEPS
+    # The cell's command is mpcgps rl train's, and it trains the same run.
+    argv = ppo.command(Path("cells") / cell.name).split()[3:]
+    again = config_from_args(parser().parse_args(["train", *argv]))
+    assert again.record() == c.record()
+    assert cell_key(cell, SETTINGS) != cell_key(cell, replace(SETTINGS, rl_steps=7))
+    assert "ppo" not in {c.variant for c in cells()}  # opt-in: --variants ppo
+    with pytest.raises(ConfigError, match="variant: must be one of"):
+        config_from_toml('task = "cylinder"\nvariant = "ppo"\n')  # not a GPS variant
 
 
 def fake(seed, crashes, durations, ground=0):

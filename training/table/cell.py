@@ -25,9 +25,11 @@ import shlex
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.files import atomic_write
+from flightstack.core.registry import VARIANTS, resolve
 from flightstack.core.scenario import Scenario
 from groundstation.testflights import PROTOCOL, EvaluationConfig
 from groundstation.testflights import run as evaluate
@@ -63,13 +65,15 @@ class TableSettings:
     """Vehicle workers of a training run (0: one per core)."""
     jobs: int = 1
     """Test flights in the air at once."""
+    rl_steps: int = 1_000_000
+    """Environment steps of a model-free cell's training (``--rl-steps``)."""
     commit: str = field(default="", compare=False)
     """Source commit, recorded in cell.json."""
 
 
 def cell_config(cell: Cell, settings: TableSettings) -> TrainConfig:
-    """The training config of a cell (its vehicles on ports the OS picks: any number of cells
-    may run at once on one machine)."""
+    """The training config of a guided-policy-search cell (its vehicles on ports the OS picks:
+    any number of cells may run at once on one machine)."""
     base = settings.configs[cell.task]
     if base.task != cell.task:
         raise ConfigError(f"the {cell.task} cells' config is of task {base.task!r}")
@@ -90,11 +94,90 @@ def evaluation_config(scenario: Scenario, settings: TableSettings,
                             out=folder / "evaluation", jobs=settings.jobs, resume=True)
 
 
+@dataclass(frozen=True)
+class Trained:
+    """What a cell's training did, for its figures."""
+
+    crashes: int
+    """Training crashes: rollouts (episodes) that ended in a crash while learning."""
+    rollouts: int
+    """Rollouts (episodes) flown while learning."""
+    iterations: int
+    """Training iterations (guided policy search's; 1 for a model-free run)."""
+    env_steps: int
+    """Control steps flown while learning, over every rollout."""
+    phases: dict[str, float]
+    """Wall seconds per training phase."""
+
+
+class CellTraining(Protocol):
+    """How a cell of one variant trains (its ``VariantSpec.trainer``, built from the cell and
+    the table's settings): into ``<folder>/run/policy.onnx``, resuming what is there."""
+
+    scenario: Scenario
+    """The cell's names resolved: task, model error, variant."""
+
+    def record(self) -> str:
+        """What the training's result depends on, as text (the cell key's)."""
+
+    def command(self, folder: Path) -> str:
+        """The mpcgps command that redoes the training by hand, from the table's folder."""
+
+    def train(self, folder: Path) -> Trained:
+        """Train (resuming) into folder/run, the policy exported."""
+
+
+class GpsCell:
+    """A cell of a guided-policy-search variant: ``mpcgps train`` with the cell's config."""
+
+    def __init__(self, cell: Cell, settings: TableSettings):
+        self.config = cell_config(cell, settings)
+        self.scenario = training_scenario(self.config)
+
+    def record(self) -> str:
+        return to_toml(replace(self.config, workers=0))
+
+    def command(self, folder: Path) -> str:
+        return f"mpcgps train --resume {folder / 'run'}"
+
+    def train(self, folder: Path) -> Trained:
+        """Train the run to its last iteration (resuming), export its policy if missing."""
+        from training.gps import Trainer  # torch: loaded by the cell that trains
+
+        config, run = self.config, RunFolder.at(folder / "run", self.config)
+        trainer = Trainer(config, run, scenario=self.scenario)
+        done = run.last_complete_iteration()
+        if done < config.iterations:
+            trainer.train(trainer.load(done) if done else None)
+            export_run(run.path)
+        elif not (run.path / "policy.onnx").is_file():
+            export_run(run.path)
+        lines = (run.path / "metrics.jsonl").read_text().splitlines()
+        metrics = [json.loads(line) for line in lines]
+        rollouts = sum(m["rollouts"] for m in metrics)
+        return Trained(sum(m["crashes"] for m in metrics), rollouts, len(metrics),
+                       rollouts * config.steps, training_phases(metrics))
+
+
+def training_phases(metrics: list[dict]) -> dict[str, float]:
+    """Wall seconds per training phase, summed over the iterations."""
+    phases: dict[str, float] = {}
+    for m in metrics:
+        for phase, seconds in m["wall_s"].items():
+            if phase != "total":
+                phases[phase] = round(phases.get(phase, 0.0) + seconds, 3)
+    return phases
+
+
+def cell_training(cell: Cell, settings: TableSettings) -> CellTraining:
+    """The cell's training, by its variant's trainer (flightstack/core/registry.py)."""
+    return resolve(VARIANTS[cell.variant].trainer)(cell, settings)
+
+
 def cell_key(cell: Cell, settings: TableSettings) -> dict:
-    """What a cell's figures depend on: its training config (wherever its vehicles ran) and
-    the test flights' settings. A cell.json of another key is recomputed."""
-    config = cell_config(cell, settings)
-    return {"config": to_toml(replace(config, workers=0)), "flights": settings.flights,
+    """What a cell's figures depend on: its training (wherever its vehicles ran) and the test
+    flights' settings. A cell.json of another key is recomputed."""
+    return {"config": cell_training(cell, settings).record(), "flights": settings.flights,
             "max_duration_s": settings.max_duration_s, "sensor_noise": settings.sensor_noise,
             "split": settings.split, "protocol": PROTOCOL}
 
@@ -108,62 +191,27 @@ def finished(cell: Cell, settings: TableSettings, folder: Path) -> dict | None:
     return result if result.get("key") == cell_key(cell, settings) else None
 
 
-def train(config: TrainConfig, scenario: Scenario, run: RunFolder) -> list[dict]:
-    """Train the run to its last iteration (resuming), export its policy if missing; the
-    per-iteration metrics."""
-    from training.gps import Trainer  # torch: loaded by the cell that trains
-
-    trainer = Trainer(config, run, scenario=scenario)
-    done = run.last_complete_iteration()
-    if done < config.iterations:
-        trainer.train(trainer.load(done) if done else None)
-        export_run(run.path)
-    elif not (run.path / "policy.onnx").is_file():
-        export_run(run.path)
-    lines = (run.path / "metrics.jsonl").read_text().splitlines()
-    return [json.loads(line) for line in lines]
-
-
-def training_phases(metrics: list[dict]) -> dict[str, float]:
-    """Wall seconds per training phase, summed over the iterations."""
-    phases: dict[str, float] = {}
-    for m in metrics:
-        for phase, seconds in m["wall_s"].items():
-            if phase != "total":
-                phases[phase] = round(phases.get(phase, 0.0) + seconds, 3)
-    return phases
-
-
-def commands(cell: Cell, scenario: Scenario, settings: TableSettings) -> list[str]:
-    """The mpcgps commands that redo this cell by hand, from the table's folder."""
-    e = evaluation_config(scenario, settings, Path("cells") / cell.name)
-    return [f"mpcgps train --resume {Path('cells') / cell.name / 'run'}",
-            shlex.join(e.command())]
-
-
 def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
     """The cell's figures: read back if done, else trained, exported, flown and written to
     cell.json; what training and evaluation print goes to cell.log."""
     done = finished(cell, settings, folder)
     if done is not None:
         return done
-    config = cell_config(cell, settings)
-    scenario = training_scenario(config)
-    evaluation = evaluation_config(scenario, settings, folder)
+    training = cell_training(cell, settings)
+    evaluation = evaluation_config(training.scenario, settings, folder)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "cell.log", "a", buffering=1) as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         t0 = time.monotonic()
-        metrics = train(config, scenario, RunFolder.at(folder / "run", config))
+        trained = training.train(folder)
         t1 = time.monotonic()
         summary = evaluate(evaluation)
         t2 = time.monotonic()
     flights = summary["flights"]
     result = {
         "key": cell_key(cell, settings), "cell": asdict(cell),
-        "training_crashes": sum(m["crashes"] for m in metrics),
-        "training_rollouts": sum(m["rollouts"] for m in metrics),
-        "iterations": len(metrics),
+        "training_crashes": trained.crashes, "training_rollouts": trained.rollouts,
+        "training_env_steps": trained.env_steps, "iterations": trained.iterations,
         "worlds": summary["worlds"],
         "duration_mean_s": summary["duration_s"]["mean"],
         "duration_std_s": summary["duration_s"]["std"],
@@ -171,9 +219,12 @@ def run_cell(cell: Cell, settings: TableSettings, folder: Path) -> dict:
         "progress_m": [f["progress_m"] for f in flights],
         "endings": summary["endings"],
         "wall_s": {"training": round(t1 - t0, 3), "test_flights": round(t2 - t1, 3),
-                   "training_phases": training_phases(metrics)},
+                   "training_phases": trained.phases},
         "run": "run", "policy": "run/policy.onnx", "evaluation": "evaluation/evaluation.json",
-        "commands": commands(cell, scenario, settings), "commit": settings.commit,
+        "commands": [training.command(Path("cells") / cell.name),
+                     shlex.join(evaluation_config(training.scenario, settings,
+                                                  Path("cells") / cell.name).command())],
+        "commit": settings.commit,
     }
     atomic_write(folder / "cell.json", lambda f: f.write(json.dumps(result, indent=2).encode()))
     return result

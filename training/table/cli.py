@@ -1,15 +1,18 @@
 """``mpcgps table``: run the paper's Table 1 and write it beside the paper's figures.
 
 ``mpcgps table [--out runs/table] [--tasks T,..] [--model-errors E,..] [--variants V,..]
-[--seeds N] [--flights 20] [--max-duration 120] [--smoke] [--backend local|ray]
-[--address ADDR] [--cpus-per-cell C] [--jobs J] [--cylinder-config F] [--hallway-config F]``
+[--seeds N] [--flights 20] [--max-duration 120] [--smoke] [--rl-steps N]
+[--backend local|ray] [--address ADDR] [--cpus-per-cell C] [--jobs J] [--cylinder-config F]
+[--hallway-config F]``
 
 Runs every selected cell (training/table/grid.py) that ``OUT`` does not already hold,
 resuming any the last run left half done (training/table/cell.py), then writes
 ``OUT/table.md``, ``table.csv``, ``table.json`` and ``table.png`` and prints the Markdown.
 Rerun the same command after a kill, or with more seeds, and only the missing work is done.
 ``--smoke`` trains every cell at a few seconds' size and flies 2 flights of 4 s: the whole grid
-in minutes, for tests and a first look. Exit status 0 when every cell finished, 1 when some
+in minutes, for tests and a first look. The variants are the paper's three by default;
+``--variants ppo`` adds the model-free row (training/rl/table.py: PPO for ``--rl-steps``
+environment steps). Exit status 0 when every cell finished, 1 when some
 failed (the table marks them), 2 for bad arguments or configs.
 """
 
@@ -26,7 +29,13 @@ from typing import TYPE_CHECKING
 from flightstack.core.choices import BACKENDS
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
-from flightstack.core.registry import MODEL_ERRORS, VARIANTS, WORLDS, task_names
+from flightstack.core.registry import (
+    MODEL_ERRORS,
+    VARIANTS,
+    WORLDS,
+    default_variant_names,
+    task_names,
+)
 from flightstack.core.splits import FLIGHT_SPLITS, REPORTED_TRAINING_SEED, TRAINING
 from training.table.grid import cells
 
@@ -56,12 +65,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="the table's folder (default runs/table, runs/table-smoke)")
     tasks, errors, variants = task_names(), MODEL_ERRORS.names(), VARIANTS.names()
+    defaults = default_variant_names()
     p.add_argument("--tasks", type=_choices(tasks), default=tasks,
                    help=f"comma-separated subset of {','.join(tasks)}")
     p.add_argument("--model-errors", type=_choices(errors), default=errors,
                    help=f"comma-separated subset of {','.join(errors)}")
-    p.add_argument("--variants", type=_choices(variants), default=variants,
-                   help=f"comma-separated subset of {','.join(variants)}")
+    p.add_argument("--variants", type=_choices(variants), default=defaults,
+                   help=f"comma-separated subset of {','.join(variants)} (default "
+                   f"{','.join(defaults)})")
     p.add_argument("--seeds", type=int, default=1,
                    help="training seeds per cell: S .. S+N-1, S = --first-seed")
     p.add_argument("--first-seed", type=int, default=0,
@@ -72,6 +83,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=tuple(FLIGHT_SPLITS), default="test",
                    help="the test worlds' seed range: validation for a design's screening")
     p.add_argument("--smoke", action="store_true", help="the whole grid in minutes")
+    p.add_argument("--rl-steps", type=int, default=1_000_000,
+                   help="environment steps of a model-free (ppo) cell's training")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where cells run: this machine, or a Ray cluster (the cluster extra)")
     p.add_argument("--address", default=None, help="Ray cluster (default: start a local one)")
@@ -105,7 +118,8 @@ def settings_from(args: argparse.Namespace, cpus: int) -> TableSettings:
     flights = args.flights or (SMOKE_FLIGHTS if args.smoke else 20)
     duration = args.max_duration or (SMOKE_MAX_DURATION_S if args.smoke else 120.0)
     return TableSettings(configs, args.smoke, flights, duration, 1.0, args.split,
-                         workers=cpus, jobs=args.jobs or cpus, commit=commit())
+                         workers=cpus, jobs=args.jobs or cpus, rl_steps=args.rl_steps,
+                         commit=commit())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,8 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or (args.flights is not None and args.flights < 1) \
             or (args.max_duration is not None and not args.max_duration > 0) \
             or (args.cpus_per_cell is not None and args.cpus_per_cell < 1) \
-            or (args.jobs is not None and args.jobs < 1):
-        p.error("--seeds, --flights, --cpus-per-cell, --jobs must be >= 1, --max-duration > 0")
+            or (args.jobs is not None and args.jobs < 1) or args.rl_steps < 1:
+        p.error("--seeds, --flights, --cpus-per-cell, --jobs, --rl-steps must be >= 1, "
+                "--max-duration > 0")
     last = args.first_seed + args.seeds - 1
     if args.first_seed not in TRAINING or last not in TRAINING:
         p.error(f"training seeds {args.first_seed}..{last} must lie in the training range "

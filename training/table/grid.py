@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.core.registry import MODEL_ERRORS, VARIANTS, task_names
+from flightstack.core.registry import MODEL_ERRORS, VARIANTS, default_variant_names, task_names
 
 
 @dataclass(frozen=True)
@@ -92,9 +92,11 @@ class Cell:
 def cells(tasks: tuple[str, ...] | None = None, model_errors: tuple[str, ...] | None = None,
           variants: tuple[str, ...] | None = None, seeds: int = 1,
           first_seed: int = 0) -> list[Cell]:
-    """The selected cells (None: every registered one) in the table's order (task, model
-    error, variant), training seeds first_seed .. first_seed + seeds - 1 innermost."""
+    """The selected cells (None: every registered task and model error, the default
+    variants) in the table's order (task, model error, variant), training seeds first_seed ..
+    first_seed + seeds - 1 innermost."""
+    variants = default_variant_names() if variants is None else variants
     return [Cell(t, e, v, s) for t in task_names() if tasks is None or t in tasks
             for e in MODEL_ERRORS.names() if model_errors is None or e in model_errors
-            for v in VARIANTS.names() if variants is None or v in variants
+            for v in VARIANTS.names() if v in variants
             for s in range(first_seed, first_seed + seeds)]

@@ -64,6 +64,8 @@ def pooled(results: list[dict], paper: PaperCell) -> dict | None:
             "training_seeds": [r["cell"]["seed"] for r in ok],
             "crashes": [r["training_crashes"] for r in ok],
             "rollouts": [r["training_rollouts"] for r in ok],
+            "env_steps": [r.get("training_env_steps") for r in ok],
+            "training_wall_s": [r["wall_s"]["training"] for r in ok],
             "duration_s": duration.as_dict(),
             "progress_m": estimate([r["progress_m"] for r in ok]).as_dict(),
             "ratio_to_paper": None if ratio is None else ratio.as_dict(),
@@ -93,6 +95,14 @@ def groups(results: dict[Cell, dict]) -> dict[tuple[str, str, str], dict | None]
 
 def _ours_crashes(g: dict | None) -> str:
     return "failed" if g is None else " / ".join(str(c) for c in g["crashes"])
+
+
+def _training_size(g: dict | None) -> str:
+    if g is None:
+        return "failed"
+    return " / ".join(f"{n} ({'?' if s is None else f'{s:,}'} steps, {w / 60:.0f} min)"
+                      for n, s, w in zip(g["rollouts"], g["env_steps"], g["training_wall_s"],
+                                         strict=True))
 
 
 def _estimate_text(e: dict) -> str:
@@ -171,6 +181,10 @@ def tables_markdown(results: dict[Cell, dict]) -> str:
         if any(g[(task, e, v)] is not None and g[(task, e, v)]["seeds"] > 1
                for e, v in columns):
             rows.append(("per training seed, s", lambda k: _seed_means(g[k])))
+        if any(g[(task, e, v)] is not None and None not in g[(task, e, v)]["env_steps"]
+               for e, v in columns):
+            rows.insert(2, ("training rollouts (steps, wall), ours",
+                            lambda k: _training_size(g[k])))
         for label, cell_text in rows:
             lines.append(f"| {label} | " + " | ".join(cell_text((task, e, v))
                                                      for e, v in columns) + " |")
@@ -185,6 +199,7 @@ def tables_markdown(results: dict[Cell, dict]) -> str:
 
 
 CSV_FIELDS = ("task", "model_error", "variant", "seed", "training_crashes", "training_rollouts",
+              "training_env_steps",
               "duration_mean_s", "duration_std_s", "duration_low_s", "duration_high_s",
               "progress_mean_m", "progress_std_m", "ground", "paper_crashes",
               "paper_duration_mean_s", "paper_duration_std_s", "training_wall_s",
@@ -209,6 +224,7 @@ def csv_text(results: dict[Cell, dict]) -> str:
             made = flights_estimate(r["progress_m"])
             row.update({"training_crashes": r["training_crashes"],
                         "training_rollouts": r["training_rollouts"],
+                        "training_env_steps": r.get("training_env_steps"),
                         "duration_mean_s": round(duration.mean, 3),
                         "duration_std_s": round(duration.std, 3),
                         "duration_low_s": round(duration.low, 3),

@@ -251,8 +251,8 @@ def _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylin
 
 
 @njit(cache=True)
-def _task_values(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders, walls,
-                 ceiling_m):
+def task_values(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders, walls,
+                ceiling_m):
     """_task_kernel's costs alone: one array back to Python instead of six (boxing each
     returned array costs about as much as the kernel's arithmetic; docs/decisions.md §26)."""
     return _task_kernel(X, U, v_star, z_star, q_star, w_star, u_hover, w, d_safe, cylinders,
@@ -322,12 +322,18 @@ class TaskCost:
         north_m, east_m, radius_m = _horizontal_disc(X)
         cylinders, walls = self.world.obstacles_near(north_m, east_m,
                                                      radius_m + self.targets.d_safe_m)
+        return (*self.kernel_targets(), cylinders, walls, float(self.world.ceiling_m))
+
+    def kernel_targets(self) -> tuple:
+        """The kernels' arguments after X and U that do not depend on them: v*, z*, q*, ω*,
+        the hover speed, the packed weights and d_safe (the batched environments' per-vehicle
+        copy of them, training/envs/batch.py)."""
         return (self._v, self._z, self._q, self._w, self.u_hover_rad_s, self._weights,
-                self.targets.d_safe_m, cylinders, walls, float(self.world.ceiling_m))
+                self.targets.d_safe_m)
 
     def value(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Per-step cost (T+1,)."""
-        return _task_values(X, U, *self._arguments(X, U))
+        return task_values(X, U, *self._arguments(X, U))
 
     def expand(self, X: np.ndarray, U: np.ndarray) -> QuadraticExpansion:
         """Expansion in the error state (class docstring for the hinge's curvature)."""

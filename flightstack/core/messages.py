@@ -548,18 +548,18 @@ def reads_vehicle(name: str) -> bool:
 def wire_value(name: str, field: str, value: float) -> float:
     """One SI value as the table sends it in field ``field`` of message ``name`` (its Unit's
     conversion, integral for an integer field)."""
-    params, integer = _conversion(name, field)
+    params, integer = conversion(name, field)
     return convert(value, *params, integer)
 
 
 def wire_values(name: str, field: str, values) -> np.ndarray:
     """SI values as the table sends them in the array field ``field`` of message ``name``
     (``wire_value`` of each)."""
-    params, integer = _conversion(name, field)
+    params, integer = conversion(name, field)
     return np.array([convert(float(v), *params, integer) for v in values])
 
 
-def _conversion(name: str, field: str) -> tuple[tuple[float, ...], bool]:
+def conversion(name: str, field: str) -> tuple[tuple[float, ...], bool]:
     """``convert``'s arguments for field ``field`` of message ``name``: its Unit's, and
     whether the field is an integer."""
     layout = LAYOUTS[name]

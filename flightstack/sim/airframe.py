@@ -99,6 +99,34 @@ def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
     return x, CLEAR, airborne, touched
 
 
+def crash_reason(outcome: int, s: np.ndarray) -> str:
+    """Words for a crash outcome of ``advance``, with where it happened (state s as
+    ``advance`` returned it)."""
+    where = f"n={s[0]:.2f} e={s[1]:.2f} alt={-s[2]:.2f}"
+    speed = math.sqrt(s[3] ** 2 + s[4] ** 2 + s[5] ** 2)
+    return {
+        HIT_OBSTACLE: f"hit an obstacle at {where}",
+        TOO_HIGH: f"climbed above the obstacles ({-s[2]:.2f} m)",
+        HIT_GROUND: f"hit the ground at {speed:.2f} m/s at {where}",
+        HARD_LANDING: f"hard landing ({s[5]:.2f} m/s, "
+                      f"{math.degrees(tilt_angle(s[STATE.q_wxyz])):.0f} deg)",
+        NON_FINITE: "non-finite state",
+    }[outcome]
+
+
+def substeps_of(dt: float, checks: int) -> tuple[int, float]:
+    """(substeps per check n, substep h) of ``advance`` integrating dt with ``checks``
+    contact checks at about SUBSTEPS per control period."""
+    n = max(1, round(dt / (CONTROL_PERIOD_S / SUBSTEPS) / checks))
+    return n, dt / (n * checks)
+
+
+def contact_reach_m(speed_m_s, dt: float):
+    """Radius around the vehicle whose obstacles a step of dt at horizontal speed_m_s can
+    touch: the body's reach and a margin, and the distance flown."""
+    return 1.0 + speed_m_s * dt
+
+
 @dataclass
 class StepResult:
     """What happened during one control period."""
@@ -181,32 +209,17 @@ class Vehicle:
         if self.crashed or self.held:
             result.landed = not self.airborne and not self.crashed
             return result
-        n = max(1, round(dt / (CONTROL_PERIOD_S / SUBSTEPS) / checks))
-        h = dt / (n * checks)
+        n, h = substeps_of(dt, checks)
         p = self.s
-        reach_m = 1.0 + math.hypot(p[3], p[4]) * dt
-        cylinders, walls = self.world.obstacles_near(p[0], p[1], reach_m)
+        cylinders, walls = self.world.obstacles_near(p[0], p[1],
+                                                     contact_reach_m(math.hypot(p[3], p[4]), dt))
         self.s, outcome, self.airborne, result.touched_ground = advance(
             self.s, target, self.packed, h, n, checks, self._body_points, cylinders, walls,
             self.world.ceiling_m, self._max_altitude_m, self.airborne, landing_allowed)
         if outcome != CLEAR:
-            self._crash(result, self._reason(outcome))
+            self._crash(result, crash_reason(outcome, self.s))
         result.landed = not self.airborne and not self.crashed
         return result
-
-    def _reason(self, outcome: int) -> str:
-        """Words for a crash outcome of ``advance``, with where it happened."""
-        x = self.s
-        where = f"n={x[0]:.2f} e={x[1]:.2f} alt={-x[2]:.2f}"
-        speed = math.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2)
-        return {
-            HIT_OBSTACLE: f"hit an obstacle at {where}",
-            TOO_HIGH: f"climbed above the obstacles ({-x[2]:.2f} m)",
-            HIT_GROUND: f"hit the ground at {speed:.2f} m/s at {where}",
-            HARD_LANDING: f"hard landing ({x[5]:.2f} m/s, "
-                          f"{math.degrees(tilt_angle(x[STATE.q_wxyz])):.0f} deg)",
-            NON_FINITE: "non-finite state",
-        }[outcome]
 
     def _crash(self, result: StepResult, reason: str) -> None:
         """Stop the motors and freeze the vehicle."""

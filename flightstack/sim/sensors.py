@@ -31,6 +31,9 @@ from flightstack.core.layout import (
 from flightstack.core.params import P_GRAVITY
 from flightstack.core.quaternion import quat_from_rotvec, quat_multiply, quat_to_matrix
 
+SENSING_RADIUS_M = LASER_MAX_RANGE_M + 1.0
+"""Radius around the vehicle whose obstacles the sensors are read against (the laser fan's
+reach and a margin)."""
 EARTH_FIELD_NED_GAUSS = np.array([0.21, 0.016, 0.43])
 """Geomagnetic field near PX4's default SITL home (Zurich), NED, gauss."""
 
@@ -53,6 +56,12 @@ class NoiseStd:
     """Downward rangefinder noise."""
     mocap_m: float = 0.0
     """Motion-capture position noise (ideal by default)."""
+
+    def packed(self) -> np.ndarray:
+        """The kernel's stds (7,): laser, accel, gyro, attitude, velocity, rangefinder,
+        mocap."""
+        return np.array([self.laser_m, self.accel_m_s2, self.gyro_rad_s, self.attitude_rad,
+                         self.velocity_m_s, self.rangefinder_m, self.mocap_m])
 
     def scaled(self, factor: float) -> NoiseStd:
         """Every standard deviation multiplied by ``factor``."""
@@ -200,13 +209,11 @@ class Sensors:
     @noise.setter
     def noise(self, value: NoiseStd) -> None:
         self._noise = value
-        self._stds = np.array([value.laser_m, value.accel_m_s2, value.gyro_rad_s,
-                               value.attitude_rad, value.velocity_m_s, value.rangefinder_m,
-                               value.mocap_m])
+        self._stds = value.packed()
 
     def sample(self, t_s, s, target, params_packed, world, contact) -> SensorFrame:
         """Read every sensor at vehicle state s (17,) under rotor targets ``target``."""
-        cylinders, walls = world.obstacles_near(s[0], s[1], LASER_MAX_RANGE_M + 1.0)
+        cylinders, walls = world.obstacles_near(s[0], s[1], SENSING_RADIUS_M)
         z = self.rng.standard_normal(Z_SIZE)
         out = self._out
         _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,

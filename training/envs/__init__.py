@@ -38,6 +38,7 @@ def register_environments() -> tuple[str, ...]:
         name = env_id(spec.name)
         if name not in gymnasium.registry:
             gymnasium.register(id=name, entry_point="training.envs.quadrotor:QuadrotorEnv",
+                               vector_entry_point="training.envs.vector:QuadrotorVectorEnv",
                                kwargs={"world": spec.name})
         ids.append(name)
     return tuple(ids)

@@ -123,6 +123,13 @@ class QuadrotorEnv(gymnasium.Env):
         return draw_views(self.episode.world, np.array(self._path), self._last.observation,
                           self.layout, self._t * CONTROL_PERIOD_S, self._last.crash_reason)
 
+    @property
+    def simulation(self):
+        """The episode's in-process ``Simulation`` (None before the first reset): where the
+        batched environment takes each vehicle over after its reset (training/envs/vector.py).
+        """
+        return None if self._backend is None else self._backend.simulation
+
     def close(self) -> None:
         if self._backend is not None:
             self._backend.close()

@@ -11,8 +11,9 @@ from pathlib import Path
 
 from flightstack.core.help import HelpFormatter
 
-PARTS = ("inprocess", "closed-loop", "mpc", "deploy", "training", "coldstart", "firsthour")
-DEFAULT_PARTS = ("inprocess", "closed-loop", "mpc", "deploy")
+PARTS = ("inprocess", "envs", "closed-loop", "mpc", "deploy", "training", "coldstart",
+         "firsthour")
+DEFAULT_PARTS = ("inprocess", "envs", "closed-loop", "mpc", "deploy")
 """What runs without --only: the paper-size training run (minutes, needs the train extra),
 the first-run compile (minutes) and the README's commands in a fresh clone (a quarter of an
 hour or more, needs the package registries) run on request."""

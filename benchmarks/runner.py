@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from benchmarks import closed_loop, coldstart, deploy, firsthour, inprocess, mpc, training
+from benchmarks import closed_loop, coldstart, deploy, envs, firsthour, inprocess, mpc, training
 from benchmarks.hover_controller import parse_phases
 from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 from benchmarks.stats import Row, format_table, ratio_row
@@ -45,6 +45,8 @@ class BenchConfig:
     """Which parts run."""
     inprocess: inprocess.InProcessConfig = field(default_factory=inprocess.InProcessConfig)
     """Sizes of the in-process part."""
+    envs: envs.EnvBenchConfig = field(default_factory=envs.EnvBenchConfig)
+    """Sizes of the environments part (vector env, single env, peers)."""
     closed_loop: closed_loop.ClosedLoopConfig = field(
         default_factory=closed_loop.ClosedLoopConfig)
     """Sizes and phases of the closed-loop part."""
@@ -133,6 +135,9 @@ def run(config: BenchConfig) -> dict:
     if "inprocess" in config.parts:
         log.info("in-process benchmarks ...")
         rows += inprocess.run(config.inprocess)
+    if "envs" in config.parts:
+        log.info("environment benchmarks (vector env, single env, peers) ...")
+        rows += envs.run(config.envs)
     if "closed-loop" in config.parts:
         log.info("closed-loop benchmark (vehicle + controller processes) ...")
         loop_rows, raw = closed_loop.run(config.closed_loop)
@@ -210,10 +215,11 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
                   if args.quick else deploy.DeployBenchConfig())
     train_cfg = (training.TrainingBenchConfig(config=training.CONFIGS / "smoke.toml")
                  if args.quick else training.TrainingBenchConfig())
+    env_cfg = envs.EnvBenchConfig(reps=2) if args.quick else envs.EnvBenchConfig()
     return BenchConfig(name=name, json_path=args.json or RESULTS_DIR / f"{name}.json",
                        quick=args.quick, parts=tuple(args.only or DEFAULT_PARTS),
-                       inprocess=in_cfg, closed_loop=loop_cfg, mpc=mpc_cfg, deploy=deploy_cfg,
-                       training=train_cfg)
+                       inprocess=in_cfg, envs=env_cfg, closed_loop=loop_cfg, mpc=mpc_cfg,
+                       deploy=deploy_cfg, training=train_cfg)
 
 
 def _terminate(signum, _frame) -> None:

@@ -133,9 +133,11 @@ class PoissonDiscForest:
         return positions[np.array(keep, dtype=bool)] if keep else positions
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=1024)
 def forest(seed: int) -> PoissonDiscForest:
-    """The forest of a seed, shared by every world of that seed in the process."""
+    """The forest of a seed, shared by every world of that seed in the process; as many kept
+    as the training range has seeds, so that a batch of vehicles drawing from it
+    (training/envs/vector.py) finds the forests it met before."""
     return PoissonDiscForest(seed)
 
 

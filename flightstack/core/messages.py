@@ -561,21 +561,21 @@ def reads_vehicle(name: str) -> bool:
 def wire_value(name: str, field: str, value: float) -> float:
     """One SI value as the table sends it in field ``field`` of message ``name`` (its Unit's
     conversion, integral for an integer field)."""
-    params, integer = _conversion(name, field)
+    params, integer = conversion(name, field)
     return convert(value, *params.tolist(), integer)
 
 
 def wire_values(name: str, field: str, values) -> np.ndarray:
     """SI values as the table sends them in the array field ``field`` of message ``name``
     (``wire_value`` of each)."""
-    params, integer = _conversion(name, field)
+    params, integer = conversion(name, field)
     out = np.empty(len(values))
     _convert_each(np.asarray(values, dtype=np.float64), params, integer, out)
     return out
 
 
 @functools.cache
-def _conversion(name: str, field: str) -> tuple[np.ndarray, bool]:
+def conversion(name: str, field: str) -> tuple[np.ndarray, bool]:
     """``convert``'s arguments for field ``field`` of message ``name``: its Unit's, and
     whether the field is an integer (looked up once per field)."""
     layout = LAYOUTS[name]

@@ -1,15 +1,15 @@
 """One control step of N vehicles in one compiled call: the batched environment's kernel
 (training/envs/vector.py; docs/design.md §9).
 
-Per vehicle it does what ``QuadrotorEnv.step`` does through the in-process backend, with the
-same compiled kernels: the step's task cost (groundstation/cost.py ``task_values``) of the
-motion-capture state it started in, the rotor targets and the physics with its contact and
-crash checks (flightstack/sim/airframe.py ``advance``; a crashed airframe freezes), then the
-sensors (flightstack/sim/sensors.py ``_sense``, the laser fan's ray casting among them) and the
-observation as the onboard link carries it. A crash adds the crashed vehicle's cost until the
-cap (training/envs/episodes.py ``StepCost.crash``), as the single environment does. Only the observation's wire round trip is written here again,
-through the message table's own ``convert`` and the codec's ``m_from_cm``:
-``observation_as_sent`` builds it one vehicle at a time in Python, and
+Per vehicle it does what ``QuadrotorEnv.step`` does through the in-process backend, with the same
+compiled kernels: the step's task cost (groundstation/cost.py ``task_values``) of the motion-capture
+state it started in, the rotor targets and the physics with its contact and crash checks
+(flightstack/sim/airframe.py ``advance``; a crashed airframe freezes), then the sensors
+(flightstack/sim/sensors.py ``_sense``, the laser fan's ray casting among them) and the observation
+as the onboard link carries it. A crash adds the crashed vehicle's cost until the cap
+(training/envs/episodes.py ``StepCost.crash``), as the single environment does. Only the
+observation's wire round trip is written here again, through the message table's own ``convert`` and
+the codec's ``m_from_cm``: ``observation_as_sent`` builds it one vehicle at a time in Python, and
 tests/unit/test_vector_env.py holds the two equal.
 """
 

@@ -43,7 +43,7 @@ from flightstack.core.codec import (
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import laser_directions_body
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
-from flightstack.core.progress import progress_m
+from flightstack.core.progress import Course
 from flightstack.sim.airframe import (
     CHECKS_PER_STEP,
     CLEAR,
@@ -149,6 +149,8 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
             units=units, max_cm=max_cm, obs_low=low.astype(np.float64),
             obs_high=high.astype(np.float64))
         self._s = np.zeros((num_envs, STATE.vehicle_size))
+        self._courses: dict = {}
+        """Each task's course, laid out once (keyed by the world's start and task)."""
         self._at_crash = np.zeros((num_envs, STATE.vehicle_size))
         """Each vehicle's state where its last crash happened, before the airframe froze."""
         self._airborne = np.zeros(num_envs, np.bool_)
@@ -259,9 +261,11 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         groups: dict = {}
         for i, world in enumerate(self._worlds):
             key = (world.start, world.task)
-            groups.setdefault(key, (world, []))[1].append(i)
-        for world, rows in groups.values():
-            out[rows] = progress_m(world, self._x[rows, 0:2])
+            if key not in self._courses:
+                self._courses[key] = Course(world)
+            groups.setdefault(key, []).append(i)
+        for key, rows in groups.items():
+            out[rows] = self._courses[key].progress_m(self._x[rows, 0:2])
         return out
 
     def close_extras(self, **kwargs) -> None:

@@ -118,6 +118,7 @@ CPU each, and Ray's own start, take several minutes on a loaded 2-core machine."
 
 
 @pytest.mark.timeout(RAY_TIMEOUT_S)
+@pytest.mark.slow
 def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_path):
     out = tmp_path / "table"
     result = table(out, "--backend", "ray", "--address", ray_cluster)
@@ -129,6 +130,7 @@ def test_the_ray_backend_gives_the_local_table(local_table, ray_cluster, tmp_pat
 
 
 @pytest.mark.timeout(RAY_TIMEOUT_S)
+@pytest.mark.slow
 def test_a_ray_driver_killed_midway_completes_the_grid_on_rerun(local_table, ray_cluster,
                                                                 tmp_path):
     out = tmp_path / "table"

@@ -99,6 +99,7 @@ def test_the_range_observation_trains_end_to_end_into_a_41_input_policy(tmp_path
     assert arrays["c0/pool_o"].shape[-1] == 41
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     first = fresh_instances(2)
     config = small_config(tmp_path, first, iterations=3, conditions=2, steps=40,

@@ -66,21 +66,15 @@ class RlConfig:
     """rllib: the Ray cluster's address (None: a local Ray)."""
 
     def __post_init__(self) -> None:
-        if self.backend not in ALGORITHMS:
-            raise ConfigError(f"backend must be one of {', '.join(ALGORITHMS)}, "
-                              f"got {self.backend!r}")
+        for name, choices in (("backend", tuple(ALGORITHMS)), ("world", WORLDS.names()),
+                              ("model_error", MODEL_ERRORS.names()),
+                              ("observation", tuple(OBSERVATIONS)), ("vec_env", VEC_ENVS)):
+            if getattr(self, name) not in choices:
+                raise ConfigError(f"{name} must be one of {', '.join(choices)}, "
+                                  f"got {getattr(self, name)!r}")
         if self.algo not in ALGORITHMS[self.backend]:
             raise ConfigError(f"--algo {self.algo} is not available with --backend "
                               f"{self.backend} (it has {', '.join(ALGORITHMS[self.backend])})")
-        if self.world not in WORLDS:
-            raise ConfigError(f"world must be one of {', '.join(WORLDS.names())}, "
-                              f"got {self.world!r}")
-        if self.model_error not in MODEL_ERRORS:
-            raise ConfigError(f"model_error must be one of {', '.join(MODEL_ERRORS.names())}, "
-                              f"got {self.model_error!r}")
-        if self.observation not in OBSERVATIONS:
-            raise ConfigError(f"observation must be one of {', '.join(OBSERVATIONS)}, "
-                              f"got {self.observation!r}")
         if self.seed not in TRAINING:
             raise ConfigError(f"seed {self.seed!r} is outside the training range "
                               f"{TRAINING.first}..{TRAINING.stop - 1}")
@@ -88,9 +82,6 @@ class RlConfig:
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.vec_env not in VEC_ENVS:
-            raise ConfigError(f"vec_env must be one of {', '.join(VEC_ENVS)}, "
-                              f"got {self.vec_env!r}")
 
     @property
     def env_kwargs(self) -> dict:

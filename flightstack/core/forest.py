@@ -55,6 +55,7 @@ class PoissonDiscForest:
         self._candidates: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._rival_lists: dict[tuple[int, int], list[list[Candidate]]] = {}
         self._decided: dict[Candidate, bool] = {}
+        self._trees: dict[tuple[int, int], np.ndarray] = {}
 
     def candidates(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 2) north/east and marks (n,) of tile (i, j)'s candidates."""
@@ -127,10 +128,13 @@ class PoissonDiscForest:
         return decided[c]
 
     def trees(self, i: int, j: int) -> np.ndarray:
-        """Centres (n, 2) north/east of the trees in tile (i, j)."""
-        positions, _ = self.candidates(i, j)
-        keep = [self.accepted((i, j, k)) for k in range(len(positions))]
-        return positions[np.array(keep, dtype=bool)] if keep else positions
+        """Centres (n, 2) north/east of the trees in tile (i, j) (decided once per tile)."""
+        key = (i, j)
+        if key not in self._trees:
+            positions, _ = self.candidates(i, j)
+            keep = [self.accepted((i, j, k)) for k in range(len(positions))]
+            self._trees[key] = positions[np.array(keep, dtype=bool)] if keep else positions
+        return self._trees[key]
 
 
 @lru_cache(maxsize=1024)

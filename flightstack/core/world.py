@@ -185,6 +185,8 @@ def _wall_gaps_m(walls: np.ndarray, north_m: float, east_m: float) -> np.ndarray
     The rounded footprint (segment distance minus half the thickness) lies inside the true
     rectangle's, so no wall within the radius is ever left out.
     """
+    if not len(walls):
+        return np.zeros(0)
     start = walls[:, 0:2]
     along = walls[:, 2:4] - start
     rel = np.array([north_m, east_m]) - start

@@ -24,6 +24,7 @@ duration either way, so that ending an episode early by crashing never pays.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,7 +33,7 @@ import numpy as np
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
 from flightstack.core.progress import Course
-from flightstack.core.registry import WORLDS
+from flightstack.core.registry import WORLDS, WorldSpec
 from flightstack.core.scenario import Scenario
 from flightstack.core.splits import RANGES, TRAINING, SeedRange
 from flightstack.core.world import World
@@ -42,6 +43,8 @@ from groundstation.episode import StartState
 
 SPLITS = {r.name: r for r in RANGES}
 """The reset option ``split``'s choices."""
+WORLDS_KEPT = 1024
+"""Built worlds kept per process: every seed of the training range and some."""
 NOISE_SEEDS = 2 ** 31
 """Sensor-noise seeds are drawn from 0 .. NOISE_SEEDS - 1."""
 
@@ -91,13 +94,21 @@ def draw_start(scenario: Scenario, rng: np.random.Generator,
     if spec.is_task and not training_task:
         spec = WORLDS[spec.test_world]
     seed = _world_seed(spec.seeded, split, rng, world_seed)
-    world = spec.build(seed)
+    world = built_world(spec, seed)
     if training_task:
         start = _training_start(spec.name, world, spec.conditions.spread_m, rng)
     else:
         start = world_start(world)
     return EpisodeStart(world, spec.name, seed, start, int(rng.integers(NOISE_SEEDS)),
                         split.name)
+
+
+@functools.lru_cache(maxsize=WORLDS_KEPT)
+def built_world(spec: WorldSpec, seed: int) -> World:
+    """The world of spec at seed, built once per process and kept (a forest's trees are
+    generated as vehicles meet them; an episode in a seed met before finds them there). A
+    world is only read by a flight, so episodes may share it."""
+    return spec.build(seed)
 
 
 def _world_seed(seeded: bool, split: SeedRange, rng: np.random.Generator,

@@ -24,6 +24,10 @@ from training.table.grid import Cell
 
 ENVS = 8
 """Environments stepped together (PPO's rollouts of 2048 steps each)."""
+PARAMS = {"batch_size": 512}
+"""PPO's keywords beyond Stable-Baselines3's defaults: minibatches of 512 (32 per 8 x 2048-step
+rollout instead of 256 of 64), so that the update's ten epochs cost on one CPU thread about
+what the rollout does."""
 SMOKE_STEPS = 1024
 """A smoke table's model-free training: one PPO update of 8 x 128 steps."""
 SMOKE_PARAMS = {"n_steps": 128, "batch_size": 64}
@@ -39,7 +43,7 @@ class PpoCell:
             out=Path("run"), algo="ppo", world=cell.task, model_error=cell.model_error,
             observation=gps.observation, max_duration_s=gps.steps * CONTROL_PERIOD_S,
             steps=SMOKE_STEPS if settings.smoke else settings.rl_steps, seed=cell.seed,
-            envs=ENVS, params=SMOKE_PARAMS if settings.smoke else {})
+            envs=ENVS, params=SMOKE_PARAMS if settings.smoke else PARAMS)
         self.scenario = resolve_scenario(cell.task, cell.model_error, task=cell.task,
                                          variant=cell.variant, split="training")
 

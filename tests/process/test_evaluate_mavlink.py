@@ -12,6 +12,8 @@ import socket
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
+
 from flightstack.core import ports
 from flightstack.core.scenario import resolve_scenario
 from groundstation.evaluatecli import main
@@ -80,6 +82,7 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
     assert "all starts" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_flights_in_parallel_match_one_at_a_time_and_a_resume_keeps_them(tmp_path):
     one = run(EvaluationConfig(POLICY, FOREST, 3, 4.0, out=tmp_path / "one",
                                instance=5, seed=11))

@@ -65,6 +65,7 @@ def test_smoke_config_trains_and_exports(tmp_path):
     assert all(not vehicle_pids(i) for i in (first, first + 1))
 
 
+@pytest.mark.slow
 def test_the_same_config_and_seed_give_the_same_policy_file(tmp_path):
     # Each episode's sensor noise is seeded by the trainer (SIM_SEED before the reset), so
     # which worker flies it, and what that vehicle flew before, does not matter.

@@ -10,10 +10,13 @@ checks observations, rewards, endings and infos step for step):
 - **Seeds**: ``reset(seed=s)`` seeds vehicle i with s + i, ``reset(seed=[s_0, …])`` with
   s_i, ``reset()`` from fresh entropy: SyncVectorEnv's convention. ``options`` go to every
   vehicle's reset.
-- **Autoreset**: Gymnasium's ``AutoresetMode.NEXT_STEP`` (``metadata["autoreset_mode"]``): the
-  step after a vehicle's episode ended resets it (reset without seed or options, its generator
-  continuing) and returns its first observation with reward 0, not terminated, not
-  truncated, and its reset info; that vehicle's action is ignored.
+- **Autoreset**: Gymnasium's ``AutoresetMode.NEXT_STEP`` by default
+  (``metadata["autoreset_mode"]``): the step after a vehicle's episode ended resets it (reset
+  without seed or options, its generator continuing) and returns its first observation with
+  reward 0, not terminated, not truncated, and its reset info; that vehicle's action is
+  ignored. With ``autoreset_mode="SameStep"`` the step that ends an episode resets the vehicle
+  at once and hands its last observation and info over in ``final_obs`` and ``final_info``,
+  as SyncVectorEnv does (what Stable-Baselines3 expects: training/rl/batched.py).
 - **Keywords**: the single environment's (``model_error``, ``sensor_noise``,
   ``observation``, ``max_duration_s``, ``backend`` ``inprocess`` only), validated by it.
 
@@ -120,9 +123,15 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
 
     def __init__(self, num_envs: int, world: str = "cylinder", model_error: str = "none",
                  sensor_noise: float = 1.0, observation: str = "paper",
-                 max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str = "inprocess"):
+                 max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str = "inprocess",
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        if AutoresetMode(autoreset_mode) not in modes:
+            raise ConfigError(f"autoreset_mode must be one of {', '.join(m.value for m in modes)}"
+                              f", got {autoreset_mode!r}")
+        self.metadata = {**self.metadata, "autoreset_mode": AutoresetMode(autoreset_mode)}
         self.envs = [QuadrotorEnv(world, model_error, sensor_noise, observation, max_duration_s,
                                   backend) for _ in range(num_envs)]
         """One single environment per vehicle: its resets and its episode's world."""
@@ -233,11 +242,31 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         truncated = stepping & ~terminated & (self._t >= self.steps)
         rewards = np.where(stepping, -self._cost, 0.0)
         infos = self._step_infos(terminated)
+        ended = terminated | truncated
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            return self._reset_at_once(ended, rewards, terminated, truncated, infos)
         for i in np.flatnonzero(resetting):
             info = self._reset_vehicle(i, None, None)
             for key, value in info.items():
                 infos[key][i] = value
-        self._ended = terminated | truncated
+        self._ended = ended
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _reset_at_once(self, ended, rewards, terminated, truncated, infos):
+        """SAME_STEP autoreset, as SyncVectorEnv does it: a vehicle whose episode ended is
+        reset in the same step; its last observation and info go to ``final_obs`` and
+        ``final_info``, its reset's observation and info take their place."""
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        final_info: dict = {}
+        for i in np.flatnonzero(ended):
+            final_obs[i] = self._obs[i].copy()
+            final_info = self._add_info(final_info, {k: v[i] for k, v in infos.items()
+                                                     if not k.startswith("_")}, i)
+            for key, value in self._reset_vehicle(i, None, None).items():
+                infos[key][i] = value
+        if ended.any():
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+            infos["final_info"], infos["_final_info"] = final_info, ended.copy()
         return self._obs.copy(), rewards, terminated, truncated, infos
 
     def _step_infos(self, terminated: np.ndarray) -> dict:

@@ -19,8 +19,9 @@ from flightstack.core.splits import TRAINING
 
 ALGORITHMS = {"sb3": ("ppo", "sac"), "rllib": ("ppo",)}
 """Each backend's algorithms."""
-VEC_ENVS = ("dummy", "subproc")
-"""Stable-Baselines3's vectorisations: DummyVecEnv (one process) or SubprocVecEnv."""
+VEC_ENVS = ("batched", "dummy", "subproc")
+"""How the environments are stepped together: the batched vector environment (one compiled
+call per step), or Stable-Baselines3's DummyVecEnv (one process) or SubprocVecEnv."""
 CONFIG_FILE = "config.json"
 """The run's record in its folder."""
 EXTENDABLE = ("steps",)

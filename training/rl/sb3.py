@@ -26,7 +26,13 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecMonitor,
+    VecNormalize,
+)
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import OBSERVATIONS
@@ -52,10 +58,16 @@ default size; a run never needs more than its steps)."""
 
 
 def vector_env(config: RlConfig, seed: int) -> VecEnv:
-    """The run's config.envs environments, each in a Monitor, env i seeded seed + i (the id
-    names its module, so that a SubprocVecEnv's fresh processes register it). The one line
-    that builds them is where Gymnasium's vector entry point goes once the batched
-    environment lands."""
+    """The run's config.envs environments, env i seeded seed + i: the batched vector
+    environment (one compiled call per step) under VecMonitor, or single environments each in
+    a Monitor in a DummyVecEnv or SubprocVecEnv (the id names its module, so that a
+    SubprocVecEnv's fresh processes register it)."""
+    if config.vec_env == "batched":
+        from training.rl.batched import BatchedVecEnv
+
+        env = BatchedVecEnv(config.envs, **config.env_kwargs)
+        env.seed(seed)
+        return VecMonitor(env)
     return make_vec_env(f"training.envs:{env_id(config.world)}", n_envs=config.envs, seed=seed,
                         env_kwargs=config.env_kwargs, vec_env_cls=VEC_ENV_CLASSES[config.vec_env])
 

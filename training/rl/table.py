@@ -23,7 +23,7 @@ from training.table.cell import TableSettings, Trained
 from training.table.grid import Cell
 
 ENVS = 8
-"""Environments stepped together (PPO's rollouts of 2048 steps each)."""
+"""Vehicles of the batched vector environment (PPO's rollouts of 2048 steps each)."""
 PARAMS = {"batch_size": 512}
 """PPO's keywords beyond Stable-Baselines3's defaults: minibatches of 512 (32 per 8 x 2048-step
 rollout instead of 256 of 64), so that the update's ten epochs cost on one CPU thread about
@@ -43,7 +43,7 @@ class PpoCell:
             out=Path("run"), algo="ppo", world=cell.task, model_error=cell.model_error,
             observation=gps.observation, max_duration_s=gps.steps * CONTROL_PERIOD_S,
             steps=SMOKE_STEPS if settings.smoke else settings.rl_steps, seed=cell.seed,
-            envs=ENVS, params=SMOKE_PARAMS if settings.smoke else PARAMS)
+            envs=ENVS, vec_env="batched", params=SMOKE_PARAMS if settings.smoke else PARAMS)
         self.scenario = resolve_scenario(cell.task, cell.model_error, task=cell.task,
                                          variant=cell.variant, split="training")
 
@@ -55,7 +55,8 @@ class PpoCell:
         args = ["mpcgps", "rl", "train", "--algo", c.algo, "--world", c.world,
                 "--model-error", c.model_error, "--observation", c.observation,
                 "--max-duration", str(c.max_duration_s), "--steps", str(c.steps),
-                "--seed", str(c.seed), "--envs", str(c.envs), "--out", str(folder / "run")]
+                "--seed", str(c.seed), "--envs", str(c.envs), "--vec-env", c.vec_env,
+                "--out", str(folder / "run")]
         for name, value in c.params.items():
             args += ["--param", f"{name}={value}"]
         return shlex.join(args)

@@ -109,14 +109,6 @@ convert_compiled = njit(cache=True)(convert)
 """``convert`` compiled, for the kernels that encode many values (the telemetry kernel's)."""
 
 
-@njit(cache=True)
-def _convert_each(values, params, integer, out):
-    """out[i] = convert(values[i], *params, integer)."""
-    for i in range(values.shape[0]):
-        out[i] = convert_compiled(values[i], params[0], params[1], params[2], params[3],
-                                  params[4], params[5], params[6], params[7], integer)
-
-
 SAME = None
 """No conversion: the SI value as it is, an integer field's rounded (the field's XML unit, if
 it gives one, must be the source's)."""
@@ -563,15 +555,6 @@ def wire_value(name: str, field: str, value: float) -> float:
     conversion, integral for an integer field)."""
     params, integer = conversion(name, field)
     return convert(value, *params.tolist(), integer)
-
-
-def wire_values(name: str, field: str, values) -> np.ndarray:
-    """SI values as the table sends them in the array field ``field`` of message ``name``
-    (``wire_value`` of each)."""
-    params, integer = conversion(name, field)
-    out = np.empty(len(values))
-    _convert_each(np.asarray(values, dtype=np.float64), params, integer, out)
-    return out
 
 
 @functools.cache

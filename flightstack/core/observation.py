@@ -50,24 +50,6 @@ def observation_from_frame(frame, layout: ObservationLayout = OBSERVATION) -> np
                              frame.gyro_frd_rad_s, range_down_m)
 
 
-def observation_as_sent(frame, layout: ObservationLayout = OBSERVATION) -> np.ndarray:
-    """o of a layout from a simulator SensorFrame as the onboard link carries it: every value
-    through its entry of the message table (the laser fan in whole centimetres, the velocity,
-    attitude and rates as float32) and decoded as deploy decodes it, so that a flight in
-    process sees the values a flight over MAVLink sees (training/envs)."""
-    sent = messages.wire_values("OBSTACLE_DISTANCE", "distances", frame.ranges_m)
-    max_cm = messages.wire_value("OBSTACLE_DISTANCE", "max_distance", LASER_MAX_RANGE_M)
-    range_down_m = None
-    if layout.range_down is not None:
-        range_down_m = codec.m_from_cm(messages.wire_value("DISTANCE_SENSOR", "current_distance",
-                                                           frame.range_down_m))
-    as_float32 = np.float32
-    return build_observation(codec.ranges_from_cm(sent, max_cm),
-                             frame.v_ned_m_s.astype(as_float32),
-                             frame.q_est_wxyz.astype(as_float32),
-                             frame.gyro_frd_rad_s.astype(as_float32), range_down_m)
-
-
 def observation_from_messages(obstacle_distance, vision_speed, attitude_quaternion,
                               distance_sensor=None) -> np.ndarray:
     """o from the onboard MAVLink messages of one step (wire units decoded by codec): the

@@ -21,11 +21,11 @@ import numpy as np
 
 from flightstack.core import codec
 from flightstack.core.layout import ObservationLayout
-from flightstack.core.observation import observation_as_sent
 from flightstack.core.scenario import Scenario
 from flightstack.sim.sensors import NoiseStd, Sensors
 from flightstack.sim.simulation import DEFAULT_HOME, Simulation
 from groundstation.episode import PREFLIGHT_FRAMES
+from training.envs.batch import observe_frame, wire_table
 from training.envs.episodes import EpisodeStart
 
 
@@ -64,6 +64,8 @@ class InProcessBackend:
         self._noise = NoiseStd().scaled(scenario.sensor_noise)
         self._low_rad_s = scenario.nominal_params.min_speed_rad_s
         self._sim: Simulation | None = None
+        self._wire = wire_table(layout)
+        self._unbounded = (np.full(layout.size, -np.inf), np.full(layout.size, np.inf))
 
     def reset(self, start: EpisodeStart) -> Observed:
         """Place, answer PREFLIGHT_FRAMES held frames (disarmed: rotors stopped), release."""
@@ -92,7 +94,9 @@ class InProcessBackend:
     def _observed(self) -> Observed:
         sim = self._sim
         vehicle = sim.vehicle
-        return Observed(observation_as_sent(sim.frame, self._layout), sim.frame.mocap_state.copy(),
+        observation = np.empty(self._layout.size, np.float32)
+        observe_frame(sim.frame.readings, *self._wire, *self._unbounded, observation)
+        return Observed(observation.astype(np.float64), sim.frame.mocap_state.copy(),
                         vehicle.crashed, vehicle.crash_reason)
 
     def close(self) -> None:

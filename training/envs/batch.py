@@ -7,10 +7,10 @@ state it started in, the rotor targets and the physics with its contact and cras
 (flightstack/sim/airframe.py ``advance``; a crashed airframe freezes), then the sensors
 (flightstack/sim/sensors.py ``_sense``, the laser fan's ray casting among them) and the observation
 as the onboard link carries it. A crash adds the crashed vehicle's cost until the cap
-(training/envs/episodes.py ``StepCost.crash``), as the single environment does. Only the
-observation's wire round trip is written here again, through the message table's own ``convert`` and
-the codec's ``m_from_cm``: ``observation_as_sent`` builds it one vehicle at a time in Python, and
-tests/unit/test_vector_env.py holds the two equal.
+(training/envs/episodes.py ``StepCost.crash``), as the single environment does. The
+observation as the onboard link carries it (``observe_frame``: the message table's own
+``convert`` and the codec's ``m_from_cm``) is the single environment's too; tests/unit/
+test_envs.py holds it equal to what deploy decodes from the encoded messages.
 """
 
 from __future__ import annotations
@@ -54,9 +54,11 @@ def _sent(value, units, row):
 
 
 @njit(cache=True)
-def _observe(readings, at, units, max_cm, low, high, out):
-    """The observation of one sensor frame as the onboard link carries it, clipped to the
-    space's bounds, into out (float32): ``observation_as_sent`` and the env's clip."""
+def observe_frame(readings, at, units, max_cm, low, high, out):
+    """The observation of one sensor frame's readings as the onboard link carries it (the
+    laser fan in whole centimetres through OBSTACLE_DISTANCE's Unit, velocity, attitude and
+    rates as float32, the downward range through DISTANCE_SENSOR's), clipped to [low, high],
+    into out (float32); ``wire_table`` gives at, units and max_cm."""
     o = np.empty(out.shape[0])
     for j in range(N_LASERS):
         cm = _sent(readings[O_RANGES + j], units, 0)
@@ -117,7 +119,7 @@ def step_batch(active, u, sent, s, airborne, x, t, z, steps, p, low_rad_s, h, n,
         _sense(s[i], target, p, beams_frd, near_cylinders, near_walls, ceiling_m[i],
                z[i, t[i] - 1], stds, True, sense_at, readings[i])
         x[i] = readings[i, O_MOCAP:O_MOCAP + 13]
-        _observe(readings[i], at, units, max_cm, obs_low, obs_high, obs[i])
+        observe_frame(readings[i], at, units, max_cm, obs_low, obs_high, obs[i])
         if result != CLEAR:
             xx[0] = x[i]
             for k in range(3):

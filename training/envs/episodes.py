@@ -156,6 +156,11 @@ class StepCost:
         self.steps = steps
         """The episode's cap, in control steps."""
 
+    def kernel_targets(self) -> tuple:
+        """The task cost's targets and weights as its compiled kernel takes them
+        (``TaskCost.kernel_targets``)."""
+        return self._cost.kernel_targets()
+
     def step(self, x: np.ndarray, u_rad_s: np.ndarray) -> float:
         """ℓ(x, u) of one step."""
         self._x[:] = x

@@ -131,6 +131,12 @@ class QuadrotorEnv(gymnasium.Env):
                           self.layout, self._t * CONTROL_PERIOD_S, self._last.crash_reason)
 
     @property
+    def step_cost(self) -> StepCost | None:
+        """The episode's step cost (None before the first reset): its task cost's kernel
+        targets are the batched environment's for the vehicle (training/envs/vector.py)."""
+        return self._cost
+
+    @property
     def simulation(self):
         """The episode's in-process ``Simulation`` (None before the first reset): where the
         batched environment takes each vehicle over after its reset (training/envs/vector.py).

@@ -56,7 +56,6 @@ from flightstack.sim.airframe import (
     substeps_of,
 )
 from flightstack.sim.sensors import O_SIZE, SENSE_AT, SENSING_RADIUS_M, Z_SIZE
-from groundstation.cost import TaskCost
 from training.envs import batch, spaces
 from training.envs.quadrotor import DEFAULT_MAX_DURATION_S, QuadrotorEnv
 
@@ -210,8 +209,7 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         self._z[i] = sim.sensors.rng.standard_normal((self.steps, Z_SIZE))
         self._stds = sim.sensors.noise.packed()
         world = env.episode.world
-        v, z, q, w, self._u_hover, self._weights, d_safe = TaskCost.for_world(
-            world, self.scenario.nominal_params).kernel_targets()
+        v, z, q, w, self._u_hover, self._weights, d_safe = env.step_cost.kernel_targets()
         targets = self._targets
         for name, value in (("v_star", v), ("z_star", z), ("q_star", q), ("w_star", w),
                             ("d_safe", d_safe), ("ceiling_m", world.ceiling_m),

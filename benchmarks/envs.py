@@ -12,14 +12,16 @@ which is world building, not stepping. A peer (RotorPy's ``Quadrotor-v0``, PyFly
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from benchmarks.stats import Row, ratio_row
 
-SECTION = "environments (Gymnasium, one core)"
+SECTION = "environments (Gymnasium)"
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,8 @@ def ours(config: EnvBenchConfig) -> list[Row]:
     from training.envs.spaces import action_from_rotor_speed
 
     n = config.num_envs
-    vector = gymnasium.make_vec("mpcgps/Forest-v0", num_envs=n)
+    threads = min(os.cpu_count() or 1, numba.config.NUMBA_NUM_THREADS)
+    vector = gymnasium.make_vec("mpcgps/Forest-v0", num_envs=n, threads=threads)
     hover = action_from_rotor_speed(vector.unwrapped.scenario.nominal_params.hover_speed_rad_s)
     actions = _actions(config, hover)
 
@@ -88,11 +91,13 @@ def ours(config: EnvBenchConfig) -> list[Row]:
     steps = config.steps
     vec = Row(f"vector env Forest-v0, N = {n}: steps/s", "steps/s",
               [n * steps / t for t in _timed(fly_vector, config.reps)], target=50_000.0,
-              section=SECTION, note="gymnasium.make_vec('mpcgps/Forest-v0', num_envs=N): one "
-              "compiled call per step (physics, contacts, sensors, observation, reward)")
+              section=SECTION, note=f"gymnasium.make_vec('mpcgps/Forest-v0', num_envs=N, threads="
+              f"{threads}): one compiled call per step (physics, contacts, sensors, "
+              "observation, reward) over every CPU")
     loop = Row(f"loop over {n} single Forest-v0: steps/s", "steps/s",
                [n * steps / t for t in _timed(fly_singles, config.reps)], section=SECTION,
-               note="the same actions to N gymnasium.make('mpcgps/Forest-v0'), one by one")
+               note="the same actions to N gymnasium.make('mpcgps/Forest-v0'), one by one, "
+               "one thread")
     one = Row("one Forest-v0 through the Gymnasium API: steps/s", "steps/s",
               [steps / t for t in _timed(lambda: fly_singles(singles[:1]), config.reps)],
               target=10_000.0, section=SECTION, note="env.step of one gymnasium.make env "

@@ -26,6 +26,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 TILE_M = 10.0
 """Side of the square tiles whose candidates are drawn from (seed, i, j) alone."""
@@ -85,15 +86,13 @@ class PoissonDiscForest:
                 p, m = self.candidates(i + di, j + dj)
                 near_p.append(p)
                 near_m.append(m)
-                keys.extend((i + di, j + dj, idx) for idx in range(len(p)))
-        near_p, near_m = np.concatenate(near_p), np.concatenate(near_m)
-        d2 = np.sum((positions[:, None, :] - near_p[None, :, :]) ** 2, axis=2)
-        rivals = (d2 < MIN_SPACING_M ** 2) & (near_m[None, :] < marks[:, None])
-        result = []
-        for row in rivals:
-            idx = np.flatnonzero(row)
-            result.append([keys[n] for n in idx[np.argsort(near_m[idx])]])
-        return result
+                keys.append((i + di, j + dj, len(p)))
+        counts, cols = _rival_columns(positions, marks, np.concatenate(near_p),
+                                      np.concatenate(near_m), MIN_SPACING_M ** 2)
+        candidates = [(ti, tj, k) for ti, tj, n in keys for k in range(n)]
+        rivals = [candidates[n] for n in cols.tolist()]
+        bounds = np.concatenate(([0], np.cumsum(counts))).tolist()
+        return [rivals[bounds[k]:bounds[k + 1]] for k in range(len(positions))]
 
     def accepted(self, c: Candidate) -> bool:
         """Whether candidate c is a tree: no rival (smaller mark, within the spacing) is one.
@@ -135,6 +134,28 @@ class PoissonDiscForest:
             keep = [self.accepted((i, j, k)) for k in range(len(positions))]
             self._trees[key] = positions[np.array(keep, dtype=bool)] if keep else positions
         return self._trees[key]
+
+
+@njit(cache=True)
+def _rival_columns(positions, marks, near_p, near_m, spacing2):
+    """Per candidate of positions (n, 2) / marks (n,), how many of near_p / near_m lie closer
+    than sqrt(spacing2) with a smaller mark (counts (n,)), and their indices into near_p, row
+    after row, each row's smallest mark first (cols)."""
+    counts = np.zeros(positions.shape[0], np.int64)
+    cols = np.empty(positions.shape[0] * near_p.shape[0], np.int64)
+    used = 0
+    for k in range(positions.shape[0]):
+        start = used
+        for n in range(near_p.shape[0]):
+            d_n = positions[k, 0] - near_p[n, 0]
+            d_e = positions[k, 1] - near_p[n, 1]
+            if d_n * d_n + d_e * d_e < spacing2 and near_m[n] < marks[k]:
+                cols[used] = n
+                used += 1
+        row = cols[start:used]
+        row[:] = row[np.argsort(near_m[row])]
+        counts[k] = used - start
+    return counts, cols[:used]
 
 
 @lru_cache(maxsize=1024)

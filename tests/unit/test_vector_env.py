@@ -4,6 +4,7 @@ through crashes, time-outs and NEXT_STEP autoresets."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -18,11 +19,12 @@ N = 3
 STEPS = 60
 
 
-def both(observation: str, mode: AutoresetMode = AutoresetMode.NEXT_STEP):
-    """The batched env and SyncVectorEnv of single envs, Forest, 1 s episodes."""
+def both(observation: str, mode: AutoresetMode = AutoresetMode.NEXT_STEP, threads: int = 1):
+    """The batched env (its kernel on threads) and SyncVectorEnv of single envs, Forest, 1 s
+    episodes."""
     kwargs = {"num_envs": N, "observation": observation, "max_duration_s": 1.0}
     return (gymnasium.make_vec("mpcgps/Forest-v0", vectorization_mode="vector_entry_point",
-                               autoreset_mode=mode, **kwargs),
+                               autoreset_mode=mode, threads=threads, **kwargs),
             gymnasium.make_vec("mpcgps/Forest-v0", vectorization_mode="sync",
                                vector_kwargs={"autoreset_mode": mode}, **kwargs))
 
@@ -93,7 +95,8 @@ def test_seeds_map_as_sync_vector_env_does():
 
 
 def test_same_step_autoreset_flies_the_sync_vector_envs_episodes():
-    vector, sync = both("paper", AutoresetMode.SAME_STEP)
+    """On every thread numba has: the vehicles spread over them fly the same episodes."""
+    vector, sync = both("paper", AutoresetMode.SAME_STEP, numba.config.NUMBA_NUM_THREADS)
     assert vector.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
     assert_same(vector.reset(seed=9), sync.reset(seed=9), "reset")
     rng = np.random.default_rng(1)
@@ -106,6 +109,9 @@ def test_same_step_autoreset_flies_the_sync_vector_envs_episodes():
     assert finals >= 2
     with pytest.raises(Exception, match="autoreset_mode must be one of"):
         QuadrotorVectorEnv(2, "forest", autoreset_mode=AutoresetMode.DISABLED)
+    for threads in (0, numba.config.NUMBA_NUM_THREADS + 1, 1.5):
+        with pytest.raises(Exception, match="threads must be an int from 1 to"):
+            QuadrotorVectorEnv(2, "forest", threads=threads)
 
 
 def test_stable_baselines3_steps_the_batch_as_its_own_dummy_vec_env():

@@ -1,4 +1,5 @@
-"""One control step of N vehicles in one compiled call: the batched environment's kernel
+"""One control step of N vehicles in one compiled call, the vehicles spread over the threads
+numba is given (prange: each vehicle writes only its own rows): the batched environment's kernel
 (training/envs/vector.py; docs/design.md §9).
 
 Per vehicle it does what ``QuadrotorEnv.step`` does through the in-process backend, with the same
@@ -16,7 +17,7 @@ test_envs.py holds it equal to what deploy decodes from the encoded messages.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from flightstack.core import codec, messages
 from flightstack.core.dynamics import rotor_targets
@@ -77,7 +78,7 @@ def observe_frame(readings, at, units, max_cm, low, high, out):
         out[k] = np.float32(min(max(o[k], low[k]), high[k]))
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def step_batch(active, u, sent, s, airborne, x, t, z, steps, p, low_rad_s, h, n, checks, points_frd,
                beams_frd, stds, sense_at, cylinders, n_cylinders, walls, n_walls, ceiling_m,
                max_alt_m, v_star, z_star, q_star, w_star, u_hover, weights, d_safe, hover,
@@ -93,10 +94,10 @@ def step_batch(active, u, sent, s, airborne, x, t, z, steps, p, low_rad_s, h, n,
     the crash's), outcome (``advance``'s), at_crash (the state ``advance`` crashed in, before the
     airframe froze: what the crash's words describe).
     """
-    xx = np.empty((2, 13))
-    for i in range(active.shape[0]):
+    for i in prange(active.shape[0]):
         if not active[i]:
             continue
+        xx = np.empty((2, 13))
         near_cylinders = cylinders[i, :n_cylinders[i]]
         near_walls = walls[i, :n_walls[i]]
         xx[0] = x[i]

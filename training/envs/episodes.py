@@ -32,6 +32,7 @@ import numpy as np
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
+from flightstack.core.params import QuadrotorParams
 from flightstack.core.progress import Course
 from flightstack.core.registry import WORLDS, WorldSpec
 from flightstack.core.scenario import Scenario
@@ -144,13 +145,19 @@ def world_start(world: World) -> StartState:
                       math.radians(start.yaw_deg), tuple(world.task.velocity_ned_m_s))
 
 
+@functools.lru_cache(maxsize=WORLDS_KEPT)
+def _laid_out(world: World, nominal: QuadrotorParams) -> tuple[TaskCost, Course]:
+    """The task cost and course of a built world (``built_world``'s, kept as long) for the
+    nominal model, made once: an episode only reads them."""
+    return TaskCost.for_world(world, nominal), Course(world)
+
+
 class StepCost:
     """The task cost of an episode's steps and of a crash (module docstring)."""
 
     def __init__(self, world: World, scenario: Scenario, steps: int):
-        self._cost = TaskCost.for_world(world, scenario.nominal_params)
+        self._cost, self._course = _laid_out(world, scenario.nominal_params)
         self._hover = np.full(4, scenario.nominal_params.hover_speed_rad_s)
-        self._course = Course(world)
         self._x = np.empty((2, STATE.size))
         self._u = np.empty((1, 4))
         self.steps = steps

@@ -17,6 +17,10 @@ checks observations, rewards, endings and infos step for step):
   ignored. With ``autoreset_mode="SameStep"`` the step that ends an episode resets the vehicle
   at once and hands its last observation and info over in ``final_obs`` and ``final_info``,
   as SyncVectorEnv does (what Stable-Baselines3 expects: training/rl/batched.py).
+- **Threads**: ``threads`` (default 1) is how many of numba's threads the kernel spreads the
+  vehicles over, set for each step and restored after it: one by default, so that processes
+  side by side (table cells, Ray workers) do not oversubscribe the cores; ``mpcgps rl train``
+  and ``mpcgps bench`` give it the process's CPUs. The episodes do not depend on it.
 - **Keywords**: the single environment's (``model_error``, ``sensor_noise``,
   ``observation``, ``max_duration_s``, ``backend`` ``inprocess`` only), validated by it.
 
@@ -34,6 +38,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -123,9 +128,15 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(self, num_envs: int, world: str = "cylinder", model_error: str = "none",
                  sensor_noise: float = 1.0, observation: str = "paper",
                  max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str = "inprocess",
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 threads: int = 1):
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ConfigError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if not (isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
+            raise ConfigError(f"threads must be an int from 1 to {numba.config.NUMBA_NUM_THREADS}"
+                              f" (this machine's), got {threads!r}")
+        self.threads = threads
+        """Threads the kernel spreads the vehicles over (module docstring)."""
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
         if AutoresetMode(autoreset_mode) not in modes:
             raise ConfigError(f"autoreset_mode must be one of {', '.join(m.value for m in modes)}"
@@ -179,7 +190,13 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         self._near = NearbyObstacles(num_envs)
         self._ended = np.zeros(num_envs, np.bool_)
         self._worlds: list = [None] * num_envs
-        self._episode_infos: list[dict] = [{}] * num_envs
+        self._episode_infos = {key: np.zeros(num_envs, dtype) for key, dtype in
+                               EPISODE_INFO.items()}
+        """Each vehicle's episode's info values (EPISODE_INFO), set at its reset."""
+        self._course_of: list = [None] * num_envs
+        """Each vehicle's course (``Course``), set at its reset."""
+        self._course_rows: dict | None = None
+        """Course -> the vehicles flying it; None: to be grouped again (after a reset)."""
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -216,8 +233,14 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
                             ("max_alt_m", world.crash_altitude_m)):
             targets[name][i] = value
         self._worlds[i] = world
+        key = (world.start, world.task)
+        if key not in self._courses:
+            self._courses[key] = Course(world)
+        self._course_of[i] = self._courses[key]
         self._near.radius_m[i] = -1.0
-        self._episode_infos[i] = {key: info[key] for key in EPISODE_INFO}
+        for key, values in self._episode_infos.items():
+            values[i] = info[key]
+        self._course_rows = None
         return info
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -229,6 +252,8 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         u = spaces.rotor_speed_from_action(actions)
         near = self._near
         near.refresh(self._worlds, self._s, stepping)
+        threads = numba.get_num_threads()
+        numba.set_num_threads(self.threads)
         batch.step_batch(
             stepping, u, sent_rotor_speeds(u), self._s, self._airborne, self._x, self._t, self._z,
             stds=self._stds, cylinders=near.cylinders, n_cylinders=near.n_cylinders,
@@ -236,6 +261,7 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
             readings=self._readings, obs=self._obs, cost=self._cost, outcome=self._outcome,
             at_crash=self._at_crash,
             **self._targets, **self._fixed)
+        numba.set_num_threads(threads)
         terminated = stepping & (self._outcome != CLEAR)
         truncated = stepping & ~terminated & (self._t >= self.steps)
         rewards = np.where(stepping, -self._cost, 0.0)
@@ -275,8 +301,8 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
             crash[i] = crash_reason(int(self._outcome[i]), self._at_crash[i])
         infos = {"progress_m": self._progress_m(), "t_s": self._t * CONTROL_PERIOD_S,
                  "crash": crash, "cost": self._cost.copy()}
-        for key, dtype in EPISODE_INFO.items():
-            infos[key] = np.array([info[key] for info in self._episode_infos], dtype=dtype)
+        for key, values in self._episode_infos.items():
+            infos[key] = values.copy()
         every = np.ones(self.num_envs, np.bool_)
         for key in list(infos):
             infos[f"_{key}"] = every.copy()
@@ -284,15 +310,14 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
 
     def _progress_m(self) -> np.ndarray:
         """Each vehicle's progress along its task (``progress_m``), one call per course."""
+        if self._course_rows is None:
+            groups: dict = {}
+            for i, course in enumerate(self._course_of):
+                groups.setdefault(course, []).append(i)
+            self._course_rows = {course: np.array(rows) for course, rows in groups.items()}
         out = np.empty(self.num_envs)
-        groups: dict = {}
-        for i, world in enumerate(self._worlds):
-            key = (world.start, world.task)
-            if key not in self._courses:
-                self._courses[key] = Course(world)
-            groups.setdefault(key, []).append(i)
-        for key, rows in groups.items():
-            out[rows] = self._courses[key].progress_m(self._x[rows, 0:2])
+        for course, rows in self._course_rows.items():
+            out[rows] = course.progress_m(self._x[rows, 0:2])
         return out
 
     def close_extras(self, **kwargs) -> None:

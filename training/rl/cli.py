@@ -56,6 +56,8 @@ def parser() -> argparse.ArgumentParser:
                    help="environments stepped together (rllib: env runners)")
     t.add_argument("--vec-env", choices=VEC_ENVS, default=defaults.vec_env,
                    help="sb3: the environments in this process (dummy) or one process each")
+    t.add_argument("--threads", type=int, default=defaults.threads,
+                   help="sb3 batched: threads of the compiled step (default 0: every CPU)")
     t.add_argument("--normalize", action=argparse.BooleanOptionalAction,
                    default=defaults.normalize,
                    help="sb3: standardise observations by running statistics (VecNormalize)")
@@ -78,7 +80,8 @@ def config_from_args(args: argparse.Namespace) -> RlConfig:
                     sensor_noise=args.sensor_noise, max_duration_s=args.max_duration,
                     steps=args.steps, seed=args.seed, envs=args.envs, vec_env=args.vec_env,
                     normalize=args.normalize, checkpoint_every=args.checkpoint_every,
-                    params=parse_params(args.param), address=args.address)
+                    params=parse_params(args.param), address=args.address,
+                    threads=args.threads)
 
 
 def run(config: RlConfig) -> dict:

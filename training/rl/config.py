@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -65,6 +66,9 @@ class RlConfig:
     """The algorithm's constructor keywords beyond the defaults (``--param NAME=VALUE``)."""
     address: str | None = None
     """rllib: the Ray cluster's address (None: a local Ray)."""
+    threads: int = 0
+    """sb3 batched: the threads its kernel spreads the vehicles over (0: this machine's CPUs).
+    How the steps are computed, not what: left out of the record."""
 
     def __post_init__(self) -> None:
         for name, choices in (("backend", tuple(ALGORITHMS)), ("world", WORLDS.names()),
@@ -79,10 +83,10 @@ class RlConfig:
         if self.seed not in TRAINING:
             raise ConfigError(f"seed {self.seed!r} is outside the training range "
                               f"{TRAINING.first}..{TRAINING.stop - 1}")
-        for name in ("steps", "envs", "checkpoint_every"):
+        for name, least in (("steps", 1), ("envs", 1), ("checkpoint_every", 1), ("threads", 0)):
             value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= least):
+                raise ConfigError(f"{name} must be an integer >= {least}, got {value!r}")
 
     @property
     def env_kwargs(self) -> dict:
@@ -97,10 +101,19 @@ class RlConfig:
         return f"{self.backend}-{self.algo}"
 
     def record(self) -> dict:
-        """The JSON record written to config.json (out left out: the folder is where it is)."""
+        """The JSON record written to config.json (out left out: the folder is where it is;
+        threads: they do not change the run)."""
         record = asdict(self)
-        del record["out"]
+        del record["out"], record["threads"]
         return record
+
+    @property
+    def kernel_threads(self) -> int:
+        """The batched kernel's threads: threads, or this machine's CPUs (as many as numba
+        has)."""
+        import numba
+
+        return self.threads or min(os.cpu_count() or 1, numba.config.NUMBA_NUM_THREADS)
 
     def check_folder(self) -> None:
         """ConfigError naming the first field (other than EXTENDABLE) in which the folder's

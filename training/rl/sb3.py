@@ -65,7 +65,7 @@ def vector_env(config: RlConfig, seed: int) -> VecEnv:
     if config.vec_env == "batched":
         from training.rl.batched import BatchedVecEnv
 
-        env = BatchedVecEnv(config.envs, **config.env_kwargs)
+        env = BatchedVecEnv(config.envs, threads=config.kernel_threads, **config.env_kwargs)
         env.seed(seed)
         return VecMonitor(env)
     return make_vec_env(f"training.envs:{env_id(config.world)}", n_envs=config.envs, seed=seed,

@@ -43,7 +43,8 @@ class PpoCell:
             out=Path("run"), algo="ppo", world=cell.task, model_error=cell.model_error,
             observation=gps.observation, max_duration_s=gps.steps * CONTROL_PERIOD_S,
             steps=SMOKE_STEPS if settings.smoke else settings.rl_steps, seed=cell.seed,
-            envs=ENVS, vec_env="batched", params=SMOKE_PARAMS if settings.smoke else PARAMS)
+            envs=ENVS, vec_env="batched", params=SMOKE_PARAMS if settings.smoke else PARAMS,
+            threads=settings.workers)
         self.scenario = resolve_scenario(cell.task, cell.model_error, task=cell.task,
                                          variant=cell.variant, split="training")
 

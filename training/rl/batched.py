@@ -42,11 +42,10 @@ class BatchedVecEnv(VecEnv):
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
         dones = terminated | truncated
         per_env = []
-        final = infos.get("final_info", {})
+        step_items = _values(infos)
+        final_items = _values(infos.get("final_info", {}))
         for i in range(self.num_envs):
-            source = final if dones[i] else infos
-            info = {k: v[i] for k, v in source.items() if not k.startswith("_")
-                    and k not in ("final_obs", "final_info")}
+            info = {k: v[i] for k, v in (final_items if dones[i] else step_items)}
             if dones[i]:
                 info["terminal_observation"] = infos["final_obs"][i]
                 info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
@@ -77,3 +76,10 @@ class BatchedVecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs
+
+
+def _values(infos: dict) -> list[tuple[str, np.ndarray]]:
+    """The batched info's (key, values) pairs, masks and the final observation's keys left
+    out: what each vehicle's SB3 info is made of."""
+    return [(k, v) for k, v in infos.items()
+            if not k.startswith("_") and k not in ("final_obs", "final_info")]

@@ -213,3 +213,31 @@ def test_the_readme_and_usage_examples_run_as_written():
         scope: dict = {}
         exec(compile(code, str(doc), "exec"), scope)  # noqa: S102 - the project's own docs
         assert scope["observation" if "observation" in scope else "obs"].shape[0] >= 40
+
+
+def test_record_video_films_an_episode(tmp_path):
+    """Gymnasium's RecordVideo makes a video of an episode from the rgb_array frames: one frame
+    per step and the reset's, at the environment's control rate."""
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+    from moviepy import VideoFileClip
+
+    folder = tmp_path / "videos"
+    env = RecordVideo(make("Forest", render_mode="rgb_array", max_duration_s=1.0), folder,
+                      episode_trigger=lambda episode: True, name_prefix="forest")
+    env.reset(seed=3)
+    steps, ended = 0, False
+    while not ended:
+        _, _, terminated, truncated, _ = env.step(hover_action(env))
+        steps, ended = steps + 1, terminated or truncated
+    frame = env.render()
+    env.close()
+    (video,) = folder.glob("forest-episode-0.mp4")
+    clip = VideoFileClip(str(video))
+    try:
+        assert clip.fps == pytest.approx(1.0 / CONTROL_PERIOD_S)
+        assert clip.size == [frame.shape[1], frame.shape[0]]
+        assert clip.duration == pytest.approx((steps + 1) * CONTROL_PERIOD_S, abs=0.06)
+        assert len(np.unique(clip.get_frame(clip.duration / 2).reshape(-1, 3), axis=0)) > 20
+    finally:
+        clip.close()

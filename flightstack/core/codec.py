@@ -196,12 +196,16 @@ def motor_outputs(rotor_speed_rad_s: list[float]) -> list[float]:
 
 def rotor_speed_from_command(command) -> np.ndarray:
     """Normalized motor commands c in [0, 1] (clamped) -> rotor speeds w = 100 + 1000 c. A
-    tuple (a received motor command's, every step) is read as it is, anything else through
-    numpy; the clamp compares, as ``motor_outputs``'s."""
-    values = command if type(command) is tuple else np.asarray(command, dtype=np.float64).tolist()
-    return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
-                     * (0.0 if c < 0.0 else 1.0 if c > 1.0 else c) for c in values],
-                    dtype=np.float64)
+    tuple (a received motor command's, every step) is read as it is, its clamp comparing as
+    ``motor_outputs``'s; anything else as a float64 array of any shape (the batched
+    environment's (N, 4) rows), clamped element by element with the same result (a NaN stays
+    NaN)."""
+    if type(command) is tuple:
+        return np.array([ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S
+                         * (0.0 if c < 0.0 else 1.0 if c > 1.0 else c) for c in command],
+                        dtype=np.float64)
+    c = np.asarray(command, dtype=np.float64)
+    return ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * np.minimum(np.maximum(c, 0.0), 1.0)
 
 
 def actuator_control_target(t_us: int, rotor_speed_rad_s, target_system: int, target_component=1):

@@ -43,11 +43,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from flightstack.core.codec import (
-    ROTOR_SPEED_OFFSET_RAD_S,
-    ROTOR_SPEED_SCALE_RAD_S,
-    command_from_rotor_speed,
-)
+from flightstack.core.codec import command_from_rotor_speed, rotor_speed_from_command
 from flightstack.core.errors import ConfigError
 from flightstack.core.geometry import laser_directions_body
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
@@ -67,16 +63,6 @@ from training.envs.quadrotor import DEFAULT_MAX_DURATION_S, QuadrotorEnv
 REGATHER_MARGIN_M = 2.0
 """Radius gathered around a vehicle beyond what its next step needs: it moves about this far
 before its obstacles are gathered again."""
-
-
-def sent_rotor_speeds(rotor_speed_rad_s: np.ndarray) -> np.ndarray:
-    """Rotor speeds (N, 4) as the vehicle applies them after the motor command's round trip:
-    c = (w - 100) / 1000 as float32 (the message's), clamped to [0, 1], w = 100 + 1000 c
-    (``codec.command_from_rotor_speed`` then ``codec.rotor_speed_from_command``, every row at
-    once)."""
-    command = np.clip(command_from_rotor_speed(rotor_speed_rad_s).astype(np.float32)
-                      .astype(np.float64), 0.0, 1.0)
-    return ROTOR_SPEED_OFFSET_RAD_S + ROTOR_SPEED_SCALE_RAD_S * command
 
 
 class NearbyObstacles:
@@ -250,12 +236,13 @@ class QuadrotorVectorEnv(gymnasium.vector.VectorEnv):
         stepping = ~resetting
         actions = np.where(resetting[:, None], 0.0, np.asarray(actions, dtype=np.float64))
         u = spaces.rotor_speed_from_action(actions)
+        sent = rotor_speed_from_command(command_from_rotor_speed(u).astype(np.float32))
         near = self._near
         near.refresh(self._worlds, self._s, stepping)
         threads = numba.get_num_threads()
         numba.set_num_threads(self.threads)
         batch.step_batch(
-            stepping, u, sent_rotor_speeds(u), self._s, self._airborne, self._x, self._t, self._z,
+            stepping, u, sent, self._s, self._airborne, self._x, self._t, self._z,
             stds=self._stds, cylinders=near.cylinders, n_cylinders=near.n_cylinders,
             walls=near.walls, n_walls=near.n_walls, u_hover=self._u_hover, weights=self._weights,
             readings=self._readings, obs=self._obs, cost=self._cost, outcome=self._outcome,

@@ -19,7 +19,17 @@ from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from benchmarks import closed_loop, coldstart, deploy, envs, firsthour, inprocess, mpc, training
+from benchmarks import (
+    closed_loop,
+    coldstart,
+    deploy,
+    envs,
+    firsthour,
+    inprocess,
+    mpc,
+    rl,
+    training,
+)
 from benchmarks.hover_controller import parse_phases
 from benchmarks.options import DEFAULT_PARTS, PARTS, parser
 from benchmarks.stats import Row, format_table, ratio_row
@@ -57,6 +67,8 @@ class BenchConfig:
     training: training.TrainingBenchConfig = field(
         default_factory=training.TrainingBenchConfig)
     """The training run (configs/cylinder.toml; smoke.toml with --quick)."""
+    rl: rl.RlBenchConfig = field(default_factory=rl.RlBenchConfig)
+    """The PPO run (10 million steps; 100,000 with --quick)."""
     command: tuple[str, ...] = ("python", "-m", "benchmarks")
     """The command line that runs this benchmark again (recorded in its JSON)."""
 
@@ -151,6 +163,9 @@ def run(config: BenchConfig) -> dict:
     if "training" in config.parts:
         log.info("training benchmark (one mpcgps train run, by phase) ...")
         rows += training.run(config.training)
+    if "rl" in config.parts:
+        log.info("model-free benchmark (one mpcgps rl train PPO run) ...")
+        rows += rl.run(config.rl)
     if "coldstart" in config.parts:
         log.info("first-run benchmark (the kernels compiled from an empty cache) ...")
         rows += coldstart.run(coldstart.ColdStartConfig())
@@ -219,7 +234,8 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
     return BenchConfig(name=name, json_path=args.json or RESULTS_DIR / f"{name}.json",
                        quick=args.quick, parts=tuple(args.only or DEFAULT_PARTS),
                        inprocess=in_cfg, envs=env_cfg, closed_loop=loop_cfg, mpc=mpc_cfg,
-                       deploy=deploy_cfg, training=train_cfg)
+                       deploy=deploy_cfg, training=train_cfg,
+                       rl=rl.RlBenchConfig(steps=100_000) if args.quick else rl.RlBenchConfig())
 
 
 def _terminate(signum, _frame) -> None:

@@ -22,15 +22,15 @@ from training.rl.config import RlConfig
 from training.table.cell import TableSettings, Trained
 from training.table.grid import Cell
 
-ENVS = 8
-"""Vehicles of the batched vector environment (PPO's rollouts of 2048 steps each)."""
-PARAMS = {"batch_size": 512}
-"""PPO's keywords beyond Stable-Baselines3's defaults: minibatches of 512 (32 per 8 x 2048-step
-rollout instead of 256 of 64), so that the update's ten epochs cost on one CPU thread about
-what the rollout does."""
+ENVS = 64
+"""Vehicles of the batched vector environment."""
+PARAMS = {"n_steps": 256, "batch_size": 512}
+"""PPO's keywords beyond Stable-Baselines3's defaults: rollouts of 64 x 256 steps (16,384, what
+SB3's default 2048 steps of 8 vehicles make), in its default ten epochs of minibatches of 512
+(32 per rollout)."""
 SMOKE_STEPS = 1024
-"""A smoke table's model-free training: one PPO update of 8 x 128 steps."""
-SMOKE_PARAMS = {"n_steps": 128, "batch_size": 64}
+"""A smoke table's model-free training: one PPO update of 64 x 16 steps."""
+SMOKE_PARAMS = {"n_steps": 16, "batch_size": 64}
 """A smoke table's PPO rollout and minibatch sizes."""
 
 

@@ -571,7 +571,9 @@ class SitlServer:
         return True
 
     def _on_parameter_update(self, update: ParameterUpdate) -> bool:
-        """SIM_* changes take effect at once (the others are read where they are used)."""
+        """The changed value broadcast on every link (PX4's parameter manager's); SIM_* changes
+        take effect at once (the others are read where they are used)."""
+        self.handlers.broadcast_param(update.name)
         if update.name.startswith("SIM_"):
             self.sensors.noise = self._noise()
             if update.name == "SIM_SEED":

@@ -44,6 +44,7 @@ from flightstack.core.layout import (
     RANGEFINDER_MIN_M,
     STATUS,
 )
+from flightstack.core.params import GRAVITY_M_S2
 from flightstack.core.quaternion import quat_canonical, quat_to_euler
 
 RINT, TRUNC = 0, 1
@@ -151,6 +152,14 @@ BEAM_CM = Unit("m", "cm", 1e2, lo=0.0, invalid_from=LASER_MAX_RANGE_M,
 """A beam of the laser fan in cm; at the maximum range or NaN: no return (docs/design.md §4)."""
 COURSE_CDEG = Unit("rad", "cdeg", 18000.0 / math.pi, wrap=36000.0, invalid=0.0)
 """Course over ground in cdeg; 0 where there is none (NaN)."""
+MILLI_G = Unit("m/s/s", "mG", 1e3 / GRAVITY_M_S2)
+"""Acceleration -> thousandths of standard gravity (SCALED_IMU, RAW_IMU)."""
+MRAD_S = Unit("rad/s", "mrad/s", 1e3)
+"""Body rate -> mrad/s."""
+MGAUSS = Unit("gauss", "mgauss", 1e3)
+"""Magnetic field -> milligauss."""
+CDEG_C = Unit("degC", "cdegC", 1e2)
+"""Temperature -> centidegrees Celsius."""
 
 GROUND_SPEED_FOR_COURSE_M_S = 0.1
 """Below this horizontal speed the vehicle reports no course over ground."""
@@ -273,6 +282,21 @@ MESSAGES = {m.name: m for m in (
             **spread("xmag ymag zmag", "mag_frd_gauss"), abs_pressure=Source("pressure_hpa"),
             pressure_alt=Source("pressure_alt_m"), temperature=IMU_TEMPERATURE_C,
             fields_updated=HIGHRES_IMU_UPDATED),
+    Message("SCALED_IMU", time_boot_ms=Source("t_s", MS),
+            **spread("xacc yacc zacc", "specific_force_frd_m_s2", MILLI_G),
+            **spread("xgyro ygyro zgyro", "gyro_frd_rad_s", MRAD_S),
+            **spread("xmag ymag zmag", "mag_frd_gauss", MGAUSS),
+            temperature=Source(IMU_TEMPERATURE_C, CDEG_C)),
+    Message("RAW_IMU", time_usec=Source("t_s", US),
+            **spread("xacc yacc zacc", "specific_force_frd_m_s2", MILLI_G),
+            **spread("xgyro ygyro zgyro", "gyro_frd_rad_s", MRAD_S),
+            **spread("xmag ymag zmag", "mag_frd_gauss", MGAUSS),
+            temperature=Source(IMU_TEMPERATURE_C, CDEG_C)),
+    Message("HIL_STATE_QUATERNION", time_usec=Source("t_s", US),
+            attitude_quaternion=Source("q_wxyz"),
+            **spread("rollspeed pitchspeed yawspeed", "w_frd_rad_s"),
+            lat=Source("lat_deg", DEG_E7), lon=Source("lon_deg", DEG_E7),
+            alt=Source("alt_amsl_m", MM), **spread("vx vy vz", "v_ned_m_s", CM_S)),
     Message("DISTANCE_SENSOR", time_boot_ms=Source("t_s", MS),
             min_distance=Source(RANGEFINDER_MIN_M, CM), max_distance=Source(RANGEFINDER_MAX_M, CM),
             current_distance=Source("range_down_m", RANGE_DOWN_CM),

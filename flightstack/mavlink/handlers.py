@@ -206,6 +206,16 @@ class MessageHandlers:
             self.inbox.put(ParameterUpdate(name))
         self._send_param(link, self.params.index(name))
 
+    def broadcast_param(self, name: str) -> None:
+        """A changed parameter's PARAM_VALUE on every link that serves parameters, unasked,
+        as PX4's parameter manager sends every changed value after its parameter_update: what
+        a client that watches a parameter (MAVSDK's subscriptions, which the echo of its own
+        PARAM_SET does not reach) sees change."""
+        index = self.params.index(name)
+        for link in self.links:
+            if link.allowed is None:
+                self._send_param(link, index)
+
     def _unknown_param(self, link: Link, what: str) -> None:
         """PX4's answer to a parameter it does not have: a STATUSTEXT to the asker, no
         PARAM_VALUE (the client's own retries then time out, as against PX4)."""

@@ -26,6 +26,8 @@ SUBCOMMANDS = {
     "results": ("training.results", "docs/results.md rendered from docs/results/*.json"),
     "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),
+    "px4-suite": ("flightstack.px4suite", "PX4's own MAVSDK integration tests against a fresh "
+                  "vehicle per case"),
 }
 """Subcommand -> (module with main(argv) -> int, one-line help)."""
 

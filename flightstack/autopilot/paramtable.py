@@ -1,17 +1,30 @@
 """The vehicle's parameter table, served over the MAVLink PARAM protocol.
 
-Names follow PX4 where PX4 has the parameter (COM_OF_LOSS_T, MIS_TAKEOFF_ALT, ...); the
-simulation's own settings start with SIM_. INT32 values travel PX4-style: the int's four bytes
-reinterpreted as the float32 param_value (what MAVProxy and QGroundControl decode for
-autopilot PX4).
+The table is PX4's: every parameter of the modules this vehicle emulates (commander, navigator
+with mission, RTL and geofence, multicopter position / attitude / rate control, land and failure
+detector, control allocation, sensors, EKF2, battery, PWM outputs, simulation, MAVLink), with
+PX4's names, types, defaults and ranges, as data in data/px4_parameters.csv (taken from PX4's
+module YAML and parameter definitions; its ``source`` column names each one's file and
+commit). ``USED`` names those the vehicle acts on, each with what it does here; every other
+one is accepted, stored, served and ignored, as docs/design.md §1 says. The simulation's own
+settings (``SIM_*`` beyond PX4's) are declared in ``simulation_specs``. Parameters are sorted
+by name, PX4's index order. INT32 values travel PX4-style: the int's four bytes reinterpreted
+as the float32 param_value (what MAVProxy and QGroundControl decode for autopilot PX4).
 """
 
 from __future__ import annotations
 
+import csv
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from flightstack.core import codec
+
+PX4_PARAMETERS = Path(__file__).with_name("data") / "px4_parameters.csv"
+"""PX4's parameter metadata: name, type (INT32 or FLOAT), default, min, max (empty: none), unit,
+group, source."""
 
 
 @dataclass(frozen=True)
@@ -32,54 +45,61 @@ class ParamSpec:
     """Set at boot; PARAM_SET is refused."""
     description: str = ""
     """What it does, with its unit."""
+    used: bool = True
+    """The vehicle acts on it (False: accepted, stored, served and ignored)."""
 
 
-def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
-    """The table for a vehicle with this system id and noise seed."""
+USED = {
+    "COM_OF_LOSS_T": "offboard loss timeout before the LAND failsafe, s",
+    "COM_RC_LOSS_T": "manual control loss timeout of the stick modes, s",
+    "COM_DISARM_LAND": "disarm this long after landing, s",
+    "COM_DISARM_PRFLT": "disarm when armed this long without taking off, s (0: never)",
+    "MIS_TAKEOFF_ALT": "takeoff altitude, m",
+    "MPC_LAND_SPEED": "landing descent speed, m/s",
+    "MPC_TKO_SPEED": "takeoff climb speed, m/s",
+    "MPC_XY_VEL_MAX": "horizontal speed limit of the built-in controller, m/s",
+    "MPC_XY_CRUISE": "horizontal speed of goto and return, m/s",
+    "MPC_Z_VEL_MAX_UP": "climb speed limit, m/s",
+    "MPC_Z_VEL_MAX_DN": "descent speed limit, m/s",
+    "MPC_VEL_MANUAL": "horizontal speed at full stick in POSCTL, m/s",
+    "MPC_MAN_TILT_MAX": "tilt at full stick in ALTCTL and STABILIZED, deg",
+    "MPC_MAN_Y_MAX": "yaw rate at full stick, deg/s",
+    "MC_ACRO_R_MAX": "body rate at full stick in ACRO, deg/s",
+    "RTL_RETURN_ALT": "return altitude above home (kept below a task world's obstacles), m",
+    "RTL_DESCEND_ALT": "altitude above home to descend to before landing, m",
+    "NAV_ACC_RAD": "waypoint acceptance radius when the item gives none, m",
+    "GF_ACTION": "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land",
+    "GF_MAX_HOR_DIST": "largest distance from home, m (0: none)",
+    "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
+    "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
+    "MAV_SYS_ID": "MAVLink system id (1 + instance; set at boot)",
+}
+"""The PX4 parameters the vehicle acts on, with what each does here."""
+
+
+@functools.lru_cache(maxsize=1)
+def px4_specs() -> dict[str, ParamSpec]:
+    """PX4's parameters (PX4_PARAMETERS) by name, USED ones with their description, the rest
+    described as accepted and ignored; a missing bound is the type's range."""
+    specs = {}
+    with open(PX4_PARAMETERS, newline="") as f:
+        for row in csv.DictReader(f):
+            integer = row["type"] == "INT32"
+            low, high = ((-codec.PARAM_INT32_MAX - 1, codec.PARAM_INT32_MAX) if integer
+                         else (-math.inf, math.inf))
+            name = row["name"]
+            unit = f", {row['unit']}" if row["unit"] else ""
+            specs[name] = ParamSpec(
+                name, float(row["default"]), float(row["min"]) if row["min"] else low,
+                float(row["max"]) if row["max"] else high, integer,
+                description=USED.get(name, f"PX4 {row['group']}{unit}: accepted and ignored"),
+                used=name in USED)
+    return specs
+
+
+def simulation_specs(seed: int) -> tuple[ParamSpec, ...]:
+    """The simulation's own settings (PX4 has no such parameters)."""
     return (
-        ParamSpec("COM_OF_LOSS_T", 1.0, 0.0, 60.0,
-                  description="offboard loss timeout before the LAND failsafe, s"),
-        ParamSpec("COM_RC_LOSS_T", 0.5, 0.0, 35.0,
-                  description="manual control loss timeout of the stick modes, s"),
-        ParamSpec("COM_DISARM_LAND", 2.0, 0.0, 20.0,
-                  description="disarm this long after landing, s"),
-        ParamSpec("COM_DISARM_PRFLT", 10.0, 0.0, 30.0,
-                  description="disarm when armed this long without taking off, s (0: never)"),
-        ParamSpec("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, description="takeoff altitude, m"),
-        ParamSpec("MPC_LAND_SPEED", 0.7, 0.2, 1.2, description="landing descent speed, m/s"),
-        ParamSpec("MPC_TKO_SPEED", 1.5, 0.5, 3.0, description="takeoff climb speed, m/s"),
-        ParamSpec("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0,
-                  description="horizontal speed limit of the built-in controller, m/s"),
-        ParamSpec("MPC_XY_CRUISE", 5.0, 3.0, 20.0,
-                  description="horizontal speed of goto and return, m/s"),
-        ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, description="climb speed limit, m/s"),
-        ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, description="descent speed limit, m/s"),
-        ParamSpec("MPC_VEL_MANUAL", 10.0, 3.0, 20.0,
-                  description="horizontal speed at full stick in POSCTL, m/s"),
-        ParamSpec("MPC_MAN_TILT_MAX", 35.0, 0.0, 90.0,
-                  description="tilt at full stick in ALTCTL and STABILIZED, deg"),
-        ParamSpec("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0,
-                  description="yaw rate at full stick, deg/s"),
-        ParamSpec("MC_ACRO_R_MAX", 720.0, 0.0, 1800.0,
-                  description="body rate at full stick in ACRO, deg/s"),
-        ParamSpec("RTL_RETURN_ALT", 60.0, 0.0, 150.0,
-                  description="return altitude above home (kept below a task world's "
-                              "obstacles), m"),
-        ParamSpec("RTL_DESCEND_ALT", 30.0, 2.0, 100.0,
-                  description="altitude above home to descend to before landing, m"),
-        ParamSpec("NAV_ACC_RAD", 2.0, 0.05, 200.0,
-                  description="waypoint acceptance radius when the item gives none, m"),
-        ParamSpec("GF_ACTION", 2, 0, 5, integer=True,
-                  description="geofence breach: 0 none, 1 warning, 2 hold, 3 return, "
-                              "4 terminate, 5 land"),
-        ParamSpec("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0,
-                  description="largest distance from home, m (0: none)"),
-        ParamSpec("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0,
-                  description="largest altitude above home, m (0: none)"),
-        ParamSpec("SYS_FAILURE_EN", 0, 0, 1, integer=True,
-                  description="1 enables MAV_CMD_INJECT_FAILURE"),
-        ParamSpec("MAV_SYS_ID", system_id, 1, 254, integer=True, read_only=True,
-                  description="MAVLink system id (1 + instance)"),
         ParamSpec("SIM_NOISE_SCALE", 1.0, 0.0, 10.0,
                   description="multiplies every sensor noise standard deviation"),
         ParamSpec("SIM_LASER_STD", 0.02, 0.0, 1.0, description="laser range noise, m"),
@@ -92,6 +112,15 @@ def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
         ParamSpec("SIM_SEED", seed, 0, codec.PARAM_INT32_MAX, integer=True,
                   description="sensor noise seed; setting it restarts the noise stream"),
     )
+
+
+def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
+    """The table for a vehicle with this system id and noise seed, sorted by name."""
+    specs = dict(px4_specs())
+    specs["MAV_SYS_ID"] = replace(specs["MAV_SYS_ID"], default=float(system_id), read_only=True)
+    for spec in simulation_specs(seed):
+        specs[spec.name] = spec
+    return tuple(sorted(specs.values(), key=lambda spec: spec.name))
 
 
 class ParameterTable:
@@ -129,6 +158,10 @@ class ParameterTable:
         if spec.integer and value != int(value):
             return f"{name} takes an integer"
         if not spec.minimum <= value <= spec.maximum:
+            if spec.maximum == math.inf:
+                return f"{name} must be >= {spec.minimum:g}, got {value:g}"
+            if spec.minimum == -math.inf:
+                return f"{name} must be <= {spec.maximum:g}, got {value:g}"
             return f"{name} must be in [{spec.minimum:g}, {spec.maximum:g}], got {value:g}"
         self.values[name] = float(value)
         return ""

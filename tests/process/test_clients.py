@@ -198,7 +198,9 @@ def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
                          if line.strip() and not line.startswith("#"))}
         assert set(saved_values) == set(defaults), set(saved_values) ^ set(defaults)
         for name, value in saved_values.items():
-            assert abs(value - defaults[name]) < 1e-6, (name, value, defaults[name])
+            # float32 on the wire, six decimals in the file
+            assert math.isclose(value, defaults[name], rel_tol=1e-6, abs_tol=1e-6), (
+                name, value, defaults[name])
         assert vehicle.alive()
 
 

@@ -24,7 +24,9 @@ def test_defaults_and_lookup(table):
     assert table["COM_OF_LOSS_T"] == 1.0
     assert table["MAV_SYS_ID"] == 3.0
     assert table["SIM_SEED"] == 42.0
-    assert table.index("COM_OF_LOSS_T") == 0
+    names = [spec.name for spec in table.specs]
+    assert names == sorted(names), "PX4's index order: by name"
+    assert table.index("COM_OF_LOSS_T") == names.index("COM_OF_LOSS_T")
     assert table.index("NO_SUCH_PARAM") == -1
     assert table.spec(table.index("SIM_SEED")).name == "SIM_SEED"
     assert len(table) == len(param_specs(3, 42))
@@ -69,9 +71,9 @@ def test_set_and_get(table):
 
 
 def test_range_refusal_names_the_range(table):
-    assert table.set("MIS_TAKEOFF_ALT", 10.0) == ""  # PX4's range is [0, 80] m
-    reason = table.set("MIS_TAKEOFF_ALT", 81.0)
-    assert reason == "MIS_TAKEOFF_ALT must be in [0, 80], got 81"
+    assert table.set("MIS_TAKEOFF_ALT", 10.0) == ""  # PX4's range: at least 0 m
+    reason = table.set("MIS_TAKEOFF_ALT", -1.0)
+    assert reason == "MIS_TAKEOFF_ALT must be >= 0, got -1"
     assert table["MIS_TAKEOFF_ALT"] == 10.0  # unchanged
     assert "must be in [0, 60]" in table.set("COM_OF_LOSS_T", -0.1)
 
@@ -119,3 +121,22 @@ def test_sim_seed_stops_where_int32_bytes_would_be_a_float_nan():
     value, kind = table.wire_value("SIM_SEED")
     assert table.from_wire("SIM_SEED", float(np.float32(value)), kind) == PARAM_INT32_MAX
     assert "must be in" in table.set("SIM_SEED", PARAM_INT32_MAX + 1)
+
+
+def test_px4s_parameters_with_px4s_types_defaults_and_ranges(table):
+    """The table holds PX4's parameters of the emulated modules (data/px4_parameters.csv):
+    the names PX4's own MAVSDK tests set, with PX4's types and defaults; those the vehicle acts
+    on are marked, the others are accepted, stored and described as ignored."""
+    for name, integer, default in (("EKF2_HGT_REF", True, 1.0), ("COM_RCL_EXCEPT", True, 0.0),
+                                   ("RTL_TYPE", True, 0.0), ("MPC_XY_P", False, 0.95),
+                                   ("PWM_MAIN_FUNC5", True, 0.0), ("SIM_GPS_USED", True, 10.0),
+                                   ("NAV_ACC_RAD", False, 10.0), ("SYS_FAILURE_EN", True, 0.0)):
+        spec = table.spec(table.index(name))
+        assert (spec.integer, spec.default) == (integer, default), spec
+    assert len(table) > 600
+    ignored = table.spec(table.index("EKF2_HGT_REF"))
+    assert not ignored.used and "accepted and ignored" in ignored.description
+    assert table.set("EKF2_HGT_REF", 0) == "" and table["EKF2_HGT_REF"] == 0.0
+    used = table.spec(table.index("MIS_TAKEOFF_ALT"))
+    assert used.used and used.description == "takeoff altitude, m"
+    assert "must be in" in table.set("MPC_MAN_TILT_MAX", 80.0)  # PX4's range: 1..70 deg

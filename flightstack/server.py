@@ -40,6 +40,12 @@ from flightstack.autopilot import fence, offboard
 from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
     ATTITUDE,
+    FAILURE_TYPE_OFF,
+    FAILURE_TYPE_STUCK,
+    FAILURE_UNIT_ACCEL,
+    FAILURE_UNIT_BARO,
+    FAILURE_UNIT_GYRO,
+    FAILURE_UNIT_MAG,
     MOTORS,
     TRAJECTORY,
     Commander,
@@ -81,6 +87,20 @@ SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
 """The link's reject counters of MAVLink 2 signing."""
 GPS_SATELLITES = 10
 """Satellites the simulated GPS sees while it has its fix."""
+SENSOR_FIELDS = {
+    FAILURE_UNIT_GYRO: (STATUS.gyro_frd_rad_s,),
+    FAILURE_UNIT_ACCEL: (STATUS.specific_force_frd_m_s2,),
+    FAILURE_UNIT_MAG: (STATUS.mag_frd_gauss,),
+    FAILURE_UNIT_BARO: (STATUS.pressure_hpa, STATUS.pressure_alt_m),
+}
+"""The status record's readings of each sensor an injected failure can stop or hold."""
+SENSOR_HEALTH_BITS = {
+    FAILURE_UNIT_GYRO: mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO,
+    FAILURE_UNIT_ACCEL: mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+    FAILURE_UNIT_MAG: mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG,
+    FAILURE_UNIT_BARO: mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+}
+"""SYS_STATUS's health bit of each of them."""
 
 
 @dataclass(frozen=True)
@@ -199,6 +219,8 @@ class SitlServer:
         self._kernel = TelemetryKernel(
             wire.INSTRUMENTED_FRAME if config.api_link == "instrumented" else wire.ONBOARD_FRAME)
         self._record = np.zeros(STATUS.size)
+        self._stuck: dict[int, list[np.ndarray]] = {}
+        """A STUCK sensor's readings (by failure unit) as they were when it stuck."""
         """The vehicle's status record (``status_record``), rewritten in place each step."""
         self._released = False
         self.links: list[Link] = []
@@ -655,11 +677,30 @@ class SitlServer:
         return self._record
 
     def _write_step(self) -> None:
-        """The record's every-step part: sensor readings, time, true state."""
+        """The record's every-step part: sensor readings (as injected failures leave them),
+        time, true state."""
         sim, r = self.sim, self._record
         r[STATUS.readings] = sim.frame.readings
+        if self.commander.status.sensor_faults or self._stuck:
+            self._apply_sensor_faults(r)
         r[STATUS.t_s] = sim.t_s
         r[STATUS.state] = sim.vehicle.s[:13]
+
+    def _apply_sensor_faults(self, r: np.ndarray) -> None:
+        """An OFF sensor reads NaN (no data: HIGHRES_IMU's NaN, the integer messages' 0); a
+        STUCK one its readings of the step the failure began, until it works again."""
+        faults = dict(self.commander.status.sensor_faults)
+        for unit in [unit for unit in self._stuck if faults.get(unit) != FAILURE_TYPE_STUCK]:
+            del self._stuck[unit]
+        for unit, kind in faults.items():
+            readings = SENSOR_FIELDS[unit]
+            if kind == FAILURE_TYPE_OFF:
+                for at in readings:
+                    r[at] = math.nan
+                continue
+            held = self._stuck.setdefault(unit, [np.array(r[at]) for at in readings])
+            for at, values in zip(readings, held, strict=True):
+                r[at] = values
 
     def _write_vehicle(self) -> None:
         """The record's vehicle part, from the commander's published status: modes, health,
@@ -787,13 +828,16 @@ def _landed_state(status: VehicleStatus, airborne: bool) -> int:
 
 
 def _health(status: VehicleStatus, crashed: bool) -> int:
-    """SYS_STATUS health bits: every sensor's, less what a crash, an injected failure or a
-    fence breach takes away."""
+    """SYS_STATUS health bits: every sensor's, less what a crash, an injected failure (a
+    sensor off; a stuck one still reports) or a fence breach takes away."""
     health = SENSOR_BITS
     if crashed:
         health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
     if not status.gps_ok:
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    for unit, kind in status.sensor_faults:
+        if kind == FAILURE_TYPE_OFF:
+            health &= ~SENSOR_HEALTH_BITS[unit]
     if status.navigation.fence_breach:
         health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
     return health

@@ -25,6 +25,7 @@ from flightstack.autopilot.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, N
 from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
+from flightstack.core.errors import Unsupported
 
 STREAM_PRESENT_S = 1.0
 """OFFBOARD needs a valid offboard signal within this much simulated time (PX4's rule)."""
@@ -33,6 +34,8 @@ MOTORS, TRAJECTORY, ATTITUDE = "motors", "trajectory", "attitude"
 POSITION_MODES = frozenset((modes.TAKEOFF, modes.LOITER, modes.RTL, modes.ORBIT, modes.POSCTL,
                             modes.MISSION))
 """Modes that need a position estimate (GPS): lost, they fall back to LAND."""
+FAILURE_UNIT_GYRO, FAILURE_UNIT_ACCEL, FAILURE_UNIT_MAG, FAILURE_UNIT_BARO = 0, 1, 2, 3
+"""MAVLink FAILURE_UNIT_SENSOR_GYRO, _ACCEL, _MAG, _BARO."""
 FAILURE_UNIT_GPS = 4
 """MAVLink FAILURE_UNIT_SENSOR_GPS."""
 FAILURE_UNIT_MOTOR = 101
@@ -41,6 +44,21 @@ FAILURE_TYPE_OK = 0
 """MAVLink FAILURE_TYPE_OK: the unit works again."""
 FAILURE_TYPE_OFF = 1
 """MAVLink FAILURE_TYPE_OFF: the unit stops."""
+FAILURE_TYPE_STUCK = 2
+"""MAVLink FAILURE_TYPE_STUCK: the unit keeps reporting the value it had."""
+FAILURE_TYPES = {
+    FAILURE_UNIT_GYRO: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
+    FAILURE_UNIT_ACCEL: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
+    FAILURE_UNIT_MAG: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
+    FAILURE_UNIT_BARO: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
+    FAILURE_UNIT_GPS: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF),
+    FAILURE_UNIT_MOTOR: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF),
+}
+"""What PX4 SITL injects, by unit: its sensors off or stuck (the simulated sensor modules'
+failure checks), the GPS off, a motor off; anything else is answered UNSUPPORTED."""
+SENSOR_NAMES = {FAILURE_UNIT_GYRO: "gyro", FAILURE_UNIT_ACCEL: "accelerometer",
+                FAILURE_UNIT_MAG: "magnetometer", FAILURE_UNIT_BARO: "barometer"}
+"""The single-instance sensors whose readings an injected failure changes."""
 NO_MOTOR_FAILED = (False, False, False, False)
 """No injected motor failure."""
 
@@ -80,6 +98,8 @@ class VehicleStatus(NamedTuple):
     """Injected motor failures, in motor order."""
     gps_ok: bool
     """The GPS has its fix (no injected failure)."""
+    sensor_faults: tuple[tuple[int, int], ...]
+    """Injected failures of the sensors of SENSOR_NAMES: (unit, OFF or STUCK), by unit."""
     activation: int
     """Counts the entries into a mode and the armings: a new value starts the mode's flight
     afresh (the stick modes forget what they held)."""
@@ -114,6 +134,8 @@ class Commander:
         self.motor_test: tuple[int, float, float] | None = None
         self.motors_off = NO_MOTOR_FAILED
         self.gps_off = False
+        self.sensor_faults: dict[int, int] = {}
+        """Injected sensor failures: unit -> FAILURE_TYPE_OFF or _STUCK."""
         self.activation = 0
         self.status = self.publish()
         """The latest published ``VehicleStatus``."""
@@ -125,7 +147,8 @@ class Commander:
         self.status = VehicleStatus(
             self.armed, mode, mode == modes.OFFBOARD and self.offboard_kind == MOTORS,
             self.landed, nav.landing(mode, self.landed), self.motor_test, self.motors_off,
-            not self.gps_off, self.activation, nav.status)
+            not self.gps_off, tuple(sorted(self.sensor_faults.items())), self.activation,
+            nav.status)
         return self.status
 
     def stream_present(self, t_s: float) -> bool:
@@ -310,26 +333,34 @@ class Commander:
         return ""
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> str:
-        """MAV_CMD_INJECT_FAILURE for motors and GPS (SYS_FAILURE_EN must be 1)."""
+        """MAV_CMD_INJECT_FAILURE (SYS_FAILURE_EN must be 1): FAILURE_TYPES's units and types,
+        instance 0 meaning all; Unsupported for any other unit or type, as PX4 answers it."""
         if self.params["SYS_FAILURE_EN"] != 1:
             return "Failure injection disabled (set SYS_FAILURE_EN to 1)"
-        if kind not in (FAILURE_TYPE_OK, FAILURE_TYPE_OFF):
-            return f"Failure type {kind} not supported (OK or OFF)"
-        broken = kind == FAILURE_TYPE_OFF
+        if kind not in FAILURE_TYPES.get(unit, ()):
+            raise Unsupported(f"Failure injection of type {kind} into unit {unit} not "
+                              "supported")
+        broken = kind != FAILURE_TYPE_OK
+        severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
         if unit == FAILURE_UNIT_MOTOR:
             if not 0 <= instance <= 4:
                 return f"Motor instance {instance} outside 0 (all) .. 4"
             self.motors_off = tuple(broken if instance in (0, motor + 1) else off
                                     for motor, off in enumerate(self.motors_off))
-            severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
-            self.events.say(severity, f"Failure injected: motor {instance or 'all'} "
-                                      f"{'off' if broken else 'ok'}")
+            what = f"motor {instance or 'all'}"
+        elif not 0 <= instance <= 1:
+            return f"Instance {instance} outside 0 (all) .. 1: the vehicle has one of each sensor"
         elif unit == FAILURE_UNIT_GPS:
             self.gps_off = broken
-            severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
-            self.events.say(severity, f"Failure injected: GPS {'off' if broken else 'ok'}")
+            what = "GPS"
         else:
-            return f"Failure unit {unit} not supported (GPS 4 or motor 101)"
+            if broken:
+                self.sensor_faults[unit] = kind
+            else:
+                self.sensor_faults.pop(unit, None)
+            what = SENSOR_NAMES[unit]
+        state = {FAILURE_TYPE_OK: "ok", FAILURE_TYPE_OFF: "off", FAILURE_TYPE_STUCK: "stuck"}[kind]
+        self.events.say(severity, f"Failure injected: {what} {state}")
         return ""
 
     def request_motor_test(self, motor: int, throttle: float, duration_s: float,
@@ -373,6 +404,7 @@ class Commander:
         self.navigator.stop()
         self.motors_off = NO_MOTOR_FAILED
         self.gps_off = False
+        self.sensor_faults = {}
         self.motor_test = None
         self.landed = True
         self.landed_since_t = math.inf

@@ -8,6 +8,11 @@ class ConfigError(ValueError):
     """A configuration file or value is malformed; the message names the file and field."""
 
 
+class Unsupported(ValueError):
+    """A request the vehicle does not implement (a command answered MAV_RESULT_UNSUPPORTED,
+    as PX4 answers what it cannot do); the message says what is."""
+
+
 class WorldError(ConfigError):
     """A world file or generator request is malformed or infeasible; names the field."""
 

@@ -5,7 +5,8 @@ origin and home; and the requests it may make: of the commander, ``FlightRequest
 the vehicle process, an episode reset and the command's link's streams), the command's seven
 params and the frame of its position. It does what PX4 does with it and returns '' (ACCEPTED)
 or the reason it is refused (DENIED); params no request can take raise ``BadCommand``. A
-command with no handler is answered UNSUPPORTED (``execute``). Positions arrive as PX4 reads
+command with no handler is answered UNSUPPORTED (``execute``), as is one whose handler raises
+``Unsupported`` (a failure PX4 cannot inject). Positions arrive as PX4 reads
 them: params 5 and 6 latitude and longitude in degrees (COMMAND_INT's x and y in 1e-7
 degrees), param 7 the altitude in the command's frame (AMSL for COMMAND_LONG); NaN leaves a
 coordinate as it is.
@@ -25,6 +26,7 @@ from flightstack.autopilot import offboard
 from flightstack.autopilot.commander import VehicleState
 from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
+from flightstack.core.errors import Unsupported
 from flightstack.core.layout import STATE
 
 FORCE_DISARM = 21196.0
@@ -93,7 +95,7 @@ class CommandResult(NamedTuple):
     result: int
     """MAV_RESULT."""
     reason: str
-    """Why it was refused ('' when accepted or unsupported)."""
+    """Why it was refused or is unsupported ('' when accepted, or a command without handler)."""
     malformed: bool
     """Its params were unusable (counted as a bad command)."""
 
@@ -107,6 +109,8 @@ def execute(ctx: CommandContext, command: int, p: tuple[float, ...],
     malformed = False
     try:
         reason = handler(ctx, p, frame)
+    except Unsupported as exc:
+        return CommandResult(mavlink.MAV_RESULT_UNSUPPORTED, str(exc), False)
     except BadCommand as exc:
         malformed, reason = True, str(exc)
     except (ValueError, OverflowError, struct.error) as exc:  # params no command can use

@@ -21,7 +21,13 @@ import numpy as np
 from flightstack.autopilot import fence
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.mission import MISSION
-from flightstack.autopilot.navigator import HOLD, RETURN_TO_LAUNCH, Navigator, NavigatorStatus
+from flightstack.autopilot.navigator import (
+    DISARM,
+    HOLD,
+    RETURN_TO_LAUNCH,
+    Navigator,
+    NavigatorStatus,
+)
 from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
@@ -478,6 +484,8 @@ class Commander:
                 self._enter(modes.LAND, state.x)
             elif action == HOLD:
                 self._enter(modes.LOITER, state.x)
+            elif action == DISARM:
+                self.disarm("mission item")
         if not (self.armed and on_ground) or (self.mode == modes.OFFBOARD
                                               and self.offboard_kind == MOTORS):
             self.landed_since_t = math.inf

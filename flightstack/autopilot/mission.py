@@ -40,8 +40,9 @@ NAV_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
     mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH))
 """Mission items that move the vehicle (a global frame)."""
-DO_COMMANDS = frozenset((mavlink.MAV_CMD_DO_CHANGE_SPEED,))
-"""Mission items that act at once (any frame)."""
+DO_COMMANDS = frozenset((mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP,
+                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM))
+"""Mission items that act at once (any frame; x and y unused, as PX4 leaves them)."""
 FENCE_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -94,6 +95,12 @@ def check_item(item: Item, mission_type: int) -> int:
                RALLY: RALLY_COMMANDS}[mission_type]
     if item.command not in allowed:
         return mavlink.MAV_MISSION_UNSUPPORTED
+    if item.command == mavlink.MAV_CMD_DO_JUMP:
+        target, repeats = item.params[0], item.params[1]
+        if not (math.isfinite(target) and target >= 0 and target == int(target)):
+            return mavlink.MAV_MISSION_INVALID_PARAM1
+        if not (math.isfinite(repeats) and repeats >= -1 and repeats == int(repeats)):
+            return mavlink.MAV_MISSION_INVALID_PARAM2
     if item.command in DO_COMMANDS or item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return mavlink.MAV_MISSION_ACCEPTED  # no position: any frame
     if item.frame not in GLOBAL_FRAMES:

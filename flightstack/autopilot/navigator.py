@@ -19,7 +19,7 @@ order.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -149,6 +149,11 @@ class Leg:
     """Heading at the target (NaN: face the direction of travel)."""
     speed_m_s: float = math.nan
     """DO_CHANGE_SPEED's speed."""
+    jump_to: int = -1
+    """DO_JUMP's target item (param1)."""
+    repeats: int = 0
+    """DO_JUMP's jumps to make (param2; -1: for ever); COMPONENT_ARM_DISARM's 1 arm, 0 disarm
+    (param1)."""
 
 
 @dataclass
@@ -176,6 +181,8 @@ class MissionFlight:
     """When the present leg's target was reached (holding since)."""
     landing: bool = False
     """A NAV_LAND leg has reached its descent."""
+    jumps_made: dict[int, int] = field(default_factory=dict)
+    """Jumps made so far by each DO_JUMP leg (by its seq)."""
 
     @property
     def leg(self) -> Leg | None:
@@ -208,8 +215,8 @@ class MissionFlight:
         return Setpoint(target, yaw, min(self.cruise_m_s, limits["max_xy_m_s"]), up, down)
 
     def update(self, t_s: float, x: np.ndarray, on_ground: bool) -> list[tuple[str, int]]:
-        """Advance through the legs; returns events ('reached', seq), ('return', seq),
-        ('done', seq of the last item)."""
+        """Advance through the legs; returns events ('reached', seq), ('jump', target seq),
+        ('disarm', seq), ('return', seq), ('done', seq of the last item)."""
         events: list[tuple[str, int]] = []
         if self.climbing:
             if -x[2] >= self.takeoff_altitude_m - WAYPOINT_ALTITUDE_M:
@@ -220,6 +227,22 @@ class MissionFlight:
                 if math.isfinite(leg.speed_m_s) and leg.speed_m_s > 0:
                     self.cruise_m_s = leg.speed_m_s
                 events.append(("reached", leg.seq))
+                self._next()
+                continue
+            if leg.command == mavlink.MAV_CMD_DO_JUMP:
+                made = self.jumps_made.get(leg.seq, 0)
+                events.append(("reached", leg.seq))
+                if (leg.repeats == -1 or made < leg.repeats) and leg.jump_to < len(self.legs):
+                    self.jumps_made[leg.seq] = made + 1
+                    events.append(("jump", leg.jump_to))
+                    self._go_to(leg.jump_to)
+                else:
+                    self._next()
+                continue
+            if leg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                events.append(("reached", leg.seq))
+                if leg.repeats == 0 and on_ground:
+                    events.append(("disarm", leg.seq))
                 self._next()
                 continue
             if leg.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -252,7 +275,11 @@ class MissionFlight:
 
     def _next(self) -> None:
         """Start the following leg."""
-        self.index += 1
+        self._go_to(self.index + 1)
+
+    def _go_to(self, index: int) -> None:
+        """Start the leg at index (the next one, or a jump's target)."""
+        self.index = index
         self.leg_start_ned_m = None
         self.arrived_t_s = math.nan
         self.landing = False
@@ -267,6 +294,14 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
         p = item.params
         if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             legs.append(Leg(seq, item.command, np.full(3, math.nan), speed_m_s=p[1]))
+            continue
+        if item.command == mavlink.MAV_CMD_DO_JUMP:
+            legs.append(Leg(seq, item.command, np.full(3, math.nan), jump_to=int(p[0]),
+                            repeats=int(p[1])))
+            continue
+        if item.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            legs.append(Leg(seq, item.command, np.full(3, math.nan),
+                            repeats=int(p[0] == 1.0)))
             continue
         target = local_from_global((*item.lat_lon_deg, item.z), item.frame, origin,
                                    home_alt_amsl_m)
@@ -310,8 +345,9 @@ class NavigatorStatus(NamedTuple):
     """Why the vehicle is outside the fence ('' inside)."""
 
 
-RETURN_TO_LAUNCH, HOLD = "return", "hold"
-"""What the mission asks of the commander at a return item or at its end in the air."""
+RETURN_TO_LAUNCH, HOLD, DISARM = "return", "hold", "disarm"
+"""What the mission asks of the commander at a return item, at its end in the air, or at a
+COMPONENT_ARM_DISARM item that disarms on the ground."""
 
 
 class Navigator:
@@ -525,6 +561,11 @@ class Navigator:
                 self.events.messages.append(mavlink.MAVLink_mission_item_reached_message(seq))
                 self._publish(mission_seq=min(seq + 1, last))
                 self.announce_current(True)
+            elif event == "jump":
+                self._publish(mission_seq=seq)
+                self.announce_current(True)
+            elif event == "disarm":
+                action = DISARM
             elif event == "return":
                 self._publish(mission_seq=seq, mission_state=mavlink.MISSION_STATE_COMPLETE)
                 self.announce_current(True)

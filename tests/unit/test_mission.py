@@ -118,7 +118,7 @@ def test_out_of_order_item_is_asked_for_again_and_bad_items_abort(service):
     service.on_item(link, waypoint(1, 5.0, 0.0, 5.0))  # seq 1 before 0
     assert link.last("MISSION_REQUEST_INT").seq == 0
     bad = from_client(mavlink.MAVLink_mission_item_int_message(
-        1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_DO_JUMP, 0, 1,
+        1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_GUIDED_ENABLE, 0, 1,
         0, 0, 0, 0, 0, 0, 5.0, MISSION))
     service.on_item(link, bad)
     assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_UNSUPPORTED

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.autopilot import fence, offboard
+from flightstack.autopilot.actuators import output_widths_s
 from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
     ATTITUDE,
@@ -720,7 +721,10 @@ class SitlServer:
         r[STATUS.landed_state] = _landed_state(status, self.vehicle.airborne)
         r[STATUS.health] = _health(status, crashed)
         r[STATUS.errors_comm] = self.reject_total()
-        r[STATUS.motor_outputs] = self._motor_outputs(status)
+        r[STATUS.motor_outputs] = motors = self._motor_outputs(status)
+        r[STATUS.actuator_outputs_s] = output_widths_s(
+            self.params, motors, status.armed or status.motor_test is not None,
+            status.actuator_set)
         battery = self.battery
         r[STATUS.battery_voltage_v], r[STATUS.battery_current_a] = (battery.voltage_v,
                                                                     battery.current_a)

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flightstack.autopilot import fence
+from flightstack.autopilot.actuators import ActuatorSet
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.mission import MISSION
 from flightstack.autopilot.navigator import (
@@ -106,6 +107,8 @@ class VehicleStatus(NamedTuple):
     """The GPS has its fix (no injected failure)."""
     sensor_faults: tuple[tuple[int, int], ...]
     """Injected failures of the sensors of SENSOR_NAMES: (unit, OFF or STUCK), by unit."""
+    actuator_set: tuple[float, ...]
+    """DO_SET_ACTUATOR's six values (NaN: never set; flightstack/autopilot/actuators.py)."""
     activation: int
     """Counts the entries into a mode and the armings: a new value starts the mode's flight
     afresh (the stick modes forget what they held)."""
@@ -142,6 +145,7 @@ class Commander:
         self.gps_off = False
         self.sensor_faults: dict[int, int] = {}
         """Injected sensor failures: unit -> FAILURE_TYPE_OFF or _STUCK."""
+        self.actuators = ActuatorSet()
         self.activation = 0
         self.status = self.publish()
         """The latest published ``VehicleStatus``."""
@@ -153,8 +157,8 @@ class Commander:
         self.status = VehicleStatus(
             self.armed, mode, mode == modes.OFFBOARD and self.offboard_kind == MOTORS,
             self.landed, nav.landing(mode, self.landed), self.motor_test, self.motors_off,
-            not self.gps_off, tuple(sorted(self.sensor_faults.items())), self.activation,
-            nav.status)
+            not self.gps_off, tuple(sorted(self.sensor_faults.items())),
+            tuple(self.actuators.values.tolist()), self.activation, nav.status)
         return self.status
 
     def stream_present(self, t_s: float) -> bool:
@@ -369,6 +373,10 @@ class Commander:
         self.events.say(severity, f"Failure injected: {what} {state}")
         return ""
 
+    def set_actuators(self, params: tuple[float, ...]) -> str:
+        """DO_SET_ACTUATOR, as a command or a mission item: the actuator set's values."""
+        return self.actuators.set(params)
+
     def request_motor_test(self, motor: int, throttle: float, duration_s: float,
                            state: VehicleState) -> str:
         """MAV_CMD_DO_MOTOR_TEST: spin one motor (1..4) at a throttle fraction for a while, only
@@ -411,6 +419,7 @@ class Commander:
         self.motors_off = NO_MOTOR_FAILED
         self.gps_off = False
         self.sensor_faults = {}
+        self.actuators.reset()
         self.motor_test = None
         self.landed = True
         self.landed_since_t = math.inf
@@ -486,6 +495,10 @@ class Commander:
                 self._enter(modes.LOITER, state.x)
             elif action == DISARM:
                 self.disarm("mission item")
+            for params in self.navigator.take_actuator_items():
+                reason = self.set_actuators(params)
+                if reason:
+                    self.events.say(mavlink.MAV_SEVERITY_WARNING, reason)
         if not (self.armed and on_ground) or (self.mode == modes.OFFBOARD
                                               and self.offboard_kind == MOTORS):
             self.landed_since_t = math.inf

@@ -41,7 +41,7 @@ NAV_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH))
 """Mission items that move the vehicle (a global frame)."""
 DO_COMMANDS = frozenset((mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP,
-                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM))
+                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_ACTUATOR))
 """Mission items that act at once (any frame; x and y unused, as PX4 leaves them)."""
 FENCE_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,

@@ -154,6 +154,8 @@ class Leg:
     repeats: int = 0
     """DO_JUMP's jumps to make (param2; -1: for ever); COMPONENT_ARM_DISARM's 1 arm, 0 disarm
     (param1)."""
+    params: tuple[float, ...] = ()
+    """DO_SET_ACTUATOR's seven params as COMMAND_LONG carries them."""
 
 
 @dataclass
@@ -216,7 +218,8 @@ class MissionFlight:
 
     def update(self, t_s: float, x: np.ndarray, on_ground: bool) -> list[tuple[str, int]]:
         """Advance through the legs; returns events ('reached', seq), ('jump', target seq),
-        ('disarm', seq), ('return', seq), ('done', seq of the last item)."""
+        ('actuators', seq), ('disarm', seq), ('return', seq), ('done', seq of the last
+        item)."""
         events: list[tuple[str, int]] = []
         if self.climbing:
             if -x[2] >= self.takeoff_altitude_m - WAYPOINT_ALTITUDE_M:
@@ -238,6 +241,11 @@ class MissionFlight:
                     self._go_to(leg.jump_to)
                 else:
                     self._next()
+                continue
+            if leg.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
+                events.append(("reached", leg.seq))
+                events.append(("actuators", leg.seq))
+                self._next()
                 continue
             if leg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                 events.append(("reached", leg.seq))
@@ -302,6 +310,10 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
         if item.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             legs.append(Leg(seq, item.command, np.full(3, math.nan),
                             repeats=int(p[0] == 1.0)))
+            continue
+        if item.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
+            legs.append(Leg(seq, item.command, np.full(3, math.nan),
+                            params=codec.long_params(p, item.x, item.y, item.z)))
             continue
         target = local_from_global((*item.lat_lon_deg, item.z), item.frame, origin,
                                    home_alt_amsl_m)
@@ -368,6 +380,8 @@ class Navigator:
         self.setpoint = Setpoint(np.zeros(3), 0.0)
         """The target of TAKEOFF, LOITER and LAND."""
         self.flight: Return | Orbit | MissionFlight | None = None
+        self.actuator_items: list[tuple[float, ...]] = []
+        """DO_SET_ACTUATOR items the mission has reached, for the commander to apply."""
         """The flight of RTL, ORBIT or MISSION."""
         self.cruise_m_s = math.nan
         """Speed of goto and return (DO_CHANGE_SPEED; NaN: MPC_XY_CRUISE)."""
@@ -512,6 +526,11 @@ class Navigator:
                                        or first.command != mavlink.MAV_CMD_NAV_TAKEOFF))
         self._publish(mission_state=mavlink.MISSION_STATE_ACTIVE)
 
+    def take_actuator_items(self) -> list[tuple[float, ...]]:
+        """The DO_SET_ACTUATOR items reached since the last call (their seven params)."""
+        items, self.actuator_items = self.actuator_items, []
+        return items
+
     def stop(self) -> None:
         """No RTL, ORBIT or MISSION flight (a reset, or the mission replaced under it)."""
         self.flight = None
@@ -566,6 +585,8 @@ class Navigator:
                 self.announce_current(True)
             elif event == "disarm":
                 action = DISARM
+            elif event == "actuators":
+                self.actuator_items.append(self.flight.legs[seq].params)
             elif event == "return":
                 self._publish(mission_seq=seq, mission_state=mavlink.MISSION_STATE_COMPLETE)
                 self.announce_current(True)

@@ -73,8 +73,15 @@ USED = {
     "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
     "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
     "MAV_SYS_ID": "MAVLink system id (1 + instance; set at boot)",
+    **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
+        ("FUNC", "output {}'s function: 101..104 motor 1..4, 301..306 actuator set 1..6, 0 none"),
+        ("DIS", "output {}'s pulse width while disarmed (or its actuator unset), us"),
+        ("MIN", "output {}'s pulse width at the lowest command, us"),
+        ("MAX", "output {}'s pulse width at the highest command, us"))},
 }
 """The PX4 parameters the vehicle acts on, with what each does here."""
+QUAD_OUTPUTS = {f"PWM_MAIN_FUNC{m}": 100 + m for m in range(1, 5)}
+"""The quad's airframe: outputs 1..4 drive motors 1..4 (PX4's quadrotor airframes' setting)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -118,6 +125,8 @@ def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
     """The table for a vehicle with this system id and noise seed, sorted by name."""
     specs = dict(px4_specs())
     specs["MAV_SYS_ID"] = replace(specs["MAV_SYS_ID"], default=float(system_id), read_only=True)
+    for name, function in QUAD_OUTPUTS.items():
+        specs[name] = replace(specs[name], default=float(function))
     for spec in simulation_specs(seed):
         specs[spec.name] = spec
     return tuple(sorted(specs.values(), key=lambda spec: spec.name))

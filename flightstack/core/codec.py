@@ -382,11 +382,18 @@ INT32_UNSET = 0x7FFFFFFF
 def decode_command_int(msg) -> list[float]:
     """COMMAND_INT's seven params as COMMAND_LONG carries them: x, y latitude and longitude
     in degrees (NaN where INT32_MAX says unset), z the altitude in the message's frame."""
-    def degrees(value: int) -> float:
+    return list(long_params((msg.param1, msg.param2, msg.param3, msg.param4), msg.x, msg.y,
+                            msg.z))
+
+
+def long_params(params: tuple[float, ...], x: int, y: int, z: float) -> tuple[float, ...]:
+    """Four params and the int32 x, y (1e-7 units, INT32_MAX unset) and z of COMMAND_INT or
+    MISSION_ITEM_INT as COMMAND_LONG's seven params (x, y: degrees, or a DO_SET_ACTUATOR's
+    values, both scaled by 1e7; NaN where unset)."""
+    def scaled(value: int) -> float:
         return math.nan if value == INT32_UNSET else degrees_from_e7(value)
 
-    return [msg.param1, msg.param2, msg.param3, msg.param4, degrees(msg.x), degrees(msg.y),
-            msg.z]
+    return (*params, scaled(x), scaled(y), z)
 
 
 MISSION_LOCAL_SCALE = 1e4

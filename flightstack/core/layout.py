@@ -215,6 +215,8 @@ class StatusLayout:
     """Rejected input so far."""
     motor_outputs = Field(4, "")
     """Normalized motor outputs in [0, 1], motor order; 0 while the motors are stopped."""
+    actuator_outputs_s = Field(16, "s")
+    """The 16 PWM outputs' pulse widths (flightstack/autopilot/actuators.py)."""
     battery_voltage_v = Field(1, "V")
     """Pack voltage."""
     battery_current_a = Field(1, "A")

@@ -160,6 +160,8 @@ MGAUSS = Unit("gauss", "mgauss", 1e3)
 """Magnetic field -> milligauss."""
 CDEG_C = Unit("degC", "cdegC", 1e2)
 """Temperature -> centidegrees Celsius."""
+PULSE_US = Unit("s", "", 1e6)
+"""A PWM pulse width -> µs (ACTUATOR_OUTPUT_STATUS.actuator, which the XML gives no unit)."""
 
 GROUND_SPEED_FOR_COURSE_M_S = 0.1
 """Below this horizontal speed the vehicle reports no course over ground."""
@@ -318,6 +320,8 @@ MESSAGES = {m.name: m for m in (
             estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100),
     Message("SERVO_OUTPUT_RAW", time_usec=Source("t_s", US32),
             **spread("servo1_raw servo2_raw servo3_raw servo4_raw", "motor_outputs", PWM_US)),
+    Message("ACTUATOR_OUTPUT_STATUS", time_usec=Source("t_s", US), active=16,
+            actuator=Source("actuator_outputs_s", PULSE_US)),
     Message("BATTERY_STATUS", battery_function=mavlink.MAV_BATTERY_FUNCTION_ALL,
             type=mavlink.MAV_BATTERY_TYPE_LIPO, temperature=2500,
             voltages=Source("battery_voltage_v", MV, fill=UINT16_MAX),

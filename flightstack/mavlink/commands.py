@@ -60,6 +60,7 @@ class FlightRequests(Protocol):
                            state: VehicleState) -> str: ...
     def terminate(self) -> str: ...
     def inject_failure(self, unit: int, kind: int, instance: int) -> str: ...
+    def set_actuators(self, params: tuple[float, ...]) -> str: ...
     def start_mission(self, seq: float, state: VehicleState) -> str: ...
     def set_current_item(self, seq: int, state: VehicleState) -> str: ...
 
@@ -207,6 +208,12 @@ def _terminate(ctx: CommandContext, p, frame) -> str:
     return ctx.flight.terminate() if p[0] > 0.5 else ""
 
 
+def _set_actuator(ctx: CommandContext, p, frame) -> str:
+    """DO_SET_ACTUATOR: params 1..6 the actuator set's values in [-1, 1] (NaN: unchanged;
+    COMMAND_INT's x and y scaled by 1e7, INT32_MAX unset), param 7 the set index."""
+    return ctx.flight.set_actuators(tuple(p))
+
+
 def _inject_failure(ctx: CommandContext, p, frame) -> str:
     if not all(math.isfinite(v) for v in p[0:3]):
         return "INJECT_FAILURE needs unit, type and instance"
@@ -264,6 +271,7 @@ HANDLERS: dict[int, Callable[[CommandContext, tuple[float, ...], int], str]] = {
     mavlink.MAV_CMD_DO_MOTOR_TEST: _motor_test,
     mavlink.MAV_CMD_DO_FLIGHTTERMINATION: _terminate,
     mavlink.MAV_CMD_INJECT_FAILURE: _inject_failure,
+    mavlink.MAV_CMD_DO_SET_ACTUATOR: _set_actuator,
     mavlink.MAV_CMD_MISSION_START: _mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     codec.MAV_CMD_RESET: _reset,

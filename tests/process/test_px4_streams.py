@@ -1,6 +1,7 @@
-"""Streams on request (issue M): the ground truth (HIL_STATE_QUATERNION) and the IMU in PX4's
-scaled and raw forms, served on both links at the rate asked in simulated time, and a changed
-parameter broadcast on every link, against the real vehicle process."""
+"""Streams on request (issue M): the ground truth (HIL_STATE_QUATERNION), the IMU in PX4's
+scaled and raw forms and the actuator outputs, served on both links at the rate asked in
+simulated time, and a changed parameter broadcast on every link, against the real vehicle
+process."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from flightstack.core import codec  # noqa: E402
 from flightstack.core.params import GRAVITY_M_S2  # noqa: E402
 from tests.vehicle_process import (  # noqa: E402
     command,
@@ -92,3 +94,37 @@ def test_a_changed_parameter_is_broadcast_on_every_link(tmp_path):
             assert seen == [7.5] * copies, (link, seen)
         gcs.close()
         api.close()
+
+
+def test_actuator_outputs_follow_their_functions_and_do_set_actuator(tmp_path):
+    """ACTUATOR_OUTPUT_STATUS on request: outputs 1..4 the motors (900 µs disarmed, at least
+    1000 armed), an output routed to the actuator set (PWM_MAIN_FUNC5 = 305) at its disarmed
+    width until DO_SET_ACTUATOR (COMMAND_INT, x scaled by 1e7) sets it, y unset leaving the
+    next one; a set index but 0 or a value beyond [-1, 1] DENIED."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "2") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        gcs.mav.param_set_send(sid, 1, b"PWM_MAIN_FUNC5", *codec.param_to_wire(305, True))
+        recv_until(gcs, lambda m: m.param_id == "PWM_MAIN_FUNC5", 3.0, types="PARAM_VALUE")
+        ack = command(gcs, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                      mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 50_000)
+        assert ack.result == ACCEPTED
+        status = collect(gcs, "ACTUATOR_OUTPUT_STATUS", 2)[-1]
+        assert status.active == 16 and list(status.actuator[:6]) == [900.0] * 5 + [0.0]
+        gcs.mav.command_int_send(sid, 1, mavlink.MAV_FRAME_MISSION,
+                                 mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, 0, math.nan, math.nan,
+                                 math.nan, math.nan, 5_000_000, 2**31 - 1, 0.0)
+        ack = recv_until(gcs, lambda m: m.command == mavlink.MAV_CMD_DO_SET_ACTUATOR, 3.0,
+                         types="COMMAND_ACK")
+        assert ack.result == ACCEPTED
+        status = collect(gcs, "ACTUATOR_OUTPUT_STATUS", 2)[-1]
+        assert status.actuator[4] == 1750.0 and status.actuator[5] == 0.0, status.actuator[:6]
+        for p in ((2.0, *[math.nan] * 5, 0.0), (*[math.nan] * 6, 1.0)):
+            ack = command(gcs, sid, mavlink.MAV_CMD_DO_SET_ACTUATOR, *p)
+            assert ack.result == mavlink.MAV_RESULT_DENIED, p
+        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        status = recv_until(gcs, lambda m: min(m.actuator[:4]) >= 1000.0, 5.0,
+                            types="ACTUATOR_OUTPUT_STATUS")
+        assert status is not None and status.actuator[4] == 1750.0
+        gcs.close()

@@ -88,6 +88,8 @@ SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
 """The link's reject counters of MAVLink 2 signing."""
 GPS_SATELLITES = 10
 """Satellites the simulated GPS sees while it has its fix."""
+OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
+"""The one message that reads the PWM outputs (their widths cost a parameter read each)."""
 SENSOR_FIELDS = {
     FAILURE_UNIT_GYRO: (STATUS.gyro_frd_rad_s,),
     FAILURE_UNIT_ACCEL: (STATUS.specific_force_frd_m_s2,),
@@ -703,9 +705,10 @@ class SitlServer:
             for at, values in zip(readings, held, strict=True):
                 r[at] = values
 
-    def _write_vehicle(self) -> None:
+    def _write_vehicle(self, due: tuple[str, ...] | None = None) -> None:
         """The record's vehicle part, from the commander's published status: modes, health,
-        battery, home, GPS, mission, clock."""
+        battery, home, GPS, mission, clock; the PWM outputs only when ACTUATOR_OUTPUT_STATUS
+        is among the messages due (None: all of it, as for a message sent now)."""
         status, r = self.commander.status, self._record
         nav = status.navigation
         armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if status.armed else 0
@@ -722,9 +725,10 @@ class SitlServer:
         r[STATUS.health] = _health(status, crashed)
         r[STATUS.errors_comm] = self.reject_total()
         r[STATUS.motor_outputs] = motors = self._motor_outputs(status)
-        r[STATUS.actuator_outputs_s] = output_widths_s(
-            self.params, motors, status.armed or status.motor_test is not None,
-            status.actuator_set)
+        if due is None or OUTPUTS_MESSAGE in due:
+            r[STATUS.actuator_outputs_s] = output_widths_s(
+                self.params, motors, status.armed or status.motor_test is not None,
+                status.actuator_set)
         battery = self.battery
         r[STATUS.battery_voltage_v], r[STATUS.battery_current_a] = (battery.voltage_v,
                                                                     battery.current_a)
@@ -774,7 +778,7 @@ class SitlServer:
         gcs_due = tuple(self.schedules["gcs"].due(t_s))
         self._write_step()
         if kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due):
-            self._write_vehicle()
+            self._write_vehicle(api_due + gcs_due)
         self._send_compiled(api, api_due)
         self._frame_sent_s = time.monotonic()
         api.transmit()

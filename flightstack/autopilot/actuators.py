@@ -54,14 +54,19 @@ class ActuatorSet:
         self.values[:] = math.nan
 
 
+OUTPUT_PARAMS = tuple(tuple(f"PWM_MAIN_{kind}{n}" for kind in ("FUNC", "DIS", "MIN", "MAX"))
+                      for n in range(1, OUTPUTS + 1))
+"""Each output's function, disarmed, minimum and maximum parameter names."""
+
+
 def output_widths_s(params: ParameterTable, motor_outputs, motors_running: bool,
                     set_values: tuple[float, ...]) -> np.ndarray:
     """The 16 outputs' pulse widths in seconds (module docstring), the actuator set's values
     as the commander publishes them."""
     out = np.zeros(OUTPUTS)
-    for n in range(1, OUTPUTS + 1):
-        function = int(params[f"PWM_MAIN_FUNC{n}"])
-        disarmed, low, high = (params[f"PWM_MAIN_{kind}{n}"] for kind in ("DIS", "MIN", "MAX"))
+    for n, (func, dis, lo, hi) in enumerate(OUTPUT_PARAMS, 1):
+        function = int(params[func])
+        disarmed, low, high = params[dis], params[lo], params[hi]
         if MOTOR_1 <= function < MOTOR_1 + 4:
             command = motor_outputs[function - MOTOR_1]
             width = low + command * (high - low) if motors_running else disarmed

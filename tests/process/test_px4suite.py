@@ -1,0 +1,40 @@
+"""``mpcgps px4-suite`` (flightstack/px4suite.py) on a stand-in of PX4's suite
+(tests/data/px4suite: its options, a multicopter marker): each case collected by the marker runs
+against its own vehicle process, at the URL and speed factor PX4's conftest takes, and its
+outcome and first failure line come back; a folder pytest cannot collect is a one-line error."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SUITE = Path(__file__).resolve().parents[1] / "data" / "px4suite"
+
+
+def px4_suite(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flightstack.cli", "px4-suite", *args],
+                          capture_output=True, text=True, timeout=240)
+
+
+def test_each_case_flies_against_its_own_vehicle(tmp_path):
+    done = px4_suite(str(SUITE), "--out", str(tmp_path))
+    assert done.returncode == 1, done.stderr  # one case fails on purpose
+    record = json.loads((tmp_path / "px4-suite.json").read_text())
+    outcomes = {case["case"]: case for case in record["cases"]}
+    assert set(outcomes) == {"test_stand_in.py::test_heartbeat_from_a_px4_autopilot",
+                             "test_stand_in.py::test_that_fails"}
+    assert outcomes["test_stand_in.py::test_heartbeat_from_a_px4_autopilot"]["outcome"] == "passed"
+    failed = outcomes["test_stand_in.py::test_that_fails"]
+    assert failed["outcome"] == "failed" and "on purpose" in failed["reason"]
+    assert record["counts"]["passed"] == 1 and record["counts"]["failed"] == 1
+    assert (tmp_path / "cases" / "01" / "vehicle.log").is_file()
+    assert "1 of 2 cases passed" in done.stdout
+
+
+def test_a_folder_without_a_suite_is_a_one_line_error(tmp_path):
+    (tmp_path / "test_broken.py").write_text("import no_such_module_here\n")
+    done = px4_suite(str(tmp_path), "--out", str(tmp_path / "out"))
+    assert done.returncode == 2
+    assert done.stderr.startswith("mpcgps px4-suite: ") and done.stderr.count("\n") == 1

@@ -222,9 +222,9 @@ class SitlServer:
         self._kernel = TelemetryKernel(
             wire.INSTRUMENTED_FRAME if config.api_link == "instrumented" else wire.ONBOARD_FRAME)
         self._record = np.zeros(STATUS.size)
+        """The vehicle's status record (``status_record``), rewritten in place each step."""
         self._stuck: dict[int, list[np.ndarray]] = {}
         """A STUCK sensor's readings (by failure unit) as they were when it stuck."""
-        """The vehicle's status record (``status_record``), rewritten in place each step."""
         self._released = False
         self.links: list[Link] = []
         self._sockets: list = []

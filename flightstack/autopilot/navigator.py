@@ -152,8 +152,9 @@ class Leg:
     jump_to: int = -1
     """DO_JUMP's target item (param1)."""
     repeats: int = 0
-    """DO_JUMP's jumps to make (param2; -1: for ever); COMPONENT_ARM_DISARM's 1 arm, 0 disarm
-    (param1)."""
+    """DO_JUMP's jumps to make (param2; -1: for ever)."""
+    arm: bool = True
+    """COMPONENT_ARM_DISARM's param1: 1 arm, 0 disarm."""
     params: tuple[float, ...] = ()
     """DO_SET_ACTUATOR's seven params as COMMAND_LONG carries them."""
 
@@ -249,7 +250,7 @@ class MissionFlight:
                 continue
             if leg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                 events.append(("reached", leg.seq))
-                if leg.repeats == 0 and on_ground:
+                if not leg.arm and on_ground:
                     events.append(("disarm", leg.seq))
                 self._next()
                 continue
@@ -308,8 +309,7 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
                             repeats=int(p[1])))
             continue
         if item.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            legs.append(Leg(seq, item.command, np.full(3, math.nan),
-                            repeats=int(p[0] == 1.0)))
+            legs.append(Leg(seq, item.command, np.full(3, math.nan), arm=p[0] == 1.0))
             continue
         if item.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
             legs.append(Leg(seq, item.command, np.full(3, math.nan),

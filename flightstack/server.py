@@ -55,6 +55,7 @@ from flightstack.autopilot.commander import (
 )
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
+from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import FENCE, CurrentItem, Item, MissionService, PlanChange
 from flightstack.autopilot.navigator import Navigator, limits
@@ -207,7 +208,8 @@ class SitlServer:
                        AttitudeSetpoint: self._on_attitude, Sticks: self._on_sticks,
                        CommandRequest: self._on_command, PlanChange: self._on_plan_change,
                        CurrentItem: self._on_current_item,
-                       ParameterUpdate: self._on_parameter_update}
+                       ParameterUpdate: self._on_parameter_update,
+                       TargetFix: self._on_target_fix}
         """Record type -> how ``drain`` applies it; True when the status may have changed."""
         self.step_index = 0
         self.battery = Battery()
@@ -458,7 +460,7 @@ class SitlServer:
         if status.armed and not status.flies_motors:
             slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
             for _ in range(CONTROL_SLICES):
-                speeds, low = control.slice_targets(status, vehicle.x)
+                speeds, low = control.slice_targets(status, vehicle.x, sim.t_s)
                 result = sim.step(sim.rotor_targets(speeds, low, failed), landing_allowed,
                                   slice_dt, checks=1)
                 if result.crashed:
@@ -549,8 +551,13 @@ class SitlServer:
 
     def _on_sticks(self, sticks: Sticks) -> bool:
         """A MANUAL_CONTROL sample."""
-        self.control.manual_control(sticks)
+        self.control.manual_control(sticks, self.sim.t_s)
         self.commander.sticks_seen(self.sim.t_s)
+        return False
+
+    def _on_target_fix(self, fix: TargetFix) -> bool:
+        """A FOLLOW_TARGET report: the navigator's estimate of the target."""
+        self.navigator.fuse_target(fix)
         return False
 
     def _on_command(self, request: CommandRequest) -> bool:

@@ -39,7 +39,7 @@ STREAM_PRESENT_S = 1.0
 MOTORS, TRAJECTORY, ATTITUDE = "motors", "trajectory", "attitude"
 """The kinds of offboard signal."""
 POSITION_MODES = frozenset((modes.TAKEOFF, modes.LOITER, modes.RTL, modes.ORBIT, modes.POSCTL,
-                            modes.MISSION))
+                            modes.MISSION, modes.FOLLOW_TARGET))
 """Modes that need a position estimate (GPS): lost, they fall back to LAND."""
 FAILURE_UNIT_GYRO, FAILURE_UNIT_ACCEL, FAILURE_UNIT_MAG, FAILURE_UNIT_BARO = 0, 1, 2, 3
 """MAVLink FAILURE_UNIT_SENSOR_GYRO, _ACCEL, _MAG, _BARO."""
@@ -515,8 +515,9 @@ class Commander:
             self.disarm("landed")
 
     def _enter(self, mode: tuple[int, int], x: np.ndarray, keep_target: bool = False) -> None:
-        """Switch mode; the navigator sets LOITER's and LAND's targets (LOITER holds where the
-        vehicle is unless it keeps the navigator's target: a takeoff's or a goto's)."""
+        """Switch mode; the navigator sets LOITER's, LAND's and FOLLOW_TARGET's targets (LOITER
+        holds where the vehicle is unless it keeps the navigator's target: a takeoff's or a
+        goto's)."""
         if mode != self.mode:
             self.events.say(mavlink.MAV_SEVERITY_INFO, f"Mode {modes.MODE_NAMES[mode]}")
         self.mode = mode
@@ -526,3 +527,5 @@ class Commander:
         elif mode == modes.LAND:
             self.navigator.land(x)
             self.landed_since_t = math.inf
+        elif mode == modes.FOLLOW_TARGET:
+            self.navigator.start_follow(x)

@@ -30,10 +30,13 @@ from flightstack.autopilot.navigator import Navigator, limits
 from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import modes
 from flightstack.core.codec import rotor_speed_from_command
+from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams
 
 CONTROL_SLICES = 5
 """Built-in controller updates per 0.05 s control period (100 Hz)."""
+SLICE_S = CONTROL_PERIOD_S / CONTROL_SLICES
+"""Length of one built-in controller update."""
 
 
 class FlightControl:
@@ -54,6 +57,8 @@ class FlightControl:
         """The latest trajectory or attitude setpoint."""
         self.sticks = CENTRED
         """The latest MANUAL_CONTROL sample."""
+        self.sticks_t_s = -math.inf
+        """When it arrived (simulated time)."""
         self.stick_flight = StickFlight()
         self._activation = 0
 
@@ -65,23 +70,26 @@ class FlightControl:
         """A trajectory or attitude setpoint for OFFBOARD."""
         self.offboard_setpoint = setpoint
 
-    def manual_control(self, sticks: Sticks) -> None:
-        """A MANUAL_CONTROL sample."""
+    def manual_control(self, sticks: Sticks, t_s: float) -> None:
+        """A MANUAL_CONTROL sample, arrived at ``t_s``."""
         self.sticks = sticks
+        self.sticks_t_s = t_s
 
     def on_reset(self) -> None:
         """After an episode reset: no offboard signal kept."""
         self.command_rad_s = np.zeros(4)
         self.offboard_setpoint = None
 
-    def slice_targets(self, status: VehicleStatus, x: np.ndarray) -> tuple[np.ndarray, float]:
-        """Rotor speeds for the next 0.01 s slice and the lower speed limit to apply."""
+    def slice_targets(self, status: VehicleStatus, x: np.ndarray,
+                      t_s: float) -> tuple[np.ndarray, float]:
+        """Rotor speeds for the next 0.01 s slice of the step at ``t_s`` and the lower speed
+        limit to apply."""
         if not status.armed or status.flies_motors:
             return self.direct_targets(status)
         low = self.min_speed_rad_s
         if status.landed and self.navigator.landing(status.mode, True):
             return np.full(4, low), low
-        return self._builtin_speeds(status, x), low
+        return self._builtin_speeds(status, x, t_s), low
 
     def direct_targets(self, status: VehicleStatus) -> tuple[np.ndarray, float]:
         """Rotor speeds and their lower limit while no built-in controller flies (for a whole
@@ -94,7 +102,7 @@ class FlightControl:
             return speeds, 0.0
         return self.command_rad_s, self.min_speed_rad_s
 
-    def _builtin_speeds(self, status: VehicleStatus, x: np.ndarray) -> np.ndarray:
+    def _builtin_speeds(self, status: VehicleStatus, x: np.ndarray, t_s: float) -> np.ndarray:
         """The built-in controller's rotor speeds for the present mode."""
         if status.activation != self._activation:
             self._activation = status.activation
@@ -120,4 +128,8 @@ class FlightControl:
                 self.sticks, math.radians(params["MC_ACRO_R_MAX"])))
         if mode in (modes.RTL, modes.ORBIT, modes.MISSION):
             return controller.rotor_speeds(x, self.navigator.flight_setpoint(x, limits(params)))
+        if mode == modes.FOLLOW_TARGET:
+            held = t_s - self.sticks_t_s <= params["COM_RC_LOSS_T"]
+            return controller.rotor_speeds(x, self.navigator.follow_setpoint(
+                x, self.sticks if held else None, t_s, limits(params)))
         return controller.rotor_speeds(x, self.navigator.setpoint)

@@ -1,9 +1,10 @@
 """The navigator: the setpoints of the automatic modes, the plans they fly and the geofence,
 as PX4's navigator feeds its position controller (docs/design.md §2).
 
-``Navigator`` holds the target of TAKEOFF, LOITER (hold and goto) and LAND, the flight of RTL, ORBIT
-and AUTO.MISSION in progress, the plans (mission, fence, rally points), the mission's current item
-and state, home, and whether the vehicle is outside the fence. The commander
+``Navigator`` holds the target of TAKEOFF, LOITER (hold and goto) and LAND, the flight of RTL,
+ORBIT, AUTO.MISSION and AUTO.FOLLOW_TARGET in progress, the follow target's estimate, the plans
+(mission, fence, rally points), the mission's current item and state, home, and whether the
+vehicle is outside the fence. The commander
 (flightstack/autopilot/commander.py) switches the modes and asks the navigator for each mode's
 flight; the flight control (flightstack/autopilot/flightcontrol.py) asks it for the setpoint of the
 present one. It publishes ``NavigatorStatus`` (mission, home, fence), which goes into the vehicle's
@@ -13,7 +14,8 @@ Each flight gives the position loop a ``Setpoint`` for the present state. RTL fo
 multicopter return: climb to the return altitude, fly to home (or the nearest rally point) at
 cruise speed facing it, descend to RTL_DESCEND_ALT, land. ORBIT flies a circle at a tangential
 speed, facing its centre (DO_ORBIT, yaw behaviour 0). AUTO.MISSION flies the mission's legs in
-order.
+order. AUTO.FOLLOW_TARGET follows the target FOLLOW_TARGET reports
+(flightstack/autopilot/followtarget.py).
 """
 
 from __future__ import annotations
@@ -24,9 +26,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flightstack.autopilot import fence
+from flightstack.autopilot import fence, followtarget
 from flightstack.autopilot.cascade import Setpoint
 from flightstack.autopilot.events import Events
+from flightstack.autopilot.followtarget import FollowFlight, TargetEstimator, TargetFix
+from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import FENCE, MISSION, RALLY, Item
 from flightstack.autopilot.offboard import local_from_global
 from flightstack.autopilot.paramtable import ParameterTable
@@ -379,10 +383,12 @@ class Navigator:
         self.fence_areas: tuple[fence.Area, ...] = ()
         self.setpoint = Setpoint(np.zeros(3), 0.0)
         """The target of TAKEOFF, LOITER and LAND."""
-        self.flight: Return | Orbit | MissionFlight | None = None
+        self.flight: Return | Orbit | MissionFlight | FollowFlight | None = None
+        """The flight of RTL, ORBIT, MISSION or FOLLOW_TARGET."""
         self.actuator_items: list[tuple[float, ...]] = []
         """DO_SET_ACTUATOR items the mission has reached, for the commander to apply."""
-        """The flight of RTL, ORBIT or MISSION."""
+        self.target = TargetEstimator()
+        """Where the follow target is, from its FOLLOW_TARGET reports."""
         self.cruise_m_s = math.nan
         """Speed of goto and return (DO_CHANGE_SPEED; NaN: MPC_XY_CRUISE)."""
         self.status = NavigatorStatus(0, 0, mavlink.MISSION_STATE_NO_MISSION, np.zeros(3), "")
@@ -526,6 +532,16 @@ class Navigator:
                                        or first.command != mavlink.MAV_CMD_NAV_TAKEOFF))
         self._publish(mission_state=mavlink.MISSION_STATE_ACTIVE)
 
+    def start_follow(self, x: np.ndarray) -> None:
+        """AUTO.FOLLOW_TARGET: follow the target from where the vehicle is."""
+        self.flight = followtarget.start(x)
+
+    def fuse_target(self, fix: TargetFix) -> None:
+        """A FOLLOW_TARGET report."""
+        p = local_from_global(fix.lat_lon_alt, mavlink.MAV_FRAME_GLOBAL, self.origin,
+                              self.home_amsl_m())
+        self.target.fuse(fix, p, self.params["FLW_TGT_RS"])
+
     def take_actuator_items(self) -> list[tuple[float, ...]]:
         """The DO_SET_ACTUATOR items reached since the last call (their seven params)."""
         items, self.actuator_items = self.actuator_items, []
@@ -563,6 +579,13 @@ class Navigator:
     def flight_setpoint(self, x: np.ndarray, limits_now: dict[str, float]) -> Setpoint:
         """The position-loop target of the RTL, ORBIT or MISSION flight."""
         return self.flight.setpoint(x, limits_now)
+
+    def follow_setpoint(self, x: np.ndarray, sticks: Sticks | None, t_s: float,
+                        limits_now: dict[str, float]) -> Setpoint:
+        """The position-loop target of the FOLLOW_TARGET flight at ``t_s`` (sticks: the ones
+        held, None without stick input)."""
+        return self.flight.setpoint(x, self.target.predict(t_s), self.params,
+                                    float(self.status.home_ned_m[2]), sticks, t_s, limits_now)
 
     def takeoff_reached(self, x: np.ndarray) -> bool:
         """TAKEOFF is at its altitude (it then hands over to LOITER, holding its target)."""

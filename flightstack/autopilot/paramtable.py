@@ -73,6 +73,12 @@ USED = {
     "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
     "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
     "MAV_SYS_ID": "MAVLink system id (1 + instance; set at boot)",
+    "FLW_TGT_HT": "AUTO.FOLLOW_TARGET's height above home (or the target), m",
+    "FLW_TGT_DST": "AUTO.FOLLOW_TARGET's distance from the target, m",
+    "FLW_TGT_FA": "AUTO.FOLLOW_TARGET's angle from the target's course, deg (0 in front)",
+    "FLW_TGT_ALT_M": "AUTO.FOLLOW_TARGET's height: 0 and 1 above home, 2 above the target",
+    "FLW_TGT_MAX_VEL": "AUTO.FOLLOW_TARGET's top speed around the target, m/s",
+    "FLW_TGT_RS": "follow target estimate: 0 follows each report, 1 barely moves",
     **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
         ("FUNC", "output {}'s function: 101..104 motor 1..4, 301..306 actuator set 1..6, 0 none"),
         ("DIS", "output {}'s pulse width while disarmed (or its actuator unset), us"),

@@ -18,7 +18,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from flightstack.autopilot import offboard
+from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import MissionService
 from flightstack.autopilot.paramtable import ParameterTable
@@ -136,6 +139,20 @@ class MessageHandlers:
     def _on_manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
         self.inbox.put(Sticks.clamped(*codec.decode_manual_control(msg)))
+
+    def _on_follow_target(self, link: Link, msg) -> None:
+        """FOLLOW_TARGET: where the target of AUTO.FOLLOW_TARGET is. As PX4's receiver, the
+        capability bits are not read: a position needs a latitude and longitude in range and a
+        finite altitude (MAVSDK sends a missing position as an out-of-range latitude and a NaN
+        altitude), a velocity three finite components."""
+        lat, lon = codec.degrees_from_e7(msg.lat), codec.degrees_from_e7(msg.lon)
+        alt = float(msg.alt)
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
+            lat = lon = alt = math.nan
+        velocity = np.array(msg.vel, dtype=np.float64)
+        if not np.all(np.isfinite(velocity)):
+            velocity[:] = math.nan
+        self.inbox.put(TargetFix(self.clock(), (lat, lon, alt), velocity))
 
     def _on_statustext(self, link: Link, msg) -> None:
         """A STATUSTEXT from a peer (a companion, a ground station) goes on to the other link,

@@ -66,6 +66,8 @@ failure checks), the GPS off, a motor off; anything else is answered UNSUPPORTED
 SENSOR_NAMES = {FAILURE_UNIT_GYRO: "gyro", FAILURE_UNIT_ACCEL: "accelerometer",
                 FAILURE_UNIT_MAG: "magnetometer", FAILURE_UNIT_BARO: "barometer"}
 """The single-instance sensors whose readings an injected failure changes."""
+TAKEOFF_GROUND_M = 0.3
+"""A takeoff altitude at most this high is the ground: it takes MIS_TAKEOFF_ALT."""
 NO_MOTOR_FAILED = (False, False, False, False)
 """No injected motor failure."""
 
@@ -276,9 +278,19 @@ class Commander:
         self.navigator.announce_current(True)
 
     def request_takeoff(self, altitude_m: float, state: VehicleState) -> str:
-        """MAV_CMD_NAV_TAKEOFF to an altitude above the ground (NaN: MIS_TAKEOFF_ALT)."""
+        """MAV_CMD_NAV_TAKEOFF to an altitude above the ground. NaN, or one not above the
+        ground (MAVProxy's ``takeoff 2`` asks for 2 m above sea level), takes MIS_TAKEOFF_ALT,
+        saying so as PX4's takeoff does. PX4 also raises altitudes between the ground and
+        MIS_TAKEOFF_ALT to it; this vehicle flies them as asked, which deploy's takeoff to a
+        task's start altitude needs (its onboard link serves no PARAM_SET; docs/design.md
+        §2)."""
+        minimum = self.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(altitude_m) and altitude_m <= TAKEOFF_GROUND_M:
+            self.events.say(mavlink.MAV_SEVERITY_CRITICAL,
+                            f"Using minimum takeoff altitude: {minimum:.2f} m")
+            altitude_m = minimum
         if not math.isfinite(altitude_m):
-            altitude_m = self.params["MIS_TAKEOFF_ALT"]
+            altitude_m = minimum
         refused = self.navigator.takeoff_refusal(altitude_m)
         if refused:
             return refused
@@ -295,12 +307,11 @@ class Commander:
         return ""
 
     def request_return(self, state: VehicleState) -> str:
-        """AUTO.RTL (MAV_CMD_NAV_RETURN_TO_LAUNCH): climb, fly home, descend and land."""
-        if not self.armed or not state.airborne:
-            return "Return denied: not flying"
+        """AUTO.RTL (MAV_CMD_NAV_RETURN_TO_LAUNCH): climb, fly home, descend and land. On the
+        ground PX4 accepts it and stays landed (disarmed, or disarming as after a landing)."""
         if self.gps_off:
             return "Return denied: no position (GPS lost)"
-        self.navigator.start_return(state.x)
+        self.navigator.start_return(state.x, landed=not state.airborne)
         self._enter(modes.RTL, state.x)
         return ""
 

@@ -11,7 +11,8 @@ present one. It publishes ``NavigatorStatus`` (mission, home, fence), which goes
 status.
 
 Each flight gives the position loop a ``Setpoint`` for the present state. RTL follows PX4's
-multicopter return: climb to the return altitude, fly to home (or the nearest rally point) at
+multicopter return: climb to the return altitude (RTL_RETURN_ALT, or lower near home within
+PX4's return cone), fly to home (or the nearest rally point) at
 cruise speed facing it, descend to RTL_DESCEND_ALT, land. ORBIT flies a circle at a tangential
 speed, facing its centre (DO_ORBIT, yaw behaviour 0). AUTO.MISSION flies the mission's legs in
 order. AUTO.FOLLOW_TARGET follows the target FOLLOW_TARGET reports
@@ -482,13 +483,17 @@ class Navigator:
                                  self.params["MPC_Z_VEL_MAX_DN"])
         return ""
 
-    def start_return(self, x: np.ndarray) -> None:
-        """RTL: climb to RTL_RETURN_ALT (below the world's obstacles' top), fly home or to the
-        nearest rally point, descend and land."""
+    def start_return(self, x: np.ndarray, landed: bool = False) -> None:
+        """RTL: climb to the return altitude (``return_altitude``; below the world's obstacles'
+        top), fly home or to the nearest rally point, descend and land. On the ground the
+        return has arrived: it stays landed, as PX4's RTL does."""
+        if landed:
+            self.flight = Return(x[STATE.p_ned].copy(), 0.0, 0.0, self.cruise(), phase=LAND)
+            return
         home = self._return_point(x)
         altitude = float(home[2] - x[2])
         ceiling = float(home[2]) + self.ceiling_m
-        wanted = max(altitude, self.params["RTL_RETURN_ALT"])
+        wanted = self.return_altitude(math.hypot(home[0] - x[0], home[1] - x[1]), altitude)
         target = min(wanted, max(altitude, ceiling))
         if target < wanted:
             self.events.say(mavlink.MAV_SEVERITY_NOTICE,
@@ -496,6 +501,25 @@ class Navigator:
                                "above it")
         self.flight = Return(home.copy(), target, min(self.params["RTL_DESCEND_ALT"], target),
                              self.cruise())
+
+    def return_altitude(self, distance_m: float, altitude_m: float) -> float:
+        """Return altitude above the return point from ``distance_m`` away and ``altitude_m``
+        above it, as PX4's multicopter RTL (RTL::calculate_return_alt_from_cone_half_angle):
+        RTL_RETURN_ALT, lowered within RTL_MIN_DIST to the cone of half angle RTL_CONE_ANG
+        about the return point, never below twice NAV_ACC_RAD (within NAV_ACC_RAD: twice the
+        distance), and never a descent. RTL_CONE_ANG 0: RTL_RETURN_ALT."""
+        p = self.params
+        wanted = p["RTL_RETURN_ALT"]
+        acceptance = p["NAV_ACC_RAD"]
+        if p["RTL_CONE_ANG"] > 0:
+            if distance_m <= acceptance:
+                wanted = 2.0 * distance_m
+            else:
+                if distance_m <= p["RTL_MIN_DIST"]:
+                    half_angle = math.radians(min(max(p["RTL_CONE_ANG"], 1.0), 89.0))
+                    wanted = min(distance_m / math.tan(half_angle), wanted)
+                wanted = max(wanted, 2.0 * acceptance)
+        return max(wanted, altitude_m)
 
     def _return_point(self, x: np.ndarray) -> np.ndarray:
         """Home, or the rally point nearest to the vehicle when one is nearer (on the ground)."""

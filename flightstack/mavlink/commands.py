@@ -157,7 +157,9 @@ def _set_mode(ctx: CommandContext, p, frame) -> str:
 
 
 def _takeoff(ctx: CommandContext, p, frame) -> str:
-    altitude_m = -command_position(ctx, p, frame)[2]
+    """NAV_TAKEOFF: a multicopter climbs where it is, so only the altitude is read (MAVProxy's
+    ``takeoff`` sends latitude and longitude 0, 0)."""
+    altitude_m = -command_position(ctx, (*p[:4], math.nan, math.nan, p[6]), frame)[2]
     return ctx.flight.request_takeoff(altitude_m, ctx.state)
 
 

@@ -181,3 +181,46 @@ def test_offboard_position_setpoints_start_offboard_and_their_loss_lands(tmp_pat
         assert landing is not None, "no LAND after the setpoints stopped"
         assert time.monotonic() - lost_at > 0.3, "LAND before COM_OF_LOSS_T"
         gcs.close()
+
+
+def test_mavproxy_takeoff_the_return_cone_and_a_return_on_the_ground(tmp_path):
+    """MAVProxy's ``takeoff 2`` (latitude and longitude 0, 0; 2 m above sea level) climbs to
+    MIS_TAKEOFF_ALT, saying so as PX4; a return 2.5 m above home stays low inside PX4's return
+    cone and lands; a return on the ground is accepted and stays landed; NAV_WAYPOINT as a
+    command is UNSUPPORTED, as PX4's commander answers it."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "6") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        ack = command(gcs, sid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2)
+        assert ack.result == ACCEPTED
+        said = recv_until(gcs, lambda m: "minimum takeoff altitude" in m.text, 5.0,
+                          types="STATUSTEXT")
+        assert said is not None and "2.50 m" in said.text, said
+        up = recv_until(gcs, lambda m: -m.z > 2.3, 20.0, types="LOCAL_POSITION_NED")
+        assert up is not None and abs(up.x) < 0.5 and abs(up.y) < 0.5, up  # straight up
+        assert command(gcs, sid, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == ACCEPTED
+        highest, landed = 0.0, None
+        deadline = time.monotonic() + 20.0
+        while landed is None and time.monotonic() < deadline:
+            msg = gcs.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True,
+                                 timeout=0.5)
+            if msg is None:
+                continue
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                highest = max(highest, -msg.z)
+            elif msg.get_srcComponent() == 1 and not msg.base_mode & (
+                    mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                landed = msg
+        assert landed is not None, "the return did not land and disarm"
+        assert highest < 3.0, highest  # RTL_RETURN_ALT is 60 m: the cone kept it low
+
+        assert command(gcs, sid, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == ACCEPTED
+        assert mode_of(gcs) == modes.RTL
+        ground = recv_until(gcs, lambda m: True, 5.0, types="LOCAL_POSITION_NED")
+        assert -ground.z < 0.2, ground
+        ack = command(gcs, sid, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 47.4, 8.5, 10)
+        assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
+        gcs.close()
+        assert vehicle.alive()

@@ -188,13 +188,15 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_FTP
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-"""AUTOPILOT_VERSION.capabilities: what MAVSDK and QGroundControl may use."""
+"""AUTOPILOT_VERSION.capabilities: what MAVSDK and QGroundControl may use (FTP as PX4's
+mavlink_main.cpp always sets it: flightstack/mavlink/ftp.py)."""
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16)
 """AUTOPILOT_VERSION.flight_sw_version: PX4 1.15."""
 

@@ -4,8 +4,9 @@
 commands, setpoints, sticks, MAV_CMDs, parameter updates) and puts them in the vehicle's inbox,
 which the server drains into the commander, the navigator and the flight control; it touches no
 vehicle state. What the MAVLink layer answers by itself, as PX4's mavlink module does, it answers on
-the link: parameters, signing, time sync, ping, FTP, a STATUSTEXT passed on to the other link, and
-the mission protocol (flightstack/autopilot/mission.py). ``handle`` dispatches a received message to
+the link: parameters, signing, time sync, ping, MAVLink FTP (flightstack/mavlink/ftp.py, one
+server per link), a STATUSTEXT passed on to the other link, and the mission protocol
+(flightstack/autopilot/mission.py). ``handle`` dispatches a received message to
 ``_on_<message name>`` (or the mission service's handler) after the address check, and turns bad
 content into a counted reject.
 """
@@ -24,15 +25,11 @@ from flightstack.autopilot.mission import MissionService
 from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
+from flightstack.mavlink import parampck
+from flightstack.mavlink.ftp import FtpPayload, FtpServer
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.mavlink.link import Link, sign_links
 
-FTP_NAK = 129
-FTP_ACK = 128
-FTP_ERR_UNKNOWN_COMMAND = 7
-FTP_ERR_FILE_NOT_FOUND = 10
-"""MAVLink FTP opcodes and error codes of the NAKs the vehicle answers with (it serves no
-files)."""
 TEXT_MIN_INTERVAL_S = 1.0
 """Rate limit of repeated reject reports (wall time)."""
 
@@ -76,6 +73,11 @@ class MessageHandlers:
     """STATUSTEXT on every link now."""
     clock: Callable[[], float]
     """The simulated time (TIMESYNC's)."""
+    ftp: dict[str, FtpServer] = field(init=False)
+    """Each link's MAVLink FTP server, by link name."""
+
+    def __post_init__(self) -> None:
+        self.ftp = {link.name: FtpServer(self.params, self._apply_upload) for link in self.links}
 
     def _addressed_to_us(self, msg) -> bool:
         """Commands for system 0 or ours, component 0 or 1."""
@@ -254,22 +256,34 @@ class MessageHandlers:
                                                    msg.get_srcComponent()))
 
     def _on_file_transfer_protocol(self, link: Link, msg) -> None:
-        """MAVLink FTP is not offered: NAK (FileNotFound) so clients fall back at once."""
+        """MAVLink FTP: the link's server answers (flightstack/mavlink/ftp.py), to the sender."""
         if link.allowed is not None:
             return
-        payload = bytes(msg.payload)
-        seq, session, opcode = struct.unpack_from("<HBB", payload)
-        if opcode in (1, 2):  # TerminateSession, ResetSessions
-            reply_opcode, size, data = FTP_ACK, 0, b""
-        else:
-            error = FTP_ERR_FILE_NOT_FOUND if opcode in (3, 4, 6, 7, 8, 10, 11, 12, 13, 14, 15) \
-                else FTP_ERR_UNKNOWN_COMMAND
-            reply_opcode, size, data = FTP_NAK, 1, bytes([error])
-        reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply_opcode, size, opcode,
-                            0, 0, 0) + data
-        reply += bytes(251 - len(reply))
-        link.send(mavlink.MAVLink_file_transfer_protocol_message(
-            0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        for reply in self.ftp[link.name].handle(FtpPayload.decode(bytes(msg.payload)), sender):
+            link.send(mavlink.MAVLink_file_transfer_protocol_message(
+                0, *sender, list(reply.encode())))
+
+    def _apply_upload(self, entries: list[parampck.PckEntry]) -> None:
+        """An uploaded param.pck's parameters, set as PARAM_SET sets them: names the table lacks
+        and read-only ones skipped (PX4's mavlink_ftp_param.cpp), a value the table refuses
+        said (the first, and how many), each changed one broadcast (``ParameterUpdate``)."""
+        refused = []
+        for entry in entries:
+            index = self.params.index(entry.name)
+            if index < 0 or self.params.spec(index).read_only:
+                continue
+            before = self.params[entry.name]
+            reason = self.params.set(entry.name, parampck.entry_value(
+                entry, self.params.spec(index).integer))
+            if reason:
+                refused.append(reason)
+            elif self.params[entry.name] != before:
+                self.inbox.put(ParameterUpdate(entry.name))
+        if refused:
+            self.rejects.add("bad_param")
+            more = f" (and {len(refused) - 1} more)" if len(refused) > 1 else ""
+            self.say(mavlink.MAV_SEVERITY_WARNING, f"Parameter refused: {refused[0]}{more}")
 
 
 def _param_name(raw) -> str:

@@ -8,8 +8,9 @@ and talks to it with an unmodified client, as a PX4 SITL user would:
   link: connect, one sample of each telemetry stream, healthy ``health()``, then arm, take off,
   hold, land and auto-disarm.
 - MAVProxy 1.8.75 headless on the GCS link: detects the vehicle and downloads every parameter
-  quickly (the vehicle NAKs MAVLink FTP, so no ~11 s FTP timeout), saves them with the right
-  values (INT32 decoded PX4-bytewise), and never reports a "fence breach".
+  quickly over MAVLink FTP (``@PARAM/param.pck``; an FTP the vehicle ignored would cost an
+  ~11 s timeout before the PARAM fallback), saves them with the right values (INT32 as
+  integers), and never reports a "fence breach".
 - pymavlink 2.4.50 on the GCS link: PARAM_SET / PARAM_REQUEST_READ round trips for a REAL32
   and a PX4-bytewise INT32 parameter, and refused out-of-range values.
 
@@ -158,11 +159,12 @@ def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
 
 
 def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
-    """MAVProxy on the GCS link: detected, online, all parameters fast (FTP NAKed), no breach."""
+    """MAVProxy on the GCS link: detected, online, all parameters fast (MAVLink FTP), no
+    breach."""
     state_dir = tmp_path / "mavproxy"
     state_dir.mkdir()
     env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))  # no ~/.mavinit.scr
-    seed = 7  # SIM_SEED = 7: a denormal float unless MAVProxy decodes INT32 PX4-bytewise
+    seed = 7  # SIM_SEED = 7: a denormal float unless MAVProxy reads INT32 as an integer
     defaults = {spec.name: float(spec.default) for spec in param_specs(1, seed)}
     with running_vehicle(tmp_path, "--speed", "4", "--seed", str(seed)) as vehicle:
         vehicle_up(vehicle)
@@ -176,7 +178,7 @@ def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
             deadline = time.monotonic() + 40.0  # MAVProxy's own imports take a few seconds
             detected_t, _ = reader.wait_for(r"Detected vehicle 1:1", deadline)
             reader.wait_for(r"online system 1\b", deadline)
-            received_t, match = reader.wait_for(r"Received (\d+) parameters", deadline)
+            received_t, match = reader.wait_for(r"Received (\d+) parameters \(ftp\)", deadline)
             assert int(match.group(1)) == len(defaults), match.group(0)
             took_s = received_t - detected_t
             assert took_s < 8.0, f"parameters took {took_s:.1f} s (MAVLink FTP timeout?)"

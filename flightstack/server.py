@@ -66,6 +66,7 @@ from flightstack.core.codec import PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
 from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
+from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
 from flightstack.launch import write_ports_file
@@ -305,6 +306,7 @@ class SitlServer:
                           "api": streams.StreamSchedule(api_rates)}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
+        self.navigator.boot_home(math.radians(start.yaw_deg))
         self.sim.sample()
         log.info("sitl %d: world %s, GCS udp %s:%d -> %d, API udp %s:%d -> %d (%s%s)",
                  cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
@@ -744,6 +746,7 @@ class SitlServer:
         r[STATUS.origin_lat_deg], r[STATUS.origin_lon_deg], r[STATUS.origin_alt_m] = \
             self.config.home
         r[STATUS.home_ned_m] = nav.home_ned_m
+        r[STATUS.home_q_wxyz] = quat_from_euler(0.0, 0.0, nav.home_yaw_rad)
         r[STATUS.gps_fix_type], r[STATUS.gps_satellites] = (
             (mavlink.GPS_FIX_TYPE_3D_FIX, GPS_SATELLITES) if status.gps_ok
             else (mavlink.GPS_FIX_TYPE_NO_GPS, 0))

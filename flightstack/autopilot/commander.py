@@ -348,9 +348,9 @@ class Commander:
         """MAV_CMD_DO_CHANGE_SPEED: the horizontal speed of goto and return (-2: default)."""
         return self.navigator.change_speed(speed_m_s, self.mode == modes.LOITER)
 
-    def set_home(self, home_ned_m: np.ndarray) -> str:
+    def set_home(self, home_ned_m: np.ndarray, yaw_rad: float) -> str:
         """MAV_CMD_DO_SET_HOME to a local NED point."""
-        self.navigator.set_home(home_ned_m)
+        self.navigator.set_home(home_ned_m, yaw_rad)
         return ""
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> str:

@@ -358,6 +358,8 @@ class NavigatorStatus(NamedTuple):
     """MISSION_STATE."""
     home_ned_m: np.ndarray
     """The home point, local NED (never changed in place: a new array when it moves)."""
+    home_yaw_rad: float
+    """The heading at home (HOME_POSITION.q): the vehicle's when home was set."""
     fence_breach: str
     """Why the vehicle is outside the fence ('' inside)."""
 
@@ -392,7 +394,8 @@ class Navigator:
         """Where the follow target is, from its FOLLOW_TARGET reports."""
         self.cruise_m_s = math.nan
         """Speed of goto and return (DO_CHANGE_SPEED; NaN: MPC_XY_CRUISE)."""
-        self.status = NavigatorStatus(0, 0, mavlink.MISSION_STATE_NO_MISSION, np.zeros(3), "")
+        self.status = NavigatorStatus(0, 0, mavlink.MISSION_STATE_NO_MISSION, np.zeros(3), 0.0,
+                                      "")
         """The published status; replaced, never changed in place."""
 
     def _publish(self, **changes) -> None:
@@ -420,9 +423,15 @@ class Navigator:
         self._publish(mission_seq=seq)
         return ""
 
-    def set_home(self, home_ned_m: np.ndarray) -> None:
-        """DO_SET_HOME: home moves there."""
-        self._publish(home_ned_m=np.array(home_ned_m, dtype=np.float64))
+    def boot_home(self, yaw_rad: float) -> None:
+        """At boot home is the origin, facing the vehicle's heading there (as PX4 captures it
+        with the first position fix, even before the local position is valid)."""
+        self._publish(home_yaw_rad=float(yaw_rad))
+
+    def set_home(self, home_ned_m: np.ndarray, yaw_rad: float) -> None:
+        """DO_SET_HOME: home moves there, facing ``yaw_rad``."""
+        self._publish(home_ned_m=np.array(home_ned_m, dtype=np.float64),
+                      home_yaw_rad=float(yaw_rad))
         self.events.say(mavlink.MAV_SEVERITY_INFO,
                         f"Home set to n={home_ned_m[0]:.2f} e={home_ned_m[1]:.2f} "
                            f"d={home_ned_m[2]:.2f}")

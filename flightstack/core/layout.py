@@ -233,6 +233,8 @@ class StatusLayout:
     """Altitude AMSL of the local NED origin."""
     home_ned_m = Field(3, "m")
     """The home point, local NED (the origin until DO_SET_HOME moves it)."""
+    home_q_wxyz = Field(4, "")
+    """The heading at home as a quaternion (HOME_POSITION.q)."""
     gps_fix_type = Field(1, "")
     """GPS_FIX_TYPE (3: 3D; 0 after an injected GPS failure)."""
     gps_satellites = Field(1, "")

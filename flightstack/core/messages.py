@@ -278,7 +278,7 @@ MESSAGES = {m.name: m for m in (
             alt_ellipsoid=Source("alt_amsl_m", MM), h_acc=500, v_acc=800, vel_acc=100),
     Message("HOME_POSITION", latitude=Source("home_lat_deg", DEG_E7),
             longitude=Source("home_lon_deg", DEG_E7), altitude=Source("home_alt_amsl_m", MM),
-            **spread("x y z", "home_ned_m"), q=(1.0, 0.0, 0.0, 0.0),
+            **spread("x y z", "home_ned_m"), q=Source("home_q_wxyz"),
             time_usec=Source("t_s", US)),
     Message("HIGHRES_IMU", time_usec=Source("t_s", US),
             **spread("xacc yacc zacc", "specific_force_frd_m_s2"),

@@ -28,6 +28,7 @@ from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
 from flightstack.core.errors import Unsupported
 from flightstack.core.layout import STATE
+from flightstack.core.quaternion import quat_to_euler
 
 FORCE_DISARM = 21196.0
 """param2 of COMPONENT_ARM_DISARM that disarms in the air (PX4's and MAVLink's magic)."""
@@ -55,7 +56,7 @@ class FlightRequests(Protocol):
     def request_orbit(self, centre_ne_m: tuple[float, float], radius_m: float,
                       speed_m_s: float, down_m: float, state: VehicleState) -> str: ...
     def change_speed(self, speed_m_s: float) -> str: ...
-    def set_home(self, home_ned_m: np.ndarray) -> str: ...
+    def set_home(self, home_ned_m: np.ndarray, yaw_rad: float) -> str: ...
     def request_motor_test(self, motor: int, throttle: float, duration_s: float,
                            state: VehicleState) -> str: ...
     def terminate(self) -> str: ...
@@ -190,13 +191,18 @@ def _change_speed(ctx: CommandContext, p, frame) -> str:
 
 
 def _set_home(ctx: CommandContext, p, frame) -> str:
+    """DO_SET_HOME: param1 1 the vehicle's position, else the given one; param4 the heading at
+    home (NaN: the vehicle's)."""
+    yaw = codec.yaw_param_rad(p[3])
+    if math.isnan(yaw):
+        yaw = float(quat_to_euler(ctx.state.x[STATE.q_wxyz])[2])
     if p[0] == 1.0:
         home = ctx.state.x[STATE.p_ned]
     else:
         home = command_position(ctx, p, frame)
         if np.any(np.isnan(home)):
             return "DO_SET_HOME needs latitude, longitude and altitude (or param1 = 1)"
-    return ctx.flight.set_home(home)
+    return ctx.flight.set_home(home, yaw)
 
 
 def _motor_test(ctx: CommandContext, p, frame) -> str:

@@ -42,8 +42,9 @@ def mode_of(gcs) -> tuple[int, int]:
 
 
 def test_set_home_gps_failure_lands_and_termination_falls(tmp_path):
-    """DO_SET_HOME moves HOME_POSITION; a GPS failure (SYS_FAILURE_EN=1) clears the fix and lands
-    the vehicle from LOITER; DO_FLIGHTTERMINATION stops the motors in the air."""
+    """DO_SET_HOME moves HOME_POSITION and sets its heading (the vehicle's, or param4); a GPS
+    failure (SYS_FAILURE_EN=1) clears the fix and lands the vehicle from LOITER;
+    DO_FLIGHTTERMINATION stops the motors in the air."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "6", "--param",
                          "SYS_FAILURE_EN=1") as vehicle:
         gcs = vehicle.gcs()
@@ -57,6 +58,14 @@ def test_set_home_gps_failure_lands_and_termination_falls(tmp_path):
                        mavlink.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
         home = recv_until(gcs, lambda m: True, 5.0, types="HOME_POSITION")
         assert abs(home.z - here.z) < 0.3 and abs(home.x - here.x) < 0.3, (home, here)
+        w, _, _, z = home.q
+        attitude = recv_until(gcs, lambda m: True, 5.0, types="ATTITUDE")
+        assert abs(math.remainder(2 * math.atan2(z, w) - attitude.yaw, 2 * math.pi)) < 0.1
+        assert command(gcs, sid, mavlink.MAV_CMD_DO_SET_HOME, 1, 0, 0, 90).result == ACCEPTED
+        assert command(gcs, sid, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                       mavlink.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
+        w, _, _, z = recv_until(gcs, lambda m: True, 5.0, types="HOME_POSITION").q
+        assert abs(math.degrees(2 * math.atan2(z, w)) - 90.0) < 0.5  # param4: home's heading
 
         ack = command(gcs, sid, mavlink.MAV_CMD_INJECT_FAILURE, 4, 1, 0)  # GPS off
         assert ack.result == ACCEPTED

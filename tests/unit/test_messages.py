@@ -195,9 +195,11 @@ def test_gps_raw_int_units():
 
 
 def test_home_position_and_system_time():
-    home = wire("HOME_POSITION", t_s=3.0, **ORIGIN)
+    east = [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)]
+    home = wire("HOME_POSITION", t_s=3.0, home_q_wxyz=east, **ORIGIN)
     assert (home.latitude, home.longitude, home.altitude) == (473977420, 85455940, 488000)
-    assert (home.x, home.y, home.z) == (0.0, 0.0, 0.0) and list(home.q) == [1.0, 0, 0, 0]
+    assert (home.x, home.y, home.z) == (0.0, 0.0, 0.0)
+    assert np.allclose(home.q, east)  # the heading at home, facing east
     assert home.time_usec == 3_000_000
     moved = wire("HOME_POSITION", home_ned_m=[5.0, 0.0, -2.0], **ORIGIN)
     assert moved.altitude == 490000 and moved.latitude == codec.degrees_e7(

@@ -3,7 +3,8 @@ they are computed.
 
 The vehicle binds its API port 14580+i and GCS port 18570+i; it sends the API link to 14540+i
 (where MAVSDK, the ground station and deploy listen) and the GCS link to 14550 (QGroundControl,
-MAVProxy).
+MAVProxy). ``mpcgps sitl`` also binds PX4's onboard payload port 14280+i and sends it to 14030+i
+(a camera or another payload; ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink).
 """
 
 from __future__ import annotations
@@ -28,6 +29,16 @@ def api_port(instance: int) -> int:
 def gcs_port(instance: int) -> int:
     """The GCS port instance i binds."""
     return 18570 + instance
+
+
+def payload_peer_port(instance: int) -> int:
+    """Where instance i sends its payload link: the port a payload binds."""
+    return 14030 + instance
+
+
+def payload_port(instance: int) -> int:
+    """The payload port instance i binds."""
+    return 14280 + instance
 
 
 def system_id(instance: int) -> int:

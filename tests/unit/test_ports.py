@@ -10,6 +10,8 @@ from flightstack.core import ports
 
 def test_instance_ports_follow_px4_sitl():
     assert [ports.api_peer_port(i) for i in range(3)] == [14540, 14541, 14542]
+    assert [ports.payload_port(i) for i in range(2)] == [14280, 14281]
+    assert [ports.payload_peer_port(i) for i in range(2)] == [14030, 14031]
     assert ports.system_id(0) == 1 and ports.system_id(2) == 3
 
 

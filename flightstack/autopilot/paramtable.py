@@ -73,6 +73,8 @@ USED = {
     "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
     "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
     "MAV_SYS_ID": "MAVLink system id (1 + instance; set at boot)",
+    "MAV_HB_FORW_EN": "1: a HEARTBEAT one link receives is forwarded to the others, as every "
+                      "other message (0: kept)",
     **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
         ("FUNC", "output {}'s function: 101..104 motor 1..4, 301..306 actuator set 1..6, 0 none"),
         ("DIS", "output {}'s pulse width while disarmed (or its actuator unset), us"),

@@ -4,8 +4,9 @@
 commands, setpoints, sticks, MAV_CMDs, parameter updates) and puts them in the vehicle's inbox,
 which the server drains into the commander, the navigator and the flight control; it touches no
 vehicle state. What the MAVLink layer answers by itself, as PX4's mavlink module does, it answers on
-the link: parameters, signing, time sync, ping, FTP, a STATUSTEXT passed on to the other link, and
-the mission protocol (flightstack/autopilot/mission.py). ``handle`` dispatches a received message to
+the link: parameters, signing, time sync, ping, FTP and the mission protocol
+(flightstack/autopilot/mission.py). ``handle`` first forwards a received message to the other
+links as PX4's links started with ``-f`` do (``forward``), then dispatches it to
 ``_on_<message name>`` (or the mission service's handler) after the address check, and turns bad
 content into a counted reject.
 """
@@ -63,7 +64,7 @@ class MessageHandlers:
     system_id: int
     """The vehicle's MAVLink system id (the address check's)."""
     links: list[Link]
-    """The vehicle's links (a STATUSTEXT goes on to the others; signing is theirs)."""
+    """The vehicle's links (what one receives is forwarded to the others; signing is theirs)."""
     inbox: Inbox
     """Where the decoded records go."""
     params: ParameterTable
@@ -84,8 +85,9 @@ class MessageHandlers:
         return system in (0, self.system_id) and component in (0, 1)
 
     def handle(self, link: Link, msg) -> None:
-        """Dispatch one received message."""
+        """Forward one received message, then dispatch it."""
         kind = msg.get_type()
+        self.forward(link, msg, kind)
         handler = getattr(self, f"_on_{kind.lower()}", None) or self.missions.handler(kind)
         if handler is None:
             return
@@ -96,6 +98,23 @@ class MessageHandlers:
         except (ValueError, OverflowError, TypeError, struct.error) as exc:
             if self.rejects.add("bad_content"):
                 self.say(mavlink.MAV_SEVERITY_WARNING, f"Rejected {kind}: {exc}")
+
+    def forward(self, link: Link, msg, kind: str) -> None:
+        """Pass a received message on, as it is, to every other link that has heard the
+        component it is addressed to (any component for a broadcast), as PX4 does between its
+        links started with ``-f``, which all of PX4 SITL's are (mavlink_main.cpp
+        ``Mavlink::forward_message``): a message addressed to the autopilot alone stays here,
+        a HEARTBEAT goes on only with MAV_HB_FORW_EN = 1 (PX4's default). The receiving link's
+        allow-list applies (``Link.send_frame``)."""
+        system = getattr(msg, "target_system", 0)
+        component = getattr(msg, "target_component", 0)
+        if system == self.system_id and component == mavlink.MAV_COMP_ID_AUTOPILOT1:
+            return
+        if kind == "HEARTBEAT" and not self.params["MAV_HB_FORW_EN"]:
+            return
+        for other in self.links:
+            if other is not link and other.heard(system, component):
+                other.send_frame(bytes(msg.get_msgbuf()), kind)
 
     def _on_set_actuator_control_target(self, link: Link, msg) -> None:
         """Motor command (docs/design.md §2): NaN/inf drops it; values outside [0, 1] clamp."""
@@ -136,13 +155,6 @@ class MessageHandlers:
     def _on_manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
         self.inbox.put(Sticks.clamped(*codec.decode_manual_control(msg)))
-
-    def _on_statustext(self, link: Link, msg) -> None:
-        """A STATUSTEXT from a peer (a companion, a ground station) goes on to the other link,
-        as PX4 forwards it."""
-        for other in self.links:
-            if other is not link:
-                other.send_frame(bytes(msg.get_msgbuf()), "STATUSTEXT")
 
     def _on_command_long(self, link: Link, msg) -> None:
         """COMMAND_LONG: positions in params 5..7 as latitude, longitude (deg), altitude AMSL."""

@@ -25,6 +25,9 @@ PEER_TIMEOUT_S = 10.0
 """Forget a peer that has been silent this long (wall time)."""
 MAX_PEERS = 8
 """At most this many answering peers besides the remote address."""
+MAX_COMPONENTS = 16
+"""At most this many (system, component) pairs heard are remembered, as PX4's receiver keeps
+(mavlink_receiver.h MAX_REMOTE_COMPONENTS)."""
 RECEIVE_BATCH = 64
 """Datagrams one ``receive`` reads at most."""
 DATAGRAM_BYTES = 1400
@@ -54,6 +57,8 @@ class Link:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True
         self.peers: dict[tuple[str, int], float] = {}
+        self.components: set[tuple[int, int]] = set()
+        """The (system, component) pairs this link has received a message from."""
         self.rejects: Counter[str] = Counter()
         self.received = 0
         self.sent = 0
@@ -179,10 +184,21 @@ class Link:
                 if not data:
                     continue  # nothing signed with our key: not a peer, nothing to parse
             self._note_peer(addr)
+            components = self.components
             for msg in self._parse(data):
                 msg._sender = addr
                 out.append(msg)
+                if len(components) < MAX_COMPONENTS:
+                    components.add((msg.get_srcSystem(), msg.get_srcComponent()))
         return out
+
+    def heard(self, system: int, component: int) -> bool:
+        """Whether a message to (system, component) has someone here: any component heard for
+        system 0 (a broadcast), else one of that system, of that component unless it is 0
+        (PX4's ``MavlinkReceiver::component_was_seen``)."""
+        if system == 0:
+            return bool(self.components)
+        return any(s == system and component in (0, c) for s, c in self.components)
 
     def _signed_only(self, frames: list[bytes]) -> bytes:
         """The frames the verifier accepts, joined; each refusal counted by its reason."""

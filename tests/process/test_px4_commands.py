@@ -106,7 +106,9 @@ def test_armed_on_the_ground_disarms_and_unknown_parameters_get_px4s_answer(tmp_
 
 
 def test_statustext_is_forwarded_and_frame_messages_are_never_doubled(tmp_path):
-    """A companion's STATUSTEXT on the API link reaches the GCS link unchanged; after a rate
+    """A companion's STATUSTEXT on the API link reaches the GCS link unchanged, once the GCS has
+    been heard (PX4 forwards to a link only what someone heard there can take,
+    tests/process/test_payload_link.py); after a rate
     request for HIGHRES_IMU on the API link each step still carries one; REQUEST_PROTOCOL_VERSION
     is answered with PROTOCOL_VERSION (300)."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "2") as vehicle:
@@ -114,6 +116,8 @@ def test_statustext_is_forwarded_and_frame_messages_are_never_doubled(tmp_path):
         wait_heartbeat(gcs)
         wait_heartbeat(api)
         sid = vehicle.system_id
+        assert command(gcs, sid, mavlink.MAV_CMD_REQUEST_MESSAGE,  # answered: the GCS is heard
+                       mavlink.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
         api.mav.statustext_send(mavlink.MAV_SEVERITY_INFO, b"companion says hello")
         seen = recv_until(gcs, lambda m: m.text == "companion says hello", 5.0,
                           types="STATUSTEXT")

@@ -38,6 +38,7 @@ import numpy as np
 
 from flightstack.autopilot import fence, offboard
 from flightstack.autopilot.actuators import output_widths_s
+from flightstack.autopilot.batteries import ReportedBatteries
 from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
     ATTITUDE,
@@ -61,7 +62,7 @@ from flightstack.autopilot.navigator import Navigator, limits
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
-from flightstack.core.codec import PositionTarget, mavlink
+from flightstack.core.codec import BatteryReport, PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
 from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
@@ -90,6 +91,8 @@ GPS_SATELLITES = 10
 """Satellites the simulated GPS sees while it has its fix."""
 OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
 """The one message that reads the PWM outputs (their widths cost a parameter read each)."""
+BATTERY_MESSAGE = "BATTERY_STATUS"
+"""The message the reported batteries go out in, beside the vehicle's own pack."""
 SENSOR_FIELDS = {
     FAILURE_UNIT_GYRO: (STATUS.gyro_frd_rad_s,),
     FAILURE_UNIT_ACCEL: (STATUS.specific_force_frd_m_s2,),
@@ -207,10 +210,13 @@ class SitlServer:
                        AttitudeSetpoint: self._on_attitude, Sticks: self._on_sticks,
                        CommandRequest: self._on_command, PlanChange: self._on_plan_change,
                        CurrentItem: self._on_current_item,
-                       ParameterUpdate: self._on_parameter_update}
+                       ParameterUpdate: self._on_parameter_update,
+                       BatteryReport: self._on_battery_report}
         """Record type -> how ``drain`` applies it; True when the status may have changed."""
         self.step_index = 0
         self.battery = Battery()
+        self.batteries = ReportedBatteries(self.system_id)
+        """The batteries other components report, streamed beside ``battery``."""
         self.running = False
         self.lockstep_active = config.lockstep
         self.controller_answered = False
@@ -595,6 +601,12 @@ class SitlServer:
                 self.commander.status.in_mission))
         return True
 
+    def _on_battery_report(self, report: BatteryReport) -> bool:
+        """Another component's BATTERY_STATUS, taken or left as PX4 does
+        (flightstack/autopilot/batteries.py)."""
+        self.batteries.report(report, self.sim.t_s)
+        return False
+
     def _on_parameter_update(self, update: ParameterUpdate) -> bool:
         """The changed value broadcast on every link (PX4's parameter manager's); SIM_* changes
         take effect at once (the others are read where they are used)."""
@@ -793,9 +805,13 @@ class SitlServer:
 
     def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
         """Messages of the status record as it stands, encoded in one call
-        (``flightstack.mavlink.telemetrykernel``)."""
+        (``flightstack.mavlink.telemetrykernel``); with BATTERY_STATUS, after the vehicle's
+        own pack, the reported batteries this link has not sent since they were published."""
         data, ends = self._kernel.encode(names, self._record, link.mav, link.signer)
         link.send_frames(data, ends, names)
+        if BATTERY_MESSAGE in names:
+            for battery in self.batteries.due(link.name, self.sim.t_s):
+                link.send(codec.battery_status(battery.report, battery.charge_state))
 
     def _send_frame(self) -> None:
         """The per-step sensor frame of the present state on the API link, all stamped with

@@ -429,6 +429,72 @@ def decode_manual_control(msg) -> tuple[float, float, float, float]:
     return msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0
 
 
+# ---- batteries other components report -------------------------------------------------------
+
+BATTERY_CELLS = 10
+"""BATTERY_STATUS's voltages[] (PX4's receiver reads these ten, not voltages_ext)."""
+CELL_UNUSED_MV = 65535
+"""UINT16_MAX: a cell the battery does not have; the first one ends the cells."""
+TEMPERATURE_UNKNOWN_CDEG = 32767
+"""INT16_MAX: BATTERY_STATUS's unknown temperature."""
+
+
+class BatteryReport(NamedTuple):
+    """A BATTERY_STATUS received from a component, in SI units (NaN where the sender says it does
+    not know), as PX4's receiver fills battery_status from it (mavlink_receiver.cpp)."""
+
+    system: int
+    """Sender's system id."""
+    component: int
+    """Sender's component id."""
+    battery_id: int
+    """The battery's id as MAVLink numbers it (PX4's uORB id less 1)."""
+    function: int
+    """MAV_BATTERY_FUNCTION (PAYLOAD batteries are not the vehicle's)."""
+    cell_voltages_v: tuple[float, ...]
+    """The cells' voltages, up to the first unused one."""
+    current_a: float
+    """Pack current (NaN: not measured)."""
+    remaining: float
+    """Charge left, a fraction (NaN: not estimated)."""
+    consumed_mah: float
+    """Charge used (NaN: not estimated)."""
+    temperature_c: float
+    """Temperature, °C (NaN: unknown)."""
+
+
+def decode_battery_status(msg) -> BatteryReport:
+    """BATTERY_STATUS -> BatteryReport: mV, cA, %, cdegC to V, A, fraction, °C; each field's
+    "unknown" (-1, INT16_MAX) to NaN."""
+    cells = []
+    for mv in msg.voltages[:BATTERY_CELLS]:
+        if mv == CELL_UNUSED_MV:
+            break
+        cells.append(mv / 1000.0)
+    return BatteryReport(
+        msg.get_srcSystem(), msg.get_srcComponent(), msg.id, msg.battery_function, tuple(cells),
+        math.nan if msg.current_battery == -1 else msg.current_battery / 100.0,
+        math.nan if msg.battery_remaining == -1 else msg.battery_remaining / 100.0,
+        math.nan if msg.current_consumed == -1 else float(msg.current_consumed),
+        math.nan if msg.temperature == TEMPERATURE_UNKNOWN_CDEG else msg.temperature / 100.0)
+
+
+def battery_status(report: BatteryReport, charge_state: int):
+    """BATTERY_STATUS of a reported battery from the autopilot, as PX4's stream sends a
+    battery_status instance (streams/BATTERY_STATUS.hpp): its own id, function ALL, type LIPO,
+    the cells in mV (no cells: 0 in the first), NaN back to each field's "unknown"."""
+    cells = [round(v * 1000.0) for v in report.cell_voltages_v] or [0]
+    return mavlink.MAVLink_battery_status_message(
+        report.battery_id, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
+        (TEMPERATURE_UNKNOWN_CDEG if math.isnan(report.temperature_c)
+         else round(report.temperature_c * 100.0)),
+        cells + [CELL_UNUSED_MV] * (BATTERY_CELLS - len(cells)),
+        -1 if math.isnan(report.current_a) else round(report.current_a * 100.0),
+        -1 if math.isnan(report.consumed_mah) else round(report.consumed_mah), -1,
+        -1 if math.isnan(report.remaining) else round(report.remaining * 100.0),
+        charge_state=charge_state)
+
+
 # ---- decoders and the companion's HEARTBEAT -----------------------------------------------
 
 def m_from_cm(cm: float) -> float:

@@ -1,14 +1,14 @@
 """The vehicle's answer to each message it receives (docs/design.md §1–§2).
 
 ``MessageHandlers`` decodes what arrives into the records of flightstack/mavlink/inbox.py (motor
-commands, setpoints, sticks, MAV_CMDs, parameter updates) and puts them in the vehicle's inbox,
-which the server drains into the commander, the navigator and the flight control; it touches no
-vehicle state. What the MAVLink layer answers by itself, as PX4's mavlink module does, it answers on
-the link: parameters, signing, time sync, ping, FTP and the mission protocol
-(flightstack/autopilot/mission.py). ``handle`` first forwards a received message to the other
-links as PX4's links started with ``-f`` do (``forward``), then dispatches it to
-``_on_<message name>`` (or the mission service's handler) after the address check, and turns bad
-content into a counted reject.
+commands, setpoints, sticks, MAV_CMDs, parameter updates, other components' batteries) and puts
+them in the vehicle's inbox, which the server drains into the commander, the navigator, the flight
+control and the reported batteries; it touches no vehicle state. What the MAVLink layer answers by
+itself, as PX4's mavlink module does, it answers on the link: parameters, signing, time sync,
+ping, FTP and the mission protocol (flightstack/autopilot/mission.py). ``handle`` first forwards a
+received message to the other links as PX4's links started with ``-f`` do (``forward``), then
+dispatches it to ``_on_<message name>`` (or the mission service's handler) after the address
+check, and turns bad content into a counted reject.
 """
 
 from __future__ import annotations
@@ -155,6 +155,11 @@ class MessageHandlers:
     def _on_manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL sticks for POSCTL, ALTCTL, STABILIZED, MANUAL and ACRO."""
         self.inbox.put(Sticks.clamped(*codec.decode_manual_control(msg)))
+
+    def _on_battery_status(self, link: Link, msg) -> None:
+        """A battery another component reports (flightstack/autopilot/batteries.py takes or
+        leaves it)."""
+        self.inbox.put(codec.decode_battery_status(msg))
 
     def _on_command_long(self, link: Link, msg) -> None:
         """COMMAND_LONG: positions in params 5..7 as latitude, longitude (deg), altitude AMSL."""

@@ -9,8 +9,9 @@ topics that its modules read.
 The records: a motor command (``MotorCommand``), an offboard position target
 (``codec.PositionTarget``), an offboard attitude target (``cascade.AttitudeSetpoint``), the
 sticks (``manual.Sticks``), a MAV_CMD (``CommandRequest``), a parameter set
-(``ParameterUpdate``), and the mission service's: a plan uploaded or cleared
-(``mission.PlanChange``) and the mission item to fly next (``mission.CurrentItem``).
+(``ParameterUpdate``), another component's battery (``codec.BatteryReport``), and the mission
+service's: a plan uploaded or cleared (``mission.PlanChange``) and the mission item to fly next
+(``mission.CurrentItem``).
 """
 
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """Closed-loop benchmark: the real vehicle process in lockstep against a hover controller process.
 
 Three processes on loopback: the vehicle (``python -m flightstack --lockstep --api-link
-instrumented --no-tlog`` on free ports), the controller (``python -m benchmarks.hover_controller``)
-bound to the vehicle's API remote port, and this process, whose thread drains the GCS remote
-port so that the vehicle's full GCS telemetry is really delivered. The vehicle is stopped by its
-pid (SIGTERM, then SIGKILL), and the controller too, whatever happens.
+instrumented --no-tlog --no-payload-link`` on free ports), the controller (``python -m
+benchmarks.hover_controller``) bound to the vehicle's API remote port, and this process, whose
+thread drains the GCS remote port so that the vehicle's full GCS telemetry is really delivered.
+The vehicle is stopped by its pid (SIGTERM, then SIGKILL), and the controller too, whatever
+happens.
 """
 
 from __future__ import annotations
@@ -139,7 +140,7 @@ def run_processes(config: ClosedLoopConfig) -> dict:
                      "--gcs-port", "0", "--gcs-remote-port",
                      str(drain.port if config.drain_gcs else 0),
                      "--api-port", "0", "--api-remote-port", str(api_remote),
-                     *config.vehicle_args],
+                     "--no-payload-link", *config.vehicle_args],
                     cwd=REPO_ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
             t0 = time.monotonic()
             line = _read_line(controller, config.timeout_s)

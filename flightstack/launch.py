@@ -1,9 +1,11 @@
 """Starting a vehicle process on ports it picks itself, and learning which it got.
 
-A launcher asks for local port 0 on both links and names a ports file; the vehicle binds,
+A launcher asks for local port 0 on every link and names a ports file; the vehicle binds,
 then writes the ports it holds (``write_ports_file``); ``launch_vehicle`` waits for that file.
 No port is bound, closed and handed on, so two launchers, or a user's PX4, MAVSDK or
-QGroundControl starting meanwhile, can never be given the same port (docs/design.md §1).
+QGroundControl starting meanwhile, can never be given the same port (docs/design.md §1). The
+payload link, whose PX4 ports (14280+i, 14030+i) a launcher's caller never names, also gets no
+remote: it answers only whoever sends to it.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from pathlib import Path
 from flightstack.core.files import atomic_write
 from flightstack.processes import die_with_parent, stop_process
 
-PORT_NAMES = ("gcs_local", "gcs_remote", "api_local", "api_remote")
+PORT_NAMES = ("gcs_local", "gcs_remote", "api_local", "api_remote", "payload_local",
+              "payload_remote")
 """The ports file's keys besides ``pid``: each link's bound port and the port it sends to
-(0: none, the link answers whoever sends to it)."""
+(0: none, the link answers whoever sends to it; both 0 for a vehicle without a payload link)."""
 POLL_S = 0.01
 """How often the launcher looks for the ports file."""
 
@@ -55,6 +58,11 @@ class LaunchedVehicle:
         """The vehicle's own API port."""
         return self.ports["api_local"]
 
+    @property
+    def payload_port(self) -> int:
+        """The vehicle's own payload port (0: it has no payload link)."""
+        return self.ports["payload_local"]
+
     def alive(self) -> bool:
         """The process runs."""
         return self.proc.poll() is None
@@ -68,12 +76,14 @@ def launch_vehicle(args: list[str], log_path: Path, *, timeout_s: float = 60.0,
                    tied_to_caller: bool = True) -> LaunchedVehicle:
     """Start ``python -m flightstack`` with ``args`` and wait until it has bound its links.
 
-    Both local ports are 0 (the OS picks) unless ``args`` give ``--gcs-port`` or
-    ``--api-port``. With ``tied_to_caller`` the vehicle gets SIGTERM when the calling thread
-    ends (``die_with_parent``). Raises RuntimeError with the vehicle's last log line when it
-    exits before binding (a busy port, a bad world), TimeoutError after ``timeout_s``, which
-    starts once the vehicle's kernels are compiled: a machine's first run compiles them here
-    first, announced (``flightstack.kernels.prepare_if_cold``), not unseen in the vehicle.
+    Every local port is 0 (the OS picks) unless ``args`` give ``--gcs-port``, ``--api-port``
+    or ``--payload-port``, and the payload link sends nowhere unless they give
+    ``--payload-remote-port`` (or open none: ``--no-payload-link``). With ``tied_to_caller``
+    the vehicle gets SIGTERM when the calling thread ends (``die_with_parent``). Raises
+    RuntimeError with the vehicle's last log line when it exits before binding (a busy port, a
+    bad world), TimeoutError after ``timeout_s``, which starts once the vehicle's kernels are
+    compiled: a machine's first run compiles them here first, announced
+    (``flightstack.kernels.prepare_if_cold``), not unseen in the vehicle.
     """
     from flightstack import kernels  # numba: only when a vehicle is launched
 
@@ -83,7 +93,9 @@ def launch_vehicle(args: list[str], log_path: Path, *, timeout_s: float = 60.0,
     with tempfile.TemporaryDirectory(prefix="mpcgps-launch-") as tmp:
         ports_file = Path(tmp) / "ports.json"
         cmd = [sys.executable, "-m", "flightstack", *args, "--ports-file", str(ports_file)]
-        for flag in ("--gcs-port", "--api-port"):
+        flags = ("--gcs-port", "--api-port") if "--no-payload-link" in args else (
+            "--gcs-port", "--api-port", "--payload-port", "--payload-remote-port")
+        for flag in flags:
             if flag not in args:
                 cmd += [flag, "0"]
         with open(log_path, "ab") as out:

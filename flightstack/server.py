@@ -1,12 +1,14 @@
 """The SITL vehicle process: physics, sensors, commander, navigator and flight control behind a
-GCS and an API link.
+GCS, an API and an onboard payload link.
 
-Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550) and API
-14580+i (sending to 14540+i), system id 1+i, component 1. Time advances one 0.05 s control
-step at a time, either against the wall clock (``speed`` x real time, zero-order hold of the
-last motor command) or in lockstep with the API link's controller (docs/design.md §3): the vehicle
-publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with that
-frame's time_usec arrives.
+Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550), API
+14580+i (sending to 14540+i) and, when asked (``mpcgps sitl`` asks), payload 14280+i (sending to
+14030+i), system id 1+i, component 1. What one link receives is forwarded to the others, as
+PX4's links started with ``-f`` do (flightstack/mavlink/handlers.py). Time advances one 0.05 s
+control step at a time, either against the wall clock (``speed`` x real time, zero-order hold of
+the last motor command) or in lockstep with the API link's controller (docs/design.md §3): the
+vehicle publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with
+that frame's time_usec arrives.
 
 The server wires the vehicle's modules, which meet only through small records: the handlers
 (flightstack/mavlink/handlers.py) decode what the links receive into the inbox
@@ -139,6 +141,13 @@ class SitlConfig:
     """Override of 14580 + instance (0: the OS picks a free port)."""
     api_remote_port: int | None = None
     """Override of 14540 + instance (0: no remote, as for the GCS link)."""
+    payload_link: bool = False
+    """Open the onboard payload link, PX4's third SITL link (docs/design.md §1): ``mpcgps
+    sitl`` opens it unless told not to; a vehicle made in process only when asked."""
+    payload_local_port: int | None = None
+    """Override of 14280 + instance (0: the OS picks a free port)."""
+    payload_remote_port: int | None = None
+    """Override of 14030 + instance (0: no remote, as for the GCS link)."""
     log_dir: Path | None = Path("logs")
     """Where the .tlog of each link is written; None writes none."""
     noise_scale: float = 1.0
@@ -156,14 +165,14 @@ class SitlConfig:
     params: tuple[tuple[str, float], ...] = ()
     """Parameters set at boot (name, value), after the defaults."""
     signing_key: Path | None = None
-    """MAVLink 2 signing key file: both links sign what they send and accept only frames
+    """MAVLink 2 signing key file: every link signs what it sends and accepts only frames
     signed with it (flightstack/core/signing.py); None: no signing."""
     ports_file: Path | None = None
-    """Where to write the bound ports once both links are bound (``bound_ports``), so that a
+    """Where to write the bound ports once every link is bound (``bound_ports``), so that a
     launcher that asked for port 0 learns them without a bind-close-reuse race."""
 
     def ports(self) -> dict[str, int]:
-        """Local and remote ports of both links."""
+        """Local and remote ports of the links (the payload link's 0 when it is not opened)."""
         i = self.instance
 
         def pick(override, default):
@@ -174,11 +183,15 @@ class SitlConfig:
             "gcs_remote": pick(self.gcs_remote_port, ports.GCS_PEER_PORT),
             "api_local": pick(self.api_local_port, ports.api_port(i)),
             "api_remote": pick(self.api_remote_port, ports.api_peer_port(i)),
+            "payload_local": (pick(self.payload_local_port, ports.payload_port(i))
+                              if self.payload_link else 0),
+            "payload_remote": (pick(self.payload_remote_port, ports.payload_peer_port(i))
+                               if self.payload_link else 0),
         }
 
 
 class SitlServer:
-    """One simulated vehicle and its two MAVLink links."""
+    """One simulated vehicle and its MAVLink links."""
 
     def __init__(self, config: SitlConfig, world: World | None = None):
         self.config = config
@@ -194,7 +207,7 @@ class SitlServer:
             if refused:
                 raise ConfigError(f"--param {name}={value:g}: {refused}")
         self.events = Events()
-        """What the modules want announced on both links."""
+        """What the modules want announced on every link."""
         self.navigator = Navigator(self.params, config.home, self.world.crash_altitude_m,
                                    self.events)
         self.commander = Commander(self.params, self.navigator, self.events)
@@ -238,6 +251,8 @@ class SitlServer:
         self._link_named: dict[str, Link] = {}
         self.gcs: Link | None = None
         self.api: Link | None = None
+        self.payload: Link | None = None
+        """The onboard payload link (None: not opened)."""
         self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, streams.StreamSchedule] = {}
 
@@ -269,7 +284,7 @@ class SitlServer:
     # ---- lifetime ----------------------------------------------------------------------------
 
     def open(self) -> SitlServer:
-        """Bind both links and place the vehicle at the world's start."""
+        """Bind the links and place the vehicle at the world's start."""
         cfg = self.config
         self.vehicle.warm_up()
         self.control.controller.rotor_speeds(self.vehicle.x, self.navigator.setpoint)
@@ -295,6 +310,12 @@ class SitlServer:
                         self.system_id, tlog("api"), allowed)
         ports["gcs_local"], ports["api_local"] = self.gcs.local_port, self.api.local_port
         self.links = [self.gcs, self.api]
+        if cfg.payload_link:
+            self.payload = Link("payload", (cfg.bind_host, ports["payload_local"]),
+                                remote(ports["payload_remote"]), self.system_id,
+                                tlog("payload"))
+            ports["payload_local"] = self.payload.local_port
+            self.links.append(self.payload)
         if key is not None:
             sign_links(self.links, key)
         self._sockets = [link.sock for link in self.links]
@@ -306,7 +327,8 @@ class SitlServer:
         api_rates = (streams.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else streams.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
-                          "api": streams.StreamSchedule(api_rates)}
+                          "api": streams.StreamSchedule(api_rates),
+                          "payload": streams.StreamSchedule(streams.PAYLOAD_STREAMS_HZ)}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
         self.sim.sample()
@@ -314,6 +336,9 @@ class SitlServer:
                  cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
                  ports["gcs_remote"], cfg.bind_host, ports["api_local"], ports["api_remote"],
                  cfg.api_link, ", lockstep" if cfg.lockstep else f", {cfg.speed:g}x real time")
+        if self.payload is not None:
+            log.info("sitl %d: payload udp %s:%d -> %d", cfg.instance, cfg.bind_host,
+                     ports["payload_local"], ports["payload_remote"])
         if cfg.ports_file is not None:
             write_ports_file(cfg.ports_file, ports)
         return self
@@ -764,13 +789,13 @@ class SitlServer:
         return codec.motor_outputs(self.sim.targets.tolist())
 
     def reject_total(self) -> int:
-        """Every rejected input so far: parse failures on both links and refused content."""
+        """Every rejected input so far: parse failures on every link and refused content."""
         return sum(sum(link.rejects.values()) for link in self.links) + sum(
             self.rejects.counts.values())
 
     def _publish(self) -> None:
         """Queued texts, then the API link's due streams and its frame (one encoding), then
-        the GCS link's due streams.
+        the GCS link's due streams, then the payload link's.
 
         The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry. The record's
@@ -788,15 +813,22 @@ class SitlServer:
         api, gcs, kernel, t_s = self.api, self.gcs, self._kernel, self.sim.t_s
         api_due = tuple(self.schedules["api"].due(t_s)) + kernel.frame_names
         gcs_due = tuple(self.schedules["gcs"].due(t_s))
+        payload = self.payload
+        payload_due = () if payload is None else tuple(self.schedules["payload"].due(t_s))
         self._write_step()
-        if kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due):
-            self._write_vehicle(api_due + gcs_due)
+        if (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
+                or kernel.reads_vehicle(payload_due)):
+            self._write_vehicle(api_due + gcs_due + payload_due)
         self._send_compiled(api, api_due)
         self._frame_sent_s = time.monotonic()
         api.transmit()
         if gcs_due:
             self._send_compiled(gcs, gcs_due)
         gcs.transmit()
+        if payload is not None:
+            if payload_due:
+                self._send_compiled(payload, payload_due)
+            payload.transmit()
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""
@@ -821,7 +853,7 @@ class SitlServer:
         self._frame_sent_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:
-        """STATUSTEXT on both links now."""
+        """STATUSTEXT on every link now."""
         log.info("%s", text)
         for link in self.links:
             link.send_text(severity, text)

@@ -45,7 +45,13 @@ def parser() -> argparse.ArgumentParser:
                    "picks a free one)")
     p.add_argument("--api-remote-port", type=int, help="remote API port (default 14540+I; 0: "
                    "none, answer only who sends to the local port)")
-    p.add_argument("--ports-file", type=Path, metavar="PATH", help="once both links are bound, "
+    p.add_argument("--payload-port", type=int, help="local port of the onboard payload link "
+                   "(default 14280+I; 0: the OS picks a free one)")
+    p.add_argument("--payload-remote-port", type=int, help="remote payload port (default "
+                   "14030+I; 0: none, answer only who sends to the local port)")
+    p.add_argument("--no-payload-link", action="store_true",
+                   help="open no payload link (PX4's third SITL link)")
+    p.add_argument("--ports-file", type=Path, metavar="PATH", help="once every link is bound, "
                    "write their ports there as JSON (for launchers: docs/design.md §1)")
     p.add_argument("--log-dir", type=Path, default=Path("logs"), help="where .tlogs go")
     p.add_argument("--no-tlog", action="store_true", help="write no .tlog")
@@ -93,7 +99,8 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         lockstep=args.lockstep, speed=args.speed,
         bind_host=args.bind, remote_host=args.remote_host, gcs_local_port=args.gcs_port,
         gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,
-        api_remote_port=args.api_remote_port,
+        api_remote_port=args.api_remote_port, payload_link=not args.no_payload_link,
+        payload_local_port=args.payload_port, payload_remote_port=args.payload_remote_port,
         log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
         lockstep_silence_s=max(args.lockstep_silence, 0.0),

@@ -65,6 +65,8 @@ class VehicleProcess:
     """The vehicle's own GCS port."""
     api_local_port: int
     """The vehicle's own API port."""
+    payload_local_port: int
+    """The vehicle's own payload port (0: no payload link)."""
     log_dir: Path
     """Where its .tlogs go."""
     system_id: int
@@ -97,6 +99,14 @@ class VehicleProcess:
         kwargs.setdefault("source_component", 195)
         return mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.api_port}", **kwargs)
 
+    def payload(self, **kwargs):
+        """A pymavlink connection sending to the payload link (as a battery, component 180, of
+        the vehicle's system): the link answers it once it has sent."""
+        kwargs.setdefault("source_system", self.system_id)
+        kwargs.setdefault("source_component", mavutil.mavlink.MAV_COMP_ID_BATTERY)
+        return mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.payload_local_port}",
+                                          **kwargs)
+
     def alive(self) -> bool:
         """The process is still running."""
         return self.proc.poll() is None
@@ -118,7 +128,7 @@ def start_vehicle(tmp_path: Path, *args: str) -> VehicleProcess:
         raise
     instance = int(args[args.index("--instance") + 1]) if "--instance" in args else 0
     return VehicleProcess(launched.proc, gcs_remote, api_remote, launched.gcs_port,
-                          launched.api_port, log_dir, 1 + instance)
+                          launched.api_port, launched.payload_port, log_dir, 1 + instance)
 
 
 def stop_vehicle(vehicle: VehicleProcess, timeout_s: float = 5.0) -> int:

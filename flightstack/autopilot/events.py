@@ -1,4 +1,4 @@
-"""What the vehicle's modules want announced on both links: STATUSTEXTs and other messages.
+"""What the vehicle's modules want announced on every link: STATUSTEXTs and other messages.
 
 The commander, the navigator and the MAV_CMDs queue them as they happen; the server sends them
 at the start of its next output (``SitlServer._publish``), texts first, as PX4's modules
@@ -20,7 +20,7 @@ class Events:
     texts: list[tuple[int, str]] = field(default_factory=list)
     """Queued (severity, text) pairs."""
     messages: list = field(default_factory=list)
-    """Queued messages for both links (MISSION_ITEM_REACHED, MISSION_CURRENT)."""
+    """Queued messages for every link (MISSION_ITEM_REACHED, MISSION_CURRENT)."""
 
     def say(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT and log it."""

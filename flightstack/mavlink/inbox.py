@@ -27,7 +27,7 @@ class MotorCommand(NamedTuple):
     time_usec: int
     """The frame stamp it answers (lockstep, docs/design.md §3)."""
     link: str
-    """The link it came on ('gcs' or 'api')."""
+    """The link it came on ('gcs', 'api' or 'payload')."""
 
 
 class CommandRequest(NamedTuple):

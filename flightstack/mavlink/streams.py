@@ -2,10 +2,10 @@
 table, flightstack/core/messages.py).
 
 Rates are PX4's defaults (mavlink_main.cpp, NORMAL mode for the GCS link, ONBOARD for the API
-link), capped at the 20 Hz control rate at which sensors are sampled (docs/design.md §3). The sensor
-*frame* of a step (``flightstack.core.wire``'s message sets) goes out on the API link every
-step, in a fixed order, and closes the step: OBSTACLE_DISTANCE last in ``onboard`` mode,
-ODOMETRY last in ``instrumented`` mode.
+link; the payload link's below), capped at the 20 Hz control rate at which sensors are sampled
+(docs/design.md §3). The sensor *frame* of a step (``flightstack.core.wire``'s message sets) goes
+out on the API link every step, in a fixed order, and closes the step: OBSTACLE_DISTANCE last in
+``onboard`` mode, ODOMETRY last in ``instrumented`` mode.
 """
 
 from __future__ import annotations
@@ -31,6 +31,11 @@ API_INSTRUMENTED_STREAMS_HZ = {
 
 API_ONBOARD_STREAMS_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}
 """Periodic messages of the API link in ``onboard`` mode, besides the frame."""
+
+PAYLOAD_STREAMS_HZ = {"HEARTBEAT": 1.0}
+"""Periodic messages of the payload link: its HEARTBEAT; a payload asks for the rest
+(SET_MESSAGE_INTERVAL, REQUEST_MESSAGE), where PX4 streams its onboard set within the link's
+4000 B/s (px4-rc.mavlink ``-r 4000``)."""
 
 
 class StreamSchedule:

@@ -106,11 +106,13 @@ def restart_on_same_ports(old: VehicleProcess, tmp_path: Path, *args: str) -> Ve
     """A new vehicle process with the ports of ``old`` (which must have stopped)."""
     cmd = [sys.executable, "-m", "flightstack", "--gcs-port", str(old.gcs_local_port),
            "--gcs-remote-port", str(old.gcs_port), "--api-port", str(old.api_local_port),
-           "--api-remote-port", str(old.api_port), "--log-dir", str(old.log_dir), *args]
+           "--api-remote-port", str(old.api_port), "--payload-port", str(old.payload_local_port),
+           "--payload-remote-port", "0", "--log-dir", str(old.log_dir), *args]
     with open(tmp_path / "vehicle2.log", "ab") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     return VehicleProcess(proc, old.gcs_reserved, old.api_reserved, old.gcs_local_port,
-                          old.api_local_port, old.log_dir, old.system_id)
+                          old.api_local_port, old.payload_local_port, old.log_dir,
+                          old.system_id)
 
 
 def wait_until_up(vehicle: VehicleProcess) -> None:

@@ -29,9 +29,9 @@ def test_the_vehicle_reports_the_ports_it_holds_and_sends_to_its_launchers_socke
                               "--gcs-remote-port", "0"], tmp_path / "vehicle.log")
     try:
         assert vehicle.ports["api_remote"] == client.getsockname()[1]
-        assert vehicle.ports["gcs_remote"] == 0
-        for port in (vehicle.gcs_port, vehicle.api_port):
-            assert port not in (0, 14550, 14540, 14580, 18570)
+        assert vehicle.ports["gcs_remote"] == vehicle.ports["payload_remote"] == 0
+        for port in (vehicle.gcs_port, vehicle.api_port, vehicle.payload_port):
+            assert port not in (0, 14550, 14540, 14580, 18570, 14280, 14030)
             if ports.holder(port):  # the OS says who holds it: the vehicle itself
                 assert ports.holder(port).endswith(f"pid {vehicle.proc.pid})")
         got = receive(client, 10.0)
@@ -44,10 +44,11 @@ def test_the_vehicle_reports_the_ports_it_holds_and_sends_to_its_launchers_socke
 
 
 def test_a_link_without_a_remote_answers_whoever_sends_to_it(tmp_path):
-    vehicle = launch_vehicle(["--no-tlog", "--api-remote-port", "0", "--gcs-remote-port", "0"],
-                             tmp_path / "vehicle.log")
+    vehicle = launch_vehicle(["--no-tlog", "--api-remote-port", "0", "--gcs-remote-port", "0",
+                              "--no-payload-link"], tmp_path / "vehicle.log")
     peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        assert (vehicle.ports["payload_local"], vehicle.ports["payload_remote"]) == (0, 0)
         peer.bind(("127.0.0.1", 0))
         assert receive(peer, 1.5) is None  # nobody was told this port: nothing arrives
         peer.sendto(b"\x00", ("127.0.0.1", vehicle.gcs_port))  # any datagram makes a peer

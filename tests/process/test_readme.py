@@ -1,7 +1,7 @@
 """The README, followed as a user would: its first command (`mpcgps demo`, with PX4's and
-QGroundControl's ports held by others) and its "A first hour" lines, in order, as written, each
-checked for what its comment claims. In one file, so that the two never run at once: the
-walkthrough's `mpcgps sitl` binds PX4's ports, which the demo's test holds."""
+QGroundControl's ports, the payload link's too, held by others) and its "A first hour" lines, in
+order, as written, each checked for what its comment claims. In one file, so that the two never
+run at once: the walkthrough's `mpcgps sitl` binds PX4's ports, which the demo's test holds."""
 
 import contextlib
 import json
@@ -27,7 +27,8 @@ def test_demo_trains_exports_and_deploys_beside_px4_and_qgc_holding_the_default_
         tmp_path, capsys):
     held = []
     # As a PX4 SITL, a mavsdk_server and QGroundControl would, if they are free.
-    for port in (ports.api_peer_port(0), ports.api_port(0), ports.gcs_port(0), ports.GCS_PEER_PORT):
+    for port in (ports.api_peer_port(0), ports.api_port(0), ports.gcs_port(0), ports.GCS_PEER_PORT,
+                 ports.payload_port(0), ports.payload_peer_port(0)):
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         with contextlib.suppress(OSError):
             sock.bind(("127.0.0.1", port))

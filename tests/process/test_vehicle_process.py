@@ -297,9 +297,11 @@ def test_several_instances_side_by_side(tmp_path):
 def test_instance_ports_follow_px4():
     from flightstack.server import SitlConfig
 
-    ports = SitlConfig(instance=2).ports()
-    assert ports == {"gcs_local": 18572, "gcs_remote": 14550, "api_local": 14582,
-                     "api_remote": 14542}
+    assert SitlConfig(instance=2, payload_link=True).ports() == {
+        "gcs_local": 18572, "gcs_remote": 14550, "api_local": 14582, "api_remote": 14542,
+        "payload_local": 14282, "payload_remote": 14032}
+    unopened = SitlConfig(instance=2).ports()  # a vehicle made in process opens no payload link
+    assert (unopened["payload_local"], unopened["payload_remote"]) == (0, 0)
 
 
 def test_tlogs_are_written_and_readable(tmp_path):
@@ -307,7 +309,7 @@ def test_tlogs_are_written_and_readable(tmp_path):
         wait_heartbeat(vehicle.gcs())
         time.sleep(1.0)
     tlogs = sorted(vehicle.log_dir.glob("*.tlog"))
-    assert [p.name.rsplit("_", 1)[1] for p in tlogs] == ["api.tlog", "gcs.tlog"]
+    assert [p.name.rsplit("_", 1)[1] for p in tlogs] == ["api.tlog", "gcs.tlog", "payload.tlog"]
     log = mavutil.mavlink_connection(str(tlogs[1]))
     kinds = set()
     while (msg := log.recv_match()) is not None:

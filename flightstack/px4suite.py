@@ -7,9 +7,12 @@ case of the marker expression (``multicopter`` by default) it starts ``mpcgps si
 the OS picks (the GCS link sending nowhere, so that a QGroundControl or PX4 running beside it is
 never disturbed), runs that one case with ``--url udpout://127.0.0.1:<API port>`` (MAVSDK sends
 first; the API link answers whoever sends to it) and ``--speed-factor``, stops the vehicle by its
-pid, and records the outcome and the first line of the failure. The suite's files are the user's
-checkout of PX4 (they are PX4's, not this project's); the Python that runs them needs ``mavsdk``
-4.x and pytest (``--python``; the suite's Tools/setup/test-requirements.txt).
+pid, and records the outcome and the first line of the failure. A case that names a local port of
+PX4 SITL instance 0 in its source (the payload link's 14280) reaches the vehicle's own port of
+that link through the plugin flightstack/px4ports.py, since the vehicle never binds PX4's. The
+suite's files are the user's checkout of PX4 (they are PX4's, not this project's); the Python that
+runs them needs ``mavsdk`` 4.x and pytest (``--python``; the suite's
+Tools/setup/test-requirements.txt).
 
 Output: a table on stdout (case, outcome, seconds, why) and ``--out``/px4-suite.json, one record
 per case, with the counts, the suite's path, the vehicle's arguments and provenance.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -26,12 +30,16 @@ import xml.etree.ElementTree as ElementTree
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from flightstack import px4ports
+from flightstack.core import ports
 from flightstack.core.help import HelpFormatter
 
 CASE_TIMEOUT_S = 900.0
 """Wall seconds a case may take before it counts as failed (PX4's configs give 10 minutes a
 case at speed factor 1 to 10)."""
 OUTCOMES = ("passed", "failed", "error", "skipped", "timeout")
+PROJECT = Path(__file__).resolve().parents[1]
+"""The folder flightstack is imported from: on the suite's PYTHONPATH for the plugin."""
 
 
 @dataclass(frozen=True)
@@ -98,12 +106,18 @@ def run_case(case: str, args: argparse.Namespace, folder: Path) -> CaseResult:
         return CaseResult(case, "error", time.monotonic() - t0, f"vehicle: {exc}")
     junit = folder / "junit.xml"
     cmd = [args.python, "-m", "pytest", case, "-q", "-p", "no:cacheprovider",
-           f"--url=udpout://127.0.0.1:{vehicle.api_port}", f"--speed-factor={args.speed:g}",
-           f"--junitxml={junit}"]
+           "-p", px4ports.__name__, f"--url=udpout://127.0.0.1:{vehicle.api_port}",
+           f"--speed-factor={args.speed:g}", f"--junitxml={junit}"]
+    own = {px4: mine for px4, mine in ((ports.gcs_port(0), vehicle.gcs_port),
+                                       (ports.api_port(0), vehicle.api_port),
+                                       (ports.payload_port(0), vehicle.payload_port)) if mine}
+    env = os.environ | {
+        "PYTHONPATH": os.pathsep.join(filter(None, (str(PROJECT), os.environ.get("PYTHONPATH")))),
+        px4ports.PORTS_VARIABLE: json.dumps(own)}
     try:
         with open(folder / "pytest.log", "wb") as log:
             done = subprocess.run(cmd, cwd=args.suite, stdout=log, stderr=subprocess.STDOUT,
-                                  timeout=args.timeout)
+                                  timeout=args.timeout, env=env)
         outcome, reason = _outcome(junit, done.returncode)
     except subprocess.TimeoutExpired:
         outcome, reason = "timeout", f"no result within {args.timeout:g} s"

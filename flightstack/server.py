@@ -1,12 +1,14 @@
 """The SITL vehicle process: physics, sensors, commander, navigator and flight control behind a
-GCS and an API link.
+GCS, an API and an onboard payload link.
 
-Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550) and API
-14580+i (sending to 14540+i), system id 1+i, component 1. Time advances one 0.05 s control
-step at a time, either against the wall clock (``speed`` x real time, zero-order hold of the
-last motor command) or in lockstep with the API link's controller (docs/design.md §3): the vehicle
-publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with that
-frame's time_usec arrives.
+Ports follow PX4 SITL (docs/design.md §1): instance i binds GCS 18570+i (sending to 14550), API
+14580+i (sending to 14540+i) and, when asked (``mpcgps sitl`` asks), payload 14280+i (sending to
+14030+i), system id 1+i, component 1. What one link receives is forwarded to the others, as
+PX4's links started with ``-f`` do (flightstack/mavlink/handlers.py). Time advances one 0.05 s
+control step at a time, either against the wall clock (``speed`` x real time, zero-order hold of
+the last motor command) or in lockstep with the API link's controller (docs/design.md §3): the
+vehicle publishes the frame for step k and integrates only when SET_ACTUATOR_CONTROL_TARGET with
+that frame's time_usec arrives.
 
 The server wires the vehicle's modules, which meet only through small records: the handlers
 (flightstack/mavlink/handlers.py) decode what the links receive into the inbox
@@ -38,6 +40,7 @@ import numpy as np
 
 from flightstack.autopilot import fence, offboard
 from flightstack.autopilot.actuators import output_widths_s
+from flightstack.autopilot.batteries import ReportedBatteries
 from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
     ATTITUDE,
@@ -62,7 +65,7 @@ from flightstack.autopilot.navigator import Navigator, limits
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
-from flightstack.core.codec import PositionTarget, mavlink
+from flightstack.core.codec import BatteryReport, PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
 from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
@@ -92,6 +95,8 @@ GPS_SATELLITES = 10
 """Satellites the simulated GPS sees while it has its fix."""
 OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
 """The one message that reads the PWM outputs (their widths cost a parameter read each)."""
+BATTERY_MESSAGE = "BATTERY_STATUS"
+"""The message the reported batteries go out in, beside the vehicle's own pack."""
 SENSOR_FIELDS = {
     FAILURE_UNIT_GYRO: (STATUS.gyro_frd_rad_s,),
     FAILURE_UNIT_ACCEL: (STATUS.specific_force_frd_m_s2,),
@@ -138,6 +143,13 @@ class SitlConfig:
     """Override of 14580 + instance (0: the OS picks a free port)."""
     api_remote_port: int | None = None
     """Override of 14540 + instance (0: no remote, as for the GCS link)."""
+    payload_link: bool = False
+    """Open the onboard payload link, PX4's third SITL link (docs/design.md §1): ``mpcgps
+    sitl`` opens it unless told not to; a vehicle made in process only when asked."""
+    payload_local_port: int | None = None
+    """Override of 14280 + instance (0: the OS picks a free port)."""
+    payload_remote_port: int | None = None
+    """Override of 14030 + instance (0: no remote, as for the GCS link)."""
     log_dir: Path | None = Path("logs")
     """Where the .tlog of each link is written; None writes none."""
     noise_scale: float = 1.0
@@ -155,14 +167,14 @@ class SitlConfig:
     params: tuple[tuple[str, float], ...] = ()
     """Parameters set at boot (name, value), after the defaults."""
     signing_key: Path | None = None
-    """MAVLink 2 signing key file: both links sign what they send and accept only frames
+    """MAVLink 2 signing key file: every link signs what it sends and accepts only frames
     signed with it (flightstack/core/signing.py); None: no signing."""
     ports_file: Path | None = None
-    """Where to write the bound ports once both links are bound (``bound_ports``), so that a
+    """Where to write the bound ports once every link is bound (``bound_ports``), so that a
     launcher that asked for port 0 learns them without a bind-close-reuse race."""
 
     def ports(self) -> dict[str, int]:
-        """Local and remote ports of both links."""
+        """Local and remote ports of the links (the payload link's 0 when it is not opened)."""
         i = self.instance
 
         def pick(override, default):
@@ -173,11 +185,15 @@ class SitlConfig:
             "gcs_remote": pick(self.gcs_remote_port, ports.GCS_PEER_PORT),
             "api_local": pick(self.api_local_port, ports.api_port(i)),
             "api_remote": pick(self.api_remote_port, ports.api_peer_port(i)),
+            "payload_local": (pick(self.payload_local_port, ports.payload_port(i))
+                              if self.payload_link else 0),
+            "payload_remote": (pick(self.payload_remote_port, ports.payload_peer_port(i))
+                               if self.payload_link else 0),
         }
 
 
 class SitlServer:
-    """One simulated vehicle and its two MAVLink links."""
+    """One simulated vehicle and its MAVLink links."""
 
     def __init__(self, config: SitlConfig, world: World | None = None):
         self.config = config
@@ -193,7 +209,7 @@ class SitlServer:
             if refused:
                 raise ConfigError(f"--param {name}={value:g}: {refused}")
         self.events = Events()
-        """What the modules want announced on both links."""
+        """What the modules want announced on every link."""
         self.navigator = Navigator(self.params, config.home, self.world.crash_altitude_m,
                                    self.events)
         self.commander = Commander(self.params, self.navigator, self.events)
@@ -210,10 +226,13 @@ class SitlServer:
                        CommandRequest: self._on_command, PlanChange: self._on_plan_change,
                        CurrentItem: self._on_current_item,
                        ParameterUpdate: self._on_parameter_update,
-                       TargetFix: self._on_target_fix}
+                       TargetFix: self._on_target_fix,
+                       BatteryReport: self._on_battery_report}
         """Record type -> how ``drain`` applies it; True when the status may have changed."""
         self.step_index = 0
         self.battery = Battery()
+        self.batteries = ReportedBatteries(self.system_id)
+        """The batteries other components report, streamed beside ``battery``."""
         self.running = False
         self.lockstep_active = config.lockstep
         self.controller_answered = False
@@ -235,6 +254,8 @@ class SitlServer:
         self._link_named: dict[str, Link] = {}
         self.gcs: Link | None = None
         self.api: Link | None = None
+        self.payload: Link | None = None
+        """The onboard payload link (None: not opened)."""
         self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, streams.StreamSchedule] = {}
 
@@ -266,7 +287,7 @@ class SitlServer:
     # ---- lifetime ----------------------------------------------------------------------------
 
     def open(self) -> SitlServer:
-        """Bind both links and place the vehicle at the world's start."""
+        """Bind the links and place the vehicle at the world's start."""
         cfg = self.config
         self.vehicle.warm_up()
         self.control.controller.rotor_speeds(self.vehicle.x, self.navigator.setpoint)
@@ -292,6 +313,12 @@ class SitlServer:
                         self.system_id, tlog("api"), allowed)
         ports["gcs_local"], ports["api_local"] = self.gcs.local_port, self.api.local_port
         self.links = [self.gcs, self.api]
+        if cfg.payload_link:
+            self.payload = Link("payload", (cfg.bind_host, ports["payload_local"]),
+                                remote(ports["payload_remote"]), self.system_id,
+                                tlog("payload"))
+            ports["payload_local"] = self.payload.local_port
+            self.links.append(self.payload)
         if key is not None:
             sign_links(self.links, key)
         self._sockets = [link.sock for link in self.links]
@@ -303,7 +330,8 @@ class SitlServer:
         api_rates = (streams.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else streams.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
-                          "api": streams.StreamSchedule(api_rates)}
+                          "api": streams.StreamSchedule(api_rates),
+                          "payload": streams.StreamSchedule(streams.PAYLOAD_STREAMS_HZ)}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
         self.navigator.boot_home(math.radians(start.yaw_deg))
@@ -312,6 +340,9 @@ class SitlServer:
                  cfg.instance, self.world.name, cfg.bind_host, ports["gcs_local"],
                  ports["gcs_remote"], cfg.bind_host, ports["api_local"], ports["api_remote"],
                  cfg.api_link, ", lockstep" if cfg.lockstep else f", {cfg.speed:g}x real time")
+        if self.payload is not None:
+            log.info("sitl %d: payload udp %s:%d -> %d", cfg.instance, cfg.bind_host,
+                     ports["payload_local"], ports["payload_remote"])
         if cfg.ports_file is not None:
             write_ports_file(cfg.ports_file, ports)
         return self
@@ -604,6 +635,12 @@ class SitlServer:
                 self.commander.status.in_mission))
         return True
 
+    def _on_battery_report(self, report: BatteryReport) -> bool:
+        """Another component's BATTERY_STATUS, taken or left as PX4 does
+        (flightstack/autopilot/batteries.py)."""
+        self.batteries.report(report, self.sim.t_s)
+        return False
+
     def _on_parameter_update(self, update: ParameterUpdate) -> bool:
         """The changed value broadcast on every link (PX4's parameter manager's); SIM_* changes
         take effect at once (the others are read where they are used)."""
@@ -762,13 +799,13 @@ class SitlServer:
         return codec.motor_outputs(self.sim.targets.tolist())
 
     def reject_total(self) -> int:
-        """Every rejected input so far: parse failures on both links and refused content."""
+        """Every rejected input so far: parse failures on every link and refused content."""
         return sum(sum(link.rejects.values()) for link in self.links) + sum(
             self.rejects.counts.values())
 
     def _publish(self) -> None:
         """Queued texts, then the API link's due streams and its frame (one encoding), then
-        the GCS link's due streams.
+        the GCS link's due streams, then the payload link's.
 
         The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry. The record's
@@ -786,15 +823,22 @@ class SitlServer:
         api, gcs, kernel, t_s = self.api, self.gcs, self._kernel, self.sim.t_s
         api_due = tuple(self.schedules["api"].due(t_s)) + kernel.frame_names
         gcs_due = tuple(self.schedules["gcs"].due(t_s))
+        payload = self.payload
+        payload_due = () if payload is None else tuple(self.schedules["payload"].due(t_s))
         self._write_step()
-        if kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due):
-            self._write_vehicle(api_due + gcs_due)
+        if (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
+                or kernel.reads_vehicle(payload_due)):
+            self._write_vehicle(api_due + gcs_due + payload_due)
         self._send_compiled(api, api_due)
         self._frame_sent_s = time.monotonic()
         api.transmit()
         if gcs_due:
             self._send_compiled(gcs, gcs_due)
         gcs.transmit()
+        if payload is not None:
+            if payload_due:
+                self._send_compiled(payload, payload_due)
+            payload.transmit()
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""
@@ -803,9 +847,13 @@ class SitlServer:
 
     def _send_compiled(self, link: Link, names: tuple[str, ...]) -> None:
         """Messages of the status record as it stands, encoded in one call
-        (``flightstack.mavlink.telemetrykernel``)."""
+        (``flightstack.mavlink.telemetrykernel``); with BATTERY_STATUS, after the vehicle's
+        own pack, the reported batteries this link has not sent since they were published."""
         data, ends = self._kernel.encode(names, self._record, link.mav, link.signer)
         link.send_frames(data, ends, names)
+        if BATTERY_MESSAGE in names:
+            for battery in self.batteries.due(link.name, self.sim.t_s):
+                link.send(codec.battery_status(battery.report, battery.charge_state))
 
     def _send_frame(self) -> None:
         """The per-step sensor frame of the present state on the API link, all stamped with
@@ -815,7 +863,7 @@ class SitlServer:
         self._frame_sent_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:
-        """STATUSTEXT on both links now."""
+        """STATUSTEXT on every link now."""
         log.info("%s", text)
         for link in self.links:
             link.send_text(severity, text)

@@ -79,6 +79,8 @@ USED = {
     "FLW_TGT_ALT_M": "AUTO.FOLLOW_TARGET's height: 0 and 1 above home, 2 above the target",
     "FLW_TGT_MAX_VEL": "AUTO.FOLLOW_TARGET's top speed around the target, m/s",
     "FLW_TGT_RS": "follow target estimate: 0 follows each report, 1 barely moves",
+    "MAV_HB_FORW_EN": "1: a HEARTBEAT one link receives is forwarded to the others, as every "
+                      "other message (0: kept)",
     **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
         ("FUNC", "output {}'s function: 101..104 motor 1..4, 301..306 actuator set 1..6, 0 none"),
         ("DIS", "output {}'s pulse width while disarmed (or its actuator unset), us"),

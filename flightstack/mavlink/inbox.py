@@ -9,7 +9,8 @@ topics that its modules read.
 The records: a motor command (``MotorCommand``), an offboard position target
 (``codec.PositionTarget``), an offboard attitude target (``cascade.AttitudeSetpoint``), the
 sticks (``manual.Sticks``), a MAV_CMD (``CommandRequest``), a parameter set
-(``ParameterUpdate``), a follow target's report (``followtarget.TargetFix``), and the mission
+(``ParameterUpdate``), another component's battery (``codec.BatteryReport``), a follow target's
+report (``followtarget.TargetFix``), and the mission
 service's: a plan uploaded or cleared (``mission.PlanChange``) and the mission item to fly next
 (``mission.CurrentItem``).
 """
@@ -27,7 +28,7 @@ class MotorCommand(NamedTuple):
     time_usec: int
     """The frame stamp it answers (lockstep, docs/design.md §3)."""
     link: str
-    """The link it came on ('gcs' or 'api')."""
+    """The link it came on ('gcs', 'api' or 'payload')."""
 
 
 class CommandRequest(NamedTuple):

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightstack.autopilot import fence, offboard
+from flightstack.autopilot import offboard
 from flightstack.autopilot.actuators import output_widths_s
 from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
@@ -56,7 +56,7 @@ from flightstack.autopilot.commander import (
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
 from flightstack.autopilot.manual import Sticks
-from flightstack.autopilot.mission import FENCE, CurrentItem, Item, MissionService, PlanChange
+from flightstack.autopilot.mission import CurrentItem, MissionService, PlanChange
 from flightstack.autopilot.navigator import Navigator, limits
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
@@ -198,8 +198,7 @@ class SitlServer:
         self.control = FlightControl(nominal, self.params, self.navigator)
         self.inbox = Inbox()
         """What was received and is not yet applied (``drain``)."""
-        self.missions = MissionService(self._validate_plan, self.inbox.put,
-                                       lambda: self.navigator.status.mission_seq)
+        self.missions = MissionService(self.inbox.put, lambda: self.navigator.status.mission_seq)
         self.sim = Simulation(true_params, self.world, Sensors(
             np.random.default_rng(int(self.params["SIM_SEED"])), self._noise(), config.home[2]))
         self.rejects = RejectLog()
@@ -611,16 +610,6 @@ class SitlServer:
         return NoiseStd(p["SIM_LASER_STD"], p["SIM_ACC_STD"], p["SIM_GYRO_STD"],
                         p["SIM_ATT_STD"], p["SIM_VEL_STD"], p["SIM_RNG_STD"],
                         p["SIM_MOCAP_STD"]).scaled(p["SIM_NOISE_SCALE"])
-
-    def _validate_plan(self, kind: int, items: tuple[Item, ...]) -> int:
-        """A complete upload judged as a whole: a fence's polygons must close."""
-        if kind == FENCE:
-            try:
-                fence.areas_from_items(items, self.config.home)
-            except ValueError as exc:
-                self._say(mavlink.MAV_SEVERITY_WARNING, f"Fence refused: {exc}")
-                return mavlink.MAV_MISSION_INVALID
-        return mavlink.MAV_MISSION_ACCEPTED
 
     # ---- what a command may ask of the vehicle process ---------------------------------------
 

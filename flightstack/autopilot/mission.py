@@ -6,12 +6,21 @@ MISSION_REQUEST_INT (again after REQUEST_RESEND_S of silence, giving up after TR
 and answers the last with MISSION_ACK; the plan replaces the old one only when complete and every
 item is valid. Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_ITEM_INT for each
 MISSION_REQUEST_INT (MISSION_ITEM for the legacy MISSION_REQUEST). MISSION_CLEAR_ALL clears,
-MISSION_SET_CURRENT picks the next mission item. Items are kept as they travel (MISSION_ITEM_INT
-fields), so a download returns exactly what was uploaded.
+MISSION_SET_CURRENT picks the next mission item. Mission and rally items are kept as they travel
+(MISSION_ITEM_INT fields), so a download returns exactly what was uploaded; a fence item is kept as
+PX4's mavlink_mission.cpp stores a fence point (``stored_item``).
+
+A fence upload is checked item by item as PX4 checks it, and more strictly where PX4's
+test/mavsdk_tests/test_fence_upload.py asks: a polygon arrives one vertex at a time, each with the
+command and the vertex count (param1, rounded to the nearest integer as PX4 reads it) of its
+first, 3 to MAX_ITEMS[FENCE] vertices; a circle or a return point may not come between them; a
+plan may not end inside a polygon (``check_plan``). Any other command in a fence upload is
+MAV_MISSION_UNSUPPORTED. A refused item ends the upload and leaves the active plan as it was.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -21,8 +30,8 @@ from typing import NamedTuple
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 
-MAX_ITEMS = 500
-"""Largest plan of each type."""
+log = logging.getLogger(__name__)
+
 REQUEST_RESEND_S = 0.5
 """Wall time without the requested item before the request goes out again."""
 TRANSFER_TIMEOUT_S = 5.0
@@ -31,6 +40,9 @@ TRANSFER_TIMEOUT_S = 5.0
 MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
                          mavlink.MAV_MISSION_TYPE_RALLY)
 """The plan types (MAV_MISSION_TYPE)."""
+MAX_ITEMS = {MISSION: 500, FENCE: 64, RALLY: 32}
+"""Largest plan of each type: PX4's dataman.h (DM_KEY_FENCE_POINTS_MAX, DM_KEY_SAFE_POINTS_MAX);
+a larger MISSION_COUNT is answered MAV_MISSION_NO_SPACE."""
 GLOBAL_FRAMES = frozenset((
     mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
@@ -49,6 +61,9 @@ FENCE_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT))
 """Geofence items."""
+POLYGON_VERTICES = (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                    mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+"""The fence commands whose param1 is the vertex count of their polygon."""
 RALLY_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_RALLY_POINT,))
 """Rally items."""
 
@@ -89,8 +104,47 @@ def item_from_message(msg) -> Item:
                 int(x), int(y), float(msg.z), bool(msg.autocontinue))
 
 
-def check_item(item: Item, mission_type: int) -> int:
-    """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT that refuses this item."""
+def vertex_count(param1: float) -> int | None:
+    """A polygon vertex's param1 as PX4 reads it, rounded to the nearest integer
+    (``(uint16_t)(param1 + 0.5f)``); None when it is no count of 3 to MAX_ITEMS[FENCE]."""
+    if not math.isfinite(param1):
+        return None
+    count = math.floor(param1 + 0.5)
+    return count if 3 <= count <= MAX_ITEMS[FENCE] else None
+
+
+def open_polygon(items: tuple[Item, ...]) -> Item | None:
+    """The first vertex of the polygon the (stored) fence items end inside; None when they end
+    between areas."""
+    first, have = None, 0
+    for item in items:
+        if item.command in POLYGON_VERTICES:
+            if first is None:
+                first, have = item, 0
+            have += 1
+            if have == int(first.params[0]):
+                first = None
+    return first
+
+
+def stored_item(item: Item, mission_type: int) -> Item:
+    """The item as the vehicle keeps it: a fence item as PX4 stores a fence point (param1 the
+    rounded vertex count, or the circle's radius, or 0 for a return point; the other params 0,
+    autocontinue off), any other item unchanged."""
+    if mission_type != FENCE:
+        return item
+    if item.command in POLYGON_VERTICES:
+        param1 = float(vertex_count(item.params[0]))
+    elif item.command == mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT:
+        param1 = 0.0
+    else:
+        param1 = float(item.params[0])
+    return Item(item.frame, item.command, (param1, 0.0, 0.0, 0.0), item.x, item.y, item.z, False)
+
+
+def check_item(item: Item, mission_type: int, previous: tuple[Item, ...] = ()) -> int:
+    """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT that refuses this item after the
+    ``previous`` (stored) items of its upload."""
     allowed = {MISSION: NAV_COMMANDS | DO_COMMANDS, FENCE: FENCE_COMMANDS,
                RALLY: RALLY_COMMANDS}[mission_type]
     if item.command not in allowed:
@@ -109,14 +163,38 @@ def check_item(item: Item, mission_type: int) -> int:
         return mavlink.MAV_MISSION_INVALID_PARAM5_X
     if not math.isfinite(item.z) and mission_type == MISSION:
         return mavlink.MAV_MISSION_INVALID_PARAM7
-    if item.command in (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION):
-        if not (math.isfinite(item.params[0]) and item.params[0] >= 3):
+    if mission_type == FENCE:
+        return _check_fence_item(item, previous)
+    return mavlink.MAV_MISSION_ACCEPTED
+
+
+def _check_fence_item(item: Item, previous: tuple[Item, ...]) -> int:
+    """The fence grammar of the module docstring. A circle's radius may be 0 (PX4 accepts it,
+    and MAVSDK's geofence example uploads one when it wants no circle), not negative or
+    non-finite (PX4 takes any, and squares it)."""
+    first = open_polygon(previous)
+    if item.command in POLYGON_VERTICES:
+        count = vertex_count(item.params[0])
+        if count is None:
             return mavlink.MAV_MISSION_INVALID_PARAM1
-    if item.command in (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
-                        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION):
-        if not (math.isfinite(item.params[0]) and item.params[0] > 0):
+        if first is not None and item.command != first.command:
+            return mavlink.MAV_MISSION_INVALID
+        if first is not None and count != int(first.params[0]):
             return mavlink.MAV_MISSION_INVALID_PARAM1
+        return mavlink.MAV_MISSION_ACCEPTED
+    if first is not None:
+        return mavlink.MAV_MISSION_INVALID  # a circle or return point inside a polygon
+    if item.command != mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT:
+        if not (math.isfinite(item.params[0]) and item.params[0] >= 0):
+            return mavlink.MAV_MISSION_INVALID_PARAM1
+    return mavlink.MAV_MISSION_ACCEPTED
+
+
+def check_plan(mission_type: int, items: tuple[Item, ...]) -> int:
+    """A complete upload (stored items) judged as a whole: a fence may not end inside a
+    polygon."""
+    if mission_type == FENCE and open_polygon(items) is not None:
+        return mavlink.MAV_MISSION_INVALID
     return mavlink.MAV_MISSION_ACCEPTED
 
 
@@ -161,17 +239,16 @@ class _Upload:
 class MissionService:
     """The vehicle's side of the mission protocol on its links.
 
-    ``validate(mission_type, items)`` judges a complete upload as a whole (MAV_MISSION_RESULT);
-    ``publish`` takes the ``PlanChange`` of a plan replaced or cleared and the ``CurrentItem``
-    of a MISSION_SET_CURRENT; ``current_item()`` is the mission item the vehicle flies next.
+    Each item is judged as it arrives (``check_item``), a complete upload as a whole
+    (``check_plan``); ``publish`` takes the ``PlanChange`` of a plan replaced or cleared and
+    the ``CurrentItem`` of a MISSION_SET_CURRENT; ``current_item()`` is the mission item the
+    vehicle flies next.
     """
 
-    def __init__(self, validate: Callable[[int, tuple[Item, ...]], int],
-                 publish: Callable[[PlanChange | CurrentItem], None],
+    def __init__(self, publish: Callable[[PlanChange | CurrentItem], None],
                  current_item: Callable[[], int]) -> None:
         self.plans = Plans()
         """The plans as the last complete uploads left them."""
-        self.validate = validate
         self.publish = publish
         self.current_item = current_item
         self._uploads: dict[object, _Upload] = {}
@@ -194,7 +271,7 @@ class MissionService:
         if kind not in self.plans.items:
             self._ack(link, peer, kind, mavlink.MAV_MISSION_UNSUPPORTED)
             return
-        if msg.count > MAX_ITEMS:
+        if msg.count > MAX_ITEMS[kind]:
             self._ack(link, peer, kind, mavlink.MAV_MISSION_NO_SPACE)
             return
         if msg.count == 0:
@@ -213,20 +290,29 @@ class MissionService:
             self._request(link, upload)  # a duplicate or a gap: ask again for the one we need
             return
         item = item_from_message(msg)
-        result = check_item(item, upload.mission_type)
+        result = check_item(item, upload.mission_type, tuple(upload.items))
         if result != mavlink.MAV_MISSION_ACCEPTED:
-            del self._uploads[link]
-            self._ack(link, upload.peer, upload.mission_type, result)
+            self._refuse(link, upload, result, f"item {msg.seq}")
             return
-        upload.items.append(item)
+        upload.items.append(stored_item(item, upload.mission_type))
         upload.last_progress_s = time.monotonic()
         if len(upload.items) < upload.count:
             self._request(link, upload)
             return
+        result = check_plan(upload.mission_type, tuple(upload.items))
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            self._refuse(link, upload, result, "the plan")
+            return
         del self._uploads[link]
-        result = self.validate(upload.mission_type, tuple(upload.items))
-        if result == mavlink.MAV_MISSION_ACCEPTED:
-            self._replace(upload.mission_type, tuple(upload.items))
+        self._replace(upload.mission_type, tuple(upload.items))
+        self._ack(link, upload.peer, upload.mission_type, result)
+
+    def _refuse(self, link, upload: _Upload, result: int, what: str) -> None:
+        """End the upload with the result that refuses it (logged); the active plan stays."""
+        del self._uploads[link]
+        log.warning("Upload of a %s plan refused at %s: %s",
+                    mavlink.enums["MAV_MISSION_TYPE"][upload.mission_type].name, what,
+                    mavlink.enums["MAV_MISSION_RESULT"][result].name)
         self._ack(link, upload.peer, upload.mission_type, result)
 
     def poll(self) -> None:

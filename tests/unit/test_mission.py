@@ -1,4 +1,5 @@
-"""The mission protocol's vehicle side, message by message, against a recording link; the fence
+"""The mission protocol's vehicle side, message by message, against a recording link; a fence
+upload checked as PX4 checks it (its test/mavsdk_tests/test_fence_upload.py cases); the fence
 geometry; PROTOCOL_VERSION's framing."""
 
 from __future__ import annotations
@@ -57,8 +58,7 @@ def waypoint(seq: int, n: float, e: float, alt: float, kind: int = MISSION,
 @pytest.fixture
 def service():
     published = []
-    svc = MissionService(lambda kind, items: mavlink.MAV_MISSION_ACCEPTED, published.append,
-                         lambda: 0)
+    svc = MissionService(published.append, lambda: 0)
     svc.published = published
     return svc
 
@@ -192,3 +192,91 @@ def test_protocol_version_frames_as_mavlink_300():
     payload = frame[10:-2] + bytes(22 - len(frame[10:-2]))
     assert payload[:6] == (200).to_bytes(2, "little") + (100).to_bytes(2, "little") + \
         (200).to_bytes(2, "little")
+
+
+def fence_vertex(seq: int, n: float, e: float, count: float,
+                 command=mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION):
+    lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *ORIGIN)
+    return from_client(mavlink.MAVLink_mission_item_int_message(
+        1, 1, seq, mavlink.MAV_FRAME_GLOBAL_INT, command, 0, 0, count, 0.0, 0.0, 0.0,
+        codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0, FENCE))
+
+
+def fence_circle(seq: int, n: float, e: float, radius_m: float,
+                 command=mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION):
+    return fence_vertex(seq, n, e, radius_m, command)
+
+
+def triangle(count: float = 3.0, **changes):
+    """PX4's test_fence_upload.py triangle about home; ``changes`` = {index: message}."""
+    vertices = [fence_vertex(i, 3000.0 * math.cos(a), 3000.0 * math.sin(a), count)
+                for i, a in enumerate((0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0))]
+    for index, msg in changes.items():
+        vertices[int(index)] = msg
+    return vertices
+
+
+def test_fence_upload_keeps_rounded_vertex_counts_as_px4_stores_them(service):
+    link = RecordingLink()
+    for count in (3.0, 2.5, 3.4):
+        upload(service, link, triangle(count), FENCE)
+        assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED, count
+        stored = service.plans.items[FENCE]
+        assert [item.params for item in stored] == [(3.0, 0.0, 0.0, 0.0)] * 3, count
+        assert not any(item.autocontinue for item in stored)
+
+
+@pytest.mark.parametrize(("label", "items", "result"), [
+    ("vertex of the other command", lambda: triangle(**{"1": fence_vertex(
+        1, 0.0, 3000.0, 3.0, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)}),
+     mavlink.MAV_MISSION_INVALID),
+    ("vertex of another count", lambda: triangle(**{"1": fence_vertex(1, 0.0, 3000.0, 4.0)}),
+     mavlink.MAV_MISSION_INVALID_PARAM1),
+    ("circle inside a polygon", lambda: triangle(**{"1": fence_circle(1, 500.0, -500.0, 50.0)}),
+     mavlink.MAV_MISSION_INVALID),
+    ("polygon cut short", lambda: triangle(4.0), mavlink.MAV_MISSION_INVALID),
+    *[(f"vertex count {c}", lambda c=c: triangle(c), mavlink.MAV_MISSION_INVALID_PARAM1)
+      for c in (math.nan, math.inf, -math.inf, -1.0, 2.0, 2.49, 64.5, 65536.0)],
+    ("negative radius", lambda: [fence_circle(0, 0.0, 0.0, -1.0)],
+     mavlink.MAV_MISSION_INVALID_PARAM1),
+    ("NaN radius", lambda: [fence_circle(0, 0.0, 0.0, math.nan)],
+     mavlink.MAV_MISSION_INVALID_PARAM1),
+    ("waypoint in a fence", lambda: [waypoint(0, 1.0, 1.0, 5.0, FENCE)],
+     mavlink.MAV_MISSION_UNSUPPORTED),
+])
+def test_refused_fence_upload_leaves_the_active_fence(service, label, items, result):
+    link = RecordingLink()
+    upload(service, link, triangle(), FENCE)
+    active = service.plans.items[FENCE]
+    upload(service, link, items(), FENCE)
+    assert link.last("MISSION_ACK").type == result, label
+    assert service.plans.items[FENCE] == active, label
+    assert service.published == [PlanChange(FENCE, active)], label
+    upload(service, link, triangle(), FENCE)  # the next upload starts afresh
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED, label
+
+
+def test_fence_storage_is_px4s(service):
+    link = RecordingLink()
+    service.on_count(link, from_client(mavlink.MAVLink_mission_count_message(
+        1, 1, mission.MAX_ITEMS[FENCE] + 1, FENCE)))
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_NO_SPACE
+    polygon = [fence_vertex(i, 100.0 * math.cos(2 * math.pi * i / 64),
+                            100.0 * math.sin(2 * math.pi * i / 64), 64.0) for i in range(64)]
+    upload(service, link, polygon, FENCE)
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+    assert len(service.plans.items[FENCE]) == 64
+
+
+def test_return_point_and_radius_0_circle_are_kept(service):
+    link = RecordingLink()
+    items = [*triangle(),
+             fence_circle(3, 0.0, 0.0, 0.0, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION),
+             fence_vertex(4, 10.0, 10.0, 7.0, mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT)]
+    upload(service, link, items, FENCE)
+    assert link.last("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+    stored = service.plans.items[FENCE]
+    assert [item.command for item in stored][3:] == [
+        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT]
+    assert stored[3].params[0] == 0.0 and stored[4].params[0] == 0.0
+

@@ -260,9 +260,9 @@ class Commander:
         return self.request_mode(modes.MISSION, state)
 
     def plan_changed(self, kind: int, items, x: np.ndarray) -> None:
-        """A plan was uploaded or cleared: the navigator takes it; a new mission stops the one
-        being flown (LOITER)."""
-        self.navigator.replace_plan(kind, items)
+        """A plan was uploaded or cleared: the navigator takes it (a fence with the position
+        when flying); a new mission stops the one being flown (LOITER)."""
+        self.navigator.replace_plan(kind, items, None if self.landed else x)
         if kind == MISSION:
             if self.mode == modes.MISSION:
                 self.navigator.stop()

@@ -1,10 +1,15 @@
 """The geofence: inclusion and exclusion polygons and circles, and when the vehicle breaches it.
 
-Built from the fence plan (flightstack/autopilot/mission.py) as PX4 reads it: consecutive
-NAV_FENCE_POLYGON_VERTEX_* items with the same vertex count (param1) form one polygon, each
-NAV_FENCE_CIRCLE_* item a circle of radius param1. The vehicle is outside the fence when inclusion
-areas exist and it is in none of them, or when it is inside an exclusion area; GF_MAX_HOR_DIST
-and GF_MAX_VER_DIST (0: off) add a cylinder about home. GF_ACTION says what a breach does.
+Built from the fence plan (flightstack/autopilot/mission.py, which checks its grammar) as PX4's
+navigator reads it (src/modules/navigator/geofence.cpp): consecutive NAV_FENCE_POLYGON_VERTEX_*
+items form one polygon of param1 vertices, each NAV_FENCE_CIRCLE_* item a circle of radius param1
+(inside: closer than the radius, so a circle of radius 0 holds no point), a return point is kept
+in the plan and not used. As PX4's ``Geofence::_updateFence`` does, an area that does not allow
+home is dropped when the plan arrives, and so is one that does not allow the vehicle's position
+while it flies with a GF_ACTION (``usable``). The vehicle is outside the fence when an inclusion
+area it kept does not contain it or an exclusion area does (``checkPointAgainstPolygonCircle``
+for every area); GF_MAX_HOR_DIST and GF_MAX_VER_DIST (0: off) add a cylinder about home.
+GF_ACTION says what a breach does.
 """
 
 from __future__ import annotations
@@ -14,15 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.autopilot.mission import Item
+from flightstack.autopilot.mission import POLYGON_VERTICES, Item
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
 
 GF_NONE, GF_WARNING, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 """GF_ACTION values (PX4)."""
 
-_POLYGONS = (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-             mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
 _CIRCLES = (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
 
 
@@ -40,11 +43,17 @@ class Area:
     """Circle radius."""
 
     def contains(self, north_m: float, east_m: float) -> bool:
-        """Whether the point is inside the area."""
+        """Whether the point is inside the area (a circle's boundary is outside, as in PX4's
+        ``Geofence::insideCircle``)."""
         if self.polygon_ne_m is None:
             return math.hypot(north_m - self.centre_ne_m[0],
-                              east_m - self.centre_ne_m[1]) <= self.radius_m
+                              east_m - self.centre_ne_m[1]) < self.radius_m
         return _inside_polygon(self.polygon_ne_m, north_m, east_m)
+
+    def allows(self, north_m: float, east_m: float) -> bool:
+        """Whether the point is on the area's allowed side (inside an inclusion, outside an
+        exclusion)."""
+        return self.contains(north_m, east_m) == self.inclusion
 
 
 def _inside_polygon(vertices: np.ndarray, north_m: float, east_m: float) -> bool:
@@ -62,17 +71,19 @@ def _inside_polygon(vertices: np.ndarray, north_m: float, east_m: float) -> bool
 
 
 def areas_from_items(items: tuple[Item, ...], origin) -> tuple[Area, ...]:
-    """The fence plan's areas in local NE metres (ValueError for a polygon cut short)."""
+    """The fence plan's areas in local NE metres (ValueError for a polygon cut short). Every
+    latitude and longitude is a point, (0, 0) too."""
     areas: list[Area] = []
     vertices: list[tuple[float, float]] = []
     for item in items:
-        lat, lon = item.lat_lon_deg
-        north, east, _ = codec.ned_from_geodetic(lat, lon, origin[2], *origin)
-        if item.command in _POLYGONS:
+        north, east, _ = codec.ned_from_geodetic(codec.degrees_from_e7(item.x),
+                                                 codec.degrees_from_e7(item.y), origin[2],
+                                                 *origin)
+        if item.command in POLYGON_VERTICES:
             vertices.append((north, east))
             count = int(item.params[0])
             if len(vertices) == count:
-                areas.append(Area(item.command == _POLYGONS[0], np.array(vertices)))
+                areas.append(Area(item.command == POLYGON_VERTICES[0], np.array(vertices)))
                 vertices = []
         elif item.command in _CIRCLES:
             if vertices:
@@ -84,13 +95,35 @@ def areas_from_items(items: tuple[Item, ...], origin) -> tuple[Area, ...]:
     return tuple(areas)
 
 
+HOME_OUTSIDE = "Geofence invalid, doesn't contain Home position"
+"""Why ``usable`` drops an area that does not allow home (PX4's critical message)."""
+POSITION_OUTSIDE = "Geofence invalid, doesn't contain current vehicle position"
+"""Why ``usable`` drops an area that does not allow the flying vehicle (PX4's)."""
+
+
+def usable(areas: tuple[Area, ...], home_ned_m,
+           flying_ned_m=None) -> tuple[tuple[Area, ...], tuple[str, ...]]:
+    """The areas that allow home and, when ``flying_ned_m`` is given (the vehicle's position, in
+    flight with a GF_ACTION), that position too; and why each other one was dropped."""
+    kept: list[Area] = []
+    dropped: list[str] = []
+    for area in areas:
+        if not area.allows(float(home_ned_m[0]), float(home_ned_m[1])):
+            dropped.append(HOME_OUTSIDE)
+        elif flying_ned_m is not None and not area.allows(float(flying_ned_m[0]),
+                                                          float(flying_ned_m[1])):
+            dropped.append(POSITION_OUTSIDE)
+        else:
+            kept.append(area)
+    return tuple(kept), tuple(dropped)
+
+
 def breached(areas: tuple[Area, ...], p_ned_m, home_ned_m, max_horizontal_m: float,
              max_vertical_m: float) -> str:
     """'' inside the fence, else which rule the position breaks."""
     north, east, down = float(p_ned_m[0]), float(p_ned_m[1]), float(p_ned_m[2])
-    inclusions = [a for a in areas if a.inclusion]
-    if inclusions and not any(a.contains(north, east) for a in inclusions):
-        return "outside the inclusion fence"
+    if any(not a.contains(north, east) for a in areas if a.inclusion):
+        return "outside an inclusion fence"
     if any(a.contains(north, east) for a in areas if not a.inclusion):
         return "inside an exclusion fence"
     if max_horizontal_m > 0 and math.hypot(north - home_ned_m[0],

@@ -394,11 +394,21 @@ class Navigator:
 
     # ---- plans, home, mission bookkeeping ----------------------------------------------------
 
-    def replace_plan(self, kind: int, items: tuple[Item, ...]) -> None:
-        """A plan uploaded or cleared: re-read the fence; a new mission starts at item 0."""
+    def replace_plan(self, kind: int, items: tuple[Item, ...],
+                     flying_x: np.ndarray | None = None) -> None:
+        """A plan uploaded or cleared: re-read the fence; a new mission starts at item 0.
+
+        Of the fence's areas those that do not allow home are dropped, and, with a GF_ACTION,
+        those that do not allow the vehicle where it flies (``flying_x``, its state; None on the
+        ground), each with PX4's critical message (``fence.usable``)."""
         self.plans[kind] = items
         if kind == FENCE:
-            self.fence_areas = fence.areas_from_items(items, self.origin)
+            flying = (flying_x[STATE.p_ned] if flying_x is not None
+                      and self.params["GF_ACTION"] != fence.GF_NONE else None)
+            self.fence_areas, dropped = fence.usable(
+                fence.areas_from_items(items, self.origin), self.status.home_ned_m, flying)
+            for reason in dropped:
+                self.events.say(mavlink.MAV_SEVERITY_CRITICAL, reason)
             self._publish(fence_breach="")
         elif kind == MISSION:
             self._publish(mission_seq=0, mission_total=len(items), mission_state=(

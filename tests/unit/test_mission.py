@@ -1,6 +1,6 @@
 """The mission protocol's vehicle side, message by message, against a recording link; a fence
 upload checked as PX4 checks it (its test/mavsdk_tests/test_fence_upload.py cases); the fence
-geometry; PROTOCOL_VERSION's framing."""
+geometry and which areas PX4's navigator keeps; PROTOCOL_VERSION's framing."""
 
 from __future__ import annotations
 
@@ -280,3 +280,38 @@ def test_return_point_and_radius_0_circle_are_kept(service):
         mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT]
     assert stored[3].params[0] == 0.0 and stored[4].params[0] == 0.0
 
+
+def circle_item(n: float, e: float, radius_m: float, inclusion: bool) -> Item:
+    lat, lon, _ = codec.geodetic_from_ned((n, e, 0.0), *ORIGIN)
+    command = (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if inclusion
+               else mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
+    return Item(mavlink.MAV_FRAME_GLOBAL_INT, command, (radius_m, 0, 0, 0),
+                codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0)
+
+
+def test_areas_that_do_not_allow_home_or_the_flying_vehicle_are_dropped():
+    square = fence_items([(10, -10), (10, 10), (-10, 10), (-10, -10)])
+    null_island = Item(mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                       (0.0, 0, 0, 0), 0, 0, 0.0)  # MAVSDK's geofence example's "no circle"
+    home_circle_0 = circle_item(0.0, 0.0, 0.0, True)  # radius 0 holds no point, home neither
+    far = circle_item(0.0, 30.0, 5.0, True)
+    near_exclusion = circle_item(8.0, 0.0, 3.0, False)
+    areas = fence.areas_from_items(square + (null_island, home_circle_0, far, near_exclusion),
+                                   ORIGIN)
+    home = np.zeros(3)
+    kept, dropped = fence.usable(areas, home)
+    assert kept == (areas[0], areas[4])
+    assert dropped == (fence.HOME_OUTSIDE,) * 3
+    kept, dropped = fence.usable(areas, home, np.array([8.0, 1.0, -5.0]))
+    assert kept == (areas[0],) and dropped == (fence.HOME_OUTSIDE,) * 3 + (
+        fence.POSITION_OUTSIDE,)
+    assert fence.breached(kept, (0.0, 0.0, -5.0), home, 0, 0) == ""
+
+
+def test_every_inclusion_area_must_contain_the_vehicle():
+    """PX4's Geofence::isInsidePolygonOrCircle: each area's check, all of them."""
+    areas = fence.areas_from_items((circle_item(0.0, 0.0, 20.0, True),
+                                    circle_item(0.0, 10.0, 20.0, True)), ORIGIN)
+    home = np.zeros(3)
+    assert fence.breached(areas, (0.0, 5.0, -5.0), home, 0, 0) == ""
+    assert "inclusion" in fence.breached(areas, (0.0, -15.0, -5.0), home, 0, 0)

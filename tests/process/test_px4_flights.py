@@ -15,6 +15,7 @@ import math
 import numpy as np
 from mavsdk_grpc.action import ActionError, OrbitYawBehavior
 from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
+from mavsdk_grpc.follow_me import Config, TargetLocation
 from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
 from mavsdk_grpc.mission import MissionItem, MissionPlan
 from mavsdk_grpc.offboard import (
@@ -376,3 +377,35 @@ def test_mavsdk_geofence_breach_holds(tmp_path):
     """An inclusion square (±10 m) uploaded and downloaded; a goto to 30 m north breaches it and
     the vehicle holds (GF_ACTION 2) within 4 m past the fence."""
     fly(tmp_path, geofence_session)
+
+
+async def follow_me_session(drone) -> None:
+    tel, follow = drone.telemetry, drone.follow_me
+    await take_off(drone, 8.0)
+    await asyncio.wait_for(follow.set_config(Config(
+        follow_height_m=8.0, follow_distance_m=6.0, responsiveness=0.1,
+        altitude_mode=Config.FollowAltitudeMode.CONSTANT, max_tangential_vel_m_s=8.0,
+        follow_angle_deg=180.0)), 10.0)
+    await asyncio.wait_for(follow.start(), 5.0)
+    await first(tel.flight_mode(), 5.0, "FOLLOW_ME", lambda m: m == FlightMode.FOLLOW_ME)
+    lat, lon, _ = codec.geodetic_from_ned((20.0, 0.0, 0.0), *HOME)
+    target = TargetLocation(lat, lon, HOME_ALT_M, 0.0, 0.0, 0.0)
+
+    async def keep_sending() -> None:
+        while True:
+            await follow.set_target_location(target)
+            await asyncio.sleep(0.2)
+
+    sender = asyncio.create_task(keep_sending())
+    try:  # a still target's course stays north: 6 m behind it is 6 m south of it
+        await reach(drone, (14.0, 0.0, -8.0), 1.0, 60.0, "6 m behind the target")
+    finally:
+        sender.cancel()
+    await asyncio.wait_for(follow.stop(), 5.0)
+    await first(tel.flight_mode(), 5.0, "HOLD after follow-me", lambda m: m == FlightMode.HOLD)
+
+
+def test_mavsdk_follow_me_flies_behind_the_target(tmp_path):
+    """MAVSDK's FollowMe (classic binding): its FLW_TGT_* configuration and FOLLOW_TARGET
+    stream put the vehicle FLW_TGT_DST behind the target at FLW_TGT_HT; stop holds."""
+    fly(tmp_path, follow_me_session)

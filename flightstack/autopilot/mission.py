@@ -55,6 +55,9 @@ NAV_COMMANDS = frozenset((
 DO_COMMANDS = frozenset((mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP,
                          mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_ACTUATOR))
 """Mission items that act at once (any frame; x and y unused, as PX4 leaves them)."""
+WAIT_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_DELAY,))
+"""Mission items that hold where the vehicle is for param1 seconds (any frame, no position:
+PX4's MissionBlock::item_contains_position is false for NAV_CMD_DELAY)."""
 FENCE_COMMANDS = frozenset((
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -145,7 +148,7 @@ def stored_item(item: Item, mission_type: int) -> Item:
 def check_item(item: Item, mission_type: int, previous: tuple[Item, ...] = ()) -> int:
     """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT that refuses this item after the
     ``previous`` (stored) items of its upload."""
-    allowed = {MISSION: NAV_COMMANDS | DO_COMMANDS, FENCE: FENCE_COMMANDS,
+    allowed = {MISSION: NAV_COMMANDS | DO_COMMANDS | WAIT_COMMANDS, FENCE: FENCE_COMMANDS,
                RALLY: RALLY_COMMANDS}[mission_type]
     if item.command not in allowed:
         return mavlink.MAV_MISSION_UNSUPPORTED
@@ -155,7 +158,8 @@ def check_item(item: Item, mission_type: int, previous: tuple[Item, ...] = ()) -
             return mavlink.MAV_MISSION_INVALID_PARAM1
         if not (math.isfinite(repeats) and repeats >= -1 and repeats == int(repeats)):
             return mavlink.MAV_MISSION_INVALID_PARAM2
-    if item.command in DO_COMMANDS or item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+    if item.command in DO_COMMANDS | WAIT_COMMANDS or (
+            item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
         return mavlink.MAV_MISSION_ACCEPTED  # no position: any frame
     if item.frame not in GLOBAL_FRAMES:
         return mavlink.MAV_MISSION_UNSUPPORTED_FRAME

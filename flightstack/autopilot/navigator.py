@@ -147,7 +147,7 @@ class Leg:
     target_ned_m: np.ndarray
     """Where it goes (NaN components: where the vehicle is when the leg starts)."""
     hold_s: float = 0.0
-    """Time to stay once there (NAV_WAYPOINT param1, NAV_LOITER_TIME param1)."""
+    """Time to stay once there (NAV_WAYPOINT, NAV_LOITER_TIME and NAV_DELAY param1)."""
     acceptance_m: float = 2.0
     """Horizontal distance at which the target counts as reached."""
     yaw_rad: float = math.nan
@@ -319,6 +319,10 @@ def legs_from_items(items: tuple[Item, ...], origin, home_alt_amsl_m: float,
         if item.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
             legs.append(Leg(seq, item.command, np.full(3, math.nan),
                             params=codec.long_params(p, item.x, item.y, item.z)))
+            continue
+        if item.command == mavlink.MAV_CMD_NAV_DELAY:  # hold where the vehicle is
+            delay = p[0] if math.isfinite(p[0]) and p[0] > 0 else 0.0
+            legs.append(Leg(seq, item.command, np.full(3, math.nan), delay))
             continue
         target = local_from_global((*item.lat_lon_deg, item.z), item.frame, origin,
                                    home_alt_amsl_m)

@@ -66,3 +66,23 @@ def test_arm_disarm_items_take_any_frame_and_disarm_on_the_ground():
     assert ("disarm", 1) not in fly((waypoint(0), arm, waypoint(10)))
     assert ("disarm", 1) in fly((waypoint(0), disarm), on_ground=True)
     assert ("disarm", 1) not in fly((waypoint(0), disarm), on_ground=False)
+
+
+def test_nav_delay_holds_where_the_vehicle_is_for_its_seconds():
+    delay = Item(mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_DELAY,
+                 (5.0, -1.0, -1.0, -1.0), 0, 0, 0.0)
+    assert check_item(delay, MISSION) == mavlink.MAV_MISSION_ACCEPTED  # no position: any frame
+    leg = legs_from_items((waypoint(0), delay, waypoint(20)), ORIGIN, ORIGIN[2], 2.0)[1]
+    assert leg.hold_s == 5.0 and np.all(np.isnan(leg.target_ned_m))
+    events = fly((waypoint(0), delay, waypoint(20)))
+    assert [seq for event, seq in events if event == "reached"] == [0, 1, 2]
+    flight = MissionFlight(legs_from_items((delay,), ORIGIN, ORIGIN[2], 2.0), 0, 5.0, 2.5)
+    x = np.zeros(13)
+    x[6] = 1.0
+    x[0:3] = (3.0, 4.0, -10.0)
+    assert flight.update(0.0, x, False) == []
+    assert np.allclose(flight.setpoint(x, {"max_xy_m_s": 5.0, "max_up_m_s": 3.0,
+                                           "max_down_m_s": 1.0, "land_m_s": 0.7}).p_ned_m,
+                       (3.0, 4.0, -10.0))  # held where it was
+    assert flight.update(4.9, x, False) == []
+    assert flight.update(5.0, x, False) == [("reached", 0), ("done", 0)]

@@ -1,4 +1,5 @@
-"""IRIS+ vehicle parameters, loaded from the package's copy of ``iris_plus.toml``.
+"""Vehicle parameters: the IRIS+ of the package's ``iris_plus.toml``, and the airframes of
+``mpcgps sitl --airframe`` (AIRFRAME_FILES: the IRIS+ quad and a hexarotor).
 
 The vehicle always flies the *true* parameters; controllers (MPC, the built-in autopilot) use a
 *nominal* model that may differ from them by one of the paper's model errors (§V-B), each
@@ -25,9 +26,16 @@ GRAVITY_M_S2 = 9.80665
 """Standard gravity, the value iris_plus.toml's derived hover speed uses."""
 
 
+AIRFRAME_FILES = {"quad": "iris_plus.toml", "hex": "hexarotor.toml"}
+"""The packaged parameter file of each airframe (flightstack/core/choices.py AIRFRAMES)."""
+
+
 @dataclass(frozen=True)
 class QuadrotorParams:
-    """Physical parameters of a quad-X rotorcraft in body FRD; SI units throughout."""
+    """Physical parameters of a multirotor in body FRD; SI units throughout. The paper's
+    IRIS+ quad-X has four rotors (``packed``: the quad's kernels, flightstack/core/dynamics.py);
+    an airframe with more flies the N-rotor kernels (``packed_rotors``,
+    flightstack/core/multirotor.py)."""
 
     mass_kg: float
     """Take-off mass."""
@@ -36,7 +44,7 @@ class QuadrotorParams:
     collision_box_m: tuple[float, float, float]
     """Length, width, height of the body's collision box (paper: 0.47 x 0.47 x 0.11 m)."""
     rotor_positions_frd_m: tuple[tuple[float, float, float], ...]
-    """Rotor hub positions in body FRD, PX4 quad-X motor order (FR, BL, FL, BR)."""
+    """Rotor hub positions in body FRD, PX4's motor order (quad-X: FR, BL, FL, BR)."""
     rotor_spin: tuple[float, ...]
     """+1 for a rotor spinning counter-clockwise seen from above, -1 for clockwise."""
     thrust_coefficient: float
@@ -55,15 +63,22 @@ class QuadrotorParams:
     """First-order motor lag while speeding up."""
     time_constant_down_s: float
     """First-order motor lag while slowing down."""
-    rotor_speed_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    """Multiplicative speed bias per rotor (1.08 on the right rotors for ``rotor-bias``)."""
+    rotor_speed_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    """Multiplicative speed bias per rotor (1.08 on the right rotors for ``rotor-bias``), one
+    per rotor."""
     gravity_m_s2: float = GRAVITY_M_S2
     """Gravitational acceleration, along NED +z."""
 
     @property
+    def rotor_count(self) -> int:
+        """Number of rotors (motors)."""
+        return len(self.rotor_positions_frd_m)
+
+    @property
     def hover_speed_rad_s(self) -> float:
-        """Rotor speed at which four rotors carry the weight: sqrt(m g / (4 k_f))."""
-        return math.sqrt(self.mass_kg * self.gravity_m_s2 / (4.0 * self.thrust_coefficient))
+        """Rotor speed at which the N rotors carry the weight: sqrt(m g / (N k_f))."""
+        return math.sqrt(self.mass_kg * self.gravity_m_s2
+                         / (self.rotor_count * self.thrust_coefficient))
 
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> QuadrotorParams:
@@ -106,6 +121,7 @@ class QuadrotorParams:
             rolling_moment_coefficient=float(rotors["rolling_moment_coefficient"]),
             time_constant_up_s=float(rotors["time_constant_up_s"]),
             time_constant_down_s=float(rotors["time_constant_down_s"]),
+            rotor_speed_scale=(1.0,) * len(positions),
         )
         params.validate(source)
         return params
@@ -124,14 +140,40 @@ class QuadrotorParams:
                 raise ConfigError(f"{source}: {name} must be a positive number, got {value}")
         if len(self.inertia_kg_m2) != 3 or min(self.inertia_kg_m2) <= 0:
             raise ConfigError(f"{source}: inertia_kg_m2 must be three positive numbers")
-        if len(self.rotor_positions_frd_m) != 4 or len(self.rotor_spin) != 4:
-            raise ConfigError(f"{source}: a quad-X needs exactly 4 rotor positions and spins")
+        n = self.rotor_count
+        if n < 4 or len(self.rotor_spin) != n or len(self.rotor_speed_scale) != n:
+            raise ConfigError(f"{source}: need at least 4 rotors, each with a position, a spin "
+                              "and a speed scale")
         if not 0 <= self.min_speed_rad_s < self.max_speed_rad_s:
             raise ConfigError(f"{source}: need 0 <= min_speed_rad_s < max_speed_rad_s")
 
     def packed(self) -> np.ndarray:
-        """The parameters as one float64 vector for the numba kernels (layout: ``P_*``)."""
-        vec = np.zeros(P_SIZE)
+        """The parameters as one float64 vector for the quad's numba kernels (layout: ``P_*``);
+        ConfigError for another rotor count (those fly ``packed_rotors``)."""
+        if self.rotor_count != 4:
+            raise ConfigError(f"the quad's kernels take 4 rotors, not {self.rotor_count}")
+        vec = self._packed_common(P_SIZE)
+        vec[P_ROTOR_POS:P_ROTOR_POS + 12] = np.asarray(self.rotor_positions_frd_m).ravel()
+        vec[P_SPIN:P_SPIN + 4] = self.rotor_spin
+        vec[P_SCALE:P_SCALE + 4] = self.rotor_speed_scale
+        return vec
+
+    def packed_rotors(self) -> np.ndarray:
+        """The parameters as one float64 vector for the N-rotor kernels: the quad's layout with
+        its four-rotor fields (P_ROTOR_POS, P_SPIN, P_SCALE) zero, then P_ROTORS the count and
+        per rotor P_ROTOR_SIZE values (x, y, z FRD, spin, speed scale)."""
+        n = self.rotor_count
+        vec = self._packed_common(P_ROTORS + 1 + P_ROTOR_SIZE * n)
+        vec[P_ROTORS] = n
+        rotors = vec[P_ROTORS + 1:].reshape(n, P_ROTOR_SIZE)
+        rotors[:, 0:3] = self.rotor_positions_frd_m
+        rotors[:, 3] = self.rotor_spin
+        rotors[:, 4] = self.rotor_speed_scale
+        return vec
+
+    def _packed_common(self, size: int) -> np.ndarray:
+        """A zero vector of ``size`` with the fields every layout shares at their P_* offsets."""
+        vec = np.zeros(size)
         vec[P_MASS] = self.mass_kg
         vec[P_INERTIA:P_INERTIA + 3] = self.inertia_kg_m2
         vec[P_KF] = self.thrust_coefficient
@@ -143,9 +185,6 @@ class QuadrotorParams:
         vec[P_W_MIN] = self.min_speed_rad_s
         vec[P_W_MAX] = self.max_speed_rad_s
         vec[P_GRAVITY] = self.gravity_m_s2
-        vec[P_ROTOR_POS:P_ROTOR_POS + 12] = np.asarray(self.rotor_positions_frd_m).ravel()
-        vec[P_SPIN:P_SPIN + 4] = self.rotor_spin
-        vec[P_SCALE:P_SCALE + 4] = self.rotor_speed_scale
         vec[P_BOX:P_BOX + 3] = self.collision_box_m
         return vec
 
@@ -167,13 +206,19 @@ P_SPIN = 25
 P_SCALE = 29
 P_BOX = 33
 P_SIZE = 36
+P_ROTORS = P_SIZE
+"""packed_rotors: the rotor count, then the rotors' records."""
+P_ROTOR_SIZE = 5
+"""packed_rotors: values per rotor (x, y, z FRD, spin, speed scale)."""
 
 
-def read_iris_toml(path: str | Path | None = None) -> tuple[dict, str]:
-    """(parsed tables, source name) of an iris_plus.toml; None reads the packaged copy."""
+def read_iris_toml(path: str | Path | None = None,
+                   packaged: str = "iris_plus.toml") -> tuple[dict, str]:
+    """(parsed tables, source name) of an iris_plus.toml; None reads the packaged file
+    ``packaged`` (flightstack/core/data)."""
     if path is None:
-        text = resources.files("flightstack.core").joinpath("data/iris_plus.toml").read_text()
-        source = "iris_plus.toml"
+        text = resources.files("flightstack.core").joinpath(f"data/{packaged}").read_text()
+        source = packaged
     else:
         text = Path(path).read_text()
         source = str(path)
@@ -200,6 +245,15 @@ def _table(data: dict, name: str, source: str, keys: set[str]) -> dict:
 def iris_plus() -> QuadrotorParams:
     """The nominal IRIS+ (packaged iris_plus.toml)."""
     return QuadrotorParams.from_toml()
+
+
+def airframe_params(name: str) -> QuadrotorParams:
+    """The nominal parameters of an airframe of AIRFRAME_FILES (ConfigError naming them)."""
+    if name not in AIRFRAME_FILES:
+        raise ConfigError(f"unknown airframe {name!r}: expected one of "
+                          f"{', '.join(AIRFRAME_FILES)}")
+    data, source = read_iris_toml(packaged=AIRFRAME_FILES[name])
+    return QuadrotorParams.from_dict(data, source)
 
 
 def round_significant(value: float, digits: int = 1) -> float:
@@ -249,7 +303,7 @@ def mass_error(base: QuadrotorParams) -> Pair:
 
 def rotor_bias_error(base: QuadrotorParams) -> Pair:
     """``rotor-bias``: the vehicle's right-hand rotors spin 8 % faster than commanded."""
-    scale = [1.0, 1.0, 1.0, 1.0]
+    scale = [1.0] * base.rotor_count
     for i in right_hand_rotors(base):
         scale[i] = 1.08
     return dataclasses.replace(base, rotor_speed_scale=tuple(scale)), base

@@ -1,0 +1,142 @@
+"""The N-rotor dynamics (core/multirotor.py) against the quad's kernels and closed forms, and
+the hexarotor's parameters (core/data/hexarotor.toml).
+
+Reference values: with the IRIS+'s four rotors the N-rotor kernels must give dynamics.py's
+numbers; the hexarotor hovers at sqrt(m g / (6 k_f)), its rotor i sits at 30 + 60 i degrees
+clockwise from the nose (PX4's SIH hex), and a rotor's yaw reaction is spin k_m k_f w^2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.core import dynamics, multirotor
+from flightstack.core.errors import ConfigError
+from flightstack.core.params import (
+    P_ROTOR_SIZE,
+    P_ROTORS,
+    P_SIZE,
+    airframe_params,
+    iris_plus,
+    model_error_pair,
+    right_hand_rotors,
+)
+from flightstack.core.quaternion import quat_from_euler
+
+IRIS = iris_plus()
+HEX = airframe_params("hex")
+
+
+def state(n, rotors, euler=(0.0, 0.0, 0.0), v_ned=(0.0, 0.0, 0.0), w_frd=(0.0, 0.0, 0.0),
+          down_m=-50.0):
+    """A (13 + n)-D vehicle state 50 m up."""
+    s = np.zeros(13 + n)
+    s[2] = down_m
+    s[3:6] = v_ned
+    s[6:10] = quat_from_euler(*euler)
+    s[10:13] = w_frd
+    s[13:] = rotors
+    return s
+
+
+def test_hexarotor_layout_is_px4s_sih_hex():
+    assert HEX.rotor_count == 6
+    for i, (x, y, z) in enumerate(HEX.rotor_positions_frd_m):
+        bearing = math.degrees(math.atan2(y, x)) % 360.0
+        assert bearing == pytest.approx(30.0 + 60.0 * i, abs=0.01)
+        assert math.hypot(x, y) == pytest.approx(0.25, abs=1e-4)
+        assert z == pytest.approx(-0.023)
+    assert HEX.rotor_spin == (1.0, -1.0, 1.0, -1.0, 1.0, -1.0)  # PX4's KM +, -, +, ...
+    assert HEX.rotor_speed_scale == (1.0,) * 6
+    assert right_hand_rotors(HEX) == [0, 1, 2]
+
+
+def test_hexarotor_hovers_on_four_rotors():
+    assert HEX.hover_speed_rad_s == pytest.approx(
+        math.sqrt(1.7 * 9.80665 / (6 * 5.84e-6)), rel=1e-12)
+    four_rotor_share = HEX.mass_kg * HEX.gravity_m_s2 / (
+        4 * HEX.thrust_coefficient * HEX.max_speed_rad_s ** 2)
+    assert four_rotor_share == pytest.approx(0.59, abs=0.01)
+
+
+def test_unknown_airframe_names_the_choices():
+    with pytest.raises(ConfigError, match="quad, hex"):
+        airframe_params("octo")
+
+
+def test_quad_kernels_refuse_other_rotor_counts():
+    with pytest.raises(ConfigError, match="4 rotors, not 6"):
+        HEX.packed()
+
+
+def test_packed_rotors_layout():
+    vec = HEX.packed_rotors()
+    assert vec.shape == (P_SIZE + 1 + 6 * P_ROTOR_SIZE,)
+    assert vec[P_ROTORS] == 6
+    rotors = vec[P_ROTORS + 1:].reshape(6, P_ROTOR_SIZE)
+    np.testing.assert_array_equal(rotors[:, 0:3], HEX.rotor_positions_frd_m)
+    np.testing.assert_array_equal(rotors[:, 3], HEX.rotor_spin)
+    np.testing.assert_array_equal(rotors[:, 4], 1.0)
+    np.testing.assert_array_equal(IRIS.packed_rotors()[:P_SIZE - 3], np.where(
+        np.arange(P_SIZE - 3) >= 13, 0.0, IRIS.packed()[:P_SIZE - 3]))
+
+
+@pytest.mark.parametrize("contact", [False, True])
+def test_four_rotors_give_the_quads_derivative(contact):
+    s = state(4, (700.0, 820.0, 760.0, 790.0), euler=(0.2, -0.1, 0.4), v_ned=(1.0, -0.5, 0.3),
+              w_frd=(0.3, -0.2, 0.5), down_m=0.04 if contact else -50.0)
+    target = np.array([900.0, 600.0, 750.0, 810.0])
+    quad, rotors = np.empty(17), np.empty(17)
+    dynamics.derivative(s, target, IRIS.packed(), True, contact, quad)
+    multirotor.derivative(s, target, IRIS.packed_rotors(), True, contact, rotors)
+    np.testing.assert_allclose(rotors, quad, rtol=1e-13, atol=1e-12)
+
+
+def test_four_rotors_integrate_as_the_quad():
+    s = state(4, (700.0, 820.0, 760.0, 790.0), euler=(0.1, 0.05, 0.3), v_ned=(2.0, 0.0, -0.5))
+    target = np.array([900.0, 600.0, 750.0, 810.0])
+    quad = dynamics.integrate(s, target, IRIS.packed(), 0.0025, 20, True, False)
+    rotors = multirotor.integrate(s, target, IRIS.packed_rotors(), 0.0025, 20, True, False)
+    np.testing.assert_allclose(rotors, quad, rtol=1e-12, atol=1e-12)
+
+
+def test_hexarotor_hover_is_an_equilibrium():
+    hover = HEX.hover_speed_rad_s
+    out = np.empty(19)
+    multirotor.derivative(state(6, (hover,) * 6), np.full(6, hover), HEX.packed_rotors(), True,
+                          False, out)
+    np.testing.assert_allclose(out, 0.0, atol=1e-12)
+
+
+def test_one_rotor_yaws_by_its_reaction_torque():
+    w = np.zeros(6)
+    w[1] = 800.0  # clockwise seen from above: the body yaws counter-clockwise (negative FRD)
+    out = np.empty(19)
+    multirotor.derivative(state(6, w), w, HEX.packed_rotors(), False, False, out)
+    assert out[12] == pytest.approx(-0.06 * 5.84e-6 * 800.0 ** 2 / 0.062, rel=1e-12)
+    # Rotor 2 (right, 90 deg) lifts the right side: a negative roll acceleration.
+    assert out[10] == pytest.approx(-0.25 * 5.84e-6 * 800.0 ** 2 / 0.033, rel=1e-9)
+
+
+def test_motor_lag_and_targets():
+    hover = HEX.hover_speed_rad_s
+    target = np.empty(6)
+    multirotor.rotor_targets_into(np.array([50.0, 2000.0, 700.0, 700.0, 700.0, 700.0]),
+                                  HEX.packed_rotors(), 100.0, target)
+    np.testing.assert_array_equal(target, [100.0, 1100.0, 700.0, 700.0, 700.0, 700.0])
+    s = multirotor.integrate(state(6, (hover,) * 6), np.full(6, hover + 100.0),
+                             HEX.packed_rotors(), 0.0005, 100, True, False)
+    expected = hover + 100.0 * (1.0 - math.exp(-0.05 / 0.0125))
+    np.testing.assert_allclose(s[13:], expected, rtol=1e-6)
+
+
+def test_model_errors_apply_to_the_hexarotor():
+    true, nominal = model_error_pair("rotor-bias", HEX)
+    assert true.rotor_speed_scale == (1.08, 1.08, 1.08, 1.0, 1.0, 1.0)
+    assert nominal == HEX
+    target = np.empty(6)
+    multirotor.rotor_targets_into(np.full(6, 500.0), true.packed_rotors(), 100.0, target)
+    np.testing.assert_allclose(target, [540.0] * 3 + [500.0] * 3)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from flightstack.core import multirotor
 from flightstack.core.dynamics import SUBSTEPS, integrate, rotation_into, rotor_targets_into
 from flightstack.core.geometry import signed_distance_many
 from flightstack.core.layout import CONTROL_PERIOD_S, STATE
@@ -107,6 +108,43 @@ def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
     return outcome, airborne, touched
 
 
+@njit(cache=True)
+def advance_rotors(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
+                   max_alt_m, airborne, landing_allowed):
+    """``advance`` of an N-rotor airframe: the same checks on multirotor.integrate's state
+    (13 + N), p its packed_rotors vector. A kernel of its own, so that the quad's ``advance``
+    stays compiled as the paper's path flies it."""
+    x = s
+    touched = False
+    outcome = CLEAR
+    for _ in range(checks):
+        x = multirotor.integrate(x, target, p, h, n, True, True)
+        if not np.all(np.isfinite(x)):
+            outcome = NON_FINITE
+            break
+        if -x[2] > max_alt_m:
+            outcome = TOO_HIGH
+            break
+        clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
+        if clearance <= 0.0:
+            outcome = HIT_OBSTACLE
+            break
+        if lowest < -AIRBORNE_CLEARANCE_M:
+            airborne = True
+        elif lowest > 0.0:
+            touched = True
+            if airborne:
+                if not landing_allowed:
+                    outcome = HIT_GROUND
+                    break
+                if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
+                    outcome = HARD_LANDING
+                    break
+                airborne = False
+    s[:] = x
+    return outcome, airborne, touched
+
+
 def crash_reason(outcome: int, s: np.ndarray) -> str:
     """Words for a crash outcome of ``advance``, with where it happened (state s as
     ``advance`` returned it)."""
@@ -150,20 +188,28 @@ class StepResult:
 
 
 class Vehicle:
-    """The airframe's 17-D physical state (13-D state + actual rotor speeds) and its events."""
+    """The airframe's physical state (13-D state + the N actual rotor speeds) and its events.
+
+    Four rotors fly the quad's kernels (flightstack/core/dynamics.py, the paper's path), more
+    the N-rotor ones (flightstack/core/multirotor.py)."""
 
     def __init__(self, params: QuadrotorParams, world):
         self.params = params
-        self.packed = params.packed()
+        self.quad = params.rotor_count == 4
+        """Flies the quad's kernels (``packed`` is QuadrotorParams.packed(), else
+        packed_rotors())."""
+        self.packed = params.packed() if self.quad else params.packed_rotors()
         self.world = world
-        self.s = np.zeros(STATE.vehicle_size)
+        self.rotors = slice(STATE.size, STATE.size + params.rotor_count)
+        """The actual rotor speeds in ``s``."""
+        self.s = np.zeros(self.rotors.stop)
         self.s[6] = 1.0
         self.crashed = False
         self.crash_reason = ""
         self.held = False
         self.airborne = False
         self._body_points = body_sample_points_frd(params.collision_box_m)
-        self._slope = np.empty(4)
+        self._slope = np.empty(params.rotor_count)
         """Scratch for the rotor targets' d/du, which ``targets`` does not return."""
         self._max_altitude_m = world.crash_altitude_m
 
@@ -187,7 +233,7 @@ class Vehicle:
         self.s[STATE.p_ned] = p
         self.s[STATE.v_ned] = np.zeros(3) if on_ground else np.asarray(v_ned_m_s, dtype=float)
         self.s[STATE.q_wxyz] = quat_from_euler(0.0, 0.0, yaw_rad)
-        self.s[STATE.rotor_speed] = 0.0 if on_ground else self.params.hover_speed_rad_s
+        self.s[self.rotors] = 0.0 if on_ground else self.params.hover_speed_rad_s
         self.crashed = False
         self.crash_reason = ""
         self.held = not on_ground
@@ -197,9 +243,10 @@ class Vehicle:
         """Run the step's numba kernel once on a scratch state (load or compile it now, not
         during the first step a client is waiting for)."""
         cylinders, walls = self.world.obstacles_near(self.s[0], self.s[1], 1.0)
-        advance(self.s.copy(), np.zeros(4), self.packed, 0.0025, 1, 1, self._body_points,
-                cylinders, walls, self.world.ceiling_m, self._max_altitude_m, self.airborne,
-                True)
+        (advance if self.quad else advance_rotors)(
+            self.s.copy(), np.zeros(self.params.rotor_count), self.packed, 0.0025, 1, 1,
+            self._body_points, cylinders, walls, self.world.ceiling_m, self._max_altitude_m,
+            self.airborne, True)
 
     def release(self) -> None:
         """Let go of a vehicle held in the air after a reset."""
@@ -208,6 +255,11 @@ class Vehicle:
     def targets(self, rotor_speed_rad_s, low_rad_s: float) -> np.ndarray:
         """Rotor targets after the true vehicle's bias and limits (``low`` 0 when stopped), a
         new array (written by the kernel: a returned array costs the call its boxing)."""
+        if not self.quad:
+            target = np.empty(self.params.rotor_count)
+            multirotor.rotor_targets_into(np.asarray(rotor_speed_rad_s, dtype=np.float64),
+                                          self.packed, low_rad_s, target)
+            return target
         target = np.empty(4)
         rotor_targets_into(np.asarray(rotor_speed_rad_s, dtype=np.float64), self.packed,
                            low_rad_s, target, self._slope)
@@ -225,7 +277,8 @@ class Vehicle:
         north_m, east_m, _, v_north_m_s, v_east_m_s = self.s[:5].tolist()
         cylinders, walls = self.world.obstacles_near(
             north_m, east_m, contact_reach_m(math.hypot(v_north_m_s, v_east_m_s), dt))
-        outcome, self.airborne, result.touched_ground = advance(
+        kernel = advance if self.quad else advance_rotors
+        outcome, self.airborne, result.touched_ground = kernel(
             self.s, target, self.packed, h, n, checks, self._body_points, cylinders, walls,
             self.world.ceiling_m, self._max_altitude_m, self.airborne, landing_allowed)
         if outcome != CLEAR:
@@ -237,7 +290,7 @@ class Vehicle:
         """Stop the motors and freeze the vehicle."""
         self.crashed = True
         self.crash_reason = reason
-        self.s[STATE.rotor_speed] = 0.0
+        self.s[self.rotors] = 0.0
         self.s[STATE.v_ned] = 0.0
         self.s[STATE.w_frd] = 0.0
         result.crashed = True

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from flightstack.core import multirotor
 from flightstack.core.dynamics import derivative
 from flightstack.core.geometry import cast_rays, laser_directions_body
 from flightstack.core.layout import (
@@ -152,12 +153,14 @@ O_PRESSURE, O_PRESSURE_ALT = STATUS.pressure_hpa, STATUS.pressure_alt_m
 O_SIZE = STATUS.readings.stop
 
 
-@njit(cache=True)
-def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, at, out):
-    """Every reading of one step but the barometer's into ``out`` (offsets ``at``: SENSE_AT),
-    noise = stds x standard normals z.
+@njit(cache=True, inline="always")
+def _readings(s, acc_ned, beams_frd, cylinders, walls, ceiling_m, z, stds, at, out):
+    """Every reading of one step but the barometer's into ``out`` (offsets ``at``: SENSE_AT)
+    at state s (its first 13 values) and NED acceleration ``acc_ned`` (gravity included: ds/dt's
+    velocity rows), noise = stds x standard normals z.
 
-    stds = (laser, accel, gyro, attitude, velocity, rangefinder, mocap).
+    stds = (laser, accel, gyro, attitude, velocity, rangefinder, mocap). Inlined into each
+    airframe's kernel (``_sense``, ``_sense_rotors``).
     """
     o_ranges, o_down, o_accel, o_gyro, o_mag, o_q, o_vel, o_mocap = (
         at[0], at[1], at[2], at[3], at[4], at[5], at[6], at[7])
@@ -178,17 +181,36 @@ def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contac
     d = down[0] + stds[5] * z[Z_DOWN]
     out[o_down] = min(max(d, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M) if np.isfinite(d) else (
         RANGEFINDER_MAX_M)
-    deriv = np.empty(17)
-    derivative(s, target, p, True, contact, deriv)
-    acc = deriv[3:6].copy()
-    acc[2] -= p[P_GRAVITY]
-    out[o_accel:o_accel + 3] = r.T @ acc + stds[1] * z[Z_ACCEL:Z_ACCEL + 3]
+    out[o_accel:o_accel + 3] = r.T @ acc_ned + stds[1] * z[Z_ACCEL:Z_ACCEL + 3]
     out[o_gyro:o_gyro + 3] = s[10:13] + stds[2] * z[Z_GYRO:Z_GYRO + 3]
     out[o_mag:o_mag + 3] = r.T @ EARTH_FIELD_NED_GAUSS
     out[o_q:o_q + 4] = quat_multiply(s[6:10], quat_from_rotvec(stds[3] * z[Z_ATT:Z_ATT + 3]))
     out[o_vel:o_vel + 3] = s[3:6] + stds[4] * z[Z_VEL:Z_VEL + 3]
     out[o_mocap:o_mocap + 13] = s[0:13]
     out[o_mocap:o_mocap + 3] += stds[6] * z[Z_MOCAP:Z_MOCAP + 3]
+
+
+@njit(cache=True)
+def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, at, out):
+    """``_readings`` of the quad (s 17, p QuadrotorParams.packed()): its acceleration from
+    flightstack/core/dynamics.py's derivative."""
+    deriv = np.empty(17)
+    derivative(s, target, p, True, contact, deriv)
+    acc = deriv[3:6].copy()
+    acc[2] -= p[P_GRAVITY]
+    _readings(s, acc, beams_frd, cylinders, walls, ceiling_m, z, stds, at, out)
+
+
+@njit(cache=True)
+def _sense_rotors(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, at,
+                  out):
+    """``_readings`` of an N-rotor airframe (s 13 + N, p packed_rotors()): its acceleration
+    from flightstack/core/multirotor.py's derivative."""
+    deriv = np.empty(s.shape[0])
+    multirotor.derivative(s, target, p, True, contact, deriv)
+    acc = deriv[3:6].copy()
+    acc[2] -= p[P_GRAVITY]
+    _readings(s, acc, beams_frd, cylinders, walls, ceiling_m, z, stds, at, out)
 
 
 class Sensors:
@@ -212,14 +234,17 @@ class Sensors:
         self._noise = value
         self._stds = value.packed()
 
-    def sample(self, t_s, s, target, params_packed, world, contact) -> SensorFrame:
-        """Read every sensor at vehicle state s (17,) under rotor targets ``target``."""
+    def sample(self, t_s, s, target, params_packed, world, contact,
+               rotors: bool = False) -> SensorFrame:
+        """Read every sensor at vehicle state s under rotor targets ``target``: the quad's
+        (17,), or with ``rotors`` an N-rotor airframe's (13 + N, its packed_rotors())."""
         north_m, east_m, down_m = s[:3].tolist()
         cylinders, walls = world.obstacles_near(north_m, east_m, SENSING_RADIUS_M)
         z = self.rng.standard_normal(out=self._z)
         readings = np.empty(O_SIZE)
-        _sense(s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
-               self._stds, contact, SENSE_AT, readings)
+        (_sense_rotors if rotors else _sense)(
+            s, target, params_packed, self._beams_frd, cylinders, walls, world.ceiling_m, z,
+            self._stds, contact, SENSE_AT, readings)
         altitude_amsl = self.home_alt_m - down_m
         readings[O_PRESSURE] = isa_pressure_hpa(altitude_amsl)
         readings[O_PRESSURE_ALT] = altitude_amsl

@@ -51,7 +51,7 @@ class Simulation:
         """Simulated time: ``t_ns`` in seconds."""
         self.t_ns = 0
         """Simulated time in whole nanoseconds, the clock itself (stamps stay exact)."""
-        self.targets = np.zeros(4)
+        self.targets = np.zeros(params.rotor_count)
         """The rotor targets of the latest step (zero while stopped)."""
         self.frame: SensorFrame | None = None
         """The sensor frame of the present state."""
@@ -68,7 +68,7 @@ class Simulation:
         self.vehicle.reset(p_ned_m, yaw_rad, v_ned_m_s)
         if rng is not None:
             self.sensors.rng = rng
-        self.targets = np.zeros(4)
+        self.targets = np.zeros(self.vehicle.params.rotor_count)
         self.sample()
         return ""
 
@@ -110,4 +110,4 @@ class Simulation:
         """Read the sensors at the present state, contact on."""
         v = self.vehicle
         self.frame = self.sensors.sample(self.t_s, v.s, self.targets, v.packed, self.world,
-                                         True)
+                                         True, not v.quad)

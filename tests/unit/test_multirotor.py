@@ -140,3 +140,43 @@ def test_model_errors_apply_to_the_hexarotor():
     target = np.empty(6)
     multirotor.rotor_targets_into(np.full(6, 500.0), true.packed_rotors(), 100.0, target)
     np.testing.assert_allclose(target, [540.0] * 3 + [500.0] * 3)
+
+
+# ---- the hexarotor in the simulation ------------------------------------------------------
+
+def hex_simulation(noise=0.0):
+    """A Simulation of the hexarotor in the empty world with exact (or noisy) sensors."""
+    from flightstack.core.worlds import make_world
+    from flightstack.sim.sensors import NoiseStd, Sensors
+    from flightstack.sim.simulation import Simulation
+
+    sensors = Sensors(np.random.default_rng(0), NoiseStd(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                      488.0)
+    return Simulation(HEX, make_world("empty"), sensors)
+
+
+def test_hexarotor_simulation_hovers_and_senses_gravity():
+    sim = hex_simulation()
+    assert sim.place([0.0, 0.0, -3.0], 0.0) == ""
+    sim.vehicle.release()
+    hover = np.full(6, HEX.hover_speed_rad_s)
+    for _ in range(40):
+        result = sim.motor_step(hover, HEX.min_speed_rad_s, True)
+        assert not result.crashed
+    sim.sample()
+    np.testing.assert_allclose(sim.vehicle.s[:3], [0.0, 0.0, -3.0], atol=1e-9)
+    np.testing.assert_allclose(sim.frame.specific_force_frd_m_s2, [0.0, 0.0, -HEX.gravity_m_s2],
+                               atol=1e-9)
+    assert sim.vehicle.s.shape == (19,) and sim.targets.shape == (6,)
+
+
+def test_hexarotor_with_a_rotor_off_rolls_and_falls():
+    sim = hex_simulation()
+    sim.place([0.0, 0.0, -20.0], 0.0)
+    sim.vehicle.release()
+    failed = (True, False, False, False, False, False)
+    for _ in range(10):
+        sim.motor_step(np.full(6, HEX.hover_speed_rad_s), HEX.min_speed_rad_s, True, failed)
+    s = sim.vehicle.s
+    assert s[13] < 1.0  # motor 1 spun down
+    assert s[5] > 0.5 and s[10] > 1.0 and s[11] < -0.5  # sinks, rolls right, pitches down

@@ -2,10 +2,12 @@
 
 Position -> velocity -> acceleration -> attitude -> body rates -> torques -> rotor speeds,
 the structure of PX4's multicopter controllers, on the *nominal* model (the vehicle's own
-flight control does not know the true parameters either). It runs at 100 Hz inside each 0.05 s
-period. A ``Setpoint`` enters at the position loop (TAKEOFF, LOITER, LAND, RTL, the offboard
-position, velocity and acceleration setpoints, POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the
-attitude or the rate loop (offboard SET_ATTITUDE_TARGET, STABILIZED, ACRO).
+flight control does not know the true parameters either); the last step is the control
+allocation (flightstack/autopilot/allocation.py), over however many rotors the airframe has.
+It runs at 100 Hz inside each 0.05 s period. A ``Setpoint`` enters at the position loop
+(TAKEOFF, LOITER, LAND, RTL, the offboard position, velocity and acceleration setpoints,
+POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the attitude or the rate loop (offboard
+SET_ATTITUDE_TARGET, STABILIZED, ACRO).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightstack.autopilot.allocation import ControlAllocator
 from flightstack.core.layout import STATE
 from flightstack.core.params import QuadrotorParams
 from flightstack.core.quaternion import (
@@ -83,7 +86,7 @@ class AttitudeSetpoint:
     """What the attitude or rate loop tracks (SET_ATTITUDE_TARGET, STABILIZED, ACRO).
 
     With an attitude the body rates add as feed-forward; without one (NaN) the body rates are
-    the target. Thrust is PX4's normalized collective thrust: the fraction of the four rotors'
+    the target. Thrust is PX4's normalized collective thrust: the fraction of all the rotors'
     full thrust (hover is about 0.52 for the IRIS+).
     """
 
@@ -102,12 +105,14 @@ class CascadedController:
         self.params = nominal
         self.gains = gains or Gains()
         self._inertia = np.array(nominal.inertia_kg_m2)
-        self._mix_inverse = np.linalg.inv(_allocation_matrix(nominal))
-        self._full_thrust_n = 4.0 * nominal.thrust_coefficient * nominal.max_speed_rad_s ** 2
+        self.allocator = ControlAllocator(nominal)
+        """The thrust and torque as rotor speeds, less the motors failures remove."""
+        rotors = nominal.rotor_count
+        self._full_thrust_n = rotors * nominal.thrust_coefficient * nominal.max_speed_rad_s ** 2
         # Rotor drag at hover decelerates as lambda_1 sum|w| / m per m/s (paper §III-A): the
         # velocity loop feeds it forward, as it has no integrator.
-        self._drag_per_m_s = (nominal.rotor_drag_coefficient * 4.0 * nominal.hover_speed_rad_s
-                              / nominal.mass_kg)
+        self._drag_per_m_s = (nominal.rotor_drag_coefficient * rotors
+                              * nominal.hover_speed_rad_s / nominal.mass_kg)
 
     def rotor_speeds(self, x: np.ndarray, sp: Setpoint) -> np.ndarray:
         """Rotor speeds (rad/s) that steer x (13,) toward the setpoint, by Setpoint's NaN rules."""
@@ -142,7 +147,9 @@ class CascadedController:
     def rotor_speeds_for_acceleration(self, q, w, a_sp_ned, yaw_rad,
                                       yaw_rate_rad_s: float = math.nan) -> np.ndarray:
         """Rotor speeds producing a desired NED acceleration and heading (NaN heading: the
-        present one, turning at yaw_rate_rad_s)."""
+        present one, turning at yaw_rate_rad_s; also the present one while the allocation has
+        lost yaw, so that the tilt stays controlled, as PX4's attitude control puts the tilt
+        before the heading)."""
         gravity = self.params.gravity_m_s2
         a_xy_max = gravity * math.tan(MAX_TILT_RAD)
         a = np.array(a_sp_ned, dtype=float)
@@ -154,7 +161,8 @@ class CascadedController:
         b3_des = -force / np.linalg.norm(force)
         r = quat_to_matrix(q)
         thrust = max(0.0, float(-force @ r[:, 2]))
-        heading = yaw_rad if math.isfinite(yaw_rad) else math.atan2(r[1, 0], r[0, 0])
+        heading = (yaw_rad if math.isfinite(yaw_rad) and not self.allocator.yaw_lost
+                   else math.atan2(r[1, 0], r[0, 0]))
         q_des = _attitude_from_thrust_axis(b3_des, heading)
         w_sp = self._rates_toward(q, q_des)
         if not math.isfinite(yaw_rad):
@@ -162,11 +170,17 @@ class CascadedController:
         return self._rotor_speeds_for_rates(thrust, w, w_sp)
 
     def rotor_speeds_for_attitude(self, x: np.ndarray, sp: AttitudeSetpoint) -> np.ndarray:
-        """Rotor speeds that fly an attitude (or body rates) at a collective thrust."""
+        """Rotor speeds that fly an attitude (or body rates) at a collective thrust (the
+        attitude's tilt at the present heading while the allocation has lost yaw)."""
         q, w = x[STATE.q_wxyz], x[STATE.w_frd]
         w_ff = np.nan_to_num(sp.w_frd_rad_s)
         if np.all(np.isfinite(sp.q_wxyz)):
-            w_sp = self._rates_toward(q, sp.q_wxyz / np.linalg.norm(sp.q_wxyz)) + w_ff
+            q_des = sp.q_wxyz / np.linalg.norm(sp.q_wxyz)
+            if self.allocator.yaw_lost:
+                r = quat_to_matrix(q)
+                q_des = _attitude_from_thrust_axis(quat_to_matrix(q_des)[:, 2],
+                                                   math.atan2(r[1, 0], r[0, 0]))
+            w_sp = self._rates_toward(q, q_des) + w_ff
         else:
             w_sp = w_ff
         thrust_n = min(max(sp.thrust, 0.0), 1.0) * self._full_thrust_n
@@ -183,26 +197,7 @@ class CascadedController:
         w_sp = np.clip(w_sp, -self.gains.max_rate_rad_s, self.gains.max_rate_rad_s)
         j = self._inertia
         torque = j * (self.gains.rate * (w_sp - w)) + np.cross(w, j * w)
-        return self.mix(thrust_n, torque)
-
-    def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
-        """Rotor speeds for a collective thrust and body torque (squared speeds clipped)."""
-        squared = self._mix_inverse @ np.concatenate([[thrust_n], torque_frd_nm])
-        lo = self.params.min_speed_rad_s ** 2
-        hi = self.params.max_speed_rad_s ** 2
-        return np.sqrt(np.clip(squared, lo, hi))
-
-
-def _allocation_matrix(params: QuadrotorParams) -> np.ndarray:
-    """[T, tau_x, tau_y, tau_z] = M @ w^2 for a quad-X (thrust and yaw reaction only)."""
-    kf, km = params.thrust_coefficient, params.moment_constant_m
-    m = np.zeros((4, 4))
-    for i, (rx, ry, _rz) in enumerate(params.rotor_positions_frd_m):
-        m[0, i] = kf
-        m[1, i] = -ry * kf
-        m[2, i] = rx * kf
-        m[3, i] = params.rotor_spin[i] * km * kf
-    return m
+        return self.allocator.mix(thrust_n, torque)
 
 
 def _attitude_from_thrust_axis(b3_ned, yaw_rad) -> np.ndarray:

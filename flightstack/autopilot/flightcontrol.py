@@ -51,7 +51,9 @@ class FlightControl:
         """The built-in controller, on the nominal model."""
         self.min_speed_rad_s = nominal.min_speed_rad_s
         """Lower rotor limit while the motors run."""
-        self.command_rad_s = np.zeros(4)
+        self.motors = nominal.rotor_count
+        """The airframe's motors."""
+        self.command_rad_s = np.zeros(self.motors)
         """The latest motor command as rotor speeds."""
         self.offboard_setpoint: Setpoint | AttitudeSetpoint | None = None
         """The latest trajectory or attitude setpoint."""
@@ -77,7 +79,7 @@ class FlightControl:
 
     def on_reset(self) -> None:
         """After an episode reset: no offboard signal kept."""
-        self.command_rad_s = np.zeros(4)
+        self.command_rad_s = np.zeros(self.motors)
         self.offboard_setpoint = None
 
     def slice_targets(self, status: VehicleStatus, x: np.ndarray,
@@ -88,7 +90,7 @@ class FlightControl:
             return self.direct_targets(status)
         low = self.min_speed_rad_s
         if status.landed and self.navigator.landing(status.mode, True):
-            return np.full(4, low), low
+            return np.full(self.motors, low), low
         return self._builtin_speeds(status, x, t_s), low
 
     def direct_targets(self, status: VehicleStatus) -> tuple[np.ndarray, float]:
@@ -96,7 +98,7 @@ class FlightControl:
         step, the state unread): disarmed, stopped or the motor under test; in motor-level
         OFFBOARD, the motor command."""
         if not status.armed:
-            speeds = np.zeros(4)
+            speeds = np.zeros(self.motors)
             if status.motor_test is not None:
                 speeds[status.motor_test[0]] = status.motor_test[1]
             return speeds, 0.0

@@ -1,0 +1,117 @@
+"""The control allocation: the collective thrust and body torque the rate loop asks for, as rotor
+speeds, and what a motor failure takes out of it (PX4's src/modules/control_allocator).
+
+The effectiveness matrix M maps the squared rotor speeds to [T, tau_x, tau_y, tau_z] of the
+nominal airframe (per rotor: thrust k_f, roll -y k_f, pitch x k_f, yaw spin k_m k_f; thrust
+along body -z, rotor drag left to the feedback). The allocation is its pseudo-inverse, as PX4's
+ControlAllocationPseudoInverse (for a square M, the quad's, its exact inverse: the numbers the
+paper's path has always flown), with yaw last, as PX4's allocation and attitude control give up
+yaw first: thrust, roll and pitch by the pseudo-inverse of their rows, yaw by what their null
+space leaves; the squared speeds clipped to the rotors' limits. A hexarotor X without a motor
+and its opposite keeps thrust, roll and pitch but no yaw of its own (its yaw row lies in the
+span of the other three: ``yaw_lost``), so the attitude loop then flies the present heading.
+
+Motor failures (``CA_FAILURE_MODE``, as ControlAllocator::check_for_motor_failures): above 0,
+the first failed motor the failure detector reports, when it is the only one, is removed from
+the effectiveness (its column zero) together with its opposite (the rotor nearest its
+reflection through the centre: PX4 main's "remove failed motor and stop its opposite", which
+its MAVSDK suite's hexarotor test expects; PX4 1.15 to 1.17 removed the failed motor alone),
+and both stop. The removal holds until the detector reports no failure ("Restoring all
+motors"); 0 ignores the reports.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flightstack.core.params import QuadrotorParams
+
+IGNORE = 0
+"""CA_FAILURE_MODE: motor failures are not handled."""
+
+
+def effectiveness(params: QuadrotorParams) -> np.ndarray:
+    """M (4 x N): [T, tau_x, tau_y, tau_z] = M @ w^2 of the airframe's rotors (FRD)."""
+    kf, km = params.thrust_coefficient, params.moment_constant_m
+    m = np.zeros((4, params.rotor_count))
+    for i, (rx, ry, _rz) in enumerate(params.rotor_positions_frd_m):
+        m[0, i] = kf
+        m[1, i] = -ry * kf
+        m[2, i] = rx * kf
+        m[3, i] = params.rotor_spin[i] * km * kf
+    return m
+
+
+YAW_AUTHORITY = 1e-9
+"""Below this share of its squared norm, the yaw row has no part outside the span of the
+thrust, roll and pitch rows: yaw cannot be allocated on its own."""
+
+
+def allocation_matrix(m: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(A, yaw lost): w^2 = A @ [T, tau] for effectiveness m (module docstring). A is m's
+    inverse when square and regular; else the thrust, roll and pitch rows' pseudo-inverse
+    (a removed motor's zero column gives a zero row) plus yaw along the rows' null space,
+    which for a full-rank m is its pseudo-inverse."""
+    if m.shape[0] == m.shape[1] and np.linalg.matrix_rank(m) == m.shape[0]:
+        return np.linalg.inv(m), False
+    first = np.linalg.pinv(m[:3])
+    yaw = m[3]
+    free = yaw - yaw @ first @ m[:3]
+    authority = float(free @ yaw)
+    lost = authority <= YAW_AUTHORITY * float(yaw @ yaw)
+    direction = np.zeros(m.shape[1]) if lost else free / authority
+    a = np.empty((m.shape[1], 4))
+    a[:, :3] = first - np.outer(direction, yaw @ first)
+    a[:, 3] = direction
+    return a, lost
+
+
+def opposite_rotor(params: QuadrotorParams, i: int) -> int:
+    """The rotor whose hub is nearest rotor i's reflection through the centre (horizontal)."""
+    x, y, _ = params.rotor_positions_frd_m[i]
+    return min((j for j in range(params.rotor_count) if j != i),
+               key=lambda j: (params.rotor_positions_frd_m[j][0] + x) ** 2
+               + (params.rotor_positions_frd_m[j][1] + y) ** 2)
+
+
+class ControlAllocator:
+    """Rotor speeds for a thrust and torque over the rotors the failures leave (module
+    docstring)."""
+
+    def __init__(self, nominal: QuadrotorParams) -> None:
+        self.params = nominal
+        self._effectiveness = effectiveness(nominal)
+        self._mix, self.yaw_lost = allocation_matrix(self._effectiveness)
+        """``yaw_lost``: the rotors left cannot yaw the airframe on their own."""
+        self._lo = nominal.min_speed_rad_s ** 2
+        self._hi = nominal.max_speed_rad_s ** 2
+        self.removed = (False,) * nominal.rotor_count
+        """The motors taken out of the allocation and stopped, in motor order."""
+
+    def update(self, mode: float, failed: tuple[bool, ...]) -> str:
+        """The failure detector's motor failures (motor order) under CA_FAILURE_MODE ``mode``;
+        what changed, for the vehicle to say ('' nothing)."""
+        if mode <= IGNORE:
+            return ""
+        if any(failed):
+            if any(self.removed) or sum(failed) != 1:
+                return ""
+            motor = failed.index(True)
+            pair = (motor, opposite_rotor(self.params, motor))
+            self.removed = tuple(i in pair for i in range(self.params.rotor_count))
+            m = self._effectiveness.copy()
+            m[:, list(pair)] = 0.0
+            self._mix, self.yaw_lost = allocation_matrix(m)
+            return (f"Removing motor {motor + 1} from allocation, stopping its opposite "
+                    f"motor {pair[1] + 1}")
+        if not any(self.removed):
+            return ""
+        self.removed = (False,) * self.params.rotor_count
+        self._mix, self.yaw_lost = allocation_matrix(self._effectiveness)
+        return "Restoring all motors"
+
+    def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
+        """Rotor speeds for a collective thrust and body torque (squared speeds clipped; a
+        removed motor's is the lower limit, the step stops it)."""
+        squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
+        return np.sqrt(np.clip(squared, self._lo, self._hi))

@@ -1,0 +1,102 @@
+"""The control allocation (flightstack/autopilot/allocation.py): PX4's pseudo-inverse over the
+airframe's rotors and CA_FAILURE_MODE's removal of a failed motor and its opposite.
+
+Reference values by hand: the hover thrust m g over N rotors is sqrt(m g / (N k_f)) each; a
+torque the allocation gives is the torque asked for (M @ w^2); PX4's hexarotor X numbering
+puts rotor i + 3 opposite rotor i; the quad-X pairs front-right with back-left.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.autopilot.allocation import (
+    ControlAllocator,
+    allocation_matrix,
+    effectiveness,
+    opposite_rotor,
+)
+from flightstack.autopilot.cascade import CascadedController, Setpoint
+from flightstack.core.params import airframe_params, iris_plus
+
+IRIS = iris_plus()
+HEX = airframe_params("hex")
+WEIGHT_HEX_N = HEX.mass_kg * HEX.gravity_m_s2
+
+
+def test_the_quads_allocation_is_the_exact_inverse():
+    m = effectiveness(IRIS)
+    assert m.shape == (4, 4)
+    assert allocation_matrix(m)[1] is False
+    np.testing.assert_array_equal(allocation_matrix(m)[0], np.linalg.inv(m))
+    weight = IRIS.mass_kg * IRIS.gravity_m_s2
+    np.testing.assert_allclose(ControlAllocator(IRIS).mix(weight, np.zeros(3)),
+                               IRIS.hover_speed_rad_s, rtol=1e-12)
+
+
+def test_the_hexarotors_allocation_is_the_pseudo_inverse():
+    m = effectiveness(HEX)
+    assert m.shape == (4, 6)
+    mix, yaw_lost = allocation_matrix(m)
+    assert not yaw_lost
+    np.testing.assert_allclose(mix, np.linalg.pinv(m), rtol=1e-9, atol=1e-3)
+    np.testing.assert_allclose(m @ mix, np.eye(4), atol=1e-9)
+    allocator = ControlAllocator(HEX)
+    np.testing.assert_allclose(allocator.mix(WEIGHT_HEX_N, np.zeros(3)), HEX.hover_speed_rad_s,
+                               rtol=1e-12)
+    wrench = np.array([WEIGHT_HEX_N, 0.3, -0.2, 0.05])
+    speeds = allocator.mix(wrench[0], wrench[1:])
+    np.testing.assert_allclose(m @ speeds ** 2, wrench, rtol=1e-9, atol=1e-12)
+
+
+def test_opposite_rotors():
+    assert [opposite_rotor(HEX, i) for i in range(6)] == [3, 4, 5, 0, 1, 2]
+    assert [opposite_rotor(IRIS, i) for i in range(4)] == [1, 0, 3, 2]
+
+
+def test_a_failed_motor_and_its_opposite_leave_the_allocation():
+    allocator = ControlAllocator(HEX)
+    failed = (True,) + (False,) * 5
+    said = allocator.update(1, failed)
+    assert said == "Removing motor 1 from allocation, stopping its opposite motor 4"
+    assert allocator.removed == (True, False, False, True, False, False)
+    speeds = allocator.mix(WEIGHT_HEX_N, np.zeros(3))
+    four = math.sqrt(WEIGHT_HEX_N / (4 * HEX.thrust_coefficient))
+    np.testing.assert_allclose(speeds[[1, 2, 4, 5]], four, rtol=1e-9)
+    np.testing.assert_allclose(speeds[[0, 3]], HEX.min_speed_rad_s)  # stopped by the step
+    # Rotors 2 and 5 turn one way, 3 and 6 the other, in opposite pairs: their yaw is 0.24
+    # of their roll less 0.42 of their pitch, so yaw is given up and the rest flown exactly.
+    assert allocator.yaw_lost
+    kept = effectiveness(HEX)[:, [1, 2, 4, 5]]
+    for yaw in (0.0, -0.03, 2.0):
+        speeds = allocator.mix(WEIGHT_HEX_N, np.array([0.2, 0.1, yaw]))
+        np.testing.assert_allclose((kept @ speeds[[1, 2, 4, 5]] ** 2)[:3],
+                                   [WEIGHT_HEX_N, 0.2, 0.1], rtol=1e-9)
+        assert (kept @ speeds[[1, 2, 4, 5]] ** 2)[3] == pytest.approx(
+            0.24 * 0.2 - 0.09 / 0.2165 * 0.1, rel=1e-9)
+    assert allocator.update(1, failed) == ""  # handled already
+    assert allocator.update(1, (True, True) + (False,) * 4) == ""  # only the first one
+    assert allocator.update(1, (False,) * 6) == "Restoring all motors"
+    assert allocator.removed == (False,) * 6 and not allocator.yaw_lost
+    np.testing.assert_allclose(allocator.mix(WEIGHT_HEX_N, np.zeros(3)), HEX.hover_speed_rad_s,
+                               rtol=1e-12)
+
+
+def test_ignore_mode_and_several_failures_change_nothing():
+    allocator = ControlAllocator(HEX)
+    assert allocator.update(0, (True,) + (False,) * 5) == ""
+    assert allocator.update(1, (True, False, True, False, False, False)) == ""
+    assert allocator.removed == (False,) * 6
+
+
+@pytest.mark.parametrize("airframe", [IRIS, HEX])
+def test_the_cascade_hovers_any_airframe(airframe):
+    x = np.zeros(13)
+    x[2], x[6] = -2.0, 1.0
+    controller = CascadedController(airframe)
+    speeds = controller.rotor_speeds(x, Setpoint(np.array([0.0, 0.0, -2.0]), 0.0))
+    assert speeds.shape == (airframe.rotor_count,)
+    np.testing.assert_allclose(speeds, airframe.hover_speed_rad_s, rtol=1e-9)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from flightstack import px4ports
 from flightstack.core import ports
+from flightstack.core.choices import AIRFRAMES
 from flightstack.core.help import HelpFormatter
 
 CASE_TIMEOUT_S = 900.0
@@ -69,6 +70,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=3.0,
                    help="the vehicle's real-time factor (the suite's --speed-factor)")
     p.add_argument("--world", default="empty", help="the vehicle's world")
+    p.add_argument("--airframe", choices=AIRFRAMES, default=AIRFRAMES[0],
+                   help="the vehicle's airframe (PX4's suite flies its motor_failure_injection "
+                        "cases on the SIH hex: --airframe hex)")
     p.add_argument("--vehicle-arg", action="append", default=[], metavar="ARG",
                    help="another mpcgps sitl argument, repeatable")
     p.add_argument("--timeout", type=float, default=CASE_TIMEOUT_S,
@@ -98,7 +102,8 @@ def run_case(case: str, args: argparse.Namespace, folder: Path) -> CaseResult:
 
     folder.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    vehicle_args = ["--world", args.world, "--speed", f"{args.speed:g}", "--gcs-remote-port",
+    vehicle_args = ["--world", args.world, "--airframe", args.airframe,
+                    "--speed", f"{args.speed:g}", "--gcs-remote-port",
                     "0", "--api-remote-port", "0", "--log-dir", str(folder), *args.vehicle_arg]
     try:
         vehicle = launch_vehicle(vehicle_args, folder / "vehicle.log")
@@ -166,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     record = {"format": "mpcgps-px4-suite/1", **provenance(["mpcgps", "px4-suite",
                                                             *(argv or sys.argv[1:])]),
               "suite": str(args.suite), "marker": args.marker, "speed": args.speed,
-              "world": args.world, "counts": counts, "cases": [asdict(r) for r in results]}
+              "world": args.world, "airframe": args.airframe, "counts": counts,
+              "cases": [asdict(r) for r in results]}
     path = args.out / "px4-suite.json"
     atomic_write(path, lambda f: f.write(json.dumps(record, indent=2).encode()))
     print(f"{counts['passed']} of {len(results)} cases passed "

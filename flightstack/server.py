@@ -62,12 +62,12 @@ from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import CurrentItem, MissionService, PlanChange
 from flightstack.autopilot.navigator import Navigator, limits
-from flightstack.autopilot.paramtable import ParameterTable, param_specs
+from flightstack.autopilot.paramtable import ParameterTable, airframe_defaults, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import BatteryReport, PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
-from flightstack.core.layout import CONTROL_PERIOD_S, STATUS
+from flightstack.core.layout import CONTROL_PERIOD_S, MOTORS_MAX, STATUS
 from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
 from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.scenario import Scenario, resolve_scenario
@@ -200,7 +200,8 @@ class SitlServer:
         self.system_id = ports.system_id(config.instance)
         self.world = world or config.scenario.world.build(config.seed)
         true_params, nominal = config.scenario.true_params, config.scenario.nominal_params
-        self.params = ParameterTable(param_specs(self.system_id, config.seed))
+        self.params = ParameterTable(param_specs(
+            self.system_id, config.seed, airframe_defaults(config.scenario.airframe, nominal)))
         refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
         if refused:
             raise ConfigError(f"--sensor-noise: {refused}")
@@ -212,7 +213,8 @@ class SitlServer:
         """What the modules want announced on every link."""
         self.navigator = Navigator(self.params, config.home, self.world.crash_altitude_m,
                                    self.events)
-        self.commander = Commander(self.params, self.navigator, self.events)
+        self.commander = Commander(self.params, self.navigator, self.events,
+                                   nominal.rotor_count)
         self.control = FlightControl(nominal, self.params, self.navigator)
         self.inbox = Inbox()
         """What was received and is not yet applied (``drain``)."""
@@ -325,7 +327,7 @@ class SitlServer:
         self._link_named = {link.name: link for link in self.links}
         self.handlers = MessageHandlers(self.system_id, self.links, self.inbox, self.params,
                                         self.missions, self.rejects, self._say,
-                                        lambda: self.sim.t_s)
+                                        lambda: self.sim.t_s, self.control.motors)
         api_rates = (streams.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else streams.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
@@ -759,7 +761,9 @@ class SitlServer:
         r[STATUS.landed_state] = _landed_state(status, self.vehicle.airborne)
         r[STATUS.health] = _health(status, crashed)
         r[STATUS.errors_comm] = self.reject_total()
-        r[STATUS.motor_outputs] = motors = self._motor_outputs(status)
+        r[STATUS.mav_type] = self.params["MAV_TYPE"]
+        motors = self._motor_outputs(status)
+        r[STATUS.motor_outputs] = motors + [math.nan] * (MOTORS_MAX - len(motors))
         if due is None or OUTPUTS_MESSAGE in due:
             r[STATUS.actuator_outputs_s] = output_widths_s(
                 self.params, motors, status.armed or status.motor_test is not None,
@@ -782,9 +786,9 @@ class SitlServer:
         r[STATUS.unix_time_s] = time.time()
 
     def _motor_outputs(self, status: VehicleStatus) -> list[float]:
-        """Normalized motor outputs in [0, 1]; 0 while the motors are stopped."""
+        """Normalized motor outputs in [0, 1], one per motor; 0 while the motors are stopped."""
         if not (status.armed or status.motor_test is not None):
-            return [0.0] * 4
+            return [0.0] * self.control.motors
         return codec.motor_outputs(self.sim.targets.tolist())
 
     def reject_total(self) -> int:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from flightstack.core.choices import LOCKSTEP_SILENCE_S
+from flightstack.core.choices import AIRFRAMES, LOCKSTEP_SILENCE_S
 from flightstack.core.errors import ConfigError
 from flightstack.core.help import HelpFormatter, description
 from flightstack.core.registry import MODEL_ERRORS, WORLDS
@@ -31,8 +31,11 @@ def parser() -> argparse.ArgumentParser:
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="step with the API controller")
     timing.add_argument("--speed", type=float, default=1.0, help="real-time factor")
+    p.add_argument("--airframe", choices=AIRFRAMES, default=AIRFRAMES[0],
+                   help="quad: the IRIS+ (PX4's SYS_AUTOSTART 10015); hex: a hexarotor X with "
+                        "PX4's SIH hex motor layout (10044)")
     p.add_argument("--model-error", choices=MODEL_ERRORS.names(), default="none",
-                   help="what the vehicle's true parameters differ by from the nominal IRIS+")
+                   help="what the vehicle's true parameters differ by from the nominal airframe")
     p.add_argument("--sensor-noise", type=float, default=1.0,
                    help="initial SIM_NOISE_SCALE (0 = exact sensors)")
     p.add_argument("--bind", default="127.0.0.1", help="address the links bind")
@@ -95,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
     return SitlConfig(
         instance=args.instance, seed=args.seed, api_link=args.api_link,
         scenario=resolve_scenario(world=args.world, model_error=args.model_error,
-                                  sensor_noise=args.sensor_noise),
+                                  sensor_noise=args.sensor_noise, airframe=args.airframe),
         lockstep=args.lockstep, speed=args.speed,
         bind_host=args.bind, remote_host=args.remote_host, gcs_local_port=args.gcs_port,
         gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,

@@ -1,14 +1,14 @@
 """The PWM outputs PX4's simulated output driver (pwm_out_sim) drives, as ACTUATOR_OUTPUT_STATUS
 reports them, and the actuator set DO_SET_ACTUATOR writes.
 
-Each of the 16 outputs n has PX4's function parameter PWM_MAIN_FUNCn (101..104: motor 1..4;
+Each of the 16 outputs n has PX4's function parameter PWM_MAIN_FUNCn (101..108: motor 1..8;
 301..306: "Peripheral via Actuator Set 1..6"; 0: none) and its disarmed, minimum and maximum
 pulse widths PWM_MAIN_DISn, _MINn, _MAXn (µs). A motor output is its normalized command c
 mapped onto [MIN, MAX] while the motors run, the disarmed width while they are stopped; an
 actuator-set output is MIN + (v + 1) / 2 (MAX - MIN) of the set's value v in [-1, 1], the
-disarmed width until it is first set; an output without a function reads 0. The quad's
-airframe routes outputs 1..4 to motors 1..4 (PWM_MAIN_FUNC1..4 = 101..104, as PX4's quadrotor
-airframes do).
+disarmed width until it is first set; an output without a function, or for a motor the
+airframe lacks, reads 0. The airframe routes outputs 1..N to its motors 1..N
+(PWM_MAIN_FUNC1..N = 101..100+N, as PX4's airframes do; flightstack/autopilot/paramtable.py).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def output_widths_s(params: ParameterTable, motor_outputs, motors_running: bool,
     for n, (func, dis, lo, hi) in enumerate(OUTPUT_PARAMS, 1):
         function = int(params[func])
         disarmed, low, high = params[dis], params[lo], params[hi]
-        if MOTOR_1 <= function < MOTOR_1 + 4:
+        if MOTOR_1 <= function < MOTOR_1 + len(motor_outputs):
             command = motor_outputs[function - MOTOR_1]
             width = low + command * (high - low) if motors_running else disarmed
         elif ACTUATOR_SET_1 <= function < ACTUATOR_SET_1 + SET_VALUES:

@@ -11,6 +11,13 @@ space leaves; the squared speeds clipped to the rotors' limits. A hexarotor X wi
 and its opposite keeps thrust, roll and pitch but no yaw of its own (its yaw row lies in the
 span of the other three: ``yaw_lost``), so the attitude loop then flies the present heading.
 
+Airmode (``MC_AIRMODE``, PX4's ControlAllocationSequentialDesaturation): 1 (roll/pitch) moves
+the thrust, up or down, to bring the saturated rotors back within their limits while keeping
+roll and pitch, then adds yaw, reduced where it saturates (the rotors' upper limit widened by
+MINIMUM_YAW_MARGIN for it), and lowers the thrust if still needed; 2 (roll/pitch/yaw) mixes all
+four, moves the thrust, then reduces yaw. 0 clips each rotor (the paper's mixer, as the quad
+has always flown; PX4 would still lower the thrust).
+
 Motor failures (``CA_FAILURE_MODE``, as ControlAllocator::check_for_motor_failures): above 0,
 the first failed motor the failure detector reports, when it is the only one, is removed from
 the effectiveness (its column zero) together with its opposite (the rotor nearest its
@@ -28,6 +35,11 @@ from flightstack.core.params import QuadrotorParams
 
 IGNORE = 0
 """CA_FAILURE_MODE: motor failures are not handled."""
+AIRMODE_DISABLED, AIRMODE_RP, AIRMODE_RPY = 0, 1, 2
+"""MC_AIRMODE's values."""
+MINIMUM_YAW_MARGIN = 0.15
+"""Share of the rotors' range above their upper limit that yaw may use before it is reduced
+(PX4's ControlAllocationSequentialDesaturation)."""
 
 
 def effectiveness(params: QuadrotorParams) -> np.ndarray:
@@ -87,6 +99,8 @@ class ControlAllocator:
         self._hi = nominal.max_speed_rad_s ** 2
         self.removed = (False,) * nominal.rotor_count
         """The motors taken out of the allocation and stopped, in motor order."""
+        self.airmode = AIRMODE_DISABLED
+        """MC_AIRMODE, as the flight control last read it."""
 
     def update(self, mode: float, failed: tuple[bool, ...]) -> str:
         """The failure detector's motor failures (motor order) under CA_FAILURE_MODE ``mode``;
@@ -111,7 +125,45 @@ class ControlAllocator:
         return "Restoring all motors"
 
     def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
-        """Rotor speeds for a collective thrust and body torque (squared speeds clipped; a
-        removed motor's is the lower limit, the step stops it)."""
-        squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
+        """Rotor speeds for a collective thrust and body torque (squared speeds desaturated by
+        the airmode, then clipped; a removed motor's is the lower limit, the step stops it)."""
+        if self.airmode == AIRMODE_DISABLED:
+            squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
+            return np.sqrt(np.clip(squared, self._lo, self._hi))
+        thrust, yaw = self._mix[:, 0], self._mix[:, 3]
+        if self.airmode == AIRMODE_RPY:
+            squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
+            self._desaturate(squared, thrust, self._hi)
+            self._desaturate(squared, yaw, self._hi)
+        else:
+            squared = self._mix[:, :3] @ np.array([thrust_n, torque_frd_nm[0],
+                                                   torque_frd_nm[1]])
+            self._desaturate(squared, thrust, self._hi)
+            squared += yaw * torque_frd_nm[2]
+            self._desaturate(squared, yaw,
+                             self._hi + (self._hi - self._lo) * MINIMUM_YAW_MARGIN)
+            self._desaturate(squared, thrust, self._hi, reduce_only=True)
         return np.sqrt(np.clip(squared, self._lo, self._hi))
+
+    def _desaturate(self, squared: np.ndarray, direction: np.ndarray, hi: float,
+                    reduce_only: bool = False) -> None:
+        """Move ``squared`` along ``direction`` toward the limits [lo, hi], in place: the gain
+        that brings the worst rotors back, then half that of what is left, as PX4's
+        desaturateActuators (``reduce_only``: never along +direction)."""
+        gain = _desaturation_gain(squared, direction, self._lo, hi)
+        if reduce_only and gain > 0.0:
+            return
+        squared += gain * direction
+        squared += 0.5 * _desaturation_gain(squared, direction, self._lo, hi) * direction
+
+
+def _desaturation_gain(u: np.ndarray, d: np.ndarray, lo: float, hi: float) -> float:
+    """The gain k of u + k d that brings the rotors below lo and above hi back to them
+    (PX4's computeDesaturationGain: the sum of the most negative and most positive)."""
+    k_min = k_max = 0.0
+    for ui, di in zip(u.tolist(), d.tolist(), strict=True):
+        if di == 0.0 or lo <= ui <= hi:
+            continue
+        k = ((lo if ui < lo else hi) - ui) / di
+        k_min, k_max = min(k_min, k), max(k_max, k)
+    return k_min + k_max

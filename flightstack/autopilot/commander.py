@@ -68,8 +68,6 @@ SENSOR_NAMES = {FAILURE_UNIT_GYRO: "gyro", FAILURE_UNIT_ACCEL: "accelerometer",
 """The single-instance sensors whose readings an injected failure changes."""
 TAKEOFF_GROUND_M = 0.3
 """A takeoff altitude at most this high is the ground: it takes MIS_TAKEOFF_ALT."""
-NO_MOTOR_FAILED = (False, False, False, False)
-"""No injected motor failure."""
 
 
 class VehicleState(NamedTuple):
@@ -103,7 +101,7 @@ class VehicleStatus(NamedTuple):
     """Descending to land (EXTENDED_SYS_STATE LANDING; idle rotors once down)."""
     motor_test: tuple[int, float, float] | None
     """DO_MOTOR_TEST in progress: motor index, rotor speed (rad/s), until when (s)."""
-    motors_off: tuple[bool, bool, bool, bool]
+    motors_off: tuple[bool, ...]
     """Injected motor failures, in motor order."""
     gps_ok: bool
     """The GPS has its fix (no injected failure)."""
@@ -126,10 +124,13 @@ class VehicleStatus(NamedTuple):
 class Commander:
     """Arming, modes and failsafes of one vehicle (module docstring)."""
 
-    def __init__(self, params: ParameterTable, navigator: Navigator, events: Events) -> None:
+    def __init__(self, params: ParameterTable, navigator: Navigator, events: Events,
+                 motors: int = 4) -> None:
         self.params = params
         self.navigator = navigator
         self.events = events
+        self.motors = motors
+        """The airframe's motors (the quad's four by default)."""
         self.mode = modes.LOITER
         self.armed = False
         self.armed_t = -math.inf
@@ -143,7 +144,7 @@ class Commander:
         self.last_offboard_t = -math.inf
         self.last_sticks_t = -math.inf
         self.motor_test: tuple[int, float, float] | None = None
-        self.motors_off = NO_MOTOR_FAILED
+        self.motors_off = (False,) * motors
         self.gps_off = False
         self.sensor_faults: dict[int, int] = {}
         """Injected sensor failures: unit -> FAILURE_TYPE_OFF or _STUCK."""
@@ -364,8 +365,8 @@ class Commander:
         broken = kind != FAILURE_TYPE_OK
         severity = mavlink.MAV_SEVERITY_CRITICAL if broken else mavlink.MAV_SEVERITY_INFO
         if unit == FAILURE_UNIT_MOTOR:
-            if not 0 <= instance <= 4:
-                return f"Motor instance {instance} outside 0 (all) .. 4"
+            if not 0 <= instance <= self.motors:
+                return f"Motor instance {instance} outside 0 (all) .. {self.motors}"
             self.motors_off = tuple(broken if instance in (0, motor + 1) else off
                                     for motor, off in enumerate(self.motors_off))
             what = f"motor {instance or 'all'}"
@@ -390,12 +391,14 @@ class Commander:
 
     def request_motor_test(self, motor: int, throttle: float, duration_s: float,
                            state: VehicleState) -> str:
-        """MAV_CMD_DO_MOTOR_TEST: spin one motor (1..4) at a throttle fraction for a while, only
+        """MAV_CMD_DO_MOTOR_TEST: spin one motor (1..N) at a throttle fraction for a while, only
         disarmed on the ground."""
         if self.armed or state.airborne:
             return "Motor test denied: disarm on the ground first"
-        if not (1 <= motor <= 4 and 0.0 <= throttle <= 1.0 and 0.0 <= duration_s <= 30.0):
-            return "Motor test needs motor 1..4, throttle 0..100 % and a timeout of 0..30 s"
+        if not (1 <= motor <= self.motors and 0.0 <= throttle <= 1.0
+                and 0.0 <= duration_s <= 30.0):
+            return (f"Motor test needs motor 1..{self.motors}, throttle 0..100 % and a timeout "
+                    "of 0..30 s")
         self.motor_test = (motor - 1, rotor_speed_from_command([throttle])[0],
                            state.t_s + duration_s)
         return ""
@@ -427,7 +430,7 @@ class Commander:
         self.offboard_kind = ""
         self.offboard_has_position = False
         self.navigator.stop()
-        self.motors_off = NO_MOTOR_FAILED
+        self.motors_off = (False,) * self.motors
         self.gps_off = False
         self.sensor_faults = {}
         self.actuators.reset()

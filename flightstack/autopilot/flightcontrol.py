@@ -89,6 +89,7 @@ class FlightControl:
         if not status.armed or status.flies_motors:
             return self.direct_targets(status)
         low = self.min_speed_rad_s
+        self.controller.allocator.airmode = self.params["MC_AIRMODE"]
         if status.landed and self.navigator.landing(status.mode, True):
             return np.full(self.motors, low), low
         return self._builtin_speeds(status, x, t_s), low

@@ -21,6 +21,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from flightstack.core import codec
+from flightstack.core.codec import mavlink
+from flightstack.core.params import QuadrotorParams, airframe_params
 
 PX4_PARAMETERS = Path(__file__).with_name("data") / "px4_parameters.csv"
 """PX4's parameter metadata: name, type (INT32 or FLOAT), default, min, max (empty: none), unit,
@@ -83,15 +85,38 @@ USED = {
     "FLW_TGT_RS": "follow target estimate: 0 follows each report, 1 barely moves",
     "MAV_HB_FORW_EN": "1: a HEARTBEAT one link receives is forwarded to the others, as every "
                       "other message (0: kept)",
+    "MC_AIRMODE": "airmode: 0 off (each rotor clipped), 1 roll/pitch, 2 roll/pitch/yaw keep "
+                  "the torque by moving the thrust (flightstack/autopilot/allocation.py)",
+    "MAV_TYPE": "HEARTBEAT's vehicle type (the airframe's: 2 quadrotor, 13 hexarotor)",
     **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
-        ("FUNC", "output {}'s function: 101..104 motor 1..4, 301..306 actuator set 1..6, 0 none"),
+        ("FUNC", "output {}'s function: 101..108 motor 1..8, 301..306 actuator set 1..6, 0 none"),
         ("DIS", "output {}'s pulse width while disarmed (or its actuator unset), us"),
         ("MIN", "output {}'s pulse width at the lowest command, us"),
         ("MAX", "output {}'s pulse width at the highest command, us"))},
 }
 """The PX4 parameters the vehicle acts on, with what each does here."""
-QUAD_OUTPUTS = {f"PWM_MAIN_FUNC{m}": 100 + m for m in range(1, 5)}
-"""The quad's airframe: outputs 1..4 drive motors 1..4 (PX4's quadrotor airframes' setting)."""
+AIRFRAME_IDS = {"quad": (10015, mavlink.MAV_TYPE_QUADROTOR),
+                "hex": (10044, mavlink.MAV_TYPE_HEXAROTOR)}
+"""Each airframe's PX4 SYS_AUTOSTART and MAV_TYPE: PX4's ROMFS init.d-posix airframes
+10015_gazebo-classic_iris (the IRIS whose model the quad is) and 10044_sihsim_hex (the SIH
+hexarotor whose motor layout the hexarotor has)."""
+
+
+def airframe_defaults(name: str, nominal: QuadrotorParams) -> dict[str, float]:
+    """PX4's parameters an airframe file sets (``param set-default``), from the nominal
+    airframe: SYS_AUTOSTART and MAV_TYPE (AIRFRAME_IDS), CA_ROTOR_COUNT and per rotor i
+    CA_ROTORi_PX/_PY/_PZ (its hub in FRD, m), _KM (spin x k_m: positive counter-clockwise, as
+    PX4's) and _CT (its thrust at full speed, N), and outputs 1..N driving motors 1..N."""
+    autostart, mav_type = AIRFRAME_IDS[name]
+    defaults = {"SYS_AUTOSTART": autostart, "MAV_TYPE": mav_type,
+                "CA_ROTOR_COUNT": nominal.rotor_count}
+    full_thrust_n = nominal.thrust_coefficient * nominal.max_speed_rad_s ** 2
+    for i, (x, y, z) in enumerate(nominal.rotor_positions_frd_m):
+        defaults.update({f"CA_ROTOR{i}_PX": x, f"CA_ROTOR{i}_PY": y, f"CA_ROTOR{i}_PZ": z,
+                         f"CA_ROTOR{i}_KM": nominal.rotor_spin[i] * nominal.moment_constant_m,
+                         f"CA_ROTOR{i}_CT": full_thrust_n,
+                         f"PWM_MAIN_FUNC{i + 1}": 101 + i})
+    return {key: float(value) for key, value in defaults.items()}
 
 
 @functools.lru_cache(maxsize=1)
@@ -131,12 +156,16 @@ def simulation_specs(seed: int) -> tuple[ParamSpec, ...]:
     )
 
 
-def param_specs(system_id: int, seed: int) -> tuple[ParamSpec, ...]:
-    """The table for a vehicle with this system id and noise seed, sorted by name."""
+def param_specs(system_id: int, seed: int,
+                airframe: dict[str, float] | None = None) -> tuple[ParamSpec, ...]:
+    """The table for a vehicle with this system id and noise seed, sorted by name, with the
+    airframe's defaults (``airframe_defaults``; None: the quad's)."""
     specs = dict(px4_specs())
     specs["MAV_SYS_ID"] = replace(specs["MAV_SYS_ID"], default=float(system_id), read_only=True)
-    for name, function in QUAD_OUTPUTS.items():
-        specs[name] = replace(specs[name], default=float(function))
+    if airframe is None:
+        airframe = airframe_defaults("quad", airframe_params("quad"))
+    for name, value in airframe.items():
+        specs[name] = replace(specs[name], default=value)
     for spec in simulation_specs(seed):
         specs[spec.name] = spec
     return tuple(sorted(specs.values(), key=lambda spec: spec.name))

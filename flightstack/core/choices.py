@@ -5,6 +5,9 @@ loading numba, pymavlink or torch (docs/design.md §6). The worlds, tasks, model
 variants the commands choose from are the registries' (flightstack/core/registry.py).
 """
 
+AIRFRAMES = ("quad", "hex")
+"""What ``mpcgps sitl --airframe`` flies: the IRIS+ quad (the paper's, the default) or a
+hexarotor X (flightstack/core/params.py AIRFRAME_FILES)."""
 BACKENDS = ("local", "ray")
 """Where the table's cells run (training/table/backends.py)."""
 DEFAULT_HORIZON = 20

@@ -257,10 +257,10 @@ def param_set(target_system: int, name: str, value: float, integer: bool):
                                              param_type)
 
 
-def decode_actuator_controls(msg) -> tuple[float, float, float, float]:
-    """The four raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET (unclamped), as plain
-    floats: the vehicle checks one every step."""
-    return tuple([float(c) for c in msg.controls[:4]])
+def decode_actuator_controls(msg, motors: int = 4) -> tuple[float, ...]:
+    """The raw normalized commands of a SET_ACTUATOR_CONTROL_TARGET's first ``motors``
+    controls (unclamped), as plain floats: the vehicle checks one every step."""
+    return tuple([float(c) for c in msg.controls[:motors]])
 
 
 class PositionTarget(NamedTuple):

@@ -23,6 +23,8 @@ RANGEFINDER_MIN_M = 0.05
 """Downward rangefinder's minimum range."""
 RANGEFINDER_MAX_M = 8.0
 """Downward rangefinder's maximum range."""
+MOTORS_MAX = 8
+"""Motors an airframe may have (PX4's multicopter allocation takes eight)."""
 
 
 class StateLayout:
@@ -213,8 +215,11 @@ class StatusLayout:
     """SYS_STATUS health bits (MAV_SYS_STATUS_SENSOR)."""
     errors_comm = Field(1, "")
     """Rejected input so far."""
-    motor_outputs = Field(4, "")
-    """Normalized motor outputs in [0, 1], motor order; 0 while the motors are stopped."""
+    mav_type = Field(1, "")
+    """HEARTBEAT's MAV_TYPE (the airframe's)."""
+    motor_outputs = Field(MOTORS_MAX, "")
+    """Normalized motor outputs in [0, 1], motor order; 0 while the motors are stopped; NaN
+    beyond the airframe's motors (SERVO_OUTPUT_RAW's 0)."""
     actuator_outputs_s = Field(16, "s")
     """The 16 PWM outputs' pulse widths (flightstack/autopilot/actuators.py)."""
     battery_voltage_v = Field(1, "V")

@@ -40,6 +40,7 @@ from flightstack.core.codec import (
 )
 from flightstack.core.layout import (
     LASER_MAX_RANGE_M,
+    MOTORS_MAX,
     RANGEFINDER_MAX_M,
     RANGEFINDER_MIN_M,
     STATUS,
@@ -143,8 +144,9 @@ MAH = Unit("mAh", "mAh")
 """Charge, whole mAh."""
 COUNT16 = Unit("", "", hi=UINT16_MAX)
 """A count, saturated at uint16's largest."""
-PWM_US = Unit("", "us", 1000.0, 1000.0, lo=0.0, hi=1.0)
-"""A normalized motor output in [0, 1] (clamped) -> PWM 1000..2000 µs."""
+PWM_US = Unit("", "us", 1000.0, 1000.0, lo=0.0, hi=1.0, invalid=0.0)
+"""A normalized motor output in [0, 1] (clamped) -> PWM 1000..2000 µs; NaN (no such motor)
+-> 0."""
 RANGE_DOWN_CM = Unit("m", "cm", 1e2, lo=RANGEFINDER_MIN_M, hi=RANGEFINDER_MAX_M)
 """The downward range, clamped to the rangefinder's limits, in cm."""
 BEAM_CM = Unit("m", "cm", 1e2, lo=0.0, invalid_from=LASER_MAX_RANGE_M,
@@ -247,7 +249,7 @@ def _units_of(msg_class) -> dict[str, str]:
 
 
 MESSAGES = {m.name: m for m in (
-    Message("HEARTBEAT", type=mavlink.MAV_TYPE_QUADROTOR, autopilot=mavlink.MAV_AUTOPILOT_PX4,
+    Message("HEARTBEAT", type=Source("mav_type"), autopilot=mavlink.MAV_AUTOPILOT_PX4,
             base_mode=Source("base_mode"), custom_mode=Source("custom_mode"),
             system_status=Source("system_status"), mavlink_version=3),
     Message("SYS_STATUS", onboard_control_sensors_present=SENSOR_BITS,
@@ -321,7 +323,8 @@ MESSAGES = {m.name: m for m in (
             pose_covariance=tuple(NAN_COVARIANCE), velocity_covariance=tuple(NAN_COVARIANCE),
             estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100),
     Message("SERVO_OUTPUT_RAW", time_usec=Source("t_s", US32),
-            **spread("servo1_raw servo2_raw servo3_raw servo4_raw", "motor_outputs", PWM_US)),
+            **spread(" ".join(f"servo{n}_raw" for n in range(1, MOTORS_MAX + 1)), "motor_outputs",
+                     PWM_US)),
     Message("ACTUATOR_OUTPUT_STATUS", time_usec=Source("t_s", US), active=16,
             actuator=Source("actuator_outputs_s", PULSE_US)),
     Message("BATTERY_STATUS", battery_function=mavlink.MAV_BATTERY_FUNCTION_ALL,

@@ -27,7 +27,8 @@ GRAVITY_M_S2 = 9.80665
 
 
 AIRFRAME_FILES = {"quad": "iris_plus.toml", "hex": "hexarotor.toml"}
-"""The packaged parameter file of each airframe (flightstack/core/choices.py AIRFRAMES)."""
+"""The packaged parameter file of each airframe, in flightstack/core/choices.py AIRFRAMES's
+order."""
 
 
 @dataclass(frozen=True)

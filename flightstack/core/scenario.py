@@ -16,7 +16,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from flightstack.core.errors import ConfigError, WorldError
-from flightstack.core.params import QuadrotorParams
+from flightstack.core.params import QuadrotorParams, airframe_params
 from flightstack.core.registry import (
     MODEL_ERRORS,
     VARIANTS,
@@ -40,7 +40,8 @@ class Scenario:
     model_error: ModelErrorSpec
     """What the vehicle's true parameters differ by from the nominal model."""
     true_params: QuadrotorParams
-    """The parameters the vehicle flies (model_error's derivation of the base IRIS+)."""
+    """The parameters the vehicle flies (model_error's derivation of the base airframe's, the
+    IRIS+ by default)."""
     nominal_params: QuadrotorParams
     """The parameters the controllers model."""
     task: WorldSpec | None = None
@@ -53,6 +54,9 @@ class Scenario:
     split: SeedRange = FLIGHT_SPLITS["test"]
     """The seed range: of the training run's seed, or of the test flights' world seeds
     (flightstack/core/splits.py)."""
+    airframe: str = "quad"
+    """The airframe flown (flightstack/core/choices.py AIRFRAMES): the IRIS+ quad of the
+    paper, or ``mpcgps sitl --airframe hex``'s hexarotor."""
 
     def tested(self, sensor_noise: float, split: str) -> Scenario:
         """The test flights of a policy trained in this scenario: its task's test world, the
@@ -100,15 +104,16 @@ def flight_split(name: str) -> SeedRange:
 def resolve_scenario(world: str | WorldSpec = "cylinder", model_error: str = "none",
                      task: str | WorldSpec | None = None, variant: str | None = None,
                      sensor_noise: float = 1.0, split: str = "test",
-                     base: QuadrotorParams | None = None) -> Scenario:
+                     base: QuadrotorParams | None = None, airframe: str = "quad") -> Scenario:
     """The Scenario of names from a command line or config, each resolved once in its registry
     (the registry's error naming the choices for an unknown one); base: the parameters the
-    model error derives from (None: the packaged IRIS+)."""
+    model error derives from (None: the airframe's packaged ones)."""
     error = MODEL_ERRORS[model_error]
-    true_params, nominal_params = error.pair(base)
+    true_params, nominal_params = error.pair(base or airframe_params(airframe))
     ranges = {r.name: r for r in RANGES}
     if split not in ranges:
         raise ConfigError(f"seed range must be one of {', '.join(ranges)}, got {split!r}")
     return Scenario(resolve_world(world), error, true_params, nominal_params,
                     None if task is None else resolve_task(task),
-                    None if variant is None else VARIANTS[variant], sensor_noise, ranges[split])
+                    None if variant is None else VARIANTS[variant], sensor_noise, ranges[split],
+                    airframe)

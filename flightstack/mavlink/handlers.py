@@ -77,6 +77,8 @@ class MessageHandlers:
     """STATUSTEXT on every link now."""
     clock: Callable[[], float]
     """The simulated time (TIMESYNC's)."""
+    motors: int = 4
+    """The airframe's motors: a motor command's controls 1..motors."""
     ftp: dict[str, FtpServer] = field(init=False)
     """Each link's MAVLink FTP server, by link name."""
 
@@ -123,7 +125,7 @@ class MessageHandlers:
 
     def _on_set_actuator_control_target(self, link: Link, msg) -> None:
         """Motor command (docs/design.md §2): NaN/inf drops it; values outside [0, 1] clamp."""
-        controls = codec.decode_actuator_controls(msg)
+        controls = codec.decode_actuator_controls(msg, self.motors)
         if msg.group_mlx != 0:
             return
         if not all(map(math.isfinite, controls)):

@@ -23,8 +23,9 @@ from typing import NamedTuple
 class MotorCommand(NamedTuple):
     """A SET_ACTUATOR_CONTROL_TARGET of group 0 with finite controls (docs/design.md §2)."""
 
-    controls: tuple[float, float, float, float]
-    """Motors 1..4, normalized, as received (clamped to [0, 1] where they are flown)."""
+    controls: tuple[float, ...]
+    """Motors 1..N (the airframe's), normalized, as received (clamped to [0, 1] where they
+    are flown)."""
     time_usec: int
     """The frame stamp it answers (lockstep, docs/design.md §3)."""
     link: str

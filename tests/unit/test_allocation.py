@@ -100,3 +100,23 @@ def test_the_cascade_hovers_any_airframe(airframe):
     speeds = controller.rotor_speeds(x, Setpoint(np.array([0.0, 0.0, -2.0]), 0.0))
     assert speeds.shape == (airframe.rotor_count,)
     np.testing.assert_allclose(speeds, airframe.hover_speed_rad_s, rtol=1e-9)
+
+
+def test_airmode_moves_the_thrust_to_keep_roll_and_pitch():
+    """At low thrust a large roll torque drives rotors below their limit: clipped, the torque
+    is lost; with MC_AIRMODE 1 the thrust rises until every rotor is within its limits and
+    the torque is flown as asked."""
+    allocator = ControlAllocator(HEX)
+    kept = effectiveness(HEX)
+    low_thrust, roll = 3.0, np.array([0.9, 0.0, 0.0])
+    clipped = kept @ allocator.mix(low_thrust, roll) ** 2
+    assert clipped[1] < 0.8 * roll[0]
+    allocator.airmode = 1
+    speeds = allocator.mix(low_thrust, roll)
+    assert np.all(speeds >= HEX.min_speed_rad_s - 1e-9)
+    flown = kept @ speeds ** 2
+    assert flown[1] == pytest.approx(roll[0], rel=1e-6)
+    assert flown[0] > low_thrust  # the thrust paid for it
+    high = allocator.mix(40.0, roll)  # near full thrust: lowered instead
+    assert np.all(high <= HEX.max_speed_rad_s + 1e-9)
+    assert (kept @ high ** 2)[1] == pytest.approx(roll[0], rel=1e-6)

@@ -212,10 +212,13 @@ def test_home_position_and_system_time():
 # ---- status -------------------------------------------------------------------------------
 
 def test_servo_output_raw_pwm():
-    msg = wire("SERVO_OUTPUT_RAW", t_s=1.0, motor_outputs=[0.0, 0.5, 1.0, 1.3])
+    nan = float("nan")
+    msg = wire("SERVO_OUTPUT_RAW", t_s=1.0, motor_outputs=[0.0, 0.5, 1.0, 1.3] + [nan] * 4)
     assert [msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw] == [
         1000, 1500, 2000, 2000]
-    assert msg.servo5_raw == 0
+    assert msg.servo5_raw == 0  # no fifth motor
+    hexarotor = wire("SERVO_OUTPUT_RAW", motor_outputs=[0.5] * 6 + [nan] * 2)
+    assert [hexarotor.servo5_raw, hexarotor.servo6_raw, hexarotor.servo7_raw] == [1500, 1500, 0]
     assert msg.time_usec == 1_000_000
     assert wire("SERVO_OUTPUT_RAW", t_s=4295.0).time_usec == 4_295_000_000 - 2**32  # uint32
 
@@ -238,8 +241,9 @@ def test_battery_and_sys_status_units():
 
 
 def test_heartbeat_and_mission_current_carry_the_records_values():
-    beat = wire("HEARTBEAT", base_mode=0x9D, custom_mode=6 << 16, system_status=4)
-    assert (beat.type, beat.autopilot) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
+    beat = wire("HEARTBEAT", base_mode=0x9D, custom_mode=6 << 16, system_status=4,
+                mav_type=mavlink.MAV_TYPE_HEXAROTOR)
+    assert (beat.type, beat.autopilot) == (mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_AUTOPILOT_PX4)
     assert (beat.base_mode, beat.custom_mode, beat.system_status) == (0x9D, 6 << 16, 4)
     current = wire("MISSION_CURRENT", mission_seq=3, mission_total=7, mission_state=3,
                    mission_mode=1)

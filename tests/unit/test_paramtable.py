@@ -140,3 +140,23 @@ def test_px4s_parameters_with_px4s_types_defaults_and_ranges(table):
     used = table.spec(table.index("MIS_TAKEOFF_ALT"))
     assert used.used and used.description == "takeoff altitude, m"
     assert "must be in" in table.set("MPC_MAN_TILT_MAX", 80.0)  # PX4's range: 1..70 deg
+
+
+def test_airframe_defaults_are_px4s_airframe_parameters():
+    """SYS_AUTOSTART, MAV_TYPE, CA_ROTOR_* and PWM_MAIN_FUNCn as PX4's airframe files set them,
+    from the airframe's own geometry (the hexarotor's rotor 2: 90 degrees, clockwise)."""
+    from flightstack.autopilot.paramtable import airframe_defaults
+    from flightstack.core.params import airframe_params
+
+    quad = ParameterTable(param_specs(1, 0))
+    assert (quad["SYS_AUTOSTART"], quad["MAV_TYPE"], quad["CA_ROTOR_COUNT"]) == (10015, 2, 4)
+    assert (quad["CA_ROTOR0_PX"], quad["CA_ROTOR0_PY"]) == (0.13, 0.22)
+    assert [quad[f"PWM_MAIN_FUNC{n}"] for n in range(1, 6)] == [101, 102, 103, 104, 0]
+    hexarotor = ParameterTable(param_specs(1, 0, airframe_defaults("hex", airframe_params("hex"))))
+    assert (hexarotor["SYS_AUTOSTART"], hexarotor["MAV_TYPE"]) == (10044, 13)
+    assert hexarotor["CA_ROTOR_COUNT"] == 6
+    assert (hexarotor["CA_ROTOR1_PX"], hexarotor["CA_ROTOR1_PY"]) == (0.0, 0.25)
+    assert (hexarotor["CA_ROTOR0_KM"], hexarotor["CA_ROTOR1_KM"]) == (0.06, -0.06)
+    assert hexarotor["CA_ROTOR5_CT"] == pytest.approx(5.84e-6 * 1100.0 ** 2)
+    assert [hexarotor[f"PWM_MAIN_FUNC{n}"] for n in range(1, 8)] == [101, 102, 103, 104, 105,
+                                                                     106, 0]

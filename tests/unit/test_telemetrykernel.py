@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.autopilot.cascade import CascadedController, Setpoint
 from flightstack.core import codec, messages, modes, signing, wire
-from flightstack.core.layout import RANGEFINDER_MAX_M, RANGEFINDER_MIN_M, STATUS
+from flightstack.core.layout import MOTORS_MAX, RANGEFINDER_MAX_M, RANGEFINDER_MIN_M, STATUS
 from flightstack.core.messages import LAYOUTS, MESSAGE_NAMES, MESSAGES, SENSOR_BITS
 from flightstack.mavlink.inbox import MotorCommand
 from flightstack.mavlink.telemetrykernel import KINDS, TelemetryKernel
@@ -65,7 +65,10 @@ def random_record(rng: np.random.Generator) -> np.ndarray:
     r[STATUS.landed_state] = rng.integers(0, 5)
     r[STATUS.health] = SENSOR_BITS & ~int(rng.integers(0, 2**31))
     r[STATUS.errors_comm] = rng.choice([0, rng.integers(0, 70000)])
-    r[STATUS.motor_outputs] = rng.uniform(-0.2, 1.2, 4)
+    motors = int(rng.choice([4, 6]))  # the quad's, the hexarotor's; NaN beyond them
+    r[STATUS.motor_outputs] = np.concatenate([rng.uniform(-0.2, 1.2, motors),
+                                              np.full(MOTORS_MAX - motors, np.nan)])
+    r[STATUS.mav_type] = rng.choice([mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_HEXAROTOR])
     r[STATUS.battery_voltage_v] = rng.uniform(10.0, 13.0)
     r[STATUS.battery_current_a] = rng.uniform(0.0, 30.0)
     r[STATUS.battery_remaining] = rng.uniform(0.0, 1.0)

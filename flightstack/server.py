@@ -45,7 +45,9 @@ from flightstack.autopilot.cascade import AttitudeSetpoint
 from flightstack.autopilot.commander import (
     ATTITUDE,
     FAILURE_TYPE_OFF,
+    FAILURE_TYPE_OK,
     FAILURE_TYPE_STUCK,
+    FAILURE_TYPE_WRONG,
     FAILURE_UNIT_ACCEL,
     FAILURE_UNIT_BARO,
     FAILURE_UNIT_GYRO,
@@ -57,6 +59,7 @@ from flightstack.autopilot.commander import (
     VehicleStatus,
 )
 from flightstack.autopilot.events import Events
+from flightstack.autopilot.failuredetector import EscStatus
 from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
 from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
@@ -78,7 +81,7 @@ from flightstack.mavlink.handlers import MessageHandlers, RejectLog
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.mavlink.link import Link, sign_links
 from flightstack.mavlink.telemetrykernel import TelemetryKernel
-from flightstack.sim.battery import Battery
+from flightstack.sim.battery import Battery, motor_currents_a
 from flightstack.sim.sensors import NoiseStd, Sensors
 from flightstack.sim.simulation import DEFAULT_HOME, Simulation
 
@@ -489,7 +492,7 @@ class SitlServer:
             commander.publish()
         status = commander.status
         was_crashed = vehicle.crashed
-        failed = status.motors_off
+        failed = self._stopped_motors(status)
         landing_allowed = not (status.armed and status.flies_motors)
         if status.armed and not status.flies_motors:
             slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
@@ -507,10 +510,33 @@ class SitlServer:
         if result.crashed and not was_crashed:
             commander.on_crash(f"{result.reason} t={sim.t_s:.2f} s")
         commander.after_step(sim.t_s, result.landed, self._state)
+        commander.check_motors(sim.t_s, self._esc_status, self._state)
         status = commander.publish()
         self.battery.draw(self._motor_outputs(status), status.armed, CONTROL_PERIOD_S)
         sim.sample()
         self._publish()
+
+    def _stopped_motors(self, status: VehicleStatus) -> tuple[bool, ...]:
+        """The motors the step stops, motor order: an injected failure's (OFF, WRONG) and
+        those the control allocation has removed (CA_FAILURE_MODE)."""
+        removed = self.control.allocate(status)
+        if not (any(removed) or any(status.motor_faults)):
+            return removed
+        return tuple(fault != FAILURE_TYPE_OK or gone
+                     for fault, gone in zip(status.motor_faults, removed, strict=True))
+
+    def _esc_status(self) -> EscStatus:
+        """The simulated ESCs' telemetry, as PX4's simulator publishes esc_status, with each
+        motor's command (the output stage's, normalized): an injected OFF's ESC is dead
+        (offline, no current); the others report the current their motor's actual output
+        draws (flightstack/sim/battery.py)."""
+        vehicle = self.sim.vehicle
+        faults = self.commander.status.motor_faults
+        currents = motor_currents_a(codec.motor_outputs(vehicle.s[vehicle.rotors].tolist()))
+        online = tuple(fault != FAILURE_TYPE_OFF for fault in faults)
+        return EscStatus(online, tuple(current if up else 0.0
+                                       for current, up in zip(currents, online, strict=True)),
+                         tuple(codec.motor_outputs(self.sim.targets.tolist())))
 
     def _state(self) -> VehicleState:
         """The airframe now, as the commander's requests read it."""
@@ -763,11 +789,14 @@ class SitlServer:
         r[STATUS.errors_comm] = self.reject_total()
         r[STATUS.mav_type] = self.params["MAV_TYPE"]
         motors = self._motor_outputs(status)
+        stopped = self._output_stopped(status)
+        if stopped:
+            motors = [math.nan if off else c for c, off in zip(motors, stopped, strict=True)]
         r[STATUS.motor_outputs] = motors + [math.nan] * (MOTORS_MAX - len(motors))
         if due is None or OUTPUTS_MESSAGE in due:
             r[STATUS.actuator_outputs_s] = output_widths_s(
                 self.params, motors, status.armed or status.motor_test is not None,
-                status.actuator_set)
+                status.actuator_set, stopped)
         battery = self.battery
         r[STATUS.battery_voltage_v], r[STATUS.battery_current_a] = (battery.voltage_v,
                                                                     battery.current_a)
@@ -784,6 +813,15 @@ class SitlServer:
             nav.mission_seq, nav.mission_total, nav.mission_state)
         r[STATUS.mission_mode] = 1 if status.in_mission else 2
         r[STATUS.unix_time_s] = time.time()
+
+    def _output_stopped(self, status: VehicleStatus) -> tuple[bool, ...]:
+        """The motors whose output is stopped (PX4's NaN actuator, the disarmed pulse): an
+        injected WRONG's and those the control allocation has removed; () for none."""
+        removed = self.control.controller.allocator.removed
+        if not (any(removed) or any(status.motor_faults)):
+            return ()
+        return tuple(fault == FAILURE_TYPE_WRONG or gone
+                     for fault, gone in zip(status.motor_faults, removed, strict=True))
 
     def _motor_outputs(self, status: VehicleStatus) -> list[float]:
         """Normalized motor outputs in [0, 1], one per motor; 0 while the motors are stopped."""
@@ -888,7 +926,8 @@ def _landed_state(status: VehicleStatus, airborne: bool) -> int:
 
 def _health(status: VehicleStatus, crashed: bool) -> int:
     """SYS_STATUS health bits: every sensor's, less what a crash, an injected failure (a
-    sensor off; a stuck one still reports) or a fence breach takes away."""
+    sensor off; a stuck one still reports), a fence breach or a failed motor (PX4's
+    motors_escs health, MOTOR_OUTPUTS) takes away."""
     health = SENSOR_BITS
     if crashed:
         health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
@@ -899,6 +938,8 @@ def _health(status: VehicleStatus, crashed: bool) -> int:
             health &= ~SENSOR_HEALTH_BITS[unit]
     if status.navigation.fence_breach:
         health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
+    if any(status.motor_failures):
+        health &= ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     return health
 
 

@@ -60,16 +60,19 @@ OUTPUT_PARAMS = tuple(tuple(f"PWM_MAIN_{kind}{n}" for kind in ("FUNC", "DIS", "M
 
 
 def output_widths_s(params: ParameterTable, motor_outputs, motors_running: bool,
-                    set_values: tuple[float, ...]) -> np.ndarray:
+                    set_values: tuple[float, ...],
+                    stopped: tuple[bool, ...] = ()) -> np.ndarray:
     """The 16 outputs' pulse widths in seconds (module docstring), the actuator set's values
-    as the commander publishes them."""
+    as the commander publishes them; a motor in ``stopped`` (its output stopped, PX4's NaN
+    actuator) reads its disarmed width."""
     out = np.zeros(OUTPUTS)
     for n, (func, dis, lo, hi) in enumerate(OUTPUT_PARAMS, 1):
         function = int(params[func])
         disarmed, low, high = params[dis], params[lo], params[hi]
         if MOTOR_1 <= function < MOTOR_1 + len(motor_outputs):
-            command = motor_outputs[function - MOTOR_1]
-            width = low + command * (high - low) if motors_running else disarmed
+            motor = function - MOTOR_1
+            running = motors_running and not (stopped and stopped[motor])
+            width = low + motor_outputs[motor] * (high - low) if running else disarmed
         elif ACTUATOR_SET_1 <= function < ACTUATOR_SET_1 + SET_VALUES:
             value = set_values[function - ACTUATOR_SET_1]
             width = disarmed if math.isnan(value) else low + (value + 1.0) / 2.0 * (high - low)

@@ -75,6 +75,7 @@ def allocation_matrix(m: np.ndarray) -> tuple[np.ndarray, bool]:
     a = np.empty((m.shape[1], 4))
     a[:, :3] = first - np.outer(direction, yaw @ first)
     a[:, 3] = direction
+    a[~m.any(axis=0)] = 0.0  # a removed motor's row exactly (the desaturation skips it)
     return a, lost
 
 
@@ -104,7 +105,7 @@ class ControlAllocator:
 
     def update(self, mode: float, failed: tuple[bool, ...]) -> str:
         """The failure detector's motor failures (motor order) under CA_FAILURE_MODE ``mode``;
-        what changed, for the vehicle to say ('' nothing)."""
+        what changed, for the vehicle to log ('' nothing)."""
         if mode <= IGNORE:
             return ""
         if any(failed):
@@ -118,6 +119,10 @@ class ControlAllocator:
             self._mix, self.yaw_lost = allocation_matrix(m)
             return (f"Removing motor {motor + 1} from allocation, stopping its opposite "
                     f"motor {pair[1] + 1}")
+        return self.restore()
+
+    def restore(self) -> str:
+        """Every motor back in the allocation; what changed ('' nothing)."""
         if not any(self.removed):
             return ""
         self.removed = (False,) * self.params.rotor_count

@@ -21,6 +21,7 @@ import numpy as np
 from flightstack.autopilot import fence
 from flightstack.autopilot.actuators import ActuatorSet
 from flightstack.autopilot.events import Events
+from flightstack.autopilot.failuredetector import EscStatus, MotorFailureDetector
 from flightstack.autopilot.mission import MISSION
 from flightstack.autopilot.navigator import (
     DISARM,
@@ -53,16 +54,27 @@ FAILURE_TYPE_OFF = 1
 """MAVLink FAILURE_TYPE_OFF: the unit stops."""
 FAILURE_TYPE_STUCK = 2
 """MAVLink FAILURE_TYPE_STUCK: the unit keeps reporting the value it had."""
+FAILURE_TYPE_WRONG = 4
+"""MAVLink FAILURE_TYPE_WRONG: for a motor, stopped without its ESC telling (PX4 main's
+undetected motor failure)."""
 FAILURE_TYPES = {
     FAILURE_UNIT_GYRO: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
     FAILURE_UNIT_ACCEL: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
     FAILURE_UNIT_MAG: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
     FAILURE_UNIT_BARO: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_STUCK),
     FAILURE_UNIT_GPS: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF),
-    FAILURE_UNIT_MOTOR: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF),
+    FAILURE_UNIT_MOTOR: (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_WRONG),
 }
 """What PX4 SITL injects, by unit: its sensors off or stuck (the simulated sensor modules'
-failure checks), the GPS off, a motor off; anything else is answered UNSUPPORTED."""
+failure checks), the GPS off, a motor off (the motor and its ESC dead: the failure detector
+reports it) or wrong (the motor stopped by its output, its ESC reporting that: nothing to
+detect; PX4 main's failure injection); anything else is answered UNSUPPORTED."""
+FAILURE_STATES = {FAILURE_TYPE_OK: "ok", FAILURE_TYPE_OFF: "off", FAILURE_TYPE_STUCK: "stuck",
+                  FAILURE_TYPE_WRONG: "wrong"}
+"""How the injection's STATUSTEXT names each failure type."""
+ACT_FAIL_WARN, ACT_FAIL_HOLD, ACT_FAIL_LAND, ACT_FAIL_RETURN, ACT_FAIL_TERMINATE = range(5)
+"""COM_ACT_FAIL_ACT's values: warning only, hold, land, return, terminate (PX4's commander
+failsafe, fromActuatorFailureActParam)."""
 SENSOR_NAMES = {FAILURE_UNIT_GYRO: "gyro", FAILURE_UNIT_ACCEL: "accelerometer",
                 FAILURE_UNIT_MAG: "magnetometer", FAILURE_UNIT_BARO: "barometer"}
 """The single-instance sensors whose readings an injected failure changes."""
@@ -101,8 +113,10 @@ class VehicleStatus(NamedTuple):
     """Descending to land (EXTENDED_SYS_STATE LANDING; idle rotors once down)."""
     motor_test: tuple[int, float, float] | None
     """DO_MOTOR_TEST in progress: motor index, rotor speed (rad/s), until when (s)."""
-    motors_off: tuple[bool, ...]
-    """Injected motor failures, in motor order."""
+    motor_faults: tuple[int, ...]
+    """Injected motor failures, motor order: FAILURE_TYPE_OK, _OFF or _WRONG."""
+    motor_failures: tuple[bool, ...]
+    """The failure detector's failed motors (PX4's motor_failure_mask), motor order."""
     gps_ok: bool
     """The GPS has its fix (no injected failure)."""
     sensor_faults: tuple[tuple[int, int], ...]
@@ -131,6 +145,10 @@ class Commander:
         self.events = events
         self.motors = motors
         """The airframe's motors (the quad's four by default)."""
+        self.detector = MotorFailureDetector(params, motors)
+        """The failure detector's motor checks."""
+        self._motor_failsafe = False
+        """COM_ACT_FAIL_ACT has acted on the present motor failures."""
         self.mode = modes.LOITER
         self.armed = False
         self.armed_t = -math.inf
@@ -144,7 +162,7 @@ class Commander:
         self.last_offboard_t = -math.inf
         self.last_sticks_t = -math.inf
         self.motor_test: tuple[int, float, float] | None = None
-        self.motors_off = (False,) * motors
+        self.motor_faults = (FAILURE_TYPE_OK,) * motors
         self.gps_off = False
         self.sensor_faults: dict[int, int] = {}
         """Injected sensor failures: unit -> FAILURE_TYPE_OFF or _STUCK."""
@@ -159,8 +177,8 @@ class Commander:
         mode = self.mode
         self.status = VehicleStatus(
             self.armed, mode, mode == modes.OFFBOARD and self.offboard_kind == MOTORS,
-            self.landed, nav.landing(mode, self.landed), self.motor_test, self.motors_off,
-            not self.gps_off, tuple(sorted(self.sensor_faults.items())),
+            self.landed, nav.landing(mode, self.landed), self.motor_test, self.motor_faults,
+            self.detector.failed, not self.gps_off, tuple(sorted(self.sensor_faults.items())),
             tuple(self.actuators.values.tolist()), self.activation, nav.status)
         return self.status
 
@@ -367,8 +385,8 @@ class Commander:
         if unit == FAILURE_UNIT_MOTOR:
             if not 0 <= instance <= self.motors:
                 return f"Motor instance {instance} outside 0 (all) .. {self.motors}"
-            self.motors_off = tuple(broken if instance in (0, motor + 1) else off
-                                    for motor, off in enumerate(self.motors_off))
+            self.motor_faults = tuple(kind if instance in (0, motor + 1) else fault
+                                      for motor, fault in enumerate(self.motor_faults))
             what = f"motor {instance or 'all'}"
         elif not 0 <= instance <= 1:
             return f"Instance {instance} outside 0 (all) .. 1: the vehicle has one of each sensor"
@@ -381,8 +399,7 @@ class Commander:
             else:
                 self.sensor_faults.pop(unit, None)
             what = SENSOR_NAMES[unit]
-        state = {FAILURE_TYPE_OK: "ok", FAILURE_TYPE_OFF: "off", FAILURE_TYPE_STUCK: "stuck"}[kind]
-        self.events.say(severity, f"Failure injected: {what} {state}")
+        self.events.say(severity, f"Failure injected: {what} {FAILURE_STATES[kind]}")
         return ""
 
     def set_actuators(self, params: tuple[float, ...]) -> str:
@@ -430,7 +447,9 @@ class Commander:
         self.offboard_kind = ""
         self.offboard_has_position = False
         self.navigator.stop()
-        self.motors_off = (False,) * self.motors
+        self.motor_faults = (FAILURE_TYPE_OK,) * self.motors
+        self.detector.reset()
+        self._motor_failsafe = False
         self.gps_off = False
         self.sensor_faults = {}
         self.actuators.reset()
@@ -486,6 +505,42 @@ class Commander:
         elif action == fence.GF_TERMINATE:
             self.terminate()
         return True
+
+    def check_motors(self, t_s: float, escs: Callable[[], EscStatus],
+                     airframe: Callable[[], VehicleState]) -> None:
+        """The failure detector's motor checks on the step's ESC telemetry (``escs()``, read
+        only where a check can find something: FD_ACT_EN on, a motor failure injected or one
+        standing; flightstack/autopilot/failuredetector.py), each failure found said
+        (critical); new failures get COM_ACT_FAIL_ACT's response, once until they clear
+        (PX4's commander failsafe): 0 a warning, 1 hold (LOITER), 2 LAND, 3 RTL (LAND where a
+        return is refused), 4 flight termination; on the ground a warning."""
+        if not (self.params["FD_ACT_EN"] == 1 or any(self.motor_faults) or self._motor_failsafe
+                or any(self.detector.failed)):
+            return
+        for text in self.detector.update(t_s, self.armed, escs()):
+            self.events.say(mavlink.MAV_SEVERITY_CRITICAL, text)
+        failed = any(self.detector.failed)
+        if not failed or self._motor_failsafe:
+            self._motor_failsafe = failed
+            return
+        self._motor_failsafe = True
+        action = int(self.params["COM_ACT_FAIL_ACT"])
+        state = airframe()
+        if action == ACT_FAIL_TERMINATE:
+            self.terminate()
+            return
+        if not state.airborne or action not in (ACT_FAIL_HOLD, ACT_FAIL_LAND, ACT_FAIL_RETURN):
+            self.events.say(mavlink.MAV_SEVERITY_WARNING, "Failsafe: motor failure")
+            return
+        if action == ACT_FAIL_HOLD:
+            self._enter(modes.LOITER, state.x)
+            what = "holding"
+        elif action == ACT_FAIL_RETURN and not self.request_return(state):
+            what = "returning"
+        else:
+            self._enter(modes.LAND, state.x)
+            what = "landing"
+        self.events.say(mavlink.MAV_SEVERITY_WARNING, f"Failsafe: motor failure, {what}")
 
     def after_step(self, t_s: float, on_ground: bool,
                    airframe: Callable[[], VehicleState]) -> None:

@@ -13,6 +13,7 @@ know come from the commander's ``VehicleStatus`` (flightstack/autopilot/commande
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -32,6 +33,8 @@ from flightstack.core import modes
 from flightstack.core.codec import rotor_speed_from_command
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams
+
+log = logging.getLogger(__name__)
 
 CONTROL_SLICES = 5
 """Built-in controller updates per 0.05 s control period (100 Hz)."""
@@ -78,9 +81,21 @@ class FlightControl:
         self.sticks_t_s = t_s
 
     def on_reset(self) -> None:
-        """After an episode reset: no offboard signal kept."""
+        """After an episode reset: no offboard signal kept, every motor allocated."""
         self.command_rad_s = np.zeros(self.motors)
         self.offboard_setpoint = None
+        self.controller.allocator.restore()
+
+    def allocate(self, status: VehicleStatus) -> tuple[bool, ...]:
+        """The control allocation takes the failure detector's failed motors under
+        CA_FAILURE_MODE (flightstack/autopilot/allocation.py); the motors it has removed,
+        which the step stops (logged, as PX4's allocator logs it)."""
+        allocator = self.controller.allocator
+        if any(status.motor_failures) or any(allocator.removed):
+            said = allocator.update(self.params["CA_FAILURE_MODE"], status.motor_failures)
+            if said:
+                log.warning("%s", said)
+        return allocator.removed
 
     def slice_targets(self, status: VehicleStatus, x: np.ndarray,
                       t_s: float) -> tuple[np.ndarray, float]:

@@ -76,6 +76,15 @@ USED = {
     "GF_MAX_HOR_DIST": "largest distance from home, m (0: none)",
     "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
     "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
+    "CA_FAILURE_MODE": "motor failure handling: 0 ignore, 1 remove the first failed motor and "
+                       "stop its opposite (PX4 main's; flightstack/autopilot/allocation.py)",
+    "COM_ACT_FAIL_ACT": "motor failure response: 0 warning, 1 hold, 2 land, 3 return, "
+                        "4 terminate",
+    "FD_ACT_EN": "1 adds the ESC current check of a motor failure (MOTFAIL_*)",
+    "MOTFAIL_C2T": "a motor's expected current at full command, A (the simulated ESCs draw "
+                   "17.1 A / motors: 4.29 A on the quad, 2.86 A on the hex)",
+    "MOTFAIL_OFF": "current off the expected one that counts as a failure, A",
+    "MOTFAIL_TIME": "how long the current must be off before the motor has failed, s",
     "MAV_SYS_ID": "MAVLink system id (1 + instance; set at boot)",
     "FLW_TGT_HT": "AUTO.FOLLOW_TARGET's height above home (or the target), m",
     "FLW_TGT_DST": "AUTO.FOLLOW_TARGET's distance from the target, m",

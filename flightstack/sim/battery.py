@@ -11,7 +11,7 @@ from __future__ import annotations
 CAPACITY_MAH = 5100.0
 """The pack's capacity."""
 FULL_CURRENT_A = 12.0 / 0.7
-"""Current at full output on all four motors (12 A at a mean output of 0.7)."""
+"""Current at full output on all the motors (12 A at a mean output of 0.7)."""
 IDLE_CURRENT_A = 0.4
 """Current while disarmed (the electronics)."""
 EMPTY_V = 11.1
@@ -46,3 +46,9 @@ class Battery:
     def voltage_v(self) -> float:
         """Pack voltage, linear in the charge left."""
         return EMPTY_V + (FULL_V - EMPTY_V) * self.remaining
+
+
+def motor_currents_a(motor_outputs: list[float]) -> list[float]:
+    """What each motor's ESC draws at these normalized outputs: its share of the pack's
+    current, FULL_CURRENT_A x output / motors (their sum is ``Battery.draw``'s current)."""
+    return [FULL_CURRENT_A * c / len(motor_outputs) for c in motor_outputs]

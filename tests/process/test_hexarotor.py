@@ -89,3 +89,100 @@ def test_the_hexarotor_is_px4s_sih_hex_and_hovers(tmp_path):
         land(gcs, sid)
         gcs.close()
         assert vehicle.alive()
+
+
+def texts_until(gcs, wanted: str, timeout_s: float) -> list[str]:
+    """STATUSTEXTs received until one contains ``wanted`` (an AssertionError if none does)."""
+    seen: list[str] = []
+    found = recv_until(gcs, lambda m: seen.append(m.text) or wanted in m.text, timeout_s,
+                       types="STATUSTEXT")
+    assert found is not None, f"no {wanted!r} in {seen}"
+    return seen
+
+
+def outputs_us(gcs) -> list[float]:
+    """The 16 PWM outputs of the next ACTUATOR_OUTPUT_STATUS, µs."""
+    msg = recv_until(gcs, lambda m: True, 5.0, types="ACTUATOR_OUTPUT_STATUS")
+    assert msg is not None, "no ACTUATOR_OUTPUT_STATUS"
+    return list(msg.actuator)
+
+
+def inject_motor(gcs, system_id: int, kind: int, instance: int) -> None:
+    ack = command(gcs, system_id, mavlink.MAV_CMD_INJECT_FAILURE,
+                  mavlink.FAILURE_UNIT_SYSTEM_MOTOR, kind, instance)
+    assert ack.result == ACCEPTED
+
+
+def test_a_hexarotor_loses_a_motor_holds_its_altitude_and_lands(tmp_path):
+    """Motor 1 OFF in hover: its dead ESC is reported (STATUSTEXT, SYS_STATUS's MOTOR_OUTPUTS
+    health), CA_FAILURE_MODE 1 removes it and its opposite, motor 4, from the allocation and
+    stops both (their outputs at the disarmed 900 µs); on the other four the hexarotor holds
+    its altitude within 0.3 m and lands; OK gives all six back."""
+    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
+                         "--param", "SYS_FAILURE_EN=1", "--param", "CA_FAILURE_MODE=1",
+                         "--param", "MC_AIRMODE=1") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        take_off(gcs, sid)
+        assert command(gcs, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                       mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 50_000).result == ACCEPTED
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 1)
+        texts_until(gcs, "ESC1 offline", 5.0)
+        texts_until(gcs, "Failsafe: motor failure", 5.0)  # COM_ACT_FAIL_ACT 0: a warning
+        held = altitudes(gcs, 8.0)
+        assert min(held) > HOVER_M - 0.3 and max(held) < HOVER_M + 0.3, held
+        pwm = outputs_us(gcs)
+        assert pwm[0] == pwm[3] == 900 and min(pwm[i] for i in (1, 2, 4, 5)) > 1500, pwm
+        sys_status = recv_until(gcs, lambda m: True, 5.0, types="SYS_STATUS")
+        motors = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        assert not sys_status.onboard_control_sensors_health & motors
+
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OK, 1)
+        back = recv_until(gcs, lambda m: min(m.actuator[:6]) > 1400, 5.0,
+                          types="ACTUATOR_OUTPUT_STATUS")
+        assert back is not None, "the motors did not come back"
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 1)  # and once more, then land
+        texts_until(gcs, "ESC1 offline", 5.0)
+        land(gcs, sid)
+        gcs.close()
+        assert vehicle.alive()
+
+
+def test_com_act_fail_act_lands_the_hexarotor_by_itself(tmp_path):
+    """COM_ACT_FAIL_ACT 2: the motor failure switches the vehicle to LAND, which lands it on
+    the four motors left and disarms it."""
+    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
+                         "--param", "SYS_FAILURE_EN=1", "--param", "CA_FAILURE_MODE=1",
+                         "--param", "COM_ACT_FAIL_ACT=2") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        take_off(gcs, sid)
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 2)
+        texts_until(gcs, "Failsafe: motor failure, landing", 5.0)
+        down = recv_until(gcs, lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
+                          30.0, types="EXTENDED_SYS_STATE")
+        assert down is not None, "did not land"
+        disarmed = recv_until(gcs, lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                              10.0, types="HEARTBEAT")
+        assert disarmed is not None, "did not disarm"
+        assert disarmed.system_status == mavlink.MAV_STATE_STANDBY  # EMERGENCY after a crash
+        gcs.close()
+        assert vehicle.alive()
+
+
+def test_the_quad_does_not_survive_a_motor(tmp_path):
+    """The same failure on the quad, with the same handling: a quad-X without a motor and its
+    opposite has two rotors turning the same way left; it falls and crashes."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "5",
+                         "--param", "SYS_FAILURE_EN=1", "--param", "CA_FAILURE_MODE=1",
+                         "--param", "MC_AIRMODE=1") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        take_off(gcs, sid)
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 1)
+        texts_until(gcs, "CRASH", 15.0)
+        gcs.close()
+        assert vehicle.alive()

@@ -84,6 +84,25 @@ def jacobians() -> None:
     model_step_jacobians(vehicle.x, target, vehicle.packed)
 
 
+def hexarotor() -> None:
+    """The N-rotor airframes' step and sensor sample (``--airframe hex``)."""
+    from flightstack.core.params import airframe_params
+    from flightstack.core.worlds import make_world
+    from flightstack.sim.airframe import Vehicle
+    from flightstack.sim.sensors import NoiseStd, Sensors
+
+    params = airframe_params("hex")
+    world = make_world("cylinder")
+    vehicle = Vehicle(params, world)
+    vehicle.reset((0.0, 0.0, -1.5), 0.0)
+    vehicle.release()
+    target = vehicle.targets(np.full(params.rotor_count, params.hover_speed_rad_s),
+                             params.min_speed_rad_s)
+    vehicle.step(target, False)
+    Sensors(np.random.default_rng(0), NoiseStd(), PREPARE_HOME_ALT_M).sample(
+        0.05, vehicle.s, target, vehicle.packed, world, True, True)
+
+
 def _hover():
     """(vehicle, its hover rotor targets, the cylinder world, params) of a throwaway flight."""
     from flightstack.core.params import iris_plus
@@ -106,6 +125,8 @@ VEHICLE_STAGES = (
           "flightstack.sim.sensors:_sense", 8.0),
     Stage("the telemetry kernel", "flightstack.kernels:telemetry",
           "flightstack.mavlink.telemetrykernel:_encode", 6.0),
+    Stage("the hexarotor's physics and sensors", "flightstack.kernels:hexarotor",
+          "flightstack.sim.airframe:advance_rotors", 15.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
           "flightstack.core.dynamics:integrate", 8.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",

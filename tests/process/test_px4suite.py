@@ -33,6 +33,16 @@ def test_each_case_flies_against_its_own_vehicle(tmp_path):
     assert "1 of 2 cases passed" in done.stdout
 
 
+def test_the_airframe_reaches_each_vehicle(tmp_path):
+    """PX4 flies its motor_failure_injection cases on its SIH hexarotor: ``--airframe hex``
+    starts each case's vehicle as one (HEARTBEAT type HEXAROTOR)."""
+    done = px4_suite(str(SUITE), "-m", "motor_failure_injection", "--airframe", "hex",
+                     "--out", str(tmp_path))
+    assert done.returncode == 0, done.stdout + done.stderr
+    record = json.loads((tmp_path / "px4-suite.json").read_text())
+    assert record["airframe"] == "hex" and record["counts"]["passed"] == 1
+
+
 def test_a_folder_without_a_suite_is_a_one_line_error(tmp_path):
     (tmp_path / "test_broken.py").write_text("import no_such_module_here\n")
     done = px4_suite(str(tmp_path), "--out", str(tmp_path / "out"))

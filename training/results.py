@@ -9,11 +9,12 @@ docs/results.md is prose written by hand around generated blocks (docs/design.md
     <!-- end results -->
 
 Each NAME is a stored result file ``docs/results/NAME.json``: the JSON that ``mpcgps
-evaluate``, ``robustness``, ``table`` or ``bench`` wrote, holding the command that made it,
-its commit, date and machine (flightstack/core/provenance.py). A block renders its files by
-their ``format``: a table's cells in the paper's layout with their intervals, evaluations and
-robustness sweeps as one row per file, a benchmark run as its rows; under every block, the
-command, commit, date and machine of each file. ``mpcgps results`` rewrites every block;
+evaluate``, ``robustness``, ``table``, ``bench`` or ``px4-suite`` wrote, holding the command
+that made it, its commit, date and machine (flightstack/core/provenance.py). A block renders its
+files by their ``format``: a table's cells in the paper's layout with their intervals,
+evaluations and robustness sweeps as one row per file, a benchmark run as its rows, a run of
+PX4's tests as its cases; under every block, the command, commit, date and machine of each file.
+``mpcgps results`` rewrites every block;
 ``--check`` only compares, and exits 1 naming the stale blocks (the test suite runs it);
 ``add`` copies a command's JSON into docs/results/ after checking that it names its command,
 commit, date and machine.
@@ -138,10 +139,28 @@ def render_bench(files: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def render_px4_suite(files: dict[str, dict]) -> str:
+    """A run of PX4's own MAVSDK tests (``mpcgps px4-suite``): each case's outcome and time,
+    then the counts."""
+    lines = ["| result | case | outcome | s | why |", "|---|---|---|---|---|"]
+    totals = []
+    for name, d in files.items():
+        for c in d["cases"]:
+            outcome = c["outcome"] if c["outcome"] == "passed" else f"**{c['outcome']}**"
+            why = c["reason"].replace("|", "\\|")
+            lines.append(f"| {name} | `{c['case']}` | {outcome} | {c['seconds']:.0f} | {why} |")
+        counts = ", ".join(f"{n} {k}" for k, n in d["counts"].items() if n)
+        totals.append(f"{name}: {len(d['cases'])} cases (marker `{d['marker']}`, airframe "
+                      f"{d.get('airframe', 'quad')}, `--speed {d['speed']:g}`, world "
+                      f"{d['world']}): {counts}.")
+    return "\n".join(lines) + "\n\n" + "\n".join(totals)
+
+
 RENDERERS = {"mpcgps-evaluation/2": render_evaluations,
              "mpcgps-robustness/2": render_robustness,
              "mpcgps-table/2": render_tables,
-             "mpcgps-bench/2": render_bench}
+             "mpcgps-bench/2": render_bench,
+             "mpcgps-px4-suite/1": render_px4_suite}
 """A result file's format -> the function that renders a block of such files."""
 
 

@@ -56,3 +56,19 @@ def test_a_file_without_its_provenance_is_refused(tmp_path):
         results.add("Bad Name", good, tmp_path / "store")
     with pytest.raises(results.ResultsError, match="cannot read"):
         results.render_block(["absent"], tmp_path / "store")
+
+
+def test_a_px4_suite_block_lists_every_case_and_the_counts(tmp_path):
+    run = {"format": "mpcgps-px4-suite/1", **PROVENANCE, "suite": "mavsdk_tests",
+           "marker": "multicopter", "speed": 3.0, "world": "empty", "airframe": "quad",
+           "counts": {"passed": 1, "failed": 1, "error": 0, "skipped": 0, "timeout": 0},
+           "cases": [{"case": "test_a.py::test_one", "outcome": "passed", "seconds": 4.2,
+                      "reason": ""},
+                     {"case": "test_a.py::test_two", "outcome": "failed", "seconds": 55.0,
+                      "reason": "AssertionError: x | y"}]}
+    (tmp_path / "suite.json").write_text(json.dumps(run))
+    body = results.render_block(["suite"], tmp_path)
+    assert "| suite | `test_a.py::test_one` | passed | 4 |  |" in body
+    assert "| suite | `test_a.py::test_two` | **failed** | 55 | AssertionError: x \\| y |" in body
+    assert "suite: 2 cases (marker `multicopter`, airframe quad, `--speed 3`, world empty): " \
+           "1 passed, 1 failed." in body

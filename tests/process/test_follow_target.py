@@ -61,7 +61,7 @@ def set_mode(gcs, sid: int, mode: tuple[int, int]) -> None:
 
 
 def test_follow_target_needs_a_position_then_follows_from_behind_and_holds_when_lost(tmp_path):
-    with running_vehicle(tmp_path, "--world", "empty", "--speed", "4") as vehicle:
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "8") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
         sid = vehicle.system_id
@@ -82,11 +82,11 @@ def test_follow_target_needs_a_position_then_follows_from_behind_and_holds_when_
 
         set_mode(gcs, sid, modes.FOLLOW_TARGET)
         start = position(gcs)
-        stream_target(gcs, 3.0, lambda t: (INT32_MIN, INT32_MIN, math.nan, (2.0, 1.0, 0.5)))
+        stream_target(gcs, 1.5, lambda t: (INT32_MIN, INT32_MIN, math.nan, (2.0, 1.0, 0.5)))
         still = position(gcs)
         assert math.hypot(still.x - start.x, still.y - start.y) < 1.0, (start, still)
 
-        stream_target(gcs, 8.0, lambda t: (*at(20.0, 5.0), home_amsl, (0.0, 0.0, 0.0)))
+        stream_target(gcs, 4.0, lambda t: (*at(20.0, 5.0), home_amsl, (0.0, 0.0, 0.0)))
         behind = position(gcs)  # the target's course is north (it has not moved): 8 m south
         assert math.hypot(behind.x - 12.0, behind.y - 5.0) < 1.0, behind
         assert abs(-behind.z - 10.0) < 0.5, behind
@@ -94,13 +94,13 @@ def test_follow_target_needs_a_position_then_follows_from_behind_and_holds_when_
         assert abs(math.remainder(attitude.yaw, 2 * math.pi)) < 0.2, attitude  # facing it
 
         t0 = position(gcs).time_boot_ms / 1000.0
-        stream_target(gcs, 3.0, lambda t: (*at(20.0 + 2.0 * (t - t0), 5.0), home_amsl,
+        stream_target(gcs, 1.5, lambda t: (*at(20.0 + 2.0 * (t - t0), 5.0), home_amsl,
                                            (2.0, 0.0, 0.0)))
         moving = position(gcs)
         assert moving.x > behind.x + 4.0 and moving.vx > 1.0, moving  # it follows north
-        time.sleep(1.5)  # silent for 6 s of vehicle time: lost after 3 s, then held
+        time.sleep(0.75)  # silent for 6 s of vehicle time: lost after 3 s, then held
         held = position(gcs)
-        time.sleep(1.0)
+        time.sleep(0.5)
         now = position(gcs)
         assert math.hypot(now.x - held.x, now.y - held.y) < 0.5, (held, now)
         set_mode(gcs, sid, modes.LAND)

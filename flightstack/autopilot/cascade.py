@@ -31,6 +31,8 @@ MAX_TILT_RAD = math.radians(30.0)
 """Tilt limit of the position controller."""
 UNSET3 = np.full(3, np.nan)
 """A 3-vector setpoint component that is not set (PX4's NaN convention)."""
+UNSET4 = np.full(4, np.nan)
+"""An attitude that is not set (body rates only)."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,38 @@ class CascadedController:
         # velocity loop feeds it forward, as it has no integrator.
         self._drag_per_m_s = (nominal.rotor_drag_coefficient * rotors
                               * nominal.hover_speed_rad_s / nominal.mass_kg)
+        self._position_loop: tuple | None = None
+        """The latest position-loop update: (setpoint, velocity setpoint, acceleration
+        setpoint), read by ``position_target``."""
+        self._attitude_loop: tuple | None = None
+        """The latest attitude and rate loop update: (attitude, clipped body rates, thrust N),
+        read by ``attitude_target``."""
+
+    @property
+    def position_target(self) -> Setpoint | None:
+        """What the position loop flew in its latest update, as PX4's position controller
+        publishes it (PositionControl::getLocalPositionSetpoint, the
+        vehicle_local_position_setpoint of POSITION_TARGET_LOCAL_NED.hpp): the target position
+        and heading (NaN: not set), the velocity setpoint the loop made of them (NaN on an axis
+        flown by acceleration alone), the acceleration setpoint, the heading rate asked (NaN:
+        not set) and the setpoint's limits; None before the first update."""
+        if self._position_loop is None:
+            return None
+        sp, v_sp, a_sp = self._position_loop
+        return Setpoint(sp.p_ned_m, sp.yaw_rad, sp.max_xy_m_s, sp.max_up_m_s, sp.max_down_m_s,
+                        np.array(v_sp), a_sp, sp.yaw_rate_rad_s)
+
+    @property
+    def attitude_target(self) -> AttitudeSetpoint | None:
+        """What the attitude and rate loops flew in their latest update, as PX4's
+        vehicle_attitude_setpoint and vehicle_rates_setpoint hold them (ATTITUDE_TARGET.hpp):
+        the attitude (NaN when only body rates are flown), the body-rate setpoint after its
+        limit, and the collective thrust as a fraction of full thrust; None before the first
+        update."""
+        if self._attitude_loop is None:
+            return None
+        q, w_sp, thrust_n = self._attitude_loop
+        return AttitudeSetpoint(q, w_sp, thrust_n / self._full_thrust_n)
 
     def rotor_speeds(self, x: np.ndarray, sp: Setpoint) -> np.ndarray:
         """Rotor speeds (rad/s) that steer x (13,) toward the setpoint, by Setpoint's NaN rules."""
@@ -141,6 +175,7 @@ class CascadedController:
             else:
                 drag = self._drag_per_m_s * v_sp[i] if i < 2 else 0.0
                 a_sp[i] = gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff + drag
+        self._position_loop = (sp, v_sp, a_sp)
         return self.rotor_speeds_for_acceleration(x[STATE.q_wxyz], x[STATE.w_frd], a_sp, sp.yaw_rad,
                                                   sp.yaw_rate_rad_s)
 
@@ -167,7 +202,7 @@ class CascadedController:
         w_sp = self._rates_toward(q, q_des)
         if not math.isfinite(yaw_rad):
             w_sp[2] = yaw_rate_rad_s if math.isfinite(yaw_rate_rad_s) else 0.0
-        return self._rotor_speeds_for_rates(thrust, w, w_sp)
+        return self._rotor_speeds_for_rates(thrust, w, w_sp, q_des)
 
     def rotor_speeds_for_attitude(self, x: np.ndarray, sp: AttitudeSetpoint) -> np.ndarray:
         """Rotor speeds that fly an attitude (or body rates) at a collective thrust (the
@@ -175,16 +210,16 @@ class CascadedController:
         q, w = x[STATE.q_wxyz], x[STATE.w_frd]
         w_ff = np.nan_to_num(sp.w_frd_rad_s)
         if np.all(np.isfinite(sp.q_wxyz)):
-            q_des = sp.q_wxyz / np.linalg.norm(sp.q_wxyz)
+            q_sp = sp.q_wxyz / np.linalg.norm(sp.q_wxyz)
             if self.allocator.yaw_lost:
                 r = quat_to_matrix(q)
-                q_des = _attitude_from_thrust_axis(quat_to_matrix(q_des)[:, 2],
-                                                   math.atan2(r[1, 0], r[0, 0]))
-            w_sp = self._rates_toward(q, q_des) + w_ff
+                q_sp = _attitude_from_thrust_axis(quat_to_matrix(q_sp)[:, 2],
+                                                  math.atan2(r[1, 0], r[0, 0]))
+            w_sp = self._rates_toward(q, q_sp) + w_ff
         else:
-            w_sp = w_ff
+            q_sp, w_sp = UNSET4, w_ff
         thrust_n = min(max(sp.thrust, 0.0), 1.0) * self._full_thrust_n
-        return self._rotor_speeds_for_rates(thrust_n, w, w_sp)
+        return self._rotor_speeds_for_rates(thrust_n, w, w_sp, q_sp)
 
     def _rates_toward(self, q, q_des) -> np.ndarray:
         """Body-rate setpoint turning attitude q toward q_des (proportional on the error)."""
@@ -192,9 +227,11 @@ class CascadedController:
         sign = 1.0 if q_err[0] >= 0 else -1.0
         return 2.0 * self.gains.attitude * sign * q_err[1:4]
 
-    def _rotor_speeds_for_rates(self, thrust_n: float, w, w_sp) -> np.ndarray:
-        """Rate loop and mixer: body rates toward w_sp (limited) at a collective thrust."""
+    def _rotor_speeds_for_rates(self, thrust_n: float, w, w_sp, q_sp) -> np.ndarray:
+        """Rate loop and mixer: body rates toward w_sp (limited) at a collective thrust; the
+        attitude q_sp they come of is kept with them (``attitude_target``)."""
         w_sp = np.clip(w_sp, -self.gains.max_rate_rad_s, self.gains.max_rate_rad_s)
+        self._attitude_loop = (q_sp, w_sp, thrust_n)
         j = self._inertia
         torque = j * (self.gains.rate * (w_sp - w)) + np.cross(w, j * w)
         return self.allocator.mix(thrust_n, torque)

@@ -65,7 +65,25 @@ class FlightControl:
         self.sticks_t_s = -math.inf
         """When it arrived (simulated time)."""
         self.stick_flight = StickFlight()
+        self.flown: Setpoint | AttitudeSetpoint | None = None
+        """What the built-in controller flew in the latest slice (None: it flew none, the
+        motors stopped, idle on the ground or commanded directly)."""
         self._activation = 0
+
+    @property
+    def position_target(self) -> Setpoint | None:
+        """The position loop's setpoints of the latest slice
+        (``CascadedController.position_target``: PX4's vehicle_local_position_setpoint), or
+        None when the built-in controller flew no position-loop setpoint (PX4's position
+        controller publishes none outside its modes)."""
+        return self.controller.position_target if isinstance(self.flown, Setpoint) else None
+
+    @property
+    def attitude_target(self) -> AttitudeSetpoint | None:
+        """The attitude and rate loops' setpoints of the latest slice
+        (``CascadedController.attitude_target``), or None when the built-in controller did
+        not fly it."""
+        return None if self.flown is None else self.controller.attitude_target
 
     def motor_command(self, controls) -> None:
         """A motor command (normalized, clamped to [0, 1] here)."""
@@ -84,6 +102,7 @@ class FlightControl:
         """After an episode reset: no offboard signal kept, every motor allocated."""
         self.command_rad_s = np.zeros(self.motors)
         self.offboard_setpoint = None
+        self.flown = None
         self.controller.allocator.restore()
 
     def allocate(self, status: VehicleStatus) -> tuple[bool, ...]:
@@ -106,13 +125,18 @@ class FlightControl:
         low = self.min_speed_rad_s
         self.controller.allocator.airmode = self.params["MC_AIRMODE"]
         if status.landed and self.navigator.landing(status.mode, True):
+            self.flown = None
             return np.full(self.motors, low), low
-        return self._builtin_speeds(status, x, t_s), low
+        target = self.flown = self._mode_target(status, x, t_s)
+        if isinstance(target, Setpoint):
+            return self.controller.rotor_speeds(x, target), low
+        return self.controller.rotor_speeds_for_attitude(x, target), low
 
     def direct_targets(self, status: VehicleStatus) -> tuple[np.ndarray, float]:
         """Rotor speeds and their lower limit while no built-in controller flies (for a whole
         step, the state unread): disarmed, stopped or the motor under test; in motor-level
         OFFBOARD, the motor command."""
+        self.flown = None
         if not status.armed:
             speeds = np.zeros(self.motors)
             if status.motor_test is not None:
@@ -120,34 +144,29 @@ class FlightControl:
             return speeds, 0.0
         return self.command_rad_s, self.min_speed_rad_s
 
-    def _builtin_speeds(self, status: VehicleStatus, x: np.ndarray, t_s: float) -> np.ndarray:
-        """The built-in controller's rotor speeds for the present mode."""
+    def _mode_target(self, status: VehicleStatus, x: np.ndarray,
+                     t_s: float) -> Setpoint | AttitudeSetpoint:
+        """What the built-in controller flies in the present mode: a position-loop setpoint
+        or an attitude (or body-rate) setpoint."""
         if status.activation != self._activation:
             self._activation = status.activation
             self.stick_flight.reset()
-        mode, controller, params = status.mode, self.controller, self.params
+        mode, params = status.mode, self.params
         if mode == modes.OFFBOARD:
-            target = self.offboard_setpoint
-            if isinstance(target, Setpoint):
-                return controller.rotor_speeds(x, target)
-            return controller.rotor_speeds_for_attitude(x, target)
+            return self.offboard_setpoint
         if mode == modes.POSCTL:
-            return controller.rotor_speeds(x, self.stick_flight.position_mode(
-                x, self.sticks, limits(params)))
+            return self.stick_flight.position_mode(x, self.sticks, limits(params))
         if mode == modes.ALTCTL:
-            return controller.rotor_speeds(x, self.stick_flight.altitude_mode(
-                x, self.sticks, limits(params)))
+            return self.stick_flight.altitude_mode(x, self.sticks, limits(params))
         if mode in (modes.STABILIZED, modes.MANUAL):
-            return controller.rotor_speeds_for_attitude(x, attitude_from_sticks(
-                x, self.sticks, math.radians(params["MPC_MAN_TILT_MAX"]),
-                math.radians(params["MPC_MAN_Y_MAX"])))
+            return attitude_from_sticks(x, self.sticks, math.radians(params["MPC_MAN_TILT_MAX"]),
+                                        math.radians(params["MPC_MAN_Y_MAX"]))
         if mode == modes.ACRO:
-            return controller.rotor_speeds_for_attitude(x, rates_from_sticks(
-                self.sticks, math.radians(params["MC_ACRO_R_MAX"])))
+            return rates_from_sticks(self.sticks, math.radians(params["MC_ACRO_R_MAX"]))
         if mode in (modes.RTL, modes.ORBIT, modes.MISSION):
-            return controller.rotor_speeds(x, self.navigator.flight_setpoint(x, limits(params)))
+            return self.navigator.flight_setpoint(x, limits(params))
         if mode == modes.FOLLOW_TARGET:
             held = t_s - self.sticks_t_s <= params["COM_RC_LOSS_T"]
-            return controller.rotor_speeds(x, self.navigator.follow_setpoint(
-                x, self.sticks if held else None, t_s, limits(params)))
-        return controller.rotor_speeds(x, self.navigator.setpoint)
+            return self.navigator.follow_setpoint(x, self.sticks if held else None, t_s,
+                                                  limits(params))
+        return self.navigator.setpoint

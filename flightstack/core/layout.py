@@ -203,6 +203,11 @@ class StatusLayout:
     """Derived: pitch of the true attitude."""
     yaw_rad = Field(1, "rad")
     """Derived: yaw (heading) of the true attitude."""
+    bottom_clearance_m = Field(1, "m")
+    """Derived: the height above what the downward rangefinder sees (its range times the
+    cosine of the attitude estimate's tilt); NaN without a return."""
+    altitude_terrain_m = Field(1, "m")
+    """Derived: the altitude (up, local) of what the downward rangefinder sees."""
     base_mode = Field(1, "")
     """HEARTBEAT's MAV_MODE_FLAG bits, the armed bit included."""
     custom_mode = Field(1, "")
@@ -252,6 +257,26 @@ class StatusLayout:
     """MISSION_STATE."""
     mission_mode = Field(1, "")
     """1 while flying the mission, 2 otherwise (MISSION_CURRENT.mission_mode)."""
+    position_target_valid = Field(1, "")
+    """1 while the built-in controller flies a position-loop setpoint (the fields below)."""
+    position_target_ned_m = Field(3, "m")
+    """The position loop's target position, local NED (NaN: not set)."""
+    position_target_v_ned_m_s = Field(3, "m/s")
+    """The position loop's velocity setpoint (NaN on an axis flown by acceleration alone)."""
+    position_target_a_ned_m_s2 = Field(3, "m/s/s")
+    """The position loop's acceleration setpoint."""
+    position_target_yaw_rad = Field(1, "rad")
+    """The position loop's target heading (NaN: not set)."""
+    position_target_yaw_rate_rad_s = Field(1, "rad/s")
+    """The position loop's heading rate setpoint (NaN: not set)."""
+    attitude_target_valid = Field(1, "")
+    """1 while the built-in controller flies an attitude or body-rate setpoint (below)."""
+    attitude_target_q_wxyz = Field(4, "")
+    """The attitude loop's target, body FRD -> NED (NaN: body rates only)."""
+    attitude_target_w_frd_rad_s = Field(3, "rad/s")
+    """The rate loop's body-rate setpoint."""
+    attitude_target_thrust = Field(1, "")
+    """The collective thrust setpoint, a fraction of full thrust."""
     unix_time_s = Field(1, "s")
     """Wall-clock UNIX time (SYSTEM_TIME)."""
     lat_deg = Field(1, "deg")
@@ -272,6 +297,22 @@ class StatusLayout:
     """Derived: horizontal speed."""
     course_rad = Field(1, "rad")
     """Derived: course over ground; NaN below GROUND_SPEED_FOR_COURSE_M_S (no course)."""
+    throttle = Field(1, "")
+    """Derived: the mean normalized motor output."""
+    position_target_mask = Field(1, "")
+    """Derived: POSITION_TARGET_TYPEMASK bits of the position target's unset (NaN) parts."""
+    position_target_lat_deg = Field(1, "deg")
+    """Derived: latitude of the position target."""
+    position_target_lon_deg = Field(1, "deg")
+    """Derived: longitude of the position target."""
+    position_target_alt_amsl_m = Field(1, "m")
+    """Derived: altitude AMSL of the position target."""
+    position_target_global_valid = Field(1, "")
+    """Derived: 1 while a position target with a horizontal position is flown."""
+    estimator_flags = Field(1, "")
+    """Derived: ESTIMATOR_STATUS_FLAGS of what the vehicle's position knowledge rests on."""
+    horizontal_accuracy_m = Field(1, "m")
+    """Derived: the horizontal position's accuracy (the GPS's; NaN without a fix)."""
 
     readings = Span("ranges_m", "pressure_alt_m")
     """The sensor readings: a SensorFrame's vector."""
@@ -279,11 +320,15 @@ class StatusLayout:
     """Motion capture: the 13-D state (StateLayout's order)."""
     state = Span("p_ned_m", "w_frd_rad_s")
     """The true 13-D state (StateLayout's order)."""
-    step_derived = Span("attitude_q_wxyz", "yaw_rad")
+    position_target = Span("position_target_ned_m", "position_target_yaw_rate_rad_s")
+    """The position loop's setpoints: position, velocity, acceleration, heading, its rate."""
+    attitude_target = Span("attitude_target_q_wxyz", "attitude_target_thrust")
+    """The attitude and rate loops' setpoints: attitude, body rates, thrust."""
+    step_derived = Span("attitude_q_wxyz", "altitude_terrain_m")
     """What ``messages.derive`` makes of the readings and the state."""
     vehicle = Span("base_mode", "unix_time_s")
     """The vehicle's status, written on the steps where a message due reads it."""
-    vehicle_derived = Span("lat_deg", "course_rad")
+    vehicle_derived = Span("lat_deg", "horizontal_accuracy_m")
     """What ``messages.derive`` makes of the vehicle's status and the state."""
 
 

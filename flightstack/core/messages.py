@@ -140,6 +140,9 @@ CA = Unit("A", "cA", 1e2)
 """Amperes -> centiamperes."""
 PERCENT = Unit("", "%", 1e2, rounding=TRUNC)
 """A fraction in whole percent, rounded down."""
+THROTTLE_PERCENT = Unit("", "%", 1e2, lo=0.0, hi=1.0, rounding=TRUNC)
+"""A throttle in [0, 1] (clamped) in whole percent, rounded down as PX4's float-to-uint16
+(VFR_HUD.hpp)."""
 MAH = Unit("mAh", "mAh")
 """Charge, whole mAh."""
 COUNT16 = Unit("", "", hi=UINT16_MAX)
@@ -164,11 +167,38 @@ CDEG_C = Unit("degC", "cdegC", 1e2)
 """Temperature -> centidegrees Celsius."""
 PULSE_US = Unit("s", "", 1e6)
 """A PWM pulse width -> µs (ACTUATOR_OUTPUT_STATUS.actuator, which the XML gives no unit)."""
+UP_M = Unit("m", "m", -1.0)
+"""Local down -> altitude up."""
+UP_M_S = Unit("m/s", "m/s", -1.0)
+"""Downward speed -> climb rate."""
+HEADING_DEG = Unit("rad", "deg", 180.0 / math.pi, 360.0, rounding=TRUNC, wrap=360.0)
+"""A heading (rad, within ±pi) -> whole degrees 0..359, rounded down: PX4's int16 of the
+degrees of its heading wrapped to [0, 2 pi) (VFR_HUD.hpp)."""
+DEG_E7_TRUNC = Unit("deg", "degE7", 1e7, rounding=TRUNC, invalid=0.0)
+"""Degrees -> 1e-7 degrees truncated, as PX4's float-to-int32 of them
+(POSITION_TARGET_GLOBAL_INT.hpp); NaN (not set) as 0."""
+UNSET_ZERO = Unit("", "", invalid=0.0)
+"""A value that is not set (NaN) sent as 0: an attitude setpoint of body rates only, as PX4
+sends the attitude setpoint it has not had (ATTITUDE_TARGET.hpp)."""
 
 GROUND_SPEED_FOR_COURSE_M_S = 0.1
 """Below this horizontal speed the vehicle reports no course over ground."""
 IMU_TEMPERATURE_C = 25.0
-"""HIGHRES_IMU's temperature."""
+"""HIGHRES_IMU's temperature, and the barometer's (SCALED_PRESSURE)."""
+GPS_H_ACC_M = 0.5
+"""The GPS's horizontal accuracy (GPS_RAW_INT.h_acc, ESTIMATOR_STATUS.pos_horiz_accuracy)."""
+GPS_V_ACC_M = 0.8
+"""The GPS's vertical accuracy (GPS_RAW_INT.v_acc, ESTIMATOR_STATUS.pos_vert_accuracy)."""
+ESTIMATOR_ALWAYS = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_VERT
+                    | mavlink.ESTIMATOR_POS_VERT_ABS)
+"""ESTIMATOR_STATUS flags the vehicle always has: attitude, vertical velocity and altitude
+(the barometer)."""
+ESTIMATOR_WITH_GPS = (mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_POS_HORIZ_REL
+                      | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_PRED_POS_HORIZ_REL
+                      | mavlink.ESTIMATOR_PRED_POS_HORIZ_ABS)
+"""ESTIMATOR_STATUS flags of a GPS fix: horizontal velocity and position."""
+ESTIMATOR_WITH_RANGE = mavlink.ESTIMATOR_POS_VERT_AGL
+"""The ESTIMATOR_STATUS flag of a rangefinder return: height above ground."""
 HIGHRES_IMU_UPDATED = 0x1FFF
 """HIGHRES_IMU.fields_updated: acc, gyro, mag (3 each), abs/diff pressure, altitude, temp."""
 SENSOR_BITS = (
@@ -228,11 +258,16 @@ def spread(names: str, field: str, unit: Unit | None = SAME) -> dict[str, Source
 
 
 class Message:
-    """One message the vehicle sends: its pymavlink class and where each field comes from."""
+    """One message the vehicle sends: its pymavlink class and where each field comes from,
+    and, for one PX4 sends only while it has its data, when it is sent."""
 
-    def __init__(self, name: str, **fields):
+    def __init__(self, name: str, when: tuple[str, str] | None = None, **fields):
         self.name = name
         """The MAVLink message name."""
+        self.when = when
+        """(a status-record field, why not): the message is sent (streamed, or on
+        REQUEST_MESSAGE, whose refusal says why not) only while the field is nonzero, as
+        PX4's stream sends nothing without its data; None: always."""
         self.msg_class = (codec.ProtocolVersionMessage if name == "PROTOCOL_VERSION"
                           else getattr(mavlink, f"MAVLink_{name.lower()}_message"))
         """pymavlink's class (PROTOCOL_VERSION: the codec's stand-in)."""
@@ -241,6 +276,14 @@ class Message:
             raise ValueError(f"{name} has no field {', '.join(unknown)}")
         self.sources = {f: v if isinstance(v, Source) else Source(v) for f, v in fields.items()}
         """Field name -> its Source (a bare value: a wire constant)."""
+
+
+TARGET_MOTION = {**spread("vx vy vz", "position_target_v_ned_m_s"),
+                 **spread("afx afy afz", "position_target_a_ned_m_s2"),
+                 "yaw": Source("position_target_yaw_rad"),
+                 "yaw_rate": Source("position_target_yaw_rate_rad_s")}
+"""The position controller's velocity, acceleration and heading setpoints, as both
+POSITION_TARGET messages carry them."""
 
 
 def _units_of(msg_class) -> dict[str, str]:
@@ -277,7 +320,8 @@ MESSAGES = {m.name: m for m in (
             alt=Source("alt_amsl_m", MM), eph=80, epv=120,
             vel=Source("ground_speed_m_s", CM_S), cog=Source("course_rad", COURSE_CDEG),
             satellites_visible=Source("gps_satellites"),
-            alt_ellipsoid=Source("alt_amsl_m", MM), h_acc=500, v_acc=800, vel_acc=100),
+            alt_ellipsoid=Source("alt_amsl_m", MM), h_acc=Source(GPS_H_ACC_M, MM),
+            v_acc=Source(GPS_V_ACC_M, MM), vel_acc=100),
     Message("HOME_POSITION", latitude=Source("home_lat_deg", DEG_E7),
             longitude=Source("home_lon_deg", DEG_E7), altitude=Source("home_alt_amsl_m", MM),
             **spread("x y z", "home_ned_m"), q=Source("home_q_wxyz"),
@@ -340,6 +384,61 @@ MESSAGES = {m.name: m for m in (
             mission_state=Source("mission_state"), mission_mode=Source("mission_mode")),
     Message("AUTOPILOT_VERSION", capabilities=CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION),
     Message("PROTOCOL_VERSION", version=200, min_version=100, max_version=200),
+    # On request only, as PX4's streams (src/modules/mavlink/streams/<NAME>.hpp) fill them:
+    # VFR_HUD.hpp: no airspeed sensor, so NaN airspeed; the throttle PX4 takes of its thrust
+    # setpoint (0 disarmed) is the mean motor output here; the altitude AMSL, the climb rate.
+    Message("VFR_HUD", airspeed=math.nan, groundspeed=Source("ground_speed_m_s"),
+            heading=Source("yaw_rad", HEADING_DEG), throttle=Source("throttle", THROTTLE_PERCENT),
+            alt=Source("alt_amsl_m"), climb=Source("v_ned_m_s", UP_M_S, 2)),
+    # ALTITUDE.hpp: monotonic = the barometer's altitude; amsl, local (-z), relative to home;
+    # terrain and bottom clearance from the rangefinder (NaN without a return).
+    Message("ALTITUDE", time_usec=Source("t_s", US), altitude_monotonic=Source("pressure_alt_m"),
+            altitude_amsl=Source("alt_amsl_m"), altitude_local=Source("p_ned_m", UP_M, 2),
+            altitude_relative=Source("height_above_home_m"),
+            altitude_terrain=Source("altitude_terrain_m"),
+            bottom_clearance=Source("bottom_clearance_m")),
+    # POSITION_TARGET_LOCAL_NED.hpp: the position controller's setpoints, each part that is
+    # not set NaN and its POSITION_TARGET_TYPEMASK bit set; nothing without them.
+    Message("POSITION_TARGET_LOCAL_NED", time_boot_ms=Source("t_s", MS),
+            coordinate_frame=mavlink.MAV_FRAME_LOCAL_NED, type_mask=Source("position_target_mask"),
+            **spread("x y z", "position_target_ned_m"),
+            **TARGET_MOTION,
+            when=("position_target_valid", "no position setpoint is flown")),
+    # POSITION_TARGET_GLOBAL_INT.hpp: the target position (the Hold centre) as latitude and
+    # longitude (truncated) and altitude AMSL (MAV_FRAME_GLOBAL), with the position
+    # controller's velocity, acceleration and heading; type_mask 0; nothing without a
+    # horizontal position.
+    Message("POSITION_TARGET_GLOBAL_INT", time_boot_ms=Source("t_s", MS),
+            coordinate_frame=mavlink.MAV_FRAME_GLOBAL,
+            lat_int=Source("position_target_lat_deg", DEG_E7_TRUNC),
+            lon_int=Source("position_target_lon_deg", DEG_E7_TRUNC),
+            alt=Source("position_target_alt_amsl_m"),
+            **TARGET_MOTION,
+            when=("position_target_global_valid", "no horizontal position setpoint is flown")),
+    # ATTITUDE_TARGET.hpp: the attitude setpoint (zeros when only body rates are flown), the
+    # rate setpoint, the thrust setpoint's magnitude; type_mask 0; nothing without them.
+    Message("ATTITUDE_TARGET", time_boot_ms=Source("t_s", MS),
+            q=Source("attitude_target_q_wxyz", UNSET_ZERO),
+            **spread("body_roll_rate body_pitch_rate body_yaw_rate",
+                     "attitude_target_w_frd_rad_s"),
+            thrust=Source("attitude_target_thrust"),
+            when=("attitude_target_valid", "no attitude setpoint is flown")),
+    # SCALED_PRESSURE.hpp: the barometer; no differential pressure sensor (0).
+    Message("SCALED_PRESSURE", time_boot_ms=Source("t_s", MS), press_abs=Source("pressure_hpa"),
+            temperature=Source(IMU_TEMPERATURE_C, CDEG_C)),
+    # GPS_GLOBAL_ORIGIN.hpp: the local origin, set at boot (time_usec 0); PX4 sends it again
+    # only when the origin moves, which this one never does.
+    Message("GPS_GLOBAL_ORIGIN", latitude=Source("origin_lat_deg", DEG_E7),
+            longitude=Source("origin_lon_deg", DEG_E7), altitude=Source("origin_alt_m", MM)),
+    # ESTIMATOR_STATUS.hpp: the solution flags of what the vehicle knows (attitude, baro
+    # altitude; horizontal velocity and position with a GPS fix; height above ground with a
+    # rangefinder return); test ratios 0, as nothing is fused against an innovation test.
+    Message("ESTIMATOR_STATUS", time_usec=Source("t_s", US), flags=Source("estimator_flags"),
+            pos_horiz_accuracy=Source("horizontal_accuracy_m"), pos_vert_accuracy=GPS_V_ACC_M),
+    # VIBRATION.hpp: vibration metrics 0 (the simulated airframe is rigid: no vibration is
+    # modelled, and PX4's metrics of consecutive IMU deltas are not kept) and clipping counts
+    # 0 (the simulated accelerometer has no range to clip at).
+    Message("VIBRATION", time_usec=Source("t_s", US)),
 )}
 """Every message the vehicle streams or sends on request, by name."""
 
@@ -361,9 +460,22 @@ def _start(name: str) -> int:
 DERIVE_AT = np.array([_start(name) for name in (
     "q_est_wxyz", "mocap_state", "state", "origin_lat_deg", "home_ned_m", "attitude_q_wxyz",
     "mocap_v_frd_m_s", "roll_rad", "lat_deg", "height_above_home_m", "home_lat_deg",
-    "ground_speed_m_s", "course_rad")], np.int64)
+    "ground_speed_m_s", "course_rad", "range_down_m", "bottom_clearance_m",
+    "altitude_terrain_m", "motor_outputs", "throttle", "position_target",
+    "position_target_valid", "position_target_mask", "position_target_lat_deg",
+    "position_target_global_valid", "gps_fix_type", "estimator_flags",
+    "horizontal_accuracy_m")], np.int64)
 """The record offsets ``derive`` reads and writes, passed to it (not compiled into it, so
 that a changed record layout never meets a stale cached kernel)."""
+_TYPEMASK_BITS = np.array([
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+    mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE,
+    mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE,
+    mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE,
+    mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE], np.int64)
+"""The POSITION_TARGET_TYPEMASK bit of each value of STATUS.position_target, in order."""
+_FIX_3D = mavlink.GPS_FIX_TYPE_3D_FIX
 
 
 @njit(cache=True)
@@ -371,10 +483,19 @@ def derive(r, at):
     """Write the record's derived fields (STATUS.step_derived, STATUS.vehicle_derived) from
     the fields the vehicle writes (offsets ``at``: DERIVE_AT): the attitude estimate with
     w >= 0, the motion-capture velocity in body FRD (R(q)^T v), the true attitude's Euler
-    angles, the geodetic position and home about the origin, the ground speed and course."""
+    angles, the height above and the altitude of what the rangefinder sees (its range
+    times the cosine of the estimate's tilt, NaN without a return), the geodetic position
+    and home about the origin, the ground speed and course, the throttle (mean motor output),
+    the position target's type mask and geodetic position, and the estimator's flags and
+    horizontal accuracy."""
     q_est, mocap, state, origin, home = at[0], at[1], at[2], at[3], at[4]
     attitude_q, mocap_frd, euler, lat, height = at[5], at[6], at[7], at[8], at[9]
     home_lat, speed_at, course_at = at[10], at[11], at[12]
+    range_at, clearance_at, terrain_at, motors_at, throttle_at = (at[13], at[14], at[15],
+                                                                  at[16], at[17])
+    target, target_valid, mask_at, target_lat, global_valid = (at[18], at[19], at[20],
+                                                               at[21], at[22])
+    fix_at, flags_at, accuracy_at = at[23], at[24], at[25]
     r[attitude_q:attitude_q + 4] = quat_canonical(r[q_est:q_est + 4])
     w, x, y, z = r[mocap + 6], r[mocap + 7], r[mocap + 8], r[mocap + 9]
     n, e, d = r[mocap + 3], r[mocap + 4], r[mocap + 5]
@@ -385,6 +506,13 @@ def derive(r, at):
     r[mocap_frd + 2] = (2 * (x * z + w * y) * n + 2 * (y * z - w * x) * e
                         + (w * w - x * x - y * y + z * z) * d)
     r[euler:euler + 3] = quat_to_euler(r[state + 6:state + 10])
+    q_x, q_y = r[attitude_q + 1], r[attitude_q + 2]
+    cos_tilt = 1.0 - 2.0 * (q_x * q_x + q_y * q_y)
+    distance = r[range_at]
+    clearance = distance * cos_tilt if distance < RANGEFINDER_MAX_M and cos_tilt > 0 else (
+        math.nan)
+    r[clearance_at] = clearance
+    r[terrain_at] = -r[state + 2] - clearance
     origin_lat, origin_lon, origin_alt = r[origin], r[origin + 1], r[origin + 2]
     r[lat], r[lat + 1], r[lat + 2] = _geodetic(r[state:state + 3], origin_lat, origin_lon,
                                                origin_alt)
@@ -395,6 +523,24 @@ def derive(r, at):
     speed = math.hypot(v_n, v_e)
     r[speed_at] = speed
     r[course_at] = math.atan2(v_e, v_n) if speed > GROUND_SPEED_FOR_COURSE_M_S else math.nan
+    r[throttle_at] = 0.25 * (r[motors_at] + r[motors_at + 1] + r[motors_at + 2]
+                             + r[motors_at + 3])
+    mask = 0
+    for k in range(_TYPEMASK_BITS.shape[0]):
+        if r[target + k] != r[target + k]:
+            mask |= _TYPEMASK_BITS[k]
+    r[mask_at] = mask
+    t_lat, t_lon, t_alt = _geodetic(r[target:target + 3], origin_lat, origin_lon, origin_alt)
+    r[target_lat], r[target_lat + 1], r[target_lat + 2] = t_lat, t_lon, t_alt
+    r[global_valid] = 1.0 if r[target_valid] != 0 and t_lat == t_lat and t_lon == t_lon else 0.0
+    fix = r[fix_at] >= _FIX_3D
+    flags = ESTIMATOR_ALWAYS
+    if fix:
+        flags |= ESTIMATOR_WITH_GPS
+    if clearance == clearance:
+        flags |= ESTIMATOR_WITH_RANGE
+    r[flags_at] = flags
+    r[accuracy_at] = GPS_H_ACC_M if fix else math.nan
 
 
 def record(**fields) -> np.ndarray:
@@ -554,8 +700,13 @@ class Layout:
                                             unit) for k in range(count)]
         self.template = self.payload(None)
         """The payload with the constant fields and zero variable elements."""
-        self.reads = frozenset(s.value for s in self.sources if isinstance(s.value, str))
-        """The record fields the message reads."""
+        when = () if message.when is None else (message.when[0],)
+        if when and when[0] not in STATUS.fields:
+            raise ValueError(f"{message.name} is sent when {when[0]!r}, which the status "
+                             f"record does not have")
+        self.reads = frozenset([s.value for s in self.sources if isinstance(s.value, str)]
+                               + list(when))
+        """The record fields the message reads (its ``when`` among them)."""
 
     def values(self, r: np.ndarray | None) -> dict:
         """Field name -> wire value (arrays as lists) from the derived record r (None: the
@@ -572,6 +723,23 @@ class Layout:
 
 LAYOUTS = {name: Layout(m) for name, m in MESSAGES.items()}
 """Every message's payload layout, by name."""
+SENT_WHEN = {name: (_start(m.when[0]), m.when[1]) for name, m in MESSAGES.items()
+             if m.when is not None}
+"""The messages sent only while a record field is nonzero: name -> (its record offset, why
+not)."""
+
+
+def sendable(names: tuple[str, ...], r: np.ndarray) -> tuple[str, ...]:
+    """``names`` less the messages record r has nothing to send of (SENT_WHEN), in order."""
+    if SENT_WHEN.keys().isdisjoint(names):
+        return names
+    return tuple(name for name in names if name not in SENT_WHEN or r[SENT_WHEN[name][0]] != 0)
+
+
+def unavailable(name: str, r: np.ndarray) -> str:
+    """Why record r has nothing to send of message ``name`` ('' when it has)."""
+    when = SENT_WHEN.get(name)
+    return when[1] if when is not None and r[when[0]] == 0 else ""
 _VEHICLE = frozenset(name for name in STATUS.fields
                      if STATUS.vehicle.start <= _start(name) < STATUS.vehicle_derived.stop)
 """The record fields of the vehicle's status and what is derived from it."""
@@ -581,6 +749,12 @@ def reads_vehicle(name: str) -> bool:
     """The message reads the vehicle's status (STATUS.vehicle, or what is derived from it),
     which the vehicle then writes first."""
     return not LAYOUTS[name].reads.isdisjoint(_VEHICLE)
+
+
+for _name, _message in MESSAGES.items():
+    if _message.when is not None and _message.when[0] not in _VEHICLE:
+        raise ValueError(f"{_name} is sent when {_message.when[0]}, which is not of the "
+                         f"vehicle's status (the vehicle writes that part before it asks)")
 
 
 def wire_value(name: str, field: str, value: float) -> float:

@@ -11,6 +11,10 @@ the signed flag in each header and each frame's signature appended here. The byt
 pymavlink's packing of the table's builders (a unit test checks every message over random
 records; only a value beyond its field's range differs, where pymavlink refuses it: a float
 beyond float32's sent as ±inf, an integer field saturated, NaN sent as 0 in an integer field).
+
+``messages.derive`` is compiled into the kernel, and numba's on-disk cache of the kernel is
+keyed by this file alone: a change of ``derive`` comes with a change of this file, or a
+cached kernel would go on deriving as before.
 """
 
 from __future__ import annotations

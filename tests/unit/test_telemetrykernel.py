@@ -82,6 +82,15 @@ def random_record(rng: np.random.Generator) -> np.ndarray:
     r[STATUS.mission_total] = rng.integers(0, 100)
     r[STATUS.mission_state] = rng.integers(0, 6)
     r[STATUS.mission_mode] = rng.integers(1, 3)
+    r[STATUS.position_target_valid] = rng.integers(0, 2)
+    target = rng.normal(0.0, 20.0, 11)
+    target[rng.random(11) < 0.3] = math.nan  # parts not set
+    r[STATUS.position_target] = target
+    r[STATUS.attitude_target_valid] = rng.integers(0, 2)
+    r[STATUS.attitude_target_q_wxyz] = (unit_quaternion(rng) if rng.random() < 0.7
+                                        else math.nan)  # body rates only
+    r[STATUS.attitude_target_w_frd_rad_s] = rng.normal(0.0, 1.0, 3)
+    r[STATUS.attitude_target_thrust] = rng.uniform(0.0, 1.0)
     r[STATUS.unix_time_s] = 1.7e9 + rng.uniform(0.0, 1e8)
     return r
 

@@ -71,7 +71,7 @@ from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import BatteryReport, PositionTarget, mavlink
 from flightstack.core.errors import ConfigError
 from flightstack.core.layout import CONTROL_PERIOD_S, MOTORS_MAX, STATUS
-from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS
+from flightstack.core.messages import MESSAGE_NAMES, SENSOR_BITS, sendable, unavailable
 from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
@@ -98,6 +98,9 @@ GPS_SATELLITES = 10
 """Satellites the simulated GPS sees while it has its fix."""
 OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
 """The one message that reads the PWM outputs (their widths cost a parameter read each)."""
+TARGET_MESSAGES = frozenset(("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT",
+                             "ATTITUDE_TARGET"))
+"""The messages that read the setpoints the built-in controller flew."""
 BATTERY_MESSAGE = "BATTERY_STATUS"
 """The message the reported batteries go out in, beside the vehicle's own pack."""
 SENSOR_FIELDS = {
@@ -725,11 +728,16 @@ class SitlServer:
         return ""
 
     def request_message(self, link: Link, message_id: float) -> str:
-        """MAV_CMD_REQUEST_MESSAGE: send one message now."""
+        """MAV_CMD_REQUEST_MESSAGE: send one message now; refused when it has nothing to send
+        (PX4 answers DENIED when its stream sends nothing: mavlink_receiver.cpp
+        handle_request_message_command)."""
         name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
-        self.send_now(link, name)
+        why = unavailable(name, self.status_record())
+        if why:
+            return f"{name}: {why}"
+        self._send_compiled(link, (name,))
         return ""
 
     # ---- output ------------------------------------------------------------------------------
@@ -771,7 +779,8 @@ class SitlServer:
     def _write_vehicle(self, due: tuple[str, ...] | None = None) -> None:
         """The record's vehicle part, from the commander's published status: modes, health,
         battery, home, GPS, mission, clock; the PWM outputs only when ACTUATOR_OUTPUT_STATUS
-        is among the messages due (None: all of it, as for a message sent now)."""
+        is among the messages due, the flown setpoints only when one of TARGET_MESSAGES is
+        (None: all of it, as for a message sent now)."""
         status, r = self.commander.status, self._record
         nav = status.navigation
         armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if status.armed else 0
@@ -812,7 +821,31 @@ class SitlServer:
         r[STATUS.mission_seq], r[STATUS.mission_total], r[STATUS.mission_state] = (
             nav.mission_seq, nav.mission_total, nav.mission_state)
         r[STATUS.mission_mode] = 1 if status.in_mission else 2
+        if due is None or not TARGET_MESSAGES.isdisjoint(due):
+            self._write_targets(r)
         r[STATUS.unix_time_s] = time.time()
+
+    def _write_targets(self, r: np.ndarray) -> None:
+        """The setpoints the built-in controller flew in the latest slice
+        (``FlightControl.position_target``, ``attitude_target``); NaN, and not valid, where
+        it flew none."""
+        position, attitude = self.control.position_target, self.control.attitude_target
+        r[STATUS.position_target_valid] = position is not None
+        if position is None:
+            r[STATUS.position_target] = math.nan
+        else:
+            r[STATUS.position_target_ned_m] = position.p_ned_m
+            r[STATUS.position_target_v_ned_m_s] = position.v_ned_m_s
+            r[STATUS.position_target_a_ned_m_s2] = position.a_ned_m_s2
+            r[STATUS.position_target_yaw_rad] = position.yaw_rad
+            r[STATUS.position_target_yaw_rate_rad_s] = position.yaw_rate_rad_s
+        r[STATUS.attitude_target_valid] = attitude is not None
+        if attitude is None:
+            r[STATUS.attitude_target] = math.nan
+        else:
+            r[STATUS.attitude_target_q_wxyz] = attitude.q_wxyz
+            r[STATUS.attitude_target_w_frd_rad_s] = attitude.w_frd_rad_s
+            r[STATUS.attitude_target_thrust] = attitude.thrust
 
     def _output_stopped(self, status: VehicleStatus) -> tuple[bool, ...]:
         """The motors whose output is stopped (PX4's NaN actuator, the disarmed pulse): an
@@ -840,7 +873,9 @@ class SitlServer:
 
         The API link goes out first: its frame closes the step (docs/design.md §3) and releases the
         lockstep controller, whose work then overlaps the GCS link's telemetry. The record's
-        vehicle part is written only on steps where a message due reads it.
+        vehicle part is written only on steps where a message due reads it; a message due
+        that has nothing to send (``messages.sendable``) is skipped, as PX4's stream sends
+        nothing without its data.
         """
         events = self.events
         for severity, text in events.texts:
@@ -860,6 +895,9 @@ class SitlServer:
         if (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
                 or kernel.reads_vehicle(payload_due)):
             self._write_vehicle(api_due + gcs_due + payload_due)
+            record = self._record
+            api_due, gcs_due = sendable(api_due, record), sendable(gcs_due, record)
+            payload_due = sendable(payload_due, record)
         self._send_compiled(api, api_due)
         self._frame_sent_s = time.monotonic()
         api.transmit()

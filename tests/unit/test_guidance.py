@@ -149,3 +149,33 @@ def test_mode_encodings_are_px4s():
     assert modes.mode_from_base(mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                                 | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED) == modes.STABILIZED
     assert modes.mode_from_base(0) is None
+
+
+def test_the_controller_keeps_what_its_loops_flew_last():
+    """position_target: the target, the velocity setpoint the position error makes (gain x
+    error, limited; NaN where acceleration alone is flown), the acceleration setpoint;
+    attitude_target: the attitude, the rates and the thrust as a fraction of full thrust
+    (hover: mg over four rotors' full thrust), NaN attitude when body rates alone are flown."""
+    params = iris_plus()
+    controller = CascadedController(params)
+    assert controller.position_target is None and controller.attitude_target is None
+    x = state((0.0, 0.0, -5.0))
+    sp = Setpoint(np.array([0.5, 0.0, -5.0]), 0.0, a_ned_m_s2=np.array([0.0, 0.0, math.nan]))
+    controller.rotor_speeds(x, sp)
+    flown = controller.position_target
+    np.testing.assert_array_equal(flown.p_ned_m, sp.p_ned_m)
+    np.testing.assert_allclose(flown.v_ned_m_s, (0.5 * controller.gains.position_xy, 0, 0))
+    assert flown.a_ned_m_s2[0] > 0 and math.isnan(flown.yaw_rate_rad_s)
+    hover = Setpoint(np.array([math.nan, math.nan, math.nan]), 0.0,
+                     a_ned_m_s2=np.zeros(3))
+    controller.rotor_speeds(x, hover)
+    assert np.all(np.isnan(controller.position_target.v_ned_m_s))  # acceleration alone
+    attitude = controller.attitude_target
+    full_n = 4 * params.thrust_coefficient * params.max_speed_rad_s ** 2
+    assert attitude.thrust == pytest.approx(params.mass_kg * params.gravity_m_s2 / full_n)
+    np.testing.assert_allclose(attitude.q_wxyz, (1, 0, 0, 0), atol=1e-12)
+    rates = attitude_setpoint(np.full(4, math.nan), np.array([0.5, 0.0, 0.0]), 0.4)
+    controller.rotor_speeds_for_attitude(x, rates)
+    attitude = controller.attitude_target
+    assert np.all(np.isnan(attitude.q_wxyz)) and attitude.thrust == pytest.approx(0.4)
+    np.testing.assert_allclose(attitude.w_frd_rad_s, (0.5, 0.0, 0.0))

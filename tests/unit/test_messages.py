@@ -258,6 +258,130 @@ def test_protocol_version_frames_as_mavlink_300():
     assert struct.unpack_from("<HHH", payload) == (200, 100, 200)
 
 
+# ---- on request: the streams PX4 SITL serves (src/modules/mavlink/streams/<NAME>.hpp) -----
+
+TARGET = {"position_target_valid": 1, "position_target_ned_m": [12.5, -4.0, -10.0],
+          "position_target_v_ned_m_s": [0.25, math.nan, -0.5],
+          "position_target_a_ned_m_s2": [math.nan, 0.125, 0.0],
+          "position_target_yaw_rad": 1.5, "position_target_yaw_rate_rad_s": math.nan}
+"""A flown position-loop setpoint: one velocity and one acceleration part and the heading
+rate not set."""
+
+
+def test_vfr_hud_is_px4s_of_a_multicopter_without_airspeed_sensor():
+    msg = wire("VFR_HUD", p_ned_m=[0.0, 0.0, -12.3], v_ned_m_s=[3.0, -4.0, -1.5],
+               q_wxyz=quat_from_euler(0.0, 0.0, math.radians(-90.4)),
+               motor_outputs=[0.5, 0.5, 0.6, 0.62], **ORIGIN)
+    assert math.isnan(msg.airspeed)  # PX4: NaN unless an airspeed sensor gives it
+    assert msg.groundspeed == 5.0 and msg.climb == 1.5
+    assert msg.heading == 269  # -90.4 deg is 269.6 deg, truncated
+    assert msg.throttle == 55  # mean output 0.555 -> 55 %
+    assert msg.alt == pytest.approx(500.3, abs=1e-4)
+    north = wire("VFR_HUD", q_wxyz=quat_from_euler(0.0, 0.0, -1e-4))
+    assert north.heading == 359 and north.throttle == 0  # just west of north; motors stopped
+    assert wire("VFR_HUD", motor_outputs=[1.2] * 4).throttle == 100
+
+
+def test_altitude_from_the_barometer_the_position_home_and_the_rangefinder():
+    roll = math.radians(60.0)  # the rangefinder's beam 60 deg off the vertical
+    fields = {"t_s": 2.5, "p_ned_m": [0.0, 0.0, -12.5], "home_ned_m": [0.0, 0.0, -2.0],
+              "pressure_alt_m": 500.25, "range_down_m": 3.0, **ORIGIN}
+    msg = wire("ALTITUDE", q_est_wxyz=quat_from_euler(roll, 0.0, 0.3), **fields)
+    assert msg.time_usec == 2_500_000
+    assert (msg.altitude_monotonic, msg.altitude_amsl) == (500.25, 500.5)
+    assert (msg.altitude_local, msg.altitude_relative) == (12.5, 10.5)
+    assert msg.bottom_clearance == pytest.approx(1.5) and msg.altitude_terrain == (
+        pytest.approx(11.0))
+    for no_return in ({"range_down_m": 8.0}, {"q_est_wxyz": quat_from_euler(math.pi, 0, 0)}):
+        blind = wire("ALTITUDE", **{**fields, **no_return})
+        assert math.isnan(blind.bottom_clearance) and math.isnan(blind.altitude_terrain)
+
+
+def test_position_target_local_ned_marks_what_is_not_set():
+    msg = wire("POSITION_TARGET_LOCAL_NED", t_s=3.0, **TARGET)
+    assert msg.time_boot_ms == 3000 and msg.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert msg.type_mask == (mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                             | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                             | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    assert (msg.x, msg.y, msg.z, msg.vx, msg.vz, msg.afy, msg.afz, msg.yaw) == (
+        12.5, -4.0, -10.0, 0.25, -0.5, 0.125, 0.0, 1.5)
+    assert math.isnan(msg.vy) and math.isnan(msg.afx) and math.isnan(msg.yaw_rate)
+    unset = wire("POSITION_TARGET_LOCAL_NED", position_target_valid=1,
+                 position_target=[math.nan] * 11)
+    assert unset.type_mask == 0b1101_1111_1111  # all but FORCE_SET (512)
+
+
+def test_position_target_global_int_is_the_target_in_degrees_and_amsl():
+    msg = wire("POSITION_TARGET_GLOBAL_INT", t_s=3.0, **TARGET, **ORIGIN)
+    lat, lon, _ = codec.geodetic_from_ned(TARGET["position_target_ned_m"], *HOME)
+    assert msg.coordinate_frame == mavlink.MAV_FRAME_GLOBAL and msg.type_mask == 0
+    assert (msg.lat_int, msg.lon_int) == (math.trunc(lat * 1e7), math.trunc(lon * 1e7))
+    assert msg.alt == 498.0 and (msg.vx, msg.vz, msg.afy, msg.yaw) == (0.25, -0.5, 0.125, 1.5)
+    assert math.isnan(msg.vy) and math.isnan(msg.yaw_rate)
+
+
+def test_attitude_target_carries_the_flown_attitude_rates_and_thrust():
+    q = quat_from_euler(0.1, -0.2, 0.3)
+    msg = wire("ATTITUDE_TARGET", t_s=1.25, attitude_target_valid=1, attitude_target_q_wxyz=q,
+               attitude_target_w_frd_rad_s=[0.5, -0.25, 0.125], attitude_target_thrust=0.52)
+    assert msg.time_boot_ms == 1250 and msg.type_mask == 0
+    np.testing.assert_allclose(msg.q, q, atol=1e-7)
+    assert (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate) == (0.5, -0.25, 0.125)
+    assert msg.thrust == pytest.approx(0.52)
+    rates_only = wire("ATTITUDE_TARGET", attitude_target_q_wxyz=[math.nan] * 4)
+    assert list(rates_only.q) == [0.0] * 4  # PX4's attitude setpoint never had
+
+
+def test_barometer_origin_estimator_and_vibration():
+    pressure = wire("SCALED_PRESSURE", t_s=0.5, pressure_hpa=955.25)
+    assert (pressure.time_boot_ms, pressure.press_abs, pressure.temperature) == (500, 955.25,
+                                                                                 2500)
+    assert (pressure.press_diff, pressure.temperature_press_diff) == (0.0, 0)
+    origin = wire("GPS_GLOBAL_ORIGIN", p_ned_m=[5.0, 5.0, -5.0], **ORIGIN)
+    assert (origin.latitude, origin.longitude, origin.altitude) == (473977420, 85455940,
+                                                                    488000)
+    fixed = wire("ESTIMATOR_STATUS", t_s=1.0, gps_fix_type=3, range_down_m=2.0)
+    assert fixed.time_usec == 1_000_000
+    assert fixed.flags == (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ
+                           | mavlink.ESTIMATOR_VELOCITY_VERT | mavlink.ESTIMATOR_POS_HORIZ_REL
+                           | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_POS_VERT_ABS
+                           | mavlink.ESTIMATOR_POS_VERT_AGL
+                           | mavlink.ESTIMATOR_PRED_POS_HORIZ_REL
+                           | mavlink.ESTIMATOR_PRED_POS_HORIZ_ABS)
+    assert (fixed.pos_horiz_accuracy, fixed.vel_ratio) == (0.5, 0.0)
+    assert fixed.pos_vert_accuracy == pytest.approx(0.8)
+    lost = wire("ESTIMATOR_STATUS", gps_fix_type=0, range_down_m=8.0)
+    assert lost.flags == (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_VERT
+                          | mavlink.ESTIMATOR_POS_VERT_ABS)
+    assert math.isnan(lost.pos_horiz_accuracy)
+    vibration = wire("VIBRATION", t_s=2.0, specific_force_frd_m_s2=[3.0, 2.0, -30.0])
+    assert vibration.time_usec == 2_000_000
+    assert (vibration.vibration_x, vibration.vibration_y, vibration.vibration_z) == (0, 0, 0)
+    assert (vibration.clipping_0, vibration.clipping_1, vibration.clipping_2) == (0, 0, 0)
+
+
+def test_the_targets_are_sent_only_while_flown():
+    """SENT_WHEN: the position targets while a position-loop setpoint is flown (the global
+    one only with a horizontal position), ATTITUDE_TARGET while an attitude or rate setpoint
+    is; every other message always."""
+    assert set(messages.SENT_WHEN) == {"POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT",
+                                       "ATTITUDE_TARGET"}
+    names = ("HEARTBEAT", "POSITION_TARGET_LOCAL_NED", "ALTITUDE",
+             "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET")
+    idle = messages.record(**ORIGIN)
+    assert messages.sendable(names, idle) == ("HEARTBEAT", "ALTITUDE")
+    assert messages.unavailable("POSITION_TARGET_LOCAL_NED", idle) == (
+        "no position setpoint is flown")
+    assert messages.unavailable("ALTITUDE", idle) == ""
+    flying = messages.record(attitude_target_valid=1, **TARGET, **ORIGIN)
+    assert messages.sendable(names, flying) == names
+    vertical = messages.record(**{**TARGET, "position_target_ned_m": [math.nan, math.nan, -3]},
+                               **ORIGIN)
+    assert messages.sendable(names, vertical) == ("HEARTBEAT", "POSITION_TARGET_LOCAL_NED",
+                                                  "ALTITUDE")
+    assert messages.sendable(("HEARTBEAT", "ALTITUDE"), idle) == ("HEARTBEAT", "ALTITUDE")
+
+
 # ---- the table's derivations and checks ---------------------------------------------------
 
 @pytest.mark.parametrize("name", sorted(set(MESSAGES) - {"PROTOCOL_VERSION"}))

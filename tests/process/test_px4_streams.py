@@ -1,18 +1,20 @@
 """Streams on request (issue M): the ground truth (HIL_STATE_QUATERNION), the IMU in PX4's
-scaled and raw forms and the actuator outputs, served on both links at the rate asked in
-simulated time, and a changed parameter broadcast on every link, against the real vehicle
-process."""
+scaled and raw forms, the actuator outputs and the other streams PX4 SITL serves (VFR_HUD,
+ALTITUDE, the position and attitude targets, the barometer, the origin, the estimator's status,
+vibration), served on both links at the rate asked in simulated time, and a changed parameter
+broadcast on every link, against the real vehicle process."""
 
 from __future__ import annotations
 
 import math
 import os
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.core import codec  # noqa: E402
+from flightstack.core import codec, modes  # noqa: E402
 from flightstack.core.params import GRAVITY_M_S2  # noqa: E402
 from tests.vehicle_process import (  # noqa: E402
     command,
@@ -21,7 +23,12 @@ from tests.vehicle_process import (  # noqa: E402
     wait_heartbeat,
 )
 
-ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+ACCEPTED, DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+ALWAYS = ("VFR_HUD", "ALTITUDE", "SCALED_PRESSURE", "GPS_GLOBAL_ORIGIN", "ESTIMATOR_STATUS",
+          "VIBRATION")
+"""PX4's streams the vehicle serves whenever asked."""
+TARGETS = ("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET")
+"""PX4's streams the vehicle serves while the built-in controller flies their setpoint."""
 ON_REQUEST = {"HIL_STATE_QUATERNION": (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, "time_usec"),
               "SCALED_IMU": (mavlink.MAVLINK_MSG_ID_SCALED_IMU, "time_boot_ms"),
               "RAW_IMU": (mavlink.MAVLINK_MSG_ID_RAW_IMU, "time_usec")}
@@ -128,3 +135,113 @@ def test_actuator_outputs_follow_their_functions_and_do_set_actuator(tmp_path):
                             types="ACTUATOR_OUTPUT_STATUS")
         assert status is not None and status.actuator[4] == 1750.0
         gcs.close()
+
+
+def request(link, system_id: int, name: str):
+    """REQUEST_MESSAGE of one message on a link: (its COMMAND_ACK, the message; None for
+    what did not come within 5 s)."""
+    link.mav.send(codec.command_long(system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                     (getattr(mavlink, f"MAVLINK_MSG_ID_{name}"),), 0))
+    ack = msg = None
+    deadline = time.monotonic() + 5.0
+    while (ack is None or (ack.result == ACCEPTED and msg is None)) and (
+            time.monotonic() < deadline):
+        got = link.recv_match(type=[name, "COMMAND_ACK"], blocking=True, timeout=0.5)
+        if got is None:
+            continue
+        if got.get_type() == name:
+            msg = got
+        elif got.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            ack = got
+    return ack, msg
+
+
+def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_path):
+    """On both links: each of ALWAYS answers REQUEST_MESSAGE with ACCEPTED and itself and
+    streams at the interval asked; before takeoff the targets are DENIED (PX4's answer when its
+    stream has nothing to send). After a takeoff to 3 m the vehicle holds where it took off:
+    POSITION_TARGET_LOCAL_NED is that hold point (x, y of the takeoff, z -3, only the heading
+    rate unset), POSITION_TARGET_GLOBAL_INT streams the same centre in degrees about
+    GPS_GLOBAL_ORIGIN, and ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
+        gcs, api = vehicle.gcs(), vehicle.api()
+        wait_heartbeat(gcs)
+        wait_heartbeat(api)
+        sid = vehicle.system_id
+        for link in (gcs, api):
+            for name in ALWAYS:
+                ack, msg = request(link, sid, name)
+                assert ack is not None and ack.result == ACCEPTED and msg is not None, name
+            for name in TARGETS:
+                ack, msg = request(link, sid, name)
+                assert ack is not None and ack.result == DENIED and msg is None, name
+            ack = command(link, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                          mavlink.MAVLINK_MSG_ID_ALTITUDE, 200_000)
+            assert ack.result == ACCEPTED
+            stamps = [1e-6 * m.time_usec for m in collect(link, "ALTITUDE", 4)]
+            gaps = [b - a for a, b in zip(stamps[1:], stamps[2:], strict=False)]  # 1st: phase
+            assert len(stamps) == 4 and all(abs(g - 0.2) < 0.026 for g in gaps), stamps
+        landed = request(gcs, sid, "VFR_HUD")[1]
+        assert math.isnan(landed.airspeed) and landed.throttle == 0
+        origin = request(gcs, sid, "GPS_GLOBAL_ORIGIN")[1]
+        start = recv_until(gcs, lambda m: True, 5.0, types="LOCAL_POSITION_NED")
+
+        gcs.mav.param_set_send(sid, 1, b"MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        assert command(gcs, sid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                       math.nan, math.nan).result == ACCEPTED
+        held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
+                          30.0, types="HEARTBEAT")
+        assert held is not None, "no hold after the takeoff"
+        ack, local = request(api, sid, "POSITION_TARGET_LOCAL_NED")
+        assert ack.result == ACCEPTED and local is not None
+        assert local.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+        assert (local.x, local.y, local.z) == (start.x, start.y, -3.0)
+        assert local.type_mask == mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        assert math.isfinite(local.yaw) and math.isnan(local.yaw_rate)
+        ack = command(gcs, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                      mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, 200_000)
+        assert ack.result == ACCEPTED
+        centres = {(m.lat_int, m.lon_int, m.alt) for m in collect(
+            gcs, "POSITION_TARGET_GLOBAL_INT", 5)}
+        assert len(centres) == 1, centres  # the Hold centre does not move
+        lat_int, lon_int, alt = centres.pop()
+        lat, lon, _ = codec.geodetic_from_ned((local.x, local.y, local.z), origin.latitude * 1e-7,
+                                              origin.longitude * 1e-7, origin.altitude * 1e-3)
+        assert abs(lat_int - lat * 1e7) <= 1 and abs(lon_int - lon * 1e7) <= 1
+        assert alt == origin.altitude * 1e-3 + 3.0
+        attitude = request(gcs, sid, "ATTITUDE_TARGET")[1]
+        assert math.isclose(math.hypot(*attitude.q), 1.0, abs_tol=1e-5)
+        assert abs(attitude.q[0]) > 0.999 and 0.3 < attitude.thrust < 0.8  # level hover
+        position = recv_until(gcs, lambda m: True, 5.0, types="GLOBAL_POSITION_INT")
+        hud = request(gcs, sid, "VFR_HUD")[1]
+        assert 20 < hud.throttle < 90 and abs(hud.alt - position.alt * 1e-3) < 0.2
+        assert abs(hud.heading - position.hdg * 1e-2) <= 1 and hud.groundspeed < 0.3
+        altitude = request(api, sid, "ALTITUDE")[1]
+        assert abs(altitude.altitude_local - 3.0) < 0.2
+        assert abs(altitude.altitude_relative - 3.0) < 0.2
+        assert abs(altitude.bottom_clearance - 3.0) < 0.2  # the empty world's ground below
+        gcs.close()
+        api.close()
+
+
+def test_the_onboard_link_refuses_them_and_the_gcs_link_serves_them(tmp_path):
+    """With the API link in ``onboard`` mode (onboard sensors only), SET_MESSAGE_INTERVAL and
+    REQUEST_MESSAGE of the position targets and of PX4's other streams are DENIED there, and
+    none arrives; the GCS link of the same vehicle serves them."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "3",
+                         "--api-link", "onboard") as vehicle:
+        gcs, api = vehicle.gcs(), vehicle.api()
+        wait_heartbeat(gcs)
+        wait_heartbeat(api)
+        sid = vehicle.system_id
+        for name in TARGETS + ALWAYS:
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            ack = command(api, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000)
+            assert ack.result == DENIED, name
+            ack, msg = request(api, sid, name)
+            assert ack.result == DENIED and msg is None, name
+        ack, origin = request(gcs, sid, "GPS_GLOBAL_ORIGIN")
+        assert ack.result == ACCEPTED and origin.altitude == 488_000
+        gcs.close()
+        api.close()

@@ -64,7 +64,7 @@ from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
 from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import CurrentItem, MissionService, PlanChange
-from flightstack.autopilot.navigator import Navigator, limits
+from flightstack.autopilot.navigator import Navigator, Orbit, limits
 from flightstack.autopilot.paramtable import ParameterTable, airframe_defaults, param_specs
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
@@ -101,6 +101,8 @@ OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
 TARGET_MESSAGES = frozenset(("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT",
                              "ATTITUDE_TARGET"))
 """The messages that read the setpoints the built-in controller flew."""
+ORBIT_MESSAGE = "ORBIT_EXECUTION_STATUS"
+"""The message that reads the orbit flown."""
 BATTERY_MESSAGE = "BATTERY_STATUS"
 """The message the reported batteries go out in, beside the vehicle's own pack."""
 SENSOR_FIELDS = {
@@ -779,8 +781,9 @@ class SitlServer:
     def _write_vehicle(self, due: tuple[str, ...] | None = None) -> None:
         """The record's vehicle part, from the commander's published status: modes, health,
         battery, home, GPS, mission, clock; the PWM outputs only when ACTUATOR_OUTPUT_STATUS
-        is among the messages due, the flown setpoints only when one of TARGET_MESSAGES is
-        (None: all of it, as for a message sent now)."""
+        is among the messages due, the flown setpoints only when one of TARGET_MESSAGES is,
+        the orbit only with ORBIT_EXECUTION_STATUS (None: all of it, as for a message sent
+        now)."""
         status, r = self.commander.status, self._record
         nav = status.navigation
         armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if status.armed else 0
@@ -823,6 +826,12 @@ class SitlServer:
         r[STATUS.mission_mode] = 1 if status.in_mission else 2
         if due is None or not TARGET_MESSAGES.isdisjoint(due):
             self._write_targets(r)
+        if due is None or ORBIT_MESSAGE in due:
+            orbit = self.navigator.flight
+            r[STATUS.orbit_active] = status.mode == modes.ORBIT and isinstance(orbit, Orbit)
+            if r[STATUS.orbit_active]:
+                r[STATUS.orbit_centre_ned_m] = (*orbit.centre_ne_m, orbit.down_m)
+                r[STATUS.orbit_radius_m] = orbit.radius_m
         r[STATUS.unix_time_s] = time.time()
 
     def _write_targets(self, r: np.ndarray) -> None:

@@ -277,6 +277,12 @@ class StatusLayout:
     """The rate loop's body-rate setpoint."""
     attitude_target_thrust = Field(1, "")
     """The collective thrust setpoint, a fraction of full thrust."""
+    orbit_active = Field(1, "")
+    """1 while the vehicle flies an orbit (mode ORBIT)."""
+    orbit_centre_ned_m = Field(3, "m")
+    """The orbit's centre, local NED, at its altitude."""
+    orbit_radius_m = Field(1, "m")
+    """The orbit's radius; positive clockwise seen from above."""
     unix_time_s = Field(1, "s")
     """Wall-clock UNIX time (SYSTEM_TIME)."""
     lat_deg = Field(1, "deg")
@@ -313,6 +319,12 @@ class StatusLayout:
     """Derived: ESTIMATOR_STATUS_FLAGS of what the vehicle's position knowledge rests on."""
     horizontal_accuracy_m = Field(1, "m")
     """Derived: the horizontal position's accuracy (the GPS's; NaN without a fix)."""
+    orbit_lat_deg = Field(1, "deg")
+    """Derived: latitude of the orbit's centre."""
+    orbit_lon_deg = Field(1, "deg")
+    """Derived: longitude of the orbit's centre."""
+    orbit_alt_amsl_m = Field(1, "m")
+    """Derived: altitude AMSL of the orbit."""
 
     readings = Span("ranges_m", "pressure_alt_m")
     """The sensor readings: a SensorFrame's vector."""
@@ -328,7 +340,7 @@ class StatusLayout:
     """What ``messages.derive`` makes of the readings and the state."""
     vehicle = Span("base_mode", "unix_time_s")
     """The vehicle's status, written on the steps where a message due reads it."""
-    vehicle_derived = Span("lat_deg", "horizontal_accuracy_m")
+    vehicle_derived = Span("lat_deg", "orbit_alt_amsl_m")
     """What ``messages.derive`` makes of the vehicle's status and the state."""
 
 

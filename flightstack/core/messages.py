@@ -439,6 +439,13 @@ MESSAGES = {m.name: m for m in (
     # modelled, and PX4's metrics of consecutive IMU deltas are not kept) and clipping counts
     # 0 (the simulated accelerometer has no range to clip at).
     Message("VIBRATION", time_usec=Source("t_s", US)),
+    # ORBIT_EXECUTION_STATUS.hpp (the orbit flight task's orbit_status): the signed radius, the
+    # centre in 1e-7 degrees (truncated) and the altitude AMSL (MAV_FRAME_GLOBAL); only while
+    # orbiting.
+    Message("ORBIT_EXECUTION_STATUS", time_usec=Source("t_s", US),
+            radius=Source("orbit_radius_m"), frame=mavlink.MAV_FRAME_GLOBAL,
+            x=Source("orbit_lat_deg", DEG_E7_TRUNC), y=Source("orbit_lon_deg", DEG_E7_TRUNC),
+            z=Source("orbit_alt_amsl_m"), when=("orbit_active", "no orbit is flown")),
 )}
 """Every message the vehicle streams or sends on request, by name."""
 
@@ -464,7 +471,7 @@ DERIVE_AT = np.array([_start(name) for name in (
     "altitude_terrain_m", "motor_outputs", "throttle", "position_target",
     "position_target_valid", "position_target_mask", "position_target_lat_deg",
     "position_target_global_valid", "gps_fix_type", "estimator_flags",
-    "horizontal_accuracy_m")], np.int64)
+    "horizontal_accuracy_m", "orbit_centre_ned_m", "orbit_lat_deg")], np.int64)
 """The record offsets ``derive`` reads and writes, passed to it (not compiled into it, so
 that a changed record layout never meets a stale cached kernel)."""
 _TYPEMASK_BITS = np.array([
@@ -486,8 +493,8 @@ def derive(r, at):
     angles, the height above and the altitude of what the rangefinder sees (its range
     times the cosine of the estimate's tilt, NaN without a return), the geodetic position
     and home about the origin, the ground speed and course, the throttle (mean motor output),
-    the position target's type mask and geodetic position, and the estimator's flags and
-    horizontal accuracy."""
+    the position target's type mask and geodetic position, the estimator's flags and
+    horizontal accuracy, and the orbit centre's geodetic position."""
     q_est, mocap, state, origin, home = at[0], at[1], at[2], at[3], at[4]
     attitude_q, mocap_frd, euler, lat, height = at[5], at[6], at[7], at[8], at[9]
     home_lat, speed_at, course_at = at[10], at[11], at[12]
@@ -495,7 +502,7 @@ def derive(r, at):
                                                                   at[16], at[17])
     target, target_valid, mask_at, target_lat, global_valid = (at[18], at[19], at[20],
                                                                at[21], at[22])
-    fix_at, flags_at, accuracy_at = at[23], at[24], at[25]
+    fix_at, flags_at, accuracy_at, orbit, orbit_lat = at[23], at[24], at[25], at[26], at[27]
     r[attitude_q:attitude_q + 4] = quat_canonical(r[q_est:q_est + 4])
     w, x, y, z = r[mocap + 6], r[mocap + 7], r[mocap + 8], r[mocap + 9]
     n, e, d = r[mocap + 3], r[mocap + 4], r[mocap + 5]
@@ -541,6 +548,8 @@ def derive(r, at):
         flags |= ESTIMATOR_WITH_RANGE
     r[flags_at] = flags
     r[accuracy_at] = GPS_H_ACC_M if fix else math.nan
+    r[orbit_lat], r[orbit_lat + 1], r[orbit_lat + 2] = _geodetic(r[orbit:orbit + 3], origin_lat,
+                                                                 origin_lon, origin_alt)
 
 
 def record(**fields) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Streams on request (issue M): the ground truth (HIL_STATE_QUATERNION), the IMU in PX4's
 scaled and raw forms, the actuator outputs and the other streams PX4 SITL serves (VFR_HUD,
 ALTITUDE, the position and attitude targets, the barometer, the origin, the estimator's status,
-vibration), served on both links at the rate asked in simulated time, and a changed parameter
-broadcast on every link, against the real vehicle process."""
+vibration, the orbit), served on both links at the rate asked in simulated time, and a changed
+parameter broadcast on every link, against the real vehicle process."""
 
 from __future__ import annotations
 
@@ -27,8 +27,10 @@ ACCEPTED, DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
 ALWAYS = ("VFR_HUD", "ALTITUDE", "SCALED_PRESSURE", "GPS_GLOBAL_ORIGIN", "ESTIMATOR_STATUS",
           "VIBRATION")
 """PX4's streams the vehicle serves whenever asked."""
-TARGETS = ("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET")
-"""PX4's streams the vehicle serves while the built-in controller flies their setpoint."""
+TARGETS = ("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET",
+           "ORBIT_EXECUTION_STATUS")
+"""PX4's streams the vehicle serves only while the built-in controller flies their setpoint
+(the orbit's: while it orbits)."""
 ON_REQUEST = {"HIL_STATE_QUATERNION": (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, "time_usec"),
               "SCALED_IMU": (mavlink.MAVLINK_MSG_ID_SCALED_IMU, "time_boot_ms"),
               "RAW_IMU": (mavlink.MAVLINK_MSG_ID_RAW_IMU, "time_usec")}
@@ -162,7 +164,9 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
     stream has nothing to send). After a takeoff to 3 m the vehicle holds where it took off:
     POSITION_TARGET_LOCAL_NED is that hold point (x, y of the takeoff, z -3, only the heading
     rate unset), POSITION_TARGET_GLOBAL_INT streams the same centre in degrees about
-    GPS_GLOBAL_ORIGIN, and ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there."""
+    GPS_GLOBAL_ORIGIN, and ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there. A
+    DO_ORBIT about where it is then gives ORBIT_EXECUTION_STATUS of that circle, and no
+    global target (the orbit flies no horizontal position)."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
         gcs, api = vehicle.gcs(), vehicle.api()
         wait_heartbeat(gcs)
@@ -221,6 +225,17 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
         assert abs(altitude.altitude_local - 3.0) < 0.2
         assert abs(altitude.altitude_relative - 3.0) < 0.2
         assert abs(altitude.bottom_clearance - 3.0) < 0.2  # the empty world's ground below
+        assert command(gcs, sid, mavlink.MAV_CMD_DO_ORBIT, -5.0, 1.0, math.nan, math.nan,
+                       math.nan, math.nan, math.nan).result == ACCEPTED
+        ack, orbit = request(api, sid, "ORBIT_EXECUTION_STATUS")
+        assert ack.result == ACCEPTED and orbit is not None
+        assert (orbit.radius, orbit.frame) == (-5.0, mavlink.MAV_FRAME_GLOBAL)
+        assert abs(orbit.x - position.lat) <= 30 and abs(orbit.y - position.lon) <= 30
+        assert abs(orbit.z - position.alt * 1e-3) < 0.2
+        circling = recv_until(gcs, lambda m: math.hypot(m.vx, m.vy) > 0.5, 20.0,
+                              types="LOCAL_POSITION_NED")
+        assert circling is not None, "not orbiting"
+        assert request(api, sid, "POSITION_TARGET_GLOBAL_INT")[0].result == DENIED
         gcs.close()
         api.close()
 

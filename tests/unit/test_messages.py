@@ -360,20 +360,29 @@ def test_barometer_origin_estimator_and_vibration():
     assert (vibration.clipping_0, vibration.clipping_1, vibration.clipping_2) == (0, 0, 0)
 
 
-def test_the_targets_are_sent_only_while_flown():
+def test_orbit_execution_status_is_the_orbit_in_degrees_and_amsl():
+    msg = wire("ORBIT_EXECUTION_STATUS", t_s=4.0, orbit_active=1, orbit_radius_m=-7.5,
+               orbit_centre_ned_m=[30.0, -20.0, -6.0], **ORIGIN)
+    lat, lon, _ = codec.geodetic_from_ned([30.0, -20.0, -6.0], *HOME)
+    assert (msg.time_usec, msg.radius, msg.frame) == (4_000_000, -7.5, mavlink.MAV_FRAME_GLOBAL)
+    assert (msg.x, msg.y, msg.z) == (math.trunc(lat * 1e7), math.trunc(lon * 1e7), 494.0)
+
+
+def test_the_targets_and_the_orbit_are_sent_only_while_flown():
     """SENT_WHEN: the position targets while a position-loop setpoint is flown (the global
     one only with a horizontal position), ATTITUDE_TARGET while an attitude or rate setpoint
-    is; every other message always."""
+    is, ORBIT_EXECUTION_STATUS while an orbit is; every other message always."""
     assert set(messages.SENT_WHEN) == {"POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT",
-                                       "ATTITUDE_TARGET"}
+                                       "ATTITUDE_TARGET", "ORBIT_EXECUTION_STATUS"}
     names = ("HEARTBEAT", "POSITION_TARGET_LOCAL_NED", "ALTITUDE",
-             "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET")
+             "POSITION_TARGET_GLOBAL_INT", "ATTITUDE_TARGET", "ORBIT_EXECUTION_STATUS")
     idle = messages.record(**ORIGIN)
     assert messages.sendable(names, idle) == ("HEARTBEAT", "ALTITUDE")
     assert messages.unavailable("POSITION_TARGET_LOCAL_NED", idle) == (
         "no position setpoint is flown")
+    assert messages.unavailable("ORBIT_EXECUTION_STATUS", idle) == "no orbit is flown"
     assert messages.unavailable("ALTITUDE", idle) == ""
-    flying = messages.record(attitude_target_valid=1, **TARGET, **ORIGIN)
+    flying = messages.record(attitude_target_valid=1, orbit_active=1, **TARGET, **ORIGIN)
     assert messages.sendable(names, flying) == names
     vertical = messages.record(**{**TARGET, "position_target_ned_m": [math.nan, math.nan, -3]},
                                **ORIGIN)

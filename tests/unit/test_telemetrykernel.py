@@ -91,6 +91,9 @@ def random_record(rng: np.random.Generator) -> np.ndarray:
                                         else math.nan)  # body rates only
     r[STATUS.attitude_target_w_frd_rad_s] = rng.normal(0.0, 1.0, 3)
     r[STATUS.attitude_target_thrust] = rng.uniform(0.0, 1.0)
+    r[STATUS.orbit_active] = rng.integers(0, 2)
+    r[STATUS.orbit_centre_ned_m] = rng.normal(0.0, 50.0, 3)
+    r[STATUS.orbit_radius_m] = rng.uniform(-100.0, 100.0)
     r[STATUS.unix_time_s] = 1.7e9 + rng.uniform(0.0, 1e8)
     return r
 

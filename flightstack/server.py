@@ -801,6 +801,7 @@ class SitlServer:
         r[STATUS.errors_comm] = self.reject_total()
         r[STATUS.mav_type] = self.params["MAV_TYPE"]
         motors = self._motor_outputs(status)
+        r[STATUS.throttle] = sum(motors) / len(motors)
         stopped = self._output_stopped(status)
         if stopped:
             motors = [math.nan if off else c for c, off in zip(motors, stopped, strict=True)]

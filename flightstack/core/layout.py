@@ -225,6 +225,8 @@ class StatusLayout:
     motor_outputs = Field(MOTORS_MAX, "")
     """Normalized motor outputs in [0, 1], motor order; 0 while the motors are stopped; NaN
     beyond the airframe's motors (SERVO_OUTPUT_RAW's 0)."""
+    throttle = Field(1, "")
+    """The mean normalized output of the airframe's motors (VFR_HUD's throttle)."""
     actuator_outputs_s = Field(16, "s")
     """The 16 PWM outputs' pulse widths (flightstack/autopilot/actuators.py)."""
     battery_voltage_v = Field(1, "V")
@@ -303,8 +305,6 @@ class StatusLayout:
     """Derived: horizontal speed."""
     course_rad = Field(1, "rad")
     """Derived: course over ground; NaN below GROUND_SPEED_FOR_COURSE_M_S (no course)."""
-    throttle = Field(1, "")
-    """Derived: the mean normalized motor output."""
     position_target_mask = Field(1, "")
     """Derived: POSITION_TARGET_TYPEMASK bits of the position target's unset (NaN) parts."""
     position_target_lat_deg = Field(1, "deg")

@@ -468,10 +468,10 @@ DERIVE_AT = np.array([_start(name) for name in (
     "q_est_wxyz", "mocap_state", "state", "origin_lat_deg", "home_ned_m", "attitude_q_wxyz",
     "mocap_v_frd_m_s", "roll_rad", "lat_deg", "height_above_home_m", "home_lat_deg",
     "ground_speed_m_s", "course_rad", "range_down_m", "bottom_clearance_m",
-    "altitude_terrain_m", "motor_outputs", "throttle", "position_target",
-    "position_target_valid", "position_target_mask", "position_target_lat_deg",
-    "position_target_global_valid", "gps_fix_type", "estimator_flags",
-    "horizontal_accuracy_m", "orbit_centre_ned_m", "orbit_lat_deg")], np.int64)
+    "altitude_terrain_m", "position_target", "position_target_valid", "position_target_mask",
+    "position_target_lat_deg", "position_target_global_valid", "gps_fix_type",
+    "estimator_flags", "horizontal_accuracy_m", "orbit_centre_ned_m", "orbit_lat_deg")],
+    np.int64)
 """The record offsets ``derive`` reads and writes, passed to it (not compiled into it, so
 that a changed record layout never meets a stale cached kernel)."""
 _TYPEMASK_BITS = np.array([
@@ -492,17 +492,16 @@ def derive(r, at):
     w >= 0, the motion-capture velocity in body FRD (R(q)^T v), the true attitude's Euler
     angles, the height above and the altitude of what the rangefinder sees (its range
     times the cosine of the estimate's tilt, NaN without a return), the geodetic position
-    and home about the origin, the ground speed and course, the throttle (mean motor output),
-    the position target's type mask and geodetic position, the estimator's flags and
-    horizontal accuracy, and the orbit centre's geodetic position."""
+    and home about the origin, the ground speed and course, the position target's type mask
+    and geodetic position, the estimator's flags and horizontal accuracy, and the orbit
+    centre's geodetic position."""
     q_est, mocap, state, origin, home = at[0], at[1], at[2], at[3], at[4]
     attitude_q, mocap_frd, euler, lat, height = at[5], at[6], at[7], at[8], at[9]
     home_lat, speed_at, course_at = at[10], at[11], at[12]
-    range_at, clearance_at, terrain_at, motors_at, throttle_at = (at[13], at[14], at[15],
-                                                                  at[16], at[17])
-    target, target_valid, mask_at, target_lat, global_valid = (at[18], at[19], at[20],
-                                                               at[21], at[22])
-    fix_at, flags_at, accuracy_at, orbit, orbit_lat = at[23], at[24], at[25], at[26], at[27]
+    range_at, clearance_at, terrain_at = at[13], at[14], at[15]
+    target, target_valid, mask_at, target_lat, global_valid = (at[16], at[17], at[18],
+                                                               at[19], at[20])
+    fix_at, flags_at, accuracy_at, orbit, orbit_lat = at[21], at[22], at[23], at[24], at[25]
     r[attitude_q:attitude_q + 4] = quat_canonical(r[q_est:q_est + 4])
     w, x, y, z = r[mocap + 6], r[mocap + 7], r[mocap + 8], r[mocap + 9]
     n, e, d = r[mocap + 3], r[mocap + 4], r[mocap + 5]
@@ -530,8 +529,6 @@ def derive(r, at):
     speed = math.hypot(v_n, v_e)
     r[speed_at] = speed
     r[course_at] = math.atan2(v_e, v_n) if speed > GROUND_SPEED_FOR_COURSE_M_S else math.nan
-    r[throttle_at] = 0.25 * (r[motors_at] + r[motors_at + 1] + r[motors_at + 2]
-                             + r[motors_at + 3])
     mask = 0
     for k in range(_TYPEMASK_BITS.shape[0]):
         if r[target + k] != r[target + k]:

@@ -270,16 +270,15 @@ rate not set."""
 
 def test_vfr_hud_is_px4s_of_a_multicopter_without_airspeed_sensor():
     msg = wire("VFR_HUD", p_ned_m=[0.0, 0.0, -12.3], v_ned_m_s=[3.0, -4.0, -1.5],
-               q_wxyz=quat_from_euler(0.0, 0.0, math.radians(-90.4)),
-               motor_outputs=[0.5, 0.5, 0.6, 0.62], **ORIGIN)
+               q_wxyz=quat_from_euler(0.0, 0.0, math.radians(-90.4)), throttle=0.555, **ORIGIN)
     assert math.isnan(msg.airspeed)  # PX4: NaN unless an airspeed sensor gives it
     assert msg.groundspeed == 5.0 and msg.climb == 1.5
     assert msg.heading == 269  # -90.4 deg is 269.6 deg, truncated
-    assert msg.throttle == 55  # mean output 0.555 -> 55 %
+    assert msg.throttle == 55  # 0.555 -> 55 %
     assert msg.alt == pytest.approx(500.3, abs=1e-4)
     north = wire("VFR_HUD", q_wxyz=quat_from_euler(0.0, 0.0, -1e-4))
     assert north.heading == 359 and north.throttle == 0  # just west of north; motors stopped
-    assert wire("VFR_HUD", motor_outputs=[1.2] * 4).throttle == 100
+    assert wire("VFR_HUD", throttle=1.2).throttle == 100
 
 
 def test_altitude_from_the_barometer_the_position_home_and_the_rangefinder():

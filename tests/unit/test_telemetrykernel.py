@@ -82,6 +82,7 @@ def random_record(rng: np.random.Generator) -> np.ndarray:
     r[STATUS.mission_total] = rng.integers(0, 100)
     r[STATUS.mission_state] = rng.integers(0, 6)
     r[STATUS.mission_mode] = rng.integers(1, 3)
+    r[STATUS.throttle] = rng.uniform(-0.2, 1.2)
     r[STATUS.position_target_valid] = rng.integers(0, 2)
     target = rng.normal(0.0, 20.0, 11)
     target[rng.random(11) < 0.3] = math.nan  # parts not set

@@ -1,12 +1,14 @@
 """The vehicle with MAVSDK's native Python binding (``mavsdk`` 4.x: ``Mavsdk(Configuration)``,
 ``first_autopilot``), which PX4's own integration tests use, beside the gRPC binding the other
 tests use (``mavsdk_grpc``): connect, PX4's parameters, the ground-truth stream, takeoff, land
-and disarm, and failure injection as MAVSDK reports it (DISABLED while SYS_FAILURE_EN is 0:
-MAVSDK reads the parameter and follows its broadcast changes) against the real vehicle
-process (issue M)."""
+and disarm, failure injection as MAVSDK reports it (DISABLED while SYS_FAILURE_EN is 0:
+MAVSDK reads the parameter and follows its broadcast changes), and the telemetry of PX4's
+streams the vehicle serves on request (altitude, fixed-wing metrics, the global origin)
+against the real vehicle process (issue M)."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -71,6 +73,34 @@ def test_native_binding_flies_and_injects_as_px4s_tests_do(tmp_path):
         action.land()
         assert until(lambda: not telemetry.armed(), 60), "did not land and disarm"
         assert vehicle.alive()
+
+
+def test_native_binding_reads_altitude_metrics_and_the_origin(tmp_path):
+    """MAVSDK's set_rate_altitude and set_rate_fixedwing_metrics are ACCEPTED (they raise
+    otherwise) and their samples say the vehicle on the ground at PX4's SITL home: ALTITUDE
+    at 488 m AMSL, 0 locally; VFR_HUD with PX4's NaN airspeed and 0 % throttle disarmed;
+    get_gps_global_origin (REQUEST_MESSAGE) the origin."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
+        system_mavsdk = Mavsdk(Configuration.create_with_component_type(
+            ComponentType.GROUND_STATION))
+        assert system_mavsdk.add_any_connection(
+            f"udpin://127.0.0.1:{vehicle.api_port}") == ConnectionResult.SUCCESS
+        system = system_mavsdk.first_autopilot(timeout_s=25.0)
+        assert system is not None, "no autopilot"
+        telemetry = Telemetry(system)
+        telemetry.set_rate_altitude(5.0)
+        telemetry.set_rate_fixedwing_metrics(5.0)
+        assert until(lambda: telemetry.altitude().timestamp_us > 0, 10), "no ALTITUDE"
+        altitude = telemetry.altitude()
+        assert abs(altitude.altitude_amsl_m - 488.0) < 0.2, altitude
+        assert abs(altitude.altitude_local_m) < 0.2 and abs(altitude.altitude_relative_m) < 0.2
+        assert until(lambda: telemetry.fixedwing_metrics().absolute_altitude_m > 0, 10)
+        metrics = telemetry.fixedwing_metrics()
+        assert math.isnan(metrics.airspeed_m_s) and metrics.throttle_percentage == 0.0
+        origin = telemetry.get_gps_global_origin()
+        assert abs(origin.latitude_deg - 47.397742) < 1e-7
+        assert abs(origin.longitude_deg - 8.545594) < 1e-7
+        assert origin.altitude_m == pytest.approx(488.0, abs=1e-3)  # float32 in MAVSDK
 
 
 def _injects(failure) -> bool:

@@ -18,16 +18,22 @@ GCS_STREAMS_HZ = {
     "GPS_RAW_INT": 1.0, "HOME_POSITION": 0.5, "HIGHRES_IMU": 2.0, "DISTANCE_SENSOR": 1.0,
     "OBSTACLE_DISTANCE": 1.0, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5,
     "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_GLOBAL_INT": 1.0, "POSITION_TARGET_LOCAL_NED": 1.5, "ATTITUDE_TARGET": 2.0,
+    "ORBIT_EXECUTION_STATUS": 2.0,
 }
-"""The GCS link's telemetry set (docs/design.md §1)."""
+"""The GCS link's telemetry set (docs/design.md §1). The last four go out only while the
+built-in controller flies their setpoint (or an orbit), as PX4's do: never in the paper's
+motor-level flights."""
 
 API_INSTRUMENTED_STREAMS_HZ = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 5.0,
     "LOCAL_POSITION_NED": 5.0, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0,
     "HOME_POSITION": 0.5, "SERVO_OUTPUT_RAW": 2.0, "BATTERY_STATUS": 0.5, "SYSTEM_TIME": 1.0,
-    "MISSION_CURRENT": 1.0,
+    "MISSION_CURRENT": 1.0, "POSITION_TARGET_GLOBAL_INT": 10.0, "POSITION_TARGET_LOCAL_NED": 10.0,
+    "ATTITUDE_TARGET": 10.0, "ORBIT_EXECUTION_STATUS": 5.0,
 }
-"""Periodic messages of the API link in ``instrumented`` mode, besides the frame."""
+"""Periodic messages of the API link in ``instrumented`` mode, besides the frame (the last four
+as on the GCS link: only while flown)."""
 
 API_ONBOARD_STREAMS_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}
 """Periodic messages of the API link in ``onboard`` mode, besides the frame."""

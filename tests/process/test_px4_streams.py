@@ -161,7 +161,8 @@ def request(link, system_id: int, name: str):
 def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_path):
     """On both links: each of ALWAYS answers REQUEST_MESSAGE with ACCEPTED and itself and
     streams at the interval asked; before takeoff the targets are DENIED (PX4's answer when its
-    stream has nothing to send). After a takeoff to 3 m the vehicle holds where it took off:
+    stream has nothing to send). After a takeoff to 3 m the targets stream unasked on both
+    links, and the vehicle holds where it took off:
     POSITION_TARGET_LOCAL_NED is that hold point (x, y of the takeoff, z -3, only the heading
     rate unset), POSITION_TARGET_GLOBAL_INT streams the same centre in degrees about
     GPS_GLOBAL_ORIGIN, and ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there. A
@@ -197,6 +198,10 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
         held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
                           30.0, types="HEARTBEAT")
         assert held is not None, "no hold after the takeoff"
+        for link in (gcs, api):  # streamed unasked while flown, as PX4's NORMAL/ONBOARD sets
+            for name in ("POSITION_TARGET_GLOBAL_INT", "POSITION_TARGET_LOCAL_NED",
+                         "ATTITUDE_TARGET"):
+                assert recv_until(link, lambda m: True, 5.0, types=name) is not None, name
         ack, local = request(api, sid, "POSITION_TARGET_LOCAL_NED")
         assert ack.result == ACCEPTED and local is not None
         assert local.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED

@@ -8,8 +8,8 @@ or the reason it is refused (DENIED); params no request can take raise ``BadComm
 command with no handler is answered UNSUPPORTED (``execute``), as is one whose handler raises
 ``Unsupported`` (a failure PX4 cannot inject). Positions arrive as PX4 reads
 them: params 5 and 6 latitude and longitude in degrees (COMMAND_INT's x and y in 1e-7
-degrees), param 7 the altitude in the command's frame (AMSL for COMMAND_LONG); NaN leaves a
-coordinate as it is.
+degrees), param 7 the altitude in the command's frame (AMSL for COMMAND_LONG, and for DO_ORBIT
+in any frame, as PX4); NaN leaves a coordinate as it is.
 """
 
 from __future__ import annotations
@@ -178,7 +178,11 @@ def _reposition(ctx: CommandContext, p, frame) -> str:
 
 
 def _orbit(ctx: CommandContext, p, frame) -> str:
-    given = command_position(ctx, p, frame)
+    """DO_ORBIT: the centre's altitude is AMSL whatever COMMAND_INT's frame says, as PX4 reads
+    it (mavlink_receiver.cpp copies z into param7 and drops the frame; FlightTaskOrbit.cpp takes
+    param7 as AMSL). MAVSDK's Action.do_orbit sends its AMSL altitude in frame
+    GLOBAL_RELATIVE_ALT, its CommandInt default."""
+    given = command_position(ctx, p, mavlink.MAV_FRAME_GLOBAL)
     centre = np.where(np.isnan(given), ctx.state.x[STATE.p_ned], given)
     radius = p[0] if math.isfinite(p[0]) else ORBIT_DEFAULT_RADIUS_M
     speed = abs(p[1]) if math.isfinite(p[1]) else ORBIT_DEFAULT_SPEED_M_S

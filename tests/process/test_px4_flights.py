@@ -162,6 +162,8 @@ async def goto_orbit_return_session(drone) -> None:
     radii = [math.hypot(s.position.north_m - centre[0], s.position.east_m - centre[1])
              for s in circling[5:]]
     assert all(abs(r - 5.0) < 0.6 for r in radii), f"radius {min(radii):.2f}..{max(radii):.2f}"
+    heights = [-s.position.down_m for s in circling[5:]]  # do_orbit's AMSL altitude: 8 m
+    assert all(abs(h - 8.0) < 0.5 for h in heights), (min(heights), max(heights))
     angles = np.unwrap([math.atan2(s.position.east_m - centre[1], s.position.north_m - centre[0])
                         for s in circling])
     assert angles[-1] - angles[0] > math.radians(180.0), "orbited less than half a turn"
@@ -179,9 +181,9 @@ async def goto_orbit_return_session(drone) -> None:
 
 
 def test_mavsdk_goto_orbit_and_return_to_launch(tmp_path):
-    """goto_location reaches its point (0.5 m); do_orbit circles at its radius (±0.6 m) more
-    than half a turn; return_to_launch climbs to the RTL altitude, lands at home (0.5 m) and
-    disarms."""
+    """goto_location reaches its point (0.5 m); do_orbit circles at its radius (±0.6 m) and
+    altitude (±0.5 m) more than half a turn; return_to_launch climbs to the RTL altitude, lands
+    at home (0.5 m) and disarms."""
     fly(tmp_path, goto_orbit_return_session)
 
 

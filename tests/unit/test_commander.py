@@ -124,3 +124,18 @@ def test_unusable_params_and_unknown_commands_make_no_request():
     unknown = commands.execute(ctx, mavlink.MAV_CMD_DO_SET_SERVO, (0.0,) * 7, 0)
     assert unknown == commands.CommandResult(mavlink.MAV_RESULT_UNSUPPORTED, "", False)
     assert requests.calls == []
+
+
+def test_do_orbit_reads_its_altitude_as_amsl_in_any_frame():
+    """MAVSDK's do_orbit sends an AMSL altitude in frame GLOBAL_RELATIVE_ALT; PX4 takes param7
+    as AMSL whatever the frame, so the orbit is 10 m above home (not home's AMSL + 10 m)."""
+    lat, lon, _ = codec.geodetic_from_ned(np.array([20.0, 5.0, 0.0]), *DEFAULT_HOME)
+    p = (10.0, 2.0, 0.0, math.nan, lat, lon, DEFAULT_HOME[2] + 10.0)
+    for frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT):
+        requests = Requests()
+        result = commands.execute(context(requests, HOVER_X), mavlink.MAV_CMD_DO_ORBIT, p, frame)
+        assert result.result == mavlink.MAV_RESULT_ACCEPTED, result
+        (name, centre, radius, speed, down, _state), = requests.calls
+        assert (name, radius, speed) == ("request_orbit", 10.0, 2.0)
+        np.testing.assert_allclose(centre, (20.0, 5.0), atol=1e-6)
+        assert math.isclose(down, -10.0, abs_tol=1e-6), (frame, down)

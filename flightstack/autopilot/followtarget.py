@@ -8,9 +8,11 @@ needs a position to start from, so velocities alone never move the vehicle, and 
 ``STALE_S`` is lost. ``FollowFlight`` then puts the vehicle FLW_TGT_DST from the target at the
 angle FLW_TGT_FA from the target's course (0 in front, 180 behind, positive clockwise seen from
 above), FLW_TGT_HT above home (FLW_TGT_ALT_M 0 and 1; 2: above the target), facing the target. It
-moves around the target no faster than FLW_TGT_MAX_VEL, and only once it is near its height. Held
-sticks adjust the flight as PX4's do: throttle the height, pitch the distance, roll the angle.
-Without a target it holds where it is.
+moves around the target no faster than FLW_TGT_MAX_VEL, and only once it is near its height.
+Lower than ``MIN_SAFETY_HEIGHT_M`` above home it stops moving sideways and climbs slowly (PX4's
+emergency ascent), so a target whose altitude puts the place at the ground (FLW_TGT_ALT_M 2) keeps
+the vehicle just above it. Held sticks adjust the flight as PX4's do: throttle the height, pitch
+the distance, roll the angle. Without a target it holds where it is.
 """
 
 from __future__ import annotations
@@ -50,6 +52,11 @@ MIN_DISTANCE_M = 1.0
 """Shortest follow distance the sticks can set (FLW_TGT_DST's minimum)."""
 ALTITUDE_MODE_TARGET = 2
 """FLW_TGT_ALT_M: the height is above the target's altitude (0 and 1: above home)."""
+MIN_SAFETY_HEIGHT_M = 1.0
+"""Height above home below which the flight only climbs (FlightTaskAutoFollowTarget.hpp's
+MINIMUM_SAFETY_ALTITUDE; PX4 measures it to home without a distance sensor, as here)."""
+EMERGENCY_ASCENT_M_S = 0.2
+"""Climb rate of that ascent (EMERGENCY_ASCENT_SPEED)."""
 
 
 class TargetFix(NamedTuple):
@@ -169,12 +176,17 @@ class FollowFlight:
             self.yaw_rad = math.atan2(to_target[1], to_target[0])
         if abs(down - x[2]) >= ALTITUDE_ACCEPTANCE_M:
             self.hold_ned_m = np.array([self.hold_ned_m[0], self.hold_ned_m[1], down])
-            return Setpoint(self.hold_ned_m.copy(), self.yaw_rad, *speeds)
-        place = np.array([p[0] + distance * math.cos(self.orbit_rad),
-                          p[1] + distance * math.sin(self.orbit_rad), down])
-        self.hold_ned_m = x[STATE.p_ned].copy()
-        return Setpoint(place, self.yaw_rad, *speeds,
-                        v_ned_m_s=np.array([v[0], v[1], math.nan]))
+            setpoint = Setpoint(self.hold_ned_m.copy(), self.yaw_rad, *speeds)
+        else:
+            place = np.array([p[0] + distance * math.cos(self.orbit_rad),
+                              p[1] + distance * math.sin(self.orbit_rad), down])
+            self.hold_ned_m = x[STATE.p_ned].copy()
+            setpoint = Setpoint(place, self.yaw_rad, *speeds,
+                                v_ned_m_s=np.array([v[0], v[1], math.nan]))
+        if home_down_m - x[2] < MIN_SAFETY_HEIGHT_M:
+            return Setpoint(np.array([math.nan, math.nan, x[2]]), self.yaw_rad, *speeds,
+                            v_ned_m_s=np.array([0.0, 0.0, -EMERGENCY_ASCENT_M_S]))
+        return setpoint
 
     def _adjust(self, sticks: Sticks, x: np.ndarray, target_ned_m: np.ndarray,
                 params: ParameterTable, dt: float) -> None:

@@ -129,3 +129,20 @@ def test_held_sticks_change_height_distance_and_angle():
     assert math.isclose(bearing, 8.0 / 12.0, abs_tol=0.01)  # clockwise, FLW_TGT_MAX_VEL / 12 m
     before = sp.p_ned_m.copy()
     assert np.allclose(hold(CENTRED, 1.0).p_ned_m, before, atol=1e-6)
+
+
+def test_below_the_safety_height_it_stops_moving_sideways_and_climbs():
+    """FLW_TGT_ALT_M 2 with the target 8 m below home and FLW_TGT_HT 8 puts the place on the
+    ground (MAVSDK's follow_me example does this): above 1 m the vehicle still flies there,
+    below it it only climbs at 0.2 m/s, as PX4's emergency ascent."""
+    params = ParameterTable(param_specs(1, 0))
+    params.set("FLW_TGT_ALT_M", followtarget.ALTITUDE_MODE_TARGET)
+    params.set("FLW_TGT_HT", 8.0)
+    target = (np.array([30.0, 0.0, 8.0]), np.zeros(3))
+    high = state_at((0.0, 0.0, -2.0))
+    sp = followtarget.start(high).setpoint(high, target, params, 0.0, None, 0.0, LIMITS)
+    assert np.all(np.isfinite(sp.p_ned_m)) and sp.p_ned_m[2] == 0.0  # the place, on the ground
+    low = state_at((0.0, 0.0, -0.5))
+    sp = followtarget.start(low).setpoint(low, target, params, 0.0, None, 0.0, LIMITS)
+    assert np.all(np.isnan(sp.p_ned_m[:2])) and sp.p_ned_m[2] == -0.5, sp.p_ned_m
+    assert np.allclose(sp.v_ned_m_s, (0.0, 0.0, -followtarget.EMERGENCY_ASCENT_M_S))

@@ -67,6 +67,30 @@ CLEAR, HIT_OBSTACLE, TOO_HIGH, HIT_GROUND, HARD_LANDING, NON_FINITE = range(6)
 """Outcomes of ``advance``."""
 
 
+@njit(cache=True, inline="always")
+def _body_outcome(x, points_frd, cylinders, walls, ceiling_m, max_alt_m, airborne,
+                  landing_allowed):
+    """The body's checks after a block of substeps: (outcome, airborne, touched the ground
+    now), as ``advance`` describes them."""
+    if not np.all(np.isfinite(x)):
+        return NON_FINITE, airborne, False
+    if -x[2] > max_alt_m:
+        return TOO_HIGH, airborne, False
+    clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
+    if clearance <= 0.0:
+        return HIT_OBSTACLE, airborne, False
+    if lowest < -AIRBORNE_CLEARANCE_M:
+        return CLEAR, True, False
+    if lowest > 0.0:
+        if airborne:
+            if not landing_allowed:
+                return HIT_GROUND, airborne, True
+            if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
+                return HARD_LANDING, airborne, True
+        return CLEAR, False, True
+    return CLEAR, airborne, False
+
+
 @njit(cache=True)
 def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m, max_alt_m,
             airborne, landing_allowed):
@@ -82,28 +106,11 @@ def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
     outcome = CLEAR
     for _ in range(checks):
         x = integrate(x, target, p, h, n, True, True)
-        if not np.all(np.isfinite(x)):
-            outcome = NON_FINITE
+        outcome, airborne, now = _body_outcome(x, points_frd, cylinders, walls, ceiling_m,
+                                               max_alt_m, airborne, landing_allowed)
+        touched = touched or now
+        if outcome != CLEAR:
             break
-        if -x[2] > max_alt_m:
-            outcome = TOO_HIGH
-            break
-        clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
-        if clearance <= 0.0:
-            outcome = HIT_OBSTACLE
-            break
-        if lowest < -AIRBORNE_CLEARANCE_M:
-            airborne = True
-        elif lowest > 0.0:
-            touched = True
-            if airborne:
-                if not landing_allowed:
-                    outcome = HIT_GROUND
-                    break
-                if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
-                    outcome = HARD_LANDING
-                    break
-                airborne = False
     s[:] = x
     return outcome, airborne, touched
 
@@ -119,28 +126,11 @@ def advance_rotors(s, target, p, h, n, checks, points_frd, cylinders, walls, cei
     outcome = CLEAR
     for _ in range(checks):
         x = multirotor.integrate(x, target, p, h, n, True, True)
-        if not np.all(np.isfinite(x)):
-            outcome = NON_FINITE
+        outcome, airborne, now = _body_outcome(x, points_frd, cylinders, walls, ceiling_m,
+                                               max_alt_m, airborne, landing_allowed)
+        touched = touched or now
+        if outcome != CLEAR:
             break
-        if -x[2] > max_alt_m:
-            outcome = TOO_HIGH
-            break
-        clearance, lowest = body_clearance(x, points_frd, cylinders, walls, ceiling_m)
-        if clearance <= 0.0:
-            outcome = HIT_OBSTACLE
-            break
-        if lowest < -AIRBORNE_CLEARANCE_M:
-            airborne = True
-        elif lowest > 0.0:
-            touched = True
-            if airborne:
-                if not landing_allowed:
-                    outcome = HIT_GROUND
-                    break
-                if x[5] > LANDING_MAX_DESCENT_M_S or tilt_angle(x[6:10]) > LANDING_MAX_TILT_RAD:
-                    outcome = HARD_LANDING
-                    break
-                airborne = False
     s[:] = x
     return outcome, airborne, touched
 

@@ -15,7 +15,6 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk  # noqa: E402
 from mavsdk.plugins.mission_raw import (  # noqa: E402
     MissionItem,
     MissionRaw,
@@ -26,6 +25,7 @@ from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack.core import codec  # noqa: E402
+from tests.native_mavsdk import first_autopilot, until  # noqa: E402
 from tests.vehicle_process import running_vehicle, wait_heartbeat  # noqa: E402
 
 INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
@@ -34,16 +34,6 @@ CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
 CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 INVALID = MissionRawResult.INVALID_ARGUMENT
 """What MAVSDK reports for MAV_MISSION_INVALID and MAV_MISSION_INVALID_PARAM1..7."""
-
-
-def until(condition, timeout_s: float) -> bool:
-    """Poll condition every 50 ms until it holds or timeout_s of wall time pass."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 class Fence:
@@ -77,12 +67,7 @@ def test_fence_upload_is_checked_as_px4_checks_it(tmp_path):
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
-        system_mavsdk = Mavsdk(Configuration.create_with_component_type(
-            ComponentType.GROUND_STATION))
-        assert system_mavsdk.add_any_connection(
-            f"udpin://127.0.0.1:{vehicle.api_port}") == ConnectionResult.SUCCESS
-        system = system_mavsdk.first_autopilot(timeout_s=25.0)
-        assert system is not None, "no autopilot"
+        system_mavsdk, system = first_autopilot(vehicle.api_port)
         telemetry = Telemetry(system)
         assert until(lambda: telemetry.health_all_ok(), 30)
         home = telemetry.home()

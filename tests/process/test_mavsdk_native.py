@@ -9,13 +9,11 @@ against the real vehicle process (issue M)."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.failure import (  # noqa: E402
     Failure,
@@ -27,27 +25,13 @@ from mavsdk.plugins.failure import (  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
+from tests.native_mavsdk import first_autopilot, until  # noqa: E402
 from tests.vehicle_process import running_vehicle  # noqa: E402
-
-
-def until(condition, timeout_s: float) -> bool:
-    """Poll condition every 50 ms until it holds or timeout_s of wall time pass."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_native_binding_flies_and_injects_as_px4s_tests_do(tmp_path):
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
-        system_mavsdk = Mavsdk(Configuration.create_with_component_type(
-            ComponentType.GROUND_STATION))
-        url = f"udpin://127.0.0.1:{vehicle.api_port}"  # the API link sends there
-        assert system_mavsdk.add_any_connection(url) == ConnectionResult.SUCCESS
-        system = system_mavsdk.first_autopilot(timeout_s=25.0)
-        assert system is not None, "no autopilot"
+        system_mavsdk, system = first_autopilot(vehicle.api_port)
         action, param, telemetry = Action(system), Param(system), Telemetry(system)
         failure = Failure(system)
         assert until(lambda: telemetry.health_all_ok() and telemetry.health().is_armable, 30)
@@ -81,12 +65,7 @@ def test_native_binding_reads_altitude_metrics_and_the_origin(tmp_path):
     at 488 m AMSL, 0 locally; VFR_HUD with PX4's NaN airspeed and 0 % throttle disarmed;
     get_gps_global_origin (REQUEST_MESSAGE) the origin."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
-        system_mavsdk = Mavsdk(Configuration.create_with_component_type(
-            ComponentType.GROUND_STATION))
-        assert system_mavsdk.add_any_connection(
-            f"udpin://127.0.0.1:{vehicle.api_port}") == ConnectionResult.SUCCESS
-        system = system_mavsdk.first_autopilot(timeout_s=25.0)
-        assert system is not None, "no autopilot"
+        system_mavsdk, system = first_autopilot(vehicle.api_port)
         telemetry = Telemetry(system)
         telemetry.set_rate_altitude(5.0)
         telemetry.set_rate_fixedwing_metrics(5.0)

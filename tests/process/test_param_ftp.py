@@ -20,13 +20,13 @@ os.environ.setdefault("MAVLINK20", "1")
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk  # noqa: E402
 from mavsdk.plugins.ftp import Ftp, FtpResult  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from flightstack.autopilot.paramtable import param_specs  # noqa: E402
 from flightstack.mavlink.ftp import DATA_BYTES, FtpPayload  # noqa: E402
+from tests.native_mavsdk import first_autopilot  # noqa: E402
 from tests.unit.test_parampck import decode  # noqa: E402
 from tests.vehicle_process import recv_until, running_vehicle, wait_heartbeat  # noqa: E402
 
@@ -60,12 +60,7 @@ def test_mavsdk_download_upload_and_refused_upload(tmp_path):
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
         gcs = vehicle.gcs()
         wait_heartbeat(gcs)
-        system_mavsdk = Mavsdk(Configuration.create_with_component_type(
-            ComponentType.GROUND_STATION))
-        assert system_mavsdk.add_any_connection(
-            f"udpin://127.0.0.1:{vehicle.api_port}") == ConnectionResult.SUCCESS
-        system = system_mavsdk.first_autopilot(timeout_s=25.0)
-        assert system is not None, "no autopilot"
+        system_mavsdk, system = first_autopilot(vehicle.api_port)
         param, ftp = Param(system), Ftp(system)
         param.set_param_float("MPC_XY_P", 1.5)
         param.set_param_int("RTL_TYPE", 2)

@@ -76,6 +76,7 @@ from flightstack.core.quaternion import quat_from_euler
 from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
 from flightstack.launch import write_ports_file
+from flightstack.log.flightlog import FlightLog
 from flightstack.mavlink import commands, streams
 from flightstack.mavlink.handlers import MessageHandlers, RejectLog
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
@@ -159,7 +160,10 @@ class SitlConfig:
     payload_remote_port: int | None = None
     """Override of 14030 + instance (0: no remote, as for the GCS link)."""
     log_dir: Path | None = Path("logs")
-    """Where the .tlog of each link is written; None writes none."""
+    """Where the .tlog of each link (and the .ulg) is written; None writes none."""
+    ulog: bool = True
+    """Write the flight's ULog (``sitl<i>_<stamp>.ulg``, flightstack/log/flightlog.py) beside
+    the .tlogs, when there is a ``log_dir``."""
     noise_scale: float = 1.0
     """Initial SIM_NOISE_SCALE (0 = exact sensors)."""
     home: tuple[float, float, float] = DEFAULT_HOME
@@ -267,6 +271,8 @@ class SitlServer:
         """The onboard payload link (None: not opened)."""
         self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, streams.StreamSchedule] = {}
+        self.flight_log: FlightLog | None = None
+        """The flight's ULog (None: none written)."""
 
     @property
     def vehicle(self):
@@ -310,6 +316,10 @@ class SitlServer:
             if tlog_dir is None:
                 return None
             return tlog_dir / f"sitl{cfg.instance}_{stamp}_{name}.tlog"
+
+        if tlog_dir is not None and cfg.ulog:
+            self.flight_log = FlightLog(tlog_dir / f"sitl{cfg.instance}_{stamp}.ulg",
+                                        self.params, self.system_id, codec.time_usec(self.t_s))
 
         key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
         def remote(port):
@@ -357,10 +367,13 @@ class SitlServer:
         return self
 
     def close(self) -> None:
-        """Close links and tlogs."""
+        """Close links, tlogs and the ULog."""
         for link in self.links:
             link.close()
         self.links = []
+        if self.flight_log is not None:
+            self.flight_log.close()
+            self.flight_log = None
 
     def __enter__(self) -> SitlServer:
         return self.open()
@@ -677,6 +690,8 @@ class SitlServer:
         """The changed value broadcast on every link (PX4's parameter manager's); SIM_* changes
         take effect at once (the others are read where they are used)."""
         self.handlers.broadcast_param(update.name)
+        if self.flight_log is not None:
+            self.flight_log.parameter(update.name)
         if update.name.startswith("SIM_"):
             self.sensors.noise = self._noise()
             if update.name == "SIM_SEED":
@@ -889,6 +904,7 @@ class SitlServer:
         """
         events = self.events
         for severity, text in events.texts:
+            self._log_text(severity, text)
             for link in self.links:
                 link.send_text(severity, text)
         events.texts.clear()
@@ -902,8 +918,9 @@ class SitlServer:
         payload = self.payload
         payload_due = () if payload is None else tuple(self.schedules["payload"].due(t_s))
         self._write_step()
-        if (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
-                or kernel.reads_vehicle(payload_due)):
+        vehicle = (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
+                   or kernel.reads_vehicle(payload_due))
+        if vehicle:
             self._write_vehicle(api_due + gcs_due + payload_due)
             record = self._record
             api_due, gcs_due = sendable(api_due, record), sendable(gcs_due, record)
@@ -918,6 +935,9 @@ class SitlServer:
             if payload_due:
                 self._send_compiled(payload, payload_due)
             payload.transmit()
+        if self.flight_log is not None:
+            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle,
+                                 self.control.motors)
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""
@@ -944,8 +964,14 @@ class SitlServer:
     def _say(self, severity: int, text: str) -> None:
         """STATUSTEXT on every link now."""
         log.info("%s", text)
+        self._log_text(severity, text)
         for link in self.links:
             link.send_text(severity, text)
+
+    def _log_text(self, severity: int, text: str) -> None:
+        """A STATUSTEXT into the ULog, at the present step's time."""
+        if self.flight_log is not None:
+            self.flight_log.text(severity, codec.time_usec(self.sim.t_s), text)
 
     def _ack(self, link: Link, request: CommandRequest, result: int, reason: str) -> None:
         """COMMAND_ACK from 1/1 to the sender (MAVSDK requires the source to match)."""

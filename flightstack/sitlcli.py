@@ -57,7 +57,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ports-file", type=Path, metavar="PATH", help="once every link is bound, "
                    "write their ports there as JSON (for launchers: docs/design.md §1)")
     p.add_argument("--log-dir", type=Path, default=Path("logs"), help="where .tlogs go")
-    p.add_argument("--no-tlog", action="store_true", help="write no .tlog")
+    p.add_argument("--no-tlog", action="store_true", help="write no .tlog (nor .ulg)")
+    p.add_argument("--no-ulog", action="store_true",
+                   help="write no ULog (.ulg, PX4's flight log) beside the .tlogs")
     p.add_argument("--max-steps", type=int, help="stop after N control steps")
     p.add_argument("--spin-us", type=float, default=2000.0,
                    help="lockstep: poll this long before sleeping (0 = always sleep)")
@@ -104,7 +106,8 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         gcs_remote_port=args.gcs_remote_port, api_local_port=args.api_port,
         api_remote_port=args.api_remote_port, payload_link=not args.no_payload_link,
         payload_local_port=args.payload_port, payload_remote_port=args.payload_remote_port,
-        log_dir=None if args.no_tlog else args.log_dir, noise_scale=args.sensor_noise,
+        log_dir=None if args.no_tlog else args.log_dir, ulog=not args.no_ulog,
+        noise_scale=args.sensor_noise,
         max_steps=args.max_steps, spin_s=max(args.spin_us, 0.0) * 1e-6,
         lockstep_silence_s=max(args.lockstep_silence, 0.0),
         params=boot_params(args.param), signing_key=args.signing_key,

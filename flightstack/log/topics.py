@@ -211,7 +211,10 @@ class StatusTopics:
         values[self._noutputs] = motors
         output = values[self._outputs]
         output[:] = 0.0
-        # PWM of each motor's output, as SERVO_OUTPUT_RAW sends (flightstack/core/messages.py)
-        output[:motors] = np.nan_to_num(
-            1000.0 + 1000.0 * np.clip(record[STATUS.motor_outputs][:motors], 0.0, 1.0))
+        # each motor's output in PWM µs, as SERVO_OUTPUT_RAW sends (flightstack/core/messages.py)
+        pwm = output[:motors]
+        pwm[:] = record[STATUS.motor_outputs][:motors]
+        pwm *= 1000.0
+        pwm += 1000.0
+        pwm[pwm != pwm] = 0.0  # a stopped motor's NaN: SERVO_OUTPUT_RAW's 0
         return self.vehicle.block.encode(values)

@@ -319,7 +319,8 @@ class SitlServer:
 
         if tlog_dir is not None and cfg.ulog:
             self.flight_log = FlightLog(tlog_dir / f"sitl{cfg.instance}_{stamp}.ulg",
-                                        self.params, self.system_id, codec.time_usec(self.t_s))
+                                        self.params, self.system_id, self.control.motors,
+                                        codec.time_usec(self.t_s))
 
         key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
         def remote(port):
@@ -936,8 +937,7 @@ class SitlServer:
                 self._send_compiled(payload, payload_due)
             payload.transmit()
         if self.flight_log is not None:
-            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle,
-                                 self.control.motors)
+            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle)
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""

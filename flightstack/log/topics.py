@@ -125,7 +125,7 @@ _VEHICLE = {
         _f("uint64_t", "timestamp", TIME), _f("uint64_t", "timestamp_sample", TIME),
         _f("uint16_t", "reversible_flags", 0), _f("float", "control", None, ACTUATOR_MOTORS)],
     "actuator_outputs": [
-        _f("uint64_t", "timestamp", TIME), _f("uint32_t", "noutputs", None),
+        _f("uint64_t", "timestamp", TIME), _f("uint32_t", "noutputs", None),  # the motors
         _f("float", "output", None, ACTUATOR_OUTPUTS)],
 }
 
@@ -146,10 +146,10 @@ class _Filler:
     """One block's values vector: constants set once, STATUS fields gathered in one call,
     timestamps set per step."""
 
-    def __init__(self, block: Block, table: dict):
+    def __init__(self, block: Block, table: dict, constants: dict[tuple[str, str], float]):
         self.block = block
         self.values = np.zeros(block.size)
-        dest, src, times = [], [], []
+        dest, src, times, fixed = [], [], [], []
         for topic, fields in table.items():
             for field, source in fields:
                 at = block.offsets[topic, field.name]
@@ -163,6 +163,11 @@ class _Filler:
                     src.extend(range(start, start + field.count))
                 elif source is not None:
                     self.values[at] = source
+                    fixed.extend(range(at.start, at.stop))
+        for key, value in constants.items():
+            self.values[block.offsets[key]] = value
+            fixed.extend(range(block.offsets[key].start, block.offsets[key].stop))
+        block.fix(self.values, fixed)
         self._dest, self._src = np.array(dest, np.intp), np.array(src, np.intp)
         self._times = np.array(times, np.intp)
 
@@ -177,27 +182,28 @@ class _Filler:
 class StatusTopics:
     """Encodes the status record's steps as the topics' data messages."""
 
-    def __init__(self, msg_ids: dict[str, int], system_id: int):
+    def __init__(self, msg_ids: dict[str, int], system_id: int, motors: int):
         self.step = _Filler(Block(STEP_TOPICS, tuple(msg_ids[t.name] for t in STEP_TOPICS)),
-                            _STEP)
-        self.vehicle = _Filler(Block(VEHICLE_TOPICS,
-                                     tuple(msg_ids[t.name] for t in VEHICLE_TOPICS)), _VEHICLE)
+                            _STEP, {})
+        self.vehicle = _Filler(
+            Block(VEHICLE_TOPICS, tuple(msg_ids[t.name] for t in VEHICLE_TOPICS)), _VEHICLE,
+            {("vehicle_status", "system_id"): system_id,
+             ("actuator_outputs", "noutputs"): motors})
+        self.motors = motors
         at = self.vehicle.block.offsets
-        self.vehicle.values[at["vehicle_status", "system_id"]] = system_id
         self._nav = at["vehicle_status", "nav_state"]
         self._armed = at["vehicle_status", "arming_state"]
         self._contact = at["vehicle_land_detected", "ground_contact"].start
         self._landed = slice(self._contact + 1, self._contact + 3)
         self._motors = at["actuator_motors", "control"]
-        self._noutputs = at["actuator_outputs", "noutputs"]
         self._outputs = at["actuator_outputs", "output"]
 
     def step_messages(self, record: np.ndarray, t_us: int) -> bytes:
         """The every-step topics' messages."""
         return self.step.block.encode(self.step.fill(record, t_us))
 
-    def vehicle_messages(self, record: np.ndarray, t_us: int, motors: int) -> bytes:
-        """The vehicle part's topics' messages, ``motors`` the airframe's motor count."""
+    def vehicle_messages(self, record: np.ndarray, t_us: int) -> bytes:
+        """The vehicle part's topics' messages."""
         values = self.vehicle.fill(record, t_us)
         mode = modes.mode_from_custom(int(record[STATUS.custom_mode]))
         values[self._nav] = NAV_STATES.get(mode, 0)
@@ -208,12 +214,11 @@ class StatusTopics:
         control = values[self._motors]
         control[:] = math.nan
         control[:MOTORS_MAX] = record[STATUS.motor_outputs]
-        values[self._noutputs] = motors
         output = values[self._outputs]
         output[:] = 0.0
         # each motor's output in PWM µs, as SERVO_OUTPUT_RAW sends (flightstack/core/messages.py)
-        pwm = output[:motors]
-        pwm[:] = record[STATUS.motor_outputs][:motors]
+        pwm = output[:self.motors]
+        pwm[:] = record[STATUS.motor_outputs][:self.motors]
         pwm *= 1000.0
         pwm += 1000.0
         pwm[pwm != pwm] = 0.0  # a stopped motor's NaN: SERVO_OUTPUT_RAW's 0

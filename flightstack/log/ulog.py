@@ -5,7 +5,7 @@ What PX4's logger writes and pyulog reads (PX4's docs "ULog File Format"; pyulog
 formats 'F', information 'I', parameters 'P'), then the data section: subscriptions 'A', data
 'D', logged strings 'L', changed parameters 'P' and dropouts 'O'. Every message is a 3-byte
 header (uint16 size of what follows, uint8 type) and its body, little-endian. The writer
-appends each step's messages to one buffer and writes it in one call (``flush``), so that a
+appends messages to one buffer and writes it in one call (``flush``), so that a
 vehicle killed mid-flight leaves a file readable up to its last complete message.
 
 Formats are packed, without PX4's alignment padding (which a reader needs not: pyulog reads
@@ -97,6 +97,20 @@ class Block:
                          (np.array(starts, np.intp)[:, None]
                           + np.arange(np.dtype(code).itemsize)).ravel())
                         for code, (slots, starts) in kinds.items()]
+
+    def fix(self, values: np.ndarray, slots) -> None:
+        """Encode the values at ``slots`` once, for good: they are the same every step (a
+        constant's), and ``encode`` leaves them out."""
+        self.encode(values)
+        fixed = np.zeros(self.size, bool)
+        fixed[list(slots)] = True
+        groups = []
+        for dtype, slot, at in self._groups:
+            keep = ~fixed[slot]
+            if keep.any():
+                width = dtype.itemsize
+                groups.append((dtype, slot[keep], at.reshape(-1, width)[keep].ravel()))
+        self._groups = groups
 
     def encode(self, values: np.ndarray) -> bytes:
         """The topics' data messages of ``values`` (NaN and out-of-range values of integer

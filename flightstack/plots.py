@@ -1,5 +1,6 @@
 """Plots as PNG files: training progress per iteration, top-down views of flights, and one
-test flight's path, altitude and speed.
+test flight's path, altitude and speed. Each says what is better where it can, and its legends
+name every mark.
 
 Figures are drawn on matplotlib's Agg canvas directly (no pyplot, no display, no global
 backend switch), so plotting works headless and from any thread. Files are written through a
@@ -18,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
+from matplotlib.ticker import MaxNLocator
 
 from flightstack.core.files import atomic_write
 from flightstack.core.world import World
@@ -31,32 +33,52 @@ DPI = 120
 
 
 def plot_progress(metrics: Sequence[dict], path: str | Path) -> Path:
-    """Mean task cost (top) and crashes (bottom) per iteration; returns the PNG's path.
+    """Training progress per iteration as a PNG (``progress_figure``); returns its path."""
+    return _save(progress_figure(metrics), path)
+
+
+def progress_figure(metrics: Sequence[dict]) -> Figure:
+    """Mean task cost (lower is better), KL(p‖π) between the MPC's trajectories and the
+    policy (docs/algorithm.md; the metrics' ``kl_mean``) and crashes per iteration, on one
+    integer iteration axis; crashes as whole counts.
 
     Each row of ``metrics`` (metrics.jsonl) may lack any key: a row without ``iteration`` is
     placed at its index, and a value that is missing, None or not finite is left out of its
-    panel. A panel without values says so.
+    panel. A panel without values says so; a crash panel whose counts are all 0 says "no
+    crashes" on a 0..1 axis rather than a range about 0.
     """
     iterations = [row.get("iteration", i) for i, row in enumerate(metrics)]
-    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
-    cost_ax, crash_ax = fig.subplots(2, 1, sharex=True)
+    fig = Figure(figsize=(7.0, 7.5), layout="constrained")
+    cost_ax, kl_ax, crash_ax = fig.subplots(3, 1, sharex=True)
     x, y = _series(iterations, metrics, "task_cost_mean")
-    cost_ax.plot(x, y, marker="o")
-    _label(cost_ax, "mean task cost", bool(x))
+    cost_ax.plot(x, y, marker="o", label="mean task cost of the iteration's rollouts")
+    _label(cost_ax, "task cost (lower is better)", bool(x))
+    x, y = _series(iterations, metrics, "kl_mean")
+    kl_ax.plot(x, y, marker="o", color="tab:purple",
+               label="mean KL(p‖π): trajectories vs the policy")
+    _label(kl_ax, "KL(p‖π) (lower is better)", bool(x))
     x, y = _series(iterations, metrics, "crashes")
-    crash_ax.bar(x, y, color="tab:red")
-    _label(crash_ax, "crashes", bool(x))
+    crash_ax.bar(x, y, color="tab:red", label="rollouts that crashed")
+    _label(crash_ax, "crashes (count)", bool(x))
+    if x and not any(y):
+        crash_ax.text(0.5, 0.5, "no crashes", transform=crash_ax.transAxes, ha="center")
+    crash_ax.set_ylim(0, max([1.0, *y]) * 1.1)
+    crash_ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    crash_ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     crash_ax.set_xlabel("iteration")
     fig.suptitle("training progress")
-    return _save(fig, path)
+    return fig
 
 
 def _label(ax, what: str, has_data: bool) -> None:
-    """Axis label and grid of a progress panel; a note in place of an empty one."""
+    """Axis label, grid and legend of a progress panel; a note in place of an empty one."""
     ax.set_ylabel(what)
     ax.grid(alpha=0.3)
-    if not has_data:
-        ax.text(0.5, 0.5, f"no {what} yet", transform=ax.transAxes, ha="center")
+    if has_data:
+        ax.legend(loc="upper right", fontsize="small")
+    else:
+        ax.text(0.5, 0.5, f"no {what.split(' (')[0]} yet", transform=ax.transAxes,
+                ha="center")
 
 
 def _series(iterations: list, metrics: Sequence[dict], key: str) -> tuple[list, list]:

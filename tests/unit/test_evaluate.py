@@ -15,7 +15,7 @@ from flightstack.core.params import iris_plus
 from flightstack.core.registry import WORLDS
 from flightstack.core.scenario import resolve_scenario
 from flightstack.core.worlds import make_world
-from flightstack.plots import plot_progress, plot_top_down
+from flightstack.plots import plot_progress, plot_top_down, progress_figure
 from flightstack.sim.sensors import NoiseStd
 from groundstation.conditions import conditions
 from groundstation.episode import StartState
@@ -217,3 +217,22 @@ def test_plots_write_png_files(tmp_path):
     with pytest.raises(ValueError, match="crash flags"):
         plot_top_down(world, [flights[0].positions], tmp_path / "bad.png", "", [True, False])
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_the_progress_figure_says_what_is_better_and_counts_crashes():
+    metrics = [{"iteration": 1, "task_cost_mean": 2748.0, "kl_mean": 4.7, "crashes": 0},
+               {"iteration": 2, "task_cost_mean": 2556.0, "kl_mean": 5.8, "crashes": 0},
+               {"iteration": 3, "task_cost_mean": 2761.0, "kl_mean": 3.1, "crashes": 0}]
+    cost_ax, kl_ax, crash_ax = progress_figure(metrics).axes
+    assert "lower is better" in cost_ax.get_ylabel() and "KL" in kl_ax.get_ylabel()
+    assert "lower is better" in kl_ax.get_ylabel()
+    assert [float(v) for v in kl_ax.lines[0].get_ydata()] == [4.7, 5.8, 3.1]
+    assert crash_ax.get_ylim()[0] == 0.0 and crash_ax.get_ylim()[1] >= 1.0  # not -0.04..0.04
+    assert all(float(t).is_integer() for t in crash_ax.get_yticks())
+    assert all(float(t).is_integer() for t in crash_ax.get_xticks())  # no iteration 1.5
+    assert any(t.get_text() == "no crashes" for t in crash_ax.texts)
+    for ax in (cost_ax, kl_ax, crash_ax):
+        assert ax.get_legend() is not None and ax.get_legend().get_texts()
+    crashed = progress_figure([{"iteration": 0, "crashes": 3}]).axes[2]
+    assert not any(t.get_text() == "no crashes" for t in crashed.texts)
+    assert [p.get_height() for p in crashed.patches] == [3]

@@ -23,6 +23,8 @@ SUBCOMMANDS = {
                    "start states"),
     "table": ("training.table.cli", "the paper's Table 1: every cell trained and flown, "
               "resumable (local or Ray)"),
+    "report": ("groundstation.report.cli", "one HTML page of an evaluation, a training run or "
+               "the table: flights in 3-D, figures, intervals"),
     "results": ("training.results", "docs/results.md rendered from docs/results/*.json"),
     "demo": ("training.demo", "the whole pipeline in a few minutes: train, export, deploy"),
     "bench": ("benchmarks.cli", "benchmarks: mpcgps bench [deploy|mpc|...] [--quick]"),

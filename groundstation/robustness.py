@@ -12,7 +12,8 @@ per value of each axis and over all starts, the share of starts still flying aft
 60 s (those within ``--max-duration``: a stalled flight does not count as flying), the
 progress made along the task in the first 10 s as a share of what the task speed would make,
 and the mean duration and progress, and writes ``robustness.json`` with every flight and the
-seed range flown. ``--split``, ``--seed``, ``--jobs`` and ``--resume`` are evaluate's.
+seed range flown, and ``report.html`` with every flight in its world (groundstation/report).
+``--split``, ``--seed``, ``--jobs`` and ``--resume`` are evaluate's.
 """
 
 from __future__ import annotations
@@ -165,7 +166,9 @@ def run(config: EvaluationConfig, starts: list[GridStart]) -> dict:
     atomic_write(config.out / "robustness.json",
                  lambda f: f.write(json.dumps(summary, indent=2).encode()))
     print(table(summary))
-    print(f"JSON: {config.out / 'robustness.json'}")
+    from groundstation.report.page import report_folder  # plotly: after flying
+
+    print(f"JSON: {config.out / 'robustness.json'}\nreport: {report_folder(config.out)}")
     return summary
 
 

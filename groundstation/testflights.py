@@ -27,8 +27,9 @@ Output in DIR: a table per flight with the mean, per-flight std and 95 % interva
 duration and the progress (flightstack/core/intervals.py), ``evaluation.json`` (the seed
 range flown, and per flight its ending, duration, progress, along-task speed share, path
 length, sink rate and altitude range, from the GCS link's telemetry: groundstation/flighttrack.py),
-the vehicles' ``.tlog``s, each flight's deploy timing JSON, and a PNG per flight of its path,
-altitude and speed.
+the vehicles' ``.tlog``s, each flight's deploy timing JSON, a PNG per flight of its path,
+altitude and speed, and ``report.html``: every flight in its world in 3-D, with its altitude,
+speed and nearest obstacle against time (groundstation/report).
 """
 
 from __future__ import annotations
@@ -507,6 +508,8 @@ def run(config: EvaluationConfig) -> dict:
 
     flown = fly_all(config, [None] * config.flights, progress)
     results, tracks = [r for r, _ in flown], [t for _, t in flown]
+    from groundstation.report.page import report_folder  # plotly: when flying, not --help
+
     pngs = _plots(config, results, tracks)
     summary = {"format": "mpcgps-evaluation/2", **provenance(config.command()),
                "config": config.record(),
@@ -516,7 +519,7 @@ def run(config: EvaluationConfig) -> dict:
                  lambda f: f.write(json.dumps(summary, indent=2).encode()))
     print(table(results, config.max_duration_s))
     print(f"JSON: {config.out / 'evaluation.json'}\nplots: {config.out}/flight_*.png\n"
-          f"tlogs: {config.out / 'tlogs'}")
+          f"tlogs: {config.out / 'tlogs'}\nreport: {report_folder(config.out)}")
     return summary
 
 

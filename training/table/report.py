@@ -279,8 +279,27 @@ def plot(results: dict[Cell, dict], path: Path) -> Path:
     return path
 
 
+def group_records(results: dict[Cell, dict]) -> list[dict]:
+    """Per (task, model error, variant): the pooled figures and the table's text of each, as
+    table.json stores them for the report page (groundstation/report)."""
+    records = []
+    for key, g in groups(results).items():
+        task, model_error, variant = key
+        records.append({"task": task, "model_error": model_error, "variant": variant,
+                        "seeds": 0 if g is None else g["seeds"],
+                        "paper": paper_figures(key).__dict__,
+                        "duration_s": None if g is None else g["duration_s"],
+                        "ratio_to_paper": None if g is None else g["ratio_to_paper"],
+                        "versus_paper": "failed" if g is None else g["versus_paper"] or "N/A",
+                        "crashes_text": _ours_crashes(g), "paper_crashes": _paper_crashes(key),
+                        "duration_text": _ours_duration(g).strip("*"),
+                        "paper_duration_text": _paper_duration(key),
+                        "ratio_text": _ratio(g), "progress_text": _ours_progress(g)})
+    return records
+
+
 def write(results: dict[Cell, dict], out: Path, header: str, meta: dict) -> dict[str, Path]:
-    """table.md, table.csv, table.json and table.png in out."""
+    """table.md, table.csv, table.json (with group_records) and table.png in out."""
     md = markdown(results, header)
     cells = [{**cell.__dict__, "name": cell.name, "folder": f"cells/{cell.name}",
               "paper": cell.paper.__dict__, "result": r}
@@ -289,7 +308,7 @@ def write(results: dict[Cell, dict], out: Path, header: str, meta: dict) -> dict
              "png": out / "table.png"}
     atomic_write(paths["md"], lambda f: f.write(md.encode()))
     atomic_write(paths["csv"], lambda f: f.write(csv_text(results).encode()))
-    payload = {**meta, "cells": cells}
+    payload = {**meta, "cells": cells, "groups": group_records(results)}
     atomic_write(paths["json"], lambda f: f.write(json.dumps(payload, indent=2).encode()))
     plot(results, paths["png"])
     return paths

@@ -21,6 +21,7 @@ from groundstation.outcome import CRASH_ENDINGS, ENDINGS
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
+from tests.reportpage import page_rows
 from training.inprocess import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -79,7 +80,12 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
     assert flights[1]["path_length_m"] > flights[0]["path_length_m"] + 1.0
     assert summary["all"]["flights"] == 2 and set(summary["axes"]) == {"speed_m_s"}
     assert json.loads((tmp_path / "robustness.json").read_text())["all"] == summary["all"]
-    assert "all starts" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "all starts" in printed and f"report: {tmp_path / 'report.html'}" in printed
+    rows, scenes = page_rows(tmp_path / "report.html")
+    assert [(float(r["speed_m_s"]), r["ending"]) for r in rows] == \
+        [(f["speed_m_s"], f["ending"]) for f in flights]
+    assert scenes == ["flight 0, forest seed 3", "flight 1, forest seed 4"]
 
 
 @pytest.mark.slow

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.reportpage import page_rows
+
 GRID = ["--smoke", "--tasks", "cylinder", "--model-errors", "none",
         "--variants", "offline,mpc-surrogate", "--cpus-per-cell", "1"]
 """Two smoke cells: a baseline and the full method."""
@@ -91,6 +93,12 @@ def test_the_smoke_grid_trains_flies_and_writes_the_table(local_table):
         assert (folder / "run" / "policy.onnx").is_file()
         assert len(list((folder / "evaluation").glob("flight_??.json"))) == 2
         assert cell["result"]["commands"][0].startswith("mpcgps train --resume cells/")
+        assert (folder / "evaluation" / "report.html").is_file()
+    rows, _ = page_rows(local_table / "report.html")
+    assert [(r["variant"], r["duration_text"], r["paper_duration_text"], r["ratio_text"])
+            for r in rows] == [(g["variant"], g["duration_text"], g["paper_duration_text"],
+                                g["ratio_text"]) for g in saved["groups"]]
+    assert [r["variant"] for r in rows] == ["offline", "mpc-surrogate"]
     # Rerun: nothing is recomputed.
     stamps = {p: p.stat().st_mtime_ns for p in local_table.glob("cells/*/cell.json")}
     again = table(local_table)

@@ -22,6 +22,7 @@ import pytest
 
 from flightstack.core.policyfile import check_policy, check_policy_model
 from tests.process.training_harness import fresh_instances, small_config, vehicle_pids
+from tests.reportpage import page_rows
 
 
 def train(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -63,6 +64,13 @@ def test_smoke_config_trains_and_exports(tmp_path):
         assert (run / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "training crashes: 0 in 12 rollouts" in result.stdout
     assert all(not vehicle_pids(i) for i in (first, first + 1))
+    assert f"report: {run / 'report.html'}" in result.stdout
+    rows, scenes = page_rows(run / "report.html")
+    assert [(int(r["iteration"]), int(r["rollouts"]), int(r["crashes"])) for r in rows] == \
+        [(m["iteration"], m["rollouts"], m["crashes"]) for m in metrics]
+    assert [float(r["task_cost_mean"]) for r in rows] == pytest.approx(
+        [m["task_cost_mean"] for m in metrics], abs=0.051)
+    assert scenes == ["iter_01: 6 rollouts", "iter_02: 6 rollouts"]
 
 
 @pytest.mark.slow

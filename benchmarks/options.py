@@ -12,12 +12,13 @@ from pathlib import Path
 from flightstack.core.help import HelpFormatter
 
 PARTS = ("inprocess", "envs", "closed-loop", "mpc", "deploy", "training", "rl", "coldstart",
-         "firsthour")
+         "firsthour", "report")
 DEFAULT_PARTS = ("inprocess", "envs", "closed-loop", "mpc", "deploy")
 """What runs without --only: the paper-size training run (minutes, needs the train extra),
 PPO for 10 million steps (half an hour, needs the rl extra),
-the first-run compile (minutes) and the README's commands in a fresh clone (a quarter of an
-hour or more, needs the package registries) run on request."""
+the first-run compile (minutes), the README's commands in a fresh clone (a quarter of an
+hour or more, needs the package registries) and the report page of a 20-flight evaluation
+(minutes of flying first, needs a Chromium) run on request."""
 
 
 def parser(prog: str = "python -m benchmarks") -> argparse.ArgumentParser:

@@ -27,6 +27,7 @@ from benchmarks import (
     firsthour,
     inprocess,
     mpc,
+    report,
     rl,
     training,
 )
@@ -69,6 +70,8 @@ class BenchConfig:
     """The training run (configs/cylinder.toml; smoke.toml with --quick)."""
     rl: rl.RlBenchConfig = field(default_factory=rl.RlBenchConfig)
     """The PPO run (10 million steps; 100,000 with --quick)."""
+    report: report.ReportBenchConfig = field(default_factory=report.ReportBenchConfig)
+    """The evaluation whose page is timed (20 flights; 4 with --quick)."""
     command: tuple[str, ...] = ("python", "-m", "benchmarks")
     """The command line that runs this benchmark again (recorded in its JSON)."""
 
@@ -172,6 +175,9 @@ def run(config: BenchConfig) -> dict:
     if "firsthour" in config.parts:
         log.info("first-hour benchmark (the README's commands in a fresh clone) ...")
         rows += firsthour.run(firsthour.FirstHourConfig())
+    if "report" in config.parts:
+        log.info("report benchmark (a 20-flight evaluation, then its page) ...")
+        rows += report.run(config.report)
     rows += ratio_rows(rows)
     wall_s = time.monotonic() - t0
     table = format_table(rows)
@@ -235,7 +241,9 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
                        quick=args.quick, parts=tuple(args.only or DEFAULT_PARTS),
                        inprocess=in_cfg, envs=env_cfg, closed_loop=loop_cfg, mpc=mpc_cfg,
                        deploy=deploy_cfg, training=train_cfg,
-                       rl=rl.RlBenchConfig(steps=100_000) if args.quick else rl.RlBenchConfig())
+                       rl=rl.RlBenchConfig(steps=100_000) if args.quick else rl.RlBenchConfig(),
+                       report=(report.ReportBenchConfig(flights=4, max_duration_s=20.0, opens=3)
+                               if args.quick else report.ReportBenchConfig()))
 
 
 def _terminate(signum, _frame) -> None:

@@ -4,7 +4,8 @@ plotly.js is written into the page, so it opens with no network; it comes after 
 show while the browser is still reading it. The figures are plotly's JSON
 in ``<script type="application/json">`` elements; the page draws the first scene when it loads
 and another when it is chosen (one WebGL view at a time: a browser allows only a few), and sets
-``data-ready`` on ``<body>`` once the first drawing is done. Every figure in the tables is the
+``data-ready`` on ``<body>`` once the first drawing is done (``data-drawn-ms``: when, from the
+navigation's start). Every figure in the tables is the
 source JSON's value, written with the column's format; the cell keeps the key it came from
 (``data-key``) so a reader, or a test, can trace it back.
 """
@@ -61,7 +62,10 @@ if (figures.scenes.length) {
   document.querySelectorAll('tr.scene-row').forEach(
     r => r.addEventListener('click', () => showScene(Number(r.dataset.scene))));
 }
-Promise.all(drawn).then(() => { document.body.dataset.ready = '1'; });
+Promise.all(drawn).then(() => {
+  document.body.dataset.drawnMs = String(performance.now());
+  document.body.dataset.ready = '1';
+});
 """
 
 

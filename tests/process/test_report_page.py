@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from flightstack.core.scenario import resolve_scenario
+from groundstation.report.browser import CHROMIUM_FLAGS, chromium_binary, why_no_browser
 from groundstation.report.cli import main as report_main
 from groundstation.testflights import EvaluationConfig, run
-from tests.browser import CHROMIUM_FLAGS, chromium_binary, why_no_browser
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
 

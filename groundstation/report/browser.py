@@ -1,4 +1,5 @@
-"""Headless Chromium for the tests that open a report page (tests/process/test_report_page.py).
+"""Headless Chromium that opens a report page: for its test (tests/process/test_report_page.py)
+and its benchmark (benchmarks/report.py).
 
 Debian's package (/usr/bin/chromium, which .ci/run installs) or Playwright's own download,
 driven by Playwright. Started with the flags a closed network needs: without the background
@@ -28,7 +29,7 @@ def chromium_binary() -> str | None:
 
 
 def why_no_browser() -> str | None:
-    """None when a browser can be driven, else the one-line reason a test skips with."""
+    """None when a browser can be driven, else the one-line reason (a test skips with it)."""
     try:
         import playwright.sync_api  # noqa: F401
     except ImportError:
@@ -41,3 +42,28 @@ def why_no_browser() -> str | None:
                 return ("no Chromium: install Debian's (apt-get install chromium), set "
                         f"{CHROMIUM_ENV}, or run `playwright install chromium`")
     return None
+
+
+def open_times_s(page_path: Path, times: int) -> list[tuple[float, float]]:
+    """(first paint, drawn) seconds from navigation, each of times fresh openings of the page
+    in one headless Chromium: when the browser first paints it, and when the page's
+    ``data-ready`` says every figure is drawn."""
+    from playwright.sync_api import sync_playwright
+
+    samples = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium_binary(), args=CHROMIUM_FLAGS)
+        try:
+            for _ in range(times):
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                page.goto(Path(page_path).resolve().as_uri())
+                page.wait_for_selector("body[data-ready='1']", state="attached",
+                                       timeout=120_000)
+                paint_ms, ready_ms = page.evaluate(
+                    "[performance.getEntriesByName('first-paint')[0]?.startTime ?? NaN,"
+                    " Number(document.body.dataset.drawnMs)]")
+                samples.append((paint_ms / 1000.0, ready_ms / 1000.0))
+                page.close()
+        finally:
+            browser.close()
+    return samples

@@ -1,0 +1,73 @@
+"""Report benchmark (``mpcgps bench report``): the page of a 20-flight evaluation.
+
+A real evaluation (``mpcgps evaluate`` of tests/data/policy_cylinder.onnx in the forest's test
+worlds, 20 flights of at most 120 s; 4 of 20 s with ``--quick``) writes its folder; then the
+rows time what a reader waits for: writing report.html from the folder (groundstation/report,
+median of 3), its size, and its opening in headless Chromium (groundstation/report/browser.py),
+from the navigation's start to the first paint and to every figure drawn, each a fresh page.
+On request only: it flies the evaluation first and needs a Chromium.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from benchmarks.stats import Row
+
+SECTION = "report page (mpcgps report)"
+POLICY = Path(__file__).resolve().parents[1] / "tests" / "data" / "policy_cylinder.onnx"
+OPEN_TARGET_S = 2.0
+"""Issue N: the page of a 20-flight evaluation opens in under 2 s ..."""
+SIZE_TARGET_MB = 10.0
+"""... and is at most 10 MB."""
+
+
+@dataclass(frozen=True)
+class ReportBenchConfig:
+    """The evaluation behind the page and how often each figure is measured."""
+
+    flights: int = 20
+    max_duration_s: float = 120.0
+    writes: int = 3
+    opens: int = 5
+    jobs: int = 2
+
+
+def run(config: ReportBenchConfig) -> list[Row]:
+    """Rows: page written, its size, first paint and drawn in Chromium."""
+    from flightstack.core.scenario import resolve_scenario
+    from groundstation.report.browser import open_times_s, why_no_browser
+    from groundstation.report.page import report_folder
+    from groundstation.testflights import EvaluationConfig
+    from groundstation.testflights import run as evaluate
+
+    reason = why_no_browser()
+    if reason:
+        raise RuntimeError(f"report benchmark: {reason}")
+    with tempfile.TemporaryDirectory(prefix="mpcgps-bench-report-") as tmp:
+        out = Path(tmp)
+        evaluate(EvaluationConfig(POLICY, resolve_scenario(world="forest"), config.flights,
+                                  config.max_duration_s, out=out, jobs=config.jobs))
+        writes = []
+        for _ in range(config.writes):
+            t0 = time.perf_counter()
+            page = report_folder(out)
+            writes.append(time.perf_counter() - t0)
+        size_mb = page.stat().st_size / 1e6
+        opened = open_times_s(page, config.opens)
+    what = f"{config.flights}-flight forest evaluation (at most {config.max_duration_s:g} s each)"
+    return [
+        Row("report: page written from the folder", "s", writes, section=SECTION,
+            higher_is_better=False, note=f"{what}: tlogs read, worlds, 3-D meshes, HTML"),
+        Row("report: page size", "MB", [size_mb], target=SIZE_TARGET_MB,
+            higher_is_better=False, section=SECTION, note="plotly.js (4.6 MB) included"),
+        Row("report: opened in Chromium, first paint", "s", [p for p, _ in opened],
+            higher_is_better=False, section=SECTION,
+            note="headless Chromium (software WebGL), a fresh page each time"),
+        Row("report: opened in Chromium, every figure drawn", "s", [d for _, d in opened],
+            target=OPEN_TARGET_S, higher_is_better=False, section=SECTION,
+            note="from the navigation's start to the page's data-ready"),
+    ]

@@ -47,6 +47,9 @@ def test_demo_trains_exports_and_deploys_beside_px4_and_qgc_holding_the_default_
     assert len(list((run / "forest").glob("*.png"))) == 2
     out = capsys.readouterr().out
     assert "duration s, mean ± std [95 % interval]" in out and "run folder" in out
+    assert f"report: {run / 'report.html'}" in out
+    assert 'href="forest/report.html"' in (run / "report.html").read_text()
+    assert (run / "forest" / "report.html").is_file()
 
 
 def test_unknown_command_is_an_error(capsys):
@@ -112,11 +115,17 @@ def check(line: str, result: subprocess.CompletedProcess, cwd: Path) -> None:
         summary = json.loads((cwd / "runs" / "evaluation" / "evaluation.json").read_text())
         assert len(summary["flights"]) == 4 and summary["worlds"]["split"] == "test"
         assert {f["world"] for f in summary["flights"]} == {"forest"}  # the policy's test world
+        assert (cwd / "runs" / "evaluation" / "report.html").is_file() and "report: " in out
     elif command == "robustness":
         summary = json.loads((cwd / "runs" / "robustness" / "robustness.json").read_text())
         assert {f["speed_m_s"] for f in summary["flights"]} == {0.0, 1.5}
         assert {f["heading_deg"] for f in summary["flights"]} == {0.0}
         assert "all starts" in result.stdout
+    elif command == "report":
+        (run,) = list((cwd / "runs").glob("cylinder__*"))
+        page = (run / "report.html").read_text()
+        assert result.stdout.strip() == f"report: {run.relative_to(cwd) / 'report.html'}"
+        assert "KL(p || pi)" in page and page.count("rollouts</option>") == 5  # 5 iterations
     elif command == "table":
         assert (cwd / "runs" / "table-smoke" / "table.md").is_file()
     elif command == "bench":

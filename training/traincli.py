@@ -70,11 +70,11 @@ def report(trainer: Trainer, state: TrainState) -> None:
         paths.append(r.x[:, :3])
         crashed.append(r.crashed)
     plot_top_down(trainer.world, paths, run.path / "rollouts.png",
-                  f"iteration {k}: {len(paths)} rollouts", crashed)
+                  f"iteration {k}: {len(paths)} rollouts", crashed, "training rollout")
     flights = trainer.evaluate_policy(state.network)
     plot_top_down(trainer.world, [f.positions for f in flights], run.path / "policy_flights.png",
                   f"policy after iteration {k}, onboard observations only",
-                  [f.crashed for f in flights])
+                  [f.crashed for f in flights], "policy flight")
     onnx = export_run(run.path)
     (run.path / "summary.json").write_text(json.dumps({"metrics": state.metrics,
                                                        "phases_s": phases}, indent=2))

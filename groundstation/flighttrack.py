@@ -67,6 +67,20 @@ class Track:
         return float(self.altitude_m.min()), float(self.altitude_m.max())
 
 
+def height_trend_text(sink_rate_m_s: float) -> str:
+    """A mean sink rate (m/s, negative: climbed) in plain words: 'sinks 6 mm/s',
+    'climbs 0.25 m/s', or 'holds its height' when it rounds to 0 mm/s ('height trend unknown'
+    for NaN). Rates under 0.1 m/s are given in whole mm/s, so that a slow drift reads as a
+    number rather than as 0.00 m/s."""
+    if not math.isfinite(sink_rate_m_s):
+        return "height trend unknown"
+    mm_s = round(abs(sink_rate_m_s) * 1000.0)
+    if mm_s == 0:
+        return "holds its height"
+    rate = f"{mm_s} mm/s" if mm_s < 100 else f"{abs(sink_rate_m_s):.2f} m/s"
+    return f"{'sinks' if sink_rate_m_s > 0 else 'climbs'} {rate}"
+
+
 def read_track(tlog: Path | None, takeover_usec: int) -> Track:
     """The LOCAL_POSITION_NED messages of a GCS-link tlog from the takeover on (empty if none)."""
     rows = []

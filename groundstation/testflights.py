@@ -71,7 +71,7 @@ from flightstack.launch import LaunchedVehicle, last_line, launch_vehicle  # noq
 from flightstack.processes import die_with_parent  # noqa: E402
 from groundstation.conditions import conditions  # noqa: E402
 from groundstation.episode import StartState  # noqa: E402
-from groundstation.flighttrack import Track, read_track  # noqa: E402
+from groundstation.flighttrack import Track, height_trend_text, read_track  # noqa: E402
 from groundstation.outcome import CRASH_ENDINGS, ENDINGS, outcome  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -530,14 +530,16 @@ def _plots(config: EvaluationConfig, results: list[FlightResult],
     for r, track in zip(results, tracks, strict=True):
         world, _ = flight_world(config, r.index)
         out = config.out / f"flight_{r.index:02d}_{world.name}_s{r.seed}.png"
+        trend = f"; on average {height_trend_text(r.sink_rate_m_s)}" if len(track.t_s) > 1 else ""
         title = (f"{config.policy.name} in {world.name} seed {r.seed}: {r.duration_s:.1f} s, "
-                 f"{r.progress_m:.1f} m along the task, {r.ending}")
+                 f"{r.progress_m:.1f} m along the task, {r.ending}{trend}")
         plot_flight(world, track.t_s, track.p_ned_m, track.v_ned_m_s, out, title, r.crashed)
         pngs.append(str(out))
     if not config.scenario.world.seeded:
         world, _ = flight_world(config, 0)
         out = config.out / f"{world.name}.png"
         plot_top_down(world, [t.p_ned_m for t in tracks], out,
-                      f"{config.policy.name} in {world.name}", [r.crashed for r in results])
+                      f"{config.policy.name} in {world.name}", [r.crashed for r in results],
+                      "test flight")
         pngs.append(str(out))
     return pngs

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flightstack.core.worlds import make_world
-from groundstation.flighttrack import Track, crash_cause
+from groundstation.flighttrack import Track, crash_cause, height_trend_text
 
 
 def test_a_steadily_sinking_flight_has_its_sink_rate_range_and_length():
@@ -18,6 +18,16 @@ def test_a_steadily_sinking_flight_has_its_sink_rate_range_and_length():
     np.testing.assert_allclose(track.horizontal_speed_m_s, 1.5)
     climbing = Track(t, p * [1, 1, -1] - [0, 0, 3.0], v)
     assert climbing.sink_rate_m_s < 0
+
+
+@pytest.mark.parametrize(("sink_rate_m_s", "words"), [
+    (0.006, "sinks 6 mm/s"), (-0.006, "climbs 6 mm/s"), (0.029477, "sinks 29 mm/s"),
+    (0.099, "sinks 99 mm/s"), (0.0996, "sinks 0.10 m/s"), (0.25, "sinks 0.25 m/s"),
+    (-0.25, "climbs 0.25 m/s"), (-1.5, "climbs 1.50 m/s"), (0.0, "holds its height"),
+    (-0.0004, "holds its height"), (float("nan"), "height trend unknown")])
+def test_the_sink_rate_is_said_in_plain_words(sink_rate_m_s, words):
+    """Negative sink rates climb (Track.sink_rate_m_s); mm/s below 0.1 m/s, m/s above."""
+    assert height_trend_text(sink_rate_m_s) == words
 
 
 def test_an_empty_track_has_no_figures_to_make_up():

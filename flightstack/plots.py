@@ -37,7 +37,7 @@ MAP_HEIGHT_IN = 6.0
 MAP_WIDTH_IN = (2.0, 9.0)
 """Narrowest and widest map: a map's width follows its shape (equal scale) within these."""
 LEGEND_W_IN = 2.2
-"""Room for a legend beside its panel."""
+"""Room for the legend beside a top-down map."""
 FLIGHT_MAP_MIN_W_IN = 2.8
 """Narrowest map column of a test flight's figure: as wide as its legend above the map."""
 TIME_PANELS_W_IN = 7.5
@@ -47,7 +47,9 @@ PATH_SWATCHES = 6
 CRASH_ZORDER = 10
 """Above every other artist, legends (zorder 5) included: a crash is never hidden."""
 CYLINDER_STYLE = {"facecolor": "0.6", "edgecolor": "0.2"}
+"""How cylinders (trees, pillars) are drawn, on the map and in its legend."""
 WALL_STYLE = {"facecolor": "0.4", "edgecolor": "0.2", "linewidth": 1.5}
+"""How walls are drawn, on the map and in its legend."""
 
 
 def plot_progress(metrics: Sequence[dict], path: str | Path) -> Path:

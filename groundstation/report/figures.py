@@ -31,13 +31,16 @@ def path_color(i: int) -> str:
 
 
 def scene_figure(scene: Scene) -> go.Figure:
-    """The world's obstacles near the paths and every path in 3-D, each ending named."""
+    """The world's obstacles near the paths and every path in 3-D; the ending named at the
+    spot for a scene of one flight, and for every crash (a scene of many rollouts would
+    otherwise be written over with 'end of rollout')."""
     fig = go.Figure()
     cylinders, walls = _obstacles_near_paths(scene)
     if len(cylinders):
         fig.add_trace(_cylinders_mesh(cylinders))
     if len(walls):
         fig.add_trace(_walls_mesh(walls))
+    named = len(scene.paths) == 1
     for i, path in enumerate(scene.paths):
         if len(path.t_s) == 0:
             continue
@@ -54,7 +57,8 @@ def scene_figure(scene: Scene) -> go.Figure:
             x=east[-1:], y=north[-1:], z=up[-1:], mode="markers+text",
             marker={"size": 7 if path.crashed else 5, "symbol": "x" if path.crashed else "circle",
                     "color": CRASH_COLOR if path.crashed else color},
-            text=[path.ending], textposition="top center", name=f"end: {path.ending}",
+            text=[path.ending if named or path.crashed else ""], textposition="top center",
+            name=f"end: {path.ending}",
             legendgroup=path.label, showlegend=False,
             hovertemplate=f"{path.label}: {path.ending} at t %{{customdata:.1f}} s<extra></extra>",
             customdata=path.t_s[-1:]))

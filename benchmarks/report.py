@@ -30,10 +30,15 @@ class ReportBenchConfig:
     """The evaluation behind the page and how often each figure is measured."""
 
     flights: int = 20
+    """Test flights of the evaluation, each in a forest of its own (the issue's 20)."""
     max_duration_s: float = 120.0
+    """Cap of each flight, simulated seconds (the evaluation's default)."""
     writes: int = 3
+    """Times the page is written from the folder."""
     opens: int = 5
+    """Fresh pages opened in one Chromium."""
     jobs: int = 2
+    """Flights in the air at once while the evaluation flies."""
 
 
 def run(config: ReportBenchConfig) -> list[Row]:

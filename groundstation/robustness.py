@@ -166,9 +166,9 @@ def run(config: EvaluationConfig, starts: list[GridStart]) -> dict:
     atomic_write(config.out / "robustness.json",
                  lambda f: f.write(json.dumps(summary, indent=2).encode()))
     print(table(summary))
-    from groundstation.report.page import report_folder  # plotly: after flying
+    from groundstation.report.page import report_line  # plotly: after flying
 
-    print(f"JSON: {config.out / 'robustness.json'}\nreport: {report_folder(config.out)}")
+    print(f"JSON: {config.out / 'robustness.json'}\n{report_line(config.out)}")
     return summary
 
 

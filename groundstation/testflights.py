@@ -508,7 +508,7 @@ def run(config: EvaluationConfig) -> dict:
 
     flown = fly_all(config, [None] * config.flights, progress)
     results, tracks = [r for r, _ in flown], [t for _, t in flown]
-    from groundstation.report.page import report_folder  # plotly: when flying, not --help
+    from groundstation.report.page import report_line  # plotly: when flying, not --help
 
     pngs = _plots(config, results, tracks)
     summary = {"format": "mpcgps-evaluation/2", **provenance(config.command()),
@@ -519,7 +519,7 @@ def run(config: EvaluationConfig) -> dict:
                  lambda f: f.write(json.dumps(summary, indent=2).encode()))
     print(table(results, config.max_duration_s))
     print(f"JSON: {config.out / 'evaluation.json'}\nplots: {config.out}/flight_*.png\n"
-          f"tlogs: {config.out / 'tlogs'}\nreport: {report_folder(config.out)}")
+          f"tlogs: {config.out / 'tlogs'}\n{report_line(config.out)}")
     return summary
 
 

@@ -93,12 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"mpcgps demo: {exc}", file=sys.stderr)
         return 2
-    from groundstation.report.page import report_folder
+    from groundstation.report.page import report_line
 
-    page = report_folder(run.path)  # again, now that it leads to the flights' report
     print(f"run folder: {run.path}: training plots progress.png, rollouts.png, "
           f"policy_flights.png; flights forest/*.png, forest/tlogs/; "
-          f"{time.monotonic() - t0:.0f} s in all\nreport: {page}")
+          f"{time.monotonic() - t0:.0f} s in all")
+    print(report_line(run.path))  # again, now that it leads to the flights' page
     return 0
 
 

@@ -78,10 +78,10 @@ def report(trainer: Trainer, state: TrainState) -> None:
     onnx = export_run(run.path)
     (run.path / "summary.json").write_text(json.dumps({"metrics": state.metrics,
                                                        "phases_s": phases}, indent=2))
-    from groundstation.report.page import report_folder
+    from groundstation.report.page import report_line
 
     print(f"run folder: {run.path}\npolicy: {onnx}\nplots: progress.png, rollouts.png, "
-          f"policy_flights.png\nreport: {report_folder(run.path)}")
+          f"policy_flights.png\n{report_line(run.path)}")
 
 
 def main(argv: list[str] | None = None) -> int:

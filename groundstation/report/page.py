@@ -190,3 +190,15 @@ def report_folder(folder: Path, out: Path | None = None) -> Path:
     folder = Path(folder)
     return write_report(read_folder(folder), out or folder / REPORT_FILE)
 
+
+def report_line(folder: Path) -> str:
+    """'report: PATH' once the folder's page is written, or 'report: not written: WHY' for a
+    folder it cannot read: the command that flew or trained has its results written already,
+    and a page it cannot make does not undo them (``mpcgps report`` makes it later)."""
+    from flightstack.core.errors import ConfigError
+
+    try:
+        return f"report: {report_folder(folder)}"
+    except (ConfigError, OSError) as exc:
+        return f"report: not written: {exc}"
+

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ import pytest
 from flightstack.core.scenario import resolve_scenario
 from groundstation.report.browser import CHROMIUM_FLAGS, chromium_binary, why_no_browser
 from groundstation.report.cli import main as report_main
+from groundstation.report.page import report_line
 from groundstation.testflights import EvaluationConfig, run
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -127,3 +129,14 @@ def test_report_rewrites_the_page_and_refuses_a_folder_of_nothing(evaluation, tm
     error = capsys.readouterr().err.strip()
     assert error.startswith("mpcgps report: ") and "not an evaluation" in error
     assert "\n" not in error
+
+
+def test_a_command_whose_folder_cannot_be_read_says_so_and_keeps_its_results(evaluation,
+                                                                              tmp_path):
+    copy = tmp_path / "evaluation"
+    shutil.copytree(evaluation, copy)
+    (world,) = copy.glob("tlogs/flight_01_*/world.json")
+    world.unlink()
+    line = report_line(copy)
+    assert line.startswith("report: not written: ") and str(world) in line and "\n" not in line
+    assert (copy / "evaluation.json").is_file()

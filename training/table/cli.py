@@ -165,13 +165,13 @@ def main(argv: list[str] | None = None) -> int:
             "test_worlds": FLIGHT_SPLITS[settings.split].describe(settings.flights),
             "smoke": args.smoke, "commit": settings.commit,
             "wall_s_this_run": round(time.monotonic() - t0, 1)}
-    from groundstation.report.page import report_folder  # plotly: not for --help
+    from groundstation.report.page import report_line  # plotly: not for --help
     from training.table import report  # matplotlib: for the table's files, not for --help
 
     paths = report.write(results, out, header, meta)
     print(paths["md"].read_text())
     print("files: " + ", ".join(str(p) for p in paths.values()), file=sys.stderr)
-    print(f"report: {report_folder(out)}")
+    print(report_line(out))
     return 1 if any("error" in r for r in results.values()) else 0
 
 

@@ -629,7 +629,9 @@ class SitlServer:
         return self.commander.offboard_signal(self.sim.t_s, ATTITUDE)
 
     def _on_sticks(self, sticks: Sticks) -> bool:
-        """A MANUAL_CONTROL sample."""
+        """A MANUAL_CONTROL sample (logged as the ULog's input_rc)."""
+        if self.flight_log is not None:
+            self.flight_log.sticks(sticks, codec.time_usec(self.sim.t_s))
         self.control.manual_control(sticks, self.sim.t_s)
         self.commander.sticks_seen(self.sim.t_s)
         return False
@@ -640,7 +642,9 @@ class SitlServer:
         return False
 
     def _on_command(self, request: CommandRequest) -> bool:
-        """Run a MAV_CMD and acknowledge it."""
+        """Log a MAV_CMD received (the ULog's vehicle_command), run it and acknowledge it."""
+        if self.flight_log is not None:
+            self.flight_log.command(request, codec.time_usec(self.sim.t_s))
         result = self._execute(request)
         self._ack(self._link_named[request.link], request, result.result, result.reason)
         return False
@@ -651,7 +655,8 @@ class SitlServer:
         carries them, missing ones 0), without a COMMAND_ACK: what the tests and the
         benchmarks command a vehicle with."""
         params = tuple(float(v) for v in params) + (0.0,) * (7 - len(params))
-        return self._execute(CommandRequest(command, params, frame, link, (0, 0)))
+        return self._execute(CommandRequest(command, params, frame, link, (0, 0),
+                                            (self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)))
 
     def _execute(self, request: CommandRequest) -> commands.CommandResult:
         """A MAV_CMD on its context (flightstack/mavlink/commands.py); the status published
@@ -921,8 +926,11 @@ class SitlServer:
         self._write_step()
         vehicle = (kernel.reads_vehicle(api_due) or kernel.reads_vehicle(gcs_due)
                    or kernel.reads_vehicle(payload_due))
+        targets = False
         if vehicle:
-            self._write_vehicle(api_due + gcs_due + payload_due)
+            due = api_due + gcs_due + payload_due
+            targets = not TARGET_MESSAGES.isdisjoint(due)
+            self._write_vehicle(due)
             record = self._record
             api_due, gcs_due = sendable(api_due, record), sendable(gcs_due, record)
             payload_due = sendable(payload_due, record)
@@ -937,7 +945,10 @@ class SitlServer:
                 self._send_compiled(payload, payload_due)
             payload.transmit()
         if self.flight_log is not None:
-            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle)
+            if not targets:  # the log's position setpoints, every step
+                self._write_targets(self._record)
+            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle,
+                                 self.control.trajectory_setpoint)
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""

@@ -79,6 +79,12 @@ class FlightControl:
         return self.controller.position_target if isinstance(self.flown, Setpoint) else None
 
     @property
+    def trajectory_setpoint(self) -> Setpoint | None:
+        """The setpoint the position loop was given in the latest slice (PX4's
+        trajectory_setpoint: NaN where not set), or None when it flew none."""
+        return self.flown if isinstance(self.flown, Setpoint) else None
+
+    @property
     def attitude_target(self) -> AttitudeSetpoint | None:
         """The attitude and rate loops' setpoints of the latest slice
         (``CascadedController.attitude_target``), or None when the built-in controller did

@@ -429,6 +429,21 @@ def decode_manual_control(msg) -> tuple[float, float, float, float]:
     return msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0
 
 
+RC_CENTRE_US = 1500
+"""A centred RC channel's pulse (PX4's virtual RC input)."""
+
+
+def virtual_rc_us(pitch: float, roll: float, throttle: float, yaw: float) -> tuple[int, ...]:
+    """Normalized MANUAL_CONTROL sticks (``decode_manual_control``) -> the four RC channels
+    (µs) PX4's receiver makes of MANUAL_CONTROL as virtual RC input (mavlink_receiver.cpp
+    handle_message_manual_control, input_rc): x, y and r as 1500 plus half their value (C's
+    integer division), z as z / 0.9 + 800 within 1000..2000 in float32, truncated."""
+    x, y, z, r = (round(v * 1000.0) for v in (pitch, roll, throttle, yaw))
+    pulse = np.float32(z) / np.float32(0.9) + np.float32(800.0)
+    return (RC_CENTRE_US + int(x / 2), RC_CENTRE_US + int(y / 2), RC_CENTRE_US + int(r / 2),
+            int(min(max(pulse, np.float32(1000.0)), np.float32(2000.0))))
+
+
 # ---- batteries other components report -------------------------------------------------------
 
 BATTERY_CELLS = 10

@@ -111,6 +111,18 @@ convert_compiled = njit(cache=True)(convert)
 """``convert`` compiled, for the kernels that encode many values (the telemetry kernel's)."""
 
 
+@njit(cache=True)
+def convert_each(values, params, integer, out):
+    """``convert`` of every value of a 2-D array into ``out`` (its shape), ``params`` its
+    arguments after the value (``conversion``): a field's wire values for many steps at
+    once (the flight log's)."""
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            out[i, j] = convert_compiled(values[i, j], params[0], params[1], params[2],
+                                         params[3], params[4], params[5], params[6],
+                                         params[7], integer)
+
+
 SAME = None
 """No conversion: the SI value as it is, an integer field's rounded (the field's XML unit, if
 it gives one, must be the source's)."""

@@ -1,7 +1,8 @@
 """The vehicle's .ulg: a ULog writer (flightstack/log/ulog.py) begun with the vehicle's
-information and parameter table, then fed each step's status record as PX4's topics
-(flightstack/log/topics.py), the STATUSTEXTs and the parameters set, one write per
-WRITE_STEPS steps."""
+information and parameter table, then fed each step's status record and flown setpoint as
+PX4's topics (flightstack/log/topics.py), the commands and sticks received, the STATUSTEXTs
+and the parameters set. The steps are buffered as rows and encoded WRITE_STEPS at a time,
+in one write with what arrived meanwhile."""
 
 from __future__ import annotations
 
@@ -9,10 +10,27 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.autopilot.cascade import Setpoint
+from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.paramtable import ParameterTable
+from flightstack.core import codec
+from flightstack.core.layout import STATUS
 from flightstack.core.messages import FLIGHT_SW_VERSION
-from flightstack.log.topics import TOPICS, StatusTopics
-from flightstack.log.ulog import UlogWriter
+from flightstack.log.topics import (
+    COLUMNS,
+    EVENT_TOPICS,
+    RC_INPUT_MAX_CHANNELS,
+    RC_INPUT_SOURCE_MAVLINK,
+    RC_RSSI_MAX,
+    STICK_CHANNELS,
+    TIME,
+    TOPICS,
+    Kind,
+    StepTopics,
+    column,
+)
+from flightstack.log.ulog import Packer, UlogWriter
+from flightstack.mavlink.inbox import CommandRequest
 
 SYS_NAME = "mpcgps"
 """The information's sys_name (PX4's 'PX4')."""
@@ -24,7 +42,9 @@ RELEASE_TYPE_FINAL = 0xFF
 """ver_sw_release's last byte for a release (PX4's version encoding)."""
 WRITE_STEPS = 4
 """Steps buffered per write (0.2 s of vehicle time): what a killed vehicle's log may lack;
-a write per step costs a system call each, more than the encoding."""
+a write per step costs a system call each, and encoding steps one at a time a numpy call
+per field type and step."""
+_TIME, _TRAJECTORY = column(TIME), column("trajectory")
 
 
 class FlightLog:
@@ -41,33 +61,77 @@ class FlightLog:
                 "time_ref_utc": 0,  # the UTC offset, s (PX4's SDLOG_UTC_OFFSET)
                 "sys_uuid": f"{SYS_NAME}{system_id}",
                 "sys_toolchain": "CPython"}
-        self._steps = 0
         self._t_us = t_us
         self.writer.begin(t_us, info, [(spec.name, params[spec.name], spec.integer)
                                        for spec in params.specs], TOPICS)
-        self.topics = StatusTopics(self.writer.msg_ids, system_id, motors)
+        self.topics = StepTopics(self.writer.msg_ids, system_id, motors)
+        self._rows = np.zeros((WRITE_STEPS, COLUMNS))
+        """The buffered steps' rows: the record, then what the step adds."""
+        self._logged = np.zeros((WRITE_STEPS, len(Kind)), bool)
+        """Which of a buffered step's topics are logged, by Kind."""
+        self._logged[:, Kind.STEP] = True
+        self._buffered = 0
+        self._command, self._rc = (Packer(topic, self.writer.msg_ids[topic.name])
+                                   for topic in EVENT_TOPICS)
 
-    def step(self, record: np.ndarray, t_us: int, vehicle: bool) -> None:
-        """One step's topics (the vehicle part's when ``vehicle``: written this step); every
-        WRITE_STEPS steps, everything buffered out in one write."""
-        self.writer.data(self.topics.step_messages(record, t_us))
-        if vehicle:
-            self.writer.data(self.topics.vehicle_messages(record, t_us))
-        self._steps += 1
+    def step(self, record: np.ndarray, t_us: int, vehicle: bool,
+             trajectory: Setpoint | None) -> None:
+        """One step: its record (the vehicle part written this step when ``vehicle``) and the
+        trajectory setpoint flown (None: none); every WRITE_STEPS steps, everything buffered
+        out in one write."""
+        k = self._buffered
+        row = self._rows[k]
+        row[:STATUS.size] = record
+        row[_TIME] = t_us
+        logged = self._logged[k]
+        logged[Kind.VEHICLE] = vehicle
+        logged[Kind.TRAJECTORY] = trajectory is not None
+        if trajectory is not None:
+            at = _TRAJECTORY
+            row[at:at + 3] = trajectory.p_ned_m
+            row[at + 3:at + 6] = trajectory.v_ned_m_s
+            row[at + 6:at + 9] = trajectory.a_ned_m_s2
+            row[at + 9] = trajectory.yaw_rad
+            row[at + 10] = trajectory.yaw_rate_rad_s
+        self._buffered = k + 1
         self._t_us = t_us
-        if self._steps % WRITE_STEPS == 0:
+        if self._buffered == WRITE_STEPS:
+            self._encode()
             self.writer.flush(t_us)
+
+    def _encode(self) -> None:
+        """The buffered steps' messages into the writer's buffer."""
+        n = self._buffered
+        if n:
+            self.writer.data(self.topics.encode(self._rows[:n], self._logged[:n]))
+            self._buffered = 0
+
+    def command(self, request: CommandRequest, t_us: int) -> None:
+        """A MAV_CMD received (vehicle_command, from_external as PX4's receiver sets it)."""
+        p = request.params
+        self.writer.data(self._command.pack(t_us, *p, request.command, *request.target,
+                                            *request.sender, 0, True))
+
+    def sticks(self, sticks: Sticks, t_us: int) -> None:
+        """A MANUAL_CONTROL sample, as PX4's virtual RC input (input_rc)."""
+        values = codec.virtual_rc_us(sticks.pitch, sticks.roll, sticks.throttle, sticks.yaw)
+        self.writer.data(self._rc.pack(
+            t_us, t_us, STICK_CHANNELS, RC_RSSI_MAX, False, False, 0, 1, 0,
+            RC_INPUT_SOURCE_MAVLINK, *values, *(0,) * (RC_INPUT_MAX_CHANNELS - len(values))))
 
     def text(self, severity: int, t_us: int, text: str) -> None:
         """A STATUSTEXT, its MAV_SEVERITY the log level (both syslog's)."""
         self.writer.text(severity, t_us, text)
 
     def parameter(self, name: str) -> None:
-        """A parameter's new value."""
+        """A parameter's new value, after the steps before it (a reader times it by the data
+        message before it)."""
+        self._encode()
         spec = self.params.specs[self.params.index(name)]
         self.writer.parameter(name, self.params[name], spec.integer)
 
     def close(self) -> None:
         """Write what is buffered and close the file."""
+        self._encode()
         self.writer.flush(self._t_us)
         self.writer.close()

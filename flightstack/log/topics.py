@@ -1,27 +1,41 @@
-"""The vehicle's status record (flightstack/core/layout.py STATUS) as PX4's uORB topics, for
-the ULog (flightstack/log/ulog.py).
+"""The vehicle's status record (flightstack/core/layout.py STATUS), the setpoints it flies and
+what it receives, as PX4's uORB topics, for the ULog (flightstack/log/ulog.py).
 
 Topic and field names are PX4's (msg/*.msg), each a subset of PX4's fields: those the
 vehicle has. Every topic's ``timestamp`` (and ``timestamp_sample``) is the step's vehicle
-time in µs, as MAVLink's time_usec (codec.time_usec). Two blocks: ``STEP_TOPICS`` from the
-record's every-step part (sensor readings and true state, written each step), and
-``VEHICLE_TOPICS`` from its vehicle part (modes, battery, motors), logged on the steps where
-the vehicle writes that part for its telemetry. The simulation's true state is logged under
-PX4 SITL's ground-truth names (``*_groundtruth``); the vehicle's own local position is what
-LOCAL_POSITION_NED sends, the true state (the vehicle flies on it, docs/design.md §1).
+time in µs, as MAVLink's time_usec (codec.time_usec). The step topics are declared in blocks
+by when they are logged (``Kind``): from the record's every-step part (sensor readings and
+true state) each step; from its vehicle part (modes, battery, motors) on the steps where the
+vehicle writes that part for its telemetry; the position loop's setpoints while it flies
+them. Their values are the record's, converted where the MAVLink message converts them by
+the message table's own units (flightstack/core/messages.py), so that a topic equals the
+telemetry of its step. The simulation's true state is logged under PX4 SITL's ground-truth
+names (``*_groundtruth``); the vehicle's own local position is what LOCAL_POSITION_NED
+sends, the true state (the vehicle flies on it, docs/design.md §1). What the vehicle
+receives (``EVENT_TOPICS``: a command, the sticks) is logged as it arrives.
 """
 
 from __future__ import annotations
 
 import math
+from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from flightstack.core import modes
-from flightstack.core.codec import mavlink
+from flightstack.core import messages, modes
+from flightstack.core.codec import (
+    LASER_ANGLE_OFFSET_DEG,
+    LASER_INCREMENT_DEG,
+    UINT16_MAX,
+    mavlink,
+)
 from flightstack.core.layout import (
     CONTROL_PERIOD_S,
+    LASER_MAX_RANGE_M,
     MOTORS_MAX,
+    N_LASERS,
     RANGEFINDER_MAX_M,
     RANGEFINDER_MIN_M,
     STATUS,
@@ -41,21 +55,60 @@ VEHICLE_TYPE_ROTARY_WING = 1
 ROTATION_DOWNWARD_FACING = 25
 """distance_sensor.orientation of the downward rangefinder (msg/DistanceSensor.msg)."""
 MAV_DISTANCE_SENSOR_LASER = 0
-"""distance_sensor.type of a laser rangefinder."""
+"""distance_sensor.type and obstacle_distance.sensor_type of a laser."""
 ACTUATOR_MOTORS = 12
 """actuator_motors.control's length (msg/ActuatorMotors.msg NUM_CONTROLS)."""
 ACTUATOR_OUTPUTS = 16
 """actuator_outputs.output's length (msg/ActuatorOutputs.msg NUM_ACTUATOR_OUTPUTS)."""
+OBSTACLE_BINS = 72
+"""obstacle_distance.distances' length (msg/ObstacleDistance.msg)."""
+RC_INPUT_MAX_CHANNELS = 18
+"""input_rc.values' length (msg/InputRc.msg)."""
+RC_INPUT_SOURCE_MAVLINK = 6
+"""input_rc.input_source of RC made of MAVLink input (msg/InputRc.msg)."""
+RC_RSSI_MAX = 100
+"""input_rc.rssi of full reception, as PX4's receiver sets it for MAVLink input."""
+STICK_CHANNELS = 4
+"""input_rc.channel_count: the sticks' channels (the vehicle reads no buttons)."""
 INTEGRAL_DT_US = round(CONTROL_PERIOD_S * 1e6)
 """sensor_combined's integration intervals: one step."""
 
+
+class Kind(IntEnum):
+    """When a step topic is logged."""
+
+    STEP = 0
+    """Every step."""
+    VEHICLE = 1
+    """On the steps the vehicle writes the record's vehicle part."""
+    TARGET = 2
+    """While the position loop flies a setpoint (the record's position_target_valid)."""
+    TRAJECTORY = 3
+    """While the built-in controller flies a trajectory setpoint."""
+
+
 TIME = "time"
 """A field's source: the step's time in µs."""
+DERIVED = {TIME: 1, "nav_state": 1, "arming_state": 1, "on_ground": 1,
+           "output_pwm_us": MOTORS_MAX, "distances_cm": N_LASERS, "trajectory": 11}
+"""The values a step adds to its record (their columns follow the record's): the time, what
+``StepTopics.encode`` derives from the record (PX4's states, SERVO_OUTPUT_RAW's PWM,
+OBSTACLE_DISTANCE's bins) and the trajectory setpoint flown (position, velocity,
+acceleration, yaw, yaw rate)."""
+
+
+class Padded(NamedTuple):
+    """An array field's source: a record or derived field's values, then ``fill``."""
+
+    name: str
+    """The field whose values come first."""
+    fill: float
+    """The value of the rest."""
 
 
 def _f(kind: str, name: str, source, count: int = 1) -> tuple[Field, object]:
-    """A field and where its values come from: a STATUS field's name (or its name and an
-    element), a constant or TIME; None: the adapter computes it."""
+    """A field and where its values come from: a STATUS or DERIVED field's name (or its name
+    and an element, or ``Padded``), or a constant."""
     return Field(kind, name, count), source
 
 
@@ -95,6 +148,15 @@ _STEP = {
         _f("float", "current_distance", "range_down_m"), _f("float", "variance", 0.0),
         _f("int8_t", "signal_quality", -1), _f("uint8_t", "type", MAV_DISTANCE_SENSOR_LASER),
         _f("uint8_t", "orientation", ROTATION_DOWNWARD_FACING)],
+    "obstacle_distance": [  # OBSTACLE_DISTANCE's fields (flightstack/core/messages.py)
+        _f("uint64_t", "timestamp", TIME),
+        _f("uint8_t", "frame", mavlink.MAV_FRAME_BODY_FRD),
+        _f("uint8_t", "sensor_type", MAV_DISTANCE_SENSOR_LASER),
+        _f("uint16_t", "distances", Padded("distances_cm", UINT16_MAX), OBSTACLE_BINS),
+        _f("float", "increment", LASER_INCREMENT_DEG), _f("uint16_t", "min_distance", 0),
+        _f("uint16_t", "max_distance",
+           messages.wire_value("OBSTACLE_DISTANCE", "max_distance", LASER_MAX_RANGE_M)),
+        _f("float", "angle_offset", LASER_ANGLE_OFFSET_DEG)],
     "vehicle_local_position_groundtruth": _position(True),
     "vehicle_attitude_groundtruth": [_f("uint64_t", "timestamp", TIME),
                                      _f("uint64_t", "timestamp_sample", TIME),
@@ -105,15 +167,15 @@ _STEP = {
 }
 _VEHICLE = {
     "vehicle_status": [
-        _f("uint64_t", "timestamp", TIME), _f("uint8_t", "nav_state", None),
-        _f("uint8_t", "arming_state", None),
+        _f("uint64_t", "timestamp", TIME), _f("uint8_t", "nav_state", "nav_state"),
+        _f("uint8_t", "arming_state", "arming_state"),
         _f("uint8_t", "vehicle_type", VEHICLE_TYPE_ROTARY_WING),
         _f("uint8_t", "system_type", "mav_type"), _f("uint8_t", "system_id", None),
         _f("uint8_t", "component_id", 1)],
     "vehicle_land_detected": [
         _f("uint64_t", "timestamp", TIME), _f("bool", "freefall", 0),
-        _f("bool", "ground_contact", None), _f("bool", "maybe_landed", None),
-        _f("bool", "landed", None)],
+        _f("bool", "ground_contact", "on_ground"), _f("bool", "maybe_landed", "on_ground"),
+        _f("bool", "landed", "on_ground")],
     "battery_status": [
         _f("uint64_t", "timestamp", TIME), _f("bool", "connected", 1),
         _f("float", "voltage_v", "battery_voltage_v"),
@@ -123,103 +185,154 @@ _VEHICLE = {
         _f("uint8_t", "id", 1), _f("uint8_t", "warning", 0)],
     "actuator_motors": [
         _f("uint64_t", "timestamp", TIME), _f("uint64_t", "timestamp_sample", TIME),
-        _f("uint16_t", "reversible_flags", 0), _f("float", "control", None, ACTUATOR_MOTORS)],
-    "actuator_outputs": [
+        _f("uint16_t", "reversible_flags", 0),
+        _f("float", "control", Padded("motor_outputs", math.nan), ACTUATOR_MOTORS)],
+    "actuator_outputs": [  # each motor's PWM as SERVO_OUTPUT_RAW sends it
         _f("uint64_t", "timestamp", TIME), _f("uint32_t", "noutputs", None),  # the motors
-        _f("float", "output", None, ACTUATOR_OUTPUTS)],
+        _f("float", "output", Padded("output_pwm_us", 0.0), ACTUATOR_OUTPUTS)],
+}
+_TARGET = {
+    "vehicle_local_position_setpoint": [  # what POSITION_TARGET_LOCAL_NED sends
+        _f("uint64_t", "timestamp", TIME),
+        _f("float", "x", ("position_target_ned_m", 0)),
+        _f("float", "y", ("position_target_ned_m", 1)),
+        _f("float", "z", ("position_target_ned_m", 2)),
+        _f("float", "yaw", "position_target_yaw_rad"),
+        _f("float", "yawspeed", "position_target_yaw_rate_rad_s"),
+        _f("float", "vx", ("position_target_v_ned_m_s", 0)),
+        _f("float", "vy", ("position_target_v_ned_m_s", 1)),
+        _f("float", "vz", ("position_target_v_ned_m_s", 2)),
+        _f("float", "acceleration", "position_target_a_ned_m_s2", 3),
+        _f("float", "jerk", math.nan, 3), _f("float", "thrust", math.nan, 3)],
+}
+_TRAJECTORY = {
+    "trajectory_setpoint": [  # the position loop's input, NaN where not set
+        _f("uint64_t", "timestamp", TIME),
+        _f("float", "position", ("trajectory", 0), 3),
+        _f("float", "velocity", ("trajectory", 3), 3),
+        _f("float", "acceleration", ("trajectory", 6), 3),
+        _f("float", "jerk", math.nan, 3),
+        _f("float", "yaw", ("trajectory", 9)), _f("float", "yawspeed", ("trajectory", 10))],
+}
+_KINDS = {Kind.STEP: _STEP, Kind.VEHICLE: _VEHICLE, Kind.TARGET: _TARGET,
+          Kind.TRAJECTORY: _TRAJECTORY}
+_STEP_TABLE = {name: fields for table in _KINDS.values() for name, fields in table.items()}
+_KIND_OF = {name: kind for kind, table in _KINDS.items() for name in table}
+
+_EVENT = {
+    "vehicle_command": [  # a COMMAND_LONG or COMMAND_INT received (msg/VehicleCommand.msg)
+        Field("uint64_t", "timestamp"), Field("float", "param1"), Field("float", "param2"),
+        Field("float", "param3"), Field("float", "param4"), Field("double", "param5"),
+        Field("double", "param6"), Field("float", "param7"), Field("uint32_t", "command"),
+        Field("uint8_t", "target_system"), Field("uint8_t", "target_component"),
+        Field("uint8_t", "source_system"), Field("uint16_t", "source_component"),
+        Field("uint8_t", "confirmation"), Field("bool", "from_external")],
+    "input_rc": [  # MANUAL_CONTROL as PX4's virtual RC input (codec.virtual_rc_us)
+        Field("uint64_t", "timestamp"), Field("uint64_t", "timestamp_last_signal"),
+        Field("uint8_t", "channel_count"), Field("int32_t", "rssi"),
+        Field("bool", "rc_failsafe"), Field("bool", "rc_lost"),
+        Field("uint16_t", "rc_lost_frame_count"), Field("uint16_t", "rc_total_frame_count"),
+        Field("uint16_t", "rc_ppm_frame_length"), Field("uint8_t", "input_source"),
+        Field("uint16_t", "values", RC_INPUT_MAX_CHANNELS)],
 }
 
-
-def _topics(table: dict) -> tuple[Topic, ...]:
-    return tuple(Topic(name, tuple(f for f, _ in fields)) for name, fields in table.items())
-
-
-STEP_TOPICS = _topics(_STEP)
-"""The topics of the record's every-step part."""
-VEHICLE_TOPICS = _topics(_VEHICLE)
-"""The topics of the record's vehicle part."""
-TOPICS = STEP_TOPICS + VEHICLE_TOPICS
+STEP_TOPICS = tuple(Topic(name, tuple(f for f, _ in fields))
+                    for name, fields in _STEP_TABLE.items())
+"""The topics logged per step, of every Kind."""
+EVENT_TOPICS = tuple(Topic(name, tuple(fields)) for name, fields in _EVENT.items())
+"""The topics logged as what they carry arrives."""
+TOPICS = STEP_TOPICS + EVENT_TOPICS
 """Every topic the vehicle logs, in subscription order."""
+COLUMNS = STATUS.size + sum(DERIVED.values())
+"""Columns of a step's row: the record, then the DERIVED values."""
 
 
-class _Filler:
-    """One block's values vector: constants set once, STATUS fields gathered in one call,
-    timestamps set per step."""
-
-    def __init__(self, block: Block, table: dict, constants: dict[tuple[str, str], float]):
-        self.block = block
-        self.values = np.zeros(block.size)
-        dest, src, times, fixed = [], [], [], []
-        for topic, fields in table.items():
-            for field, source in fields:
-                at = block.offsets[topic, field.name]
-                if source == TIME:
-                    times.extend(range(at.start, at.stop))
-                elif isinstance(source, str | tuple):
-                    name, element = source if isinstance(source, tuple) else (source, 0)
-                    offset = STATUS.fields[name]
-                    start = (offset if isinstance(offset, int) else offset.start) + element
-                    dest.extend(range(at.start, at.stop))
-                    src.extend(range(start, start + field.count))
-                elif source is not None:
-                    self.values[at] = source
-                    fixed.extend(range(at.start, at.stop))
-        for key, value in constants.items():
-            self.values[block.offsets[key]] = value
-            fixed.extend(range(block.offsets[key].start, block.offsets[key].stop))
-        block.fix(self.values, fixed)
-        self._dest, self._src = np.array(dest, np.intp), np.array(src, np.intp)
-        self._times = np.array(times, np.intp)
-
-    def fill(self, record: np.ndarray, t_us: int) -> np.ndarray:
-        """The values of the record's step, ``t_us`` its time."""
-        values = self.values
-        values[self._dest] = record[self._src]
-        values[self._times] = t_us
-        return values
+def column(name: str) -> int:
+    """A step row's first column of a STATUS or DERIVED field."""
+    if name in DERIVED:
+        return STATUS.size + sum(list(DERIVED.values())[:list(DERIVED).index(name)])
+    offset = STATUS.fields[name]
+    return offset if isinstance(offset, int) else offset.start
 
 
-class StatusTopics:
-    """Encodes the status record's steps as the topics' data messages."""
+def _width(name: str) -> int:
+    """Values in a STATUS or DERIVED field."""
+    if name in DERIVED:
+        return DERIVED[name]
+    offset = STATUS.fields[name]
+    return 1 if isinstance(offset, int) else offset.stop - offset.start
+
+
+def _sources(source, count: int) -> tuple[int | float, ...]:
+    """A field's values' sources: columns (int) or constants (float)."""
+    if isinstance(source, Padded):
+        width = _width(source.name)
+        first = column(source.name)
+        return tuple(range(first, first + width)) + (float(source.fill),) * (count - width)
+    if isinstance(source, str | tuple):
+        name, element = source if isinstance(source, tuple) else (source, 0)
+        first = column(name) + element
+        return tuple(range(first, first + count))
+    return (float(source),) * count
+
+
+_NAV_TABLE = np.zeros(1 << 16, np.float64)
+"""nav_state by a custom_mode's main and sub mode (main + 256 sub: modes.mode_from_custom)."""
+for (_main, _sub), _nav in NAV_STATES.items():
+    _NAV_TABLE[_main + 256 * _sub] = _nav
+_AT = np.array([STATUS.custom_mode, STATUS.base_mode, STATUS.landed_state,
+                STATUS.position_target_valid, STATUS.motor_outputs.start,
+                STATUS.ranges_m.start, column("nav_state"), column("arming_state"),
+                column("on_ground"), column("output_pwm_us"), column("distances_cm"),
+                MOTORS_MAX, N_LASERS, Kind.TARGET], np.int64)
+"""``_derive``'s columns and sizes (an argument, not globals: numba's cache would keep
+stale ones)."""
+_CONSTANTS = np.array([mavlink.MAV_MODE_FLAG_SAFETY_ARMED, ARMING_STATE_ARMED,
+                       ARMING_STATE_DISARMED, mavlink.MAV_LANDED_STATE_ON_GROUND], np.int64)
+"""``_derive``'s enum values."""
+
+
+@njit(cache=True)
+def _derive(rows, logged, at, constants, nav_table, pwm, pwm_integer, cm, cm_integer):
+    """Each step's DERIVED values of its record: nav_state (a table by main and sub mode),
+    arming_state, on_ground, SERVO_OUTPUT_RAW's PWM and OBSTACLE_DISTANCE's bins (their
+    Units' ``messages.convert``); and whether the position loop flew a setpoint."""
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        custom = np.int64(row[at[0]])
+        row[at[6]] = nav_table[((custom >> 16) & 0xFF) + 256 * ((custom >> 24) & 0xFF)]
+        armed = np.int64(row[at[1]]) & constants[0]
+        row[at[7]] = constants[1] if armed != 0 else constants[2]
+        row[at[8]] = 1.0 if row[at[2]] == constants[3] else 0.0
+        logged[i, at[13]] = row[at[3]] != 0.0
+        for k in range(at[11]):
+            row[at[9] + k] = messages.convert_compiled(
+                row[at[4] + k], pwm[0], pwm[1], pwm[2], pwm[3], pwm[4], pwm[5], pwm[6],
+                pwm[7], pwm_integer)
+        for k in range(at[12]):
+            row[at[10] + k] = messages.convert_compiled(
+                row[at[5] + k], cm[0], cm[1], cm[2], cm[3], cm[4], cm[5], cm[6], cm[7],
+                cm_integer)
+
+
+class StepTopics:
+    """Encodes steps (the rows ``FlightLog`` buffers: the record, then the DERIVED values
+    the step adds) as the step topics' data messages, a batch of steps at once."""
 
     def __init__(self, msg_ids: dict[str, int], system_id: int, motors: int):
-        self.step = _Filler(Block(STEP_TOPICS, tuple(msg_ids[t.name] for t in STEP_TOPICS)),
-                            _STEP, {})
-        self.vehicle = _Filler(
-            Block(VEHICLE_TOPICS, tuple(msg_ids[t.name] for t in VEHICLE_TOPICS)), _VEHICLE,
-            {("vehicle_status", "system_id"): system_id,
-             ("actuator_outputs", "noutputs"): motors})
-        self.motors = motors
-        at = self.vehicle.block.offsets
-        self._nav = at["vehicle_status", "nav_state"]
-        self._armed = at["vehicle_status", "arming_state"]
-        self._contact = at["vehicle_land_detected", "ground_contact"].start
-        self._landed = slice(self._contact + 1, self._contact + 3)
-        self._motors = at["actuator_motors", "control"]
-        self._outputs = at["actuator_outputs", "output"]
+        sources = {(name, f.name): _sources(source, f.count)
+                   for name, fields in _STEP_TABLE.items() for f, source in fields
+                   if source is not None}
+        sources["vehicle_status", "system_id"] = (float(system_id),)
+        sources["actuator_outputs", "noutputs"] = (float(motors),)
+        self.block = Block(STEP_TOPICS, tuple(msg_ids[t.name] for t in STEP_TOPICS), sources,
+                           tuple(_KIND_OF[t.name] for t in STEP_TOPICS))
+        self._pwm = messages.conversion("SERVO_OUTPUT_RAW", "servo1_raw")
+        self._cm = messages.conversion("OBSTACLE_DISTANCE", "distances")
 
-    def step_messages(self, record: np.ndarray, t_us: int) -> bytes:
-        """The every-step topics' messages."""
-        return self.step.block.encode(self.step.fill(record, t_us))
-
-    def vehicle_messages(self, record: np.ndarray, t_us: int) -> bytes:
-        """The vehicle part's topics' messages."""
-        values = self.vehicle.fill(record, t_us)
-        mode = modes.mode_from_custom(int(record[STATUS.custom_mode]))
-        values[self._nav] = NAV_STATES.get(mode, 0)
-        armed = int(record[STATUS.base_mode]) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        values[self._armed] = ARMING_STATE_ARMED if armed else ARMING_STATE_DISARMED
-        on_ground = record[STATUS.landed_state] == mavlink.MAV_LANDED_STATE_ON_GROUND
-        values[self._contact] = values[self._landed] = on_ground
-        control = values[self._motors]
-        control[:] = math.nan
-        control[:MOTORS_MAX] = record[STATUS.motor_outputs]
-        output = values[self._outputs]
-        output[:] = 0.0
-        # each motor's output in PWM µs, as SERVO_OUTPUT_RAW sends (flightstack/core/messages.py)
-        pwm = output[:self.motors]
-        pwm[:] = record[STATUS.motor_outputs][:self.motors]
-        pwm *= 1000.0
-        pwm += 1000.0
-        pwm[pwm != pwm] = 0.0  # a stopped motor's NaN: SERVO_OUTPUT_RAW's 0
-        return self.vehicle.block.encode(values)
+    def encode(self, rows: np.ndarray, logged: np.ndarray) -> memoryview:
+        """The messages of the steps ``rows`` (their DERIVED values but the time and the
+        trajectory written here), a step's topics of each Kind where ``logged`` (rows, Kind)
+        says, step by step."""
+        _derive(rows, logged, _AT, _CONSTANTS, _NAV_TABLE, *self._pwm, *self._cm)
+        return self.block.encode(rows, logged)

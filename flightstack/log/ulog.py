@@ -18,6 +18,7 @@ import struct
 from typing import BinaryIO, NamedTuple
 
 import numpy as np
+from numba import njit
 
 MAGIC = b"ULog\x01\x12\x35"
 """The header's first 7 bytes."""
@@ -30,6 +31,10 @@ TYPES = {"uint64_t": "<u8", "int64_t": "<i8", "uint32_t": "<u4", "int32_t": "<i4
          "uint16_t": "<u2", "int16_t": "<i2", "uint8_t": "u1", "int8_t": "i1", "bool": "u1",
          "float": "<f4", "double": "<f8"}
 """ULog's field types and their numpy little-endian codes."""
+STRUCT_CODES = {"uint64_t": "Q", "int64_t": "q", "uint32_t": "I", "int32_t": "i",
+                "uint16_t": "H", "int16_t": "h", "uint8_t": "B", "int8_t": "b", "bool": "?",
+                "float": "f", "double": "d"}
+"""ULog's field types and their struct codes (packed, little-endian)."""
 
 _HEADER = struct.Struct("<HB")
 _DATA_HEADER = struct.Struct("<HBH")
@@ -68,57 +73,122 @@ class Topic(NamedTuple):
 
 
 class Block:
-    """Several topics' data messages encoded from one float64 vector of values (each topic's
-    fields' values in order, topics in order): per ULog type, one gather and one cast, so a
-    step's messages cost a few numpy calls whatever their number."""
+    """Several topics' data messages for many steps at once, from a matrix of values (a row
+    per step) in which each field element is a column or a constant, and which of a step's
+    topics are logged (each topic by one of a few flags). One compiled call writes the whole
+    batch: each logged message is its template (header and constants, encoded once) with its
+    variable elements cast in place, so a batch costs one call whatever its topics and
+    steps."""
 
-    def __init__(self, topics: tuple[Topic, ...], msg_ids: tuple[int, ...]):
-        self.topics = topics
-        self.size = sum(t.size for t in topics)
-        """Length of the values vector."""
-        self.offsets: dict[tuple[str, str], slice] = {}
-        """(topic, field) -> its values' slice."""
-        header, kinds, at, byte = bytearray(), {}, 0, 0
-        for topic, msg_id in zip(topics, msg_ids, strict=True):
+    def __init__(self, topics: tuple[Topic, ...], msg_ids: tuple[int, ...],
+                 sources: dict[tuple[str, str], tuple[int | float, ...]],
+                 flags: tuple[int, ...]):
+        header = bytearray()
+        spans, elements = [], []
+        for topic, msg_id, flag in zip(topics, msg_ids, flags, strict=True):
             body = sum(np.dtype(TYPES[f.type]).itemsize * f.count for f in topic.fields)
             start = len(header)
             header += _DATA_HEADER.pack(body + 2, ord("D"), msg_id) + bytes(body)
-            byte = start + _DATA_HEADER.size
+            byte = _DATA_HEADER.size
+            first = len(elements)
             for f in topic.fields:
-                self.offsets[topic.name, f.name] = slice(at, at + f.count)
                 code = TYPES[f.type]
                 width = np.dtype(code).itemsize
-                slots, starts = kinds.setdefault(code, ([], []))
-                slots.extend(range(at, at + f.count))
-                starts.extend(range(byte, byte + width * f.count, width))
-                at, byte = at + f.count, byte + width * f.count
+                source = sources[topic.name, f.name]
+                if len(source) != f.count:
+                    raise ValueError(f"{topic.name}.{f.name}: {len(source)} sources for "
+                                     f"{f.count} values")
+                for k, element in enumerate(source):
+                    at = byte + k * width
+                    if isinstance(element, int):
+                        elements.append((at, element, _KERNEL_TYPES.index(code)))
+                    else:
+                        header[start + at:start + at + width] = np.array(element,
+                                                                         code).tobytes()
+                byte += width * f.count
+            spans.append((start, len(header), first, len(elements), flag))
+        self.size = len(header)
+        """Bytes of one step's messages, every topic logged."""
         self._template = np.frombuffer(bytes(header), np.uint8).copy()
-        self._groups = [(np.dtype(code), np.array(slots, np.intp),
-                         (np.array(starts, np.intp)[:, None]
-                          + np.arange(np.dtype(code).itemsize)).ravel())
-                        for code, (slots, starts) in kinds.items()]
+        self._spans = np.array(spans, np.int64).reshape(-1, 5)
+        self._elements = np.array(elements, np.int64).reshape(-1, 3)
+        self._out = np.empty(0, np.uint8)
 
-    def fix(self, values: np.ndarray, slots) -> None:
-        """Encode the values at ``slots`` once, for good: they are the same every step (a
-        constant's), and ``encode`` leaves them out."""
-        self.encode(values)
-        fixed = np.zeros(self.size, bool)
-        fixed[list(slots)] = True
-        groups = []
-        for dtype, slot, at in self._groups:
-            keep = ~fixed[slot]
-            if keep.any():
-                width = dtype.itemsize
-                groups.append((dtype, slot[keep], at.reshape(-1, width)[keep].ravel()))
-        self._groups = groups
+    def encode(self, values: np.ndarray, logged: np.ndarray) -> memoryview:
+        """The messages of the steps ``values`` (rows, columns), step by step, of the topics
+        whose flag (``flags``: a column of ``logged``, rows by flags) is set; NaN and
+        out-of-range values of integer fields are the caller's to avoid. The bytes are valid
+        until the next call."""
+        if len(self._out) < len(values) * self.size:
+            self._out = np.empty(len(values) * self.size, np.uint8)
+        end = _encode(values, logged, self._template, self._spans, self._elements, self._out)
+        return memoryview(self._out[:end])
 
-    def encode(self, values: np.ndarray) -> bytes:
-        """The topics' data messages of ``values`` (NaN and out-of-range values of integer
-        fields are the caller's to avoid)."""
-        out = self._template
-        for dtype, slots, at in self._groups:
-            out[at] = values[slots].astype(dtype).view(np.uint8)
-        return out.tobytes()
+
+_KERNEL_TYPES = ("<u8", "<i8", "<u4", "<i4", "<u2", "<i2", "u1", "i1", "<f4", "<f8")
+"""The numpy codes of TYPES in the order ``_encode`` numbers them."""
+
+
+@njit(cache=True)
+def _encode(values, logged, template, spans, elements, out):
+    """Block.encode's loop: for each step and topic logged, its template then each variable
+    element (byte offset, column, type: _KERNEL_TYPES) cast into it; the bytes' end."""
+    scratch = np.zeros(8, np.uint8)
+    u8, i8 = scratch.view(np.uint64), scratch.view(np.int64)
+    u4, i4, f4 = scratch[:4].view(np.uint32), scratch[:4].view(np.int32), \
+        scratch[:4].view(np.float32)
+    u2, i2 = scratch[:2].view(np.uint16), scratch[:2].view(np.int16)
+    f8 = scratch.view(np.float64)
+    widths = (8, 8, 4, 4, 2, 2, 1, 1, 4, 8)
+    end = 0
+    for i in range(values.shape[0]):
+        for t in range(spans.shape[0]):
+            if not logged[i, spans[t, 4]]:
+                continue
+            start, stop, first, last = spans[t, 0], spans[t, 1], spans[t, 2], spans[t, 3]
+            for b in range(stop - start):
+                out[end + b] = template[start + b]
+            for e in range(first, last):
+                at, v, kind = end + elements[e, 0], values[i, elements[e, 1]], elements[e, 2]
+                if kind == 0:
+                    u8[0] = np.uint64(v)
+                elif kind == 1:
+                    i8[0] = np.int64(v)
+                elif kind == 2:
+                    u4[0] = np.uint32(v)
+                elif kind == 3:
+                    i4[0] = np.int32(v)
+                elif kind == 4:
+                    u2[0] = np.uint16(v)
+                elif kind == 5:
+                    i2[0] = np.int16(v)
+                elif kind == 6:
+                    scratch[0] = np.uint8(v)
+                elif kind == 7:
+                    scratch[0] = np.uint8(np.int8(v))
+                elif kind == 8:
+                    f4[0] = np.float32(v)
+                else:
+                    f8[0] = v
+                for b in range(widths[kind]):
+                    out[at + b] = scratch[b]
+            end += stop - start
+    return end
+
+
+class Packer:
+    """One topic's data message packed by one struct from its values in field order
+    (integers as int, arrays flattened): for the topics logged as they happen, one message
+    at a time."""
+
+    def __init__(self, topic: Topic, msg_id: int):
+        codes = "".join(STRUCT_CODES[f.type] * f.count for f in topic.fields)
+        self._struct = struct.Struct("<HBH" + codes)
+        self._header = (self._struct.size - _HEADER.size, ord("D"), msg_id)
+
+    def pack(self, *values) -> bytes:
+        """The message of ``values``."""
+        return self._struct.pack(*self._header, *values)
 
 
 class UlogWriter:
@@ -154,8 +224,8 @@ class UlogWriter:
         self._buffer += out
         self.flush(start_us)
 
-    def data(self, encoded: bytes) -> None:
-        """Data messages (``Block.encode``)."""
+    def data(self, encoded: bytes | memoryview) -> None:
+        """Data messages (``Block.encode``'s, ``Packer.pack``'s)."""
         self._buffer += encoded
 
     def text(self, level: int, t_us: int, text: str) -> None:

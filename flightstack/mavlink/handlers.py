@@ -196,7 +196,8 @@ class MessageHandlers:
     def _command(self, link: Link, msg, command: int, p: tuple[float, ...], frame: int) -> None:
         """A MAV_CMD for the inbox (flightstack/mavlink/commands.py; acknowledged when applied)."""
         self.inbox.put(CommandRequest(command, p, frame, link.name,
-                                      (msg.get_srcSystem(), msg.get_srcComponent())))
+                                      (msg.get_srcSystem(), msg.get_srcComponent()),
+                                      (msg.target_system, getattr(msg, "target_component", 0))))
 
     def _on_set_mode(self, link: Link, msg) -> None:
         """The legacy SET_MODE message (answered through COMMAND_ACK of DO_SET_MODE)."""

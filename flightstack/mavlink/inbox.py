@@ -45,6 +45,8 @@ class CommandRequest(NamedTuple):
     """The link it came on, which its COMMAND_ACK goes back on."""
     sender: tuple[int, int]
     """System and component id of the sender (the ACK's target)."""
+    target: tuple[int, int]
+    """The system and component id it was addressed to (0: any)."""
 
 
 class ParameterUpdate(NamedTuple):

@@ -193,3 +193,12 @@ def test_command_params_and_sticks_in_si():
     assert codec.usec_from_boot_ms(1500) == 1_500_000
     assert codec.tlog_record(b"\xfd", 1.5) == (1_500_000).to_bytes(8, "big") + b"\xfd"
     assert codec.motor_outputs([100.0, 600.0, 1100.0, 50.0, 2000.0]) == [0.0, 0.5, 1.0, 0.0, 1.0]
+
+
+def test_virtual_rc_follows_px4s_receiver():
+    """PX4's mavlink_receiver.cpp: x, y, r as 1500 + v / 2 (C's division truncates toward
+    zero), z as z / 0.9 + 800 within 1000..2000."""
+    assert codec.virtual_rc_us(0.3, -0.201, 0.7, 0.1) == (1650, 1400, 1550, 1577)
+    assert codec.virtual_rc_us(-1.0, 1.0, 0.0, -0.001) == (1000, 2000, 1500, 1000)
+    assert codec.virtual_rc_us(0.0, 0.0, 1.0, 0.0)[3] == 1911
+    assert codec.virtual_rc_us(0.0, 0.0, 0.1, 0.0)[3] == 1000

@@ -465,3 +465,13 @@ def test_only_messages_of_the_vehicles_status_wait_for_it():
                                                  "OBSTACLE_DISTANCE", "ODOMETRY")))
     assert all(map(messages.reads_vehicle, ("HEARTBEAT", "GLOBAL_POSITION_INT",
                                              "SYSTEM_TIME", "MISSION_CURRENT")))
+
+
+def test_convert_each_is_convert_of_every_value():
+    params, integer = messages.conversion("OBSTACLE_DISTANCE", "distances")
+    values = np.array([[0.0, 1.234, 4.999, 5.0], [math.nan, -0.5, 2.505, 7.0]])
+    out = np.empty_like(values)
+    messages.convert_each(values, params, integer, out)
+    assert out.tolist() == [[messages.convert(v, *params.tolist(), integer) for v in row]
+                            for row in values.tolist()]
+    assert out.tolist() == [[0, 123, 500, 501], [501, 0, 250, 501]]

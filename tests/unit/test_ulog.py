@@ -8,12 +8,22 @@ import struct
 import numpy as np
 from pyulog import ULog
 
-from flightstack.log.ulog import MAGIC, Block, Field, Topic, UlogWriter
+from flightstack.log.ulog import MAGIC, Block, Field, Packer, Topic, UlogWriter
 
 TOPIC = Topic("vehicle_attitude", (Field("uint64_t", "timestamp"), Field("float", "q", 4),
                                    Field("uint8_t", "quat_reset_counter"),
                                    Field("bool", "valid"), Field("int32_t", "n")))
 OTHER = Topic("battery_status", (Field("uint64_t", "timestamp"), Field("float", "voltage_v")))
+
+
+def _block(topics, msg_ids, flags=None):
+    """A block whose values are each topic's fields' values in order, topics in order."""
+    sources, column = {}, 0
+    for topic in topics:
+        for f in topic.fields:
+            sources[topic.name, f.name] = tuple(range(column, column + f.count))
+            column += f.count
+    return Block(topics, msg_ids, sources, flags or (0,) * len(topics))
 
 
 def _write(path, steps=3, fail_at=()):
@@ -24,11 +34,11 @@ def _write(path, steps=3, fail_at=()):
         writer.begin(1_000, {"sys_name": "mpcgps", "time_ref_utc": 0},
                      [("MPC_XY_VEL_MAX", 12.0, False), ("COM_RC_IN_MODE", 4, True)],
                      (TOPIC, OTHER))
-        block = Block((TOPIC, OTHER), (writer.msg_ids[TOPIC.name], writer.msg_ids[OTHER.name]))
+        block = _block((TOPIC, OTHER), (writer.msg_ids[TOPIC.name], writer.msg_ids[OTHER.name]))
         for k in range(steps):
             t_us = 1_000 + 50_000 * k
-            writer.data(block.encode(np.array([t_us, 1.0, 0.0, 0.0, -0.25 * k, k, 1, -7 * k,
-                                               t_us, 12.5 - k])))
+            writer.data(block.encode(np.array([[t_us, 1.0, 0.0, 0.0, -0.25 * k, k, 1, -7 * k,
+                                                t_us, 12.5 - k]]), np.ones((1, 1), bool)))
             if k == 1:
                 writer.text(6, t_us, "Takeoff detected")
                 writer.parameter("MPC_XY_VEL_MAX", 8.5, False)
@@ -105,8 +115,42 @@ def test_the_block_encodes_what_pyulog_reads_back_from_memory():
     file = io.BytesIO()
     writer = UlogWriter(file)
     writer.begin(0, {}, [], (OTHER,))
-    writer.data(Block((OTHER,), (0,)).encode(np.array([7.0, 3.25])))
+    writer.data(_block((OTHER,), (0,)).encode(np.array([[7.0, 3.25]]), np.ones((1, 1), bool)))
     writer.flush(7)
     file.seek(0)
     data = ULog(file).get_dataset("battery_status").data
     assert (data["timestamp"][0], data["voltage_v"][0]) == (7, 3.25)
+
+
+def test_a_batch_of_steps_keeps_each_steps_topics_whose_flag_is_set():
+    """Steps encoded at once: per step, the topics logged by their flag, step by step, and
+    constants from the template; a Packer's message between batches reads back too."""
+    file = io.BytesIO()
+    writer = UlogWriter(file)
+    event = Topic("vehicle_command", (Field("uint64_t", "timestamp"), Field("double", "param5"),
+                                      Field("uint32_t", "command"), Field("int8_t", "n"),
+                                      Field("bool", "from_external")))
+    writer.begin(0, {}, [], (TOPIC, OTHER, event))
+    sources = {("vehicle_attitude", "timestamp"): (0,), ("vehicle_attitude", "q"): (1, 2, 3.0, 4.0),
+               ("vehicle_attitude", "quat_reset_counter"): (5.0,),
+               ("vehicle_attitude", "valid"): (1.0,), ("vehicle_attitude", "n"): (6,),
+               ("battery_status", "timestamp"): (0,), ("battery_status", "voltage_v"): (7,)}
+    block = Block((TOPIC, OTHER), (0, 1), sources, (0, 1))
+    values = np.array([[10.0, 1.0, 0.5, 0.0, 0.0, 0.0, -3.0, 12.5],
+                       [20.0, 0.0, 1.0, 0.0, 0.0, 0.0, 4.0, 12.0],
+                       [30.0, 1.0, 0.0, 0.0, 0.0, 0.0, 70000.0, 11.5]])
+    writer.data(block.encode(values, np.array([[1, 1], [1, 0], [1, 1]], bool)))
+    writer.data(Packer(event, 2).pack(35, 47.5, 400, -5, True))
+    writer.flush(35)
+    file.seek(0)
+    log = ULog(file)
+    att = log.get_dataset("vehicle_attitude").data
+    assert list(att["timestamp"]) == [10, 20, 30] and list(att["q[2]"]) == [3.0] * 3
+    assert list(att["q[1]"]) == [0.5, 1.0, 0.0] and list(att["quat_reset_counter"]) == [5] * 3
+    assert list(att["n"]) == [-3, 4, 70000] and list(att["valid"]) == [1] * 3
+    battery = log.get_dataset("battery_status").data
+    assert list(battery["timestamp"]) == [10, 30] and list(battery["voltage_v"]) == [12.5, 11.5]
+    command = log.get_dataset("vehicle_command").data
+    assert (command["timestamp"][0], command["param5"][0], command["command"][0],
+            command["n"][0], command["from_external"][0]) == (35, 47.5, 400, -5, 1)
+    assert not log.file_corruption

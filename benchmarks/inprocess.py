@@ -4,7 +4,9 @@
 (one ``Vehicle.step`` over 0.05 s: 400 Hz RK4, 4 collision checks) plus ``Sensors.sample`` (the
 30-beam laser fan, downward rangefinder, IMU, attitude, velocity, motion capture), with the
 vehicle hovering under constant rotor targets, noise on. ``server_tick`` times the whole
-``SitlServer.tick`` (physics, sensors, the telemetry kernel's frames, sendto on loopback).
+``SitlServer.tick`` (physics, sensors, the telemetry kernel's frames, sendto on loopback);
+``ulog_tick`` the same tick with the .tlogs written, with the .ulg and without (--no-ulog),
+alternating, so that the pair's ratio is what the ULog costs the step.
 ``model`` times ``model_step`` and ``model_step_jacobians`` at 20 and 4 substeps.
 """
 
@@ -13,9 +15,11 @@ from __future__ import annotations
 import gc
 import math
 import socket
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -44,6 +48,8 @@ HOVER_ALTITUDE_M = 1.5
 HOME_ALT_M = 488.0
 """Home altitude AMSL for the barometer (PX4 SITL's default)."""
 SECTION = "in-process (one core, no MAVLink)"
+ULOG_BLOCK_STEPS = 50
+"""Ticks per block of the .ulg pair (``ulog_tick``): one vehicle's, then the other's."""
 
 
 @dataclass(frozen=True)
@@ -185,6 +191,84 @@ def model(config: InProcessConfig, params: QuadrotorParams) -> list[Row]:
     return rows
 
 
+def _hovering(server: SitlServer, command: tuple[float, ...]) -> Callable[[], None]:
+    """The server armed in OFFBOARD hovering at motor level; its tick with the step's motor
+    command put in the inbox first."""
+    server.reset_episode([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
+    server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
+    server.drain()
+    for result in (server.command(mavlink.MAV_CMD_DO_SET_MODE, MODE_FLAG_CUSTOM, MAIN_OFFBOARD),
+                   server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)):
+        if result.reason:
+            raise RuntimeError(f"in-process server: {result.reason}")
+
+    def tick():
+        server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
+        server.tick()
+
+    return tick
+
+
+def _hover_command() -> tuple[float, ...]:
+    """The motor command that holds hover."""
+    return tuple(codec.command_from_rotor_speed(
+        np.full(4, iris_plus().hover_speed_rad_s)).tolist())
+
+
+def _sinks() -> list[socket.socket]:
+    """Two bound sockets nobody reads: the links' remote ends."""
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for s in sinks:
+        s.bind(("127.0.0.1", 0))
+    return sinks
+
+
+def _config(sinks: list[socket.socket], log_dir: Path | None, ulog: bool = True) -> SitlConfig:
+    """A lockstep vehicle's config sending to the sinks."""
+    return SitlConfig(lockstep=True, log_dir=log_dir, ulog=ulog, gcs_local_port=0,
+                      gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
+                      api_remote_port=sinks[1].getsockname()[1])
+
+
+def ulog_tick(config: InProcessConfig) -> list[Row]:
+    """Rows: SitlServer.tick as ``server_tick`` times it but with the .tlogs written, one
+    vehicle with the .ulg and one without (``mpcgps sitl --no-ulog``), in one process: each
+    repetition's steps in blocks of ULOG_BLOCK_STEPS, the two vehicles' blocks alternating
+    (which goes first too), so that the machine's load falls on both alike."""
+    sinks = _sinks()
+    command = _hover_command()
+    try:
+        with tempfile.TemporaryDirectory() as tmp, \
+                SitlServer(_config(sinks, Path(tmp) / "ulog")) as with_ulog, \
+                SitlServer(_config(sinks, Path(tmp) / "no-ulog", ulog=False)) as without:
+            ticks = {True: _hovering(with_ulog, command), False: _hovering(without, command)}
+            for tick in ticks.values():
+                for _ in range(50):
+                    tick()
+            samples: dict[bool, list[float]] = {True: [], False: []}
+            blocks = max(1, config.steps // ULOG_BLOCK_STEPS)
+            for _ in range(config.reps):
+                gc.collect()
+                spent = {True: 0.0, False: 0.0}
+                for block in range(blocks):
+                    for ulog in ((True, False) if block % 2 == 0 else (False, True)):
+                        spent[ulog] += per_call_s(ticks[ulog], ULOG_BLOCK_STEPS)
+                for ulog, s_per_tick in spent.items():
+                    samples[ulog].append(s_per_tick / blocks * 1e6)
+            for server in (with_ulog, without):
+                if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
+                    raise RuntimeError("in-process server: vehicle not hovering")
+    finally:
+        for s in sinks:
+            s.close()
+    note = ("SitlServer.tick as above, the .tlogs written; the two vehicles' blocks of "
+            f"{ULOG_BLOCK_STEPS} ticks alternate")
+    return [Row("SitlServer.tick, .tlog + .ulg", "µs/call", samples[True], section=SECTION,
+                higher_is_better=False, note=note),
+            Row("SitlServer.tick, .tlog, --no-ulog", "µs/call", samples[False],
+                section=SECTION, higher_is_better=False, note=note)]
+
+
 def server_tick(config: InProcessConfig) -> list[Row]:
     """Rows: SitlServer.tick in-process, armed in OFFBOARD hovering, instrumented API link;
     and building + framing the step's API frame alone.
@@ -194,29 +278,10 @@ def server_tick(config: InProcessConfig) -> list[Row]:
     commander and flight control, physics, sensors, telemetry of both links, packing and
     sendto, without receiving and decoding the command or waiting for it.
     """
-    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
-    for s in sinks:
-        s.bind(("127.0.0.1", 0))
-    cfg = SitlConfig(lockstep=True, log_dir=None, gcs_local_port=0,
-                     gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
-                     api_remote_port=sinks[1].getsockname()[1])
-    command = tuple(codec.command_from_rotor_speed(
-        np.full(4, iris_plus().hover_speed_rad_s)).tolist())
+    sinks = _sinks()
     try:
-        with SitlServer(cfg) as server:
-            server.reset_episode([0.0, 0.0, -HOVER_ALTITUDE_M], 0.0)
-            server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
-            server.drain()
-            for result in (server.command(mavlink.MAV_CMD_DO_SET_MODE, MODE_FLAG_CUSTOM,
-                                          MAIN_OFFBOARD),
-                           server.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)):
-                if result.reason:
-                    raise RuntimeError(f"in-process server: {result.reason}")
-
-            def tick():
-                server.inbox.put(MotorCommand(command, codec.time_usec(server.t_s), "api"))
-                server.tick()
-
+        with SitlServer(_config(sinks, None)) as server:
+            tick = _hovering(server, _hover_command())
             link = server.api
             record = server.status_record()
             kernel = TelemetryKernel(wire.INSTRUMENTED_FRAME)
@@ -279,4 +344,5 @@ def server_tick(config: InProcessConfig) -> list[Row]:
 def run(config: InProcessConfig) -> list[Row]:
     """All in-process rows."""
     params = iris_plus()
-    return physics_sensors(config, params) + server_tick(config) + model(config, params)
+    return (physics_sensors(config, params) + server_tick(config) + ulog_tick(config)
+            + model(config, params))

@@ -109,6 +109,9 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
         out.append(ratio_row("SitlServer.tick / physics+sensors, cylinder", tick, sim_us,
                              "the rest of the tick is telemetry, commander, flight control "
                              "and links"))
+    add("SitlServer.tick: .ulg / --no-ulog", "SitlServer.tick, .tlog + .ulg",
+        "SitlServer.tick, .tlog, --no-ulog", "the tick with the .ulg over the tick without, "
+        "repetition by repetition: above 1 is what writing the ULog costs the step")
     add("API frame: builders / telemetry kernel", "  API frame: messages.build + Link.pack",
         "  API frame: the telemetry kernel", "the frame's cost one message at a time over its "
         "cost in the kernel")

@@ -945,10 +945,10 @@ class SitlServer:
                 self._send_compiled(payload, payload_due)
             payload.transmit()
         if self.flight_log is not None:
-            if not targets:  # the log's position setpoints, every step
-                self._write_targets(self._record)
-            self.flight_log.step(self._record, codec.time_usec(t_s), vehicle,
-                                 self.control.trajectory_setpoint)
+            if not targets and (self.control.flown is not None
+                                or self._record[STATUS.position_target_valid]):
+                self._write_targets(self._record)  # the log's setpoints, every step flown
+            self.flight_log.step(self._record, vehicle, self.control.trajectory_setpoint)
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""

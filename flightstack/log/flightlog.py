@@ -70,41 +70,43 @@ class FlightLog:
         self._logged = np.zeros((WRITE_STEPS, len(Kind)), bool)
         """Which of a buffered step's topics are logged, by Kind."""
         self._logged[:, Kind.STEP] = True
+        self._records = [row[:STATUS.size] for row in self._rows]
+        """Each buffered step's record, in its row."""
+        self._vehicle_bits = self._trajectory_bits = 0
+        """Bit k: buffered step k wrote the vehicle part, flew a trajectory setpoint."""
         self._buffered = 0
         self._command, self._rc = (Packer(topic, self.writer.msg_ids[topic.name])
                                    for topic in EVENT_TOPICS)
 
-    def step(self, record: np.ndarray, t_us: int, vehicle: bool,
-             trajectory: Setpoint | None) -> None:
+    def step(self, record: np.ndarray, vehicle: bool, trajectory: Setpoint | None) -> None:
         """One step: its record (the vehicle part written this step when ``vehicle``) and the
         trajectory setpoint flown (None: none); every WRITE_STEPS steps, everything buffered
         out in one write."""
         k = self._buffered
-        row = self._rows[k]
-        row[:STATUS.size] = record
-        row[_TIME] = t_us
-        logged = self._logged[k]
-        logged[Kind.VEHICLE] = vehicle
-        logged[Kind.TRAJECTORY] = trajectory is not None
+        self._records[k][:] = record
+        if vehicle:
+            self._vehicle_bits |= 1 << k
         if trajectory is not None:
-            at = _TRAJECTORY
+            self._trajectory_bits |= 1 << k
+            row, at = self._rows[k], _TRAJECTORY
             row[at:at + 3] = trajectory.p_ned_m
             row[at + 3:at + 6] = trajectory.v_ned_m_s
             row[at + 6:at + 9] = trajectory.a_ned_m_s2
             row[at + 9] = trajectory.yaw_rad
             row[at + 10] = trajectory.yaw_rate_rad_s
         self._buffered = k + 1
-        self._t_us = t_us
-        if self._buffered == WRITE_STEPS:
+        if k + 1 == WRITE_STEPS:
             self._encode()
-            self.writer.flush(t_us)
+            self.writer.flush(self._t_us)
 
     def _encode(self) -> None:
         """The buffered steps' messages into the writer's buffer."""
         n = self._buffered
         if n:
-            self.writer.data(self.topics.encode(self._rows[:n], self._logged[:n]))
-            self._buffered = 0
+            self.writer.data(self.topics.encode(self._rows, n, self._logged,
+                                                self._vehicle_bits, self._trajectory_bits))
+            self._t_us = int(self._rows[n - 1, _TIME])
+            self._buffered = self._vehicle_bits = self._trajectory_bits = 0
 
     def command(self, request: CommandRequest, t_us: int) -> None:
         """A MAV_CMD received (vehicle_command, from_external as PX4's receiver sets it)."""

@@ -280,39 +280,63 @@ _NAV_TABLE = np.zeros(1 << 16, np.float64)
 """nav_state by a custom_mode's main and sub mode (main + 256 sub: modes.mode_from_custom)."""
 for (_main, _sub), _nav in NAV_STATES.items():
     _NAV_TABLE[_main + 256 * _sub] = _nav
-_AT = np.array([STATUS.custom_mode, STATUS.base_mode, STATUS.landed_state,
-                STATUS.position_target_valid, STATUS.motor_outputs.start,
-                STATUS.ranges_m.start, column("nav_state"), column("arming_state"),
-                column("on_ground"), column("output_pwm_us"), column("distances_cm"),
-                MOTORS_MAX, N_LASERS, Kind.TARGET], np.int64)
-"""``_derive``'s columns and sizes (an argument, not globals: numba's cache would keep
-stale ones)."""
-_CONSTANTS = np.array([mavlink.MAV_MODE_FLAG_SAFETY_ARMED, ARMING_STATE_ARMED,
-                       ARMING_STATE_DISARMED, mavlink.MAV_LANDED_STATE_ON_GROUND], np.int64)
-"""``_derive``'s enum values."""
+_AT = np.array([STATUS.t_s, STATUS.custom_mode, STATUS.base_mode, STATUS.landed_state,
+                STATUS.position_target_valid, STATUS.motor_outputs.start, STATUS.ranges_m.start,
+                column(TIME), column("nav_state"), column("arming_state"), column("on_ground"),
+                column("output_pwm_us"), column("distances_cm"), MOTORS_MAX, N_LASERS,
+                Kind.VEHICLE, Kind.TARGET, Kind.TRAJECTORY, mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                ARMING_STATE_ARMED, ARMING_STATE_DISARMED, mavlink.MAV_LANDED_STATE_ON_GROUND],
+               np.int64)
+"""``_derive``'s columns, sizes, Kinds and enum values, in its order (an argument, not
+globals: numba's cache would keep stale ones)."""
+
+
+def _units(*fields: tuple[str, str]) -> np.ndarray:
+    """``messages.convert``'s arguments and integer flag of message fields, a row each."""
+    rows = []
+    for name, field in fields:
+        params, integer = messages.conversion(name, field)
+        rows.append([*params, float(integer)])
+    return np.array(rows)
+
+
+_UNITS = _units(("OBSTACLE_DISTANCE", "time_usec"), ("SERVO_OUTPUT_RAW", "servo1_raw"),
+                ("OBSTACLE_DISTANCE", "distances"))
+"""The Units of time_usec, of SERVO_OUTPUT_RAW's PWM and of OBSTACLE_DISTANCE's bins."""
+
+
+@njit(cache=True, inline="always")
+def _convert(value, units, row):
+    """``messages.convert`` of value by units[row]."""
+    u = units[row]
+    return messages.convert_compiled(value, u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7],
+                                     u[8] != 0.0)
 
 
 @njit(cache=True)
-def _derive(rows, logged, at, constants, nav_table, pwm, pwm_integer, cm, cm_integer):
-    """Each step's DERIVED values of its record: nav_state (a table by main and sub mode),
-    arming_state, on_ground, SERVO_OUTPUT_RAW's PWM and OBSTACLE_DISTANCE's bins (their
-    Units' ``messages.convert``); and whether the position loop flew a setpoint."""
-    for i in range(rows.shape[0]):
+def _derive(rows, n, logged, vehicle_bits, trajectory_bits, at, units, nav_table):
+    """The first n steps' DERIVED values of their records: the time in µs (time_usec's
+    Unit), nav_state (a table by main and sub mode), arming_state, on_ground,
+    SERVO_OUTPUT_RAW's PWM and OBSTACLE_DISTANCE's bins (their Units); and their Kinds
+    logged: the vehicle part's and the trajectory's by bit i of the bits, the position
+    loop's setpoint where the record has one."""
+    t_at, custom_at, base_at, landed_at, target_at, motors_at, ranges_at = at[:7]
+    time_at, nav_at, arming_at, ground_at, pwm_at, cm_at, motors, beams = at[7:15]
+    vehicle, target, trajectory, armed_flag, armed, disarmed, on_ground = at[15:22]
+    for i in range(n):
         row = rows[i]
-        custom = np.int64(row[at[0]])
-        row[at[6]] = nav_table[((custom >> 16) & 0xFF) + 256 * ((custom >> 24) & 0xFF)]
-        armed = np.int64(row[at[1]]) & constants[0]
-        row[at[7]] = constants[1] if armed != 0 else constants[2]
-        row[at[8]] = 1.0 if row[at[2]] == constants[3] else 0.0
-        logged[i, at[13]] = row[at[3]] != 0.0
-        for k in range(at[11]):
-            row[at[9] + k] = messages.convert_compiled(
-                row[at[4] + k], pwm[0], pwm[1], pwm[2], pwm[3], pwm[4], pwm[5], pwm[6],
-                pwm[7], pwm_integer)
-        for k in range(at[12]):
-            row[at[10] + k] = messages.convert_compiled(
-                row[at[5] + k], cm[0], cm[1], cm[2], cm[3], cm[4], cm[5], cm[6], cm[7],
-                cm_integer)
+        row[time_at] = _convert(row[t_at], units, 0)
+        custom = np.int64(row[custom_at])
+        row[nav_at] = nav_table[((custom >> 16) & 0xFF) + 256 * ((custom >> 24) & 0xFF)]
+        row[arming_at] = armed if np.int64(row[base_at]) & armed_flag else disarmed
+        row[ground_at] = 1.0 if row[landed_at] == on_ground else 0.0
+        for k in range(motors):
+            row[pwm_at + k] = _convert(row[motors_at + k], units, 1)
+        for k in range(beams):
+            row[cm_at + k] = _convert(row[ranges_at + k], units, 2)
+        logged[i, vehicle] = (vehicle_bits >> i) & 1
+        logged[i, trajectory] = (trajectory_bits >> i) & 1
+        logged[i, target] = row[target_at] != 0.0
 
 
 class StepTopics:
@@ -327,12 +351,12 @@ class StepTopics:
         sources["actuator_outputs", "noutputs"] = (float(motors),)
         self.block = Block(STEP_TOPICS, tuple(msg_ids[t.name] for t in STEP_TOPICS), sources,
                            tuple(_KIND_OF[t.name] for t in STEP_TOPICS))
-        self._pwm = messages.conversion("SERVO_OUTPUT_RAW", "servo1_raw")
-        self._cm = messages.conversion("OBSTACLE_DISTANCE", "distances")
 
-    def encode(self, rows: np.ndarray, logged: np.ndarray) -> memoryview:
-        """The messages of the steps ``rows`` (their DERIVED values but the time and the
-        trajectory written here), a step's topics of each Kind where ``logged`` (rows, Kind)
-        says, step by step."""
-        _derive(rows, logged, _AT, _CONSTANTS, _NAV_TABLE, *self._pwm, *self._cm)
-        return self.block.encode(rows, logged)
+    def encode(self, rows: np.ndarray, n: int, logged: np.ndarray, vehicle_bits: int,
+               trajectory_bits: int) -> memoryview:
+        """The messages of the first n steps of ``rows`` (their DERIVED values but the
+        trajectory's written here) and ``logged`` (steps by Kind, the STEP column set), step
+        by step: bit i of the bits says whether step i wrote the vehicle part and flew a
+        trajectory setpoint."""
+        _derive(rows, n, logged, vehicle_bits, trajectory_bits, _AT, _UNITS, _NAV_TABLE)
+        return self.block.encode(rows, logged, n)

@@ -114,14 +114,15 @@ class Block:
         self._elements = np.array(elements, np.int64).reshape(-1, 3)
         self._out = np.empty(0, np.uint8)
 
-    def encode(self, values: np.ndarray, logged: np.ndarray) -> memoryview:
-        """The messages of the steps ``values`` (rows, columns), step by step, of the topics
-        whose flag (``flags``: a column of ``logged``, rows by flags) is set; NaN and
-        out-of-range values of integer fields are the caller's to avoid. The bytes are valid
-        until the next call."""
-        if len(self._out) < len(values) * self.size:
-            self._out = np.empty(len(values) * self.size, np.uint8)
-        end = _encode(values, logged, self._template, self._spans, self._elements, self._out)
+    def encode(self, values: np.ndarray, logged: np.ndarray, n: int) -> memoryview:
+        """The messages of the first n steps of ``values`` (steps by columns), step by step,
+        of the topics whose flag (``flags``: a column of ``logged``, steps by flags) is set;
+        NaN and out-of-range values of integer fields are the caller's to avoid. The bytes
+        are valid until the next call."""
+        if len(self._out) < n * self.size:
+            self._out = np.empty(n * self.size, np.uint8)
+        end = _encode(values, n, logged, self._template, self._spans, self._elements,
+                      self._out)
         return memoryview(self._out[:end])
 
 
@@ -130,9 +131,10 @@ _KERNEL_TYPES = ("<u8", "<i8", "<u4", "<i4", "<u2", "<i2", "u1", "i1", "<f4", "<
 
 
 @njit(cache=True)
-def _encode(values, logged, template, spans, elements, out):
-    """Block.encode's loop: for each step and topic logged, its template then each variable
-    element (byte offset, column, type: _KERNEL_TYPES) cast into it; the bytes' end."""
+def _encode(values, n, logged, template, spans, elements, out):
+    """Block.encode's loop: for each of the n steps and each topic logged, its template then
+    each variable element (byte offset, column, type: _KERNEL_TYPES) cast into it; the
+    bytes' end."""
     scratch = np.zeros(8, np.uint8)
     u8, i8 = scratch.view(np.uint64), scratch.view(np.int64)
     u4, i4, f4 = scratch[:4].view(np.uint32), scratch[:4].view(np.int32), \
@@ -141,7 +143,7 @@ def _encode(values, logged, template, spans, elements, out):
     f8 = scratch.view(np.float64)
     widths = (8, 8, 4, 4, 2, 2, 1, 1, 4, 8)
     end = 0
-    for i in range(values.shape[0]):
+    for i in range(n):
         for t in range(spans.shape[0]):
             if not logged[i, spans[t, 4]]:
                 continue

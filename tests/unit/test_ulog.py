@@ -38,7 +38,7 @@ def _write(path, steps=3, fail_at=()):
         for k in range(steps):
             t_us = 1_000 + 50_000 * k
             writer.data(block.encode(np.array([[t_us, 1.0, 0.0, 0.0, -0.25 * k, k, 1, -7 * k,
-                                                t_us, 12.5 - k]]), np.ones((1, 1), bool)))
+                                                t_us, 12.5 - k]]), np.ones((1, 1), bool), 1))
             if k == 1:
                 writer.text(6, t_us, "Takeoff detected")
                 writer.parameter("MPC_XY_VEL_MAX", 8.5, False)
@@ -115,7 +115,8 @@ def test_the_block_encodes_what_pyulog_reads_back_from_memory():
     file = io.BytesIO()
     writer = UlogWriter(file)
     writer.begin(0, {}, [], (OTHER,))
-    writer.data(_block((OTHER,), (0,)).encode(np.array([[7.0, 3.25]]), np.ones((1, 1), bool)))
+    writer.data(_block((OTHER,), (0,)).encode(np.array([[7.0, 3.25]]), np.ones((1, 1), bool),
+                                                  1))
     writer.flush(7)
     file.seek(0)
     data = ULog(file).get_dataset("battery_status").data
@@ -138,8 +139,9 @@ def test_a_batch_of_steps_keeps_each_steps_topics_whose_flag_is_set():
     block = Block((TOPIC, OTHER), (0, 1), sources, (0, 1))
     values = np.array([[10.0, 1.0, 0.5, 0.0, 0.0, 0.0, -3.0, 12.5],
                        [20.0, 0.0, 1.0, 0.0, 0.0, 0.0, 4.0, 12.0],
-                       [30.0, 1.0, 0.0, 0.0, 0.0, 0.0, 70000.0, 11.5]])
-    writer.data(block.encode(values, np.array([[1, 1], [1, 0], [1, 1]], bool)))
+                       [30.0, 1.0, 0.0, 0.0, 0.0, 0.0, 70000.0, 11.5],
+                       [40.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 11.0]])  # not among the n
+    writer.data(block.encode(values, np.array([[1, 1], [1, 0], [1, 1], [1, 1]], bool), 3))
     writer.data(Packer(event, 2).pack(35, 47.5, 400, -5, True))
     writer.flush(35)
     file.seek(0)

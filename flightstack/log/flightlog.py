@@ -40,10 +40,11 @@ VER_HW = "SITL"
 """The information's ver_hw (PX4 SITL's 'PX4_SITL')."""
 RELEASE_TYPE_FINAL = 0xFF
 """ver_sw_release's last byte for a release (PX4's version encoding)."""
-WRITE_STEPS = 4
-"""Steps buffered per write (0.2 s of vehicle time): what a killed vehicle's log may lack;
-a write per step costs a system call each, and encoding steps one at a time a numpy call
-per field type and step."""
+WRITE_STEPS = 20
+"""Steps buffered per write (1 s of vehicle time, 10 to 15 kB): what a killed vehicle's log
+may lack. PX4's logger also writes in chunks (of at least 4 kB) rather than per message; here
+each write costs a system call and each encoding a compiled call, about 25 µs together,
+which spread over 20 steps is about 1 µs of each step's tick."""
 _TIME, _TRAJECTORY = column(TIME), column("trajectory")
 
 

@@ -5,6 +5,7 @@ world (whose cylinder the laser fan sees)."""
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -17,7 +18,14 @@ from pyulog import ULog
 
 from flightstack.core.modes import MAIN_POSCTL, MODE_FLAG_CUSTOM
 from flightstack.log.topics import EVENT_TOPICS, TOPICS
-from tests.vehicle_process import command, recv_until, running_vehicle, wait_heartbeat
+from tests.vehicle_process import (
+    command,
+    recv_until,
+    running_vehicle,
+    start_vehicle,
+    stop_vehicle,
+    wait_heartbeat,
+)
 
 TOOLS = Path(sys.executable).parent
 """Where pyulog's console scripts are."""
@@ -233,3 +241,30 @@ def test_a_copy_cut_mid_message_reads_to_its_last_complete_message(flight, tmp_p
     pos, full = (d.get_dataset("vehicle_local_position").data["timestamp"]
                  for d in (short, log))
     assert 0 < len(pos) < len(full) and np.array_equal(pos, full[:len(pos)])
+
+
+def test_a_vehicle_killed_in_flight_leaves_a_log_read_to_its_last_complete_message(tmp_path):
+    vehicle = start_vehicle(tmp_path, "--speed", "4")
+    try:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        assert command(gcs, vehicle.system_id, 400, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        assert command(gcs, vehicle.system_id, 22, math.nan, 0, 0, math.nan, math.nan,
+                       math.nan, math.nan).result == mavlink.MAV_RESULT_ACCEPTED
+        assert recv_until(gcs, lambda m: m.relative_alt > 2000, 15.0,
+                          "GLOBAL_POSITION_INT") is not None, "did not climb"
+        seen = recv_until(gcs, lambda m: m.time_boot_ms >= 6000, 15.0, "GLOBAL_POSITION_INT")
+        assert seen is not None, "the vehicle's clock stopped"
+        last_seen_us = seen.time_boot_ms * 1000
+    finally:
+        vehicle.proc.send_signal(signal.SIGKILL)
+        vehicle.proc.wait(10)
+        stop_vehicle(vehicle)
+    (path,) = vehicle.log_dir.glob("*.ulg")
+    log = ULog(str(path))
+    position = log.get_dataset("vehicle_local_position").data
+    assert len(position["timestamp"]) >= 100 and np.all(np.diff(position["timestamp"]) > 0)
+    # Up to the last whole write (1 s of vehicle time, WRITE_STEPS) before the kill: the
+    # climb that was seen on the GCS link is in the log, cut short by at most that.
+    assert position["timestamp"][-1] >= last_seen_us - 1_100_000
+    assert -position["z"][-1] > 1.0

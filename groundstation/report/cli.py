@@ -1,4 +1,5 @@
-"""``mpcgps report FOLDER [--out FILE]``: the folder's page (groundstation/report/page.py).
+"""``mpcgps report FOLDER [--out FILE]``: one HTML page, opened offline, of what an evaluation,
+a robustness sweep, a training run or the table wrote (groundstation/report/page.py).
 
 FOLDER is what ``mpcgps evaluate``, ``robustness``, ``train`` or ``table`` wrote; the page goes
 to FOLDER/report.html unless ``--out`` says otherwise, and its path is printed.
@@ -11,12 +12,13 @@ import sys
 from pathlib import Path
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.help import HelpFormatter, description
 
 
 def main(argv: list[str] | None = None) -> int:
     """Write the page; a folder that is none of the four kinds is a one-line error."""
-    p = argparse.ArgumentParser(prog="mpcgps report", description=__doc__.split("\n\n")[1],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="mpcgps report", description=description(__doc__),
+                                formatter_class=HelpFormatter)
     p.add_argument("folder", type=Path, help="an evaluation, robustness, run or table folder")
     p.add_argument("--out", type=Path, default=None, help="the page's path (default "
                    "FOLDER/report.html)")

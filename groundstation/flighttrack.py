@@ -74,7 +74,7 @@ def height_trend_text(sink_rate_m_s: float) -> str:
     number rather than as 0.00 m/s."""
     if not math.isfinite(sink_rate_m_s):
         return "height trend unknown"
-    mm_s = round(abs(sink_rate_m_s) * 1000.0)
+    mm_s = round(codec.mm_from_m(abs(sink_rate_m_s)))
     if mm_s == 0:
         return "holds its height"
     rate = f"{mm_s} mm/s" if mm_s < 100 else f"{abs(sink_rate_m_s):.2f} m/s"

@@ -149,6 +149,16 @@ def seconds_from_usec(t_us: int) -> float:
     return t_us * 1e-6
 
 
+def seconds_from_ms(t_ms: float) -> float:
+    """Milliseconds (a browser's performance clock, time_boot_ms) -> seconds."""
+    return t_ms / 1000.0
+
+
+def mm_from_m(m: float) -> float:
+    """Metres (or m/s) -> millimetres (mm/s), for text that reads a slow rate as a number."""
+    return m * 1000.0
+
+
 def usec_from_boot_ms(t_ms: int) -> int:
     """MAVLink time_boot_ms -> the µs of time_usec (to compare stamps of both kinds)."""
     return t_ms * 1000

@@ -12,6 +12,8 @@ import os
 import shutil
 from pathlib import Path
 
+from flightstack.core import codec
+
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync"]
@@ -62,7 +64,7 @@ def open_times_s(page_path: Path, times: int) -> list[tuple[float, float]]:
                 paint_ms, ready_ms = page.evaluate(
                     "[performance.getEntriesByName('first-paint')[0]?.startTime ?? NaN,"
                     " Number(document.body.dataset.drawnMs)]")
-                samples.append((paint_ms / 1000.0, ready_ms / 1000.0))
+                samples.append((codec.seconds_from_ms(paint_ms), codec.seconds_from_ms(ready_ms)))
                 page.close()
         finally:
             browser.close()

@@ -202,3 +202,9 @@ def test_virtual_rc_follows_px4s_receiver():
     assert codec.virtual_rc_us(-1.0, 1.0, 0.0, -0.001) == (1000, 2000, 1500, 1000)
     assert codec.virtual_rc_us(0.0, 0.0, 1.0, 0.0)[3] == 1911
     assert codec.virtual_rc_us(0.0, 0.0, 0.1, 0.0)[3] == 1000
+
+
+def test_milliseconds_and_millimetres_convert_by_a_thousand():
+    assert codec.seconds_from_ms(1250.0) == 1.25
+    assert codec.seconds_from_ms(codec.time_boot_ms(3.7)) == pytest.approx(3.7, abs=5e-4)
+    assert codec.mm_from_m(-0.006) == pytest.approx(-6.0)

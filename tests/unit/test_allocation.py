@@ -67,8 +67,9 @@ def test_a_failed_motor_and_its_opposite_leave_the_allocation():
     four = math.sqrt(WEIGHT_HEX_N / (4 * HEX.thrust_coefficient))
     np.testing.assert_allclose(speeds[[1, 2, 4, 5]], four, rtol=1e-9)
     np.testing.assert_allclose(speeds[[0, 3]], HEX.min_speed_rad_s)  # stopped by the step
-    # Rotors 2 and 5 turn one way, 3 and 6 the other, in opposite pairs: their yaw is 0.24
-    # of their roll less 0.42 of their pitch, so yaw is given up and the rest flown exactly.
+    # Rotors 2 and 5 turn one way, 3 and 6 the other, in opposite pairs: their yaw is
+    # k_m / L (0.1) of their roll less 1.5 k_m / (L cos 30 deg) (0.17) of their pitch, so yaw
+    # is given up and the rest flown exactly.
     assert allocator.yaw_lost
     kept = effectiveness(HEX)[:, [1, 2, 4, 5]]
     for yaw in (0.0, -0.03, 2.0):
@@ -76,7 +77,7 @@ def test_a_failed_motor_and_its_opposite_leave_the_allocation():
         np.testing.assert_allclose((kept @ speeds[[1, 2, 4, 5]] ** 2)[:3],
                                    [WEIGHT_HEX_N, 0.2, 0.1], rtol=1e-9)
         assert (kept @ speeds[[1, 2, 4, 5]] ** 2)[3] == pytest.approx(
-            0.24 * 0.2 - 0.09 / 0.2165 * 0.1, rel=1e-9)
+            0.1 * 0.2 - 0.03 / 0.1732 * 0.1, rel=1e-9)
     assert allocator.update(1, failed) == ""  # handled already
     assert allocator.update(1, (True, True) + (False,) * 4) == ""  # only the first one
     assert allocator.update(1, (False,) * 6) == "Restoring all motors"

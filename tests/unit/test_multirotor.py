@@ -1,5 +1,5 @@
 """The N-rotor dynamics (core/multirotor.py) against the quad's kernels and closed forms, and
-the hexarotor's parameters (core/data/hexarotor.toml).
+the hexarotor's parameters (core/data/hexarotor.toml: PX4's SIH hex).
 
 Reference values: with the IRIS+'s four rotors the N-rotor kernels must give dynamics.py's
 numbers; the hexarotor hovers at sqrt(m g / (6 k_f)), its rotor i sits at 30 + 60 i degrees
@@ -47,19 +47,23 @@ def test_hexarotor_layout_is_px4s_sih_hex():
     for i, (x, y, z) in enumerate(HEX.rotor_positions_frd_m):
         bearing = math.degrees(math.atan2(y, x)) % 360.0
         assert bearing == pytest.approx(30.0 + 60.0 * i, abs=0.01)
-        assert math.hypot(x, y) == pytest.approx(0.25, abs=1e-4)
+        assert math.hypot(x, y) == pytest.approx(0.2, abs=1e-4)  # SIH_L_ROLL, SIH_L_PITCH
         assert z == pytest.approx(-0.023)
     assert HEX.rotor_spin == (1.0, -1.0, 1.0, -1.0, 1.0, -1.0)  # PX4's KM +, -, +, ...
     assert HEX.rotor_speed_scale == (1.0,) * 6
     assert right_hand_rotors(HEX) == [0, 1, 2]
 
 
-def test_hexarotor_hovers_on_four_rotors():
+def test_hexarotor_is_the_sih_hex_and_hovers_on_four_rotors():
+    full_thrust_n = HEX.thrust_coefficient * HEX.max_speed_rad_s ** 2
+    assert full_thrust_n == pytest.approx(5.0, rel=1e-4)  # SIH_T_MAX
+    assert HEX.moment_constant_m * full_thrust_n == pytest.approx(0.1, rel=1e-4)  # SIH_Q_MAX
+    assert (HEX.mass_kg, HEX.inertia_kg_m2) == (1.0, (0.025, 0.025, 0.03))  # SIH_MASS, SIH_I*
+    assert HEX.time_constant_up_s == HEX.time_constant_down_s == 0.05  # SIH_T_TAU
     assert HEX.hover_speed_rad_s == pytest.approx(
-        math.sqrt(1.7 * 9.80665 / (6 * 5.84e-6)), rel=1e-12)
-    four_rotor_share = HEX.mass_kg * HEX.gravity_m_s2 / (
-        4 * HEX.thrust_coefficient * HEX.max_speed_rad_s ** 2)
-    assert four_rotor_share == pytest.approx(0.59, abs=0.01)
+        math.sqrt(1.0 * 9.80665 / (6 * 4.1322e-6)), rel=1e-12)
+    four_rotor_share = HEX.mass_kg * HEX.gravity_m_s2 / (4 * full_thrust_n)
+    assert four_rotor_share == pytest.approx(0.49, abs=0.01)
 
 
 def test_unknown_airframe_names_the_choices():
@@ -116,9 +120,9 @@ def test_one_rotor_yaws_by_its_reaction_torque():
     w[1] = 800.0  # clockwise seen from above: the body yaws counter-clockwise (negative FRD)
     out = np.empty(19)
     multirotor.derivative(state(6, w), w, HEX.packed_rotors(), False, False, out)
-    assert out[12] == pytest.approx(-0.06 * 5.84e-6 * 800.0 ** 2 / 0.062, rel=1e-12)
+    assert out[12] == pytest.approx(-0.02 * 4.1322e-6 * 800.0 ** 2 / 0.03, rel=1e-12)
     # Rotor 2 (right, 90 deg) lifts the right side: a negative roll acceleration.
-    assert out[10] == pytest.approx(-0.25 * 5.84e-6 * 800.0 ** 2 / 0.033, rel=1e-9)
+    assert out[10] == pytest.approx(-0.2 * 4.1322e-6 * 800.0 ** 2 / 0.025, rel=1e-9)
 
 
 def test_motor_lag_and_targets():
@@ -129,7 +133,7 @@ def test_motor_lag_and_targets():
     np.testing.assert_array_equal(target, [100.0, 1100.0, 700.0, 700.0, 700.0, 700.0])
     s = multirotor.integrate(state(6, (hover,) * 6), np.full(6, hover + 100.0),
                              HEX.packed_rotors(), 0.0005, 100, True, False)
-    expected = hover + 100.0 * (1.0 - math.exp(-0.05 / 0.0125))
+    expected = hover + 100.0 * (1.0 - math.exp(-0.05 / 0.05))
     np.testing.assert_allclose(s[13:], expected, rtol=1e-6)
 
 

@@ -155,8 +155,8 @@ def test_airframe_defaults_are_px4s_airframe_parameters():
     hexarotor = ParameterTable(param_specs(1, 0, airframe_defaults("hex", airframe_params("hex"))))
     assert (hexarotor["SYS_AUTOSTART"], hexarotor["MAV_TYPE"]) == (10044, 13)
     assert hexarotor["CA_ROTOR_COUNT"] == 6
-    assert (hexarotor["CA_ROTOR1_PX"], hexarotor["CA_ROTOR1_PY"]) == (0.0, 0.25)
-    assert (hexarotor["CA_ROTOR0_KM"], hexarotor["CA_ROTOR1_KM"]) == (0.06, -0.06)
-    assert hexarotor["CA_ROTOR5_CT"] == pytest.approx(5.84e-6 * 1100.0 ** 2)
+    assert (hexarotor["CA_ROTOR1_PX"], hexarotor["CA_ROTOR1_PY"]) == (0.0, 0.2)
+    assert (hexarotor["CA_ROTOR0_KM"], hexarotor["CA_ROTOR1_KM"]) == (0.02, -0.02)
+    assert hexarotor["CA_ROTOR5_CT"] == pytest.approx(5.0, rel=1e-4)  # SIH_T_MAX
     assert [hexarotor[f"PWM_MAIN_FUNC{n}"] for n in range(1, 8)] == [101, 102, 103, 104, 105,
                                                                      106, 0]

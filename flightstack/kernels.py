@@ -103,6 +103,21 @@ def hexarotor() -> None:
         0.05, vehicle.s, target, vehicle.packed, world, True, True)
 
 
+def flight_log() -> None:
+    """The .ulg's batch encoding (flightstack/log/): a throwaway log of one batch of steps."""
+    import tempfile
+
+    from flightstack.autopilot.paramtable import ParameterTable, param_specs
+    from flightstack.core import messages
+    from flightstack.log.flightlog import WRITE_STEPS, FlightLog
+
+    with tempfile.TemporaryDirectory(prefix="mpcgps-kernels-") as tmp:
+        log = FlightLog(Path(tmp) / "prepare.ulg", ParameterTable(param_specs(1, 0)), 1, 4, 0)
+        for _ in range(WRITE_STEPS):
+            log.step(messages.record(t_s=0.05), True, None)
+        log.close()
+
+
 def _hover():
     """(vehicle, its hover rotor targets, the cylinder world, params) of a throwaway flight."""
     from flightstack.core.params import iris_plus
@@ -127,6 +142,8 @@ VEHICLE_STAGES = (
           "flightstack.mavlink.telemetrykernel:_encode", 6.0),
     Stage("the hexarotor's physics and sensors", "flightstack.kernels:hexarotor",
           "flightstack.sim.airframe:advance_rotors", 15.0),
+    Stage("the flight log's encoder", "flightstack.kernels:flight_log",
+          "flightstack.log.ulog:_encode", 4.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
           "flightstack.core.dynamics:integrate", 8.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",

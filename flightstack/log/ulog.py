@@ -132,48 +132,65 @@ _KERNEL_TYPES = ("<u8", "<i8", "<u4", "<i4", "<u2", "<i2", "u1", "i1", "<f4", "<
 
 @njit(cache=True)
 def _encode(values, n, logged, template, spans, elements, out):
-    """Block.encode's loop: for each of the n steps and each topic logged, its template then
-    each variable element (byte offset, column, type: _KERNEL_TYPES) cast into it; the
-    bytes' end."""
+    """Block.encode's loop: for each of the n steps and each topic logged, its template copied
+    whole, then each variable element (byte offset, column, type: _KERNEL_TYPES) cast into
+    it, its bytes stored one by one (the offsets are not aligned); the bytes' end."""
     scratch = np.zeros(8, np.uint8)
     u8, i8 = scratch.view(np.uint64), scratch.view(np.int64)
     u4, i4, f4 = scratch[:4].view(np.uint32), scratch[:4].view(np.int32), \
         scratch[:4].view(np.float32)
     u2, i2 = scratch[:2].view(np.uint16), scratch[:2].view(np.int16)
     f8 = scratch.view(np.float64)
-    widths = (8, 8, 4, 4, 2, 2, 1, 1, 4, 8)
     end = 0
     for i in range(n):
         for t in range(spans.shape[0]):
             if not logged[i, spans[t, 4]]:
                 continue
             start, stop, first, last = spans[t, 0], spans[t, 1], spans[t, 2], spans[t, 3]
-            for b in range(stop - start):
-                out[end + b] = template[start + b]
+            out[end:end + stop - start] = template[start:stop]
             for e in range(first, last):
                 at, v, kind = end + elements[e, 0], values[i, elements[e, 1]], elements[e, 2]
-                if kind == 0:
+                if kind == 8:
+                    f4[0] = np.float32(v)
+                    width = 4
+                elif kind == 9:
+                    f8[0] = v
+                    width = 8
+                elif kind == 0:
                     u8[0] = np.uint64(v)
+                    width = 8
                 elif kind == 1:
                     i8[0] = np.int64(v)
+                    width = 8
                 elif kind == 2:
                     u4[0] = np.uint32(v)
+                    width = 4
                 elif kind == 3:
                     i4[0] = np.int32(v)
+                    width = 4
                 elif kind == 4:
                     u2[0] = np.uint16(v)
+                    width = 2
                 elif kind == 5:
                     i2[0] = np.int16(v)
+                    width = 2
                 elif kind == 6:
                     scratch[0] = np.uint8(v)
-                elif kind == 7:
-                    scratch[0] = np.uint8(np.int8(v))
-                elif kind == 8:
-                    f4[0] = np.float32(v)
+                    width = 1
                 else:
-                    f8[0] = v
-                for b in range(widths[kind]):
-                    out[at + b] = scratch[b]
+                    scratch[0] = np.uint8(np.int8(v))
+                    width = 1
+                out[at] = scratch[0]
+                if width > 1:
+                    out[at + 1] = scratch[1]
+                    if width > 2:
+                        out[at + 2] = scratch[2]
+                        out[at + 3] = scratch[3]
+                        if width > 4:
+                            out[at + 4] = scratch[4]
+                            out[at + 5] = scratch[5]
+                            out[at + 6] = scratch[6]
+                            out[at + 7] = scratch[7]
             end += stop - start
     return end
 

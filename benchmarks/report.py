@@ -4,7 +4,8 @@ A real evaluation (``mpcgps evaluate`` of tests/data/policy_cylinder.onnx in the
 worlds, 20 flights of at most 120 s; 4 of 20 s with ``--quick``) writes its folder; then the
 rows time what a reader waits for: writing report.html from the folder (groundstation/report,
 median of 3), its size, and its opening in headless Chromium (groundstation/report/browser.py),
-from the navigation's start to the first paint and to every figure drawn, each a fresh page.
+from the navigation's start to the first paint and to every figure drawn, each a fresh page,
+beside a page of plotly.js alone (the library's own loading, the floor under that figure).
 On request only: it flies the evaluation first and needs a Chromium.
 """
 
@@ -63,6 +64,9 @@ def run(config: ReportBenchConfig) -> list[Row]:
             writes.append(time.perf_counter() - t0)
         size_mb = page.stat().st_size / 1e6
         opened = open_times_s(page, config.opens)
+        bare = out / "plotly-only.html"
+        bare.write_text(_plotly_only_page())
+        library = open_times_s(bare, config.opens)
     what = f"{config.flights}-flight forest evaluation (at most {config.max_duration_s:g} s each)"
     return [
         Row("report: page written from the folder", "s", writes, section=SECTION,
@@ -75,4 +79,18 @@ def run(config: ReportBenchConfig) -> list[Row]:
         Row("report: opened in Chromium, every figure drawn", "s", [d for _, d in opened],
             target=OPEN_TARGET_S, higher_is_better=False, section=SECTION,
             note="from the navigation's start to the page's data-ready"),
+        Row("peer: a page of plotly.js alone, opened", "s", [d for _, d in library],
+            higher_is_better=False, section=SECTION,
+            note="the same plotly.js and nothing else: what the library's own loading costs "
+                 "in this browser, the floor under the report's figure"),
     ]
+
+
+def _plotly_only_page() -> str:
+    """An HTML page holding plotly.js and a script that says it ran (data-drawn-ms)."""
+    from plotly.offline import get_plotlyjs
+
+    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"></head><body>"
+            f"<script>{get_plotlyjs()}</script><script>document.body.dataset.drawnMs = "
+            "String(performance.now()); document.body.dataset.ready = '1';</script>"
+            "</body></html>")

@@ -50,6 +50,10 @@ HOME_ALT_M = 488.0
 SECTION = "in-process (one core, no MAVLink)"
 ULOG_BLOCK_STEPS = 50
 """Ticks per block of the .ulg pair (``ulog_tick``): one vehicle's, then the other's."""
+ULOG_FLIGHT_S = 120.0
+"""Issue N: the .ulg of a 120 s flight ..."""
+ULOG_SIZE_TARGET_MB = 5.0
+"""... is at most 5 MB."""
 
 
 @dataclass(frozen=True)
@@ -238,26 +242,9 @@ def ulog_tick(config: InProcessConfig) -> list[Row]:
     sinks = _sinks()
     command = _hover_command()
     try:
-        with tempfile.TemporaryDirectory() as tmp, \
-                SitlServer(_config(sinks, Path(tmp) / "ulog")) as with_ulog, \
-                SitlServer(_config(sinks, Path(tmp) / "no-ulog", ulog=False)) as without:
-            ticks = {True: _hovering(with_ulog, command), False: _hovering(without, command)}
-            for tick in ticks.values():
-                for _ in range(50):
-                    tick()
-            samples: dict[bool, list[float]] = {True: [], False: []}
-            blocks = max(1, config.steps // ULOG_BLOCK_STEPS)
-            for _ in range(config.reps):
-                gc.collect()
-                spent = {True: 0.0, False: 0.0}
-                for block in range(blocks):
-                    for ulog in ((True, False) if block % 2 == 0 else (False, True)):
-                        spent[ulog] += per_call_s(ticks[ulog], ULOG_BLOCK_STEPS)
-                for ulog, s_per_tick in spent.items():
-                    samples[ulog].append(s_per_tick / blocks * 1e6)
-            for server in (with_ulog, without):
-                if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
-                    raise RuntimeError("in-process server: vehicle not hovering")
+        with tempfile.TemporaryDirectory() as tmp:
+            samples, flown_s = _ulog_pair(config, sinks, command, Path(tmp))
+            ulg_bytes = sum(p.stat().st_size for p in (Path(tmp) / "ulog").glob("*.ulg"))
     finally:
         for s in sinks:
             s.close()
@@ -266,7 +253,38 @@ def ulog_tick(config: InProcessConfig) -> list[Row]:
     return [Row("SitlServer.tick, .tlog + .ulg", "µs/call", samples[True], section=SECTION,
                 higher_is_better=False, note=note),
             Row("SitlServer.tick, .tlog, --no-ulog", "µs/call", samples[False],
-                section=SECTION, higher_is_better=False, note=note)]
+                section=SECTION, higher_is_better=False, note=note),
+            Row("the .ulg of 120 s of flight", "MB",
+                [ulg_bytes / flown_s * ULOG_FLIGHT_S / 1e6], target=ULOG_SIZE_TARGET_MB,
+                higher_is_better=False, section=SECTION,
+                note=f"the pair's .ulg ({flown_s:.0f} s of hovering, every topic) scaled to "
+                     f"{ULOG_FLIGHT_S:g} s")]
+
+
+def _ulog_pair(config: InProcessConfig, sinks: list[socket.socket], command,
+               tmp: Path) -> tuple[dict[bool, list[float]], float]:
+    """ulog_tick's measurement: (µs per tick of each vehicle per repetition, by whether it
+    writes the .ulg; the vehicle time the one with the .ulg flew)."""
+    with SitlServer(_config(sinks, tmp / "ulog")) as with_ulog, \
+            SitlServer(_config(sinks, tmp / "no-ulog", ulog=False)) as without:
+        ticks = {True: _hovering(with_ulog, command), False: _hovering(without, command)}
+        for tick in ticks.values():
+            for _ in range(50):
+                tick()
+        samples: dict[bool, list[float]] = {True: [], False: []}
+        blocks = max(1, config.steps // ULOG_BLOCK_STEPS)
+        for _ in range(config.reps):
+            gc.collect()
+            spent = {True: 0.0, False: 0.0}
+            for block in range(blocks):
+                for ulog in ((True, False) if block % 2 == 0 else (False, True)):
+                    spent[ulog] += per_call_s(ticks[ulog], ULOG_BLOCK_STEPS)
+            for ulog, s_per_tick in spent.items():
+                samples[ulog].append(s_per_tick / blocks * 1e6)
+        for server in (with_ulog, without):
+            if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
+                raise RuntimeError("in-process server: vehicle not hovering")
+        return samples, with_ulog.sim.t_s
 
 
 def server_tick(config: InProcessConfig) -> list[Row]:

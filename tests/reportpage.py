@@ -15,12 +15,19 @@ class _Rows(HTMLParser):
         super().__init__()
         self.rows: list[dict[str, str]] = []
         self.options: list[str] = []
+        self.survival: dict[str, dict[str, str]] = {}
+        self._survival_row: dict[str, str] | None = None
         self._key: str | None = None
         self._in_option = False
 
     def handle_starttag(self, tag: str, attrs) -> None:
         a = dict(attrs)
-        if tag == "tr" and "data-row" in a:
+        if tag == "tr" and "data-survival" in a:
+            self.survival[a["data-survival"]] = self._survival_row = {}
+        elif tag == "td" and self._survival_row is not None and "data-key" in a:
+            self._key = a["data-key"]
+            self._survival_row[self._key] = ""
+        elif tag == "tr" and "data-row" in a:
             self.rows.append({})
         elif tag == "td" and self.rows and "data-key" in a and "data-estimate" not in a:
             self._key = a["data-key"]
@@ -32,11 +39,15 @@ class _Rows(HTMLParser):
     def handle_endtag(self, tag: str) -> None:
         if tag == "td":
             self._key = None
+        elif tag == "tr":
+            self._survival_row = None
         elif tag == "option":
             self._in_option = False
 
     def handle_data(self, data: str) -> None:
-        if self._key is not None:
+        if self._key is not None and self._survival_row is not None:
+            self._survival_row[self._key] += data
+        elif self._key is not None:
             self.rows[-1][self._key] += data
         elif self._in_option:
             self.options[-1] += data
@@ -47,3 +58,10 @@ def page_rows(page: Path) -> tuple[list[dict[str, str]], list[str]]:
     parser = _Rows()
     parser.feed(page.read_text())
     return parser.rows, parser.options
+
+
+def page_survival(page: Path) -> dict[str, dict[str, str]]:
+    """A robustness page's survival table: row name -> key -> text shown."""
+    parser = _Rows()
+    parser.feed(page.read_text())
+    return parser.survival

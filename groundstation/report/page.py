@@ -85,6 +85,8 @@ def page(report: Report) -> str:
     parts = [f"<h1>{_e(report.title)}</h1>", _provenance(report)]
     if report.estimates:
         parts.append(_estimates(report.estimates))
+    if report.survival:
+        parts.append(_survival(report.survival))
     if figures["training"] is not None:
         parts.append('<h2>Training, per iteration</h2><div id="training-figure"></div>')
     if figures["table"] is not None:
@@ -138,6 +140,25 @@ def _estimates(estimates: dict[str, dict]) -> str:
     return ('<h2>Over all flights</h2><table id="estimates"><tr><th></th><th>mean</th>'
             "<th>std over flights</th><th>95 % interval, low</th><th>high</th><th>flights</th>"
             "</tr>" + "".join(rows) + "</table>")
+
+
+def _survival(survival: tuple[tuple[str, dict], ...]) -> str:
+    """A robustness sweep's figures, a row for all starts and one per axis value, as
+    ``mpcgps robustness`` prints them (flying T s: neither crashed, stalled nor ended by T)."""
+    keys = [k for k in survival[0][1] if k.startswith("survive_")]
+    columns = [(f"flying {k.removeprefix('survive_').removesuffix('s')} s", k, "{:.0%}")
+               for k in keys] + [("10 s progress", "progress_10s_share", "{:.0%}"),
+                                 ("mean s", "duration_mean_s", "{:.1f}"),
+                                 ("mean m", "progress_mean_m", "{:.1f}"),
+                                 ("flights", "flights", "{}")]
+    head = "".join(f"<th>{_e(h)}</th>" for h, _, _ in columns)
+    rows = "".join(
+        f'<tr data-survival="{_e(name)}"><td class="text">{_e(name)}</td>'
+        + "".join(f'<td data-key="{key}">{_e(fmt.format(figures[key]))}</td>'
+                  for _, key, fmt in columns) + "</tr>"
+        for name, figures in survival)
+    return (f'<h2>Survival over the starts</h2><table id="survival"><tr><th></th>{head}</tr>'
+            f"{rows}</table>")
 
 
 def _number(value: object) -> str:

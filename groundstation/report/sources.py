@@ -96,6 +96,9 @@ class Report:
     """metrics.jsonl's lines, for a training run."""
     links: tuple[tuple[str, str], ...] = ()
     """(text, relative path) of other reports this one leads to."""
+    survival: tuple[tuple[str, dict], ...] = ()
+    """A robustness sweep's survival figures (groundstation/robustness.py ``survival``): over
+    all starts, then per value of each axis, as robustness.json holds them."""
 
 
 FLIGHT_COLUMNS = (Column("flight", "index"), Column("world", "world"), Column("seed", "seed"),
@@ -158,24 +161,21 @@ def _flights_report(folder: Path, kind: str) -> Report:
     summary = _read_json(source)
     flights = summary.get("flights", [])
     scenes = tuple(_flight_scene(folder, f) for f in flights)
+    survival: tuple[tuple[str, dict], ...] = ()
     if kind == "evaluation":
         estimates = {k: summary[k] for k in ("duration_s", "progress_m") if k in summary}
         columns = FLIGHT_COLUMNS
     else:
-        estimates = {"duration_s": _estimate(f["duration_s"] for f in flights),
-                     "progress_m": _estimate(f["progress_m"] for f in flights)}
+        estimates = {}
         columns = FLIGHT_COLUMNS[:1] + START_COLUMNS + FLIGHT_COLUMNS[3:]
+        survival = (("all starts", summary["all"]),) + tuple(
+            (f"{axis} = {value}", figures) for axis, by_value in summary.get("axes", {}).items()
+            for value, figures in by_value.items())
     config = summary.get("config", {})
     title = (f"{kind} of {Path(config.get('policy', '?')).name} in {config.get('world', '?')}: "
              f"{len(flights)} flights")
     return Report(kind, title, source, _header(summary), estimates, columns, tuple(flights),
-                  scenes)
-
-
-def _estimate(values) -> dict:
-    from flightstack.core.intervals import flights_estimate
-
-    return flights_estimate(list(values)).as_dict()
+                  scenes, survival=survival)
 
 
 def _flight_scene(folder: Path, flight: dict) -> Scene:

@@ -21,7 +21,7 @@ from groundstation.outcome import CRASH_ENDINGS, ENDINGS
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
-from tests.reportpage import page_rows
+from tests.reportpage import page_rows, page_survival
 from training.inprocess import evaluate_conditions, onnx_policy
 
 POLICY = Path(__file__).resolve().parents[1] / "data" / "policy_cylinder.onnx"
@@ -86,6 +86,11 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
     assert [(float(r["speed_m_s"]), r["ending"]) for r in rows] == \
         [(f["speed_m_s"], f["ending"]) for f in flights]
     assert scenes == ["flight 0, forest seed 3", "flight 1, forest seed 4"]
+    shown = page_survival(tmp_path / "report.html")
+    assert set(shown) == {"all starts", "speed_m_s = 0", "speed_m_s = 2"}
+    assert float(shown["all starts"]["duration_mean_s"]) == pytest.approx(
+        summary["all"]["duration_mean_s"], abs=0.051)
+    assert int(shown["speed_m_s = 2"]["flights"]) == summary["axes"]["speed_m_s"]["2"]["flights"]
 
 
 @pytest.mark.slow

@@ -42,12 +42,12 @@ SLICE_S = CONTROL_PERIOD_S / CONTROL_SLICES
 """Length of one built-in controller update."""
 VEHICLE_GAINS = Gains(rate_integral=(0.2 / 0.15, 0.2 / 0.15, 0.1 / 0.2),
                       rate_integral_limit_rad_s=(0.3 / 0.15, 0.3 / 0.15, 0.3 / 0.2),
-                      velocity_z_integral=2.0, yaw_torque_cutoff_hz=2.0, update_s=SLICE_S)
+                      velocity_z_integral=2.0, update_s=SLICE_S)
 """The vehicle's own controller: the default gains with PX4's integrators at PX4's default
 ratios to its proportional gains (MC_ROLLRATE_I / MC_ROLLRATE_P = 0.2 / 0.15, the same for
 pitch, MC_YAWRATE_I / MC_YAWRATE_P = 0.1 / 0.2; MC_RR_INT_LIM, MC_PR_INT_LIM and
 MC_YR_INT_LIM 0.3 over the same P), MPC_Z_VEL_I_ACC 2.0 beside MPC_Z_VEL_P_ACC 4.0, the
-default ``velocity_z``, and the yaw torque's MC_YAW_TQ_CUTOFF 2 Hz."""
+default ``velocity_z`` (no MC_YAW_TQ_CUTOFF: flightstack/autopilot/cascade.py)."""
 
 
 class FlightControl:

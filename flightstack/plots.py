@@ -24,6 +24,7 @@ from matplotlib.patches import Circle, Patch, Polygon
 from matplotlib.ticker import MaxNLocator
 
 from flightstack.core.files import atomic_write
+from flightstack.core.geometry import wall_footprint_en
 from flightstack.core.world import World
 
 MARGIN_M = 2.0
@@ -304,7 +305,7 @@ def draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> list[
         [Circle((east_m, north_m), r_m) for north_m, east_m, r_m, _height_m in cylinders],
         **CYLINDER_STYLE), autolim=False)
     ax.add_collection(PatchCollection(
-        [Polygon(_wall_footprint_en(from_n, from_e, to_n, to_e, thickness_m), closed=True)
+        [Polygon(wall_footprint_en(from_n, from_e, to_n, to_e, thickness_m), closed=True)
          for from_n, from_e, to_n, to_e, _height_m, thickness_m in walls],
         **WALL_STYLE), autolim=False)
     entries = []
@@ -313,16 +314,6 @@ def draw_obstacles(ax, world: World, north_lim: tuple, east_lim: tuple) -> list[
     if len(walls):
         entries.append(Patch(**WALL_STYLE, label="wall"))
     return entries
-
-
-def _wall_footprint_en(from_n: float, from_e: float, to_n: float, to_e: float,
-                       thickness_m: float) -> np.ndarray:
-    """The wall's rectangle (4, 2) in (east, north): the segment widened by the thickness."""
-    start = np.array([from_e, from_n])
-    end = np.array([to_e, to_n])
-    along = (end - start) / max(float(np.linalg.norm(end - start)), 1e-9)
-    side = 0.5 * thickness_m * np.array([-along[1], along[0]])
-    return np.array([start + side, end + side, end - side, start - side])
 
 
 def _save(fig: Figure, path: str | Path) -> Path:

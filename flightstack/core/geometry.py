@@ -287,3 +287,14 @@ def laser_directions_body(n_beams: int = 30, fan_deg: float = 180.0) -> np.ndarr
     directions[:, 0] = np.cos(angles_rad)
     directions[:, 1] = np.sin(angles_rad)
     return directions
+
+
+def wall_footprint_en(from_n: float, from_e: float, to_n: float, to_e: float,
+                      thickness_m: float) -> np.ndarray:
+    """A wall's rectangle seen from above (4, 2) in (east, north): its segment widened by the
+    thickness, corners in order (what the PNG maps and the report's 3-D walls draw)."""
+    start = np.array([from_e, from_n])
+    end = np.array([to_e, to_n])
+    along = (end - start) / max(float(np.linalg.norm(end - start)), 1e-9)
+    side = 0.5 * thickness_m * np.array([-along[1], along[0]])
+    return np.array([start + side, end + side, end - side, start - side])

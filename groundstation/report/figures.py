@@ -13,6 +13,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from flightstack.core.geometry import wall_footprint_en
 from groundstation.report.sources import FlownPath, Scene
 
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf",
@@ -203,11 +204,7 @@ def _walls_mesh(walls: np.ndarray) -> go.Mesh3d:
     box = ((0, 1, 2), (0, 2, 3), (4, 5, 6), (4, 6, 7), (0, 1, 5), (0, 5, 4),
            (1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7))
     for index, (from_n, from_e, to_n, to_e, height, thickness) in enumerate(walls):
-        along = np.array([to_e - from_e, to_n - from_n])
-        along /= max(float(np.linalg.norm(along)), 1e-9)
-        side = 0.5 * thickness * np.array([-along[1], along[0]])
-        corners = [np.array([from_e, from_n]) + side, np.array([to_e, to_n]) + side,
-                   np.array([to_e, to_n]) - side, np.array([from_e, from_n]) - side]
+        corners = wall_footprint_en(from_n, from_e, to_n, to_e, thickness)
         for z in (0.0, height):
             for c in corners:
                 xs.append(c[0])

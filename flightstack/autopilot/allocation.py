@@ -25,6 +25,12 @@ reflection through the centre: PX4 main's "remove failed motor and stop its oppo
 its MAVSDK suite's hexarotor test expects; PX4 1.15 to 1.17 removed the failed motor alone),
 and both stop. The removal holds until the detector reports no failure ("Restoring all
 motors"); 0 ignores the reports.
+
+What the allocation could not give (``unallocated``: the torque asked less the torque its
+clipped rotor speeds give by its own effectiveness, as ControlAllocator publishes
+control_allocator_status.unallocated_torque) tells the rate loop's integrator which way not to
+wind up (MulticopterRateControl's saturation status). A motor that stops unseen (failure
+injection's WRONG) is not known here: the allocation counts on its torque.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ def effectiveness(params: QuadrotorParams) -> np.ndarray:
     return m
 
 
+UNALLOCATED_EPSILON_NM = 1e-9
+"""Torque left unallocated below this counts as allocated (rounding)."""
 YAW_AUTHORITY = 1e-9
 """Below this share of its squared norm, the yaw row has no part outside the span of the
 thrust, roll and pitch rows: yaw cannot be allocated on its own."""
@@ -102,6 +110,11 @@ class ControlAllocator:
         """The motors taken out of the allocation and stopped, in motor order."""
         self.airmode = AIRMODE_DISABLED
         """MC_AIRMODE, as the flight control last read it."""
+        self._allocated = self._effectiveness
+        """The effectiveness the allocation counts on: without the removed motors' columns."""
+        self.unallocated = np.zeros(3)
+        """Body torque (FRD, N m) the latest ``mix`` asked for and could not give: each axis
+        0 where it was given (module docstring)."""
 
     def update(self, mode: float, failed: tuple[bool, ...]) -> str:
         """The failure detector's motor failures (motor order) under CA_FAILURE_MODE ``mode``;
@@ -117,6 +130,7 @@ class ControlAllocator:
             m = self._effectiveness.copy()
             m[:, list(pair)] = 0.0
             self._mix, self.yaw_lost = allocation_matrix(m)
+            self._allocated = m
             return (f"Removing motor {motor + 1} from allocation, stopping its opposite "
                     f"motor {pair[1] + 1}")
         return self.restore()
@@ -127,6 +141,7 @@ class ControlAllocator:
             return ""
         self.removed = (False,) * self.params.rotor_count
         self._mix, self.yaw_lost = allocation_matrix(self._effectiveness)
+        self._allocated = self._effectiveness
         return "Restoring all motors"
 
     def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
@@ -134,7 +149,7 @@ class ControlAllocator:
         the airmode, then clipped; a removed motor's is the lower limit, the step stops it)."""
         if self.airmode == AIRMODE_DISABLED:
             squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
-            return np.sqrt(np.clip(squared, self._lo, self._hi))
+            return self._speeds(squared, torque_frd_nm)
         thrust, yaw = self._mix[:, 0], self._mix[:, 3]
         if self.airmode == AIRMODE_RPY:
             squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
@@ -148,7 +163,16 @@ class ControlAllocator:
             self._desaturate(squared, yaw,
                              self._hi + (self._hi - self._lo) * MINIMUM_YAW_MARGIN)
             self._desaturate(squared, thrust, self._hi, reduce_only=True)
-        return np.sqrt(np.clip(squared, self._lo, self._hi))
+        return self._speeds(squared, torque_frd_nm)
+
+    def _speeds(self, squared: np.ndarray, torque_frd_nm) -> np.ndarray:
+        """The rotor speeds of squared speeds clipped to the limits; ``unallocated`` of the
+        torque they give."""
+        clipped = np.clip(squared, self._lo, self._hi)
+        left = np.asarray(torque_frd_nm, dtype=float) - self._allocated[1:] @ clipped
+        left[np.abs(left) <= UNALLOCATED_EPSILON_NM] = 0.0
+        self.unallocated = left
+        return np.sqrt(clipped)
 
     def _desaturate(self, squared: np.ndarray, direction: np.ndarray, hi: float,
                     reduce_only: bool = False) -> None:

@@ -8,12 +8,27 @@ It runs at 100 Hz inside each 0.05 s period. A ``Setpoint`` enters at the positi
 (TAKEOFF, LOITER, LAND, RTL, the offboard position, velocity and acceleration setpoints,
 POSCTL, ALTCTL); an ``AttitudeSetpoint`` at the attitude or the rate loop (offboard
 SET_ATTITUDE_TARGET, STABILIZED, ACRO).
+
+The loops are proportional, with integrators where the gains give them (the vehicle's own
+controller: flightstack/autopilot/flightcontrol.py VEHICLE_GAINS; the ground station's has
+none): the rate loop's, as PX4's RateControl (src/lib/rate_control): the body-rate error
+integrated with less weight above 400 deg/s, not further in a direction the allocation could
+not give (its ``unallocated`` torque), within a limit, only while airborne; the vertical
+velocity loop's, as PX4's PositionControl::_velocityControl (src/modules/mc_pos_control), an
+acceleration (m/s²) within 1 g: not winding further up while the collective thrust is at its
+upper limit (all the rotors' full thrust) nor further down at its lower one (the loop's 0.7 g
+of descent), only while airborne. Both forget on disarming (``reset_integrators``). They win
+back a steady torque or lack of thrust the nominal model does not know of, such as a motor that
+stops unseen. PX4's MC_YAW_TQ_CUTOFF low-pass on the yaw torque is left out: it lags the yaw
+torque by 80 ms behind a yaw rate loop whose gain (``rate``, 25/s) is many times PX4's, and the
+lag makes that loop ring at the rotors' limits.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,6 +44,12 @@ from flightstack.core.quaternion import (
 
 MAX_TILT_RAD = math.radians(30.0)
 """Tilt limit of the position controller."""
+DESCENT_LIMIT = 0.7
+"""The position loop's largest downward acceleration, a share of gravity: the collective
+thrust's lower limit."""
+RATE_INTEGRAL_FADE_RAD_S = math.radians(400.0)
+"""Rate error at which the rate integrator stops integrating (PX4's RateControl i_factor:
+1 - (e / 400 deg/s)^2)."""
 UNSET3 = np.full(3, np.nan)
 """A 3-vector setpoint component that is not set (PX4's NaN convention)."""
 UNSET4 = np.full(4, np.nan)
@@ -53,6 +74,17 @@ class Gains:
     """Body-rate error to angular acceleration, 1/s."""
     max_rate_rad_s: float = 3.0
     """Body-rate setpoint limit."""
+    rate_integral: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Per body axis, the rate integrator's gain relative to ``rate``, 1/s (PX4's
+    MC_*RATE_I / MC_*RATE_P); 0: none."""
+    rate_integral_limit_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Per body axis, the rate integrator's limit as a body-rate error (PX4's
+    MC_*_INT_LIM / MC_*RATE_P)."""
+    velocity_z_integral: float = 0.0
+    """Integrated vertical velocity error to acceleration, 1/s² (PX4's MPC_Z_VEL_I_ACC);
+    0: none."""
+    update_s: float = 0.0
+    """Time between the loops' updates, the integrators' step."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +132,16 @@ class AttitudeSetpoint:
     """Collective thrust in [0, 1]."""
 
 
+class Integrals(NamedTuple):
+    """What the integrators hold, as PX4's rate_ctrl_status (rollspeed_integ ...) and its
+    position control's velocity integral show them."""
+
+    rate_rad_s: np.ndarray
+    """The rate integrator, per body axis, as a body-rate error added to the present one."""
+    climb_m_s2: float
+    """The vertical velocity integrator, NED acceleration (negative: up)."""
+
+
 class CascadedController:
     """Maps (state, setpoint) to rotor speeds for one nominal airframe."""
 
@@ -121,6 +163,13 @@ class CascadedController:
         self._attitude_loop: tuple | None = None
         """The latest attitude and rate loop update: (attitude, clipped body rates, thrust N),
         read by ``attitude_target``."""
+        self._rate_integrator = any(self.gains.rate_integral)
+        self._rate_integral = np.zeros(3)
+        """The rate integrator, as a body-rate error (rad/s) added to the present one."""
+        self._climb_integral = 0.0
+        """The vertical velocity integrator, NED acceleration (m/s²)."""
+        self.airborne = False
+        """The integrators run (the flight control sets it from the land detector)."""
 
     @property
     def position_target(self) -> Setpoint | None:
@@ -147,6 +196,16 @@ class CascadedController:
             return None
         q, w_sp, thrust_n = self._attitude_loop
         return AttitudeSetpoint(q, w_sp, thrust_n / self._full_thrust_n)
+
+    @property
+    def integrals(self) -> Integrals:
+        """What the integrators hold now (a copy)."""
+        return Integrals(self._rate_integral.copy(), self._climb_integral)
+
+    def reset_integrators(self) -> None:
+        """Forget what the integrators hold (disarmed)."""
+        self._rate_integral = np.zeros(3)
+        self._climb_integral = 0.0
 
     def rotor_speeds(self, x: np.ndarray, sp: Setpoint) -> np.ndarray:
         """Rotor speeds (rad/s) that steer x (13,) toward the setpoint, by Setpoint's NaN rules."""
@@ -175,9 +234,15 @@ class CascadedController:
             else:
                 drag = self._drag_per_m_s * v_sp[i] if i < 2 else 0.0
                 a_sp[i] = gain_v[i] * (v_sp[i] - x[3 + i]) + a_ff + drag
+        climb = g.velocity_z_integral > 0.0 and not math.isnan(v_sp[2])
+        if climb:
+            a_sp[2] += self._climb_integral
         self._position_loop = (sp, v_sp, a_sp)
-        return self.rotor_speeds_for_acceleration(x[STATE.q_wxyz], x[STATE.w_frd], a_sp, sp.yaw_rad,
-                                                  sp.yaw_rate_rad_s)
+        speeds = self.rotor_speeds_for_acceleration(x[STATE.q_wxyz], x[STATE.w_frd], a_sp,
+                                                    sp.yaw_rad, sp.yaw_rate_rad_s)
+        if climb:
+            self._integrate_climb(v_sp[2] - x[5], a_sp[2], self._attitude_loop[2])
+        return speeds
 
     def rotor_speeds_for_acceleration(self, q, w, a_sp_ned, yaw_rad,
                                       yaw_rate_rad_s: float = math.nan) -> np.ndarray:
@@ -191,7 +256,7 @@ class CascadedController:
         norm_xy = math.hypot(a[0], a[1])
         if norm_xy > a_xy_max:
             a[:2] *= a_xy_max / norm_xy
-        a[2] = min(a[2], 0.7 * gravity)
+        a[2] = min(a[2], DESCENT_LIMIT * gravity)
         force = self.params.mass_kg * (a - np.array([0.0, 0.0, gravity]))
         b3_des = -force / np.linalg.norm(force)
         r = quat_to_matrix(q)
@@ -233,8 +298,46 @@ class CascadedController:
         w_sp = np.clip(w_sp, -self.gains.max_rate_rad_s, self.gains.max_rate_rad_s)
         self._attitude_loop = (q_sp, w_sp, thrust_n)
         j = self._inertia
-        torque = j * (self.gains.rate * (w_sp - w)) + np.cross(w, j * w)
+        error = w_sp - w
+        if not self._rate_integrator:
+            torque = j * (self.gains.rate * error) + np.cross(w, j * w)
+            return self.allocator.mix(thrust_n, torque)
+        torque = j * (self.gains.rate * (error + self._rate_integral)) + np.cross(w, j * w)
+        self._integrate_rates(error)
         return self.allocator.mix(thrust_n, torque)
+
+    def _integrate_rates(self, error: np.ndarray) -> None:
+        """One step of the rate integrator (module docstring), after the torque it adds to,
+        as PX4's RateControl::update; the allocation's ``unallocated`` torque is the previous
+        update's, as PX4's control_allocator_status."""
+        if not self.airborne:
+            return
+        g = self.gains
+        left = self.allocator.unallocated
+        for i in range(3):
+            e = float(error[i])
+            e = min(e, 0.0) if left[i] > 0.0 else max(e, 0.0) if left[i] < 0.0 else e
+            fade = max(0.0, 1.0 - (e / RATE_INTEGRAL_FADE_RAD_S) ** 2)
+            limit = g.rate_integral_limit_rad_s[i]
+            self._rate_integral[i] = min(max(
+                self._rate_integral[i] + fade * g.rate_integral[i] * e * g.update_s, -limit),
+                limit)
+
+    def _integrate_climb(self, error_m_s: float, a_down_m_s2: float, thrust_n: float) -> None:
+        """One step of the vertical velocity integrator (module docstring) after the update
+        that flew the NED acceleration ``a_down_m_s2`` at the collective ``thrust_n``: held
+        where the thrust is at a limit and the error asks beyond it, as PX4's anti-windup;
+        reset on the ground, as PX4's position control before takeoff."""
+        if not self.airborne:
+            self._climb_integral = 0.0
+            return
+        limit = self.params.gravity_m_s2
+        if ((a_down_m_s2 >= DESCENT_LIMIT * limit and error_m_s >= 0.0)
+                or (thrust_n >= self._full_thrust_n and error_m_s <= 0.0)):
+            return
+        self._climb_integral = min(max(
+            self._climb_integral + self.gains.velocity_z_integral * error_m_s
+            * self.gains.update_s, -limit), limit)
 
 
 def _attitude_from_thrust_axis(b3_ned, yaw_rad) -> np.ndarray:

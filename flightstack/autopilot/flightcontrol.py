@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from flightstack.autopilot.cascade import AttitudeSetpoint, CascadedController, Setpoint
+from flightstack.autopilot.cascade import AttitudeSetpoint, CascadedController, Gains, Setpoint
 from flightstack.autopilot.commander import VehicleStatus
 from flightstack.autopilot.manual import (
     CENTRED,
@@ -40,6 +40,14 @@ CONTROL_SLICES = 5
 """Built-in controller updates per 0.05 s control period (100 Hz)."""
 SLICE_S = CONTROL_PERIOD_S / CONTROL_SLICES
 """Length of one built-in controller update."""
+VEHICLE_GAINS = Gains(rate_integral=(0.2 / 0.15, 0.2 / 0.15, 0.1 / 0.2),
+                      rate_integral_limit_rad_s=(0.3 / 0.15, 0.3 / 0.15, 0.3 / 0.2),
+                      velocity_z_integral=2.0, update_s=SLICE_S)
+"""The vehicle's own controller: the default gains with PX4's integrators at PX4's default
+ratios to its proportional gains (MC_ROLLRATE_I / MC_ROLLRATE_P = 0.2 / 0.15, the same for
+pitch, MC_YAWRATE_I / MC_YAWRATE_P = 0.1 / 0.2; MC_RR_INT_LIM, MC_PR_INT_LIM and
+MC_YR_INT_LIM 0.3 over the same P), MPC_Z_VEL_I_ACC 2.0 beside MPC_Z_VEL_P_ACC 4.0, the
+default ``velocity_z`` (no MC_YAW_TQ_CUTOFF: flightstack/autopilot/cascade.py)."""
 
 
 class FlightControl:
@@ -50,8 +58,8 @@ class FlightControl:
                  navigator: Navigator) -> None:
         self.params = params
         self.navigator = navigator
-        self.controller = CascadedController(nominal)
-        """The built-in controller, on the nominal model."""
+        self.controller = CascadedController(nominal, VEHICLE_GAINS)
+        """The built-in controller, on the nominal model, with PX4's integrators."""
         self.min_speed_rad_s = nominal.min_speed_rad_s
         """Lower rotor limit while the motors run."""
         self.motors = nominal.rotor_count
@@ -105,11 +113,13 @@ class FlightControl:
         self.sticks_t_s = t_s
 
     def on_reset(self) -> None:
-        """After an episode reset: no offboard signal kept, every motor allocated."""
+        """After an episode reset: no offboard signal kept, every motor allocated, the
+        integrators empty."""
         self.command_rad_s = np.zeros(self.motors)
         self.offboard_setpoint = None
         self.flown = None
         self.controller.allocator.restore()
+        self.controller.reset_integrators()
 
     def allocate(self, status: VehicleStatus) -> tuple[bool, ...]:
         """The control allocation takes the failure detector's failed motors under
@@ -126,9 +136,12 @@ class FlightControl:
                       t_s: float) -> tuple[np.ndarray, float]:
         """Rotor speeds for the next 0.01 s slice of the step at ``t_s`` and the lower speed
         limit to apply."""
+        if not status.armed:
+            self.controller.reset_integrators()
         if not status.armed or status.flies_motors:
             return self.direct_targets(status)
         low = self.min_speed_rad_s
+        self.controller.airborne = not status.landed
         self.controller.allocator.airmode = self.params["MC_AIRMODE"]
         if status.landed and self.navigator.landing(status.mode, True):
             self.flown = None

@@ -47,6 +47,10 @@ STICK_LOSS_S = "1.5"
 """COM_RC_LOSS_T of the stick test (PX4's 0.5 s is 125 ms of wall time at 4x, which a busy
 machine's MAVSDK client has been seen to miss): MANUAL_CONTROL at 20 Hz of wall time stays well
 within it, and the loss is still found within a second of wall time."""
+FOLLOW_SPEED = "3"
+"""Real-time factor of the follow-me test: a target silent for STALE_S (3 s) is lost, which at
+SPEED is 0.5 s of wall time, less than a busy machine's client has been seen to leave between
+two FOLLOW_TARGETs; at 3x it is 1 s, five of the test's sending intervals."""
 HOME = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
 
 
@@ -410,4 +414,4 @@ async def follow_me_session(drone) -> None:
 def test_mavsdk_follow_me_flies_behind_the_target(tmp_path):
     """MAVSDK's FollowMe (classic binding): its FLW_TGT_* configuration and FOLLOW_TARGET
     stream put the vehicle FLW_TGT_DST behind the target at FLW_TGT_HT; stop holds."""
-    fly(tmp_path, follow_me_session)
+    fly(tmp_path, follow_me_session, speed=FOLLOW_SPEED)

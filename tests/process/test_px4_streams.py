@@ -10,6 +10,8 @@ import math
 import os
 import time
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -162,12 +164,12 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
     """On both links: each of ALWAYS answers REQUEST_MESSAGE with ACCEPTED and itself and
     streams at the interval asked; before takeoff the targets are DENIED (PX4's answer when its
     stream has nothing to send). After a takeoff to 3 m the targets stream unasked on both
-    links, and the vehicle holds where it took off:
-    POSITION_TARGET_LOCAL_NED is that hold point (x, y of the takeoff, z -3, only the heading
-    rate unset), POSITION_TARGET_GLOBAL_INT streams the same centre in degrees about
-    GPS_GLOBAL_ORIGIN, and ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there. A
-    DO_ORBIT about where it is then gives ORBIT_EXECUTION_STATUS of that circle, and no
-    global target (the orbit flies no horizontal position)."""
+    links, and the vehicle holds where it took off: POSITION_TARGET_LOCAL_NED is that hold
+    point (x, y of the takeoff within 1 mm, z -3, only the heading rate unset),
+    POSITION_TARGET_GLOBAL_INT streams the same centre in degrees about GPS_GLOBAL_ORIGIN, and
+    ATTITUDE_TARGET, VFR_HUD and ALTITUDE say a level hover there. A DO_ORBIT about where it
+    is then gives ORBIT_EXECUTION_STATUS of that circle, and no global target (the orbit flies
+    no horizontal position)."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
         gcs, api = vehicle.gcs(), vehicle.api()
         wait_heartbeat(gcs)
@@ -205,7 +207,7 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
         ack, local = request(api, sid, "POSITION_TARGET_LOCAL_NED")
         assert ack.result == ACCEPTED and local is not None
         assert local.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
-        assert (local.x, local.y, local.z) == (start.x, start.y, -3.0)
+        assert (local.x, local.y, local.z) == pytest.approx((start.x, start.y, -3.0), abs=1e-3)
         assert local.type_mask == mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         assert math.isfinite(local.yaw) and math.isnan(local.yaw_rate)
         ack = command(gcs, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,

@@ -45,6 +45,13 @@ def hold_with_weak_rotor(gains: Gains, seconds: float) -> tuple[np.ndarray, Casc
     return vehicle.x, controller
 
 
+def airborne_controller() -> CascadedController:
+    """The vehicle's own controller (VEHICLE_GAINS), its integrators running."""
+    controller = CascadedController(iris_plus(), VEHICLE_GAINS)
+    controller.airborne = True
+    return controller
+
+
 def test_a_steady_torque_and_lack_of_thrust_are_won_back():
     x, controller = hold_with_weak_rotor(VEHICLE_GAINS, 30.0)
     bare, _ = hold_with_weak_rotor(Gains(update_s=SLICE_S), 30.0)
@@ -59,8 +66,7 @@ def test_a_steady_torque_and_lack_of_thrust_are_won_back():
 
 
 def test_the_climb_integrator_holds_while_the_thrust_is_at_a_limit():
-    controller = CascadedController(iris_plus(), VEHICLE_GAINS)
-    controller.airborne = True
+    controller = airborne_controller()
     falling = hover_state(v_down_m_s=3.0)
     for _ in range(CONTROL_SLICES * 20):
         controller.rotor_speeds(falling, HOLD)
@@ -77,8 +83,7 @@ def test_the_climb_integrator_holds_while_the_thrust_is_at_a_limit():
 
 
 def test_the_climb_integrator_stays_within_one_g():
-    controller = CascadedController(iris_plus(), VEHICLE_GAINS)
-    controller.airborne = True
+    controller = airborne_controller()
     sinking = hover_state(v_down_m_s=0.3)
     for _ in range(CONTROL_SLICES * 400):
         controller.rotor_speeds(sinking, HOLD)
@@ -86,8 +91,7 @@ def test_the_climb_integrator_stays_within_one_g():
 
 
 def test_the_rate_integrator_does_not_wind_into_torque_the_rotors_cannot_give():
-    controller = CascadedController(iris_plus(), VEHICLE_GAINS)
-    controller.airborne = True
+    controller = airborne_controller()
     level = hover_state()
     roll = _rates(np.array([3.0, 0.0, 0.0]))
     for _ in range(CONTROL_SLICES * 20):

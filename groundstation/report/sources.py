@@ -168,14 +168,26 @@ def _flights_report(folder: Path, kind: str) -> Report:
     else:
         estimates = {}
         columns = FLIGHT_COLUMNS[:1] + START_COLUMNS + FLIGHT_COLUMNS[3:]
-        survival = (("all starts", summary["all"]),) + tuple(
-            (f"{axis} = {value}", figures) for axis, by_value in summary.get("axes", {}).items()
-            for value, figures in by_value.items())
+        survival = _survival(source, summary)
     config = summary.get("config", {})
     title = (f"{kind} of {Path(config.get('policy', '?')).name} in {config.get('world', '?')}: "
              f"{len(flights)} flights")
     return Report(kind, title, source, _header(summary), estimates, columns, tuple(flights),
                   scenes, survival=survival)
+
+
+def _survival(source: Path, summary: dict) -> tuple[tuple[str, dict], ...]:
+    """robustness.json's survival figures, over all starts then per axis value; a file
+    without them, or with a row that lacks one of the all-starts row's figures, is refused."""
+    rows = [("all starts", summary.get("all"))] + [
+        (f"{axis} = {value}", figures) for axis, by_value in summary.get("axes", {}).items()
+        for value, figures in by_value.items()]
+    wanted = set(rows[0][1]) if isinstance(rows[0][1], dict) else set()
+    for name, figures in rows:
+        if not wanted or not isinstance(figures, dict) or not wanted <= set(figures):
+            raise ConfigError(f"{source}: no survival figures for {name!r} (a robustness "
+                              "sweep's file has them for all starts and each axis value)")
+    return tuple(rows)
 
 
 def _flight_scene(folder: Path, flight: dict) -> Scene:

@@ -18,6 +18,7 @@ from flightstack.core import ports
 from flightstack.core.scenario import resolve_scenario
 from groundstation.evaluatecli import main
 from groundstation.outcome import CRASH_ENDINGS, ENDINGS
+from groundstation.report.page import report_line
 from groundstation.robustness import grid
 from groundstation.robustness import run as robustness
 from groundstation.testflights import EvaluationConfig, run
@@ -91,6 +92,13 @@ def test_a_robustness_sweep_flies_each_start_and_counts_survival(tmp_path, capsy
     assert float(shown["all starts"]["duration_mean_s"]) == pytest.approx(
         summary["all"]["duration_mean_s"], abs=0.051)
     assert int(shown["speed_m_s = 2"]["flights"]) == summary["axes"]["speed_m_s"]["2"]["flights"]
+    # A robustness.json whose axis row lost its figures: one line, and the results are kept.
+    saved = json.loads((tmp_path / "robustness.json").read_text())
+    del saved["axes"]["speed_m_s"]["2"]["duration_mean_s"]
+    (tmp_path / "robustness.json").write_text(json.dumps(saved))
+    line = report_line(tmp_path)
+    assert line.startswith("report: not written: ") and "speed_m_s = 2" in line
+    assert "\n" not in line and (tmp_path / "robustness.json").is_file()
 
 
 @pytest.mark.slow

@@ -60,7 +60,7 @@ from flightstack.autopilot.commander import (
 )
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.failuredetector import EscStatus
-from flightstack.autopilot.flightcontrol import CONTROL_SLICES, FlightControl
+from flightstack.autopilot.flightcontrol import CONTROL_SLICES, SLICE_S, FlightControl
 from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import CurrentItem, MissionService, PlanChange
@@ -82,9 +82,10 @@ from flightstack.mavlink.handlers import MessageHandlers, RejectLog
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.mavlink.link import Link, sign_links
 from flightstack.mavlink.telemetrykernel import TelemetryKernel
+from flightstack.sim.airframe import StepResult
 from flightstack.sim.battery import Battery, motor_currents_a
 from flightstack.sim.sensors import NoiseStd, Sensors
-from flightstack.sim.simulation import DEFAULT_HOME, Simulation
+from flightstack.sim.simulation import CONTROL_PERIOD_NS, DEFAULT_HOME, Simulation
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +94,13 @@ FRAME_RESEND_S = 0.02
 (same stamp), so a lost frame or command costs milliseconds, not a stall (docs/design.md §3)."""
 WAIT_HEARTBEAT_S = 1.0
 """While waiting in lockstep, heartbeats still go out at 1 Hz of wall time."""
+SLICE_NS = CONTROL_PERIOD_NS // CONTROL_SLICES
+"""One built-in controller slice in nanoseconds of the simulated clock."""
+SLICE_MESSAGE = "ATTITUDE_QUATERNION"
+"""What the API link sends between the frames while the built-in controller flies."""
+ATTITUDE_SLICES = 2
+"""Slices per SLICE_MESSAGE between the frames: 50 Hz, PX4's ATTITUDE_QUATERNION rate on its
+onboard link (mavlink_main.cpp, ONBOARD mode)."""
 SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed")
 """The link's reject counters of MAVLink 2 signing."""
 GPS_SATELLITES = 10
@@ -405,13 +413,17 @@ class SitlServer:
                 if not self._wait_for_controller():
                     continue
                 next_tick = time.monotonic()
+                deadline = None
             else:
-                next_tick += CONTROL_PERIOD_S / self.config.speed
-                if not self._serve_until(next_tick):
+                period = CONTROL_PERIOD_S / self.config.speed
+                next_tick += period
+                first = next_tick - period * (CONTROL_SLICES - 1) / CONTROL_SLICES
+                if not self._serve_until(first if self._flies_slices() else next_tick):
                     continue
                 if time.monotonic() - next_tick > 0.5:
                     next_tick = time.monotonic()
-            self.tick()
+                deadline = next_tick
+            self.tick(deadline)
             if self.config.max_steps is not None and self.step_index >= self.config.max_steps:
                 break
             if time.monotonic() - last_flush > 1.0:
@@ -499,10 +511,12 @@ class SitlServer:
         for link in self.links:
             link.transmit()
 
-    def tick(self) -> None:
+    def tick(self, deadline: float | None = None) -> None:
         """One control period: what waits in the inbox, the commander's failsafes, the flight
         control's rotor targets through the physics, the commander's transitions, the
-        battery, the sensors, then the new frame out."""
+        battery, the sensors, then the new frame out. While the built-in controller flies,
+        the period is its CONTROL_SLICES slices (``_fly_slices``), paced to end at the
+        wall-clock ``deadline`` when one is given (running free, not in lockstep)."""
         if self.inbox.records:
             self.drain()
         commander, control, sim = self.commander, self.control, self.sim
@@ -513,15 +527,8 @@ class SitlServer:
         was_crashed = vehicle.crashed
         failed = self._stopped_motors(status)
         landing_allowed = not (status.armed and status.flies_motors)
-        if status.armed and not status.flies_motors:
-            slice_dt = CONTROL_PERIOD_S / CONTROL_SLICES
-            for _ in range(CONTROL_SLICES):
-                speeds, low = control.slice_targets(status, vehicle.x, sim.t_s)
-                result = sim.step(sim.rotor_targets(speeds, low, failed), landing_allowed,
-                                  slice_dt, checks=1)
-                if result.crashed:
-                    break
-            sim.advance_clock()
+        if self._flies_slices():
+            result = self._fly_slices(failed, landing_allowed, deadline)
         else:
             speeds, low = control.direct_targets(status)
             result = sim.motor_step(speeds, low, landing_allowed, failed)
@@ -534,6 +541,39 @@ class SitlServer:
         self.battery.draw(self._motor_outputs(status), status.armed, CONTROL_PERIOD_S)
         sim.sample()
         self._publish()
+
+    def _flies_slices(self) -> bool:
+        """Whether the built-in controller flies the next step (armed, not at motor level)."""
+        status = self.commander.status
+        return status.armed and not status.flies_motors
+
+    def _fly_slices(self, failed: tuple[bool, ...], landing_allowed: bool,
+                    deadline: float | None) -> StepResult:
+        """The built-in controller's CONTROL_SLICES slices of one period, the clock advancing
+        with each. Between slices the API link sends the ATTITUDE_QUATERNION of every
+        ATTITUDE_SLICES-th slice (PX4's 50 Hz onboard stream, which clients time themselves
+        by), and with a ``deadline`` each slice waits for its share of the period, serving
+        input meanwhile: a command then takes effect at the next slice, as in PX4's 100 Hz
+        loops. Paces no more once the vehicle stops or goes into lockstep meanwhile."""
+        control, sim = self.control, self.sim
+        share = CONTROL_PERIOD_S / CONTROL_SLICES / self.config.speed
+        for k in range(CONTROL_SLICES):
+            if k and k % ATTITUDE_SLICES == 0:
+                sim.sample()
+                self._write_step()
+                self._send_compiled(self.api, (SLICE_MESSAGE,))
+                self.api.transmit()
+            if k and deadline is not None and not self._serve_until(
+                    deadline - (CONTROL_SLICES - k) * share):
+                deadline = None
+            speeds, low = control.slice_targets(self.commander.status, sim.vehicle.x, sim.t_s)
+            result = sim.step(sim.rotor_targets(speeds, low, failed), landing_allowed,
+                              SLICE_S, checks=1)
+            sim.advance_clock(SLICE_NS)
+            if result.crashed:
+                sim.advance_clock((CONTROL_SLICES - 1 - k) * SLICE_NS)
+                break
+        return result
 
     def _stopped_motors(self, status: VehicleStatus) -> tuple[bool, ...]:
         """The motors the step stops, motor order: an injected failure's (OFF, WRONG) and

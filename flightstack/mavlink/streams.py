@@ -5,7 +5,9 @@ Rates are PX4's defaults (mavlink_main.cpp, NORMAL mode for the GCS link, ONBOAR
 link; the payload link's below), capped at the 20 Hz control rate at which sensors are sampled
 (docs/design.md §3). The sensor *frame* of a step (``flightstack.core.wire``'s message sets) goes
 out on the API link every step, in a fixed order, and closes the step: OBSTACLE_DISTANCE last in
-``onboard`` mode, ODOMETRY last in ``instrumented`` mode.
+``onboard`` mode, ODOMETRY last in ``instrumented`` mode. While the built-in controller flies,
+the API link's ATTITUDE_QUATERNION also goes out between the frames, at 50 Hz
+(``SitlServer._fly_slices``).
 """
 
 from __future__ import annotations

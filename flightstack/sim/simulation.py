@@ -99,11 +99,11 @@ class Simulation:
         self.advance_clock()
         return result
 
-    def advance_clock(self) -> None:
-        """One control period later. Counting integer nanoseconds gives the double nearest
-        the exact time, as rounding the sum of seconds to 9 digits would, without the decimal
-        rounding's cost."""
-        self.t_ns += CONTROL_PERIOD_NS
+    def advance_clock(self, nanoseconds: int = CONTROL_PERIOD_NS) -> None:
+        """That much later: one control period, or a built-in controller's slice of one.
+        Counting integer nanoseconds gives the double nearest the exact time, as rounding the
+        sum of seconds to 9 digits would, without the decimal rounding's cost."""
+        self.t_ns += nanoseconds
         self.t_s = codec.seconds_from_nsec(self.t_ns)
 
     def sample(self) -> None:

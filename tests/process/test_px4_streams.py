@@ -267,3 +267,38 @@ def test_the_onboard_link_refuses_them_and_the_gcs_link_serves_them(tmp_path):
         assert ack.result == ACCEPTED and origin.altitude == 488_000
         gcs.close()
         api.close()
+
+
+def attitude_gaps_ms(link, count: int) -> list[int]:
+    """time_boot_ms steps between the next count ATTITUDE_QUATERNIONs of the link."""
+    stamps = [m.time_boot_ms for m in collect(link, "ATTITUDE_QUATERNION", count)]
+    assert len(stamps) == count, stamps
+    return [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+
+
+def test_the_api_link_sends_the_attitude_at_50_hz_while_the_built_in_controller_flies(
+        tmp_path):
+    """PX4's onboard link streams ATTITUDE_QUATERNION at 50 Hz, and clients time their waits
+    by its stamps (PX4's MAVSDK suite sleeps 20 ms of autopilot time per pass of its stick
+    loops). On the ground the API link's attitude is the frame's, every 50 ms; once the
+    built-in controller flies (the hold after a takeoff) it also goes out after every other
+    100 Hz slice, so no step between stamps exceeds 20 ms, and the frame's own still ends each
+    period."""
+    with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
+        gcs, api = vehicle.gcs(), vehicle.api()
+        wait_heartbeat(gcs)
+        wait_heartbeat(api)
+        sid = vehicle.system_id
+        assert set(attitude_gaps_ms(api, 10)) == {50}
+        gcs.mav.param_set_send(sid, 1, b"MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        assert command(gcs, sid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                       math.nan, math.nan).result == ACCEPTED
+        held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
+                          30.0, types="HEARTBEAT")
+        assert held is not None, "no hold after the takeoff"
+        api.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=1.0)
+        gaps = attitude_gaps_ms(api, 31)
+        assert set(gaps) == {10, 20} and gaps.count(10) == 10, gaps
+        gcs.close()
+        api.close()

@@ -65,7 +65,12 @@ from flightstack.autopilot.followtarget import TargetFix
 from flightstack.autopilot.manual import Sticks
 from flightstack.autopilot.mission import CurrentItem, MissionService, PlanChange
 from flightstack.autopilot.navigator import Navigator, Orbit, limits
-from flightstack.autopilot.paramtable import ParameterTable, airframe_defaults, param_specs
+from flightstack.autopilot.paramtable import (
+    ParameterTable,
+    airframe_defaults,
+    param_specs,
+    speed_scaled_timeouts,
+)
 from flightstack.core import codec, modes, ports, signing, wire
 from flightstack.core.choices import LOCKSTEP_SILENCE_S
 from flightstack.core.codec import BatteryReport, PositionTarget, mavlink
@@ -83,7 +88,7 @@ from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, Param
 from flightstack.mavlink.link import Link, sign_links
 from flightstack.mavlink.telemetrykernel import TelemetryKernel
 from flightstack.sim.airframe import StepResult
-from flightstack.sim.battery import Battery, motor_currents_a
+from flightstack.sim.battery import Battery, esc_currents_a
 from flightstack.sim.sensors import NoiseStd, Sensors
 from flightstack.sim.simulation import CONTROL_PERIOD_NS, DEFAULT_HOME, Simulation
 
@@ -225,6 +230,12 @@ class SitlServer:
         refused = self.params.set("SIM_NOISE_SCALE", config.noise_scale)
         if refused:
             raise ConfigError(f"--sensor-noise: {refused}")
+        for name, value in speed_scaled_timeouts(config.speed).items():
+            refused = self.params.set(name, value)
+            if refused:
+                raise ConfigError(f"--speed {config.speed:g}: {name}: {refused}")
+            log.info("sitl %d: %s set to %g for --speed %g", config.instance, name, value,
+                     config.speed)
         for name, value in config.params:
             refused = self.params.set(name, value)
             if refused:
@@ -564,7 +575,7 @@ class SitlServer:
                 self._send_compiled(self.api, (SLICE_MESSAGE,))
                 self.api.transmit()
             if k and deadline is not None and not self._serve_until(
-                    deadline - (CONTROL_SLICES - k) * share):
+                    deadline - (CONTROL_SLICES - 1 - k) * share):
                 deadline = None
             speeds, low = control.slice_targets(self.commander.status, sim.vehicle.x, sim.t_s)
             result = sim.step(sim.rotor_targets(speeds, low, failed), landing_allowed,
@@ -587,15 +598,15 @@ class SitlServer:
     def _esc_status(self) -> EscStatus:
         """The simulated ESCs' telemetry, as PX4's simulator publishes esc_status, with each
         motor's command (the output stage's, normalized): an injected OFF's ESC is dead
-        (offline, no current); the others report the current their motor's actual output
-        draws (flightstack/sim/battery.py)."""
+        (offline, no current); the others report the current of their motor's actual output
+        (flightstack/sim/battery.py ``esc_currents_a``)."""
         vehicle = self.sim.vehicle
         faults = self.commander.status.motor_faults
-        currents = motor_currents_a(codec.motor_outputs(vehicle.s[vehicle.rotors].tolist()))
+        currents = esc_currents_a(codec.motor_outputs(vehicle.s[vehicle.rotors].tolist()))
         online = tuple(fault != FAILURE_TYPE_OFF for fault in faults)
         return EscStatus(online, tuple(current if up else 0.0
                                        for current, up in zip(currents, online, strict=True)),
-                         tuple(codec.motor_outputs(self.sim.targets.tolist())))
+                         tuple(codec.motor_outputs(self.sim.commanded.tolist())))
 
     def _state(self) -> VehicleState:
         """The airframe now, as the commander's requests read it."""

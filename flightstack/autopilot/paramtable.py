@@ -128,6 +128,25 @@ def airframe_defaults(name: str, nominal: QuadrotorParams) -> dict[str, float]:
     return {key: float(value) for key, value in defaults.items()}
 
 
+SPEED_SCALED_TIMEOUTS_S = {"COM_DL_LOSS_T": 10.0, "COM_RC_LOSS_T": 0.5, "COM_OF_LOSS_T": 0.5}
+"""PX4 SITL's rcS: when the simulation runs faster or slower than real time
+(PX4_SIM_SPEED_FACTOR), these link-loss timeouts are set to the real-time factor times these
+seconds, so that a client's wall-clock pauses cost it no more than at 1x."""
+
+
+def speed_scaled_timeouts(speed: float) -> dict[str, float]:
+    """The values rcS sets at this real-time factor, within each parameter's range; none at
+    1x (PX4's defaults stand)."""
+    if speed == 1.0:
+        return {}
+    out = {}
+    for name, seconds in SPEED_SCALED_TIMEOUTS_S.items():
+        spec = px4_specs()[name]
+        value = min(max(speed * seconds, spec.minimum), spec.maximum)
+        out[name] = float(round(value)) if spec.integer else value
+    return out
+
+
 @functools.lru_cache(maxsize=1)
 def px4_specs() -> dict[str, ParamSpec]:
     """PX4's parameters (PX4_PARAMETERS) by name, USED ones with their description, the rest

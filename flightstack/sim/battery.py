@@ -48,7 +48,13 @@ class Battery:
         return EMPTY_V + (FULL_V - EMPTY_V) * self.remaining
 
 
-def motor_currents_a(motor_outputs: list[float]) -> list[float]:
-    """What each motor's ESC draws at these normalized outputs: its share of the pack's
-    current, FULL_CURRENT_A x output / motors (their sum is ``Battery.draw``'s current)."""
-    return [FULL_CURRENT_A * c / len(motor_outputs) for c in motor_outputs]
+ESC_CURRENT_PER_OUTPUT_A = 35.0
+"""What a simulated ESC reports drawing per unit of its motor's normalized output: PX4's
+default MOTFAIL_C2T, as PX4 SITL's ESC telemetry meets it, so that FD_ACT_EN's current check
+passes a healthy motor at PX4's defaults on any airframe. The pack's current is the battery's
+own model (``Battery.draw``)."""
+
+
+def esc_currents_a(motor_outputs: list[float]) -> list[float]:
+    """The current each ESC reports at its motor's actual normalized output."""
+    return [ESC_CURRENT_PER_OUTPUT_A * c for c in motor_outputs]

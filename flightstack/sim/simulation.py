@@ -53,6 +53,9 @@ class Simulation:
         """Simulated time in whole nanoseconds, the clock itself (stamps stay exact)."""
         self.targets = np.zeros(params.rotor_count)
         """The rotor targets of the latest step (zero while stopped)."""
+        self.commanded = np.zeros(params.rotor_count)
+        """The latest rotor targets before a failed motor's were taken out: what the output
+        stage commands, a motor failed unseen included."""
         self.frame: SensorFrame | None = None
         """The sensor frame of the present state."""
 
@@ -69,6 +72,7 @@ class Simulation:
         if rng is not None:
             self.sensors.rng = rng
         self.targets = np.zeros(self.vehicle.params.rotor_count)
+        self.commanded = np.zeros(self.vehicle.params.rotor_count)
         self.sample()
         return ""
 
@@ -78,7 +82,9 @@ class Simulation:
         ``low_rad_s`` the lower limit); a failed motor (True in ``failed``, motor order) gives
         none."""
         targets = self.vehicle.targets(rotor_speed_rad_s, low_rad_s)
+        self.commanded = targets
         if failed is not None and any(failed):
+            targets = targets.copy()
             targets[np.array(failed)] = 0.0
         return targets
 

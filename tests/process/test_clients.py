@@ -34,7 +34,7 @@ from mavsdk_grpc import System  # noqa: E402
 from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from flightstack.autopilot.paramtable import param_specs  # noqa: E402
+from flightstack.autopilot.paramtable import param_specs, speed_scaled_timeouts  # noqa: E402
 from flightstack.core import codec  # noqa: E402
 from tests.mavsdk_harness import (  # noqa: E402
     HOME_ALT_M,
@@ -166,6 +166,7 @@ def test_mavproxy_headless_detects_vehicle_and_downloads_parameters(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path))  # no ~/.mavinit.scr
     seed = 7  # SIM_SEED = 7: a denormal float unless MAVProxy reads INT32 as an integer
     defaults = {spec.name: float(spec.default) for spec in param_specs(1, seed)}
+    defaults.update(speed_scaled_timeouts(4.0))  # set at boot at 4x, as PX4 SITL's rcS
     with running_vehicle(tmp_path, "--speed", "4", "--seed", str(seed)) as vehicle:
         vehicle_up(vehicle)
         proc = subprocess.Popen(
@@ -316,7 +317,8 @@ def test_mavproxy_loads_lists_and_flies_a_mission_then_returns(tmp_path):
 
 
 def test_pymavlink_sets_and_reads_parameters(tmp_path):
-    """PARAM_SET echo and PARAM_REQUEST_READ (by name and by index); out-of-range refused."""
+    """PARAM_SET echo and PARAM_REQUEST_READ (by name and by index); out-of-range refused.
+    COM_OF_LOSS_T reads 2 s at 4x: PX4 SITL's rcS sets it to 0.5 s x the speed."""
     specs = param_specs(1, 0)
     index = {spec.name: i for i, spec in enumerate(specs)}
     with running_vehicle(tmp_path, "--speed", "4") as vehicle:
@@ -327,7 +329,7 @@ def test_pymavlink_sets_and_reads_parameters(tmp_path):
 
             gcs.param_fetch_one("COM_OF_LOSS_T")
             msg = param_value(gcs, "COM_OF_LOSS_T")
-            assert msg.param_value == 1.0 and msg.param_type == MAV_PARAM_TYPE_REAL32, str(msg)
+            assert msg.param_value == 2.0 and msg.param_type == MAV_PARAM_TYPE_REAL32, str(msg)
             assert msg.param_count == len(specs) and msg.param_index == index["COM_OF_LOSS_T"]
 
             gcs.param_set_send("COM_OF_LOSS_T", 2.5, MAV_PARAM_TYPE_REAL32)

@@ -186,3 +186,27 @@ def test_the_quad_does_not_survive_a_motor(tmp_path):
         texts_until(gcs, "CRASH", 15.0)
         gcs.close()
         assert vehicle.alive()
+
+
+def test_fd_act_en_passes_the_healthy_motors_and_fails_a_stopped_one(tmp_path):
+    """FD_ACT_EN 1 at PX4's MOTFAIL_C2T, MOTFAIL_OFF and MOTFAIL_TIME defaults: hovering, every
+    ESC's current fits its command (the simulated ESCs report as PX4 SITL's meet that slope),
+    so no motor is failed; a motor stopped unseen (WRONG: its ESC still reports) draws
+    nothing, and the check reports its undercurrent, and only its."""
+    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
+                         "--param", "SYS_FAILURE_EN=1", "--param", "FD_ACT_EN=1",
+                         "--param", "MC_AIRMODE=1") as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        sid = vehicle.system_id
+        take_off(gcs, sid)
+        hover: list[str] = []
+        recv_until(gcs, lambda m: hover.append(m.text), 3.0, types="STATUSTEXT")  # 15 s
+        assert not [t for t in hover if "Motor failure" in t], hover
+        inject_motor(gcs, sid, mavlink.FAILURE_TYPE_WRONG, 1)
+        seen = texts_until(gcs, "Motor failure: Motor 1 undercurrent detected", 5.0)
+        assert not [t for t in seen if t.startswith("Motor failure: Motor")
+                    and not t.startswith("Motor failure: Motor 1 ")], seen
+        land(gcs, sid)
+        gcs.close()
+        assert vehicle.alive()

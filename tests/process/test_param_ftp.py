@@ -24,7 +24,7 @@ from mavsdk.plugins.ftp import Ftp, FtpResult  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flightstack.autopilot.paramtable import param_specs  # noqa: E402
+from flightstack.autopilot.paramtable import param_specs, speed_scaled_timeouts  # noqa: E402
 from flightstack.mavlink.ftp import DATA_BYTES, FtpPayload  # noqa: E402
 from tests.native_mavsdk import first_autopilot  # noqa: E402
 from tests.unit.test_parampck import decode  # noqa: E402
@@ -77,7 +77,10 @@ def test_mavsdk_download_upload_and_refused_upload(tmp_path):
         assert (magic, num, total) == (0x671C, len(defaults), len(defaults))
         assert {e.name: (e.pck_type, e.value_bits) for e in entries} == expected
         flagged = {e.name: e.default_bits for e in entries if e.default_bits is not None}
-        assert flagged == {"MPC_XY_P": float_bits(0.95), "RTL_TYPE": int_bits(0)}
+        at_speed = {name: int_bits(int(defaults[name].default)) if defaults[name].integer
+                    else float_bits(defaults[name].default)
+                    for name in speed_scaled_timeouts(3.0)}  # set by rcS's rule at 3x
+        assert flagged == {"MPC_XY_P": float_bits(0.95), "RTL_TYPE": int_bits(0), **at_speed}
 
         assert transfer(lambda cb: ftp.download_async(
             "@PARAM/param.pck", str(local), True, cb)) == FtpResult.SUCCESS

@@ -160,3 +160,21 @@ def test_airframe_defaults_are_px4s_airframe_parameters():
     assert hexarotor["CA_ROTOR5_CT"] == pytest.approx(5.0, rel=1e-4)  # SIH_T_MAX
     assert [hexarotor[f"PWM_MAIN_FUNC{n}"] for n in range(1, 8)] == [101, 102, 103, 104, 105,
                                                                      106, 0]
+
+
+def test_the_link_loss_timeouts_scale_with_the_speed_as_px4_sitls_rcs():
+    """PX4 SITL's rcS sets COM_DL_LOSS_T, COM_RC_LOSS_T and COM_OF_LOSS_T to the real-time
+    factor times 10, 0.5 and 0.5 s; at 1x PX4's defaults stand; a --param still wins."""
+    from flightstack.server import SitlConfig, SitlServer
+
+    at_1x = SitlServer(SitlConfig(log_dir=None)).params
+    assert (at_1x["COM_DL_LOSS_T"], at_1x["COM_RC_LOSS_T"], at_1x["COM_OF_LOSS_T"]) == (
+        10, 0.5, 1.0)
+    at_4x = SitlServer(SitlConfig(log_dir=None, speed=4.0)).params
+    assert (at_4x["COM_DL_LOSS_T"], at_4x["COM_RC_LOSS_T"], at_4x["COM_OF_LOSS_T"]) == (
+        40, 2.0, 2.0)
+    chosen = SitlServer(SitlConfig(log_dir=None, speed=4.0,
+                                   params=(("COM_RC_LOSS_T", 0.7),))).params
+    assert chosen["COM_RC_LOSS_T"] == 0.7
+    fastest = SitlServer(SitlConfig(log_dir=None, speed=100.0)).params
+    assert (fastest["COM_DL_LOSS_T"], fastest["COM_RC_LOSS_T"]) == (300, 35.0)  # their maxima

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 from flightstack.core import codec
 from flightstack.core.codec import mavlink
+from flightstack.core.paramslots import unsupported_slot
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +153,9 @@ def check_item(item: Item, mission_type: int, previous: tuple[Item, ...] = ()) -
                RALLY: RALLY_COMMANDS}[mission_type]
     if item.command not in allowed:
         return mavlink.MAV_MISSION_UNSUPPORTED
+    slot = unsupported_slot(item.command, (*item.params, item.x, item.y, item.z))
+    if slot:
+        return mavlink.MAV_MISSION_INVALID_PARAM1 + slot - 1
     if item.command == mavlink.MAV_CMD_DO_JUMP:
         target, repeats = item.params[0], item.params[1]
         if not (math.isfinite(target) and target >= 0 and target == int(target)):

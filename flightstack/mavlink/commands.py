@@ -28,6 +28,7 @@ from flightstack.core import codec, modes
 from flightstack.core.codec import ProtocolVersionMessage, mavlink
 from flightstack.core.errors import Unsupported
 from flightstack.core.layout import STATE
+from flightstack.core.paramslots import unsupported_slot
 from flightstack.core.quaternion import quat_to_euler
 
 FORCE_DISARM = 21196.0
@@ -104,7 +105,13 @@ class CommandResult(NamedTuple):
 
 def execute(ctx: CommandContext, command: int, p: tuple[float, ...],
             frame: int) -> CommandResult:
-    """Run a MAV_CMD's handler: ACCEPTED, DENIED with the reason, or UNSUPPORTED."""
+    """Run a MAV_CMD's handler: ACCEPTED, DENIED with the reason, or UNSUPPORTED; DENIED
+    first for a value in a slot the command does not support (flightstack/core/paramslots.py),
+    as PX4 checks them before it looks at the command."""
+    slot = unsupported_slot(command, p)
+    if slot:
+        return CommandResult(mavlink.MAV_RESULT_DENIED, f"Command {command}: param{slot} "
+                             f"({p[slot - 1]:g}) is not supported", True)
     handler = HANDLERS.get(command)
     if handler is None:
         return CommandResult(mavlink.MAV_RESULT_UNSUPPORTED, "", False)

@@ -126,6 +126,28 @@ def test_unusable_params_and_unknown_commands_make_no_request():
     assert requests.calls == []
 
 
+def test_a_value_in_a_slot_px4_does_not_support_is_denied_first():
+    """As PX4's test_mavlink_param_validation.py: an arm with param3 set, an RTL with param1
+    set and a NAV_WAYPOINT (no command otherwise) with param3 set are DENIED and request
+    nothing; with those slots 0 or NaN the arm is requested and the waypoint UNSUPPORTED."""
+    requests = Requests()
+    ctx = context(requests, HOVER_X)
+    nan = math.nan
+    for command, p in ((mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0, 1.0, 0, 0, 0, 0)),
+                       (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (1.0,) + (0.0,) * 6),
+                       (mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 2.0, 1.0, 0, 0, 0, 0))):
+        result = commands.execute(ctx, command, p, 0)
+        assert result.result == mavlink.MAV_RESULT_DENIED, command
+        assert "is not supported" in result.reason, result
+    assert requests.calls == []
+    arm = commands.execute(ctx, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0) + (nan,) * 5,
+                           0)
+    assert arm.result == mavlink.MAV_RESULT_ACCEPTED and requests.calls
+    waypoint = commands.execute(ctx, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 2.0, nan, 0, 0, 0, 0),
+                                0)
+    assert waypoint.result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
 def test_do_orbit_reads_its_altitude_as_amsl_in_any_frame():
     """MAVSDK's do_orbit sends an AMSL altitude in frame GLOBAL_RELATIVE_ALT; PX4 takes param7
     as AMSL whatever the frame, so the orbit is 10 m above home (not home's AMSL + 10 m)."""

@@ -315,3 +315,29 @@ def test_every_inclusion_area_must_contain_the_vehicle():
     home = np.zeros(3)
     assert fence.breached(areas, (0.0, 5.0, -5.0), home, 0, 0) == ""
     assert "inclusion" in fence.breached(areas, (0.0, -15.0, -5.0), home, 0, 0)
+
+
+def test_a_value_in_a_slot_px4_does_not_support_refuses_the_item():
+    """As PX4's test_mavlink_param_validation.py: the slot's MAV_MISSION_INVALID_PARAMn for a
+    waypoint's pass radius, an RTL's param1, a delay's x and a takeoff's param2; the same
+    items with those slots 0 or NaN are accepted, and so is a takeoff's pitch (QGC's -1)."""
+    nan, lat, lon = math.nan, 473_977_420, 85_456_060
+    position = mavlink.MAV_FRAME_GLOBAL_INT
+    cases = [(Item(position, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 2.0, 1.0, nan), lat, lon,
+                   50.0, True), mavlink.MAV_MISSION_INVALID_PARAM3),
+             (Item(position, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 2.0, nan, nan), lat, lon,
+                   50.0, True), mavlink.MAV_MISSION_ACCEPTED),
+             (Item(position, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (1.0, nan, nan, nan), lat,
+                   lon, 50.0, True), mavlink.MAV_MISSION_INVALID_PARAM1),
+             (Item(position, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (nan,) * 4, lat, lon, 50.0,
+                   True), mavlink.MAV_MISSION_ACCEPTED),
+             (Item(mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_DELAY, (10.0, nan, nan, nan),
+                   42, 0, 0.0, True), mavlink.MAV_MISSION_INVALID_PARAM5_X),
+             (Item(mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_DELAY, (10.0, nan, nan, nan),
+                   0, 0, 0.0, True), mavlink.MAV_MISSION_ACCEPTED),
+             (Item(position, mavlink.MAV_CMD_NAV_TAKEOFF, (nan, 5.0, nan, nan), lat, lon, 50.0,
+                   True), mavlink.MAV_MISSION_INVALID_PARAM2),
+             (Item(position, mavlink.MAV_CMD_NAV_TAKEOFF, (-1.0, 0.0, 0.0, nan), lat, lon,
+                   50.0, True), mavlink.MAV_MISSION_ACCEPTED)]
+    for item, expected in cases:
+        assert mission.check_item(item, MISSION) == expected, item

@@ -145,7 +145,7 @@ VEHICLE_STAGES = (
     Stage("the flight log's encoder", "flightstack.kernels:flight_log",
           "flightstack.log.ulog:_encode", 4.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
-          "flightstack.core.dynamics:integrate", 8.0),
+          "flightstack.core.dynamics:_model_step", 8.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",
           "flightstack.core.dynamics:_model_step_jacobians", 12.0),
 )

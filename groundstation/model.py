@@ -14,7 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from flightstack.core.dynamics import model_step_into, model_trajectory_jacobians, model_workspace
+from flightstack.core.dynamics import (
+    model_step,
+    model_step_into,
+    model_trajectory_jacobians,
+    model_workspace,
+)
 from flightstack.core.layout import CONTROL_PERIOD_S
 from flightstack.core.params import QuadrotorParams
 
@@ -142,14 +147,6 @@ def _attitude_out(x, block):
 
 
 @njit(cache=True)
-def _step(x, u, p, h, n):
-    """One model step (rotors at the clipped command for the period, no contact)."""
-    out = np.empty(13)
-    model_step_into(x, u, p, h, n, model_workspace(), out)
-    return out
-
-
-@njit(cache=True)
 def rollout_feedback(x0, x_ref, u_ref, k_ff, gains, alpha, p, h, n, u_low, u_high, bias):
     """Forward pass: u_t = clip(u_ref_t + alpha k_t + K_t (x_t ⊖ x_ref_t)); returns X, U.
 
@@ -230,8 +227,7 @@ class Model:
     def predict(self, x, u, packed=None) -> np.ndarray:
         """One step of the nominal model (no bias)."""
         p = self.packed if packed is None else packed
-        return _step(np.asarray(x, float), np.asarray(u, float), p, self.dt / self.substeps,
-                     self.substeps)
+        return model_step(x, u, p, self.dt, self.substeps)
 
     def linearize(self, xs, us, packed=None) -> tuple[np.ndarray, np.ndarray]:
         """Error-state Jacobians along a trajectory: F (T, 12, 12), G (T, 12, 4).

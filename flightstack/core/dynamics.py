@@ -663,11 +663,17 @@ def model_step(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
     (12.5-25 ms against a 50 ms period) is left to the model error the MPC absorbs, so that
     the model's state is the paper's 13-D x. No ground contact: the model is for flight.
     """
-    target, _ = rotor_targets(np.asarray(u, dtype=np.float64), p, p[P_W_MIN])
-    s = np.empty(17)
-    s[:13] = x
-    s[13:] = target
-    return integrate(s, target, p, dt / substeps, substeps, False, False)[:13]
+    return _model_step(np.ascontiguousarray(x, dtype=np.float64),
+                       np.ascontiguousarray(u, dtype=np.float64), p, dt / substeps, substeps)
+
+
+@njit(cache=True)
+def _model_step(x, u, p, h, n):
+    """Kernel of model_step: model_step_into into a new array (the planner's rollouts' code,
+    not ``integrate`` compiled once more for runtime lag and contact flags)."""
+    out = np.empty(13)
+    model_step_into(x, u, p, h, n, model_workspace(), out)
+    return out
 
 
 @njit(cache=True)
@@ -744,12 +750,16 @@ def model_workspace():
             np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def model_step_into(x, u, p, h, n, work, out):
     """model_step of x (13,) under u (4,) into out (13,), n substeps of length h.
 
     Allocation-free on the scratch ``work`` of model_workspace(); the arithmetic is
-    model_step's, so out equals its result exactly. Inlined, with motor lag and contact off.
+    model_step's, so out equals its result exactly. Motor lag and contact are constants off
+    inside, so their branches are dropped. One kernel, called by every rollout rather than
+    inlined into each: numba's IR inlining copies the RK4 body (four inlined derivatives)
+    once per caller, and that copying, not the code it produces, was most of the planner's
+    compile time.
     """
     s, target, slope, stage, k1, k2, k3, k4, r, wrench = work
     rotor_targets_into(u, p, p[P_W_MIN], target, slope)

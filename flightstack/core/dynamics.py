@@ -236,36 +236,46 @@ def _normalize_quaternion_at(v, so):
         v[so + k] /= n
 
 
-@njit(cache=True, inline="always")
-def _integrate_into(x, target, p, h, n, lag, contact, stage, k1, k2, k3, k4, r, wrench):
-    """n RK4 substeps of length h on x (17,) in place; the rest is caller-provided scratch.
+_RK4_BUFFER_SIZE = 102
+"""Length of _integrate_into's buffer: the state (17) at 0, a stage state at 17, k_1..k_4 at
+34, 51, 68 and 85."""
 
-    Inlined: where the caller passes ``lag`` and ``contact`` as constants (the model's
-    kernels) the compiler drops their branches (docs/decisions.md §23).
+
+@njit(cache=True, inline="always")
+def _integrate_into(w, target, p, h, n, lag, contact, r, wrench):
+    """n RK4 substeps of length h on the state w[0:17] in place; the rest of w
+    (_RK4_BUFFER_SIZE) holds the stage state and k_1..k_4, r (3x3) and wrench (6) are the
+    derivative's scratch.
+
+    One derivative call in a pass over the four stages, on offsets into one buffer (as in
+    _rk4_jacobian_into), not a call per stage: numba's IR inlining copies the callee once
+    per call site, at a cost that grows with the caller, and four copies of the derivative
+    made the kernels that inline this one the slowest to compile. The arithmetic is the
+    same. Inlined: where the caller passes ``lag`` and ``contact`` as constants (the
+    vehicle's ``advance``, the model's step) the compiler drops their branches
+    (docs/decisions.md §23).
     """
     for _ in range(n):
-        _derivative_into(x, target, p, lag, contact, r, wrench, k1)
+        for j in range(4):
+            o_z = 0 if j == 0 else 17
+            if j > 0:
+                step_h = h if j == 3 else 0.5 * h
+                o_prev = 34 + 17 * (j - 1)
+                for k in range(17):
+                    w[17 + k] = w[k] + step_h * w[o_prev + k]
+            _derivative_at(w, o_z, target, p, lag, contact, r, wrench, w, 34 + 17 * j)
         for k in range(17):
-            stage[k] = x[k] + 0.5 * h * k1[k]
-        _derivative_into(stage, target, p, lag, contact, r, wrench, k2)
-        for k in range(17):
-            stage[k] = x[k] + 0.5 * h * k2[k]
-        _derivative_into(stage, target, p, lag, contact, r, wrench, k3)
-        for k in range(17):
-            stage[k] = x[k] + h * k3[k]
-        _derivative_into(stage, target, p, lag, contact, r, wrench, k4)
-        for k in range(17):
-            x[k] += (h / 6.0) * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-        _normalize_quaternion_at(x, 0)
+            w[k] += (h / 6.0) * (w[34 + k] + 2.0 * w[51 + k] + 2.0 * w[68 + k] + w[85 + k])
+        _normalize_quaternion_at(w, 0)
 
 
 @njit(cache=True)
 def integrate(s, target, p, h, n, lag, contact):
     """n RK4 substeps of length h from s; returns the new 17-D state."""
-    x = s.copy()
-    _integrate_into(x, target, p, h, n, lag, contact, np.empty(17), np.empty(17), np.empty(17),
-                    np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
-    return x
+    w = np.empty(_RK4_BUFFER_SIZE)
+    w[:17] = s
+    _integrate_into(w, target, p, h, n, lag, contact, np.empty((3, 3)), np.empty(6))
+    return w[:17].copy()
 
 
 # ---- Jacobians ----------------------------------------------------------------------------
@@ -744,10 +754,9 @@ def model_trajectory_jacobians(x, u, p, dt=CONTROL_PERIOD_S, substeps=SUBSTEPS):
 
 @njit(cache=True)
 def model_workspace():
-    """Scratch of model_step_into: (s (17), target (4), slope (4), stage (17), k_1..k_4 (17
-    each), R (3x3), wrench (6)); one per rollout, not per step."""
-    return (np.empty(17), np.empty(4), np.empty(4), np.empty(17), np.empty(17), np.empty(17),
-            np.empty(17), np.empty(17), np.empty((3, 3)), np.empty(6))
+    """Scratch of model_step_into: (_integrate_into's buffer, target (4), slope (4), R (3x3),
+    wrench (6)); one per rollout, not per step."""
+    return (np.empty(_RK4_BUFFER_SIZE), np.empty(4), np.empty(4), np.empty((3, 3)), np.empty(6))
 
 
 @njit(cache=True)
@@ -757,19 +766,18 @@ def model_step_into(x, u, p, h, n, work, out):
     Allocation-free on the scratch ``work`` of model_workspace(); the arithmetic is
     model_step's, so out equals its result exactly. Motor lag and contact are constants off
     inside, so their branches are dropped. One kernel, called by every rollout rather than
-    inlined into each: numba's IR inlining copies the RK4 body (four inlined derivatives)
-    once per caller, and that copying, not the code it produces, was most of the planner's
-    compile time.
+    inlined into each: numba's IR inlining copies the RK4 body once per caller, and that
+    copying, not the code it produces, was most of the planner's compile time.
     """
-    s, target, slope, stage, k1, k2, k3, k4, r, wrench = work
+    w, target, slope, r, wrench = work
     rotor_targets_into(u, p, p[P_W_MIN], target, slope)
     for k in range(13):
-        s[k] = x[k]
+        w[k] = x[k]
     for i in range(4):
-        s[13 + i] = target[i]
-    _integrate_into(s, target, p, h, n, False, False, stage, k1, k2, k3, k4, r, wrench)
+        w[13 + i] = target[i]
+    _integrate_into(w, target, p, h, n, False, False, r, wrench)
     for k in range(13):
-        out[k] = s[k]
+        out[k] = w[k]
 
 
 def continuous_jacobians(s, u, p, lag=True):

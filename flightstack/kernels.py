@@ -41,7 +41,12 @@ class Stage:
     """``module:name`` of one of its kernels: its on-disk cache index says whether the group
     has been compiled on this machine."""
     cold_s: float
-    """A first compile's seconds on the project's 2-core VM: balances the child processes."""
+    """A first compile's seconds on the project's 2-core VM (after the ``after`` stage, when
+    there is one): balances the child processes."""
+    after: str = ""
+    """``run`` of a stage whose kernels this one's calls compile too: this one is compiled
+    after it, in the same process, where it loads them from the cache instead of compiling
+    them a second time at once in another."""
 
 
 def physics() -> None:
@@ -135,19 +140,19 @@ def _hover():
 
 VEHICLE_STAGES = (
     Stage("vehicle physics and contacts", "flightstack.kernels:physics",
-          "flightstack.sim.airframe:advance", 10.0),
+          "flightstack.sim.airframe:advance", 11.0),
     Stage("sensors and ray casting", "flightstack.kernels:sensors",
-          "flightstack.sim.sensors:_sense", 8.0),
+          "flightstack.sim.sensors:_sense", 11.0),
     Stage("the telemetry kernel", "flightstack.kernels:telemetry",
-          "flightstack.mavlink.telemetrykernel:_encode", 6.0),
+          "flightstack.mavlink.telemetrykernel:_encode", 8.0),
     Stage("the hexarotor's physics and sensors", "flightstack.kernels:hexarotor",
-          "flightstack.sim.airframe:advance_rotors", 15.0),
+          "flightstack.sim.airframe:advance_rotors", 16.0),
     Stage("the flight log's encoder", "flightstack.kernels:flight_log",
-          "flightstack.log.ulog:_encode", 4.0),
+          "flightstack.log.ulog:_encode", 8.0),
     Stage("the MPC model's step", "flightstack.kernels:model",
-          "flightstack.core.dynamics:_model_step", 8.0),
+          "flightstack.core.dynamics:_model_step", 4.0),
     Stage("the MPC model's Jacobians", "flightstack.kernels:jacobians",
-          "flightstack.core.dynamics:_model_step_jacobians", 12.0),
+          "flightstack.core.dynamics:_model_step_jacobians", 15.0),
 )
 """What every vehicle process calls each step, and the model its controllers plan with."""
 
@@ -172,11 +177,21 @@ def compiled(stage: Stage) -> bool:
 
 
 def groups(stages: Sequence[Stage], jobs: int) -> list[list[Stage]]:
-    """Stages split into at most ``jobs`` groups of similar compile time (longest first, each
-    to the group with the least so far)."""
-    out: list[list[Stage]] = [[] for _ in range(max(1, min(jobs, len(stages))))]
-    for stage in sorted(stages, key=lambda s: -s.cold_s):
-        min(out, key=lambda g: sum(s.cold_s for s in g)).append(stage)
+    """Stages split into at most ``jobs`` groups of similar compile time. A stage goes in one
+    chain with the stage it comes ``after`` (when that one is among them, earlier), behind
+    it; the chains, longest first, each to the group with the least so far."""
+    chains: list[list[Stage]] = []
+    chain_of: dict[str, list[Stage]] = {}
+    for stage in stages:
+        chain = chain_of.get(stage.after)
+        if chain is None:
+            chain = []
+            chains.append(chain)
+        chain.append(stage)
+        chain_of[stage.run] = chain
+    out: list[list[Stage]] = [[] for _ in range(max(1, min(jobs, len(chains))))]
+    for chain in sorted(chains, key=lambda c: -sum(s.cold_s for s in c)):
+        min(out, key=lambda g: sum(s.cold_s for s in g)).extend(chain)
     return [g for g in out if g]
 
 

@@ -51,8 +51,11 @@ def mpc() -> None:
 
 GROUND_STATION_STAGES = (
     Stage("offline iLQG and its warm start", "groundstation.kernels:offline",
-          "groundstation.ilqg:backward_pass", 45.0),
+          "groundstation.ilqg:backward_pass", 17.0, after="flightstack.kernels:jacobians"),
     Stage("the MPC in the loop", "groundstation.kernels:mpc",
-          "groundstation.trackingcost:_tracking_kernel", 10.0),
+          "groundstation.trackingcost:_tracking_kernel", 10.0,
+          after="groundstation.kernels:offline"),
 )
-"""What a rollout worker's controllers compile on their first flight."""
+"""What a rollout worker's controllers compile on their first flight: the offline solve
+linearizes with the MPC model's Jacobians (flightstack.kernels), the MPC's start is an
+offline solve."""

@@ -73,6 +73,18 @@ def test_cold_stages_are_split_into_balanced_groups():
     assert len(kernels.groups(STAGES[:1], 4)) == 1
 
 
+def test_a_stage_is_compiled_after_the_one_whose_kernels_it_shares():
+    long, short, other = (kernels.Stage(name, f"m:{name}", f"m:{name}_kernel", cold_s, after)
+                          for name, cold_s, after in (("long", 10.0, ""), ("short", 1.0, "m:long"),
+                                                      ("other", 9.0, "")))
+    # Alone, short would go with other (9 < 10); after long it goes behind long.
+    assert kernels.groups([long, short, other], 2) == [[long, short], [other]]
+    for part in kernels.groups(STAGES, 2):
+        runs = [stage.run for stage in part]
+        for stage in part:
+            assert not stage.after or runs.index(stage.after) < runs.index(stage.run)
+
+
 @pytest.mark.slow
 def test_a_first_run_compiles_the_cold_stages_in_parallel_children(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))

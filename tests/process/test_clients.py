@@ -245,15 +245,16 @@ def refusal(conn, name: str, timeout_s: float = 5.0):
 
 
 def mission_file(path: Path, points_ned_m) -> Path:
-    """A QGC WPL 110 file (MAVProxy's format): home, a takeoff to 5 m, then waypoints."""
-    rows = [(0, 1, 0, 16, HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M),
-            (1, 0, 3, 22, 0.0, 0.0, 5.0)]
+    """A QGC WPL 110 file (MAVProxy's format): home, a takeoff to 5 m, then waypoints with a
+    1 m acceptance radius (param2; the takeoff's is empty, which PX4 checks)."""
+    rows = [(0, 1, 0, 16, 1, HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M),
+            (1, 0, 3, 22, 0, 0.0, 0.0, 5.0)]
     for i, p in enumerate(points_ned_m):
         lat, lon, _ = codec.geodetic_from_ned(p, HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
-        rows.append((2 + i, 0, 3, 16, lat, lon, -p[2]))
+        rows.append((2 + i, 0, 3, 16, 1, lat, lon, -p[2]))
     lines = ["QGC WPL 110"] + [
-        f"{seq}\t{current}\t{frame}\t{command}\t0\t1\t0\t0\t{lat:.7f}\t{lon:.7f}\t{alt:.2f}\t1"
-        for seq, current, frame, command, lat, lon, alt in rows]
+        f"{seq}\t{current}\t{frame}\t{command}\t0\t{radius}\t0\t0\t{lat:.7f}\t{lon:.7f}\t"
+        f"{alt:.2f}\t1" for seq, current, frame, command, radius, lat, lon, alt in rows]
     path.write_text("\n".join(lines) + "\n")
     return path
 

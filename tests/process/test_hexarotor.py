@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -113,18 +114,25 @@ def inject_motor(gcs, system_id: int, kind: int, instance: int) -> None:
     assert ack.result == ACCEPTED
 
 
+@contextmanager
+def hex_in_hover(tmp_path, *params: str):
+    """A hexarotor at 5x with SYS_FAILURE_EN 1 and ``params`` (each NAME=VALUE) taken off to
+    HOVER_M: (the vehicle, its GCS link, its system id)."""
+    args = [arg for p in ("SYS_FAILURE_EN=1", *params) for arg in ("--param", p)]
+    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
+                         *args) as vehicle:
+        gcs = vehicle.gcs()
+        wait_heartbeat(gcs)
+        take_off(gcs, vehicle.system_id)
+        yield vehicle, gcs, vehicle.system_id
+
+
 def test_a_hexarotor_loses_a_motor_holds_its_altitude_and_lands(tmp_path):
     """Motor 1 OFF in hover: its dead ESC is reported (STATUSTEXT, SYS_STATUS's MOTOR_OUTPUTS
     health), CA_FAILURE_MODE 1 removes it and its opposite, motor 4, from the allocation and
     stops both (their outputs at the disarmed 900 µs); on the other four the hexarotor holds
     its altitude within 0.3 m and lands; OK gives all six back."""
-    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
-                         "--param", "SYS_FAILURE_EN=1", "--param", "CA_FAILURE_MODE=1",
-                         "--param", "MC_AIRMODE=1") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        sid = vehicle.system_id
-        take_off(gcs, sid)
+    with hex_in_hover(tmp_path, "CA_FAILURE_MODE=1", "MC_AIRMODE=1") as (vehicle, gcs, sid):
         assert command(gcs, sid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                        mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 50_000).result == ACCEPTED
         inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 1)
@@ -152,13 +160,8 @@ def test_a_hexarotor_loses_a_motor_holds_its_altitude_and_lands(tmp_path):
 def test_com_act_fail_act_lands_the_hexarotor_by_itself(tmp_path):
     """COM_ACT_FAIL_ACT 2: the motor failure switches the vehicle to LAND, which lands it on
     the four motors left and disarms it."""
-    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
-                         "--param", "SYS_FAILURE_EN=1", "--param", "CA_FAILURE_MODE=1",
-                         "--param", "COM_ACT_FAIL_ACT=2") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        sid = vehicle.system_id
-        take_off(gcs, sid)
+    with hex_in_hover(tmp_path, "CA_FAILURE_MODE=1", "COM_ACT_FAIL_ACT=2") as (vehicle, gcs,
+                                                                              sid):
         inject_motor(gcs, sid, mavlink.FAILURE_TYPE_OFF, 2)
         texts_until(gcs, "Failsafe: motor failure, landing", 5.0)
         down = recv_until(gcs, lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
@@ -193,13 +196,7 @@ def test_fd_act_en_passes_the_healthy_motors_and_fails_a_stopped_one(tmp_path):
     ESC's current fits its command (the simulated ESCs report as PX4 SITL's meet that slope),
     so no motor is failed; a motor stopped unseen (WRONG: its ESC still reports) draws
     nothing, and the check reports its undercurrent, and only its."""
-    with running_vehicle(tmp_path, "--world", "empty", "--airframe", "hex", "--speed", "5",
-                         "--param", "SYS_FAILURE_EN=1", "--param", "FD_ACT_EN=1",
-                         "--param", "MC_AIRMODE=1") as vehicle:
-        gcs = vehicle.gcs()
-        wait_heartbeat(gcs)
-        sid = vehicle.system_id
-        take_off(gcs, sid)
+    with hex_in_hover(tmp_path, "FD_ACT_EN=1", "MC_AIRMODE=1") as (vehicle, gcs, sid):
         hover: list[str] = []
         recv_until(gcs, lambda m: hover.append(m.text), 3.0, types="STATUSTEXT")  # 15 s
         assert not [t for t in hover if "Motor failure" in t], hover

@@ -141,6 +141,18 @@ def test_actuator_outputs_follow_their_functions_and_do_set_actuator(tmp_path):
         gcs.close()
 
 
+def take_off_to_hold(gcs, system_id: int) -> None:
+    """Arm, NAV_TAKEOFF to MIS_TAKEOFF_ALT = 3 m, and wait for the hold that follows."""
+    gcs.mav.param_set_send(system_id, 1, b"MIS_TAKEOFF_ALT", 3.0,
+                           mavlink.MAV_PARAM_TYPE_REAL32)
+    assert command(gcs, system_id, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert command(gcs, system_id, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                   math.nan, math.nan).result == ACCEPTED
+    held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
+                      30.0, types="HEARTBEAT")
+    assert held is not None, "no hold after the takeoff"
+
+
 def request(link, system_id: int, name: str):
     """REQUEST_MESSAGE of one message on a link: (its COMMAND_ACK, the message; None for
     what did not come within 5 s)."""
@@ -193,13 +205,7 @@ def test_px4s_other_streams_on_request_on_both_links_and_the_hold_target(tmp_pat
         origin = request(gcs, sid, "GPS_GLOBAL_ORIGIN")[1]
         start = recv_until(gcs, lambda m: True, 5.0, types="LOCAL_POSITION_NED")
 
-        gcs.mav.param_set_send(sid, 1, b"MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
-        assert command(gcs, sid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
-                       math.nan, math.nan).result == ACCEPTED
-        held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
-                          30.0, types="HEARTBEAT")
-        assert held is not None, "no hold after the takeoff"
+        take_off_to_hold(gcs, sid)
         for link in (gcs, api):  # streamed unasked while flown, as PX4's NORMAL/ONBOARD sets
             for name in ("POSITION_TARGET_GLOBAL_INT", "POSITION_TARGET_LOCAL_NED",
                          "ATTITUDE_TARGET"):
@@ -290,13 +296,7 @@ def test_the_api_link_sends_the_attitude_at_50_hz_while_the_built_in_controller_
         wait_heartbeat(api)
         sid = vehicle.system_id
         assert set(attitude_gaps_ms(api, 10)) == {50}
-        gcs.mav.param_set_send(sid, 1, b"MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        assert command(gcs, sid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
-        assert command(gcs, sid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
-                       math.nan, math.nan).result == ACCEPTED
-        held = recv_until(gcs, lambda m: modes.mode_from_custom(m.custom_mode) == modes.LOITER,
-                          30.0, types="HEARTBEAT")
-        assert held is not None, "no hold after the takeoff"
+        take_off_to_hold(gcs, sid)
         api.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=1.0)
         gaps = attitude_gaps_ms(api, 31)
         assert set(gaps) == {10, 20} and gaps.count(10) == 10, gaps

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
 import time
 
 import pytest
@@ -275,11 +276,14 @@ def test_the_onboard_link_refuses_them_and_the_gcs_link_serves_them(tmp_path):
         api.close()
 
 
-def attitude_gaps_ms(link, count: int) -> list[int]:
-    """time_boot_ms steps between the next count ATTITUDE_QUATERNIONs of the link."""
-    stamps = [m.time_boot_ms for m in collect(link, "ATTITUDE_QUATERNION", count)]
-    assert len(stamps) == count, stamps
-    return [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+def attitude_gaps(link, count: int) -> tuple[list[int], list[float]]:
+    """Between the next count ATTITUDE_QUATERNIONs of the link: the steps of their
+    time_boot_ms, and the wall seconds between their arrivals (pymavlink's receive time)."""
+    got = collect(link, "ATTITUDE_QUATERNION", count)
+    assert len(got) == count, len(got)
+    pairs = list(zip(got, got[1:], strict=False))
+    return ([b.time_boot_ms - a.time_boot_ms for a, b in pairs],
+            [b._timestamp - a._timestamp for a, b in pairs])
 
 
 def test_the_api_link_sends_the_attitude_at_50_hz_while_the_built_in_controller_flies(
@@ -289,16 +293,20 @@ def test_the_api_link_sends_the_attitude_at_50_hz_while_the_built_in_controller_
     loops). On the ground the API link's attitude is the frame's, every 50 ms; once the
     built-in controller flies (the hold after a takeoff) it also goes out after every other
     100 Hz slice, so no step between stamps exceeds 20 ms, and the frame's own still ends each
-    period."""
+    period. The slices are paced in wall time: at 3x the attitudes arrive 3.3 to 6.7 ms
+    apart, not in a burst with each frame (paced: a median gap of 6.7 ms; in a burst, about
+    1 ms)."""
     with running_vehicle(tmp_path, "--world", "empty", "--speed", "3") as vehicle:
         gcs, api = vehicle.gcs(), vehicle.api()
         wait_heartbeat(gcs)
         wait_heartbeat(api)
         sid = vehicle.system_id
-        assert set(attitude_gaps_ms(api, 10)) == {50}
+        assert set(attitude_gaps(api, 10)[0]) == {50}
         take_off_to_hold(gcs, sid)
-        api.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=1.0)
-        gaps = attitude_gaps_ms(api, 31)
+        while api.recv_match(blocking=False) is not None:
+            pass  # what queued during the takeoff: the arrivals below are the vehicle's
+        gaps, arrivals = attitude_gaps(api, 31)
         assert set(gaps) == {10, 20} and gaps.count(10) == 10, gaps
+        assert statistics.median(arrivals) > 0.003, sorted(arrivals)
         gcs.close()
         api.close()

@@ -132,9 +132,11 @@ _KERNEL_TYPES = ("<u8", "<i8", "<u4", "<i4", "<u2", "<i2", "u1", "i1", "<f4", "<
 
 @njit(cache=True)
 def _encode(values, n, logged, template, spans, elements, out):
-    """Block.encode's loop: for each of the n steps and each topic logged, its template copied
-    whole, then each variable element (byte offset, column, type: _KERNEL_TYPES) cast into
-    it, its bytes stored one by one (the offsets are not aligned); the bytes' end."""
+    """Block.encode's loop: for each of the n steps, the templates of its logged topics
+    copied, each run of topics adjacent in the template in one copy, then each variable
+    element (byte offset, column, type: _KERNEL_TYPES) cast into them, its bytes stored one
+    by one (the offsets are not aligned); the bytes' end. Byte indices are unsigned, so that
+    numba leaves out its negative-index wraparound and the copies compile to block moves."""
     scratch = np.zeros(8, np.uint8)
     u8, i8 = scratch.view(np.uint64), scratch.view(np.int64)
     u4, i4, f4 = scratch[:4].view(np.uint32), scratch[:4].view(np.int32), \
@@ -143,13 +145,23 @@ def _encode(values, n, logged, template, spans, elements, out):
     f8 = scratch.view(np.float64)
     end = 0
     for i in range(n):
+        run_start = run_stop = 0
+        at_out = end
         for t in range(spans.shape[0]):
             if not logged[i, spans[t, 4]]:
                 continue
-            start, stop, first, last = spans[t, 0], spans[t, 1], spans[t, 2], spans[t, 3]
-            out[end:end + stop - start] = template[start:stop]
-            for e in range(first, last):
-                at, v, kind = end + elements[e, 0], values[i, elements[e, 1]], elements[e, 2]
+            if spans[t, 0] != run_stop:
+                _copy(out, at_out, template, run_start, run_stop)
+                at_out += run_stop - run_start
+                run_start = spans[t, 0]
+            run_stop = spans[t, 1]
+        _copy(out, at_out, template, run_start, run_stop)
+        row = values[i]
+        for t in range(spans.shape[0]):
+            if not logged[i, spans[t, 4]]:
+                continue
+            for e in range(spans[t, 2], spans[t, 3]):
+                at, v, kind = np.uint64(end + elements[e, 0]), row[elements[e, 1]], elements[e, 2]
                 if kind == 8:
                     f4[0] = np.float32(v)
                     width = 4
@@ -180,19 +192,18 @@ def _encode(values, n, logged, template, spans, elements, out):
                 else:
                     scratch[0] = np.uint8(np.int8(v))
                     width = 1
-                out[at] = scratch[0]
-                if width > 1:
-                    out[at + 1] = scratch[1]
-                    if width > 2:
-                        out[at + 2] = scratch[2]
-                        out[at + 3] = scratch[3]
-                        if width > 4:
-                            out[at + 4] = scratch[4]
-                            out[at + 5] = scratch[5]
-                            out[at + 6] = scratch[6]
-                            out[at + 7] = scratch[7]
-            end += stop - start
+                for k in range(np.uint64(width)):
+                    out[at + k] = scratch[k]
+            end += spans[t, 1] - spans[t, 0]
     return end
+
+
+@njit(cache=True, inline="always")
+def _copy(out, at, template, start, stop):
+    """template[start:stop] to out from byte ``at`` (unsigned indices, as in ``_encode``)."""
+    to, source = np.uint64(at), np.uint64(start)
+    for j in range(np.uint64(stop - start)):
+        out[to + j] = template[source + j]
 
 
 class Packer:

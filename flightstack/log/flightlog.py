@@ -97,17 +97,19 @@ class FlightLog:
             row[at + 10] = trajectory.yaw_rate_rad_s
         self._buffered = k + 1
         if k + 1 == WRITE_STEPS:
-            self._encode()
-            self.writer.flush(self._t_us)
+            self._write()
 
-    def _encode(self) -> None:
-        """The buffered steps' messages into the writer's buffer."""
+    def _write(self) -> None:
+        """The buffered steps' messages written out in one write, after what arrived
+        meanwhile."""
         n = self._buffered
+        encoded: memoryview | bytes = b""
         if n:
-            self.writer.data(self.topics.encode(self._rows, n, self._logged,
-                                                self._vehicle_bits, self._trajectory_bits))
+            encoded = self.topics.encode(self._rows, n, self._logged, self._vehicle_bits,
+                                         self._trajectory_bits)
             self._t_us = int(self._rows[n - 1, _TIME])
             self._buffered = self._vehicle_bits = self._trajectory_bits = 0
+        self.writer.flush(self._t_us, encoded)
 
     def command(self, request: CommandRequest, t_us: int) -> None:
         """A MAV_CMD received (vehicle_command, from_external as PX4's receiver sets it)."""
@@ -129,12 +131,11 @@ class FlightLog:
     def parameter(self, name: str) -> None:
         """A parameter's new value, after the steps before it (a reader times it by the data
         message before it)."""
-        self._encode()
+        self._write()
         spec = self.params.specs[self.params.index(name)]
         self.writer.parameter(name, self.params[name], spec.integer)
 
     def close(self) -> None:
         """Write what is buffered and close the file."""
-        self._encode()
-        self.writer.flush(self._t_us)
+        self._write()
         self.writer.close()

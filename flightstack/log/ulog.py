@@ -5,8 +5,9 @@ What PX4's logger writes and pyulog reads (PX4's docs "ULog File Format"; pyulog
 formats 'F', information 'I', parameters 'P'), then the data section: subscriptions 'A', data
 'D', logged strings 'L', changed parameters 'P' and dropouts 'O'. Every message is a 3-byte
 header (uint16 size of what follows, uint8 type) and its body, little-endian. The writer
-appends messages to one buffer and writes it in one call (``flush``), so that a
-vehicle killed mid-flight leaves a file readable up to its last complete message.
+appends messages to one buffer and writes it in one call (``flush``, a batch of data
+messages last), so that a vehicle killed mid-flight leaves a file readable up to its last
+complete message.
 
 Formats are packed, without PX4's alignment padding (which a reader needs not: pyulog reads
 the fields as listed).
@@ -267,14 +268,17 @@ class UlogWriter:
         """A parameter's new value ('P' in the data section)."""
         self._buffer += _message("P", _parameter(name, value, integer))
 
-    def flush(self, t_us: int) -> None:
-        """Write what is buffered in one call and push it to the OS; after failed writes, a
-        dropout message of the time since the first of them goes first."""
+    def flush(self, t_us: int, last: bytes | memoryview = b"") -> None:
+        """Write what is buffered, then ``last`` (data messages: written as they are, without a
+        copy, when nothing is buffered), in one call and push it to the OS; after failed
+        writes, a dropout message of the time since the first of them goes first."""
         if self.lost_since_us is not None:
             lost_ms = min((t_us - self.lost_since_us) // 1000, 0xFFFF)
             self._buffer[:0] = _DROPOUT.pack(2, ord("O"), lost_ms)
+        if self._buffer:
+            self._buffer += last
         try:
-            self.file.write(self._buffer)
+            self.file.write(self._buffer or last)
             self.file.flush()
         except OSError:
             if self.lost_since_us is None:

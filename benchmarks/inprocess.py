@@ -5,8 +5,9 @@
 30-beam laser fan, downward rangefinder, IMU, attitude, velocity, motion capture), with the
 vehicle hovering under constant rotor targets, noise on. ``server_tick`` times the whole
 ``SitlServer.tick`` (physics, sensors, the telemetry kernel's frames, sendto on loopback);
-``ulog_tick`` the same tick with the .tlogs written, with the .ulg and without (--no-ulog),
-alternating, so that the pair's ratio is what the ULog costs the step.
+``ulog_tick`` the same tick with the .tlogs written, of one vehicle whose blocks of ticks
+alternate between writing its .ulg and not (its log detached, as --no-ulog runs), so that the
+pair's ratio is what the ULog costs the step.
 ``model`` times ``model_step`` and ``model_step_jacobians`` at 20 and 4 substeps.
 """
 
@@ -49,7 +50,7 @@ HOME_ALT_M = 488.0
 """Home altitude AMSL for the barometer (PX4 SITL's default)."""
 SECTION = "in-process (one core, no MAVLink)"
 ULOG_BLOCK_STEPS = 50
-"""Ticks per block of the .ulg pair (``ulog_tick``): one vehicle's, then the other's."""
+"""Ticks per block of the .ulg pair (``ulog_tick``): with the .ulg, then without."""
 ULOG_FLIGHT_S = 120.0
 """Issue N: the .ulg of a 120 s flight ..."""
 ULOG_SIZE_TARGET_MB = 5.0
@@ -227,64 +228,68 @@ def _sinks() -> list[socket.socket]:
     return sinks
 
 
-def _config(sinks: list[socket.socket], log_dir: Path | None, ulog: bool = True) -> SitlConfig:
+def _config(sinks: list[socket.socket], log_dir: Path | None) -> SitlConfig:
     """A lockstep vehicle's config sending to the sinks."""
-    return SitlConfig(lockstep=True, log_dir=log_dir, ulog=ulog, gcs_local_port=0,
+    return SitlConfig(lockstep=True, log_dir=log_dir, gcs_local_port=0,
                       gcs_remote_port=sinks[0].getsockname()[1], api_local_port=0,
                       api_remote_port=sinks[1].getsockname()[1])
 
 
 def ulog_tick(config: InProcessConfig) -> list[Row]:
-    """Rows: SitlServer.tick as ``server_tick`` times it but with the .tlogs written, one
-    vehicle with the .ulg and one without (``mpcgps sitl --no-ulog``), in one process: each
-    repetition's steps in blocks of ULOG_BLOCK_STEPS, the two vehicles' blocks alternating
-    (which goes first too), so that the machine's load falls on both alike."""
+    """Rows: SitlServer.tick as ``server_tick`` times it but with the .tlogs written, with the
+    .ulg and without (``mpcgps sitl --no-ulog``): one vehicle, each repetition's steps in
+    blocks of ULOG_BLOCK_STEPS, its log attached and detached by turns (which goes first
+    too), so that both sides share the vehicle, its memory and the machine's load. (Two
+    vehicles, one of each, were not alike: with neither writing a .ulg, the pair's first
+    was 0.3 to 0.8 µs a tick slower than the second.)"""
     sinks = _sinks()
     command = _hover_command()
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            samples, flown_s = _ulog_pair(config, sinks, command, Path(tmp))
-            ulg_bytes = sum(p.stat().st_size for p in (Path(tmp) / "ulog").glob("*.ulg"))
+            samples, logged_s = _ulog_pair(config, sinks, command, Path(tmp))
+            ulg_bytes = sum(p.stat().st_size for p in Path(tmp).glob("*.ulg"))
     finally:
         for s in sinks:
             s.close()
-    note = ("SitlServer.tick as above, the .tlogs written; the two vehicles' blocks of "
-            f"{ULOG_BLOCK_STEPS} ticks alternate")
+    note = ("SitlServer.tick as above, the .tlogs written; one vehicle's blocks of "
+            f"{ULOG_BLOCK_STEPS} ticks alternate with its .ulg and without")
     return [Row("SitlServer.tick, .tlog + .ulg", "µs/call", samples[True], section=SECTION,
                 higher_is_better=False, note=note),
             Row("SitlServer.tick, .tlog, --no-ulog", "µs/call", samples[False],
                 section=SECTION, higher_is_better=False, note=note),
             Row("the .ulg of 120 s of flight", "MB",
-                [ulg_bytes / flown_s * ULOG_FLIGHT_S / 1e6], target=ULOG_SIZE_TARGET_MB,
+                [ulg_bytes / logged_s * ULOG_FLIGHT_S / 1e6], target=ULOG_SIZE_TARGET_MB,
                 higher_is_better=False, section=SECTION,
-                note=f"the pair's .ulg ({flown_s:.0f} s of hovering, every topic) scaled to "
+                note=f"the .ulg ({logged_s:.0f} s of hovering logged, every topic) scaled to "
                      f"{ULOG_FLIGHT_S:g} s")]
 
 
 def _ulog_pair(config: InProcessConfig, sinks: list[socket.socket], command,
                tmp: Path) -> tuple[dict[bool, list[float]], float]:
-    """ulog_tick's measurement: (µs per tick of each vehicle per repetition, by whether it
-    writes the .ulg; the vehicle time the one with the .ulg flew)."""
-    with SitlServer(_config(sinks, tmp / "ulog")) as with_ulog, \
-            SitlServer(_config(sinks, tmp / "no-ulog", ulog=False)) as without:
-        ticks = {True: _hovering(with_ulog, command), False: _hovering(without, command)}
-        for tick in ticks.values():
-            for _ in range(50):
-                tick()
+    """ulog_tick's measurement: (µs per tick per repetition, by whether the .ulg was written;
+    the vehicle time it logged)."""
+    with SitlServer(_config(sinks, tmp)) as server:
+        log = server.flight_log
+        tick = _hovering(server, command)
+        for _ in range(50):
+            tick()
         samples: dict[bool, list[float]] = {True: [], False: []}
         blocks = max(1, config.steps // ULOG_BLOCK_STEPS)
+        logged_s = 50 * CONTROL_PERIOD_S
         for _ in range(config.reps):
             gc.collect()
             spent = {True: 0.0, False: 0.0}
             for block in range(blocks):
                 for ulog in ((True, False) if block % 2 == 0 else (False, True)):
-                    spent[ulog] += per_call_s(ticks[ulog], ULOG_BLOCK_STEPS)
+                    server.flight_log = log if ulog else None
+                    spent[ulog] += per_call_s(tick, ULOG_BLOCK_STEPS)
+            logged_s += blocks * ULOG_BLOCK_STEPS * CONTROL_PERIOD_S
             for ulog, s_per_tick in spent.items():
                 samples[ulog].append(s_per_tick / blocks * 1e6)
-        for server in (with_ulog, without):
-            if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
-                raise RuntimeError("in-process server: vehicle not hovering")
-        return samples, with_ulog.sim.t_s
+        server.flight_log = log
+        if server.vehicle.crashed or abs(server.vehicle.s[2] + HOVER_ALTITUDE_M) > 0.5:
+            raise RuntimeError("in-process server: vehicle not hovering")
+        return samples, logged_s
 
 
 def server_tick(config: InProcessConfig) -> list[Row]:

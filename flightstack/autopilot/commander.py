@@ -26,6 +26,7 @@ from flightstack.autopilot.mission import MISSION
 from flightstack.autopilot.navigator import (
     DISARM,
     HOLD,
+    REPOSITION_OUTSIDE_FENCE,
     RETURN_TO_LAUNCH,
     Navigator,
     NavigatorStatus,
@@ -225,6 +226,13 @@ class Commander:
             return "Arming denied: no offboard signal"
         if self.mode in modes.STICK_MODES and not self.sticks_present(state.t_s):
             return "Arming denied: no manual control input"
+        if self.navigator.status.fence_breach and int(self.params["GF_ACTION"]) not in (
+                fence.GF_NONE, fence.GF_WARNING):
+            return "Arming denied: Emergency geofence breach"
+        if self.mode == modes.MISSION:
+            infeasible = self.navigator.mission_fence_breach()
+            if infeasible:
+                return f"Arming denied: {infeasible}"
         self.armed = True
         self.armed_t = state.t_s
         self.flown_since_arming = state.airborne
@@ -345,6 +353,11 @@ class Commander:
         if self.gps_off:
             return "Reposition denied: no position (GPS lost)"
         refused = self.navigator.goto(target_ned_m, speed_m_s, yaw_rad, state.x)
+        if refused == REPOSITION_OUTSIDE_FENCE:  # PX4 accepts it and holds as it was
+            self.events.say(mavlink.MAV_SEVERITY_CRITICAL, refused)
+            if self.mode != modes.LOITER:
+                self._enter(modes.LOITER, state.x)
+            return ""
         if refused:
             return refused
         self._enter(modes.LOITER, state.x, keep_target=True)

@@ -9,7 +9,10 @@ home is dropped when the plan arrives, and so is one that does not allow the veh
 while it flies with a GF_ACTION (``usable``). The vehicle is outside the fence when an inclusion
 area it kept does not contain it or an exclusion area does (``checkPointAgainstPolygonCircle``
 for every area); GF_MAX_HOR_DIST and GF_MAX_VER_DIST (0: off) add a cylinder about home.
-GF_ACTION says what a breach does.
+GF_ACTION says what a breach does. A straight leg breaches the areas where a point of it would
+(``leg_breached``): it ends outside an inclusion or crosses its boundary, or it touches an
+exclusion; so a mission leg across an exclusion is refused although both its waypoints are
+allowed, as PX4's mission feasibility check refuses it.
 """
 
 from __future__ import annotations
@@ -68,6 +71,55 @@ def _inside_polygon(vertices: np.ndarray, north_m: float, east_m: float) -> bool
             if north_m < crossing_n:
                 inside = not inside
     return inside
+
+
+def _segments_cross(a, b, c, d) -> bool:
+    """Whether segments ab and cd (north-east points) meet."""
+    def side(p, q, r) -> float:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    d1, d2, d3, d4 = side(c, d, a), side(c, d, b), side(a, b, c), side(a, b, d)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
+        return True
+
+    def on(p, q, r) -> bool:  # r on segment pq, given collinear
+        return min(p[0], q[0]) <= r[0] <= max(p[0], q[0]) and \
+            min(p[1], q[1]) <= r[1] <= max(p[1], q[1])
+
+    return any(side_value == 0 and on(p, q, r) for side_value, p, q, r in
+               ((d1, c, d, a), (d2, c, d, b), (d3, a, b, c), (d4, a, b, d)))
+
+
+def _segment_distance_m(centre, a, b) -> float:
+    """Distance from a point to segment ab (north-east)."""
+    ab = np.subtract(b, a)
+    length2 = float(ab @ ab)
+    t = 0.0 if length2 == 0 else min(1.0, max(0.0, float(np.subtract(centre, a) @ ab) / length2))
+    return math.dist(centre, (a[0] + t * ab[0], a[1] + t * ab[1]))
+
+
+def _leg_allowed(area: Area, a, b) -> bool:
+    """Whether every point of segment ab (north-east) is on the area's allowed side."""
+    if area.polygon_ne_m is None:
+        if area.inclusion:  # a circle is convex: its ends inside keep the leg inside
+            return area.contains(*a) and area.contains(*b)
+        return _segment_distance_m(area.centre_ne_m, a, b) >= area.radius_m
+    vertices = area.polygon_ne_m
+    crosses = any(_segments_cross(a, b, vertices[i], vertices[(i + 1) % len(vertices)])
+                  for i in range(len(vertices)))
+    if area.inclusion:
+        return area.contains(*a) and area.contains(*b) and not crosses
+    return not (crosses or area.contains(*a) or area.contains(*b))
+
+
+def leg_breached(areas: tuple[Area, ...], from_ne_m, to_ne_m) -> str:
+    """'' when the straight leg stays inside the fence's areas, else which rule it breaks."""
+    a, b = (float(from_ne_m[0]), float(from_ne_m[1])), (float(to_ne_m[0]), float(to_ne_m[1]))
+    if any(not _leg_allowed(area, a, b) for area in areas if area.inclusion):
+        return "leaves an inclusion fence"
+    if any(not _leg_allowed(area, a, b) for area in areas if not area.inclusion):
+        return "crosses an exclusion fence"
+    return ""
 
 
 def areas_from_items(items: tuple[Item, ...], origin) -> tuple[Area, ...]:

@@ -132,6 +132,9 @@ class Orbit:
                         a_ned_m_s2=np.array([-centripetal * un, -centripetal * ue, math.nan]))
 
 
+REPOSITION_OUTSIDE_FENCE = "Reposition is outside geofence"
+"""Why ``goto`` leaves a target out (PX4's navigator's critical message; PX4 acknowledges the
+command and holds)."""
 WAYPOINT_ALTITUDE_M = 0.8
 """Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
 
@@ -492,8 +495,11 @@ class Navigator:
     def goto(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
              x: np.ndarray) -> str:
         """DO_REPOSITION: hold at the target (NaN components: the present ones; a NaN heading
-        faces the target); '' or why it is refused."""
+        faces the target); '' or why it is refused (REPOSITION_OUTSIDE_FENCE: a target the
+        fence does not allow, ``fence_allows``)."""
         target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
+        if not self.fence_allows(target):
+            return REPOSITION_OUTSIDE_FENCE
         if -target[2] > self.ceiling_m:
             return (f"Reposition altitude {-target[2]:.1f} m above the world's limit "
                     f"{self.ceiling_m:.1f} m")
@@ -683,6 +689,35 @@ class Navigator:
         """A fence plan, or GF_MAX_HOR_DIST or GF_MAX_VER_DIST, bounds the flight."""
         p = self.params
         return bool(self.fence_areas) or p["GF_MAX_HOR_DIST"] > 0 or p["GF_MAX_VER_DIST"] > 0
+
+    def mission_fence_breach(self) -> str:
+        """'' when the mission's waypoints and its legs between them, the first from home, stay
+        inside the fence's areas; else which waypoint's leg breaches it (PX4's mission
+        feasibility check, "Geofence violation for waypoint N", which PX4 now applies to the
+        legs too)."""
+        if not self.fence_areas:
+            return ""
+        previous = self.status.home_ned_m[:2]
+        for leg in legs_from_items(self.plans[MISSION], self.origin, self.home_amsl_m(),
+                                   self.params["NAV_ACC_RAD"]):
+            to = leg.target_ned_m[:2]
+            if not np.all(np.isfinite(to)):
+                continue
+            breach = fence.leg_breached(self.fence_areas, previous, to)
+            if breach:
+                return f"Geofence violation for waypoint {leg.seq + 1}: its leg {breach}"
+            previous = to
+        return ""
+
+    def fence_allows(self, target_ned_m: np.ndarray) -> bool:
+        """Whether a target to fly to is inside the fence, where GF_ACTION would act on it
+        (PX4's Navigator::geofence_allows_position: with GF_ACTION none or warning every
+        target is)."""
+        p = self.params
+        if int(p["GF_ACTION"]) in (fence.GF_NONE, fence.GF_WARNING):
+            return True
+        return not fence.breached(self.fence_areas, target_ned_m, self.status.home_ned_m,
+                                  p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
 
     def check_fence(self, x: np.ndarray) -> str:
         """The breach the vehicle has just entered ('' when inside, or still in the same

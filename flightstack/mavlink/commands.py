@@ -5,8 +5,10 @@ origin and home; and the requests it may make: of the commander, ``FlightRequest
 the vehicle process, an episode reset and the command's link's streams), the command's seven
 params and the frame of its position. It does what PX4 does with it and returns '' (ACCEPTED)
 or the reason it is refused (DENIED); params no request can take raise ``BadCommand``. A
-command with no handler is answered UNSUPPORTED (``execute``), as is one whose handler raises
-``Unsupported`` (a failure PX4 cannot inject). Positions arrive as PX4 reads
+refused arming, disarming or mode change is answered TEMPORARILY_REJECTED instead, as PX4's
+commander answers a transition it denies (``TemporarilyRejected``). A command with no handler
+is answered UNSUPPORTED (``execute``), as is one whose handler raises ``Unsupported`` (a
+failure PX4 cannot inject). Positions arrive as PX4 reads
 them: params 5 and 6 latitude and longitude in degrees (COMMAND_INT's x and y in 1e-7
 degrees), param 7 the altitude in the command's frame (AMSL for COMMAND_LONG, and for DO_ORBIT
 in any frame, as PX4); NaN leaves a coordinate as it is.
@@ -87,6 +89,12 @@ class CommandContext:
     """Send one message (by id) now on the command's link; '' or why not."""
 
 
+class TemporarilyRejected(Exception):
+    """An arming, disarming or mode change the commander refused: answered
+    TEMPORARILY_REJECTED with this reason (PX4's Commander::handle_command for a
+    TRANSITION_DENIED)."""
+
+
 class BadCommand(Exception):
     """Params no request can take: the command is refused with this reason and counted as a
     bad command."""
@@ -105,7 +113,8 @@ class CommandResult(NamedTuple):
 
 def execute(ctx: CommandContext, command: int, p: tuple[float, ...],
             frame: int) -> CommandResult:
-    """Run a MAV_CMD's handler: ACCEPTED, DENIED with the reason, or UNSUPPORTED; DENIED
+    """Run a MAV_CMD's handler: ACCEPTED, DENIED or TEMPORARILY_REJECTED with the reason, or
+    UNSUPPORTED; DENIED
     first for a value in a slot the command does not support (flightstack/core/paramslots.py),
     as PX4 checks them before it looks at the command."""
     slot = unsupported_slot(command, p)
@@ -120,6 +129,8 @@ def execute(ctx: CommandContext, command: int, p: tuple[float, ...],
         reason = handler(ctx, p, frame)
     except Unsupported as exc:
         return CommandResult(mavlink.MAV_RESULT_UNSUPPORTED, str(exc), False)
+    except TemporarilyRejected as exc:
+        return CommandResult(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, str(exc), False)
     except BadCommand as exc:
         malformed, reason = True, str(exc)
     except (ValueError, OverflowError, struct.error) as exc:  # params no command can use
@@ -145,7 +156,14 @@ def command_position(ctx: CommandContext, p, frame: int) -> np.ndarray:
 def _arm(ctx: CommandContext, p, frame) -> str:
     if p[0] not in (0.0, 1.0):
         raise BadCommand(f"Arm command param1 must be 0 or 1, got {p[0]}")
-    return ctx.flight.request_arm(p[0] == 1.0, p[1] == FORCE_DISARM, ctx.state)
+    return _transition(ctx.flight.request_arm(p[0] == 1.0, p[1] == FORCE_DISARM, ctx.state))
+
+
+def _transition(reason: str) -> str:
+    """'' for a transition made; ``TemporarilyRejected`` for one refused."""
+    if reason:
+        raise TemporarilyRejected(reason)
+    return ""
 
 
 def _set_mode(ctx: CommandContext, p, frame) -> str:
@@ -161,7 +179,7 @@ def _set_mode(ctx: CommandContext, p, frame) -> str:
         if mode is None:
             raise BadCommand(f"DO_SET_MODE base mode {base} names no mode (AUTO, "
                              "MANUAL_INPUT or custom)")
-    return ctx.flight.request_mode(mode, ctx.state)
+    return _transition(ctx.flight.request_mode(mode, ctx.state))
 
 
 def _takeoff(ctx: CommandContext, p, frame) -> str:

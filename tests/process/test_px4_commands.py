@@ -168,7 +168,8 @@ def test_offboard_position_setpoints_start_offboard_and_their_loss_lands(tmp_pat
         sid = vehicle.system_id
         take_off(gcs, sid, 4.0)
         offboard = (1, modes.MAIN_OFFBOARD, 0)
-        assert command(gcs, sid, mavlink.MAV_CMD_DO_SET_MODE, *offboard).result == DENIED
+        assert command(gcs, sid, mavlink.MAV_CMD_DO_SET_MODE, *offboard).result == (
+            mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
         position_only = 0b0000_1111_1111_1000  # position; no velocity, acceleration, yaw rate
 
         def setpoint():

@@ -369,7 +369,12 @@ async def geofence_session(drone) -> None:
     assert len(fence_back.polygons) == 1 and len(fence_back.polygons[0].points) == 4
     await take_off(drone, 5.0)
     lat, lon, alt = codec.geodetic_from_ned((30.0, 0.0, -5.0), *HOME)
-    await asyncio.wait_for(drone.action.goto_location(lat, lon, alt, 0.0), 5.0)
+    await asyncio.wait_for(drone.action.goto_location(lat, lon, alt, 0.0), 5.0)  # left out
+    await asyncio.sleep(3.0)
+    held = await first(tel.position_velocity_ned(), 5.0, "position after the goto")
+    assert abs(ned(held)[0]) < 1.0, f"flew toward a goto outside the fence: {ned(held)}"
+    await drone.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+    await asyncio.wait_for(drone.offboard.start(), 5.0)
     await first(tel.position_velocity_ned(), 30.0, "beyond the fence line",
                 lambda s: ned(s)[0] > 10.0)
     await first(tel.flight_mode(), 10.0, "HOLD on the breach (GF_ACTION 2)",
@@ -380,8 +385,9 @@ async def geofence_session(drone) -> None:
 
 
 def test_mavsdk_geofence_breach_holds(tmp_path):
-    """An inclusion square (±10 m) uploaded and downloaded; a goto to 30 m north breaches it and
-    the vehicle holds (GF_ACTION 2) within 4 m past the fence."""
+    """An inclusion square (±10 m) uploaded and downloaded; a goto to 30 m north is left out
+    (PX4's "Reposition is outside geofence": the vehicle holds where it is); 2 m/s north in
+    OFFBOARD breaches the fence and the vehicle holds (GF_ACTION 2) within 4 m past it."""
     fly(tmp_path, geofence_session)
 
 

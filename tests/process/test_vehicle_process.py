@@ -348,7 +348,8 @@ def test_crash_into_the_cylinder_is_reported_and_frozen(tmp_path):
         for _ in range(3):
             driver.answer(driver.next_frame(), HOVER_COMMAND)
         arm_acks = [a for a in driver.acks if a.command == 400]
-        assert arm_acks[-1].result == mavlink.MAV_RESULT_DENIED, "no arming before a reset"
+        rejected = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        assert arm_acks[-1].result == rejected, "armed before a reset"
 
 
 def test_sigterm_stops_cleanly(tmp_path):

@@ -8,9 +8,11 @@ import math
 
 import numpy as np
 
+from flightstack.autopilot import fence
 from flightstack.autopilot.commander import MOTORS, Commander, VehicleState
 from flightstack.autopilot.events import Events
-from flightstack.autopilot.navigator import Navigator
+from flightstack.autopilot.mission import FENCE, MISSION, Item
+from flightstack.autopilot.navigator import REPOSITION_OUTSIDE_FENCE, Navigator
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
@@ -126,6 +128,27 @@ def test_unusable_params_and_unknown_commands_make_no_request():
     assert requests.calls == []
 
 
+def test_a_refused_arming_disarming_or_mode_change_is_temporarily_rejected():
+    """PX4's commander answers a transition it denies TEMPORARILY_REJECTED (what PX4's
+    geofence and manual-control tests expect of a refused arming); unusable params stay
+    DENIED, and the reason goes with the answer."""
+    c = commander()
+    ctx = commands.CommandContext(airborne(0.0), DEFAULT_HOME, np.zeros(3), c,
+                                  lambda *a: "", lambda *a: "", lambda *a: "")
+    rejected = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    offboard = (float(modes.MODE_FLAG_CUSTOM), float(modes.MAIN_OFFBOARD), 0.0, 0, 0, 0, 0)
+    mode = commands.execute(ctx, mavlink.MAV_CMD_DO_SET_MODE, offboard, 0)
+    assert mode == commands.CommandResult(
+        rejected, "Switching to OFFBOARD denied: no offboard signal", False)
+    assert commands.execute(ctx, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                            (1.0,) + (0.0,) * 6, 0).result == mavlink.MAV_RESULT_ACCEPTED
+    disarm = commands.execute(ctx, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,) * 7, 0)
+    assert disarm == commands.CommandResult(rejected, "Disarming denied: vehicle in the air",
+                                            False)
+    bad = commands.execute(ctx, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (2.0,) + (0.0,) * 6, 0)
+    assert bad.result == mavlink.MAV_RESULT_DENIED and bad.malformed
+
+
 def test_a_value_in_a_slot_px4_does_not_support_is_denied_first():
     """As PX4's test_mavlink_param_validation.py: an arm with param3 set, an RTL with param1
     set and a NAV_WAYPOINT (no command otherwise) with param3 set are DENIED and request
@@ -161,3 +184,55 @@ def test_do_orbit_reads_its_altitude_as_amsl_in_any_frame():
         assert (name, radius, speed) == ("request_orbit", 10.0, 2.0)
         np.testing.assert_allclose(centre, (20.0, 5.0), atol=1e-6)
         assert math.isclose(down, -10.0, abs_tol=1e-6), (frame, down)
+
+
+def _plan_item(command: int, north_m: float, east_m: float, param1: float = 0.0) -> Item:
+    """A plan item at a point north and east of the origin (20 m above home)."""
+    lat, lon, _ = codec.geodetic_from_ned((north_m, east_m, 0.0), *DEFAULT_HOME)
+    return Item(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, (param1, 0.0, 0.0, 0.0),
+                codec.degrees_e7(lat), codec.degrees_e7(lon), 20.0)
+
+
+def _square(command: int, north: tuple[float, float], east: tuple[float, float]) -> list[Item]:
+    return [_plan_item(command, n, e, 4.0)
+            for n, e in ((north[1], east[0]), (north[1], east[1]), (north[0], east[1]),
+                         (north[0], east[0]))]
+
+
+def test_the_fence_refuses_a_mission_across_it_a_goto_into_it_and_arming_outside_it():
+    """PX4's emergency-geofence flights, GF_ACTION Hold: a mission whose leg from home crosses
+    an exclusion, both its waypoints allowed, cannot be armed in Mission mode; one short of it
+    can. A goto into the exclusion is acknowledged and held where the vehicle was, with PX4's
+    critical message. Landed outside the fence, the vehicle refuses to arm."""
+    c = commander()
+    assert c.params.set("GF_ACTION", fence.GF_HOLD) == ""
+    ground = VehicleState(0.0, np.zeros(13), False, False)
+    ground.x[6] = 1.0
+    c.plan_changed(FENCE, tuple(
+        _square(mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, (-80, 80), (-80, 80))
+        + _square(mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, (20, 40), (-10, 10))),
+        ground.x)
+    wp = mavlink.MAV_CMD_NAV_WAYPOINT
+    c.plan_changed(MISSION, (_plan_item(wp, 0, 0), _plan_item(wp, 50, 0)), ground.x)
+    assert c.request_mode(modes.MISSION, ground) == ""
+    assert c.request_arm(True, False, ground) == (
+        "Arming denied: Geofence violation for waypoint 2: its leg crosses an exclusion fence")
+    c.plan_changed(MISSION, (_plan_item(wp, 0, 0), _plan_item(wp, 15, 0)), ground.x)
+    assert c.request_mode(modes.MISSION, ground) == ""
+    assert c.request_arm(True, False, ground) == ""
+
+    flying = airborne(1.0)
+    c.request_mode(modes.LOITER, flying)
+    held = c.navigator.setpoint.p_ned_m.copy()
+    into = np.array([30.0, 0.0, -20.0])
+    assert c.request_reposition(into, math.nan, math.nan, flying) == ""
+    assert c.mode == modes.LOITER
+    np.testing.assert_array_equal(c.navigator.setpoint.p_ned_m, held)
+    assert (mavlink.MAV_SEVERITY_CRITICAL, REPOSITION_OUTSIDE_FENCE) in c.events.texts
+
+    c.disarm("landed")
+    outside = VehicleState(2.0, ground.x.copy(), False, False)
+    outside.x[0] = 100.0
+    c.navigator.check_fence(outside.x)
+    c.request_mode(modes.LOITER, outside)
+    assert c.request_arm(True, False, outside) == "Arming denied: Emergency geofence breach"

@@ -180,6 +180,32 @@ def test_fence_polygon_inclusion_and_circle_exclusion():
     assert "VER" in fence.breached((), (0.0, 0.0, -31.0), home, 0, 30.0)
 
 
+def test_a_leg_breaches_the_fence_where_a_point_of_it_would():
+    """PX4's emergency-geofence case: a 20 m exclusion square across the line north of home,
+    inside an inclusion square; a leg across the exclusion breaches although both its ends are
+    allowed, one short of it does not; a leg out of the inclusion, or across its boundary of a
+    concave polygon, breaches; a leg passing an exclusion circle closer than its radius does."""
+    inclusion = fence_items([(80, -80), (80, 80), (-80, 80), (-80, -80)])
+    exclusion = fence_items([(40, -10), (40, 10), (20, 10), (20, -10)],
+                            mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+    areas = fence.areas_from_items(inclusion + exclusion, ORIGIN)
+    assert fence.leg_breached(areas, (0, 0), (50, 0)) == "crosses an exclusion fence"
+    assert fence.leg_breached(areas, (0, 0), (15, 0)) == ""
+    assert fence.leg_breached(areas, (15, -20), (45, -20)) == ""  # beside it
+    assert fence.leg_breached(areas, (0, 0), (100, 0)) == "leaves an inclusion fence"
+    concave = fence.areas_from_items(fence_items(
+        [(50, -50), (50, 50), (-50, 50), (-50, 10), (40, 0), (-50, -10), (-50, -50)]), ORIGIN)
+    assert fence.breached(concave, (-40, -30, 0), np.zeros(3), 0, 0) == ""
+    assert fence.breached(concave, (-40, 30, 0), np.zeros(3), 0, 0) == ""
+    assert fence.leg_breached(concave, (-40, -30), (-40, 30)) == "leaves an inclusion fence"
+    lat, lon, _ = codec.geodetic_from_ned((30.0, 0.0, 0.0), *ORIGIN)
+    circle = fence.areas_from_items((Item(
+        mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+        (5.0, 0, 0, 0), codec.degrees_e7(lat), codec.degrees_e7(lon), 0.0),), ORIGIN)
+    assert fence.leg_breached(circle, (0, 4), (60, 4)) == "crosses an exclusion fence"
+    assert fence.leg_breached(circle, (0, 6), (60, 6)) == ""
+
+
 def test_fence_polygon_cut_short_is_refused():
     square = fence_items([(10, -10), (10, 10), (-10, 10), (-10, -10)])
     with pytest.raises(ValueError, match="fewer vertices"):

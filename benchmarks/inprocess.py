@@ -54,7 +54,9 @@ ULOG_BLOCK_STEPS = 50
 ULOG_FLIGHT_S = 120.0
 """Issue N: the .ulg of a 120 s flight ..."""
 ULOG_SIZE_TARGET_MB = 5.0
-"""... is at most 5 MB."""
+"""... is at most 5 MB ..."""
+ULOG_TICK_TARGET = 1.05
+"""... and writing it costs at most 5 % of SitlServer.tick (the tick with it over without)."""
 
 
 @dataclass(frozen=True)

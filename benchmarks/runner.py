@@ -98,10 +98,10 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
     """Ratios between rows of this run (each over repetitions where both have them)."""
     out = []
 
-    def add(label: str, num: str, den: str, note: str = "") -> None:
+    def add(label: str, num: str, den: str, note: str = "", target: float | None = None) -> None:
         a, b = _row(rows, num), _row(rows, den)
         if a is not None and b is not None:
-            out.append(ratio_row(label, a, b, note))
+            out.append(ratio_row(label, a, b, note, target))
 
     add("forest / cylinder, physics+sensors time", "physics+sensors cylinder: steps/s",
         "physics+sensors forest: steps/s", "per-step time, forest over cylinder")
@@ -114,7 +114,8 @@ def ratio_rows(rows: list[Row]) -> list[Row]:
                              "and links"))
     add("SitlServer.tick: .ulg / --no-ulog", "SitlServer.tick, .tlog + .ulg",
         "SitlServer.tick, .tlog, --no-ulog", "the tick with the .ulg over the tick without, "
-        "repetition by repetition: above 1 is what writing the ULog costs the step")
+        "repetition by repetition: above 1 is what writing the ULog costs the step",
+        inprocess.ULOG_TICK_TARGET)
     add("API frame: builders / telemetry kernel", "  API frame: messages.build + Link.pack",
         "  API frame: the telemetry kernel", "the frame's cost one message at a time over its "
         "cost in the kernel")

@@ -79,14 +79,17 @@ class Row:
         return d
 
 
-def ratio_row(name: str, num: Row, den: Row, note: str = "") -> Row:
-    """Ratio of two rows' samples repetition by repetition (their medians if lengths differ)."""
+def ratio_row(name: str, num: Row, den: Row, note: str = "",
+              target: float | None = None) -> Row:
+    """Ratio of two rows' samples repetition by repetition (their medians if lengths differ),
+    at most ``target`` where one is given."""
     if len(num.samples) == len(den.samples):
         samples = [a / b for a, b in zip(num.samples, den.samples, strict=True) if b]
     else:
         samples = [num.median / den.median]
     note = note or f"{num.name.strip()} / {den.name.strip()}"
-    return Row(name, "x", samples, note=note, section="ratio")
+    return Row(name, "x", samples, target=target, higher_is_better=False, note=note,
+               section="ratio")
 
 
 def _number(value: float) -> str:

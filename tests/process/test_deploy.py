@@ -89,6 +89,9 @@ def finish(proc: subprocess.Popen, reader: LineReader, timeout_s: float = 10.0) 
 
 RESTARTED_VEHICLE = ("--api-link", "onboard", "--lockstep", "--no-tlog")
 """The vehicle the restart tests stop and start again on the same ports."""
+RESTART_FLIGHT_S = 600
+"""The takeover flight the restart ends: far longer than the lockstep steps a machine flies
+before the test stops the vehicle (a fast one flies 60 s in 0.15 s of wall time)."""
 
 
 def finish_with_vehicles(proc: subprocess.Popen | None, reader: LineReader | None,
@@ -401,10 +404,10 @@ def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
         wait_heartbeat(gcs)
         reset_in_the_air(gcs, first)
         proc, reader = start_deploy(deploy_cmd(first, "--takeover", "--lockstep",
-                                               "--max-duration", "60", "--timing-json",
-                                               str(out)))
+                                               "--max-duration", str(RESTART_FLIGHT_S),
+                                               "--timing-json", str(out)))
         reader.wait_for(r"flying the policy", time.monotonic() + 30)
-        time.sleep(0.3)  # some steps of the flight (a few simulated seconds in lockstep)
+        time.sleep(0.1)  # some steps of the flight: in lockstep 1 to 60 simulated seconds
         assert stop_vehicle(first) == 0
         gcs.close()
         second = restart_on_same_ports(first, tmp_path, *RESTARTED_VEHICLE)
@@ -418,7 +421,7 @@ def test_a_vehicle_restart_ends_a_takeover_run_with_its_flight(tmp_path):
     flight, = summary["flights"]
     assert flight["end"] == "vehicle-restarted" and flight["left_ground"]
     # ended at the old vehicle's last frame, not carried on into the new one's clock
-    assert 0 < flight["duration_s"] < 60
+    assert 0 < flight["duration_s"] < RESTART_FLIGHT_S
     assert flight["duration_s"] == pytest.approx(summary["flight_duration_s"], abs=1e-6)
     assert flight["steps"] == round(flight["duration_s"] / 0.05) + 1  # both ends answered
     assert "handing the vehicle over" not in "\n".join(reader.seen)

@@ -59,6 +59,7 @@ from flightstack.autopilot.commander import (
     VehicleStatus,
 )
 from flightstack.autopilot.events import Events
+from flightstack.autopilot.eventtable import said
 from flightstack.autopilot.failuredetector import EscStatus
 from flightstack.autopilot.flightcontrol import CONTROL_SLICES, SLICE_S, FlightControl
 from flightstack.autopilot.followtarget import TargetFix
@@ -82,7 +83,8 @@ from flightstack.core.scenario import Scenario, resolve_scenario
 from flightstack.core.world import World
 from flightstack.launch import write_ports_file
 from flightstack.log.flightlog import FlightLog
-from flightstack.mavlink import commands, streams
+from flightstack.mavlink import commands, metadata, streams
+from flightstack.mavlink.eventsender import EventSender
 from flightstack.mavlink.handlers import MessageHandlers, RejectLog
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.mavlink.link import Link, sign_links
@@ -240,6 +242,10 @@ class SitlServer:
                 raise ConfigError(f"--param {name}={value:g}: {refused}")
         self.events = Events()
         """What the modules want announced on every link."""
+        self.event_sender = EventSender()
+        """The events said so far, numbered and buffered (flightstack/mavlink/eventsender.py)."""
+        self.event_links: list[Link] = []
+        """The links EVENT and CURRENT_EVENT_SEQUENCE go out on (``_carries_events``)."""
         self.navigator = Navigator(self.params, config.home, self.world.crash_altitude_m,
                                    self.events)
         self.commander = Commander(self.params, self.navigator, self.events,
@@ -288,6 +294,8 @@ class SitlServer:
         """The onboard payload link (None: not opened)."""
         self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, streams.StreamSchedule] = {}
+        self.metadata_schedules: dict[str, streams.StreamSchedule] = {}
+        """Each link's COMPONENT_METADATA stream, off until SET_MESSAGE_INTERVAL asks."""
         self.flight_log: FlightLog | None = None
         """The flight's ULog (None: none written)."""
 
@@ -361,14 +369,18 @@ class SitlServer:
         self._sockets = [link.sock for link in self.links]
         self._link_of = {link.sock: link for link in self.links}
         self._link_named = {link.name: link for link in self.links}
+        self.event_links = [link for link in self.links if self._carries_events(link)]
         self.handlers = MessageHandlers(self.system_id, self.links, self.inbox, self.params,
                                         self.missions, self.rejects, self._say,
-                                        lambda: self.sim.t_s, self.control.motors)
+                                        lambda: self.sim.t_s, self.control.motors,
+                                        self.event_sender,
+                                        frozenset(link.name for link in self.event_links))
         api_rates = (streams.API_ONBOARD_STREAMS_HZ if cfg.api_link == "onboard"
                      else streams.API_INSTRUMENTED_STREAMS_HZ)
         self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
                           "api": streams.StreamSchedule(api_rates),
                           "payload": streams.StreamSchedule(streams.PAYLOAD_STREAMS_HZ)}
+        self.metadata_schedules = {link.name: streams.StreamSchedule({}) for link in self.links}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
         self.navigator.boot_home(math.radians(start.yaw_deg))
@@ -383,6 +395,13 @@ class SitlServer:
         if cfg.ports_file is not None:
             write_ports_file(cfg.ports_file, ports)
         return self
+
+    def _carries_events(self, link: Link) -> bool:
+        """Whether EVENT and CURRENT_EVENT_SEQUENCE go out on a link: on each where a ground
+        station or MAVSDK connects, as PX4 sends them on every link; not on the API link of a
+        lockstep vehicle (the trainer's: its per-step datagrams stay as they were, docs/design.md
+        §3) nor on one with an allow-list (``onboard`` mode's, which lets neither through)."""
+        return link.allowed is None and not (link is self.api and self.config.lockstep)
 
     def close(self) -> None:
         """Close links, tlogs and the ULog."""
@@ -780,8 +799,11 @@ class SitlServer:
         return ""
 
     def set_interval(self, link: Link, message_id: float, interval_us: float) -> str:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default (COMPONENT_METADATA:
+        off, as PX4 streams it only when asked)."""
         name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
+        if message_id == codec.COMPONENT_METADATA.id and link.allowed is None:
+            name = codec.COMPONENT_METADATA.msgname
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} cannot be streamed on the {link.name} link"
         if link is self.api and name in self._kernel.frame_names:
@@ -796,13 +818,18 @@ class SitlServer:
             interval = None
         else:
             interval = max(codec.seconds_from_usec(interval_us), CONTROL_PERIOD_S)
-        self.schedules[link.name].set_interval(name, interval)
+        schedule = (self.metadata_schedules if name == codec.COMPONENT_METADATA.msgname
+                    else self.schedules)[link.name]
+        schedule.set_interval(name, interval)
         return ""
 
     def request_message(self, link: Link, message_id: float) -> str:
         """MAV_CMD_REQUEST_MESSAGE: send one message now; refused when it has nothing to send
         (PX4 answers DENIED when its stream sends nothing: mavlink_receiver.cpp
         handle_request_message_command)."""
+        if message_id == codec.COMPONENT_METADATA.id and link.allowed is None:
+            link.send(metadata.component_metadata(self.sim.t_s))
+            return ""
         name = MESSAGE_NAMES.get(int(message_id)) if math.isfinite(message_id) else None
         if name is None or (link.allowed is not None and name not in link.allowed):
             return f"Message {message_id:g} not available on the {link.name} link"
@@ -959,10 +986,9 @@ class SitlServer:
         """
         events = self.events
         for severity, text in events.texts:
-            self._log_text(severity, text)
-            for link in self.links:
-                link.send_text(severity, text)
+            self._announce(severity, text)
         events.texts.clear()
+        self._send_event_streams()
         for msg in events.messages:
             for link in self.links:
                 link.send(msg)
@@ -1022,11 +1048,34 @@ class SitlServer:
         self._frame_sent_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:
-        """STATUSTEXT on every link now."""
+        """STATUSTEXT on every link now (and its event)."""
         log.info("%s", text)
+        self._announce(severity, text)
+
+    def _announce(self, severity: int, text: str) -> None:
+        """A text into the ULog and as STATUSTEXT on every link, then, when it is one of the
+        vehicle's events (flightstack/autopilot/eventtable.py), that EVENT on the links that
+        carry events, as PX4 says both (``mavlink_log_*`` and ``events::send``)."""
         self._log_text(severity, text)
         for link in self.links:
             link.send_text(severity, text)
+        event = said(text) if self.event_links else None
+        if event is not None:
+            message = self.event_sender.publish(event, self.sim.t_s).message()
+            for link in self.event_links:
+                link.send(message)
+
+    def _send_event_streams(self) -> None:
+        """CURRENT_EVENT_SEQUENCE on the links that carry events when due, and
+        COMPONENT_METADATA where SET_MESSAGE_INTERVAL streams it."""
+        t_s = self.sim.t_s
+        if self.event_links and self.event_sender.current_sequence_due(t_s):
+            message = self.event_sender.current_sequence()
+            for link in self.event_links:
+                link.send(message)
+        for name, schedule in self.metadata_schedules.items():
+            if schedule.due(t_s):
+                self._link_named[name].send(metadata.component_metadata(t_s))
 
     def _log_text(self, severity: int, text: str) -> None:
         """A STATUSTEXT into the ULog, at the present step's time."""

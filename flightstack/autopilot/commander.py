@@ -509,7 +509,10 @@ class Commander:
         severity = (mavlink.MAV_SEVERITY_CRITICAL if action != fence.GF_NONE
                     else mavlink.MAV_SEVERITY_WARNING)
         self.events.say(severity, f"Geofence breached: {breach}")
-        if action == fence.GF_HOLD:
+        if action == fence.GF_WARNING:  # PX4's failsafe framework: a warning, no action
+            self.events.say(mavlink.MAV_SEVERITY_WARNING,
+                            "Failsafe warning: Emergency geofence breach")
+        elif action == fence.GF_HOLD:
             self._enter(modes.LOITER, state.x)
         elif action == fence.GF_RETURN and self.request_return(state):
             self._enter(modes.LAND, state.x)

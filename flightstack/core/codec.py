@@ -132,6 +132,77 @@ class ProtocolVersionMessage:
     unpacker = struct.Struct("<HHH8B8B")
 
 
+def _lacking_message(msg_id: int, name: str, crc_extra: int,
+                     fields: tuple[tuple[str, str, int], ...]) -> type:
+    """A pymavlink message class for a message of MAVLink's common.xml that pymavlink 2.4.50's
+    dialects lack, laid out as mavgen lays one out: ``fields`` (type, name, array length) in
+    the XML's order, the wire sorted by type size (MAVLink 2), ``crc_extra`` as mavgen computes
+    it from that list (tests/unit/test_events.py recomputes it). It is registered in the
+    dialect's map, so links decode it as any other message."""
+    codes = {"uint32_t": "I", "uint16_t": "H", "uint8_t": "B", "char": "s"}
+    wire = sorted(range(len(fields)), key=lambda i: -struct.calcsize(codes[fields[i][0]]
+                                                                     .replace("s", "B")))
+    names = [f[1] for f in fields]
+    arrays = {f[1] for f in fields if f[2] and f[0] != "char"}
+    unpacker = struct.Struct("<" + "".join(f"{fields[i][2] or ''}{codes[fields[i][0]]}"
+                                           for i in wire))
+
+    def __init__(self, *values):
+        mavlink.MAVLink_message.__init__(self, msg_id, name)
+        self._fieldnames = names
+        self._instance_field, self._instance_offset = None, -1
+        for field_name, value in zip(names, values, strict=True):
+            setattr(self, field_name, value)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        flat = []
+        for i in wire:
+            value = getattr(self, names[i])
+            flat.extend(value) if names[i] in arrays else flat.append(value)
+        return self._pack(mav, crc_extra, unpacker.pack(*flat), force_mavlink1=force_mavlink1)
+
+    cls = type(f"MAVLink_{name.lower()}_message", (mavlink.MAVLink_message,), {
+        "id": msg_id, "msgname": name, "fieldnames": names,
+        "ordered_fieldnames": [names[i] for i in wire], "fieldtypes": [f[0] for f in fields],
+        "orders": [wire.index(i) for i in range(len(fields))],
+        "lengths": [fields[i][2] if names[i] in arrays else 1 for i in wire],
+        "array_lengths": [f[2] for f in fields], "crc_extra": crc_extra, "unpacker": unpacker,
+        "instance_field": None, "instance_offset": -1, "__init__": __init__, "pack": pack})
+    mavlink.mavlink_map[msg_id] = cls
+    return cls
+
+
+COMPONENT_METADATA = _lacking_message(397, "COMPONENT_METADATA", 182, (
+    ("uint32_t", "time_boot_ms", 0), ("uint32_t", "file_crc", 0), ("char", "uri", 100)))
+"""COMPONENT_METADATA: where the vehicle's general metadata file is (flightstack/mavlink/
+metadata.py)."""
+EVENT = _lacking_message(410, "EVENT", 160, (
+    ("uint8_t", "destination_component", 0), ("uint8_t", "destination_system", 0),
+    ("uint32_t", "id", 0), ("uint32_t", "event_time_boot_ms", 0), ("uint16_t", "sequence", 0),
+    ("uint8_t", "log_levels", 0), ("uint8_t", "arguments", 40)))
+"""EVENT: one event of the events interface (flightstack/mavlink/eventsender.py)."""
+CURRENT_EVENT_SEQUENCE = _lacking_message(411, "CURRENT_EVENT_SEQUENCE", 106, (
+    ("uint16_t", "sequence", 0), ("uint8_t", "flags", 0)))
+"""CURRENT_EVENT_SEQUENCE: the latest event's sequence, so a receiver sees what it missed."""
+REQUEST_EVENT = _lacking_message(412, "REQUEST_EVENT", 33, (
+    ("uint8_t", "target_system", 0), ("uint8_t", "target_component", 0),
+    ("uint16_t", "first_sequence", 0), ("uint16_t", "last_sequence", 0)))
+"""REQUEST_EVENT: a receiver asks for the events of a sequence range again."""
+RESPONSE_EVENT_ERROR = _lacking_message(413, "RESPONSE_EVENT_ERROR", 77, (
+    ("uint8_t", "target_system", 0), ("uint8_t", "target_component", 0),
+    ("uint16_t", "sequence", 0), ("uint16_t", "sequence_oldest_available", 0),
+    ("uint8_t", "reason", 0)))
+"""RESPONSE_EVENT_ERROR: a requested event is no longer buffered."""
+MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET = 1
+"""CURRENT_EVENT_SEQUENCE.flags: the sequence was reset (no event sent since boot)."""
+MAV_EVENT_ERROR_REASON_UNAVAILABLE = 0
+"""RESPONSE_EVENT_ERROR.reason: the event is not available (any more)."""
+COMP_METADATA_TYPE_GENERAL = 0
+"""COMP_METADATA_TYPE of the general metadata file, which lists the others."""
+COMP_METADATA_TYPE_EVENTS = 4
+"""COMP_METADATA_TYPE of the event definitions (libevents' JSON)."""
+
+
 # ---- time ---------------------------------------------------------------------------------
 
 def time_usec(t_s: float) -> int:

@@ -1,8 +1,10 @@
 """MAVLink FTP (FILE_TRANSFER_PROTOCOL) on one link, as PX4's mavlink_ftp.cpp serves it.
 
-The vehicle has no file system: the one file is ``@PARAM/param.pck`` (the parameter table,
-flightstack/mavlink/parampck.py), read as a download and written as an upload; the root
-directory lists empty. Per link, as PX4 keeps one server per MAVLink instance:
+The vehicle has no file system: its files are ``@PARAM/param.pck`` (the parameter table,
+flightstack/mavlink/parampck.py), read as a download and written as an upload, and the read-only
+component metadata files (``files``: flightstack/mavlink/metadata.py, at their paths with or
+without a leading ``/``); the root directory lists empty. Per link, as PX4 keeps one server per
+MAVLink instance:
 
 - Sessions: OpenFileRO / CreateFile / OpenFileWO open MAX_SESSIONS at most, each answering only
   its owner (system, component). The id is the one the request carries when no session has it,
@@ -19,8 +21,8 @@ directory lists empty. Per link, as PX4 keeps one server per MAVLink instance:
 - An upload's WriteFile bytes are kept; its TerminateSession applies the file's entries
   (``apply``) and is ACKed only when the file is well-formed, else NAKed and nothing is applied.
   PX4 applies each entry as it arrives, so a file that fails late keeps its first entries.
-- CalcFileCRC32 answers for param.pck (MAVLink's CRC32 of the file an open would give now).
-  PX4 computes it only of files on its disk and NAKs the virtual file (FileNotFound).
+- CalcFileCRC32 answers for every file (MAVLink's CRC32 of the file an open would give now).
+  PX4 computes it only of files on its disk and NAKs the virtual param.pck (FileNotFound).
 - NAKs carry PX4's error codes: a size over DATA_BYTES InvalidDataSize; no such session
   InvalidSession; no free session NoSessionsAvailable; a bad param.pck query, a refused write,
   a malformed upload FailErrno with EINVAL; reading an upload FailErrno with EIO; the end of
@@ -145,6 +147,8 @@ class FtpServer:
     """Applies a completed upload's entries (before its TerminateSession is ACKed)."""
     clock: Callable[[], float] = time.monotonic
     """Wall time, for the idle close."""
+    files: dict[str, bytes] = field(default_factory=dict)
+    """Read-only files by path (no leading ``/``)."""
     _sessions: dict[int, _Session] = field(default_factory=dict)
     _last_reply: tuple[tuple[int, int], FtpPayload] | None = None
     _last_request_s: float = -math.inf
@@ -245,7 +249,10 @@ class FtpServer:
 
     def _file(self, path: str) -> bytes:
         """The bytes of the file at path as an open reads them now."""
-        if not parampck.is_param_path(_checked(path)):
+        data = self.files.get(_checked(path).removeprefix("/"))
+        if data is not None:
+            return data
+        if not parampck.is_param_path(path):
             raise _Nak(mavlink.MAV_FTP_ERR_FILENOTFOUND)
         query = parampck.parse_query(path, len(self.params))
         if query is None:

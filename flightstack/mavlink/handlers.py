@@ -6,7 +6,9 @@ target's reports) and puts them in the vehicle's inbox, which the server drains 
 commander, the navigator, the flight control and the reported batteries; it touches no vehicle
 state. What the MAVLink layer answers by itself, as PX4's mavlink module does, it answers on the
 link: parameters, signing, time sync, ping, MAVLink FTP (flightstack/mavlink/ftp.py, one server
-per link) and the mission protocol (flightstack/autopilot/mission.py). ``handle`` first forwards
+per link, serving param.pck and the component metadata of flightstack/mavlink/metadata.py),
+REQUEST_EVENT (flightstack/mavlink/eventsender.py) and the mission protocol
+(flightstack/autopilot/mission.py). ``handle`` first forwards
 a received message to the other links as PX4's links started with ``-f`` do (``forward``), then
 dispatches it to ``_on_<message name>`` (or the mission service's handler) after the address
 check, and turns bad content into a counted reject.
@@ -29,7 +31,8 @@ from flightstack.autopilot.mission import MissionService
 from flightstack.autopilot.paramtable import ParameterTable
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
-from flightstack.mavlink import parampck
+from flightstack.mavlink import metadata, parampck
+from flightstack.mavlink.eventsender import EventSender
 from flightstack.mavlink.ftp import FtpPayload, FtpServer
 from flightstack.mavlink.inbox import CommandRequest, Inbox, MotorCommand, ParameterUpdate
 from flightstack.mavlink.link import Link, sign_links
@@ -79,11 +82,16 @@ class MessageHandlers:
     """The simulated time (TIMESYNC's)."""
     motors: int = 4
     """The airframe's motors: a motor command's controls 1..motors."""
+    events: EventSender = field(default_factory=EventSender)
+    """The vehicle's sent events, which REQUEST_EVENT asks for again."""
+    event_links: frozenset[str] = frozenset()
+    """The links that carry events (the server's choice, docs/design.md §1)."""
     ftp: dict[str, FtpServer] = field(init=False)
     """Each link's MAVLink FTP server, by link name."""
 
     def __post_init__(self) -> None:
-        self.ftp = {link.name: FtpServer(self.params, self._apply_upload) for link in self.links}
+        self.ftp = {link.name: FtpServer(self.params, self._apply_upload, files=metadata.FILES)
+                    for link in self.links}
 
     def _addressed_to_us(self, msg) -> bool:
         """Commands for system 0 or ours, component 0 or 1."""
@@ -300,6 +308,15 @@ class MessageHandlers:
         for reply in self.ftp[link.name].handle(FtpPayload.decode(bytes(msg.payload)), sender):
             link.send(mavlink.MAVLink_file_transfer_protocol_message(
                 0, *sender, list(reply.encode())))
+
+    def _on_request_event(self, link: Link, msg) -> None:
+        """REQUEST_EVENT: the events of its range again, or RESPONSE_EVENT_ERROR, to the
+        sender on a link that carries events."""
+        if link.name not in self.event_links:
+            return
+        for answer in self.events.answer(msg.first_sequence, msg.last_sequence,
+                                         (msg.get_srcSystem(), msg.get_srcComponent())):
+            link.send(answer)
 
     def _apply_upload(self, entries: list[parampck.PckEntry]) -> None:
         """An uploaded param.pck's parameters, set as PARAM_SET sets them: names the table lacks

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from flightstack.autopilot import fence
+from flightstack.autopilot import eventtable, fence
 from flightstack.autopilot.commander import MOTORS, Commander, VehicleState
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.mission import FENCE, MISSION, Item
@@ -236,3 +236,25 @@ def test_the_fence_refuses_a_mission_across_it_a_goto_into_it_and_arming_outside
     c.navigator.check_fence(outside.x)
     c.request_mode(modes.LOITER, outside)
     assert c.request_arm(True, False, outside) == "Arming denied: Emergency geofence breach"
+
+
+def test_a_breach_with_gf_action_warning_is_a_failsafe_warning_and_its_event():
+    """GF_ACTION Warning: the breach is said, then PX4's "Failsafe warning" (an event of
+    flightstack/autopilot/eventtable.py, as PX4's tests observe it), and the mode stays."""
+    c = commander()
+    assert c.params.set("GF_ACTION", fence.GF_WARNING) == ""
+    ground = VehicleState(0.0, np.zeros(13), False, False)
+    ground.x[6] = 1.0
+    c.plan_changed(FENCE, tuple(_square(mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                                        (-10, 10), (-10, 10))), ground.x)
+    assert c.request_arm(True, False, ground) == ""
+    flying = airborne(1.0)
+    flying.x[0] = 20.0
+    mode = c.mode
+    assert c.check_failsafe(1.0, lambda: flying)
+    texts = [text for _, text in c.events.texts]
+    assert texts[-2:] == ["Geofence breached: outside an inclusion fence",
+                          "Failsafe warning: Emergency geofence breach"]
+    event = eventtable.said(texts[-1])
+    assert event.definition.name == "commander_failsafe_geofence_warn"
+    assert "Failsafe warning" in event.definition.message and c.mode == mode

@@ -4,11 +4,22 @@ paper's quad (``mpcgps sitl --airframe hex``).
 The physics of flightstack/core/dynamics.py (see its docstring: thrust k_f W_i^2, Martin &
 Salaün rotor drag and rolling moment, yaw reaction torque, first-order motor lag, the ground
 contact at the collision box's bottom corners, classical RK4 with the quaternion renormalized
-after every substep), summed over the N rotors of ``QuadrotorParams.packed_rotors()``. The
-vehicle state s is the 13-D state x followed by the N actual rotor speeds. These kernels are
-the N-rotor airframes' own, so that the quad keeps dynamics.py's, compiled for four rotors as
-the paper's path has always flown them; they share its rotation and contact kernels. No
-Jacobians: the ground station's MPC models the quad only.
+after every substep), summed over the N rotors of ``QuadrotorParams.packed_rotors()``, and
+PX4 SIH's body drag (src/modules/simulation/simulator_sih/sih.cpp, generate_force_and_torques,
+the quadcopter's and the hexacopter's alike): the first-order drag force
+``_Fa_E = -_KDV * _R_N2E * _v_apparent_N`` on the NED velocity (no wind here, so the
+air-relative velocity is the ground velocity) and the angular damper ``_Ma_B = -_KDW * _w_B``
+on the body rates, added as SIH's equations_of_motion does, to the forces in NED and the
+moments in body FRD:
+
+    m dv/dt = R (F_rotors + F_contact) - K_DV v + m g e_z
+    J dw/dt = M_rotors + M_contact - K_DW w - w x J w
+
+K_DV, K_DW are the airframe's SIH_KDV, SIH_KDW (P_KDV, P_KDW; 0 on the IRIS+, which then gets
+dynamics.py's numbers). The vehicle state s is the 13-D state x followed by the N actual rotor
+speeds. These kernels are the N-rotor airframes' own, so that the quad keeps dynamics.py's,
+compiled for four rotors as the paper's path has always flown them; they share its rotation
+and contact kernels. No Jacobians: the ground station's MPC models the quad only.
 """
 
 from __future__ import annotations
@@ -20,6 +31,8 @@ from flightstack.core.dynamics import _contact_wrench, _normalize_quaternion_at,
 from flightstack.core.params import (
     P_GRAVITY,
     P_INERTIA,
+    P_KDV,
+    P_KDW,
     P_KF,
     P_KM,
     P_LAMBDA,
@@ -73,22 +86,23 @@ def _derivative_into(v, target, p, lag, contact, r, wrench, out):
         wrench[5] += rx * fy - ry * fx + spin * km * thrust
     if contact:
         _contact_wrench(v, 0, r, p, wrench)
-    m = p[P_MASS]
+    m, kdv, kdw = p[P_MASS], p[P_KDV], p[P_KDW]
     out[0] = vn
     out[1] = ve
     out[2] = vd
-    out[3] = (r[0, 0] * wrench[0] + r[0, 1] * wrench[1] + r[0, 2] * wrench[2]) / m
-    out[4] = (r[1, 0] * wrench[0] + r[1, 1] * wrench[1] + r[1, 2] * wrench[2]) / m
-    out[5] = (r[2, 0] * wrench[0] + r[2, 1] * wrench[1] + r[2, 2] * wrench[2]) / m + p[P_GRAVITY]
+    out[3] = (r[0, 0] * wrench[0] + r[0, 1] * wrench[1] + r[0, 2] * wrench[2] - kdv * vn) / m
+    out[4] = (r[1, 0] * wrench[0] + r[1, 1] * wrench[1] + r[1, 2] * wrench[2] - kdv * ve) / m
+    out[5] = ((r[2, 0] * wrench[0] + r[2, 1] * wrench[1] + r[2, 2] * wrench[2] - kdv * vd) / m
+              + p[P_GRAVITY])
     qw, qx, qy, qz = v[6], v[7], v[8], v[9]
     out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
     out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
     out[8] = 0.5 * (qw * wy + qz * wx - qx * wz)
     out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
     jx, jy, jz = p[P_INERTIA], p[P_INERTIA + 1], p[P_INERTIA + 2]
-    out[10] = (wrench[3] - (jz - jy) * wy * wz) / jx
-    out[11] = (wrench[4] - (jx - jz) * wz * wx) / jy
-    out[12] = (wrench[5] - (jy - jx) * wx * wy) / jz
+    out[10] = (wrench[3] - kdw * wx - (jz - jy) * wy * wz) / jx
+    out[11] = (wrench[4] - kdw * wy - (jx - jz) * wz * wx) / jy
+    out[12] = (wrench[5] - kdw * wz - (jy - jx) * wx * wy) / jz
     for i in range(n):
         if lag:
             err = target[i] - v[STATE_SIZE + i]

@@ -64,6 +64,15 @@ class QuadrotorParams:
     """First-order motor lag while speeding up."""
     time_constant_down_s: float
     """First-order motor lag while slowing down."""
+    body_drag_coefficient: float
+    """K_DV of PX4's SIH (SIH_KDV, N/(m/s)): the body's first-order drag F = -K_DV v, in the
+    NED frame on the velocity (sih.cpp: ``_Fa_E = -_KDV * _R_N2E * _v_apparent_N``). The
+    N-rotor kernels only (flightstack/core/multirotor.py); 0 on the IRIS+, whose drag is its
+    rotors'."""
+    body_angular_drag_coefficient: float
+    """K_DW of PX4's SIH (SIH_KDW, N m/(rad/s)): the body's first-order angular damper
+    M = -K_DW w_B on the body rates (sih.cpp: ``_Ma_B = -_KDW * _w_B``). As
+    body_drag_coefficient: the N-rotor kernels only, 0 on the IRIS+."""
     rotor_speed_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     """Multiplicative speed bias per rotor (1.08 on the right rotors for ``rotor-bias``), one
     per rotor."""
@@ -90,7 +99,10 @@ class QuadrotorParams:
     @classmethod
     def from_dict(cls, data: dict, source: str = "<dict>") -> QuadrotorParams:
         """Build from the parsed TOML tables, rejecting unknown or missing keys by name."""
-        body = _table(data, "body", source, {"mass_kg", "inertia_kg_m2", "collision_box_m"})
+        body = _table(data, "body", source, {
+            "mass_kg", "inertia_kg_m2", "collision_box_m", "drag_coefficient_N_s_per_m",
+            "angular_drag_coefficient_N_m_s_per_rad",
+        })
         rotors = _table(
             data,
             "rotors",
@@ -122,6 +134,8 @@ class QuadrotorParams:
             rolling_moment_coefficient=float(rotors["rolling_moment_coefficient"]),
             time_constant_up_s=float(rotors["time_constant_up_s"]),
             time_constant_down_s=float(rotors["time_constant_down_s"]),
+            body_drag_coefficient=float(body["drag_coefficient_N_s_per_m"]),
+            body_angular_drag_coefficient=float(body["angular_drag_coefficient_N_m_s_per_rad"]),
             rotor_speed_scale=(1.0,) * len(positions),
         )
         params.validate(source)
@@ -147,12 +161,22 @@ class QuadrotorParams:
                               "and a speed scale")
         if not 0 <= self.min_speed_rad_s < self.max_speed_rad_s:
             raise ConfigError(f"{source}: need 0 <= min_speed_rad_s < max_speed_rad_s")
+        drags = {
+            "body_drag_coefficient": self.body_drag_coefficient,
+            "body_angular_drag_coefficient": self.body_angular_drag_coefficient,
+        }
+        for name, value in drags.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{source}: {name} must be a number >= 0, got {value}")
 
     def packed(self) -> np.ndarray:
         """The parameters as one float64 vector for the quad's numba kernels (layout: ``P_*``);
-        ConfigError for another rotor count (those fly ``packed_rotors``)."""
+        ConfigError for another rotor count (those fly ``packed_rotors``) or a body drag, which
+        the quad's kernels (the paper's IRIS+, rotor drag only) do not model."""
         if self.rotor_count != 4:
             raise ConfigError(f"the quad's kernels take 4 rotors, not {self.rotor_count}")
+        if self.body_drag_coefficient or self.body_angular_drag_coefficient:
+            raise ConfigError("the quad's kernels have no body drag: its coefficients must be 0")
         vec = self._packed_common(P_SIZE)
         vec[P_ROTOR_POS:P_ROTOR_POS + 12] = np.asarray(self.rotor_positions_frd_m).ravel()
         vec[P_SPIN:P_SPIN + 4] = self.rotor_spin
@@ -161,10 +185,13 @@ class QuadrotorParams:
 
     def packed_rotors(self) -> np.ndarray:
         """The parameters as one float64 vector for the N-rotor kernels: the quad's layout with
-        its four-rotor fields (P_ROTOR_POS, P_SPIN, P_SCALE) zero, then P_ROTORS the count and
-        per rotor P_ROTOR_SIZE values (x, y, z FRD, spin, speed scale)."""
+        its four-rotor fields (P_ROTOR_POS, P_SPIN, P_SCALE) zero, then P_KDV and P_KDW the
+        body drag, P_ROTORS the count and per rotor P_ROTOR_SIZE values (x, y, z FRD, spin,
+        speed scale)."""
         n = self.rotor_count
         vec = self._packed_common(P_ROTORS + 1 + P_ROTOR_SIZE * n)
+        vec[P_KDV] = self.body_drag_coefficient
+        vec[P_KDW] = self.body_angular_drag_coefficient
         vec[P_ROTORS] = n
         rotors = vec[P_ROTORS + 1:].reshape(n, P_ROTOR_SIZE)
         rotors[:, 0:3] = self.rotor_positions_frd_m
@@ -190,7 +217,8 @@ class QuadrotorParams:
         return vec
 
 
-# Layout of QuadrotorParams.packed(), shared with the numba kernels in dynamics.py.
+# Layout of QuadrotorParams.packed(), shared with the numba kernels in dynamics.py, and of
+# packed_rotors() (multirotor.py's), which appends P_KDV, P_KDW and the rotors.
 P_MASS = 0
 P_INERTIA = 1
 P_KF = 4
@@ -207,7 +235,11 @@ P_SPIN = 25
 P_SCALE = 29
 P_BOX = 33
 P_SIZE = 36
-P_ROTORS = P_SIZE
+P_KDV = P_SIZE
+"""packed_rotors: the body drag coefficient (SIH_KDV), after the quad's layout."""
+P_KDW = P_SIZE + 1
+"""packed_rotors: the body angular drag coefficient (SIH_KDW)."""
+P_ROTORS = P_SIZE + 2
 """packed_rotors: the rotor count, then the rotors' records."""
 P_ROTOR_SIZE = 5
 """packed_rotors: values per rotor (x, y, z FRD, spin, speed scale)."""
@@ -265,7 +297,9 @@ def round_significant(value: float, digits: int = 1) -> float:
 
 
 def perturbed(params: QuadrotorParams, digits: int = 1) -> QuadrotorParams:
-    """Every physical parameter rounded to ``digits`` significant digits (paper §V-B)."""
+    """Every physical parameter rounded to ``digits`` significant digits (paper §V-B), the
+    body drag too (a coefficient of the model like the rotors'; the IRIS+'s 0 stays 0, the
+    SIH hex's 0.025 becomes 0.03)."""
     def rnd(v):
         return round_significant(v, digits)
 
@@ -280,6 +314,8 @@ def perturbed(params: QuadrotorParams, digits: int = 1) -> QuadrotorParams:
         rolling_moment_coefficient=rnd(params.rolling_moment_coefficient),
         time_constant_up_s=rnd(params.time_constant_up_s),
         time_constant_down_s=rnd(params.time_constant_down_s),
+        body_drag_coefficient=rnd(params.body_drag_coefficient),
+        body_angular_drag_coefficient=rnd(params.body_angular_drag_coefficient),
     )
 
 

@@ -119,8 +119,10 @@ def advance(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
 def advance_rotors(s, target, p, h, n, checks, points_frd, cylinders, walls, ceiling_m,
                    max_alt_m, airborne, landing_allowed):
     """``advance`` of an N-rotor airframe: the same checks on multirotor.integrate's state
-    (13 + N), p its packed_rotors vector. A kernel of its own, so that the quad's ``advance``
-    stays compiled as the paper's path flies it."""
+    (13 + N, SIH's body drag included), p its packed_rotors vector. A kernel of its own, so
+    that the quad's ``advance`` stays compiled as the paper's path flies it. numba caches it
+    keyed by this file alone, multirotor.integrate compiled in: a change of that kernel or of
+    the packed_rotors layout comes with a change of this file."""
     x = s
     touched = False
     outcome = CLEAR

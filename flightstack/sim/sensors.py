@@ -205,7 +205,10 @@ def _sense(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contac
 def _sense_rotors(s, target, p, beams_frd, cylinders, walls, ceiling_m, z, stds, contact, at,
                   out):
     """``_readings`` of an N-rotor airframe (s 13 + N, p packed_rotors()): its acceleration
-    from flightstack/core/multirotor.py's derivative."""
+    from flightstack/core/multirotor.py's derivative, so the accelerometer feels SIH's body
+    drag as SIH's does (sih.cpp: _specific_force_E = acceleration_E - gravity, _Fa_E in the
+    acceleration). Cached keyed by this file alone, that derivative compiled in: a change of
+    it or of the packed_rotors layout comes with a change of this file."""
     deriv = np.empty(s.shape[0])
     multirotor.derivative(s, target, p, True, contact, deriv)
     acc = deriv[3:6].copy()

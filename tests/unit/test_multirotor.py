@@ -3,11 +3,15 @@ the hexarotor's parameters (core/data/hexarotor.toml: PX4's SIH hex).
 
 Reference values: with the IRIS+'s four rotors the N-rotor kernels must give dynamics.py's
 numbers; the hexarotor hovers at sqrt(m g / (6 k_f)), its rotor i sits at 30 + 60 i degrees
-clockwise from the nose (PX4's SIH hex), and a rotor's yaw reaction is spin k_m k_f w^2.
+clockwise from the nose (PX4's SIH hex), a rotor's yaw reaction is spin k_m k_f w^2, and its
+body drag is SIH's (sih.cpp: _Fa_E = -KDV v, _Ma_B = -KDW w_B; sih_params.yaml SIH_KDV 1.0,
+SIH_KDW 0.025): with the rotors stopped a velocity decays as exp(-KDV t / m), a body rate about
+one axis as exp(-KDW t / I).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,6 +20,8 @@ import pytest
 from flightstack.core import dynamics, multirotor
 from flightstack.core.errors import ConfigError
 from flightstack.core.params import (
+    P_KDV,
+    P_KDW,
     P_ROTOR_SIZE,
     P_ROTORS,
     P_SIZE,
@@ -78,7 +84,8 @@ def test_quad_kernels_refuse_other_rotor_counts():
 
 def test_packed_rotors_layout():
     vec = HEX.packed_rotors()
-    assert vec.shape == (P_SIZE + 1 + 6 * P_ROTOR_SIZE,)
+    assert vec.shape == (P_ROTORS + 1 + 6 * P_ROTOR_SIZE,)
+    assert (vec[P_KDV], vec[P_KDW]) == (1.0, 0.025)
     assert vec[P_ROTORS] == 6
     rotors = vec[P_ROTORS + 1:].reshape(6, P_ROTOR_SIZE)
     np.testing.assert_array_equal(rotors[:, 0:3], HEX.rotor_positions_frd_m)
@@ -86,6 +93,39 @@ def test_packed_rotors_layout():
     np.testing.assert_array_equal(rotors[:, 4], 1.0)
     np.testing.assert_array_equal(IRIS.packed_rotors()[:P_SIZE - 3], np.where(
         np.arange(P_SIZE - 3) >= 13, 0.0, IRIS.packed()[:P_SIZE - 3]))
+
+
+def test_hexarotor_has_sihs_body_drag_and_the_quad_none():
+    assert HEX.body_drag_coefficient == 1.0  # SIH_KDV, N/(m/s)
+    assert HEX.body_angular_drag_coefficient == 0.025  # SIH_KDW, N m/(rad/s)
+    assert IRIS.body_drag_coefficient == IRIS.body_angular_drag_coefficient == 0.0
+    assert IRIS.packed().shape == (P_SIZE,)  # the quad's kernels see no drag slots
+    with pytest.raises(ConfigError, match="no body drag"):
+        dataclasses.replace(IRIS, body_drag_coefficient=1.0).packed()
+
+
+def test_body_drag_is_sihs_first_order_force_and_damper():
+    v, w = np.array([2.0, -1.0, 0.5]), np.array([1.0, -2.0, 3.0])
+    out = np.empty(19)
+    multirotor.derivative(state(6, np.zeros(6), euler=(0.2, -0.1, 0.4), v_ned=v, w_frd=w),
+                          np.zeros(6), HEX.packed_rotors(), False, False, out)
+    drag = -1.0 * v / 1.0  # -KDV v / m
+    np.testing.assert_allclose(out[3:6], drag + [0.0, 0.0, HEX.gravity_m_s2], rtol=1e-14)
+    j = np.array(HEX.inertia_kg_m2)
+    expected = (-0.025 * w - np.cross(w, j * w)) / j  # J^-1 (-KDW w - w x J w)
+    np.testing.assert_allclose(out[10:13], expected, rtol=1e-14)
+
+
+def test_coasting_hexarotor_decays_by_kdv_over_m_and_kdw_over_i():
+    s = state(6, np.zeros(6), v_ned=(3.0, -2.0, 0.0))
+    s = multirotor.integrate(s, np.zeros(6), HEX.packed_rotors(), 0.0025, 400, False, False)
+    np.testing.assert_allclose(s[3:5], np.array([3.0, -2.0]) * math.exp(-1.0 / 1.0), rtol=1e-9)
+    for axis, inertia in enumerate(HEX.inertia_kg_m2):
+        w = np.zeros(3)
+        w[axis] = 2.0
+        s = multirotor.integrate(state(6, np.zeros(6), w_frd=w), np.zeros(6),
+                                 HEX.packed_rotors(), 0.0025, 400, False, False)
+        assert s[10 + axis] == pytest.approx(2.0 * math.exp(-0.025 * 1.0 / inertia), rel=1e-9)
 
 
 @pytest.mark.parametrize("contact", [False, True])

@@ -20,6 +20,7 @@ from flightstack.core.params import (
     P_SIZE,
     P_SPIN,
     QuadrotorParams,
+    airframe_params,
     iris_plus,
     model_error_pair,
     nominal_model,
@@ -261,6 +262,21 @@ def test_perturbed_two_digits():
     p = perturbed(iris_plus(), digits=2)
     assert p.inertia_kg_m2 == (0.029, 0.029, 0.055)
     assert p.thrust_coefficient == pytest.approx(5.8e-6, rel=1e-12)
+
+
+def test_perturbed_rounds_the_body_drag_and_keeps_the_quads_zero():
+    hexarotor = perturbed(airframe_params("hex"))
+    assert hexarotor.body_drag_coefficient == 1.0  # SIH_KDV
+    assert hexarotor.body_angular_drag_coefficient == 0.03  # SIH_KDW 0.025, one digit
+    quad = perturbed(iris_plus())
+    assert quad.body_drag_coefficient == quad.body_angular_drag_coefficient == 0.0
+
+
+def test_negative_body_drag_raises(tmp_path):
+    data = packaged_tables()
+    data["body"]["angular_drag_coefficient_N_m_s_per_rad"] = -0.1
+    with pytest.raises(ConfigError, match="body_angular_drag_coefficient must be a number >= 0"):
+        QuadrotorParams.from_toml(write_toml(tmp_path, data))
 
 
 def test_unknown_model_error_raises():

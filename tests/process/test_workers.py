@@ -60,7 +60,11 @@ def test_a_vehicle_killed_mid_rollout_is_replaced_and_the_episode_flown_again(tm
     def kill_during_the_second_flight(result):
         if result.task.sample == 0:
             def kill():
-                time.sleep(0.1)
+                # the second flight's tlog appears when it starts (a fast machine flies the
+                # 150 steps in well under 0.1 s, so a fixed delay can miss the flight)
+                deadline = time.monotonic() + 30
+                while not (tmp_path / "c4_s1.tlog").exists() and time.monotonic() < deadline:
+                    time.sleep(0.001)
                 for pid in vehicle_pids(instance):
                     os.kill(pid, signal.SIGKILL)
                     killed.append(pid)

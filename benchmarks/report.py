@@ -4,8 +4,10 @@ A real evaluation (``mpcgps evaluate`` of tests/data/policy_cylinder.onnx in the
 worlds, 20 flights of at most 120 s; 4 of 20 s with ``--quick``) writes its folder; then the
 rows time what a reader waits for: writing report.html from the folder (groundstation/report,
 median of 3), its size, and its opening in headless Chromium (groundstation/report/browser.py),
-from the navigation's start to the first paint and to every figure drawn, each a fresh page,
-beside a page of plotly.js alone (the library's own loading, the floor under that figure).
+from the navigation's start to the first paint and to what the page opened showing drawn (its
+tables; the 3-D view below them is drawn when scrolled to), and then the 3-D view from the
+scroll to it, each a fresh page, beside a page of plotly.js alone (the library's own loading,
+the floor under the page's).
 On request only: it flies the evaluation first and needs a Chromium.
 """
 
@@ -73,13 +75,17 @@ def run(config: ReportBenchConfig) -> list[Row]:
             higher_is_better=False, note=f"{what}: tlogs read, worlds, 3-D meshes, HTML"),
         Row("report: page size", "MB", [size_mb], target=SIZE_TARGET_MB,
             higher_is_better=False, section=SECTION, note="plotly.js (4.6 MB) included"),
-        Row("report: opened in Chromium, first paint", "s", [p for p, _ in opened],
+        Row("report: opened in Chromium, first paint", "s", [p for p, _, _ in opened],
             higher_is_better=False, section=SECTION,
             note="headless Chromium (software WebGL), a fresh page each time"),
-        Row("report: opened in Chromium, every figure drawn", "s", [d for _, d in opened],
-            target=OPEN_TARGET_S, higher_is_better=False, section=SECTION,
-            note="from the navigation's start to the page's data-ready"),
-        Row("peer: a page of plotly.js alone, opened", "s", [d for _, d in library],
+        Row("report: opened in Chromium, its first screen drawn", "s",
+            [d for _, d, _ in opened], target=OPEN_TARGET_S, higher_is_better=False,
+            section=SECTION, note="from the navigation's start to the page's data-ready, "
+            "1280 x 900 px"),
+        Row("report: its 3-D view drawn once scrolled to", "s", [v for _, _, v in opened],
+            higher_is_better=False, section=SECTION,
+            note="from the scroll to the first flight's scene and time panels drawn"),
+        Row("peer: a page of plotly.js alone, opened", "s", [d for _, d, _ in library],
             higher_is_better=False, section=SECTION,
             note="the same plotly.js and nothing else: what the library's own loading costs "
                  "in this browser, the floor under the report's figure"),

@@ -8,6 +8,7 @@ networking ones Chromium keeps dialling Google's hosts and waits on the refusals
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from pathlib import Path
@@ -46,10 +47,11 @@ def why_no_browser() -> str | None:
     return None
 
 
-def open_times_s(page_path: Path, times: int) -> list[tuple[float, float]]:
-    """(first paint, drawn) seconds from navigation, each of times fresh openings of the page
-    in one headless Chromium: when the browser first paints it, and when the page's
-    ``data-ready`` says every figure is drawn."""
+def open_times_s(page_path: Path, times: int) -> list[tuple[float, float, float]]:
+    """(first paint, drawn, scene) seconds, each of times fresh openings of the page in one
+    headless Chromium: from the navigation's start to the first paint and to the page's
+    ``data-ready`` (what it opened showing is drawn); then from scrolling to its 3-D view to
+    ``data-scene-drawn`` (NaN for a page without one)."""
     from playwright.sync_api import sync_playwright
 
     samples = []
@@ -64,7 +66,16 @@ def open_times_s(page_path: Path, times: int) -> list[tuple[float, float]]:
                 paint_ms, ready_ms = page.evaluate(
                     "[performance.getEntriesByName('first-paint')[0]?.startTime ?? NaN,"
                     " Number(document.body.dataset.drawnMs)]")
-                samples.append((codec.seconds_from_ms(paint_ms), codec.seconds_from_ms(ready_ms)))
+                scene_s = math.nan
+                if page.locator("#scene-3d").count():
+                    scrolled_ms = page.evaluate(
+                        "document.getElementById('scene-3d').scrollIntoView(); performance.now()")
+                    page.wait_for_selector("body[data-scene-drawn='1']", state="attached",
+                                           timeout=120_000)
+                    scene_ms = page.evaluate("Number(document.body.dataset.sceneMs)")
+                    scene_s = codec.seconds_from_ms(max(scene_ms - scrolled_ms, 0.0))
+                samples.append((codec.seconds_from_ms(paint_ms), codec.seconds_from_ms(ready_ms),
+                                scene_s))
                 page.close()
         finally:
             browser.close()

@@ -2,10 +2,13 @@
 
 plotly.js is written into the page, so it opens with no network; it comes after the tables, which
 show while the browser is still reading it. The figures are plotly's JSON
-in ``<script type="application/json">`` elements; the page draws the first scene when it loads
-and another when it is chosen (one WebGL view at a time: a browser allows only a few), and sets
-``data-ready`` on ``<body>`` once the first drawing is done (``data-drawn-ms``: when, from the
-navigation's start). Every figure in the tables is the
+in ``<script type="application/json">`` elements. When the page loads it draws the figures at
+its top (training, table) and the first scene only if the scene is on screen: otherwise once the
+reader scrolls to it (the 3-D view's WebGL set-up is most of a page's drawing, and an evaluation's
+tables fill the first screen), or chooses a flight; another scene when it is chosen (one WebGL
+view at a time: a browser allows only a few). ``data-ready`` on ``<body>`` says that what the page
+opened showing is drawn (``data-drawn-ms``: when, from the navigation's start), and
+``data-scene-drawn`` (``data-scene-ms``) that a scene is. Every figure in the tables is the
 source JSON's value, written with the column's format; the cell keeps the key it came from
 (``data-key``) so a reader, or a test, can trace it back.
 """
@@ -44,19 +47,40 @@ SCRIPT = """
 const figures = JSON.parse(document.getElementById('report-figures').textContent);
 const config = {responsive: true, displaylogo: false};
 function draw(id, fig) { return Plotly.react(id, fig.data, fig.layout, config); }
+let sceneShown = null;
 function showScene(i) {
   document.querySelectorAll('tr.scene-row').forEach(
     r => r.classList.toggle('chosen', Number(r.dataset.scene) === i));
   const select = document.getElementById('scene-select');
   if (select) select.value = String(i);
-  return Promise.all([draw('scene-3d', figures.scenes[i]),
-                      draw('scene-timeline', figures.timelines[i])]);
+  sceneShown = Promise.all([draw('scene-3d', figures.scenes[i]),
+                            draw('scene-timeline', figures.timelines[i])]).then(() => {
+    document.body.dataset.sceneMs = String(performance.now());
+    document.body.dataset.sceneDrawn = '1';
+  });
+  return sceneShown;
+}
+function sceneOnScreen() {
+  // The first scene, drawn now if it is on screen, else once it comes into view: resolves with
+  // its drawing, or at once when it is not on screen as the page opens.
+  return new Promise(opened => {
+    const observer = new IntersectionObserver(entries => {
+      const visible = entries.some(e => e.isIntersecting);
+      if (visible) {
+        observer.disconnect();
+        opened(sceneShown || showScene(0));
+      } else {
+        opened(null);
+      }
+    });
+    observer.observe(document.getElementById('scene-3d'));
+  });
 }
 const drawn = [];
 if (figures.training) drawn.push(draw('training-figure', figures.training));
 if (figures.table) drawn.push(draw('table-figure', figures.table));
 if (figures.scenes.length) {
-  drawn.push(showScene(0));
+  drawn.push(sceneOnScreen());
   document.getElementById('scene-select').addEventListener(
     'change', e => showScene(Number(e.target.value)));
   document.querySelectorAll('tr.scene-row').forEach(

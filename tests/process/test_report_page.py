@@ -2,8 +2,9 @@
 
 Two forest flights of the trained cylinder policy over MAVLink write report.html (mpcgps
 evaluate does); the page is then opened offline, with every request that is not the file
-itself refused: it loads with no console error, draws a 3-D view that is not blank, shows the
-JSON's own figures, and draws another flight when it is chosen.
+itself refused: it loads with no console error, draws a 3-D view that is not blank (when it is
+on screen: below the first screen, once scrolled to), shows the JSON's own figures, and draws
+another flight when it is chosen.
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ def test_the_3d_view_is_drawn(opened):
     from PIL import Image
 
     page, _, _ = opened
+    page.locator("#scene-3d").scroll_into_view_if_needed()
+    page.wait_for_selector("body[data-scene-drawn='1']", state="attached", timeout=60_000)
     shot = Image.open(io.BytesIO(page.locator("#scene-3d").screenshot())).convert("RGB")
     colours = np.unique(np.asarray(shot).reshape(-1, 3), axis=0)
     assert len(colours) > 64  # shaded obstacles, a path and axes, not a blank box
@@ -108,6 +111,23 @@ def test_the_page_shows_the_json_figures(opened, evaluation):
         ("duration_s", k) for k in ("mean", "std", "low", "high", "flights")}
     for name, key, text in estimates:
         assert float(text) == pytest.approx(saved[name][key], abs=0.0051)
+
+
+def test_a_3d_view_below_the_first_screen_is_drawn_when_scrolled_to(evaluation, browser):
+    """On a screen the tables fill, the page is ready with its 3-D view not yet drawn (its
+    WebGL set-up waits for the reader), and draws it once it is scrolled into view."""
+    page = browser.new_page(viewport={"width": 1280, "height": 200})
+    try:
+        page.goto((evaluation / "report.html").as_uri())
+        page.wait_for_selector("body[data-ready='1']", state="attached", timeout=60_000)
+        assert page.evaluate("document.getElementById('scene-3d').data === undefined")
+        assert page.evaluate("document.body.dataset.sceneDrawn") is None
+        page.locator("#scene-3d").scroll_into_view_if_needed()
+        page.wait_for_selector("body[data-scene-drawn='1']", state="attached", timeout=60_000)
+        assert page.evaluate("document.getElementById('scene-3d').layout.title.text") == (
+            "flight 0, forest seed 7")
+    finally:
+        page.close()
 
 
 def test_choosing_another_flight_draws_it(opened):

@@ -42,7 +42,8 @@ class Listener:
         seen = []
         while time.monotonic() < deadline:
             msg = self.conn.recv_match(blocking=True, timeout=0.5)
-            if msg is None or msg.get_type() == "BAD_DATA":
+            if msg is None or msg.get_type() == "BAD_DATA" or msg.get_type().startswith(
+                    "UNKNOWN_"):  # what this pymavlink cannot decode: PX4's events interface
                 continue
             if msg.get_srcComponent() == 1 and hasattr(msg, "time_boot_ms"):
                 self.vehicle_ms = max(self.vehicle_ms, msg.time_boot_ms)

@@ -295,7 +295,8 @@ class SitlServer:
         self.handlers: MessageHandlers | None = None
         self.schedules: dict[str, streams.StreamSchedule] = {}
         self.metadata_schedules: dict[str, streams.StreamSchedule] = {}
-        """Each link's COMPONENT_METADATA stream, off until SET_MESSAGE_INTERVAL asks."""
+        """COMPONENT_METADATA's stream of each link that SET_MESSAGE_INTERVAL asked it of (none
+        else: the step checks only these)."""
         self.flight_log: FlightLog | None = None
         """The flight's ULog (None: none written)."""
 
@@ -380,7 +381,6 @@ class SitlServer:
         self.schedules = {"gcs": streams.StreamSchedule(streams.GCS_STREAMS_HZ),
                           "api": streams.StreamSchedule(api_rates),
                           "payload": streams.StreamSchedule(streams.PAYLOAD_STREAMS_HZ)}
-        self.metadata_schedules = {link.name: streams.StreamSchedule({}) for link in self.links}
         start = self.world.start
         self.vehicle.reset([start.north_m, start.east_m, 0.0], math.radians(start.yaw_deg))
         self.navigator.boot_home(math.radians(start.yaw_deg))
@@ -818,8 +818,10 @@ class SitlServer:
             interval = None
         else:
             interval = max(codec.seconds_from_usec(interval_us), CONTROL_PERIOD_S)
-        schedule = (self.metadata_schedules if name == codec.COMPONENT_METADATA.msgname
-                    else self.schedules)[link.name]
+        if name == codec.COMPONENT_METADATA.msgname:
+            schedule = self.metadata_schedules.setdefault(link.name, streams.StreamSchedule({}))
+        else:
+            schedule = self.schedules[link.name]
         schedule.set_interval(name, interval)
         return ""
 

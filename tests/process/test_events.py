@@ -82,10 +82,22 @@ def test_pymavlink_metadata_event_resend_and_sequence(tmp_path):
         group = definitions["components"]["1"]["event_groups"]["default"]["events"]
         assert group[str(denied.definition.sub_id)]["message"] == "Arming denied: {1}"
 
+        command(gcs, vehicle.system_id, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                codec.COMPONENT_METADATA.id, 200_000)  # streamed when asked, 5 Hz
+        streamed = [recv_until(gcs, lambda m: True, 5.0, "COMPONENT_METADATA") for _ in range(3)]
+        assert all(m is not None and m.uri == meta.uri for m in streamed)
+        assert streamed[2].time_boot_ms - streamed[1].time_boot_ms == 200
+        command(gcs, vehicle.system_id, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                codec.COMPONENT_METADATA.id, -1)
+
         land_mode(gcs, vehicle.system_id)
         command(gcs, vehicle.system_id, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        event = recv_until(gcs, lambda m: m.id == denied.definition.id, 5.0, "EVENT")
-        assert event is not None, "no EVENT of the refused arming"
+        got = {}
+        recv_until(gcs, lambda m: got.setdefault(m.get_type(), m) and len(got) == 2, 5.0,
+                   ["EVENT", "COMMAND_ACK"])  # the EVENT is said, then the command answered
+        event = got.get("EVENT")
+        assert event is not None and event.id == denied.definition.id, got
+        assert got["COMMAND_ACK"].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # PX4's
         assert event.arguments[0] == denied.values[0] == 1 and event.log_levels == 0x22
         assert (event.destination_system, event.destination_component) == (0, 0)
 

@@ -59,6 +59,18 @@ def test_every_rendering_is_its_own_event_and_templates_show_arguments_in_order(
     assert eventtable.said("Mode Hold") is None
 
 
+def test_every_refusal_the_commander_says_is_an_event():
+    """The texts are declared in the commander and the events in the table: each arming and
+    disarming refusal the commander can give (its literal texts) is one of the events."""
+    from pathlib import Path
+
+    source = Path(eventtable.__file__).with_name("commander.py").read_text()
+    texts = re.findall(r'"((?:Arming|Disarming) denied: [^"{]+)"', source)
+    assert len(texts) >= 6, texts
+    for text in texts:
+        assert eventtable.said(text) is not None, text
+
+
 def _product(choices):
     if not choices:
         return [()]

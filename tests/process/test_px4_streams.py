@@ -156,13 +156,17 @@ def take_off_to_hold(gcs, system_id: int) -> None:
 
 def request(link, system_id: int, name: str):
     """REQUEST_MESSAGE of one message on a link: (its COMMAND_ACK, the message; None for
-    what did not come within 5 s)."""
-    link.mav.send(codec.command_long(system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
-                                     (getattr(mavlink, f"MAVLINK_MSG_ID_{name}"),), 0))
+    what did not come within 5 s). Sent again each 1.25 s without an ACK, as MAVSDK resends
+    a command (a busy test's socket may have dropped a datagram)."""
     ack = msg = None
     deadline = time.monotonic() + 5.0
+    resend_s = time.monotonic()
     while (ack is None or (ack.result == ACCEPTED and msg is None)) and (
             time.monotonic() < deadline):
+        if ack is None and time.monotonic() >= resend_s:
+            link.mav.send(codec.command_long(system_id, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                             (getattr(mavlink, f"MAVLINK_MSG_ID_{name}"),), 0))
+            resend_s = time.monotonic() + 1.25
         got = link.recv_match(type=[name, "COMMAND_ACK"], blocking=True, timeout=0.5)
         if got is None:
             continue

@@ -117,9 +117,10 @@ def flight_log() -> None:
     from flightstack.log.flightlog import WRITE_STEPS, FlightLog
 
     with tempfile.TemporaryDirectory(prefix="mpcgps-kernels-") as tmp:
-        log = FlightLog(Path(tmp) / "prepare.ulg", ParameterTable(param_specs(1, 0)), 1, 4, 0)
+        log = FlightLog(Path(tmp) / "prepare.ulg", ParameterTable(param_specs(1, 0)), 1, 4, 0,
+                        messages.record(t_s=0.05))
         for _ in range(WRITE_STEPS):
-            log.step(messages.record(t_s=0.05), True, None)
+            log.step(True, None)
         log.close()
 
 

@@ -117,6 +117,8 @@ OUTPUTS_MESSAGE = "ACTUATOR_OUTPUT_STATUS"
 TARGET_MESSAGES = frozenset(("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT",
                              "ATTITUDE_TARGET"))
 """The messages that read the setpoints the built-in controller flew."""
+_TARGET_VALID = STATUS.position_target_valid
+"""The record's element that says its position setpoints are the latest slice's."""
 ORBIT_MESSAGE = "ORBIT_EXECUTION_STATUS"
 """The message that reads the orbit flown."""
 BATTERY_MESSAGE = "BATTERY_STATUS"
@@ -281,6 +283,8 @@ class SitlServer:
             wire.INSTRUMENTED_FRAME if config.api_link == "instrumented" else wire.ONBOARD_FRAME)
         self._record = np.zeros(STATUS.size)
         """The vehicle's status record (``status_record``), rewritten in place each step."""
+        self._record_view = memoryview(self._record)
+        """The record's elements as Python floats (a cheaper read than numpy's)."""
         self._stuck: dict[int, list[np.ndarray]] = {}
         """A STUCK sensor's readings (by failure unit) as they were when it stuck."""
         self._released = False
@@ -346,7 +350,7 @@ class SitlServer:
         if tlog_dir is not None and cfg.ulog:
             self.flight_log = FlightLog(tlog_dir / f"sitl{cfg.instance}_{stamp}.ulg",
                                         self.params, self.system_id, self.control.motors,
-                                        codec.time_usec(self.t_s))
+                                        codec.time_usec(self.t_s), self._record)
 
         key = None if cfg.signing_key is None else signing.load_key(cfg.signing_key)
         def remote(port):
@@ -1021,11 +1025,12 @@ class SitlServer:
             if payload_due:
                 self._send_compiled(payload, payload_due)
             payload.transmit()
-        if self.flight_log is not None:
-            if not targets and (self.control.flown is not None
-                                or self._record[STATUS.position_target_valid]):
+        log = self.flight_log
+        if log is not None:
+            flown = self.control.flown
+            if not targets and (flown is not None or self._record_view[_TARGET_VALID]):
                 self._write_targets(self._record)  # the log's setpoints, every step flown
-            self.flight_log.step(self._record, vehicle, self.control.trajectory_setpoint)
+            log.step(vehicle, None if flown is None else self.control.trajectory_setpoint)
 
     def send_now(self, link: Link, name: str) -> None:
         """One message of the table (``flightstack.core.messages``) now, of the whole record."""

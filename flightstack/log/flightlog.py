@@ -52,7 +52,7 @@ class FlightLog:
     """One vehicle's ULog file, written as the flight goes."""
 
     def __init__(self, path: Path, params: ParameterTable, system_id: int, motors: int,
-                 t_us: int):
+                 t_us: int, record: np.ndarray):
         self.path = path
         self.params = params
         self.writer = UlogWriter(open(path, "wb", buffering=0))  # noqa: SIM115
@@ -71,20 +71,23 @@ class FlightLog:
         self._logged = np.zeros((WRITE_STEPS, len(Kind)), bool)
         """Which of a buffered step's topics are logged, by Kind."""
         self._logged[:, Kind.STEP] = True
-        self._records = [row[:STATUS.size] for row in self._rows]
-        """Each buffered step's record, in its row."""
+        self._record = memoryview(record)
+        """The status record logged each step (its owner rewrites it in place)."""
+        self._records = [memoryview(row[:STATUS.size]) for row in self._rows]
+        """Each buffered step's record, in its row (memoryviews: the step's copy is a
+        memoryview's slice assignment, a few times cheaper than numpy's)."""
         self._vehicle_bits = self._trajectory_bits = 0
         """Bit k: buffered step k wrote the vehicle part, flew a trajectory setpoint."""
         self._buffered = 0
         self._command, self._rc = (Packer(topic, self.writer.msg_ids[topic.name])
                                    for topic in EVENT_TOPICS)
 
-    def step(self, record: np.ndarray, vehicle: bool, trajectory: Setpoint | None) -> None:
-        """One step: its record (the vehicle part written this step when ``vehicle``) and the
-        trajectory setpoint flown (None: none); every WRITE_STEPS steps, everything buffered
-        out in one write."""
+    def step(self, vehicle: bool, trajectory: Setpoint | None) -> None:
+        """One step: the record as it stands (its vehicle part written this step when
+        ``vehicle``) and the trajectory setpoint flown (None: none); every WRITE_STEPS steps,
+        everything buffered out in one write."""
         k = self._buffered
-        self._records[k][:] = record
+        self._records[k][:] = self._record
         if vehicle:
             self._vehicle_bits |= 1 << k
         if trajectory is not None:

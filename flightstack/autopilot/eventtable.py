@@ -162,6 +162,10 @@ EVENTS = (
                     "Disarming denied: vehicle in the air"),
     EventDefinition("navigator_geofence_breached", WARNING, "Geofence breached: {1}",
                     (Argument("geofence_breach_t", "breach"),)),
+    EventDefinition("navigator_reposition_outside_geofence", CRITICAL,
+                    "Reposition is outside geofence",
+                    description="A DO_REPOSITION target the geofence does not allow is "
+                    "acknowledged and left out; the vehicle holds as it was (PX4's navigator)."),
     EventDefinition("commander_failsafe_geofence_warn", WARNING,
                     "Failsafe warning: Emergency geofence breach",
                     description="GF_ACTION is Warning: no action is triggered (PX4's failsafe "

@@ -229,6 +229,9 @@ def test_the_fence_refuses_a_mission_across_it_a_goto_into_it_and_arming_outside
     assert c.mode == modes.LOITER
     np.testing.assert_array_equal(c.navigator.setpoint.p_ned_m, held)
     assert (mavlink.MAV_SEVERITY_CRITICAL, REPOSITION_OUTSIDE_FENCE) in c.events.texts
+    # PX4's geofence flights wait for this event by its name.
+    assert (eventtable.said(REPOSITION_OUTSIDE_FENCE).definition.name
+            == "navigator_reposition_outside_geofence")
 
     c.disarm("landed")
     outside = VehicleState(2.0, ground.x.copy(), False, False)

@@ -26,6 +26,7 @@ from flightstack.autopilot.mission import MISSION
 from flightstack.autopilot.navigator import (
     DISARM,
     HOLD,
+    REPOSITION_OUTSIDE_CONT_FENCE,
     REPOSITION_OUTSIDE_FENCE,
     RETURN_TO_LAUNCH,
     Navigator,
@@ -36,6 +37,9 @@ from flightstack.core import modes
 from flightstack.core.codec import mavlink, rotor_speed_from_command
 from flightstack.core.errors import Unsupported
 
+CONTINGENCY_BREACH = "Geofence: within GF_CONT_H_MARGIN of the emergency geofence"
+"""What the vehicle says when it comes within the contingency geofence's margin (its own words:
+PX4's message for it is not known here)."""
 STREAM_PRESENT_S = 1.0
 """OFFBOARD needs a valid offboard signal within this much simulated time (PX4's rule)."""
 MOTORS, TRAJECTORY, ATTITUDE = "motors", "trajectory", "attitude"
@@ -353,7 +357,8 @@ class Commander:
         if self.gps_off:
             return "Reposition denied: no position (GPS lost)"
         refused = self.navigator.goto(target_ned_m, speed_m_s, yaw_rad, state.x)
-        if refused == REPOSITION_OUTSIDE_FENCE:  # PX4 accepts it and holds as it was
+        if refused in (REPOSITION_OUTSIDE_FENCE, REPOSITION_OUTSIDE_CONT_FENCE):
+            # PX4 accepts it and holds as it was
             self.events.say(mavlink.MAV_SEVERITY_CRITICAL, refused)
             if self.mode != modes.LOITER:
                 self._enter(modes.LOITER, state.x)
@@ -503,8 +508,11 @@ class Commander:
             return False
         state = airframe()
         breach = self.navigator.check_fence(state.x)
-        if not (breach and self.armed and state.airborne):
+        entered_margin = self.navigator.check_contingency(state.x)
+        if not (self.armed and state.airborne):
             return False
+        if not breach:
+            return entered_margin and self._contingency_action(state)
         action = int(self.params["GF_ACTION"])
         severity = (mavlink.MAV_SEVERITY_CRITICAL if action != fence.GF_NONE
                     else mavlink.MAV_SEVERITY_WARNING)
@@ -520,6 +528,20 @@ class Commander:
             self._enter(modes.LAND, state.x)
         elif action == fence.GF_TERMINATE:
             self.terminate()
+        return True
+
+    def _contingency_action(self, state: VehicleState) -> bool:
+        """GF_CONT_ACTION for a vehicle that has come within GF_CONT_H_MARGIN of the emergency
+        geofence: 1 a warning, 2 hold, 3 return (LAND where it is refused), 5 land."""
+        action = int(self.params["GF_CONT_ACTION"])
+        self.events.say(mavlink.MAV_SEVERITY_WARNING if action == fence.GF_WARNING
+                        else mavlink.MAV_SEVERITY_CRITICAL, CONTINGENCY_BREACH)
+        if action == fence.GF_HOLD:
+            self._enter(modes.LOITER, state.x)
+        elif action == fence.GF_RETURN and self.request_return(state):
+            self._enter(modes.LAND, state.x)
+        elif action == fence.GF_LAND:
+            self._enter(modes.LAND, state.x)
         return True
 
     def check_motors(self, t_s: float, escs: Callable[[], EscStatus],

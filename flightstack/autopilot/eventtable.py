@@ -166,6 +166,10 @@ EVENTS = (
                     "Reposition is outside geofence",
                     description="A DO_REPOSITION target the geofence does not allow is "
                     "acknowledged and left out; the vehicle holds as it was (PX4's navigator)."),
+    EventDefinition("navigator_reposition_outside_cont_geofence", CRITICAL,
+                    "Reposition is outside contingency geofence",
+                    description="A DO_REPOSITION target within GF_CONT_H_MARGIN of the emergency "
+                    "geofence is acknowledged and left out; the vehicle holds as it was."),
     EventDefinition("commander_failsafe_geofence_warn", WARNING,
                     "Failsafe warning: Emergency geofence breach",
                     description="GF_ACTION is Warning: no action is triggered (PX4's failsafe "

@@ -13,6 +13,12 @@ GF_ACTION says what a breach does. A straight leg breaches the areas where a poi
 (``leg_breached``): it ends outside an inclusion or crosses its boundary, or it touches an
 exclusion; so a mission leg across an exclusion is refused although both its waypoints are
 allowed, as PX4's mission feasibility check refuses it.
+
+The contingency geofence (GF_CONT_H_MARGIN, 0: off; PX4's
+navigator/geofence_contingency_margin_params.yaml) lies that horizontal distance inside the
+emergency geofence above: inside GF_MAX_HOR_DIST and inside the plan's polygons and circles
+(``clearance_m``, the distance to the nearest of their boundaries). A vehicle that comes within
+the margin gets GF_CONT_ACTION.
 """
 
 from __future__ import annotations
@@ -168,6 +174,30 @@ def usable(areas: tuple[Area, ...], home_ned_m,
         else:
             kept.append(area)
     return tuple(kept), tuple(dropped)
+
+
+def _boundary_distance_m(area: Area, north_m: float, east_m: float) -> float:
+    """Horizontal distance from the point to the area's boundary."""
+    if area.polygon_ne_m is None:
+        return abs(math.hypot(north_m - area.centre_ne_m[0], east_m - area.centre_ne_m[1])
+                   - area.radius_m)
+    vertices = area.polygon_ne_m
+    n = len(vertices)
+    return min(_segment_distance_m((north_m, east_m), vertices[i], vertices[(i + 1) % n])
+               for i in range(n))
+
+
+def clearance_m(areas: tuple[Area, ...], p_ned_m, home_ned_m, max_horizontal_m: float) -> float:
+    """How far the position is horizontally inside the emergency geofence: to the nearest
+    boundary of the areas and of the GF_MAX_HOR_DIST circle (0: off), negative where it is
+    breached; math.inf with neither."""
+    north, east = float(p_ned_m[0]), float(p_ned_m[1])
+    distances = [_boundary_distance_m(a, north, east) * (1.0 if a.allows(north, east) else -1.0)
+                 for a in areas]
+    if max_horizontal_m > 0:
+        distances.append(max_horizontal_m - math.hypot(north - home_ned_m[0],
+                                                       east - home_ned_m[1]))
+    return min(distances, default=math.inf)
 
 
 def breached(areas: tuple[Area, ...], p_ned_m, home_ned_m, max_horizontal_m: float,

@@ -135,6 +135,9 @@ class Orbit:
 REPOSITION_OUTSIDE_FENCE = "Reposition is outside geofence"
 """Why ``goto`` leaves a target out (PX4's navigator's critical message; PX4 acknowledges the
 command and holds)."""
+REPOSITION_OUTSIDE_CONT_FENCE = "Reposition is outside contingency geofence"
+"""Why ``goto`` leaves out a target within GF_CONT_H_MARGIN (the event is PX4's
+navigator_reposition_outside_cont_geofence; acknowledged and held as the emergency one)."""
 WAYPOINT_ALTITUDE_M = 0.8
 """Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
 
@@ -391,6 +394,9 @@ class Navigator:
         self.plans: dict[int, tuple[Item, ...]] = {MISSION: (), FENCE: (), RALLY: ()}
         """The plans by MAV_MISSION_TYPE, as the last complete uploads left them."""
         self.fence_areas: tuple[fence.Area, ...] = ()
+        self.within_margin = False
+        """The vehicle was within GF_CONT_H_MARGIN of the emergency geofence at the last
+        ``check_contingency``."""
         self.setpoint = Setpoint(np.zeros(3), 0.0)
         """The target of TAKEOFF, LOITER and LAND."""
         self.flight: Return | Orbit | MissionFlight | FollowFlight | None = None
@@ -496,10 +502,13 @@ class Navigator:
              x: np.ndarray) -> str:
         """DO_REPOSITION: hold at the target (NaN components: the present ones; a NaN heading
         faces the target); '' or why it is refused (REPOSITION_OUTSIDE_FENCE: a target the
-        fence does not allow, ``fence_allows``)."""
+        fence does not allow, ``fence_allows``; REPOSITION_OUTSIDE_CONT_FENCE: one within
+        GF_CONT_H_MARGIN)."""
         target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
         if not self.fence_allows(target):
             return REPOSITION_OUTSIDE_FENCE
+        if self._within_margin(target):
+            return REPOSITION_OUTSIDE_CONT_FENCE
         if -target[2] > self.ceiling_m:
             return (f"Reposition altitude {-target[2]:.1f} m above the world's limit "
                     f"{self.ceiling_m:.1f} m")
@@ -718,6 +727,23 @@ class Navigator:
             return True
         return not fence.breached(self.fence_areas, target_ned_m, self.status.home_ned_m,
                                   p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+
+    def _within_margin(self, p_ned_m: np.ndarray) -> bool:
+        """Whether the position is closer than GF_CONT_H_MARGIN (0: off) to the emergency
+        geofence's horizontal boundaries, or beyond them (``fence.clearance_m``)."""
+        margin_m = self.params["GF_CONT_H_MARGIN"]
+        return margin_m > 0 and fence.clearance_m(
+            self.fence_areas, p_ned_m, self.status.home_ned_m,
+            self.params["GF_MAX_HOR_DIST"]) < margin_m
+
+    def check_contingency(self, x: np.ndarray) -> bool:
+        """Whether the vehicle has just come within GF_CONT_H_MARGIN: once on the way in, so
+        that the action it gets (GF_CONT_ACTION) may fly on within the margin, as a Return
+        that starts there must, until the vehicle has been out of it again."""
+        within = self._within_margin(x[STATE.p_ned])
+        entered = within and not self.within_margin
+        self.within_margin = within
+        return entered
 
     def check_fence(self, x: np.ndarray) -> str:
         """The breach the vehicle has just entered ('' when inside, or still in the same

@@ -75,6 +75,9 @@ USED = {
     "GF_ACTION": "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land",
     "GF_MAX_HOR_DIST": "largest distance from home, m (0: none)",
     "GF_MAX_VER_DIST": "largest altitude above home, m (0: none)",
+    "GF_CONT_H_MARGIN": "contingency geofence: GF_CONT_ACTION this far inside GF_MAX_HOR_DIST "
+                        "and the fence plan's polygons and circles, m (0: off)",
+    "GF_CONT_ACTION": "within GF_CONT_H_MARGIN: 1 warning, 2 hold, 3 return, 5 land",
     "SYS_FAILURE_EN": "1 enables MAV_CMD_INJECT_FAILURE",
     "CA_FAILURE_MODE": "motor failure handling: 0 ignore, 1 remove the first failed motor and "
                        "stop its opposite (PX4 main's; flightstack/autopilot/allocation.py)",

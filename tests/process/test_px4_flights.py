@@ -391,6 +391,28 @@ def test_mavsdk_geofence_breach_holds(tmp_path):
     fly(tmp_path, geofence_session)
 
 
+async def contingency_session(drone) -> None:
+    tel = drone.telemetry
+    await asyncio.wait_for(drone.param.set_param_float("GF_CONT_H_MARGIN", 10.0), 10.0)
+    await asyncio.wait_for(drone.geofence.upload_geofence(GeofenceData([fence_square(25.0)], [])),
+                           20.0)
+    await take_off(drone, 5.0)
+    await drone.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+    await asyncio.wait_for(drone.offboard.start(), 5.0)
+    await first(tel.flight_mode(), 30.0, "HOLD within the margin (GF_CONT_ACTION 2)",
+                lambda m: m == FlightMode.HOLD)
+    stopped = await first(tel.position_velocity_ned(), 15.0, "stopped",
+                          lambda s: np.linalg.norm(velocity(s)) < 0.2)
+    assert 15.0 < ned(stopped)[0] < 19.0, f"stopped at {ned(stopped)}, not at the margin"
+
+
+def test_mavsdk_contingency_geofence_holds_at_its_margin(tmp_path):
+    """GF_CONT_H_MARGIN 10 m inside an inclusion square (±25 m): 2 m/s north in OFFBOARD holds
+    the vehicle (GF_CONT_ACTION's default, Hold) once it is within 10 m of the edge, short of
+    the fence."""
+    fly(tmp_path, contingency_session)
+
+
 async def follow_me_session(drone) -> None:
     tel, follow = drone.telemetry, drone.follow_me
     await take_off(drone, 8.0)

@@ -9,10 +9,14 @@ import math
 import numpy as np
 
 from flightstack.autopilot import eventtable, fence
-from flightstack.autopilot.commander import MOTORS, Commander, VehicleState
+from flightstack.autopilot.commander import CONTINGENCY_BREACH, MOTORS, Commander, VehicleState
 from flightstack.autopilot.events import Events
 from flightstack.autopilot.mission import FENCE, MISSION, Item
-from flightstack.autopilot.navigator import REPOSITION_OUTSIDE_FENCE, Navigator
+from flightstack.autopilot.navigator import (
+    REPOSITION_OUTSIDE_CONT_FENCE,
+    REPOSITION_OUTSIDE_FENCE,
+    Navigator,
+)
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import codec, modes
 from flightstack.core.codec import mavlink
@@ -261,3 +265,58 @@ def test_a_breach_with_gf_action_warning_is_a_failsafe_warning_and_its_event():
     event = eventtable.said(texts[-1])
     assert event.definition.name == "commander_failsafe_geofence_warn"
     assert "Failsafe warning" in event.definition.message and c.mode == mode
+
+
+def test_the_contingency_geofence_acts_once_within_its_margin_and_refuses_targets_there():
+    """PX4's contingency geofence flights: GF_CONT_H_MARGIN 40 m inside an 80 m inclusion
+    square. Flying north, the vehicle holds (GF_CONT_ACTION's default) on coming within 40 m of
+    the edge, not before; a Go-to back out of the margin is flown from within it without acting
+    again; one into the margin is acknowledged and left out, the Hold staying where it was, as
+    PX4's navigator_reposition_outside_cont_geofence."""
+    c = commander()
+    ground = VehicleState(0.0, np.zeros(13), False, False)
+    ground.x[6] = 1.0
+    c.plan_changed(FENCE, tuple(_square(mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                                        (-80, 80), (-80, 80))), ground.x)
+    assert c.params.set("GF_CONT_H_MARGIN", 40.0) == ""
+    assert c.params["GF_CONT_ACTION"] == fence.GF_HOLD
+    assert c.request_arm(True, False, ground) == ""
+    flying = airborne(1.0)
+    c.request_mode(modes.RTL, flying)
+    flying.x[0] = 39.0
+    assert not c.check_failsafe(1.0, lambda: flying) and c.mode == modes.RTL
+    flying.x[0] = 41.0
+    assert c.check_failsafe(1.1, lambda: flying) and c.mode == modes.LOITER
+    assert c.events.texts[-2][1] == CONTINGENCY_BREACH
+
+    home = np.array([0.0, 0.0, -2.0])
+    assert c.request_reposition(home, math.nan, math.nan, flying) == ""
+    np.testing.assert_array_equal(c.navigator.setpoint.p_ned_m, home)
+    assert not c.check_failsafe(1.2, lambda: flying)
+    flying.x[0] = 0.0
+    assert not c.check_failsafe(1.3, lambda: flying)
+    assert c.request_reposition(np.array([70.0, 0.0, -2.0]), math.nan, math.nan, flying) == ""
+    np.testing.assert_array_equal(c.navigator.setpoint.p_ned_m, home)
+    assert c.events.texts[-1] == (mavlink.MAV_SEVERITY_CRITICAL, REPOSITION_OUTSIDE_CONT_FENCE)
+    assert (eventtable.said(REPOSITION_OUTSIDE_CONT_FENCE).definition.name
+            == "navigator_reposition_outside_cont_geofence")
+
+
+def test_the_contingency_margin_of_gf_max_hor_dist_starts_a_return_that_leaves_it():
+    """GF_CONT_ACTION Return within GF_CONT_H_MARGIN of GF_MAX_HOR_DIST: the return starts
+    inside the margin and is not taken over again on its way out."""
+    c = commander()
+    for name, value in (("GF_MAX_HOR_DIST", 300.0), ("GF_CONT_H_MARGIN", 150.0),
+                        ("GF_CONT_ACTION", fence.GF_RETURN)):
+        assert c.params.set(name, value) == ""
+    ground = VehicleState(0.0, np.zeros(13), False, False)
+    ground.x[6] = 1.0
+    assert c.request_arm(True, False, ground) == ""
+    flying = airborne(1.0)
+    c.request_mode(modes.LOITER, flying)
+    flying.x[0] = 149.0
+    assert not c.check_failsafe(1.0, lambda: flying)
+    flying.x[0] = 151.0
+    assert c.check_failsafe(1.1, lambda: flying) and c.mode == modes.RTL
+    flying.x[0] = 140.0
+    assert not c.check_failsafe(1.2, lambda: flying) and c.mode == modes.RTL

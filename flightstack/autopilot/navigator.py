@@ -140,6 +140,18 @@ REPOSITION_OUTSIDE_CONT_FENCE = "Reposition is outside contingency geofence"
 navigator_reposition_outside_cont_geofence; acknowledged and held as the emergency one)."""
 WAYPOINT_ALTITUDE_M = 0.8
 """Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
+BRAKING_DELAY_SHARE = 0.6
+"""The acceleration that sets a hold's braking delay, as a share of MPC_JERK_AUTO (PX4's
+Navigator::calculate_breaking_stop)."""
+
+
+def braking_distance_m(speed_m_s: float, jerk_m_s3: float, accel_m_s2: float,
+                       delay_accel_m_s2: float) -> float:
+    """The distance to stop from a speed: a constant deceleration ``accel_m_s2`` after a delay
+    of ``delay_accel_m_s2 / jerk_m_s3`` (PX4's math::trajectory::
+    computeBrakingDistanceFromVelocity, lib/mathlib/math/TrajMath.hpp)."""
+    return speed_m_s * (speed_m_s / (2.0 * accel_m_s2) + delay_accel_m_s2 / jerk_m_s3)
+
 
 
 @dataclass(frozen=True)
@@ -477,8 +489,24 @@ class Navigator:
     # ---- the modes' flights; each request returns '' or the reason it is refused ------------
 
     def hold(self, x: np.ndarray) -> None:
-        """LOITER: hold the current position and heading."""
-        self.setpoint = Setpoint(x[STATE.p_ned].copy(), yaw_of(x), self.params["MPC_XY_VEL_MAX"])
+        """LOITER: hold at the stopping point, at the current altitude and heading."""
+        self.setpoint = Setpoint(self.stopping_point(x), yaw_of(x), self.params["MPC_XY_VEL_MAX"])
+
+    def stopping_point(self, x: np.ndarray) -> np.ndarray:
+        """Where a multicopter braking from its horizontal velocity comes to rest: the braking
+        distance (MPC_ACC_HOR, MPC_JERK_AUTO) ahead along its course over ground, at its
+        altitude. PX4's Loiter and a paused reposition hold there (calculate_breaking_stop),
+        so that the vehicle does not overshoot its hold and fly back."""
+        p = x[STATE.p_ned].copy()
+        v_north, v_east = float(x[STATE.v_ned][0]), float(x[STATE.v_ned][1])
+        speed = math.hypot(v_north, v_east)
+        if speed > 0:
+            jerk = self.params["MPC_JERK_AUTO"]
+            ahead = braking_distance_m(speed, jerk, self.params["MPC_ACC_HOR"],
+                                       BRAKING_DELAY_SHARE * jerk) / speed
+            p[0] += v_north * ahead
+            p[1] += v_east * ahead
+        return p
 
     def land(self, x: np.ndarray) -> None:
         """LAND: descend at MPC_LAND_SPEED where the vehicle is."""
@@ -500,11 +528,13 @@ class Navigator:
 
     def goto(self, target_ned_m: np.ndarray, speed_m_s: float, yaw_rad: float,
              x: np.ndarray) -> str:
-        """DO_REPOSITION: hold at the target (NaN components: the present ones; a NaN heading
-        faces the target); '' or why it is refused (REPOSITION_OUTSIDE_FENCE: a target the
-        fence does not allow, ``fence_allows``; REPOSITION_OUTSIDE_CONT_FENCE: one within
-        GF_CONT_H_MARGIN)."""
-        target = np.where(np.isnan(target_ned_m), x[STATE.p_ned], target_ned_m)
+        """DO_REPOSITION: hold at the target (NaN components: the present ones; all three NaN,
+        PX4's pause: the stopping point; a NaN heading faces the target); '' or why it is
+        refused (REPOSITION_OUTSIDE_FENCE: a target the fence does not allow,
+        ``fence_allows``; REPOSITION_OUTSIDE_CONT_FENCE: one within GF_CONT_H_MARGIN)."""
+        here = (self.stopping_point(x) if np.isnan(target_ned_m).all()
+                else x[STATE.p_ned])
+        target = np.where(np.isnan(target_ned_m), here, target_ned_m)
         if not self.fence_allows(target):
             return REPOSITION_OUTSIDE_FENCE
         if self._within_margin(target):

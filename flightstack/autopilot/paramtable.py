@@ -66,6 +66,8 @@ USED = {
     "MPC_VEL_MANUAL": "horizontal speed at full stick in POSCTL, m/s",
     "MPC_MAN_TILT_MAX": "tilt at full stick in ALTCTL and STABILIZED, deg",
     "MPC_MAN_Y_MAX": "yaw rate at full stick, deg/s",
+    "MPC_ACC_HOR": "deceleration of a hold's braking distance (its stopping point), m/s^2",
+    "MPC_JERK_AUTO": "jerk of a hold's braking delay (its stopping point), m/s^3",
     "MC_ACRO_R_MAX": "body rate at full stick in ACRO, deg/s",
     "RTL_RETURN_ALT": "return altitude above home (kept below a task world's obstacles), m",
     "RTL_DESCEND_ALT": "altitude above home to descend to before landing, m",

@@ -75,6 +75,13 @@ def parser() -> argparse.ArgumentParser:
                         "cases on the SIH hex: --airframe hex)")
     p.add_argument("--vehicle-arg", action="append", default=[], metavar="ARG",
                    help="another mpcgps sitl argument, repeatable")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="a pytest plugin for the suite (pytest -p MODULE), repeatable; "
+                        "flightstack.px4standin defines the geofence tester fixture that "
+                        "PX4's geofence cases need where a copy of the suite lacks it")
+    p.add_argument("--ignore", action="append", default=[], metavar="PATH",
+                   help="a file of the suite that pytest leaves out (pytest --ignore), "
+                        "repeatable")
     p.add_argument("--timeout", type=float, default=CASE_TIMEOUT_S,
                    help="wall seconds per case")
     p.add_argument("--out", type=Path, default=Path("runs/px4-suite"),
@@ -82,17 +89,24 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def collect(python: str, suite: Path, marker: str, keyword: str | None) -> list[str]:
+def pytest_options(args: argparse.Namespace) -> list[str]:
+    """The plugins and left-out files asked for, as pytest's options."""
+    return ([arg for plugin in args.plugin for arg in ("-p", plugin)]
+            + [f"--ignore={path}" for path in args.ignore])
+
+
+def collect(args: argparse.Namespace) -> list[str]:
     """The node ids pytest collects for the marker (and keyword) expression; RuntimeError with
     pytest's last line when collection fails."""
-    cmd = [python, "-m", "pytest", "--collect-only", "-q", "-m", marker]
-    if keyword:
-        cmd += ["-k", keyword]
-    done = subprocess.run(cmd, cwd=suite, capture_output=True, text=True)
+    cmd = [args.python, "-m", "pytest", "--collect-only", "-q", "-m", args.marker,
+           *pytest_options(args)]
+    if args.keyword:
+        cmd += ["-k", args.keyword]
+    done = subprocess.run(cmd, cwd=args.suite, capture_output=True, text=True, env=_env({}))
     ids = [line for line in done.stdout.splitlines() if "::" in line and " " not in line]
     if done.returncode not in (0, 5) or (done.returncode == 0 and not ids):
         last = (done.stdout + done.stderr).strip().splitlines()[-1:] or ["no output"]
-        raise RuntimeError(f"pytest could not collect the suite in {suite}: {last[0]}")
+        raise RuntimeError(f"pytest could not collect the suite in {args.suite}: {last[0]}")
     return ids
 
 
@@ -112,13 +126,11 @@ def run_case(case: str, args: argparse.Namespace, folder: Path) -> CaseResult:
     junit = folder / "junit.xml"
     cmd = [args.python, "-m", "pytest", case, "-q", "-p", "no:cacheprovider",
            "-p", px4ports.__name__, f"--url=udpout://127.0.0.1:{vehicle.api_port}",
-           f"--speed-factor={args.speed:g}", f"--junitxml={junit}"]
+           f"--speed-factor={args.speed:g}", f"--junitxml={junit}", *pytest_options(args)]
     own = {px4: mine for px4, mine in ((ports.gcs_port(0), vehicle.gcs_port),
                                        (ports.api_port(0), vehicle.api_port),
                                        (ports.payload_port(0), vehicle.payload_port)) if mine}
-    env = os.environ | {
-        "PYTHONPATH": os.pathsep.join(filter(None, (str(PROJECT), os.environ.get("PYTHONPATH")))),
-        px4ports.PORTS_VARIABLE: json.dumps(own)}
+    env = _env({px4ports.PORTS_VARIABLE: json.dumps(own)})
     try:
         with open(folder / "pytest.log", "wb") as log:
             done = subprocess.run(cmd, cwd=args.suite, stdout=log, stderr=subprocess.STDOUT,
@@ -129,6 +141,12 @@ def run_case(case: str, args: argparse.Namespace, folder: Path) -> CaseResult:
     finally:
         vehicle.stop()
     return CaseResult(case, outcome, round(time.monotonic() - t0, 1), reason)
+
+
+def _env(extra: dict[str, str]) -> dict[str, str]:
+    """The suite's environment: this one with flightstack on PYTHONPATH (for the plugins)."""
+    return os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, (
+        str(PROJECT), os.environ.get("PYTHONPATH"))))} | extra
 
 
 def _outcome(junit: Path, returncode: int) -> tuple[str, str]:
@@ -153,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     args.suite = args.suite.resolve()
     try:
-        cases = collect(args.python, args.suite, args.marker, args.keyword)
+        cases = collect(args)
     except (RuntimeError, OSError) as exc:
         print(f"mpcgps px4-suite: {exc}", file=sys.stderr)
         return 2

@@ -6,6 +6,8 @@ outcome and first failure line come back; a folder pytest cannot collect is a on
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +15,9 @@ from pathlib import Path
 SUITE = Path(__file__).resolve().parents[1] / "data" / "px4suite"
 
 
-def px4_suite(*args: str) -> subprocess.CompletedProcess:
+def px4_suite(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "flightstack.cli", "px4-suite", *args],
-                          capture_output=True, text=True, timeout=240)
+                          capture_output=True, text=True, timeout=240, env=env)
 
 
 def test_each_case_flies_against_its_own_vehicle(tmp_path):
@@ -48,3 +50,30 @@ def test_a_folder_without_a_suite_is_a_one_line_error(tmp_path):
     done = px4_suite(str(tmp_path), "--out", str(tmp_path / "out"))
     assert done.returncode == 2
     assert done.stderr.startswith("mpcgps px4-suite: ") and done.stderr.count("\n") == 1
+
+
+def test_a_plugin_gives_the_fixture_the_suite_lacks_and_ignore_leaves_out_a_file(tmp_path):
+    """``--plugin`` loads a pytest plugin into the collection and every case (as
+    flightstack.px4standin gives PX4's geofence cases their tester); ``--ignore`` leaves out a
+    file that would stop the collection."""
+    suite = tmp_path / "suite"
+    shutil.copytree(SUITE, suite)
+    (suite / "test_needs_a_fixture.py").write_text(
+        "import pytest\n\n\n@pytest.mark.multicopter\n"
+        "def test_with_the_plugins_fixture(tester_from_plugin):\n"
+        "    assert tester_from_plugin == 'given'\n")
+    (suite / "test_broken.py").write_text("import no_such_module_here\n")
+    (tmp_path / "suite_plugin.py").write_text(
+        "import pytest\n\n\n@pytest.fixture\ndef tester_from_plugin():\n"
+        "    return 'given'\n")
+    env = os.environ | {"PYTHONPATH": str(tmp_path)}
+    done = px4_suite(str(suite), "-k", "plugins_fixture", "--plugin", "suite_plugin",
+                     "--ignore", "test_broken.py", "--out", str(tmp_path / "out"), env=env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    record = json.loads((tmp_path / "out" / "px4-suite.json").read_text())
+    assert [case["case"] for case in record["cases"]] == [
+        "test_needs_a_fixture.py::test_with_the_plugins_fixture"]
+    assert "--plugin" in record["command"]
+    without = px4_suite(str(suite), "-k", "plugins_fixture", "--out", str(tmp_path / "o2"),
+                        env=env)
+    assert without.returncode == 2 and "could not collect" in without.stderr

@@ -70,7 +70,7 @@ def test_the_vehicle_process_keeps_no_module_beside_its_rooms_but_the_top():
     top = {m.name for m in pkgutil.iter_modules([str(Path(flightstack.core.__file__).parents[1])])
            if not m.ispkg}
     assert top == {"__main__", "cli", "kernels", "launch", "plots", "processes", "px4ports",
-                   "px4suite", "server", "sitlcli", "worldcli"}, top
+                   "px4standin", "px4suite", "server", "sitlcli", "worldcli"}, top
 
 
 def test_data_flows_one_way_vehicle_then_ground_station_then_training():

@@ -572,23 +572,28 @@ class Navigator:
 
     def return_altitude(self, distance_m: float, altitude_m: float) -> float:
         """Return altitude above the return point from ``distance_m`` away and ``altitude_m``
-        above it, as PX4's multicopter RTL (RTL::calculate_return_alt_from_cone_half_angle):
-        RTL_RETURN_ALT, lowered within RTL_MIN_DIST to the cone of half angle RTL_CONE_ANG
-        about the return point, never below twice NAV_ACC_RAD (within NAV_ACC_RAD: twice the
-        distance), and never a descent. RTL_CONE_ANG 0: RTL_RETURN_ALT."""
+        above it, as PX4's multicopter RTL (RTL::computeReturnAltitude): RTL_RETURN_ALT,
+        lowered within RTL_MIN_DIST to the cone of half angle RTL_CONE_ANG about the return
+        point, never below twice NAV_ACC_RAD (within NAV_ACC_RAD: twice the distance); then
+        constrained, PX4's way, to at least the present altitude and at most RTL_RETURN_ALT:
+        below the present altitude it is the present altitude (no climb, no descent), above
+        RTL_RETURN_ALT it is RTL_RETURN_ALT. RTL_CONE_ANG 0: RTL_RETURN_ALT, or the present
+        altitude above it."""
         p = self.params
-        wanted = p["RTL_RETURN_ALT"]
+        highest = wanted = p["RTL_RETURN_ALT"]
+        if p["RTL_CONE_ANG"] <= 0:
+            return max(wanted, altitude_m)
         acceptance = p["NAV_ACC_RAD"]
-        if p["RTL_CONE_ANG"] > 0:
-            if distance_m <= acceptance:
-                wanted = 2.0 * distance_m
-            else:
-                if distance_m <= p["RTL_MIN_DIST"]:
-                    cone_deg = min(max(p["RTL_CONE_ANG"], 1.0), 89.0)
-                    half_angle = math.radians(cone_deg)
-                    wanted = min(distance_m / math.tan(half_angle), wanted)
-                wanted = max(wanted, 2.0 * acceptance)
-        return max(wanted, altitude_m)
+        if distance_m <= acceptance:
+            wanted = 2.0 * distance_m
+        else:
+            if distance_m <= p["RTL_MIN_DIST"]:
+                half_angle = math.radians(min(max(p["RTL_CONE_ANG"], 1.0), 89.0))
+                wanted = min(distance_m / math.tan(half_angle), wanted)
+            wanted = max(wanted, 2.0 * acceptance)
+        if wanted < altitude_m:
+            return altitude_m
+        return min(wanted, highest)
 
     def _return_point(self, x: np.ndarray) -> np.ndarray:
         """Home, or the rally point nearest to the vehicle when one is nearer (on the ground)."""

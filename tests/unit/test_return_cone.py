@@ -40,6 +40,18 @@ def test_the_cone_lowers_the_return_near_home_and_never_descends():
     assert flat.return_altitude(0.0, 2.5) == 60.0  # no cone: RTL_RETURN_ALT everywhere
 
 
+def test_the_return_altitude_asked_caps_the_cone_and_the_acceptance_floor():
+    """RTL_RETURN_ALT caps what the cone and NAV_ACC_RAD ask for (PX4's
+    RTL::computeReturnAltitude): a return asked 2.5 m above home, from 2.5 m and 3.6 m away,
+    stays at 2.5 m where twice the distance would climb to 7.2 m."""
+    low = navigator(RTL_RETURN_ALT=2.5)
+    assert low.return_altitude(3.6, 2.5) == 2.5
+    assert low.return_altitude(50.0, 2.5) == 2.5  # not twice NAV_ACC_RAD, 20 m
+    assert low.return_altitude(3.6, 10.0) == 10.0  # above what the cone asks: no descent
+    assert low.return_altitude(3.6, 4.0) == 2.5  # below it: PX4's constrain gives the cap
+    assert navigator().return_altitude(3.6, 2.5) == 7.2  # RTL_RETURN_ALT 60: the cone's
+
+
 def test_a_return_on_the_ground_stays_landed_where_it_is():
     nav = navigator()
     x = np.zeros(13)

@@ -588,7 +588,8 @@ class Navigator:
             wanted = 2.0 * distance_m
         else:
             if distance_m <= p["RTL_MIN_DIST"]:
-                half_angle = math.radians(min(max(p["RTL_CONE_ANG"], 1.0), 89.0))
+                cone_deg = min(max(p["RTL_CONE_ANG"], 1.0), 89.0)
+                half_angle = math.radians(cone_deg)
                 wanted = min(distance_m / math.tan(half_angle), wanted)
             wanted = max(wanted, 2.0 * acceptance)
         if wanted < altitude_m:

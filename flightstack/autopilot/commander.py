@@ -520,14 +520,10 @@ class Commander:
         if action == fence.GF_WARNING:  # PX4's failsafe framework: a warning, no action
             self.events.say(mavlink.MAV_SEVERITY_WARNING,
                             "Failsafe warning: Emergency geofence breach")
-        elif action == fence.GF_HOLD:
-            self._enter(modes.LOITER, state.x)
-        elif action == fence.GF_RETURN and self.request_return(state):
-            self._enter(modes.LAND, state.x)
-        elif action == fence.GF_LAND:
-            self._enter(modes.LAND, state.x)
         elif action == fence.GF_TERMINATE:
             self.terminate()
+        else:
+            self._geofence_action(action, state)
         return True
 
     def _contingency_action(self, state: VehicleState) -> bool:
@@ -536,13 +532,18 @@ class Commander:
         action = int(self.params["GF_CONT_ACTION"])
         self.events.say(mavlink.MAV_SEVERITY_WARNING if action == fence.GF_WARNING
                         else mavlink.MAV_SEVERITY_CRITICAL, CONTINGENCY_BREACH)
+        self._geofence_action(action, state)
+        return True
+
+    def _geofence_action(self, action: int, state: VehicleState) -> None:
+        """What a geofence action (GF_ACTION's and GF_CONT_ACTION's values) flies: 2 hold,
+        3 return (LAND where it is refused), 5 land; the others change no mode here."""
         if action == fence.GF_HOLD:
             self._enter(modes.LOITER, state.x)
         elif action == fence.GF_RETURN and self.request_return(state):
             self._enter(modes.LAND, state.x)
         elif action == fence.GF_LAND:
             self._enter(modes.LAND, state.x)
-        return True
 
     def check_motors(self, t_s: float, escs: Callable[[], EscStatus],
                      airframe: Callable[[], VehicleState]) -> None:

@@ -361,6 +361,16 @@ def fence_square(half_side_m: float) -> Polygon:
     return Polygon(points, FenceType.INCLUSION)
 
 
+async def held_north(tel, why: str, stop_north_m: tuple[float, float], hold_s: float) -> None:
+    """The vehicle flying north switches to HOLD within hold_s and comes to rest between
+    stop_north_m's bounds."""
+    await first(tel.flight_mode(), hold_s, why, lambda m: m == FlightMode.HOLD)
+    stopped = await first(tel.position_velocity_ned(), 15.0, "stopped",
+                          lambda s: np.linalg.norm(velocity(s)) < 0.2)
+    low, high = stop_north_m
+    assert low < ned(stopped)[0] < high, f"stopped at {ned(stopped)}, not in {stop_north_m}"
+
+
 async def geofence_session(drone) -> None:
     tel = drone.telemetry
     await asyncio.wait_for(drone.geofence.upload_geofence(GeofenceData([fence_square(10.0)], [])),
@@ -377,11 +387,7 @@ async def geofence_session(drone) -> None:
     await asyncio.wait_for(drone.offboard.start(), 5.0)
     await first(tel.position_velocity_ned(), 30.0, "beyond the fence line",
                 lambda s: ned(s)[0] > 10.0)
-    await first(tel.flight_mode(), 10.0, "HOLD on the breach (GF_ACTION 2)",
-                lambda m: m == FlightMode.HOLD)
-    stopped = await first(tel.position_velocity_ned(), 15.0, "stopped",
-                          lambda s: np.linalg.norm(velocity(s)) < 0.2)
-    assert 10.0 < ned(stopped)[0] < 14.0, f"stopped at {ned(stopped)}, not at the fence"
+    await held_north(tel, "HOLD on the breach (GF_ACTION 2)", (10.0, 14.0), 10.0)
 
 
 def test_mavsdk_geofence_breach_holds(tmp_path):
@@ -399,11 +405,7 @@ async def contingency_session(drone) -> None:
     await take_off(drone, 5.0)
     await drone.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
     await asyncio.wait_for(drone.offboard.start(), 5.0)
-    await first(tel.flight_mode(), 30.0, "HOLD within the margin (GF_CONT_ACTION 2)",
-                lambda m: m == FlightMode.HOLD)
-    stopped = await first(tel.position_velocity_ned(), 15.0, "stopped",
-                          lambda s: np.linalg.norm(velocity(s)) < 0.2)
-    assert 15.0 < ned(stopped)[0] < 19.0, f"stopped at {ned(stopped)}, not at the margin"
+    await held_north(tel, "HOLD within the margin (GF_CONT_ACTION 2)", (15.0, 19.0), 30.0)
 
 
 def test_mavsdk_contingency_geofence_holds_at_its_margin(tmp_path):

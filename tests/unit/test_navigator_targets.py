@@ -1,14 +1,16 @@
-"""RTL's return altitude, PX4's multicopter return cone (RTL::calculate_return_alt_from_cone_
-half_angle; navigator.return_altitude), and RTL requested on the ground (issue M)."""
+"""The navigator's targets as PX4's: RTL's return altitude, PX4's multicopter return cone
+(RTL::computeReturnAltitude; navigator.return_altitude), RTL requested on the ground, and a
+hold at its stopping point (Navigator::calculate_breaking_stop; navigator.stopping_point)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 
 from flightstack.autopilot.events import Events
-from flightstack.autopilot.navigator import LAND, Navigator, Return
+from flightstack.autopilot.navigator import LAND, Navigator, Return, braking_distance_m
 from flightstack.autopilot.paramtable import ParameterTable, param_specs
 from flightstack.core import modes
 
@@ -61,3 +63,41 @@ def test_a_return_on_the_ground_stays_landed_where_it_is():
     assert isinstance(nav.flight, Return) and nav.flight.phase == LAND
     assert np.allclose(nav.flight.home_ned_m, (3.0, 4.0, 0.0))
     assert nav.landing(modes.RTL, True)
+
+
+def moving(p_ned_m, v_ned_m_s) -> np.ndarray:
+    x = np.zeros(13)
+    x[0:3], x[3:6], x[6] = p_ned_m, v_ned_m_s, 1.0
+    return x
+
+
+def test_the_braking_distance_is_px4s_jerk_delayed_constant_deceleration():
+    # v (v / (2 a) + d / j): 5 m/s at 3 m/s^2 after a 0.6 s delay.
+    assert math.isclose(braking_distance_m(5.0, 4.0, 3.0, 2.4), 25.0 / 6.0 + 3.0)
+    assert braking_distance_m(0.0, 4.0, 3.0, 2.4) == 0.0
+
+
+def test_a_hold_entered_at_speed_is_ahead_along_the_course_at_the_same_altitude():
+    nav = navigator()  # PX4's defaults: MPC_ACC_HOR 3, MPC_JERK_AUTO 4
+    assert (nav.params["MPC_ACC_HOR"], nav.params["MPC_JERK_AUTO"]) == (3.0, 4.0)
+    ahead_m = 25.0 / 6.0 + 0.6 * 5.0
+    nav.hold(moving((10.0, -2.0, -5.0), (3.0, -4.0, 1.5)))
+    assert np.allclose(nav.setpoint.p_ned_m, (10.0 + 0.6 * ahead_m, -2.0 - 0.8 * ahead_m, -5.0))
+    gentle = navigator(MPC_ACC_HOR=6.0)
+    gentle.hold(moving((0.0, 0.0, -5.0), (5.0, 0.0, 0.0)))
+    assert gentle.setpoint.p_ned_m[0] == pytest.approx(25.0 / 12.0 + 3.0)
+
+
+def test_a_hold_at_rest_is_where_the_vehicle_is():
+    nav = navigator()
+    nav.hold(moving((10.0, -2.0, -5.0), (0.0, 0.0, 0.8)))
+    assert np.array_equal(nav.setpoint.p_ned_m, (10.0, -2.0, -5.0))
+
+
+def test_a_paused_reposition_brakes_and_a_partial_one_keeps_the_present_position():
+    nav = navigator()
+    x = moving((0.0, 0.0, -5.0), (0.0, 4.0, 0.0))
+    assert nav.goto(np.full(3, math.nan), math.nan, math.nan, x) == ""
+    assert np.allclose(nav.setpoint.p_ned_m, (0.0, 4.0 * (4.0 / 6.0 + 0.6), -5.0))
+    assert nav.goto(np.array([math.nan, math.nan, -8.0]), math.nan, math.nan, x) == ""
+    assert np.allclose(nav.setpoint.p_ned_m, (0.0, 0.0, -8.0))

@@ -153,7 +153,6 @@ def braking_distance_m(speed_m_s: float, jerk_m_s3: float, accel_m_s2: float,
     return speed_m_s * (speed_m_s / (2.0 * accel_m_s2) + delay_accel_m_s2 / jerk_m_s3)
 
 
-
 @dataclass(frozen=True)
 class Leg:
     """One mission item as the vehicle flies it, in local NED."""

@@ -720,14 +720,14 @@ class Deployment:
     # ---- watchdog ----------------------------------------------------------------------------
 
     def _check_outage(self) -> None:
-        """Real time: no frame for more than the stale limit trips the watchdog (once)."""
+        """Real time: an outage of the frames (watchdog.check_outage) trips the watchdog, once
+        per outage."""
         if self._last_frame_ns is None or self._in_outage:
             return
-        silent_ns = CLOCK() - self._last_frame_ns
-        if silent_ns > watchdog.STALE_NS:
+        trip = watchdog.check_outage(self._last_frame_ns, CLOCK())
+        if trip is not None:
             self._in_outage = True
-            self._trip(watchdog.Trip("no-frame", f"no sensor frame for {silent_ns / 1e6:.0f} "
-                                     "ms"), None)
+            self._trip(trip, None)
 
     def _trip(self, trip: watchdog.Trip, stamp: int | None) -> None:
         """No command for this step; LAND if we are flying the vehicle; answer the clock."""

@@ -8,8 +8,9 @@ what the client answers back to the vehicle. With client port 0 the client is wh
 
 On the way each datagram may be dropped, duplicated, held back behind the next one
 (reordered), delayed, or have one byte flipped (corrupted), at the rates of a ``Faults``, drawn
-from a seeded generator, so a run is repeatable in what it does to the traffic (not in when
-the kernel delivers it).
+from one seeded generator per direction, so a run is repeatable in what it does to each
+direction's n-th datagram, however the two directions interleave (not in when the kernel
+delivers it).
 """
 
 from __future__ import annotations
@@ -61,7 +62,8 @@ class Relay:
                  host: str = "127.0.0.1") -> None:
         self.faults = faults
         self.counts = RelayCounts()
-        self._rng = np.random.default_rng(seed)
+        self._rngs = {direction: np.random.default_rng([seed, index])
+                      for index, direction in enumerate(("to_client", "to_vehicle"))}
         self._client: tuple[str, int] | None = (host, client_port) if client_port else None
         self._vehicle: tuple[str, int] | None = None
         self._vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -126,7 +128,7 @@ class Relay:
 
     def _pass(self, direction: str, out: socket.socket, to: tuple, data: bytes) -> None:
         """Apply the faults to one datagram and schedule what is left of it."""
-        f, rng, counts = self.faults, self._rng, self.counts
+        f, rng, counts = self.faults, self._rngs[direction], self.counts
         counts.by_direction[direction] += 1
         if rng.random() < f.drop:
             counts.dropped += 1
@@ -144,13 +146,15 @@ class Relay:
             counts.reordered += 1
             return
         for _ in range(copies):
-            self._schedule(out, to, data)
+            self._schedule(rng, out, to, data)
         if held is not None:
             self._held[direction] = None
-            self._schedule(*held)
+            self._schedule(rng, *held)
         counts.passed += 1
 
-    def _schedule(self, out: socket.socket, to: tuple, data: bytes) -> None:
-        delay = self.faults.delay_s + self._rng.random() * self.faults.jitter_s
+    def _schedule(self, rng: np.random.Generator, out: socket.socket, to: tuple,
+                  data: bytes) -> None:
+        """Queue one delivery after the delay and a jitter drawn from its direction's ``rng``."""
+        delay = self.faults.delay_s + rng.random() * self.faults.jitter_s
         self._order += 1
         heapq.heappush(self._queue, (time.monotonic() + delay, self._order, out, to, data))

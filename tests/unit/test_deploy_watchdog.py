@@ -1,5 +1,5 @@
 """The deploy watchdog's checks: stale, mismatched and missing sensor stamps, old frames by the
-wall clock, non-finite network outputs."""
+wall clock, outages of the frames, non-finite network outputs."""
 
 from __future__ import annotations
 
@@ -44,6 +44,17 @@ def test_wall_clock_age():
     assert check_wall_age(1_000, 1_000 + STALE_NS) is None
     trip = check_wall_age(1_000, 1_000 + STALE_NS + 1_000_000)
     assert trip.kind == "stale" and "151 ms ago" in trip.detail
+
+
+def test_four_lost_frames_fly_on_and_five_are_an_outage():
+    """The frame after four lost ones is due 250 ms after the last: late by up to 25 ms it is
+    still no outage; the one after five lost ones (300 ms) always comes too late."""
+    period_ns = watchdog.PERIOD_US * 1000
+    assert watchdog.LOST_FRAMES_FLOWN == 4
+    assert watchdog.check_outage(1_000, 1_000 + 5 * period_ns) is None
+    assert watchdog.check_outage(1_000, 1_000 + 5 * period_ns + 25_000_000) is None
+    trip = watchdog.check_outage(1_000, 1_000 + 6 * period_ns)
+    assert trip.kind == "no-frame" and trip.detail == "no sensor frame for 300 ms (limit 275 ms)"
 
 
 def test_nonfinite_outputs():

@@ -11,12 +11,15 @@ space leaves; the squared speeds clipped to the rotors' limits. A hexarotor X wi
 and its opposite keeps thrust, roll and pitch but no yaw of its own (its yaw row lies in the
 span of the other three: ``yaw_lost``), so the attitude loop then flies the present heading.
 
-Airmode (``MC_AIRMODE``, PX4's ControlAllocationSequentialDesaturation): 1 (roll/pitch) moves
-the thrust, up or down, to bring the saturated rotors back within their limits while keeping
-roll and pitch, then adds yaw, reduced where it saturates (the rotors' upper limit widened by
-MINIMUM_YAW_MARGIN for it), and lowers the thrust if still needed; 2 (roll/pitch/yaw) mixes all
-four, moves the thrust, then reduces yaw. 0 clips each rotor (the paper's mixer, as the quad
-has always flown; PX4 would still lower the thrust).
+The vehicle desaturates as PX4's ControlAllocationSequentialDesaturation does for its
+``MC_AIRMODE``. 0 (PX4's default) mixes thrust, roll and pitch, lowers the thrust (never
+raises it) to bring saturated rotors back within their limits, then reduces roll and then pitch
+where they still saturate, then adds yaw, reduced where it saturates (the rotors' upper limit
+widened by MINIMUM_YAW_MARGIN for it), and lowers the thrust if still needed: a full yaw stick
+cannot take the roll and pitch away, as a plain clip lets it. 1 (roll/pitch) moves the thrust,
+up or down, to keep roll and pitch, then adds yaw as 0 does; 2 (roll/pitch/yaw) mixes all
+four, moves the thrust, then reduces yaw. The ground station's own cascade (its warm start and
+hold baseline, on the paper's path) clips each rotor instead (``CLIP``), as it always has.
 
 Motor failures (``CA_FAILURE_MODE``, as ControlAllocator::check_for_motor_failures): above 0,
 the first failed motor the failure detector reports, when it is the only one, is removed from
@@ -43,6 +46,9 @@ IGNORE = 0
 """CA_FAILURE_MODE: motor failures are not handled."""
 AIRMODE_DISABLED, AIRMODE_RP, AIRMODE_RPY = 0, 1, 2
 """MC_AIRMODE's values."""
+CLIP = -1
+"""No MC_AIRMODE value: each rotor clipped to its limits, nothing desaturated (the ground
+station's cascade)."""
 MINIMUM_YAW_MARGIN = 0.15
 """Share of the rotors' range above their upper limit that yaw may use before it is reduced
 (PX4's ControlAllocationSequentialDesaturation)."""
@@ -108,8 +114,8 @@ class ControlAllocator:
         self._hi = nominal.max_speed_rad_s ** 2
         self.removed = (False,) * nominal.rotor_count
         """The motors taken out of the allocation and stopped, in motor order."""
-        self.airmode = AIRMODE_DISABLED
-        """MC_AIRMODE, as the flight control last read it."""
+        self.airmode = CLIP
+        """MC_AIRMODE, as the vehicle's flight control last read it; CLIP until then."""
         self._allocated = self._effectiveness
         """The effectiveness the allocation counts on: without the removed motors' columns."""
         self.unallocated = np.zeros(3)
@@ -147,7 +153,7 @@ class ControlAllocator:
     def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
         """Rotor speeds for a collective thrust and body torque (squared speeds desaturated by
         the airmode, then clipped; a removed motor's is the lower limit, the step stops it)."""
-        if self.airmode == AIRMODE_DISABLED:
+        if self.airmode == CLIP:
             squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
             return self._speeds(squared, torque_frd_nm)
         thrust, yaw = self._mix[:, 0], self._mix[:, 3]
@@ -155,14 +161,17 @@ class ControlAllocator:
             squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
             self._desaturate(squared, thrust, self._hi)
             self._desaturate(squared, yaw, self._hi)
-        else:
-            squared = self._mix[:, :3] @ np.array([thrust_n, torque_frd_nm[0],
-                                                   torque_frd_nm[1]])
-            self._desaturate(squared, thrust, self._hi)
-            squared += yaw * torque_frd_nm[2]
-            self._desaturate(squared, yaw,
-                             self._hi + (self._hi - self._lo) * MINIMUM_YAW_MARGIN)
+            return self._speeds(squared, torque_frd_nm)
+        squared = self._mix[:, :3] @ np.array([thrust_n, torque_frd_nm[0], torque_frd_nm[1]])
+        if self.airmode == AIRMODE_DISABLED:
             self._desaturate(squared, thrust, self._hi, reduce_only=True)
+            self._desaturate(squared, self._mix[:, 1], self._hi)
+            self._desaturate(squared, self._mix[:, 2], self._hi)
+        else:
+            self._desaturate(squared, thrust, self._hi)
+        squared += yaw * torque_frd_nm[2]
+        self._desaturate(squared, yaw, self._hi + (self._hi - self._lo) * MINIMUM_YAW_MARGIN)
+        self._desaturate(squared, thrust, self._hi, reduce_only=True)
         return self._speeds(squared, torque_frd_nm)
 
     def _speeds(self, squared: np.ndarray, torque_frd_nm) -> np.ndarray:

@@ -99,8 +99,9 @@ USED = {
     "FLW_TGT_RS": "follow target estimate: 0 follows each report, 1 barely moves",
     "MAV_HB_FORW_EN": "1: a HEARTBEAT one link receives is forwarded to the others, as every "
                       "other message (0: kept)",
-    "MC_AIRMODE": "airmode: 0 off (each rotor clipped), 1 roll/pitch, 2 roll/pitch/yaw keep "
-                  "the torque by moving the thrust (flightstack/autopilot/allocation.py)",
+    "MC_AIRMODE": "airmode: 0 off (the thrust only lowered, yaw given up first), 1 "
+                  "roll/pitch, 2 roll/pitch/yaw keep the torque by moving the thrust "
+                  "(flightstack/autopilot/allocation.py)",
     "MAV_TYPE": "HEARTBEAT's vehicle type (the airframe's: 2 quadrotor, 13 hexarotor)",
     **{f"PWM_MAIN_{kind}{n}": what.format(n) for n in range(1, 17) for kind, what in (
         ("FUNC", "output {}'s function: 101..108 motor 1..8, 301..306 actuator set 1..6, 0 none"),

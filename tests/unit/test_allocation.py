@@ -1,5 +1,6 @@
 """The control allocation (flightstack/autopilot/allocation.py): PX4's pseudo-inverse over the
-airframe's rotors and CA_FAILURE_MODE's removal of a failed motor and its opposite.
+airframe's rotors, its desaturation with and without airmode, and CA_FAILURE_MODE's removal of
+a failed motor and its opposite.
 
 Reference values by hand: the hover thrust m g over N rotors is sqrt(m g / (N k_f)) each; a
 torque the allocation gives is the torque asked for (M @ w^2); PX4's hexarotor X numbering
@@ -14,6 +15,8 @@ import numpy as np
 import pytest
 
 from flightstack.autopilot.allocation import (
+    AIRMODE_DISABLED,
+    CLIP,
     ControlAllocator,
     allocation_matrix,
     effectiveness,
@@ -121,3 +124,32 @@ def test_airmode_moves_the_thrust_to_keep_roll_and_pitch():
     high = allocator.mix(40.0, roll)  # near full thrust: lowered instead
     assert np.all(high <= HEX.max_speed_rad_s + 1e-9)
     assert (kept @ high ** 2)[1] == pytest.approx(roll[0], rel=1e-6)
+
+
+def test_without_airmode_yaw_gives_way_to_roll_and_the_thrust_is_only_lowered():
+    """MC_AIRMODE 0, PX4's default: a yaw torque beyond what the rotors have around hover is
+    reduced, not the roll (clipped, the roll even comes out with the wrong sign: a full yaw
+    stick that tips the vehicle over); near full thrust the thrust is lowered to keep the
+    torque; at low thrust, where airmode would raise the thrust, the roll is reduced and the
+    thrust stays as asked."""
+    kept = effectiveness(IRIS)
+    weight_n = IRIS.mass_kg * IRIS.gravity_m_s2
+    allocator = ControlAllocator(IRIS)
+    assert allocator.airmode == CLIP  # the ground station's cascade, until the vehicle sets it
+    roll_and_much_yaw = np.array([0.3, 0.0, 2.0])
+    clipped = kept @ allocator.mix(weight_n, roll_and_much_yaw) ** 2
+    assert clipped[1] < 0.0
+    allocator.airmode = AIRMODE_DISABLED
+    flown = kept @ allocator.mix(weight_n, roll_and_much_yaw) ** 2
+    assert 0.8 * 0.3 < flown[1] <= 0.3 + 1e-9 and abs(flown[2]) < 1e-9
+    assert 0.0 < flown[3] < 1.0  # yaw: what the rotors had left
+    near_full = 0.95 * 4 * IRIS.thrust_coefficient * IRIS.max_speed_rad_s ** 2
+    torque = np.array([0.5, 0.3, 0.2])
+    flown = kept @ allocator.mix(near_full, torque) ** 2
+    np.testing.assert_allclose(flown[1:], torque, rtol=1e-6)
+    assert flown[0] < 0.9 * near_full
+    low_thrust, roll = 0.3 * weight_n, np.array([1.0, 0.0, 0.0])
+    speeds = allocator.mix(low_thrust, roll)
+    assert np.all(speeds >= IRIS.min_speed_rad_s - 1e-9)
+    flown = kept @ speeds ** 2
+    assert flown[0] == pytest.approx(low_thrust, rel=1e-9) and 0.5 < flown[1] < 1.0

@@ -140,6 +140,14 @@ REPOSITION_OUTSIDE_CONT_FENCE = "Reposition is outside contingency geofence"
 navigator_reposition_outside_cont_geofence; acknowledged and held as the emergency one)."""
 WAYPOINT_ALTITUDE_M = 0.8
 """Vertical acceptance of a waypoint (PX4's NAV_MC_ALT_RAD)."""
+POSITION_ITEMS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+                            mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND})
+"""Mission items that fly to a position: a waypoint flown through toward one of them keeps
+its speed (``MissionFlight``)."""
+NON_POSITION_ITEMS = frozenset({mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                mavlink.MAV_CMD_DO_SET_ACTUATOR})
+"""Mission items passed over when looking for the next position (a DO_JUMP is not: where it
+leads depends on its count)."""
 BRAKING_DELAY_SHARE = 0.6
 """The acceleration that sets a hold's braking delay, as a share of MPC_JERK_AUTO (PX4's
 Navigator::calculate_breaking_stop)."""
@@ -151,6 +159,24 @@ def braking_distance_m(speed_m_s: float, jerk_m_s3: float, accel_m_s2: float,
     of ``delay_accel_m_s2 / jerk_m_s3`` (PX4's math::trajectory::
     computeBrakingDistanceFromVelocity, lib/mathlib/math/TrajMath.hpp)."""
     return speed_m_s * (speed_m_s / (2.0 * accel_m_s2) + delay_accel_m_s2 / jerk_m_s3)
+
+
+def max_speed_from_distance_m_s(jerk_m_s3: float, accel_m_s2: float, distance_m: float,
+                                final_speed_m_s: float) -> float:
+    """The highest speed from which a deceleration ``accel_m_s2``, reached at ``jerk_m_s3``,
+    still comes down to ``final_speed_m_s`` within ``distance_m``, and never below that final
+    speed (PX4's math::trajectory::computeMaxSpeedFromDistance, TrajMath.hpp)."""
+    b = 4.0 * accel_m_s2 * accel_m_s2 / jerk_m_s3
+    c = -2.0 * accel_m_s2 * distance_m - final_speed_m_s * final_speed_m_s
+    return max(0.5 * (-b + math.sqrt(b * b - 4.0 * c)), final_speed_m_s)
+
+
+def speed_in_waypoint_m_s(corner_rad: float, accel_m_s2: float, acceptance_m: float) -> float:
+    """The speed at which a waypoint whose legs meet at ``corner_rad`` (pi: straight on) can be
+    flown through within its acceptance radius: sqrt(a d tan(corner / 2)) (PX4's
+    math::trajectory::computeMaxSpeedInWaypoint)."""
+    corner = min(max(corner_rad, 0.0), math.pi - 1e-6)
+    return math.sqrt(accel_m_s2 * acceptance_m * math.tan(corner / 2.0))
 
 
 @dataclass(frozen=True)
@@ -185,9 +211,13 @@ class Leg:
 class MissionFlight:
     """AUTO.MISSION: the legs in order, each reached before the next one starts.
 
-    From the ground it first climbs to ``takeoff_altitude_m`` (PX4's implicit takeoff).
-    ``update`` says what happened at each step; the navigator reports it (MISSION_ITEM_REACHED,
-    MISSION_CURRENT) and the commander acts on a return or the end of the mission.
+    From the ground it first climbs to ``takeoff_altitude_m`` (PX4's implicit takeoff). A
+    waypoint flown through (no hold) toward another position is passed at the speed the corner
+    of its two legs allows, as PX4's FlightTaskAuto: the vehicle flies toward it no faster than
+    it can still slow to that speed, so on a straight line it keeps the cruise speed; every
+    other leg ends in the position loop's stop. ``update`` says what happened at each step;
+    the navigator reports it (MISSION_ITEM_REACHED, MISSION_CURRENT) and the commander acts on
+    a return or the end of the mission.
     """
 
     legs: tuple[Leg, ...]
@@ -237,7 +267,38 @@ class MissionFlight:
         start = self.leg_start_ned_m
         if math.isnan(yaw) and math.hypot(target[0] - start[0], target[1] - start[1]) > 1.0:
             yaw = math.atan2(target[1] - start[1], target[0] - start[0])
-        return Setpoint(target, yaw, min(self.cruise_m_s, limits["max_xy_m_s"]), up, down)
+        cruise = min(self.cruise_m_s, limits["max_xy_m_s"])
+        through = self._speed_through(target, cruise, limits)
+        to_target = target[:2] - x[:2]
+        distance = math.hypot(*to_target)
+        if through is None or distance < 1e-6:
+            return Setpoint(target, yaw, cruise, up, down)
+        speed = min(cruise, max_speed_from_distance_m_s(limits["jerk_m_s3"],
+                                                        limits["accel_m_s2"], distance, through))
+        velocity = np.array([*(to_target * (speed / distance)), math.nan])
+        return Setpoint(np.array([math.nan, math.nan, target[2]]), yaw, cruise, up, down,
+                        v_ned_m_s=velocity)
+
+    def _speed_through(self, target: np.ndarray, cruise_m_s: float,
+                       limits: dict[str, float]) -> float | None:
+        """The speed to pass the present leg's target at, when it is a waypoint flown through
+        (no hold) with a next one to fly to: as PX4's FlightTaskAuto, from the corner the two
+        legs make there, at most the cruise speed. None when the leg ends in a stop."""
+        leg = self.leg
+        if leg.command != mavlink.MAV_CMD_NAV_WAYPOINT or leg.hold_s > 0.0:
+            return None
+        following = next((later for later in self.legs[self.index + 1:]
+                          if later.command not in NON_POSITION_ITEMS), None)
+        if following is None or following.command not in POSITION_ITEMS:
+            return None
+        ahead = following.target_ned_m[:2] - target[:2]
+        behind = self.leg_start_ned_m[:2] - target[:2]
+        if not np.all(np.isfinite(ahead)) or min(math.hypot(*ahead), math.hypot(*behind)) < 1e-3:
+            return None
+        cosine = float(ahead @ behind) / (math.hypot(*ahead) * math.hypot(*behind))
+        corner = math.acos(min(max(cosine, -1.0), 1.0))
+        return min(cruise_m_s, speed_in_waypoint_m_s(corner, limits["accel_m_s2"],
+                                                     leg.acceptance_m))
 
     def update(self, t_s: float, x: np.ndarray, on_ground: bool) -> list[tuple[str, int]]:
         """Advance through the legs; returns events ('reached', seq), ('jump', target seq),
@@ -364,7 +425,8 @@ def limits(params: ParameterTable) -> dict[str, float]:
             "max_down_m_s": params["MPC_Z_VEL_MAX_DN"],
             "land_m_s": params["MPC_LAND_SPEED"], "manual_m_s": params["MPC_VEL_MANUAL"],
             "tilt_rad": math.radians(params["MPC_MAN_TILT_MAX"]),
-            "yaw_rate_rad_s": math.radians(params["MPC_MAN_Y_MAX"])}
+            "yaw_rate_rad_s": math.radians(params["MPC_MAN_Y_MAX"]),
+            "accel_m_s2": params["MPC_ACC_HOR"], "jerk_m_s3": params["MPC_JERK_AUTO"]}
 
 
 class NavigatorStatus(NamedTuple):

@@ -1,11 +1,13 @@
 """A mission as the navigator flies it (flightstack/autopilot/navigator.py MissionFlight):
-DO_JUMP's repeats and COMPONENT_ARM_DISARM's items, as PX4 flies them (issue M)."""
+DO_JUMP's repeats, COMPONENT_ARM_DISARM's items and the speed a waypoint is flown through at,
+as PX4 flies them (issue M)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.autopilot.mission import MISSION, Item, check_item
@@ -17,10 +19,11 @@ REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 INT32_MAX = 2**31 - 1
 
 
-def waypoint(north_m: float) -> Item:
+def waypoint(north_m: float, east_m: float = 0.0, hold_s: float = 0.0) -> Item:
     lat = ORIGIN[0] + math.degrees(north_m / 6_378_137.0)
-    return Item(REL, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 1.0, 0.0, math.nan),
-                codec.degrees_e7(lat), codec.degrees_e7(ORIGIN[1]), 10.0)
+    lon = ORIGIN[1] + math.degrees(east_m / (6_378_137.0 * math.cos(math.radians(ORIGIN[0]))))
+    return Item(REL, mavlink.MAV_CMD_NAV_WAYPOINT, (hold_s, 1.0, 0.0, math.nan),
+                codec.degrees_e7(lat), codec.degrees_e7(lon), 10.0)
 
 
 def command_item(command: int, *params: float) -> Item:
@@ -86,3 +89,49 @@ def test_nav_delay_holds_where_the_vehicle_is_for_its_seconds():
                        (3.0, 4.0, -10.0))  # held where it was
     assert flight.update(4.9, x, False) == []
     assert flight.update(5.0, x, False) == [("reached", 0), ("done", 0)]
+
+
+LIMITS = {"max_xy_m_s": 12.0, "max_up_m_s": 3.0, "max_down_m_s": 1.0, "land_m_s": 0.7,
+          "accel_m_s2": 3.0, "jerk_m_s3": 4.0}
+"""PX4's defaults: MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, MPC_LAND_SPEED, MPC_ACC_HOR,
+MPC_JERK_AUTO."""
+
+
+def at(north_m: float, east_m: float = 0.0) -> np.ndarray:
+    x = np.zeros(13)
+    x[6] = 1.0
+    x[0:3] = (north_m, east_m, -10.0)
+    return x
+
+
+def second_leg(*items: Item) -> MissionFlight:
+    """The flight on its second leg, begun 1 m past the first item."""
+    flight = MissionFlight(legs_from_items(items, ORIGIN, ORIGIN[2], 2.0), 1, 5.0, 2.5)
+    flight.setpoint(at(1.0), LIMITS)
+    return flight
+
+
+def test_a_waypoint_flown_through_keeps_the_cruise_speed_on_a_straight_line():
+    """0 -> 20 -> 40 m north: 1.5 m before the middle one the vehicle still flies at the cruise
+    speed (the position loop alone would ask for 1.5 m/s there)."""
+    sp = second_leg(waypoint(0), waypoint(20), waypoint(40)).setpoint(at(18.5), LIMITS)
+    assert np.all(np.isnan(sp.p_ned_m[:2])) and sp.p_ned_m[2] == pytest.approx(-10.0, abs=0.01)
+    np.testing.assert_allclose(sp.v_ned_m_s[:2], (5.0, 0.0), atol=1e-6)
+
+
+def test_a_corner_is_passed_at_the_speed_px4_allows_in_it():
+    """A right angle within a 1 m acceptance radius: sqrt(3 m/s^2 * 1 m * tan 45 deg) in it,
+    the cruise speed while the vehicle can still slow to that."""
+    flight = second_leg(waypoint(0), waypoint(20), waypoint(20, 20))
+    near = flight.setpoint(at(19.5), LIMITS).v_ned_m_s
+    assert math.hypot(*near[:2]) == pytest.approx(math.sqrt(3.0), rel=1e-3)
+    assert math.hypot(*flight.setpoint(at(5.0), LIMITS).v_ned_m_s[:2]) == pytest.approx(5.0)
+
+
+def test_a_last_waypoint_or_a_hold_ends_in_the_position_loops_stop():
+    last = MissionFlight(legs_from_items((waypoint(0), waypoint(20)), ORIGIN, ORIGIN[2], 2.0),
+                         1, 5.0, 2.5)
+    held = second_leg(waypoint(0), waypoint(20, hold_s=2.0), waypoint(40))
+    for flight in (last, held):
+        sp = flight.setpoint(at(18.5), LIMITS)
+        assert np.all(np.isfinite(sp.p_ned_m)) and np.all(np.isnan(sp.v_ned_m_s))

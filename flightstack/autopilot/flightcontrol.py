@@ -26,6 +26,7 @@ from flightstack.autopilot.manual import (
     Sticks,
     attitude_from_sticks,
     rates_from_sticks,
+    waits_for_takeoff,
 )
 from flightstack.autopilot.navigator import Navigator, limits
 from flightstack.autopilot.paramtable import ParameterTable
@@ -143,7 +144,8 @@ class FlightControl:
         low = self.min_speed_rad_s
         self.controller.airborne = not status.landed
         self.controller.allocator.airmode = self.params["MC_AIRMODE"]
-        if status.landed and self.navigator.landing(status.mode, True):
+        if (status.landed and self.navigator.landing(status.mode, True)
+                or waits_for_takeoff(status.mode, self.sticks, status.landed)):
             self.flown = None
             return np.full(self.motors, low), low
         target = self.flown = self._mode_target(status, x, t_s)

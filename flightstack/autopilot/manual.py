@@ -3,7 +3,8 @@
 As PX4's multicopter modes: POSCTL turns the sticks into velocities in the heading frame and holds
 position, altitude and heading when they are centred; ALTCTL turns the horizontal sticks into
 tilt (a horizontal acceleration) and holds altitude; STABILIZED (and MANUAL) into roll and pitch
-angles with the throttle as collective thrust; ACRO into body rates. MANUAL_CONTROL's axes are
+angles with the throttle as collective thrust; ACRO into body rates. On the ground POSCTL and
+ALTCTL idle until the throttle asks to take off (``waits_for_takeoff``). MANUAL_CONTROL's axes are
 PX4's: x pitch (forward +), y roll (right +), z throttle 0..1000 (PX4 maps 0..1000 to 0..1), r yaw
 (clockwise +), each ±1000.
 """
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.autopilot.cascade import AttitudeSetpoint, Setpoint
+from flightstack.core import modes
 from flightstack.core.layout import STATE
 from flightstack.core.quaternion import quat_from_euler, quat_to_euler
 
@@ -56,6 +58,17 @@ class Sticks:
 
 CENTRED = Sticks(0.0, 0.0, 0.5, 0.0)
 """Sticks at rest: hold."""
+TAKEOFF_CLIMB = 0.3
+"""Climb stick (``Sticks.climb``) above which POSCTL and ALTCTL take off from the ground:
+PX4's 65 % throttle (FlightTaskManualAltitude's takeoff check)."""
+
+
+def waits_for_takeoff(mode: tuple[int, int], sticks: Sticks, landed: bool) -> bool:
+    """POSCTL and ALTCTL on the ground idle, level, until the throttle asks to take off, as
+    PX4's takeoff state machine holds them: a vehicle landed with the sticks pushed sideways
+    neither tilts on its legs nor lifts a skid."""
+    return (landed and mode in (modes.POSCTL, modes.ALTCTL)
+            and sticks.climb <= TAKEOFF_CLIMB)
 
 
 def _heading(x: np.ndarray) -> float:

@@ -242,6 +242,40 @@ def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
         speed=STICK_SPEED)
 
 
+async def ground_sticks_session(drone) -> None:
+    tel, manual = drone.telemetry, drone.manual_control
+    sticks = [1.0, 1.0, 0.5, 0.0]  # full forward and right, throttle centred
+
+    async def stream():
+        while True:
+            await manual.set_manual_control_input(*sticks)
+            await asyncio.sleep(0.05)
+
+    streamer = asyncio.create_task(stream())
+    try:
+        await first(tel.health(), 15.0, "armable", lambda h: h.is_armable)
+        await asyncio.wait_for(manual.start_position_control(), 5.0)
+        await first(tel.flight_mode(), 5.0, "POSCTL", lambda m: m == FlightMode.POSCTL)
+        await asyncio.wait_for(drone.action.arm(), 5.0)
+        angles = await samples_for(tel.attitude_euler(), 1.0)  # 4 s simulated
+        assert len(angles) > 10
+        tilt = max(max(abs(a.roll_deg), abs(a.pitch_deg)) for a in angles)
+        assert tilt < 2.0, f"tilted {tilt:.1f} deg on the ground"
+        assert not await first(tel.in_air(), 5.0, "in air", lambda _: True)
+        sticks[:] = [0.0, 0.0, 1.0, 0.0]  # full throttle: take off
+        await first(tel.position(), 15.0, "take off on the throttle",
+                    lambda p: p.relative_altitude_m > 1.5)
+    finally:
+        streamer.cancel()
+
+
+def test_mavsdk_position_control_idles_on_the_ground_until_the_throttle_rises(tmp_path):
+    """Armed in POSCTL on the ground with full forward and right sticks and the throttle
+    centred, the vehicle stays level on the ground (under 2 deg), as PX4's takeoff state
+    machine holds it; the throttle above 65 % takes it off."""
+    fly(tmp_path, ground_sticks_session, 120.0, speed=STICK_SPEED)
+
+
 async def motor_failure_session(drone) -> None:
     await take_off(drone, 6.0)
     await asyncio.wait_for(drone.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1),

@@ -10,6 +10,7 @@ asserts where the vehicle went from its own telemetry (LOCAL_POSITION_NED throug
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 
 import numpy as np
@@ -191,10 +192,10 @@ def test_mavsdk_goto_orbit_and_return_to_launch(tmp_path):
     fly(tmp_path, goto_orbit_return_session)
 
 
-async def manual_session(drone) -> None:
-    tel, manual = drone.telemetry, drone.manual_control
-    sticks = [0.0, 0.0, 0.5, 0.0]  # pitch, roll, throttle, yaw: centred
-
+@contextlib.asynccontextmanager
+async def streaming(manual, sticks: list[float]):
+    """MANUAL_CONTROL from ``sticks`` (pitch, roll, throttle, yaw; changed in place by the
+    session) every 0.05 s of wall time while the block runs."""
     async def stream():
         while True:
             await manual.set_manual_control_input(*sticks)
@@ -202,6 +203,15 @@ async def manual_session(drone) -> None:
 
     streamer = asyncio.create_task(stream())
     try:
+        yield
+    finally:
+        streamer.cancel()
+
+
+async def manual_session(drone) -> None:
+    tel, manual = drone.telemetry, drone.manual_control
+    sticks = [0.0, 0.0, 0.5, 0.0]  # pitch, roll, throttle, yaw: centred
+    async with streaming(manual, sticks):
         await take_off(drone, 5.0)
         await asyncio.wait_for(manual.start_position_control(), 5.0)
         await first(tel.flight_mode(), 5.0, "POSCTL", lambda m: m == FlightMode.POSCTL)
@@ -228,8 +238,6 @@ async def manual_session(drone) -> None:
                              lambda s: velocity(s)[0] > 2.0)
         assert abs(ned(tilted)[2] - level[2]) < 0.7, (ned(tilted), level)
         sticks[0] = 0.0
-    finally:
-        streamer.cancel()
     await first(tel.flight_mode(), 10.0, "RTL when the sticks stop",
                 lambda m: m == FlightMode.RETURN_TO_LAUNCH)
 
@@ -245,14 +253,7 @@ def test_mavsdk_manual_position_control_and_stick_loss(tmp_path):
 async def ground_sticks_session(drone) -> None:
     tel, manual = drone.telemetry, drone.manual_control
     sticks = [1.0, 1.0, 0.5, 0.0]  # full forward and right, throttle centred
-
-    async def stream():
-        while True:
-            await manual.set_manual_control_input(*sticks)
-            await asyncio.sleep(0.05)
-
-    streamer = asyncio.create_task(stream())
-    try:
+    async with streaming(manual, sticks):
         await first(tel.health(), 15.0, "armable", lambda h: h.is_armable)
         await asyncio.wait_for(manual.start_position_control(), 5.0)
         await first(tel.flight_mode(), 5.0, "POSCTL", lambda m: m == FlightMode.POSCTL)
@@ -265,8 +266,6 @@ async def ground_sticks_session(drone) -> None:
         sticks[:] = [0.0, 0.0, 1.0, 0.0]  # full throttle: take off
         await first(tel.position(), 15.0, "take off on the throttle",
                     lambda p: p.relative_altitude_m > 1.5)
-    finally:
-        streamer.cancel()
 
 
 def test_mavsdk_position_control_idles_on_the_ground_until_the_throttle_rises(tmp_path):

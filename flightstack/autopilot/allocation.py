@@ -153,12 +153,11 @@ class ControlAllocator:
     def mix(self, thrust_n: float, torque_frd_nm) -> np.ndarray:
         """Rotor speeds for a collective thrust and body torque (squared speeds desaturated by
         the airmode, then clipped; a removed motor's is the lower limit, the step stops it)."""
-        if self.airmode == CLIP:
-            squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
-            return self._speeds(squared, torque_frd_nm)
+        squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
+        if self.airmode == CLIP or (squared.min() >= self._lo and squared.max() <= self._hi):
+            return self._speeds(squared, torque_frd_nm)  # within the limits: nothing to move
         thrust, yaw = self._mix[:, 0], self._mix[:, 3]
         if self.airmode == AIRMODE_RPY:
-            squared = self._mix @ np.concatenate([[thrust_n], torque_frd_nm])
             self._desaturate(squared, thrust, self._hi)
             self._desaturate(squared, yaw, self._hi)
             return self._speeds(squared, torque_frd_nm)
